@@ -1,0 +1,1 @@
+"""MCAP recording and offline reading of the project's bags (rosbags / mcap)."""

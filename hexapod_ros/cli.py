@@ -1,0 +1,182 @@
+"""The `hexapod` command: offline and batch work at the human edge (mm and degrees, labelled).
+
+  hexapod ik X Y Z PHI THETA SIGMA      pose in mm and T&T degrees -> leg lengths (mm)
+  hexapod fk L1 L2 L3 L4 L5 L6          leg lengths in mm -> pose (mm, T&T degrees)
+  hexapod demo                          the kinematics server at work over ROS 2 (the main job for now)
+
+Every subcommand takes --geometry FILE (default: nominal MOOG FCS 5000E) and --json.
+Exit status: 0 done, 1 no solution (fk), 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+from hexapod_ros.core.geometry import LEG_NAMES, GeometryError, load_geometry
+from hexapod_ros.core.kinematics import Kinematics
+from hexapod_ros.core.orientation import canonical_tt, matrix_to_tt, tt_to_matrix
+from hexapod_ros.resources import default_geometry_file
+
+
+class CliError(Exception):
+    """Bad command-line input: printed as one line (or JSON), exit status 2."""
+
+
+def _finite(values: list[float], names: list[str]) -> None:
+    bad = [f"{n}={v}" for n, v in zip(names, values) if not math.isfinite(v)]
+    if bad:
+        raise CliError(f"non-finite input: {', '.join(bad)}")
+
+
+def _kinematics(path: str | None) -> Kinematics:
+    try:
+        return Kinematics(load_geometry(path or default_geometry_file()))
+    except GeometryError as exc:
+        raise CliError(str(exc)) from None
+
+
+def pose_dict_mm_deg(position: np.ndarray, rotation: np.ndarray) -> dict[str, float]:
+    """Pose as the CLI reports it: mm and T&T degrees."""
+    phi, theta, sigma = matrix_to_tt(rotation)
+    return {
+        "x_mm": float(position[0] * 1e3), "y_mm": float(position[1] * 1e3), "z_mm": float(position[2] * 1e3),
+        "phi_deg": float(np.degrees(phi)), "theta_deg": float(np.degrees(theta)), "sigma_deg": float(np.degrees(sigma)),
+    }
+
+
+def cmd_ik(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
+    vals = [args.x, args.y, args.z, args.phi, args.theta, args.sigma]
+    _finite(vals, ["X", "Y", "Z", "PHI", "THETA", "SIGMA"])
+    kin = _kinematics(args.geometry)
+    try:
+        phi, theta, sigma = canonical_tt(np.radians(args.phi), np.radians(args.theta), np.radians(args.sigma))
+    except ValueError as exc:
+        raise CliError(f"THETA={args.theta}: {exc}") from None
+    p = np.array([args.x, args.y, args.z]) * 1e-3
+    r = tt_to_matrix(phi, theta, sigma)
+    ik = kin.inverse(p[None], r[None])
+    sm = kin.singularity(p[None], r[None])
+    g = kin.geometry
+    out = {
+        "lengths_mm": [float(v) for v in ik.lengths[0] * 1e3],
+        "reachable": bool(ik.reachable[0]),
+        "violations": kin.violations(ik),
+        "stroke_margin_mm": [float(v) for v in ik.stroke_margin[0] * 1e3],
+        "stroke_mm": {"min": [float(v) for v in g.stroke_min * 1e3], "max": [float(v) for v in g.stroke_max * 1e3]},
+        "pose": {"x_mm": args.x, "y_mm": args.y, "z_mm": args.z,
+                 "phi_deg": float(np.degrees(phi)), "theta_deg": float(np.degrees(theta)),
+                 "sigma_deg": float(np.degrees(sigma))},
+        "jacobian_det_sign": int(sm.det_sign[0]),
+        "min_singular_value": float(sm.min_singular_value[0]),
+        "condition_number": float(sm.condition_number[0]),
+        "length_scale_mm": float(sm.length_scale * 1e3),
+        "geometry": g.name,
+    }
+    return out, 0
+
+
+def cmd_fk(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
+    _finite(args.lengths, [f"L{i + 1}" for i in range(6)])
+    kin = _kinematics(args.geometry)
+    rho = np.array(args.lengths) * 1e-3
+    seed_p = seed_r = None
+    if args.seed is not None:
+        _finite(args.seed, ["seed X", "seed Y", "seed Z", "seed PHI", "seed THETA", "seed SIGMA"])
+        seed_p = np.array(args.seed[:3]) * 1e-3
+        seed_r = tt_to_matrix(*np.radians(args.seed[3:]))
+    res = kin.forward(rho, seed_p, seed_r)
+    ok = bool(res.success[0])
+    out: dict[str, Any] = {
+        "success": ok,
+        "pose": pose_dict_mm_deg(res.position[0], res.rotation[0]) if ok else None,
+        "iterations": int(res.iterations[0]),
+        "residual_mm": float(res.residual[0] * 1e3),
+        "status": int(res.status[0]),
+        "message": res.message(),
+        "geometry": kin.geometry.name,
+    }
+    return out, 0 if ok else 1
+
+
+def _print_ik(out: dict[str, Any]) -> None:
+    p = out["pose"]
+    print(f"pose: x {p['x_mm']:.3f} mm, y {p['y_mm']:.3f} mm, z {p['z_mm']:.3f} mm, "
+          f"phi {p['phi_deg']:.4f} deg, theta {p['theta_deg']:.4f} deg, sigma {p['sigma_deg']:.4f} deg")
+    for name, length, margin in zip(LEG_NAMES, out["lengths_mm"], out["stroke_margin_mm"]):
+        print(f"  {name}: {length:10.4f} mm   (margin to stroke end {margin:9.4f} mm)")
+    print(f"reachable: {'yes' if out['reachable'] else 'NO'}")
+    for v in out["violations"]:
+        print(f"  violated: {v}")
+    print(f"Jacobian: det sign {out['jacobian_det_sign']:+d}, smallest singular value {out['min_singular_value']:.4f}, "
+          f"condition number {out['condition_number']:.3f} (angular columns / {out['length_scale_mm']:.1f} mm)")
+
+
+def _print_fk(out: dict[str, Any]) -> None:
+    if out["success"]:
+        p = out["pose"]
+        print(f"pose: x {p['x_mm']:.4f} mm, y {p['y_mm']:.4f} mm, z {p['z_mm']:.4f} mm, "
+              f"phi {p['phi_deg']:.5f} deg, theta {p['theta_deg']:.5f} deg, sigma {p['sigma_deg']:.5f} deg")
+    else:
+        print("no pose: " + out["message"])
+    print(f"iterations: {out['iterations']}, residual: {out['residual_mm']:.3g} mm")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hexapod", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--geometry", metavar="FILE", help="geometry YAML (default: nominal MOOG FCS 5000E)")
+        sp.add_argument("--json", action="store_true", help="print one JSON object")
+
+    ik = sub.add_parser("ik", help="inverse kinematics of one pose (mm, T&T degrees)")
+    for name, unit in (("x", "mm"), ("y", "mm"), ("z", "mm"), ("phi", "deg"), ("theta", "deg"), ("sigma", "deg")):
+        ik.add_argument(name, type=float, help=f"{name} ({unit})")
+    common(ik)
+    ik.set_defaults(func=cmd_ik, show=_print_ik)
+
+    fk = sub.add_parser("fk", help="forward kinematics of six leg lengths (mm)")
+    fk.add_argument("lengths", type=float, nargs=6, metavar="L", help="leg lengths leg_1..leg_6 (mm)")
+    fk.add_argument("--seed", type=float, nargs=6, metavar=("X", "Y", "Z", "PHI", "THETA", "SIGMA"),
+                    help="seed pose (mm, deg); default home")
+    common(fk)
+    fk.set_defaults(func=cmd_fk, show=_print_fk)
+
+    demo = sub.add_parser("demo", help="run the kinematics server and exercise it over ROS 2")
+    common(demo)
+    demo.add_argument("--poses", type=int, default=200, help="joint states streamed through FK (default 200)")
+    demo.set_defaults(func=None, show=None)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "demo":
+            from hexapod_ros.demo import run_demo
+
+            return run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses)
+        out, code = args.func(args)
+    except CliError as exc:
+        if getattr(args, "json", False):
+            print(json.dumps({"error": str(exc)}))
+        else:
+            print(f"hexapod {args.command}: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(out, allow_nan=True))
+    else:
+        args.show(out)
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

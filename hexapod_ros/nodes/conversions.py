@@ -1,0 +1,78 @@
+"""Conversions between ROS messages and the core's numpy arrays (SI units both sides)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hexapod_ros.core.geometry import LEG_NAMES
+from hexapod_ros.core.orientation import matrix_to_quaternion, quaternion_to_matrix
+
+FloatArray = NDArray[np.float64]
+
+#: A request quaternion whose norm is further than this from 1 is refused, not normalised.
+QUATERNION_NORM_TOLERANCE = 1e-3
+
+
+class RequestError(ValueError):
+    """A request field that cannot be used; the message names the field and the value."""
+
+
+def pose_to_arrays(pose: Any, field: str = "pose") -> tuple[FloatArray, FloatArray]:
+    """geometry_msgs/Pose -> position (3,), rotation (3, 3). Raises RequestError naming the field."""
+    p = np.array([pose.position.x, pose.position.y, pose.position.z], dtype=np.float64)
+    if not np.all(np.isfinite(p)):
+        raise RequestError(f"{field}.position must be finite (m), got {p.tolist()}")
+    q = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w], dtype=np.float64)
+    if not np.all(np.isfinite(q)):
+        raise RequestError(f"{field}.orientation must be finite, got (x, y, z, w) = {q.tolist()}")
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise RequestError(
+            f"{field}.orientation must be a unit quaternion, got norm {norm:.6g} for (x, y, z, w) = {q.tolist()}"
+        )
+    return p, quaternion_to_matrix(q / norm)
+
+
+def arrays_to_pose(position: FloatArray, rotation: FloatArray, pose: Any) -> Any:
+    """Fill geometry_msgs/Pose `pose` from position (3,) and rotation (3, 3); returns it."""
+    q = matrix_to_quaternion(rotation)
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in position)
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (float(v) for v in q)
+    return pose
+
+
+def leg_lengths_from_request(values: Any, field: str = "leg_lengths") -> FloatArray:
+    """float64[6] request field -> (6,) array; RequestError on NaN/inf/non-positive."""
+    arr = np.asarray(list(values), dtype=np.float64)
+    if arr.shape != (6,):
+        raise RequestError(f"{field} must have 6 values (m), got {arr.size}")
+    bad = [f"{LEG_NAMES[i]}={arr[i]!r}" for i in range(6) if not (math.isfinite(arr[i]) and arr[i] > 0.0)]
+    if bad:
+        raise RequestError(f"{field} must be finite positive lengths in m; bad: {', '.join(bad)}")
+    return arr
+
+
+def joint_state_lengths(names: Any, positions: Any) -> FloatArray:
+    """sensor_msgs/JointState name/position -> leg lengths (6,) in leg_1..leg_6 order.
+
+    Joint order in the message is free; every leg_i must be present exactly once. Other joints are
+    an error too (this topic carries the six legs only), so a miswired publisher is noticed.
+    """
+    names = list(names)
+    pos = list(positions)
+    if len(names) != len(pos):
+        raise RequestError(f"joint_states: {len(names)} names but {len(pos)} positions")
+    unknown = [n for n in names if n not in LEG_NAMES]
+    if unknown:
+        raise RequestError(f"joint_states: unknown joint names {unknown} (expected {list(LEG_NAMES)})")
+    if len(set(names)) != len(names):
+        raise RequestError(f"joint_states: duplicate joint names in {names}")
+    missing = [n for n in LEG_NAMES if n not in names]
+    if missing:
+        raise RequestError(f"joint_states: missing joints {missing}")
+    out = np.array([pos[names.index(n)] for n in LEG_NAMES], dtype=np.float64)
+    return leg_lengths_from_request(out, "joint_states.position")

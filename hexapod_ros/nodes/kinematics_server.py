@@ -1,0 +1,249 @@
+"""kinematics_server: IK, FK, Jacobian and singularity measures of the loaded geometry over ROS 2.
+
+Services (SI units):
+  /hexapod/kinematics/solve_ik       hexapod_interfaces/srv/SolveIK
+  /hexapod/kinematics/solve_fk       hexapod_interfaces/srv/SolveFK
+  /hexapod/kinematics/load_geometry  hexapod_interfaces/srv/LoadGeometry
+Topics:
+  in  /hexapod/joint_states    sensor_msgs/JointState (leg_1..leg_6 positions = leg lengths, m)
+  out /hexapod/platform_pose   geometry_msgs/PoseStamped (FK of each joint state, seeded with the last)
+
+Parameters (config/kinematics_server.yaml): geometry_file, base_frame_id, joint_state_topic,
+pose_topic, fk_tolerance, fk_max_iterations. Setting geometry_file at run time loads it; a bad
+file is refused with its reason and the old geometry stays.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from hexapod_interfaces.srv import LoadGeometry, SolveFK, SolveIK
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from hexapod_ros.core.geometry import GeometryError, load_geometry
+from hexapod_ros.core.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus, Kinematics
+from hexapod_ros.core.orientation import matrix_to_tt
+from hexapod_ros.nodes.conversions import (
+    RequestError,
+    arrays_to_pose,
+    joint_state_lengths,
+    leg_lengths_from_request,
+    pose_to_arrays,
+)
+from hexapod_ros.resources import default_geometry_file
+
+SERVICE_PREFIX = "/hexapod/kinematics"
+
+
+@dataclass
+class _Model:
+    kin: Kinematics
+    path: Path
+
+
+def load_model(path: str) -> _Model:
+    """Load a geometry file (empty = nominal MOOG 5000E) into a kinematics model; GeometryError on refusal."""
+    p = Path(path) if path else default_geometry_file()
+    geom = load_geometry(p)
+    try:
+        kin = Kinematics(geom)
+    except ValueError as exc:
+        raise GeometryError(f"geometry file '{p}': {exc}") from None
+    return _Model(kin, p.resolve())
+
+
+class KinematicsServer(Node):
+    """Thin ROS shell over hexapod_ros.core.kinematics."""
+
+    def __init__(self) -> None:
+        super().__init__("kinematics_server")
+        self.declare_parameter("geometry_file", "", ParameterDescriptor(
+            description="Geometry YAML (units stated in the file); empty = nominal MOOG FCS 5000E"))
+        self.declare_parameter("base_frame_id", "hexapod_base", ParameterDescriptor(
+            description="frame_id of published platform poses (the base frame)"))
+        self.declare_parameter("joint_state_topic", "/hexapod/joint_states", ParameterDescriptor(
+            description="sensor_msgs/JointState input, leg lengths in m", read_only=True))
+        self.declare_parameter("pose_topic", "/hexapod/platform_pose", ParameterDescriptor(
+            description="geometry_msgs/PoseStamped output (FK of the joint states)", read_only=True))
+        self.declare_parameter("fk_tolerance", FK_TOLERANCE, ParameterDescriptor(
+            description="FK stop rule: largest leg-length residual, m",
+            floating_point_range=[FloatingPointRange(from_value=1e-15, to_value=1e-3)]))
+        self.declare_parameter("fk_max_iterations", FK_MAX_ITERATIONS, ParameterDescriptor(
+            description="FK Newton iteration limit",
+            integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
+
+        self._model = load_model(self.get_parameter("geometry_file").value)
+        self._log_geometry("loaded")
+        self._seed_p = self._model.kin.home_position.copy()
+        self._seed_r = self._model.kin.home_rotation.copy()
+        self._bad_joint_states = 0
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.create_service(SolveIK, f"{SERVICE_PREFIX}/solve_ik", self._solve_ik)
+        self.create_service(SolveFK, f"{SERVICE_PREFIX}/solve_fk", self._solve_fk)
+        self.create_service(LoadGeometry, f"{SERVICE_PREFIX}/load_geometry", self._load_geometry)
+        self._pose_pub = self.create_publisher(PoseStamped, self.get_parameter("pose_topic").value, 10)
+        # best effort accepts reliable and best-effort publishers alike
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.create_subscription(JointState, self.get_parameter("joint_state_topic").value, self._on_joint_state, qos)
+
+    # ---------------------------------------------------------------- geometry
+    def _log_geometry(self, verb: str) -> None:
+        k = self._model.kin
+        self.get_logger().info(
+            f"{verb} geometry '{k.geometry.name}' from {self._model.path}; home P = "
+            f"({k.home_position[0] * 1e3:.3f}, {k.home_position[1] * 1e3:.3f}, {k.home_position[2] * 1e3:.3f}) mm"
+        )
+
+    def _swap_model(self, path: str) -> tuple[bool, str]:
+        try:
+            model = load_model(path)
+        except GeometryError as exc:
+            self.get_logger().error(f"geometry refused, keeping '{self._model.kin.geometry.name}': {exc}")
+            return False, str(exc)
+        self._model = model
+        self._seed_p = model.kin.home_position.copy()
+        self._seed_r = model.kin.home_rotation.copy()
+        self._log_geometry("loaded")
+        return True, f"loaded geometry '{model.kin.geometry.name}' from {model.path}"
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for prm in params:
+            if prm.name == "geometry_file":
+                ok, msg = self._swap_model(str(prm.value))
+                if not ok:
+                    return SetParametersResult(successful=False, reason=msg)
+        return SetParametersResult(successful=True)
+
+    def _load_geometry(self, req: LoadGeometry.Request, resp: LoadGeometry.Response) -> LoadGeometry.Response:
+        ok, msg = self._swap_model(req.path)
+        resp.success, resp.message = ok, msg
+        resp.geometry_name = self._model.kin.geometry.name
+        resp.geometry_file = str(self._model.path)
+        return resp
+
+    # ---------------------------------------------------------------- services
+    def _solve_ik(self, req: SolveIK.Request, resp: SolveIK.Response) -> SolveIK.Response:
+        kin = self._model.kin
+        try:
+            p, r = pose_to_arrays(req.pose)
+        except RequestError as exc:
+            resp.valid, resp.reachable, resp.message = False, False, str(exc)
+            return resp
+        try:
+            ik = kin.inverse(p[None], r[None])
+            jac = kin.jacobian(p[None], r[None])
+            sm = kin.singularity_of(jac)
+            phi, theta, sigma = matrix_to_tt(r)
+        except ValueError as exc:  # e.g. tilt of 180 deg
+            resp.valid, resp.reachable, resp.message = False, False, f"pose: {exc}"
+            return resp
+        resp.valid = True
+        resp.leg_lengths = ik.lengths[0].tolist()
+        resp.leg_status = [int(v) for v in ik.leg_status[0]]
+        resp.stroke_margin = ik.stroke_margin[0].tolist()
+        resp.violations = kin.violations(ik)
+        resp.reachable = bool(ik.reachable[0])
+        resp.message = "" if resp.reachable else "; ".join(resp.violations)
+        resp.jacobian = jac[0].ravel().tolist()
+        resp.jacobian_det_sign = int(sm.det_sign[0])
+        resp.min_singular_value = float(sm.min_singular_value[0])
+        resp.condition_number = float(sm.condition_number[0])
+        resp.length_scale = float(sm.length_scale)
+        resp.azimuth, resp.tilt, resp.torsion = float(phi), float(theta), float(sigma)
+        return resp
+
+    def _solve_fk(self, req: SolveFK.Request, resp: SolveFK.Response) -> SolveFK.Response:
+        kin = self._model.kin
+        try:
+            rho = leg_lengths_from_request(req.leg_lengths)
+            if req.use_seed:
+                seed_p, seed_r = pose_to_arrays(req.seed, "seed")
+            else:
+                seed_p, seed_r = self._seed_p, self._seed_r
+        except RequestError as exc:
+            resp.success, resp.status, resp.message = False, int(FKStatus.INVALID_INPUT), str(exc)
+            resp.residual = float("nan")
+            return resp
+        res = self._fk(rho, seed_p, seed_r)
+        resp.success = bool(res.success[0])
+        resp.status = int(res.status[0])
+        resp.iterations = int(res.iterations[0])
+        resp.residual = float(res.residual[0])
+        resp.message = res.message()
+        if resp.status == FKStatus.OUTSIDE_STROKE:
+            g = kin.geometry
+            resp.message += ": " + ", ".join(
+                f"leg_{i + 1} {rho[i]:.6f} m not in [{g.stroke_min[i]:.6f}, {g.stroke_max[i]:.6f}] m"
+                for i in range(6) if not g.stroke_min[i] <= rho[i] <= g.stroke_max[i]
+            )
+        if resp.success:
+            arrays_to_pose(res.position[0], res.rotation[0], resp.pose)
+            phi, theta, sigma = matrix_to_tt(res.rotation[0])
+            resp.azimuth, resp.tilt, resp.torsion = float(phi), float(theta), float(sigma)
+        return resp
+
+    def _fk(self, rho: np.ndarray, seed_p: np.ndarray, seed_r: np.ndarray) -> FKResult:
+        kin = self._model.kin
+        tol = float(self.get_parameter("fk_tolerance").value)
+        it = int(self.get_parameter("fk_max_iterations").value)
+        res = kin.forward(rho, seed_p, seed_r, tolerance=tol, max_iterations=it)
+        if not res.success[0] and res.status[0] != FKStatus.OUTSIDE_STROKE:
+            # the seed may be far away (first message, a jump): try once more from home
+            res_home = kin.forward(rho, tolerance=tol, max_iterations=it)
+            if res_home.success[0]:
+                return res_home
+        return res
+
+    # ---------------------------------------------------------------- joint states -> pose
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            rho = joint_state_lengths(msg.name, msg.position)
+        except RequestError as exc:
+            self._bad_joint_states += 1
+            self.get_logger().warning(f"ignored joint state ({self._bad_joint_states} so far): {exc}",
+                                      throttle_duration_sec=1.0)
+            return
+        res = self._fk(rho, self._seed_p, self._seed_r)
+        if not res.success[0]:
+            self.get_logger().warning(f"no platform pose for joint state: {res.message()}", throttle_duration_sec=1.0)
+            return
+        self._seed_p, self._seed_r = res.position[0], res.rotation[0]
+        out = PoseStamped()
+        out.header.stamp = msg.header.stamp if (msg.header.stamp.sec or msg.header.stamp.nanosec) \
+            else self.get_clock().now().to_msg()
+        out.header.frame_id = str(self.get_parameter("base_frame_id").value)
+        arrays_to_pose(res.position[0], res.rotation[0], out.pose)
+        self._pose_pub.publish(out)
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = KinematicsServer()
+    except GeometryError as exc:
+        print(f"kinematics_server: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
