@@ -7,5 +7,6 @@ kinematics_server:
     base_frame_id: hexapod_base    # frame_id of /hexapod/platform_pose
     joint_state_topic: /hexapod/joint_states
     pose_topic: /hexapod/platform_pose
+    joint_state_reliability: reliable  # or best_effort for best-effort drivers
     fk_tolerance: 1.0e-12          # m, largest leg-length residual at which FK stops
     fk_max_iterations: 30

@@ -75,6 +75,10 @@ class KinematicsServer(Node):
             description="sensor_msgs/JointState input, leg lengths in m", read_only=True))
         self.declare_parameter("pose_topic", "/hexapod/platform_pose", ParameterDescriptor(
             description="geometry_msgs/PoseStamped output (FK of the joint states)", read_only=True))
+        self.declare_parameter("joint_state_reliability", "reliable", ParameterDescriptor(
+            description="QoS reliability of the joint state subscription: reliable (ros2_control's "
+                        "joint_state_broadcaster default) or best_effort (accepts best-effort drivers, may drop)",
+            read_only=True))
         self.declare_parameter("fk_tolerance", FK_TOLERANCE, ParameterDescriptor(
             description="FK stop rule: largest leg-length residual, m",
             floating_point_range=[FloatingPointRange(from_value=1e-15, to_value=1e-3)]))
@@ -93,8 +97,11 @@ class KinematicsServer(Node):
         self.create_service(SolveFK, f"{SERVICE_PREFIX}/solve_fk", self._solve_fk)
         self.create_service(LoadGeometry, f"{SERVICE_PREFIX}/load_geometry", self._load_geometry)
         self._pose_pub = self.create_publisher(PoseStamped, self.get_parameter("pose_topic").value, 10)
-        # best effort accepts reliable and best-effort publishers alike
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        rel = str(self.get_parameter("joint_state_reliability").value)
+        if rel not in ("reliable", "best_effort"):
+            raise GeometryError(f"parameter joint_state_reliability must be 'reliable' or 'best_effort', got '{rel}'")
+        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE if rel == "reliable"
+                         else ReliabilityPolicy.BEST_EFFORT)
         self.create_subscription(JointState, self.get_parameter("joint_state_topic").value, self._on_joint_state, qos)
 
     # ---------------------------------------------------------------- geometry

@@ -1,0 +1,89 @@
+"""Shared fixtures: the nominal geometry, an isolated ROS domain per test session, node processes."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from hexapod_ros.core.geometry import HexapodGeometry, load_geometry
+from hexapod_ros.core.kinematics import Kinematics
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "config"
+DATA = Path(__file__).resolve().parent / "data"
+VENV_BIN = Path(sys.executable).parent
+
+# One DDS domain per test session, traffic kept on this host (DESIGN.md §3).
+os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+@pytest.fixture(scope="session")
+def nominal() -> HexapodGeometry:
+    return load_geometry(CONFIG / "moog_5000e.yaml")
+
+
+@pytest.fixture(scope="session")
+def kin(nominal: HexapodGeometry) -> Kinematics:
+    return Kinematics(nominal)
+
+
+def node_env(**extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    env.update(extra)
+    return env
+
+
+class NodeProcess:
+    """A node started as its own process; its log is kept for failure messages."""
+
+    def __init__(self, argv: list[str], log: Path, env: dict[str, str] | None = None) -> None:
+        self.log_path = log
+        self._log = open(log, "wb")
+        self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, env=env or node_env())
+
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout: float = 10.0) -> int:
+        if self.alive():
+            self.proc.send_signal(2)  # SIGINT, as Ctrl-C
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+        return self.proc.returncode
+
+
+@pytest.fixture(scope="session")
+def rclpy_node() -> Iterator[object]:
+    """A plain rclpy client node for the whole session."""
+    import rclpy
+
+    rclpy.init()
+    node = rclpy.create_node(f"test_client_{os.getpid()}")
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def wait_for(pred, timeout: float, step: float = 0.05) -> bool:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(step)
+    return False

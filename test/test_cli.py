@@ -1,0 +1,61 @@
+"""The `hexapod` command as a user runs it (a subprocess), mm and degrees at the edge."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from conftest import DATA, VENV_BIN
+
+
+def run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(VENV_BIN / "hexapod"), *args], capture_output=True, text=True, timeout=60)
+
+
+def test_ik_json_keys_and_values() -> None:
+    res = run("ik", "0", "0", "1176.9", "0", "0", "0", "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["reachable"] is True and len(out["lengths_mm"]) == 6
+    assert all(abs(v - 1397.0) < 0.1 for v in out["lengths_mm"])
+    assert out["jacobian_det_sign"] in (-1, 1)
+
+
+def test_ik_unreachable_names_legs() -> None:
+    out = json.loads(run("ik", "0", "0", "700", "0", "0", "0", "--json").stdout)
+    assert out["reachable"] is False and len(out["violations"]) == 6
+    assert "leg_1 stroke" in out["violations"][0]
+
+
+def test_ik_fk_round_trip_in_mm_deg() -> None:
+    ik = json.loads(run("ik", "30", "-20", "1250", "45", "8", "-3", "--json").stdout)
+    fk_res = run("fk", *[repr(v) for v in ik["lengths_mm"]], "--json")
+    assert fk_res.returncode == 0
+    fk = json.loads(fk_res.stdout)
+    assert fk["success"] and fk["iterations"] <= 6 and fk["residual_mm"] < 1e-9
+    pose = fk["pose"]
+    for key, ref in (("x_mm", 30), ("y_mm", -20), ("z_mm", 1250), ("phi_deg", 45), ("theta_deg", 8), ("sigma_deg", -3)):
+        assert abs(pose[key] - ref) < 1e-6, (key, pose[key])
+
+
+def test_negative_tilt_is_canonicalised() -> None:
+    out = json.loads(run("ik", "0", "0", "1200", "30", "-5", "0", "--json").stdout)
+    assert abs(out["pose"]["theta_deg"] - 5.0) < 1e-12 and abs(out["pose"]["phi_deg"] - (-150.0)) < 1e-9
+
+
+def test_bad_input_is_a_clear_error() -> None:
+    res = run("ik", "0", "0", "nan", "0", "0", "0")
+    assert res.returncode == 2 and "Z=nan" in res.stderr and "Traceback" not in res.stderr
+    res = run("fk", "1400", "1400", "1400", "1400", "1400", "1800", "--json")
+    assert res.returncode == 1
+    assert "outside the stroke" in json.loads(res.stdout)["message"]
+    res = run("ik", "0", "0", "1200", "0", "0", "0", "--geometry", str(DATA / "table1_as_printed.yaml"))
+    assert res.returncode == 2 and "cannot be assembled" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_help_runs() -> None:
+    res = subprocess.run([sys.executable, "-m", "hexapod_ros.cli", "--help"], capture_output=True, text=True)
+    assert res.returncode == 0 and "hexapod ik" in res.stdout
+    assert Path(VENV_BIN / "kinematics_server").exists()

@@ -1,0 +1,187 @@
+"""kinematics_server over real DDS: its own process, a plain rclpy client, good and bad requests."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG, DATA, VENV_BIN, NodeProcess, wait_for
+from hexapod_ros.core.kinematics import FKStatus, Kinematics, pose_from_tt
+from hexapod_ros.core.orientation import matrix_to_quaternion, quaternion_to_matrix, rotation_angle_between
+
+rclpy = pytest.importorskip("rclpy")
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from hexapod_interfaces.srv import LoadGeometry, SolveFK, SolveIK  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[NodeProcess]:
+    log = tmp_path_factory.mktemp("ks") / "kinematics_server.log"
+    proc = NodeProcess([str(VENV_BIN / "kinematics_server"), "--ros-args", "--params-file",
+                        str(CONFIG / "kinematics_server.yaml")], log)
+    yield proc
+    code = proc.stop()
+    assert code == 0, proc.log()
+
+
+def call(node: Any, srv_type: Any, name: str, req: Any, timeout: float = 10.0) -> Any:
+    cli = node.create_client(srv_type, name)
+    try:
+        assert cli.wait_for_service(timeout_sec=20.0), f"{name} not available"
+        fut = cli.call_async(req)
+        rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
+        assert fut.done(), f"{name}: no answer within {timeout} s"
+        return fut.result()
+    finally:
+        node.destroy_client(cli)
+
+
+def ik_request(p: np.ndarray, r: np.ndarray) -> Any:
+    req = SolveIK.Request()
+    req.pose.position.x, req.pose.position.y, req.pose.position.z = (float(v) for v in p)
+    q = matrix_to_quaternion(r)
+    req.pose.orientation.x, req.pose.orientation.y, req.pose.orientation.z, req.pose.orientation.w = (float(v) for v in q)
+    return req
+
+
+def test_solve_ik_and_fk(server: NodeProcess, rclpy_node: Any, kin: Kinematics) -> None:
+    p, r = pose_from_tt(0.04, -0.03, 1.22, 0.6, 0.12, -0.05)
+    resp = call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", ik_request(p[0], r[0]))
+    assert resp.valid and resp.reachable and resp.message == ""
+    np.testing.assert_allclose(resp.leg_lengths, kin.leg_lengths(p, r)[0], atol=1e-12)
+    np.testing.assert_allclose(np.reshape(resp.jacobian, (6, 6)), kin.jacobian(p, r)[0], atol=1e-12)
+    assert resp.jacobian_det_sign == kin.home_det_sign
+    assert resp.condition_number > 1.0 and resp.min_singular_value > 0.0
+    assert resp.tilt == pytest.approx(0.12, abs=1e-12) and resp.azimuth == pytest.approx(0.6, abs=1e-12)
+
+    req = SolveFK.Request()
+    req.leg_lengths = list(resp.leg_lengths)
+    fk = call(rclpy_node, SolveFK, "/hexapod/kinematics/solve_fk", req)
+    assert fk.success and fk.status == FKStatus.CONVERGED and fk.residual <= 1e-12 and fk.iterations >= 1
+    got = np.array([fk.pose.position.x, fk.pose.position.y, fk.pose.position.z])
+    assert np.max(np.abs(got - p[0])) < 1e-9
+    q = [fk.pose.orientation.x, fk.pose.orientation.y, fk.pose.orientation.z, fk.pose.orientation.w]
+    assert rotation_angle_between(quaternion_to_matrix(q), r[0]) < 1e-9
+
+
+def test_bad_requests_answered_and_node_keeps_serving(server: NodeProcess, rclpy_node: Any) -> None:
+    req = SolveIK.Request()
+    req.pose.position.z = math.nan
+    resp = call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", req)
+    assert not resp.valid and "pose.position must be finite" in resp.message
+
+    req = SolveIK.Request()
+    req.pose.position.z = 1.2
+    req.pose.orientation.w = 0.0  # zero quaternion
+    resp = call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", req)
+    assert not resp.valid and "unit quaternion" in resp.message
+
+    req = SolveIK.Request()
+    req.pose.position.z = 0.5  # unreachable: every leg below its min stroke
+    resp = call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", req)
+    assert resp.valid and not resp.reachable and len(resp.violations) == 6
+    assert all(s == SolveIK.Response.STATUS_BELOW_MIN_STROKE for s in resp.leg_status)
+
+    fk_req = SolveFK.Request()
+    fk_req.leg_lengths = [1.4, 1.4, math.nan, 1.4, 1.4, 1.4]
+    fk = call(rclpy_node, SolveFK, "/hexapod/kinematics/solve_fk", fk_req)
+    assert not fk.success and fk.status == SolveFK.Response.STATUS_INVALID_INPUT and "leg_3" in fk.message
+
+    fk_req.leg_lengths = [1.4, 1.4, 1.9, 1.4, 1.4, 1.4]
+    fk = call(rclpy_node, SolveFK, "/hexapod/kinematics/solve_fk", fk_req)
+    assert not fk.success and fk.status == SolveFK.Response.STATUS_OUTSIDE_STROKE and "leg_3" in fk.message
+
+    fk_req.leg_lengths = [1.4] * 6
+    fk_req.use_seed = True
+    fk_req.seed.orientation.w = 0.0
+    fk = call(rclpy_node, SolveFK, "/hexapod/kinematics/solve_fk", fk_req)
+    assert not fk.success and "seed.orientation" in fk.message
+    assert server.alive()
+
+    req = SolveIK.Request()
+    req.pose.position.z = 1.2
+    assert call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", req).reachable
+
+
+def test_joint_states_to_platform_pose(server: NodeProcess, kin: Kinematics) -> None:
+    """100 joint states in (any joint order, after a miswired one) -> 100 FK poses out."""
+    import threading
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    from hexapod_ros.core.orientation import tt_to_matrix
+
+    node = rclpy.create_node("test_joint_state_stream")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    poses: list[PoseStamped] = []
+    node.create_subscription(PoseStamped, "/hexapod/platform_pose", poses.append, 200)
+    pub = node.create_publisher(JointState, "/hexapod/joint_states", 200)
+    spinner.start()
+    try:
+        assert wait_for(lambda: pub.get_subscription_count() > 0 and node.count_publishers("/hexapod/platform_pose") > 0,
+                        20.0)
+        t = np.linspace(0.0, 1.0, 100)
+        p = kin.home_position + np.column_stack([0.05 * np.sin(2 * np.pi * t), 0.02 * t, 0.03 * t])
+        r = tt_to_matrix(0.3 + t, 0.05 * t, 0.02 * t)
+        lengths = kin.leg_lengths(p, r)
+        pub.publish(JointState(name=["a", "b"], position=[1.0, 2.0]))  # miswired: ignored, node stays up
+        order = [5, 4, 3, 2, 1, 0]  # joint order in the message is free
+        for k in range(len(t)):
+            msg = JointState()
+            msg.header.stamp.sec = 1000 + k
+            msg.name = [f"leg_{i + 1}" for i in order]
+            msg.position = [float(lengths[k, i]) for i in order]
+            pub.publish(msg)
+            time.sleep(0.005)
+        assert wait_for(lambda: len(poses) >= 100, 10.0), f"received {len(poses)} poses\n{server.log()}"
+        for msg in poses:
+            k = msg.header.stamp.sec - 1000
+            got = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
+            assert np.max(np.abs(got - p[k])) < 1e-9
+            assert msg.header.frame_id == "hexapod_base"
+        assert "ignored joint state" in server.log() and server.alive()
+    finally:
+        executor.shutdown()
+        spinner.join(5.0)
+        node.destroy_node()
+
+
+def set_param(node: Any, name: str, value: str) -> Any:
+    prm = ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value))
+    return call(node, SetParameters, "/kinematics_server/set_parameters", SetParameters.Request(parameters=[prm]))
+
+
+def test_load_geometry_at_run_time(server: NodeProcess, rclpy_node: Any, tmp_path: Path) -> None:
+    bad = call(rclpy_node, LoadGeometry, "/hexapod/kinematics/load_geometry",
+               LoadGeometry.Request(path=str(DATA / "table1_as_printed.yaml")))
+    assert not bad.success and "cannot be assembled" in bad.message
+    assert bad.geometry_name.startswith("MOOG FCS 5000E nominal")
+    res = set_param(rclpy_node, "geometry_file", str(DATA / "table1_as_printed.yaml"))
+    assert not res.results[0].successful and "cannot be assembled" in res.results[0].reason
+
+    # a displaced geometry (leg_3 base joint 2 mm off) is accepted and used
+    text = (CONFIG / "moog_5000e.yaml").read_text().replace("leg_3: [  643.382,  860.298, 0.0]",
+                                                           "leg_3: [  645.382,  860.298, 0.0]")
+    assert "645.382" in text
+    moved = tmp_path / "moved.yaml"
+    moved.write_text(text)
+    ok = call(rclpy_node, LoadGeometry, "/hexapod/kinematics/load_geometry", LoadGeometry.Request(path=str(moved)))
+    assert ok.success and ok.geometry_file == str(moved.resolve())
+    req = SolveIK.Request()
+    req.pose.position.z = 1.2
+    l_moved = call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", req).leg_lengths
+    assert set_param(rclpy_node, "geometry_file", "").results[0].successful  # back to nominal
+    l_nom = call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", req).leg_lengths
+    assert abs(l_moved[2] - l_nom[2]) > 1e-4 and abs(l_moved[0] - l_nom[0]) < 1e-12
