@@ -25,7 +25,7 @@ lint: setup
 	$(PY) -m mypy hexapod_ros
 
 bench: setup
-	$(PY) benchmarks/run_all.py
+	@$(PY) benchmarks/run_all.py
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache .mypy_cache .ruff_cache

@@ -29,7 +29,7 @@ class CliError(Exception):
 
 
 def _finite(values: list[float], names: list[str]) -> None:
-    bad = [f"{n}={v}" for n, v in zip(names, values) if not math.isfinite(v)]
+    bad = [f"{n}={v}" for n, v in zip(names, values, strict=False) if not math.isfinite(v)]
     if bad:
         raise CliError(f"non-finite input: {', '.join(bad)}")
 
@@ -108,7 +108,7 @@ def _print_ik(out: dict[str, Any]) -> None:
     p = out["pose"]
     print(f"pose: x {p['x_mm']:.3f} mm, y {p['y_mm']:.3f} mm, z {p['z_mm']:.3f} mm, "
           f"phi {p['phi_deg']:.4f} deg, theta {p['theta_deg']:.4f} deg, sigma {p['sigma_deg']:.4f} deg")
-    for name, length, margin in zip(LEG_NAMES, out["lengths_mm"], out["stroke_margin_mm"]):
+    for name, length, margin in zip(LEG_NAMES, out["lengths_mm"], out["stroke_margin_mm"], strict=False):
         print(f"  {name}: {length:10.4f} mm   (margin to stroke end {margin:9.4f} mm)")
     print(f"reachable: {'yes' if out['reachable'] else 'NO'}")
     for v in out["violations"]:
@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "demo":
             from hexapod_ros.demo import run_demo
 
-            return run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses)
+            return int(run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses))
         out, code = args.func(args)
     except CliError as exc:
         if getattr(args, "json", False):
@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(out, allow_nan=True))
     else:
         args.show(out)
-    return code
+    return int(code)
 
 
 if __name__ == "__main__":

@@ -40,14 +40,14 @@ fi
 
 # -- 2. venv and pinned requirements -----------------------------------------------------------
 if [ ! -x "$venv/bin/python" ]; then
-  echo "setup: creating $venv with $python_bin"
+  echo "setup: creating $venv with $python_bin" >&2
   "$python_bin" -m venv "$venv"
 fi
 mkdir -p "$stamps"
 py="$venv/bin/python"
 req_hash=$(hash_of "$root/requirements.txt")
 if [ "$(cat "$stamps/requirements" 2>/dev/null)" != "$req_hash" ]; then
-  echo "setup: installing pinned requirements (about a minute on a new machine)"
+  echo "setup: installing pinned requirements (about a minute on a new machine)" >&2
   "$py" -m pip install --disable-pip-version-check -q -r "$root/requirements.txt" 2>&1 \
     | grep -v -E "is ignored: it is neither a file nor a directory" || true
   "$py" -c "import rclpy, numpy, scipy, ruckig, mcap, rosbags, catkin_pkg" \
@@ -58,7 +58,7 @@ fi
 
 # -- 3. foreign include paths in the wheels' CMake exports --------------------------------------
 if [ ! -f "$stamps/cmake_fixed" ]; then
-  "$py" "$root/tools/fix_wheel_cmake.py"
+  "$py" "$root/tools/fix_wheel_cmake.py" >&2
   touch "$stamps/cmake_fixed"
 fi
 
@@ -66,7 +66,7 @@ fi
 if_hash=$(cd "$root" && find msg_defs -type f | sort | xargs cat | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$stamps/interfaces" 2>/dev/null)" != "$if_hash" ] \
    || ! "$py" -c "import hexapod_interfaces.srv" >/dev/null 2>&1; then
-  echo "setup: building hexapod_interfaces (msg_defs/) into the venv"
+  echo "setup: building hexapod_interfaces (msg_defs/) into the venv" >&2
   build="$venv/build/hexapod_interfaces"
   rm -rf "$build"; mkdir -p "$build"
   log="$build/build.log"
@@ -87,7 +87,7 @@ fi
 # put in place, so the venv is an ament prefix like a colcon install space.
 pkg_hash=$(hash_of "$root/setup.py" "$root/setup.cfg" "$root/package.xml")
 if [ "$(cat "$stamps/package" 2>/dev/null)" != "$pkg_hash" ] || [ ! -x "$venv/bin/hexapod" ]; then
-  echo "setup: installing hexapod_ros (editable) into the venv"
+  echo "setup: installing hexapod_ros (editable) into the venv" >&2
   "$py" -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e "$root" 2>&1 \
     | grep -v -E "is ignored: it is neither a file nor a directory" || true
   [ -d "$venv/lib/hexapod_ros" ] || die "installing hexapod_ros did not create $venv/lib/hexapod_ros"
@@ -101,4 +101,4 @@ if [ "$(cat "$stamps/package" 2>/dev/null)" != "$pkg_hash" ] || [ ! -x "$venv/bi
   [ -x "$venv/bin/hexapod" ] || die "installing hexapod_ros did not create $venv/bin/hexapod"
   echo "$pkg_hash" > "$stamps/package"
 fi
-echo "setup: ready ($venv)"
+echo "setup: ready ($venv)" >&2

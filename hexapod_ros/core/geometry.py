@@ -6,7 +6,8 @@ Leg i joins A_i (base frame) to B_i (platform frame); its length is |p + R b_i -
 Everything here is SI (metres). Geometry files state their length unit (`units: {length: mm}`).
 
 Loading refuses, with a message naming the problem, a geometry that cannot be assembled at its
-level, centred pose (see level_height_window), duplicate joints, joints far off their best-fit plane, non-finite values, wrong shapes
+level, centred pose (see level_height_window), duplicate joints, joints far off their best-fit
+plane, non-finite values, wrong shapes
 and min stroke >= max stroke.
 """
 
@@ -135,7 +136,7 @@ def _as_stroke(value: Any, what: str, scale: float) -> FloatArray:
 def _check_joint_set(pts: FloatArray, what: str, frame: str) -> None:
     d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
     iu = np.triu_indices(6, 1)
-    close = [(i, j) for i, j in zip(*iu) if d[i, j] < MIN_JOINT_SEPARATION]
+    close = [(i, j) for i, j in zip(*iu, strict=False) if d[i, j] < MIN_JOINT_SEPARATION]
     if close:
         pairs = ", ".join(f"{LEG_NAMES[i]}/{LEG_NAMES[j]} ({d[i, j] * 1e3:.3f} mm apart)" for i, j in close)
         raise GeometryError(f"{what}: duplicate joint centres: {pairs}")

@@ -36,6 +36,8 @@ FK_TOLERANCE = 1e-12
 FK_MAX_ITERATIONS = 30
 #: Chunk of poses processed at once by the batch kernels (keeps temporaries in cache).
 CHUNK = 4096
+#: Up to this many simultaneous solves FK uses LAPACK per matrix instead of column-wise elimination.
+SMALL_BATCH = 16
 
 
 class FKStatus(IntEnum):
@@ -79,7 +81,8 @@ class IKResult:
     @property
     def reachable(self) -> BoolArray:
         """(N,) True where every leg is inside its stroke."""
-        return np.all(self.leg_status == LegStatus.OK, axis=1)
+        out: BoolArray = np.all(self.leg_status == LegStatus.OK, axis=1)
+        return out
 
 
 @dataclass(frozen=True)
@@ -157,6 +160,7 @@ class Kinematics:
             w[6 * k : 6 * k + 6, 12] = -a[:, k]
         self._w = w
         self.length_scale = geometry.platform_radius
+        self._column_scale = np.array([1.0, 1.0, 1.0, self.length_scale, self.length_scale, self.length_scale])
         self._ref_position = np.asarray(geometry.level_assembly, dtype=np.float64)
         self.home_det_sign = 0  # set after home is found; 0 = no branch check yet
         self._precond = np.eye(6)
@@ -269,7 +273,7 @@ class Kinematics:
         legs = p[:, None, :] + rb - self._a[None]
         lengths = np.sqrt(np.einsum("nik,nik->ni", legs, legs))
         u = legs / lengths[:, :, None]
-        jac = np.empty(p.shape[:1] + (6, 6))
+        jac = np.empty((*p.shape[:1], 6, 6))
         jac[:, :, :3] = u
         jac[:, :, 3:] = np.cross(rb, u)
         return jac, lengths
@@ -289,7 +293,7 @@ class Kinematics:
             cond = np.where(smin > 0.0, smax / np.where(smin > 0.0, smin, 1.0), np.inf)
         sign = np.sign(np.linalg.det(jn)).astype(np.int64)
         sign = np.where(smin < 1e-12, 0, sign)
-        return SingularityMeasures(sign, smin, cond, self.length_scale)
+        return SingularityMeasures(sign, smin.astype(np.float64), cond.astype(np.float64), self.length_scale)
 
     # ------------------------------------------------------------------ forward kinematics
     def forward(
@@ -386,9 +390,17 @@ class Kinematics:
         elimination without pivoting is safe; columns whose pivots get small are redone with
         LAPACK (partial pivoting) and marked singular if that fails too.
         """
+        m = rhs.shape[1]
+        if m <= SMALL_BATCH:  # few solves: LAPACK per matrix beats the column-wise elimination
+            jm = np.ascontiguousarray(jac.transpose(2, 0, 1))
+            det = np.linalg.det(jm / self._column_scale)
+            good = np.abs(det) > 1e-12
+            dx = np.full((6, m), np.nan)
+            if np.any(good):
+                dx[:, good] = np.linalg.solve(jm[good], rhs.T[good][:, :, None])[:, :, 0].T
+            return dx, np.sign(det), good & np.all(np.isfinite(dx), axis=0)
         a = np.matmul(self._precond_t, jac)  # (J H)[i, k] = sum_j J[i, j] H[j, k]
         b = rhs.copy()
-        m = rhs.shape[1]
         sign = np.full(m, float(self.home_det_sign) if self.home_det_sign else 1.0)
         min_pivot = np.full(m, np.inf)
         for k in range(6):
@@ -409,7 +421,7 @@ class Kinematics:
                 jm = jac[:, :, col]
                 try:
                     dx[:, col] = np.linalg.solve(jm, rhs[:, col])
-                    d = np.linalg.det(jm / np.r_[1.0, 1.0, 1.0, [self.length_scale] * 3])
+                    d = np.linalg.det(jm / self._column_scale)
                     sign[col] = np.sign(d)
                     ok[col] = np.linalg.svd(jm, compute_uv=False)[-1] > 1e-9 and bool(np.all(np.isfinite(dx[:, col])))
                 except np.linalg.LinAlgError:
@@ -517,7 +529,7 @@ def pose_from_tt(x: ArrayLike, y: ArrayLike, z: ArrayLike, phi: ArrayLike, theta
     """Positions (N, 3) and rotations (N, 3, 3) from coordinates (m) and T&T angles (rad)."""
     p = np.stack(np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in (x, y, z))), axis=-1)
     r = tt_to_matrix(np.atleast_1d(phi), np.atleast_1d(theta), np.atleast_1d(sigma))
-    return p, np.broadcast_to(r, p.shape[:-1] + (3, 3)).copy()
+    return p, np.broadcast_to(r, (*p.shape[:-1], 3, 3)).copy()
 
 
 def pose_to_tt(position: ArrayLike, rotation: ArrayLike) -> FloatArray:

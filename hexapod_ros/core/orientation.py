@@ -29,7 +29,8 @@ def wrap_angle(a: ArrayLike) -> FloatArray:
     """Wrap angles to (-pi, pi]. Shape preserved."""
     a = np.asarray(a, dtype=np.float64)
     w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi  # [-pi, pi)
-    return np.where(w <= -np.pi, w + 2.0 * np.pi, w)
+    out: FloatArray = np.where(w <= -np.pi, w + 2.0 * np.pi, w)
+    return out
 
 
 def canonical_tt(phi: ArrayLike, theta: ArrayLike, sigma: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -61,7 +62,7 @@ def tt_to_matrix(phi: ArrayLike, theta: ArrayLike, sigma: ArrayLike) -> FloatArr
     ct, st = np.cos(theta_a), np.sin(theta_a)
     psi = sigma_a - phi_a
     cs, ss = np.cos(psi), np.sin(psi)
-    r = np.empty(phi_a.shape + (3, 3))
+    r = np.empty((*phi_a.shape, 3, 3))
     r[..., 0, 0] = cp * ct * cs - sp * ss
     r[..., 0, 1] = -cp * ct * ss - sp * cs
     r[..., 0, 2] = cp * st
@@ -104,7 +105,7 @@ def tt_to_quaternion(phi: ArrayLike, theta: ArrayLike, sigma: ArrayLike) -> Floa
     )
     ch, sh = np.cos(theta_a / 2.0), np.sin(theta_a / 2.0)
     d = phi_a - sigma_a / 2.0
-    q = np.empty(phi_a.shape + (4,))
+    q = np.empty((*phi_a.shape, 4))
     q[..., 0] = -sh * np.sin(d)
     q[..., 1] = sh * np.cos(d)
     q[..., 2] = ch * np.sin(sigma_a / 2.0)
@@ -122,7 +123,8 @@ def normalise_quaternion(q: ArrayLike, *, field: str = "orientation") -> FloatAr
     n = np.linalg.norm(qa, axis=-1, keepdims=True)
     if np.any(n < 1e-6):
         raise ValueError(f"{field}: quaternion norm {float(np.min(n)):.3g} is too small to define a rotation")
-    return qa / n
+    out: FloatArray = qa / n
+    return out
 
 
 def quaternion_to_tt(q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -144,7 +146,7 @@ def quaternion_to_matrix(q: ArrayLike) -> FloatArray:
     """Rotation matrices (N, 3, 3) of quaternions (N, 4) (x, y, z, w), normalised here."""
     qa = normalise_quaternion(q)
     x, y, z, w = qa[..., 0], qa[..., 1], qa[..., 2], qa[..., 3]
-    r = np.empty(qa.shape[:-1] + (3, 3))
+    r = np.empty((*qa.shape[:-1], 3, 3))
     r[..., 0, 0] = 1 - 2 * (y * y + z * z)
     r[..., 0, 1] = 2 * (x * y - z * w)
     r[..., 0, 2] = 2 * (x * z + y * w)
@@ -194,7 +196,7 @@ def matrix_to_quaternion(r: ArrayLike) -> FloatArray:
     q[i3, 1] = (m[i3, 1, 2] + m[i3, 2, 1]) / s[i3]
     q *= np.where(q[:, 3:4] < 0.0, -1.0, 1.0)
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    return q.reshape(shape + (4,))
+    return q.reshape((*shape, 4))
 
 
 def rotation_vector_to_matrix(w: ArrayLike) -> FloatArray:
@@ -207,7 +209,7 @@ def rotation_vector_to_matrix(w: ArrayLike) -> FloatArray:
     a = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
     b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
     x, y, z = wa[..., 0], wa[..., 1], wa[..., 2]
-    r = np.empty(wa.shape[:-1] + (3, 3))
+    r = np.empty((*wa.shape[:-1], 3, 3))
     r[..., 0, 0] = 1.0 - b * (y * y + z * z)
     r[..., 0, 1] = -a * z + b * x * y
     r[..., 0, 2] = a * y + b * x * z

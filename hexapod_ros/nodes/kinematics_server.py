@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+import rclpy.utilities
 from geometry_msgs.msg import PoseStamped
 from hexapod_interfaces.srv import LoadGeometry, SolveFK, SolveIK
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
@@ -240,7 +241,8 @@ def main(args: list[str] | None = None) -> int:
         node = KinematicsServer()
     except GeometryError as exc:
         print(f"kinematics_server: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
+        if rclpy.utilities.ok():
+            rclpy.shutdown()
         return 2
     try:
         rclpy.spin(node)
@@ -248,7 +250,8 @@ def main(args: list[str] | None = None) -> int:
         pass
     finally:
         node.destroy_node()
-        rclpy.try_shutdown()
+        if rclpy.utilities.ok():
+            rclpy.shutdown()
     return 0
 
 

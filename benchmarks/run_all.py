@@ -1,0 +1,29 @@
+"""Run every benchmark (each in its own process, so BLAS thread pinning applies) and print one JSON."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+BENCHES = ["bench_kinematics.py"]
+
+
+def main() -> int:
+    results = {}
+    for name in BENCHES:
+        print(f"running {name} ...", file=sys.stderr)
+        res = subprocess.run([sys.executable, str(HERE / name)], capture_output=True, text=True)
+        sys.stderr.write(res.stderr)
+        if res.returncode != 0:
+            print(f"{name} failed (exit {res.returncode})", file=sys.stderr)
+            return res.returncode
+        results[name.removesuffix(".py")] = json.loads(res.stdout)
+    print(json.dumps(results, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

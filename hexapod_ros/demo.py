@@ -1,0 +1,188 @@
+"""`hexapod demo`: the kinematics server at work over ROS 2 (the main job until the calibration
+campaign lands).
+
+Starts kinematics_server as its own process, then, as any client would over DDS:
+  1. solve_ik on the paper's kind of poses (home, offsets, 10 deg tilts at several azimuths, an
+     unreachable one) and prints lengths, stroke margins and conditioning;
+  2. solve_fk on each reachable answer and reports the round-trip error;
+  3. streams a circular path as /hexapod/joint_states and checks every /hexapod/platform_pose
+     against the commanded path (FK seeded with the previous solution).
+Human output in mm and degrees; --json prints one object.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hexapod_ros.core.geometry import GeometryError, load_geometry
+from hexapod_ros.core.kinematics import Kinematics, pose_from_tt
+from hexapod_ros.core.orientation import (
+    matrix_to_quaternion,
+    quaternion_to_matrix,
+    rotation_angle_between,
+    tt_to_matrix,
+)
+from hexapod_ros.resources import default_geometry_file
+
+DEMO_POSES_MM_DEG: list[tuple[str, tuple[float, float, float, float, float, float]]] = [
+    ("home (all legs mid-stroke)", (0.0, 0.0, 1176.9, 0.0, 0.0, 0.0)),
+    ("up 150 mm", (0.0, 0.0, 1326.9, 0.0, 0.0, 0.0)),
+    ("x +120 mm, y -80 mm", (120.0, -80.0, 1176.9, 0.0, 0.0, 0.0)),
+    ("tilt 10 deg, azimuth 0 deg", (0.0, 0.0, 1176.9, 0.0, 10.0, 0.0)),
+    ("tilt 10 deg, azimuth 60 deg", (0.0, 0.0, 1176.9, 60.0, 10.0, 0.0)),
+    ("tilt 10 deg, azimuth 135 deg, torsion 5 deg", (0.0, 0.0, 1176.9, 135.0, 10.0, 5.0)),
+    ("down 400 mm (unreachable)", (0.0, 0.0, 776.9, 0.0, 0.0, 0.0)),
+]
+
+
+def _exe(name: str) -> list[str]:
+    """The node executable next to this interpreter (venv), else `python -m`."""
+    cand = Path(sys.executable).parent / name
+    return [str(cand)] if cand.exists() else [sys.executable, "-m", f"hexapod_ros.nodes.{name}"]
+
+
+def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200) -> int:
+    import rclpy
+    import rclpy.utilities
+    from geometry_msgs.msg import PoseStamped
+    from hexapod_interfaces.srv import SolveFK, SolveIK
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    say = (lambda *a: None) if as_json else print
+    geom_path = Path(geometry) if geometry else default_geometry_file()
+    try:
+        kin = Kinematics(load_geometry(geom_path))
+    except GeometryError as exc:
+        print(f"hexapod demo: {exc}", file=sys.stderr)
+        return 2
+    g = kin.geometry
+    say(f"geometry: {g.name} ({geom_path})")
+    say(f"stroke {g.stroke_min[0] * 1e3:.1f} .. {g.stroke_max[0] * 1e3:.1f} mm; home P = "
+        f"({kin.home_position[0] * 1e3:.3f}, {kin.home_position[1] * 1e3:.3f}, {kin.home_position[2] * 1e3:.3f}) mm")
+
+    log = Path(tempfile.mkdtemp(prefix="hexapod_demo_")) / "kinematics_server.log"
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    server = subprocess.Popen(
+        [*_exe("kinematics_server"), "--ros-args", "-p", f"geometry_file:={geom_path}"],
+        stdout=open(log, "wb"), stderr=subprocess.STDOUT, env=env,
+    )
+    rclpy.init()
+    node = rclpy.create_node("hexapod_demo_client")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    result: dict[str, Any] = {"geometry": g.name, "ik": [], "stream": {}}
+    try:
+        ik_cli = node.create_client(SolveIK, "/hexapod/kinematics/solve_ik")
+        fk_cli = node.create_client(SolveFK, "/hexapod/kinematics/solve_fk")
+        if not ik_cli.wait_for_service(timeout_sec=30.0):
+            print(f"hexapod demo: kinematics_server did not come up; its log: {log}", file=sys.stderr)
+            return 1
+
+        def call(cli: Any, req: Any) -> Any:
+            fut = cli.call_async(req)
+            executor.spin_until_future_complete(fut, timeout_sec=10.0)
+            return fut.result()
+
+        say("\n1-2. solve_ik, then solve_fk of its answer (over DDS):")
+        say(f"  {'pose':44s} {'reach':5s} {'legs (mm)':>44s} {'min margin':>11s} {'cond':>6s} {'FK err':>9s} {'iter':>4s}")
+        for label, (x, y, z, phi, theta, sigma) in DEMO_POSES_MM_DEG:
+            p, r = pose_from_tt(x * 1e-3, y * 1e-3, z * 1e-3, np.radians(phi), np.radians(theta), np.radians(sigma))
+            req = SolveIK.Request()
+            req.pose.position.x, req.pose.position.y, req.pose.position.z = (float(v) for v in p[0])
+            q = matrix_to_quaternion(r[0])
+            (req.pose.orientation.x, req.pose.orientation.y,
+             req.pose.orientation.z, req.pose.orientation.w) = (float(v) for v in q)
+            ik = call(ik_cli, req)
+            row: dict[str, Any] = {"pose": label, "reachable": bool(ik.reachable),
+                                   "lengths_mm": [v * 1e3 for v in ik.leg_lengths],
+                                   "min_stroke_margin_mm": min(ik.stroke_margin) * 1e3,
+                                   "condition_number": ik.condition_number, "violations": list(ik.violations)}
+            fk_txt, it_txt = "-", "-"
+            if ik.reachable:
+                fk = call(fk_cli, SolveFK.Request(leg_lengths=list(ik.leg_lengths)))
+                got = np.array([fk.pose.position.x, fk.pose.position.y, fk.pose.position.z])
+                qf = [fk.pose.orientation.x, fk.pose.orientation.y, fk.pose.orientation.z, fk.pose.orientation.w]
+                row["fk_position_error_mm"] = float(np.max(np.abs(got - p[0])) * 1e3)
+                row["fk_rotation_error_deg"] = float(np.degrees(rotation_angle_between(quaternion_to_matrix(qf), r[0])))
+                row["fk_iterations"] = int(fk.iterations)
+                fk_txt, it_txt = f"{row['fk_position_error_mm']:.1e}", str(fk.iterations)
+            result["ik"].append(row)
+            legs = " ".join(f"{v:7.1f}" for v in row["lengths_mm"])
+            say(f"  {label:44s} {'yes' if ik.reachable else 'NO':5s} {legs:>44s} "
+                f"{row['min_stroke_margin_mm']:9.1f} mm {ik.condition_number:6.2f} {fk_txt:>6s} mm {it_txt:>4s}")
+            for v in ik.violations:
+                say(f"      {v}")
+
+        # 3. stream joint states, receive platform poses
+        t = np.linspace(0.0, 1.0, n_poses)
+        path_p = kin.home_position + np.column_stack([0.1 * np.cos(2 * np.pi * t) - 0.1, 0.1 * np.sin(2 * np.pi * t),
+                                                      0.05 * np.sin(4 * np.pi * t)])
+        path_r = tt_to_matrix(2 * np.pi * t, np.radians(5.0) * np.sin(np.pi * t), np.zeros_like(t))
+        lengths = kin.leg_lengths(path_p, path_r)
+        received: dict[int, tuple[float, np.ndarray]] = {}
+        sent: dict[int, float] = {}
+
+        def on_pose(msg: PoseStamped) -> None:
+            received[msg.header.stamp.nanosec] = (time.perf_counter(), np.array(
+                [msg.pose.position.x, msg.pose.position.y, msg.pose.position.z]))
+
+        node.create_subscription(PoseStamped, "/hexapod/platform_pose", on_pose, 1000)
+        pub = node.create_publisher(JointState, "/hexapod/joint_states", 1000)
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        end = time.monotonic() + 20.0
+        while (pub.get_subscription_count() == 0 or node.count_publishers("/hexapod/platform_pose") == 0) \
+                and time.monotonic() < end:
+            time.sleep(0.05)
+        period = 0.002
+        say(f"\n3. streaming {n_poses} joint states at {1 / period:.0f} Hz on /hexapod/joint_states ...")
+        t0 = time.perf_counter()
+        for k in range(n_poses):
+            msg = JointState(name=[f"leg_{i + 1}" for i in range(6)], position=[float(v) for v in lengths[k]])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 1, k
+            sent[k] = time.perf_counter()
+            pub.publish(msg)
+            time.sleep(max(0.0, t0 + (k + 1) * period - time.perf_counter()))
+        end = time.monotonic() + 10.0
+        while len(received) < n_poses and time.monotonic() < end:
+            time.sleep(0.02)
+        errs = [float(np.max(np.abs(pos - path_p[k]))) for k, (_, pos) in received.items()]
+        lat = np.array([(ts - sent[k]) * 1e3 for k, (ts, _) in received.items()])
+        stream = {"sent": n_poses, "received": len(received),
+                  "max_position_error_mm": max(errs) * 1e3 if errs else None,
+                  "latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
+                  "latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else None}
+        result["stream"] = stream
+        if lat.size:
+            say(f"   received {len(received)}/{n_poses} platform poses; largest deviation from the path "
+                f"{stream['max_position_error_mm']:.2e} mm; joint state -> pose latency p50 "
+                f"{stream['latency_ms_p50']:.2f} ms, p99 {stream['latency_ms_p99']:.2f} ms")
+        ok = len(received) == n_poses and all(e < 1e-9 for e in errs) and all(
+            row.get("fk_position_error_mm", 0.0) < 1e-6 for row in result["ik"])
+        result["ok"] = ok
+        say("\ndemo " + ("passed: every answer checked against the commanded poses" if ok else "FAILED"))
+        if as_json:
+            print(json.dumps(result))
+        return 0 if ok else 1
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        if rclpy.utilities.ok():
+            rclpy.shutdown()
+        server.send_signal(2)
+        try:
+            server.wait(10)
+        except subprocess.TimeoutExpired:
+            server.kill()

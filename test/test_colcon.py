@@ -1,0 +1,83 @@
+"""Both packages build with colcon as on a real Jazzy install, and a node starts the way
+`ros2 run hexapod_ros kinematics_server` finds it (ament index package prefix, then
+lib/hexapod_ros/<executable>)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from conftest import ROOT, VENV_BIN, NodeProcess
+
+rclpy = pytest.importorskip("rclpy")
+from hexapod_interfaces.srv import SolveIK  # noqa: E402
+
+VENV = VENV_BIN.parent
+
+
+@pytest.fixture(scope="module")
+def install_space(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    if shutil.which("colcon", path=str(VENV_BIN)) is None:
+        pytest.fail("colcon is not in the venv: make setup installs it (requirements.txt)")
+    ws = tmp_path_factory.mktemp("colcon_ws")
+    env = dict(os.environ, PATH=f"{VENV_BIN}:{os.environ.get('PATH', '')}", AMENT_PREFIX_PATH=str(VENV),
+               CMAKE_PREFIX_PATH=str(VENV))
+    cmd = [str(VENV_BIN / "colcon"), "--log-base", str(ws / "log"), "build",
+           "--paths", str(ROOT), str(ROOT / "msg_defs"),
+           "--build-base", str(ws / "build"), "--install-base", str(ws / "install"),
+           "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF", "-G", "Ninja"]
+    res = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-4000:]
+    return ws / "install"
+
+
+def sourced(install: Path, command: str) -> list[str]:
+    return ["bash", "-c", f"source {install}/setup.bash && {command}"]
+
+
+def test_layout_of_install_space(install_space: Path) -> None:
+    exe = install_space / "hexapod_ros" / "lib" / "hexapod_ros" / "kinematics_server"
+    assert exe.is_file() and os.access(exe, os.X_OK)
+    assert (install_space / "hexapod_ros/share/ament_index/resource_index/packages/hexapod_ros").is_file()
+    assert (install_space / "hexapod_ros/share/hexapod_ros/config/moog_5000e.yaml").is_file()
+    assert (install_space / "hexapod_interfaces/share/hexapod_interfaces/srv/SolveIK.srv").is_file()
+
+
+def test_node_started_like_ros2_run(install_space: Path, rclpy_node: Any, tmp_path: Path) -> None:
+    find = ("python -c \"import os; from ament_index_python.packages import get_package_prefix; "
+            "print(os.path.join(get_package_prefix('hexapod_ros'), 'lib', 'hexapod_ros', 'kinematics_server'))\"")
+    # run outside the checkout: `python -c` puts the working directory first on sys.path
+    res = subprocess.run(sourced(install_space, find), capture_output=True, text=True, timeout=60, cwd=tmp_path,
+                         env=dict(os.environ, PATH=f"{VENV_BIN}:{os.environ.get('PATH', '')}"))
+    assert res.returncode == 0, res.stderr
+    exe = Path(res.stdout.strip())
+    assert exe.parent.parent.parent == install_space / "hexapod_ros"
+    # the node runs from the install space (its modules, its share/config), not from the checkout
+    check = ("python -c \"import hexapod_ros.resources as r, hexapod_interfaces; "
+             "print(r.__file__); print(r.default_geometry_file()); print(hexapod_interfaces.__file__)\"")
+    where = subprocess.run(sourced(install_space, check), capture_output=True, text=True, timeout=60, cwd=tmp_path,
+                           env=dict(os.environ, PATH=f"{VENV_BIN}:{os.environ.get('PATH', '')}"))
+    assert all(line.startswith(str(install_space)) for line in where.stdout.split()), where.stdout + where.stderr
+
+    node = NodeProcess(sourced(install_space, f"cd {tmp_path} && exec {exe}"), tmp_path / "ks.log",
+                       env=dict(os.environ, PATH=f"{VENV_BIN}:{os.environ.get('PATH', '')}"))
+    try:
+        cli = rclpy_node.create_client(SolveIK, "/hexapod/kinematics/solve_ik")
+        assert cli.wait_for_service(timeout_sec=30.0), node.log()
+        req = SolveIK.Request()
+        req.pose.position.z = 1.1769
+        fut = cli.call_async(req)
+        rclpy.spin_until_future_complete(rclpy_node, fut, timeout_sec=10.0)
+        resp = fut.result()
+        assert resp is not None and resp.reachable
+        assert all(abs(v - 1.397) < 1e-4 for v in resp.leg_lengths)
+        rclpy_node.destroy_client(cli)
+    finally:
+        assert node.stop() == 0, node.log()
+    assert str(install_space / "hexapod_ros" / "share" / "hexapod_ros" / "config") in node.log()
