@@ -116,6 +116,10 @@ def bench_fk(kin: Kinematics) -> dict[str, Any]:
                 "max_rotation_to_true_pose_deg": float(np.degrees(rotation_angle_between(fk.rotation[ok], ref_r[ok]).max()))
                 if off_true.size else 0.0}
 
+    # one solve at a time, as kinematics_server does per joint state (seeded with the previous pose)
+    m = 2000
+    t_single = best_of(lambda: [kin.forward(lengths[k + 1], p[k], r[k]) for k in range(m)], 3) / m
+
     seed_p = xyz + rng.normal(0, 2e-3, xyz.shape)
     seed_r = tt_to_matrix(*[rng.normal(0, np.radians(0.2), len(xyz)) for _ in range(3)]) @ rr
     from_prev = kin.forward(ll, seed_p, seed_r)
@@ -126,6 +130,7 @@ def bench_fk(kin: Kinematics) -> dict[str, Any]:
             "iterations_mean": float(prev_iters.mean()), "iterations_max": int(prev_iters.max()),
             "iterations_histogram": np.bincount(prev_iters).tolist(),
             "solves_per_s": (n - 1) / t_prev, "target_iterations": 3, "target_solves_per_s": 3e5,
+            "single_solve_us": t_single * 1e6,
         },
         "from_home_random_reachable": {
             "solves": len(ll), "success_rate": float(home.success.mean()),

@@ -17,6 +17,7 @@ dimensionless; det J keeps its sign under that scaling.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -343,6 +344,13 @@ class Kinematics:
         iters = np.zeros(n, dtype=np.int64)
         residual = np.full(n, np.nan)
         todo = np.flatnonzero(status < 0)
+        if n == 1 and todo.size == 1:  # one solve (a servo-rate stream): small-array path, same rules
+            st1, p1, r1, it1, res1 = self._newton_one(rho[0], p[0].copy(), r[0].reshape(3, 3).copy(), tolerance,
+                                                      max_iterations, check_branch)
+            status[0], iters[0], residual[0] = st1, it1, res1
+            if st1 == FKStatus.CONVERGED:
+                pos[0], rot[0] = p1, r1.ravel()
+            todo = todo[:0]
         for s in range(0, todo.size, CHUNK):
             idx = todo[s : s + CHUNK]
             st, ps, rs, it, res = self._newton_soa(
@@ -438,6 +446,51 @@ class Kinematics:
                 out[3 * i + j] = e[3 * i] * r[j] + e[3 * i + 1] * r[3 + j] + e[3 * i + 2] * r[6 + j]
         return out
 
+    def _eval_one(self, p: FloatArray, r: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        rb = self._b @ r.T  # (6, 3): R b_i
+        legs = rb + (p - self._a)
+        return rb, legs, np.sqrt(np.einsum("ij,ij->i", legs, legs))
+
+    def _newton_one(
+        self, rho: FloatArray, p: FloatArray, r: FloatArray, tol: float, max_iter: int, check_branch: bool
+    ) -> tuple[int, FloatArray, FloatArray, int, float]:
+        """The rules of _newton_soa for a single solve, on small arrays (about 10x less overhead)."""
+        rb, legs, lengths = self._eval_one(p, r)
+        res = float(np.max(np.abs(rho - lengths)))
+        it = 0
+        run_away = 10.0 * float(np.max(self.geometry.stroke_max))
+        jac = np.empty((6, 6))
+        while True:
+            u = legs / lengths[:, None]
+            jac[:, :3] = u
+            jac[:, 3] = rb[:, 1] * u[:, 2] - rb[:, 2] * u[:, 1]
+            jac[:, 4] = rb[:, 2] * u[:, 0] - rb[:, 0] * u[:, 2]
+            jac[:, 5] = rb[:, 0] * u[:, 1] - rb[:, 1] * u[:, 0]
+            det = float(np.linalg.det(jac / self._column_scale))
+            if res <= tol:
+                wrong = check_branch and self.home_det_sign != 0 and np.sign(det) != self.home_det_sign
+                return int(FKStatus.WRONG_BRANCH if wrong else FKStatus.CONVERGED), p, r, it, res
+            if it >= max_iter:
+                return int(FKStatus.MAX_ITERATIONS), p, r, it, res
+            if not abs(det) > 1e-12:
+                return int(FKStatus.SINGULAR), p, r, it, res
+            dx = np.linalg.solve(jac, rho - lengths)
+            h = 1.0
+            accepted = False
+            for _ in range(9):
+                tp = p + h * dx[:3]
+                tr = _rotvec_matrix(h * float(dx[3]), h * float(dx[4]), h * float(dx[5])) @ r
+                trb, tlegs, tl = self._eval_one(tp, tr)
+                tres = float(np.max(np.abs(rho - tl)))
+                if tres < res or tres <= tol:
+                    accepted = True
+                    break
+                h *= 0.5
+            it += 1
+            if not accepted or not np.isfinite(tres) or np.linalg.norm(tp - self._ref_position) > run_away:
+                return int(FKStatus.DIVERGED), p, r, it, res
+            p, r, rb, legs, lengths, res = tp, tr, trb, tlegs, tl, tres
+
     def _newton_soa(
         self, rho: FloatArray, p: FloatArray, r: FloatArray, tol: float, max_iter: int, check_branch: bool
     ) -> tuple[IntArray, FloatArray, FloatArray, IntArray, FloatArray]:
@@ -522,6 +575,21 @@ class Kinematics:
             elif st == LegStatus.ABOVE_MAX_STROKE:
                 out.append(f"{LEG_NAMES[i]} stroke: {ik.lengths[k, i]:.6f} m > max {g.stroke_max[i]:.6f} m")
         return out
+
+
+def _rotvec_matrix(x: float, y: float, z: float) -> FloatArray:
+    """Rodrigues' formula for one rotation vector (rad), in scalar arithmetic (no array overhead)."""
+    th2 = x * x + y * y + z * z
+    if th2 < 1e-16:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    return np.array([
+        [1.0 - b * (y * y + z * z), -a * z + b * x * y, a * y + b * x * z],
+        [a * z + b * x * y, 1.0 - b * (x * x + z * z), -a * x + b * y * z],
+        [-a * y + b * x * z, a * x + b * y * z, 1.0 - b * (x * x + y * y)],
+    ])
 
 
 def pose_from_tt(x: ArrayLike, y: ArrayLike, z: ArrayLike, phi: ArrayLike, theta: ArrayLike,
