@@ -93,7 +93,7 @@ def bench_fk(kin: Kinematics) -> dict[str, Any]:
     t_prev = best_of(lambda: kin.forward(lengths[1:], p[:-1], r[:-1]), 3)
     prev_iters = res.iterations[res.success]
 
-    xyz, ph, th, sg = random_poses(kin, 40_000, rng, span=0.25, tilt=0.35)
+    xyz, ph, th, sg = random_poses(kin, 60_000, rng, span=0.25, tilt=0.35)
     rr = tt_to_matrix(ph, th, sg)
     ll = kin.leg_lengths(xyz, rr)
     inside = np.all((ll >= kin.geometry.stroke_min) & (ll <= kin.geometry.stroke_max), axis=1)
