@@ -18,6 +18,14 @@ def reference_lengths(geom: HexapodGeometry, p: np.ndarray, r: np.ndarray) -> np
     return np.array([np.linalg.norm(p + r @ geom.platform_joints[i] - geom.base_joints[i]) for i in range(6)])
 
 
+def random_poses(kin: Kinematics, n: int, seed: int, span: float, tilt: float) -> tuple[np.ndarray, np.ndarray]:
+    """n positions within +-span (m) of home and rotations with tilt and torsion up to `tilt` (rad)."""
+    rng = np.random.default_rng(seed)
+    p = kin.home_position + rng.uniform(-span, span, (n, 3))
+    r = tt_to_matrix(rng.uniform(-np.pi, np.pi, n), rng.uniform(0, tilt, n), rng.uniform(-tilt, tilt, n))
+    return p, r
+
+
 pose_strategy = st.tuples(
     st.floats(-0.25, 0.25), st.floats(-0.25, 0.25), st.floats(0.95, 1.45),  # x, y, z (m)
     st.floats(-np.pi, np.pi), st.floats(0.0, np.radians(25)), st.floats(-np.radians(25), np.radians(25)),
@@ -98,6 +106,7 @@ def test_jacobian_matches_finite_differences(kin: Kinematics) -> None:
         rm = Rotation.from_rotvec(-w).as_matrix() @ r[0]
         num[:, 3 + j] = (kin.leg_lengths(p, rp) - kin.leg_lengths(p, rm))[0] / (2 * h)
     np.testing.assert_allclose(jac, num, atol=1e-8)
+    np.testing.assert_allclose(kin.jacobian_of(kin.inverse(p, r), p)[0], jac, atol=1e-15)
 
 
 def test_singularity_measures(kin: Kinematics) -> None:
@@ -111,10 +120,8 @@ def test_singularity_measures(kin: Kinematics) -> None:
 
 
 def test_batch_fk_equals_single(kin: Kinematics) -> None:
-    rng = np.random.default_rng(3)
     n = 300
-    p = kin.home_position + rng.uniform(-0.15, 0.15, (n, 3))
-    r = tt_to_matrix(rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 0.25, n), rng.uniform(-0.25, 0.25, n))
+    p, r = random_poses(kin, n, seed=3, span=0.15, tilt=0.25)
     lengths = kin.leg_lengths(p, r)
     batch = kin.forward(lengths)
     for k in range(0, n, 37):
@@ -138,10 +145,7 @@ def test_fk_from_previous_pose_takes_few_iterations(kin: Kinematics) -> None:
 
 
 def test_fk_never_returns_a_wrong_pose_silently(kin: Kinematics) -> None:
-    rng = np.random.default_rng(11)
-    n = 3000
-    p = kin.home_position + rng.uniform(-0.35, 0.35, (n, 3))
-    r = tt_to_matrix(rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 0.5, n), rng.uniform(-0.5, 0.5, n))
+    p, r = random_poses(kin, 3000, seed=11, span=0.35, tilt=0.5)
     lengths = kin.leg_lengths(p, r)
     inside = np.all((lengths >= kin.geometry.stroke_min) & (lengths <= kin.geometry.stroke_max), axis=1)
     fk = kin.forward(lengths[inside])

@@ -247,13 +247,17 @@ class Kinematics:
         np.sqrt(sq, out=sq)
         out[...] = sq.T
 
+    def _legs(self, p: FloatArray, r: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """R b_i (N, 6, 3), leg vectors l_i (N, 6, 3) and lengths (N, 6) of poses p (N, 3), R (N, 3, 3)."""
+        rb = np.einsum("nkj,ij->nik", r, self._b)
+        legs = p[:, None, :] + rb - self._a[None]
+        return rb, legs, np.sqrt(np.einsum("nik,nik->ni", legs, legs))
+
     def inverse(self, position: ArrayLike, rotation: ArrayLike) -> IKResult:
         """Full inverse kinematics of poses p (N, 3), R (N, 3, 3): leg vectors, lengths, units, status."""
         p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
         r = np.asarray(rotation, dtype=np.float64).reshape(-1, 3, 3)
-        rb = np.einsum("nkj,ij->nik", r, self._b)  # (N, 6, 3)
-        legs = p[:, None, :] + rb - self._a[None]
-        lengths = np.linalg.norm(legs, axis=2)
+        _, legs, lengths = self._legs(p, r)
         units = legs / lengths[:, :, None]
         g = self.geometry
         below = lengths < g.stroke_min
@@ -267,17 +271,21 @@ class Kinematics:
         """Jacobian (N, 6, 6), rows [u_i, (R b_i) x u_i] (see module docstring)."""
         p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
         r = np.asarray(rotation, dtype=np.float64).reshape(-1, 3, 3)
-        return self._jacobian(p, r)[0]
+        rb, legs, lengths = self._legs(p, r)
+        return self._jacobian_rows(rb, legs / lengths[:, :, None])
 
-    def _jacobian(self, p: FloatArray, r: FloatArray) -> tuple[FloatArray, FloatArray]:
-        rb = np.einsum("nkj,ij->nik", r, self._b)  # (N, 6, 3)
-        legs = p[:, None, :] + rb - self._a[None]
-        lengths = np.sqrt(np.einsum("nik,nik->ni", legs, legs))
-        u = legs / lengths[:, :, None]
-        jac = np.empty((*p.shape[:1], 6, 6))
+    def jacobian_of(self, ik: IKResult, position: ArrayLike) -> FloatArray:
+        """Jacobian (N, 6, 6) from an IK result of the same poses p (N, 3), without recomputing the legs."""
+        p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
+        rb = ik.leg_vectors - p[:, None, :] + self._a[None]  # R b_i = l_i - p + a_i
+        return self._jacobian_rows(rb, ik.unit_vectors)
+
+    @staticmethod
+    def _jacobian_rows(rb: FloatArray, u: FloatArray) -> FloatArray:
+        jac = np.empty((*u.shape[:1], 6, 6))
         jac[:, :, :3] = u
         jac[:, :, 3:] = np.cross(rb, u)
-        return jac, lengths
+        return jac
 
     def singularity(self, position: ArrayLike, rotation: ArrayLike) -> SingularityMeasures:
         """Singularity measures of poses p (N, 3), R (N, 3, 3)."""
@@ -447,6 +455,7 @@ class Kinematics:
         return out
 
     def _eval_one(self, p: FloatArray, r: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """_legs for one pose p (3,), R (3, 3) on plain (6, 3) arrays (no batch broadcasting overhead)."""
         rb = self._b @ r.T  # (6, 3): R b_i
         legs = rb + (p - self._a)
         return rb, legs, np.sqrt(np.einsum("ij,ij->i", legs, legs))

@@ -150,7 +150,7 @@ class KinematicsServer(Node):
             return resp
         try:
             ik = kin.inverse(p[None], r[None])
-            jac = kin.jacobian(p[None], r[None])
+            jac = kin.jacobian_of(ik, p[None])
             sm = kin.singularity_of(jac)
             phi, theta, sigma = matrix_to_tt(r)
         except ValueError as exc:  # e.g. tilt of 180 deg
