@@ -1,0 +1,191 @@
+"""Certified extremes of leg lengths over a cone of tilts (the orientation set of the maximum tilt
+workspace, paper §2.4: every azimuth, tilt 0..theta_max, torsion 0).
+
+With sigma = 0 the platform is tilted by theta about the horizontal axis k(alpha) = (cos a, sin a, 0),
+alpha = phi + 90 deg. Leg i at position p has length |q + v| with q = p - a_i and v = R b_i, so
+
+    |q + v|^2 = |q|^2 + |b_i|^2 + 2 q.v(alpha, theta)
+
+and the longest / shortest leg over the cone come from the largest / smallest value of the linear
+function f = q.v over the 2-D patch of vectors v(alpha, theta) = R(k(alpha), theta) b_i.
+
+The (alpha, theta) domain [0, 2 pi) x [0, theta_max] is tiled by Na x Nt cells with samples at their
+centres. The sampled extremes are attained orientations (a *superset* test: outer bound of the
+workspace). For an inner bound, each cell is bounded by Taylor's theorem at its sample s:
+
+    f(s + d) <= f(s) + |f_a| da + |f_t| dt + |q| (K_aa da^2 + 2 K_at da dt + K_tt dt^2) / 2
+
+with K bounds of the second derivatives of v over the whole domain (derived in `_curvature_bounds`).
+Near the extremum the first-order term is small or exact, so the slack is second order in the cell
+size, which keeps the certified bracket tight with a few thousand samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def tilt_rotation(alpha: FloatArray, theta: FloatArray) -> FloatArray:
+    """Rotations (N, 3, 3) by theta about the horizontal axis at angle alpha (Rodrigues)."""
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    ct, st = np.cos(theta), np.sin(theta)
+    k = np.stack([ca, sa, np.zeros_like(ca)], axis=-1)
+    kx = np.zeros(alpha.shape + (3, 3))
+    kx[..., 0, 2], kx[..., 1, 2] = sa, -ca
+    kx[..., 2, 0], kx[..., 2, 1] = -sa, ca
+    kk = k[..., :, None] * k[..., None, :]
+    eye = np.eye(3)
+    r: FloatArray = ct[..., None, None] * eye + st[..., None, None] * kx + (1 - ct)[..., None, None] * kk
+    return r
+
+
+def tilt_to_tt(alpha: FloatArray, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """T&T angles (phi, theta, sigma = 0) of a tilt about the horizontal axis at alpha."""
+    return alpha - np.pi / 2, theta, np.zeros_like(theta)
+
+
+@dataclass(frozen=True)
+class TiltCone:
+    """Cell-centred samples of the tilt cone and, per leg, v = R b_i with its derivatives.
+
+    Attributes:
+        theta_max: largest tilt, rad.
+        alpha: (S,) sample axis angles; theta: (S,) sample tilts.
+        half_alpha, half_theta: half-widths of the cells, rad.
+        theta_minus, theta_plus: (S,) extent of each sample's cell below / above its tilt, rad.
+        v, v_a, v_t: (6, S, 3) R b_i and its partial derivatives in alpha and theta.
+        k2: (6,) |q| multiplier of the second-order remainder per leg (m): the remainder of cell
+            Taylor bounds is |q| * k2[i].
+    """
+
+    theta_max: float
+    alpha: FloatArray
+    theta: FloatArray
+    half_alpha: float
+    half_theta: float
+    theta_minus: FloatArray
+    theta_plus: FloatArray
+    v: FloatArray
+    v_a: FloatArray
+    v_t: FloatArray
+    k2: FloatArray
+
+    @property
+    def rotations(self) -> FloatArray:
+        """(S, 3, 3) sample rotations."""
+        return tilt_rotation(self.alpha, self.theta)
+
+    @property
+    def covering_angle(self) -> float:
+        """Every rotation of the cone is within this rotation angle (rad) of a sample.
+
+        d(R(k, t), R(k', t')) <= |t - t'| + t' |a - a'| (triangle inequality through R(k, t')).
+        """
+        return float(self.half_theta + (self.theta_max) * self.half_alpha)
+
+
+def make_tilt_cone(platform_joints: FloatArray, theta_max: float, n_alpha: int, n_theta: int) -> TiltCone:
+    """Sample the cone theta in [0, theta_max], alpha in [0, 2 pi).
+
+    alpha: n_alpha cell centres (periodic, half-width pi / n_alpha). theta: n_theta + 1 nodes
+    0, theta_max / n_theta, ..., theta_max, each owning [theta_k - h, theta_k + h] clipped to
+    [0, theta_max] (h = theta_max / (2 n_theta)); the end nodes own half cells, so the extreme
+    tilt itself is sampled and the Taylor bound is one-sided there.
+    """
+    if not np.isfinite(theta_max) or not 0.0 <= theta_max < np.pi / 2:
+        raise ValueError(f"theta_max must be in [0, 90) deg, got {np.degrees(theta_max)} deg")
+    if n_alpha < 1 or n_theta < 1:
+        raise ValueError(f"n_alpha and n_theta must be >= 1, got {n_alpha}, {n_theta}")
+    da = np.pi / n_alpha
+    a = (np.arange(n_alpha) + 0.5) * 2 * da
+    dt = theta_max / (2 * n_theta)
+    t = np.linspace(0.0, theta_max, n_theta + 1)
+    if theta_max == 0.0:  # a single orientation
+        a, t, da = a[:1], t[:1], 0.0
+    aa, tt = (x.ravel() for x in np.meshgrid(a, t, indexing="ij"))
+    d_minus = np.where(tt <= 0.0, 0.0, dt)
+    d_plus = np.where(tt >= theta_max, 0.0, dt)
+    b = np.asarray(platform_joints, dtype=np.float64)
+    k = np.stack([np.cos(aa), np.sin(aa), np.zeros_like(aa)], axis=1)  # (S, 3)
+    kp = np.stack([-np.sin(aa), np.cos(aa), np.zeros_like(aa)], axis=1)  # dk/dalpha
+    ct, st = np.cos(tt)[:, None], np.sin(tt)[:, None]
+    v = np.empty((6, aa.size, 3))
+    va = np.empty_like(v)
+    vt = np.empty_like(v)
+    for i in range(6):
+        bi = b[i]
+        kxb = np.cross(k, bi)
+        kpxb = np.cross(kp, bi)
+        kb = (k @ bi)[:, None]
+        kpb = (kp @ bi)[:, None]
+        v[i] = bi * ct + kxb * st + k * kb * (1 - ct)
+        vt[i] = -bi * st + kxb * ct + k * kb * st
+        va[i] = kpxb * st + (kp * kb + k * kpb) * (1 - ct)
+    nb = np.linalg.norm(b, axis=1)
+    k_aa, k_at, k_tt = _curvature_bounds(nb, theta_max)
+    k2 = 0.5 * (k_aa * da**2 + 2 * k_at * da * dt + k_tt * dt**2)
+    return TiltCone(theta_max, aa, tt, da, dt, d_minus, d_plus, v, va, vt, k2)
+
+
+def _curvature_bounds(nb: FloatArray, theta_max: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Bounds on |d2v/da2|, |d2v/da dt|, |d2v/dt2| over the cone, per leg (|b_i| = nb).
+
+    v = b c + (k x b) s + k (k.b)(1 - c), c = cos t, s = sin t, k(a) horizontal unit, k' = dk/da, k'' = -k.
+    v_tt = -(b - k (k.b)) c - (k x b) s                        -> |b| (1 + sin t_max)
+    v_at = (k' x b) c + (k' (k.b) + k (k'.b)) s                -> |b| (1 + 2 sin t_max)
+    v_aa = -(k x b) s + (2 k' (k'.b) - 2 k (k.b))(1 - c)       -> |b| (sin t_max + 4 (1 - cos t_max))
+    """
+    s, c = np.sin(theta_max), np.cos(theta_max)
+    return nb * (s + 4 * (1 - c)), nb * (1 + 2 * s), nb * (1 + s)
+
+
+def leg_length_extremes(
+    cone: TiltCone, base_joints: FloatArray, points: FloatArray, chunk: int = 0
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Extremes of each leg's length over the cone at points (N, 3).
+
+    Returns (dmin_sampled, dmax_sampled, dmin_lower, dmax_upper), each (N, 6), m:
+    sampled extremes are attained at sample orientations; the certified bounds satisfy
+    dmin_lower <= min over the cone <= dmin_sampled and dmax_sampled <= max over the cone <= dmax_upper.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    out = np.empty((4, pts.shape[0], 6))
+    for i in range(6):
+        out[:, :, i] = leg_extremes(cone, i, base_joints[i], pts, chunk)
+    return out[0], out[1], out[2], out[3]
+
+
+def leg_extremes(cone: TiltCone, leg: int, base_joint: FloatArray, points: FloatArray, chunk: int = 0) -> FloatArray:
+    """(4, N) = dmin_sampled, dmax_sampled, dmin_lower, dmax_upper of one leg at points (N, 3), m."""
+    n = points.shape[0]
+    s = cone.alpha.size
+    chunk = chunk or max(1, 2_000_000 // (3 * s))
+    out = np.empty((4, n))
+    nb2 = float(cone.v[leg, 0] @ cone.v[leg, 0])  # |b_i|^2
+    vt = np.concatenate([cone.v[leg], cone.v_a[leg], cone.v_t[leg]], axis=0).T  # (3, 3S)
+    for st in range(0, n, chunk):
+        e = min(st + chunk, n)
+        q = points[st:e] - base_joint
+        qn2 = np.einsum("ij,ij->i", q, q)
+        qn = np.sqrt(qn2)
+        prod = q @ vt  # (m, 3S)
+        f = prod[:, :s]
+        sa = np.abs(prod[:, s : 2 * s]) * cone.half_alpha
+        ft = prod[:, 2 * s :]
+        # first-order change over the (one-sided at the ends) theta extent of each cell
+        t_up = np.maximum(ft * cone.theta_plus, -ft * cone.theta_minus)
+        t_dn = np.minimum(ft * cone.theta_plus, -ft * cone.theta_minus)
+        rem = qn * cone.k2[leg]
+        up = (f + sa + t_up).max(axis=1) + rem
+        lo = (f - sa + t_dn).min(axis=1) - rem
+        base = qn2 + nb2
+        out[0, st:e] = np.sqrt(np.maximum(base + 2 * f.min(axis=1), 0.0))
+        out[1, st:e] = np.sqrt(base + 2 * f.max(axis=1))
+        out[2, st:e] = np.sqrt(np.maximum(base + 2 * lo, 0.0))
+        out[3, st:e] = np.sqrt(base + 2 * up)
+    return out

@@ -1,0 +1,459 @@
+"""Workspace of a 6-6 hexapod: constant-orientation and maximum tilt workspaces with certified
+volume bounds, maximal inscribed sphere and vertical cylinder, singularity-free certificate.
+
+The constant-orientation workspace for rotation R is the intersection of the six vertex spaces
+(paper §2.3): spherical shells rho_min_i <= |p - c_i(R)| <= rho_max_i, c_i(R) = a_i - R b_i, above the
+base plane (z > 0). The maximum tilt workspace (§2.4) is its intersection over every azimuth, every
+tilt 0..theta_max and zero torsion.
+
+Everything rests on the stroke margin r*(p) = min over legs and orientations of
+min(|p - c_i| - rho_min, rho_max - |p - c_i|): the radius of the largest ball centred at p inside the
+workspace (negative outside). It is 1-Lipschitz in p, so a cell of half-diagonal h with centre c is
+certainly inside when r*(c) >= h and certainly outside when r*(c) <= -h. Over the tilt cone r* is
+bracketed by `tilt_cone.leg_length_extremes` (sampled orientations give an upper bound, Taylor
+bounds per orientation cell a lower bound), so the inner volume counts only points reachable for
+*every* orientation of the cone. Cells are refined where neither test decides (an octree), with
+finer orientation sampling at finer levels so the orientation slack stays below the cell size.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .geometry import HexapodGeometry
+from .tilt_cone import TiltCone, leg_extremes, leg_length_extremes, make_tilt_cone, tilt_rotation
+
+FloatArray = NDArray[np.float64]
+
+#: (n_alpha, n_theta) of the orientation grid by cell half-diagonal (m): slack well below the cell.
+CONE_RESOLUTION: list[tuple[float, tuple[int, int]]] = [
+    (0.030, (36, 2)), (0.010, (72, 4)), (0.004, (180, 8)), (0.0, (360, 16)),
+]
+
+
+class WorkspaceError(ValueError):
+    """Bad workspace request (the message names the parameter and its value)."""
+
+
+def check_tilt(theta_max: float) -> None:
+    if not np.isfinite(theta_max) or not 0.0 <= theta_max <= np.radians(60.0):
+        raise WorkspaceError(f"tilt must be a finite angle in [0, 60] deg, got {np.degrees(theta_max)} deg")
+
+
+# ---------------------------------------------------------------------------------------- margins
+def orientation_margin(geom: HexapodGeometry, points: FloatArray, rotation: FloatArray) -> FloatArray:
+    """Exact stroke margin (N,) of points (N, 3) at one orientation R (3, 3), m (negative outside)."""
+    c = geom.base_joints - geom.platform_joints @ np.asarray(rotation).T  # c_i = a_i - R b_i
+    d = np.linalg.norm(np.asarray(points)[:, None, :] - c[None], axis=2)
+    m = np.minimum(d - geom.stroke_min, geom.stroke_max - d).min(axis=1)
+    out: FloatArray = np.where(np.asarray(points)[:, 2] > 0.0, m, -np.inf)
+    return out
+
+
+def cone_margins(geom: HexapodGeometry, cone: TiltCone, points: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(lower, upper) bounds (N,) of r*(p) over the tilt cone at points (N, 3), m."""
+    dmin_s, dmax_s, dmin_lo, dmax_up = leg_length_extremes(cone, geom.base_joints, points)
+    upper = np.minimum(dmin_s - geom.stroke_min, geom.stroke_max - dmax_s).min(axis=1)
+    lower = np.minimum(dmin_lo - geom.stroke_min, geom.stroke_max - dmax_up).min(axis=1)
+    below = np.asarray(points)[:, 2] <= 0.0  # the mirror assembly below the base is not the workspace
+    return np.where(below, -np.inf, lower), np.where(below, -np.inf, upper)
+
+
+class TwoStageMargins:
+    """r* bounds over the tilt cone at a cell size h, computed in two stages.
+
+    A coarse orientation grid bounds every leg; legs whose coarse lower bound already exceeds h
+    cannot decide the cell (neither the inside test nor, since upper >= lower, the outside test),
+    so only the others, usually one leg near the cell's shell, get the fine grid matched to h.
+    """
+
+    def __init__(self, geom: HexapodGeometry, theta_max: float) -> None:
+        self.geom = geom
+        self.theta_max = theta_max
+        self.coarse = make_tilt_cone(geom.platform_joints, theta_max, *CONE_RESOLUTION[0][1])
+        self._cones: dict[float, TiltCone] = {}
+
+    def fine(self, h: float) -> TiltCone:
+        key = next(hh for hh, _ in CONE_RESOLUTION if h >= hh)
+        if key not in self._cones:
+            self._cones[key] = cone_for(self.geom, self.theta_max, h)
+        return self._cones[key]
+
+    def per_leg(self, points: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
+        """Per-leg (lower, upper) margins (N, 6)."""
+        g = self.geom
+        lo = np.empty((len(points), 6))
+        up = np.empty((len(points), 6))
+        fine = self.fine(h)
+        for i in range(6):
+            ex = leg_extremes(self.coarse, i, g.base_joints[i], points)
+            lo[:, i] = np.minimum(ex[2] - g.stroke_min[i], g.stroke_max[i] - ex[3])
+            up[:, i] = np.minimum(ex[0] - g.stroke_min[i], g.stroke_max[i] - ex[1])
+            if fine is self.coarse:
+                continue
+            sel = np.flatnonzero(lo[:, i] < h)
+            if sel.size:
+                ex = leg_extremes(fine, i, g.base_joints[i], points[sel])
+                lo[sel, i] = np.minimum(ex[2] - g.stroke_min[i], g.stroke_max[i] - ex[3])
+                up[sel, i] = np.minimum(up[sel, i], np.minimum(ex[0] - g.stroke_min[i], g.stroke_max[i] - ex[1]))
+        return lo, up
+
+    def __call__(self, points: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
+        # R = I is in the cone, so its exact margin bounds r* from above: cells it puts outside
+        # need no orientation work
+        m_level = orientation_margin(self.geom, points, np.eye(3))
+        lo = np.full(len(points), -np.inf)
+        up = m_level.copy()
+        sel = np.flatnonzero(m_level > -h)
+        if sel.size:
+            l6, u6 = self.per_leg(points[sel], h)
+            lo[sel] = l6.min(axis=1)
+            up[sel] = np.minimum(up[sel], u6.min(axis=1))
+        below = points[:, 2] <= 0.0
+        return np.where(below, -np.inf, lo), np.where(below, -np.inf, up)
+
+
+def cone_for(geom: HexapodGeometry, theta_max: float, half_diagonal: float) -> TiltCone:
+    for h, (na, nt) in CONE_RESOLUTION:
+        if half_diagonal >= h:
+            return make_tilt_cone(geom.platform_joints, theta_max, na, nt)
+    raise AssertionError("unreachable: the last CONE_RESOLUTION entry has h = 0")
+
+
+def level_box(geom: HexapodGeometry) -> tuple[FloatArray, FloatArray]:
+    """Box (lo (3,), hi (3,)) holding the level workspace, hence every tilt workspace (R = I is in the cone)."""
+    c = geom.base_joints - geom.platform_joints
+    lo = np.max(c - geom.stroke_max[:, None], axis=0)
+    hi = np.min(c + geom.stroke_max[:, None], axis=0)
+    lo[2] = max(lo[2], 0.0)
+    return lo, hi
+
+
+# ---------------------------------------------------------------------------------------- octree
+@dataclass
+class CellSet:
+    """Cubic cells: centres (N, 3) and side lengths (N,), m."""
+
+    centres: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    sides: FloatArray = field(default_factory=lambda: np.zeros(0))
+
+    def add(self, centres: FloatArray, side: float) -> None:
+        self.centres = np.concatenate([self.centres, centres])
+        self.sides = np.concatenate([self.sides, np.full(len(centres), side)])
+
+    @property
+    def volume(self) -> float:
+        return float(np.sum(self.sides**3))
+
+
+@dataclass
+class TiltWorkspace:
+    """Maximum tilt workspace with certified volume bounds.
+
+    inside: cells every point of which is reachable for every orientation of the cone;
+    boundary: undecided cells at the finest level. volume_bounds = [inside, inside + boundary].
+    """
+
+    theta_max: float
+    inside: CellSet
+    boundary: CellSet
+    levels: list[dict[str, float]]
+    elapsed_s: float
+    origin: FloatArray = field(default_factory=lambda: np.zeros(3))  # corner of the level-0 grid
+
+    @property
+    def volume_bounds(self) -> tuple[float, float]:
+        return self.inside.volume, self.inside.volume + self.boundary.volume
+
+    @property
+    def volume(self) -> float:
+        """Best estimate: the inner volume plus half the undecided shell."""
+        lo, hi = self.volume_bounds
+        return 0.5 * (lo + hi)
+
+    @property
+    def relative_bracket(self) -> float:
+        lo, hi = self.volume_bounds
+        return (hi - lo) / hi if hi > 0 else float("inf")
+
+
+def _children(centres: FloatArray, side: float) -> FloatArray:
+    off = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=np.float64) * side / 4
+    out: FloatArray = (centres[:, None, :] + off[None]).reshape(-1, 3)
+    return out
+
+
+def tilt_workspace(
+    geom: HexapodGeometry,
+    theta_max: float,
+    *,
+    target_relative_bracket: float = 0.01,
+    initial_side: float = 0.05,
+    max_levels: int = 5,
+    margins: Callable[[FloatArray, float], tuple[FloatArray, FloatArray]] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> TiltWorkspace:
+    """Maximum tilt workspace for tilts up to theta_max (rad), refined until the volume bracket is
+    within target_relative_bracket (or max_levels octree levels).
+
+    margins(points, half_diagonal) -> (lower, upper) of r*; default: the tilt cone with a resolution
+    matched to the cell size (custom functions serve the constant-orientation and torsion cases).
+    """
+    check_tilt(theta_max)
+    t0 = time.perf_counter()
+    if margins is None:
+        margins = TwoStageMargins(geom, theta_max)
+
+    lo, hi = level_box(geom)
+    if np.any(hi <= lo):
+        raise WorkspaceError("the level workspace is empty: no position reaches every leg's stroke at R = I")
+    n = np.maximum(np.ceil((hi - lo) / initial_side).astype(int), 1)
+    side = initial_side
+    axes = [lo[d] + (np.arange(n[d]) + 0.5) * side for d in range(3)]
+    todo = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+    inside, boundary = CellSet(), CellSet()
+    levels: list[dict[str, float]] = []
+    for level in range(max_levels):
+        h = side * np.sqrt(3.0) / 2
+        m_lo, m_up = margins(todo, h)
+        is_in = m_lo >= h
+        is_out = m_up <= -h
+        undecided = ~is_in & ~is_out
+        inside.add(todo[is_in], side)
+        v_in = inside.volume
+        v_bd = float(undecided.sum()) * side**3
+        levels.append({"level": level, "side_m": side, "cells": float(len(todo)), "inside_m3": v_in,
+                       "undecided_m3": v_bd, "elapsed_s": time.perf_counter() - t0})
+        if progress:
+            progress(f"level {level}: cell {side * 1e3:.1f} mm, {len(todo)} cells, volume in "
+                     f"[{v_in:.5f}, {v_in + v_bd:.5f}] m^3")
+        last = level == max_levels - 1 or (v_in > 0 and v_bd / (v_in + v_bd) <= target_relative_bracket)
+        if last:
+            boundary.add(todo[undecided], side)
+            break
+        todo = _children(todo[undecided], side)
+        side /= 2
+    return TiltWorkspace(theta_max, inside, boundary, levels, time.perf_counter() - t0, lo)
+
+
+def constant_orientation_workspace(geom: HexapodGeometry, rotation: FloatArray, **kw: object) -> TiltWorkspace:
+    """Constant-orientation workspace (exact margins, so only the position cells bound the volume)."""
+
+    def margins(points: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
+        m = orientation_margin(geom, points, rotation)
+        return m, m
+
+    return tilt_workspace(geom, 0.0, margins=margins, **kw)  # type: ignore[arg-type]
+
+
+def torsion_free_margins(geom: HexapodGeometry, theta_max: float, n_alpha: int = 36, n_theta: int = 4,
+                         n_sigma: int = 24, sigma_max: float = np.radians(30.0)
+                         ) -> Callable[[FloatArray, float], tuple[FloatArray, FloatArray]]:
+    """Margins of the larger set where the torsion may be chosen per tilt direction (|sigma| <= sigma_max).
+
+    r_tf(p) = min over directions of max over sigma of the margin at R(direction) Rz(sigma).
+    Lower bound: per direction cell (covering angle delta), the best sampled torsion minus |b| delta
+    (that torsion then serves the whole cell). Upper bound: sampled directions, best sampled torsion
+    plus |b| * (sigma step / 2) (no torsion between samples does better than that).
+    """
+    cone = make_tilt_cone(geom.platform_joints, theta_max, n_alpha, n_theta)
+    sig = np.linspace(-sigma_max, sigma_max, n_sigma)
+    rz = np.zeros((n_sigma, 3, 3))
+    rz[:, 0, 0] = rz[:, 1, 1] = np.cos(sig)
+    rz[:, 0, 1], rz[:, 1, 0] = -np.sin(sig), np.sin(sig)
+    rz[:, 2, 2] = 1.0
+    rots = tilt_rotation(cone.alpha, cone.theta)  # (S, 3, 3)
+    full = np.einsum("sij,tjk->stik", rots, rz)  # (S, T, 3, 3)
+    c = geom.base_joints[None, None] - np.einsum("stij,lj->stli", full, geom.platform_joints)  # (S, T, 6, 3)
+    bmax = float(np.max(np.linalg.norm(geom.platform_joints, axis=1)))
+    delta = cone.covering_angle
+    dsig = (sig[1] - sig[0]) / 2 if n_sigma > 1 else 0.0
+
+    def margins(points: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
+        out_lo = np.empty(len(points))
+        for s in range(0, len(points), 256):
+            p = points[s : s + 256]
+            d = np.linalg.norm(p[:, None, None, None, :] - c[None], axis=-1)  # (n, S, T, 6)
+            m = np.minimum(d - geom.stroke_min, geom.stroke_max - d).min(axis=-1)  # (n, S, T)
+            best = m.max(axis=2)  # best torsion per direction
+            out_lo[s : s + 256] = best.min(axis=1)
+        below = points[:, 2] <= 0
+        return (np.where(below, -np.inf, out_lo - bmax * delta), np.where(below, -np.inf, out_lo + bmax * dsig))
+
+    return margins
+
+
+# ---------------------------------------------------------------------------------------- sphere
+@dataclass(frozen=True)
+class InscribedSphere:
+    centre: FloatArray  # (3,), m
+    radius: float  # certified: the ball is inside the workspace for every orientation of the cone
+    radius_upper: float  # no ball centred at `centre` is larger than this
+
+
+def inscribed_sphere(geom: HexapodGeometry, theta_max: float, ws: TiltWorkspace | None = None,
+                     tolerance: float = 1e-4) -> InscribedSphere:
+    """Largest ball inside the maximum tilt workspace, centre anywhere: maximises the certified lower
+    bound of r* (fine orientation grid, slack ~0.1 mm) from the best inner cell, by a pattern search
+    that halves its step down to `tolerance` (m)."""
+    check_tilt(theta_max)
+    fine = make_tilt_cone(geom.platform_joints, theta_max, 360, 16)
+    coarse = make_tilt_cone(geom.platform_joints, theta_max, 72, 4)
+    if ws is not None and len(ws.inside.centres):
+        cand = ws.inside.centres
+    else:
+        lo, hi = level_box(geom)
+        axes = [np.linspace(lo[d], hi[d], 25) for d in range(3)]
+        cand = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+    m_lo, _ = cone_margins(geom, coarse, cand)
+    order = np.argsort(m_lo)[::-1][:5]
+    if not np.isfinite(m_lo[order[0]]) or m_lo[order[0]] <= 0:
+        raise WorkspaceError(f"the maximum tilt workspace for {np.degrees(theta_max):.2f} deg is empty")
+    dirs = np.concatenate([np.eye(3), -np.eye(3)])
+    best_c, best_r = cand[order[0]], -np.inf
+    for start in cand[order]:
+        c = start.copy()
+        r = float(cone_margins(geom, fine, c[None])[0][0])
+        step = 0.02
+        while step >= tolerance / 4:
+            trial = c[None] + step * dirs
+            vals = cone_margins(geom, fine, trial)[0]
+            k = int(np.argmax(vals))
+            if vals[k] > r:
+                c, r = trial[k], float(vals[k])
+            else:
+                step /= 2
+        if r > best_r:
+            best_c, best_r = c, r
+    upper = float(cone_margins(geom, fine, best_c[None])[1][0])
+    return InscribedSphere(best_c, best_r, upper)
+
+
+# ---------------------------------------------------------------------------------------- cylinder
+@dataclass(frozen=True)
+class InscribedCylinder:
+    centre: FloatArray  # (3,) centre of the cylinder (axis midpoint), m
+    radius: float
+    height: float
+
+    @property
+    def volume(self) -> float:
+        return float(np.pi * self.radius**2 * self.height)
+
+
+def inscribed_cylinder(geom: HexapodGeometry, theta_max: float, spacing: float = 0.01,
+                       ws: TiltWorkspace | None = None) -> InscribedCylinder:
+    """Maximal-volume vertical cylinder inside the maximum tilt workspace (axis anywhere).
+
+    Points of a uniform grid (spacing s) whose certified lower bound of r* is at least s*sqrt(3)/2
+    carry a cube of side s that is inside the workspace. Per z slice, a 2-D Euclidean distance
+    transform gives the largest disc over inside cubes at each grid column (disc radius = distance to
+    the nearest non-inside centre minus s*sqrt(2)/2, a conservative bound); per column and radius
+    the longest run of slices gives the height. The best (column, radius) maximises pi r^2 H.
+    """
+    from scipy.ndimage import distance_transform_edt
+
+    check_tilt(theta_max)
+    if ws is not None and len(ws.inside.centres):
+        lo = ws.inside.centres.min(axis=0) - 0.05
+        hi = ws.inside.centres.max(axis=0) + 0.05
+    else:
+        lo, hi = level_box(geom)
+    axes = [np.arange(lo[d], hi[d] + spacing, spacing) for d in range(3)]
+    grid = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+    cone = cone_for(geom, theta_max, spacing)
+    m_lo, _ = cone_margins(geom, cone, grid)
+    inside = (m_lo >= spacing * np.sqrt(3) / 2).reshape(len(axes[0]), len(axes[1]), len(axes[2]))
+    if not inside.any():
+        raise WorkspaceError(f"no certified inner cell at {spacing * 1e3:.0f} mm for {np.degrees(theta_max):.2f} deg")
+    disc = np.zeros(inside.shape)
+    for k in range(inside.shape[2]):
+        sl = np.pad(inside[:, :, k], 1)  # outside beyond the box
+        dist = distance_transform_edt(sl)[1:-1, 1:-1] * spacing
+        disc[:, :, k] = np.where(inside[:, :, k], dist - spacing * np.sqrt(2) / 2, 0.0)
+    radii = np.unique(np.round(disc[disc > 0], 9))
+    best = (0.0, 0, 0, 0.0, 0, 0)  # volume, i, j, r, k0, k1
+    for r in radii[:: max(1, len(radii) // 200)]:
+        ok = disc >= r  # (nx, ny, nz)
+        # longest run of True along z per column
+        run = np.zeros(ok.shape[:2], dtype=int)
+        longest = np.zeros(ok.shape[:2], dtype=int)
+        end = np.zeros(ok.shape[:2], dtype=int)
+        for k in range(ok.shape[2]):
+            run = np.where(ok[:, :, k], run + 1, 0)
+            better = run > longest
+            longest = np.where(better, run, longest)
+            end = np.where(better, k, end)
+        i, j = np.unravel_index(int(np.argmax(longest)), longest.shape)
+        vol = np.pi * r**2 * longest[i, j] * spacing
+        if vol > best[0]:
+            best = (vol, int(i), int(j), float(r), int(end[i, j] - longest[i, j] + 1), int(end[i, j]))
+    _, i, j, r, k0, k1 = best
+    height = (k1 - k0 + 1) * spacing
+    z_mid = 0.5 * (axes[2][k0] + axes[2][k1])
+    return InscribedCylinder(np.array([axes[0][i], axes[1][j], z_mid]), r, height)
+
+
+# ---------------------------------------------------------------------------------------- singularity
+@dataclass(frozen=True)
+class SingularityCertificate:
+    singularity_free: bool
+    min_singular_value: float
+    min_singular_value_at: FloatArray  # (6,) x, y, z (m), phi, theta, sigma (rad)
+    worst_condition_number: float
+    uncertified_cells: int
+    cells: int
+    orientations: int
+
+
+def singularity_certificate(geom: HexapodGeometry, ws: TiltWorkspace, n_alpha: int = 36, n_theta: int = 4
+                            ) -> SingularityCertificate:
+    """Certify sigma_min(J_n) > 0 over every cell of the workspace (inside and boundary) x every
+    orientation cell of the tilt cone.
+
+    |sigma_min(A) - sigma_min(B)| <= |A - B|_2, and each row of J_n = [u_i, (R b_i x u_i)/s] moves by at
+    most L_p |dp| + L_R |dR| with L_p = sqrt(1 + (b/s)^2) / rho_min and
+    L_R = (b / rho_min) sqrt(1 + (b/s)^2) + b / s (b = max |b_i|); the matrix by sqrt(6) times that.
+    A cell passes when sigma_min at its centre and sample orientation exceeds that bound over the
+    cell's half-diagonal and the cone's covering angle.
+    """
+    from .kinematics import Kinematics
+
+    kin = Kinematics(geom)
+    cone = make_tilt_cone(geom.platform_joints, ws.theta_max, n_alpha, n_theta) if ws.theta_max > 0 else None
+    rots = tilt_rotation(cone.alpha, cone.theta) if cone is not None else np.eye(3)[None]
+    delta = cone.covering_angle if cone is not None else 0.0
+    # cover the workspace by the level-0 octree cells holding any inside or undecided cell: octree
+    # cells nest, so each one lies wholly in its level-0 ancestor
+    cell_side = ws.levels[0]["side_m"]
+    origin = ws.origin
+    pts = np.concatenate([ws.inside.centres, ws.boundary.centres])
+    idx = np.unique(np.floor((pts - origin) / cell_side).astype(np.int64), axis=0)
+    cells = origin + (idx + 0.5) * cell_side
+    sides = np.full(len(cells), cell_side)
+    b = float(np.max(np.linalg.norm(geom.platform_joints, axis=1)))
+    s = kin.length_scale
+    rho = float(np.min(geom.stroke_min))
+    lp = np.sqrt(6) * np.sqrt(1 + (b / s) ** 2) / rho
+    lr = np.sqrt(6) * ((b / rho) * np.sqrt(1 + (b / s) ** 2) + b / s)
+    need = lp * sides * np.sqrt(3) / 2 + lr * delta  # (cells,)
+    smin_cell = np.full(len(cells), np.inf)
+    worst_cond = 1.0
+    best = (np.inf, np.zeros(6))
+    for r in rots:
+        sm = kin.singularity(cells, np.broadcast_to(r, (len(cells), 3, 3)))
+        k = int(np.argmin(sm.min_singular_value))
+        if sm.min_singular_value[k] < best[0]:
+            from .orientation import matrix_to_tt
+
+            phi, th, sg = matrix_to_tt(r)
+            best = (float(sm.min_singular_value[k]), np.r_[cells[k], phi, th, sg])
+        worst_cond = max(worst_cond, float(np.max(sm.condition_number)))
+        smin_cell = np.minimum(smin_cell, sm.min_singular_value)
+    bad = int(np.sum(smin_cell <= need))
+    return SingularityCertificate(bad == 0, best[0], best[1], worst_cond, bad, len(cells), len(rots))
