@@ -15,6 +15,7 @@ PACKAGE = "hexapod_ros"
 
 NODES = [
     "kinematics_server = hexapod_ros.nodes.kinematics_server:main",
+    "workspace_guard = hexapod_ros.nodes.workspace_guard:main",
 ]
 
 setup(

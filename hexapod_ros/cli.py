@@ -2,6 +2,9 @@
 
   hexapod ik X Y Z PHI THETA SIGMA      pose in mm and T&T degrees -> leg lengths (mm)
   hexapod fk L1 L2 L3 L4 L5 L6          leg lengths in mm -> pose (mm, T&T degrees)
+  hexapod workspace --tilt DEG          maximum tilt workspace: certified volume bounds, inscribed sphere
+                                        and cylinder, singularity certificate [--torsion-free] [--plot DIR]
+  hexapod workspace-sweep               the same for tilts 0..--tilt-max by --step (paper Fig. 7 and 9)
   hexapod demo                          the kinematics server at work over ROS 2 (the main job for now)
 
 Every subcommand takes --geometry FILE (default: nominal MOOG FCS 5000E) and --json.
@@ -104,6 +107,96 @@ def cmd_fk(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     return out, 0 if ok else 1
 
 
+def _tilt_arg(value: float, name: str = "--tilt") -> float:
+    if not math.isfinite(value) or not 0.0 <= value <= 60.0:
+        raise CliError(f"{name} must be a finite tilt in [0, 60] deg, got {value}")
+    return value
+
+
+def _progress(args: argparse.Namespace) -> Any:
+    return None if args.json else (lambda msg: print(f"  {msg}", file=sys.stderr))
+
+
+def cmd_workspace(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
+    from pathlib import Path
+
+    from hexapod_ros.workspace_report import analyse, plot_workspace
+
+    tilt = _tilt_arg(args.tilt)
+    if not math.isfinite(args.min_cell_mm) or not 0.5 <= args.min_cell_mm <= 50.0:
+        raise CliError(f"--min-cell-mm must be in [0.5, 50] mm, got {args.min_cell_mm}")
+    kin = _kinematics(args.geometry)
+    try:
+        out, ws = analyse(kin.geometry, tilt, torsion_free=args.torsion_free, min_cell_mm=args.min_cell_mm,
+                          progress=_progress(args))
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if args.plot:
+        out["plots"] = [str(f) for f in plot_workspace(ws, out, Path(args.plot))]
+    return out, 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
+    from pathlib import Path
+
+    from hexapod_ros.workspace_report import analyse, plot_sweep
+
+    top = _tilt_arg(args.tilt_max, "--tilt-max")
+    if not math.isfinite(args.step) or not 0.1 <= args.step <= 60:
+        raise CliError(f"--step must be in [0.1, 60] deg, got {args.step}")
+    kin = _kinematics(args.geometry)
+    rows = []
+    tilts = np.arange(0.0, top + 1e-9, args.step)
+    for k, t in enumerate(tilts):
+        if not args.json:
+            print(f"  tilt {t:g} deg ({k + 1}/{len(tilts)})", file=sys.stderr)
+        try:
+            row, _ = analyse(kin.geometry, float(t), min_cell_mm=args.min_cell_mm)
+        except ValueError as exc:
+            row = {"tilt_deg": float(t), "error": str(exc)}
+        rows.append(row)
+    good = [r for r in rows if "error" not in r]
+    out: dict[str, Any] = {"geometry": kin.geometry.name, "tilts_deg": [float(t) for t in tilts], "rows": rows}
+    if args.plot and good:
+        out["plots"] = [str(f) for f in plot_sweep(good, Path(args.plot))]
+    return out, 0
+
+
+def _print_workspace(out: dict[str, Any]) -> None:
+    lo, hi = out["volume_bounds_m3"]
+    sp, cy, sg = out["sphere"], out["cylinder"], out["singularity"]
+    print(f"maximum tilt workspace, tilt <= {out['tilt_deg']:g} deg, torsion {out['torsion']}:")
+    print(f"  volume {out['volume_m3']:.5f} m^3, certified bounds [{lo:.5f}, {hi:.5f}] m^3 "
+          f"(bracket {out['relative_bracket'] * 100:.1f} %, finest cell {out['finest_cell_mm']:.2f} mm)")
+    print(f"  inscribed sphere: radius {sp['radius_mm']:.2f} mm (no larger than {sp['radius_upper_mm']:.2f} mm there), "
+          f"centre ({sp['center_mm'][0]:.1f}, {sp['center_mm'][1]:.1f}, {sp['center_mm'][2]:.1f}) mm")
+    print(f"  inscribed vertical cylinder: radius {cy['radius_mm']:.1f} mm, height {cy['height_mm']:.1f} mm, "
+          f"volume {cy['volume_m3']:.5f} m^3, centre ({cy['center_mm'][0]:.1f}, {cy['center_mm'][1]:.1f}, "
+          f"{cy['center_mm'][2]:.1f}) mm")
+    at = sg["at"]
+    cert = (f"yes (certified over {sg['cells']} cells x {sg['orientations']} orientation cells)"
+            if out["singularity_free"] else f"NOT certified on {sg['uncertified_cells']} cells")
+    print(f"  singularity-free: {cert}; smallest sigma_min {sg['min_singular_value']:.4f} at "
+          f"({at['x_mm']:.0f}, {at['y_mm']:.0f}, {at['z_mm']:.0f}) mm, "
+          f"tilt {at['theta_deg']:.1f} deg; worst condition number {sg['worst_condition_number']:.3f}")
+    for f in out.get("plots", []):
+        print(f"  plot: {f}")
+
+
+def _print_sweep(out: dict[str, Any]) -> None:
+    print(f"{'tilt (deg)':>10} {'volume (m^3)':>14} {'sphere r (mm)':>14} {'sphere z (mm)':>14} "
+          f"{'cyl r (mm)':>11} {'cyl h (mm)':>11} {'singularity-free':>17}")
+    for r in out["rows"]:
+        if "error" in r:
+            print(f"{r['tilt_deg']:10.1f}  {r['error']}")
+            continue
+        print(f"{r['tilt_deg']:10.1f} {r['volume_m3']:14.5f} {r['sphere']['radius_mm']:14.2f} "
+              f"{r['sphere']['center_mm'][2]:14.1f} {r['cylinder']['radius_mm']:11.1f} {r['cylinder']['height_mm']:11.1f} "
+              f"{r['singularity_free']!s:>17}")
+    for f in out.get("plots", []):
+        print(f"plot: {f}")
+
+
 def _print_ik(out: dict[str, Any]) -> None:
     p = out["pose"]
     print(f"pose: x {p['x_mm']:.3f} mm, y {p['y_mm']:.3f} mm, z {p['z_mm']:.3f} mm, "
@@ -148,6 +241,22 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seed pose (mm, deg); default home")
     common(fk)
     fk.set_defaults(func=cmd_fk, show=_print_fk)
+
+    ws = sub.add_parser("workspace", help="maximum tilt workspace, inscribed sphere and cylinder, singularities")
+    ws.add_argument("--tilt", type=float, required=True, help="maximum tilt (deg)")
+    ws.add_argument("--torsion-free", action="store_true", help="torsion chosen per tilt direction (|sigma| <= 30 deg)")
+    ws.add_argument("--plot", metavar="DIR", help="write PNG slices and a 3-D view to DIR")
+    ws.add_argument("--min-cell-mm", type=float, default=6.25, help="finest octree cell (mm, default 6.25)")
+    common(ws)
+    ws.set_defaults(func=cmd_workspace, show=_print_workspace)
+
+    sw = sub.add_parser("workspace-sweep", help="workspace measures over tilts 0..--tilt-max")
+    sw.add_argument("--tilt-max", type=float, default=20.0, help="largest tilt (deg, default 20)")
+    sw.add_argument("--step", type=float, default=1.0, help="tilt step (deg, default 1)")
+    sw.add_argument("--plot", metavar="DIR", help="write the Fig. 7 / Fig. 9 curves as PNG to DIR")
+    sw.add_argument("--min-cell-mm", type=float, default=12.5, help="finest octree cell (mm, default 12.5)")
+    common(sw)
+    sw.set_defaults(func=cmd_sweep, show=_print_sweep)
 
     demo = sub.add_parser("demo", help="run the kinematics server and exercise it over ROS 2")
     common(demo)

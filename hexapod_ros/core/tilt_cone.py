@@ -35,7 +35,7 @@ def tilt_rotation(alpha: FloatArray, theta: FloatArray) -> FloatArray:
     ca, sa = np.cos(alpha), np.sin(alpha)
     ct, st = np.cos(theta), np.sin(theta)
     k = np.stack([ca, sa, np.zeros_like(ca)], axis=-1)
-    kx = np.zeros(alpha.shape + (3, 3))
+    kx = np.zeros((*alpha.shape, 3, 3))
     kx[..., 0, 2], kx[..., 1, 2] = sa, -ca
     kx[..., 2, 0], kx[..., 2, 1] = -sa, ca
     kk = k[..., :, None] * k[..., None, :]

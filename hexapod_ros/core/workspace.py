@@ -377,7 +377,7 @@ def inscribed_cylinder(geom: HexapodGeometry, theta_max: float, spacing: float =
         dist = distance_transform_edt(sl)[1:-1, 1:-1] * spacing
         disc[:, :, k] = np.where(inside[:, :, k], dist - spacing * np.sqrt(2) / 2, 0.0)
     radii = np.unique(np.round(disc[disc > 0], 9))
-    best = (0.0, 0, 0, 0.0, 0, 0)  # volume, i, j, r, k0, k1
+    best: tuple[float, int, int, float, int, int] = (0.0, 0, 0, 0.0, 0, 0)  # volume, i, j, r, k0, k1
     for r in radii[:: max(1, len(radii) // 200)]:
         ok = disc >= r  # (nx, ny, nz)
         # longest run of True along z per column
@@ -389,10 +389,10 @@ def inscribed_cylinder(geom: HexapodGeometry, theta_max: float, spacing: float =
             better = run > longest
             longest = np.where(better, run, longest)
             end = np.where(better, k, end)
-        i, j = np.unravel_index(int(np.argmax(longest)), longest.shape)
-        vol = np.pi * r**2 * longest[i, j] * spacing
+        ci, cj = (int(v) for v in np.unravel_index(int(np.argmax(longest)), longest.shape))
+        vol = float(np.pi * r**2 * longest[ci, cj] * spacing)
         if vol > best[0]:
-            best = (vol, int(i), int(j), float(r), int(end[i, j] - longest[i, j] + 1), int(end[i, j]))
+            best = (vol, ci, cj, float(r), int(end[ci, cj] - longest[ci, cj] + 1), int(end[ci, cj]))
     _, i, j, r, k0, k1 = best
     height = (k1 - k0 + 1) * spacing
     z_mid = 0.5 * (axes[2][k0] + axes[2][k1])

@@ -16,8 +16,6 @@ file is refused with its reason and the old geometry stays.
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -31,9 +29,10 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from hexapod_ros.core.geometry import GeometryError, load_geometry
-from hexapod_ros.core.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus, Kinematics
+from hexapod_ros.core.geometry import GeometryError
+from hexapod_ros.core.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
 from hexapod_ros.core.orientation import matrix_to_tt
+from hexapod_ros.nodes.common import load_model
 from hexapod_ros.nodes.conversions import (
     RequestError,
     arrays_to_pose,
@@ -41,26 +40,8 @@ from hexapod_ros.nodes.conversions import (
     leg_lengths_from_request,
     pose_to_arrays,
 )
-from hexapod_ros.resources import default_geometry_file
 
 SERVICE_PREFIX = "/hexapod/kinematics"
-
-
-@dataclass
-class _Model:
-    kin: Kinematics
-    path: Path
-
-
-def load_model(path: str) -> _Model:
-    """Load a geometry file (empty = nominal MOOG 5000E) into a kinematics model; GeometryError on refusal."""
-    p = Path(path) if path else default_geometry_file()
-    geom = load_geometry(p)
-    try:
-        kin = Kinematics(geom)
-    except ValueError as exc:
-        raise GeometryError(f"geometry file '{p}': {exc}") from None
-    return _Model(kin, p.resolve())
 
 
 class KinematicsServer(Node):

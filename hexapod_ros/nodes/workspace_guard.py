@@ -1,0 +1,292 @@
+"""workspace_guard: every setpoint passes it; nothing outside the machine's real limits reaches the driver.
+
+Services (SI units):
+  /hexapod/guard/check_pose          hexapod_interfaces/srv/CheckPose
+  /hexapod/guard/check_trajectory    hexapod_interfaces/srv/CheckTrajectory
+  /hexapod/guard/furthest_reachable  hexapod_interfaces/srv/FurthestReachable
+  /hexapod/guard/load_geometry       hexapod_interfaces/srv/LoadGeometry (limits follow the geometry)
+  /hexapod/guard/reset               std_srvs/srv/Trigger (resume forwarding after a violation)
+Topics:
+  in  /hexapod/planner/setpoint      geometry_msgs/PoseStamped (platform pose setpoints)
+  out /hexapod/driver/command        sensor_msgs/JointState (leg_1..leg_6 lengths, m) for valid setpoints
+  out /hexapod/guard/safety_state    hexapod_interfaces/msg/SafetyState, TRANSIENT_LOCAL (latched)
+  out /diagnostics                   diagnostic_msgs/DiagnosticArray
+
+In line: the first invalid setpoint stops forwarding; the state is published (latched) with the
+reason, and nothing is forwarded again until /hexapod/guard/reset.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import replace
+
+import numpy as np
+import rclpy
+import rclpy.utilities
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Pose, PoseStamped
+from hexapod_interfaces.msg import SafetyState
+from hexapod_interfaces.srv import CheckPose, CheckTrajectory, FurthestReachable, LoadGeometry
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
+from hexapod_ros.core.guard import Envelope, Guard, GuardLimits, Violation
+from hexapod_ros.nodes.common import Model, load_model
+from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
+
+PREFIX = "/hexapod/guard"
+LIMIT_PARAMS = ("base_joint_half_angle", "platform_joint_half_angle", "leg_diameter", "min_singular_value",
+                "envelope_enabled", "envelope_centre_xy", "envelope_radius", "envelope_z_min", "envelope_z_max",
+                "envelope_max_tilt")
+
+
+def _rng(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=lo, to_value=hi)]
+
+
+class WorkspaceGuard(Node):
+    """Thin ROS shell over hexapod_ros.core.guard."""
+
+    def __init__(self) -> None:
+        super().__init__("workspace_guard")
+        d = GuardLimits()
+        self.declare_parameter("geometry_file", "", ParameterDescriptor(
+            description="Geometry YAML; empty = nominal MOOG FCS 5000E"))
+        self.declare_parameter("base_joint_half_angle", d.base_joint_half_angle, ParameterDescriptor(
+            description="base Cardan joint cone half-angle, rad", floating_point_range=_rng(0.01, np.pi)))
+        self.declare_parameter("platform_joint_half_angle", d.platform_joint_half_angle, ParameterDescriptor(
+            description="platform Cardan joint cone half-angle, rad", floating_point_range=_rng(0.01, np.pi)))
+        self.declare_parameter("leg_diameter", d.leg_diameter, ParameterDescriptor(
+            description="legs as cylinders of this diameter: least axis distance, m", floating_point_range=_rng(0.0, 1.0)))
+        self.declare_parameter("min_singular_value", d.min_singular_value, ParameterDescriptor(
+            description="singularity margin: least sigma_min of the normalised Jacobian", floating_point_range=_rng(0.0, 10.0)))
+        self.declare_parameter("envelope_enabled", False, ParameterDescriptor(description="enforce the user envelope"))
+        self.declare_parameter("envelope_centre_xy", [0.0, 0.0], ParameterDescriptor(description="cylinder axis x, y, m"))
+        self.declare_parameter("envelope_radius", 0.1, ParameterDescriptor(description="cylinder radius, m"))
+        self.declare_parameter("envelope_z_min", 1.1, ParameterDescriptor(description="cylinder bottom, m"))
+        self.declare_parameter("envelope_z_max", 1.25, ParameterDescriptor(description="cylinder top, m"))
+        self.declare_parameter("envelope_max_tilt", 0.1745, ParameterDescriptor(description="largest tilt, rad"))
+        self.declare_parameter("setpoint_topic", "/hexapod/planner/setpoint", ParameterDescriptor(read_only=True))
+        self.declare_parameter("command_topic", "/hexapod/driver/command", ParameterDescriptor(read_only=True))
+
+        self._model: Model = load_model(str(self.get_parameter("geometry_file").value))
+        self._guard = Guard(self._model.kin, self._limits_from({}))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._forwarding = True
+        self._forwarded = 0
+        self._refused = 0
+        self._last_reason = ""
+        self._last_violations = 0
+        self._refused_pose = Pose()
+
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._state_pub = self.create_publisher(SafetyState, f"{PREFIX}/safety_state", latched)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._cmd_pub = self.create_publisher(JointState, str(self.get_parameter("command_topic").value), 50)
+        self.create_subscription(PoseStamped, str(self.get_parameter("setpoint_topic").value), self._on_setpoint, 50)
+        self.create_service(CheckPose, f"{PREFIX}/check_pose", self._check_pose)
+        self.create_service(CheckTrajectory, f"{PREFIX}/check_trajectory", self._check_trajectory)
+        self.create_service(FurthestReachable, f"{PREFIX}/furthest_reachable", self._furthest)
+        self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry)
+        self.create_service(Trigger, f"{PREFIX}/reset", self._reset)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._publish_state()
+        self.get_logger().info(f"guarding with geometry '{self._model.kin.geometry.name}' ({self._model.path})")
+
+    # ---------------------------------------------------------------- configuration
+    def _limits_from(self, overrides: dict[str, object]) -> GuardLimits:
+        def val(name: str) -> object:
+            return overrides[name] if name in overrides else self.get_parameter(name).value
+
+        env = None
+        if bool(val("envelope_enabled")):
+            cxy = list(val("envelope_centre_xy"))  # type: ignore[call-overload]
+            if len(cxy) != 2:
+                raise ValueError(f"envelope_centre_xy must have 2 values (m), got {cxy}")
+            env = Envelope((float(cxy[0]), float(cxy[1])), float(val("envelope_radius")),  # type: ignore[arg-type]
+                           float(val("envelope_z_min")), float(val("envelope_z_max")),  # type: ignore[arg-type]
+                           float(val("envelope_max_tilt")))  # type: ignore[arg-type]
+        return GuardLimits(base_joint_half_angle=float(val("base_joint_half_angle")),  # type: ignore[arg-type]
+                           platform_joint_half_angle=float(val("platform_joint_half_angle")),  # type: ignore[arg-type]
+                           leg_diameter=float(val("leg_diameter")),  # type: ignore[arg-type]
+                           min_singular_value=float(val("min_singular_value")),  # type: ignore[arg-type]
+                           envelope=env)
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        changes = {p.name: p.value for p in params}
+        try:
+            model = load_model(str(changes["geometry_file"])) if "geometry_file" in changes else self._model
+            if "geometry_file" in changes or any(k in LIMIT_PARAMS for k in changes):
+                guard = Guard(model.kin, self._limits_from(changes))
+                self._model, self._guard = model, guard
+        except (GeometryError, ValueError, TypeError) as exc:
+            self.get_logger().error(f"parameter change refused: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _load_geometry(self, req: LoadGeometry.Request, resp: LoadGeometry.Response) -> LoadGeometry.Response:
+        try:
+            model = load_model(req.path)
+            # joint axes derive from the new geometry's home; the configured limits stay
+            self._guard = Guard(model.kin, replace(self._guard.limits, base_joint_axes=None, platform_joint_axes=None))
+            self._model = model
+            resp.success, resp.message = True, f"guard limits follow geometry '{model.kin.geometry.name}'"
+        except (GeometryError, ValueError) as exc:
+            resp.success, resp.message = False, str(exc)
+        resp.geometry_name = self._model.kin.geometry.name
+        resp.geometry_file = str(self._model.path)
+        return resp
+
+    # ---------------------------------------------------------------- services
+    def _check_pose(self, req: CheckPose.Request, resp: CheckPose.Response) -> CheckPose.Response:
+        try:
+            p, r = pose_to_arrays(req.pose)
+        except RequestError as exc:
+            resp.ok, resp.violations, resp.reasons, resp.margin = False, int(Violation.INVALID), [str(exc)], -np.inf
+            return resp
+        res = self._guard.check(p[None], r[None])
+        resp.ok = bool(res.ok[0])
+        resp.violations = int(res.violations[0])
+        resp.margin = float(res.margin[0])
+        resp.reasons = res.reasons(0)
+        resp.leg_lengths = res.lengths[0].tolist()
+        resp.stroke_margin = res.stroke_margin[0].tolist()
+        resp.base_joint_angle = res.base_angle[0].tolist()
+        resp.platform_joint_angle = res.platform_angle[0].tolist()
+        resp.joint_angle_margin = res.joint_angle_margin[0].tolist()
+        resp.leg_clearance = float(res.leg_clearance[0])
+        resp.closest_legs = [int(v) + 1 for v in res.closest_pair[0]]
+        resp.min_singular_value = float(res.min_singular_value[0])
+        resp.envelope_margin = float(res.envelope_margin[0])
+        return resp
+
+    def _check_trajectory(self, req: CheckTrajectory.Request, resp: CheckTrajectory.Response
+                          ) -> CheckTrajectory.Response:
+        resp.first_violation_index, resp.first_violation_time = -1, float("nan")
+        try:
+            if len(req.times) != len(req.poses) or len(req.poses) == 0:
+                raise RequestError(f"times ({len(req.times)}) and poses ({len(req.poses)}) must be non-empty and "
+                                   "of equal length")
+            arrays = [pose_to_arrays(pz, f"poses[{k}]") for k, pz in enumerate(req.poses)]
+            p = np.array([a[0] for a in arrays])
+            r = np.array([a[1] for a in arrays])
+            ok, t_bad, frac, k = self._guard.check_trajectory(np.asarray(req.times, dtype=np.float64), p, r)
+        except (RequestError, ValueError) as exc:
+            resp.ok, resp.violations, resp.message, resp.fraction_executable = False, int(Violation.INVALID), str(exc), 0.0
+            return resp
+        resp.ok, resp.fraction_executable = ok, frac
+        if not ok:
+            res = self._guard.check(p[k : k + 1], r[k : k + 1])
+            resp.first_violation_index, resp.first_violation_time = k, t_bad
+            resp.violations, resp.reasons = int(res.violations[0]), res.reasons(0)
+            resp.message = f"sample {k} at t = {t_bad:.4f} s violates: " + "; ".join(resp.reasons)
+        return resp
+
+    def _furthest(self, req: FurthestReachable.Request, resp: FurthestReachable.Response
+                  ) -> FurthestReachable.Response:
+        try:
+            p, r = pose_to_arrays(req.start, "start")
+            d = np.array([req.direction.linear.x, req.direction.linear.y, req.direction.linear.z,
+                          req.direction.angular.x, req.direction.angular.y, req.direction.angular.z])
+            s, pe, re = self._guard.furthest_along(p, r, d, float(req.max_distance))
+        except (RequestError, ValueError) as exc:
+            resp.success, resp.message = False, str(exc)
+            return resp
+        resp.success = True
+        resp.distance = float(s)
+        arrays_to_pose(pe, re, resp.pose)
+        resp.message = "start pose violates a limit" if s == 0.0 else ""
+        return resp
+
+    def _reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        was = self._forwarding
+        self._forwarding = True
+        self._last_reason, self._last_violations = "", 0
+        self._publish_state()
+        self._publish_diagnostics()
+        resp.success = True
+        resp.message = "already forwarding" if was else "reset: forwarding setpoints again"
+        self.get_logger().info(resp.message)
+        return resp
+
+    # ---------------------------------------------------------------- in-line guarding
+    def _on_setpoint(self, msg: PoseStamped) -> None:
+        if not self._forwarding:
+            self._refused += 1
+            return
+        try:
+            p, r = pose_to_arrays(msg.pose, "setpoint.pose")
+            res = self._guard.check(p[None], r[None])
+            ok, reasons, bits = bool(res.ok[0]), res.reasons(0), int(res.violations[0])
+        except RequestError as exc:
+            ok, reasons, bits = False, [str(exc)], int(Violation.INVALID)
+        if not ok:
+            self._forwarding = False
+            self._refused += 1
+            self._last_violations, self._last_reason = bits, "; ".join(reasons)
+            self._refused_pose = msg.pose
+            self.get_logger().error(f"setpoint refused, forwarding stopped until reset: {self._last_reason}")
+            self._publish_state()
+            self._publish_diagnostics()
+            return
+        out = JointState()
+        out.header = msg.header
+        out.name = list(LEG_NAMES)
+        out.position = res.lengths[0].tolist()
+        self._cmd_pub.publish(out)
+        self._forwarded += 1
+
+    def _publish_state(self) -> None:
+        st = SafetyState()
+        st.header.stamp = self.get_clock().now().to_msg()
+        st.header.frame_id = "hexapod_base"
+        st.forwarding = self._forwarding
+        st.violations = self._last_violations
+        st.reason = self._last_reason
+        st.refused_pose = self._refused_pose
+        st.forwarded_count, st.refused_count = self._forwarded, self._refused
+        self._state_pub.publish(st)
+
+    def _publish_diagnostics(self) -> None:
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        status = DiagnosticStatus(name="hexapod/workspace_guard", hardware_id=self._model.kin.geometry.name)
+        status.level = DiagnosticStatus.OK if self._forwarding else DiagnosticStatus.ERROR
+        status.message = "forwarding setpoints" if self._forwarding else f"stopped: {self._last_reason}"
+        status.values = [KeyValue(key="forwarded", value=str(self._forwarded)),
+                         KeyValue(key="refused", value=str(self._refused)),
+                         KeyValue(key="violations", value=str(self._last_violations)),
+                         KeyValue(key="geometry_file", value=str(self._model.path))]
+        arr.status = [status]
+        self._diag_pub.publish(arr)
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = WorkspaceGuard()
+    except (GeometryError, ValueError) as exc:
+        print(f"workspace_guard: {exc}", file=sys.stderr)
+        if rclpy.utilities.ok():
+            rclpy.shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        if rclpy.utilities.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,152 @@
+"""Workspace analysis at the human edge: numbers (mm, m^3, degrees) and pictures (matplotlib, Agg).
+
+Used by `hexapod workspace` and `hexapod workspace-sweep`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hexapod_ros.core.geometry import HexapodGeometry
+from hexapod_ros.core.workspace import (
+    TiltWorkspace,
+    inscribed_cylinder,
+    inscribed_sphere,
+    singularity_certificate,
+    tilt_workspace,
+    torsion_free_margins,
+)
+
+
+def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = False, min_cell_mm: float = 6.25,
+            target_relative_bracket: float = 0.01, progress: Callable[[str], None] | None = None
+            ) -> tuple[dict[str, Any], TiltWorkspace]:
+    """Maximum tilt workspace for tilt_deg, its inscribed sphere and cylinder, singularity certificate."""
+    theta = float(np.radians(tilt_deg))
+    t0 = time.perf_counter()
+    levels = max(1, round(np.log2(50.0 / min_cell_mm)) + 1)
+    margins = torsion_free_margins(geom, theta) if torsion_free else None
+    ws = tilt_workspace(geom, theta, target_relative_bracket=target_relative_bracket, max_levels=levels,
+                        margins=margins, progress=progress)
+    t_ws = time.perf_counter() - t0
+    sphere = inscribed_sphere(geom, theta, ws)
+    t_sp = time.perf_counter() - t0 - t_ws
+    cyl = inscribed_cylinder(geom, theta, 0.01, ws)
+    cert = singularity_certificate(geom, ws)
+    lo, hi = ws.volume_bounds
+    out: dict[str, Any] = {
+        "tilt_deg": tilt_deg,
+        "torsion": "free per direction (|sigma| <= 30 deg)" if torsion_free else "zero",
+        "volume_m3": ws.volume,
+        "volume_bounds_m3": [lo, hi],
+        "relative_bracket": ws.relative_bracket,
+        "finest_cell_mm": ws.levels[-1]["side_m"] * 1e3,
+        "sphere": {"center_mm": [float(v) for v in sphere.centre * 1e3], "radius_mm": sphere.radius * 1e3,
+                   "radius_upper_mm": sphere.radius_upper * 1e3},
+        "cylinder": {"center_mm": [float(v) for v in cyl.centre * 1e3], "radius_mm": cyl.radius * 1e3,
+                     "height_mm": cyl.height * 1e3, "volume_m3": cyl.volume},
+        "singularity_free": cert.singularity_free,
+        "singularity": {"min_singular_value": cert.min_singular_value,
+                        "at": {"x_mm": float(cert.min_singular_value_at[0] * 1e3),
+                               "y_mm": float(cert.min_singular_value_at[1] * 1e3),
+                               "z_mm": float(cert.min_singular_value_at[2] * 1e3),
+                               "phi_deg": float(np.degrees(cert.min_singular_value_at[3])),
+                               "theta_deg": float(np.degrees(cert.min_singular_value_at[4])),
+                               "sigma_deg": float(np.degrees(cert.min_singular_value_at[5]))},
+                        "worst_condition_number": cert.worst_condition_number,
+                        "uncertified_cells": cert.uncertified_cells, "cells": cert.cells,
+                        "orientations": cert.orientations},
+        "elapsed_s": {"workspace": t_ws, "sphere": t_sp, "total": time.perf_counter() - t0},
+        "geometry": geom.name,
+    }
+    return out, ws
+
+
+def plot_workspace(ws: TiltWorkspace, result: dict[str, Any], outdir: Path) -> list[Path]:
+    """Slices (xy at the sphere centre height, xz at y = 0) and a 3-D view of the inner cells (Fig. 4-5)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    outdir.mkdir(parents=True, exist_ok=True)
+    tilt = result["tilt_deg"]
+    files = []
+    zc = result["sphere"]["center_mm"][2] / 1e3
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
+    for ax, (i, j, k, val, lab) in zip(axes, [(0, 1, 2, zc, "z"), (0, 2, 1, 0.0, "y")], strict=False):
+        for cells, colour, name in ((ws.inside, "tab:green", "certified inside"),
+                                    (ws.boundary, "tab:orange", "undecided")):
+            sel = np.abs(cells.centres[:, k] - val) <= cells.sides / 2
+            ax.scatter(cells.centres[sel, i] * 1e3, cells.centres[sel, j] * 1e3, s=(cells.sides[sel] * 1e3) ** 2 / 8,
+                       marker="s", c=colour, label=name, linewidths=0)
+        ax.set_xlabel(f"{'xyz'[i]} (mm)")
+        ax.set_ylabel(f"{'xyz'[j]} (mm)")
+        ax.set_aspect("equal")
+        ax.set_title(f"slice {lab} = {val * 1e3:.1f} mm")
+        ax.legend(loc="upper right", fontsize=8)
+    fig.suptitle(f"maximum tilt workspace, tilt <= {tilt:g} deg: volume in "
+                 f"[{result['volume_bounds_m3'][0]:.4f}, {result['volume_bounds_m3'][1]:.4f}] m^3")
+    f = outdir / f"workspace_slices_tilt{tilt:g}.png"
+    fig.savefig(f, dpi=110)
+    plt.close(fig)
+    files.append(f)
+    fig = plt.figure(figsize=(7, 6))
+    ax3 = fig.add_subplot(projection="3d")
+    c = ws.boundary.centres if len(ws.boundary.centres) else ws.inside.centres
+    c = c[:: max(1, len(c) // 20000)]
+    ax3.scatter(c[:, 0] * 1e3, c[:, 1] * 1e3, c[:, 2] * 1e3, s=1, c=c[:, 2], cmap="viridis")
+    ax3.set_xlabel("x (mm)")
+    ax3.set_ylabel("y (mm)")
+    ax3.set_zlabel("z (mm)")
+    ax3.set_title(f"maximum tilt workspace surface, tilt <= {tilt:g} deg")
+    f = outdir / f"workspace_3d_tilt{tilt:g}.png"
+    fig.savefig(f, dpi=110)
+    plt.close(fig)
+    files.append(f)
+    return files
+
+
+def plot_sweep(rows: list[dict[str, Any]], outdir: Path) -> list[Path]:
+    """The paper's Fig. 7 (sphere radius and centre vs tilt) and Fig. 9 (cylinder radius, height, centre)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    outdir.mkdir(parents=True, exist_ok=True)
+    t = [r["tilt_deg"] for r in rows]
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax[0].plot(t, [r["sphere"]["radius_mm"] for r in rows], "o-")
+    ax[0].set_xlabel("maximum tilt (deg)")
+    ax[0].set_ylabel("radius of the maximal inscribed sphere (mm)")
+    for k, name in enumerate("xyz"):
+        ax[1].plot(t, [r["sphere"]["center_mm"][k] for r in rows], "o-", label=name)
+    ax[1].set_xlabel("maximum tilt (deg)")
+    ax[1].set_ylabel("sphere centre (mm)")
+    ax[1].legend()
+    fig.suptitle("maximal inscribed sphere vs tilt (cf. paper Fig. 7)")
+    f7 = outdir / "sweep_sphere.png"
+    fig.savefig(f7, dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.5))
+    ax[0].plot(t, [r["cylinder"]["radius_mm"] for r in rows], "o-")
+    ax[0].set_ylabel("cylinder radius (mm)")
+    ax[1].plot(t, [r["cylinder"]["height_mm"] for r in rows], "o-")
+    ax[1].set_ylabel("cylinder height (mm)")
+    for k, name in enumerate("xyz"):
+        ax[2].plot(t, [r["cylinder"]["center_mm"][k] for r in rows], "o-", label=name)
+    ax[2].set_ylabel("cylinder centre (mm)")
+    ax[2].legend()
+    for a in ax:
+        a.set_xlabel("maximum tilt (deg)")
+    fig.suptitle("maximal-volume inscribed vertical cylinder vs tilt (cf. paper Fig. 9)")
+    f9 = outdir / "sweep_cylinder.png"
+    fig.savefig(f9, dpi=110)
+    plt.close(fig)
+    return [f7, f9]
