@@ -366,9 +366,9 @@ def inscribed_cylinder(geom: HexapodGeometry, theta_max: float, spacing: float =
         lo, hi = level_box(geom)
     axes = [np.arange(lo[d], hi[d] + spacing, spacing) for d in range(3)]
     grid = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
-    cone = cone_for(geom, theta_max, spacing)
-    m_lo, _ = cone_margins(geom, cone, grid)
-    inside = (m_lo >= spacing * np.sqrt(3) / 2).reshape(len(axes[0]), len(axes[1]), len(axes[2]))
+    h = spacing * np.sqrt(3) / 2
+    m_lo, _ = TwoStageMargins(geom, theta_max)(grid, h)
+    inside = (m_lo >= h).reshape(len(axes[0]), len(axes[1]), len(axes[2]))
     if not inside.any():
         raise WorkspaceError(f"no certified inner cell at {spacing * 1e3:.0f} mm for {np.degrees(theta_max):.2f} deg")
     disc = np.zeros(inside.shape)
