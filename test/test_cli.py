@@ -59,3 +59,29 @@ def test_help_runs() -> None:
     res = subprocess.run([sys.executable, "-m", "hexapod_ros.cli", "--help"], capture_output=True, text=True)
     assert res.returncode == 0 and "hexapod ik" in res.stdout
     assert Path(VENV_BIN / "kinematics_server").exists()
+
+
+def test_workspace_json_keys() -> None:
+    res = run("workspace", "--tilt", "5", "--min-cell-mm", "25", "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    lo, hi = out["volume_bounds_m3"]
+    assert 0 < lo <= out["volume_m3"] <= hi
+    assert len(out["sphere"]["center_mm"]) == 3 and out["sphere"]["radius_mm"] > 100
+    assert {"center_mm", "radius_mm", "height_mm", "volume_m3"} <= set(out["cylinder"])
+    assert out["singularity_free"] is True
+
+
+def test_workspace_bad_tilt() -> None:
+    for bad in ("nan", "-3", "75"):
+        res = run("workspace", "--tilt", bad)
+        assert res.returncode == 2 and "--tilt" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_workspace_sweep_and_plots(tmp_path: Path) -> None:
+    res = run("workspace-sweep", "--tilt-max", "4", "--step", "2", "--min-cell-mm", "25", "--plot", str(tmp_path), "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    radii = [r["sphere"]["radius_mm"] for r in out["rows"]]
+    assert len(radii) == 3 and radii[0] > radii[1] > radii[2]  # the sphere shrinks with tilt (paper Fig. 7)
+    assert all(Path(f).stat().st_size > 10_000 for f in out["plots"])

@@ -1,0 +1,138 @@
+"""Guard rules: every tier trips with its reason; fuzz near the boundary with zero false accepts."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from hexapod_ros.core.geometry import make_geometry
+from hexapod_ros.core.guard import Envelope, Guard, GuardLimits, Violation, segment_distances
+from hexapod_ros.core.kinematics import Kinematics
+from hexapod_ros.core.orientation import tt_to_matrix
+
+
+@pytest.fixture(scope="module")
+def guard(kin: Kinematics) -> Guard:
+    return Guard(kin)
+
+
+def independent_lengths(kin: Kinematics, p: np.ndarray, r: np.ndarray) -> np.ndarray:
+    g = kin.geometry
+    return np.stack([np.linalg.norm(p + r @ g.platform_joints[i] - g.base_joints[i], axis=-1) for i in range(6)], axis=1)
+
+
+def test_home_is_valid(guard: Guard, kin: Kinematics) -> None:
+    res = guard.check(kin.home_position[None], kin.home_rotation[None])
+    assert res.ok[0] and res.violations[0] == 0 and res.reasons(0) == []
+    assert res.margin[0] > 0 and np.all(res.base_angle[0] < 1e-9)
+
+
+def test_fuzz_near_the_boundary_zero_false_accepts(guard: Guard, kin: Kinematics) -> None:
+    """10^5 poses, each scaled so that some leg sits within +-2 mm of a stroke end."""
+    rng = np.random.default_rng(0)
+    n = 100_000
+    g = kin.geometry
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = tt_to_matrix(rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 0.35, n), rng.uniform(-0.35, 0.35, n))
+    # bisect the distance along d at which the first leg leaves its stroke
+    lo, hi = np.zeros(n), np.full(n, 0.8)
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lm = independent_lengths(kin, kin.home_position + mid[:, None] * d, r)
+        inside = np.all((lm >= g.stroke_min) & (lm <= g.stroke_max), axis=1)
+        lo, hi = np.where(inside, mid, lo), np.where(inside, hi, mid)
+    s = lo + rng.uniform(-2e-3, 2e-3, n)
+    p = kin.home_position + s[:, None] * d
+    res = guard.check(p, r)
+    lengths = independent_lengths(kin, p, r)
+    in_stroke = np.all((lengths >= g.stroke_min) & (lengths <= g.stroke_max), axis=1)
+    assert not np.any(res.ok & ~in_stroke), "guard accepted a pose outside the stroke"
+    assert 0.2 < res.ok.mean() < 0.8  # really near the boundary: about half on each side
+    # the other tiers independently: joint angles from the leg directions at home
+    u = (p[:, None, :] + np.einsum("nkj,ij->nik", r, g.platform_joints) - g.base_joints) / lengths[:, :, None]
+    axes = guard.limits.base_joint_axes
+    ang = np.degrees(np.arccos(np.clip(np.einsum("nik,ik->ni", u, axes), -1, 1)))
+    assert not np.any(res.ok & np.any(ang > 40.0 + 1e-9, axis=1))
+
+
+def test_each_tier_trips_with_its_reason(kin: Kinematics) -> None:
+    p0, r0 = kin.home_position[None], kin.home_rotation[None]
+    # stroke
+    res = Guard(kin).check(p0 + [0, 0, 0.4], r0)
+    assert res.violations[0] & Violation.STROKE_MAX and "stroke" in res.reasons(0)[0]
+    # joint angles: a 2 deg cone, tilted platform
+    tight = Guard(kin, GuardLimits(base_joint_half_angle=np.radians(2), platform_joint_half_angle=np.radians(2)))
+    res = tight.check(p0 + [0.1, 0, 0], r0)
+    assert res.violations[0] & Violation.BASE_JOINT_ANGLE and any("joint angle" in x for x in res.reasons(0))
+    # leg interference: legs as 0.3 m cylinders (paired legs are 0.254 m apart at their joints)
+    fat = Guard(kin, GuardLimits(leg_diameter=0.3))
+    res = fat.check(p0, r0)
+    assert res.violations[0] & Violation.LEG_INTERFERENCE and "interfere" in res.reasons(0)[0]
+    # singularity margin above what any pose has
+    res = Guard(kin, GuardLimits(min_singular_value=2.0)).check(p0, r0)
+    assert res.violations[0] & Violation.SINGULARITY
+    # envelope: a 50 mm cylinder around home, 5 deg tilt
+    env = Envelope((0.0, 0.0), 0.05, 1.15, 1.2, np.radians(5))
+    eg = Guard(kin, GuardLimits(envelope=env))
+    assert eg.check(p0, r0).ok[0]
+    assert eg.check(p0 + [0.06, 0, 0], r0).violations[0] & Violation.ENVELOPE
+    assert eg.check(p0, tt_to_matrix(0.0, np.radians(6), 0.0)[None]).violations[0] & Violation.ENVELOPE
+    # invalid
+    res = Guard(kin).check(np.array([[np.nan, 0, 1.2]]), r0)
+    assert res.violations[0] == Violation.INVALID and not res.ok[0]
+
+
+def test_segment_distance_against_sampling() -> None:
+    rng = np.random.default_rng(1)
+    p0, p1, q0, q1 = (rng.normal(size=(300, 3)) for _ in range(4))
+    d = segment_distances(p0, p1, q0, q1)
+    s = np.linspace(0, 1, 1001)
+    for k in range(0, 300, 7):
+        a = p0[k] + s[:, None] * (p1[k] - p0[k])
+        b = q0[k] + s[:, None] * (q1[k] - q0[k])
+        brute = np.min(np.linalg.norm(a[:, None] - b[None], axis=2))
+        assert d[k] <= brute + 1e-12 and brute - d[k] < 5e-3
+
+
+def test_trajectory_check(guard: Guard, kin: Kinematics) -> None:
+    t = np.linspace(0, 2.0, 201)
+    p = kin.home_position + np.outer(t / 2.0, [0, 0, 0.4])  # rises 0.4 m: leaves the stroke near 0.29 m
+    r = np.broadcast_to(kin.home_rotation, (len(t), 3, 3))
+    ok, t_bad, frac, k = guard.check_trajectory(t, p, r)
+    assert not ok and 1.4 < t_bad < 1.5 and 0.7 < frac < 0.75 and k > 0
+    assert guard.check_trajectory(t[:100], p[:100], r[:100])[0]
+    with pytest.raises(ValueError, match="non-decreasing"):
+        guard.check_trajectory(t[::-1], p, r)
+
+
+def test_furthest_along(guard: Guard, kin: Kinematics) -> None:
+    s, pe, re = guard.furthest_along(kin.home_position, kin.home_rotation, np.array([0, 0, 1.0, 0, 0, 0]), 1.0)
+    assert 0.28 < s < 0.30
+    assert guard.check(pe[None], re[None]).ok[0]
+    assert not guard.check((pe + [0, 0, 1e-4])[None], re[None]).ok[0]
+    # rotation direction: about x
+    s2, _, r2 = guard.furthest_along(kin.home_position, kin.home_rotation, np.array([0, 0, 0, 1.0, 0, 0]), 1.0)
+    assert 0.05 < s2 < 1.0 and guard.check(kin.home_position[None], r2[None]).ok[0]
+    with pytest.raises(ValueError, match="direction"):
+        guard.furthest_along(kin.home_position, kin.home_rotation, np.zeros(6), 1.0)
+
+
+def test_limits_follow_the_geometry(kin: Kinematics) -> None:
+    g = kin.geometry
+    shorter = make_geometry("short stroke", g.base_joints, g.platform_joints, g.stroke_min, g.stroke_max - 0.1)
+    p = kin.home_position[None] + [0, 0, 0.22]
+    assert Guard(kin).check(p, kin.home_rotation[None]).ok[0]
+    assert not Guard(Kinematics(shorter)).check(p, kin.home_rotation[None]).ok[0]
+
+
+def test_bad_limits_refused() -> None:
+    with pytest.raises(ValueError, match="leg_diameter"):
+        GuardLimits(leg_diameter=-1.0)
+    with pytest.raises(ValueError, match="base_joint_half_angle"):
+        GuardLimits(base_joint_half_angle=float("nan"))
+    with pytest.raises(ValueError, match="envelope"):
+        Envelope((0.0, 0.0), -1.0, 1.0, 1.2, 0.1)
+    assert replace(GuardLimits(), leg_diameter=0.2).leg_diameter == 0.2

@@ -1,0 +1,134 @@
+"""workspace_guard over real DDS: services, in-line forwarding, latched safety state, reset."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from conftest import CONFIG, VENV_BIN, NodeProcess, wait_for
+
+rclpy = pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import Pose, PoseStamped  # noqa: E402
+from hexapod_interfaces.msg import SafetyState  # noqa: E402
+from hexapod_interfaces.srv import CheckPose, CheckTrajectory, FurthestReachable  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@pytest.fixture(scope="module")
+def guard_node(tmp_path_factory: pytest.TempPathFactory) -> Iterator[NodeProcess]:
+    log = tmp_path_factory.mktemp("wg") / "workspace_guard.log"
+    proc = NodeProcess([str(VENV_BIN / "workspace_guard"), "--ros-args", "--params-file",
+                        str(CONFIG / "workspace_guard.yaml")], log)
+    yield proc
+    assert proc.stop() == 0, proc.log()
+
+
+@pytest.fixture()
+def client(rclpy_node: Any) -> Iterator[tuple[Any, SingleThreadedExecutor]]:
+    node = rclpy.create_node(f"guard_test_client_{time.monotonic_ns()}")
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    yield node, ex
+    ex.shutdown()
+    node.destroy_node()
+
+
+def call(client: tuple[Any, SingleThreadedExecutor], srv: Any, name: str, req: Any) -> Any:
+    node, ex = client
+    cli = node.create_client(srv, name)
+    assert cli.wait_for_service(timeout_sec=20.0), name
+    fut = cli.call_async(req)
+    ex.spin_until_future_complete(fut, timeout_sec=10.0)
+    assert fut.done()
+    return fut.result()
+
+
+def pose(z: float, x: float = 0.0) -> Pose:
+    p = Pose()
+    p.position.x, p.position.z = x, z
+    return p
+
+
+def test_check_pose_services(guard_node: NodeProcess, client: Any) -> None:
+    ok = call(client, CheckPose, "/hexapod/guard/check_pose", CheckPose.Request(pose=pose(1.2)))
+    assert ok.ok and ok.violations == 0 and ok.margin > 0 and len(ok.leg_lengths) == 6
+    bad = call(client, CheckPose, "/hexapod/guard/check_pose", CheckPose.Request(pose=pose(1.6)))
+    assert not bad.ok and bad.violations & CheckPose.Response.VIOLATION_STROKE_MAX and bad.margin < 0
+    assert len(bad.reasons) == 6 and "stroke" in bad.reasons[0]
+    nan = pose(math.nan)
+    inv = call(client, CheckPose, "/hexapod/guard/check_pose", CheckPose.Request(pose=nan))
+    assert not inv.ok and inv.violations == CheckPose.Response.VIOLATION_INVALID and "finite" in inv.reasons[0]
+
+
+def test_trajectory_and_furthest(guard_node: NodeProcess, client: Any) -> None:
+    req = CheckTrajectory.Request(times=[0.1 * k for k in range(50)], poses=[pose(1.18 + 0.01 * k) for k in range(50)])
+    res = call(client, CheckTrajectory, "/hexapod/guard/check_trajectory", req)
+    assert not res.ok and res.first_violation_index == 29 and 0.5 < res.fraction_executable < 0.6
+    assert res.first_violation_time == pytest.approx(2.9)
+    res = call(client, CheckTrajectory, "/hexapod/guard/check_trajectory", CheckTrajectory.Request(times=[0.0], poses=[]))
+    assert not res.ok and "equal length" in res.message
+    fr = FurthestReachable.Request(start=pose(1.18), max_distance=1.0)
+    fr.direction.linear.z = 2.0  # normalised by the guard
+    out = call(client, FurthestReachable, "/hexapod/guard/furthest_reachable", fr)
+    assert out.success and 0.28 < out.distance < 0.30 and abs(out.pose.position.z - 1.18 - out.distance) < 1e-9
+    fr.direction.linear.z = 0.0
+    out = call(client, FurthestReachable, "/hexapod/guard/furthest_reachable", fr)
+    assert not out.success and "direction" in out.message
+    assert guard_node.alive()
+
+
+def test_in_line_forwarding_latch_and_reset(guard_node: NodeProcess, client: Any) -> None:
+    node, ex = client
+    commands: list[JointState] = []
+    diags: list[DiagnosticArray] = []
+    node.create_subscription(JointState, "/hexapod/driver/command", commands.append, 100)
+    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+    pub = node.create_publisher(PoseStamped, "/hexapod/planner/setpoint", 100)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    assert wait_for(lambda: pub.get_subscription_count() > 0 and node.count_publishers("/hexapod/driver/command") > 0, 20)
+
+    def send(z: float, k: int) -> None:
+        msg = PoseStamped(pose=pose(z))
+        msg.header.stamp.sec = k
+        pub.publish(msg)
+        time.sleep(0.01)
+
+    for k in range(10):
+        send(1.15 + 0.005 * k, k)
+    assert wait_for(lambda: len(commands) >= 10, 10), len(commands)
+    assert commands[0].name == [f"leg_{i}" for i in range(1, 7)] and commands[-1].header.stamp.sec == 9
+    send(1.7, 100)  # beyond the stroke: stops the stream
+    for k in range(5):
+        send(1.2, 200 + k)  # valid, but refused until reset
+    time.sleep(0.5)
+    assert len(commands) == 10
+
+    # a late subscriber still gets the latched state with the reason
+    states: list[SafetyState] = []
+    late = rclpy.create_node("late_listener")
+    late.create_subscription(SafetyState, "/hexapod/guard/safety_state", states.append, LATCHED)
+    end = time.monotonic() + 10
+    while not states and time.monotonic() < end:
+        rclpy.spin_once(late, timeout_sec=0.1)
+    late.destroy_node()
+    assert states and not states[-1].forwarding and "stroke" in states[-1].reason
+    assert states[-1].refused_pose.position.z == pytest.approx(1.7) and states[-1].refused_count >= 1
+    assert wait_for(lambda: any(s.level == DiagnosticStatus.ERROR for d in diags for s in d.status), 5)
+
+    res = call(client, Trigger, "/hexapod/guard/reset", Trigger.Request())
+    assert res.success and "forwarding" in res.message
+    send(1.2, 300)
+    assert wait_for(lambda: len(commands) == 11 and commands[-1].header.stamp.sec == 300, 10)
+    assert guard_node.alive()
