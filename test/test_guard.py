@@ -61,11 +61,11 @@ def test_fuzz_near_the_boundary_zero_false_accepts(guard: Guard, kin: Kinematics
 def test_each_tier_trips_with_its_reason(kin: Kinematics) -> None:
     p0, r0 = kin.home_position[None], kin.home_rotation[None]
     # stroke
-    res = Guard(kin).check(p0 + [0, 0, 0.4], r0)
+    res = Guard(kin).check(p0 + np.array([0, 0, 0.4]), r0)
     assert res.violations[0] & Violation.STROKE_MAX and "stroke" in res.reasons(0)[0]
     # joint angles: a 2 deg cone, tilted platform
     tight = Guard(kin, GuardLimits(base_joint_half_angle=np.radians(2), platform_joint_half_angle=np.radians(2)))
-    res = tight.check(p0 + [0.1, 0, 0], r0)
+    res = tight.check(p0 + np.array([0.1, 0, 0]), r0)
     assert res.violations[0] & Violation.BASE_JOINT_ANGLE and any("joint angle" in x for x in res.reasons(0))
     # leg interference: legs as 0.3 m cylinders (paired legs are 0.254 m apart at their joints)
     fat = Guard(kin, GuardLimits(leg_diameter=0.3))
@@ -78,7 +78,7 @@ def test_each_tier_trips_with_its_reason(kin: Kinematics) -> None:
     env = Envelope((0.0, 0.0), 0.05, 1.15, 1.2, np.radians(5))
     eg = Guard(kin, GuardLimits(envelope=env))
     assert eg.check(p0, r0).ok[0]
-    assert eg.check(p0 + [0.06, 0, 0], r0).violations[0] & Violation.ENVELOPE
+    assert eg.check(p0 + np.array([0.06, 0, 0]), r0).violations[0] & Violation.ENVELOPE
     assert eg.check(p0, tt_to_matrix(0.0, np.radians(6), 0.0)[None]).violations[0] & Violation.ENVELOPE
     # invalid
     res = Guard(kin).check(np.array([[np.nan, 0, 1.2]]), r0)
@@ -112,7 +112,7 @@ def test_furthest_along(guard: Guard, kin: Kinematics) -> None:
     s, pe, re = guard.furthest_along(kin.home_position, kin.home_rotation, np.array([0, 0, 1.0, 0, 0, 0]), 1.0)
     assert 0.28 < s < 0.30
     assert guard.check(pe[None], re[None]).ok[0]
-    assert not guard.check((pe + [0, 0, 1e-4])[None], re[None]).ok[0]
+    assert not guard.check((pe + np.array([0, 0, 1e-4]))[None], re[None]).ok[0]
     # rotation direction: about x
     s2, _, r2 = guard.furthest_along(kin.home_position, kin.home_rotation, np.array([0, 0, 0, 1.0, 0, 0]), 1.0)
     assert 0.05 < s2 < 1.0 and guard.check(kin.home_position[None], r2[None]).ok[0]
