@@ -156,3 +156,45 @@ def test_bad_requests(nominal: HexapodGeometry) -> None:
         tilt_workspace(nominal, np.radians(75))
     with pytest.raises(WorkspaceError, match="empty"):
         inscribed_sphere(nominal, np.radians(45))
+
+
+def test_halfspace_volume_closed_form() -> None:
+    from hexapod_ros.core.cell_volume import halfspace_volume
+
+    rng = np.random.default_rng(7)
+    s = 0.01
+    a = rng.normal(size=(6, 3))
+    a[0] = [1.0, 0.0, 0.0]  # axis-aligned: exercises the small-coefficient guard
+    b = rng.normal(size=6) * 0.01
+    x = rng.uniform(0, s, (200_000, 3))
+    mc = np.array([(x @ a[k] <= b[k]).mean() for k in range(6)]) * s**3
+    lo = halfspace_volume(a, b, s, outer=False)
+    hi = halfspace_volume(a, b, s, outer=True)
+    assert np.all(lo <= hi + 1e-18)
+    np.testing.assert_allclose(lo, mc, atol=4e-3 * s**3)
+    np.testing.assert_allclose(hi, mc, atol=4e-3 * s**3)
+
+
+def test_partial_cell_volumes_bracket_monte_carlo(ws, nominal: HexapodGeometry) -> None:  # type: ignore[no-untyped-def]
+    """Within the undecided cells, the certified partial volumes bracket a Monte Carlo estimate
+    (points tested against a fine orientation grid: the sampled test over-, the certified under-counts)."""
+    from hexapod_ros.core.cell_volume import undecided_cell_volumes
+    from hexapod_ros.core.tilt_cone import leg_extremes_nested, make_nested_cone
+
+    nc = make_nested_cone(nominal.platform_joints, TILT)
+    c, s = ws.boundary.centres, float(ws.boundary.sides[0])
+    lo, hi = undecided_cell_volumes(nominal, nc, c, s)
+    rng = np.random.default_rng(8)
+    n = 60_000
+    pts = c[rng.integers(0, len(c), n)] + rng.uniform(-s / 2, s / 2, (n, 3))
+    sampled = np.ones(n, dtype=bool)
+    certified = np.ones(n, dtype=bool)
+    for i in range(6):
+        ex = leg_extremes_nested(nc, i, nominal.base_joints[i], pts)
+        sampled &= (ex[0] >= nominal.stroke_min[i]) & (ex[1] <= nominal.stroke_max[i])
+        certified &= (ex[2] >= nominal.stroke_min[i]) & (ex[3] <= nominal.stroke_max[i])
+    total = len(c) * s**3
+    sigma = 3 * np.sqrt(0.25 / n) * total
+    assert lo <= certified.mean() * total + sigma
+    assert hi >= sampled.mean() * total - sigma
+    assert lo < hi

@@ -160,14 +160,21 @@ def leg_length_extremes(
     return out[0], out[1], out[2], out[3]
 
 
-def leg_extremes(cone: TiltCone, leg: int, base_joint: FloatArray, points: FloatArray, chunk: int = 0) -> FloatArray:
-    """(4, N) = dmin_sampled, dmax_sampled, dmin_lower, dmax_upper of one leg at points (N, 3), m."""
+def leg_extremes(cone: TiltCone, leg: int, base_joint: FloatArray, points: FloatArray, chunk: int = 0,
+                 arg: FloatArray | None = None, samples: NDArray[np.int64] | None = None) -> FloatArray:
+    """(4, N) = dmin_sampled, dmax_sampled, dmin_lower, dmax_upper of one leg at points (N, 3), m.
+
+    arg: optional (2, N) output, filled with the sample indices of the sampled min and max.
+    samples: evaluate only these samples (the bounds then hold over the union of their cells).
+    """
     n = points.shape[0]
-    s = cone.alpha.size
+    sel = np.arange(cone.alpha.size) if samples is None else samples
+    s = sel.size
     chunk = chunk or max(1, 2_000_000 // (3 * s))
     out = np.empty((4, n))
     nb2 = float(cone.v[leg, 0] @ cone.v[leg, 0])  # |b_i|^2
-    vt = np.concatenate([cone.v[leg], cone.v_a[leg], cone.v_t[leg]], axis=0).T  # (3, 3S)
+    vt = np.concatenate([cone.v[leg][sel], cone.v_a[leg][sel], cone.v_t[leg][sel]], axis=0).T  # (3, 3S)
+    tplus, tminus = cone.theta_plus[sel], cone.theta_minus[sel]
     for st in range(0, n, chunk):
         e = min(st + chunk, n)
         q = points[st:e] - base_joint
@@ -178,14 +185,102 @@ def leg_extremes(cone: TiltCone, leg: int, base_joint: FloatArray, points: Float
         sa = np.abs(prod[:, s : 2 * s]) * cone.half_alpha
         ft = prod[:, 2 * s :]
         # first-order change over the (one-sided at the ends) theta extent of each cell
-        t_up = np.maximum(ft * cone.theta_plus, -ft * cone.theta_minus)
-        t_dn = np.minimum(ft * cone.theta_plus, -ft * cone.theta_minus)
+        t_up = np.maximum(ft * tplus, -ft * tminus)
+        t_dn = np.minimum(ft * tplus, -ft * tminus)
         rem = qn * cone.k2[leg]
         up = (f + sa + t_up).max(axis=1) + rem
         lo = (f - sa + t_dn).min(axis=1) - rem
         base = qn2 + nb2
         out[0, st:e] = np.sqrt(np.maximum(base + 2 * f.min(axis=1), 0.0))
         out[1, st:e] = np.sqrt(base + 2 * f.max(axis=1))
+        if arg is not None:
+            arg[0, st:e] = sel[f.argmin(axis=1)]
+            arg[1, st:e] = sel[f.argmax(axis=1)]
         out[2, st:e] = np.sqrt(np.maximum(base + 2 * lo, 0.0))
         out[3, st:e] = np.sqrt(base + 2 * up)
+    return out
+
+
+@dataclass(frozen=True)
+class NestedCone:
+    """A coarse and a fine sampling of the same cone, with the fine samples grouped by coarse cell.
+
+    groups: (S_coarse, G) indices of the fine samples whose cells meet each coarse cell (padded
+    by repeating the first); every point of a coarse cell lies in the cell of some sample of its group.
+    """
+
+    coarse: TiltCone
+    fine: TiltCone
+    groups: NDArray[np.int64]
+
+
+def make_nested_cone(platform_joints: FloatArray, theta_max: float, coarse: tuple[int, int] = (36, 2),
+                     fine: tuple[int, int] = (360, 16)) -> NestedCone:
+    if fine[0] % coarse[0] or fine[1] % coarse[1]:
+        raise ValueError(f"fine grid {fine} must refine the coarse grid {coarse}")
+    c = make_tilt_cone(platform_joints, theta_max, *coarse)
+    f = make_tilt_cone(platform_joints, theta_max, *fine)
+    if theta_max == 0.0:  # one orientation in both grids
+        return NestedCone(c, f, np.zeros((1, 1), dtype=np.int64))
+    tol = 1e-12
+    ca_lo, ca_hi = c.alpha - c.half_alpha, c.alpha + c.half_alpha
+    ct_lo, ct_hi = c.theta - c.theta_minus, c.theta + c.theta_plus
+    fa_lo, fa_hi = f.alpha - f.half_alpha, f.alpha + f.half_alpha
+    ft_lo, ft_hi = f.theta - f.theta_minus, f.theta + f.theta_plus
+    meet = ((fa_lo[None] < ca_hi[:, None] - tol) & (fa_hi[None] > ca_lo[:, None] + tol)
+            & (ft_lo[None] <= ct_hi[:, None] + tol) & (ft_hi[None] >= ct_lo[:, None] - tol))
+    g = int(meet.sum(axis=1).max())
+    groups = np.empty((c.alpha.size, g), dtype=np.int64)
+    for j in range(c.alpha.size):
+        idx = np.flatnonzero(meet[j])
+        groups[j] = np.concatenate([idx, np.full(g - idx.size, idx[0])])
+    return NestedCone(c, f, groups)
+
+
+def _sample_bounds(cone: TiltCone, leg: int, q: FloatArray, v: FloatArray, va: FloatArray, vt: FloatArray,
+                   tminus: FloatArray, tplus: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """f = q.v, and upper / lower Taylor bounds over each sample's cell; v etc. (m, K, 3) or (K, 3)."""
+    if v.ndim == 2:
+        f = q @ v.T
+        fa = np.abs(q @ va.T) * cone.half_alpha
+        ft = q @ vt.T
+    else:
+        f = np.einsum("mk,mjk->mj", q, v)
+        fa = np.abs(np.einsum("mk,mjk->mj", q, va)) * cone.half_alpha
+        ft = np.einsum("mk,mjk->mj", q, vt)
+    rem = (np.sqrt(np.einsum("ij,ij->i", q, q)) * cone.k2[leg])[:, None]
+    up = f + fa + np.maximum(ft * tplus, -ft * tminus) + rem
+    lo = f - fa + np.minimum(ft * tplus, -ft * tminus) - rem
+    return f, up, lo
+
+
+def leg_extremes_nested(nc: NestedCone, leg: int, base_joint: FloatArray, points: FloatArray, block: int = 128,
+                        arg: FloatArray | None = None) -> FloatArray:
+    """leg_extremes with the fine cone's accuracy at a fraction of its cost (branch and bound).
+
+    Only coarse cells whose Taylor bound reaches the best sampled value can hold the maximum
+    (likewise the minimum). Points are taken in blocks of neighbours (octree order keeps them
+    close); per block, the fine samples of every candidate coarse cell of any point are evaluated
+    together as one dense product. The bounds are those of the fine grid over those cells.
+    """
+    c, f = nc.coarse, nc.fine
+    n = points.shape[0]
+    out = np.empty((4, n))
+    q = points - base_joint
+    fc, upc, loc = _sample_bounds(c, leg, q, c.v[leg], c.v_a[leg], c.v_t[leg], c.theta_minus, c.theta_plus)
+    cand = (upc >= fc.max(axis=1, keepdims=True)) | (loc <= fc.min(axis=1, keepdims=True))
+    a2 = np.empty((2, min(block, n))) if arg is not None else None
+    for st in range(0, n, block):
+        e = min(st + block, n)
+        patches = np.flatnonzero(cand[st:e].any(axis=0))
+        idx = np.unique(nc.groups[patches])
+        sub = a2[:, : e - st] if a2 is not None else None
+        out[:, st:e] = leg_extremes(f, leg, base_joint, points[st:e], arg=sub, samples=idx)
+        if arg is not None and sub is not None:
+            arg[:, st:e] = sub
+    # the coarse samples are attained orientations too
+    nb2 = float(c.v[leg, 0] @ c.v[leg, 0])
+    base = np.einsum("ij,ij->i", q, q) + nb2
+    out[0] = np.minimum(out[0], np.sqrt(np.maximum(base + 2 * fc.min(axis=1), 0.0)))
+    out[1] = np.maximum(out[1], np.sqrt(base + 2 * fc.max(axis=1)))
     return out

@@ -25,8 +25,18 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from .cell_volume import undecided_cell_volumes
 from .geometry import HexapodGeometry
-from .tilt_cone import TiltCone, leg_extremes, leg_length_extremes, make_tilt_cone, tilt_rotation
+from .tilt_cone import (
+    NestedCone,
+    TiltCone,
+    leg_extremes,
+    leg_extremes_nested,
+    leg_length_extremes,
+    make_nested_cone,
+    make_tilt_cone,
+    tilt_rotation,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -76,12 +86,16 @@ class TwoStageMargins:
         self.geom = geom
         self.theta_max = theta_max
         self.coarse = make_tilt_cone(geom.platform_joints, theta_max, *CONE_RESOLUTION[0][1])
-        self._cones: dict[float, TiltCone] = {}
+        self._cones: dict[float, NestedCone] = {}
 
-    def fine(self, h: float) -> TiltCone:
-        key = next(hh for hh, _ in CONE_RESOLUTION if h >= hh)
+    def fine(self, h: float) -> NestedCone | None:
+        """The orientation grid matched to cell half-diagonal h (None: the coarse grid suffices)."""
+        key, res = next((hh, r) for hh, r in CONE_RESOLUTION if h >= hh)
+        if res == CONE_RESOLUTION[0][1]:
+            return None
         if key not in self._cones:
-            self._cones[key] = cone_for(self.geom, self.theta_max, h)
+            self._cones[key] = make_nested_cone(self.geom.platform_joints, self.theta_max,
+                                                CONE_RESOLUTION[0][1], res)
         return self._cones[key]
 
     def per_leg(self, points: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
@@ -94,11 +108,11 @@ class TwoStageMargins:
             ex = leg_extremes(self.coarse, i, g.base_joints[i], points)
             lo[:, i] = np.minimum(ex[2] - g.stroke_min[i], g.stroke_max[i] - ex[3])
             up[:, i] = np.minimum(ex[0] - g.stroke_min[i], g.stroke_max[i] - ex[1])
-            if fine is self.coarse:
+            if fine is None:
                 continue
             sel = np.flatnonzero(lo[:, i] < h)
             if sel.size:
-                ex = leg_extremes(fine, i, g.base_joints[i], points[sel])
+                ex = leg_extremes_nested(fine, i, g.base_joints[i], points[sel])
                 lo[sel, i] = np.minimum(ex[2] - g.stroke_min[i], g.stroke_max[i] - ex[3])
                 up[sel, i] = np.minimum(up[sel, i], np.minimum(ex[0] - g.stroke_min[i], g.stroke_max[i] - ex[1]))
         return lo, up
@@ -165,9 +179,14 @@ class TiltWorkspace:
     levels: list[dict[str, float]]
     elapsed_s: float
     origin: FloatArray = field(default_factory=lambda: np.zeros(3))  # corner of the level-0 grid
+    #: certified (inside, upper bound) volume within the undecided cells, when computed
+    boundary_volume_bounds: tuple[float, float] | None = None
 
     @property
     def volume_bounds(self) -> tuple[float, float]:
+        if self.boundary_volume_bounds is not None:
+            lo, hi = self.boundary_volume_bounds
+            return self.inside.volume + lo, self.inside.volume + hi
         return self.inside.volume, self.inside.volume + self.boundary.volume
 
     @property
@@ -197,15 +216,21 @@ def tilt_workspace(
     max_levels: int = 5,
     margins: Callable[[FloatArray, float], tuple[FloatArray, FloatArray]] | None = None,
     progress: Callable[[str], None] | None = None,
+    fractional: bool | None = None,
 ) -> TiltWorkspace:
     """Maximum tilt workspace for tilts up to theta_max (rad), refined until the volume bracket is
     within target_relative_bracket (or max_levels octree levels).
 
     margins(points, half_diagonal) -> (lower, upper) of r*; default: the tilt cone with a resolution
     matched to the cell size (custom functions serve the constant-orientation and torsion cases).
+    fractional: credit undecided cells with their certified partial volumes (`cell_volume`); default
+    on for the tilt cone (off for custom margins, whose structure it does not know).
     """
     check_tilt(theta_max)
     t0 = time.perf_counter()
+    if fractional is None:
+        fractional = margins is None
+    frac_cone = make_nested_cone(geom.platform_joints, theta_max) if fractional else None
     if margins is None:
         margins = TwoStageMargins(geom, theta_max)
 
@@ -218,6 +243,7 @@ def tilt_workspace(
     todo = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
     inside, boundary = CellSet(), CellSet()
     levels: list[dict[str, float]] = []
+    bvb: tuple[float, float] | None = None
     for level in range(max_levels):
         h = side * np.sqrt(3.0) / 2
         m_lo, m_up = margins(todo, h)
@@ -227,18 +253,24 @@ def tilt_workspace(
         inside.add(todo[is_in], side)
         v_in = inside.volume
         v_bd = float(undecided.sum()) * side**3
+        frac = None
+        if frac_cone is not None and level >= 1:
+            frac = undecided_cell_volumes(geom, frac_cone, todo[undecided], side)
+        lo_v, hi_v = (v_in + frac[0], v_in + frac[1]) if frac else (v_in, v_in + v_bd)
         levels.append({"level": level, "side_m": side, "cells": float(len(todo)), "inside_m3": v_in,
-                       "undecided_m3": v_bd, "elapsed_s": time.perf_counter() - t0})
+                       "undecided_m3": v_bd, "volume_lower_m3": lo_v, "volume_upper_m3": hi_v,
+                       "elapsed_s": time.perf_counter() - t0})
         if progress:
             progress(f"level {level}: cell {side * 1e3:.1f} mm, {len(todo)} cells, volume in "
-                     f"[{v_in:.5f}, {v_in + v_bd:.5f}] m^3")
-        last = level == max_levels - 1 or (v_in > 0 and v_bd / (v_in + v_bd) <= target_relative_bracket)
+                     f"[{lo_v:.5f}, {hi_v:.5f}] m^3")
+        last = level == max_levels - 1 or (hi_v > 0 and (hi_v - lo_v) / hi_v <= target_relative_bracket)
         if last:
             boundary.add(todo[undecided], side)
+            bvb = frac
             break
         todo = _children(todo[undecided], side)
         side /= 2
-    return TiltWorkspace(theta_max, inside, boundary, levels, time.perf_counter() - t0, lo)
+    return TiltWorkspace(theta_max, inside, boundary, levels, time.perf_counter() - t0, lo, bvb)
 
 
 def constant_orientation_workspace(geom: HexapodGeometry, rotation: FloatArray, **kw: object) -> TiltWorkspace:
@@ -302,8 +334,17 @@ def inscribed_sphere(geom: HexapodGeometry, theta_max: float, ws: TiltWorkspace 
     bound of r* (fine orientation grid, slack ~0.1 mm) from the best inner cell, by a pattern search
     that halves its step down to `tolerance` (m)."""
     check_tilt(theta_max)
-    fine = make_tilt_cone(geom.platform_joints, theta_max, 360, 16)
+    fine = make_nested_cone(geom.platform_joints, theta_max)
     coarse = make_tilt_cone(geom.platform_joints, theta_max, 72, 4)
+
+    def fine_margins(pts: FloatArray) -> tuple[FloatArray, FloatArray]:
+        lo = np.full(len(pts), np.inf)
+        up = np.full(len(pts), np.inf)
+        for i in range(6):
+            ex = leg_extremes_nested(fine, i, geom.base_joints[i], pts)
+            lo = np.minimum(lo, np.minimum(ex[2] - geom.stroke_min[i], geom.stroke_max[i] - ex[3]))
+            up = np.minimum(up, np.minimum(ex[0] - geom.stroke_min[i], geom.stroke_max[i] - ex[1]))
+        return lo, up
     if ws is not None and len(ws.inside.centres):
         cand = ws.inside.centres
     else:
@@ -318,11 +359,11 @@ def inscribed_sphere(geom: HexapodGeometry, theta_max: float, ws: TiltWorkspace 
     best_c, best_r = cand[order[0]], -np.inf
     for start in cand[order]:
         c = start.copy()
-        r = float(cone_margins(geom, fine, c[None])[0][0])
+        r = float(fine_margins(c[None])[0][0])
         step = 0.02
         while step >= tolerance / 4:
             trial = c[None] + step * dirs
-            vals = cone_margins(geom, fine, trial)[0]
+            vals = fine_margins(trial)[0]
             k = int(np.argmax(vals))
             if vals[k] > r:
                 c, r = trial[k], float(vals[k])
@@ -330,7 +371,7 @@ def inscribed_sphere(geom: HexapodGeometry, theta_max: float, ws: TiltWorkspace 
                 step /= 2
         if r > best_r:
             best_c, best_r = c, r
-    upper = float(cone_margins(geom, fine, best_c[None])[1][0])
+    upper = float(fine_margins(best_c[None])[1][0])
     return InscribedSphere(best_c, best_r, upper)
 
 

@@ -1,0 +1,131 @@
+"""Certified inside / outside volume of the maximum tilt workspace within undecided octree cells.
+
+For one leg, d_R(x) = |x - c(R)| over the orientations R of the cone.
+  * dmax(x) = max_R d_R(x) is convex (a max of convex functions), so inside a cube it is below the
+    trilinear interpolant of its vertex values (trilinear weights are a convex combination that
+    reproduces x); the vertex values are bounded above by the certified dmax_upper.
+  * d_R(x)^2 = sum_k w_k d_R(v_k)^2 - sum_k w_k |v_k - x|^2 exactly (a quadratic with Hessian 2I),
+    and sum_k w_k |v_k - x|^2 <= 3 s^2 / 4, so dmin(x)^2 >= trilinear(dmin_lower(v)^2) - 3 s^2 / 4.
+  * Outside cuts: dmax(x) >= d_R*(c) + u*.(x - c) (support plane of the convex d_R* at the centre,
+    R* the sampled maximiser); dmin(x) <= d_R0(x) <= d_R0(c) + u0.(x - c) + h^2 / (2 d_R0(c)).
+A trilinear function is bounded by its linear part plus the sum of |cross coefficients|, so every
+test becomes a half-space, whose volume in the cube has a closed form. Per cell:
+inside >= s^3 - sum_j vol(cube outside inner half-space j), outside bound: <= min_j vol(cube in outer
+half-space j). Summed over cells, these replace the whole-cell [0, s^3] of undecided cells.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .geometry import HexapodGeometry
+from .tilt_cone import NestedCone, leg_extremes, leg_extremes_nested
+
+FloatArray = NDArray[np.float64]
+
+CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.float64)  # (8, 3)
+
+
+def halfspace_volume(a: FloatArray, b: FloatArray, s: float, *, outer: bool) -> FloatArray:
+    """Volume of {x in [0, s]^3 : a.x <= b} for rows a (N, 3), b (N,).
+
+    Closed form (inclusion-exclusion over the vertices) after flipping axes so that a >= 0. Tiny
+    coefficients are raised to eps |a| and b shifted so the result stays a certified lower bound
+    (outer=False) or upper bound (outer=True) of the true volume.
+    """
+    a = np.array(a, dtype=np.float64)
+    b = np.array(b, dtype=np.float64)
+    neg = a < 0
+    b = b - np.sum(np.where(neg, a, 0.0), axis=1) * s  # x -> s - x on flipped axes
+    a = np.abs(a)
+    eps = 1e-4 * np.maximum(np.linalg.norm(a, axis=1), 1e-300)
+    small = a < eps[:, None]
+    a = np.where(small, eps[:, None], a)
+    # a'.x >= a.x on the cube: {a'.x <= b} is inside {a.x <= b}; for an upper bound widen b
+    b = b + (np.sum(np.where(small, eps[:, None], 0.0), axis=1) * s if outer else 0.0)
+    tot = np.zeros(len(b))
+    for v in CORNERS:
+        sign = -1.0 if int(v.sum()) % 2 else 1.0
+        tot += sign * np.maximum(0.0, b - s * (a @ v)) ** 3
+    vol = tot / (6.0 * a[:, 0] * a[:, 1] * a[:, 2])
+    out: FloatArray = np.clip(vol, 0.0, s**3)
+    return out
+
+
+def trilinear_bound(vals: FloatArray, s: float, upper: bool) -> tuple[FloatArray, FloatArray]:
+    """Half-space form of a bound on trilinear interpolants over a cube of side s at the origin.
+
+    vals (N, 8) at CORNERS order -> (g (N, 3), c0 (N,)) with T(x) <= g.x + c0 (upper) or
+    T(x) >= g.x + c0 (lower) on the cube. L is the plane with the mean edge slopes through the mean
+    value; T - L is multilinear, so its extremes over the cube are at the vertices: |T - L| <= E with
+    E = max_k |vals_k - L(v_k)|.
+    """
+    v = vals.reshape(-1, 2, 2, 2)
+    g = np.stack([(v[:, 1] - v[:, 0]).mean(axis=(1, 2)), (v[:, :, 1] - v[:, :, 0]).mean(axis=(1, 2)),
+                  (v[:, :, :, 1] - v[:, :, :, 0]).mean(axis=(1, 2))], axis=1) / s
+    c0 = vals.mean(axis=1) - g @ np.full(3, s / 2)
+    lin = c0[:, None] + np.einsum("kj,nj->nk", s * CORNERS, g)
+    e = np.max(np.abs(vals - lin), axis=1)
+    return g, (c0 + e if upper else c0 - e)
+
+
+def undecided_cell_volumes(geom: HexapodGeometry, nested: NestedCone, centres: FloatArray, side: float
+                           ) -> tuple[float, float]:
+    """(certified inside volume, upper bound of the workspace volume) within cubes of one side.
+
+    A leg whose certified margin at a cell centre (coarse grid) already exceeds the cell's
+    half-diagonal satisfies its stroke over the whole cell and is skipped there.
+    """
+    n = len(centres)
+    if n == 0:
+        return 0.0, 0.0
+    h = side * np.sqrt(3) / 2
+    active = np.ones((n, 6), dtype=bool)
+    cone = nested.fine
+    for i in range(6):
+        ex = leg_extremes(nested.coarse, i, geom.base_joints[i], centres)
+        m = np.minimum(ex[2] - geom.stroke_min[i], geom.stroke_max[i] - ex[3])
+        active[:, i] = m < h
+    lost = np.zeros(n)  # volume certainly not inside (union bound over the legs' tests)
+    outer = np.full(n, side**3)  # upper bound of the inside volume
+    for i in range(6):
+        sel = np.flatnonzero(active[:, i])
+        if not sel.size:
+            continue
+        c = centres[sel]
+        verts = (c[:, None, :] - side / 2 + side * CORNERS[None]).reshape(-1, 3)
+        # vertices are shared between neighbouring cells: evaluate each once
+        vmin = verts.min(axis=0)
+        key = np.round((verts - vmin) / side * 2).astype(np.int64)
+        uniq, inv = np.unique(key, axis=0, return_inverse=True)
+        upts = vmin + uniq * side / 2
+        m = len(sel)
+        ex_v = leg_extremes_nested(nested, i, geom.base_joints[i], upts)[:, inv.ravel()].reshape(4, m, 8)
+        arg = np.empty((2, m))
+        leg_extremes_nested(nested, i, geom.base_joints[i], c, arg=arg)
+        rmin, rmax = geom.stroke_min[i], geom.stroke_max[i]
+        # inner: trilinear(dmax_upper) <= rmax
+        g, c0 = trilinear_bound(ex_v[3], side, upper=True)
+        lost[sel] += side**3 - halfspace_volume(g, rmax - c0, side, outer=False)
+        # inner: trilinear(dmin_lower^2) - 3 s^2 / 4 >= rmin^2  <=>  -g.x <= c0 - 3 s^2/4 - rmin^2
+        g2, c2 = trilinear_bound(ex_v[2] ** 2, side, upper=False)
+        lost[sel] += side**3 - halfspace_volume(-g2, c2 - 0.75 * side**2 - rmin**2, side, outer=False)
+        # outer cuts from the sampled extreme orientations at the centre
+        q = c - geom.base_joints[i]
+        dm = q + cone.v[i][arg[1].astype(np.int64)]  # x - c(R*) at the centre
+        dmax_c = np.linalg.norm(dm, axis=1)
+        u = dm / dmax_c[:, None]
+        # feasible part: u.(x - c) <= rmax - dmax_c, with x - c = y - side/2 for y in the cube
+        b = rmax - dmax_c + u @ np.full(3, side / 2)
+        outer[sel] = np.minimum(outer[sel], halfspace_volume(u, b, side, outer=True))
+        dn = q + cone.v[i][arg[0].astype(np.int64)]
+        dmin_c = np.linalg.norm(dn, axis=1)
+        u0 = dn / dmin_c[:, None]
+        # feasible part: d0 + u0.(x - c) + h^2/(2 d0) >= rmin  <=>  -u0.y <= d0 + h^2/(2 d0) - rmin - u0.(side/2)
+        b0 = dmin_c + h**2 / (2 * dmin_c) - rmin - u0 @ np.full(3, side / 2)
+        outer[sel] = np.minimum(outer[sel], halfspace_volume(-u0, b0, side, outer=True))
+    inner = np.clip(side**3 - lost, 0.0, None)
+    above = centres[:, 2] - side / 2 > 0.0
+    inner = np.where(above, inner, 0.0)
+    return float(inner.sum()), float(np.maximum(outer, inner).sum())
