@@ -329,7 +329,7 @@ class InscribedSphere:
 
 
 def inscribed_sphere(geom: HexapodGeometry, theta_max: float, ws: TiltWorkspace | None = None,
-                     tolerance: float = 1e-4) -> InscribedSphere:
+                     tolerance: float = 1e-4, starts: int = 3) -> InscribedSphere:
     """Largest ball inside the maximum tilt workspace, centre anywhere: maximises the certified lower
     bound of r* (fine orientation grid, slack ~0.1 mm) from the best inner cell, by a pattern search
     that halves its step down to `tolerance` (m)."""
@@ -357,22 +357,76 @@ def inscribed_sphere(geom: HexapodGeometry, theta_max: float, ws: TiltWorkspace 
         raise WorkspaceError(f"the maximum tilt workspace for {np.degrees(theta_max):.2f} deg is empty")
     dirs = np.concatenate([np.eye(3), -np.eye(3)])
     best_c, best_r = cand[order[0]], -np.inf
-    for start in cand[order]:
+
+    def coarse_margins(pts: FloatArray) -> FloatArray:
+        return cone_margins(geom, coarse, pts)[0]
+
+    for start in cand[order[:starts]]:
         c = start.copy()
-        r = float(fine_margins(c[None])[0][0])
         step = 0.02
-        while step >= tolerance / 4:
-            trial = c[None] + step * dirs
-            vals = fine_margins(trial)[0]
-            k = int(np.argmax(vals))
-            if vals[k] > r:
-                c, r = trial[k], float(vals[k])
-            else:
-                step /= 2
+        # big steps on the cheap grid (its slack is far below the step), small ones on the fine grid
+        for fn, stop in ((coarse_margins, 2e-3), (lambda pts: fine_margins(pts)[0], tolerance / 4)):
+            r = float(fn(c[None])[0])
+            while step >= stop:
+                trial = c[None] + step * dirs
+                vals = fn(trial)
+                k = int(np.argmax(vals))
+                if vals[k] > r:
+                    c, r = trial[k], float(vals[k])
+                else:
+                    step /= 2
         if r > best_r:
             best_c, best_r = c, r
-    upper = float(fine_margins(best_c[None])[1][0])
-    return InscribedSphere(best_c, best_r, upper)
+    lower, upper = (float(v[0]) for v in fine_margins(best_c[None]))
+    if upper - lower > tolerance:  # large tilts: a finer orientation grid closes the gap at the optimum
+        fine = make_nested_cone(geom.platform_joints, theta_max, (36, 2), (1440, 64))
+        lower, upper = (float(v[0]) for v in fine_margins(best_c[None]))
+    return InscribedSphere(best_c, max(lower, best_r), upper)
+
+
+def _rows_in(rows: NDArray[np.int64], table: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """Which integer rows (N, 3) occur in table (M, 3)."""
+    if not len(table):
+        return np.zeros(len(rows), dtype=bool)
+    both = np.concatenate([table, rows])
+    base = both.min(axis=0)
+    span = both.max(axis=0) - base + 1
+    key_t = np.ravel_multi_index((table - base).T, span)
+    key_r = np.ravel_multi_index((rows - base).T, span)
+    out: NDArray[np.bool_] = np.isin(key_r, key_t)
+    return out
+
+
+def _certified_grid(geom: HexapodGeometry, theta_max: float, ws: TiltWorkspace, cells: FloatArray, sides: FloatArray,
+                    spacing: float) -> tuple[list[FloatArray], NDArray[np.bool_]]:
+    """Grid axes and the (nx, ny, nz) mask of grid cubes certified inside (see inscribed_cylinder)."""
+    lo = (cells - sides[:, None] / 2).min(axis=0)
+    hi = (cells + sides[:, None] / 2).max(axis=0)
+    first = ws.origin + (np.floor((lo - ws.origin) / spacing) + 0.5) * spacing
+    axes = [np.arange(first[d], hi[d], spacing) for d in range(3)]
+    grid = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+    h = spacing * np.sqrt(3) / 2
+    # the cube of a grid point lying wholly in an inside cell is inside; a point in no cell is outside
+    inside_flat = np.zeros(len(grid), dtype=bool)
+    unknown = np.zeros(len(grid), dtype=bool)
+    for group, certain in ((ws.inside, True), (ws.boundary, False)):
+        for side in np.unique(group.sides):
+            ids = np.floor((group.centres[group.sides == side] - ws.origin) / side).astype(np.int64)
+            pid = np.floor((grid - ws.origin) / side).astype(np.int64)
+            member = _rows_in(pid, ids)
+            if certain:
+                off = grid - (ws.origin + (pid + 0.5) * side)
+                whole = np.all(np.abs(off) + spacing / 2 <= side / 2 + 1e-12, axis=1)
+                inside_flat |= member & whole
+                unknown |= member & ~whole
+            else:
+                unknown |= member
+    todo = np.flatnonzero(unknown & ~inside_flat)
+    if todo.size:
+        m_lo, _ = TwoStageMargins(geom, theta_max)(grid[todo], h)
+        inside_flat[todo] = m_lo >= h
+    inside = inside_flat.reshape(len(axes[0]), len(axes[1]), len(axes[2]))
+    return axes, inside
 
 
 # ---------------------------------------------------------------------------------------- cylinder
@@ -391,8 +445,10 @@ def inscribed_cylinder(geom: HexapodGeometry, theta_max: float, spacing: float =
                        ws: TiltWorkspace | None = None) -> InscribedCylinder:
     """Maximal-volume vertical cylinder inside the maximum tilt workspace (axis anywhere).
 
-    Points of a uniform grid (spacing s) whose certified lower bound of r* is at least s*sqrt(3)/2
-    carry a cube of side s that is inside the workspace. Per z slice, a 2-D Euclidean distance
+    Points of a uniform grid (spacing s, rounded down to a power-of-two fraction of the octree's
+    level-0 cell so the grid nests in the octree) carry a cube of side s that is inside the
+    workspace when the cube lies in an inside octree cell or the certified lower bound of r* at the
+    point is at least s*sqrt(3)/2. Per z slice, a 2-D Euclidean distance
     transform gives the largest disc over inside cubes at each grid column (disc radius = distance to
     the nearest non-inside centre minus s*sqrt(2)/2, a conservative bound); per column and radius
     the longest run of slices gives the height. The best (column, radius) maximises pi r^2 H.
@@ -400,18 +456,23 @@ def inscribed_cylinder(geom: HexapodGeometry, theta_max: float, spacing: float =
     from scipy.ndimage import distance_transform_edt
 
     check_tilt(theta_max)
-    if ws is not None and len(ws.inside.centres):
-        lo = ws.inside.centres.min(axis=0) - 0.05
-        hi = ws.inside.centres.max(axis=0) + 0.05
-    else:
-        lo, hi = level_box(geom)
-    axes = [np.arange(lo[d], hi[d] + spacing, spacing) for d in range(3)]
-    grid = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
-    h = spacing * np.sqrt(3) / 2
-    m_lo, _ = TwoStageMargins(geom, theta_max)(grid, h)
-    inside = (m_lo >= h).reshape(len(axes[0]), len(axes[1]), len(axes[2]))
+    if ws is None:
+        ws = tilt_workspace(geom, theta_max, max_levels=3)
+    cells = np.concatenate([ws.inside.centres, ws.boundary.centres])
+    sides = np.concatenate([ws.inside.sides, ws.boundary.sides])
+    if not len(cells):
+        raise WorkspaceError(f"the maximum tilt workspace for {np.degrees(theta_max):.2f} deg is empty")
+    # a grid aligned with the octree, its spacing a power-of-two fraction of the level-0 side: every
+    # grid cube then lies wholly in one octree cell, so inside cells need no evaluation
+    side0 = ws.levels[0]["side_m"]
+    spacing = side0 / 2 ** max(0, int(np.floor(np.log2(side0 / spacing))))
+    while True:
+        axes, inside = _certified_grid(geom, theta_max, ws, cells, sides, spacing)
+        if inside.any() or spacing < 1e-3:
+            break
+        spacing /= 2  # a workspace smaller than the grid: refine
     if not inside.any():
-        raise WorkspaceError(f"no certified inner cell at {spacing * 1e3:.0f} mm for {np.degrees(theta_max):.2f} deg")
+        raise WorkspaceError(f"no certified inner cell down to {spacing * 1e3:.1f} mm for {np.degrees(theta_max):.2f} deg")
     disc = np.zeros(inside.shape)
     for k in range(inside.shape[2]):
         sl = np.pad(inside[:, :, k], 1)  # outside beyond the box

@@ -1,0 +1,117 @@
+"""Workspace and guard benchmarks (issue 3). Prints one JSON object.
+
+- maximum tilt workspace at 10 deg: time until the certified volume bracket is within 1 %, with the
+  octree trace, next to a brute-force voxel count at the same finest resolution in the same run
+  (voxel centres tested leg by leg against a fixed orientation sample; uncertified);
+- inscribed sphere to 0.1 mm (given the workspace, and from scratch);
+- the 0..20 deg sweep (workspace, sphere, cylinder, singularity certificate per tilt);
+- guard check throughput in batch.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from hexapod_ros.core.geometry import load_geometry  # noqa: E402
+from hexapod_ros.core.guard import Guard  # noqa: E402
+from hexapod_ros.core.kinematics import Kinematics  # noqa: E402
+from hexapod_ros.core.orientation import tt_to_matrix  # noqa: E402
+from hexapod_ros.core.tilt_cone import make_tilt_cone  # noqa: E402
+from hexapod_ros.core.workspace import inscribed_sphere, level_box, tilt_workspace  # noqa: E402
+from hexapod_ros.resources import default_geometry_file  # noqa: E402
+from hexapod_ros.workspace_report import analyse  # noqa: E402
+
+
+def brute_voxels(geom: Any, theta: float, side: float) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    lo, hi = level_box(geom)
+    axes = [np.arange(lo[d] + side / 2, hi[d], side) for d in range(3)]
+    cone = make_tilt_cone(geom.platform_joints, theta, 72, 4)  # 360 orientations incl. the extreme tilt
+    rots = cone.rotations
+    count = 0
+    for x in axes[0]:
+        yz = np.stack([g.ravel() for g in np.meshgrid(axes[1], axes[2], indexing="ij")], axis=1)
+        pts = np.column_stack([np.full(len(yz), x), yz])
+        ok = pts[:, 2] > 0
+        for r in rots:
+            if not ok.any():
+                break
+            c = geom.base_joints - geom.platform_joints @ r.T
+            d = np.linalg.norm(pts[ok][:, None, :] - c[None], axis=2)
+            good = np.all((d >= geom.stroke_min) & (d <= geom.stroke_max), axis=1)
+            idx = np.flatnonzero(ok)
+            ok[idx[~good]] = False
+        count += int(ok.sum())
+    return {"voxel_mm": side * 1e3, "orientations": len(rots), "volume_m3": count * side**3,
+            "elapsed_s": time.perf_counter() - t0, "certified": False}
+
+
+def main() -> int:
+    geom = load_geometry(default_geometry_file())
+    kin = Kinematics(geom)
+    out: dict[str, Any] = {"benchmark": "workspace", "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
+    theta = np.radians(10.0)
+    print("tilt workspace 10 deg ...", file=sys.stderr)
+    ws = tilt_workspace(geom, theta, target_relative_bracket=0.01, max_levels=5)
+    lo, hi = ws.volume_bounds
+    trace = [{k: v for k, v in lvl.items()} for lvl in ws.levels]
+    first_1pct = next((lv["elapsed_s"] for lv in trace
+                       if (lv["volume_upper_m3"] - lv["volume_lower_m3"]) / lv["volume_upper_m3"] <= 0.01), None)
+    out["tilt_workspace_10deg"] = {"volume_bounds_m3": [lo, hi], "relative_bracket": ws.relative_bracket,
+                                   "seconds_to_1_percent": first_1pct, "elapsed_s": ws.elapsed_s, "levels": trace,
+                                   "target_s": 2.0}
+    print("brute-force voxels ...", file=sys.stderr)
+    out["tilt_workspace_10deg"]["brute_force_same_resolution"] = brute_voxels(geom, theta, ws.levels[-1]["side_m"])
+    print("sphere ...", file=sys.stderr)
+    t0 = time.perf_counter()
+    sp = inscribed_sphere(geom, theta, ws)
+    t_given = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sp2 = inscribed_sphere(geom, theta)
+    t_scratch = time.perf_counter() - t0
+    out["inscribed_sphere_10deg"] = {"radius_mm": sp.radius * 1e3, "radius_upper_mm": sp.radius_upper * 1e3,
+                                     "centre_mm": (sp.centre * 1e3).tolist(), "seconds_given_workspace": t_given,
+                                     "seconds_from_scratch": t_scratch, "radius_from_scratch_mm": sp2.radius * 1e3,
+                                     "target_s": 1.0}
+    print("sweep 0..20 deg ...", file=sys.stderr)
+    t0 = time.perf_counter()
+    rows = []
+    for tilt in range(0, 21):
+        row, _ = analyse(geom, float(tilt), min_cell_mm=25.0)
+        rows.append({"tilt_deg": tilt, "volume_m3": row["volume_m3"], "bracket": row["relative_bracket"],
+                     "sphere_radius_mm": row["sphere"]["radius_mm"], "sphere_z_mm": row["sphere"]["center_mm"][2],
+                     "cylinder_radius_mm": row["cylinder"]["radius_mm"], "cylinder_height_mm": row["cylinder"]["height_mm"],
+                     "singularity_free": row["singularity_free"]})
+    out["sweep_0_20deg"] = {"seconds": time.perf_counter() - t0, "rows": rows, "target_s": 30.0}
+    print("guard throughput ...", file=sys.stderr)
+    guard = Guard(kin)
+    rng = np.random.default_rng(0)
+    n = 200_000
+    p = kin.home_position + rng.uniform(-0.3, 0.3, (n, 3))
+    r = tt_to_matrix(rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 0.3, n), rng.uniform(-0.3, 0.3, n))
+    guard.check(p[:1000], r[:1000])
+    t0 = time.perf_counter()
+    for s in range(0, n, 20_000):
+        guard.check(p[s : s + 20_000], r[s : s + 20_000])
+    dt = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for k in range(500):
+        guard.check(p[k : k + 1], r[k : k + 1])
+    single = (time.perf_counter() - t0) / 500
+    out["guard"] = {"batch_us_per_pose": dt / n * 1e6, "single_pose_us": single * 1e6, "target_us_per_pose": 50.0}
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
