@@ -179,6 +179,8 @@ def _print_workspace(out: dict[str, Any]) -> None:
     print(f"  singularity-free: {cert}; smallest sigma_min {sg['min_singular_value']:.4f} at "
           f"({at['x_mm']:.0f}, {at['y_mm']:.0f}, {at['z_mm']:.0f}) mm, "
           f"tilt {at['theta_deg']:.1f} deg; worst condition number {sg['worst_condition_number']:.3f}")
+    if "note" in out:
+        print(f"  note: {out['note']}")
     for f in out.get("plots", []):
         print(f"  plot: {f}")
 

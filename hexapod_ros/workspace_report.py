@@ -34,7 +34,7 @@ def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = Fals
     ws = tilt_workspace(geom, theta, target_relative_bracket=target_relative_bracket, max_levels=levels,
                         margins=margins, progress=progress)
     t_ws = time.perf_counter() - t0
-    sphere = inscribed_sphere(geom, theta, ws)
+    sphere = inscribed_sphere(geom, theta, None if torsion_free else ws)
     t_sp = time.perf_counter() - t0 - t_ws
     cyl = inscribed_cylinder(geom, theta, 0.01, ws)  # 10 mm grid
     cert = singularity_certificate(geom, ws)
@@ -64,6 +64,9 @@ def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = Fals
         "elapsed_s": {"workspace": t_ws, "sphere": t_sp, "total": time.perf_counter() - t0},
         "geometry": geom.name,
     }
+    if torsion_free:
+        out["note"] = ("torsion-free set: first-order (coarse) volume bounds; the sphere is that of the zero-torsion "
+                       "set and the cylinder mixes both, so both are inside the torsion-free set but not maximal in it")
     return out, ws
 
 

@@ -283,8 +283,8 @@ def constant_orientation_workspace(geom: HexapodGeometry, rotation: FloatArray, 
     return tilt_workspace(geom, 0.0, margins=margins, **kw)  # type: ignore[arg-type]
 
 
-def torsion_free_margins(geom: HexapodGeometry, theta_max: float, n_alpha: int = 36, n_theta: int = 4,
-                         n_sigma: int = 24, sigma_max: float = np.radians(30.0)
+def torsion_free_margins(geom: HexapodGeometry, theta_max: float, n_alpha: int = 24, n_theta: int = 3,
+                         n_sigma: int = 13, sigma_max: float = np.radians(30.0)
                          ) -> Callable[[FloatArray, float], tuple[FloatArray, FloatArray]]:
     """Margins of the larger set where the torsion may be chosen per tilt direction (|sigma| <= sigma_max).
 
@@ -292,6 +292,7 @@ def torsion_free_margins(geom: HexapodGeometry, theta_max: float, n_alpha: int =
     Lower bound: per direction cell (covering angle delta), the best sampled torsion minus |b| delta
     (that torsion then serves the whole cell). Upper bound: sampled directions, best sampled torsion
     plus |b| * (sigma step / 2) (no torsion between samples does better than that).
+    These are first-order bounds: the bracket is wide unless the grids are fine (costly).
     """
     cone = make_tilt_cone(geom.platform_joints, theta_max, n_alpha, n_theta)
     sig = np.linspace(-sigma_max, sigma_max, n_sigma)
