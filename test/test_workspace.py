@@ -206,7 +206,7 @@ def test_torsion_free_set_contains_the_zero_torsion_set(nominal: HexapodGeometry
     rng = np.random.default_rng(9)
     pts = kin.home_position + rng.uniform(-0.25, 0.25, (300, 3))
     tf_lo, tf_up = torsion_free_margins(nominal, TILT)(pts, 0.0)
-    z_lo, z_up = cone_margins(nominal, make_tilt_cone(nominal.platform_joints, TILT, 72, 4), pts)
+    z_lo, _ = cone_margins(nominal, make_tilt_cone(nominal.platform_joints, TILT, 72, 4), pts)
     assert np.all(tf_lo <= tf_up)
     # choosing the torsion per direction can only help: the zero-torsion margin bounds it from below
     assert np.all(tf_up >= z_lo - 1e-12)

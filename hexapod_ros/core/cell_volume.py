@@ -87,8 +87,13 @@ def undecided_cell_volumes(geom: HexapodGeometry, nested: NestedCone, centres: F
         ex = leg_extremes(nested.coarse, i, geom.base_joints[i], centres)
         m = np.minimum(ex[2] - geom.stroke_min[i], geom.stroke_max[i] - ex[3])
         active[:, i] = m < h
-    lost = np.zeros(n)  # volume certainly not inside (union bound over the legs' tests)
-    outer = np.full(n, side**3)  # upper bound of the inside volume
+    # half-spaces per cell and slot (2 per leg): inner y.a <= b certifies the slot's test, outer y.a <= b
+    # holds wherever the test can pass (y in the cube [0, s]^3); unused slots are always satisfied
+    k_slots = 12
+    in_a = np.zeros((n, k_slots, 3))
+    in_b = np.full((n, k_slots), np.inf)
+    out_a = np.zeros((n, k_slots, 3))
+    out_b = np.full((n, k_slots), np.inf)
     for i in range(6):
         sel = np.flatnonzero(active[:, i])
         if not sel.size:
@@ -107,25 +112,83 @@ def undecided_cell_volumes(geom: HexapodGeometry, nested: NestedCone, centres: F
         rmin, rmax = geom.stroke_min[i], geom.stroke_max[i]
         # inner: trilinear(dmax_upper) <= rmax
         g, c0 = trilinear_bound(ex_v[3], side, upper=True)
-        lost[sel] += side**3 - halfspace_volume(g, rmax - c0, side, outer=False)
-        # inner: trilinear(dmin_lower^2) - 3 s^2 / 4 >= rmin^2  <=>  -g.x <= c0 - 3 s^2/4 - rmin^2
+        in_a[sel, 2 * i], in_b[sel, 2 * i] = g, rmax - c0
+        # inner: trilinear(dmin_lower^2) - 3 s^2 / 4 >= rmin^2  <=>  -g.y <= c0 - 3 s^2/4 - rmin^2
         g2, c2 = trilinear_bound(ex_v[2] ** 2, side, upper=False)
-        lost[sel] += side**3 - halfspace_volume(-g2, c2 - 0.75 * side**2 - rmin**2, side, outer=False)
+        in_a[sel, 2 * i + 1], in_b[sel, 2 * i + 1] = -g2, c2 - 0.75 * side**2 - rmin**2
         # outer cuts from the sampled extreme orientations at the centre
         q = c - geom.base_joints[i]
         dm = q + cone.v[i][arg[1].astype(np.int64)]  # x - c(R*) at the centre
         dmax_c = np.linalg.norm(dm, axis=1)
         u = dm / dmax_c[:, None]
         # feasible part: u.(x - c) <= rmax - dmax_c, with x - c = y - side/2 for y in the cube
-        b = rmax - dmax_c + u @ np.full(3, side / 2)
-        outer[sel] = np.minimum(outer[sel], halfspace_volume(u, b, side, outer=True))
+        out_a[sel, 2 * i], out_b[sel, 2 * i] = u, rmax - dmax_c + u @ np.full(3, side / 2)
         dn = q + cone.v[i][arg[0].astype(np.int64)]
         dmin_c = np.linalg.norm(dn, axis=1)
         u0 = dn / dmin_c[:, None]
         # feasible part: d0 + u0.(x - c) + h^2/(2 d0) >= rmin  <=>  -u0.y <= d0 + h^2/(2 d0) - rmin - u0.(side/2)
-        b0 = dmin_c + h**2 / (2 * dmin_c) - rmin - u0 @ np.full(3, side / 2)
-        outer[sel] = np.minimum(outer[sel], halfspace_volume(-u0, b0, side, outer=True))
-    inner = np.clip(side**3 - lost, 0.0, None)
+        out_a[sel, 2 * i + 1] = -u0
+        out_b[sel, 2 * i + 1] = dmin_c + h**2 / (2 * dmin_c) - rmin - u0 @ np.full(3, side / 2)
+    inner, outer = _cube_volumes(in_a, in_b, out_a, out_b, side, subdivisions=4)
     above = centres[:, 2] - side / 2 > 0.0
     inner = np.where(above, inner, 0.0)
     return float(inner.sum()), float(np.maximum(outer, inner).sum())
+
+
+def _status(a: FloatArray, b: FloatArray, t: float) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """For half-spaces a.z <= b over the cube [0, t]^3: (satisfied everywhere, violated everywhere)."""
+    hi = t * np.sum(np.maximum(a, 0.0), axis=-1)
+    lo = t * np.sum(np.minimum(a, 0.0), axis=-1)
+    return b >= hi, b < lo
+
+
+def _cube_volumes(in_a: FloatArray, in_b: FloatArray, out_a: FloatArray, out_b: FloatArray, side: float,
+                  subdivisions: int) -> tuple[FloatArray, FloatArray]:
+    """Certified inside volume and upper bound per cube from the slot half-spaces (n, K, ...).
+
+    A cube with at most one partially satisfied slot has an exact inner volume (one half-space);
+    cubes with several are split into subdivisions^3 sub-cubes, where usually only one slot is
+    partial (near the crease of two constraints both are: the union bound applies there).
+    The outer bound is the smallest single-slot volume (per sub-cube for split cubes).
+    """
+
+    def volumes(a: FloatArray, b: FloatArray, t: float) -> tuple[FloatArray, FloatArray]:
+        """(inner, outer) per row of slot arrays a (m, K, 3), b (m, K) over cubes of side t."""
+        sat, vio = _status(a, b, t)
+        part = ~sat & ~vio
+        inner = np.full(len(b), t**3)
+        inner[np.any(vio, axis=1)] = 0.0
+        rows, slots = np.nonzero(part)
+        if rows.size:
+            lost = t**3 - halfspace_volume(a[rows, slots], b[rows, slots], t, outer=False)
+            np.subtract.at(inner, rows, lost)
+        return np.clip(inner, 0.0, None), part.sum(axis=1)
+
+    def outer_volumes(a: FloatArray, b: FloatArray, t: float) -> FloatArray:
+        sat, vio = _status(a, b, t)
+        part = ~sat & ~vio
+        out = np.full(len(b), t**3)
+        out[np.any(vio, axis=1)] = 0.0
+        rows, slots = np.nonzero(part)
+        if rows.size:
+            v = halfspace_volume(a[rows, slots], b[rows, slots], t, outer=True)
+            np.minimum.at(out, rows, v)
+        return out
+
+    inner, n_part = volumes(in_a, in_b, side)
+    outer = outer_volumes(out_a, out_b, side)
+    sat_o, vio_o = _status(out_a, out_b, side)
+    multi = np.flatnonzero((n_part > 1) | ((~sat_o & ~vio_o).sum(axis=1) > 1))
+    if multi.size and subdivisions > 1:
+        t = side / subdivisions
+        sub = np.array([[i, j, k] for i in range(subdivisions) for j in range(subdivisions)
+                        for k in range(subdivisions)], dtype=np.float64) * t  # (S, 3) sub-cube origins
+        ns = len(sub)
+        a = np.repeat(in_a[multi], ns, axis=0)
+        b = (in_b[multi][:, None, :] - np.einsum("mkj,sj->msk", in_a[multi], sub)).reshape(-1, in_b.shape[1])
+        si, _ = volumes(a, b, t)
+        inner[multi] = si.reshape(-1, ns).sum(axis=1)
+        a = np.repeat(out_a[multi], ns, axis=0)
+        b = (out_b[multi][:, None, :] - np.einsum("mkj,sj->msk", out_a[multi], sub)).reshape(-1, out_b.shape[1])
+        outer[multi] = np.minimum(outer[multi], outer_volumes(a, b, t).reshape(-1, ns).sum(axis=1))
+    return inner, outer
