@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     ws.add_argument("--tilt", type=float, required=True, help="maximum tilt (deg)")
     ws.add_argument("--torsion-free", action="store_true", help="torsion chosen per tilt direction (|sigma| <= 30 deg)")
     ws.add_argument("--plot", metavar="DIR", help="write PNG slices and a 3-D view to DIR")
-    ws.add_argument("--min-cell-mm", type=float, default=6.25, help="finest octree cell (mm, default 6.25)")
+    ws.add_argument("--min-cell-mm", type=float, default=12.5, help="finest octree cell (mm, default 12.5)")
     common(ws)
     ws.set_defaults(func=cmd_workspace, show=_print_workspace)
 
@@ -256,7 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--tilt-max", type=float, default=20.0, help="largest tilt (deg, default 20)")
     sw.add_argument("--step", type=float, default=1.0, help="tilt step (deg, default 1)")
     sw.add_argument("--plot", metavar="DIR", help="write the Fig. 7 / Fig. 9 curves as PNG to DIR")
-    sw.add_argument("--min-cell-mm", type=float, default=12.5, help="finest octree cell (mm, default 12.5)")
+    sw.add_argument("--min-cell-mm", type=float, default=25.0, help="finest octree cell (mm, default 25)")
     common(sw)
     sw.set_defaults(func=cmd_sweep, show=_print_sweep)
 

@@ -23,7 +23,7 @@ from hexapod_ros.core.workspace import (
 )
 
 
-def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = False, min_cell_mm: float = 6.25,
+def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = False, min_cell_mm: float = 12.5,
             target_relative_bracket: float = 0.01, progress: Callable[[str], None] | None = None
             ) -> tuple[dict[str, Any], TiltWorkspace]:
     """Maximum tilt workspace for tilt_deg, its inscribed sphere and cylinder, singularity certificate."""

@@ -481,21 +481,27 @@ def inscribed_cylinder(geom: HexapodGeometry, theta_max: float, spacing: float =
         disc[:, :, k] = np.where(inside[:, :, k], dist - spacing * np.sqrt(2) / 2, 0.0)
     radii = np.unique(np.round(disc[disc > 0], 9))
     best: tuple[float, int, int, float, int, int] = (0.0, 0, 0, 0.0, 0, 0)  # volume, i, j, r, k0, k1
+    nz = inside.shape[2]
     for r in radii[:: max(1, len(radii) // 200)]:
-        ok = disc >= r  # (nx, ny, nz)
+        ok = disc >= r - 1e-9  # (nx, ny, nz); radii were rounded to 1e-9 m
+        cols = np.flatnonzero(ok.any(axis=2).ravel())
+        if not cols.size:
+            continue
+        okc = ok.reshape(-1, nz)[cols]  # only columns that reach this radius somewhere
         # longest run of True along z per column
-        run = np.zeros(ok.shape[:2], dtype=int)
-        longest = np.zeros(ok.shape[:2], dtype=int)
-        end = np.zeros(ok.shape[:2], dtype=int)
-        for k in range(ok.shape[2]):
-            run = np.where(ok[:, :, k], run + 1, 0)
+        run = np.zeros(len(cols), dtype=int)
+        longest = np.zeros(len(cols), dtype=int)
+        end = np.zeros(len(cols), dtype=int)
+        for k in range(nz):
+            run = np.where(okc[:, k], run + 1, 0)
             better = run > longest
             longest = np.where(better, run, longest)
             end = np.where(better, k, end)
-        ci, cj = (int(v) for v in np.unravel_index(int(np.argmax(longest)), longest.shape))
-        vol = float(np.pi * r**2 * longest[ci, cj] * spacing)
+        m = int(np.argmax(longest))
+        ci, cj = (int(v) for v in np.unravel_index(int(cols[m]), inside.shape[:2]))
+        vol = float(np.pi * r**2 * longest[m] * spacing)
         if vol > best[0]:
-            best = (vol, ci, cj, float(r), int(end[ci, cj] - longest[ci, cj] + 1), int(end[ci, cj]))
+            best = (vol, ci, cj, float(r) - 1e-9, int(end[m] - longest[m] + 1), int(end[m]))
     _, i, j, r, k0, k1 = best
     height = (k1 - k0 + 1) * spacing
     z_mid = 0.5 * (axes[2][k0] + axes[2][k1])
@@ -514,7 +520,7 @@ class SingularityCertificate:
     orientations: int
 
 
-def singularity_certificate(geom: HexapodGeometry, ws: TiltWorkspace, n_alpha: int = 36, n_theta: int = 4
+def singularity_certificate(geom: HexapodGeometry, ws: TiltWorkspace, covering_angle: float = 0.04
                             ) -> SingularityCertificate:
     """Certify sigma_min(J_n) > 0 over every cell of the workspace (inside and boundary) x every
     orientation cell of the tilt cone.
@@ -523,11 +529,14 @@ def singularity_certificate(geom: HexapodGeometry, ws: TiltWorkspace, n_alpha: i
     most L_p |dp| + L_R |dR| with L_p = sqrt(1 + (b/s)^2) / rho_min and
     L_R = (b / rho_min) sqrt(1 + (b/s)^2) + b / s (b = max |b_i|); the matrix by sqrt(6) times that.
     A cell passes when sigma_min at its centre and sample orientation exceeds that bound over the
-    cell's half-diagonal and the cone's covering angle.
+    cell's half-diagonal and the cone's covering angle (about `covering_angle`, rad: the orientation
+    grid is sized so that d_theta/2 and theta_max * d_alpha/2 are each at most half of it).
     """
     from .kinematics import Kinematics
 
     kin = Kinematics(geom)
+    n_theta = max(1, int(np.ceil(ws.theta_max / covering_angle)))
+    n_alpha = max(1, int(np.ceil(np.pi * ws.theta_max / covering_angle)))
     cone = make_tilt_cone(geom.platform_joints, ws.theta_max, n_alpha, n_theta) if ws.theta_max > 0 else None
     rots = tilt_rotation(cone.alpha, cone.theta) if cone is not None else np.eye(3)[None]
     delta = cone.covering_angle if cone is not None else 0.0
