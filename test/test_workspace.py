@@ -218,3 +218,21 @@ def test_torsion_free_set_contains_the_zero_torsion_set(nominal: HexapodGeometry
         for phi in np.linspace(-np.pi, np.pi, 12, endpoint=False):
             lengths = kin.leg_lengths(np.broadcast_to(pts[k], (61, 3)), tt_to_matrix(phi, TILT, sig))
             assert np.any(np.all((lengths >= nominal.stroke_min) & (lengths <= nominal.stroke_max), axis=1))
+
+
+def test_constant_orientation_with_joint_cones(nominal: HexapodGeometry, kin: Kinematics) -> None:
+    from hexapod_ros.core.guard import Guard, GuardLimits
+
+    guard = Guard(kin, GuardLimits(base_joint_half_angle=np.radians(12), platform_joint_half_angle=np.radians(12)))
+    lim = guard.limits
+    r = tt_to_matrix(0.3, np.radians(4), 0.0)
+    joint = (lim.base_joint_axes, lim.platform_joint_axes, lim.base_joint_half_angle, lim.platform_joint_half_angle)
+    free = constant_orientation_workspace(nominal, r, max_levels=3)
+    cones = constant_orientation_workspace(nominal, r, max_levels=3, joint_limits=joint)  # type: ignore[arg-type]
+    assert cones.volume_bounds[1] < free.volume_bounds[0]  # 12 deg cones cut the workspace
+    # every certified point passes the guard's stroke and joint-angle tiers at that orientation
+    rng = np.random.default_rng(10)
+    k = rng.integers(0, len(cones.inside.centres), 3000)
+    pts = cones.inside.centres[k] + rng.uniform(-0.5, 0.5, (3000, 3)) * cones.inside.sides[k][:, None]
+    res = guard.check(pts, np.broadcast_to(r, (3000, 3, 3)))
+    assert np.all(res.stroke_margin >= 0) and np.all(res.joint_angle_margin >= 0)

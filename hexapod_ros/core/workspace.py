@@ -273,11 +273,32 @@ def tilt_workspace(
     return TiltWorkspace(theta_max, inside, boundary, levels, time.perf_counter() - t0, lo, bvb)
 
 
-def constant_orientation_workspace(geom: HexapodGeometry, rotation: FloatArray, **kw: object) -> TiltWorkspace:
-    """Constant-orientation workspace (exact margins, so only the position cells bound the volume)."""
+def constant_orientation_workspace(geom: HexapodGeometry, rotation: FloatArray, *,
+                                   joint_limits: tuple[FloatArray, FloatArray, float, float] | None = None,
+                                   **kw: object) -> TiltWorkspace:
+    """Constant-orientation workspace at rotation R: the six vertex spaces (exact stroke margins, so only
+    the position cells bound the volume), and the Cardan joint cones when joint_limits =
+    (base_axes (6, 3), platform_axes (6, 3) in the platform frame, base half-angle, platform half-angle).
+
+    A joint angle moves by at most |dx| / d over a displacement dx when the leg is d long, so over a
+    cell of half-diagonal h the margin (half-angle - angle) * (d - h) at the centre plays the role of
+    the 1-Lipschitz stroke margin: >= h certifies the cell, <= -h excludes it.
+    """
+    r = np.asarray(rotation, dtype=np.float64)
+    c = geom.base_joints - geom.platform_joints @ r.T
 
     def margins(points: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
-        m = orientation_margin(geom, points, rotation)
+        m = orientation_margin(geom, points, r)
+        if joint_limits is not None:
+            base_axes, plat_axes, half_b, half_p = joint_limits
+            legs = points[:, None, :] - c[None]  # (N, 6, 3) = p + R b_i - a_i
+            d = np.linalg.norm(legs, axis=2)
+            u = legs / d[:, :, None]
+            ang_b = np.arccos(np.clip(np.einsum("nik,ik->ni", u, base_axes), -1, 1))
+            ang_p = np.arccos(np.clip(np.einsum("nik,ik->ni", u, plat_axes @ r.T), -1, 1))
+            scale = np.maximum(d - h, 1e-9)
+            m_ang = np.minimum((half_b - ang_b) * scale, (half_p - ang_p) * scale).min(axis=1)
+            m = np.minimum(m, m_ang)
         return m, m
 
     return tilt_workspace(geom, 0.0, margins=margins, **kw)  # type: ignore[arg-type]
