@@ -175,7 +175,8 @@ def _print_workspace(out: dict[str, Any]) -> None:
           f"{cy['center_mm'][2]:.1f}) mm")
     at = sg["at"]
     cert = (f"yes (certified over {sg['cells']} cells x {sg['orientations']} orientation cells)"
-            if out["singularity_free"] else f"NOT certified on {sg['uncertified_cells']} cells")
+            if out["singularity_free"] else f"NOT certified on {sg['uncertified_cells']} cells, e.g. around "
+            + ", ".join("(" + ", ".join(f"{v:.0f}" for v in c) + ") mm" for c in sg["uncertified_at_mm"][:3]))
     print(f"  singularity-free: {cert}; smallest sigma_min {sg['min_singular_value']:.4f} at "
           f"({at['x_mm']:.0f}, {at['y_mm']:.0f}, {at['z_mm']:.0f}) mm, "
           f"tilt {at['theta_deg']:.1f} deg; worst condition number {sg['worst_condition_number']:.3f}")

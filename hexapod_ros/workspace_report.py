@@ -60,6 +60,7 @@ def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = Fals
                                "sigma_deg": float(np.degrees(cert.min_singular_value_at[5]))},
                         "worst_condition_number": cert.worst_condition_number,
                         "uncertified_cells": cert.uncertified_cells, "cells": cert.cells,
+                        "uncertified_at_mm": [[float(v) for v in c * 1e3] for c in cert.uncertified_at],
                         "orientations": cert.orientations},
         "elapsed_s": {"workspace": t_ws, "sphere": t_sp, "total": time.perf_counter() - t0},
         "geometry": geom.name,

@@ -236,3 +236,10 @@ def test_constant_orientation_with_joint_cones(nominal: HexapodGeometry, kin: Ki
     pts = cones.inside.centres[k] + rng.uniform(-0.5, 0.5, (3000, 3)) * cones.inside.sides[k][:, None]
     res = guard.check(pts, np.broadcast_to(r, (3000, 3, 3)))
     assert np.all(res.stroke_margin >= 0) and np.all(res.joint_angle_margin >= 0)
+
+
+def test_singularity_certificate_can_fail_and_says_where(nominal: HexapodGeometry, ws) -> None:  # type: ignore[no-untyped-def]
+    """With an orientation grid far too coarse for its Lipschitz bound, the certificate refuses."""
+    cert = singularity_certificate(nominal, ws, covering_angle=3.0)
+    assert not cert.singularity_free and cert.uncertified_cells > 0
+    assert cert.uncertified_at.shape[1] == 3 and len(cert.uncertified_at) > 0

@@ -251,8 +251,10 @@ class Guard:
         """Furthest valid pose along a twist direction from a valid start (PI's TRA? idea).
 
         direction: (6,) = [v (m per unit), w (rad per unit)]; the path is p + s v, exp(s [w]) R for
-        s in [0, max_distance] (units of the direction's length). Every pose up to the returned s
-        (sampled at `step`, then bisected to `tolerance`) passes the guard. Returns (s, p, R).
+        s in [0, max_distance] along the normalised direction. The path is sampled every `step`
+        and the first failing interval bisected to `tolerance`: every sample up to the returned s
+        passes the guard (a violation narrower than `step` between two valid samples would not be
+        seen; the guard still checks every setpoint). Returns (s, p, R).
         """
         d = np.asarray(direction, dtype=np.float64)
         if d.shape != (6,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:

@@ -539,6 +539,7 @@ class SingularityCertificate:
     uncertified_cells: int
     cells: int
     orientations: int
+    uncertified_at: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))  # (k, 3) cell centres, m
 
 
 def singularity_certificate(geom: HexapodGeometry, ws: TiltWorkspace, covering_angle: float = 0.04
@@ -588,5 +589,8 @@ def singularity_certificate(geom: HexapodGeometry, ws: TiltWorkspace, covering_a
             best = (float(sm.min_singular_value[k]), np.r_[cells[k], phi, th, sg])
         worst_cond = max(worst_cond, float(np.max(sm.condition_number)))
         smin_cell = np.minimum(smin_cell, sm.min_singular_value)
-    bad = int(np.sum(smin_cell <= need))
-    return SingularityCertificate(bad == 0, best[0], best[1], worst_cond, bad, len(cells), len(rots))
+    bad_mask = smin_cell <= need
+    bad = int(np.sum(bad_mask))
+    worst_first = np.argsort(smin_cell[bad_mask])[:20]
+    return SingularityCertificate(bad == 0, best[0], best[1], worst_cond, bad, len(cells), len(rots),
+                                  cells[bad_mask][worst_first])
