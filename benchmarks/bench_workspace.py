@@ -15,21 +15,21 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import json  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from typing import Any  # noqa: E402
+import json
+import sys
+import time
+from typing import Any
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from hexapod_ros.core.geometry import load_geometry  # noqa: E402
-from hexapod_ros.core.guard import Guard  # noqa: E402
-from hexapod_ros.core.kinematics import Kinematics  # noqa: E402
-from hexapod_ros.core.orientation import tt_to_matrix  # noqa: E402
-from hexapod_ros.core.tilt_cone import make_tilt_cone  # noqa: E402
-from hexapod_ros.core.workspace import inscribed_sphere, level_box, tilt_workspace  # noqa: E402
-from hexapod_ros.resources import default_geometry_file  # noqa: E402
-from hexapod_ros.workspace_report import analyse  # noqa: E402
+from hexapod_ros.core.geometry import load_geometry
+from hexapod_ros.core.guard import Guard
+from hexapod_ros.core.kinematics import Kinematics
+from hexapod_ros.core.orientation import tt_to_matrix
+from hexapod_ros.core.tilt_cone import make_tilt_cone
+from hexapod_ros.core.workspace import inscribed_sphere, level_box, tilt_workspace
+from hexapod_ros.resources import default_geometry_file
+from hexapod_ros.workspace_report import sweep
 
 
 def brute_voxels(geom: Any, theta: float, side: float) -> dict[str, Any]:
@@ -86,13 +86,13 @@ def main() -> int:
     print("sweep 0..20 deg ...", file=sys.stderr)
     t0 = time.perf_counter()
     rows = []
-    for tilt in range(0, 21):
-        row, _ = analyse(geom, float(tilt), min_cell_mm=25.0)
-        rows.append({"tilt_deg": tilt, "volume_m3": row["volume_m3"], "bracket": row["relative_bracket"],
+    for row in sweep(geom, [float(t) for t in range(0, 21)], min_cell_mm=25.0):
+        rows.append({"tilt_deg": row["tilt_deg"], "volume_m3": row["volume_m3"], "bracket": row["relative_bracket"],
                      "sphere_radius_mm": row["sphere"]["radius_mm"], "sphere_z_mm": row["sphere"]["center_mm"][2],
                      "cylinder_radius_mm": row["cylinder"]["radius_mm"], "cylinder_height_mm": row["cylinder"]["height_mm"],
                      "singularity_free": row["singularity_free"]})
-    out["sweep_0_20deg"] = {"seconds": time.perf_counter() - t0, "rows": rows, "target_s": 30.0}
+    out["sweep_0_20deg"] = {"seconds": time.perf_counter() - t0, "rows": rows, "target_s": 30.0,
+                            "processes": min(4, os.cpu_count() or 1)}
     print("guard throughput ...", file=sys.stderr)
     guard = Guard(kin)
     rng = np.random.default_rng(0)

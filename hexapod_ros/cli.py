@@ -139,22 +139,17 @@ def cmd_workspace(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
 def cmd_sweep(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     from pathlib import Path
 
-    from hexapod_ros.workspace_report import analyse, plot_sweep
+    from hexapod_ros.workspace_report import plot_sweep, sweep
 
     top = _tilt_arg(args.tilt_max, "--tilt-max")
     if not math.isfinite(args.step) or not 0.1 <= args.step <= 60:
         raise CliError(f"--step must be in [0.1, 60] deg, got {args.step}")
+    if args.workers < 0:
+        raise CliError(f"--workers must be >= 0, got {args.workers}")
     kin = _kinematics(args.geometry)
-    rows = []
     tilts = np.arange(0.0, top + 1e-9, args.step)
-    for k, t in enumerate(tilts):
-        if not args.json:
-            print(f"  tilt {t:g} deg ({k + 1}/{len(tilts)})", file=sys.stderr)
-        try:
-            row, _ = analyse(kin.geometry, float(t), min_cell_mm=args.min_cell_mm)
-        except ValueError as exc:
-            row = {"tilt_deg": float(t), "error": str(exc)}
-        rows.append(row)
+    rows = sweep(kin.geometry, [float(t) for t in tilts], min_cell_mm=args.min_cell_mm, workers=args.workers,
+                 progress=_progress(args))
     good = [r for r in rows if "error" not in r]
     out: dict[str, Any] = {"geometry": kin.geometry.name, "tilts_deg": [float(t) for t in tilts], "rows": rows}
     if args.plot and good:
@@ -257,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--tilt-max", type=float, default=20.0, help="largest tilt (deg, default 20)")
     sw.add_argument("--step", type=float, default=1.0, help="tilt step (deg, default 1)")
     sw.add_argument("--plot", metavar="DIR", help="write the Fig. 7 / Fig. 9 curves as PNG to DIR")
+    sw.add_argument("--workers", type=int, default=0, help="processes (default: one per core, at most 4)")
     sw.add_argument("--min-cell-mm", type=float, default=25.0, help="finest octree cell (mm, default 25)")
     common(sw)
     sw.set_defaults(func=cmd_sweep, show=_print_sweep)

@@ -154,3 +154,42 @@ def plot_sweep(rows: list[dict[str, Any]], outdir: Path) -> list[Path]:
     fig.savefig(f9, dpi=110)
     plt.close(fig)
     return [f7, f9]
+
+
+def _one_blas_thread() -> None:
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
+def _sweep_one(args: tuple[HexapodGeometry, float, float]) -> dict[str, Any]:
+    geom, tilt, min_cell_mm = args
+    try:
+        row, _ = analyse(geom, tilt, min_cell_mm=min_cell_mm)
+    except ValueError as exc:
+        row = {"tilt_deg": tilt, "error": str(exc)}
+    return row
+
+
+def sweep(geom: HexapodGeometry, tilts_deg: list[float], *, min_cell_mm: float = 25.0, workers: int = 0,
+          progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """analyse() over several tilts, in `workers` processes (0: one per core, at most 4), in tilt order."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    n = workers or max(1, min(4, os.cpu_count() or 1))
+    jobs = [(geom, float(t), min_cell_mm) for t in tilts_deg]
+    rows: list[dict[str, Any]] = []
+    if n == 1:
+        for k, job in enumerate(jobs):
+            rows.append(_sweep_one(job))
+            if progress:
+                progress(f"tilt {job[1]:g} deg done ({k + 1}/{len(jobs)})")
+        return rows
+    # each worker keeps BLAS to one thread so the processes do not compete for the cores
+    with ProcessPoolExecutor(max_workers=n, initializer=_one_blas_thread) as pool:
+        for k, row in enumerate(pool.map(_sweep_one, jobs)):
+            rows.append(row)
+            if progress:
+                progress(f"tilt {row['tilt_deg']:g} deg done ({k + 1}/{len(jobs)})")
+    return rows

@@ -400,8 +400,10 @@ def inscribed_sphere(geom: HexapodGeometry, theta_max: float, ws: TiltWorkspace 
         if r > best_r:
             best_c, best_r = c, r
     lower, upper = (float(v[0]) for v in fine_margins(best_c[None]))
-    if upper - lower > tolerance:  # large tilts: a finer orientation grid closes the gap at the optimum
-        fine = make_nested_cone(geom.platform_joints, theta_max, (36, 2), (1440, 64))
+    for finer in ((720, 32), (1440, 64)):  # large tilts: finer orientation grids close the gap at the optimum
+        if upper - lower <= tolerance:
+            break
+        fine = make_nested_cone(geom.platform_joints, theta_max, (36, 2), finer)
         lower, upper = (float(v[0]) for v in fine_margins(best_c[None]))
     return InscribedSphere(best_c, max(lower, best_r), upper)
 
