@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from hexapod_ros.core.geometry import HexapodGeometry, load_geometry
 from hexapod_ros.core.kinematics import Kinematics
@@ -18,6 +19,12 @@ ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config"
 DATA = Path(__file__).resolve().parent / "data"
 VENV_BIN = Path(sys.executable).parent
+
+# CI runs the same examples every time (a failure reproduces); locally, hypothesis explores afresh.
+# HYPOTHESIS_PROFILE=thorough for a long search.
+settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
+settings.register_profile("thorough", max_examples=5000, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "default"))
 
 # One DDS domain per test session, traffic kept on this host (DESIGN.md §3).
 os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))

@@ -112,3 +112,9 @@ def test_singular_tilt_and_bad_quaternion_refused() -> None:
         quaternion_to_matrix([0.0, 0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="non-finite"):
         quaternion_to_matrix([np.nan, 0.0, 0.0, 1.0])
+
+
+def test_tiny_negative_tilt_keeps_its_orientation() -> None:
+    """Found by hypothesis: a tilt of -4.6e-13 rad must not lose its azimuth when canonicalised."""
+    cph, cth, csg = canonical_tt(0.0, -4.578223246717044e-13, 0.0)
+    np.testing.assert_allclose(tt_to_matrix(cph, cth, csg), tt_to_matrix(0.0, -4.578223246717044e-13, 0.0), atol=1e-14)

@@ -21,8 +21,9 @@ from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 
-#: Below this |sin(theta)| the azimuth is numerically undefined and set to 0.
-AZIMUTH_DEGENERACY_SIN = 1e-12
+#: Below this |sin(theta)| the azimuth is numerically undefined and set to 0 (the orientation then
+#: moves by at most 2e-15 rad; hypothesis found that 1e-12 moved it measurably).
+AZIMUTH_DEGENERACY_SIN = 1e-15
 
 
 def wrap_angle(a: ArrayLike) -> FloatArray:
