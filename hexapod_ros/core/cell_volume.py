@@ -152,33 +152,26 @@ def _cube_volumes(in_a: FloatArray, in_b: FloatArray, out_a: FloatArray, out_b: 
     The outer bound is the smallest single-slot volume (per sub-cube for split cubes).
     """
 
-    def volumes(a: FloatArray, b: FloatArray, t: float) -> tuple[FloatArray, FloatArray]:
-        """(inner, outer) per row of slot arrays a (m, K, 3), b (m, K) over cubes of side t."""
+    def volumes(a: FloatArray, b: FloatArray, t: float, outer: bool) -> tuple[FloatArray, FloatArray]:
+        """Per row of slot arrays a (m, K, 3), b (m, K) over cubes of side t: the certified inner volume
+        (union bound over partial slots) or the outer bound (smallest partial slot), and the number
+        of partial slots."""
         sat, vio = _status(a, b, t)
         part = ~sat & ~vio
-        inner = np.full(len(b), t**3)
-        inner[np.any(vio, axis=1)] = 0.0
+        vol = np.full(len(b), t**3)
+        vol[np.any(vio, axis=1)] = 0.0
         rows, slots = np.nonzero(part)
         if rows.size:
-            lost = t**3 - halfspace_volume(a[rows, slots], b[rows, slots], t, outer=False)
-            np.subtract.at(inner, rows, lost)
-        return np.clip(inner, 0.0, None), part.sum(axis=1)
+            v = halfspace_volume(a[rows, slots], b[rows, slots], t, outer=outer)
+            if outer:
+                np.minimum.at(vol, rows, v)
+            else:
+                np.subtract.at(vol, rows, t**3 - v)
+        return np.clip(vol, 0.0, None), part.sum(axis=1)
 
-    def outer_volumes(a: FloatArray, b: FloatArray, t: float) -> FloatArray:
-        sat, vio = _status(a, b, t)
-        part = ~sat & ~vio
-        out = np.full(len(b), t**3)
-        out[np.any(vio, axis=1)] = 0.0
-        rows, slots = np.nonzero(part)
-        if rows.size:
-            v = halfspace_volume(a[rows, slots], b[rows, slots], t, outer=True)
-            np.minimum.at(out, rows, v)
-        return out
-
-    inner, n_part = volumes(in_a, in_b, side)
-    outer = outer_volumes(out_a, out_b, side)
-    sat_o, vio_o = _status(out_a, out_b, side)
-    multi = np.flatnonzero((n_part > 1) | ((~sat_o & ~vio_o).sum(axis=1) > 1))
+    inner, n_part = volumes(in_a, in_b, side, outer=False)
+    outer, n_part_o = volumes(out_a, out_b, side, outer=True)
+    multi = np.flatnonzero((n_part > 1) | (n_part_o > 1))
     if multi.size and subdivisions > 1:
         t = side / subdivisions
         sub = np.array([[i, j, k] for i in range(subdivisions) for j in range(subdivisions)
@@ -186,9 +179,10 @@ def _cube_volumes(in_a: FloatArray, in_b: FloatArray, out_a: FloatArray, out_b: 
         ns = len(sub)
         a = np.repeat(in_a[multi], ns, axis=0)
         b = (in_b[multi][:, None, :] - np.einsum("mkj,sj->msk", in_a[multi], sub)).reshape(-1, in_b.shape[1])
-        si, _ = volumes(a, b, t)
+        si, _ = volumes(a, b, t, outer=False)
         inner[multi] = si.reshape(-1, ns).sum(axis=1)
         a = np.repeat(out_a[multi], ns, axis=0)
         b = (out_b[multi][:, None, :] - np.einsum("mkj,sj->msk", out_a[multi], sub)).reshape(-1, out_b.shape[1])
-        outer[multi] = np.minimum(outer[multi], outer_volumes(a, b, t).reshape(-1, ns).sum(axis=1))
+        so, _ = volumes(a, b, t, outer=True)
+        outer[multi] = np.minimum(outer[multi], so.reshape(-1, ns).sum(axis=1))
     return inner, outer

@@ -40,9 +40,6 @@ class Violation(IntFlag):
     SINGULARITY = 64
     ENVELOPE = 128
 
-    def describe(self) -> list[str]:
-        return [v.name.lower() for v in Violation if v and v in self and v.name]
-
 
 @dataclass(frozen=True)
 class Envelope:

@@ -132,13 +132,6 @@ class TwoStageMargins:
         return np.where(below, -np.inf, lo), np.where(below, -np.inf, up)
 
 
-def cone_for(geom: HexapodGeometry, theta_max: float, half_diagonal: float) -> TiltCone:
-    for h, (na, nt) in CONE_RESOLUTION:
-        if half_diagonal >= h:
-            return make_tilt_cone(geom.platform_joints, theta_max, na, nt)
-    raise AssertionError("unreachable: the last CONE_RESOLUTION entry has h = 0")
-
-
 def level_box(geom: HexapodGeometry) -> tuple[FloatArray, FloatArray]:
     """Box (lo (3,), hi (3,)) holding the level workspace, hence every tilt workspace (R = I is in the cone)."""
     c = geom.base_joints - geom.platform_joints

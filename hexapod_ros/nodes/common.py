@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from hexapod_ros.core.geometry import GeometryError, load_geometry
 from hexapod_ros.core.kinematics import Kinematics
@@ -27,3 +30,29 @@ def load_model(path: str) -> Model:
     except ValueError as exc:
         raise GeometryError(f"geometry file '{p}': {exc}") from None
     return Model(kin, p.resolve())
+
+
+def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = None) -> int:
+    """rclpy.init, build the node (a refused configuration exits 2 with its reason), spin until
+    Ctrl-C or shutdown, then clean up. The body of every node's main()."""
+    import rclpy
+    import rclpy.utilities
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    try:
+        node = factory()
+    except (GeometryError, ValueError) as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        if rclpy.utilities.ok():
+            rclpy.shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        if rclpy.utilities.ok():
+            rclpy.shutdown()
+    return 0

@@ -15,15 +15,10 @@ file is refused with its reason and the old geometry stays.
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
-import rclpy
-import rclpy.utilities
 from geometry_msgs.msg import PoseStamped
 from hexapod_interfaces.srv import LoadGeometry, SolveFK, SolveIK
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -32,7 +27,7 @@ from sensor_msgs.msg import JointState
 from hexapod_ros.core.geometry import GeometryError
 from hexapod_ros.core.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
 from hexapod_ros.core.orientation import matrix_to_tt
-from hexapod_ros.nodes.common import load_model
+from hexapod_ros.nodes.common import load_model, run_node
 from hexapod_ros.nodes.conversions import (
     RequestError,
     arrays_to_pose,
@@ -217,23 +212,7 @@ class KinematicsServer(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = KinematicsServer()
-    except GeometryError as exc:
-        print(f"kinematics_server: {exc}", file=sys.stderr)
-        if rclpy.utilities.ok():
-            rclpy.shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        if rclpy.utilities.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node(KinematicsServer, "kinematics_server", args)
 
 
 if __name__ == "__main__":

@@ -18,18 +18,14 @@ reason, and nothing is forwarded again until /hexapod/guard/reset.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
 
 import numpy as np
-import rclpy
-import rclpy.utilities
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseStamped
 from hexapod_interfaces.msg import SafetyState
 from hexapod_interfaces.srv import CheckPose, CheckTrajectory, FurthestReachable, LoadGeometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -38,7 +34,7 @@ from std_srvs.srv import Trigger
 
 from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
 from hexapod_ros.core.guard import Envelope, Guard, GuardLimits, Violation
-from hexapod_ros.nodes.common import Model, load_model
+from hexapod_ros.nodes.common import Model, load_model, run_node
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
 
 PREFIX = "/hexapod/guard"
@@ -269,23 +265,7 @@ class WorkspaceGuard(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = WorkspaceGuard()
-    except (GeometryError, ValueError) as exc:
-        print(f"workspace_guard: {exc}", file=sys.stderr)
-        if rclpy.utilities.ok():
-            rclpy.shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        if rclpy.utilities.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node(WorkspaceGuard, "workspace_guard", args)
 
 
 if __name__ == "__main__":
