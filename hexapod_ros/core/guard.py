@@ -206,8 +206,11 @@ class Guard:
         viol |= np.where(np.any(ang_p > lim.platform_joint_half_angle, axis=1), Violation.PLATFORM_JOINT_ANGLE, 0)
         a = g.base_joints
         b_world = p[:, None, :] + np.einsum("nkj,ij->nik", r, g.platform_joints)  # B_i in the base frame
-        dist = np.stack([segment_distances(np.broadcast_to(a[i], (n, 3)), b_world[:, i],
-                                           np.broadcast_to(a[j], (n, 3)), b_world[:, j]) for i, j in PAIRS], axis=1)
+        npair = len(PAIRS)
+        dist = segment_distances(np.broadcast_to(a[PAIRS[:, 0]], (n, npair, 3)).reshape(-1, 3),
+                                 b_world[:, PAIRS[:, 0]].reshape(-1, 3),
+                                 np.broadcast_to(a[PAIRS[:, 1]], (n, npair, 3)).reshape(-1, 3),
+                                 b_world[:, PAIRS[:, 1]].reshape(-1, 3)).reshape(n, npair)
         k = np.argmin(dist, axis=1)
         clearance = dist[np.arange(n), k] - lim.leg_diameter
         viol |= np.where(clearance < 0, Violation.LEG_INTERFERENCE, 0)
