@@ -362,11 +362,15 @@ def inscribed_sphere(geom: HexapodGeometry, theta_max: float, ws: TiltWorkspace 
         return lo, up
     if ws is not None and len(ws.inside.centres):
         cand = ws.inside.centres
-    else:
+        m_lo, _ = cone_margins(geom, coarse, cand)
+    else:  # candidates: a 50 mm grid over the level workspace, screened by the R = I margin first
         lo, hi = level_box(geom)
-        axes = [np.linspace(lo[d], hi[d], 25) for d in range(3)]
+        axes = [np.arange(lo[d] + 0.025, hi[d], 0.05) for d in range(3)]
         cand = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
-    m_lo, _ = cone_margins(geom, coarse, cand)
+        cand = cand[orientation_margin(geom, cand, np.eye(3)) > 0]
+        if not len(cand):
+            raise WorkspaceError("the level workspace is empty")
+        m_lo, _ = cone_margins(geom, coarse, cand)
     order = np.argsort(m_lo)[::-1][:5]
     if not np.isfinite(m_lo[order[0]]) or m_lo[order[0]] <= 0:
         raise WorkspaceError(f"the maximum tilt workspace for {np.degrees(theta_max):.2f} deg is empty")
