@@ -76,6 +76,15 @@ class NodeProcess:
         return self.proc.returncode
 
 
+def node_from_config(tmp_path_factory: pytest.TempPathFactory, executable: str) -> Iterator[NodeProcess]:
+    """Run a node executable with its config/<executable>.yaml parameters; it must exit 0 on SIGINT."""
+    log = tmp_path_factory.mktemp(executable) / f"{executable}.log"
+    proc = NodeProcess([str(VENV_BIN / executable), "--ros-args", "--params-file",
+                        str(CONFIG / f"{executable}.yaml")], log)
+    yield proc
+    assert proc.stop() == 0, proc.log()
+
+
 @pytest.fixture(scope="session")
 def rclpy_node() -> Iterator[object]:
     """A plain rclpy client node for the whole session."""

@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from conftest import CONFIG, VENV_BIN, NodeProcess, wait_for
+from conftest import NodeProcess, node_from_config, wait_for
 
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
@@ -27,11 +27,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability
 
 @pytest.fixture(scope="module")
 def guard_node(tmp_path_factory: pytest.TempPathFactory) -> Iterator[NodeProcess]:
-    log = tmp_path_factory.mktemp("wg") / "workspace_guard.log"
-    proc = NodeProcess([str(VENV_BIN / "workspace_guard"), "--ros-args", "--params-file",
-                        str(CONFIG / "workspace_guard.yaml")], log)
-    yield proc
-    assert proc.stop() == 0, proc.log()
+    yield from node_from_config(tmp_path_factory, "workspace_guard")
 
 
 @pytest.fixture()

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from conftest import CONFIG, DATA, VENV_BIN, NodeProcess, wait_for
+from conftest import CONFIG, DATA, NodeProcess, node_from_config, wait_for
 from hexapod_ros.core.kinematics import FKStatus, Kinematics, pose_from_tt
 from hexapod_ros.core.orientation import matrix_to_quaternion, quaternion_to_matrix, rotation_angle_between
 
@@ -26,12 +26,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[NodeProcess]:
-    log = tmp_path_factory.mktemp("ks") / "kinematics_server.log"
-    proc = NodeProcess([str(VENV_BIN / "kinematics_server"), "--ros-args", "--params-file",
-                        str(CONFIG / "kinematics_server.yaml")], log)
-    yield proc
-    code = proc.stop()
-    assert code == 0, proc.log()
+    yield from node_from_config(tmp_path_factory, "kinematics_server")
 
 
 def call(node: Any, srv_type: Any, name: str, req: Any, timeout: float = 10.0) -> Any:
