@@ -6,7 +6,10 @@ Starts kinematics_server as its own process, then, as any client would over DDS:
      unreachable one) and prints lengths, stroke margins and conditioning;
   2. solve_fk on each reachable answer and reports the round-trip error;
   3. streams a circular path as /hexapod/joint_states and checks every /hexapod/platform_pose
-     against the commanded path (FK seeded with the previous solution).
+     against the commanded path (FK seeded with the previous solution);
+  4. computes the maximum tilt workspace for 10 deg (certified bounds, sphere, cylinder,
+     singularity certificate) and runs workspace_guard in line: valid setpoints reach the
+     driver topic, the first one beyond the stroke stops the stream with its reason (latched).
 Human output in mm and degrees; --json prints one object.
 """
 
@@ -49,6 +52,74 @@ def _exe(name: str) -> list[str]:
     """The node executable next to this interpreter (venv), else `python -m`."""
     cand = Path(sys.executable).parent / name
     return [str(cand)] if cand.exists() else [sys.executable, "-m", f"hexapod_ros.nodes.{name}"]
+
+
+def _workspace_and_guard(kin: Kinematics, geom_path: Path, env: dict[str, str], logdir: Path,
+                         say: Any) -> dict[str, Any]:
+    """Maximum tilt workspace at 10 deg, then workspace_guard refusing a setpoint outside it."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from hexapod_interfaces.msg import SafetyState
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from hexapod_ros.workspace_report import analyse
+
+    say("\n4. maximum tilt workspace for tilts up to 10 deg (certified):")
+    ws, _ = analyse(kin.geometry, 10.0)
+    lo, hi = ws["volume_bounds_m3"]
+    sp, cy = ws["sphere"], ws["cylinder"]
+    say(f"   volume in [{lo:.5f}, {hi:.5f}] m^3; inscribed sphere radius {sp['radius_mm']:.2f} mm at z = "
+        f"{sp['center_mm'][2]:.1f} mm; vertical cylinder r {cy['radius_mm']:.1f} mm x h {cy['height_mm']:.1f} mm; "
+        f"singularity-free: {ws['singularity_free']}")
+    guard = subprocess.Popen([*_exe("workspace_guard"), "--ros-args", "-p", f"geometry_file:={geom_path}"],
+                             stdout=open(logdir / "workspace_guard.log", "wb"), stderr=subprocess.STDOUT, env=env)
+    node = rclpy.create_node("hexapod_demo_guard_client")
+    commands: list[JointState] = []
+    states: list[SafetyState] = []
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_subscription(JointState, "/hexapod/driver/command", commands.append, 100)
+    node.create_subscription(SafetyState, "/hexapod/guard/safety_state", states.append, latched)
+    pub = node.create_publisher(PoseStamped, "/hexapod/planner/setpoint", 100)
+    try:
+        end = time.monotonic() + 20.0
+        while (pub.get_subscription_count() == 0 or node.count_publishers("/hexapod/driver/command") == 0) \
+                and time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        say("   workspace_guard in line: 20 setpoints rising 15 mm each from home, streamed to the driver topic ...")
+        for k in range(20):
+            msg = PoseStamped()
+            msg.header.stamp.sec = k
+            msg.pose.position.z = float(kin.home_position[2] + 0.015 * k)
+            pub.publish(msg)
+            rclpy.spin_once(node, timeout_sec=0.02)
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        early_stop = any(not st.forwarding for st in states)
+        say(f"   forwarded {len(commands)} of 20 setpoints (the highest, 285 mm above home, is within the stroke)"
+            + ("; the stream was stopped early" if early_stop else ""))
+        # the stroke ends 292.9 mm above home: one more setpoint 350 mm above home must be refused
+        msg = PoseStamped()
+        msg.pose.position.z = float(kin.home_position[2] + 0.35)
+        pub.publish(msg)
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end and not any(not st.forwarding for st in states):
+            rclpy.spin_once(node, timeout_sec=0.05)
+        stopped = [st for st in states if not st.forwarding]
+        if stopped:
+            say(f"   setpoint at z = {stopped[-1].refused_pose.position.z * 1e3:.1f} mm refused, forwarding latched off: "
+                f"{stopped[-1].reason.split(';')[0]}")
+        ok = len(commands) == 20 and bool(stopped) and ws["singularity_free"]
+        return {**{k: ws[k] for k in ("volume_bounds_m3", "sphere", "cylinder", "singularity_free")},
+                "guard_forwarded": len(commands), "guard_stopped": bool(stopped), "ok": ok}
+    finally:
+        node.destroy_node()
+        guard.send_signal(2)
+        try:
+            guard.wait(10)
+        except subprocess.TimeoutExpired:
+            guard.kill()
 
 
 def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200) -> int:
@@ -169,8 +240,10 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200) -> int:
             say(f"   received {len(received)}/{n_poses} platform poses; largest deviation from the path "
                 f"{stream['max_position_error_mm']:.2e} mm; joint state -> pose latency p50 "
                 f"{stream['latency_ms_p50']:.2f} ms, p99 {stream['latency_ms_p99']:.2f} ms")
+        # 4. the workspace the guard protects, and the guard in line
+        result["workspace"] = _workspace_and_guard(kin, geom_path, env, log.parent, say)
         ok = len(received) == n_poses and all(e < 1e-9 for e in errs) and all(
-            row.get("fk_position_error_mm", 0.0) < 1e-6 for row in result["ik"])
+            row.get("fk_position_error_mm", 0.0) < 1e-6 for row in result["ik"]) and result["workspace"]["ok"]
         result["ok"] = ok
         say("\ndemo " + ("passed: every answer checked against the commanded poses" if ok else "FAILED"))
         if as_json:
