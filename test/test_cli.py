@@ -85,3 +85,13 @@ def test_workspace_sweep_and_plots(tmp_path: Path) -> None:
     radii = [r["sphere"]["radius_mm"] for r in out["rows"]]
     assert len(radii) == 3 and radii[0] > radii[1] > radii[2]  # the sphere shrinks with tilt (paper Fig. 7)
     assert all(Path(f).stat().st_size > 10_000 for f in out["plots"])
+
+
+def test_demo_main_job_passes() -> None:
+    """`make demo` (hexapod demo) end to end: nodes started, every answer checked, exit 0."""
+    res = subprocess.run([str(VENV_BIN / "hexapod"), "demo", "--json", "--poses", "50"], capture_output=True, text=True,
+                         timeout=180)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["ok"] and out["stream"]["received"] == 50
+    assert out["workspace"]["guard_forwarded"] == 20 and out["workspace"]["guard_stopped"]
