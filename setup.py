@@ -16,6 +16,8 @@ PACKAGE = "hexapod_ros"
 NODES = [
     "kinematics_server = hexapod_ros.nodes.kinematics_server:main",
     "workspace_guard = hexapod_ros.nodes.workspace_guard:main",
+    "joint_driver_sim = hexapod_ros.nodes.joint_driver_sim:main",
+    "trajectory_planner = hexapod_ros.nodes.trajectory_planner:main",
 ]
 
 setup(

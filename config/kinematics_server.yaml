@@ -10,3 +10,4 @@ kinematics_server:
     joint_state_reliability: reliable  # or best_effort for best-effort drivers
     fk_tolerance: 1.0e-12          # m, largest leg-length residual at which FK stops
     fk_max_iterations: 30
+    marker_rate: 10.0              # Hz of /hexapod/markers (MarkerArray for RViz / Foxglove); 0 = off

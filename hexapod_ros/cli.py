@@ -257,6 +257,12 @@ def build_parser() -> argparse.ArgumentParser:
     common(sw)
     sw.set_defaults(func=cmd_sweep, show=_print_sweep)
 
+    cell = sub.add_parser("cell", help="start the simulated cell's nodes (like a launch file); Ctrl-C stops all")
+    cell.add_argument("--config", default=None, help="cell parameters file (default: config/cell.yaml)")
+    cell.add_argument("--enable", action="store_true", help="enable the drives once the driver is active")
+    cell.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (default: run until Ctrl-C)")
+    cell.set_defaults(func=None, show=None)
+
     demo = sub.add_parser("demo", help="run the kinematics server and exercise it over ROS 2")
     common(demo)
     demo.add_argument("--poses", type=int, default=200, help="joint states streamed through FK (default 200)")
@@ -268,6 +274,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if args.command == "cell":
+            from hexapod_ros.cell import run_cell
+
+            return run_cell(args.config, enable=args.enable, duration=args.duration)
         if args.command == "demo":
             from hexapod_ros.demo import run_demo
 

@@ -235,3 +235,15 @@ def rotation_angle_between(r1: ArrayLike, r2: ArrayLike) -> FloatArray:
     s = 0.5 * np.sqrt(sx * sx + sy * sy + sz * sz)
     c = 0.5 * (d[..., 0, 0] + d[..., 1, 1] + d[..., 2, 2] - 1.0)
     return np.arctan2(s, c)
+
+
+def matrix_to_rotation_vector(r: ArrayLike) -> FloatArray:
+    """Rotation vectors (N, 3) (axis * angle, angle in [0, pi]) of rotation matrices (N, 3, 3);
+    the inverse of rotation_vector_to_matrix, through the quaternion (accurate near 0)."""
+    q = matrix_to_quaternion(r)
+    v = q[..., :3]
+    s = np.linalg.norm(v, axis=-1)
+    angle = 2.0 * np.arctan2(s, q[..., 3])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return np.asarray(v * scale[..., None])

@@ -7,6 +7,7 @@ Services (SI units):
 Topics:
   in  /hexapod/joint_states    sensor_msgs/JointState (leg_1..leg_6 positions = leg lengths, m)
   out /hexapod/platform_pose   geometry_msgs/PoseStamped (FK of each joint state, seeded with the last)
+  out /hexapod/markers         visualization_msgs/MarkerArray (base, platform, legs coloured by stroke) at marker_rate
 
 Parameters (config/kinematics_server.yaml): geometry_file, base_frame_id, joint_state_topic,
 pose_topic, fk_tolerance, fk_max_iterations. Setting geometry_file at run time loads it; a bad
@@ -23,6 +24,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
 
 from hexapod_ros.core.geometry import GeometryError
 from hexapod_ros.core.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
@@ -35,6 +37,7 @@ from hexapod_ros.nodes.conversions import (
     leg_lengths_from_request,
     pose_to_arrays,
 )
+from hexapod_ros.nodes.markers import hexapod_markers
 
 SERVICE_PREFIX = "/hexapod/kinematics"
 
@@ -74,6 +77,13 @@ class KinematicsServer(Node):
         self.create_service(SolveFK, f"{SERVICE_PREFIX}/solve_fk", self._solve_fk)
         self.create_service(LoadGeometry, f"{SERVICE_PREFIX}/load_geometry", self._load_geometry)
         self._pose_pub = self.create_publisher(PoseStamped, self.get_parameter("pose_topic").value, 10)
+        self.declare_parameter("marker_rate", 10.0, ParameterDescriptor(
+            description="Hz of /hexapod/markers (MarkerArray of the hexapod at the measured pose); 0 = off",
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=100.0)], read_only=True))
+        rate = float(self.get_parameter("marker_rate").value)
+        self._marker_period = 1.0 / rate if rate > 0 else float("inf")
+        self._last_marker = -float("inf")
+        self._marker_pub = self.create_publisher(MarkerArray, "/hexapod/markers", 1)
         rel = str(self.get_parameter("joint_state_reliability").value)
         if rel not in ("reliable", "best_effort"):
             raise GeometryError(f"parameter joint_state_reliability must be 'reliable' or 'best_effort', got '{rel}'")
@@ -209,6 +219,11 @@ class KinematicsServer(Node):
         out.header.frame_id = str(self.get_parameter("base_frame_id").value)
         arrays_to_pose(res.position[0], res.rotation[0], out.pose)
         self._pose_pub.publish(out)
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if now - self._last_marker >= self._marker_period:
+            self._last_marker = now
+            self._marker_pub.publish(hexapod_markers(self._model.kin.geometry, res.position[0], res.rotation[0], rho,
+                                                     out.header.frame_id, out.header.stamp))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -11,6 +11,7 @@ Topics:
   out /hexapod/driver/command        sensor_msgs/JointState (leg_1..leg_6 lengths, m) for valid setpoints
   out /hexapod/guard/safety_state    hexapod_interfaces/msg/SafetyState, TRANSIENT_LOCAL (latched)
   out /diagnostics                   diagnostic_msgs/DiagnosticArray
+  out /hexapod/guard/envelope_markers visualization_msgs/MarkerArray, TRANSIENT_LOCAL (the envelope)
 
 In line: the first invalid setpoint stops forwarding; the state is published (latched) with the
 reason, and nothing is forwarded again until /hexapod/guard/reset.
@@ -31,11 +32,13 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
 from hexapod_ros.core.guard import Envelope, Guard, GuardLimits, Violation
 from hexapod_ros.nodes.common import Model, load_model, run_node
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
+from hexapod_ros.nodes.markers import envelope_markers
 
 PREFIX = "/hexapod/guard"
 LIMIT_PARAMS = ("base_joint_half_angle", "platform_joint_half_angle", "leg_diameter", "min_singular_value",
@@ -85,6 +88,7 @@ class WorkspaceGuard(Node):
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._state_pub = self.create_publisher(SafetyState, f"{PREFIX}/safety_state", latched)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._env_pub = self.create_publisher(MarkerArray, f"{PREFIX}/envelope_markers", latched)
         self._cmd_pub = self.create_publisher(JointState, str(self.get_parameter("command_topic").value), 50)
         self.create_subscription(PoseStamped, str(self.get_parameter("setpoint_topic").value), self._on_setpoint, 50)
         self.create_service(CheckPose, f"{PREFIX}/check_pose", self._check_pose)
@@ -94,6 +98,7 @@ class WorkspaceGuard(Node):
         self.create_service(Trigger, f"{PREFIX}/reset", self._reset)
         self.create_timer(1.0, self._publish_diagnostics)
         self._publish_state()
+        self._publish_envelope()
         self.get_logger().info(f"guarding with geometry '{self._model.kin.geometry.name}' ({self._model.path})")
 
     # ---------------------------------------------------------------- configuration
@@ -122,6 +127,7 @@ class WorkspaceGuard(Node):
             if "geometry_file" in changes or any(k in LIMIT_PARAMS for k in changes):
                 guard = Guard(model.kin, self._limits_from(changes))
                 self._model, self._guard = model, guard
+                self._publish_envelope()
         except (GeometryError, ValueError, TypeError) as exc:
             self.get_logger().error(f"parameter change refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
@@ -249,6 +255,10 @@ class WorkspaceGuard(Node):
         st.refused_pose = self._refused_pose
         st.forwarded_count, st.refused_count = self._forwarded, self._refused
         self._state_pub.publish(st)
+
+    def _publish_envelope(self) -> None:
+        self._env_pub.publish(envelope_markers(self._guard.limits.envelope, "hexapod_base",
+                                               self.get_clock().now().to_msg()))
 
     def _publish_diagnostics(self) -> None:
         arr = DiagnosticArray()

@@ -1,0 +1,46 @@
+# The simulated as-built MOOG FCS 5000E: what the machine really is, for joint_driver_sim only.
+#
+# UNITS: lengths in millimetres (see `units`), mass in kg, gains dimensionless.
+# The controller never sees this file: it commands leg lengths on the nominal model
+# (moog_5000e.yaml), and the simulator moves the legs of THIS machine.
+#
+# Magnitudes follow what Blaise, Bonev et al. (2010) measured on the real 5000E:
+#   joint centre errors 0.43-2.35 mm (Tables 2 and 3): the norms below span that range;
+#   actuator length errors 0.1-0.9 % of length (Table 4; e.g. leg 5 -10.7 mm at 1183.64 mm):
+#   real length = offset + (1 + gain) * commanded length, per leg.
+# The SIGNS and the split into x, y, z components are our own choice, not the paper's values.
+name: simulated as-built MOOG FCS 5000E
+units: {length: mm}
+nominal_geometry: moog_5000e.yaml     # relative to this file
+base_joint_errors:         # as-built minus nominal A_i, base frame, mm   (norm)
+  leg_1: [ 0.62, -0.35,  0.28]     # 0.77
+  leg_2: [-1.10,  0.85, -0.40]     # 1.45
+  leg_3: [ 0.30,  0.25,  0.18]     # 0.43
+  leg_4: [ 1.60, -1.25,  1.05]     # 2.29
+  leg_5: [-0.45, -0.90,  0.60]     # 1.17
+  leg_6: [ 0.95,  0.40, -0.70]     # 1.25
+platform_joint_errors:     # as-built minus nominal B_i, platform frame, mm
+  leg_1: [-0.80,  0.55,  0.35]     # 1.03
+  leg_2: [ 0.40, -0.30, -0.20]     # 0.54
+  leg_3: [ 1.85,  1.20, -0.75]     # 2.33
+  leg_4: [-0.65,  0.95,  0.45]     # 1.24
+  leg_5: [ 0.25,  0.65, -1.30]     # 1.48
+  leg_6: [-1.15, -0.70,  0.90]     # 1.62
+actuator_errors:           # real = offset + (1 + gain) * commanded; error at 1183.64 mm in brackets
+  offset:                  # mm
+    leg_1:  2.1            # (+3.5 mm, 0.30 %)
+    leg_2: -1.5            # (-3.9 mm, 0.33 %)
+    leg_3:  0.8            # (+1.4 mm, 0.12 %)
+    leg_4:  1.9            # (+5.6 mm, 0.47 %)
+    leg_5: -4.0            # (-10.7 mm, 0.91 %, as Table 4's leg 5)
+    leg_6:  0.6            # (-2.7 mm, 0.23 %)
+  gain:                    # dimensionless
+    leg_1:  0.0012
+    leg_2: -0.0020
+    leg_3:  0.0005
+    leg_4:  0.0031
+    leg_5: -0.0057
+    leg_6: -0.0028
+hard_stop_margin: 3.0      # mm of real travel beyond the nominal stroke ends before the mechanical stop
+platform_mass_kg: 2500.0   # platform plus payload
+centre_of_mass: [0.0, 0.0, 150.0]   # mm, platform frame

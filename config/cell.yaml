@@ -1,0 +1,47 @@
+# The simulated cell: parameters of the four nodes in one ROS 2 parameters file. UNITS: SI (m, rad, s, Hz, N).
+# `hexapod cell` starts each node with `--ros-args --params-file config/cell.yaml`; every node reads its
+# own section. On a ROS install: ros2 run hexapod_ros <node> --ros-args --params-file <this file>.
+kinematics_server:
+  ros__parameters:
+    geometry_file: ""                 # "" = nominal MOOG FCS 5000E (the controller's model)
+    marker_rate: 10.0                 # Hz, /hexapod/markers (MarkerArray for RViz / Foxglove)
+workspace_guard:
+  ros__parameters:
+    geometry_file: ""
+    base_joint_half_angle: 0.6981     # rad (40 deg)
+    platform_joint_half_angle: 0.6981 # rad (40 deg)
+    leg_diameter: 0.15                # m
+    min_singular_value: 0.05
+    envelope_enabled: false
+trajectory_planner:
+  ros__parameters:
+    geometry_file: ""
+    servo_rate: 500.0                 # Hz setpoint stream (through the guard); the driver servos at 1 kHz between setpoints
+    linear_velocity: 0.05             # m/s (TCP)
+    linear_acceleration: 0.25         # m/s^2
+    linear_jerk: 2.5                  # m/s^3
+    angular_velocity: 0.1             # rad/s
+    angular_acceleration: 0.5         # rad/s^2
+    angular_jerk: 5.0                 # rad/s^3
+    leg_velocity: 0.1                 # m/s
+    leg_acceleration: 0.5             # m/s^2
+    leg_jerk: 5.0                     # m/s^3 (point-to-point)
+    blend_radius: 0.0                 # m, default LINEAR corner blend
+    path_tolerance: 0.0005            # m, leg tracking error that aborts a motion
+    goal_tolerance: 0.0001            # m
+    goal_time_tolerance: 0.5          # s
+    work_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # x, y, z (m), phi, theta, sigma (rad) in the base frame
+    tool_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # TCP / pivot in the platform frame
+joint_driver_sim:
+  ros__parameters:
+    as_built_file: ""                 # "" = config/as_built_sim.yaml
+    autostart: true                   # configure + activate at start-up (lifecycle)
+    enable_on_activate: false         # call /hexapod/driver/enable to release the brakes
+    servo_rate: 1000.0                # Hz (>= 500)
+    joint_state_rate: 500.0           # Hz
+    ground_truth_rate: 100.0          # Hz
+    watchdog_timeout: 0.1             # s
+    extrapolation_limit: 0.04         # s
+    max_setpoint_jump: 0.002          # m
+    stop_deceleration: 2.0            # m/s^2
+    stop_jerk: 40.0                   # m/s^3

@@ -1,0 +1,221 @@
+"""`hexapod cell`: the simulated cell's nodes as separate processes, like a launch file.
+
+Starts kinematics_server, workspace_guard, trajectory_planner and joint_driver_sim, each with
+`--ros-args --params-file <cell config>` (every node reads its own section of one file), shows
+their state once a second (driver state and servo rate, guard forwarding, planner action), and on
+Ctrl-C (SIGINT) or SIGTERM stops them all: SIGINT to each, then SIGTERM and SIGKILL to any that
+does not exit within its grace time. If a node dies on its own, the cell says which and why (the
+tail of its log) and shuts the rest down, exit status 1.
+
+The same cell on a ROS 2 install, one terminal per node:
+    ros2 run hexapod_ros <node> --ros-args --params-file <share>/hexapod_ros/config/cell.yaml
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from hexapod_ros.resources import config_dir
+
+CELL_NODES = ("kinematics_server", "workspace_guard", "joint_driver_sim", "trajectory_planner")
+
+
+def node_command(name: str) -> list[str]:
+    """The node executable next to this interpreter (the venv), else `python -m`."""
+    cand = Path(sys.executable).parent / name
+    return [str(cand)] if cand.exists() else [sys.executable, "-m", f"hexapod_ros.nodes.{name}"]
+
+
+@dataclass
+class CellProcess:
+    name: str
+    proc: subprocess.Popen[bytes]
+    log_path: Path
+    log: IO[bytes] = field(repr=False)
+
+    def tail(self, lines: int = 8) -> str:
+        self.log.flush()
+        text = self.log_path.read_text(errors="replace").splitlines()
+        return "\n".join(text[-lines:])
+
+
+class Cell:
+    """The cell's processes. Use as a context manager: leaving it stops every node."""
+
+    def __init__(self, config: Path | None = None, log_dir: Path | None = None, nodes: tuple[str, ...] = CELL_NODES,
+                 env: dict[str, str] | None = None, extra_args: dict[str, list[str]] | None = None) -> None:
+        self.config = Path(config) if config else config_dir() / "cell.yaml"
+        if not self.config.is_file():
+            raise FileNotFoundError(f"cell config '{self.config}' not found")
+        self.log_dir = Path(log_dir) if log_dir else Path(os.environ.get("HEXAPOD_LOG_DIR", "log")) / time.strftime(
+            "cell-%Y%m%d-%H%M%S")
+        self.nodes = nodes
+        self.env = dict(env or os.environ)
+        self.env.setdefault("PYTHONUNBUFFERED", "1")
+        self.extra = extra_args or {}
+        self.procs: list[CellProcess] = []
+
+    def start(self) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        for name in self.nodes:
+            path = self.log_dir / f"{name}.log"
+            log = open(path, "wb")
+            argv = [*node_command(name), "--ros-args", "--params-file", str(self.config), *self.extra.get(name, [])]
+            proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=self.env)
+            self.procs.append(CellProcess(name, proc, path, log))
+
+    def dead(self) -> list[CellProcess]:
+        return [p for p in self.procs if p.proc.poll() is not None]
+
+    def stop(self, grace: float = 8.0) -> dict[str, int]:
+        """SIGINT every node (the driver first stops its legs), then escalate. Returns exit codes."""
+        for p in reversed(self.procs):
+            if p.proc.poll() is None:
+                p.proc.send_signal(signal.SIGINT)
+        codes: dict[str, int] = {}
+        deadline = time.monotonic() + grace
+        for p in self.procs:
+            try:
+                p.proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.proc.terminate()
+                try:
+                    p.proc.wait(2.0)
+                except subprocess.TimeoutExpired:
+                    p.proc.kill()
+                    p.proc.wait()
+            codes[p.name] = int(p.proc.returncode)
+            p.log.close()
+        return codes
+
+    def __enter__(self) -> Cell:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+class CellMonitor:
+    """Subscribes to the nodes' state topics; `line()` is one status line."""
+
+    def __init__(self) -> None:
+        import rclpy
+        import rclpy.utilities
+        from hexapod_interfaces.msg import DriverState, SafetyState
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        if not rclpy.utilities.ok():
+            rclpy.init()
+        self.node = rclpy.create_node(f"hexapod_cell_monitor_{os.getpid()}")
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.driver: Any = None
+        self.guard: Any = None
+        self.node.create_subscription(DriverState, "/hexapod/driver/state", self._on_driver, latched)
+        self.node.create_subscription(SafetyState, "/hexapod/guard/safety_state", self._on_guard, latched)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # the context was shut down
+            pass
+
+    def _on_driver(self, msg: Any) -> None:
+        self.driver = msg
+
+    def _on_guard(self, msg: Any) -> None:
+        self.guard = msg
+
+    def line(self) -> str:
+        d, g = self.driver, self.guard
+        if d is None:
+            drv = "driver: (waiting)"
+        else:
+            drv = (f"driver: {d.state_name} ({d.lifecycle_state}), servo {d.servo_rate:.0f} Hz, jitter p99 "
+                   f"{d.servo_period_jitter_p99 * 1e3:.2f} ms, tracking {max(abs(v) for v in d.tracking_error) * 1e3:.3f} mm"
+                   + (f", FAULT: {d.fault}" if d.fault else ""))
+        gd = "guard: (waiting)" if g is None else ("guard: forwarding" if g.forwarding else f"guard: STOPPED ({g.reason})")
+        return f"{drv} | {gd}"
+
+    def close(self) -> None:
+        import rclpy.utilities
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.utilities.try_shutdown()
+
+
+def run_cell(config: str | None = None, enable: bool = False, status_period: float = 1.0,
+             duration: float = 0.0) -> int:
+    """The `hexapod cell` command. duration > 0 stops after that many seconds (for scripts)."""
+    try:
+        cell = Cell(Path(config) if config else None)
+    except FileNotFoundError as exc:
+        print(f"hexapod cell: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    old_int = signal.signal(signal.SIGINT, on_signal)
+    old_term = signal.signal(signal.SIGTERM, on_signal)
+    cell.start()
+    print(f"hexapod cell: started {', '.join(cell.nodes)} (config {cell.config}; logs in {cell.log_dir}). "
+          "Ctrl-C stops all.", flush=True)
+    monitor = None
+    code = 0
+    try:
+        monitor = CellMonitor()
+        t_end = time.monotonic() + duration if duration > 0 else float("inf")
+        enabled = not enable
+        while not stop.is_set() and time.monotonic() < t_end:
+            dead = cell.dead()
+            if dead:
+                for p in dead:
+                    print(f"hexapod cell: {p.name} exited with status {p.proc.returncode}; its log ends:\n{p.tail()}",
+                          file=sys.stderr)
+                code = 1
+                break
+            if not enabled and monitor.driver is not None and monitor.driver.lifecycle_state == "active":
+                enabled = _enable_driver(monitor.node)
+            print(monitor.line(), flush=True)
+            stop.wait(status_period)
+    finally:
+        if monitor is not None:
+            monitor.close()
+        codes = cell.stop()
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+        bad = {k: v for k, v in codes.items() if v not in (0, -signal.SIGINT, 130)}
+        print("hexapod cell: all nodes stopped" + (f" (non-zero exits: {bad})" if bad else ""), flush=True)
+    return code
+
+
+def _enable_driver(node: Any) -> bool:
+    from std_srvs.srv import Trigger
+
+    client = node.create_client(Trigger, "/hexapod/driver/enable")
+    if not client.wait_for_service(timeout_sec=2.0):
+        return False
+    fut = client.call_async(Trigger.Request())
+    end = time.monotonic() + 3.0
+    while not fut.done() and time.monotonic() < end:
+        time.sleep(0.02)
+    ok = bool(fut.done() and fut.result() is not None and fut.result().success)
+    print(f"hexapod cell: enable drives: {fut.result().message if fut.done() and fut.result() else 'no answer'}",
+          flush=True)
+    return ok

@@ -1,0 +1,179 @@
+"""Six electric actuators (motor + ball screw) with their servo loop, encoders and hard stops.
+
+Plant, per leg i (SI units, state in *real* leg length, joint centre to joint centre):
+
+    m_eff * x'' = F_motor - F_load - c * v - F_c * tanh(v / v_c)
+    m_eff = m_moving + J_rotor * (2 pi / lead)^2            (reflected rotor inertia)
+    F_motor = clip(F_cmd, -F_max, F_max)                     (current limit of the drive)
+
+F_load is the axial force the leg must carry (the platform's weight through the statics, given
+by the caller). Integration: semi-implicit Euler on `substeps` steps per servo period, force held
+(zero-order hold, as a digital drive does). Hard stops: a leg reaching a physical end stops dead
+(inelastic impact), and the bank reports it.
+
+Controller (the drive's cascade, at the servo rate, in the controller's own length units as the
+encoder reports them):
+
+    v_ref = v_ff + Kp * (x_d - x_meas)                       (position loop, P)
+    F_cmd = m_hat * a_ff + c_hat * v_ff + Kv * (v_ref - v_meas) + Ki * integral(v_ref - v_meas)
+
+with v_meas the backward difference of the encoder, v_ref clipped to the velocity limit and
+conditional-integration anti-windup while the force saturates. Encoders: quantised to
+`encoder_resolution`, plus white noise of `encoder_noise` (1 sigma).
+
+Everything is vectorised over the six legs; one `step` costs a few tens of microseconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    """Electric actuator and drive parameters, SI. Defaults: a MOOG-class electric leg carrying a
+    2.5 t platform (rotor 1.2e-3 kg m^2, 10 mm lead, 15 kN peak, 0.5 m/s)."""
+
+    moving_mass: float = 350.0  # kg per leg: rod, nut and the leg's share of the platform
+    rotor_inertia: float = 1.2e-3  # kg m^2
+    screw_lead: float = 0.010  # m per revolution
+    max_force: float = 15_000.0  # N, drive current limit through the screw
+    max_velocity: float = 0.5  # m/s, drive velocity limit
+    viscous_friction: float = 1_500.0  # N s/m
+    coulomb_friction: float = 300.0  # N
+    coulomb_velocity: float = 1e-3  # m/s, smoothing of the Coulomb term
+    encoder_resolution: float = 0.5e-6  # m per count
+    encoder_noise: float = 0.2e-6  # m, 1 sigma
+    position_gain: float = 150.0  # 1/s (Kp)
+    velocity_bandwidth: float = 80.0  # Hz: Kv = m_hat * 2 pi * bandwidth
+    integral_corner: float = 8.0  # Hz: Ki = Kv * 2 pi * corner
+    substeps: int = 2
+
+    def __post_init__(self) -> None:
+        positive = ("moving_mass", "rotor_inertia", "screw_lead", "max_force", "max_velocity", "encoder_resolution",
+                    "position_gain", "velocity_bandwidth", "coulomb_velocity")
+        for name in positive:
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"actuator.{name} must be a finite positive number, got {v!r}")
+        for name in ("viscous_friction", "coulomb_friction", "encoder_noise", "integral_corner"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"actuator.{name} must be finite and >= 0, got {v!r}")
+        if int(self.substeps) < 1:
+            raise ValueError(f"actuator.substeps must be >= 1, got {self.substeps!r}")
+
+    @property
+    def effective_mass(self) -> float:
+        """Moving mass plus reflected rotor inertia, kg."""
+        return float(self.moving_mass + self.rotor_inertia * (2.0 * np.pi / self.screw_lead) ** 2)
+
+    @property
+    def velocity_gain(self) -> float:
+        return float(self.effective_mass * 2.0 * np.pi * self.velocity_bandwidth)
+
+    @property
+    def integral_gain(self) -> float:
+        return float(self.velocity_gain * 2.0 * np.pi * self.integral_corner)
+
+
+@dataclass
+class ActuatorErrors:
+    """How a leg's real length differs from what its controller believes (paper Table 4):
+    real = offset + (1 + gain) * commanded, per leg, offset (6,) m, gain (6,) dimensionless."""
+
+    offset: FloatArray
+    gain: FloatArray
+
+    def real_from_commanded(self, commanded: FloatArray) -> FloatArray:
+        return self.offset + (1.0 + self.gain) * commanded
+
+    def commanded_from_real(self, real: FloatArray) -> FloatArray:
+        return (real - self.offset) / (1.0 + self.gain)
+
+
+class ActuatorBank:
+    """Six actuators, their drives and encoders. State in real lengths (m) and velocities (m/s).
+
+    `hard_stop_min/max` (6,) are the physical ends of travel in real length.
+    """
+
+    def __init__(self, params: ActuatorParams, errors: ActuatorErrors, hard_stop_min: FloatArray,
+                 hard_stop_max: FloatArray, initial_real: FloatArray, servo_period: float,
+                 rng: np.random.Generator | None = None) -> None:
+        if not (np.isfinite(servo_period) and 0 < servo_period <= 0.01):
+            raise ValueError(f"servo_period must be in (0, 0.01] s, got {servo_period!r}")
+        self.p = params
+        self.errors = errors
+        self.dt = float(servo_period)
+        self.stop_min = np.asarray(hard_stop_min, dtype=np.float64).copy()
+        self.stop_max = np.asarray(hard_stop_max, dtype=np.float64).copy()
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.x = np.clip(np.asarray(initial_real, dtype=np.float64).copy(), self.stop_min, self.stop_max)
+        self.v = np.zeros(6)
+        self.force = np.zeros(6)
+        self.integral = np.zeros(6)
+        self.at_hard_stop = np.zeros(6, dtype=bool)
+        self._m = params.effective_mass
+        self._kv = params.velocity_gain
+        self._ki = params.integral_gain
+        self.measured = self.read_encoder()
+        self._prev_measured = self.measured.copy()
+        self.measured_velocity = np.zeros(6)
+
+    # ---------------------------------------------------------------- sensing
+    def read_encoder(self) -> FloatArray:
+        """Encoder positions (6,) in controller units (m): the commanded-equivalent of the real
+        length, quantised, with noise."""
+        ideal = self.errors.commanded_from_real(self.x)
+        if self.p.encoder_noise > 0:
+            ideal = ideal + self.rng.normal(0.0, self.p.encoder_noise, 6)
+        res = self.p.encoder_resolution
+        return np.round(ideal / res) * res
+
+    # ---------------------------------------------------------------- one servo period
+    def step(self, x_d: FloatArray, v_d: FloatArray, a_d: FloatArray, load: FloatArray, servo_on: bool) -> None:
+        """Advance one servo period. x_d, v_d, a_d (6,): desired position, velocity, acceleration
+        in controller units; load (6,) N axial load. servo_on False = drive off, brake holding."""
+        p = self.p
+        if servo_on:
+            v_ref = np.clip(v_d + p.position_gain * (x_d - self.measured), -p.max_velocity, p.max_velocity)
+            ev = v_ref - self.measured_velocity
+            f_cmd = self._m * a_d + p.viscous_friction * v_d + self._kv * ev + self._ki * self.integral
+            saturated = np.abs(f_cmd) >= p.max_force
+            # conditional integration: do not wind up while the drive is at its current limit
+            self.integral = self.integral + np.where(saturated & (np.sign(ev) == np.sign(f_cmd)), 0.0, ev * self.dt)
+            self.force = np.clip(f_cmd, -p.max_force, p.max_force)
+            h = self.dt / p.substeps
+            for _ in range(p.substeps):
+                acc = (self.force - load - p.viscous_friction * self.v
+                       - p.coulomb_friction * np.tanh(self.v / p.coulomb_velocity)) / self._m
+                self.v = self.v + acc * h
+                self.x = self.x + self.v * h
+            low = self.x < self.stop_min
+            high = self.x > self.stop_max
+            hit = low | high
+            if np.any(hit):
+                self.x = np.clip(self.x, self.stop_min, self.stop_max)
+                self.v = np.where(hit, 0.0, self.v)
+            self.at_hard_stop = hit
+        else:
+            self.v = np.zeros(6)
+            self.force = np.zeros(6)
+            self.integral = np.zeros(6)
+            self.at_hard_stop = np.zeros(6, dtype=bool)
+        self._prev_measured = self.measured
+        self.measured = self.read_encoder()
+        self.measured_velocity = (self.measured - self._prev_measured) / self.dt
+
+    def reset_servo(self) -> None:
+        """Clear the integrator (on enable), so a drive starts from rest without a stored push."""
+        self.integral = np.zeros(6)
+        self.measured_velocity = np.zeros(6)
+        self._prev_measured = self.measured.copy()

@@ -1,0 +1,334 @@
+"""The simulated joint driver: the drive electronics' state machine around the actuator bank.
+
+States: DISABLED (drives off, brakes hold), ENABLED (servoing on the setpoint stream, or holding),
+HOMING (its own jerk-limited move to mid-stroke), STOPPING (controlled, jerk-limited deceleration
+along the current leg-space direction), FAULT (holding after a stop; `enable` clears it).
+
+Setpoint stream: leg lengths in controller units with the time they apply to (the stamp). The
+desired state at time t is the stream's first-order hold: x2 + v_s (t - t2) with v_s from the last
+two setpoints, so a delayed stream at constant velocity is tracked without lag. If the stream is
+late by more than `extrapolation_limit` while moving, the driver decelerates (controlled stop);
+if no valid setpoint arrives for `watchdog_timeout` while moving it declares a FAULT.
+
+The driver refuses, whatever the guard said, and then stops with a FAULT: a setpoint beyond its
+own stroke limits, a non-finite setpoint, a setpoint jumping more than `max_setpoint_jump` from
+the current desired position. A leg reaching its mechanical hard stop is a FAULT too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+import ruckig
+from numpy.typing import NDArray
+
+from .actuator import ActuatorBank, ActuatorParams
+from .as_built import AsBuiltCell
+from .geometry import LEG_NAMES
+
+FloatArray = NDArray[np.float64]
+
+
+class DriveState(IntEnum):
+    DISABLED = 0
+    ENABLED = 1
+    HOMING = 2
+    STOPPING = 3
+    FAULT = 4
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """Driver settings, SI. Stop and homing limits are per leg (leg space)."""
+
+    servo_rate: float = 1000.0  # Hz
+    watchdog_timeout: float = 0.1  # s without a valid setpoint while moving -> stop + FAULT
+    extrapolation_limit: float = 0.04  # s a late stream is extrapolated before the driver decelerates
+    max_setpoint_jump: float = 0.002  # m from the current desired position
+    stroke_tolerance: float = 1e-6  # m beyond the nominal stroke still accepted (rounding)
+    stop_deceleration: float = 2.0  # m/s^2, controlled stop
+    stop_jerk: float = 40.0  # m/s^3
+    home_velocity: float = 0.05  # m/s
+    home_acceleration: float = 0.2  # m/s^2
+    home_jerk: float = 2.0  # m/s^3
+    moving_velocity: float = 1e-4  # m/s: above this a leg counts as moving (for the watchdog, disable)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.servo_rate) and 500.0 <= self.servo_rate <= 10_000.0):
+            raise ValueError(f"servo_rate must be in [500, 10000] Hz (never below 500 Hz), got {self.servo_rate!r}")
+        for name in ("watchdog_timeout", "extrapolation_limit", "max_setpoint_jump", "stop_deceleration", "stop_jerk",
+                     "home_velocity", "home_acceleration", "home_jerk", "moving_velocity"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite positive number, got {v!r}")
+        if self.extrapolation_limit >= self.watchdog_timeout:
+            raise ValueError(f"extrapolation_limit ({self.extrapolation_limit} s) must be below watchdog_timeout "
+                             f"({self.watchdog_timeout} s)")
+
+
+class _Ramp:
+    """A jerk-limited 1-D profile of the normalised path s(t) (Ruckig), applied as
+    x_d(t) = x0 + direction * s(t): the six legs stay synchronised on one leg-space line."""
+
+    def __init__(self, x0: FloatArray, direction: FloatArray, traj: ruckig.Trajectory, t0: float) -> None:
+        self.x0, self.direction, self.traj, self.t0 = x0, direction, traj, t0
+
+    def at(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray, bool]:
+        tau = min(max(t - self.t0, 0.0), self.traj.duration)
+        s, sd, sdd = self.traj.at_time(tau)
+        done = t - self.t0 >= self.traj.duration
+        return self.x0 + self.direction * s[0], self.direction * sd[0], self.direction * sdd[0], done
+
+
+def _ramp_to_rest(x0: FloatArray, v0: FloatArray, t0: float, decel: float, jerk: float) -> _Ramp:
+    """Controlled stop from desired velocity v0 (6,): along v0's direction, the fastest leg
+    decelerating at `decel` with jerk `jerk`."""
+    speed = float(np.max(np.abs(v0)))
+    if speed <= 0.0:
+        direction = np.zeros(6)
+        speed = 0.0
+    else:
+        direction = v0 / speed
+    otg = ruckig.Ruckig(1)
+    inp = ruckig.InputParameter(1)
+    inp.control_interface = ruckig.ControlInterface.Velocity
+    inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [speed], [0.0]
+    inp.target_velocity, inp.target_acceleration = [0.0], [0.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [max(speed, 1e-9) * 1.01], [decel], [jerk]
+    traj = ruckig.Trajectory(1)
+    otg.calculate(inp, traj)
+    return _Ramp(x0.copy(), direction, traj, t0)
+
+
+def _move_to(x0: FloatArray, x1: FloatArray, t0: float, v: float, a: float, j: float) -> _Ramp:
+    """Synchronised straight leg-space move from x0 to x1 (6,), fastest leg within v, a, j."""
+    d = x1 - x0
+    dist = float(np.max(np.abs(d)))
+    direction = d / dist if dist > 0 else np.zeros(6)
+    otg = ruckig.Ruckig(1)
+    inp = ruckig.InputParameter(1)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [0.0], [0.0]
+    inp.target_position, inp.target_velocity, inp.target_acceleration = [dist], [0.0], [0.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [v], [a], [j]
+    traj = ruckig.Trajectory(1)
+    otg.calculate(inp, traj)
+    return _Ramp(x0.copy(), direction, traj, t0)
+
+
+class SimulatedDriver:
+    """The drive state machine over an ActuatorBank on the as-built cell. Not thread-safe: the node
+    serialises calls with a lock."""
+
+    def __init__(self, cell: AsBuiltCell, params: DriverParams | None = None,
+                 actuator: ActuatorParams | None = None, initial_lengths: FloatArray | None = None,
+                 seed: int = 0) -> None:
+        self.cell = cell
+        self.params = params or DriverParams()
+        self.dt = 1.0 / self.params.servo_rate
+        nominal = cell.nominal
+        self.stroke_min = nominal.stroke_min.copy()
+        self.stroke_max = nominal.stroke_max.copy()
+        self.home_lengths = np.asarray(nominal.stroke_mid, dtype=np.float64).copy()
+        start = self.home_lengths if initial_lengths is None else np.asarray(initial_lengths, dtype=np.float64)
+        self.bank = ActuatorBank(actuator or ActuatorParams(), cell.actuator_errors, cell.hard_stop_min,
+                                 cell.hard_stop_max, cell.actuator_errors.real_from_commanded(start), self.dt,
+                                 np.random.default_rng(seed))
+        self.state = DriveState.DISABLED
+        self.fault = ""
+        self.time = 0.0
+        self.x_d = self.bank.measured.copy()
+        self.v_d = np.zeros(6)
+        self.a_d = np.zeros(6)
+        self._ramp: _Ramp | None = None
+        self._pending_fault = ""
+        self._stream: list[tuple[float, FloatArray]] = []  # last two (stamp, lengths)
+        self._v_stream = np.zeros(6)
+        self._a_stream = np.zeros(6)
+        self._last_valid_arrival = -np.inf
+        self._stream_interrupted = False
+        self.events: list[str] = []  # what happened, for the node's log (drained by the caller)
+        self.setpoints_accepted = 0
+        self.setpoints_refused = 0
+        self.load = cell.leg_loads(cell.true_kin.home_position, cell.true_kin.home_rotation)
+        self.max_tracking_error = 0.0
+        self._tracking_error = np.zeros(6)
+        self.sample_time = 0.0  # time of the encoder sample in `measured`
+
+    # ---------------------------------------------------------------- state queries
+    @property
+    def measured(self) -> FloatArray:
+        return self.bank.measured
+
+    @property
+    def real_lengths(self) -> FloatArray:
+        return self.bank.x
+
+    @property
+    def tracking_error(self) -> FloatArray:
+        """Desired minus measured leg lengths (6,), m (controller units), both at the start of the
+        last servo period (the instant the drive sampled its encoders)."""
+        return self._tracking_error
+
+    @property
+    def moving(self) -> bool:
+        lim = self.params.moving_velocity
+        return bool(np.max(np.abs(self.v_d)) > lim or np.max(np.abs(self.bank.v)) > 10 * lim)
+
+    # ---------------------------------------------------------------- commands
+    def enable(self) -> tuple[bool, str]:
+        if self.state in (DriveState.ENABLED, DriveState.HOMING):
+            return True, f"already {self.state.name}"
+        if self.state == DriveState.STOPPING:
+            return False, "stopping: wait until the stop completes, then enable"
+        was = self.state
+        self._hold_here()
+        self.bank.reset_servo()
+        self.state = DriveState.ENABLED
+        cleared = f" (fault cleared: {self.fault})" if was == DriveState.FAULT else ""
+        self.fault = ""
+        return True, f"enabled, holding at the current lengths{cleared}"
+
+    def disable(self) -> tuple[bool, str]:
+        if self.state == DriveState.DISABLED:
+            return True, "already disabled"
+        if self.moving:
+            return False, "legs are moving: call stop first (disable would drop a moving 2.5 t platform on its brakes)"
+        self.state = DriveState.DISABLED
+        self._ramp = None
+        self._hold_here()
+        return True, "disabled: drives off, brakes holding"
+
+    def stop(self, reason: str = "") -> tuple[bool, str]:
+        """Controlled stop (jerk-limited) to ENABLED holding; with `reason`, to FAULT."""
+        if self.state in (DriveState.DISABLED,):
+            return True, "disabled: not moving"
+        if self.state == DriveState.STOPPING:
+            if reason and not self._pending_fault:
+                self._pending_fault = reason
+            return True, "already stopping"
+        p = self.params
+        self._ramp = _ramp_to_rest(self.x_d, self.v_d, self.time, p.stop_deceleration, p.stop_jerk)
+        self._pending_fault = reason
+        self.state = DriveState.STOPPING
+        self._stream.clear()
+        if reason:
+            self.events.append(f"stopping: {reason}")
+        return True, "stopping (controlled deceleration)" + (f": {reason}" if reason else "")
+
+    def home(self) -> tuple[bool, str]:
+        if self.state != DriveState.ENABLED:
+            return False, f"home needs the drives ENABLED (state {self.state.name})"
+        if self.moving:
+            return False, "legs are moving: stop first"
+        p = self.params
+        self._ramp = _move_to(self.x_d, self.home_lengths, self.time, p.home_velocity, p.home_acceleration, p.home_jerk)
+        self.state = DriveState.HOMING
+        self._stream.clear()
+        return True, f"homing to mid-stroke ({self._ramp.traj.duration:.2f} s)"
+
+    def setpoint(self, stamp: float, lengths: FloatArray, arrival: float | None = None) -> tuple[bool, str]:
+        """Offer one setpoint (6,) m applying at time `stamp` (s). Refused unless ENABLED; a refusal
+        for a limit stops the drive with a FAULT."""
+        x = np.asarray(lengths, dtype=np.float64)
+        if self.state != DriveState.ENABLED:
+            self.setpoints_refused += 1
+            return False, f"setpoint ignored: drive is {self.state.name}"
+        why = self._refusal(x)
+        if why:
+            self.setpoints_refused += 1
+            self.stop(why)
+            return False, why
+        if self._stream and stamp <= self._stream[-1][0]:
+            self.setpoints_refused += 1
+            return False, f"setpoint stamp {stamp:.6f} s not after the previous {self._stream[-1][0]:.6f} s: ignored"
+        if self._stream:
+            t_prev, x_prev = self._stream[-1]
+            v_new = (x - x_prev) / (stamp - t_prev)
+            self._a_stream = (v_new - self._v_stream) / (stamp - t_prev) if len(self._stream) > 1 else np.zeros(6)
+            self._v_stream = v_new
+        else:
+            self._v_stream = np.zeros(6)
+            self._a_stream = np.zeros(6)
+        self._stream = [(stamp, x)]
+        self._last_valid_arrival = self.time if arrival is None else arrival
+        self.setpoints_accepted += 1
+        self._stream_interrupted = False
+        return True, ""
+
+    def _refusal(self, x: FloatArray) -> str:
+        if x.shape != (6,) or not np.all(np.isfinite(x)):
+            return f"setpoint refused: need 6 finite leg lengths (m), got {np.asarray(x).tolist()}"
+        tol = self.params.stroke_tolerance
+        bad = [f"{LEG_NAMES[i]} = {x[i]:.6f} m" for i in range(6)
+               if x[i] < self.stroke_min[i] - tol or x[i] > self.stroke_max[i] + tol]
+        if bad:
+            return (f"setpoint refused: {', '.join(bad)} beyond the driver's stroke "
+                    f"[{self.stroke_min.min():.4f}, {self.stroke_max.max():.4f}] m")
+        jump = np.abs(x - self.x_d)
+        k = int(np.argmax(jump))
+        if jump[k] > self.params.max_setpoint_jump:
+            return (f"setpoint refused: {LEG_NAMES[k]} jumps {jump[k] * 1e3:.3f} mm from its desired position "
+                    f"(limit {self.params.max_setpoint_jump * 1e3:.3f} mm)")
+        return ""
+
+    def _hold_here(self) -> None:
+        self.x_d = self.bank.measured.copy()
+        self.v_d = np.zeros(6)
+        self.a_d = np.zeros(6)
+        self._stream.clear()
+        self._v_stream = np.zeros(6)
+        self._a_stream = np.zeros(6)
+
+    # ---------------------------------------------------------------- one servo period
+    def step(self, now: float | None = None) -> None:
+        """Advance one servo period; `now` (s) is the clock the setpoint stamps refer to."""
+        self.time = self.time + self.dt if now is None else float(now)
+        t = self.time
+        p = self.params
+        if self.state == DriveState.ENABLED and self._stream:
+            t2, x2 = self._stream[-1]
+            late = t - t2
+            if late > p.extrapolation_limit and np.max(np.abs(self._v_stream)) > p.moving_velocity:
+                self.stop()  # the stream stopped while moving: decelerate now, the watchdog decides the fault
+                self._stream_interrupted = True
+                self.events.append(f"setpoint stream {late * 1e3:.1f} ms late while moving: controlled stop")
+            else:
+                tau = min(late, p.extrapolation_limit)
+                self.x_d = x2 + self._v_stream * tau
+                self.v_d = self._v_stream.copy()
+                self.a_d = self._a_stream.copy() if late <= 1.5 * self.dt else np.zeros(6)
+        if self.state in (DriveState.STOPPING, DriveState.HOMING) and self._ramp is not None:
+            self.x_d, self.v_d, self.a_d, done = self._ramp.at(t)
+            if done:
+                self.v_d, self.a_d = np.zeros(6), np.zeros(6)
+                self._ramp = None
+                if self.state == DriveState.STOPPING and self._pending_fault:
+                    self.state, self.fault = DriveState.FAULT, self._pending_fault
+                else:
+                    self.state = DriveState.ENABLED
+                self._pending_fault = ""
+                self._stream.clear()
+        if self._stream_interrupted and t - self._last_valid_arrival > p.watchdog_timeout:
+            why = f"watchdog: no valid setpoint for {p.watchdog_timeout * 1e3:.0f} ms while moving"
+            self._stream_interrupted = False
+            if self.state == DriveState.STOPPING:
+                self._pending_fault = why
+            elif self.state == DriveState.ENABLED:
+                self.state, self.fault = DriveState.FAULT, why
+        servo_on = self.state != DriveState.DISABLED
+        self._tracking_error = self.x_d - self.bank.measured
+        self.bank.step(self.x_d, self.v_d, self.a_d, self.load, servo_on)
+        if np.any(self.bank.at_hard_stop) and self.state != DriveState.FAULT:
+            legs = [LEG_NAMES[i] for i in np.flatnonzero(self.bank.at_hard_stop)]
+            self._hold_here()
+            self.state, self.fault = DriveState.FAULT, f"{', '.join(legs)} hit the mechanical hard stop"
+            self._ramp = None
+        self.sample_time = t + self.dt
+        if servo_on:
+            self.max_tracking_error = max(self.max_tracking_error, float(np.max(np.abs(self._tracking_error))))
+
+    def update_load(self, position: FloatArray, rotation: FloatArray) -> None:
+        """Recompute the legs' gravity load at the true platform pose (called at a low rate)."""
+        self.load = self.cell.leg_loads(position, rotation)

@@ -1,0 +1,371 @@
+"""joint_driver_sim: the simulated cell's six actuators (a lifecycle node).
+
+Simulates the as-built machine (config/as_built_sim.yaml): displaced joint centres, actuator
+length errors, a 2.5 t platform, motor + screw dynamics, encoder quantisation and noise, hard
+stops, under a servo loop on its own thread at `servo_rate` (1 kHz by default, never below 500 Hz).
+
+Lifecycle: unconfigured -> configure (reads parameters, builds the cell) -> inactive -> activate
+(starts the servo thread, drives DISABLED) -> active. `autostart: true` does both at start-up.
+Deactivate stops the legs (controlled) and halts the servo thread.
+
+Topics (SI):
+  in  /hexapod/driver/command      sensor_msgs/JointState, leg_1..leg_6 lengths (m), header.stamp =
+                                   the time the setpoint applies to (0 = on arrival)
+  out /hexapod/joint_states        sensor_msgs/JointState: encoder positions (m), velocities (m/s),
+                                   motor forces (N) at `joint_state_rate`
+  out /hexapod/driver/state        hexapod_interfaces/msg/DriverState (TRANSIENT_LOCAL)
+  out /hexapod/sim/ground_truth    hexapod_interfaces/msg/GroundTruth (simulated instruments only)
+  out /diagnostics
+Services (std_srvs/Trigger): /hexapod/driver/enable, disable, stop, home.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import rclpy.utilities
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+from hexapod_interfaces.msg import DriverState, GroundTruth
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from hexapod_ros.core.actuator import ActuatorParams
+from hexapod_ros.core.as_built import load_as_built
+from hexapod_ros.core.driver_sim import DriverParams, DriveState, SimulatedDriver
+from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
+from hexapod_ros.nodes.common import run_node
+from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_state_lengths
+from hexapod_ros.resources import config_dir
+
+PREFIX = "/hexapod/driver"
+
+
+class JointDriverSim(LifecycleNode):
+    """Thin ROS shell over hexapod_ros.core.driver_sim.SimulatedDriver."""
+
+    def __init__(self) -> None:
+        super().__init__("joint_driver_sim")
+        dp, ap = DriverParams(), ActuatorParams()
+        desc = ParameterDescriptor
+        self.declare_parameter("as_built_file", "", desc(description="as-built cell YAML; '' = config/as_built_sim.yaml"))
+        self.declare_parameter("autostart", True, desc(description="configure and activate at start-up"))
+        self.declare_parameter("enable_on_activate", False, desc(description="enable the drives when activated"))
+        self.declare_parameter("servo_rate", dp.servo_rate, desc(description="servo loop rate, Hz (>= 500)"))
+        self.declare_parameter("joint_state_rate", 500.0, desc(description="/hexapod/joint_states rate, Hz"))
+        self.declare_parameter("ground_truth_rate", 100.0, desc(description="/hexapod/sim/ground_truth rate, Hz"))
+        self.declare_parameter("watchdog_timeout", dp.watchdog_timeout, desc(description="s without setpoint while moving"))
+        self.declare_parameter("extrapolation_limit", dp.extrapolation_limit, desc(description="s of late stream extrapolated"))
+        self.declare_parameter("max_setpoint_jump", dp.max_setpoint_jump, desc(description="m from the desired position"))
+        self.declare_parameter("stop_deceleration", dp.stop_deceleration, desc(description="m/s^2 per leg"))
+        self.declare_parameter("stop_jerk", dp.stop_jerk, desc(description="m/s^3 per leg"))
+        self.declare_parameter("home_velocity", dp.home_velocity, desc(description="m/s"))
+        self.declare_parameter("home_acceleration", dp.home_acceleration, desc(description="m/s^2"))
+        self.declare_parameter("home_jerk", dp.home_jerk, desc(description="m/s^3"))
+        self.declare_parameter("initial_lengths", [0.0] * 6, desc(description="m, controller units; zeros = mid-stroke"))
+        self.declare_parameter("seed", 0, desc(description="random seed of the encoder noise"))
+        for name in ("moving_mass", "max_force", "max_velocity", "encoder_resolution", "encoder_noise",
+                     "position_gain", "velocity_bandwidth", "integral_corner"):
+            self.declare_parameter(f"actuator.{name}", float(getattr(ap, name)), desc(description="SI, see core.actuator"))
+        self.declare_parameter("command_topic", f"{PREFIX}/command", desc(read_only=True))
+        self.declare_parameter("joint_state_topic", "/hexapod/joint_states", desc(read_only=True))
+
+        self._lock = threading.Lock()
+        self._driver: SimulatedDriver | None = None
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self._periods: deque[float] = deque(maxlen=2000)
+        self._lifecycle = "unconfigured"
+        self._last_state: tuple[int, str] = (-1, "")
+        self._truth_seed: tuple[np.ndarray, np.ndarray] | None = None
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._state_pub = self.create_publisher(DriverState, f"{PREFIX}/state", latched)
+        self._js_pub = self.create_publisher(JointState, str(self.get_parameter("joint_state_topic").value), 50)
+        self._truth_pub = self.create_publisher(GroundTruth, "/hexapod/sim/ground_truth", 20)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(JointState, str(self.get_parameter("command_topic").value), self._on_command, 50)
+        for name, fn in (("enable", self._enable), ("disable", self._disable), ("stop", self._stop), ("home", self._home)):
+            self.create_service(Trigger, f"{PREFIX}/{name}", fn)
+        self.create_timer(0.05, self._publish_state)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._truth_timer: Any = None
+        self._publish_state()
+        if bool(self.get_parameter("autostart").value):
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise ValueError("joint_driver_sim: configuration refused (see the log above)")
+            self.trigger_activate()
+
+    # ---------------------------------------------------------------- lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        g = self.get_parameter
+        try:
+            path = str(g("as_built_file").value) or str(config_dir() / "as_built_sim.yaml")
+            cell = load_as_built(path)
+            dparams = DriverParams(servo_rate=float(g("servo_rate").value),
+                                   watchdog_timeout=float(g("watchdog_timeout").value),
+                                   extrapolation_limit=float(g("extrapolation_limit").value),
+                                   max_setpoint_jump=float(g("max_setpoint_jump").value),
+                                   stop_deceleration=float(g("stop_deceleration").value),
+                                   stop_jerk=float(g("stop_jerk").value), home_velocity=float(g("home_velocity").value),
+                                   home_acceleration=float(g("home_acceleration").value),
+                                   home_jerk=float(g("home_jerk").value))
+            overrides: dict[str, Any] = {n: float(g(f"actuator.{n}").value) for n in (
+                "moving_mass", "max_force", "max_velocity", "encoder_resolution", "encoder_noise", "position_gain",
+                "velocity_bandwidth", "integral_corner")}
+            aparams = replace(ActuatorParams(), **overrides)
+            init = np.asarray(g("initial_lengths").value, dtype=np.float64)
+            if init.shape != (6,):
+                raise ValueError(f"initial_lengths must have 6 values (m), got {init.tolist()}")
+            start = None if np.all(init == 0) else init
+            if start is not None and (np.any(start < cell.nominal.stroke_min) or np.any(start > cell.nominal.stroke_max)):
+                raise ValueError(f"initial_lengths {start.tolist()} m outside the stroke")
+            for name in ("joint_state_rate", "ground_truth_rate"):
+                v = float(g(name).value)
+                if not (np.isfinite(v) and 1.0 <= v <= dparams.servo_rate):
+                    raise ValueError(f"{name} must be in [1, servo_rate] Hz, got {v}")
+            driver = SimulatedDriver(cell, dparams, aparams, start, seed=int(g("seed").value))
+        except (GeometryError, ValueError, TypeError) as exc:
+            self.get_logger().error(f"configure refused: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        with self._lock:
+            self._driver = driver
+        self._js_every = max(1, round(dparams.servo_rate / float(g("joint_state_rate").value)))
+        self._truth_timer = self.create_timer(1.0 / float(g("ground_truth_rate").value), self._publish_truth)
+        self._lifecycle = "inactive"
+        self.get_logger().info(f"configured: as-built cell '{cell.true.name}' ({path}), servo {dparams.servo_rate:.0f} Hz")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._running.set()
+        self._thread = threading.Thread(target=self._servo_loop, name="servo", daemon=True)
+        self._thread.start()
+        self._lifecycle = "active"
+        if bool(self.get_parameter("enable_on_activate").value):
+            with self._lock:
+                assert self._driver is not None
+                self._driver.enable()
+        self.get_logger().info("active: servo loop running, drives " + self._driver_state_name())
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        with self._lock:
+            if self._driver is not None:
+                self._driver.stop()
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self._driver is None or self._driver.state != DriveState.STOPPING:
+                    break
+            time.sleep(0.01)
+        self._halt_thread()
+        self._lifecycle = "inactive"
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._halt_thread()
+        if self._truth_timer is not None:
+            self.destroy_timer(self._truth_timer)
+            self._truth_timer = None
+        with self._lock:
+            self._driver = None
+        self._lifecycle = "unconfigured"
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._halt_thread()
+        self._lifecycle = "finalized"
+        return TransitionCallbackReturn.SUCCESS
+
+    def _halt_thread(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def destroy_node(self) -> None:
+        self._halt_thread()
+        super().destroy_node()
+
+    # ---------------------------------------------------------------- servo thread
+    def _servo_loop(self) -> None:
+        assert self._driver is not None
+        dt = self._driver.dt
+        clock = self.get_clock()
+        names = list(LEG_NAMES)
+        k = 0
+        start = time.perf_counter()
+        last = start
+        while self._running.is_set():
+            k += 1
+            target = start + k * dt
+            delay = target - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.05:  # fell far behind (machine stalled): resynchronise instead of bursting
+                start, k = time.perf_counter(), 0
+            tick = time.perf_counter()
+            self._periods.append(tick - last)
+            last = tick
+            now = clock.now()
+            with self._lock:
+                drv = self._driver
+                if drv is None:
+                    break
+                drv.step(now.nanoseconds * 1e-9)
+                publish = k % self._js_every == 0
+                if publish:
+                    pos, vel, force = drv.measured.tolist(), drv.bank.measured_velocity.tolist(), drv.bank.force.tolist()
+            if publish:
+                msg = JointState()
+                msg.header.stamp = now.to_msg()
+                msg.header.frame_id = "hexapod_base"
+                msg.name = names
+                msg.position, msg.velocity, msg.effort = pos, vel, force
+                try:
+                    self._js_pub.publish(msg)
+                except Exception:  # the context is shutting down (Ctrl-C): end the loop quietly
+                    if not rclpy.utilities.ok():
+                        break
+                    raise
+
+    def servo_statistics(self) -> tuple[float, float, float]:
+        """(rate Hz, p99 |period - nominal| s, max) over the last window."""
+        per = np.array(self._periods)
+        if per.size < 10 or self._driver is None:
+            return 0.0, 0.0, 0.0
+        dev = np.abs(per - self._driver.dt)
+        return float(1.0 / per.mean()), float(np.percentile(dev, 99)), float(dev.max())
+
+    # ---------------------------------------------------------------- topics
+    def _on_command(self, msg: JointState) -> None:
+        now = self.get_clock().now().nanoseconds * 1e-9
+        with self._lock:
+            drv = self._driver
+            if drv is None or self._lifecycle != "active":
+                return
+            try:
+                x = joint_state_lengths(msg.name, msg.position)
+            except RequestError as exc:
+                if drv.state == DriveState.ENABLED:
+                    drv.stop(f"command refused: {exc}")
+                    self.get_logger().error(f"command refused, stopping: {exc}")
+                return
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            was = drv.state
+            ok, why = drv.setpoint(stamp if stamp > 0 else now, x, arrival=now)
+        if not ok and was == DriveState.ENABLED:
+            self.get_logger().error(why)
+
+    def _driver_state_name(self) -> str:
+        return self._driver.state.name if self._driver is not None else "UNCONFIGURED"
+
+    def _publish_state(self) -> None:
+        st = DriverState()
+        st.header.stamp = self.get_clock().now().to_msg()
+        st.lifecycle_state = self._lifecycle
+        events: list[str] = []
+        with self._lock:
+            drv = self._driver
+            if drv is None:
+                st.state, st.state_name = DriverState.DISABLED, "DISABLED"
+            else:
+                st.state, st.state_name, st.fault = int(drv.state), drv.state.name, drv.fault
+                st.moving = drv.moving
+                st.tracking_error = drv.tracking_error.tolist()
+                st.max_tracking_error = drv.max_tracking_error
+                st.motor_force = drv.bank.force.tolist()
+                st.at_hard_stop = [bool(v) for v in drv.bank.at_hard_stop]
+                st.setpoints_accepted, st.setpoints_refused = drv.setpoints_accepted, drv.setpoints_refused
+                events, drv.events = drv.events, []
+        for text in events:
+            self.get_logger().warn(text)
+        st.servo_rate, st.servo_period_jitter_p99, st.servo_period_jitter_max = self.servo_statistics()
+        key = (st.state, st.fault)
+        if key != self._last_state and st.fault:
+            self.get_logger().error(f"FAULT: {st.fault}")
+        self._last_state = key
+        self._state_pub.publish(st)
+
+    def _publish_truth(self) -> None:
+        with self._lock:
+            drv = self._driver
+            if drv is None:
+                return
+            real = drv.real_lengths.copy()
+            cell = drv.cell
+        kin = cell.true_kin
+        seed = self._truth_seed or (kin.home_position, kin.home_rotation)
+        fk = kin.forward(real, seed[0], seed[1], check_stroke=False)
+        msg = GroundTruth()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = "hexapod_base"
+        msg.leg_lengths = real.tolist()
+        msg.commanded_equivalent = cell.actuator_errors.commanded_from_real(real).tolist()
+        msg.valid = bool(fk.success[0])
+        msg.base_joints = [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])) for a in cell.true.base_joints]
+        if msg.valid:
+            p, r = fk.position[0], fk.rotation[0]
+            self._truth_seed = (p, r)
+            arrays_to_pose(p, r, msg.platform_pose)
+            b = p + cell.true.platform_joints @ r.T
+            msg.platform_joints = [Point(x=float(v[0]), y=float(v[1]), z=float(v[2])) for v in b]
+            with self._lock:
+                drv.update_load(p, r)
+        self._truth_pub.publish(msg)
+
+    # ---------------------------------------------------------------- services
+    def _call(self, resp: Trigger.Response, what: str) -> Trigger.Response:
+        with self._lock:
+            drv = self._driver
+            if drv is None or self._lifecycle != "active":
+                resp.success, resp.message = False, f"{what}: driver is {self._lifecycle}, not active (lifecycle)"
+                return resp
+            resp.success, resp.message = getattr(drv, what)()
+        self.get_logger().info(f"{what}: {resp.message}")
+        self._publish_state()
+        return resp
+
+    def _enable(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        return self._call(resp, "enable")
+
+    def _disable(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        return self._call(resp, "disable")
+
+    def _stop(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        return self._call(resp, "stop")
+
+    def _home(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        return self._call(resp, "home")
+
+    def _publish_diagnostics(self) -> None:
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        status = DiagnosticStatus(name="hexapod/joint_driver_sim", hardware_id="simulated as-built cell")
+        rate, p99, jmax = self.servo_statistics()
+        with self._lock:
+            drv = self._driver
+            state = drv.state if drv is not None else DriveState.DISABLED
+            fault = drv.fault if drv is not None else ""
+        status.level = DiagnosticStatus.ERROR if state == DriveState.FAULT else DiagnosticStatus.OK
+        status.message = f"{state.name}" + (f": {fault}" if fault else "") + f" ({self._lifecycle})"
+        status.values = [KeyValue(key="servo_rate_hz", value=f"{rate:.1f}"),
+                         KeyValue(key="servo_jitter_p99_ms", value=f"{p99 * 1e3:.3f}"),
+                         KeyValue(key="servo_jitter_max_ms", value=f"{jmax * 1e3:.3f}")]
+        arr.status = [status]
+        self._diag_pub.publish(arr)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(JointDriverSim, "joint_driver_sim", args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
