@@ -16,7 +16,7 @@ workspace_guard:
 trajectory_planner:
   ros__parameters:
     geometry_file: ""
-    servo_rate: 500.0                 # Hz setpoint stream (through the guard); the driver servos at 1 kHz between setpoints
+    servo_rate: 250.0                 # Hz setpoint stream through the guard; the driver buffers and servos at 1 kHz between them
     linear_velocity: 0.05             # m/s (TCP)
     linear_acceleration: 0.25         # m/s^2
     linear_jerk: 2.5                  # m/s^3
@@ -30,6 +30,7 @@ trajectory_planner:
     path_tolerance: 0.0005            # m, leg tracking error that aborts a motion
     goal_tolerance: 0.0001            # m
     goal_time_tolerance: 0.5          # s
+    stream_lead: 0.05                 # s each setpoint is sent ahead of its time (absorbs transport jitter)
     work_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # x, y, z (m), phi, theta, sigma (rad) in the base frame
     tool_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # TCP / pivot in the platform frame
 joint_driver_sim:
@@ -38,10 +39,10 @@ joint_driver_sim:
     autostart: true                   # configure + activate at start-up (lifecycle)
     enable_on_activate: false         # call /hexapod/driver/enable to release the brakes
     servo_rate: 1000.0                # Hz (>= 500)
-    joint_state_rate: 500.0           # Hz
+    joint_state_rate: 250.0           # Hz (every subscriber pays per message in Python: kinematics_server solves FK for each)
     ground_truth_rate: 100.0          # Hz
-    watchdog_timeout: 0.1             # s
-    extrapolation_limit: 0.04         # s
+    watchdog_timeout: 0.15            # s without a valid setpoint while moving -> controlled stop + FAULT
+    extrapolation_limit: 0.03         # s a late stream is extrapolated before the driver decelerates
     max_setpoint_jump: 0.002          # m
     stop_deceleration: 2.0            # m/s^2
-    stop_jerk: 40.0                   # m/s^3
+    stop_jerk: 100.0                  # m/s^3

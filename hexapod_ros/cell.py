@@ -42,7 +42,8 @@ class CellProcess:
     log: IO[bytes] = field(repr=False)
 
     def tail(self, lines: int = 8) -> str:
-        self.log.flush()
+        if not self.log.closed:
+            self.log.flush()
         text = self.log_path.read_text(errors="replace").splitlines()
         return "\n".join(text[-lines:])
 

@@ -5,8 +5,10 @@ HOMING (its own jerk-limited move to mid-stroke), STOPPING (controlled, jerk-lim
 along the current leg-space direction), FAULT (holding after a stop; `enable` clears it).
 
 Setpoint stream: leg lengths in controller units with the time they apply to (the stamp). The
-desired state at time t is the stream's first-order hold: x2 + v_s (t - t2) with v_s from the last
-two setpoints, so a delayed stream at constant velocity is tracked without lag. If the stream is
+planner sends them a little ahead of time (its stream lead), the driver buffers them and
+interpolates at its servo rate between the setpoints around the current time, so transport jitter
+shorter than the lead costs nothing. Past the newest setpoint it holds that setpoint's velocity
+(first-order extrapolation), so a stream delayed at constant velocity is still tracked. If the stream is
 late by more than `extrapolation_limit` while moving, the driver decelerates (controlled stop);
 if no valid setpoint arrives for `watchdog_timeout` while moving it declares a FAULT.
 
@@ -17,6 +19,7 @@ the current desired position. A leg reaching its mechanical hard stop is a FAULT
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -29,6 +32,7 @@ from .as_built import AsBuiltCell
 from .geometry import LEG_NAMES
 
 FloatArray = NDArray[np.float64]
+STREAM_BUFFER = 512  # setpoints held ahead of time (about 1 s at 500 Hz)
 
 
 class DriveState(IntEnum):
@@ -44,12 +48,12 @@ class DriverParams:
     """Driver settings, SI. Stop and homing limits are per leg (leg space)."""
 
     servo_rate: float = 1000.0  # Hz
-    watchdog_timeout: float = 0.1  # s without a valid setpoint while moving -> stop + FAULT
-    extrapolation_limit: float = 0.04  # s a late stream is extrapolated before the driver decelerates
+    watchdog_timeout: float = 0.15  # s without a valid setpoint while moving -> stop + FAULT
+    extrapolation_limit: float = 0.03  # s a late stream is extrapolated before the driver decelerates
     max_setpoint_jump: float = 0.002  # m from the current desired position
     stroke_tolerance: float = 1e-6  # m beyond the nominal stroke still accepted (rounding)
     stop_deceleration: float = 2.0  # m/s^2, controlled stop
-    stop_jerk: float = 40.0  # m/s^3
+    stop_jerk: float = 100.0  # m/s^3
     home_velocity: float = 0.05  # m/s
     home_acceleration: float = 0.2  # m/s^2
     home_jerk: float = 2.0  # m/s^3
@@ -143,9 +147,10 @@ class SimulatedDriver:
         self.a_d = np.zeros(6)
         self._ramp: _Ramp | None = None
         self._pending_fault = ""
-        self._stream: list[tuple[float, FloatArray]] = []  # last two (stamp, lengths)
-        self._v_stream = np.zeros(6)
-        self._a_stream = np.zeros(6)
+        # time-stamped setpoints not yet passed (the stream may run ahead of time by its lead)
+        self._stamps: deque[float] = deque(maxlen=STREAM_BUFFER)
+        self._points: deque[FloatArray] = deque(maxlen=STREAM_BUFFER)
+        self._v_stream = np.zeros(6)  # velocity of the newest stream segment
         self._last_valid_arrival = -np.inf
         self._stream_interrupted = False
         self.events: list[str] = []  # what happened, for the node's log (drained by the caller)
@@ -154,6 +159,7 @@ class SimulatedDriver:
         self.load = cell.leg_loads(cell.true_kin.home_position, cell.true_kin.home_rotation)
         self.max_tracking_error = 0.0
         self._tracking_error = np.zeros(6)
+        self.max_tracking_error_time = 0.0
         self.sample_time = 0.0  # time of the encoder sample in `measured`
 
     # ---------------------------------------------------------------- state queries
@@ -185,6 +191,9 @@ class SimulatedDriver:
         was = self.state
         self._hold_here()
         self.bank.reset_servo()
+        # brake release with the holding force preset (as drives do): the legs do not sag under the load
+        self.bank.integral = self.load / self.bank.p.integral_gain
+        self.max_tracking_error = 0.0
         self.state = DriveState.ENABLED
         cleared = f" (fault cleared: {self.fault})" if was == DriveState.FAULT else ""
         self.fault = ""
@@ -212,7 +221,7 @@ class SimulatedDriver:
         self._ramp = _ramp_to_rest(self.x_d, self.v_d, self.time, p.stop_deceleration, p.stop_jerk)
         self._pending_fault = reason
         self.state = DriveState.STOPPING
-        self._stream.clear()
+        self._clear_stream()
         if reason:
             self.events.append(f"stopping: {reason}")
         return True, "stopping (controlled deceleration)" + (f": {reason}" if reason else "")
@@ -225,7 +234,7 @@ class SimulatedDriver:
         p = self.params
         self._ramp = _move_to(self.x_d, self.home_lengths, self.time, p.home_velocity, p.home_acceleration, p.home_jerk)
         self.state = DriveState.HOMING
-        self._stream.clear()
+        self._clear_stream()
         return True, f"homing to mid-stroke ({self._ramp.traj.duration:.2f} s)"
 
     def setpoint(self, stamp: float, lengths: FloatArray, arrival: float | None = None) -> tuple[bool, str]:
@@ -240,18 +249,15 @@ class SimulatedDriver:
             self.setpoints_refused += 1
             self.stop(why)
             return False, why
-        if self._stream and stamp <= self._stream[-1][0]:
+        if self._stamps and stamp <= self._stamps[-1]:
             self.setpoints_refused += 1
-            return False, f"setpoint stamp {stamp:.6f} s not after the previous {self._stream[-1][0]:.6f} s: ignored"
-        if self._stream:
-            t_prev, x_prev = self._stream[-1]
-            v_new = (x - x_prev) / (stamp - t_prev)
-            self._a_stream = (v_new - self._v_stream) / (stamp - t_prev) if len(self._stream) > 1 else np.zeros(6)
-            self._v_stream = v_new
+            return False, f"setpoint stamp {stamp:.6f} s not after the previous {self._stamps[-1]:.6f} s: ignored"
+        if self._stamps:
+            self._v_stream = (x - self._points[-1]) / (stamp - self._stamps[-1])
         else:
             self._v_stream = np.zeros(6)
-            self._a_stream = np.zeros(6)
-        self._stream = [(stamp, x)]
+        self._stamps.append(stamp)
+        self._points.append(x)
         self._last_valid_arrival = self.time if arrival is None else arrival
         self.setpoints_accepted += 1
         self._stream_interrupted = False
@@ -266,20 +272,50 @@ class SimulatedDriver:
         if bad:
             return (f"setpoint refused: {', '.join(bad)} beyond the driver's stroke "
                     f"[{self.stroke_min.min():.4f}, {self.stroke_max.max():.4f}] m")
-        jump = np.abs(x - self.x_d)
+        ref, what = (self._points[-1], "the previous setpoint") if self._points else (self.x_d, "its desired position")
+        jump = np.abs(x - ref)
         k = int(np.argmax(jump))
         if jump[k] > self.params.max_setpoint_jump:
-            return (f"setpoint refused: {LEG_NAMES[k]} jumps {jump[k] * 1e3:.3f} mm from its desired position "
+            return (f"setpoint refused: {LEG_NAMES[k]} jumps {jump[k] * 1e3:.3f} mm from {what} "
                     f"(limit {self.params.max_setpoint_jump * 1e3:.3f} mm)")
         return ""
+
+    def _clear_stream(self) -> None:
+        self._stamps.clear()
+        self._points.clear()
+        self._v_stream = np.zeros(6)
+
+    def _desired_from_stream(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Desired position, velocity, acceleration at t: linear interpolation between the
+        setpoints around t (acceleration from the slopes of the neighbouring segments); after the
+        newest setpoint, its velocity held (first-order extrapolation); before the oldest, hold."""
+        stamps, pts = self._stamps, self._points
+        while len(stamps) > 3 and stamps[2] <= t:  # keep one segment behind t for the acceleration
+            stamps.popleft()
+            pts.popleft()
+        n = len(stamps)
+        if n == 1 or t <= stamps[0]:
+            return pts[0].copy(), np.zeros(6), np.zeros(6)
+        k = 1
+        while k < n - 1 and stamps[k] < t:
+            k += 1
+        t0, t1 = stamps[k - 1], stamps[k]
+        v = (pts[k] - pts[k - 1]) / (t1 - t0)
+        if t >= t1:  # beyond the newest setpoint
+            return pts[k] + v * (t - t1), v, np.zeros(6)
+        x = pts[k - 1] + v * (t - t0)
+        if k >= 2:
+            v_prev = (pts[k - 1] - pts[k - 2]) / (t0 - stamps[k - 2])
+            a = (v - v_prev) / (0.5 * (t1 - stamps[k - 2]))
+        else:
+            a = np.zeros(6)
+        return x, v, a
 
     def _hold_here(self) -> None:
         self.x_d = self.bank.measured.copy()
         self.v_d = np.zeros(6)
         self.a_d = np.zeros(6)
-        self._stream.clear()
-        self._v_stream = np.zeros(6)
-        self._a_stream = np.zeros(6)
+        self._clear_stream()
 
     # ---------------------------------------------------------------- one servo period
     def step(self, now: float | None = None) -> None:
@@ -287,18 +323,16 @@ class SimulatedDriver:
         self.time = self.time + self.dt if now is None else float(now)
         t = self.time
         p = self.params
-        if self.state == DriveState.ENABLED and self._stream:
-            t2, x2 = self._stream[-1]
-            late = t - t2
+        if self.state == DriveState.ENABLED and self._stamps:
+            late = t - self._stamps[-1]
             if late > p.extrapolation_limit and np.max(np.abs(self._v_stream)) > p.moving_velocity:
-                self.stop()  # the stream stopped while moving: decelerate now, the watchdog decides the fault
+                # the stream stopped while moving: controlled stop, and a FAULT once at rest (a stream
+                # that resumes later is not followed: the planner must start a new motion)
+                self.stop(f"watchdog: setpoint stream interrupted while moving (no setpoint for "
+                          f"{late * 1e3:.0f} ms past the last one)")
                 self._stream_interrupted = True
-                self.events.append(f"setpoint stream {late * 1e3:.1f} ms late while moving: controlled stop")
             else:
-                tau = min(late, p.extrapolation_limit)
-                self.x_d = x2 + self._v_stream * tau
-                self.v_d = self._v_stream.copy()
-                self.a_d = self._a_stream.copy() if late <= 1.5 * self.dt else np.zeros(6)
+                self.x_d, self.v_d, self.a_d = self._desired_from_stream(t)
         if self.state in (DriveState.STOPPING, DriveState.HOMING) and self._ramp is not None:
             self.x_d, self.v_d, self.a_d, done = self._ramp.at(t)
             if done:
@@ -309,7 +343,7 @@ class SimulatedDriver:
                 else:
                     self.state = DriveState.ENABLED
                 self._pending_fault = ""
-                self._stream.clear()
+                self._clear_stream()
         if self._stream_interrupted and t - self._last_valid_arrival > p.watchdog_timeout:
             why = f"watchdog: no valid setpoint for {p.watchdog_timeout * 1e3:.0f} ms while moving"
             self._stream_interrupted = False
@@ -327,7 +361,9 @@ class SimulatedDriver:
             self._ramp = None
         self.sample_time = t + self.dt
         if servo_on:
-            self.max_tracking_error = max(self.max_tracking_error, float(np.max(np.abs(self._tracking_error))))
+            e = float(np.max(np.abs(self._tracking_error)))
+            if e > self.max_tracking_error:
+                self.max_tracking_error, self.max_tracking_error_time = e, t
 
     def update_load(self, position: FloatArray, rotation: FloatArray) -> None:
         """Recompute the legs' gravity load at the true platform pose (called at a low rate)."""

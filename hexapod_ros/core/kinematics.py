@@ -284,7 +284,13 @@ class Kinematics:
     def _jacobian_rows(rb: FloatArray, u: FloatArray) -> FloatArray:
         jac = np.empty((*u.shape[:1], 6, 6))
         jac[:, :, :3] = u
-        jac[:, :, 3:] = np.cross(rb, u)
+        # (R b_i) x u_i by components: np.cross costs ~50 us of overhead per call, the servo-rate
+        # guard check calls this for every setpoint
+        ax, ay, az = rb[..., 0], rb[..., 1], rb[..., 2]
+        ux, uy, uz = u[..., 0], u[..., 1], u[..., 2]
+        jac[:, :, 3] = ay * uz - az * uy
+        jac[:, :, 4] = az * ux - ax * uz
+        jac[:, :, 5] = ax * uy - ay * ux
         return jac
 
     def singularity(self, position: ArrayLike, rotation: ArrayLike) -> SingularityMeasures:

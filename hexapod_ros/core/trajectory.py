@@ -115,7 +115,7 @@ class LineSection:
 @dataclass
 class BezierBlend:
     """Quintic Bezier with control points (6, 6): q''(0) = q''(1) = 0 when P0, P1, P2 and P3, P4, P5
-    are equally spaced on the incoming and outgoing lines."""
+    are equally spaced on the incoming and outgoing lines (curvature-continuous with the lines)."""
 
     ctrl: FloatArray
     smooth_in: bool = True
@@ -340,7 +340,7 @@ class PathPlanner:
         steps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         if steps.max() < 1e-7:
             raise PlanningError("waypoints: zero-length path (every waypoint equals the start pose)")
-        sections = self._sections(path_type, pts, blend_radius)
+        sections = self._sections(path_type, pts, blend_radius, r0)
         k = 1.0
         for _ in range(max_slowdowns + 1):
             lim = limits.scaled(k)
@@ -387,9 +387,9 @@ class PathPlanner:
         return stop
 
     # ---------------------------------------------------------------- geometry
-    def _sections(self, path_type: PathType, pts: FloatArray, blend: float) -> list[Section | LegSection]:
+    def _sections(self, path_type: PathType, pts: FloatArray, blend: float, r0: FloatArray
+                  ) -> list[Section | LegSection]:
         if path_type == PathType.POINT_TO_POINT:
-            r0 = np.eye(3)
             legs = []
             for q in pts:
                 p, r = _chart(q[None], r0)
@@ -621,8 +621,10 @@ def _blended_polyline(pts: FloatArray, blend: float) -> list[Section | LegSectio
             out.append(LineSection(start.copy(), end, smooth_in=bool(smooth[k]), smooth_out=bool(smooth[k + 1])))
         if d[k + 1] > 0:
             c, t1, t2, dd = pts[k + 1], tang[k], tang[k + 1], d[k + 1]
-            ctrl = np.array([c - dd * t1, c - (2 / 3) * dd * t1, c - (1 / 3) * dd * t1,
-                             c + (1 / 3) * dd * t2, c + (2 / 3) * dd * t2, c + dd * t2])
+            # equally spaced control points on each line (2d/5 apart): q'' = 0 at both ends, and the
+            # speed along the blend stays nearly uniform (exactly so for a straight continuation)
+            ctrl = np.array([c - dd * t1, c - 0.6 * dd * t1, c - 0.2 * dd * t1,
+                             c + 0.2 * dd * t2, c + 0.6 * dd * t2, c + dd * t2])
             out.append(BezierBlend(ctrl))
             start = c + dd * t2
         else:

@@ -47,6 +47,7 @@ from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_st
 from hexapod_ros.resources import config_dir
 
 PREFIX = "/hexapod/driver"
+MAX_CATCH_UP = 100  # periods simulated at once after a stalled tick (more is a stall: time jumps)
 
 
 class JointDriverSim(LifecycleNode):
@@ -196,6 +197,10 @@ class JointDriverSim(LifecycleNode):
 
     # ---------------------------------------------------------------- servo thread
     def _servo_loop(self) -> None:
+        """Servo ticks on absolute deadlines. The simulated machine keeps real time: when a tick
+        comes late (the OS or the GIL held the thread), the periods missed are simulated at once,
+        each with the desired state of its own instant, so the plant never lags the clock; the
+        lateness still shows in the period statistics (servo_rate, jitter)."""
         assert self._driver is not None
         dt = self._driver.dt
         clock = self.get_clock()
@@ -203,29 +208,37 @@ class JointDriverSim(LifecycleNode):
         k = 0
         start = time.perf_counter()
         last = start
+        t_sim = clock.now().nanoseconds * 1e-9  # time of the last simulated period
         while self._running.is_set():
             k += 1
             target = start + k * dt
             delay = target - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-            elif delay < -0.05:  # fell far behind (machine stalled): resynchronise instead of bursting
+            elif delay < -0.05:  # fell far behind: resynchronise the deadlines instead of bursting
                 start, k = time.perf_counter(), 0
             tick = time.perf_counter()
             self._periods.append(tick - last)
             last = tick
             now = clock.now()
+            t_now = now.nanoseconds * 1e-9
+            steps = int((t_now - t_sim) / dt)  # whole periods of simulated time due (usually 1)
+            if steps > MAX_CATCH_UP:  # a stall longer than the catch-up window: time jumps
+                t_sim, steps = t_now - dt, 1
             with self._lock:
                 drv = self._driver
                 if drv is None:
                     break
-                drv.step(now.nanoseconds * 1e-9)
+                for _ in range(steps):
+                    t_sim += dt  # the plant and the desired state share the simulated clock
+                    drv.step(t_sim)
                 publish = k % self._js_every == 0
                 if publish:
                     pos, vel, force = drv.measured.tolist(), drv.bank.measured_velocity.tolist(), drv.bank.force.tolist()
             if publish:
                 msg = JointState()
-                msg.header.stamp = now.to_msg()
+                sec = int(t_sim)  # stamped with the encoder sample's (simulated) time
+                msg.header.stamp.sec, msg.header.stamp.nanosec = sec, int((t_sim - sec) * 1e9)
                 msg.header.frame_id = "hexapod_base"
                 msg.name = names
                 msg.position, msg.velocity, msg.effort = pos, vel, force

@@ -31,7 +31,7 @@ from hexapod_interfaces.srv import CheckTrajectory, SetFrames
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.action.server import ActionServer, CancelResponse, GoalResponse, ServerGoalHandle
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -57,6 +57,20 @@ def frame_from_param(values: list[float], name: str) -> Frame:
     if len(v) != 6 or not all(math.isfinite(x) for x in v):
         raise ValueError(f"{name} must be 6 finite values [x, y, z (m), phi, theta, sigma (rad)], got {v}")
     return Frame(np.array(v[:3]), tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3))
+
+
+class _GapMeter:
+    """Largest interval between consecutive publishes (stream health, logged per goal)."""
+
+    def __init__(self) -> None:
+        self.count, self.largest, self._last = 0, 0.0, math.nan
+
+    def tick(self) -> None:
+        now = time.perf_counter()
+        if self.count:
+            self.largest = max(self.largest, now - self._last)
+        self._last = now
+        self.count += 1
 
 
 @dataclass
@@ -98,6 +112,8 @@ class TrajectoryPlanner(Node):
         self.declare_parameter("require_guard", True, desc(description="refuse goals when the guard cannot check them"))
         self.declare_parameter("guard_timeout", 3.0, desc(description="s to wait for the guard's check"))
         self.declare_parameter("feedback_rate", 20.0, desc(description="Hz"))
+        self.declare_parameter("stream_lead", 0.05, desc(
+            description="s each setpoint is sent ahead of its time (the driver buffers and interpolates)"))
         self.declare_parameter("joint_state_timeout", 0.5, desc(description="s: older joint states = no driver"))
 
         g = self.get_parameter
@@ -122,10 +138,12 @@ class TrajectoryPlanner(Node):
         cb = ReentrantCallbackGroup()
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._pub = self.create_publisher(PoseStamped, f"{PREFIX}/setpoint", 50)
-        self.create_subscription(JointState, "/hexapod/joint_states", self._on_joint_state, 50, callback_group=cb)
-        self.create_subscription(DriverState, "/hexapod/driver/state", self._on_driver_state, latched, callback_group=cb)
-        self.create_subscription(SafetyState, "/hexapod/guard/safety_state", self._on_guard_state, latched,
-                                 callback_group=cb)
+        # The high-rate inputs go to a second node on a single-threaded executor of its own: rclpy's
+        # multi-threaded executor costs about 2 ms of CPU per message, too much for joint states.
+        self.monitor = Node("trajectory_planner_monitor")
+        self.monitor.create_subscription(JointState, "/hexapod/joint_states", self._on_joint_state, 50)
+        self.monitor.create_subscription(DriverState, "/hexapod/driver/state", self._on_driver_state, latched)
+        self.monitor.create_subscription(SafetyState, "/hexapod/guard/safety_state", self._on_guard_state, latched)
         self._guard_client = self.create_client(CheckTrajectory, "/hexapod/guard/check_trajectory", callback_group=cb)
         self.create_service(SetFrames, f"{PREFIX}/set_frames", self._set_frames, callback_group=cb)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -149,9 +167,11 @@ class TrajectoryPlanner(Node):
             run = self._run
             if run is None or run.stopping:
                 return
-            k = round((stamp - run.t0) / self._dt)
-            if 0 <= k < run.path.times.size:
-                err = run.path.leg_lengths[k] - legs
+            x = (stamp - run.t0) / self._dt  # planned legs at the measurement's instant, interpolated
+            k = math.floor(x)
+            if 0 <= k < run.path.times.size - 1:
+                w = x - k
+                err = (1.0 - w) * run.path.leg_lengths[k] + w * run.path.leg_lengths[k + 1] - legs
                 run.last_error = err
                 run.max_error = max(run.max_error, float(np.max(np.abs(err))))
 
@@ -224,8 +244,10 @@ class TrajectoryPlanner(Node):
             handle.canceled()
         else:
             handle.abort()
-        (self.get_logger().info if code in (R.SUCCESSFUL, R.CANCELED) else self.get_logger().error)(
-            f"goal finished: code {code}: {text}")
+        if code in (R.SUCCESSFUL, R.CANCELED):
+            self.get_logger().info(f"goal finished: code {code}: {text}")
+        else:
+            self.get_logger().error(f"goal finished: code {code}: {text}")
         return res
 
     # ---------------------------------------------------------------- goal parsing
@@ -297,6 +319,9 @@ class TrajectoryPlanner(Node):
 
     def _execute_goal(self, handle: ServerGoalHandle, goal: ExecutePath.Goal) -> ExecutePath.Result:
         g = self.get_parameter
+        end = time.monotonic() + 5.0  # just started: give discovery a moment before refusing
+        while (self._driver_state is None or self._legs is None) and time.monotonic() < end:
+            time.sleep(0.02)
         drv = self._driver_state
         if drv is None or drv.state != DriverState.ENABLED:
             why = "no /hexapod/driver/state" if drv is None else f"driver is {drv.state_name}" + (
@@ -334,7 +359,7 @@ class TrajectoryPlanner(Node):
         return self._stream(handle, goal, path)
 
     def _guard_check(self, path: TimedPath) -> tuple[int, str, float, int] | None:
-        if not self._guard_client.wait_for_service(timeout_sec=1.0):
+        if not self._guard_client.wait_for_service(timeout_sec=float(self.get_parameter("guard_timeout").value)):
             if bool(self.get_parameter("require_guard").value):
                 return R.UNREACHABLE, "workspace_guard is not available (/hexapod/guard/check_trajectory)", 0.0, 0
             self.get_logger().warn("workspace_guard not available: path not pre-validated (require_guard false)")
@@ -364,6 +389,7 @@ class TrajectoryPlanner(Node):
         goal_tol = float(goal.goal_tolerance) if goal.goal_tolerance > 0 else float(g("goal_tolerance").value)
         time_tol = float(goal.goal_time_tolerance) if goal.goal_time_tolerance > 0 else float(g("goal_time_tolerance").value)
         dt = self._dt
+        lead = min(max(float(g("stream_lead").value), 0.0), 0.5)
         t0 = self._now() + 0.005
         run = _Run(path, t0, handle=handle, current=path)
         with self._lock:
@@ -375,11 +401,13 @@ class TrajectoryPlanner(Node):
         base_t = t0
         outcome: tuple[int, str] | None = None
         hold_until = None
+        last_stamp = -math.inf
+        gaps = _GapMeter()
         while True:
             now = self._now()
-            k = int((now - base_t) / dt)
+            k = int((now + lead - base_t) / dt)  # the sample due `lead` from now
             if k < 0:
-                time.sleep(min(-(now - base_t), dt))
+                time.sleep(min(base_t - lead - now, dt))
                 continue
             # abort / cancel / tolerance: switch to a controlled stop along the path
             if not run.stopping:
@@ -403,8 +431,7 @@ class TrajectoryPlanner(Node):
                     # stop path starts at the current sample time; keep stamps monotonic
                     current, run.stopping, run.stop_reason = stop, True, reason
                     k_last = -1
-                    k = int((self._now() - base_t) / dt)
-                    k = max(k, 0)
+                    k = max(int((self._now() + lead - base_t) / dt), 0)
             if k >= current.times.size:
                 if run.stopping:
                     outcome = run.stop_reason
@@ -414,7 +441,8 @@ class TrajectoryPlanner(Node):
                 with self._lock:
                     legs = self._legs
                 final_err = float(np.max(np.abs(current.leg_lengths[-1] - legs))) if legs is not None else math.inf
-                if final_err <= goal_tol:
+                t_end = base_t + current.times[-1]  # the last sample was sent `lead` ahead of its time
+                if now >= t_end and self._legs_stamp >= t_end and final_err <= goal_tol:
                     outcome = (R.SUCCESSFUL, f"reached the goal within {goal_tol * 1e3:.3f} mm "
                                              f"(largest leg error {final_err * 1e3:.4f} mm)")
                     break
@@ -423,22 +451,29 @@ class TrajectoryPlanner(Node):
                                f"{time_tol:.2f} s beyond the planned end (tolerance {goal_tol * 1e3:.3f} mm)")
                     break
                 k = current.times.size - 1
-                stamp = now  # hold the final pose: fresh stamps, same pose
+                due = [(k, max(now + lead, last_stamp + dt))]  # hold the final pose: fresh stamps, same pose
             else:
-                stamp = base_t + current.times[k]
-            if k != k_last or k == current.times.size - 1:
+                # every sample due since the last publish (a late loop sends the missed ones at once:
+                # the driver buffers them, the stream has no holes)
+                due = [(kk, base_t + float(current.times[kk])) for kk in range(max(k_last + 1, 0), k + 1)]
+            for kk, stamp in due:
                 msg.header.stamp.sec = int(stamp)
                 msg.header.stamp.nanosec = int((stamp - int(stamp)) * 1e9)
-                arrays_to_pose(current.platform_position[k], current.platform_rotation[k], msg.pose)
+                arrays_to_pose(current.platform_position[kk], current.platform_rotation[kk], msg.pose)
                 self._pub.publish(msg)
+                gaps.tick()
+                last_stamp = stamp
+            if due:
                 k_last = k
                 run.current, run.k, run.offset = current, k, base_t - t0
-            next_t = base_t + (k + 1) * dt
+            # next sample's send time; while holding the final pose, one setpoint per period
+            next_t = last_stamp + dt - lead if hold_until is not None else base_t + (k + 1) * dt - lead
             delay = next_t - self._now()
             if delay > 0:
                 time.sleep(delay)
         assert outcome is not None
         code, text = outcome
+        self.get_logger().info(f"stream: {gaps.count} setpoints, largest gap between two {gaps.largest * 1e3:.1f} ms")
         end = self._final_pose()
         return self._finish(handle, code, text,
                             fraction_executable=1.0, planned_duration=path.duration,
@@ -479,6 +514,15 @@ class TrajectoryPlanner(Node):
         handle.publish_feedback(fb)
 
 
+def _spin_quietly(executor: SingleThreadedExecutor) -> None:
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
 def main(args: list[str] | None = None) -> int:
     import sys
 
@@ -493,14 +537,20 @@ def main(args: list[str] | None = None) -> int:
         print(f"trajectory_planner: {exc}", file=sys.stderr)
         rclpy.shutdown()
         return 2
-    executor = MultiThreadedExecutor(num_threads=4)
+    executor = MultiThreadedExecutor(num_threads=3)
     executor.add_node(node)
+    monitor = SingleThreadedExecutor()
+    monitor.add_node(node.monitor)
+    thread = threading.Thread(target=_spin_quietly, args=(monitor,), name="monitor", daemon=True)
+    thread.start()
     try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         executor.shutdown()
+        monitor.shutdown()
+        node.monitor.destroy_node()
         node.destroy_node()
         if rclpy.utilities.ok():
             rclpy.shutdown()

@@ -1,0 +1,426 @@
+"""The simulated cell end to end over DDS: planner -> guard -> driver, as a plain rclpy client sees it.
+
+The nodes run as separate processes (hexapod_ros.cell.Cell, config/cell.yaml) on this session's
+isolated domain. Tests run in file order; the last one kills the planner.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import CONFIG, VENV_BIN, wait_for
+from hexapod_ros.cell import Cell
+from hexapod_ros.core.as_built import load_as_built
+from hexapod_ros.core.geometry import LEG_NAMES
+from hexapod_ros.core.kinematics import Kinematics
+from hexapod_ros.core.orientation import quaternion_to_matrix
+
+_CELL = yaml.safe_load((CONFIG / "cell.yaml").read_text())
+_PLANNER = _CELL["trajectory_planner"]["ros__parameters"]
+LIMITS = {k: float(_PLANNER[k]) for k in ("linear_velocity", "linear_acceleration", "linear_jerk", "leg_velocity",
+                                          "leg_acceleration")}
+DT = 1.0 / float(_PLANNER["servo_rate"])  # setpoint stream period
+WATCHDOG = float(_CELL["joint_driver_sim"]["ros__parameters"]["watchdog_timeout"])
+
+
+class Client:
+    """A plain rclpy node with a background executor: subscriptions record, calls wait on futures."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from geometry_msgs.msg import PoseStamped
+        from hexapod_interfaces.action import ExecutePath
+        from hexapod_interfaces.msg import DriverState, GroundTruth, SafetyState
+        from hexapod_interfaces.srv import SetFrames
+        from lifecycle_msgs.srv import GetState
+        from rclpy.action import ActionClient
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_srvs.srv import Trigger
+        from visualization_msgs.msg import MarkerArray
+
+        if not rclpy.ok():
+            rclpy.init()
+        self.node = rclpy.create_node(f"cell_test_client_{os.getpid()}")
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        self.lock = threading.Lock()
+        self.setpoints: list[tuple[float, float, np.ndarray, np.ndarray]] = []  # recv, stamp, p, R
+        self.joints: list[tuple[float, np.ndarray]] = []
+        self.latest: dict[str, Any] = {}
+        self.node.create_subscription(PoseStamped, "/hexapod/planner/setpoint", self._on_setpoint, deep)
+        self.node.create_subscription(JointState, "/hexapod/joint_states", self._on_joints, deep)
+        for name, typ, topic, qos in (("driver", DriverState, "/hexapod/driver/state", latched),
+                                      ("guard", SafetyState, "/hexapod/guard/safety_state", latched),
+                                      ("truth", GroundTruth, "/hexapod/sim/ground_truth", 10),
+                                      ("markers", MarkerArray, "/hexapod/markers", 10),
+                                      ("envelope", MarkerArray, "/hexapod/guard/envelope_markers", latched)):
+            self.node.create_subscription(typ, topic, self._keeper(name), qos)
+        self.trigger = {n: self.node.create_client(Trigger, f"/hexapod/driver/{n}") for n in ("enable", "stop", "home")}
+        self.guard_reset = self.node.create_client(Trigger, "/hexapod/guard/reset")
+        self.set_frames = self.node.create_client(SetFrames, "/hexapod/planner/set_frames")
+        self.lifecycle = self.node.create_client(GetState, "/joint_driver_sim/get_state")
+        self.action = ActionClient(self.node, ExecutePath, "/hexapod/planner/execute_path")
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def _keeper(self, name: str) -> Any:
+        def cb(msg: Any) -> None:
+            self.latest[name] = msg
+        return cb
+
+    def _on_setpoint(self, msg: Any) -> None:
+        p = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
+        o = msg.pose.orientation
+        r = quaternion_to_matrix(np.array([o.x, o.y, o.z, o.w]))
+        with self.lock:
+            self.setpoints.append((time.monotonic(), msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, p, r))
+
+    def _on_joints(self, msg: Any) -> None:
+        with self.lock:
+            self.joints.append((time.monotonic(), np.array(msg.position)))
+
+    @staticmethod
+    def wait(fut: Any, timeout: float) -> Any:
+        end = time.monotonic() + timeout
+        while not fut.done():
+            if time.monotonic() > end:
+                raise TimeoutError("no answer")
+            time.sleep(0.005)
+        return fut.result()
+
+    def call(self, client: Any, req: Any, timeout: float = 10.0) -> Any:
+        assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
+        return self.wait(client.call_async(req), timeout)
+
+    def send(self, goal: Any, feedback: list[Any] | None = None) -> Any:
+        assert self.action.wait_for_server(timeout_sec=20.0)
+        cb = (lambda m: feedback.append(m.feedback)) if feedback is not None else None
+        return self.wait(self.action.send_goal_async(goal, feedback_callback=cb), 10.0)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cell]:
+    c = Cell(CONFIG / "cell.yaml", log_dir=tmp_path_factory.mktemp("cell"))
+    c.start()
+    yield c
+    codes = c.stop()
+    logs = "\n".join(f"--- {p.name}\n{p.tail(30)}" for p in c.procs)
+    for name, code in codes.items():
+        if name == "trajectory_planner":
+            continue  # killed by the last test
+        assert code == 0, f"{name} exited {code}\n{logs}"
+
+
+@pytest.fixture(scope="module")
+def client(cell: Cell, rclpy_node: object) -> Iterator[Client]:
+    c = Client()
+    yield c
+    c.close()
+
+
+@pytest.fixture(scope="module")
+def nominal_kin(kin: Kinematics) -> Kinematics:
+    return kin
+
+
+def _ready(client: Client) -> None:
+    from std_srvs.srv import Trigger
+
+    assert wait_for(lambda: "driver" in client.latest and client.latest["driver"].lifecycle_state == "active", 20.0)
+    r = client.call(client.guard_reset, Trigger.Request())
+    assert r.success
+    r = client.call(client.trigger["enable"], Trigger.Request())
+    assert r.success, r.message
+    assert wait_for(lambda: client.latest["driver"].state_name == "ENABLED" and not client.latest["driver"].moving, 10.0)
+    assert wait_for(lambda: len(client.joints) > 10, 10.0)
+    time.sleep(0.3)
+
+
+def _current_pose(client: Client, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
+    with client.lock:
+        legs = client.joints[-1][1]
+    fk = kin.forward(legs)
+    assert fk.success[0]
+    return fk.position[0], fk.rotation[0]
+
+
+def _goal(points: list[np.ndarray], path_type: int = 1, **fields: Any) -> Any:
+    from geometry_msgs.msg import Pose
+    from hexapod_interfaces.action import ExecutePath
+
+    g = ExecutePath.Goal()
+    g.path_type = path_type
+    for p in points:
+        w = Pose()
+        w.position.x, w.position.y, w.position.z = (float(v) for v in p[:3])
+        w.orientation.w = 1.0
+        g.waypoints.append(w)
+    for k, v in fields.items():
+        setattr(g, k, v)
+    return g
+
+
+def _result(client: Client, handle: Any, timeout: float = 40.0) -> Any:
+    return client.wait(handle.get_result_async(), timeout)
+
+
+def _contiguous(samples: list[tuple[float, float, np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """Index runs of setpoints whose stamps are consecutive servo periods (planned samples, none missed)."""
+    stamps = np.array([s[1] for s in samples])
+    runs, start = [], 0
+    for k in range(1, len(stamps) + 1):
+        if k == len(stamps) or abs(stamps[k] - stamps[k - 1] - DT) > 1e-4:
+            if k - start >= 4:
+                runs.append(np.arange(start, k))
+            start = k
+    return runs
+
+
+def test_linear_path_executes_within_limits_and_tracks(client: Client, nominal_kin: Kinematics) -> None:
+    from hexapod_interfaces.action import ExecutePath
+
+    _ready(client)
+    p0, _ = _current_pose(client, nominal_kin)
+    target = p0 + np.array([0.04, 0.02, -0.01])
+    with client.lock:
+        client.setpoints.clear()
+    feedback: list[Any] = []
+    goal = _goal([target], 1, tt_angles=[0.0, math.radians(2.0), 0.0])
+    handle = client.send(goal, feedback)
+    assert handle.accepted
+    res = _result(client, handle).result
+    assert res.error_code == ExecutePath.Result.SUCCESSFUL, res.error_string
+    with client.lock:
+        sps = list(client.setpoints)
+    assert len(sps) >= 0.9 * res.planned_duration / DT
+    runs = _contiguous(sps)
+    assert sum(len(r) for r in runs) >= 0.8 * len(sps)
+    pos = np.array([s[2] for s in sps])
+    legs = nominal_kin.leg_lengths(pos, np.array([s[3] for s in sps]))  # leg space through the nominal IK
+    for idx in runs:
+        run, lr = pos[idx], legs[idx]
+        v = np.linalg.norm(np.diff(run, axis=0), axis=1) / DT
+        a = np.linalg.norm(np.diff(run, 2, axis=0), axis=1) / DT**2
+        j = np.linalg.norm(np.diff(run, 3, axis=0), axis=1) / DT**3
+        assert v.max() <= LIMITS["linear_velocity"] * 1.02
+        assert a.max() <= LIMITS["linear_acceleration"] * 1.02
+        assert j.max() <= LIMITS["linear_jerk"] * 1.02
+        assert np.abs(np.diff(lr, axis=0)).max() / DT <= LIMITS["leg_velocity"] * 1.02
+        assert np.abs(np.diff(lr, 2, axis=0)).max() / DT**2 <= LIMITS["leg_acceleration"] * 1.02
+    # the end: the commanded pose, tracked
+    assert np.linalg.norm(sps[-1][2] - target) < 1e-6
+    assert res.max_tracking_error < 0.2e-3, res.max_tracking_error
+    assert res.final_leg_error < 0.1e-3
+    assert feedback and feedback[-1].progress > 0.8 and feedback[-1].planned_duration == pytest.approx(res.planned_duration)
+    # the pose the controller believes (FK of measured legs on the nominal model) is the commanded one ...
+    fin = np.array([res.final_pose.position.x, res.final_pose.position.y, res.final_pose.position.z])
+    assert np.linalg.norm(fin - target) < 0.05e-3
+    # ... but the real machine (as built) is elsewhere, by millimetres, as the paper measured
+    assert wait_for(lambda: "truth" in client.latest and client.latest["truth"].valid, 5.0)
+    t = client.latest["truth"].platform_pose.position
+    true_p = np.array([t.x, t.y, t.z])
+    assert 0.3e-3 < np.linalg.norm(true_p - target) < 10e-3
+
+
+def test_ground_truth_differs_from_the_encoders_by_the_actuator_errors(client: Client) -> None:
+    cellm = load_as_built(CONFIG / "as_built_sim.yaml")
+    truth = client.latest["truth"]
+    real = np.array(truth.leg_lengths)
+    assert np.allclose(cellm.actuator_errors.commanded_from_real(real), truth.commanded_equivalent, atol=1e-12)
+    with client.lock:
+        enc = client.joints[-1][1]
+    assert np.abs(enc - np.array(truth.commanded_equivalent)).max() < 5e-6  # at rest
+    assert len(truth.base_joints) == 6 and len(truth.platform_joints) == 6
+
+
+def test_unreachable_goal_is_refused_before_any_motion(client: Client, nominal_kin: Kinematics) -> None:
+    from hexapod_interfaces.action import ExecutePath
+
+    _ready(client)
+    p0, _ = _current_pose(client, nominal_kin)
+    accepted_before = client.latest["driver"].setpoints_accepted
+    with client.lock:
+        client.setpoints.clear()
+    handle = client.send(_goal([p0 + np.array([0.0, 0.0, 0.40])]))
+    res = _result(client, handle).result
+    assert res.error_code == ExecutePath.Result.UNREACHABLE
+    assert "stroke" in res.error_string and "before any motion" in res.error_string
+    assert 0.0 < res.fraction_executable < 1.0
+    assert res.violations & 4  # VIOLATION_STROKE_MAX
+    time.sleep(0.3)
+    assert not client.setpoints
+    assert client.latest["driver"].setpoints_accepted == accepted_before
+
+
+@pytest.mark.parametrize(("fields", "code_name", "needle"), [
+    ({"points": [[math.nan, 0.0, 1.17]]}, "INVALID_GOAL", "finite"),
+    ({"points": []}, "INVALID_GOAL", "waypoints"),
+    ({"frame": "tool", "points": [[0.0, 0.0, 0.0]]}, "INVALID_GOAL", "zero-length"),  # no relative motion
+    ({"max_linear_velocity": -1.0}, "INVALID_GOAL", "max_linear_velocity"),
+    ({"frame": "flange"}, "INVALID_FRAME", "flange"),
+    ({"tt_angles": [0.0, 0.1]}, "INVALID_GOAL", "tt_angles"),
+    ({"path_type": 9}, "INVALID_GOAL", "path_type"),
+    ({"path_type": 2}, "INVALID_GOAL", "pairs"),
+])
+def test_bad_goals_get_clear_results(client: Client, nominal_kin: Kinematics, fields: dict[str, Any], code_name: str,
+                                     needle: str) -> None:
+    from hexapod_interfaces.action import ExecutePath
+
+    _ready(client)
+    p0, _ = _current_pose(client, nominal_kin)
+    f = dict(fields)
+    pts = [np.asarray(p) for p in f.pop("points", [p0 + np.array([0.01, 0.0, 0.0])])]
+    goal = _goal(pts, f.pop("path_type", 1), **f)
+    handle = client.send(goal)
+    assert handle.accepted
+    res = _result(client, handle).result
+    assert res.error_code == getattr(ExecutePath.Result, code_name), res.error_string
+    assert needle in res.error_string, res.error_string
+    assert client.latest["driver"].state_name == "ENABLED"  # the planner keeps serving
+
+
+def test_cancel_decelerates_one_goal_at_a_time_frames_locked(client: Client, nominal_kin: Kinematics) -> None:
+    from action_msgs.msg import GoalStatus
+    from hexapod_interfaces.action import ExecutePath
+    from hexapod_interfaces.srv import SetFrames
+
+    _ready(client)
+    p0, _ = _current_pose(client, nominal_kin)
+    target = p0 + np.array([0.10, 0.0, 0.0])
+    with client.lock:
+        client.setpoints.clear()
+    handle = client.send(_goal([target]))
+    assert handle.accepted
+    assert wait_for(lambda: len(client.setpoints) > 0.8 / DT, 10.0)
+    second = client.send(_goal([p0]))
+    assert not second.accepted  # one active goal at a time
+    req = SetFrames.Request()
+    req.work_frame.orientation.w = req.tool_frame.orientation.w = 1.0
+    r = client.call(client.set_frames, req)
+    assert not r.success and "moving" in r.message
+    with client.lock:
+        n_cancel = len(client.setpoints)
+    client.wait(handle.cancel_goal_async(), 10.0)
+    wrapped = _result(client, handle)
+    assert wrapped.status == GoalStatus.STATUS_CANCELED
+    assert wrapped.result.error_code == ExecutePath.Result.CANCELED
+    with client.lock:
+        after = np.array([s[2] for s in client.setpoints[n_cancel - 5:]])
+    v = np.linalg.norm(np.diff(after, axis=0), axis=1) / DT
+    a = np.abs(np.diff(v)) / DT
+    assert v[-1] < 1e-3 and v[:5].mean() > 0.02  # it was moving, then came to rest
+    assert a.max() <= LIMITS["linear_acceleration"] * 1.05
+    assert after[-1][0] < target[0] - 0.01  # stopped on the path, short of the goal
+    assert np.abs(after[:, 1:] - p0[1:]).max() < 1e-6  # on the straight line
+    assert wait_for(lambda: not client.latest["driver"].moving, 5.0)
+    assert client.latest["driver"].state_name == "ENABLED"
+    r = client.call(client.set_frames, req)
+    assert r.success, r.message
+
+
+def test_driver_refuses_setpoints_beyond_its_stroke_whatever_the_guard_said(client: Client) -> None:
+    from sensor_msgs.msg import JointState
+
+    _ready(client)
+    pub = client.node.create_publisher(JointState, "/hexapod/driver/command", 10)
+    with client.lock:
+        legs = client.joints[-1][1].copy()
+    legs[2] = 1.70  # beyond the 1651 mm stroke
+    msg = JointState(name=list(LEG_NAMES), position=legs.tolist())
+    msg.header.stamp = client.node.get_clock().now().to_msg()
+    assert wait_for(lambda: pub.get_subscription_count() > 0, 5.0)
+    pub.publish(msg)
+    assert wait_for(lambda: client.latest["driver"].state_name == "FAULT", 5.0)
+    fault = client.latest["driver"].fault
+    assert "leg_3" in fault and "stroke" in fault
+    client.node.destroy_publisher(pub)
+    _ready(client)  # enable clears the fault
+
+
+def test_markers_lifecycle_and_servo_rate(client: Client) -> None:
+    from lifecycle_msgs.msg import State
+    from lifecycle_msgs.srv import GetState
+    from visualization_msgs.msg import Marker
+
+    assert wait_for(lambda: "markers" in client.latest and "envelope" in client.latest, 10.0)
+    legs = next(m for m in client.latest["markers"].markers if m.ns == "legs")
+    assert len(legs.points) == 12 and len(legs.colors) == 12
+    assert legs.header.frame_id == "hexapod_base"
+    assert client.latest["envelope"].markers[-1].action == Marker.DELETE  # no envelope configured
+    st = client.call(client.lifecycle, GetState.Request())
+    assert st.current_state.id == State.PRIMARY_STATE_ACTIVE
+    d = client.latest["driver"]
+    assert d.servo_rate > 500.0
+
+
+def test_killing_the_planner_mid_motion_stops_the_driver_within_the_watchdog_time(
+        client: Client, cell: Cell, nominal_kin: Kinematics) -> None:
+    _ready(client)
+    p0, _ = _current_pose(client, nominal_kin)
+    handle = client.send(_goal([p0 + np.array([0.10, 0.0, 0.0])]))
+    assert handle.accepted
+    assert wait_for(lambda: client.latest["driver"].moving, 10.0)
+    time.sleep(0.8)
+    planner = next(p for p in cell.procs if p.name == "trajectory_planner")
+    planner.proc.send_signal(signal.SIGKILL)
+    t_kill = time.monotonic()
+    planner.proc.wait(5)
+    assert wait_for(lambda: client.latest["driver"].state_name == "FAULT", 5.0)
+    assert "watchdog" in client.latest["driver"].fault
+    time.sleep(0.5)
+    with client.lock:
+        js = [(t, x) for t, x in client.joints if t > t_kill - 0.2]
+    times = np.array([t for t, _ in js])
+    pos = np.array([x for _, x in js])
+    speed = np.abs(np.gradient(pos, times, axis=0)).max(axis=1)
+    moving = np.flatnonzero(speed > 2e-3)  # 2 mm/s, above the encoder-difference noise
+    t_rest = times[moving[-1]] if moving.size else t_kill
+    assert t_rest - t_kill <= WATCHDOG + 0.05, f"legs still moving {t_rest - t_kill:.3f} s after the kill"
+    travel = np.abs(pos[-1] - pos[np.searchsorted(times, t_kill)]).max()
+    assert travel < 5e-3
+
+
+def test_hexapod_cell_starts_reports_and_stops_on_ctrl_c(tmp_path: Any) -> None:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str((int(os.environ["ROS_DOMAIN_ID"]) + 50) % 101)
+    env["HEXAPOD_LOG_DIR"] = str(tmp_path)
+    proc = subprocess.Popen([str(VENV_BIN / "hexapod"), "cell", "--enable"], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, env=env, text=True, cwd=tmp_path)
+    lines: list[str] = []
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+
+    th = threading.Thread(target=read, daemon=True)
+    th.start()
+    ok = wait_for(lambda: any("driver: ENABLED" in ln for ln in lines), 40.0)
+    proc.send_signal(signal.SIGINT)
+    code = proc.wait(30)
+    th.join(5)
+    text = "".join(lines)
+    assert ok, text
+    assert code == 0, text
+    assert "all nodes stopped" in text and "non-zero" not in text, text
+    assert "servo" in text
+
