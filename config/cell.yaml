@@ -39,6 +39,7 @@ joint_driver_sim:
     autostart: true                   # configure + activate at start-up (lifecycle)
     enable_on_activate: false         # call /hexapod/driver/enable to release the brakes
     servo_rate: 1000.0                # Hz (>= 500)
+    realtime_priority: 0              # SCHED_FIFO priority of the servo thread (0 = normal; see README)
     joint_state_rate: 250.0           # Hz (every subscriber pays per message in Python: kinematics_server solves FK for each)
     ground_truth_rate: 100.0          # Hz
     watchdog_timeout: 0.15            # s without a valid setpoint while moving -> controlled stop + FAULT

@@ -154,7 +154,8 @@ class CellMonitor:
     def close(self) -> None:
         import rclpy.utilities
 
-        self.executor.shutdown()
+        self.executor.shutdown(timeout_sec=2.0)
+        self.thread.join(timeout=2.0)
         self.node.destroy_node()
         rclpy.utilities.try_shutdown()
 

@@ -250,10 +250,11 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200) -> int:
             print(json.dumps(result))
         return 0 if ok else 1
     finally:
-        executor.shutdown()
-        node.destroy_node()
+        # shut the context down first: it wakes the spinner thread, so executor.shutdown cannot hang
         if rclpy.utilities.ok():
             rclpy.shutdown()
+        executor.shutdown(timeout_sec=2.0)
+        node.destroy_node()
         server.send_signal(2)
         try:
             server.wait(10)

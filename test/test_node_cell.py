@@ -113,7 +113,8 @@ class Client:
         return self.wait(self.action.send_goal_async(goal, feedback_callback=cb), 10.0)
 
     def close(self) -> None:
-        self.executor.shutdown()
+        self.executor.shutdown(timeout_sec=2.0)
+        self.thread.join(timeout=2.0)
         self.node.destroy_node()
 
 

@@ -148,7 +148,7 @@ def test_joint_states_to_platform_pose(server: NodeProcess, kin: Kinematics) -> 
             assert msg.header.frame_id == "hexapod_base"
         assert "ignored joint state" in server.log() and server.alive()
     finally:
-        executor.shutdown()
+        executor.shutdown(timeout_sec=2.0)
         spinner.join(5.0)
         node.destroy_node()
 

@@ -21,6 +21,7 @@ Services (std_srvs/Trigger): /hexapod/driver/enable, disable, stop, home.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections import deque
@@ -73,6 +74,8 @@ class JointDriverSim(LifecycleNode):
         self.declare_parameter("home_jerk", dp.home_jerk, desc(description="m/s^3"))
         self.declare_parameter("initial_lengths", [0.0] * 6, desc(description="m, controller units; zeros = mid-stroke"))
         self.declare_parameter("seed", 0, desc(description="random seed of the encoder noise"))
+        self.declare_parameter("realtime_priority", 0, desc(
+            description="SCHED_FIFO priority of the servo thread (1..99; 0 = normal scheduling)"))
         for name in ("moving_mass", "max_force", "max_velocity", "encoder_resolution", "encoder_noise",
                      "position_gain", "velocity_bandwidth", "integral_corner"):
             self.declare_parameter(f"actuator.{name}", float(getattr(ap, name)), desc(description="SI, see core.actuator"))
@@ -202,6 +205,7 @@ class JointDriverSim(LifecycleNode):
         each with the desired state of its own instant, so the plant never lags the clock; the
         lateness still shows in the period statistics (servo_rate, jitter)."""
         assert self._driver is not None
+        self._set_realtime_priority()
         dt = self._driver.dt
         clock = self.get_clock()
         names = list(LEG_NAMES)
@@ -248,6 +252,18 @@ class JointDriverSim(LifecycleNode):
                     if not rclpy.utilities.ok():
                         break
                     raise
+
+    def _set_realtime_priority(self) -> None:
+        """SCHED_FIFO for the servo thread when `realtime_priority` > 0 and the OS allows it (as
+        ros2_control's thread_priority); otherwise say so and run at normal priority."""
+        prio = int(self.get_parameter("realtime_priority").value)
+        if prio <= 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))  # 0 = this thread on Linux
+            self.get_logger().info(f"servo thread at SCHED_FIFO priority {prio}")
+        except (OSError, AttributeError) as exc:
+            self.get_logger().warn(f"realtime_priority {prio} not granted ({exc}); servo thread at normal priority")
 
     def servo_statistics(self) -> tuple[float, float, float]:
         """(rate Hz, p99 |period - nominal| s, max) over the last window."""
@@ -377,6 +393,12 @@ class JointDriverSim(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> int:
+    import sys
+
+    # The servo thread shares the GIL with the executor thread; Python's default switch interval
+    # (5 ms) would let a callback hold the servo off for that long. 0.2 ms keeps the period jitter
+    # near the OS's own.
+    sys.setswitchinterval(0.0002)
     return run_node(JointDriverSim, "joint_driver_sim", args)
 
 

@@ -548,8 +548,8 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
-        monitor.shutdown()
+        executor.shutdown(timeout_sec=2.0)
+        monitor.shutdown(timeout_sec=2.0)
         node.monitor.destroy_node()
         node.destroy_node()
         if rclpy.utilities.ok():
