@@ -45,6 +45,7 @@ from .kinematics import Kinematics
 from .orientation import matrix_to_rotation_vector, rotation_vector_to_matrix
 
 FloatArray = NDArray[np.float64]
+MIN_BLEND = 1e-6  # m: a shorter corner blend is no blend (the corner is stopped at)
 
 
 class PathType(IntEnum):
@@ -172,7 +173,8 @@ class ArcSection:
         a, b = pv - p0, p1 - p0
         n = np.cross(a, b)
         nn = float(np.linalg.norm(n))
-        if nn < 1e-9 * max(1e-3, float(np.linalg.norm(a) * np.linalg.norm(b))):
+        la, lb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+        if min(la, lb) < 1e-9 or nn < 1e-9 * la * lb:  # sine of the angle at the start below 1e-9
             raise PlanningError(f"{what}: start, via and end points are collinear or coincide; no circle through them")
         # circumcentre
         centre = p0 + (np.dot(a, a) * np.cross(b, n) + np.dot(b, b) * np.cross(n, a)) / (2 * nn**2)
@@ -253,11 +255,13 @@ def _ruckig_1d(p0: float, v0: float, a0: float, p1: float, v1: float, vmax: floa
     inp = ruckig.InputParameter(1)
     inp.current_position, inp.current_velocity, inp.current_acceleration = [p0], [v0], [a0]
     inp.target_position, inp.target_velocity, inp.target_acceleration = [p1], [v1], [0.0]
+    if not all(math.isfinite(x) and x > 0 for x in (vmax, amax, jmax)):
+        return None
     inp.max_velocity, inp.max_acceleration, inp.max_jerk = [vmax], [amax], [jmax]
     traj = ruckig.Trajectory(1)
     try:
         res = otg.calculate(inp, traj)
-    except RuntimeError:
+    except (RuntimeError, ruckig.RuckigError):
         return None
     if res not in (ruckig.Result.Working, ruckig.Result.Finished):
         return None
@@ -463,22 +467,21 @@ class PathPlanner:
                 (lim.angular_velocity, lim.angular_acceleration, lim.angular_jerk, float(n(d1[:, 3:], axis=1).max()),
                  float(n(d2[:, 3:], axis=1).max()), float(n(d3[:, 3:], axis=1).max())),
                 (lim.leg_velocity, lim.leg_acceleration, math.inf, float(l1.max()), float(l2.max()), 0.0)]
+        # velocity: the limits themselves, half of each acceleration for the curvature term, a quarter
+        # of each jerk for the D3 term; acceleration: what is left, and at most J / (6 D2 u'); jerk:
+        # what is left then (at least a quarter of each jerk limit, so every limit stays positive)
         vmax = min(v / max(e1, tiny) for v, _, _, e1, _, _ in rows)
         for _, a, j, _, e2, e3 in rows:
             if e2 > tiny:
-                vmax = min(vmax, math.sqrt(0.7 * a / e2))
+                vmax = min(vmax, math.sqrt(0.5 * a / e2))
             if e3 > tiny and math.isfinite(j):
-                vmax = min(vmax, (0.3 * j / e3) ** (1 / 3))
-        jfull = min(j / max(e1, tiny) for _, _, j, e1, _, _ in rows if math.isfinite(j))
-        amax = jmax = 0.0
-        for _ in range(40):
-            amax = min((a - e2 * vmax**2) / max(e1, tiny) for _, a, _, e1, e2, _ in rows)
-            jmax = min((j - 3 * e2 * vmax * amax - e3 * vmax**3) / max(e1, tiny)
-                       for _, _, j, e1, e2, e3 in rows if math.isfinite(j))
-            if amax > 0 and jmax > 0.1 * jfull:
-                break
-            vmax *= 0.8
-            amax *= 0.8
+                vmax = min(vmax, (0.25 * j / e3) ** (1 / 3))
+        amax = min((a - e2 * vmax**2) / max(e1, tiny) for _, a, _, e1, e2, _ in rows)
+        for _, _, j, _, e2, _ in rows:
+            if e2 > tiny and math.isfinite(j):
+                amax = min(amax, j / (6 * e2 * vmax))
+        jmax = min((j - 3 * e2 * vmax * amax - e3 * vmax**3) / max(e1, tiny)
+                   for _, _, j, e1, e2, e3 in rows if math.isfinite(j))
         return _SectionTiming(sec, vmax, amax, jmax, float(np.linalg.norm(d1[0])), float(np.linalg.norm(d1[-1])))
 
     def _leg_section_ends(self, sec: Section | LegSection) -> tuple[FloatArray, FloatArray] | None:
@@ -610,16 +613,16 @@ def _blended_polyline(pts: FloatArray, blend: float) -> list[Section | LegSectio
         cosang = float(np.dot(tang[k - 1], tang[k]))
         if cosang > 1 - 1e-12:
             smooth[k] = True  # collinear: no corner
-        elif blend > 0 and cosang > -1 + 1e-9:
+        elif blend >= MIN_BLEND and cosang > -1 + 1e-9:
             d[k] = min(blend, 0.4 * length[k - 1], 0.4 * length[k])
-            smooth[k] = True
+            smooth[k] = d[k] >= MIN_BLEND
     out: list[Section | LegSection] = []
     start = pts[0]
     for k in range(m):
         end = pts[k + 1] - tang[k] * d[k + 1]
         if np.linalg.norm(end - start) > 1e-12:
             out.append(LineSection(start.copy(), end, smooth_in=bool(smooth[k]), smooth_out=bool(smooth[k + 1])))
-        if d[k + 1] > 0:
+        if d[k + 1] >= MIN_BLEND:
             c, t1, t2, dd = pts[k + 1], tang[k], tang[k + 1], d[k + 1]
             # equally spaced control points on each line (2d/5 apart): q'' = 0 at both ends, and the
             # speed along the blend stays nearly uniform (exactly so for a straight continuation)
