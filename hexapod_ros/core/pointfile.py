@@ -112,9 +112,9 @@ def parse_points(text: str, source: str = "points", default_unit: str = "mm") ->
     for no, line in content:
         fields = _split(line)
         where = f"{source} line {no}"
-        need = max(idx["name"], idx["x"], idx["y"], idx["z"]) + 1
-        if len(fields) < need:
-            out.errors.append(f"{where}: {len(fields)} fields, need at least {need} (name, x, y, z): '{line}'")
+        n_need = max(idx["name"], idx["x"], idx["y"], idx["z"]) + 1
+        if len(fields) < n_need:
+            out.errors.append(f"{where}: {len(fields)} fields, need at least {n_need} (name, x, y, z): '{line}'")
             continue
         name = fields[idx["name"]]
         if not name:
