@@ -18,6 +18,7 @@ NODES = [
     "workspace_guard = hexapod_ros.nodes.workspace_guard:main",
     "joint_driver_sim = hexapod_ros.nodes.joint_driver_sim:main",
     "trajectory_planner = hexapod_ros.nodes.trajectory_planner:main",
+    "recorder = hexapod_ros.nodes.recorder:main",
 ]
 
 setup(

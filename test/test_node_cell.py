@@ -59,6 +59,7 @@ class Client:
         self.lock = threading.Lock()
         self.setpoints: list[tuple[float, float, np.ndarray, np.ndarray]] = []  # recv, stamp, p, R
         self.joints: list[tuple[float, np.ndarray]] = []
+        self.joints_stamped: list[tuple[float, float, np.ndarray]] = []  # receive time, stamp, legs
         self.latest: dict[str, Any] = {}
         self.node.create_subscription(PoseStamped, "/hexapod/planner/setpoint", self._on_setpoint, deep)
         self.node.create_subscription(JointState, "/hexapod/joint_states", self._on_joints, deep)
@@ -91,8 +92,16 @@ class Client:
             self.setpoints.append((time.monotonic(), msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, p, r))
 
     def _on_joints(self, msg: Any) -> None:
+        x = np.array(msg.position)
+        t, st = time.monotonic(), msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         with self.lock:
-            self.joints.append((time.monotonic(), np.array(msg.position)))
+            self.joints.append((t, x))
+            self.joints_stamped.append((t, st, x))
+
+    @staticmethod
+    def wall_to_stamp(t_monotonic: float) -> float:
+        """A time.monotonic() instant on the ROS (system) clock the stamps use."""
+        return time.time() - (time.monotonic() - t_monotonic)
 
     @staticmethod
     def wait(fut: Any, timeout: float) -> Any:
@@ -389,14 +398,17 @@ def test_killing_the_planner_mid_motion_stops_the_driver_within_the_watchdog_tim
     assert "watchdog" in client.latest["driver"].fault
     time.sleep(0.5)
     with client.lock:
-        js = [(t, x) for t, x in client.joints if t > t_kill - 0.2]
-    times = np.array([t for t, _ in js])
+        js = [(st, x) for t, st, x in client.joints_stamped if t > t_kill - 0.2]
+    stamps = np.array([st for st, _ in js])  # the driver's sample times, not our receive times
     pos = np.array([x for _, x in js])
-    speed = np.abs(np.gradient(pos, times, axis=0)).max(axis=1)
-    moving = np.flatnonzero(speed > 2e-3)  # 2 mm/s, above the encoder-difference noise
-    t_rest = times[moving[-1]] if moving.size else t_kill
-    assert t_rest - t_kill <= WATCHDOG + 0.05, f"legs still moving {t_rest - t_kill:.3f} s after the kill"
-    travel = np.abs(pos[-1] - pos[np.searchsorted(times, t_kill)]).max()
+    k_kill = int(np.searchsorted(stamps, client.wall_to_stamp(t_kill)))
+    # leg speed over 20 ms windows (5 samples at 250 Hz): well above the encoder noise
+    w = 5
+    speed = np.abs(pos[w:] - pos[:-w]).max(axis=1) / (stamps[w:] - stamps[:-w])
+    moving = np.flatnonzero(speed > 1e-3)
+    t_rest = stamps[moving[-1] + w] if moving.size else stamps[k_kill]
+    assert t_rest - stamps[k_kill] <= WATCHDOG + 0.05, f"legs still moving {t_rest - stamps[k_kill]:.3f} s after the kill"
+    travel = np.abs(pos[-1] - pos[k_kill]).max()
     assert travel < 5e-3
 
 
