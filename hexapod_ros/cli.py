@@ -17,6 +17,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -257,6 +258,11 @@ def build_parser() -> argparse.ArgumentParser:
     common(sw)
     sw.set_defaults(func=cmd_sweep, show=_print_sweep)
 
+    rec = sub.add_parser("bag-recover", help="rebuild a bag cut short by a crash (no metadata.yaml) into DIR-recovered")
+    rec.add_argument("bag", help="bag directory (bags/<run-id>)")
+    rec.add_argument("--json", action="store_true", help="print the result as JSON")
+    rec.set_defaults(func=None, show=None)
+
     cell = sub.add_parser("cell", help="start the simulated cell's nodes (like a launch file); Ctrl-C stops all")
     cell.add_argument("--config", default=None, help="cell parameters file (default: config/cell.yaml)")
     cell.add_argument("--enable", action="store_true", help="enable the drives once the driver is active")
@@ -274,6 +280,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if args.command == "bag-recover":
+            from hexapod_ros.bag.store import BagError, recover
+
+            try:
+                out_dir, n = recover(Path(args.bag))
+            except BagError as exc:
+                raise CliError(str(exc)) from None
+            res = {"recovered_bag": str(out_dir), "messages": n}
+            print(json.dumps(res) if args.json else f"recovered {n} messages into {out_dir}")
+            return 0
         if args.command == "cell":
             from hexapod_ros.cell import run_cell
 

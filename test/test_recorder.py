@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import signal
+import subprocess
 import time
 from collections import Counter
 from pathlib import Path
@@ -93,8 +95,13 @@ def test_after_sigkill_the_complete_chunks_are_recovered(tmp_path: Path, rclpy_n
     assert not (bag / "metadata.yaml").exists()
     with pytest.raises(BagError):
         list(read_messages(bag))
-    fixed, n = recover(bag)
+    cli = subprocess.run([str(VENV_BIN / "hexapod"), "bag-recover", str(bag), "--json"], capture_output=True, text=True,
+                         timeout=60)
+    assert cli.returncode == 0, cli.stderr
+    out = json.loads(cli.stdout)
+    fixed, n = Path(out["recovered_bag"]), int(out["messages"])
     assert n >= 500  # every message of the complete chunk(s)
+    assert recover(bag)[1] == n  # the library call gives the same
     got = Counter(topic for topic, _, _ in read_messages(fixed))
     assert sum(got.values()) == n and got["/tracker/measurements"] >= 250
     counts, tracker = _mcap_counts(next(fixed.glob("*.mcap")))
