@@ -19,6 +19,7 @@ NODES = [
     "joint_driver_sim = hexapod_ros.nodes.joint_driver_sim:main",
     "trajectory_planner = hexapod_ros.nodes.trajectory_planner:main",
     "recorder = hexapod_ros.nodes.recorder:main",
+    "tracker_ingester = hexapod_ros.nodes.tracker_ingester:main",
 ]
 
 setup(

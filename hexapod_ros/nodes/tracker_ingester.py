@@ -1,0 +1,354 @@
+"""tracker_ingester: laser-tracker measurements in, named and registered points out (a lifecycle node).
+
+Sources behind one interface (parameter `source`):
+  simulated  a tracker at `station_pose` measuring the true target positions from
+             /hexapod/sim/ground_truth, with the range + two-angle noise of core.tracker and lost
+             beams; `/tracker/measure` measures named targets on request
+  file       `/tracker/import_file` reads a point list (format in the README) and publishes it
+  stream     a TCP server on 127.0.0.1:`stream_port` taking the same records, one per line
+All sources publish hexapod_interfaces/msg/TrackerMeasurement on /tracker/measurements; once the
+station is registered (`/tracker/register_station`, the three base nests, best-fit rigid transform
+with a residual check) points also carry their base-frame coordinates and covariance. Moving the
+tracker (`/tracker/set_station`) invalidates the registration until it is redone.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import Point
+from hexapod_interfaces.msg import GroundTruth, TrackerMeasurement
+from hexapod_interfaces.srv import ImportPoints, Measure, RegisterStation, SetStation
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+
+from hexapod_ros.core.orientation import tt_to_matrix
+from hexapod_ros.core.pointfile import PointFileError, PointRecord, parse_points
+from hexapod_ros.core.tracker import RegistrationError, Station, TrackerErrorModel, measure, register_station
+from hexapod_ros.core.tracker_targets import DEFAULT_LAYOUT, target_positions
+from hexapod_ros.nodes.common import run_node
+from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
+
+SOURCES = ("simulated", "file", "stream")
+NAN3 = [math.nan] * 3
+
+
+class TrackerIngester(LifecycleNode):
+    def __init__(self) -> None:
+        super().__init__("tracker_ingester")
+        d = TrackerErrorModel()
+        desc = ParameterDescriptor
+        self.declare_parameter("source", "simulated", desc(description="simulated | file | stream"))
+        self.declare_parameter("autostart", True, desc(description="configure and activate at start-up"))
+        self.declare_parameter("station_id", "S1", desc(description="station name"))
+        self.declare_parameter("station_pose", [3.2, -1.6, 1.3, 2.7, 0.05, 0.4],
+                               desc(description="simulated tracker in the base frame: x, y, z (m), phi, theta, sigma (rad)"))
+        self.declare_parameter("range_mpe_a", d.range_mpe_a, desc(description="m"))
+        self.declare_parameter("range_mpe_b", d.range_mpe_b, desc(description="m/m"))
+        self.declare_parameter("transverse_mpe_a", d.transverse_mpe_a, desc(description="m"))
+        self.declare_parameter("transverse_mpe_b", d.transverse_mpe_b, desc(description="m/m"))
+        self.declare_parameter("lost_beam_probability", 0.0, desc(description="per measurement"))
+        self.declare_parameter("registration_tolerance", 0.1e-3, desc(description="m, largest nest residual"))
+        self.declare_parameter("stream_port", 0, desc(description="TCP port of the stream source (0 = any free port)"))
+        self.declare_parameter("seed", 1, desc(description="noise seed"))
+        self._lock = threading.Lock()
+        self._model = d
+        self._station_id = "S1"
+        self._true_station: Station | None = None
+        self._registered: Station | None = None
+        self._truth: GroundTruth | None = None
+        self._nest_meas: dict[str, np.ndarray] = {}
+        self._rng = np.random.default_rng(1)
+        self._server: socket.socket | None = None
+        self._server_thread: threading.Thread | None = None
+        self._active = False
+        self.stream_port = 0
+        self._pub = self.create_publisher(TrackerMeasurement, "/tracker/measurements", 100)
+        self.create_subscription(GroundTruth, "/hexapod/sim/ground_truth", self._on_truth, 10)
+        self.create_service(Measure, "/tracker/measure", self._measure)
+        self.create_service(RegisterStation, "/tracker/register_station", self._register)
+        self.create_service(ImportPoints, "/tracker/import_file", self._import)
+        self.create_service(SetStation, "/tracker/set_station", self._set_station)
+        if bool(self.get_parameter("autostart").value):
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise ValueError("tracker_ingester: configuration refused (see the log above)")
+            self.trigger_activate()
+
+    # ---------------------------------------------------------------- lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        g = self.get_parameter
+        try:
+            src = str(g("source").value)
+            if src not in SOURCES:
+                raise ValueError(f"source '{src}' unknown: use {', '.join(SOURCES)}")
+            self._model = TrackerErrorModel(float(g("range_mpe_a").value), float(g("range_mpe_b").value),
+                                            float(g("transverse_mpe_a").value), float(g("transverse_mpe_b").value),
+                                            lost_beam_probability=float(g("lost_beam_probability").value))
+            v = [float(x) for x in g("station_pose").value]
+            if len(v) != 6 or not all(math.isfinite(x) for x in v):
+                raise ValueError(f"station_pose must be 6 finite values [x, y, z (m), phi, theta, sigma (rad)], got {v}")
+            self._true_station = Station(tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3), np.array(v[:3]))
+            self._station_id = str(g("station_id").value)
+            self._rng = np.random.default_rng(int(g("seed").value))
+        except ValueError as exc:
+            self.get_logger().error(f"configure refused: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        self._source = src
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._source == "stream":
+            self._start_stream(int(self.get_parameter("stream_port").value))
+        self._active = True
+        self.get_logger().info(f"active: {self._source} tracker, station {self._station_id}"
+                               + (f", stream on 127.0.0.1:{self.stream_port}" if self._source == "stream" else ""))
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self._stop_stream()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_stream()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_stream()
+        return TransitionCallbackReturn.SUCCESS
+
+    def destroy_node(self) -> None:
+        self._stop_stream()
+        super().destroy_node()
+
+    # ---------------------------------------------------------------- publishing
+    def _message(self, name: str, p_t: np.ndarray, cov_t: np.ndarray, valid: bool, source: str, stamp: Any,
+                 note: str = "") -> TrackerMeasurement:
+        m = TrackerMeasurement(name=name, station=self._station_id, source=source, valid=valid, message=note)
+        m.header.stamp = stamp
+        m.header.frame_id = "hexapod_base"
+        m.point_tracker = Point(x=float(p_t[0]), y=float(p_t[1]), z=float(p_t[2]))
+        m.covariance_tracker = [float(v) for v in np.asarray(cov_t).reshape(9)]
+        st = self._registered
+        if st is not None and valid:
+            pb = st.to_base(p_t[None])[0]
+            m.point_base = Point(x=float(pb[0]), y=float(pb[1]), z=float(pb[2]))
+            m.covariance_base = [float(v) for v in st.covariance_to_base(cov_t).reshape(9)]
+            m.registered = True
+        else:
+            m.point_base = Point(x=math.nan, y=math.nan, z=math.nan)
+            m.covariance_base = [math.nan] * 9
+        return m
+
+    def _publish_records(self, records: list[PointRecord], source: str) -> int:
+        n = 0
+        for rec in records:
+            cov = np.diag(rec.sigma**2) if rec.sigma is not None else self._model.covariance(rec.position[None])[0]
+            stamp = self.get_clock().now().to_msg()
+            if rec.time is not None:
+                stamp.sec, stamp.nanosec = int(rec.time), int((rec.time - int(rec.time)) * 1e9)
+            if rec.name.startswith("nest_"):
+                self._nest_meas[rec.name] = rec.position.copy()
+            self._pub.publish(self._message(rec.name, rec.position, cov, True, source, stamp))
+            n += 1
+        return n
+
+    # ---------------------------------------------------------------- simulated tracker
+    def _on_truth(self, msg: GroundTruth) -> None:
+        self._truth = msg
+
+    def _simulate(self, names: list[str], repeats: int) -> tuple[list[TrackerMeasurement], str]:
+        truth, st = self._truth, self._true_station
+        if truth is None or not truth.valid or st is None:
+            return [], "no ground truth from joint_driver_sim (/hexapod/sim/ground_truth): is the simulated cell running?"
+        a = np.array([[q.x, q.y, q.z] for q in truth.base_joints])
+        b = np.array([[q.x, q.y, q.z] for q in truth.platform_joints])
+        pose = truth.platform_pose
+        p, r = pose_to_arrays(pose, "ground_truth.platform_pose")
+        true_b, unknown = target_positions(names, DEFAULT_LAYOUT, a, b, p, r)
+        if unknown:
+            return [], f"unknown target names {unknown} (known: {', '.join(DEFAULT_LAYOUT.names())})"
+        k = max(1, repeats)
+        pts, _cov, lost = measure(np.repeat(true_b, k, axis=0), st, self._model, self._rng)
+        pts = pts.reshape(len(names), k, 3)
+        lost = lost.reshape(len(names), k)
+        out = []
+        stamp = truth.header.stamp
+        for i, name in enumerate(names):
+            if np.all(lost[i]):
+                out.append(self._message(name, np.array(NAN3), np.full((3, 3), math.nan), False, "simulated", stamp,
+                                         "lost beam"))
+                continue
+            mean = np.nanmean(pts[i], axis=0)
+            n_ok = int((~lost[i]).sum())
+            cov = self._model.covariance(mean[None])[0] / n_ok
+            if name.startswith("nest_"):
+                self._nest_meas[name] = mean
+            out.append(self._message(name, mean, cov, True, "simulated", stamp,
+                                     "" if n_ok == k else f"{k - n_ok} of {k} lost beam"))
+        return out, ""
+
+    # ---------------------------------------------------------------- services
+    def _measure(self, req: Measure.Request, resp: Measure.Response) -> Measure.Response:
+        if not self._active:
+            resp.success, resp.message = False, "tracker_ingester is not active (lifecycle)"
+            return resp
+        if self._source != "simulated":
+            resp.success, resp.message = False, f"measure on request needs the simulated source (source is {self._source})"
+            return resp
+        try:
+            out, why = self._simulate(list(req.names), int(req.repeats))
+        except RequestError as exc:
+            out, why = [], str(exc)
+        if why:
+            resp.success, resp.message = False, why
+            return resp
+        for m in out:
+            self._pub.publish(m)
+        resp.measurements = out
+        lost = [m.name for m in out if not m.valid]
+        resp.success = True
+        resp.message = f"lost beam on {lost}" if lost else f"{len(out)} targets measured"
+        return resp
+
+    def _register(self, req: RegisterStation.Request, resp: RegisterStation.Response) -> RegisterStation.Response:
+        names = [f"nest_{k + 1}" for k in range(len(DEFAULT_LAYOUT.nests))]
+        if self._source == "simulated":
+            nests, why = self._simulate(names, 5)
+            for m in nests:
+                self._pub.publish(m)
+            if why:
+                resp.success, resp.message = False, why
+                return resp
+        missing = [n for n in names if n not in self._nest_meas]
+        if missing:
+            resp.success, resp.message = False, f"registration: nests {missing} not measured from station {self._station_id}"
+            return resp
+        tol = float(req.tolerance) if req.tolerance > 0 else float(self.get_parameter("registration_tolerance").value)
+        try:
+            reg = register_station(np.array([self._nest_meas[n] for n in names]), DEFAULT_LAYOUT.nests, names, tol)
+        except RegistrationError as exc:
+            self._registered = None
+            resp.success, resp.message, resp.nests = False, str(exc), names
+            return resp
+        self._registered = reg.station
+        resp.success = True
+        resp.nests, resp.residuals, resp.rms = names, reg.residuals.tolist(), reg.rms
+        arrays_to_pose(reg.station.position, reg.station.rotation, resp.station_pose)
+        resp.message = (f"station {self._station_id} registered: nest residuals "
+                        + ", ".join(f"{n} {r * 1e3:.4f} mm" for n, r in zip(names, reg.residuals, strict=True)))
+        self.get_logger().info(resp.message)
+        return resp
+
+    def _import(self, req: ImportPoints.Request, resp: ImportPoints.Response) -> ImportPoints.Response:
+        path = Path(req.path)
+        try:
+            text = path.read_text(encoding="utf-8")
+            res = parse_points(text, source=path.name, default_unit=req.default_unit or "mm")
+        except OSError as exc:
+            resp.success, resp.message = False, f"cannot read '{path}': {exc.strerror or exc}"
+            return resp
+        except PointFileError as exc:
+            resp.success, resp.message = False, str(exc)
+            return resp
+        if req.station:
+            self._station_id = req.station
+        resp.imported = self._publish_records(res.records, "file")
+        resp.errors = res.errors
+        resp.success = True
+        resp.message = f"{resp.imported} points imported from {path.name} ({res.unit}); {len(res.errors)} rows rejected"
+        return resp
+
+    def _set_station(self, req: SetStation.Request, resp: SetStation.Response) -> SetStation.Response:
+        try:
+            p, r = pose_to_arrays(req.pose, "pose")
+        except RequestError as exc:
+            resp.success, resp.message = False, str(exc)
+            return resp
+        self._true_station = Station(r, p)
+        self._station_id = req.station or f"{self._station_id}+"
+        self._registered = None
+        self._nest_meas.clear()
+        resp.success, resp.message = True, f"tracker moved to station {self._station_id}: register it before measuring"
+        return resp
+
+    # ---------------------------------------------------------------- stream source
+    def _start_stream(self, port: int) -> None:
+        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        srv.bind(("127.0.0.1", port))
+        srv.listen(2)
+        srv.settimeout(0.2)
+        self._server = srv
+        self.stream_port = srv.getsockname()[1]
+        self._server_thread = threading.Thread(target=self._serve, daemon=True)
+        self._server_thread.start()
+
+    def _stop_stream(self) -> None:
+        srv, self._server = self._server, None
+        if srv is not None:
+            srv.close()
+        if self._server_thread is not None:
+            self._server_thread.join(timeout=2)
+            self._server_thread = None
+
+    def _serve(self) -> None:
+        while self._server is not None:
+            try:
+                conn, _ = self._server.accept()
+            except (TimeoutError, OSError):
+                continue
+            threading.Thread(target=self._client, args=(conn,), daemon=True).start()
+
+    def _client(self, conn: socket.socket) -> None:
+        unit = "mm"
+        buf = b""
+        n_line = 0
+        with conn:
+            conn.settimeout(0.5)
+            while self._server is not None:
+                try:
+                    data = conn.recv(65536)
+                except TimeoutError:
+                    continue
+                except OSError:
+                    break
+                if not data:
+                    break
+                buf += data
+                *lines, buf = buf.split(b"\n")
+                for raw in lines:
+                    n_line += 1
+                    line = raw.decode("utf-8", errors="replace").strip()
+                    if line.lower().startswith("# units"):
+                        unit = line.split(":", 1)[-1].strip() if ":" in line else unit
+                        continue
+                    if not line or line.startswith("#"):
+                        continue
+                    try:
+                        res = parse_points(line, source=f"stream line {n_line}", default_unit=unit)
+                    except PointFileError as exc:
+                        self._reply(conn, f"ERR {exc}")
+                        continue
+                    self._publish_records(res.records, "stream")
+                    self._reply(conn, "OK" if res.records else "ERR " + "; ".join(res.errors))
+
+    @staticmethod
+    def _reply(conn: socket.socket, text: str) -> None:
+        try:
+            conn.sendall((text + "\n").encode())
+        except OSError:
+            pass
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(TrackerIngester, "tracker_ingester", args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
