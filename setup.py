@@ -20,6 +20,7 @@ NODES = [
     "trajectory_planner = hexapod_ros.nodes.trajectory_planner:main",
     "recorder = hexapod_ros.nodes.recorder:main",
     "tracker_ingester = hexapod_ros.nodes.tracker_ingester:main",
+    "calibration = hexapod_ros.nodes.calibration:main",
 ]
 
 setup(

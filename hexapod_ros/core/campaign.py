@@ -1,0 +1,114 @@
+"""The calibration campaign's poses, computed from the workspace rather than hard-coded (paper §3).
+
+  base joints      translations at one height in 8 horizontal directions, each to the furthest
+                   pose the guard allows (less a margin), plus the centre: every leg's lower body
+                   swings as far as the workspace lets it, in four directions and their diagonals
+                   (the paper's poses at z = 307.9 mm are its instance of this)
+  platform joints  rotations of the platform about its centre: tilts at 8 azimuths and torsions
+                   both ways, each to the furthest pose allowed: the upper rods swing relative to
+                   the platform
+  actuators        all legs at 8 %, 50 % and 92 % of stroke (level poses)
+  accuracy check   validation poses spread over the swept region (translations and tilts),
+                   deterministic, not used for identification
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .guard import Guard
+from .orientation import rotation_vector_to_matrix, tt_to_matrix
+
+FloatArray = NDArray[np.float64]
+STROKE_LEVELS = (0.08, 0.50, 0.92)
+
+
+@dataclass(frozen=True)
+class CampaignPoses:
+    positions: FloatArray  # (N, 3) platform positions, base frame, m
+    rotations: FloatArray  # (N, 3, 3)
+    labels: list[str]
+
+
+def _furthest(guard: Guard, p0: FloatArray, r0: FloatArray, direction: FloatArray, reach: float, margin: float
+              ) -> float:
+    s, _, _ = guard.furthest_along(p0, r0, direction, reach)
+    return max(0.0, s - margin)
+
+
+def base_joint_poses(guard: Guard, z: float | None = None, margin: float = 0.005, reach: float = 0.5) -> CampaignPoses:
+    kin = guard.kin
+    p0 = kin.home_position.copy() if z is None else np.array([0.0, 0.0, z])
+    r0 = np.eye(3)
+    pos, rot, labels = [p0.copy()], [r0], ["centre"]
+    for k in range(8):
+        ang = k * np.pi / 4
+        d = np.array([np.cos(ang), np.sin(ang), 0.0, 0.0, 0.0, 0.0])
+        s = _furthest(guard, p0, r0, d, reach, margin)
+        pos.append(p0 + s * d[:3])
+        rot.append(r0)
+        labels.append(f"translate {np.degrees(ang):.0f} deg, {s * 1e3:.1f} mm")
+    return CampaignPoses(np.array(pos), np.array(rot), labels)
+
+
+def platform_joint_poses(guard: Guard, margin_rad: float = 0.005, reach: float = 0.6) -> CampaignPoses:
+    kin = guard.kin
+    p0, r0 = kin.home_position.copy(), np.eye(3)
+    pos, rot, labels = [p0.copy()], [r0], ["centre"]
+    for k in range(8):
+        az = k * np.pi / 4
+        d = np.array([0.0, 0.0, 0.0, np.cos(az), np.sin(az), 0.0])
+        s = _furthest(guard, p0, r0, d, reach, margin_rad)
+        w = s * d[3:]
+        pos.append(p0.copy())
+        rot.append(rotation_vector_to_matrix(w))
+        labels.append(f"tilt about {np.degrees(az):.0f} deg, {np.degrees(s):.2f} deg")
+    for sign in (1.0, -1.0):
+        d = np.array([0.0, 0.0, 0.0, 0.0, 0.0, sign])
+        s = _furthest(guard, p0, r0, d, reach, margin_rad)
+        pos.append(p0.copy())
+        rot.append(tt_to_matrix(0.0, 0.0, sign * s).reshape(3, 3))
+        labels.append(f"torsion {np.degrees(sign * s):+.2f} deg")
+    return CampaignPoses(np.array(pos), np.array(rot), labels)
+
+
+def actuator_poses(guard: Guard, levels: tuple[float, ...] = STROKE_LEVELS) -> CampaignPoses:
+    kin = guard.kin
+    g = kin.geometry
+    pos: list[FloatArray] = []
+    rot: list[FloatArray] = []
+    labels: list[str] = []
+    for f in levels:
+        fk = kin.forward(g.stroke_min + f * (g.stroke_max - g.stroke_min))
+        if not fk.success[0]:
+            raise ValueError(f"no pose with every leg at {100 * f:.0f} % of stroke: {fk.message(0)}")
+        pos.append(fk.position[0])
+        rot.append(fk.rotation[0])
+        labels.append(f"all legs at {100 * f:.0f} % of stroke")
+    return CampaignPoses(np.array(pos), np.array(rot), labels)
+
+
+def validation_poses(guard: Guard, n: int = 8, seed: int = 2010, share: float = 0.6) -> CampaignPoses:
+    """n poses inside `share` of the swept translations and tilts, each checked by the guard."""
+    kin = guard.kin
+    rng = np.random.default_rng(seed)
+    base = base_joint_poses(guard)
+    radius = share * float(np.min(np.linalg.norm(base.positions[1:, :2] - base.positions[0, :2], axis=1)))
+    pos: list[FloatArray] = []
+    rot: list[FloatArray] = []
+    labels: list[str] = []
+    tries = 0
+    while len(pos) < n and tries < 50 * n:
+        tries += 1
+        r = radius * np.sqrt(rng.random())
+        a = rng.uniform(-np.pi, np.pi)
+        p = kin.home_position + np.array([r * np.cos(a), r * np.sin(a), rng.uniform(-0.05, 0.05)])
+        rr = tt_to_matrix(rng.uniform(-np.pi, np.pi), np.radians(rng.uniform(0.0, 4.0)), np.radians(rng.uniform(-3, 3)))
+        if guard.check(p[None], rr).ok[0]:
+            pos.append(p)
+            rot.append(rr.reshape(3, 3))
+            labels.append(f"validation {len(pos)}")
+    return CampaignPoses(np.array(pos), np.array(rot), labels)

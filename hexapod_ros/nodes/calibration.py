@@ -1,0 +1,242 @@
+"""calibration: the paper's procedure (§3) as one service per step, every step recorded.
+
+Services (std_srvs/Trigger; the answer's message is the step's summary, progress goes to
+/hexapod/calibration/events as hexapod_interfaces/msg/CalibrationEvent):
+  /hexapod/calibration/register_station  the tracker station from the three base nests
+  /hexapod/calibration/base_joints       poses sweeping every leg's lower body (core.campaign),
+                                         leg balls measured at each
+  /hexapod/calibration/platform_joints   platform rotations sweeping the upper rods; rod balls and
+                                         platform reflectors measured at each
+  /hexapod/calibration/actuators         all legs at 8, 50, 92 % of stroke; balls and reflectors
+  /hexapod/calibration/accuracy_check    validation poses measured with the platform reflectors
+Each step drives the cell through /hexapod/planner/execute_path (so the guard checks everything),
+waits `settle_time`, measures through /tracker/measure, and is re-runnable. A lost beam (after
+`retries`), an unreachable pose or a tracker that does not answer ends the step with an error
+event and a failed answer; the measurements already taken stay published (and recorded).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import Pose
+from hexapod_interfaces.action import ExecutePath
+from hexapod_interfaces.msg import CalibrationEvent
+from hexapod_interfaces.srv import Measure, RegisterStation
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.action.client import ActionClient
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from hexapod_ros.core import campaign
+from hexapod_ros.core.guard import Guard
+from hexapod_ros.core.orientation import matrix_to_rotation_vector, rotation_vector_to_matrix
+from hexapod_ros.nodes.common import load_model
+from hexapod_ros.nodes.conversions import arrays_to_pose
+
+PREFIX = "/hexapod/calibration"
+LEG_BALLS = [f"leg_{i}_ball" for i in range(1, 7)]
+ROD_BALLS = [f"rod_{i}_ball" for i in range(1, 7)]
+REFLECTORS = [f"platform_reflector_{j}" for j in range(1, 4)]
+
+
+class StepFailed(RuntimeError):
+    pass
+
+
+class Calibration(Node):
+    def __init__(self) -> None:
+        super().__init__("calibration")
+        desc = ParameterDescriptor
+        self.declare_parameter("geometry_file", "", desc(description="the controller's model; '' = nominal"))
+        self.declare_parameter("run_id", "", desc(description="campaign id in the events ('' = time)"))
+        self.declare_parameter("sweep_share", 1.0, desc(description="share of the furthest reachable sweep used (0, 1]"))
+        self.declare_parameter("validation_poses", 8, desc(description="poses of the accuracy check"))
+        self.declare_parameter("repeats", 3, desc(description="tracker measurements averaged per target"))
+        self.declare_parameter("retries", 2, desc(description="re-measurements after a lost beam"))
+        self.declare_parameter("settle_time", 0.3, desc(description="s after a move before measuring"))
+        self.declare_parameter("move_timeout", 120.0, desc(description="s per move"))
+        self.declare_parameter("max_linear_velocity", 0.15, desc(description="m/s of the campaign moves"))
+        self.declare_parameter("max_angular_velocity", 0.3, desc(description="rad/s of the campaign moves"))
+        self._model = load_model(str(self.get_parameter("geometry_file").value))
+        self._guard = Guard(self._model.kin)
+        self._run_id = str(self.get_parameter("run_id").value) or time.strftime("campaign-%Y%m%d-%H%M%S", time.gmtime())
+        self._busy = threading.Lock()
+        cb = ReentrantCallbackGroup()
+        self._events = self.create_publisher(CalibrationEvent, f"{PREFIX}/events", 100)
+        self._measure = self.create_client(Measure, "/tracker/measure", callback_group=cb)
+        self._register = self.create_client(RegisterStation, "/tracker/register_station", callback_group=cb)
+        self._action = ActionClient(self, ExecutePath, "/hexapod/planner/execute_path", callback_group=cb)
+        for name in ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check"):
+            self.create_service(Trigger, f"{PREFIX}/{name}", self._handler(name), callback_group=cb)
+        self.get_logger().info(f"calibration ready (run {self._run_id})")
+
+    # ---------------------------------------------------------------- plumbing
+    def _event(self, step: str, event: str, index: int = 0, total: int = 0, pose: tuple[Any, Any] | None = None,
+               message: str = "") -> None:
+        ev = CalibrationEvent(run_id=self._run_id, step=step, event=event, index=index, total=total, message=message)
+        ev.header.stamp = self.get_clock().now().to_msg()
+        ev.header.frame_id = "hexapod_base"
+        if pose is not None:
+            arrays_to_pose(pose[0], pose[1], ev.commanded_pose)
+            ev.commanded_legs = self._model.kin.leg_lengths(pose[0][None], pose[1][None])[0].tolist()
+        self._events.publish(ev)
+
+    @staticmethod
+    def _wait(fut: Any, timeout: float, what: str) -> Any:
+        done = threading.Event()
+        fut.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout):
+            raise StepFailed(f"{what}: no answer within {timeout:.0f} s")
+        return fut.result()
+
+    def _handler(self, step: str) -> Any:
+        def handle(req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+            if not self._busy.acquire(blocking=False):
+                resp.success, resp.message = False, "another calibration step is running"
+                return resp
+            try:
+                self._event(step, "started")
+                summary = getattr(self, f"_step_{step}")(step)
+                self._event(step, "completed", message=json.dumps(summary))
+                resp.success, resp.message = True, json.dumps(summary)
+            except StepFailed as exc:
+                self._event(step, "failed", message=str(exc))
+                self.get_logger().error(f"{step} failed: {exc}")
+                resp.success, resp.message = False, f"{step} failed: {exc}"
+            finally:
+                self._busy.release()
+            return resp
+        return handle
+
+    def _move(self, p: np.ndarray, r: np.ndarray) -> None:
+        if not self._action.wait_for_server(timeout_sec=10.0):
+            raise StepFailed("trajectory_planner is not available (/hexapod/planner/execute_path)")
+        goal = ExecutePath.Goal(path_type=ExecutePath.Goal.LINEAR)
+        goal.waypoints = [arrays_to_pose(p, r, Pose())]
+        goal.max_linear_velocity = float(self.get_parameter("max_linear_velocity").value)
+        goal.max_angular_velocity = float(self.get_parameter("max_angular_velocity").value)
+        goal.max_leg_velocity = 0.2
+        timeout = float(self.get_parameter("move_timeout").value)
+        handle = self._wait(self._action.send_goal_async(goal), 10.0, "planner goal")
+        if not handle.accepted:
+            raise StepFailed("the planner rejected the move (another goal is executing?)")
+        res = self._wait(handle.get_result_async(), timeout, "move").result
+        if res.error_code != ExecutePath.Result.SUCCESSFUL:
+            raise StepFailed(f"move to ({p[0] * 1e3:.1f}, {p[1] * 1e3:.1f}, {p[2] * 1e3:.1f}) mm failed "
+                             f"(code {res.error_code}): {res.error_string}")
+
+    def _measure_targets(self, names: list[str]) -> list[Any]:
+        if not self._measure.wait_for_service(timeout_sec=5.0):
+            raise StepFailed("the tracker is offline (/tracker/measure not available)")
+        retries = int(self.get_parameter("retries").value)
+        got: dict[str, Any] = {}
+        todo = list(names)
+        for _attempt in range(retries + 1):
+            req = Measure.Request(names=todo, repeats=int(self.get_parameter("repeats").value))
+            resp = self._wait(self._measure.call_async(req), 10.0, "tracker")
+            if not resp.success:
+                raise StepFailed(f"tracker: {resp.message}")
+            for m in resp.measurements:
+                if m.valid:
+                    got[m.name] = m
+            todo = [n for n in names if n not in got]
+            if not todo:
+                return [got[n] for n in names]
+        raise StepFailed(f"lost beam on {todo} after {retries} retries")
+
+    def _sweep(self, step: str, poses: campaign.CampaignPoses, targets: list[str]) -> dict[str, Any]:
+        n = len(poses.labels)
+        share = float(self.get_parameter("sweep_share").value)
+        if not 0 < share <= 1:
+            raise StepFailed(f"sweep_share must be in (0, 1], got {share}")
+        centre = poses.positions[0]
+        measured = 0
+        for k in range(n):
+            p = centre + share * (poses.positions[k] - centre)
+            r = poses.rotations[k]
+            if share < 1:
+                r = rotation_vector_to_matrix(share * matrix_to_rotation_vector(r[None]))[0]
+            self._move(p, r)
+            self._event(step, "pose_reached", k + 1, n, (p, r), poses.labels[k])
+            time.sleep(float(self.get_parameter("settle_time").value))
+            self._measure_targets(targets)
+            measured += len(targets)
+            self._event(step, "measured", k + 1, n, (p, r), f"{len(targets)} targets")
+        return {"step": step, "poses": n, "measurements": measured, "sweep_share": share}
+
+    # ---------------------------------------------------------------- steps
+    def _step_register_station(self, step: str) -> dict[str, Any]:
+        if not self._register.wait_for_service(timeout_sec=5.0):
+            raise StepFailed("the tracker is offline (/tracker/register_station not available)")
+        resp = self._wait(self._register.call_async(RegisterStation.Request()), 20.0, "registration")
+        if not resp.success:
+            raise StepFailed(resp.message)
+        return {"step": step, "nests": list(resp.nests), "residuals_mm": [r * 1e3 for r in resp.residuals],
+                "rms_mm": resp.rms * 1e3}
+
+    def _step_base_joints(self, step: str) -> dict[str, Any]:
+        return self._sweep(step, campaign.base_joint_poses(self._guard), LEG_BALLS)
+
+    def _step_platform_joints(self, step: str) -> dict[str, Any]:
+        return self._sweep(step, campaign.platform_joint_poses(self._guard), ROD_BALLS + REFLECTORS)
+
+    def _step_actuators(self, step: str) -> dict[str, Any]:
+        poses = campaign.actuator_poses(self._guard)
+        for k, label in enumerate(poses.labels):
+            p, r = poses.positions[k], poses.rotations[k]
+            self._move(p, r)
+            self._event(step, "pose_reached", k + 1, len(poses.labels), (p, r), label)
+            time.sleep(float(self.get_parameter("settle_time").value))
+            self._measure_targets(LEG_BALLS + ROD_BALLS + REFLECTORS)
+            self._event(step, "measured", k + 1, len(poses.labels), (p, r), label)
+        return {"step": step, "levels": list(campaign.STROKE_LEVELS), "poses": len(poses.labels)}
+
+    def _step_accuracy_check(self, step: str) -> dict[str, Any]:
+        poses = campaign.validation_poses(self._guard, int(self.get_parameter("validation_poses").value))
+        for k, label in enumerate(poses.labels):
+            p, r = poses.positions[k], poses.rotations[k]
+            self._move(p, r)
+            self._event(step, "pose_reached", k + 1, len(poses.labels), (p, r), label)
+            time.sleep(float(self.get_parameter("settle_time").value))
+            self._measure_targets(REFLECTORS)
+            self._event(step, "measured", k + 1, len(poses.labels), (p, r), label)
+        return {"step": step, "poses": len(poses.labels)}
+
+
+def main(args: list[str] | None = None) -> int:
+    import sys
+
+    import rclpy
+    import rclpy.utilities
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    try:
+        node = Calibration()
+    except ValueError as exc:
+        print(f"calibration: {exc}", file=sys.stderr)
+        rclpy.shutdown()
+        return 2
+    ex = MultiThreadedExecutor(num_threads=3)
+    ex.add_node(node)
+    try:
+        ex.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if rclpy.utilities.ok():
+            rclpy.shutdown()
+        ex.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
