@@ -258,6 +258,14 @@ def build_parser() -> argparse.ArgumentParser:
     common(sw)
     sw.set_defaults(func=cmd_sweep, show=_print_sweep)
 
+    camp = sub.add_parser("campaign", help="run the calibration campaign on the simulated cell, recorded to bags/<run-id>")
+    camp.add_argument("--bag-dir", default="bags", help="directory of the run bags (default bags/)")
+    camp.add_argument("--run-id", default="", help="bag name (default run-<UTC time>)")
+    camp.add_argument("--sweep-share", type=float, default=1.0, help="share of the furthest sweeps used, (0, 1] (default 1)")
+    camp.add_argument("--validation-poses", type=int, default=8, help="poses of the accuracy check (default 8)")
+    camp.add_argument("--json", action="store_true", help="print the result as JSON")
+    camp.set_defaults(func=None, show=None)
+
     rec = sub.add_parser("bag-recover", help="rebuild a bag cut short by a crash (no metadata.yaml) into DIR-recovered")
     rec.add_argument("bag", help="bag directory (bags/<run-id>)")
     rec.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -280,6 +288,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if args.command == "campaign":
+            from hexapod_ros.campaign_run import run_campaign
+
+            if not 0 < args.sweep_share <= 1 or args.validation_poses < 1:
+                raise CliError(f"--sweep-share must be in (0, 1] and --validation-poses >= 1, got {args.sweep_share}, "
+                               f"{args.validation_poses}")
+            try:
+                res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses)
+            except (FileExistsError, RuntimeError) as exc:
+                raise CliError(str(exc)) from None
+            if args.json:
+                print(json.dumps(res))
+            return 0 if res["ok"] else 1
         if args.command == "bag-recover":
             from hexapod_ros.bag.store import BagError, recover
 

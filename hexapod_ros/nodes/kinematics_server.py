@@ -84,6 +84,12 @@ class KinematicsServer(Node):
         self._marker_period = 1.0 / rate if rate > 0 else float("inf")
         self._last_marker = -float("inf")
         self._marker_pub = self.create_publisher(MarkerArray, "/hexapod/markers", 1)
+        self.declare_parameter("max_pose_rate", 0.0, ParameterDescriptor(
+            description="Hz: solve FK for at most this many joint states per second (0 = every one)",
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10000.0)], read_only=True))
+        rate_p = float(self.get_parameter("max_pose_rate").value)
+        self._pose_period = 1.0 / rate_p if rate_p > 0 else 0.0
+        self._last_pose = -float("inf")
         rel = str(self.get_parameter("joint_state_reliability").value)
         if rel not in ("reliable", "best_effort"):
             raise GeometryError(f"parameter joint_state_reliability must be 'reliable' or 'best_effort', got '{rel}'")
@@ -201,6 +207,11 @@ class KinematicsServer(Node):
 
     # ---------------------------------------------------------------- joint states -> pose
     def _on_joint_state(self, msg: JointState) -> None:
+        if self._pose_period > 0:  # decimated: at most max_pose_rate poses per second
+            now = self.get_clock().now().nanoseconds * 1e-9
+            if now - self._last_pose < self._pose_period:
+                return
+            self._last_pose = now
         try:
             rho = joint_state_lengths(msg.name, msg.position)
         except RequestError as exc:

@@ -22,10 +22,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from hexapod_ros.bag.store import BagError, BagWriter
 from hexapod_ros.nodes.common import run_node
 
-DEFAULT_TOPICS = [
-    "/hexapod/joint_states", "/hexapod/planner/setpoint", "/hexapod/driver/command", "/hexapod/driver/state",
-    "/hexapod/guard/safety_state", "/hexapod/platform_pose", "/hexapod/sim/ground_truth", "/tracker/measurements",
-    "/hexapod/calibration/events", "/diagnostics",
+DEFAULT_TOPICS = [  # the campaign's record; add /hexapod/platform_pose, /hexapod/driver/command, ... as needed
+    "/hexapod/joint_states", "/hexapod/planner/setpoint", "/hexapod/driver/state", "/hexapod/guard/safety_state",
+    "/tracker/measurements", "/hexapod/calibration/events", "/diagnostics",
 ]
 
 

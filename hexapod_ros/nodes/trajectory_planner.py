@@ -39,7 +39,7 @@ from sensor_msgs.msg import JointState
 
 from hexapod_ros.core.frames import Frame, platform_to_tcp
 from hexapod_ros.core.geometry import GeometryError
-from hexapod_ros.core.orientation import tt_to_matrix
+from hexapod_ros.core.orientation import matrix_to_quaternion, tt_to_matrix
 from hexapod_ros.core.trajectory import MotionLimits, PathPlanner, PathType, PlanningError, TimedPath
 from hexapod_ros.nodes.common import Model, load_model
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_state_lengths, pose_to_arrays
@@ -57,6 +57,11 @@ def frame_from_param(values: list[float], name: str) -> Frame:
     if len(v) != 6 or not all(math.isfinite(x) for x in v):
         raise ValueError(f"{name} must be 6 finite values [x, y, z (m), phi, theta, sigma (rad)], got {v}")
     return Frame(np.array(v[:3]), tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3))
+
+
+def _stream_lists(path: TimedPath) -> tuple[list[list[float]], list[list[float]]]:
+    """Platform positions and quaternions (x, y, z, w) of every sample as Python floats."""
+    return path.platform_position.tolist(), matrix_to_quaternion(path.platform_rotation).tolist()
 
 
 class _GapMeter:
@@ -112,7 +117,7 @@ class TrajectoryPlanner(Node):
         self.declare_parameter("require_guard", True, desc(description="refuse goals when the guard cannot check them"))
         self.declare_parameter("guard_timeout", 3.0, desc(description="s to wait for the guard's check"))
         self.declare_parameter("feedback_rate", 20.0, desc(description="Hz"))
-        self.declare_parameter("stream_lead", 0.05, desc(
+        self.declare_parameter("stream_lead", 0.10, desc(
             description="s each setpoint is sent ahead of its time (the driver buffers and interpolates)"))
         self.declare_parameter("joint_state_timeout", 0.5, desc(description="s: older joint states = no driver"))
 
@@ -403,6 +408,7 @@ class TrajectoryPlanner(Node):
         hold_until = None
         last_stamp = -math.inf
         gaps = _GapMeter()
+        pos_list, quat_list = _stream_lists(current)  # per-sample floats, computed once (vectorised)
         while True:
             now = self._now()
             k = int((now + lead - base_t) / dt)  # the sample due `lead` from now
@@ -430,6 +436,7 @@ class TrajectoryPlanner(Node):
                     base_t = base_t + t_here
                     # stop path starts at the current sample time; keep stamps monotonic
                     current, run.stopping, run.stop_reason = stop, True, reason
+                    pos_list, quat_list = _stream_lists(current)
                     k_last = -1
                     k = max(int((self._now() + lead - base_t) / dt), 0)
             if k >= current.times.size:
@@ -459,7 +466,10 @@ class TrajectoryPlanner(Node):
             for kk, stamp in due:
                 msg.header.stamp.sec = int(stamp)
                 msg.header.stamp.nanosec = int((stamp - int(stamp)) * 1e9)
-                arrays_to_pose(current.platform_position[kk], current.platform_rotation[kk], msg.pose)
+                px, py, pz = pos_list[kk]
+                msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = px, py, pz
+                qx, qy, qz, qw = quat_list[kk]
+                msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = qx, qy, qz, qw
                 self._pub.publish(msg)
                 gaps.tick()
                 last_stamp = stamp

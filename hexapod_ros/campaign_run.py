@@ -1,0 +1,97 @@
+"""`hexapod campaign`: the calibration campaign on the simulated cell, recorded to bags/<run-id>/.
+
+Starts the cell (kinematics_server, workspace_guard, joint_driver_sim, trajectory_planner) with
+tracker_ingester, calibration and recorder as separate processes, enables the drives, calls the
+calibration services one by one as a cell engineer would (register_station, base_joints,
+platform_joints, actuators, accuracy_check), prints each step's summary, then stops everything:
+the recorder closes the bag on SIGINT. A failed step stops the campaign; the bag keeps what was
+measured up to there.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from hexapod_ros.cell import CELL_NODES, Cell
+
+STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
+CAMPAIGN_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
+
+
+def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1.0, validation_poses: int = 8,
+                 topics: list[str] | None = None, say: Any = None, config: Path | None = None,
+                 extra: dict[str, list[str]] | None = None) -> dict[str, Any]:
+    """Run the campaign; returns {"bag": path, "steps": [...], "ok": bool}."""
+    import rclpy
+    import rclpy.utilities
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    say = say or (lambda s: print(s, file=sys.stderr, flush=True))
+    run_id = run_id or time.strftime("run-%Y%m%d-%H%M%S", time.gmtime())
+    bag_path = Path(bag_dir).resolve() / run_id
+    if bag_path.exists():
+        raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
+    args = dict(extra or {})
+    args["calibration"] = [*args.get("calibration", []), "-p", f"sweep_share:={sweep_share}",
+                           "-p", f"validation_poses:={validation_poses}", "-p", f"run_id:={run_id}"]
+    rec = ["-p", f"bag_dir:={bag_path.parent}", "-p", f"run_id:={run_id}"]
+    if topics:
+        rec += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in topics) + "]"]
+    args["recorder"] = [*args.get("recorder", []), *rec]
+    cell = Cell(config, log_dir=bag_path.parent / f"{run_id}-logs", nodes=CAMPAIGN_NODES, extra_args=args)
+    result: dict[str, Any] = {"bag": str(bag_path), "run_id": run_id, "steps": [], "ok": False}
+    own_context = not rclpy.utilities.ok()
+    if own_context:
+        rclpy.init()
+    node = rclpy.create_node(f"hexapod_campaign_{os.getpid()}")
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+
+    def call(name: str, timeout: float) -> Any:
+        cli = node.create_client(Trigger, name)
+        if not cli.wait_for_service(timeout_sec=30.0):
+            raise RuntimeError(f"{name} not available (see the logs in {cell.log_dir})")
+        fut = cli.call_async(Trigger.Request())
+        ex.spin_until_future_complete(fut, timeout_sec=timeout)
+        if not fut.done():  # type: ignore[no-untyped-call]
+            raise RuntimeError(f"{name}: no answer within {timeout:.0f} s")
+        return fut.result()  # type: ignore[no-untyped-call]
+
+    cell.start()
+    t0 = time.monotonic()
+    try:
+        say(f"campaign {run_id}: cell, tracker, calibration and recorder started; bag {bag_path}")
+        time.sleep(2.0)  # let the recorder discover the topics before the first step
+        r = call("/hexapod/driver/enable", 30.0)
+        say(f"  drives: {r.message}")
+        ok = r.success
+        for step in STEPS if ok else ():
+            t = time.monotonic()
+            r = call(f"/hexapod/calibration/{step}", 900.0)
+            try:
+                summary = json.loads(r.message) if r.success else {"error": r.message}
+            except json.JSONDecodeError:
+                summary = {"message": r.message}
+            result["steps"].append({"step": step, "success": bool(r.success), "seconds": time.monotonic() - t, **summary})
+            say(f"  {step}: {'done' if r.success else 'FAILED'} in {time.monotonic() - t:.1f} s: "
+                + (r.message if not r.success else ", ".join(f"{k} {v}" for k, v in summary.items() if k != "step")))
+            if not r.success:
+                ok = False
+                break
+        result["ok"] = ok
+        result["seconds"] = time.monotonic() - t0
+    finally:
+        ex.shutdown(timeout_sec=2.0)
+        node.destroy_node()  # type: ignore[no-untyped-call]
+        if own_context:
+            rclpy.utilities.try_shutdown()
+        codes = cell.stop()
+        result["exit_codes"] = codes
+    say(f"campaign {'complete' if result['ok'] else 'stopped'} in {result.get('seconds', 0):.1f} s; bag: {bag_path}")
+    return result
