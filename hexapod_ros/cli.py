@@ -263,6 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--run-id", default="", help="bag name (default run-<UTC time>)")
     camp.add_argument("--sweep-share", type=float, default=1.0, help="share of the furthest sweeps used, (0, 1] (default 1)")
     camp.add_argument("--validation-poses", type=int, default=8, help="poses of the accuracy check (default 8)")
+    camp.add_argument("--topics", default="", help="comma-separated topics to record (default: the recorder's list)")
     camp.add_argument("--json", action="store_true", help="print the result as JSON")
     camp.set_defaults(func=None, show=None)
 
@@ -295,7 +296,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise CliError(f"--sweep-share must be in (0, 1] and --validation-poses >= 1, got {args.sweep_share}, "
                                f"{args.validation_poses}")
             try:
-                res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses)
+                topics = [t.strip() for t in args.topics.split(",") if t.strip()] or None
+                res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics)
             except (FileExistsError, RuntimeError) as exc:
                 raise CliError(str(exc)) from None
             if args.json:

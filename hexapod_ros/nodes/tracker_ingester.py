@@ -219,11 +219,16 @@ class TrackerIngester(LifecycleNode):
     def _register(self, req: RegisterStation.Request, resp: RegisterStation.Response) -> RegisterStation.Response:
         names = [f"nest_{k + 1}" for k in range(len(DEFAULT_LAYOUT.nests))]
         if self._source == "simulated":
+            self._nest_meas.clear()  # a registration uses nests measured now, from this station
             nests, why = self._simulate(names, 5)
             for m in nests:
                 self._pub.publish(m)
             if why:
                 resp.success, resp.message = False, why
+                return resp
+            lost = [m.name for m in nests if not m.valid]
+            if lost:
+                resp.success, resp.message = False, f"registration: lost beam on {lost}; nothing registered"
                 return resp
         missing = [n for n in names if n not in self._nest_meas]
         if missing:

@@ -1,0 +1,116 @@
+"""The calibration campaign end to end in simulation, the bag read back by both readers; step failures."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG, VENV_BIN
+from hexapod_ros.bag.store import read_messages
+from hexapod_ros.cell import CELL_NODES, Cell
+
+STEPS = ["register_station", "base_joints", "platform_joints", "actuators", "accuracy_check"]
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    bag_dir = tmp_path_factory.mktemp("bags")
+    res = subprocess.run([str(VENV_BIN / "hexapod"), "campaign", "--bag-dir", str(bag_dir), "--run-id", "sim-1",
+                          "--sweep-share", "0.3", "--validation-poses", "3", "--json"],
+                         capture_output=True, text=True, timeout=400, cwd=bag_dir)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    out["stderr"] = res.stderr
+    return out
+
+
+def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]) -> None:
+    assert campaign["ok"] and [s["step"] for s in campaign["steps"]] == STEPS
+    assert all(code == 0 for code in campaign["exit_codes"].values()), campaign["exit_codes"]
+    bag = Path(campaign["bag"])
+    counts: Counter[str] = Counter()
+    names: Counter[str] = Counter()
+    events = []
+    for topic, _, msg in read_messages(bag):
+        counts[topic] += 1
+        if topic == "/tracker/measurements":
+            names[msg.name.rsplit("_", 1)[0] if msg.name.startswith("platform") else msg.name] += 1
+            assert msg.valid
+            if not msg.name.startswith("nest_"):  # the nests register the station: measured before it is
+                assert msg.registered and np.isfinite(msg.point_base.x)
+        elif topic == "/hexapod/calibration/events":
+            events.append((msg.step, msg.event, msg.index, msg.total))
+    # 9 base poses x 6 leg balls; 11 platform poses + 3 actuator levels for rod balls
+    assert names["leg_1_ball"] >= 9 + 3 and names["rod_6_ball"] >= 11 + 3
+    assert names["platform_reflector"] >= 3 * (11 + 3 + 3)
+    assert names["nest_1"] >= 1
+    assert counts["/hexapod/joint_states"] > 1000 and counts["/hexapod/planner/setpoint"] > 1000
+    assert counts["/hexapod/guard/safety_state"] >= 1 and counts["/hexapod/driver/state"] > 100
+    for step in STEPS:
+        assert (step, "started", 0, 0) in events and (step, "completed", 0, 0) in events
+    assert ("base_joints", "measured", 9, 9) in events and ("accuracy_check", "measured", 3, 3) in events
+
+
+def test_an_independent_reader_decodes_the_same_bag(campaign: dict[str, Any]) -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    bag = Path(campaign["bag"])
+    ours = Counter(topic for topic, _, _ in read_messages(bag))
+    theirs: Counter[str] = Counter()
+    first_event = None
+    with open(next(bag.glob("*.mcap")), "rb") as fh:
+        for _s, channel, _m, msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            theirs[channel.topic] += 1
+            if channel.topic == "/hexapod/calibration/events" and first_event is None:
+                first_event = msg
+    assert theirs == ours
+    assert first_event is not None and first_event.step == "register_station" and first_event.run_id == "sim-1"
+
+
+def _call(node: Any, name: str, timeout: float = 60.0) -> Any:
+    import rclpy
+    from std_srvs.srv import Trigger
+
+    cli = node.create_client(Trigger, name)
+    assert cli.wait_for_service(timeout_sec=30.0), name
+    fut = cli.call_async(Trigger.Request())
+    rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
+    assert fut.done(), f"{name}: no answer"
+    return fut.result()
+
+
+def test_steps_fail_cleanly_when_the_tracker_is_offline_or_loses_the_beam(tmp_path: Path, rclpy_node: Any) -> None:
+    with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "offline", nodes=(*CELL_NODES, "calibration")):
+        assert _call(rclpy_node, "/hexapod/driver/enable").success
+        r = _call(rclpy_node, "/hexapod/calibration/register_station")
+        assert not r.success and "offline" in r.message
+        r = _call(rclpy_node, "/hexapod/calibration/base_joints", 120.0)
+        assert not r.success and "offline" in r.message  # it moved to the first pose, then found no tracker
+        r = _call(rclpy_node, "/hexapod/calibration/register_station")  # re-runnable, still a clear answer
+        assert not r.success
+    with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "lost", nodes=("joint_driver_sim", "tracker_ingester", "calibration"),
+              extra_args={"tracker_ingester": ["-p", "lost_beam_probability:=1.0"]}):
+        time.sleep(1.0)
+        r = _call(rclpy_node, "/hexapod/calibration/register_station")
+        assert not r.success and "lost beam" in r.message
+
+
+def test_the_committed_sample_bag_reads_with_both_readers() -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    bag = Path(__file__).resolve().parent.parent / "bags" / "sample-campaign"
+    ours = Counter(topic for topic, _, _ in read_messages(bag))
+    assert ours["/tracker/measurements"] == 225 and ours["/hexapod/calibration/events"] == 72
+    with open(bag / "sample-campaign.mcap", "rb") as fh:
+        theirs = Counter(ch.topic for _s, ch, _m, _d in make_reader(fh, decoder_factories=[DecoderFactory()])
+                         .iter_decoded_messages())
+    assert theirs == ours
