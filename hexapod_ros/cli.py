@@ -281,6 +281,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="run the kinematics server and exercise it over ROS 2")
     common(demo)
     demo.add_argument("--poses", type=int, default=200, help="joint states streamed through FK (default 200)")
+    demo.add_argument("--no-campaign", action="store_true", help="skip step 5, the recorded calibration campaign")
+    demo.add_argument("--bag-dir", default="bags", help="directory of the campaign bag (default bags/)")
+    demo.add_argument("--sweep-share", type=float, default=1.0, help="share of the calibration sweeps used (default 1)")
+    demo.add_argument("--validation-poses", type=int, default=8, help="poses of the accuracy check (default 8)")
     demo.set_defaults(func=None, show=None)
     return parser
 
@@ -320,7 +324,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "demo":
             from hexapod_ros.demo import run_demo
 
-            return int(run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses))
+            if not 0 < args.sweep_share <= 1 or args.validation_poses < 1:
+                raise CliError(f"--sweep-share must be in (0, 1] and --validation-poses >= 1, got {args.sweep_share}, "
+                               f"{args.validation_poses}")
+            camp = None if args.no_campaign else {"bag_dir": args.bag_dir, "sweep_share": args.sweep_share,
+                                                  "validation_poses": args.validation_poses}
+            return int(run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses, campaign=camp))
         out, code = args.func(args)
     except CliError as exc:
         if getattr(args, "json", False):

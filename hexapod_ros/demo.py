@@ -1,5 +1,5 @@
-"""`hexapod demo`: the kinematics server at work over ROS 2 (the main job until the calibration
-campaign lands).
+"""`hexapod demo`: the main job. The kinematics server at work over ROS 2, then the calibration
+campaign on the simulated cell, recorded.
 
 Starts kinematics_server as its own process, then, as any client would over DDS:
   1. solve_ik on the paper's kind of poses (home, offsets, 10 deg tilts at several azimuths, an
@@ -9,7 +9,9 @@ Starts kinematics_server as its own process, then, as any client would over DDS:
      against the commanded path (FK seeded with the previous solution);
   4. computes the maximum tilt workspace for 10 deg (certified bounds, sphere, cylinder,
      singularity certificate) and runs workspace_guard in line: valid setpoints reach the
-     driver topic, the first one beyond the stroke stops the stream with its reason (latched).
+     driver topic, the first one beyond the stroke stops the stream with its reason (latched);
+  5. runs the calibration campaign (`hexapod campaign`): the simulated cell with tracker_ingester,
+     calibration and recorder, every step called as a service, the run left in bags/<run-id>/.
 Human output in mm and degrees; --json prints one object.
 """
 
@@ -122,7 +124,31 @@ def _workspace_and_guard(kin: Kinematics, geom_path: Path, env: dict[str, str], 
             guard.kill()
 
 
-def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200) -> int:
+def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200, campaign: dict[str, Any] | None = None) -> int:
+    """Steps 1-4; then, with `campaign` (keyword arguments of run_campaign), step 5: the calibration
+    campaign on the simulated cell, recorded to bags/<run-id>/."""
+    result: dict[str, Any] = {}
+    code = _run_kinematics_demo(geometry, as_json, n_poses, result)
+    if campaign is not None:
+        from hexapod_ros.campaign_run import run_campaign
+
+        say = (lambda *a: None) if as_json else print
+        say("\n5. the calibration campaign on the simulated as-built cell, one service per step, recorded:")
+        try:
+            res = run_campaign(say=say, **campaign)
+        except (FileExistsError, RuntimeError) as exc:
+            res = {"ok": False, "error": str(exc)}
+            say(f"   campaign failed to start: {exc}")
+        result["campaign"] = res
+        result["ok"] = bool(result.get("ok")) and bool(res.get("ok"))
+        say("\ndemo " + ("passed" if result["ok"] else "FAILED") + (f"; the run is in {res.get('bag')}" if res.get("ok") else ""))
+        code = 0 if result["ok"] else 1
+    if as_json:
+        print(json.dumps(result))
+    return code
+
+
+def _run_kinematics_demo(geometry: str | None, as_json: bool, n_poses: int, result: dict[str, Any]) -> int:
     import rclpy
     import rclpy.utilities
     from geometry_msgs.msg import PoseStamped
@@ -153,7 +179,7 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200) -> int:
     node = rclpy.create_node("hexapod_demo_client")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    result: dict[str, Any] = {"geometry": g.name, "ik": [], "stream": {}}
+    result.update({"geometry": g.name, "ik": [], "stream": {}})
     try:
         ik_cli = node.create_client(SolveIK, "/hexapod/kinematics/solve_ik")
         fk_cli = node.create_client(SolveFK, "/hexapod/kinematics/solve_fk")
@@ -245,9 +271,7 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200) -> int:
         ok = len(received) == n_poses and all(e < 1e-9 for e in errs) and all(
             row.get("fk_position_error_mm", 0.0) < 1e-6 for row in result["ik"]) and result["workspace"]["ok"]
         result["ok"] = ok
-        say("\ndemo " + ("passed: every answer checked against the commanded poses" if ok else "FAILED"))
-        if as_json:
-            print(json.dumps(result))
+        say("\nsteps 1-4 " + ("passed: every answer checked against the commanded poses" if ok else "FAILED"))
         return 0 if ok else 1
     finally:
         # shut the context down first: it wakes the spinner thread, so executor.shutdown cannot hang
