@@ -558,12 +558,15 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown(timeout_sec=2.0)
-        monitor.shutdown(timeout_sec=2.0)
-        node.monitor.destroy_node()
-        node.destroy_node()
+        # order matters: stop both executors and wait for the monitor thread before destroying the
+        # nodes they spin (destroying a node under a spinning executor can crash the process)
         if rclpy.utilities.ok():
             rclpy.shutdown()
+        monitor.shutdown(timeout_sec=2.0)
+        thread.join(timeout=3.0)
+        executor.shutdown(timeout_sec=2.0)
+        node.monitor.destroy_node()
+        node.destroy_node()
     return 0
 
 

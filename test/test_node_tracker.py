@@ -1,0 +1,121 @@
+"""tracker_ingester over DDS: file import (good and bad rows), the TCP line stream, registration refusal."""
+
+from __future__ import annotations
+
+import re
+import socket
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from conftest import VENV_BIN, NodeProcess, wait_for
+
+
+def _ingester(tmp: Path, name: str, *params: str) -> NodeProcess:
+    argv = [str(VENV_BIN / "tracker_ingester"), "--ros-args"]
+    for p in params:
+        argv += ["-p", p]
+    return NodeProcess(argv, tmp / f"{name}.log")
+
+
+@pytest.fixture()
+def measurements(rclpy_node: Any) -> Iterator[list[Any]]:
+    from hexapod_interfaces.msg import TrackerMeasurement
+
+    got: list[Any] = []
+    sub = rclpy_node.create_subscription(TrackerMeasurement, "/tracker/measurements", got.append, 100)
+    yield got
+    rclpy_node.destroy_subscription(sub)
+
+
+def _spin_until(node: Any, pred: Any, timeout: float) -> bool:
+    import rclpy
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+        if pred():
+            return True
+    return False
+
+
+def test_file_import_keeps_good_rows_and_names_bad_ones(tmp_path: Path, rclpy_node: Any,
+                                                         measurements: list[Any]) -> None:
+    import rclpy
+    from hexapod_interfaces.srv import ImportPoints
+
+    f = tmp_path / "export.csv"
+    f.write_text("# units: mm\nname, x, y, z, sx, sy, sz\nA, 1000, 0, 300, 0.01, 0.01, 0.01\n"
+                 "B, 1001, nan, 300\nA, 1, 2, 3\nC, 1002, 1, 301, 0.01, 0.01, 0.02\nD, 5\n")
+    proc = _ingester(tmp_path, "file", "source:=file")
+    try:
+        cli = rclpy_node.create_client(ImportPoints, "/tracker/import_file")
+        assert cli.wait_for_service(timeout_sec=20.0)
+        fut = cli.call_async(ImportPoints.Request(path=str(f), station="S7"))
+        rclpy.spin_until_future_complete(rclpy_node, fut, timeout_sec=10.0)
+        resp = fut.result()
+        assert resp.success and resp.imported == 2, resp.message
+        assert len(resp.errors) == 3
+        assert any("line 4" in e and "not finite" in e for e in resp.errors)
+        assert any("duplicate point name 'A'" in e for e in resp.errors)
+        assert any("line 7" in e for e in resp.errors)
+        assert _spin_until(rclpy_node, lambda: len(measurements) >= 2, 5.0)
+        a = next(m for m in measurements if m.name == "A")
+        assert a.point_tracker.x == pytest.approx(1.0) and a.covariance_tracker[0] == pytest.approx(1e-10)
+        assert a.station == "S7" and a.source == "file" and not a.registered
+        # a file that cannot be read at all: a clear refusal, and the node keeps serving
+        bad = tmp_path / "bad.txt"
+        bad.write_text("# units: furlong\nA 1 2 3\n")
+        for path, needle in ((bad, "furlong"), (tmp_path / "missing.csv", "cannot read")):
+            fut = cli.call_async(ImportPoints.Request(path=str(path)))
+            rclpy.spin_until_future_complete(rclpy_node, fut, timeout_sec=10.0)
+            assert not fut.result().success and needle in fut.result().message
+    finally:
+        assert proc.stop() == 0, proc.log()
+
+
+def test_live_stream_over_tcp(tmp_path: Path, rclpy_node: Any, measurements: list[Any]) -> None:
+    proc = _ingester(tmp_path, "stream", "source:=stream")
+    try:
+        assert wait_for(lambda: "stream on 127.0.0.1:" in proc.log(), 20.0), proc.log()
+        port = int(re.search(r"stream on 127\.0\.0\.1:(\d+)", proc.log()).group(1))  # type: ignore[union-attr]
+        assert _spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/tracker/measurements") > 0, 10.0)
+        _spin_until(rclpy_node, lambda: False, 0.5)  # let the match complete both ways
+        replies: list[str] = []
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+            s.sendall(b"# units: m\nP1 1.0 2.0 3.0\nP2 1.5 abc 3.5\n")
+            buf = b""
+            end = time.monotonic() + 5
+            while buf.count(b"\n") < 2 and time.monotonic() < end:
+                buf += s.recv(4096)
+            replies = buf.decode().splitlines()
+        assert replies[0] == "OK" and replies[1].startswith("ERR") and "abc" in replies[1]
+        assert _spin_until(rclpy_node, lambda: any(m.name == "P1" for m in measurements), 5.0)
+        p1 = next(m for m in measurements if m.name == "P1")
+        assert p1.source == "stream" and p1.point_tracker.y == pytest.approx(2.0)
+    finally:
+        assert proc.stop() == 0, proc.log()
+
+
+def test_registration_without_ground_truth_or_nests_is_refused(tmp_path: Path, rclpy_node: Any) -> None:
+    import rclpy
+    from hexapod_interfaces.srv import Measure, RegisterStation
+
+    proc = _ingester(tmp_path, "sim")  # simulated, but no driver: no ground truth
+    try:
+        cli = rclpy_node.create_client(RegisterStation, "/tracker/register_station")
+        assert cli.wait_for_service(timeout_sec=20.0)
+        fut = cli.call_async(RegisterStation.Request())
+        rclpy.spin_until_future_complete(rclpy_node, fut, timeout_sec=10.0)
+        assert not fut.result().success and "ground truth" in fut.result().message
+        mcli = rclpy_node.create_client(Measure, "/tracker/measure")
+        assert mcli.wait_for_service(timeout_sec=10.0)
+        fut = mcli.call_async(Measure.Request(names=["nest_1"]))
+        rclpy.spin_until_future_complete(rclpy_node, fut, timeout_sec=10.0)
+        assert not fut.result().success and "ground truth" in fut.result().message
+    finally:
+        assert proc.stop() == 0, proc.log()
+
