@@ -114,3 +114,17 @@ def test_the_committed_sample_bag_reads_with_both_readers() -> None:
         theirs = Counter(ch.topic for _s, ch, _m, _d in make_reader(fh, decoder_factories=[DecoderFactory()])
                          .iter_decoded_messages())
     assert theirs == ours
+
+
+def test_an_unreachable_pose_ends_the_step_with_the_guards_reason(tmp_path: Path, rclpy_node: Any) -> None:
+    """The guard's envelope (a 20 mm cylinder) makes the sweep unreachable: the step fails, saying why."""
+    guard_args = ["-p", "envelope_enabled:=true", "-p", "envelope_radius:=0.02", "-p", "envelope_z_min:=1.0",
+                  "-p", "envelope_z_max:=1.3"]
+    with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "env", nodes=(*CELL_NODES, "tracker_ingester", "calibration"),
+              extra_args={"workspace_guard": guard_args, "calibration": ["-p", "sweep_share:=0.3"]}):
+        assert _call(rclpy_node, "/hexapod/driver/enable").success
+        assert _call(rclpy_node, "/hexapod/calibration/register_station").success
+        r = _call(rclpy_node, "/hexapod/calibration/base_joints", 120.0)
+        assert not r.success and "code -6" in r.message and "envelope" in r.message, r.message
+        r = _call(rclpy_node, "/hexapod/calibration/register_station")  # the node still serves
+        assert r.success
