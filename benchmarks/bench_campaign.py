@@ -60,15 +60,26 @@ class Listener:
             rclpy.init()
         self.node = rclpy.create_node(f"bench_campaign_{os.getpid()}")
         self.count = 0
-        self.node.create_subscription(TrackerMeasurement, "/tracker/measurements", self._on, 5000)
+        self.node.create_subscription(TrackerMeasurement, "/tracker/measurements", self._on, 20000)
         self.ex = SingleThreadedExecutor()
         self.ex.add_node(self.node)
-        threading.Thread(target=self.ex.spin, daemon=True).start()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.ex.spin()
+        except Exception:  # the context was shut down
+            pass
 
     def _on(self, _msg: Any) -> None:
         self.count += 1
 
     def close(self) -> None:
+        import rclpy.utilities
+
+        rclpy.utilities.try_shutdown()  # wakes the spinning thread first
+        self.thread.join(timeout=3.0)
         self.ex.shutdown(timeout_sec=2.0)
         self.node.destroy_node()
 
@@ -133,48 +144,54 @@ def bench_stream(listener: Listener, n: int = 5000) -> dict[str, float]:
     return {"lines": n, "answered_ok": replies, "seconds": el, "lines_per_s": n / el}
 
 
-def bench_recorder(tmp: Path, n: int = 20_000) -> dict[str, Any]:
+def bench_recorder(tmp: Path, seconds: float = 3.0) -> dict[str, Any]:
+    """Bare rosbags write of n serialized messages in one process, then the recorder node fed at
+    paced rates: the share of messages that reach the bag at each rate."""
     import rclpy
     from hexapod_interfaces.msg import TrackerMeasurement
     from rclpy.serialization import serialize_message
 
-    from hexapod_ros.bag.store import BagWriter, make_typestore
+    from hexapod_ros.bag.store import BagWriter, make_typestore, read_messages
 
     msg = TrackerMeasurement(name="leg_3_ball", station="S1", source="simulated", valid=True)
     data = serialize_message(msg)
-    # bare rosbags write of the same messages, same process
+    n = 20_000
     store = make_typestore()
     t = time.perf_counter()
     with BagWriter(tmp / "bare", store) as w:
         w.add_topic("/tracker/measurements", "hexapod_interfaces/msg/TrackerMeasurement")
         for k in range(n):
             w.write("/tracker/measurements", 1_000_000 + k, data)
-    bare = n / (time.perf_counter() - t)
-    # the recorder node, fed by a publisher as fast as DDS takes it
-    proc = subprocess.Popen([str(BIN / "recorder"), "--ros-args", "-p", f"bag_dir:={tmp}", "-p", "run_id:=rec",
-                             "-p", "topics:=['/tracker/measurements']"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    out: dict[str, Any] = {"bare_rosbags_msgs_per_s": n / (time.perf_counter() - t), "paced": []}
     node = rclpy.create_node(f"bench_pub_{os.getpid()}")
-    pub = node.create_publisher(TrackerMeasurement, "/tracker/measurements", 1000)
-    try:
-        end = time.monotonic() + 30
-        while pub.get_subscription_count() == 0 and time.monotonic() < end:
-            time.sleep(0.05)
-        time.sleep(1.0)
-        t = time.perf_counter()
-        for _ in range(n):
-            pub.publish(msg)
-        pub_s = time.perf_counter() - t
-        time.sleep(2.0)
-    finally:
-        proc.send_signal(2)
-        proc.wait(20)
-        node.destroy_node()
-    from hexapod_ros.bag.store import read_messages
-
-    written = sum(1 for _ in read_messages(tmp / "rec"))
-    return {"messages": n, "bare_rosbags_msgs_per_s": bare, "published_in_s": pub_s, "recorder_written": written,
-            "recorder_msgs_per_s_lower_bound": written / (pub_s + 2.0), "publish_rate_msgs_per_s": n / pub_s,
-            "note": "the recorder keeps up with the publishing rate when written == messages"}
+    pub = node.create_publisher(TrackerMeasurement, "/tracker/measurements", 20000)
+    time.sleep(1.0)
+    others = pub.get_subscription_count()  # other subscribers (the listener): wait for the recorder's own
+    for rate in (1000, 2000, 4000, 8000):
+        run = f"rec{rate}"
+        proc = subprocess.Popen([str(BIN / "recorder"), "--ros-args", "-p", f"bag_dir:={tmp}", "-p", f"run_id:={run}",
+                                 "-p", "topics:=['/tracker/measurements']"], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        try:
+            end = time.monotonic() + 30
+            while pub.get_subscription_count() <= others and time.monotonic() < end:
+                time.sleep(0.05)
+            time.sleep(1.0)
+            count = int(rate * seconds)
+            t0 = time.perf_counter()
+            for k in range(count):
+                while time.perf_counter() < t0 + k / rate:
+                    pass
+                pub.publish(msg)
+            time.sleep(2.0)
+        finally:
+            proc.send_signal(2)
+            proc.wait(30)
+        written = sum(1 for _ in read_messages(tmp / run))
+        out["paced"].append({"rate_msgs_per_s": rate, "published": count, "written": written,
+                             "written_share": written / count})
+    node.destroy_node()
+    return out
 
 
 def bench_campaign(tmp: Path) -> dict[str, Any]:

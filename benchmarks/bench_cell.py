@@ -97,10 +97,20 @@ class Probe:
         self.node = rclpy.create_node(f"bench_cell_{os.getpid()}")
         self.ex = SingleThreadedExecutor()
         self.ex.add_node(self.node)
-        self.thread = threading.Thread(target=self.ex.spin, daemon=True)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
 
+    def _spin(self) -> None:
+        try:
+            self.ex.spin()
+        except Exception:  # the context was shut down
+            pass
+
     def close(self) -> None:
+        import rclpy.utilities
+
+        rclpy.utilities.try_shutdown()  # wakes the spinning thread first
+        self.thread.join(timeout=3.0)
         self.ex.shutdown(timeout_sec=2.0)
         self.node.destroy_node()
 

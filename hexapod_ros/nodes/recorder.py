@@ -79,7 +79,7 @@ class Recorder(Node):
             pubs = self.get_publishers_info_by_topic(topic)
             latched = bool(pubs) and all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
             reliable = bool(pubs) and all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
-            qos = QoSProfile(depth=1000,
+            qos = QoSProfile(depth=20000,  # deep: a burst (a file import) must not be dropped
                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             self._subs[topic] = self.create_subscription(msg_cls, topic, self._writer_for(topic), qos, raw=True)

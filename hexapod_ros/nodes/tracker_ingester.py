@@ -68,7 +68,8 @@ class TrackerIngester(LifecycleNode):
         self._server_thread: threading.Thread | None = None
         self._active = False
         self.stream_port = 0
-        self._pub = self.create_publisher(TrackerMeasurement, "/tracker/measurements", 100)
+        # deep history: a file import publishes thousands of points at once, none may be dropped
+        self._pub = self.create_publisher(TrackerMeasurement, "/tracker/measurements", 20000)
         self.create_subscription(GroundTruth, "/hexapod/sim/ground_truth", self._on_truth, 10)
         self.create_service(Measure, "/tracker/measure", self._measure)
         self.create_service(RegisterStation, "/tracker/register_station", self._register)
