@@ -544,33 +544,26 @@ class PathPlanner:
         n = times.size
         total = len(st)
         progress = np.zeros(n)
-        if isinstance(st[0].section, LegSection):
-            legs = np.zeros((n, 6))
-            for k, s in enumerate(st):
-                sel = idx == k
-                if not np.any(sel):
-                    continue
-                assert s.traj is not None
-                u, _, _, _ = profile_samples(s.traj, times[sel] - s.t0)
-                sec = s.section
-                assert isinstance(sec, LegSection)
-                legs[sel] = sec.l0 + np.clip(u, 0, 1)[:, None] * (sec.l1 - sec.l0)
-                progress[sel] = (k + np.clip(u, 0, 1)) / total
+        leg_space = isinstance(st[0].section, LegSection)
+        values = np.zeros((n, 6))  # leg lengths (point-to-point) or the pose chart q (Cartesian paths)
+        for k, s in enumerate(st):
+            sel = idx == k
+            if not np.any(sel):
+                continue
+            assert s.traj is not None
+            u = np.clip(profile_samples(s.traj, times[sel] - s.t0)[0], 0.0, 1.0)
+            sec = s.section
+            if isinstance(sec, LegSection):
+                values[sel] = sec.l0 + u[:, None] * (sec.l1 - sec.l0)
+            else:
+                values[sel] = sec.derivatives(u)[0]
+            progress[sel] = (k + u) / total
+        if leg_space:
+            legs = values
             pp, rp = self._forward_chain(legs)
             tp, tr = platform_to_tcp(pp, rp, self.tool)
         else:
-            q = np.zeros((n, 6))
-            for k, s in enumerate(st):
-                sel = idx == k
-                if not np.any(sel):
-                    continue
-                assert s.traj is not None
-                u, _, _, _ = profile_samples(s.traj, times[sel] - s.t0)
-                sec = s.section
-                assert not isinstance(sec, LegSection)
-                q[sel] = sec.derivatives(np.clip(u, 0.0, 1.0))[0]
-                progress[sel] = (k + np.clip(u, 0, 1)) / total
-            tp, tr = _chart(q, r0)
+            tp, tr = _chart(values, r0)
             pp, rp = tcp_to_platform(tp, tr, self.tool)
             legs = self.kin.leg_lengths(pp, rp)
         return TimedPath(path.path_type, self.dt, times, tp, tr, pp, rp, legs, progress, path.limits, path.slowdown,
