@@ -31,7 +31,7 @@ trajectory_planner:
     path_tolerance: 0.0005            # m, leg tracking error that aborts a motion
     goal_tolerance: 0.0001            # m
     goal_time_tolerance: 0.5          # s
-    stream_lead: 0.10                 # s each setpoint is sent ahead of its time (absorbs transport jitter)
+    stream_lead: 0.15                 # s each setpoint is sent ahead of its time (absorbs transport jitter)
     work_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # x, y, z (m), phi, theta, sigma (rad) in the base frame
     tool_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # TCP / pivot in the platform frame
 joint_driver_sim:
@@ -43,8 +43,8 @@ joint_driver_sim:
     realtime_priority: 0              # SCHED_FIFO priority of the servo thread (0 = normal; see README)
     joint_state_rate: 100.0           # Hz (every subscriber pays per message in Python; the servo runs at 1 kHz regardless)
     ground_truth_rate: 50.0           # Hz
-    watchdog_timeout: 0.25            # s without a valid setpoint while moving -> controlled stop + FAULT
-    extrapolation_limit: 0.05         # s a late stream is extrapolated before the driver decelerates
+    watchdog_timeout: 0.35            # s without a valid setpoint while moving -> controlled stop + FAULT
+    extrapolation_limit: 0.10         # s a late stream is extrapolated before the driver decelerates
     max_setpoint_jump: 0.002          # m
     stop_deceleration: 2.0            # m/s^2
     stop_jerk: 100.0                  # m/s^3

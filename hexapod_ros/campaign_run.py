@@ -67,7 +67,14 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     t0 = time.monotonic()
     try:
         say(f"campaign {run_id}: cell, tracker, calibration and recorder started; bag {bag_path}")
-        time.sleep(2.0)  # let the recorder discover the topics before the first step
+        # wait until every node serves, then let the start-up load (seven processes importing numpy
+        # and scipy on a small machine) die down before the first motion
+        for srv in ("/hexapod/driver/enable", "/tracker/measure", "/hexapod/guard/check_trajectory",
+                    *(f"/hexapod/calibration/{s}" for s in STEPS)):
+            end = time.monotonic() + 60.0
+            while not any(name == srv for name, _ in node.get_service_names_and_types()) and time.monotonic() < end:
+                time.sleep(0.1)
+        time.sleep(3.0)
         r = call("/hexapod/driver/enable", 30.0)
         say(f"  drives: {r.message}")
         ok = r.success

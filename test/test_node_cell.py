@@ -409,7 +409,12 @@ def test_killing_the_planner_mid_motion_stops_the_driver_within_the_watchdog_tim
     t_rest = stamps[moving[-1] + w] if moving.size else stamps[k_kill]
     assert t_rest - stamps[k_kill] <= WATCHDOG + 0.05, f"legs still moving {t_rest - stamps[k_kill]:.3f} s after the kill"
     travel = np.abs(pos[-1] - pos[k_kill]).max()
-    assert travel < 5e-3
+    # at most: the buffered (guard-checked) setpoints, the extrapolation, then the stopping distance
+    drv = _CELL["joint_driver_sim"]["ros__parameters"]
+    v = LIMITS["leg_velocity"]
+    bound = (v * (float(_PLANNER["stream_lead"]) + float(drv["extrapolation_limit"]))
+             + v**2 / (2 * float(drv["stop_deceleration"])))
+    assert travel < bound, f"{travel * 1e3:.2f} mm after the kill (bound {bound * 1e3:.1f} mm)"
 
 
 def test_hexapod_cell_starts_reports_and_stops_on_ctrl_c(tmp_path: Any) -> None:

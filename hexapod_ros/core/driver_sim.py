@@ -48,8 +48,8 @@ class DriverParams:
     """Driver settings, SI. Stop and homing limits are per leg (leg space)."""
 
     servo_rate: float = 1000.0  # Hz
-    watchdog_timeout: float = 0.25  # s without a valid setpoint while moving -> stop + FAULT
-    extrapolation_limit: float = 0.05  # s a late stream is extrapolated before the driver decelerates
+    watchdog_timeout: float = 0.35  # s without a valid setpoint while moving -> stop + FAULT
+    extrapolation_limit: float = 0.10  # s a late stream is extrapolated before the driver decelerates
     max_setpoint_jump: float = 0.002  # m from the current desired position
     stroke_tolerance: float = 1e-6  # m beyond the nominal stroke still accepted (rounding)
     stop_deceleration: float = 2.0  # m/s^2, controlled stop

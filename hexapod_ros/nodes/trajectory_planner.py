@@ -117,7 +117,7 @@ class TrajectoryPlanner(Node):
         self.declare_parameter("require_guard", True, desc(description="refuse goals when the guard cannot check them"))
         self.declare_parameter("guard_timeout", 3.0, desc(description="s to wait for the guard's check"))
         self.declare_parameter("feedback_rate", 20.0, desc(description="Hz"))
-        self.declare_parameter("stream_lead", 0.10, desc(
+        self.declare_parameter("stream_lead", 0.15, desc(
             description="s each setpoint is sent ahead of its time (the driver buffers and interpolates)"))
         self.declare_parameter("joint_state_timeout", 0.5, desc(description="s: older joint states = no driver"))
 
