@@ -88,15 +88,12 @@ def test_workspace_sweep_and_plots(tmp_path: Path) -> None:
 
 
 def test_demo_main_job_passes(tmp_path: Path) -> None:
-    """`make demo` (hexapod demo) end to end: nodes started, every answer checked, the campaign
-    recorded (reduced sweeps to keep the suite short), exit 0."""
-    res = subprocess.run([str(VENV_BIN / "hexapod"), "demo", "--json", "--poses", "50", "--bag-dir", str(tmp_path),
-                          "--sweep-share", "0.3", "--validation-poses", "3"], capture_output=True, text=True,
-                         timeout=400, cwd=tmp_path)
+    """`make demo` (hexapod demo) end to end, steps 1-4: nodes started, every answer checked, exit 0.
+    Step 5, the campaign, is `hexapod campaign`, run end to end in test_campaign.py (once per suite)."""
+    res = subprocess.run([str(VENV_BIN / "hexapod"), "demo", "--json", "--poses", "50", "--no-campaign"],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["ok"] and out["stream"]["received"] == 50
     assert out["workspace"]["guard_forwarded"] == 20 and out["workspace"]["guard_stopped"]
-    camp = out["campaign"]
-    assert camp["ok"] and [s["step"] for s in camp["steps"]][-1] == "accuracy_check"
-    assert (Path(camp["bag"]) / "metadata.yaml").is_file()
+    assert "campaign" not in out

@@ -64,6 +64,8 @@ class Calibration(Node):
         self.declare_parameter("move_timeout", 120.0, desc(description="s per move"))
         self.declare_parameter("max_linear_velocity", 0.15, desc(description="m/s of the campaign moves"))
         self.declare_parameter("max_angular_velocity", 0.3, desc(description="rad/s of the campaign moves"))
+        self.declare_parameter("move_path_tolerance", 0.002, desc(
+            description="m, leg tracking error that aborts a campaign move (measurements are taken at rest)"))
         self._model = load_model(str(self.get_parameter("geometry_file").value))
         self._guard = Guard(self._model.kin)
         self._run_id = str(self.get_parameter("run_id").value) or time.strftime("campaign-%Y%m%d-%H%M%S", time.gmtime())
@@ -123,6 +125,7 @@ class Calibration(Node):
         goal.max_linear_velocity = float(self.get_parameter("max_linear_velocity").value)
         goal.max_angular_velocity = float(self.get_parameter("max_angular_velocity").value)
         goal.max_leg_velocity = 0.2
+        goal.path_tolerance = float(self.get_parameter("move_path_tolerance").value)
         timeout = float(self.get_parameter("move_timeout").value)
         handle = self._wait(self._action.send_goal_async(goal), 10.0, "planner goal")
         if not handle.accepted:

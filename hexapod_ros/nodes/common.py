@@ -51,6 +51,11 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # rclpy can fail to take a message while Ctrl-C tears the context down under load
+        # (ros/joint_state_publisher#117); only then is it a clean exit
+        if rclpy.utilities.ok():
+            raise
     finally:
         node.destroy_node()
         if rclpy.utilities.ok():
