@@ -244,7 +244,7 @@ class SimulatedDriver:
         if self.state != DriveState.ENABLED:
             self.setpoints_refused += 1
             return False, f"setpoint ignored: drive is {self.state.name}"
-        why = self._refusal(x)
+        why = self._refusal(x, stamp)
         if why:
             self.setpoints_refused += 1
             self.stop(why)
@@ -263,7 +263,7 @@ class SimulatedDriver:
         self._stream_interrupted = False
         return True, ""
 
-    def _refusal(self, x: FloatArray) -> str:
+    def _refusal(self, x: FloatArray, stamp: float) -> str:
         if x.shape != (6,) or not np.all(np.isfinite(x)):
             return f"setpoint refused: need 6 finite leg lengths (m), got {np.asarray(x).tolist()}"
         tol = self.params.stroke_tolerance
@@ -272,7 +272,13 @@ class SimulatedDriver:
         if bad:
             return (f"setpoint refused: {', '.join(bad)} beyond the driver's stroke "
                     f"[{self.stroke_min.min():.4f}, {self.stroke_max.max():.4f}] m")
-        ref, what = (self._points[-1], "the previous setpoint") if self._points else (self.x_d, "its desired position")
+        if self._points:
+            # against the stream carried on to this stamp: a setpoint after a few lost ones (a
+            # best-effort stream) is no jump, a setpoint off the stream's motion is
+            ref = self._points[-1] + self._v_stream * max(stamp - self._stamps[-1], 0.0)
+            what = "the stream's previous setpoints carried on to its stamp"
+        else:
+            ref, what = self.x_d, "its desired position"
         jump = np.abs(x - ref)
         k = int(np.argmax(jump))
         if jump[k] > self.params.max_setpoint_jump:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +31,51 @@ def load_model(path: str) -> Model:
     except ValueError as exc:
         raise GeometryError(f"geometry file '{p}': {exc}") from None
     return Model(kin, p.resolve())
+
+
+class StreamLane:
+    """A second, bare node spun by its own single-threaded executor on a daemon thread, for one
+    high-rate stream (the guard's setpoints, the driver's commands).
+
+    rclpy's executor rebuilds its wait set from every entity of its nodes at each wake-up. A 250 Hz
+    subscription on a node that also carries a dozen services (its own, the parameter services,
+    lifecycle) paid about 1 ms of CPU per message here, and a slow service call or a burst of
+    timers delayed the stream behind it. The lane's node has no parameter services and no rosout,
+    so each message costs only its own callback, and nothing else on the node waits in front of it.
+    """
+
+    def __init__(self, name: str) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        self.node = Node(name, start_parameter_services=False, enable_rosout=False)
+        self._executor = SingleThreadedExecutor()
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _spin(self) -> None:
+        import rclpy.utilities
+        from rclpy.executors import ExternalShutdownException
+
+        try:
+            self._executor.spin()
+        except ExternalShutdownException:
+            pass
+        except RuntimeError:
+            if rclpy.utilities.ok():
+                raise
+
+    def close(self) -> None:
+        """Stop the lane's executor and destroy its node (idempotent)."""
+        if self._executor is None:
+            return
+        self._executor.shutdown(timeout_sec=1.0)
+        self._thread.join(timeout=1.0)
+        self.node.destroy_node()
+        self._executor = None  # type: ignore[assignment]
 
 
 def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = None) -> int:

@@ -13,6 +13,22 @@ from hexapod_ros.core.orientation import matrix_to_quaternion, quaternion_to_mat
 
 FloatArray = NDArray[np.float64]
 
+
+def stream_reader_qos(depth: int = 50) -> Any:
+    """QoS of the consumers of a high-rate, time-stamped stream (setpoints, commands, joint states
+    for monitoring): best effort, keep last `depth`.
+
+    The publishers stay reliable, so the recorder and any default (reliable) subscriber still get
+    every sample. A best-effort reader never waits for a repair: under a reliable reader, one sample
+    lost in a loaded transport holds every later one back until the writer's next heartbeat
+    (head-of-line blocking), and the stream arrives as a stale burst after a pause. For a stream
+    whose samples carry their own time and lead the motion, a missing sample costs one wider
+    interpolation interval; a late burst costs the watchdog."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
 #: A request quaternion whose norm is further than this from 1 is refused, not normalised.
 QUATERNION_NORM_TOLERANCE = 1e-3
 

@@ -43,8 +43,8 @@ from hexapod_ros.core.actuator import ActuatorParams
 from hexapod_ros.core.as_built import load_as_built
 from hexapod_ros.core.driver_sim import DriverParams, DriveState, SimulatedDriver
 from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
-from hexapod_ros.nodes.common import run_node
-from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_state_lengths
+from hexapod_ros.nodes.common import StreamLane, run_node
+from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_state_lengths, stream_reader_qos
 from hexapod_ros.resources import config_dir
 
 PREFIX = "/hexapod/driver"
@@ -95,13 +95,19 @@ class JointDriverSim(LifecycleNode):
         self._js_pub = self.create_publisher(JointState, str(self.get_parameter("joint_state_topic").value), 50)
         self._truth_pub = self.create_publisher(GroundTruth, "/hexapod/sim/ground_truth", 20)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointState, str(self.get_parameter("command_topic").value), self._on_command, 50)
+        # the command stream has a lane of its own (node joint_driver_sim_stream): lifecycle,
+        # parameter and drive services and the state timers never hold a setpoint back
+        self._lane = StreamLane("joint_driver_sim_stream")
+        self._lane.node.create_subscription(JointState, str(self.get_parameter("command_topic").value),
+                                            self._on_command, stream_reader_qos())
+        self._lead_min = np.inf
         for name, fn in (("enable", self._enable), ("disable", self._disable), ("stop", self._stop), ("home", self._home)):
             self.create_service(Trigger, f"{PREFIX}/{name}", fn)
         self.create_timer(0.05, self._publish_state)
         self.create_timer(1.0, self._publish_diagnostics)
         self._truth_timer: Any = None
         self._publish_state()
+        self._lane.start()
         if bool(self.get_parameter("autostart").value):
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise ValueError("joint_driver_sim: configuration refused (see the log above)")
@@ -195,6 +201,7 @@ class JointDriverSim(LifecycleNode):
             self._thread = None
 
     def destroy_node(self) -> None:
+        self._lane.close()
         self._halt_thread()
         super().destroy_node()
 
@@ -288,6 +295,8 @@ class JointDriverSim(LifecycleNode):
                     self.get_logger().error(f"command refused, stopping: {exc}")
                 return
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            if stamp > 0.0:
+                self._lead_min = min(self._lead_min, stamp - now)
             was = drv.state
             ok, why = drv.setpoint(stamp if stamp > 0 else now, x, arrival=now)
         if not ok and was == DriveState.ENABLED:
@@ -387,7 +396,11 @@ class JointDriverSim(LifecycleNode):
         status.message = f"{state.name}" + (f": {fault}" if fault else "") + f" ({self._lifecycle})"
         status.values = [KeyValue(key="servo_rate_hz", value=f"{rate:.1f}"),
                          KeyValue(key="servo_jitter_p99_ms", value=f"{p99 * 1e3:.3f}"),
-                         KeyValue(key="servo_jitter_max_ms", value=f"{jmax * 1e3:.3f}")]
+                         KeyValue(key="servo_jitter_max_ms", value=f"{jmax * 1e3:.3f}"),
+                         # the least time a command had left before its stamp when it arrived, since
+                         # the last report (negative: the stream is late and the driver extrapolates)
+                         KeyValue(key="command_lead_min_ms", value=f"{self._lead_min * 1e3:.1f}")]
+        self._lead_min = np.inf
         arr.status = [status]
         self._diag_pub.publish(arr)
 

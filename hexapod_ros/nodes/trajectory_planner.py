@@ -42,7 +42,13 @@ from hexapod_ros.core.geometry import GeometryError
 from hexapod_ros.core.orientation import matrix_to_quaternion, tt_to_matrix
 from hexapod_ros.core.trajectory import MotionLimits, PathPlanner, PathType, PlanningError, TimedPath
 from hexapod_ros.nodes.common import Model, load_model
-from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_state_lengths, pose_to_arrays
+from hexapod_ros.nodes.conversions import (
+    RequestError,
+    arrays_to_pose,
+    joint_state_lengths,
+    pose_to_arrays,
+    stream_reader_qos,
+)
 
 PREFIX = "/hexapod/planner"
 R = ExecutePath.Result
@@ -146,7 +152,7 @@ class TrajectoryPlanner(Node):
         # The high-rate inputs go to a second node on a single-threaded executor of its own: rclpy's
         # multi-threaded executor costs about 2 ms of CPU per message, too much for joint states.
         self.monitor = Node("trajectory_planner_monitor")
-        self.monitor.create_subscription(JointState, "/hexapod/joint_states", self._on_joint_state, 50)
+        self.monitor.create_subscription(JointState, "/hexapod/joint_states", self._on_joint_state, stream_reader_qos())
         self.monitor.create_subscription(DriverState, "/hexapod/driver/state", self._on_driver_state, latched)
         self.monitor.create_subscription(SafetyState, "/hexapod/guard/safety_state", self._on_guard_state, latched)
         self._guard_client = self.create_client(CheckTrajectory, "/hexapod/guard/check_trajectory", callback_group=cb)
@@ -395,7 +401,9 @@ class TrajectoryPlanner(Node):
         time_tol = float(goal.goal_time_tolerance) if goal.goal_time_tolerance > 0 else float(g("goal_time_tolerance").value)
         dt = self._dt
         lead = min(max(float(g("stream_lead").value), 0.0), 0.5)
-        t0 = self._now() + 0.005
+        # the first sample is stamped `lead` ahead too: the driver's buffer starts full, and no
+        # setpoint of the stream arrives after its own time
+        t0 = self._now() + lead + 0.005
         run = _Run(path, t0, handle=handle, current=path)
         with self._lock:
             self._run = run
@@ -431,7 +439,10 @@ class TrajectoryPlanner(Node):
                     outcome = (R.DRIVER_FAULT, f"driver left ENABLED during the motion: {ds.state_name} {ds.fault}")
                     break
                 if reason is not None and k < current.times.size:
-                    t_here = current.times[min(k, current.times.size - 1)]
+                    # the stop starts at the first sample not yet sent: not at a sent one (the loop
+                    # can wake before the next is due), and not past due ones (a late loop), which
+                    # would leave a hole in the stream
+                    t_here = current.times[min(k_last + 1 if k_last >= 0 else k, current.times.size - 1)]
                     stop = self._planner.stop_from(current, float(t_here))
                     base_t = base_t + t_here
                     # stop path starts at the current sample time; keep stamps monotonic

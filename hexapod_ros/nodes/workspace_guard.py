@@ -19,6 +19,7 @@ reason, and nothing is forwarded again until /hexapod/guard/reset.
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -36,8 +37,8 @@ from visualization_msgs.msg import MarkerArray
 
 from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
 from hexapod_ros.core.guard import Envelope, Guard, GuardLimits, Violation
-from hexapod_ros.nodes.common import Model, load_model, run_node
-from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
+from hexapod_ros.nodes.common import Model, StreamLane, load_model, run_node
+from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
 
 PREFIX = "/hexapod/guard"
@@ -89,8 +90,14 @@ class WorkspaceGuard(Node):
         self._state_pub = self.create_publisher(SafetyState, f"{PREFIX}/safety_state", latched)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._env_pub = self.create_publisher(MarkerArray, f"{PREFIX}/envelope_markers", latched)
-        self._cmd_pub = self.create_publisher(JointState, str(self.get_parameter("command_topic").value), 50)
-        self.create_subscription(PoseStamped, str(self.get_parameter("setpoint_topic").value), self._on_setpoint, 50)
+        # the setpoint stream has a lane of its own (node workspace_guard_stream): services and
+        # timers on this node never hold a setpoint back
+        self._lane = StreamLane("workspace_guard_stream")
+        self._cmd_pub = self._lane.node.create_publisher(JointState, str(self.get_parameter("command_topic").value), 50)
+        self._lane.node.create_subscription(PoseStamped, str(self.get_parameter("setpoint_topic").value),
+                                            self._on_setpoint, stream_reader_qos())
+        self._lead_min = np.inf
+        self._callback_max = 0.0
         self.create_service(CheckPose, f"{PREFIX}/check_pose", self._check_pose)
         self.create_service(CheckTrajectory, f"{PREFIX}/check_trajectory", self._check_trajectory)
         self.create_service(FurthestReachable, f"{PREFIX}/furthest_reachable", self._furthest)
@@ -99,6 +106,7 @@ class WorkspaceGuard(Node):
         self.create_timer(1.0, self._publish_diagnostics)
         self._publish_state()
         self._publish_envelope()
+        self._lane.start()
         self.get_logger().info(f"guarding with geometry '{self._model.kin.geometry.name}' ({self._model.path})")
 
     # ---------------------------------------------------------------- configuration
@@ -219,7 +227,21 @@ class WorkspaceGuard(Node):
         return resp
 
     # ---------------------------------------------------------------- in-line guarding
+    def destroy_node(self) -> None:
+        self._lane.close()
+        super().destroy_node()
+
     def _on_setpoint(self, msg: PoseStamped) -> None:
+        t0 = time.monotonic()
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if stamp > 0.0:
+            self._lead_min = min(self._lead_min, stamp - self.get_clock().now().nanoseconds * 1e-9)
+        try:
+            self._guard_setpoint(msg)
+        finally:
+            self._callback_max = max(self._callback_max, time.monotonic() - t0)
+
+    def _guard_setpoint(self, msg: PoseStamped) -> None:
         if not self._forwarding:
             self._refused += 1
             return
@@ -269,7 +291,13 @@ class WorkspaceGuard(Node):
         status.values = [KeyValue(key="forwarded", value=str(self._forwarded)),
                          KeyValue(key="refused", value=str(self._refused)),
                          KeyValue(key="violations", value=str(self._last_violations)),
-                         KeyValue(key="geometry_file", value=str(self._model.path))]
+                         KeyValue(key="geometry_file", value=str(self._model.path)),
+                         # stream health since the last report: the least time a setpoint had left before
+                         # its stamp when it arrived (the planner's lead minus the delay; near zero or
+                         # negative, the driver is extrapolating) and the slowest in-line check
+                         KeyValue(key="setpoint_lead_min_ms", value=f"{self._lead_min * 1e3:.1f}"),
+                         KeyValue(key="check_time_max_ms", value=f"{self._callback_max * 1e3:.2f}")]
+        self._lead_min, self._callback_max = np.inf, 0.0
         arr.status = [status]
         self._diag_pub.publish(arr)
 
