@@ -17,7 +17,7 @@ workspace_guard:
 trajectory_planner:
   ros__parameters:
     geometry_file: ""
-    servo_rate: 250.0                 # Hz setpoint stream through the guard; the driver buffers and servos at 1 kHz between them
+    servo_rate: 100.0                 # Hz setpoint stream through the guard; the driver buffers and interpolates, servo at 1 kHz
     linear_velocity: 0.05             # m/s (TCP)
     linear_acceleration: 0.25         # m/s^2
     linear_jerk: 2.5                  # m/s^3

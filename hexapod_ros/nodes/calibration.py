@@ -4,7 +4,8 @@ Services (std_srvs/Trigger; the answer's message is the step's summary, progress
 /hexapod/calibration/events as hexapod_interfaces/msg/CalibrationEvent):
   /hexapod/calibration/register_station  the tracker station from the three base nests
   /hexapod/calibration/base_joints       poses sweeping every leg's lower body (core.campaign),
-                                         leg balls measured at each
+                                         leg balls and platform reflectors measured at each (the
+                                         reflectors give the indirect method its translated poses)
   /hexapod/calibration/platform_joints   platform rotations sweeping the upper rods; rod balls and
                                          platform reflectors measured at each
   /hexapod/calibration/actuators         all legs at 8, 50, 92 % of stroke; balls and reflectors
@@ -185,7 +186,7 @@ class Calibration(Node):
                 "rms_mm": resp.rms * 1e3}
 
     def _step_base_joints(self, step: str) -> dict[str, Any]:
-        return self._sweep(step, campaign.base_joint_poses(self._guard), LEG_BALLS)
+        return self._sweep(step, campaign.base_joint_poses(self._guard), LEG_BALLS + REFLECTORS)
 
     def _step_platform_joints(self, step: str) -> dict[str, Any]:
         return self._sweep(step, campaign.platform_joint_poses(self._guard), ROD_BALLS + REFLECTORS)

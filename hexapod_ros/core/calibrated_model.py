@@ -1,0 +1,140 @@
+"""A calibrated hexapod model: geometry in the paper's frames, actuator corrections, metrology
+frames, provenance. Saved in the geometry file format plus three sections, so that every loader of
+a geometry file reads it, and the calibration-aware ones apply the corrections.
+
+  actuator_corrections:  real length = offset + (1 + gain) * commanded length, per leg
+                         (offset in the file's length unit, gain dimensionless); the controller
+                         commands (real - offset) / (1 + gain) to get the real length it wants
+  metrology:             base_frame: the nest (tracker registration) frame -> calibrated base frame;
+                         reflectors: the platform reflectors in the calibrated platform frame
+  calibration:           method, bag, date, figures
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from .frame_fit import Rigid
+from .geometry import LEG_NAMES, LENGTH_UNITS, GeometryError, HexapodGeometry, geometry_from_dict
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ActuatorCorrection:
+    """real = offset + (1 + gain) * commanded, per leg (offset m, gain dimensionless)."""
+
+    offset: FloatArray  # (6,) m
+    gain: FloatArray  # (6,)
+
+    @staticmethod
+    def none() -> ActuatorCorrection:
+        return ActuatorCorrection(np.zeros(6), np.zeros(6))
+
+    def real(self, commanded: FloatArray) -> FloatArray:
+        """Real lengths (..., 6) of commanded ones."""
+        return np.asarray(self.offset + (1.0 + self.gain) * np.asarray(commanded))
+
+    def command(self, real: FloatArray) -> FloatArray:
+        """Commanded lengths (..., 6) that give the real ones."""
+        return np.asarray((np.asarray(real) - self.offset) / (1.0 + self.gain))
+
+    @property
+    def is_identity(self) -> bool:
+        return bool(np.all(self.offset == 0) and np.all(self.gain == 0))
+
+
+@dataclass
+class CalibratedModel:
+    geometry: HexapodGeometry  # A_i in the calibrated base frame, B_i in the calibrated platform frame
+    actuators: ActuatorCorrection
+    base_frame: Rigid  # nest frame -> calibrated base frame
+    reflectors: FloatArray  # (J, 3) m, calibrated platform frame
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self, unit: str = "mm") -> dict[str, Any]:
+        s = 1.0 / LENGTH_UNITS[unit]
+        d = self.geometry.to_dict(unit)
+        d["actuator_corrections"] = {
+            "model": "real = offset + (1 + gain) * commanded",
+            "offset": {n: round(float(v) * s, 6) for n, v in zip(LEG_NAMES, self.actuators.offset, strict=True)},
+            "gain": {n: float(v) for n, v in zip(LEG_NAMES, self.actuators.gain, strict=True)},
+        }
+        d["metrology"] = {"base_frame": {"from": "tracker nest frame", **self.base_frame.to_dict()},
+                          "reflectors_mm": (self.reflectors * 1e3).tolist()}
+        d["calibration"] = self.info
+        return d
+
+
+def save_calibrated(model: CalibratedModel, path: str | Path, header: str = "") -> None:
+    lines = [f"# {ln}" for ln in header.splitlines()] if header else []
+    lines.append("# UNITS: lengths in mm (see units), gains dimensionless, angles nowhere.")
+    text = yaml.safe_dump(_plain(model.to_dict("mm")), sort_keys=False)
+    Path(path).write_text("\n".join(lines) + "\n" + text, encoding="utf-8")
+
+
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def actuator_correction_from_dict(data: Any, scale: float) -> ActuatorCorrection:
+    """Parse an `actuator_corrections` section (offsets in the file's unit, scale -> m)."""
+    if data is None:
+        return ActuatorCorrection.none()
+    if not isinstance(data, dict):
+        raise GeometryError(f"actuator_corrections: expected a mapping, got {type(data).__name__}")
+    out = []
+    for key, sc in (("offset", scale), ("gain", 1.0)):
+        vals = data.get(key)
+        if not isinstance(vals, dict) or set(vals) != set(LEG_NAMES):
+            raise GeometryError(f"actuator_corrections.{key}: expected leg_1..leg_6, got {vals}")
+        arr = np.array([float(vals[n]) for n in LEG_NAMES]) * sc
+        if not np.all(np.isfinite(arr)):
+            raise GeometryError(f"actuator_corrections.{key}: values must be finite, got {arr.tolist()}")
+        out.append(arr)
+    if np.any(np.abs(out[1]) >= 0.05) or np.any(np.abs(out[0]) >= 0.05):
+        raise GeometryError(f"actuator_corrections: |gain| < 0.05 and |offset| < 50 mm expected, got offset "
+                            f"{(out[0] * 1e3).tolist()} mm, gain {out[1].tolist()}")
+    return ActuatorCorrection(out[0], out[1])
+
+
+def calibrated_from_dict(data: Any, source: str = "") -> CalibratedModel:
+    geom = geometry_from_dict(data, source)
+    scale = LENGTH_UNITS[str(data["units"]["length"])]
+    act = actuator_correction_from_dict(data.get("actuator_corrections"), scale)
+    met = data.get("metrology") or {}
+    try:
+        base = Rigid.from_dict(met["base_frame"]) if "base_frame" in met else Rigid.identity()
+        refl = np.asarray(met.get("reflectors_mm", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3) * 1e-3
+    except (ValueError, KeyError, TypeError) as exc:
+        raise GeometryError(f"{source or 'geometry'}: metrology: {exc}") from None
+    return CalibratedModel(geom, act, base, refl, dict(data.get("calibration") or {}))
+
+
+def load_calibrated(path: str | Path) -> CalibratedModel:
+    """Any geometry file; the calibration sections are optional (identity corrections)."""
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise GeometryError(f"cannot read geometry file '{p}': {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise GeometryError(f"geometry file '{p}' is not valid YAML: {exc}") from None
+    try:
+        return calibrated_from_dict(data, str(p.resolve()))
+    except GeometryError as exc:
+        raise GeometryError(f"geometry file '{p}': {exc}") from None

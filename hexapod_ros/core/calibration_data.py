@@ -1,0 +1,117 @@
+"""A calibration campaign as the offline analysis sees it: poses with what was commanded and what
+the tracker measured there (base frame of the nests, SI units).
+
+Built from two streams recorded in the bag (hexapod_ros.bag.campaign_reader): the calibration
+node's events (a pose is `pose_reached`, then `measured`; a step `completed` or `failed`) and the
+tracker measurements. A measurement belongs to the pose whose `pose_reached` .. `measured` window
+holds its stamp; repeated measurements of one target at one pose are averaged with their
+covariances.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
+
+
+@dataclass(frozen=True)
+class EventRecord:
+    stamp: float  # s
+    step: str
+    event: str  # started | pose_reached | measured | completed | failed
+    index: int
+    label: str
+    commanded_position: FloatArray  # (3,) m
+    commanded_rotation: FloatArray  # (3, 3)
+    commanded_legs: FloatArray  # (6,) m, controller units
+
+
+@dataclass(frozen=True)
+class PointRecord:
+    stamp: float  # s
+    name: str
+    point: FloatArray  # (3,) m, base frame
+    covariance: FloatArray  # (3, 3) m^2
+
+
+@dataclass
+class PoseData:
+    step: str
+    index: int
+    label: str
+    commanded_position: FloatArray  # (3,) m
+    commanded_rotation: FloatArray  # (3, 3)
+    commanded_legs: FloatArray  # (6,) m
+    points: dict[str, FloatArray] = field(default_factory=dict)  # name -> (3,) m, base frame
+    covariances: dict[str, FloatArray] = field(default_factory=dict)  # name -> (3, 3) m^2
+
+    def has(self, names: list[str]) -> bool:
+        return all(n in self.points for n in names)
+
+
+@dataclass
+class CampaignData:
+    poses: list[PoseData]
+    steps_completed: list[str]
+    steps_failed: dict[str, str]  # step -> reason
+    source: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+    def of_step(self, *steps: str) -> list[PoseData]:
+        return [p for p in self.poses if p.step in steps]
+
+
+def assemble_campaign(events: list[EventRecord], points: list[PointRecord], source: str = "") -> CampaignData:
+    """Group measurements into the poses of the events (both lists in any order)."""
+    events = sorted(events, key=lambda e: e.stamp)
+    points = sorted(points, key=lambda p: p.stamp)
+    stamps = np.array([p.stamp for p in points])
+    poses: list[PoseData] = []
+    completed: list[str] = []
+    failed: dict[str, str] = {}
+    warnings: list[str] = []
+    open_pose: tuple[EventRecord, PoseData] | None = None
+    for ev in events:
+        if ev.event == "pose_reached":
+            open_pose = (ev, PoseData(ev.step, ev.index, ev.label, ev.commanded_position, ev.commanded_rotation,
+                                      ev.commanded_legs))
+        elif ev.event == "measured" and open_pose is not None and open_pose[1].step == ev.step \
+                and open_pose[1].index == ev.index:
+            start, pose = open_pose
+            lo, hi = np.searchsorted(stamps, start.stamp, "left"), np.searchsorted(stamps, ev.stamp, "right")
+            _average_into(pose, points[lo:hi])
+            poses.append(pose)
+            open_pose = None
+        elif ev.event == "completed":
+            completed.append(ev.step)
+            failed.pop(ev.step, None)
+        elif ev.event == "failed":
+            failed[ev.step] = ev.label
+            if open_pose is not None and open_pose[1].step == ev.step:
+                warnings.append(f"{ev.step}: pose {open_pose[1].index} was reached but not measured "
+                                f"before the step failed ({ev.label})")
+                open_pose = None
+    return CampaignData(poses, completed, failed, source, warnings)
+
+
+def _average_into(pose: PoseData, recs: list[PointRecord]) -> None:
+    by_name: dict[str, list[PointRecord]] = {}
+    for r in recs:
+        if np.all(np.isfinite(r.point)):
+            by_name.setdefault(r.name, []).append(r)
+    for name, rs in by_name.items():
+        if len(rs) == 1:
+            pose.points[name], pose.covariances[name] = rs[0].point, rs[0].covariance
+            continue
+        # information-weighted mean of repeated measurements
+        infos = [np.linalg.inv(r.covariance) if np.all(np.isfinite(r.covariance)) and np.linalg.det(r.covariance) > 0
+                 else np.eye(3) / 1e-10 for r in rs]
+        info = np.sum(infos, axis=0)
+        cov = np.linalg.inv(info)
+        pose.points[name] = cov @ np.sum([i @ r.point for i, r in zip(infos, rs, strict=True)], axis=0)
+        pose.covariances[name] = cov

@@ -1,0 +1,74 @@
+"""A calibration campaign simulated without ROS: the same poses (core.campaign), the as-built cell
+at rest at each commanded pose, the same tracker error model and target layout as the ingester.
+
+For tests and studies of the analysis against known truth (what the nodes record, minus the
+dynamics: the drives reach the commanded lengths exactly, as they do at rest within 2 um).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .as_built import AsBuiltCell
+from .calibration_data import CampaignData, PoseData
+from .campaign import CampaignPoses, actuator_poses, base_joint_poses, platform_joint_poses, validation_poses
+from .guard import Guard
+from .kinematics import Kinematics
+from .orientation import matrix_to_rotation_vector, rotation_vector_to_matrix
+from .tracker import Station, TrackerErrorModel, measure
+from .tracker_targets import DEFAULT_LAYOUT, TargetLayout, target_positions
+
+FloatArray = NDArray[np.float64]
+LEG_BALLS = [f"leg_{i}_ball" for i in range(1, 7)]
+ROD_BALLS = [f"rod_{i}_ball" for i in range(1, 7)]
+REFLECTORS = [f"platform_reflector_{j}" for j in range(1, 4)]
+#: what the calibration node measures at each step's poses
+STEP_TARGETS = {"base_joints": LEG_BALLS + REFLECTORS, "platform_joints": ROD_BALLS + REFLECTORS,
+                "actuators": LEG_BALLS + ROD_BALLS + REFLECTORS, "accuracy_check": REFLECTORS}
+DEFAULT_STATION = Station(np.eye(3), np.zeros(3))
+
+
+def _shrink(poses: CampaignPoses, share: float) -> CampaignPoses:
+    c = poses.positions[0]
+    pos = c + share * (poses.positions - c)
+    rot = rotation_vector_to_matrix(share * matrix_to_rotation_vector(poses.rotations))
+    return CampaignPoses(pos, rot, poses.labels)
+
+
+def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: TrackerErrorModel | None = None,
+                      station: Station | None = None, layout: TargetLayout = DEFAULT_LAYOUT, sweep_share: float = 1.0,
+                      validation: int = 8, repeats: int = 3) -> CampaignData:
+    """Every step's poses commanded on the nominal model, reached by the as-built cell, measured."""
+    model = model or TrackerErrorModel()
+    if station is None:
+        from .orientation import tt_to_matrix
+
+        station = Station(tt_to_matrix(2.7, 0.05, 0.4).reshape(3, 3), np.array([3.2, -1.6, 1.3]))
+    guard = Guard(Kinematics(cell.nominal))
+    nominal = guard.kin
+    true_kin = Kinematics(cell.true)
+    steps = {"base_joints": _shrink(base_joint_poses(guard), sweep_share),
+             "platform_joints": _shrink(platform_joint_poses(guard), sweep_share),
+             "actuators": actuator_poses(guard), "accuracy_check": validation_poses(guard, validation)}
+    poses: list[PoseData] = []
+    for step, cp in steps.items():
+        cmd = nominal.leg_lengths(cp.positions, cp.rotations)
+        real = cell.actuator_errors.real_from_commanded(cmd)
+        fk = true_kin.forward(real, cp.positions, cp.rotations, check_stroke=False)
+        names = STEP_TARGETS[step]
+        for k in range(len(cp.labels)):
+            p, r = fk.position[k], fk.rotation[k]
+            a = cell.true.base_joints
+            b = p + cell.true.platform_joints @ r.T
+            true_pts, _ = target_positions(names, layout, a, b, p, r)
+            pts, _cov, lost = measure(np.repeat(true_pts, repeats, axis=0), station, model, rng)
+            mean_t = np.nanmean(pts.reshape(len(names), repeats, 3), axis=1)
+            cov_t = model.covariance(mean_t) / repeats
+            pose = PoseData(step, k + 1, cp.labels[k], cp.positions[k], cp.rotations[k], cmd[k])
+            for j, name in enumerate(names):
+                if np.all(np.isfinite(mean_t[j])):
+                    pose.points[name] = station.to_base(mean_t[j])
+                    pose.covariances[name] = station.covariance_to_base(cov_t[j])
+            poses.append(pose)
+    return CampaignData(poses, ["register_station", *steps], {}, "simulated (core.campaign_sim)")
