@@ -25,8 +25,16 @@ CAMPAIGN_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
 
 def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1.0, validation_poses: int = 8,
                  topics: list[str] | None = None, say: Any = None, config: Path | None = None,
-                 extra: dict[str, list[str]] | None = None) -> dict[str, Any]:
-    """Run the campaign; returns {"bag": path, "steps": [...], "ok": bool}."""
+                 extra: dict[str, list[str]] | None = None, steps: tuple[str, ...] = STEPS,
+                 geometry: str = "") -> dict[str, Any]:
+    """Run the campaign (or some of its steps); returns {"bag": path, "steps": [...], "ok": bool}.
+
+    geometry: a (calibrated) geometry file loaded by the controller side (kinematics_server,
+    workspace_guard, trajectory_planner, calibration); '' = the nominal model. The simulated
+    machine (joint_driver_sim) is the as-built cell whatever the controller believes."""
+    bad = [s for s in steps if s not in STEPS]
+    if bad or not steps:
+        raise RuntimeError(f"unknown campaign steps {bad} (known: {', '.join(STEPS)})")
     import rclpy
     import rclpy.utilities
     from rclpy.executors import SingleThreadedExecutor
@@ -38,6 +46,12 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     if bag_path.exists():
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
     args = dict(extra or {})
+    if geometry:
+        gpath = str(Path(geometry).resolve())
+        if not Path(gpath).is_file():
+            raise RuntimeError(f"geometry file '{geometry}' does not exist")
+        for name in ("kinematics_server", "workspace_guard", "trajectory_planner", "calibration"):
+            args[name] = [*args.get(name, []), "-p", f"geometry_file:={gpath}"]
     args["calibration"] = [*args.get("calibration", []), "-p", f"sweep_share:={sweep_share}",
                            "-p", f"validation_poses:={validation_poses}", "-p", f"run_id:={run_id}"]
     rec = ["-p", f"bag_dir:={bag_path.parent}", "-p", f"run_id:={run_id}"]
@@ -70,7 +84,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
         # wait until every node serves, then let the start-up load (seven processes importing numpy
         # and scipy on a small machine) die down before the first motion
         for srv in ("/hexapod/driver/enable", "/tracker/measure", "/hexapod/guard/check_trajectory",
-                    *(f"/hexapod/calibration/{s}" for s in STEPS)):
+                    *(f"/hexapod/calibration/{s}" for s in steps)):
             end = time.monotonic() + 60.0
             while not any(name == srv for name, _ in node.get_service_names_and_types()) and time.monotonic() < end:
                 time.sleep(0.1)
@@ -78,7 +92,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
         r = call("/hexapod/driver/enable", 30.0)
         say(f"  drives: {r.message}")
         ok = r.success
-        for step in STEPS if ok else ():
+        for step in steps if ok else ():
             t = time.monotonic()
             r = call(f"/hexapod/calibration/{step}", 900.0)
             try:

@@ -45,6 +45,16 @@ def _kinematics(path: str | None) -> Kinematics:
         raise CliError(str(exc)) from None
 
 
+def _corrections(path: str | None) -> Any:
+    """The geometry file's actuator corrections (identity unless it is a calibrated model)."""
+    from hexapod_ros.core.calibrated_model import load_calibrated
+
+    try:
+        return load_calibrated(path or default_geometry_file()).actuators
+    except GeometryError as exc:
+        raise CliError(str(exc)) from None
+
+
 def pose_dict_mm_deg(position: np.ndarray, rotation: np.ndarray) -> dict[str, float]:
     """Pose as the CLI reports it: mm and T&T degrees."""
     phi, theta, sigma = matrix_to_tt(rotation)
@@ -67,8 +77,12 @@ def cmd_ik(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     ik = kin.inverse(p[None], r[None])
     sm = kin.singularity(p[None], r[None])
     g = kin.geometry
+    act = _corrections(args.geometry)
     out = {
-        "lengths_mm": [float(v) for v in ik.lengths[0] * 1e3],
+        # actuator lengths (what the drives are commanded); with a calibrated geometry they differ
+        # from the real joint-centre distances by its actuator_corrections
+        "lengths_mm": [float(v) for v in act.command(ik.lengths[0]) * 1e3],
+        "real_lengths_mm": [float(v) for v in ik.lengths[0] * 1e3],
         "reachable": bool(ik.reachable[0]),
         "violations": kin.violations(ik),
         "stroke_margin_mm": [float(v) for v in ik.stroke_margin[0] * 1e3],
@@ -88,7 +102,7 @@ def cmd_ik(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
 def cmd_fk(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     _finite(args.lengths, [f"L{i + 1}" for i in range(6)])
     kin = _kinematics(args.geometry)
-    rho = np.array(args.lengths) * 1e-3
+    rho = _corrections(args.geometry).real(np.array(args.lengths) * 1e-3)  # actuator -> real lengths
     seed_p = seed_r = None
     if args.seed is not None:
         _finite(args.seed, ["seed X", "seed Y", "seed Z", "seed PHI", "seed THETA", "seed SIGMA"])
@@ -264,8 +278,31 @@ def build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--sweep-share", type=float, default=1.0, help="share of the furthest sweeps used, (0, 1] (default 1)")
     camp.add_argument("--validation-poses", type=int, default=8, help="poses of the accuracy check (default 8)")
     camp.add_argument("--topics", default="", help="comma-separated topics to record (default: the recorder's list)")
+    camp.add_argument("--steps", default="", help="comma-separated steps to run (default: all five, in order)")
+    camp.add_argument("--geometry", metavar="FILE", default="",
+                      help="(calibrated) geometry the controller nodes load (default: nominal)")
     camp.add_argument("--json", action="store_true", help="print the result as JSON")
     camp.set_defaults(func=None, show=None)
+
+    acc = sub.add_parser("accuracy", help="commanded against measured platform poses of a campaign bag's accuracy check, "
+                         "in a calibrated model's frames")
+    acc.add_argument("bag", help="bag with an accuracy_check step (e.g. from `hexapod campaign --geometry FILE "
+                     "--steps register_station,accuracy_check`)")
+    acc.add_argument("--model", metavar="FILE", required=True,
+                     help="calibrated geometry (its metrology section gives the frames)")
+    acc.add_argument("--json", action="store_true", help="print one JSON object")
+    acc.set_defaults(func=None, show=None)
+
+    cal = sub.add_parser("calibrate", help="offline calibration from a campaign bag: direct and indirect methods, "
+                         "calibrated geometry, report")
+    cal.add_argument("bag", help="campaign bag directory (bags/<run-id>) or .mcap file")
+    cal.add_argument("--out", metavar="FILE", help="calibrated geometry YAML (default: <bag>-calibrated.yaml)")
+    cal.add_argument("--report", metavar="DIR", help="write report.md and PNG plots to DIR")
+    cal.add_argument("--method", choices=["direct", "indirect_42", "indirect_48"],
+                     help="model written to --out (default: the best on the validation poses)")
+    cal.add_argument("--truth", metavar="AS_BUILT", help="as-built cell YAML of a simulated campaign: compare with the truth")
+    common(cal)
+    cal.set_defaults(func=None, show=None)
 
     rec = sub.add_parser("bag-recover", help="rebuild a bag cut short by a crash (no metadata.yaml) into DIR-recovered")
     rec.add_argument("bag", help="bag directory (bags/<run-id>)")
@@ -294,19 +331,29 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "campaign":
-            from hexapod_ros.campaign_run import run_campaign
+            from hexapod_ros.campaign_run import STEPS, run_campaign
 
             if not 0 < args.sweep_share <= 1 or args.validation_poses < 1:
                 raise CliError(f"--sweep-share must be in (0, 1] and --validation-poses >= 1, got {args.sweep_share}, "
                                f"{args.validation_poses}")
             try:
                 topics = [t.strip() for t in args.topics.split(",") if t.strip()] or None
-                res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics)
+                steps = tuple(t.strip() for t in args.steps.split(",") if t.strip())
+                res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics,
+                                   geometry=args.geometry, steps=steps or STEPS)
             except (FileExistsError, RuntimeError) as exc:
                 raise CliError(str(exc)) from None
             if args.json:
                 print(json.dumps(res))
             return 0 if res["ok"] else 1
+        if args.command == "accuracy":
+            from hexapod_ros.calibrate_cmd import run_accuracy
+
+            return run_accuracy(args)
+        if args.command == "calibrate":
+            from hexapod_ros.calibrate_cmd import run_calibrate
+
+            return run_calibrate(args)
         if args.command == "bag-recover":
             from hexapod_ros.bag.store import BagError, recover
 

@@ -11,7 +11,12 @@ Starts kinematics_server as its own process, then, as any client would over DDS:
      singularity certificate) and runs workspace_guard in line: valid setpoints reach the
      driver topic, the first one beyond the stroke stops the stream with its reason (latched);
   5. runs the calibration campaign (`hexapod campaign`): the simulated cell with tracker_ingester,
-     calibration and recorder, every step called as a service, the run left in bags/<run-id>/.
+     calibration and recorder, every step called as a service, the run left in bags/<run-id>/;
+  6. calibrates offline from that bag (`hexapod calibrate`): direct and indirect methods, the
+     calibrated geometry in bags/<run-id>-calibrated.yaml, the report in bags/<run-id>-report/;
+  7. loads the calibrated geometry into the controller nodes and measures the validation poses
+     again (`hexapod campaign --geometry ... --steps register_station,accuracy_check`, bag
+     bags/<run-id>-verify/), then prints commanded against measured poses before and after.
 Human output in mm and degrees; --json prints one object.
 """
 
@@ -124,6 +129,64 @@ def _workspace_and_guard(kin: Kinematics, geom_path: Path, env: dict[str, str], 
             guard.kill()
 
 
+def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: Any) -> dict[str, Any]:
+    """Steps 6 and 7: offline calibration of the campaign bag, then the validation poses measured
+    again with the calibrated model in the controller nodes; before/after in the model's frames."""
+    from hexapod_ros.bag.campaign_reader import read_campaign
+    from hexapod_ros.bag.store import BagError
+    from hexapod_ros.calibration_report import write_outputs
+    from hexapod_ros.campaign_run import run_campaign
+    from hexapod_ros.core.as_built import load_as_built
+    from hexapod_ros.core.calibration_direct import CalibrationError
+    from hexapod_ros.core.calibration_pipeline import commanded_vs_measured, run_calibration
+    from hexapod_ros.resources import config_dir
+
+    bag = Path(camp["bag"])
+    out: dict[str, Any] = {"ok": False}
+    say("\n6. offline calibration from the bag (direct and indirect methods):")
+    t0 = time.perf_counter()
+    try:
+        data = read_campaign(bag)
+        nominal = load_geometry(default_geometry_file())
+        cal = run_calibration(data, nominal, info={"bag": str(bag)}, truth=load_as_built(config_dir() / "as_built_sim.yaml"))
+        geometry_out = bag.with_name(bag.name + "-calibrated.yaml")
+        summary = write_outputs(cal, geometry_out, bag.with_name(bag.name + "-report"), None, str(bag))
+    except (BagError, CalibrationError, GeometryError) as exc:
+        say(f"   calibration failed: {exc}")
+        out["error"] = str(exc)
+        return out
+    out["analysis_s"] = time.perf_counter() - t0
+    for name, a in summary["accuracy"].items():
+        if a:
+            say(f"   {name:24s} validation position RMS {a['position_rms_mm']:9.4f} mm (predicted from the commanded "
+                "lengths)")
+    say(f"   best: {summary['best_method']}; geometry {geometry_out}; report {summary['output']['report']} "
+        f"({out['analysis_s']:.1f} s)")
+    out["summary"] = {k: summary[k] for k in ("best_method", "accuracy", "output")}
+    say("\n7. the calibrated model in the controller: the validation poses commanded and measured again:")
+    try:
+        ver = run_campaign(bag_dir=str(bag.parent), run_id=bag.name + "-verify", say=say,
+                           validation_poses=int(campaign.get("validation_poses", 8)),
+                           steps=("register_station", "accuracy_check"), geometry=str(geometry_out))
+    except (FileExistsError, RuntimeError) as exc:
+        say(f"   verification failed to start: {exc}")
+        out["error"] = str(exc)
+        return out
+    out["verify"] = ver
+    if not ver.get("ok"):
+        return out
+    model = cal.model()
+    before = commanded_vs_measured(data, model).summary()
+    after = commanded_vs_measured(read_campaign(Path(ver["bag"])), model).summary()
+    say(f"\n   {'commanded vs measured pose':28s} {'poses':>5s} {'position RMS':>13s} {'max':>9s} {'x, y RMS':>9s} "
+        f"{'orientation RMS':>16s}")
+    for label, s_ in (("before (nominal model)", before), (f"after ({cal.best})", after)):
+        say(f"   {label:28s} {s_['poses']:5d} {s_['position_rms_mm']:10.4f} mm {s_['position_max_mm']:9.4f} "
+            f"{s_['horizontal_rms_mm']:9.4f} {s_['orientation_rms_deg']:12.5f} deg")
+    out.update(before=before, after=after, ok=True)
+    return out
+
+
 def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200, campaign: dict[str, Any] | None = None) -> int:
     """Steps 1-4; then, with `campaign` (keyword arguments of run_campaign), step 5: the calibration
     campaign on the simulated cell, recorded to bags/<run-id>/."""
@@ -140,6 +203,10 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200, campaign: 
             res = {"ok": False, "error": str(exc)}
             say(f"   campaign failed to start: {exc}")
         result["campaign"] = res
+        if res.get("ok"):
+            res_cal = _calibrate_and_verify(res, campaign, say)
+            result["calibration"] = res_cal
+            res = {**res, "ok": bool(res_cal.get("ok"))}
         result["ok"] = bool(result.get("ok")) and bool(res.get("ok"))
         say("\ndemo " + ("passed" if result["ok"] else "FAILED") + (f"; the run is in {res.get('bag')}" if res.get("ok") else ""))
         code = 0 if result["ok"] else 1

@@ -109,7 +109,7 @@ def test_the_committed_sample_bag_reads_with_both_readers() -> None:
 
     bag = Path(__file__).resolve().parent.parent / "bags" / "sample-campaign"
     ours = Counter(topic for topic, _, _ in read_messages(bag))
-    assert ours["/tracker/measurements"] == 225 and ours["/hexapod/calibration/events"] == 72
+    assert ours["/tracker/measurements"] == 252 and ours["/hexapod/calibration/events"] == 72
     with open(bag / "sample-campaign.mcap", "rb") as fh:
         theirs = Counter(ch.topic for _s, ch, _m, _d in make_reader(fh, decoder_factories=[DecoderFactory()])
                          .iter_decoded_messages())

@@ -3,23 +3,23 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 87839793415
+    nanoseconds: 93264611416
   files:
   - duration:
-      nanoseconds: 87839793415
-    message_count: 2057
+      nanoseconds: 93264611416
+    message_count: 2193
     path: sample-campaign.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797288734347806217
-  message_count: 2057
+      nanoseconds_since_epoch: 1797295856719967802
+  message_count: 2193
   relative_file_paths:
   - sample-campaign.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797288734347806217
+    nanoseconds_since_epoch: 1797295856719967802
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 225
+  - message_count: 252
     topic_metadata:
       name: /tracker/measurements
       offered_qos_profiles: []
@@ -43,7 +43,7 @@ rosbag2_bagfile_information:
       type: hexapod_interfaces/msg/SafetyState
       type_description_hash: 
         RIHS01_326bef47c5f67a98959fcfdd07f171e26fe0afd3540489a6aa802f5ff5c1e4ae
-  - message_count: 1759
+  - message_count: 1868
     topic_metadata:
       name: /hexapod/driver/state
       offered_qos_profiles: []

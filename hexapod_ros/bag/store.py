@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -166,6 +167,6 @@ def recover(path: Path) -> tuple[Path, int]:
                         elif isinstance(rec, Message) and rec.channel_id in channels:
                             w.write(channels[rec.channel_id].topic, rec.log_time, rec.data)
                             n += 1
-                except (McapError, EOFError, ValueError, OSError, AssertionError):
+                except (McapError, EOFError, ValueError, OSError, AssertionError, struct.error):
                     pass  # the torn end of the file: everything before it is kept
     return out, n

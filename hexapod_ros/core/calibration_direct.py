@@ -175,8 +175,10 @@ def make_model(name: str, nominal: HexapodGeometry, a_nest: FloatArray, b_f: Flo
     Returns the model, T_b (nest -> calibrated base) and T_p (F -> calibrated platform)."""
     t_b = paper_frame(a_nest, nominal.base_joints)
     t_p = paper_frame(b_f, nominal.platform_joints)
-    geom = make_geometry(name, t_b.apply(a_nest), t_p.apply(b_f), nominal.stroke_min, nominal.stroke_max,
-                         source=str(info.get("bag", "")))
+    # the stroke in real lengths: the actuators' own limits (the nominal stroke) through the corrections,
+    # so that a check on real lengths is the check the drive makes on its own lengths
+    geom = make_geometry(name, t_b.apply(a_nest), t_p.apply(b_f), actuators.real(nominal.stroke_min),
+                         actuators.real(nominal.stroke_max), source=str(info.get("bag", "")))
     return CalibratedModel(geom, actuators, t_b, t_p.apply(reflectors_f), info), t_b, t_p
 
 
@@ -197,7 +199,9 @@ class AccuracyCheck:
     def summary(self) -> dict[str, Any]:
         norms = np.linalg.norm(self.position_error, axis=1)
         refl = np.linalg.norm(self.reflector_error, axis=2) if self.reflector_error.size else np.zeros((0, 0))
+        horiz = float(np.sqrt(np.mean(np.sum(self.position_error[:, :2] ** 2, axis=1)))) if norms.size else float("nan")
         return {"poses": len(self.labels), "position_rms_mm": self.position_rms * 1e3,
+                "horizontal_rms_mm": horiz * 1e3,  # x, y only, as the paper's Table 5
                 "position_max_mm": float(norms.max() * 1e3) if norms.size else float("nan"),
                 "orientation_rms_deg": float(np.degrees(np.sqrt(np.mean(self.orientation_error**2))))
                 if norms.size else float("nan"),

@@ -60,8 +60,9 @@ def observability(jac: FloatArray) -> Observability:
     rank = int(np.sum(s > tol))
     smin, smax = float(s[-1]), float(s[0])
     o1 = float(np.exp(np.mean(np.log(np.maximum(s, 1e-300))))) / np.sqrt(n)
-    return Observability(s, rank, m, n, smax / smin if smin > 0 else np.inf, o1, smin / smax, smin, smin**2 / smax,
-                         float(1.0 / np.sum(1.0 / np.maximum(s, 1e-300))))
+    cond = smax / smin if smin > 0 else np.inf
+    o5 = float(1.0 / np.sum(1.0 / np.maximum(s, 1e-300)))
+    return Observability(np.asarray(s, dtype=np.float64), rank, m, n, cond, o1, smin / smax, smin, smin**2 / smax, o5)
 
 
 @dataclass
@@ -113,7 +114,7 @@ def indirect_calibration(poses: list[PoseData], frame: ReflectorFrame, a0: Float
     it_max = 0
     for i in range(6):
         theta = np.concatenate([a0[i], b0_f[i], [0.0], [0.0] if gains else []])
-        for it in range(1, max_iterations + 1):
+        for it in range(1, max_iterations + 1):  # noqa: B007 (the count is reported)
             res, jac = _leg_residual(theta, rot, pos, cmd[:, i], gains)
             step, *_ = np.linalg.lstsq(jac, -res, rcond=None)
             theta = theta + step

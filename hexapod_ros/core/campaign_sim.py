@@ -62,7 +62,7 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
             a = cell.true.base_joints
             b = p + cell.true.platform_joints @ r.T
             true_pts, _ = target_positions(names, layout, a, b, p, r)
-            pts, _cov, lost = measure(np.repeat(true_pts, repeats, axis=0), station, model, rng)
+            pts, _cov, _lost = measure(np.repeat(true_pts, repeats, axis=0), station, model, rng)
             mean_t = np.nanmean(pts.reshape(len(names), repeats, 3), axis=1)
             cov_t = model.covariance(mean_t) / repeats
             pose = PoseData(step, k + 1, cp.labels[k], cp.positions[k], cp.rotations[k], cmd[k])

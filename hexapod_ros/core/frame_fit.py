@@ -33,11 +33,11 @@ class Rigid:
 
     def apply(self, points: FloatArray) -> FloatArray:
         """Points (..., 3) -> (..., 3)."""
-        return np.asarray(points) @ self.rotation.T + self.translation
+        return np.asarray(np.asarray(points) @ self.rotation.T + self.translation)
 
     def apply_rotation(self, rotations: FloatArray) -> FloatArray:
         """Rotations (..., 3, 3) of a body, expressed in the `to` frame."""
-        return np.einsum("ij,...jk->...ik", self.rotation, rotations)
+        return np.asarray(np.einsum("ij,...jk->...ik", self.rotation, rotations))
 
     def inverse(self) -> Rigid:
         rt = self.rotation.T
@@ -112,7 +112,7 @@ def _rotation_between(a: FloatArray, b: FloatArray) -> FloatArray:
         return 2.0 * np.outer(axis, axis) - np.eye(3)
     k = v / s
     kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+    return np.asarray(np.eye(3) + s * kx + (1 - c) * (kx @ kx))
 
 
 def paper_frame(measured: FloatArray, nominal: FloatArray, up: FloatArray | None = None,

@@ -24,8 +24,9 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-#: warn when the centre's standard deviation along the cap axis exceeds this (m)
-AXIAL_SIGMA_WARNING = 50e-6
+#: warn when the centre's standard deviation along the cap axis exceeds this (m): the length
+#: offsets absorb much of it, but a joint this uncertain needs a wider sweep
+AXIAL_SIGMA_WARNING = 0.5e-3
 #: warn when the cap's half-angle is below this (rad)
 CAP_WARNING = np.radians(10.0)
 
@@ -119,7 +120,7 @@ def fit_sphere(points: FloatArray, covariances: FloatArray | None = None, what: 
     dof = n - 4
     chi2 = float(np.sum(w * res**2))
     if cov is None:  # unit weights: the a-posteriori variance is the only noise estimate
-        factor = chi2 / dof if dof > 0 else np.inf
+        factor = chi2 / dof if dof > 0 else np.nan  # four points: an exact sphere, no noise estimate
     else:  # stated noise, inflated when the residuals say it is larger
         factor = max(1.0, chi2 / dof) if dof > 0 else 1.0
     try:
@@ -130,12 +131,16 @@ def fit_sphere(points: FloatArray, covariances: FloatArray | None = None, what: 
     axis = u.mean(axis=0)
     axis /= np.linalg.norm(axis)
     half = float(np.max(np.arccos(np.clip(u @ axis, -1.0, 1.0))))
-    s_ax = float(np.sqrt(max(axis @ ccov @ axis, 0.0)))
-    proj = np.eye(3) - np.outer(axis, axis)
-    s_tr = float(np.sqrt(max(np.linalg.eigvalsh(proj @ ccov @ proj).max(), 0.0)))
     warning = ""
+    if np.all(np.isfinite(ccov)):
+        s_ax = float(np.sqrt(max(axis @ ccov @ axis, 0.0)))
+        proj = np.eye(3) - np.outer(axis, axis)
+        s_tr = float(np.sqrt(max(np.linalg.eigvalsh(proj @ ccov @ proj).max(), 0.0)))
+    else:
+        s_ax = s_tr = float("nan")
+        warning = "4 points and no stated noise: the sphere is exact, its uncertainty unknown; "
     if half < CAP_WARNING or s_ax > AXIAL_SIGMA_WARNING:
-        warning = (f"small cap: half-angle {np.degrees(half):.1f} deg, centre uncertain by {s_ax * 1e3:.3f} mm (1 sigma) "
+        warning += (f"small cap: half-angle {np.degrees(half):.1f} deg, centre uncertain by {s_ax * 1e3:.3f} mm (1 sigma) "
                    "along the cap axis; sweep the joint further")
     return SphereFit(centre=c, radius=float(r), rms=float(np.sqrt(np.mean(res**2))), covariance=ccov, cap_axis=axis,
                      cap_half_angle=half, sigma_axial=s_ax, sigma_transverse=s_tr, points=n, iterations=it,

@@ -88,7 +88,9 @@ class Calibration(Node):
         ev.header.frame_id = "hexapod_base"
         if pose is not None:
             arrays_to_pose(pose[0], pose[1], ev.commanded_pose)
-            ev.commanded_legs = self._model.kin.leg_lengths(pose[0][None], pose[1][None])[0].tolist()
+            # what the drives are commanded: actuator lengths (the model's corrections applied)
+            real = self._model.kin.leg_lengths(pose[0][None], pose[1][None])[0]
+            ev.commanded_legs = self._model.command(real).tolist()
         self._events.publish(ev)
 
     @staticmethod

@@ -5,32 +5,54 @@ from __future__ import annotations
 import sys
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hexapod_ros.core.geometry import GeometryError, load_geometry
+import numpy as np
+
+from hexapod_ros.core.calibrated_model import ActuatorCorrection, load_calibrated
+from hexapod_ros.core.geometry import GeometryError
 from hexapod_ros.core.kinematics import Kinematics
 from hexapod_ros.resources import default_geometry_file
 
 
 @dataclass
 class Model:
-    """A loaded geometry, its kinematics and the file it came from."""
+    """A loaded geometry, its kinematics, its actuator corrections and the file it came from.
+
+    The kinematics work in real lengths (joint centre to joint centre); on every ROS interface leg
+    lengths are the actuators' own (what the drives take and the encoders report). A calibrated
+    geometry file carries `actuator_corrections` (real = offset + (1 + gain) * actuator length);
+    `command` and `real` convert between the two (identity for an uncalibrated geometry)."""
 
     kin: Kinematics
     path: Path
+    actuators: ActuatorCorrection = field(default_factory=ActuatorCorrection.none)
+
+    def command(self, real: np.ndarray) -> np.ndarray:
+        """Actuator lengths (..., 6) m for real lengths."""
+        return real if self.actuators.is_identity else self.actuators.command(real)
+
+    def real(self, command: np.ndarray) -> np.ndarray:
+        """Real lengths (..., 6) m of actuator lengths."""
+        return command if self.actuators.is_identity else self.actuators.real(command)
+
+    @property
+    def calibrated(self) -> bool:
+        return not self.actuators.is_identity
 
 
 def load_model(path: str) -> Model:
-    """Load a geometry file (empty = nominal MOOG 5000E) into a kinematics model; GeometryError on refusal."""
+    """Load a geometry file (empty = nominal MOOG 5000E; a calibrated one with its actuator
+    corrections) into a kinematics model; GeometryError on refusal."""
     p = Path(path) if path else default_geometry_file()
-    geom = load_geometry(p)
+    cal = load_calibrated(p)
     try:
-        kin = Kinematics(geom)
+        kin = Kinematics(cal.geometry)
     except ValueError as exc:
         raise GeometryError(f"geometry file '{p}': {exc}") from None
-    return Model(kin, p.resolve())
+    return Model(kin, p.resolve(), cal.actuators)
 
 
 class StreamLane:

@@ -149,7 +149,7 @@ class KinematicsServer(Node):
             resp.valid, resp.reachable, resp.message = False, False, f"pose: {exc}"
             return resp
         resp.valid = True
-        resp.leg_lengths = ik.lengths[0].tolist()
+        resp.leg_lengths = self._model.command(ik.lengths[0]).tolist()
         resp.leg_status = [int(v) for v in ik.leg_status[0]]
         resp.stroke_margin = ik.stroke_margin[0].tolist()
         resp.violations = kin.violations(ik)
@@ -166,7 +166,7 @@ class KinematicsServer(Node):
     def _solve_fk(self, req: SolveFK.Request, resp: SolveFK.Response) -> SolveFK.Response:
         kin = self._model.kin
         try:
-            rho = leg_lengths_from_request(req.leg_lengths)
+            rho = self._model.real(leg_lengths_from_request(req.leg_lengths))
             if req.use_seed:
                 seed_p, seed_r = pose_to_arrays(req.seed, "seed")
             else:
@@ -213,7 +213,7 @@ class KinematicsServer(Node):
                 return
             self._last_pose = now
         try:
-            rho = joint_state_lengths(msg.name, msg.position)
+            rho = self._model.real(joint_state_lengths(msg.name, msg.position))
         except RequestError as exc:
             self._bad_joint_states += 1
             self.get_logger().warning(f"ignored joint state ({self._bad_joint_states} so far): {exc}",

@@ -168,8 +168,8 @@ class TrajectoryPlanner(Node):
         return float(self.get_clock().now().nanoseconds * 1e-9)
 
     def _on_joint_state(self, msg: JointState) -> None:
-        try:
-            legs = joint_state_lengths(msg.name, msg.position)
+        try:  # real lengths from here on: the planner's kinematics work in them
+            legs = self._model.real(joint_state_lengths(msg.name, msg.position))
         except RequestError:
             return
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9

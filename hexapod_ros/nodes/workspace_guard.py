@@ -166,7 +166,7 @@ class WorkspaceGuard(Node):
         resp.violations = int(res.violations[0])
         resp.margin = float(res.margin[0])
         resp.reasons = res.reasons(0)
-        resp.leg_lengths = res.lengths[0].tolist()
+        resp.leg_lengths = self._model.command(res.lengths[0]).tolist()
         resp.stroke_margin = res.stroke_margin[0].tolist()
         resp.base_joint_angle = res.base_angle[0].tolist()
         resp.platform_joint_angle = res.platform_angle[0].tolist()
@@ -263,7 +263,7 @@ class WorkspaceGuard(Node):
         out = JointState()
         out.header = msg.header
         out.name = list(LEG_NAMES)
-        out.position = res.lengths[0].tolist()
+        out.position = self._model.command(res.lengths[0]).tolist()
         self._cmd_pub.publish(out)
         self._forwarded += 1
 

@@ -1,0 +1,110 @@
+"""`hexapod calibrate BAG`: read the campaign, run every method, write the model and the report.
+
+Exit status: 0 every method ran and the models were validated; 3 partial (a method or the
+validation could not run, e.g. a truncated bag: what could be computed is written and printed);
+2 the bag cannot be read or the input is bad.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from hexapod_ros.bag.store import BagError
+from hexapod_ros.core.calibration_direct import CalibrationError
+from hexapod_ros.core.geometry import GeometryError, load_geometry
+from hexapod_ros.resources import default_geometry_file
+
+
+def _fail(args: argparse.Namespace, message: str) -> int:
+    if args.json:
+        print(json.dumps({"error": message}))
+    else:
+        print(f"hexapod calibrate: {message}", file=sys.stderr)
+    return 2
+
+
+def _print(res: dict[str, Any]) -> None:
+    print(f"campaign {res['bag']}: poses {res['poses']}")
+    for w in res["warnings"]:
+        print(f"  warning: {w}")
+    for k, e in res["errors"].items():
+        print(f"  {k}: not computed: {e}")
+    print("validation poses (not used for identification), platform position error:")
+    print(f"  {'model':24s} {'poses':>5s} {'RMS mm':>9s} {'max mm':>9s} {'orient. RMS deg':>16s}")
+    for name, a in res["accuracy"].items():
+        if a:
+            print(f"  {name:24s} {a['poses']:5d} {a['position_rms_mm']:9.4f} {a['position_max_mm']:9.4f} "
+                  f"{a['orientation_rms_deg']:16.5f}")
+    print(f"best method: {res['best_method']}")
+    if "truth" in res:
+        for m, t in res["truth"].items():
+            if isinstance(t, dict) and "across_leg_max_mm" in t:
+                print(f"  truth, {m}: joint centres across the legs within {t['across_leg_max_mm']:.4f} mm, along "
+                      f"within {t['along_leg_max_mm']:.4f} mm; all within 3 sigma: {t['all_within_3_sigma']}")
+    out = res.get("output", {})
+    if "geometry" in out:
+        print(f"calibrated geometry ({out['method']}): {out['geometry']}")
+    if "report" in out:
+        print(f"report: {out['report']}")
+    print(f"analysis took {res['analysis_s']:.2f} s")
+
+
+def run_calibrate(args: argparse.Namespace) -> int:
+    from hexapod_ros.bag.campaign_reader import read_campaign
+    from hexapod_ros.calibration_report import write_outputs
+    from hexapod_ros.core.as_built import load_as_built
+    from hexapod_ros.core.calibration_pipeline import run_calibration
+
+    t0 = time.perf_counter()
+    try:
+        nominal = load_geometry(args.geometry or default_geometry_file())
+        truth = load_as_built(args.truth) if args.truth else None
+        data = read_campaign(args.bag)
+    except (BagError, GeometryError) as exc:
+        return _fail(args, str(exc))
+    bag = str(Path(args.bag))
+    out = run_calibration(data, nominal, info={"bag": bag}, truth=truth)
+    geometry_out = Path(args.out) if args.out else Path(str(Path(args.bag)).rstrip("/") + "-calibrated.yaml")
+    try:
+        res = write_outputs(out, geometry_out if out.models else None, Path(args.report) if args.report else None,
+                            args.method, bag)
+    except CalibrationError as exc:
+        return _fail(args, str(exc))
+    res["analysis_s"] = round(time.perf_counter() - t0, 3)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        _print(res)
+    return 0 if not out.errors and out.models else 3
+
+
+def run_accuracy(args: argparse.Namespace) -> int:
+    """`hexapod accuracy BAG --model FILE`: commanded against measured poses of the accuracy check."""
+    from hexapod_ros.bag.campaign_reader import read_campaign
+    from hexapod_ros.calibration_report import _r
+    from hexapod_ros.core.calibrated_model import load_calibrated
+    from hexapod_ros.core.calibration_pipeline import commanded_vs_measured
+
+    try:
+        model = load_calibrated(args.model)
+        data = read_campaign(args.bag)
+        acc = commanded_vs_measured(data, model)
+    except (BagError, GeometryError, CalibrationError) as exc:
+        return _fail(args, str(exc))
+    res = _r({"bag": str(args.bag), "model": str(args.model), **acc.summary()})
+    if args.json:
+        print(json.dumps(res))
+        return 0
+    print(f"{res['bag']}: {res['poses']} poses, commanded against measured (frames of {res['model']})")
+    for row in res["per_pose"]:
+        e = row["position_error_mm"]
+        print(f"  {row['pose']:16s} dx {e[0]:9.4f}  dy {e[1]:9.4f}  dz {e[2]:9.4f} mm   "
+              f"orientation {row['orientation_error_deg']:.5f} deg")
+    print(f"position RMS {res['position_rms_mm']:.4f} mm (horizontal {res['horizontal_rms_mm']:.4f} mm), "
+          f"max {res['position_max_mm']:.4f} mm; orientation RMS {res['orientation_rms_deg']:.5f} deg")
+    return 0
