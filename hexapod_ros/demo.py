@@ -93,6 +93,16 @@ def _workspace_and_guard(kin: Kinematics, geom_path: Path, env: dict[str, str], 
         while (pub.get_subscription_count() == 0 or node.count_publishers("/hexapod/driver/command") == 0) \
                 and time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
+        # the guard reads setpoints best effort: a writer that sees the reader can still lose the
+        # first samples until the reader has matched it too. Probe with home until one comes back.
+        end = time.monotonic() + 20.0
+        while not commands and time.monotonic() < end:
+            probe = PoseStamped()
+            probe.pose.position.z = float(kin.home_position[2])
+            pub.publish(probe)
+            for _ in range(4):
+                rclpy.spin_once(node, timeout_sec=0.05)
+        commands.clear()
         say("   workspace_guard in line: 20 setpoints rising 15 mm each from home, streamed to the driver topic ...")
         for k in range(20):
             msg = PoseStamped()

@@ -75,6 +75,35 @@ def test_an_independent_reader_decodes_the_same_bag(campaign: dict[str, Any]) ->
     assert first_event is not None and first_event.step == "register_station" and first_event.run_id == "sim-1"
 
 
+def _hexapod(*args: str, cwd: Path, timeout: float = 400.0) -> tuple[int, dict[str, Any]]:
+    res = subprocess.run([str(VENV_BIN / "hexapod"), *args, "--json"], capture_output=True, text=True, timeout=timeout,
+                         cwd=cwd)
+    assert res.stdout.strip(), res.stderr[-3000:]
+    return res.returncode, json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def test_the_calibrated_model_in_the_controller_makes_the_commanded_pose_the_reached_pose(
+        campaign: dict[str, Any], tmp_path: Path) -> None:
+    """The loop closed on the simulated as-built cell: calibrate the recorded (reduced) campaign,
+    load the model into kinematics_server, workspace_guard, trajectory_planner and calibration,
+    command the validation poses again and measure them with the simulated tracker."""
+    bag = Path(campaign["bag"])
+    model = tmp_path / "calibrated.yaml"
+    code, cal = _hexapod("calibrate", str(bag), "--out", str(model), cwd=tmp_path)
+    assert code == 0, cal.get("errors")
+    assert cal["accuracy"]["before (nominal model)"]["position_rms_mm"] > 1.0
+    code, ver = _hexapod("campaign", "--bag-dir", str(tmp_path), "--run-id", "verify", "--geometry", str(model),
+                         "--steps", "register_station,accuracy_check", "--validation-poses", "3", cwd=tmp_path)
+    assert code == 0 and ver["ok"], ver
+    code, before = _hexapod("accuracy", str(bag), "--model", str(model), cwd=tmp_path)
+    assert code == 0 and before["poses"] == 3 and before["position_rms_mm"] > 1.0
+    code, after = _hexapod("accuracy", str(tmp_path / "verify"), "--model", str(model), cwd=tmp_path)
+    # reduced sweeps (0.3) leave the joint centres less certain than a full campaign: 0.05 mm here,
+    # about 0.01 mm with full sweeps (the sample bag)
+    assert code == 0 and after["poses"] == 3 and after["position_rms_mm"] < 0.05, after
+    assert after["orientation_rms_deg"] < 0.005
+
+
 def _call(node: Any, name: str, timeout: float = 60.0) -> Any:
     import rclpy
     from std_srvs.srv import Trigger

@@ -358,8 +358,12 @@ def test_driver_refuses_setpoints_beyond_its_stroke_whatever_the_guard_said(clie
     msg = JointState(name=list(LEG_NAMES), position=legs.tolist())
     msg.header.stamp = client.node.get_clock().now().to_msg()
     assert wait_for(lambda: pub.get_subscription_count() > 0, 5.0)
-    pub.publish(msg)
-    assert wait_for(lambda: client.latest["driver"].state_name == "FAULT", 5.0)
+
+    def faulted() -> bool:  # the driver reads commands best effort: repeat until one gets through
+        pub.publish(msg)
+        return bool(client.latest["driver"].state_name == "FAULT")
+
+    assert wait_for(faulted, 5.0)
     fault = client.latest["driver"].fault
     assert "leg_3" in fault and "stroke" in fault
     client.node.destroy_publisher(pub)

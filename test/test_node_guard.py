@@ -44,10 +44,14 @@ def call(client: tuple[Any, SingleThreadedExecutor], srv: Any, name: str, req: A
     node, ex = client
     cli = node.create_client(srv, name)
     assert cli.wait_for_service(timeout_sec=20.0), name
-    fut = cli.call_async(req)
-    ex.spin_until_future_complete(fut, timeout_sec=10.0)
-    assert fut.done()
-    return fut.result()
+    for _attempt in range(2):
+        # a request sent right after discovery can lose its response (the client's response reader
+        # not matched yet at the server: a known DDS service race); the second call must be answered
+        fut = cli.call_async(req)
+        ex.spin_until_future_complete(fut, timeout_sec=10.0)
+        if fut.done():
+            return fut.result()
+    raise AssertionError(f"{name}: no answer to two requests")
 
 
 def pose(z: float, x: float = 0.0) -> Pose:
@@ -101,6 +105,13 @@ def test_in_line_forwarding_latch_and_reset(guard_node: NodeProcess, client: Any
         pub.publish(msg)
         time.sleep(0.01)
 
+    # the guard reads setpoints best effort: until its reader has matched this writer too, samples
+    # can be lost. Probe until one comes back, then count exactly.
+    end = time.monotonic() + 10
+    while not commands and time.monotonic() < end:
+        send(1.15, 0)
+    time.sleep(0.2)
+    commands.clear()
     for k in range(10):
         send(1.15 + 0.005 * k, k)
     assert wait_for(lambda: len(commands) >= 10, 10), len(commands)

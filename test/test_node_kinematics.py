@@ -180,3 +180,28 @@ def test_load_geometry_at_run_time(server: NodeProcess, rclpy_node: Any, tmp_pat
     assert set_param(rclpy_node, "geometry_file", "").results[0].successful  # back to nominal
     l_nom = call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", req).leg_lengths
     assert abs(l_moved[2] - l_nom[2]) > 1e-4 and abs(l_moved[0] - l_nom[0]) < 1e-12
+
+
+def test_a_calibrated_geometry_applies_its_actuator_corrections(server: NodeProcess, rclpy_node: Any) -> None:
+    """Leg lengths on the interface are actuator lengths: IK answers what to command, FK takes what
+    the encoders say; the kinematics between them work on the real joint-centre distances."""
+    from hexapod_ros.core.calibrated_model import load_calibrated
+
+    path = Path(__file__).resolve().parent.parent / "bags" / "sample-campaign-calibrated.yaml"
+    cal = load_calibrated(path)
+    kin_cal = Kinematics(cal.geometry)
+    ok = call(rclpy_node, LoadGeometry, "/hexapod/kinematics/load_geometry", LoadGeometry.Request(path=str(path)))
+    try:
+        assert ok.success, ok.message
+        p, r = pose_from_tt(0.03, 0.02, 1.20, 0.4, 0.08, 0.02)
+        resp = call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", ik_request(p[0], r[0]))
+        real = kin_cal.leg_lengths(p, r)[0]
+        np.testing.assert_allclose(resp.leg_lengths, cal.actuators.command(real), atol=1e-12)
+        assert np.max(np.abs(np.array(resp.leg_lengths) - real)) > 1e-3  # the corrections are millimetres
+        req = SolveFK.Request()
+        req.leg_lengths = list(resp.leg_lengths)
+        fk = call(rclpy_node, SolveFK, "/hexapod/kinematics/solve_fk", req)
+        got = np.array([fk.pose.position.x, fk.pose.position.y, fk.pose.position.z])
+        assert fk.success and np.max(np.abs(got - p[0])) < 1e-9
+    finally:
+        assert set_param(rclpy_node, "geometry_file", "").results[0].successful
