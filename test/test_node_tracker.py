@@ -54,6 +54,9 @@ def test_file_import_keeps_good_rows_and_names_bad_ones(tmp_path: Path, rclpy_no
     try:
         cli = rclpy_node.create_client(ImportPoints, "/tracker/import_file")
         assert cli.wait_for_service(timeout_sec=20.0)
+        # the points are published once (volatile): the subscription must be matched both ways first
+        assert _spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/tracker/measurements") > 0, 10.0)
+        _spin_until(rclpy_node, lambda: False, 0.5)
         fut = cli.call_async(ImportPoints.Request(path=str(f), station="S7"))
         rclpy.spin_until_future_complete(rclpy_node, fut, timeout_sec=10.0)
         resp = fut.result()

@@ -1,6 +1,10 @@
 """rclpy nodes: parameters, topics, services and actions; every computation is in hexapod_ros.core."""
 
 import os
+import signal
+import sys
+import threading
+from typing import Any
 
 # One BLAS thread per node process, unless the user chose otherwise: the cell runs many node
 # processes on few cores, their matrices are small (gain nothing from threads), and OpenBLAS worker
@@ -8,3 +12,24 @@ import os
 # any node module imports numpy.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+
+NODE_EXECUTABLES = ("kinematics_server", "workspace_guard", "joint_driver_sim", "trajectory_planner", "recorder",
+                    "tracker_ingester", "calibration")
+
+
+def _interrupted_while_starting(signum: int, frame: Any) -> None:
+    # Ctrl-C while the node process is still importing numpy, scipy and rclpy (seconds on a loaded
+    # machine): nothing is open yet, so leave quietly instead of with an import traceback
+    sys.stderr.write("interrupted while starting: nothing to close, exiting\n")
+    sys.stderr.flush()
+    os._exit(0)
+
+
+if os.path.basename(sys.argv[0]) in NODE_EXECUTABLES and threading.current_thread() is threading.main_thread():
+    signal.signal(signal.SIGINT, _interrupted_while_starting)
+
+
+def startup_done() -> None:
+    """From here on Ctrl-C is the node's clean shutdown (KeyboardInterrupt, rclpy's handler)."""
+    if signal.getsignal(signal.SIGINT) is _interrupted_while_starting:
+        signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -223,6 +223,9 @@ def main(args: list[str] | None = None) -> int:
     import rclpy.utilities
     from rclpy.executors import ExternalShutdownException
 
+    from hexapod_ros.nodes import startup_done
+
+    startup_done()
     rclpy.init(args=args)
     try:
         node = Calibration()

@@ -107,6 +107,9 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
     import rclpy.utilities
     from rclpy.executors import ExternalShutdownException
 
+    from hexapod_ros.nodes import startup_done
+
+    startup_done()
     rclpy.init(args=args)
     try:
         node = factory()
