@@ -104,6 +104,16 @@ def test_the_calibrated_model_in_the_controller_makes_the_commanded_pose_the_rea
     assert after["orientation_rms_deg"] < 0.005
 
 
+def _quiet_start(node: Any) -> None:
+    """As `hexapod campaign` does: every node serving, then the start-up load (seven processes
+    importing numpy, scipy and rclpy on two cores) left to die down before the first motion."""
+    end = time.monotonic() + 60.0
+    want = {"/hexapod/calibration/base_joints", "/hexapod/guard/check_trajectory", "/hexapod/driver/enable"}
+    while not want <= {n for n, _ in node.get_service_names_and_types()} and time.monotonic() < end:
+        time.sleep(0.1)
+    time.sleep(3.0)
+
+
 def _call(node: Any, name: str, timeout: float = 60.0) -> Any:
     import rclpy
     from std_srvs.srv import Trigger
@@ -118,6 +128,7 @@ def _call(node: Any, name: str, timeout: float = 60.0) -> Any:
 
 def test_steps_fail_cleanly_when_the_tracker_is_offline_or_loses_the_beam(tmp_path: Path, rclpy_node: Any) -> None:
     with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "offline", nodes=(*CELL_NODES, "calibration")):
+        _quiet_start(rclpy_node)
         assert _call(rclpy_node, "/hexapod/driver/enable").success
         r = _call(rclpy_node, "/hexapod/calibration/register_station")
         assert not r.success and "offline" in r.message
@@ -151,6 +162,7 @@ def test_an_unreachable_pose_ends_the_step_with_the_guards_reason(tmp_path: Path
                   "-p", "envelope_z_max:=1.3"]
     with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "env", nodes=(*CELL_NODES, "tracker_ingester", "calibration"),
               extra_args={"workspace_guard": guard_args, "calibration": ["-p", "sweep_share:=0.3"]}):
+        _quiet_start(rclpy_node)
         assert _call(rclpy_node, "/hexapod/driver/enable").success
         assert _call(rclpy_node, "/hexapod/calibration/register_station").success
         r = _call(rclpy_node, "/hexapod/calibration/base_joints", 120.0)

@@ -38,7 +38,7 @@ from std_srvs.srv import Trigger
 from hexapod_ros.core import campaign
 from hexapod_ros.core.guard import Guard
 from hexapod_ros.core.orientation import matrix_to_rotation_vector, rotation_vector_to_matrix
-from hexapod_ros.nodes.common import load_model
+from hexapod_ros.nodes.common import exit_after_grace, load_model
 from hexapod_ros.nodes.conversions import arrays_to_pose
 
 PREFIX = "/hexapod/calibration"
@@ -240,6 +240,7 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        exit_after_grace("calibration")
         if rclpy.utilities.ok():
             rclpy.shutdown()
         ex.shutdown(timeout_sec=2.0)

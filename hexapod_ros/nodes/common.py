@@ -94,15 +94,17 @@ class StreamLane:
         """Stop the lane's executor and destroy its node (idempotent)."""
         if self._executor is None:
             return
-        self._executor.shutdown(timeout_sec=1.0)
+        done = self._executor.shutdown(timeout_sec=1.0)
         self._thread.join(timeout=1.0)
-        self.node.destroy_node()
+        if done and not self._thread.is_alive():  # never destroy a node an executor may still hold
+            self.node.destroy_node()
         self._executor = None  # type: ignore[assignment]
 
 
-def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = None) -> int:
+def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = None, grace: float = 5.0) -> int:
     """rclpy.init, build the node (a refused configuration exits 2 with its reason), spin until
-    Ctrl-C or shutdown, then clean up. The body of every node's main()."""
+    Ctrl-C or shutdown, then clean up (within `grace` s, see exit_after_grace). The body of every
+    node's main()."""
     import rclpy
     import rclpy.utilities
     from rclpy.executors import ExternalShutdownException
@@ -128,7 +130,24 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
         if rclpy.utilities.ok():
             raise
     finally:
+        exit_after_grace(name, grace)
         node.destroy_node()
         if rclpy.utilities.ok():
             rclpy.shutdown()
     return 0
+
+
+def exit_after_grace(name: str, grace: float = 5.0) -> None:
+    """Once a node is stopping: if its clean-up (destroying entities, the DDS participant) has not
+    finished within `grace` seconds, leave anyway. A node asked to stop must stop; a rare hang in
+    rclpy's or Fast DDS's tear-down under load must not keep a process of the cell alive."""
+    import os
+
+    def leave() -> None:
+        sys.stderr.write(f"{name}: clean-up did not finish within {grace:.0f} s; exiting\n")
+        sys.stderr.flush()
+        os._exit(0)
+
+    timer = threading.Timer(grace, leave)
+    timer.daemon = True
+    timer.start()

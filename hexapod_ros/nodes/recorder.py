@@ -109,7 +109,7 @@ class Recorder(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(Recorder, "recorder", args)
+    return run_node(Recorder, "recorder", args, grace=120.0)  # closing a long bag takes its time
 
 
 if __name__ == "__main__":

@@ -41,7 +41,7 @@ from hexapod_ros.core.frames import Frame, platform_to_tcp
 from hexapod_ros.core.geometry import GeometryError
 from hexapod_ros.core.orientation import matrix_to_quaternion, tt_to_matrix
 from hexapod_ros.core.trajectory import MotionLimits, PathPlanner, PathType, PlanningError, TimedPath
-from hexapod_ros.nodes.common import Model, load_model
+from hexapod_ros.nodes.common import Model, exit_after_grace, load_model
 from hexapod_ros.nodes.conversions import (
     RequestError,
     arrays_to_pose,
@@ -572,6 +572,7 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        exit_after_grace("trajectory_planner")
         # order matters: stop both executors and wait for the monitor thread before destroying the
         # nodes they spin (destroying a node under a spinning executor can crash the process)
         if rclpy.utilities.ok():
