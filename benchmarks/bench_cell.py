@@ -157,6 +157,13 @@ except BaseException:
 """
 
 
+def _joint_state_rate() -> float:
+    import yaml
+
+    cfg = yaml.safe_load((CONFIG / "cell.yaml").read_text())
+    return float(cfg["joint_driver_sim"]["ros__parameters"]["joint_state_rate"])
+
+
 def bench_latency(probe: Probe, steps: int = 40) -> dict[str, Any]:
     """Setpoint steps through the guard into the driver (guard and driver running, driver enabled)."""
     from geometry_msgs.msg import PoseStamped
@@ -238,7 +245,7 @@ def bench_latency(probe: Probe, steps: int = 40) -> dict[str, Any]:
             "transport_to_driver_input_p50_ms": float(np.percentile(tr, 50)) if tr.size else None,
             "transport_to_driver_input_p99_ms": float(np.percentile(tr, 99)) if tr.size else None,
             "note": "response includes the guard hop, the driver's servo (position loop 150 1/s) and the joint "
-                    "state period (4 ms at 250 Hz)"}
+                    f"state period ({1e3 / _joint_state_rate():.0f} ms, config/cell.yaml)"}
 
 
 def driver_stats(probe: Probe, seconds: float) -> dict[str, float]:
