@@ -69,8 +69,8 @@ def summary(out: CalibrationOutcome) -> dict[str, Any]:
                                        "residual_rms_mm": ind.residual_rms * 1e3, "iterations": ind.iterations,
                                        "observability": ind.observability.to_report(),
                                        "per_leg_condition_number": [o.condition_number for o in ind.leg_observability],
-                                       "sigma_along_A_mm": [float(np.sqrt(max(np.diag(c).max(), 0)) * 1e3)
-                                                            for c in r.base_cov]}
+                                       "base_joint_sigma_max_mm": [float(np.sqrt(max(np.linalg.eigvalsh(c).max(), 0))
+                                                                         * 1e3) for c in r.base_cov]}
         res["models"][m] = entry
     res["accuracy"] = {"before (nominal model)": out.before.summary() if out.before is not None else None,
                        **{m: r.accuracy.summary() if r.accuracy is not None else None for m, r in out.models.items()}}
@@ -97,10 +97,10 @@ def write_outputs(out: CalibrationOutcome, geometry_out: Path | None, report_dir
     if geometry_out is not None:
         chosen = method or out.best
         model = out.model(chosen)
+        validation = res["accuracy"].get(chosen)
         model.info.update({"bag": bag, "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                            "method_key": chosen,
-                           "validation_position_rms_mm": res["accuracy"].get(chosen, {}) and
-                           res["accuracy"][chosen]["position_rms_mm"]})
+                           "validation_position_rms_mm": validation["position_rms_mm"] if validation else None})
         geometry_out.parent.mkdir(parents=True, exist_ok=True)
         save_calibrated(model, geometry_out, header=(
             f"Calibrated geometry from {bag} ({chosen}), written by `hexapod calibrate`.\n"

@@ -25,16 +25,14 @@ from numpy.typing import NDArray
 
 from .calibrated_model import ActuatorCorrection, CalibratedModel
 from .calibration_data import CampaignData, PoseData
-from .frame_fit import Rigid, fit_rigid, fit_rigid_batch, paper_frame
+from .frame_fit import Rigid, fit_rigid_batch, paper_frame
 from .geometry import LEG_NAMES, HexapodGeometry, make_geometry
 from .kinematics import Kinematics
 from .orientation import matrix_to_rotation_vector
 from .sphere_fit import SphereFit, SphereFitError, fit_sphere
+from .tracker_targets import LEG_BALLS, REFLECTORS, ROD_BALLS
 
 FloatArray = NDArray[np.float64]
-LEG_BALLS = [f"leg_{i}_ball" for i in range(1, 7)]
-ROD_BALLS = [f"rod_{i}_ball" for i in range(1, 7)]
-REFLECTORS = [f"platform_reflector_{j}" for j in range(1, 4)]
 IDENTIFICATION_STEPS = ("base_joints", "platform_joints", "actuators")
 #: the actuator fit refuses a leg whose residual RMS exceeds this (m): the length model does not hold
 ACTUATOR_RESIDUAL_LIMIT = 0.1e-3
@@ -282,8 +280,3 @@ def direct_calibration(data: CampaignData, nominal: HexapodGeometry, info: dict[
                         joint_error_table(model.geometry.base_joints, nominal.base_joints, base_cov),
                         joint_error_table(model.geometry.platform_joints, nominal.platform_joints, plat_cov),
                         base_cov, plat_cov, warnings)
-
-
-def rigid_from_reference(reference: FloatArray, layout: FloatArray) -> Rigid:
-    """F -> nominal platform frame, from the reflectors' F coordinates and their nominal (CAD) ones."""
-    return fit_rigid(reference, layout)

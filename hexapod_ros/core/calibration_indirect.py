@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from .calibrated_model import ActuatorCorrection
 from .calibration_data import PoseData
 from .calibration_direct import CalibrationError, ReflectorFrame
-from .frame_fit import Rigid
+from .frame_fit import Rigid, fit_rigid
 
 FloatArray = NDArray[np.float64]
 
@@ -145,7 +145,5 @@ def indirect_calibration(poses: list[PoseData], frame: ReflectorFrame, a0: Float
 def nominal_in_reflector_frame(platform_nominal: FloatArray, reflectors_nominal: FloatArray, frame: ReflectorFrame
                                ) -> FloatArray:
     """The nominal B_i (platform frame) brought into F through the reflectors' nominal (CAD) positions."""
-    from .frame_fit import fit_rigid
-
     t: Rigid = fit_rigid(reflectors_nominal, frame.reference)  # nominal platform -> F
     return t.apply(platform_nominal)

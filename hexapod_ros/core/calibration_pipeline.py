@@ -23,7 +23,6 @@ from .calibrated_model import ActuatorCorrection, CalibratedModel
 from .calibration_data import CampaignData
 from .calibration_direct import (
     IDENTIFICATION_STEPS,
-    REFLECTORS,
     AccuracyCheck,
     CalibrationError,
     DirectResult,
@@ -36,7 +35,7 @@ from .calibration_direct import (
 from .calibration_indirect import IndirectResult, indirect_calibration, nominal_in_reflector_frame
 from .frame_fit import Rigid, fit_rigid, fit_rigid_batch
 from .geometry import HexapodGeometry
-from .tracker_targets import DEFAULT_LAYOUT
+from .tracker_targets import DEFAULT_LAYOUT, REFLECTORS
 
 FloatArray = NDArray[np.float64]
 METHODS = ("direct", "indirect_42", "indirect_48")

@@ -21,9 +21,14 @@ from numpy.typing import NDArray
 
 from .guard import Guard
 from .orientation import rotation_vector_to_matrix, tt_to_matrix
+from .tracker_targets import LEG_BALLS, REFLECTORS, ROD_BALLS
 
 FloatArray = NDArray[np.float64]
 STROKE_LEVELS = (0.08, 0.50, 0.92)
+#: what each step measures at its poses (the calibration node and the campaign simulation); the
+#: reflectors everywhere give every pose its measured platform pose (the indirect method's data)
+STEP_TARGETS = {"base_joints": LEG_BALLS + REFLECTORS, "platform_joints": ROD_BALLS + REFLECTORS,
+                "actuators": LEG_BALLS + ROD_BALLS + REFLECTORS, "accuracy_check": REFLECTORS}
 
 
 @dataclass(frozen=True)

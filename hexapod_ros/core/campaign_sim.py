@@ -12,7 +12,14 @@ from numpy.typing import NDArray
 
 from .as_built import AsBuiltCell
 from .calibration_data import CampaignData, PoseData
-from .campaign import CampaignPoses, actuator_poses, base_joint_poses, platform_joint_poses, validation_poses
+from .campaign import (
+    STEP_TARGETS,
+    CampaignPoses,
+    actuator_poses,
+    base_joint_poses,
+    platform_joint_poses,
+    validation_poses,
+)
 from .guard import Guard
 from .kinematics import Kinematics
 from .orientation import matrix_to_rotation_vector, rotation_vector_to_matrix
@@ -20,12 +27,6 @@ from .tracker import Station, TrackerErrorModel, measure
 from .tracker_targets import DEFAULT_LAYOUT, TargetLayout, target_positions
 
 FloatArray = NDArray[np.float64]
-LEG_BALLS = [f"leg_{i}_ball" for i in range(1, 7)]
-ROD_BALLS = [f"rod_{i}_ball" for i in range(1, 7)]
-REFLECTORS = [f"platform_reflector_{j}" for j in range(1, 4)]
-#: what the calibration node measures at each step's poses
-STEP_TARGETS = {"base_joints": LEG_BALLS + REFLECTORS, "platform_joints": ROD_BALLS + REFLECTORS,
-                "actuators": LEG_BALLS + ROD_BALLS + REFLECTORS, "accuracy_check": REFLECTORS}
 DEFAULT_STATION = Station(np.eye(3), np.zeros(3))
 
 

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .orientation import rotation_vector_to_matrix
+
 FloatArray = NDArray[np.float64]
 
 #: the two joints whose midpoint fixes the rotation about the plane normal (legs 1 and 2)
@@ -102,17 +104,12 @@ def best_fit_plane(points: FloatArray, up: FloatArray | None = None) -> tuple[Fl
 def _rotation_between(a: FloatArray, b: FloatArray) -> FloatArray:
     """The least rotation taking unit vector a onto unit vector b."""
     v = np.cross(a, b)
-    c = float(a @ b)
     s = float(np.linalg.norm(v))
-    if s < 1e-15:
-        if c > 0:
-            return np.eye(3)
+    ang = float(np.arctan2(s, a @ b))
+    if s < 1e-15:  # parallel or opposite: any perpendicular axis
         axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
-        return 2.0 * np.outer(axis, axis) - np.eye(3)
-    k = v / s
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.asarray(np.eye(3) + s * kx + (1 - c) * (kx @ kx))
+        return rotation_vector_to_matrix(ang * axis / np.linalg.norm(axis))
+    return rotation_vector_to_matrix(ang * v / s)
 
 
 def paper_frame(measured: FloatArray, nominal: FloatArray, up: FloatArray | None = None,
@@ -135,8 +132,5 @@ def paper_frame(measured: FloatArray, nominal: FloatArray, up: FloatArray | None
     v_meas = in_plane(r1 @ (0.5 * (m[i] + m[j]) - g), nq)
     v_nom = in_plane(0.5 * (q[i] + q[j]) - gq, nq)
     ang = np.arctan2(np.cross(v_meas, v_nom) @ nq, v_meas @ v_nom)
-    k = nq
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    r2 = np.eye(3) + np.sin(ang) * kx + (1 - np.cos(ang)) * (kx @ kx)
-    rot = r2 @ r1
+    rot = rotation_vector_to_matrix(ang * nq) @ r1
     return Rigid(rot, gq - rot @ g)

@@ -88,6 +88,17 @@ def algebraic_sphere(points: FloatArray, what: str = "sphere") -> tuple[FloatArr
     return c + shift, float(np.sqrt(r2))
 
 
+def _orthogonal(x: FloatArray, c: FloatArray, r: float, cov: FloatArray | None
+                ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Orthogonal residuals |x - c| - r (N,), their Jacobian in (c, r) (N, 4), weights (N,) (the
+    inverse radial variance, or ones), unit radial directions (N, 3)."""
+    d = x - c
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    res = np.linalg.norm(d, axis=1) - r
+    w = np.ones(len(x)) if cov is None else 1.0 / np.einsum("ni,nij,nj->n", u, cov, u)
+    return res, np.column_stack([-u, -np.ones(len(x))]), w, u
+
+
 def fit_sphere(points: FloatArray, covariances: FloatArray | None = None, what: str = "sphere",
                max_iterations: int = 50, tolerance: float = 1e-12) -> SphereFit:
     """Geometric sphere fit of points (N, 3), m, optionally with per-point covariances (N, 3, 3), m^2.
@@ -99,23 +110,13 @@ def fit_sphere(points: FloatArray, covariances: FloatArray | None = None, what: 
     c, r = algebraic_sphere(x, what)
     it = 0
     for it in range(1, max_iterations + 1):  # noqa: B007 (the count is reported)
-        d = x - c
-        dist = np.linalg.norm(d, axis=1)
-        u = d / dist[:, None]
-        res = dist - r
-        w = np.ones(n) if cov is None else 1.0 / np.einsum("ni,nij,nj->n", u, cov, u)
-        jac = np.column_stack([-u, -np.ones(n)])
+        res, jac, w, _ = _orthogonal(x, c, r, cov)
         jw = jac * w[:, None]
         step = np.linalg.solve(jac.T @ jw, -(jw.T @ res))
         c, r = c + step[:3], r + step[3]
         if np.max(np.abs(step)) < tolerance:
             break
-    d = x - c
-    dist = np.linalg.norm(d, axis=1)
-    u = d / dist[:, None]
-    res = dist - r
-    w = np.ones(n) if cov is None else 1.0 / np.einsum("ni,nij,nj->n", u, cov, u)
-    jac = np.column_stack([-u, -np.ones(n)])
+    res, jac, w, u = _orthogonal(x, c, r, cov)
     normal = jac.T @ (jac * w[:, None])
     dof = n - 4
     chi2 = float(np.sum(w * res**2))

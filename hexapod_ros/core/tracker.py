@@ -114,14 +114,10 @@ class Registration:
 
 def fit_rigid(points_t: FloatArray, points_b: FloatArray) -> Station:
     """Least-squares rigid transform x_B = R x_T + p (Kabsch with the reflection guard), K >= 3 points."""
-    a = np.asarray(points_t, dtype=np.float64)
-    b = np.asarray(points_b, dtype=np.float64)
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    h = (a - ca).T @ (b - cb)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return Station(rot, cb - rot @ ca)
+    from .frame_fit import fit_rigid as kabsch
+
+    t = kabsch(points_t, points_b)
+    return Station(t.rotation, t.translation)
 
 
 def register_station(nests_t: FloatArray, nests_b: FloatArray, names: list[str], tolerance: float) -> Registration:

@@ -19,6 +19,10 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
+LEG_BALLS = [f"leg_{i}_ball" for i in range(1, 7)]
+ROD_BALLS = [f"rod_{i}_ball" for i in range(1, 7)]
+REFLECTORS = [f"platform_reflector_{j}" for j in range(1, 4)]
+
 
 @dataclass(frozen=True)
 class TargetLayout:

@@ -42,9 +42,6 @@ from hexapod_ros.nodes.common import exit_after_grace, load_model
 from hexapod_ros.nodes.conversions import arrays_to_pose
 
 PREFIX = "/hexapod/calibration"
-LEG_BALLS = [f"leg_{i}_ball" for i in range(1, 7)]
-ROD_BALLS = [f"rod_{i}_ball" for i in range(1, 7)]
-REFLECTORS = [f"platform_reflector_{j}" for j in range(1, 4)]
 
 
 class StepFailed(RuntimeError):
@@ -188,10 +185,10 @@ class Calibration(Node):
                 "rms_mm": resp.rms * 1e3}
 
     def _step_base_joints(self, step: str) -> dict[str, Any]:
-        return self._sweep(step, campaign.base_joint_poses(self._guard), LEG_BALLS + REFLECTORS)
+        return self._sweep(step, campaign.base_joint_poses(self._guard), campaign.STEP_TARGETS[step])
 
     def _step_platform_joints(self, step: str) -> dict[str, Any]:
-        return self._sweep(step, campaign.platform_joint_poses(self._guard), ROD_BALLS + REFLECTORS)
+        return self._sweep(step, campaign.platform_joint_poses(self._guard), campaign.STEP_TARGETS[step])
 
     def _step_actuators(self, step: str) -> dict[str, Any]:
         poses = campaign.actuator_poses(self._guard)
@@ -200,7 +197,7 @@ class Calibration(Node):
             self._move(p, r)
             self._event(step, "pose_reached", k + 1, len(poses.labels), (p, r), label)
             time.sleep(float(self.get_parameter("settle_time").value))
-            self._measure_targets(LEG_BALLS + ROD_BALLS + REFLECTORS)
+            self._measure_targets(campaign.STEP_TARGETS[step])
             self._event(step, "measured", k + 1, len(poses.labels), (p, r), label)
         return {"step": step, "levels": list(campaign.STROKE_LEVELS), "poses": len(poses.labels)}
 
@@ -211,7 +208,7 @@ class Calibration(Node):
             self._move(p, r)
             self._event(step, "pose_reached", k + 1, len(poses.labels), (p, r), label)
             time.sleep(float(self.get_parameter("settle_time").value))
-            self._measure_targets(REFLECTORS)
+            self._measure_targets(campaign.STEP_TARGETS[step])
             self._event(step, "measured", k + 1, len(poses.labels), (p, r), label)
         return {"step": step, "poses": len(poses.labels)}
 
