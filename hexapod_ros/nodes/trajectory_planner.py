@@ -2,6 +2,7 @@
 
 Action  /hexapod/planner/execute_path   hexapod_interfaces/action/ExecutePath
 Service /hexapod/planner/set_frames     hexapod_interfaces/srv/SetFrames (refused while moving)
+Service /hexapod/planner/load_geometry  hexapod_interfaces/srv/LoadGeometry (a calibrated one too; refused while moving)
 Topics:
   out /hexapod/planner/setpoint   geometry_msgs/PoseStamped platform pose setpoints at `servo_rate`,
                                   header.stamp = the time each setpoint applies to
@@ -27,7 +28,7 @@ import numpy as np
 from geometry_msgs.msg import Pose, PoseStamped
 from hexapod_interfaces.action import ExecutePath
 from hexapod_interfaces.msg import DriverState, SafetyState
-from hexapod_interfaces.srv import CheckTrajectory, SetFrames
+from hexapod_interfaces.srv import CheckTrajectory, LoadGeometry, SetFrames
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.action.server import ActionServer, CancelResponse, GoalResponse, ServerGoalHandle
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -157,6 +158,7 @@ class TrajectoryPlanner(Node):
         self.monitor.create_subscription(SafetyState, "/hexapod/guard/safety_state", self._on_guard_state, latched)
         self._guard_client = self.create_client(CheckTrajectory, "/hexapod/guard/check_trajectory", callback_group=cb)
         self.create_service(SetFrames, f"{PREFIX}/set_frames", self._set_frames, callback_group=cb)
+        self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry, callback_group=cb)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0 / float(g("feedback_rate").value), self._feedback, callback_group=cb)
         self._action = ActionServer(self, ExecutePath, f"{PREFIX}/execute_path", execute_callback=self._execute,
@@ -211,6 +213,23 @@ class TrajectoryPlanner(Node):
         self._work, self._tool, self._model = work, tool, model
         self._planner = PathPlanner(model.kin, self._dt, tool)
         return SetParametersResult(successful=True)
+
+    def _load_geometry(self, req: LoadGeometry.Request, resp: LoadGeometry.Response) -> LoadGeometry.Response:
+        try:
+            model = load_model(req.path)
+        except GeometryError as exc:
+            model, resp.success, resp.message = None, False, str(exc)
+        with self._lock:  # a goal is accepted under the same lock
+            if model is not None and self._busy:
+                resp.success, resp.message = False, "a goal is executing: the geometry cannot change while moving"
+            elif model is not None:
+                self._model, self._planner = model, PathPlanner(model.kin, self._dt, self._tool)
+                resp.success = True
+                resp.message = (f"planning on '{model.kin.geometry.name}'"
+                                + (" with its actuator corrections" if model.calibrated else ""))
+        resp.geometry_name = self._model.kin.geometry.name
+        resp.geometry_file = str(self._model.path)
+        return resp
 
     def _set_frames(self, req: SetFrames.Request, resp: SetFrames.Response) -> SetFrames.Response:
         if self._busy:
