@@ -387,6 +387,22 @@ def test_markers_lifecycle_and_servo_rate(client: Client) -> None:
     assert d.servo_rate > 500.0
 
 
+def test_the_planner_loads_a_calibrated_geometry_by_service(client: Client) -> None:
+    from hexapod_interfaces.srv import LoadGeometry
+
+    cli = client.node.create_client(LoadGeometry, "/hexapod/planner/load_geometry")
+    try:
+        bad = client.call(cli, LoadGeometry.Request(path=str(CONFIG / "no_such_file.yaml")))
+        assert not bad.success and "cannot read" in bad.message and bad.geometry_name.startswith("MOOG")
+        cal = Path(__file__).resolve().parent.parent / "bags" / "sample-campaign-calibrated.yaml"
+        ok = client.call(cli, LoadGeometry.Request(path=str(cal)))
+        assert ok.success and "actuator corrections" in ok.message and ok.geometry_file == str(cal.resolve())
+        back = client.call(cli, LoadGeometry.Request(path=""))
+        assert back.success and "nominal" in back.geometry_name
+    finally:
+        client.node.destroy_client(cli)
+
+
 def test_killing_the_planner_mid_motion_stops_the_driver_within_the_watchdog_time(
         client: Client, cell: Cell, nominal_kin: Kinematics) -> None:
     _ready(client)
@@ -448,18 +464,3 @@ def test_hexapod_cell_starts_reports_and_stops_on_ctrl_c(tmp_path: Any) -> None:
     assert "servo" in text
 
 
-
-def test_the_planner_loads_a_calibrated_geometry_by_service(client: Client) -> None:
-    from hexapod_interfaces.srv import LoadGeometry
-
-    cli = client.node.create_client(LoadGeometry, "/hexapod/planner/load_geometry")
-    try:
-        bad = client.call(cli, LoadGeometry.Request(path=str(CONFIG / "no_such_file.yaml")))
-        assert not bad.success and "cannot read" in bad.message and bad.geometry_name.startswith("MOOG")
-        cal = Path(__file__).resolve().parent.parent / "bags" / "sample-campaign-calibrated.yaml"
-        ok = client.call(cli, LoadGeometry.Request(path=str(cal)))
-        assert ok.success and "actuator corrections" in ok.message and ok.geometry_file == str(cal.resolve())
-        back = client.call(cli, LoadGeometry.Request(path=""))
-        assert back.success and "nominal" in back.geometry_name
-    finally:
-        client.node.destroy_client(cli)
