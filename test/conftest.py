@@ -8,6 +8,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import settings
@@ -95,6 +96,23 @@ def rclpy_node() -> Iterator[object]:
     yield node
     node.destroy_node()
     rclpy.try_shutdown()
+
+
+def call_service(node: Any, cli: Any, req: Any, timeout: float = 10.0) -> Any:
+    """Call a service from a plain rclpy node and return the answer. A request sent right after
+    discovery can lose its response (the client's response reader not yet matched at the server:
+    a known DDS service race), so an unanswered request is sent once more; two without an answer
+    fail the test."""
+    import rclpy
+
+    assert cli.wait_for_service(timeout_sec=20.0), f"{cli.srv_name} not available"
+    for _attempt in range(2):
+        fut = cli.call_async(req)
+        rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
+        if fut.done():
+            return fut.result()
+        cli.remove_pending_request(fut)
+    raise AssertionError(f"{cli.srv_name}: no answer to two requests")
 
 
 def wait_for(pred, timeout: float, step: float = 0.05) -> bool:  # type: ignore[no-untyped-def]

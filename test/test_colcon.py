@@ -13,7 +13,7 @@ from typing import Any
 
 import pytest
 
-from conftest import ROOT, VENV_BIN, NodeProcess
+from conftest import ROOT, VENV_BIN, NodeProcess, call_service
 
 rclpy = pytest.importorskip("rclpy")
 from hexapod_interfaces.srv import SolveIK  # noqa: E402
@@ -72,9 +72,7 @@ def test_node_started_like_ros2_run(install_space: Path, rclpy_node: Any, tmp_pa
         assert cli.wait_for_service(timeout_sec=30.0), node.log()
         req = SolveIK.Request()
         req.pose.position.z = 1.1769
-        fut = cli.call_async(req)
-        rclpy.spin_until_future_complete(rclpy_node, fut, timeout_sec=10.0)
-        resp = fut.result()
+        resp = call_service(rclpy_node, cli, req)
         assert resp is not None and resp.reachable
         assert all(abs(v - 1.397) < 1e-4 for v in resp.leg_lengths)
         rclpy_node.destroy_client(cli)

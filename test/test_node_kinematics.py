@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from conftest import CONFIG, DATA, NodeProcess, node_from_config, wait_for
+from conftest import CONFIG, DATA, NodeProcess, call_service, node_from_config, wait_for
 from hexapod_ros.core.kinematics import FKStatus, Kinematics, pose_from_tt
 from hexapod_ros.core.orientation import matrix_to_quaternion, quaternion_to_matrix, rotation_angle_between
 
@@ -32,11 +32,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[NodeProcess]:
 def call(node: Any, srv_type: Any, name: str, req: Any, timeout: float = 10.0) -> Any:
     cli = node.create_client(srv_type, name)
     try:
-        assert cli.wait_for_service(timeout_sec=20.0), f"{name} not available"
-        fut = cli.call_async(req)
-        rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
-        assert fut.done(), f"{name}: no answer within {timeout} s"
-        return fut.result()
+        return call_service(node, cli, req, timeout)
     finally:
         node.destroy_client(cli)
 

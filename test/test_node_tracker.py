@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from conftest import VENV_BIN, NodeProcess, wait_for
+from conftest import VENV_BIN, NodeProcess, call_service, wait_for
 
 
 def _ingester(tmp: Path, name: str, *params: str) -> NodeProcess:
@@ -44,7 +44,6 @@ def _spin_until(node: Any, pred: Any, timeout: float) -> bool:
 
 def test_file_import_keeps_good_rows_and_names_bad_ones(tmp_path: Path, rclpy_node: Any,
                                                          measurements: list[Any]) -> None:
-    import rclpy
     from hexapod_interfaces.srv import ImportPoints
 
     f = tmp_path / "export.csv"
@@ -57,9 +56,7 @@ def test_file_import_keeps_good_rows_and_names_bad_ones(tmp_path: Path, rclpy_no
         # the points are published once (volatile): the subscription must be matched both ways first
         assert _spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/tracker/measurements") > 0, 10.0)
         _spin_until(rclpy_node, lambda: False, 0.5)
-        fut = cli.call_async(ImportPoints.Request(path=str(f), station="S7"))
-        rclpy.spin_until_future_complete(rclpy_node, fut, timeout_sec=10.0)
-        resp = fut.result()
+        resp = call_service(rclpy_node, cli, ImportPoints.Request(path=str(f), station="S7"))
         assert resp.success and resp.imported == 2, resp.message
         assert len(resp.errors) == 3
         assert any("line 4" in e and "not finite" in e for e in resp.errors)
@@ -73,9 +70,8 @@ def test_file_import_keeps_good_rows_and_names_bad_ones(tmp_path: Path, rclpy_no
         bad = tmp_path / "bad.txt"
         bad.write_text("# units: furlong\nA 1 2 3\n")
         for path, needle in ((bad, "furlong"), (tmp_path / "missing.csv", "cannot read")):
-            fut = cli.call_async(ImportPoints.Request(path=str(path)))
-            rclpy.spin_until_future_complete(rclpy_node, fut, timeout_sec=10.0)
-            assert not fut.result().success and needle in fut.result().message
+            r = call_service(rclpy_node, cli, ImportPoints.Request(path=str(path)))
+            assert not r.success and needle in r.message
     finally:
         assert proc.stop() == 0, proc.log()
 
@@ -104,21 +100,18 @@ def test_live_stream_over_tcp(tmp_path: Path, rclpy_node: Any, measurements: lis
 
 
 def test_registration_without_ground_truth_or_nests_is_refused(tmp_path: Path, rclpy_node: Any) -> None:
-    import rclpy
     from hexapod_interfaces.srv import Measure, RegisterStation
 
     proc = _ingester(tmp_path, "sim")  # simulated, but no driver: no ground truth
     try:
         cli = rclpy_node.create_client(RegisterStation, "/tracker/register_station")
         assert cli.wait_for_service(timeout_sec=20.0)
-        fut = cli.call_async(RegisterStation.Request())
-        rclpy.spin_until_future_complete(rclpy_node, fut, timeout_sec=10.0)
-        assert not fut.result().success and "ground truth" in fut.result().message
+        r = call_service(rclpy_node, cli, RegisterStation.Request())
+        assert not r.success and "ground truth" in r.message
         mcli = rclpy_node.create_client(Measure, "/tracker/measure")
         assert mcli.wait_for_service(timeout_sec=10.0)
-        fut = mcli.call_async(Measure.Request(names=["nest_1"]))
-        rclpy.spin_until_future_complete(rclpy_node, fut, timeout_sec=10.0)
-        assert not fut.result().success and "ground truth" in fut.result().message
+        r = call_service(rclpy_node, mcli, Measure.Request(names=["nest_1"]))
+        assert not r.success and "ground truth" in r.message
     finally:
         assert proc.stop() == 0, proc.log()
 
