@@ -48,7 +48,11 @@ from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_st
 from hexapod_ros.resources import config_dir
 
 PREFIX = "/hexapod/driver"
-MAX_CATCH_UP = 100  # periods simulated at once after a stalled tick (more is a stall: time jumps)
+# periods simulated at once after a stalled tick: 1 s of machine time (about 60 ms of CPU). The
+# machine does not pause while the simulator's process is descheduled; a 118 ms stall seen on a
+# loaded 2-core machine, cut to 100 periods, made the plant jump and the planner abort at 8.6 mm.
+# Only a longer stall makes time jump.
+MAX_CATCH_UP = 1000
 
 
 class JointDriverSim(LifecycleNode):
