@@ -75,6 +75,7 @@ class Client:
         self.set_frames = self.node.create_client(SetFrames, "/hexapod/planner/set_frames")
         self.lifecycle = self.node.create_client(GetState, "/joint_driver_sim/get_state")
         self.action = ActionClient(self.node, ExecutePath, "/hexapod/planner/execute_path")
+        self._action_settled = False
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
@@ -115,10 +116,18 @@ class Client:
 
     def call(self, client: Any, req: Any, timeout: float = 10.0) -> Any:
         assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
-        return self.wait(client.call_async(req), timeout)
+        try:
+            return self.wait(client.call_async(req), timeout)
+        except TimeoutError:  # the response lost to the DDS race right after discovery: once more
+            return self.wait(client.call_async(req), timeout)
 
     def send(self, goal: Any, feedback: list[Any] | None = None) -> Any:
         assert self.action.wait_for_server(timeout_sec=20.0)
+        if not self._action_settled:
+            # a goal sent right after discovery can lose its answer (the server not yet matched to
+            # this client's response reader); a goal cannot simply be re-sent, so let discovery end
+            time.sleep(1.0)
+            self._action_settled = True
         cb = (lambda m: feedback.append(m.feedback)) if feedback is not None else None
         return self.wait(self.action.send_goal_async(goal, feedback_callback=cb), 10.0)
 
