@@ -118,6 +118,6 @@ calibration:
   bag: bags/sample-campaign
   method: 'indirect (48 parameters: A_i, B_i, length offsets, gains; closure least
     squares on the reflector poses)'
-  date: '2026-12-15T01:30:47Z'
+  date: '2026-12-15T02:19:28Z'
   method_key: indirect_48
   validation_position_rms_mm: 0.0094

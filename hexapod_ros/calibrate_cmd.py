@@ -68,7 +68,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
     except (BagError, GeometryError) as exc:
         return _fail(args, str(exc))
     bag = str(Path(args.bag))
-    out = run_calibration(data, nominal, info={"bag": bag}, truth=truth)
+    out = run_calibration(data, nominal, info={"bag": bag}, truth=truth, actuator_fit=args.actuator_fit)
     geometry_out = Path(args.out) if args.out else Path(str(Path(args.bag)).rstrip("/") + "-calibrated.yaml")
     try:
         res = write_outputs(out, geometry_out if out.models else None, Path(args.report) if args.report else None,

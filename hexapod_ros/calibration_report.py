@@ -49,6 +49,7 @@ def summary(out: CalibrationOutcome) -> dict[str, Any]:
             "platform_fits": [dict(joint=f"B{i + 1}", **f.to_report()) for i, f in enumerate(d.platform_fits)],
             "table2_base_joint_errors": d.table2, "table3_platform_joint_errors": d.table3,
             "actuators": {"model": "real = offset + (1 + gain) * commanded", "poses": d.actuators.poses,
+                          "fit_on": d.model.info.get("actuator_fit", "all"),
                           "offset_mm": (d.actuators.correction.offset * 1e3).tolist(),
                           "offset_sigma_mm": (d.actuators.offset_sigma * 1e3).tolist(),
                           "gain_percent": (d.actuators.correction.gain * 100).tolist(),

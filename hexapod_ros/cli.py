@@ -300,6 +300,9 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--report", metavar="DIR", help="write report.md and PNG plots to DIR")
     cal.add_argument("--method", choices=["direct", "indirect_42", "indirect_48"],
                      help="model written to --out (default: the best on the validation poses)")
+    cal.add_argument("--actuator-fit", choices=["all", "levels"], default="all",
+                     help="direct method's offset and gain fit: every identification pose with the platform measured "
+                     "(default) or the 8/50/92 %% stroke levels only, as the paper")
     cal.add_argument("--truth", metavar="AS_BUILT", help="as-built cell YAML of a simulated campaign: compare with the truth")
     common(cal)
     cal.set_defaults(func=None, show=None)

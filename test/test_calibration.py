@@ -227,3 +227,14 @@ def test_the_calibrated_model_file_round_trips(outcome: CalibrationOutcome, tmp_
     # any geometry loader reads it as a geometry; the nominal file loads with identity corrections
     nominal = load_calibrated(CONFIG / "moog_5000e.yaml")
     assert nominal.actuators.is_identity
+
+
+def test_the_papers_three_level_actuator_fit_is_offered_and_reaches_the_target(cell: AsBuiltCell) -> None:
+    data = simulate_campaign(cell, np.random.default_rng(2010))
+    out = run_calibration(data, cell.nominal, actuator_fit="levels")
+    d = out.direct
+    assert d is not None and d.actuators.poses == 3 and len(d.actuators.table) == 3
+    acc = out.models["direct"].accuracy
+    assert acc is not None and acc.position_rms <= 0.03e-3
+    with pytest.raises(CalibrationError, match="actuator_fit"):
+        direct_calibration(data, cell.nominal, actuator_fit="two")

@@ -256,9 +256,19 @@ class DirectResult:
     warnings: list[str] = field(default_factory=list)
 
 
-def direct_calibration(data: CampaignData, nominal: HexapodGeometry, info: dict[str, Any] | None = None
-                       ) -> DirectResult:
-    """Steps 1-5 on the identification poses (never the accuracy check's)."""
+ACTUATOR_FITS = ("all", "levels")
+
+
+def direct_calibration(data: CampaignData, nominal: HexapodGeometry, info: dict[str, Any] | None = None,
+                       actuator_fit: str = "all") -> DirectResult:
+    """Steps 1-5 on the identification poses (never the accuracy check's).
+
+    actuator_fit: "all" fits offset and gain on every identification pose with the platform
+    measured (23 in a full campaign: the real lengths then span the stroke more densely; in
+    simulation the gains come out twice as close to the truth); "levels" on the actuator step's
+    8/50/92 % poses only, as the paper does (3 poses, 1 degree of freedom left for the check)."""
+    if actuator_fit not in ACTUATOR_FITS:
+        raise CalibrationError(f"actuator_fit must be one of {ACTUATOR_FITS}, got '{actuator_fit}'")
     ident = data.of_step(*IDENTIFICATION_STEPS)
     if not ident:
         raise CalibrationError("the bag holds no measured pose of the identification steps "
@@ -268,9 +278,10 @@ def direct_calibration(data: CampaignData, nominal: HexapodGeometry, info: dict[
     plat = fit_platform_joints(ident, frame)
     a = np.array([f.centre for f in base])
     b = np.array([f.centre for f in plat])
-    real, cmd, use = real_lengths(a, b, ident, frame)
+    real, cmd, use = real_lengths(a, b, ident if actuator_fit == "all" else data.of_step("actuators"), frame)
     act = fit_actuators(real, cmd, [p.label for p in use], [p.step == "actuators" for p in use])
-    meta = {"method": "direct (paper §3.1-3.3: sphere fits, paper frames, actuator offset and gain)", **(info or {})}
+    meta = {"method": "direct (paper §3.1-3.3: sphere fits, paper frames, actuator offset and gain)",
+            "actuator_fit": actuator_fit, **(info or {})}
     model, t_b, t_p = make_model(f"{nominal.name} (calibrated, direct)", nominal, a, b, frame.reference,
                                  act.correction, meta)
     base_cov = [t_b.rotation @ f.covariance @ t_b.rotation.T for f in base]

@@ -88,7 +88,8 @@ def validation_frame(data: CampaignData, reference: FloatArray) -> ReflectorFram
 
 
 def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nominal: FloatArray | None = None,
-                    info: dict[str, Any] | None = None, truth: AsBuiltCell | None = None) -> CalibrationOutcome:
+                    info: dict[str, Any] | None = None, truth: AsBuiltCell | None = None,
+                    actuator_fit: str = "all") -> CalibrationOutcome:
     """Every method on the campaign; a method that cannot run is named in `errors`, the others stand."""
     info = dict(info or {})
     errors: dict[str, str] = {}
@@ -96,7 +97,7 @@ def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nom
     refl_nom = DEFAULT_LAYOUT.reflectors if reflectors_nominal is None else reflectors_nominal
     direct: DirectResult | None = None
     try:
-        direct = direct_calibration(data, nominal, info)
+        direct = direct_calibration(data, nominal, info, actuator_fit)
     except CalibrationError as exc:
         errors["direct"] = str(exc)
     val_frame = validation_frame(data, direct.frame.reference) if direct is not None else None
