@@ -75,35 +75,28 @@ def reflector_frame(poses: list[PoseData], names: list[str] = REFLECTORS, iterat
     return ReflectorFrame(ref, {id(p): Rigid(rot[k], tr[k]) for k, p in enumerate(use)}, rms)
 
 
+def _joint_fit(points: list[FloatArray], covariances: list[FloatArray], what: str) -> SphereFit:
+    try:
+        return fit_sphere(np.array(points).reshape(-1, 3), np.array(covariances).reshape(-1, 3, 3), what=what)
+    except SphereFitError as exc:
+        raise CalibrationError(str(exc)) from None
+
+
 def fit_base_joints(poses: list[PoseData]) -> list[SphereFit]:
-    fits = []
-    for i, name in enumerate(LEG_BALLS):
-        pts = [p.points[name] for p in poses if name in p.points]
-        cov = [p.covariances[name] for p in poses if name in p.points]
-        try:
-            fits.append(fit_sphere(np.array(pts).reshape(-1, 3), np.array(cov).reshape(-1, 3, 3),
-                                   what=f"base joint A_{i + 1} ({name})"))
-        except SphereFitError as exc:
-            raise CalibrationError(str(exc)) from None
-    return fits
+    """A_i: leg ball i over every pose it was measured at (base frame of the nests)."""
+    return [_joint_fit([p.points[name] for p in poses if name in p.points],
+                       [p.covariances[name] for p in poses if name in p.points], f"base joint A_{i + 1} ({name})")
+            for i, name in enumerate(LEG_BALLS)]
 
 
 def fit_platform_joints(poses: list[PoseData], frame: ReflectorFrame) -> list[SphereFit]:
+    """B_i: rod ball i brought into the reflector frame F by each pose's measured transform."""
     fits = []
     for i, name in enumerate(ROD_BALLS):
-        pts, cov = [], []
-        for p in poses:
-            t = frame.poses.get(id(p))
-            if t is None or name not in p.points:
-                continue
-            inv = t.inverse()
-            pts.append(inv.apply(p.points[name]))
-            cov.append(inv.rotation @ p.covariances[name] @ inv.rotation.T)
-        try:
-            fits.append(fit_sphere(np.array(pts).reshape(-1, 3), np.array(cov).reshape(-1, 3, 3),
-                                   what=f"platform joint B_{i + 1} ({name}, reflector frame)"))
-        except SphereFitError as exc:
-            raise CalibrationError(str(exc)) from None
+        inv = [(frame.poses[id(p)].inverse(), p) for p in poses if id(p) in frame.poses and name in p.points]
+        fits.append(_joint_fit([t.apply(p.points[name]) for t, p in inv],
+                               [t.rotation @ p.covariances[name] @ t.rotation.T for t, p in inv],
+                               f"platform joint B_{i + 1} ({name}, reflector frame)"))
     return fits
 
 

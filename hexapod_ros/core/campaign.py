@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .guard import Guard
-from .orientation import rotation_vector_to_matrix, tt_to_matrix
+from .orientation import matrix_to_rotation_vector, rotation_vector_to_matrix, tt_to_matrix
 from .tracker_targets import LEG_BALLS, REFLECTORS, ROD_BALLS
 
 FloatArray = NDArray[np.float64]
@@ -36,6 +36,18 @@ class CampaignPoses:
     positions: FloatArray  # (N, 3) platform positions, base frame, m
     rotations: FloatArray  # (N, 3, 3)
     labels: list[str]
+
+
+def scaled(poses: CampaignPoses, share: float) -> CampaignPoses:
+    """The sweep scaled towards its centre pose (the first): translations and rotation vectors
+    times `share` in (0, 1] (the calibration node's `sweep_share`)."""
+    if not 0 < share <= 1:
+        raise ValueError(f"sweep_share must be in (0, 1], got {share}")
+    if share == 1:
+        return poses
+    centre = poses.positions[0]
+    rot = rotation_vector_to_matrix(share * matrix_to_rotation_vector(poses.rotations))
+    return CampaignPoses(centre + share * (poses.positions - centre), rot, poses.labels)
 
 
 def _furthest(guard: Guard, p0: FloatArray, r0: FloatArray, direction: FloatArray, reach: float, margin: float

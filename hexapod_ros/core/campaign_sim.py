@@ -14,27 +14,19 @@ from .as_built import AsBuiltCell
 from .calibration_data import CampaignData, PoseData
 from .campaign import (
     STEP_TARGETS,
-    CampaignPoses,
     actuator_poses,
     base_joint_poses,
     platform_joint_poses,
+    scaled,
     validation_poses,
 )
 from .guard import Guard
 from .kinematics import Kinematics
-from .orientation import matrix_to_rotation_vector, rotation_vector_to_matrix
 from .tracker import Station, TrackerErrorModel, measure
 from .tracker_targets import DEFAULT_LAYOUT, TargetLayout, target_positions
 
 FloatArray = NDArray[np.float64]
 DEFAULT_STATION = Station(np.eye(3), np.zeros(3))
-
-
-def _shrink(poses: CampaignPoses, share: float) -> CampaignPoses:
-    c = poses.positions[0]
-    pos = c + share * (poses.positions - c)
-    rot = rotation_vector_to_matrix(share * matrix_to_rotation_vector(poses.rotations))
-    return CampaignPoses(pos, rot, poses.labels)
 
 
 def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: TrackerErrorModel | None = None,
@@ -49,8 +41,8 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
     guard = Guard(Kinematics(cell.nominal))
     nominal = guard.kin
     true_kin = Kinematics(cell.true)
-    steps = {"base_joints": _shrink(base_joint_poses(guard), sweep_share),
-             "platform_joints": _shrink(platform_joint_poses(guard), sweep_share),
+    steps = {"base_joints": scaled(base_joint_poses(guard), sweep_share),
+             "platform_joints": scaled(platform_joint_poses(guard), sweep_share),
              "actuators": actuator_poses(guard), "accuracy_check": validation_poses(guard, validation)}
     poses: list[PoseData] = []
     for step, cp in steps.items():

@@ -37,7 +37,6 @@ from std_srvs.srv import Trigger
 
 from hexapod_ros.core import campaign
 from hexapod_ros.core.guard import Guard
-from hexapod_ros.core.orientation import matrix_to_rotation_vector, rotation_vector_to_matrix
 from hexapod_ros.nodes.common import exit_after_grace, load_model
 from hexapod_ros.nodes.conversions import arrays_to_pose
 
@@ -154,25 +153,27 @@ class Calibration(Node):
                 return [got[n] for n in names]
         raise StepFailed(f"lost beam on {todo} after {retries} retries")
 
-    def _sweep(self, step: str, poses: campaign.CampaignPoses, targets: list[str]) -> dict[str, Any]:
-        n = len(poses.labels)
-        share = float(self.get_parameter("sweep_share").value)
-        if not 0 < share <= 1:
-            raise StepFailed(f"sweep_share must be in (0, 1], got {share}")
-        centre = poses.positions[0]
-        measured = 0
-        for k in range(n):
-            p = centre + share * (poses.positions[k] - centre)
-            r = poses.rotations[k]
-            if share < 1:
-                r = rotation_vector_to_matrix(share * matrix_to_rotation_vector(r[None]))[0]
+    def _visit(self, step: str, poses: campaign.CampaignPoses) -> int:
+        """Move to each pose, settle, measure the step's targets; one event before and after each.
+        Returns the number of measurements taken."""
+        n, targets = len(poses.labels), campaign.STEP_TARGETS[step]
+        for k, label in enumerate(poses.labels):
+            p, r = poses.positions[k], poses.rotations[k]
             self._move(p, r)
-            self._event(step, "pose_reached", k + 1, n, (p, r), poses.labels[k])
+            self._event(step, "pose_reached", k + 1, n, (p, r), label)
             time.sleep(float(self.get_parameter("settle_time").value))
             self._measure_targets(targets)
-            measured += len(targets)
-            self._event(step, "measured", k + 1, n, (p, r), f"{len(targets)} targets")
-        return {"step": step, "poses": n, "measurements": measured, "sweep_share": share}
+            self._event(step, "measured", k + 1, n, (p, r), f"{label}: {len(targets)} targets")
+        return n * len(targets)
+
+    def _sweep(self, step: str, poses: campaign.CampaignPoses) -> dict[str, Any]:
+        share = float(self.get_parameter("sweep_share").value)
+        try:
+            poses = campaign.scaled(poses, share)
+        except ValueError as exc:
+            raise StepFailed(str(exc)) from None
+        measured = self._visit(step, poses)
+        return {"step": step, "poses": len(poses.labels), "measurements": measured, "sweep_share": share}
 
     # ---------------------------------------------------------------- steps
     def _step_register_station(self, step: str) -> dict[str, Any]:
@@ -185,33 +186,20 @@ class Calibration(Node):
                 "rms_mm": resp.rms * 1e3}
 
     def _step_base_joints(self, step: str) -> dict[str, Any]:
-        return self._sweep(step, campaign.base_joint_poses(self._guard), campaign.STEP_TARGETS[step])
+        return self._sweep(step, campaign.base_joint_poses(self._guard))
 
     def _step_platform_joints(self, step: str) -> dict[str, Any]:
-        return self._sweep(step, campaign.platform_joint_poses(self._guard), campaign.STEP_TARGETS[step])
+        return self._sweep(step, campaign.platform_joint_poses(self._guard))
 
     def _step_actuators(self, step: str) -> dict[str, Any]:
         poses = campaign.actuator_poses(self._guard)
-        for k, label in enumerate(poses.labels):
-            p, r = poses.positions[k], poses.rotations[k]
-            self._move(p, r)
-            self._event(step, "pose_reached", k + 1, len(poses.labels), (p, r), label)
-            time.sleep(float(self.get_parameter("settle_time").value))
-            self._measure_targets(campaign.STEP_TARGETS[step])
-            self._event(step, "measured", k + 1, len(poses.labels), (p, r), label)
+        self._visit(step, poses)
         return {"step": step, "levels": list(campaign.STROKE_LEVELS), "poses": len(poses.labels)}
 
     def _step_accuracy_check(self, step: str) -> dict[str, Any]:
         poses = campaign.validation_poses(self._guard, int(self.get_parameter("validation_poses").value))
-        for k, label in enumerate(poses.labels):
-            p, r = poses.positions[k], poses.rotations[k]
-            self._move(p, r)
-            self._event(step, "pose_reached", k + 1, len(poses.labels), (p, r), label)
-            time.sleep(float(self.get_parameter("settle_time").value))
-            self._measure_targets(campaign.STEP_TARGETS[step])
-            self._event(step, "measured", k + 1, len(poses.labels), (p, r), label)
+        self._visit(step, poses)
         return {"step": step, "poses": len(poses.labels)}
-
 
 def main(args: list[str] | None = None) -> int:
     import sys
