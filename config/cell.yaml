@@ -17,7 +17,11 @@ workspace_guard:
 trajectory_planner:
   ros__parameters:
     geometry_file: ""
-    servo_rate: 100.0                 # Hz setpoint stream through the guard; the driver buffers and interpolates, servo at 1 kHz
+    sample_rate: 100.0                # Hz, samples of the handed-over trajectory (the driver interpolates them at its 1 kHz servo)
+    segment_duration: 0.5             # s of trajectory per segment (planner -> guard -> driver: about 2 messages a second)
+    queue_ahead: 1.5                  # s: each segment is sent this far ahead of its time (the stall the cell rides through)
+    start_delay: 0.3                  # s from sending a motion to its first sample
+    stop_lead: 0.25                   # s ahead of the clock a stop (cancel, path tolerance) replaces the queue
     linear_velocity: 0.05             # m/s (TCP)
     linear_acceleration: 0.25         # m/s^2
     linear_jerk: 2.5                  # m/s^3
@@ -31,7 +35,6 @@ trajectory_planner:
     path_tolerance: 0.0005            # m, leg tracking error that aborts a motion
     goal_tolerance: 0.0001            # m
     goal_time_tolerance: 0.5          # s
-    stream_lead: 0.15                 # s each setpoint is sent ahead of its time (absorbs transport jitter)
     work_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # x, y, z (m), phi, theta, sigma (rad) in the base frame
     tool_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # TCP / pivot in the platform frame
 joint_driver_sim:
@@ -40,7 +43,8 @@ joint_driver_sim:
     autostart: true                   # configure + activate at start-up (lifecycle)
     enable_on_activate: false         # call /hexapod/driver/enable to release the brakes
     servo_rate: 1000.0                # Hz (>= 500)
-    realtime_priority: 0              # SCHED_FIFO priority of the servo thread (0 = normal; see README)
+    batch_period: 0.01                # s: the simulation thread steps the servo periods due every 10 ms (simulated time at servo_rate)
+    realtime_priority: 0              # SCHED_FIFO priority of the simulation thread (0 = normal; see README)
     joint_state_rate: 100.0           # Hz (every subscriber pays per message in Python; the servo runs at 1 kHz regardless)
     ground_truth_rate: 50.0           # Hz
     watchdog_timeout: 0.35            # s without a valid setpoint while moving -> controlled stop + FAULT

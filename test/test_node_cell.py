@@ -31,7 +31,7 @@ _CELL = yaml.safe_load((CONFIG / "cell.yaml").read_text())
 _PLANNER = _CELL["trajectory_planner"]["ros__parameters"]
 LIMITS = {k: float(_PLANNER[k]) for k in ("linear_velocity", "linear_acceleration", "linear_jerk", "leg_velocity",
                                           "leg_acceleration")}
-DT = 1.0 / float(_PLANNER["servo_rate"])  # setpoint stream period
+DT = 1.0 / float(_PLANNER["sample_rate"])  # trajectory sample period
 WATCHDOG = float(_CELL["joint_driver_sim"]["ros__parameters"]["watchdog_timeout"])
 
 

@@ -101,4 +101,12 @@ if [ "$(cat "$stamps/package" 2>/dev/null)" != "$pkg_hash" ] || [ ! -x "$venv/bi
   [ -x "$venv/bin/hexapod" ] || die "installing hexapod_ros did not create $venv/bin/hexapod"
   echo "$pkg_hash" > "$stamps/package"
 fi
+# -- 6. compiled kernels: numba compiles core/kernels.py once into its on-disk cache, so no node pays
+# the compile time (tens of seconds on a small machine) at start-up
+k_hash=$(hash_of "$root/hexapod_ros/core/kernels.py" "$root/requirements.txt")
+if [ "$(cat "$stamps/kernels" 2>/dev/null)" != "$k_hash" ]; then
+  echo "setup: compiling the numba kernels (hexapod_ros/core/kernels.py; about a minute, once)" >&2
+  OPENBLAS_NUM_THREADS=1 "$py" -c "from hexapod_ros.core import kernels; kernels.warm_up()" || die "compiling hexapod_ros/core/kernels.py failed"
+  echo "$k_hash" > "$stamps/kernels"
+fi
 echo "setup: ready ($venv)" >&2

@@ -21,7 +21,8 @@ with v_meas the backward difference of the encoder, v_ref clipped to the velocit
 conditional-integration anti-windup while the force saturates. Encoders: quantised to
 `encoder_resolution`, plus white noise of `encoder_noise` (1 sigma).
 
-Everything is vectorised over the six legs; one `step` costs a few tens of microseconds.
+One period runs in a compiled kernel (core.kernels.actuator_step, about a microsecond); `step_reference`
+is its numpy twin, which the tests hold it against.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
+from .kernels import actuator_step
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -126,6 +129,15 @@ class ActuatorBank:
         self.measured = self.read_encoder()
         self._prev_measured = self.measured.copy()
         self.measured_velocity = np.zeros(6)
+        self.at_hard_stop = np.zeros(6, dtype=np.bool_)
+        self._offset = np.ascontiguousarray(errors.offset, dtype=np.float64)
+        self._gain = np.ascontiguousarray(errors.gain, dtype=np.float64)
+        self._kernel_params = np.array([self._m, params.position_gain, self._kv, self._ki, params.max_velocity,
+                                        params.max_force, params.viscous_friction, params.coulomb_friction,
+                                        params.coulomb_velocity, self.dt, float(params.substeps),
+                                        params.encoder_resolution])
+        self._noise = np.zeros((0, 6))
+        self._noise_k = 0
 
     # ---------------------------------------------------------------- sensing
     def read_encoder(self) -> FloatArray:
@@ -140,8 +152,24 @@ class ActuatorBank:
     # ---------------------------------------------------------------- one servo period
     def step(self, x_d: FloatArray, v_d: FloatArray, a_d: FloatArray, load: FloatArray, servo_on: bool) -> None:
         """Advance one servo period. x_d, v_d, a_d (6,): desired position, velocity, acceleration
-        in controller units; load (6,) N axial load. servo_on False = drive off, brake holding."""
+        in controller units; load (6,) N axial load. servo_on False = drive off, brake holding.
+        The period runs in the compiled kernel core.kernels.actuator_step (the model above)."""
+        if self._noise_k >= self._noise.shape[0]:
+            self._draw_noise()
+        self._prev_measured = self.measured.copy()
+        actuator_step(self.x, self.v, self.force, self.integral, self.measured, self.measured_velocity,
+                      self.at_hard_stop, np.ascontiguousarray(x_d, dtype=np.float64),
+                      np.ascontiguousarray(v_d, dtype=np.float64), np.ascontiguousarray(a_d, dtype=np.float64),
+                      np.ascontiguousarray(load, dtype=np.float64), bool(servo_on), self._noise[self._noise_k],
+                      self._kernel_params, self._offset, self._gain, self.stop_min, self.stop_max)
+        self._noise_k += 1
+
+    def step_reference(self, x_d: FloatArray, v_d: FloatArray, a_d: FloatArray, load: FloatArray,
+                       servo_on: bool) -> None:
+        """The same period in numpy (the kernel's independent twin, for tests); same noise stream."""
         p = self.p
+        if self._noise_k >= self._noise.shape[0]:
+            self._draw_noise()
         if servo_on:
             v_ref = np.clip(v_d + p.position_gain * (x_d - self.measured), -p.max_velocity, p.max_velocity)
             ev = v_ref - self.measured_velocity
@@ -169,8 +197,17 @@ class ActuatorBank:
             self.integral = np.zeros(6)
             self.at_hard_stop = np.zeros(6, dtype=bool)
         self._prev_measured = self.measured
-        self.measured = self.read_encoder()
+        ideal = self.errors.commanded_from_real(self.x) + self._noise[self._noise_k]
+        self._noise_k += 1
+        res = self.p.encoder_resolution
+        self.measured = np.round(ideal / res) * res
         self.measured_velocity = (self.measured - self._prev_measured) / self.dt
+
+    def _draw_noise(self) -> None:
+        """Encoder noise for the next periods, drawn in blocks (one generator call per second of servo)."""
+        sigma = self.p.encoder_noise
+        self._noise = self.rng.normal(0.0, sigma, (1000, 6)) if sigma > 0 else np.zeros((1000, 6))
+        self._noise_k = 0
 
     def reset_servo(self) -> None:
         """Clear the integrator (on enable), so a drive starts from rest without a stored push."""

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from .actuator import ActuatorBank, ActuatorParams
 from .as_built import AsBuiltCell
 from .geometry import LEG_NAMES
+from .leg_trajectory import LegSegment, QueueLimits, TrajectoryQueue, TrajectoryState
 
 FloatArray = NDArray[np.float64]
 STREAM_BUFFER = 512  # setpoints held ahead of time (about 1 s at 500 Hz)
@@ -58,12 +59,17 @@ class DriverParams:
     home_acceleration: float = 0.2  # m/s^2
     home_jerk: float = 2.0  # m/s^3
     moving_velocity: float = 1e-4  # m/s: above this a leg counts as moving (for the watchdog, disable)
+    segment_join_tolerance: float = 50e-6  # m: consecutive trajectory samples must agree this well
+    segment_velocity_tolerance: float = 0.02  # m/s: a trajectory starts at rest / a REPLACE joins the queue
+    max_leg_velocity: float = 0.5  # m/s: trajectory samples beyond it are refused
+    max_leg_acceleration: float = 10.0  # m/s^2 between two trajectory samples
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.servo_rate) and 500.0 <= self.servo_rate <= 10_000.0):
             raise ValueError(f"servo_rate must be in [500, 10000] Hz (never below 500 Hz), got {self.servo_rate!r}")
         for name in ("watchdog_timeout", "extrapolation_limit", "max_setpoint_jump", "stop_deceleration", "stop_jerk",
-                     "home_velocity", "home_acceleration", "home_jerk", "moving_velocity"):
+                     "home_velocity", "home_acceleration", "home_jerk", "moving_velocity", "segment_join_tolerance",
+                     "segment_velocity_tolerance", "max_leg_velocity", "max_leg_acceleration"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite positive number, got {v!r}")
@@ -161,6 +167,9 @@ class SimulatedDriver:
         self._tracking_error = np.zeros(6)
         self.max_tracking_error_time = 0.0
         self.sample_time = 0.0  # time of the encoder sample in `measured`
+        p = self.params
+        self.queue = TrajectoryQueue(QueueLimits(p.segment_join_tolerance, p.segment_velocity_tolerance,
+                                                 p.max_leg_velocity, p.max_leg_acceleration, 2.0 * self.dt))
 
     # ---------------------------------------------------------------- state queries
     @property
@@ -202,7 +211,7 @@ class SimulatedDriver:
     def disable(self) -> tuple[bool, str]:
         if self.state == DriveState.DISABLED:
             return True, "already disabled"
-        if self.moving:
+        if self.moving or self.queue.active:
             return False, "legs are moving: call stop first (disable would drop a moving 2.5 t platform on its brakes)"
         self.state = DriveState.DISABLED
         self._ramp = None
@@ -222,6 +231,7 @@ class SimulatedDriver:
         self._pending_fault = reason
         self.state = DriveState.STOPPING
         self._clear_stream()
+        self.queue.abort(reason or "stopped (stop requested)")
         if reason:
             self.events.append(f"stopping: {reason}")
         return True, "stopping (controlled deceleration)" + (f": {reason}" if reason else "")
@@ -229,8 +239,8 @@ class SimulatedDriver:
     def home(self) -> tuple[bool, str]:
         if self.state != DriveState.ENABLED:
             return False, f"home needs the drives ENABLED (state {self.state.name})"
-        if self.moving:
-            return False, "legs are moving: stop first"
+        if self.moving or self.queue.active:
+            return False, "legs are moving (or a trajectory is queued): stop first"
         p = self.params
         self._ramp = _move_to(self.x_d, self.home_lengths, self.time, p.home_velocity, p.home_acceleration, p.home_jerk)
         self.state = DriveState.HOMING
@@ -244,6 +254,9 @@ class SimulatedDriver:
         if self.state != DriveState.ENABLED:
             self.setpoints_refused += 1
             return False, f"setpoint ignored: drive is {self.state.name}"
+        if self.queue.active:
+            self.setpoints_refused += 1
+            return False, f"setpoint ignored: trajectory {self.queue.trajectory_id} is executing (the jog stream waits)"
         why = self._refusal(x, stamp)
         if why:
             self.setpoints_refused += 1
@@ -262,6 +275,23 @@ class SimulatedDriver:
         self.setpoints_accepted += 1
         self._stream_interrupted = False
         return True, ""
+
+    def offer_segment(self, seg: LegSegment) -> tuple[bool, str]:
+        """Queue a leg-space trajectory segment (samples at driver-clock times). Refused unless ENABLED
+        and no jog stream is moving; a refused segment of the executing trajectory stops the drive
+        under control with a FAULT naming the leg."""
+        if self.state != DriveState.ENABLED:
+            self.queue.segments_refused += 1
+            return False, f"trajectory {seg.trajectory_id} segment {seg.sequence} ignored: drive is {self.state.name}"
+        if self._stamps and self._stamps[-1] > self.time - self.params.extrapolation_limit:
+            self.queue.segments_refused += 1
+            return False, (f"trajectory {seg.trajectory_id} segment {seg.sequence} refused: the jog stream is active "
+                           "(setpoints are still due)")
+        running = self.queue.active and self.queue.trajectory_id == seg.trajectory_id
+        ok, why = self.queue.offer(seg, self.time, self.x_d, not self.moving, (self.stroke_min, self.stroke_max))
+        if not ok and running:
+            self.stop(why)
+        return ok, why
 
     def _refusal(self, x: FloatArray, stamp: float) -> str:
         if x.shape != (6,) or not np.all(np.isfinite(x)):
@@ -329,7 +359,16 @@ class SimulatedDriver:
         self.time = self.time + self.dt if now is None else float(now)
         t = self.time
         p = self.params
-        if self.state == DriveState.ENABLED and self._stamps:
+        if self.state == DriveState.ENABLED and self.queue.active:
+            d = self.queue.desired(t)
+            if d.dry:
+                why = (f"trajectory {self.queue.trajectory_id}: queue ran dry while moving (no segment after "
+                       f"t = {self.queue.queued_until:.3f} s along it)")
+                self.x_d, self.v_d, self.a_d = d.x, d.v, np.zeros(6)
+                self.stop(why)
+            else:
+                self.x_d, self.v_d, self.a_d = d.x, d.v, d.a
+        elif self.state == DriveState.ENABLED and self._stamps:
             late = t - self._stamps[-1]
             if late > p.extrapolation_limit and np.max(np.abs(self._v_stream)) > p.moving_velocity:
                 # the stream stopped while moving: controlled stop, and a FAULT once at rest (a stream
@@ -365,11 +404,14 @@ class SimulatedDriver:
             self._hold_here()
             self.state, self.fault = DriveState.FAULT, f"{', '.join(legs)} hit the mechanical hard stop"
             self._ramp = None
+            self.queue.abort(self.fault)
         self.sample_time = t + self.dt
         if servo_on:
             e = float(np.max(np.abs(self._tracking_error)))
             if e > self.max_tracking_error:
                 self.max_tracking_error, self.max_tracking_error_time = e, t
+            if self.queue.state == TrajectoryState.RUNNING:
+                self.queue.track(e)
 
     def update_load(self, position: FloatArray, rotation: FloatArray) -> None:
         """Recompute the legs' gravity load at the true platform pose (called at a low rate)."""

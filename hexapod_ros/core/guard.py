@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .geometry import LEG_NAMES
+from .kernels import guard_check_one
 from .kinematics import Kinematics
 from .orientation import matrix_to_tt, rotation_vector_to_matrix
 
@@ -179,9 +180,37 @@ class Guard:
                 raise ValueError(f"{name} must be six finite non-zero 3-vectors")
             object.__setattr__(lim, name, ax / np.linalg.norm(ax, axis=1, keepdims=True))
         self.limits = lim
+        g = kin.geometry
+        e = lim.envelope
+        self._one_args = (np.ascontiguousarray(g.base_joints, dtype=np.float64),
+                          np.ascontiguousarray(g.platform_joints, dtype=np.float64),
+                          np.ascontiguousarray(g.stroke_min, dtype=np.float64),
+                          np.ascontiguousarray(g.stroke_max, dtype=np.float64),
+                          np.ascontiguousarray(lim.base_joint_axes), np.ascontiguousarray(lim.platform_joint_axes),
+                          np.array([lim.base_joint_half_angle, lim.platform_joint_half_angle, lim.leg_diameter,
+                                    lim.min_singular_value]), float(kin.length_scale),
+                          np.array([0.0] * 7 if e is None else [1.0, e.centre_xy[0], e.centre_xy[1], e.radius, e.z_min,
+                                                                e.z_max, e.max_tilt]))
 
     def check(self, position: FloatArray, rotation: FloatArray) -> GuardResult:
-        """Check poses p (N, 3), R (N, 3, 3)."""
+        """Check poses p (N, 3), R (N, 3, 3). One pose (a jog setpoint, a service call) goes through
+        the compiled twin of these rules (core.kernels.guard_check_one); `check_batch` is the numpy path."""
+        p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
+        r = np.asarray(rotation, dtype=np.float64).reshape(-1, 3, 3)
+        if p.shape[0] == 1 and r.shape[0] == 1 and np.all(np.isfinite(p)) and np.all(np.isfinite(r)):
+            return self._check_one(p[0], r[0])
+        return self.check_batch(p, r)
+
+    def _check_one(self, p: FloatArray, r: FloatArray) -> GuardResult:
+        out6, out = np.empty((5, 6)), np.empty(5)
+        bits = guard_check_one(np.ascontiguousarray(p), np.ascontiguousarray(r), *self._one_args, out6, out)
+        k = int(out[1])
+        return GuardResult(np.array([bits == 0]), np.array([bits], dtype=np.int64), out6[0][None].copy(),
+                           out6[1][None].copy(), out6[2][None].copy(), out6[3][None].copy(), out6[4][None].copy(),
+                           out[0:1].copy(), PAIRS[k][None].copy(), out[2:3].copy(), out[3:4].copy(), out[4:5].copy())
+
+    def check_batch(self, position: FloatArray, rotation: FloatArray) -> GuardResult:
+        """Check poses p (N, 3), R (N, 3, 3), vectorised in numpy."""
         p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
         r = np.asarray(rotation, dtype=np.float64).reshape(-1, 3, 3)
         n = p.shape[0]

@@ -25,6 +25,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .geometry import LEG_NAMES, HexapodGeometry
+from .kernels import fk_newton_one
+from .kernels import leg_lengths_tt as _leg_lengths_tt_kernel
 from .orientation import matrix_to_tt, rotation_vector_to_matrix, tt_to_matrix
 
 FloatArray = NDArray[np.float64]
@@ -150,6 +152,8 @@ class Kinematics:
         b = geometry.platform_joints
         self._a = a
         self._b = b
+        self._a_c = np.ascontiguousarray(a, dtype=np.float64)
+        self._b_c = np.ascontiguousarray(b, dtype=np.float64)
         # Batch kernel: leg components C (18, m), row 6k + i = component k of leg i, as one GEMM
         # C = W F with features F (13, m) = [R00 R01 R02 R10 ... R22, px, py, pz, 1] per pose:
         # C[6k + i] = sum_j R[k, j] b[i, j] + p[k] - a[i, k].
@@ -194,8 +198,21 @@ class Kinematics:
     def leg_lengths_tt(self, position: ArrayLike, phi: ArrayLike, theta: ArrayLike, sigma: ArrayLike) -> FloatArray:
         """Leg lengths (N, 6), m, of poses given as position (N, 3) and T&T angles (N,), rad.
 
-        Builds eq. (1) row by row into the feature block of the GEMM kernel, chunk by chunk.
+        Eq. (1) and the leg lengths in one compiled loop per pose (core.kernels.leg_lengths_tt);
+        `leg_lengths_tt_numpy` is the vectorised numpy twin.
         """
+        p = np.ascontiguousarray(np.asarray(position, dtype=np.float64).reshape(-1, 3))
+        n = p.shape[0]
+        ph = np.ascontiguousarray(np.broadcast_to(np.asarray(phi, dtype=np.float64), (n,)))
+        th = np.ascontiguousarray(np.broadcast_to(np.asarray(theta, dtype=np.float64), (n,)))
+        sg = np.ascontiguousarray(np.broadcast_to(np.asarray(sigma, dtype=np.float64), (n,)))
+        out = np.empty((n, 6))
+        _leg_lengths_tt_kernel(p, ph, th, sg, self._a_c, self._b_c, out)
+        return out
+
+    def leg_lengths_tt_numpy(self, position: ArrayLike, phi: ArrayLike, theta: ArrayLike, sigma: ArrayLike
+                             ) -> FloatArray:
+        """leg_lengths_tt in numpy: eq. (1) row by row into the feature block of the GEMM kernel."""
         p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
         n = p.shape[0]
         ph = np.broadcast_to(np.asarray(phi, dtype=np.float64), (n,))
@@ -359,8 +376,11 @@ class Kinematics:
         residual = np.full(n, np.nan)
         todo = np.flatnonzero(status < 0)
         if n == 1 and todo.size == 1:  # one solve (a servo-rate stream): small-array path, same rules
-            st1, p1, r1, it1, res1 = self._newton_one(rho[0], p[0].copy(), r[0].reshape(3, 3).copy(), tolerance,
-                                                      max_iterations, check_branch)
+            st1, p1, r1, it1, res1 = fk_newton_one(
+                np.ascontiguousarray(rho[0]), np.ascontiguousarray(p[0]), np.ascontiguousarray(r[0].reshape(3, 3)),
+                self._a_c, self._b_c, self._column_scale, self._ref_position,
+                10.0 * float(np.max(self.geometry.stroke_max)), float(tolerance), int(max_iterations),
+                int(self.home_det_sign), bool(check_branch))
             status[0], iters[0], residual[0] = st1, it1, res1
             if st1 == FKStatus.CONVERGED:
                 pos[0], rot[0] = p1, r1.ravel()
@@ -469,7 +489,8 @@ class Kinematics:
     def _newton_one(
         self, rho: FloatArray, p: FloatArray, r: FloatArray, tol: float, max_iter: int, check_branch: bool
     ) -> tuple[int, FloatArray, FloatArray, int, float]:
-        """The rules of _newton_soa for a single solve, on small arrays (about 10x less overhead)."""
+        """The rules of _newton_soa for a single solve, on small numpy arrays: the numpy twin of the compiled
+        core.kernels.fk_newton_one that forward() uses for one solve (the tests compare them)."""
         rb, legs, lengths = self._eval_one(p, r)
         res = float(np.max(np.abs(rho - lengths)))
         it = 0

@@ -663,3 +663,25 @@ def check_limits(path: TimedPath, limits: MotionLimits) -> float:
               peaks["leg_velocity"] / limits.leg_velocity,
               math.sqrt(peaks["leg_acceleration"] / limits.leg_acceleration)]
     return float(max(ratios))
+
+
+def path_twists(path: TimedPath) -> FloatArray:
+    """Platform twists (N, 6) = [v of P, omega] (base frame) along a sampled path, by central differences
+    of the samples (second order), the first and last sample at rest. Consecutive samples then agree with their velocities to O(dt^3 * jerk)
+    (the trapezoid rule the driver checks), which is micrometres below its tolerance at 100 Hz."""
+    p, r, t = path.platform_position, path.platform_rotation, path.times
+    n = t.size
+    out = np.zeros((n, 6))
+    if n < 2:
+        return out
+    out[:, :3] = np.gradient(p, t, axis=0) if n > 2 else (p[1] - p[0]) / (t[1] - t[0])
+    if n > 2:
+        w = matrix_to_rotation_vector(r[2:] @ np.swapaxes(r[:-2], -1, -2)) / (t[2:] - t[:-2])[:, None]
+        out[1:-1, 3:] = w
+    out[0, 3:] = matrix_to_rotation_vector(r[1] @ r[0].T) / (t[1] - t[0])
+    out[-1, 3:] = matrix_to_rotation_vector(r[-1] @ r[-2].T) / (t[-1] - t[-2])
+    # every planned path and every stop starts and ends at rest: say so exactly (a stop's first sample,
+    # which moves at the interrupted path's speed, is set by the caller)
+    out[0] = 0.0
+    out[-1] = 0.0
+    return out

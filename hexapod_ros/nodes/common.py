@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 from collections.abc import Callable
@@ -55,6 +56,44 @@ def load_model(path: str) -> Model:
     return Model(kin, p.resolve(), cal.actuators)
 
 
+EXECUTORS = ("events", "single", "multi")
+
+
+def make_executor(kind: str | None = None) -> Any:
+    """The executor a node spins on: `HEXAPOD_EXECUTOR` (events | single | multi; default events).
+
+    rclpy's experimental EventsExecutor (C++, in Jazzy's rclpy 7.1) costs a fraction of the
+    SingleThreadedExecutor's CPU per message (it does not rebuild a wait set from every entity at each
+    wake-up; see benchmarks/bench_executors.py for the figures on this machine). It runs callbacks one
+    at a time and, in rclpy 7.1.6, does not await coroutine service callbacks: the nodes that spin on it
+    have only plain callbacks that return quickly. The planner and the calibration node, whose action
+    and service callbacks block for a whole motion, keep rclpy's MultiThreadedExecutor."""
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+
+    kind = (kind or os.environ.get("HEXAPOD_EXECUTOR", "events")).strip().lower()
+    if kind not in EXECUTORS:
+        raise ValueError(f"HEXAPOD_EXECUTOR must be one of {', '.join(EXECUTORS)}, got '{kind}'")
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    if kind == "multi":
+        return MultiThreadedExecutor(num_threads=2)
+    return SingleThreadedExecutor()
+
+
+def spin(executor: Any) -> None:
+    """Spin until the context shuts down. rclpy 7.1.6's EventsExecutor.spin() processes no callbacks in
+    this build (checked: a 0.5 s timer never fires, while spin_once runs it on time), so an events
+    executor is spun by spin_once in a loop; the others by their own spin()."""
+    if type(executor).__name__ != "EventsExecutor":
+        executor.spin()
+        return
+    context = executor.context
+    while context.ok():
+        executor.spin_once(timeout_sec=0.25)
+
+
 class StreamLane:
     """A second, bare node spun by its own single-threaded executor on a daemon thread, for one
     high-rate stream (the guard's setpoints, the driver's commands).
@@ -67,11 +106,11 @@ class StreamLane:
     """
 
     def __init__(self, name: str) -> None:
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
 
         self.node = Node(name, start_parameter_services=False, enable_rosout=False)
-        self._executor = SingleThreadedExecutor()
+        kind = os.environ.get("HEXAPOD_EXECUTOR", "events")
+        self._executor = make_executor("single" if kind == "multi" else kind)
         self._executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
 
@@ -83,7 +122,7 @@ class StreamLane:
         from rclpy.executors import ExternalShutdownException
 
         try:
-            self._executor.spin()
+            spin(self._executor)
         except ExternalShutdownException:
             pass
         except RuntimeError:
@@ -121,7 +160,15 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
             rclpy.shutdown()
         return 2
     try:
-        rclpy.spin(node)
+        executor = make_executor()
+    except ValueError as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        node.destroy_node()
+        rclpy.shutdown()
+        return 2
+    executor.add_node(node)
+    try:
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:
@@ -131,9 +178,10 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
             raise
     finally:
         exit_after_grace(name, grace)
-        node.destroy_node()
         if rclpy.utilities.ok():
             rclpy.shutdown()
+        executor.shutdown(timeout_sec=2.0)
+        node.destroy_node()
     return 0
 
 

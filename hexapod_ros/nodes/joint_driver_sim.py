@@ -9,8 +9,11 @@ Lifecycle: unconfigured -> configure (reads parameters, builds the cell) -> inac
 Deactivate stops the legs (controlled) and halts the servo thread.
 
 Topics (SI):
+  in  /hexapod/driver/trajectory   hexapod_interfaces/msg/LegTrajectorySegment: the motion, handed over
+                                   ahead in segments (from workspace_guard), queued and interpolated on
+                                   the driver's own clock (core.leg_trajectory)
   in  /hexapod/driver/command      sensor_msgs/JointState, leg_1..leg_6 lengths (m), header.stamp =
-                                   the time the setpoint applies to (0 = on arrival)
+                                   the time the setpoint applies to (0 = on arrival): the jog stream
   out /hexapod/joint_states        sensor_msgs/JointState: encoder positions (m), velocities (m/s),
                                    motor forces (N) at `joint_state_rate`
   out /hexapod/driver/state        hexapod_interfaces/msg/DriverState (TRANSIENT_LOCAL)
@@ -32,7 +35,7 @@ import numpy as np
 import rclpy.utilities
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
-from hexapod_interfaces.msg import DriverState, GroundTruth
+from hexapod_interfaces.msg import DriverState, GroundTruth, LegTrajectorySegment
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -43,6 +46,7 @@ from hexapod_ros.core.actuator import ActuatorParams
 from hexapod_ros.core.as_built import load_as_built
 from hexapod_ros.core.driver_sim import DriverParams, DriveState, SimulatedDriver
 from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
+from hexapod_ros.core.leg_trajectory import LegSegment
 from hexapod_ros.nodes.common import StreamLane, run_node
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_state_lengths, stream_reader_qos
 from hexapod_ros.resources import config_dir
@@ -83,14 +87,22 @@ class JointDriverSim(LifecycleNode):
         for name in ("moving_mass", "max_force", "max_velocity", "encoder_resolution", "encoder_noise",
                      "position_gain", "velocity_bandwidth", "integral_corner"):
             self.declare_parameter(f"actuator.{name}", float(getattr(ap, name)), desc(description="SI, see core.actuator"))
+        self.declare_parameter("batch_period", 0.01, desc(
+            description="s of simulated servo periods stepped at once by the simulation thread (the servo and "
+                        "plant still run at servo_rate in simulated time)"))
+        self.declare_parameter("state_rate", 20.0, desc(description="Hz of /hexapod/driver/state while moving"))
+        self.declare_parameter("idle_state_rate", 5.0, desc(description="Hz of /hexapod/driver/state at rest"))
         self.declare_parameter("command_topic", f"{PREFIX}/command", desc(read_only=True))
+        self.declare_parameter("trajectory_topic", f"{PREFIX}/trajectory", desc(read_only=True))
         self.declare_parameter("joint_state_topic", "/hexapod/joint_states", desc(read_only=True))
 
         self._lock = threading.Lock()
         self._driver: SimulatedDriver | None = None
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
-        self._periods: deque[float] = deque(maxlen=2000)
+        self._periods: deque[tuple[float, int]] = deque(maxlen=500)  # (wake-up interval s, periods stepped)
+        self._sim_periods = 0
+        self._last_published: tuple[Any, ...] = ()
         self._lifecycle = "unconfigured"
         self._last_state: tuple[int, str] = (-1, "")
         self._truth_seed: tuple[np.ndarray, np.ndarray] | None = None
@@ -104,10 +116,15 @@ class JointDriverSim(LifecycleNode):
         self._lane = StreamLane("joint_driver_sim_stream")
         self._lane.node.create_subscription(JointState, str(self.get_parameter("command_topic").value),
                                             self._on_command, stream_reader_qos())
+        # trajectory segments: few and precious, reliable with a deep history (a segment lost is a motion stopped)
+        self._lane.node.create_subscription(LegTrajectorySegment, str(self.get_parameter("trajectory_topic").value),
+                                            self._on_segment, QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self._lead_min = np.inf
         for name, fn in (("enable", self._enable), ("disable", self._disable), ("stop", self._stop), ("home", self._home)):
             self.create_service(Trigger, f"{PREFIX}/{name}", fn)
-        self.create_timer(0.05, self._publish_state)
+        self._state_every = 1
+        self._state_tick = 0
+        self.create_timer(1.0 / max(float(self.get_parameter("state_rate").value), 1.0), self._state_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         self._truth_timer: Any = None
         self._publish_state()
@@ -211,13 +228,17 @@ class JointDriverSim(LifecycleNode):
 
     # ---------------------------------------------------------------- servo thread
     def _servo_loop(self) -> None:
-        """Servo ticks on absolute deadlines. The simulated machine keeps real time: when a tick
-        comes late (the OS or the GIL held the thread), the periods missed are simulated at once,
-        each with the desired state of its own instant, so the plant never lags the clock; the
-        lateness still shows in the period statistics (servo_rate, jitter)."""
+        """The simulated servo in batches: the thread wakes every `batch_period` (10 ms) on absolute
+        deadlines and steps every servo period of simulated time that has become due since the last
+        wake-up (10 at 1 kHz), each with the desired state of its own instant: the same physics as one
+        period per wake-up, without a 1 kHz wall-clock thread. The simulated clock stays locked to the
+        node clock: a late wake-up steps more periods, so OS jitter shows in the wake-up statistics
+        (servo_period_jitter_*), not as a tracking error. Joint states are the encoder samples of every
+        `servo_rate / joint_state_rate`-th period, stamped with that period's simulated time."""
         assert self._driver is not None
         self._set_realtime_priority()
         dt = self._driver.dt
+        batch = min(max(float(self.get_parameter("batch_period").value), dt), 0.05)
         clock = self.get_clock()
         names = list(LEG_NAMES)
         k = 0
@@ -226,20 +247,17 @@ class JointDriverSim(LifecycleNode):
         t_sim = clock.now().nanoseconds * 1e-9  # time of the last simulated period
         while self._running.is_set():
             k += 1
-            target = start + k * dt
-            delay = target - time.perf_counter()
+            delay = start + k * batch - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-            elif delay < -0.05:  # fell far behind: resynchronise the deadlines instead of bursting
+            elif delay < -0.5:  # fell far behind: resynchronise the deadlines instead of bursting
                 start, k = time.perf_counter(), 0
             tick = time.perf_counter()
-            self._periods.append(tick - last)
-            last = tick
-            now = clock.now()
-            t_now = now.nanoseconds * 1e-9
-            steps = int((t_now - t_sim) / dt)  # whole periods of simulated time due (usually 1)
+            t_now = clock.now().nanoseconds * 1e-9
+            steps = int((t_now - t_sim) / dt)  # whole periods of simulated time due (batch / dt, usually 10)
             if steps > MAX_CATCH_UP:  # a stall longer than the catch-up window: time jumps
                 t_sim, steps = t_now - dt, 1
+            samples = []
             with self._lock:
                 drv = self._driver
                 if drv is None:
@@ -247,13 +265,16 @@ class JointDriverSim(LifecycleNode):
                 for _ in range(steps):
                     t_sim += dt  # the plant and the desired state share the simulated clock
                     drv.step(t_sim)
-                publish = k % self._js_every == 0
-                if publish:
-                    pos, vel, force = drv.measured.tolist(), drv.bank.measured_velocity.tolist(), drv.bank.force.tolist()
-            if publish:
+                    self._sim_periods += 1
+                    if self._sim_periods % self._js_every == 0:
+                        samples.append((t_sim, drv.measured.tolist(), drv.bank.measured_velocity.tolist(),
+                                        drv.bank.force.tolist()))
+            self._periods.append((tick - last, steps))
+            last = tick
+            for t_s, pos, vel, force in samples:
                 msg = JointState()
-                sec = int(t_sim)  # stamped with the encoder sample's (simulated) time
-                msg.header.stamp.sec, msg.header.stamp.nanosec = sec, int((t_sim - sec) * 1e9)
+                sec = int(t_s)  # stamped with the encoder sample's (simulated) time
+                msg.header.stamp.sec, msg.header.stamp.nanosec = sec, int((t_s - sec) * 1e9)
                 msg.header.frame_id = "hexapod_base"
                 msg.name = names
                 msg.position, msg.velocity, msg.effort = pos, vel, force
@@ -261,7 +282,7 @@ class JointDriverSim(LifecycleNode):
                     self._js_pub.publish(msg)
                 except Exception:  # the context is shutting down (Ctrl-C): end the loop quietly
                     if not rclpy.utilities.ok():
-                        break
+                        return
                     raise
 
     def _set_realtime_priority(self) -> None:
@@ -277,12 +298,15 @@ class JointDriverSim(LifecycleNode):
             self.get_logger().warn(f"realtime_priority {prio} not granted ({exc}); servo thread at normal priority")
 
     def servo_statistics(self) -> tuple[float, float, float]:
-        """(rate Hz, p99 |period - nominal| s, max) over the last window."""
+        """(simulated servo rate Hz, p99 |wake-up period - batch period| s, max) over the last window:
+        the rate counts simulated servo periods per second of wall time (servo_rate when the simulation
+        keeps up); the jitter is that of the simulation thread's wake-ups."""
         per = np.array(self._periods)
-        if per.size < 10 or self._driver is None:
+        if per.shape[0] < 10 or self._driver is None:
             return 0.0, 0.0, 0.0
-        dev = np.abs(per - self._driver.dt)
-        return float(1.0 / per.mean()), float(np.percentile(dev, 99)), float(dev.max())
+        batch = min(max(float(self.get_parameter("batch_period").value), self._driver.dt), 0.05)
+        dev = np.abs(per[:, 0] - batch)
+        return float(per[:, 1].sum() / per[:, 0].sum()), float(np.percentile(dev, 99)), float(dev.max())
 
     # ---------------------------------------------------------------- topics
     def _on_command(self, msg: JointState) -> None:
@@ -306,8 +330,59 @@ class JointDriverSim(LifecycleNode):
         if not ok and was == DriveState.ENABLED:
             self.get_logger().error(why)
 
+    def _on_segment(self, msg: LegTrajectorySegment) -> None:
+        """A trajectory segment from the guard: queued by the drive (core.leg_trajectory), or refused
+        with its reason (a refused segment of the executing trajectory stops the drive with a FAULT)."""
+        traj = msg.trajectory
+        now = self.get_clock().now().nanoseconds * 1e-9
+        stamp = traj.header.stamp.sec + traj.header.stamp.nanosec * 1e-9
+        names = list(traj.joint_names)
+        why = ""
+        if sorted(names) != sorted(LEG_NAMES) or len(names) != 6:
+            why = f"joint_names must be leg_1..leg_6 once each, got {names}"
+        pts = traj.points
+        if not why and (not pts or any(len(pt.positions) != 6 or len(pt.velocities) != 6 for pt in pts)):
+            why = "every point needs 6 positions and 6 velocities"
+        with self._lock:
+            drv = self._driver
+            if drv is None or self._lifecycle != "active":
+                return
+            if why:
+                why = f"trajectory {msg.trajectory_id} segment {msg.sequence} refused: {why}"
+                running = drv.queue.active and drv.queue.trajectory_id == msg.trajectory_id
+                drv.queue.segments_refused += 1
+                drv.queue.message = why
+                if running:
+                    drv.stop(why)
+                ok = False
+            else:
+                order = [names.index(n) for n in LEG_NAMES]
+                x = np.array([pt.positions for pt in pts], dtype=np.float64)[:, order]
+                v = np.array([pt.velocities for pt in pts], dtype=np.float64)[:, order]
+                tf = np.array([pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9 for pt in pts])
+                seg = LegSegment(int(msg.trajectory_id), int(msg.sequence), stamp if stamp > 0 else now, tf, x, v,
+                                 replace=msg.mode == LegTrajectorySegment.REPLACE, last=bool(msg.last))
+                ok, why = drv.offer_segment(seg)
+        if not ok:
+            self.get_logger().error(why)
+        self._publish_state()
+
     def _driver_state_name(self) -> str:
         return self._driver.state.name if self._driver is not None else "UNCONFIGURED"
+
+    def _state_timer(self) -> None:
+        """At state_rate while moving or executing; at idle_state_rate at rest (and on every change)."""
+        self._state_tick += 1
+        with self._lock:
+            drv = self._driver
+            busy = drv is not None and (drv.moving or drv.queue.active or (drv.state != DriveState.ENABLED
+                                        and drv.state != DriveState.DISABLED))
+            key: tuple[Any, ...] = (self._lifecycle,) if drv is None else (
+                self._lifecycle, drv.state, drv.fault, drv.queue.state, drv.queue.trajectory_id, drv.queue.message)
+        every = max(1, round(float(self.get_parameter("state_rate").value)
+                             / max(float(self.get_parameter("idle_state_rate").value), 0.1)))
+        if busy or key != self._last_published or self._state_tick % every == 0:
+            self._publish_state()
 
     def _publish_state(self) -> None:
         st = DriverState()
@@ -326,7 +401,17 @@ class JointDriverSim(LifecycleNode):
                 st.motor_force = drv.bank.force.tolist()
                 st.at_hard_stop = [bool(v) for v in drv.bank.at_hard_stop]
                 st.setpoints_accepted, st.setpoints_refused = drv.setpoints_accepted, drv.setpoints_refused
+                st.position = drv.measured.tolist()
+                q = drv.queue
+                st.trajectory_state, st.trajectory_id = int(q.state), int(q.trajectory_id)
+                st.trajectory_time = q.trajectory_time(drv.time)
+                st.trajectory_queued_until = q.queued_until
+                st.trajectory_offset = q.offset
+                st.trajectory_max_tracking_error = q.max_tracking_error
+                st.segments_accepted, st.segments_refused = q.segments_accepted, q.segments_refused
+                st.trajectory_message = q.message
                 events, drv.events = drv.events, []
+                self._last_published = (self._lifecycle, drv.state, drv.fault, q.state, q.trajectory_id, q.message)
         for text in events:
             self.get_logger().warn(text)
         st.servo_rate, st.servo_period_jitter_p99, st.servo_period_jitter_max = self.servo_statistics()
@@ -412,10 +497,10 @@ class JointDriverSim(LifecycleNode):
 def main(args: list[str] | None = None) -> int:
     import sys
 
-    # The servo thread shares the GIL with the executor thread; Python's default switch interval
-    # (5 ms) would let a callback hold the servo off for that long. 0.2 ms keeps the period jitter
-    # near the OS's own.
-    sys.setswitchinterval(0.0002)
+    # The simulation thread shares the GIL with the executor thread. It steps whole batches of servo
+    # periods and catches up on a late wake-up, so Python's default switch interval (5 ms) costs at
+    # most a late batch, never a tracking error; a shorter interval only costs CPU in thread switches.
+    sys.setswitchinterval(0.002)
     return run_node(JointDriverSim, "joint_driver_sim", args)
 
 

@@ -4,17 +4,20 @@ Action  /hexapod/planner/execute_path   hexapod_interfaces/action/ExecutePath
 Service /hexapod/planner/set_frames     hexapod_interfaces/srv/SetFrames (refused while moving)
 Service /hexapod/planner/load_geometry  hexapod_interfaces/srv/LoadGeometry (a calibrated one too; refused while moving)
 Topics:
-  out /hexapod/planner/setpoint   geometry_msgs/PoseStamped platform pose setpoints at `servo_rate`,
-                                  header.stamp = the time each setpoint applies to
-  in  /hexapod/joint_states       measured legs (tracking error, start pose, final pose)
-  in  /hexapod/driver/state       the driver must be ENABLED
-  in  /hexapod/guard/safety_state the guard's latched state (a stopped stream aborts the goal)
+  out /hexapod/planner/trajectory hexapod_interfaces/msg/PoseTrajectorySegment: the timed path (platform
+                                  poses and twists sampled at `sample_rate`) in segments of
+                                  `segment_duration`, each sent when it is `queue_ahead` from its time
+  in  /hexapod/driver/state       the driver must be ENABLED; its measured legs (start and final pose),
+                                  the executing trajectory's time, tracking error and end
+  in  /hexapod/guard/safety_state the guard's latched state (a refused segment aborts the goal)
 
 A goal is planned (core.trajectory), then checked whole by /hexapod/guard/check_trajectory before
-any motion: refused with the guard's reason and the executable fraction. During the motion every
-setpoint still passes the guard in line. One goal at a time (a second goal is rejected); cancel
-slows the path's clock jerk-limited to rest, so the platform stops on the validated path. A
-tracking error beyond the path tolerance stops the motion the same way and aborts the goal.
+any motion: refused with the guard's reason and the executable fraction. The validated, timed path is
+then handed over ahead of the clock in segments through the guard (which checks every sample again
+and converts to leg space) to the driver, which queues them and interpolates on its own clock: a
+stalled planner or guard costs nothing while the queue lasts. One goal at a time (a second goal is
+rejected); cancel and a tracking error beyond the path tolerance send a stop segment that replaces
+the queue `stop_lead` ahead: the path's clock slows jerk-limited to rest, on the validated path.
 """
 
 from __future__ import annotations
@@ -23,33 +26,27 @@ import math
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import Pose, PoseStamped
+from geometry_msgs.msg import Pose, Twist
 from hexapod_interfaces.action import ExecutePath
-from hexapod_interfaces.msg import DriverState, SafetyState
+from hexapod_interfaces.msg import DriverState, PoseTrajectorySegment, SafetyState
 from hexapod_interfaces.srv import CheckTrajectory, LoadGeometry, SetFrames
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.action.server import ActionServer, CancelResponse, GoalResponse, ServerGoalHandle
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
 
 from hexapod_ros.core.frames import Frame, platform_to_tcp
 from hexapod_ros.core.geometry import GeometryError
 from hexapod_ros.core.orientation import matrix_to_quaternion, tt_to_matrix
-from hexapod_ros.core.trajectory import MotionLimits, PathPlanner, PathType, PlanningError, TimedPath
-from hexapod_ros.nodes.common import Model, exit_after_grace, load_model
-from hexapod_ros.nodes.conversions import (
-    RequestError,
-    arrays_to_pose,
-    joint_state_lengths,
-    pose_to_arrays,
-    stream_reader_qos,
-)
+from hexapod_ros.core.trajectory import MotionLimits, PathPlanner, PathType, PlanningError, TimedPath, path_twists
+from hexapod_ros.nodes.common import Model, exit_after_grace, load_model, make_executor, spin
+from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
 
 PREFIX = "/hexapod/planner"
 R = ExecutePath.Result
@@ -66,38 +63,18 @@ def frame_from_param(values: list[float], name: str) -> Frame:
     return Frame(np.array(v[:3]), tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3))
 
 
-def _stream_lists(path: TimedPath) -> tuple[list[list[float]], list[list[float]]]:
-    """Platform positions and quaternions (x, y, z, w) of every sample as Python floats."""
-    return path.platform_position.tolist(), matrix_to_quaternion(path.platform_rotation).tolist()
-
-
-class _GapMeter:
-    """Largest interval between consecutive publishes (stream health, logged per goal)."""
-
-    def __init__(self) -> None:
-        self.count, self.largest, self._last = 0, 0.0, math.nan
-
-    def tick(self) -> None:
-        now = time.perf_counter()
-        if self.count:
-            self.largest = max(self.largest, now - self._last)
-        self._last = now
-        self.count += 1
-
-
 @dataclass
 class _Run:
-    """The executing goal's stream."""
+    """The executing goal's trajectory."""
 
     path: TimedPath
-    t0: float  # clock time of sample 0 (s)
+    t0: float  # node-clock time of sample 0 (s)
+    trajectory_id: int
+    handle: ServerGoalHandle | None = None
     stopping: bool = False
     stop_reason: tuple[int, str] | None = None
     max_error: float = 0.0
-    last_error: np.ndarray | None = None
-    handle: ServerGoalHandle | None = None
-    current: TimedPath | None = None  # the path being streamed (the stop path after a stop)
-    k: int = 0  # sample of `current` last published
+    current: TimedPath | None = None  # the path whose samples the driver executes last (the stop path after a stop)
     offset: float = 0.0  # time of current's sample 0 from the goal's start, s
 
 
@@ -109,7 +86,9 @@ class TrajectoryPlanner(Node):
         d = MotionLimits()
         desc = ParameterDescriptor
         self.declare_parameter("geometry_file", "", desc(description="geometry YAML; '' = nominal MOOG FCS 5000E"))
-        self.declare_parameter("servo_rate", 500.0, desc(description="setpoint stream rate, Hz"))
+        self.declare_parameter("sample_rate", 100.0, desc(
+            description="Hz: samples per second of the handed-over trajectory (the driver interpolates them, "
+                        "cubic Hermite, at its servo rate)"))
         for name in LIMIT_FIELDS:
             self.declare_parameter(name, float(getattr(d, name)), desc(description="default limit, SI"))
         self.declare_parameter("leg_jerk", d.leg_jerk, desc(description="m/s^3, point-to-point moves"))
@@ -124,43 +103,53 @@ class TrajectoryPlanner(Node):
         self.declare_parameter("require_guard", True, desc(description="refuse goals when the guard cannot check them"))
         self.declare_parameter("guard_timeout", 3.0, desc(description="s to wait for the guard's check"))
         self.declare_parameter("feedback_rate", 20.0, desc(description="Hz"))
-        self.declare_parameter("stream_lead", 0.15, desc(
-            description="s each setpoint is sent ahead of its time (the driver buffers and interpolates)"))
-        self.declare_parameter("joint_state_timeout", 0.5, desc(description="s: older joint states = no driver"))
+        self.declare_parameter("segment_duration", 0.5, desc(description="s of trajectory per segment"))
+        self.declare_parameter("queue_ahead", 1.5, desc(
+            description="s: a segment is sent when its first sample is this far ahead of the clock (the stall "
+                        "the cell rides through; also how far a motion goes on after the planner dies)"))
+        self.declare_parameter("start_delay", 0.3, desc(description="s from sending the first segment to its first sample"))
+        self.declare_parameter("stop_lead", 0.25, desc(
+            description="s ahead of the clock at which a stop segment replaces the queue (cancel, path tolerance)"))
+        self.declare_parameter("driver_state_timeout", 1.0, desc(description="s: an older /hexapod/driver/state = no driver"))
 
         g = self.get_parameter
         self._model: Model = load_model(str(g("geometry_file").value))
         self._work = frame_from_param(list(g("work_frame").value), "work_frame")
         self._tool = frame_from_param(list(g("tool_frame").value), "tool_frame")
-        rate = float(g("servo_rate").value)
+        rate = float(g("sample_rate").value)
         if not (math.isfinite(rate) and 100.0 <= rate <= 2000.0):
-            raise ValueError(f"servo_rate must be in [100, 2000] Hz, got {rate}")
+            raise ValueError(f"sample_rate must be in [100, 2000] Hz, got {rate}")
+        for name, lo, hi in (("segment_duration", 0.05, 10.0), ("queue_ahead", 0.2, 30.0), ("start_delay", 0.02, 5.0),
+                             ("stop_lead", 0.02, 5.0)):
+            v = float(g(name).value)
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"{name} must be in [{lo}, {hi}] s, got {v}")
         self._dt = 1.0 / rate
         self._planner = PathPlanner(self._model.kin, self._dt, self._tool)
         self._lock = threading.Lock()
         self._run: _Run | None = None
         self._busy = False
-        self._legs: np.ndarray | None = None
-        self._legs_time = -math.inf
-        self._legs_stamp = 0.0
         self._driver_state: DriverState | None = None
+        self._driver_state_time = -math.inf
+        self._trajectory_counter = 0
         self._guard_state: SafetyState | None = None
         self._seed = (self._model.kin.home_position, self._model.kin.home_rotation)
 
         cb = ReentrantCallbackGroup()
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._pub = self.create_publisher(PoseStamped, f"{PREFIX}/setpoint", 50)
-        # The high-rate inputs go to a second node on a single-threaded executor of its own: rclpy's
-        # multi-threaded executor costs about 2 ms of CPU per message, too much for joint states.
-        self.monitor = Node("trajectory_planner_monitor")
-        self.monitor.create_subscription(JointState, "/hexapod/joint_states", self._on_joint_state, stream_reader_qos())
+        self._pub = self.create_publisher(PoseTrajectorySegment, f"{PREFIX}/trajectory",
+                                          QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        # The inputs go to a second node on an events executor of its own: rclpy's multi-threaded
+        # executor (which the blocking action callback needs) costs milliseconds of CPU per message.
+        self.monitor = Node("trajectory_planner_monitor", start_parameter_services=False)
         self.monitor.create_subscription(DriverState, "/hexapod/driver/state", self._on_driver_state, latched)
         self.monitor.create_subscription(SafetyState, "/hexapod/guard/safety_state", self._on_guard_state, latched)
         self._guard_client = self.create_client(CheckTrajectory, "/hexapod/guard/check_trajectory", callback_group=cb)
         self.create_service(SetFrames, f"{PREFIX}/set_frames", self._set_frames, callback_group=cb)
         self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry, callback_group=cb)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.create_timer(1.0 / float(g("feedback_rate").value), self._feedback, callback_group=cb)
+        self._feedback_timer = self.create_timer(1.0 / float(g("feedback_rate").value), self._feedback, callback_group=cb)
+        self._feedback_timer.cancel()  # runs only while a goal executes
         self._action = ActionServer(self, ExecutePath, f"{PREFIX}/execute_path", execute_callback=self._execute,
                                     goal_callback=self._on_goal, cancel_callback=self._on_cancel, callback_group=cb)
         self.get_logger().info(f"planning on '{self._model.kin.geometry.name}', streaming at {rate:.0f} Hz")
@@ -169,42 +158,23 @@ class TrajectoryPlanner(Node):
     def _now(self) -> float:
         return float(self.get_clock().now().nanoseconds * 1e-9)
 
-    def _on_joint_state(self, msg: JointState) -> None:
-        try:  # real lengths from here on: the planner's kinematics work in them
-            legs = self._model.real(joint_state_lengths(msg.name, msg.position))
-        except RequestError:
-            return
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        with self._lock:
-            self._legs, self._legs_time, self._legs_stamp = legs, self._now(), stamp
-            run = self._run
-            if run is None or run.stopping:
-                return
-            x = (stamp - run.t0) / self._dt  # planned legs at the measurement's instant, interpolated
-            k = math.floor(x)
-            if 0 <= k < run.path.times.size - 1:
-                w = x - k
-                err = (1.0 - w) * run.path.leg_lengths[k] + w * run.path.leg_lengths[k + 1] - legs
-                run.last_error = err
-                run.max_error = max(run.max_error, float(np.max(np.abs(err))))
-
     def _on_driver_state(self, msg: DriverState) -> None:
-        self._driver_state = msg
+        self._driver_state, self._driver_state_time = msg, self._now()
 
     def _on_guard_state(self, msg: SafetyState) -> None:
         self._guard_state = msg
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changes = {p.name: p.value for p in params}
-        if self._busy and any(k in changes for k in ("work_frame", "tool_frame", "geometry_file", "servo_rate")):
+        if self._busy and any(k in changes for k in ("work_frame", "tool_frame", "geometry_file", "sample_rate")):
             return SetParametersResult(successful=False, reason="a goal is executing: frames and geometry cannot change "
                                                                  "while moving")
         try:
             work = frame_from_param(list(changes["work_frame"]), "work_frame") if "work_frame" in changes else self._work
             tool = frame_from_param(list(changes["tool_frame"]), "tool_frame") if "tool_frame" in changes else self._tool
             model = load_model(str(changes["geometry_file"])) if "geometry_file" in changes else self._model
-            if "servo_rate" in changes:
-                raise ValueError("servo_rate is fixed at start-up")
+            if "sample_rate" in changes:
+                raise ValueError("sample_rate is fixed at start-up")
             for name in (*LIMIT_FIELDS, "leg_jerk"):
                 if name in changes:
                     MotionLimits(**{name: float(changes[name])})
@@ -336,11 +306,17 @@ class TrajectoryPlanner(Node):
             self.get_logger().error(f"goal failed unexpectedly: {exc!r}")
             return self._finish(handle, R.INVALID_GOAL, f"internal error: {exc!r}")
 
+    def _measured_legs(self) -> np.ndarray | None:
+        """Real leg lengths (6,) from the driver's latest state (encoders, through the model's corrections)."""
+        ds, age = self._driver_state, self._now() - self._driver_state_time
+        if ds is None or age > float(self.get_parameter("driver_state_timeout").value):
+            return None
+        return self._model.real(np.asarray(ds.position, dtype=np.float64))
+
     def _start_pose(self) -> tuple[np.ndarray, np.ndarray] | str:
-        with self._lock:
-            legs, age = self._legs, self._now() - self._legs_time
-        if legs is None or age > float(self.get_parameter("joint_state_timeout").value):
-            return "no recent /hexapod/joint_states: is joint_driver_sim (or the real driver) running?"
+        legs = self._measured_legs()
+        if legs is None:
+            return "no recent /hexapod/driver/state: is joint_driver_sim (or the real driver) running?"
         fk = self._model.kin.forward(legs, self._seed[0], self._seed[1])
         if not fk.success[0]:
             return f"cannot solve the start pose from the measured legs: {fk.message(0)}"
@@ -350,7 +326,7 @@ class TrajectoryPlanner(Node):
     def _execute_goal(self, handle: ServerGoalHandle, goal: ExecutePath.Goal) -> ExecutePath.Result:
         g = self.get_parameter
         end = time.monotonic() + 5.0  # just started: give discovery a moment before refusing
-        while (self._driver_state is None or self._legs is None) and time.monotonic() < end:
+        while self._driver_state is None and time.monotonic() < end:
             time.sleep(0.02)
         drv = self._driver_state
         if drv is None or drv.state != DriverState.ENABLED:
@@ -413,36 +389,84 @@ class TrajectoryPlanner(Node):
                     float(resp.fraction_executable), int(resp.violations))
         return None
 
+    def _segment(self, path: TimedPath, twists: np.ndarray, lo: int, hi: int, t0: float, run: _Run, seq: int,
+                 replace: bool, last: bool) -> PoseTrajectorySegment:
+        """Samples lo..hi-1 of `path` (its times from t0 on the node clock) as one segment."""
+        msg = PoseTrajectorySegment(trajectory_id=run.trajectory_id, sequence=seq, last=last,
+                                    mode=PoseTrajectorySegment.REPLACE if replace else PoseTrajectorySegment.APPEND)
+        start = t0 + float(path.times[lo])
+        sec = math.floor(start)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), int((start - sec) * 1e9)
+        msg.header.frame_id = "hexapod_base"
+        msg.time_from_start = (path.times[lo:hi] - path.times[lo]).tolist()
+        pos = path.platform_position[lo:hi].tolist()
+        quat = matrix_to_quaternion(path.platform_rotation[lo:hi]).tolist()
+        tw = twists[lo:hi].tolist()
+        poses, twl = [], []
+        for (px, py, pz), (qx, qy, qz, qw), (vx, vy, vz, wx, wy, wz) in zip(pos, quat, tw, strict=True):
+            pose = Pose()
+            pose.position.x, pose.position.y, pose.position.z = px, py, pz
+            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = qx, qy, qz, qw
+            t = Twist()
+            t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z = vx, vy, vz, wx, wy, wz
+            poses.append(pose)
+            twl.append(t)
+        msg.poses, msg.twists = poses, twl
+        return msg
+
+    def _chunks(self, n: int) -> list[tuple[int, int]]:
+        m = max(1, round(float(self.get_parameter("segment_duration").value) / self._dt))
+        if n <= 1.5 * m:  # a short move goes as one segment
+            return [(0, n)]
+        out = [(k, min(k + m, n)) for k in range(0, n, m)]
+        if out[-1][1] - out[-1][0] < m // 2 and len(out) > 1:  # no runt at the end
+            out[-2] = (out[-2][0], n)
+            out.pop()
+        return out
+
     def _stream(self, handle: ServerGoalHandle, goal: ExecutePath.Goal, path: TimedPath) -> ExecutePath.Result:
+        """Hand the validated path over ahead of the clock, watch the driver execute it, stop it along
+        the path on cancel or a tracking error, and judge the end."""
         g = self.get_parameter
         path_tol = float(goal.path_tolerance) if goal.path_tolerance > 0 else float(g("path_tolerance").value)
         goal_tol = float(goal.goal_tolerance) if goal.goal_tolerance > 0 else float(g("goal_tolerance").value)
         time_tol = float(goal.goal_time_tolerance) if goal.goal_time_tolerance > 0 else float(g("goal_time_tolerance").value)
-        dt = self._dt
-        lead = min(max(float(g("stream_lead").value), 0.0), 0.5)
-        # the first sample is stamped `lead` ahead too: the driver's buffer starts full, and no
-        # setpoint of the stream arrives after its own time
-        t0 = self._now() + lead + 0.005
-        run = _Run(path, t0, handle=handle, current=path)
+        ahead, stop_lead = float(g("queue_ahead").value), float(g("stop_lead").value)
+        self._trajectory_counter += 1
+        # unique over planner restarts: milliseconds since the epoch, times 256, plus a counter
+        traj_id = (int(time.time() * 1e3) << 8) | (self._trajectory_counter & 0xFF)
+        t0 = self._now() + float(g("start_delay").value)
+        run = _Run(path, t0, traj_id, handle=handle, current=path)
+        twists = path_twists(path)
+        chunks = self._chunks(path.times.size)
         with self._lock:
             self._run = run
-        msg = PoseStamped()
-        msg.header.frame_id = "hexapod_base"
-        k_last = -1
-        current = path  # the path being streamed (replaced by a stop path)
-        base_t = t0
+        self._feedback_timer.reset()
+        seq, nxt = 0, 0
         outcome: tuple[int, str] | None = None
-        hold_until = None
-        last_stamp = -math.inf
-        gaps = _GapMeter()
-        pos_list, quat_list = _stream_lists(current)  # per-sample floats, computed once (vectorised)
-        while True:
+        t_end = t0 + path.duration
+        hold_until = t_end + time_tol
+        ended_at: float | None = None
+        final_legs = self._model.command(path.leg_lengths[-1])
+        while outcome is None:
             now = self._now()
-            k = int((now + lead - base_t) / dt)  # the sample due `lead` from now
-            if k < 0:
-                time.sleep(min(base_t - lead - now, dt))
-                continue
-            # abort / cancel / tolerance: switch to a controlled stop along the path
+            # keep the driver's queue filled `queue_ahead` ahead of the clock
+            while not run.stopping and nxt < len(chunks) and t0 + path.times[chunks[nxt][0]] - now < ahead:
+                lo, hi = chunks[nxt]
+                self._pub.publish(self._segment(path, twists, lo, hi, t0, run, seq, False, nxt == len(chunks) - 1))
+                seq, nxt = seq + 1, nxt + 1
+            ds, gs = self._driver_state, self._guard_state
+            mine = ds is not None and ds.trajectory_id == traj_id
+            if mine:
+                run.max_error = max(run.max_error, float(ds.trajectory_max_tracking_error))
+            if gs is not None and not gs.forwarding:
+                outcome = (R.GUARD_STOPPED, f"workspace_guard stopped the trajectory: {gs.reason}")
+                break
+            if ds is not None and (ds.state != DriverState.ENABLED or (
+                    mine and ds.trajectory_state == DriverState.TRAJECTORY_ABORTED)):
+                why = ds.fault or ds.trajectory_message
+                outcome = (R.DRIVER_FAULT, f"driver left the trajectory: {ds.state_name}" + (f": {why}" if why else ""))
+                break
             if not run.stopping:
                 reason = None
                 if handle.is_cancel_requested:
@@ -450,76 +474,52 @@ class TrajectoryPlanner(Node):
                 elif run.max_error > path_tol:
                     reason = (R.PATH_TOLERANCE_VIOLATED, f"leg tracking error {run.max_error * 1e3:.3f} mm beyond the "
                               f"path tolerance {path_tol * 1e3:.3f} mm: stopped along the path")
-                gs, ds = self._guard_state, self._driver_state
-                if gs is not None and not gs.forwarding:
-                    outcome = (R.GUARD_STOPPED, f"workspace_guard stopped the stream: {gs.reason}")
-                    break
-                if ds is not None and ds.state not in (DriverState.ENABLED,):
-                    outcome = (R.DRIVER_FAULT, f"driver left ENABLED during the motion: {ds.state_name} {ds.fault}")
-                    break
-                if reason is not None and k < current.times.size:
-                    # the stop starts at the first sample not yet sent: not at a sent one (the loop
-                    # can wake before the next is due), and not past due ones (a late loop), which
-                    # would leave a hole in the stream
-                    t_here = current.times[min(k_last + 1 if k_last >= 0 else k, current.times.size - 1)]
-                    stop = self._planner.stop_from(current, float(t_here))
-                    base_t = base_t + t_here
-                    # stop path starts at the current sample time; keep stamps monotonic
-                    current, run.stopping, run.stop_reason = stop, True, reason
-                    pos_list, quat_list = _stream_lists(current)
-                    k_last = -1
-                    k = max(int((self._now() + lead - base_t) / dt), 0)
-            if k >= current.times.size:
+                if reason is not None:
+                    offset = float(ds.trajectory_offset) if mine else 0.0
+                    k = math.ceil((now + stop_lead - t0 - offset) / self._dt)
+                    if k < path.times.size - 1:
+                        k = max(k, 0)
+                        stop = self._planner.stop_from(path, float(path.times[k]))
+                        stop_tw = path_twists(stop)
+                        stop_tw[0] = twists[k]  # the stop starts at the path's own velocity there
+                        parts = [(lo, hi) for lo, hi in self._chunks(stop.times.size)]
+                        for j, (lo, hi) in enumerate(parts):
+                            self._pub.publish(self._segment(stop, stop_tw, lo, hi, t0 + float(path.times[k]), run, seq,
+                                                            j == 0, j == len(parts) - 1))
+                            seq += 1
+                        run.current, run.offset = stop, float(path.times[k])
+                        t_end = t0 + path.times[k] + stop.duration
+                    run.stopping, run.stop_reason = True, reason
+            if mine and ds.trajectory_state == DriverState.TRAJECTORY_DONE:
+                ended_at = ended_at or now
                 if run.stopping:
+                    assert run.stop_reason is not None
                     outcome = run.stop_reason
                     break
-                if hold_until is None:
-                    hold_until = base_t + current.times[-1] + time_tol
-                with self._lock:
-                    legs = self._legs
-                final_err = float(np.max(np.abs(current.leg_lengths[-1] - legs))) if legs is not None else math.inf
-                t_end = base_t + current.times[-1]  # the last sample was sent `lead` ahead of its time
-                if now >= t_end and self._legs_stamp >= t_end and final_err <= goal_tol:
+                final_err = float(np.max(np.abs(final_legs - np.asarray(ds.position))))
+                stamp = ds.header.stamp.sec + ds.header.stamp.nanosec * 1e-9
+                if stamp >= t_end + float(ds.trajectory_offset) and final_err <= goal_tol:
                     outcome = (R.SUCCESSFUL, f"reached the goal within {goal_tol * 1e3:.3f} mm "
                                              f"(largest leg error {final_err * 1e3:.4f} mm)")
-                    break
-                if now > hold_until:
+                elif now > max(hold_until, ended_at + time_tol):
                     outcome = (R.GOAL_TOLERANCE_VIOLATED, f"largest leg error {final_err * 1e3:.4f} mm after "
                                f"{time_tol:.2f} s beyond the planned end (tolerance {goal_tol * 1e3:.3f} mm)")
-                    break
-                k = current.times.size - 1
-                due = [(k, max(now + lead, last_stamp + dt))]  # hold the final pose: fresh stamps, same pose
-            else:
-                # every sample due since the last publish (a late loop sends the missed ones at once:
-                # the driver buffers them, the stream has no holes)
-                due = [(kk, base_t + float(current.times[kk])) for kk in range(max(k_last + 1, 0), k + 1)]
-            for kk, stamp in due:
-                msg.header.stamp.sec = int(stamp)
-                msg.header.stamp.nanosec = int((stamp - int(stamp)) * 1e9)
-                px, py, pz = pos_list[kk]
-                msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = px, py, pz
-                qx, qy, qz, qw = quat_list[kk]
-                msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = qx, qy, qz, qw
-                self._pub.publish(msg)
-                gaps.tick()
-                last_stamp = stamp
-            if due:
-                k_last = k
-                run.current, run.k, run.offset = current, k, base_t - t0
-            # next sample's send time; while holding the final pose, one setpoint per period
-            next_t = last_stamp + dt - lead if hold_until is not None else base_t + (k + 1) * dt - lead
-            delay = next_t - self._now()
-            if delay > 0:
-                time.sleep(delay)
-        assert outcome is not None
+            elif now > t_end + time_tol + 5.0:
+                outcome = (R.DRIVER_FAULT, "the driver did not report the end of the trajectory "
+                                           f"{now - t_end:.1f} s after its planned end")
+            if outcome is None:
+                time.sleep(0.02)
+        self._feedback_timer.cancel()
         code, text = outcome
-        self.get_logger().info(f"stream: {gaps.count} setpoints, largest gap between two {gaps.largest * 1e3:.1f} ms")
+        self.get_logger().info(f"trajectory {traj_id}: {seq} segments sent")
+        legs = self._measured_legs()
         end = self._final_pose()
         return self._finish(handle, code, text,
                             fraction_executable=1.0, planned_duration=path.duration,
                             executed_duration=self._now() - t0, max_tracking_error=run.max_error,
-                            final_leg_error=float(np.max(np.abs(current.leg_lengths[-1] - self._legs)))
-                            if self._legs is not None else math.nan, final_pose=end)
+                            final_leg_error=float(np.max(np.abs(self._model.command(path.leg_lengths[-1])
+                                                                - self._model.command(legs))))
+                            if legs is not None else math.nan, final_pose=end)
 
     def _final_pose(self) -> Pose:
         pose = Pose()
@@ -530,35 +530,35 @@ class TrajectoryPlanner(Node):
         return pose
 
     def _feedback(self) -> None:
-        """Timer at feedback_rate: progress, desired and actual pose, tracking error of the running goal."""
-        run = self._run
+        """Timer at feedback_rate while a goal executes: progress, desired and actual pose, tracking error."""
+        run, ds = self._run, self._driver_state
         if run is None or run.handle is None or run.current is None:
             return
-        path, k, handle = run.current, min(run.k, run.current.times.size - 1), run.handle
+        path = run.current
+        t_along = float(ds.trajectory_time) if ds is not None and ds.trajectory_id == run.trajectory_id else 0.0
+        k = min(max(round((t_along - run.offset) / self._dt), 0), path.times.size - 1)
         fb = ExecutePath.Feedback()
         fb.progress = float(path.progress[k])
         fb.time_from_start = float(run.offset + path.times[k])
         fb.planned_duration = float(run.path.duration)
         arrays_to_pose(path.tcp_position[k], path.tcp_rotation[k], fb.desired_pose)
-        with self._lock:
-            legs = self._legs
-            err = run.last_error
+        legs = self._measured_legs()
         if legs is not None:
             fk = self._model.kin.forward(legs, path.platform_position[k], path.platform_rotation[k])
             if fk.success[0]:
                 tp, tr = platform_to_tcp(fk.position, fk.rotation, self._tool)
                 arrays_to_pose(tp[0], tr[0], fb.actual_pose)
-        if err is not None:
-            fb.leg_tracking_error = err.tolist()
+        if ds is not None:
+            fb.leg_tracking_error = list(ds.tracking_error)
         fb.max_tracking_error = run.max_error
-        handle.publish_feedback(fb)
+        run.handle.publish_feedback(fb)
 
 
-def _spin_quietly(executor: SingleThreadedExecutor) -> None:
+def _spin_quietly(executor: Any) -> None:
     from rclpy.executors import ExternalShutdownException
 
     try:
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
 
@@ -582,7 +582,7 @@ def main(args: list[str] | None = None) -> int:
         return 2
     executor = MultiThreadedExecutor(num_threads=3)
     executor.add_node(node)
-    monitor = SingleThreadedExecutor()
+    monitor = make_executor()
     monitor.add_node(node.monitor)
     thread = threading.Thread(target=_spin_quietly, args=(monitor,), name="monitor", daemon=True)
     thread.start()

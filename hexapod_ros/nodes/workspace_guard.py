@@ -7,25 +7,34 @@ Services (SI units):
   /hexapod/guard/load_geometry       hexapod_interfaces/srv/LoadGeometry (limits follow the geometry)
   /hexapod/guard/reset               std_srvs/srv/Trigger (resume forwarding after a violation)
 Topics:
-  in  /hexapod/planner/setpoint      geometry_msgs/PoseStamped (platform pose setpoints)
+  in  /hexapod/planner/trajectory    hexapod_interfaces/msg/PoseTrajectorySegment: the planner's timed path,
+                                     handed over ahead in segments; every sample is checked before any of
+                                     the segment is forwarded, whole, as
+  out /hexapod/driver/trajectory     hexapod_interfaces/msg/LegTrajectorySegment (actuator lengths, m, and
+                                     velocities, m/s, from this node's model: J [v; w])
+  in  /hexapod/planner/setpoint      geometry_msgs/PoseStamped: the jog / teleoperation stream (<= 50 Hz,
+                                     stamped ahead), each setpoint checked, forwarded as
   out /hexapod/driver/command        sensor_msgs/JointState (leg_1..leg_6 lengths, m) for valid setpoints
   out /hexapod/guard/safety_state    hexapod_interfaces/msg/SafetyState, TRANSIENT_LOCAL (latched)
   out /diagnostics                   diagnostic_msgs/DiagnosticArray
   out /hexapod/guard/envelope_markers visualization_msgs/MarkerArray, TRANSIENT_LOCAL (the envelope)
 
-In line: the first invalid setpoint stops forwarding; the state is published (latched) with the
-reason, and nothing is forwarded again until /hexapod/guard/reset.
+In line: the first invalid setpoint or segment stops forwarding; the state is published (latched) with
+the reason, and nothing is forwarded again until /hexapod/guard/reset. The geometry (model and rules) is
+one immutable pair swapped in one assignment, so a sample is checked and converted with the same one,
+and a new geometry is refused while a motion is in flight.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
+from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseStamped
-from hexapod_interfaces.msg import SafetyState
+from hexapod_interfaces.msg import LegTrajectorySegment, PoseTrajectorySegment, SafetyState
 from hexapod_interfaces.srv import CheckPose, CheckTrajectory, FurthestReachable, LoadGeometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -33,10 +42,12 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
 
 from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
 from hexapod_ros.core.guard import Envelope, Guard, GuardLimits, Violation
+from hexapod_ros.core.orientation import quaternion_to_matrix
 from hexapod_ros.nodes.common import Model, StreamLane, load_model, run_node
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
@@ -45,6 +56,14 @@ PREFIX = "/hexapod/guard"
 LIMIT_PARAMS = ("base_joint_half_angle", "platform_joint_half_angle", "leg_diameter", "min_singular_value",
                 "envelope_enabled", "envelope_centre_xy", "envelope_radius", "envelope_z_min", "envelope_z_max",
                 "envelope_max_tilt")
+
+
+@dataclass(frozen=True)
+class _Checker:
+    """The geometry in force: the model that converts and the rules that check, always together."""
+
+    model: Model
+    guard: Guard
 
 
 def _rng(lo: float, hi: float) -> list[FloatingPointRange]:
@@ -76,8 +95,9 @@ class WorkspaceGuard(Node):
         self.declare_parameter("setpoint_topic", "/hexapod/planner/setpoint", ParameterDescriptor(read_only=True))
         self.declare_parameter("command_topic", "/hexapod/driver/command", ParameterDescriptor(read_only=True))
 
-        self._model: Model = load_model(str(self.get_parameter("geometry_file").value))
-        self._guard = Guard(self._model.kin, self._limits_from({}))
+        model = load_model(str(self.get_parameter("geometry_file").value))
+        self._pair = _Checker(model, Guard(model.kin, self._limits_from({})))
+        self._motion_until = -np.inf  # node-clock time until which forwarded samples are due (a motion in flight)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._forwarding = True
         self._forwarded = 0
@@ -94,6 +114,11 @@ class WorkspaceGuard(Node):
         # timers on this node never hold a setpoint back
         self._lane = StreamLane("workspace_guard_stream")
         self._cmd_pub = self._lane.node.create_publisher(JointState, str(self.get_parameter("command_topic").value), 50)
+        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self._traj_pub = self._lane.node.create_publisher(LegTrajectorySegment, "/hexapod/driver/trajectory", reliable)
+        self._lane.node.create_subscription(PoseTrajectorySegment, "/hexapod/planner/trajectory", self._on_segment,
+                                            reliable)
+        self._segments_forwarded = 0
         self._lane.node.create_subscription(PoseStamped, str(self.get_parameter("setpoint_topic").value),
                                             self._on_setpoint, stream_reader_qos())
         self._lead_min = np.inf
@@ -108,6 +133,22 @@ class WorkspaceGuard(Node):
         self._publish_envelope()
         self._lane.start()
         self.get_logger().info(f"guarding with geometry '{self._model.kin.geometry.name}' ({self._model.path})")
+
+    @property
+    def _model(self) -> Model:
+        return self._pair.model
+
+    @property
+    def _guard(self) -> Guard:
+        return self._pair.guard
+
+    def _in_motion(self) -> str:
+        """Why the geometry cannot change now ('' when it can)."""
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if now < self._motion_until:
+            return (f"a motion is in flight (forwarded samples due until {self._motion_until - now:.2f} s from now): "
+                    "the geometry cannot change while moving")
+        return ""
 
     # ---------------------------------------------------------------- configuration
     def _limits_from(self, overrides: dict[str, object]) -> GuardLimits:
@@ -133,8 +174,10 @@ class WorkspaceGuard(Node):
         try:
             model = load_model(str(changes["geometry_file"])) if "geometry_file" in changes else self._model
             if "geometry_file" in changes or any(k in LIMIT_PARAMS for k in changes):
-                guard = Guard(model.kin, self._limits_from(changes))
-                self._model, self._guard = model, guard
+                busy = self._in_motion()
+                if busy:
+                    raise ValueError(busy)
+                self._pair = _Checker(model, Guard(model.kin, self._limits_from(changes)))
                 self._publish_envelope()
         except (GeometryError, ValueError, TypeError) as exc:
             self.get_logger().error(f"parameter change refused: {exc}")
@@ -143,10 +186,13 @@ class WorkspaceGuard(Node):
 
     def _load_geometry(self, req: LoadGeometry.Request, resp: LoadGeometry.Response) -> LoadGeometry.Response:
         try:
+            busy = self._in_motion()
+            if busy:
+                raise ValueError(busy)
             model = load_model(req.path)
             # joint axes derive from the new geometry's home; the configured limits stay
-            self._guard = Guard(model.kin, replace(self._guard.limits, base_joint_axes=None, platform_joint_axes=None))
-            self._model = model
+            guard = Guard(model.kin, replace(self._guard.limits, base_joint_axes=None, platform_joint_axes=None))
+            self._pair = _Checker(model, guard)
             resp.success, resp.message = True, f"guard limits follow geometry '{model.kin.geometry.name}'"
         except (GeometryError, ValueError) as exc:
             resp.success, resp.message = False, str(exc)
@@ -242,12 +288,13 @@ class WorkspaceGuard(Node):
             self._callback_max = max(self._callback_max, time.monotonic() - t0)
 
     def _guard_setpoint(self, msg: PoseStamped) -> None:
+        pair = self._pair  # one geometry for the check and the conversion
         if not self._forwarding:
             self._refused += 1
             return
         try:
             p, r = pose_to_arrays(msg.pose, "setpoint.pose")
-            res = self._guard.check(p[None], r[None])
+            res = pair.guard.check(p[None], r[None])
             ok, reasons, bits = bool(res.ok[0]), res.reasons(0), int(res.violations[0])
         except RequestError as exc:
             ok, reasons, bits = False, [str(exc)], int(Violation.INVALID)
@@ -263,9 +310,82 @@ class WorkspaceGuard(Node):
         out = JointState()
         out.header = msg.header
         out.name = list(LEG_NAMES)
-        out.position = self._model.command(res.lengths[0]).tolist()
+        out.position = pair.model.command(res.lengths[0]).tolist()
         self._cmd_pub.publish(out)
         self._forwarded += 1
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        self._motion_until = max(self._motion_until, max(stamp, self.get_clock().now().nanoseconds * 1e-9) + 0.5)
+
+    def _on_segment(self, msg: PoseTrajectorySegment) -> None:
+        """Check every sample of a trajectory segment; forward it whole in leg space, or refuse it whole
+        and latch off with the reason (nothing of a refused segment reaches the driver)."""
+        t0 = time.monotonic()
+        pair = self._pair
+        n = len(msg.poses)
+        name = f"trajectory {msg.trajectory_id} segment {msg.sequence}"
+        if not self._forwarding:
+            self._refused += max(n, 1)
+            self.get_logger().warn(f"{name} not forwarded: forwarding is stopped ({self._last_reason})",
+                                   throttle_duration_sec=1.0)
+            return
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        bits, reasons = 0, []
+        bad_pose: tuple[np.ndarray, np.ndarray] | None = None
+        try:
+            tf = np.asarray(msg.time_from_start, dtype=np.float64)
+            if n == 0 or len(msg.twists) != n or tf.shape != (n,):
+                raise RequestError(f"{name}: need as many time_from_start values and twists as poses, got "
+                                   f"{tf.size}, {len(msg.twists)} and {n}")
+            if not np.all(np.isfinite(tf)) or np.any(np.diff(tf) <= 0):
+                raise RequestError(f"{name}: time_from_start must be finite and increasing")
+            p = np.array([(q.position.x, q.position.y, q.position.z) for q in msg.poses])
+            quat = np.array([(q.orientation.x, q.orientation.y, q.orientation.z, q.orientation.w) for q in msg.poses])
+            tw = np.array([(t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z)
+                           for t in msg.twists])
+            if not (np.all(np.isfinite(p)) and np.all(np.isfinite(quat)) and np.all(np.isfinite(tw))):
+                raise RequestError(f"{name}: poses and twists must be finite")
+            norms = np.linalg.norm(quat, axis=1)
+            if np.any(np.abs(norms - 1.0) > 1e-3):
+                k = int(np.argmax(np.abs(norms - 1.0)))
+                raise RequestError(f"{name}: poses[{k}].orientation is not a unit quaternion (norm {norms[k]:.6g})")
+            r = quaternion_to_matrix(quat)
+            res = pair.guard.check_batch(p, r)
+            bad = np.flatnonzero(~res.ok)
+            if bad.size:
+                k = int(bad[0])
+                bad_pose = (p[k], r[k])
+                bits, reasons = int(res.violations[k]), [f"{name}: sample {k} at t = {tf[k]:.3f} s: " + "; ".join(
+                    res.reasons(k))]
+        except RequestError as exc:
+            bits, reasons = int(Violation.INVALID), [str(exc)]
+        if bits:
+            self._forwarding = False
+            self._refused += max(n, 1)
+            self._last_violations, self._last_reason = bits, "; ".join(reasons)
+            if bad_pose is not None:
+                arrays_to_pose(bad_pose[0], bad_pose[1], self._refused_pose)
+            self.get_logger().error(f"trajectory segment refused, forwarding stopped until reset: {self._last_reason}")
+            self._publish_state()
+            self._publish_diagnostics()
+            return
+        real = res.lengths
+        rate = np.einsum("nij,nj->ni", pair.model.kin.jacobian(p, r), tw)  # leg rates J [v; w], real lengths
+        cmd = pair.model.command(real)
+        cmd_rate = pair.model.command(real + rate) - cmd  # the correction is affine: its linear part
+        out = LegTrajectorySegment(trajectory_id=msg.trajectory_id, sequence=msg.sequence, mode=msg.mode, last=msg.last)
+        out.trajectory.header = msg.header
+        out.trajectory.joint_names = list(LEG_NAMES)
+        pts = []
+        for k in range(n):
+            sec = int(tf[k])
+            pts.append(JointTrajectoryPoint(positions=cmd[k].tolist(), velocities=cmd_rate[k].tolist(),
+                                            time_from_start=Duration(sec=sec, nanosec=int((tf[k] - sec) * 1e9))))
+        out.trajectory.points = pts
+        self._traj_pub.publish(out)
+        self._forwarded += n
+        self._segments_forwarded += 1
+        self._motion_until = max(self._motion_until, stamp + float(tf[-1]) + 0.5)
+        self._callback_max = max(self._callback_max, time.monotonic() - t0)
 
     def _publish_state(self) -> None:
         st = SafetyState()
@@ -292,6 +412,7 @@ class WorkspaceGuard(Node):
                          KeyValue(key="refused", value=str(self._refused)),
                          KeyValue(key="violations", value=str(self._last_violations)),
                          KeyValue(key="geometry_file", value=str(self._model.path)),
+                         KeyValue(key="segments_forwarded", value=str(self._segments_forwarded)),
                          # stream health since the last report: the least time a setpoint had left before
                          # its stamp when it arrived (the planner's lead minus the delay; near zero or
                          # negative, the driver is extrapolating) and the slowest in-line check

@@ -19,3 +19,19 @@ uint64 setpoints_refused
 float64 servo_rate             # Hz, measured over the last window
 float64 servo_period_jitter_p99  # s, 99th percentile of |period - nominal| over the last window
 float64 servo_period_jitter_max  # s
+float64[6] position            # m, measured (encoder) leg lengths, controller units
+# The leg-space trajectory the driver executes from its queue (LegTrajectorySegment).
+uint8 TRAJECTORY_NONE = 0      # no trajectory since enable
+uint8 TRAJECTORY_QUEUED = 1    # accepted, waiting for its first sample's time
+uint8 TRAJECTORY_RUNNING = 2
+uint8 TRAJECTORY_DONE = 3      # its last sample reached; holding there
+uint8 TRAJECTORY_ABORTED = 4   # stopped: queue ran dry, refused segment, stop, fault
+uint8 trajectory_state
+uint64 trajectory_id
+float64 trajectory_time        # s along the trajectory (time_from_start of the sample being executed)
+float64 trajectory_queued_until  # s along the trajectory: the end of what is queued
+float64 trajectory_offset      # s the driver shifted the trajectory by (a first segment that came late)
+float64 trajectory_max_tracking_error  # m, largest |desired - measured| since the trajectory started
+uint64 segments_accepted
+uint64 segments_refused
+string trajectory_message      # why it was aborted or a segment refused ("" when none)

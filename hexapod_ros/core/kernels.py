@@ -1,0 +1,395 @@
+"""Compiled kernels (numba, cached on disk) for the work the nodes do on every message and every servo
+period: one actuator-bank servo period, one forward-kinematics solve, one guard check, batch IK from
+T&T angles. Each is the plain-loop twin of a numpy routine elsewhere in core/ (same rules, same
+statuses); the tests hold each against its numpy counterpart.
+
+Why: a single-pose solve in numpy is dominated by call overhead (hundreds of microseconds for a few
+thousand flops), and the simulated servo steps 1000 times a second. `make setup` compiles these once
+(numba's on-disk cache), so a node pays no compile time at start-up.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+# FKStatus values (kinematics.FKStatus), repeated here so the kernel has no Python enum
+_CONVERGED, _MAX_ITERATIONS, _DIVERGED, _SINGULAR, _WRONG_BRANCH = 0, 3, 4, 5, 6
+
+
+@njit(cache=True, fastmath=False)
+def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: FloatArray, measured: FloatArray,
+                  measured_velocity: FloatArray, at_hard_stop: NDArray[np.bool_], x_d: FloatArray, v_d: FloatArray,
+                  a_d: FloatArray, load: FloatArray, servo_on: bool, noise: FloatArray, params: FloatArray,
+                  offset: FloatArray, gain: FloatArray, stop_min: FloatArray, stop_max: FloatArray) -> None:
+    """One servo period of the six actuators, in place (see core.actuator for the model).
+
+    params: [m_eff, Kp, Kv, Ki, v_max, F_max, c_viscous, F_coulomb, v_coulomb, dt, substeps,
+    encoder_resolution]; noise (6,) encoder noise of this period, m."""
+    m, kp, kv, ki, vmax, fmax = params[0], params[1], params[2], params[3], params[4], params[5]
+    c, fc, vc, dt, nsub, res = params[6], params[7], params[8], params[9], int(params[10]), params[11]
+    h = dt / nsub
+    for i in range(6):
+        if servo_on:
+            v_ref = v_d[i] + kp * (x_d[i] - measured[i])
+            if v_ref > vmax:
+                v_ref = vmax
+            elif v_ref < -vmax:
+                v_ref = -vmax
+            ev = v_ref - measured_velocity[i]
+            f_cmd = m * a_d[i] + c * v_d[i] + kv * ev + ki * integral[i]
+            saturated = abs(f_cmd) >= fmax
+            if not (saturated and np.sign(ev) == np.sign(f_cmd)):
+                integral[i] += ev * dt
+            f = min(max(f_cmd, -fmax), fmax)
+            force[i] = f
+            xi, vi = x[i], v[i]
+            for _ in range(nsub):
+                acc = (f - load[i] - c * vi - fc * math.tanh(vi / vc)) / m
+                vi = vi + acc * h
+                xi = xi + vi * h
+            hit = False
+            if xi < stop_min[i]:
+                xi, vi, hit = stop_min[i], 0.0, True
+            elif xi > stop_max[i]:
+                xi, vi, hit = stop_max[i], 0.0, True
+            x[i], v[i], at_hard_stop[i] = xi, vi, hit
+        else:
+            v[i] = 0.0
+            force[i] = 0.0
+            integral[i] = 0.0
+            at_hard_stop[i] = False
+        prev = measured[i]
+        ideal = (x[i] - offset[i]) / (1.0 + gain[i]) + noise[i]
+        measured[i] = np.round(ideal / res) * res
+        measured_velocity[i] = (measured[i] - prev) / dt
+
+
+@njit(cache=True)
+def _lu_solve6(m: FloatArray, rhs: FloatArray, x: FloatArray) -> float:
+    """Solve m x = rhs for a 6 x 6 m by Gaussian elimination with partial pivoting (m and rhs are
+    not modified); returns det m (0.0 when a pivot vanishes: x is then undefined)."""
+    a = m.copy()
+    b = rhs.copy()
+    det = 1.0
+    for k in range(6):
+        piv = k
+        big = abs(a[k, k])
+        for i in range(k + 1, 6):
+            if abs(a[i, k]) > big:
+                big, piv = abs(a[i, k]), i
+        if big == 0.0:
+            return 0.0
+        if piv != k:
+            for j in range(6):
+                a[k, j], a[piv, j] = a[piv, j], a[k, j]
+            b[k], b[piv] = b[piv], b[k]
+            det = -det
+        det *= a[k, k]
+        for i in range(k + 1, 6):
+            f = a[i, k] / a[k, k]
+            if f != 0.0:
+                for j in range(k, 6):
+                    a[i, j] -= f * a[k, j]
+                b[i] -= f * b[k]
+    for k in range(5, -1, -1):
+        s = b[k]
+        for j in range(k + 1, 6):
+            s -= a[k, j] * x[j]
+        x[k] = s / a[k, k]
+    return det
+
+
+@njit(cache=True)
+def _min_singular_value6(m: FloatArray) -> float:
+    """Smallest singular value of a 6 x 6 matrix by one-sided (Hestenes) Jacobi: the columns are
+    rotated until orthogonal, the singular values are then their norms (accurate for small ones too)."""
+    a = m.copy()
+    for _sweep in range(60):
+        off = 0.0
+        for i in range(5):
+            for j in range(i + 1, 6):
+                alpha = beta = gamma = 0.0
+                for k in range(6):
+                    alpha += a[k, i] * a[k, i]
+                    beta += a[k, j] * a[k, j]
+                    gamma += a[k, i] * a[k, j]
+                if gamma == 0.0:
+                    continue
+                off = max(off, abs(gamma) / math.sqrt(alpha * beta))
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = math.copysign(1.0, zeta) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                s = c * t
+                for k in range(6):
+                    ai, aj = a[k, i], a[k, j]
+                    a[k, i] = c * ai - s * aj
+                    a[k, j] = s * ai + c * aj
+        if off < 1e-15:
+            break
+    smin = np.inf
+    for j in range(6):
+        n = 0.0
+        for k in range(6):
+            n += a[k, j] * a[k, j]
+        smin = min(smin, math.sqrt(n))
+    return smin
+
+
+@njit(cache=True)
+def _legs_one(p: FloatArray, r: FloatArray, a: FloatArray, b: FloatArray, rb: FloatArray, legs: FloatArray,
+              lengths: FloatArray) -> None:
+    for i in range(6):
+        for k in range(3):
+            s = r[k, 0] * b[i, 0] + r[k, 1] * b[i, 1] + r[k, 2] * b[i, 2]
+            rb[i, k] = s
+            legs[i, k] = s + p[k] - a[i, k]
+        lengths[i] = math.sqrt(legs[i, 0] ** 2 + legs[i, 1] ** 2 + legs[i, 2] ** 2)
+
+
+@njit(cache=True)
+def _jacobian_one(rb: FloatArray, legs: FloatArray, lengths: FloatArray, jac: FloatArray) -> None:
+    for i in range(6):
+        ux, uy, uz = legs[i, 0] / lengths[i], legs[i, 1] / lengths[i], legs[i, 2] / lengths[i]
+        jac[i, 0], jac[i, 1], jac[i, 2] = ux, uy, uz
+        jac[i, 3] = rb[i, 1] * uz - rb[i, 2] * uy
+        jac[i, 4] = rb[i, 2] * ux - rb[i, 0] * uz
+        jac[i, 5] = rb[i, 0] * uy - rb[i, 1] * ux
+
+
+@njit(cache=True)
+def _rotvec(x: float, y: float, z: float, out: FloatArray) -> None:
+    th2 = x * x + y * y + z * z
+    if th2 < 1e-16:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    out[0, 0] = 1.0 - b * (y * y + z * z)
+    out[0, 1] = -a * z + b * x * y
+    out[0, 2] = a * y + b * x * z
+    out[1, 0] = a * z + b * x * y
+    out[1, 1] = 1.0 - b * (x * x + z * z)
+    out[1, 2] = -a * x + b * y * z
+    out[2, 0] = -a * y + b * x * z
+    out[2, 1] = a * x + b * y * z
+    out[2, 2] = 1.0 - b * (x * x + y * y)
+
+
+@njit(cache=True)
+def fk_newton_one(rho: FloatArray, p0: FloatArray, r0: FloatArray, a: FloatArray, b: FloatArray,
+                  column_scale: FloatArray, ref_position: FloatArray, run_away: float, tol: float, max_iter: int,
+                  home_det_sign: int, check_branch: bool) -> tuple[int, FloatArray, FloatArray, int, float]:
+    """Damped Newton-Raphson for one set of leg lengths rho (6,) from the seed (p0 (3,), R0 (3, 3)):
+    the rules of Kinematics._newton_one (status, pose, iterations, residual of the returned pose)."""
+    p = p0.copy()
+    r = r0.copy()
+    rb = np.empty((6, 3))
+    legs = np.empty((6, 3))
+    lengths = np.empty(6)
+    jac = np.empty((6, 6))
+    e = np.empty((3, 3))
+    dx = np.empty(6)
+    err = np.empty(6)
+    scale = 1.0
+    for j in range(6):
+        scale *= column_scale[j]
+    _legs_one(p, r, a, b, rb, legs, lengths)
+    res = 0.0
+    for i in range(6):
+        res = max(res, abs(rho[i] - lengths[i]))
+    it = 0
+    tp = np.empty(3)
+    trb = np.empty((6, 3))
+    tlegs = np.empty((6, 3))
+    tl = np.empty(6)
+    tr = np.empty((3, 3))
+    while True:
+        _jacobian_one(rb, legs, lengths, jac)
+        for i in range(6):
+            err[i] = rho[i] - lengths[i]
+        det = _lu_solve6(jac, err, dx) / scale  # det of the length-normalised Jacobian, and the Newton step
+        if res <= tol:
+            sgn = 1 if det > 0 else (-1 if det < 0 else 0)
+            wrong = check_branch and home_det_sign != 0 and sgn != home_det_sign
+            return (_WRONG_BRANCH if wrong else _CONVERGED), p, r, it, res
+        if it >= max_iter:
+            return _MAX_ITERATIONS, p, r, it, res
+        if not abs(det) > 1e-12:
+            return _SINGULAR, p, r, it, res
+        h = 1.0
+        accepted = False
+        tres = np.inf
+        for _ in range(9):
+            for k in range(3):
+                tp[k] = p[k] + h * dx[k]
+            _rotvec(h * dx[3], h * dx[4], h * dx[5], e)
+            for i in range(3):
+                for j in range(3):
+                    tr[i, j] = e[i, 0] * r[0, j] + e[i, 1] * r[1, j] + e[i, 2] * r[2, j]
+            _legs_one(tp, tr, a, b, trb, tlegs, tl)
+            tres = 0.0
+            for i in range(6):
+                tres = max(tres, abs(rho[i] - tl[i]))
+            if tres < res or tres <= tol:
+                accepted = True
+                break
+            h *= 0.5
+        it += 1
+        dist = math.sqrt((tp[0] - ref_position[0]) ** 2 + (tp[1] - ref_position[1]) ** 2
+                         + (tp[2] - ref_position[2]) ** 2)
+        if not accepted or not np.isfinite(tres) or dist > run_away:
+            return _DIVERGED, p, r, it, res
+        p[:] = tp
+        r[:, :] = tr
+        rb[:, :] = trb
+        legs[:, :] = tlegs
+        lengths[:] = tl
+        res = tres
+
+
+@njit(cache=True)
+def leg_lengths_tt(p: FloatArray, phi: FloatArray, theta: FloatArray, sigma: FloatArray, a: FloatArray,
+                   b: FloatArray, out: FloatArray) -> None:
+    """Leg lengths out (N, 6) of positions p (N, 3) and T&T angles (N,) (eq. 1), one plain loop."""
+    for n in range(p.shape[0]):
+        cp, sp = math.cos(phi[n]), math.sin(phi[n])
+        ct, st = math.cos(theta[n]), math.sin(theta[n])
+        psi = sigma[n] - phi[n]
+        cs, ss = math.cos(psi), math.sin(psi)
+        r00 = cp * ct * cs - sp * ss
+        r01 = -cp * ct * ss - sp * cs
+        r02 = cp * st
+        r10 = sp * ct * cs + cp * ss
+        r11 = -sp * ct * ss + cp * cs
+        r12 = sp * st
+        r20 = -st * cs
+        r21 = st * ss
+        r22 = ct
+        px, py, pz = p[n, 0], p[n, 1], p[n, 2]
+        for i in range(6):
+            bx, by, bz = b[i, 0], b[i, 1], b[i, 2]
+            lx = r00 * bx + r01 * by + r02 * bz + px - a[i, 0]
+            ly = r10 * bx + r11 * by + r12 * bz + py - a[i, 1]
+            lz = r20 * bx + r21 * by + r22 * bz + pz - a[i, 2]
+            out[n, i] = math.sqrt(lx * lx + ly * ly + lz * lz)
+
+
+@njit(cache=True)
+def _segment_distance(p0: FloatArray, p1: FloatArray, q0: FloatArray, q1: FloatArray) -> float:
+    """Smallest distance between segments p0-p1 and q0-q1 (3,): guard.segment_distances for one pair."""
+    d1 = p1 - p0
+    d2 = q1 - q0
+    rr = p0 - q0
+    a = d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2]
+    e = d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2]
+    f = d2[0] * rr[0] + d2[1] * rr[1] + d2[2] * rr[2]
+    c = d1[0] * rr[0] + d1[1] * rr[1] + d1[2] * rr[2]
+    bb = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
+    den = a * e - bb * bb
+    s = min(max((bb * f - c * e) / den, 0.0), 1.0) if den > 1e-18 else 0.0
+    t = (bb * s + f) / e
+    if t < 0:
+        s = min(max(-c / a, 0.0), 1.0)
+    elif t > 1:
+        s = min(max((bb - c) / a, 0.0), 1.0)
+    t = min(max(t, 0.0), 1.0)
+    dx = p0[0] + d1[0] * s - q0[0] - d2[0] * t
+    dy = p0[1] + d1[1] * s - q0[1] - d2[1] * t
+    dz = p0[2] + d1[2] * s - q0[2] - d2[2] * t
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@njit(cache=True)
+def guard_check_one(p: FloatArray, r: FloatArray, a: FloatArray, b: FloatArray, stroke_min: FloatArray,
+                    stroke_max: FloatArray, base_axes: FloatArray, platform_axes: FloatArray, limits: FloatArray,
+                    length_scale: float, envelope: FloatArray, out6: FloatArray, out: FloatArray) -> int:
+    """Guard.check for one pose p (3,), R (3, 3), with the same rules and bits. limits: [base half-angle,
+    platform half-angle, leg diameter, min singular value]; envelope: [enabled, cx, cy, radius, z_min,
+    z_max, max_tilt]. Fills out6 (5, 6) = lengths, stroke margin, base angle, platform angle, joint angle
+    margin; out (5,) = clearance, closest pair index, sigma_min, envelope margin, margin. Returns the bits."""
+    rb = np.empty((6, 3))
+    legs = np.empty((6, 3))
+    lengths = np.empty(6)
+    _legs_one(p, r, a, b, rb, legs, lengths)
+    viol = 0
+    smargin = np.inf
+    for i in range(6):
+        out6[0, i] = lengths[i]
+        sm = min(lengths[i] - stroke_min[i], stroke_max[i] - lengths[i])
+        out6[1, i] = sm
+        smargin = min(smargin, sm)
+        if lengths[i] < stroke_min[i]:
+            viol |= 2
+        if lengths[i] > stroke_max[i]:
+            viol |= 4
+        ux, uy, uz = legs[i, 0] / lengths[i], legs[i, 1] / lengths[i], legs[i, 2] / lengths[i]
+        cb = ux * base_axes[i, 0] + uy * base_axes[i, 1] + uz * base_axes[i, 2]
+        axp = np.empty(3)
+        for k in range(3):
+            axp[k] = r[k, 0] * platform_axes[i, 0] + r[k, 1] * platform_axes[i, 1] + r[k, 2] * platform_axes[i, 2]
+        cpl = ux * axp[0] + uy * axp[1] + uz * axp[2]
+        ang_b = math.acos(min(max(cb, -1.0), 1.0))
+        ang_p = math.acos(min(max(cpl, -1.0), 1.0))
+        out6[2, i], out6[3, i] = ang_b, ang_p
+        out6[4, i] = min(limits[0] - ang_b, limits[1] - ang_p)
+        if ang_b > limits[0]:
+            viol |= 8
+        if ang_p > limits[1]:
+            viol |= 16
+    bw = np.empty((6, 3))
+    for i in range(6):
+        for k in range(3):
+            bw[i, k] = p[k] + rb[i, k]
+    best = np.inf
+    best_k = 0
+    k = 0
+    for i in range(6):
+        for j in range(i + 1, 6):
+            d = _segment_distance(a[i], bw[i], a[j], bw[j])
+            if d < best:
+                best, best_k = d, k
+            k += 1
+    clearance = best - limits[2]
+    if clearance < 0:
+        viol |= 32
+    jac = np.empty((6, 6))
+    _jacobian_one(rb, legs, lengths, jac)
+    for i in range(6):
+        for j in range(3, 6):
+            jac[i, j] /= length_scale
+    smin = _min_singular_value6(jac)
+    if smin < limits[3]:
+        viol |= 64
+    env_margin = np.inf
+    if envelope[0] > 0.5:
+        rad = envelope[3] - math.hypot(p[0] - envelope[1], p[1] - envelope[2])
+        env_margin = min(rad, min(p[2] - envelope[4], envelope[5] - p[2]))
+        tilt = math.atan2(math.hypot(r[0, 2], r[1, 2]), r[2, 2])
+        if env_margin < 0 or tilt > envelope[6]:
+            viol |= 128
+    out[0], out[1], out[2], out[3] = clearance, best_k, smin, env_margin
+    out[4] = min(min(smargin, clearance), env_margin)
+    return viol
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) every kernel once, on a small regular hexapod: `make setup`
+    calls this."""
+    z6, z3 = np.zeros(6), np.zeros(3)
+    eye = np.eye(3)
+    ang = np.radians([0.0, 60.0, 120.0, 180.0, 240.0, 300.0]) + 0.2 * np.array([1, -1, 1, -1, 1, -1])
+    a = np.ascontiguousarray(np.column_stack([np.cos(ang), np.sin(ang), z6]))
+    b = np.ascontiguousarray(np.column_stack([0.8 * np.cos(ang + 0.5), 0.8 * np.sin(ang + 0.5), z6]))
+    p = np.array([0.0, 0.0, 1.0])
+    rho = np.empty((1, 6))
+    leg_lengths_tt(p[None].copy(), np.zeros(1), np.zeros(1), np.zeros(1), a, b, rho)
+    actuator_step(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_), z6,
+                  z6, z6, z6, True, z6, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), z6, z6, z6 - 1, z6 + 1)
+    fk_newton_one(rho[0] + 0.01, p, eye, a, b, np.ones(6), p, 10.0, 1e-12, 30, 0, True)
+    guard_check_one(p, eye, a, b, z6, z6 + 2, a, a, np.ones(4), 1.0, np.zeros(7), np.zeros((5, 6)), np.zeros(5))
