@@ -46,7 +46,7 @@ joint_driver_sim:
     batch_period: 0.01                # s: the simulation thread steps the servo periods due every 10 ms (simulated time at servo_rate)
     realtime_priority: 0              # SCHED_FIFO priority of the simulation thread (0 = normal; see README)
     joint_state_rate: 100.0           # Hz (every subscriber pays per message in Python; the servo runs at 1 kHz regardless)
-    ground_truth_rate: 50.0           # Hz
+    ground_truth_rate: 20.0           # Hz (for simulated instruments: the tracker measures at rest)
     watchdog_timeout: 0.35            # s without a valid setpoint while moving -> controlled stop + FAULT
     extrapolation_limit: 0.10         # s a late stream is extrapolated before the driver decelerates
     max_setpoint_jump: 0.002          # m

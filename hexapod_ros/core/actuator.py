@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .kernels import actuator_step
+from .kernels import actuator_step, actuator_steps
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -163,6 +163,33 @@ class ActuatorBank:
                       np.ascontiguousarray(load, dtype=np.float64), bool(servo_on), self._noise[self._noise_k],
                       self._kernel_params, self._offset, self._gain, self.stop_min, self.stop_max)
         self._noise_k += 1
+
+    def steps(self, x_d: FloatArray, v_d: FloatArray, a_d: FloatArray, load: FloatArray, servo_on: bool
+              ) -> tuple[int, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """n periods in one kernel call with desired states x_d, v_d, a_d (n, 6): the same periods as n
+        calls of `step`. Returns (periods run: fewer when one ends at a hard stop, tracking error before
+        each (n,), encoder (n, 6), encoder velocity (n, 6), force (n, 6) after each)."""
+        n = x_d.shape[0]
+        noise = np.empty((n, 6))
+        k = 0
+        while k < n:  # the noise stream, as `step` takes it
+            if self._noise_k >= self._noise.shape[0]:
+                self._draw_noise()
+            m = min(n - k, self._noise.shape[0] - self._noise_k)
+            noise[k : k + m] = self._noise[self._noise_k : self._noise_k + m]
+            self._noise_k += m
+            k += m
+        meas, vel, frc, err = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6)), np.empty(n)
+        self._prev_measured = self.measured.copy()
+        done = actuator_steps(self.x, self.v, self.force, self.integral, self.measured, self.measured_velocity,
+                              self.at_hard_stop, x_d, v_d, a_d, np.ascontiguousarray(load, dtype=np.float64),
+                              bool(servo_on), noise, self._kernel_params, self._offset, self._gain, self.stop_min,
+                              self.stop_max, meas, vel, frc, err)
+        if done < n:
+            self._noise_k = max(0, self._noise_k - (n - done))  # noise not used stays for the next period
+        if done >= 2:
+            self._prev_measured = meas[done - 2].copy()
+        return done, err[:done], meas[:done], vel[:done], frc[:done]
 
     def step_reference(self, x_d: FloatArray, v_d: FloatArray, a_d: FloatArray, load: FloatArray,
                        servo_on: bool) -> None:

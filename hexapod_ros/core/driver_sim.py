@@ -413,6 +413,60 @@ class SimulatedDriver:
             if self.queue.state == TrajectoryState.RUNNING:
                 self.queue.track(e)
 
+    def step_many(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Advance one servo period per time in `times` (n,), s: the same periods as calling `step`
+        for each, with the common cases (drives off, holding, executing the trajectory queue) run as
+        one compiled batch and the rest (the jog stream, stops, homing, the queue's end, a hard stop)
+        period by period. Returns the encoder (n, 6), its velocity (n, 6) and the forces (n, 6) after
+        each period (for the joint states)."""
+        t = np.asarray(times, dtype=np.float64)
+        n = t.size
+        meas, vel, frc = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
+        k = 0
+        while k < n:
+            m, xd, vd, ad = self._batchable(t[k:])
+            if m == 0:  # one period the careful way
+                self.step(float(t[k]))
+                meas[k], vel[k], frc[k] = self.bank.measured, self.bank.measured_velocity, self.bank.force
+                k += 1
+                continue
+            servo_on = self.state != DriveState.DISABLED
+            before = self.bank.measured.copy()
+            done, err, bm, bv, bf = self.bank.steps(xd, vd, ad, self.load, servo_on)
+            meas[k : k + done], vel[k : k + done], frc[k : k + done] = bm, bv, bf
+            j = k + done - 1
+            self.time = float(t[j])
+            self.x_d, self.v_d, self.a_d = xd[done - 1].copy(), vd[done - 1].copy(), ad[done - 1].copy()
+            self.sample_time = self.time + self.dt
+            if servo_on:
+                # tracking error as `step` reports it: desired minus the encoder at the start of the period
+                self._tracking_error = xd[done - 1] - (bm[done - 2] if done >= 2 else before)
+                e = float(err.max())
+                if e > self.max_tracking_error:
+                    self.max_tracking_error, self.max_tracking_error_time = e, float(t[k + int(np.argmax(err))])
+                if self.queue.state == TrajectoryState.RUNNING:
+                    self.queue.track(e)
+            if np.any(self.bank.at_hard_stop) and self.state != DriveState.FAULT:
+                legs = [LEG_NAMES[i] for i in np.flatnonzero(self.bank.at_hard_stop)]
+                self._hold_here()
+                self.state, self.fault = DriveState.FAULT, f"{', '.join(legs)} hit the mechanical hard stop"
+                self._ramp = None
+                self.queue.abort(self.fault)
+            k += done
+        return meas, vel, frc
+
+    def _batchable(self, t: FloatArray) -> tuple[int, FloatArray, FloatArray, FloatArray]:
+        """How many of the periods at t can run as one batch, and their desired states."""
+        if self._ramp is not None or self._stream_interrupted or self._stamps:
+            return 0, np.empty((0, 6)), np.empty((0, 6)), np.empty((0, 6))
+        if self.state == DriveState.ENABLED and self.queue.active:
+            m, x, v, a = self.queue.desired_many(t)
+            return m, x, v, a
+        if self.state in (DriveState.ENABLED, DriveState.DISABLED, DriveState.FAULT):
+            n = t.size
+            return n, np.broadcast_to(self.x_d, (n, 6)).copy(), np.zeros((n, 6)), np.zeros((n, 6))
+        return 0, np.empty((0, 6)), np.empty((0, 6)), np.empty((0, 6))
+
     def update_load(self, position: FloatArray, rotation: FloatArray) -> None:
         """Recompute the legs' gravity load at the true platform pose (called at a low rate)."""
         self.load = self.cell.leg_loads(position, rotation)

@@ -71,6 +71,37 @@ def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: Flo
 
 
 @njit(cache=True)
+def actuator_steps(x: FloatArray, v: FloatArray, force: FloatArray, integral: FloatArray, measured: FloatArray,
+                   measured_velocity: FloatArray, at_hard_stop: NDArray[np.bool_], x_d: FloatArray, v_d: FloatArray,
+                   a_d: FloatArray, load: FloatArray, servo_on: bool, noise: FloatArray, params: FloatArray,
+                   offset: FloatArray, gain: FloatArray, stop_min: FloatArray, stop_max: FloatArray,
+                   measured_out: FloatArray, velocity_out: FloatArray, force_out: FloatArray,
+                   error_out: FloatArray) -> int:
+    """n servo periods in a row: desired x_d, v_d, a_d and noise (n, 6), one period each (actuator_step).
+    Before each period the tracking error max |x_d - measured| goes to error_out (n,); after it the
+    encoder, its velocity and the forces go to the *_out arrays (n, 6). Stops after the first period
+    that ends at a hard stop; returns the number of periods run."""
+    n: int = x_d.shape[0]
+    for k in range(n):
+        e = 0.0
+        for i in range(6):
+            e = max(e, abs(x_d[k, i] - measured[i]))
+        error_out[k] = e
+        actuator_step(x, v, force, integral, measured, measured_velocity, at_hard_stop, x_d[k], v_d[k], a_d[k], load,
+                      servo_on, noise[k], params, offset, gain, stop_min, stop_max)
+        for i in range(6):
+            measured_out[k, i] = measured[i]
+            velocity_out[k, i] = measured_velocity[i]
+            force_out[k, i] = force[i]
+        hit = False
+        for i in range(6):
+            hit = hit or at_hard_stop[i]
+        if hit:
+            return k + 1
+    return n
+
+
+@njit(cache=True)
 def _lu_solve6(m: FloatArray, rhs: FloatArray, x: FloatArray) -> float:
     """Solve m x = rhs for a 6 x 6 m by Gaussian elimination with partial pivoting (m and rhs are
     not modified); returns det m (0.0 when a pivot vanishes: x is then undefined)."""
@@ -381,7 +412,7 @@ def guard_check_one(p: FloatArray, r: FloatArray, a: FloatArray, b: FloatArray, 
 def warm_up() -> None:
     """Compile (or load from the cache) every kernel once, on a small regular hexapod: `make setup`
     calls this."""
-    z6, z3 = np.zeros(6), np.zeros(3)
+    z6 = np.zeros(6)
     eye = np.eye(3)
     ang = np.radians([0.0, 60.0, 120.0, 180.0, 240.0, 300.0]) + 0.2 * np.array([1, -1, 1, -1, 1, -1])
     a = np.ascontiguousarray(np.column_stack([np.cos(ang), np.sin(ang), z6]))
@@ -392,4 +423,8 @@ def warm_up() -> None:
     actuator_step(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_), z6,
                   z6, z6, z6, True, z6, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), z6, z6, z6 - 1, z6 + 1)
     fk_newton_one(rho[0] + 0.01, p, eye, a, b, np.ones(6), p, 10.0, 1e-12, 30, 0, True)
+    z16 = np.zeros((1, 6))
+    actuator_steps(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_), z16,
+                   z16, z16, z6, True, z16, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), z6, z6, z6 - 1,
+                   z6 + 1, z16.copy(), z16.copy(), z16.copy(), np.zeros(1))
     guard_check_one(p, eye, a, b, z6, z6 + 2, a, a, np.ones(4), 1.0, np.zeros(7), np.zeros((5, 6)), np.zeros(5))

@@ -298,6 +298,37 @@ class TrajectoryQueue:
             self._t, self._x, self._v, self._k = ts[drop:], self._x[drop:], self._v[drop:], self._k - drop
         return Desired(x, v, a, TrajectoryState.RUNNING)
 
+    def desired_many(self, t: FloatArray) -> tuple[int, FloatArray, FloatArray, FloatArray]:
+        """Desired states (n, 6) at increasing times t (n,) while the queue holds them: the first m
+        times that need no event (the queue's end: done or dry) are evaluated at once; returns
+        (m, x, v, a) for those. The caller takes the rest one by one through `desired`."""
+        ts = self._t
+        m = int(np.searchsorted(t, ts[-1], side="left"))  # times before the last sample
+        tt = t[:m]
+        x, v, a = np.empty((m, 6)), np.zeros((m, 6)), np.zeros((m, 6))
+        if m == 0:
+            return 0, x, v, a
+        before = tt < ts[0]
+        x[before] = self._x[0]
+        sel = ~before
+        if np.any(sel):
+            self.state = TrajectoryState.RUNNING
+            k = np.clip(np.searchsorted(ts, tt[sel], side="right") - 1, 0, ts.size - 2)
+            h = (ts[k + 1] - ts[k])[:, None]
+            s = (tt[sel] - ts[k])[:, None]
+            s = s / h
+            x0, x1, v0, v1 = self._x[k], self._x[k + 1], self._v[k] * h, self._v[k + 1] * h
+            s2, s3 = s * s, s * s * s
+            x[sel] = (2 * s3 - 3 * s2 + 1) * x0 + (s3 - 2 * s2 + s) * v0 + (-2 * s3 + 3 * s2) * x1 + (s3 - s2) * v1
+            v[sel] = ((6 * s2 - 6 * s) * x0 + (3 * s2 - 4 * s + 1) * v0 + (-6 * s2 + 6 * s) * x1
+                      + (3 * s2 - 2 * s) * v1) / h
+            a[sel] = ((12 * s - 6) * x0 + (6 * s - 4) * v0 + (-12 * s + 6) * x1 + (6 * s - 2) * v1) / (h * h)
+            self._k = int(k[-1])
+            if self._k > 8:  # drop what has been executed (keep the interval in use)
+                drop = self._k - 1
+                self._t, self._x, self._v, self._k = ts[drop:], self._x[drop:], self._v[drop:], self._k - drop
+        return m, x, v, a
+
     def abort(self, why: str) -> None:
         """End the trajectory (stop, fault, refusal); the queue is emptied."""
         if self.state in (TrajectoryState.QUEUED, TrajectoryState.RUNNING):

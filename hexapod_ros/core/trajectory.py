@@ -667,8 +667,9 @@ def check_limits(path: TimedPath, limits: MotionLimits) -> float:
 
 def path_twists(path: TimedPath) -> FloatArray:
     """Platform twists (N, 6) = [v of P, omega] (base frame) along a sampled path, by central differences
-    of the samples (second order), the first and last sample at rest. Consecutive samples then agree with their velocities to O(dt^3 * jerk)
-    (the trapezoid rule the driver checks), which is micrometres below its tolerance at 100 Hz."""
+    of the samples (second order), the first and last sample at rest. Consecutive samples then agree
+    with their velocities to O(dt^3 * jerk) (the trapezoid rule the driver checks), micrometres below
+    its tolerance at 100 Hz."""
     p, r, t = path.platform_position, path.platform_rotation, path.times
     n = t.size
     out = np.zeros((n, 6))

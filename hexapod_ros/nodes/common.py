@@ -74,7 +74,7 @@ def make_executor(kind: str | None = None) -> Any:
     if kind not in EXECUTORS:
         raise ValueError(f"HEXAPOD_EXECUTOR must be one of {', '.join(EXECUTORS)}, got '{kind}'")
     if kind == "events":
-        from rclpy.experimental import EventsExecutor
+        from rclpy.experimental import EventsExecutor  # type: ignore[attr-defined]
 
         return EventsExecutor()
     if kind == "multi":
@@ -137,7 +137,7 @@ class StreamLane:
         self._thread.join(timeout=1.0)
         if done and not self._thread.is_alive():  # never destroy a node an executor may still hold
             self.node.destroy_node()
-        self._executor = None  # type: ignore[assignment]
+        self._executor = None
 
 
 def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = None, grace: float = 5.0) -> int:

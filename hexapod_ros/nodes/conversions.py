@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hexapod_ros.core.geometry import LEG_NAMES
-from hexapod_ros.core.orientation import matrix_to_quaternion, quaternion_to_matrix
+from hexapod_ros.core.orientation import quaternion_to_matrix
 
 FloatArray = NDArray[np.float64]
 
@@ -53,9 +53,33 @@ def pose_to_arrays(pose: Any, field: str = "pose") -> tuple[FloatArray, FloatArr
     return p, quaternion_to_matrix(q / norm)
 
 
+def _quaternion_one(r: FloatArray) -> tuple[float, float, float, float]:
+    """(x, y, z, w), w >= 0, of one rotation matrix (3, 3): Shepperd's method in scalar arithmetic (the
+    same branches as orientation.matrix_to_quaternion, without its array overhead)."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = r.tolist()
+    tr = m00 + m11 + m22
+    big = max(tr, m00, m11, m22)
+    if big == tr:
+        s = math.sqrt(max(1.0 + tr, 1e-300)) * 2.0
+        x, y, z, w = (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s
+    elif big == m00:
+        s = math.sqrt(max(1.0 + 2.0 * m00 - tr, 1e-300)) * 2.0
+        x, y, z, w = 0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s
+    elif big == m11:
+        s = math.sqrt(max(1.0 + 2.0 * m11 - tr, 1e-300)) * 2.0
+        x, y, z, w = (m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s
+    else:
+        s = math.sqrt(max(1.0 + 2.0 * m22 - tr, 1e-300)) * 2.0
+        x, y, z, w = (m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return x / n, y / n, z / n, w / n
+
+
 def arrays_to_pose(position: FloatArray, rotation: FloatArray, pose: Any) -> Any:
     """Fill geometry_msgs/Pose `pose` from position (3,) and rotation (3, 3); returns it."""
-    q = matrix_to_quaternion(rotation)
+    q = _quaternion_one(np.asarray(rotation, dtype=np.float64).reshape(3, 3))
     pose.position.x, pose.position.y, pose.position.z = (float(v) for v in position)
     pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (float(v) for v in q)
     return pose

@@ -106,6 +106,9 @@ class JointDriverSim(LifecycleNode):
         self._lifecycle = "unconfigured"
         self._last_state: tuple[int, str] = (-1, "")
         self._truth_seed: tuple[np.ndarray, np.ndarray] | None = None
+        self._truth_legs: np.ndarray | None = None
+        self._truth_msg: GroundTruth | None = None
+        self._base_points: list[Point] | None = None
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._state_pub = self.create_publisher(DriverState, f"{PREFIX}/state", latched)
         self._js_pub = self.create_publisher(JointState, str(self.get_parameter("joint_state_topic").value), 50)
@@ -262,13 +265,15 @@ class JointDriverSim(LifecycleNode):
                 drv = self._driver
                 if drv is None:
                     break
-                for _ in range(steps):
-                    t_sim += dt  # the plant and the desired state share the simulated clock
-                    drv.step(t_sim)
-                    self._sim_periods += 1
-                    if self._sim_periods % self._js_every == 0:
-                        samples.append((t_sim, drv.measured.tolist(), drv.bank.measured_velocity.tolist(),
-                                        drv.bank.force.tolist()))
+                if steps > 0:
+                    # the plant and the desired state share the simulated clock: one time per period
+                    times = t_sim + dt * np.arange(1, steps + 1, dtype=np.float64)
+                    meas, vel, force = drv.step_many(times)
+                    first = self._sim_periods + 1
+                    for j in range(-first % self._js_every, steps, self._js_every):  # periods with an encoder sample
+                        samples.append((float(times[j]), meas[j].tolist(), vel[j].tolist(), force[j].tolist()))
+                    t_sim = float(times[-1])
+                    self._sim_periods += steps
             self._periods.append((tick - last, steps))
             last = tick
             for t_s, pos, vel, force in samples:
@@ -430,23 +435,36 @@ class JointDriverSim(LifecycleNode):
             cell = drv.cell
         kin = cell.true_kin
         seed = self._truth_seed or (kin.home_position, kin.home_rotation)
-        fk = kin.forward(real, seed[0], seed[1], check_stroke=False)
-        msg = GroundTruth()
+        if self._truth_legs is not None and np.max(np.abs(real - self._truth_legs)) == 0.0 and self._truth_msg is not None:
+            msg = self._truth_msg  # the machine has not moved since: the same truth, newly stamped
+        else:
+            fk = kin.forward(real, seed[0], seed[1], check_stroke=False)
+            msg = GroundTruth()
+            msg.header.frame_id = "hexapod_base"
+            msg.leg_lengths = real.tolist()
+            msg.commanded_equivalent = cell.actuator_errors.commanded_from_real(real).tolist()
+            msg.valid = bool(fk.success[0])
+            msg.base_joints = self._truth_base_points(cell)
+            if msg.valid:
+                p, r = fk.position[0], fk.rotation[0]
+                arrays_to_pose(p, r, msg.platform_pose)
+                b = p + cell.true.platform_joints @ r.T
+                msg.platform_joints = [Point(x=float(v[0]), y=float(v[1]), z=float(v[2])) for v in b]
+                # the statics change slowly with the pose: the legs' load is recomputed when the
+                # platform has moved by 0.1 mm or 0.1 mrad since the last time
+                last = self._truth_seed
+                if last is None or np.max(np.abs(p - last[0])) > 1e-4 or np.max(np.abs(r - last[1])) > 1e-4:
+                    with self._lock:
+                        drv.update_load(p, r)
+                    self._truth_seed = (p, r)
+            self._truth_legs, self._truth_msg = real, msg
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = "hexapod_base"
-        msg.leg_lengths = real.tolist()
-        msg.commanded_equivalent = cell.actuator_errors.commanded_from_real(real).tolist()
-        msg.valid = bool(fk.success[0])
-        msg.base_joints = [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])) for a in cell.true.base_joints]
-        if msg.valid:
-            p, r = fk.position[0], fk.rotation[0]
-            self._truth_seed = (p, r)
-            arrays_to_pose(p, r, msg.platform_pose)
-            b = p + cell.true.platform_joints @ r.T
-            msg.platform_joints = [Point(x=float(v[0]), y=float(v[1]), z=float(v[2])) for v in b]
-            with self._lock:
-                drv.update_load(p, r)
         self._truth_pub.publish(msg)
+
+    def _truth_base_points(self, cell: Any) -> list[Point]:
+        if self._base_points is None:
+            self._base_points = [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])) for a in cell.true.base_joints]
+        return self._base_points
 
     # ---------------------------------------------------------------- services
     def _call(self, resp: Trigger.Response, what: str) -> Trigger.Response:

@@ -23,7 +23,8 @@ from hexapod_ros.bag.store import BagError, BagWriter
 from hexapod_ros.nodes.common import run_node
 
 DEFAULT_TOPICS = [  # the campaign's record; add /hexapod/platform_pose, /hexapod/driver/command, ... as needed
-    "/hexapod/joint_states", "/hexapod/planner/setpoint", "/hexapod/driver/state", "/hexapod/guard/safety_state",
+    "/hexapod/joint_states", "/hexapod/planner/trajectory", "/hexapod/planner/setpoint", "/hexapod/driver/state",
+    "/hexapod/guard/safety_state",
     "/tracker/measurements", "/hexapod/calibration/events", "/diagnostics",
 ]
 

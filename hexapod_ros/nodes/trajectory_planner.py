@@ -458,6 +458,7 @@ class TrajectoryPlanner(Node):
             ds, gs = self._driver_state, self._guard_state
             mine = ds is not None and ds.trajectory_id == traj_id
             if mine:
+                assert ds is not None
                 run.max_error = max(run.max_error, float(ds.trajectory_max_tracking_error))
             if gs is not None and not gs.forwarding:
                 outcome = (R.GUARD_STOPPED, f"workspace_guard stopped the trajectory: {gs.reason}")
@@ -475,7 +476,7 @@ class TrajectoryPlanner(Node):
                     reason = (R.PATH_TOLERANCE_VIOLATED, f"leg tracking error {run.max_error * 1e3:.3f} mm beyond the "
                               f"path tolerance {path_tol * 1e3:.3f} mm: stopped along the path")
                 if reason is not None:
-                    offset = float(ds.trajectory_offset) if mine else 0.0
+                    offset = float(ds.trajectory_offset) if mine and ds is not None else 0.0
                     k = math.ceil((now + stop_lead - t0 - offset) / self._dt)
                     if k < path.times.size - 1:
                         k = max(k, 0)
@@ -490,7 +491,7 @@ class TrajectoryPlanner(Node):
                         run.current, run.offset = stop, float(path.times[k])
                         t_end = t0 + path.times[k] + stop.duration
                     run.stopping, run.stop_reason = True, reason
-            if mine and ds.trajectory_state == DriverState.TRAJECTORY_DONE:
+            if mine and ds is not None and ds.trajectory_state == DriverState.TRAJECTORY_DONE:
                 ended_at = ended_at or now
                 if run.stopping:
                     assert run.stop_reason is not None
