@@ -136,3 +136,29 @@ def test_bad_limits_refused() -> None:
     with pytest.raises(ValueError, match="envelope"):
         Envelope((0.0, 0.0), -1.0, 1.0, 1.2, 0.1)
     assert replace(GuardLimits(), leg_diameter=0.2).leg_diameter == 0.2
+
+
+def test_the_compiled_single_pose_check_is_the_batch_check(kin: Kinematics) -> None:
+    """Guard.check of one pose runs core.kernels.guard_check_one; every field must equal the numpy
+    batch check's, on poses that trip every tier (with an envelope, and without)."""
+    rng = np.random.default_rng(21)
+    n = 1500
+    p = kin.home_position + rng.uniform(-0.35, 0.35, (n, 3))
+    r = tt_to_matrix(rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 0.7, n), rng.uniform(-0.8, 0.8, n))
+    probe = Guard(kin).check_batch(p, r)  # limits set where they bind: about half of the poses trip each
+    smin = float(np.median(probe.min_singular_value))
+    diameter = float(np.median(probe.leg_clearance)) + GuardLimits().leg_diameter
+    for env in (None, Envelope((0.01, -0.02), 0.15, 1.05, 1.3, 0.2)):
+        g = Guard(kin, GuardLimits(envelope=env, min_singular_value=smin, leg_diameter=diameter))
+        batch = g.check_batch(p, r)
+        seen = 0
+        for k in range(n):
+            one = g.check(p[k], r[k])
+            seen |= int(one.violations[0])
+            assert one.violations[0] == batch.violations[k] and one.ok[0] == batch.ok[k]
+            for f in ("lengths", "stroke_margin", "base_angle", "platform_angle", "joint_angle_margin", "leg_clearance",
+                      "min_singular_value", "envelope_margin", "margin"):
+                assert np.allclose(getattr(one, f)[0], getattr(batch, f)[k], rtol=1e-9, atol=1e-9), (f, k)
+        assert seen & 2 and seen & 4 and seen & 8 and seen & 16 and seen & 32 and seen & 64  # every tier tripped
+        if env is not None:
+            assert seen & 128

@@ -193,3 +193,36 @@ KIN: Kinematics
 def _module_kin(kin: Kinematics) -> None:
     global KIN
     KIN = kin
+
+
+def test_the_compiled_single_pose_fk_follows_the_numpy_rules(kin: Kinematics) -> None:
+    """Kinematics.forward for one solve runs core.kernels.fk_newton_one; its numpy twin _newton_one and
+    the batch solver must give the same status, pose and iteration count on poses near and far."""
+    rng = np.random.default_rng(11)
+    n = 400
+    p = kin.home_position + rng.uniform(-0.25, 0.25, (n, 3))
+    r = tt_to_matrix(rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 0.5, n), rng.uniform(-0.5, 0.5, n))
+    legs = kin.leg_lengths(p, r)
+    batch = kin.forward(legs, check_stroke=False)
+    for k in range(n):
+        one = kin.forward(legs[k], check_stroke=False)
+        st, p1, _, it, _ = kin._newton_one(legs[k], kin.home_position.copy(), kin.home_rotation.copy(), 1e-12, 30, True)
+        assert one.status[0] == st == batch.status[k], k
+        if st == 0:
+            assert np.abs(one.position[0] - p1).max() < 1e-11 and one.iterations[0] == it
+            assert np.abs(one.position[0] - p[k]).max() < 1e-9
+    bad = kin.forward(np.array([1.4, 1.4, np.nan, 1.4, 1.4, 1.4]))
+    assert bad.status[0] == 1 and not bad.success[0]
+    out = kin.forward(np.full(6, 1.0))
+    assert out.status[0] == 2  # outside the stroke, before any iteration
+
+
+def test_batch_ik_from_tt_angles_compiled_equals_numpy(kin: Kinematics) -> None:
+    rng = np.random.default_rng(12)
+    n = 5000
+    p = kin.home_position + rng.uniform(-0.2, 0.2, (n, 3))
+    phi, theta, sigma = rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 0.6, n), rng.uniform(-1, 1, n)
+    a = kin.leg_lengths_tt(p, phi, theta, sigma)
+    b = kin.leg_lengths_tt_numpy(p, phi, theta, sigma)
+    c = kin.leg_lengths(p, tt_to_matrix(phi, theta, sigma))
+    assert np.abs(a - b).max() < 1e-13 and np.abs(a - c).max() < 1e-13

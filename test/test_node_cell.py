@@ -25,7 +25,7 @@ from hexapod_ros.cell import Cell
 from hexapod_ros.core.as_built import load_as_built
 from hexapod_ros.core.geometry import LEG_NAMES
 from hexapod_ros.core.kinematics import Kinematics
-from hexapod_ros.core.orientation import quaternion_to_matrix
+from hexapod_ros.core.orientation import matrix_to_quaternion, quaternion_to_matrix
 
 _CELL = yaml.safe_load((CONFIG / "cell.yaml").read_text())
 _PLANNER = _CELL["trajectory_planner"]["ros__parameters"]
@@ -33,6 +33,7 @@ LIMITS = {k: float(_PLANNER[k]) for k in ("linear_velocity", "linear_acceleratio
                                           "leg_acceleration")}
 DT = 1.0 / float(_PLANNER["sample_rate"])  # trajectory sample period
 WATCHDOG = float(_CELL["joint_driver_sim"]["ros__parameters"]["watchdog_timeout"])
+BASE = "hexapod_base"
 
 
 class Client:
@@ -58,10 +59,20 @@ class Client:
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
         self.lock = threading.Lock()
-        self.setpoints: list[tuple[float, float, np.ndarray, np.ndarray]] = []  # recv, stamp, p, R
+        # the platform pose samples the planner handed over, as executed: a REPLACE segment drops the
+        # queued samples from its first one on (recv time, sample time, p, R)
+        self.setpoints: list[tuple[float, float, np.ndarray, np.ndarray]] = []
+        self.replace_times: list[float] = []
+        self.segments: list[Any] = []  # PoseTrajectorySegment as received
+        self.leg_segments: list[Any] = []  # LegTrajectorySegment the guard forwarded to the driver
         self.joints: list[tuple[float, np.ndarray]] = []
         self.joints_stamped: list[tuple[float, float, np.ndarray]] = []  # receive time, stamp, legs
         self.latest: dict[str, Any] = {}
+        from hexapod_interfaces.msg import LegTrajectorySegment, PoseTrajectorySegment
+
+        self.node.create_subscription(PoseTrajectorySegment, "/hexapod/planner/trajectory", self._on_segment, deep)
+        self.node.create_subscription(LegTrajectorySegment, "/hexapod/driver/trajectory",
+                                      lambda m: self.leg_segments.append(m), deep)
         self.node.create_subscription(PoseStamped, "/hexapod/planner/setpoint", self._on_setpoint, deep)
         self.node.create_subscription(JointState, "/hexapod/joint_states", self._on_joints, deep)
         for name, typ, topic, qos in (("driver", DriverState, "/hexapod/driver/state", latched),
@@ -92,6 +103,21 @@ class Client:
         r = quaternion_to_matrix(np.array([o.x, o.y, o.z, o.w]))
         with self.lock:
             self.setpoints.append((time.monotonic(), msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, p, r))
+
+    def _on_segment(self, msg: Any) -> None:
+        t0 = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        now = time.monotonic()
+        rows = []
+        for tf, pose in zip(msg.time_from_start, msg.poses, strict=True):
+            p = np.array([pose.position.x, pose.position.y, pose.position.z])
+            o = pose.orientation
+            rows.append((now, t0 + tf, p, quaternion_to_matrix(np.array([o.x, o.y, o.z, o.w]))))
+        with self.lock:
+            self.segments.append(msg)
+            if msg.mode == msg.REPLACE:
+                self.replace_times.append(t0)
+                self.setpoints = [s for s in self.setpoints if s[1] < t0 - 1e-9]
+            self.setpoints.extend(rows)
 
     def _on_joints(self, msg: Any) -> None:
         x = np.array(msg.position)
@@ -277,9 +303,10 @@ def test_unreachable_goal_is_refused_before_any_motion(client: Client, nominal_k
 
     _ready(client)
     p0, _ = _current_pose(client, nominal_kin)
-    accepted_before = client.latest["driver"].setpoints_accepted
+    accepted_before = client.latest["driver"].segments_accepted
     with client.lock:
         client.setpoints.clear()
+        client.segments.clear()
     handle = client.send(_goal([p0 + np.array([0.0, 0.0, 0.40])]))
     res = _result(client, handle).result
     assert res.error_code == ExecutePath.Result.UNREACHABLE
@@ -287,8 +314,8 @@ def test_unreachable_goal_is_refused_before_any_motion(client: Client, nominal_k
     assert 0.0 < res.fraction_executable < 1.0
     assert res.violations & 4  # VIOLATION_STROKE_MAX
     time.sleep(0.3)
-    assert not client.setpoints
-    assert client.latest["driver"].setpoints_accepted == accepted_before
+    assert not client.setpoints and not client.segments
+    assert client.latest["driver"].segments_accepted == accepted_before  # the driver's own counter
 
 
 @pytest.mark.parametrize(("fields", "code_name", "needle"), [
@@ -328,29 +355,41 @@ def test_cancel_decelerates_one_goal_at_a_time_frames_locked(client: Client, nom
     target = p0 + np.array([0.10, 0.0, 0.0])
     with client.lock:
         client.setpoints.clear()
+        client.replace_times.clear()
     handle = client.send(_goal([target]))
     assert handle.accepted
-    assert wait_for(lambda: len(client.setpoints) > 0.8 / DT, 10.0)
+    # well into the motion and into a segment (segments are 0.5 s): the driver's own trajectory clock
+    assert wait_for(lambda: client.latest["driver"].trajectory_state == 2
+                    and client.latest["driver"].trajectory_time > 0.8, 10.0), client.latest["driver"]
     second = client.send(_goal([p0]))
     assert not second.accepted  # one active goal at a time
     req = SetFrames.Request()
     req.work_frame.orientation.w = req.tool_frame.orientation.w = 1.0
     r = client.call(client.set_frames, req)
     assert not r.success and "moving" in r.message
-    with client.lock:
-        n_cancel = len(client.setpoints)
     client.wait(handle.cancel_goal_async(), 10.0)
     wrapped = _result(client, handle)
     assert wrapped.status == GoalStatus.STATUS_CANCELED
     assert wrapped.result.error_code == ExecutePath.Result.CANCELED
     with client.lock:
-        after = np.array([s[2] for s in client.setpoints[n_cancel - 5:]])
+        assert len(client.replace_times) == 1  # the stop replaced the queue, ahead of the clock
+        t_rep = client.replace_times[0]
+        stream = [x for x in client.setpoints]
+    k_rep = next(k for k, x in enumerate(stream) if x[1] >= t_rep - 1e-9)
+    assert 0.2 < t_rep - stream[0][1] < 1.5  # the stop started well before the path's end (2.4 s)
+    after = np.array([x[2] for x in stream[k_rep - 5:]])
+    stamps = np.array([x[1] for x in stream[k_rep - 5:]])
+    assert np.all(np.abs(np.diff(stamps) - DT) < 1e-6)  # one continuous stream through the replace point
     v = np.linalg.norm(np.diff(after, axis=0), axis=1) / DT
     a = np.abs(np.diff(v)) / DT
     assert v[-1] < 1e-3 and v[:5].mean() > 0.02  # it was moving, then came to rest
     assert a.max() <= LIMITS["linear_acceleration"] * 1.05
     assert after[-1][0] < target[0] - 0.01  # stopped on the path, short of the goal
     assert np.abs(after[:, 1:] - p0[1:]).max() < 1e-6  # on the straight line
+    # the legs did what the stream says: they end where its last sample is
+    assert wait_for(lambda: client.latest["driver"].trajectory_state == 3, 5.0)
+    legs_end = nominal_kin.leg_lengths(after[-1][None], stream[-1][3][None])[0]
+    assert np.abs(np.array(client.latest["driver"].position) - legs_end).max() < 0.05e-3
     assert wait_for(lambda: not client.latest["driver"].moving, 5.0)
     assert client.latest["driver"].state_name == "ENABLED"
     r = client.call(client.set_frames, req)
@@ -396,6 +435,156 @@ def test_markers_lifecycle_and_servo_rate(client: Client) -> None:
     assert d.servo_rate > 500.0
 
 
+def _z_move(client: Client, kin: Kinematics, traj_id: int, rise: float = 0.02, duration: float = 1.6,
+            start_in: float = 0.4, cut: int = 80) -> tuple[list[Any], np.ndarray]:
+    """A rest-to-rest quintic rise in z from the current pose as two PoseTrajectorySegment (the test
+    plays the planner); returns the segments and the platform positions (N, 3)."""
+    from geometry_msgs.msg import Pose, Twist
+    from hexapod_interfaces.msg import PoseTrajectorySegment
+
+    p0, r0 = _current_pose(client, kin)
+    tf = np.arange(0.0, duration + 1e-9, DT)
+    u = tf / duration
+    z = rise * (10 * u**3 - 15 * u**4 + 6 * u**5)
+    zd = rise * (30 * u**2 - 60 * u**3 + 30 * u**4) / duration
+    pos = p0 + np.outer(z, [0.0, 0.0, 1.0])
+    q0 = matrix_to_quaternion(r0)  # the orientation held
+    start = client.node.get_clock().now().nanoseconds * 1e-9 + start_in
+    segs = []
+    for j, (lo, hi) in enumerate(((0, cut), (cut, tf.size))):
+        m = PoseTrajectorySegment(trajectory_id=traj_id, sequence=j, last=j == 1)
+        t0 = start + tf[lo]
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t0), int((t0 - int(t0)) * 1e9)
+        m.header.frame_id = BASE
+        m.time_from_start = (tf[lo:hi] - tf[lo]).tolist()
+        for k in range(lo, hi):
+            pose, tw = Pose(), Twist()
+            pose.position.x, pose.position.y, pose.position.z = (float(v) for v in pos[k])
+            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (float(v) for v in q0)
+            tw.linear.z = float(zd[k])
+            m.poses.append(pose)
+            m.twists.append(tw)
+        segs.append(m)
+    return segs, pos
+
+
+def _publisher(client: Client) -> Any:
+    from hexapod_interfaces.msg import PoseTrajectorySegment
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    pub = client.node.create_publisher(PoseTrajectorySegment, "/hexapod/planner/trajectory",
+                                       QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    assert wait_for(lambda: pub.get_subscription_count() > 0, 10.0)
+    time.sleep(0.5)  # reliable: matched both ways before the first segment
+    return pub
+
+
+def test_a_segment_the_guard_refuses_mid_trajectory_never_reaches_the_driver(client: Client,
+                                                                            nominal_kin: Kinematics) -> None:
+    _ready(client)
+    pub = _publisher(client)
+    segs, _ = _z_move(client, nominal_kin, 9101, start_in=0.6)
+    bad = segs[1]
+    bad.poses[30].position.z += 0.40  # beyond the stroke, in the middle of the second segment
+    with client.lock:
+        client.leg_segments.clear()
+    accepted = client.latest["driver"].segments_accepted
+    pub.publish(segs[0])
+    assert wait_for(lambda: client.latest["driver"].segments_accepted == accepted + 1, 5.0)
+    pub.publish(bad)
+    assert wait_for(lambda: not client.latest["guard"].forwarding, 5.0)
+    g = client.latest["guard"]
+    assert "trajectory 9101 segment 1" in g.reason and "sample 30" in g.reason and "stroke" in g.reason
+    assert g.violations & 4
+    # nothing of the refused segment reached the driver: it runs its queue dry and stops under control
+    assert wait_for(lambda: client.latest["driver"].state_name == "FAULT", 5.0)
+    assert "queue ran dry" in client.latest["driver"].fault
+    with client.lock:
+        assert [(m.trajectory_id, m.sequence) for m in client.leg_segments] == [(9101, 0)]
+    assert client.latest["driver"].segments_accepted == accepted + 1
+    client.node.destroy_publisher(pub)
+
+
+def test_a_segment_that_does_not_join_faults_the_driver_naming_the_leg(client: Client,
+                                                                      nominal_kin: Kinematics) -> None:
+    _ready(client)
+    pub = _publisher(client)
+    segs, _ = _z_move(client, nominal_kin, 9102)
+    for pose in segs[1].poses:
+        pose.position.x += 0.002  # 2 mm off where the first segment ends: every leg jumps
+    refused = client.latest["driver"].segments_refused
+    pub.publish(segs[0])
+    pub.publish(segs[1])
+    assert wait_for(lambda: client.latest["driver"].state_name == "FAULT", 5.0)
+    d = client.latest["driver"]
+    assert "does not join segment 0" in d.fault and "leg_" in d.fault, d.fault
+    assert d.segments_refused == refused + 1 and client.latest["guard"].forwarding  # the guard saw valid poses
+    assert wait_for(lambda: not client.latest["driver"].moving, 5.0)
+    client.node.destroy_publisher(pub)
+
+
+def test_a_trajectory_handed_over_whole_is_executed_to_its_end(client: Client, nominal_kin: Kinematics) -> None:
+    _ready(client)
+    pub = _publisher(client)
+    segs, pos = _z_move(client, nominal_kin, 9103)
+    for m in segs:
+        pub.publish(m)
+    assert wait_for(lambda: client.latest["driver"].trajectory_id == 9103
+                    and client.latest["driver"].trajectory_state == 3, 10.0)
+    d = client.latest["driver"]
+    assert d.state_name == "ENABLED" and d.trajectory_max_tracking_error < 0.02e-3
+    _, r0 = _current_pose(client, nominal_kin)
+    legs_end = nominal_kin.leg_lengths(pos[-1][None], r0[None])[0]
+    assert np.abs(np.array(d.position) - legs_end).max() < 5e-6
+    client.node.destroy_publisher(pub)
+
+
+def test_the_jog_stream_goes_through_the_guard_and_stops_at_its_refusal(client: Client,
+                                                                       nominal_kin: Kinematics) -> None:
+    """Jogging streams setpoints (here 50 Hz, stamped 0.1 s ahead) through the guard: the legs follow
+    them; a setpoint beyond the stroke latches the guard off and never reaches the driver."""
+    from geometry_msgs.msg import PoseStamped
+
+    _ready(client)
+    pub = client.node.create_publisher(PoseStamped, "/hexapod/planner/setpoint", 50)
+    assert wait_for(lambda: pub.get_subscription_count() > 0, 10.0)
+    p0, r0 = _current_pose(client, nominal_kin)
+    q0 = matrix_to_quaternion(r0)
+    clock = client.node.get_clock()
+
+    def send(p: np.ndarray, lead: float = 0.1) -> None:
+        m = PoseStamped()
+        t = clock.now().nanoseconds * 1e-9 + lead
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t - int(t)) * 1e9)
+        m.header.frame_id = BASE
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in p)
+        m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = (float(v) for v in q0)
+        pub.publish(m)
+
+    # the guard and the driver read the stream best effort: probe with the current pose until the
+    # driver has taken one (its own counter)
+    taken = client.latest["driver"].setpoints_accepted
+    assert wait_for(lambda: (send(p0), client.latest["driver"].setpoints_accepted > taken)[1], 10.0, step=0.02)
+    n = 75  # 1.5 s at 50 Hz: 10 mm in y, smooth
+    for k in range(n + 10):
+        u = min(k / n, 1.0)
+        send(p0 + np.array([0.0, 0.010 * (10 * u**3 - 15 * u**4 + 6 * u**5), 0.0]))
+        time.sleep(0.02)
+    time.sleep(0.5)
+    p1, _ = _current_pose(client, nominal_kin)
+    assert np.abs(p1 - (p0 + np.array([0.0, 0.010, 0.0]))).max() < 0.05e-3
+    accepted = client.latest["driver"].setpoints_accepted
+    for _ in range(5):
+        send(p1 + np.array([0.0, 0.0, 0.40]))  # beyond the stroke
+        time.sleep(0.02)
+    assert wait_for(lambda: not client.latest["guard"].forwarding, 5.0)
+    assert "stroke" in client.latest["guard"].reason
+    time.sleep(0.3)
+    assert client.latest["driver"].setpoints_accepted == accepted  # the driver's own counter
+    assert client.latest["driver"].state_name == "ENABLED"
+    client.node.destroy_publisher(pub)
+
+
 def test_the_planner_loads_a_calibrated_geometry_by_service(client: Client) -> None:
     from hexapod_interfaces.srv import LoadGeometry
 
@@ -412,11 +601,14 @@ def test_the_planner_loads_a_calibrated_geometry_by_service(client: Client) -> N
         client.node.destroy_client(cli)
 
 
-def test_killing_the_planner_mid_motion_stops_the_driver_within_the_watchdog_time(
+def test_killing_the_planner_mid_motion_stops_the_driver_when_its_queue_runs_dry(
         client: Client, cell: Cell, nominal_kin: Kinematics) -> None:
+    """The driver executes what it was handed (validated by the guard) and no more: with the planner
+    dead, the motion goes on to the end of the queue (at most queue_ahead + one segment ahead), then
+    stops under control with a FAULT that says so."""
     _ready(client)
     p0, _ = _current_pose(client, nominal_kin)
-    handle = client.send(_goal([p0 + np.array([0.10, 0.0, 0.0])]))
+    handle = client.send(_goal([p0 + np.array([0.30, 0.0, 0.0])]))  # about 6 s: longer than the queue
     assert handle.accepted
     assert wait_for(lambda: client.latest["driver"].moving, 10.0)
     time.sleep(0.8)
@@ -424,26 +616,26 @@ def test_killing_the_planner_mid_motion_stops_the_driver_within_the_watchdog_tim
     planner.proc.send_signal(signal.SIGKILL)
     t_kill = time.monotonic()
     planner.proc.wait(5)
-    assert wait_for(lambda: client.latest["driver"].state_name == "FAULT", 5.0)
-    assert "watchdog" in client.latest["driver"].fault
+    ahead = float(_PLANNER["queue_ahead"]) + float(_PLANNER["segment_duration"])
+    assert wait_for(lambda: client.latest["driver"].state_name == "FAULT", ahead + 5.0)
+    assert "queue ran dry" in client.latest["driver"].fault
     time.sleep(0.5)
     with client.lock:
         js = [(st, x) for t, st, x in client.joints_stamped if t > t_kill - 0.2]
     stamps = np.array([st for st, _ in js])  # the driver's sample times, not our receive times
     pos = np.array([x for _, x in js])
     k_kill = int(np.searchsorted(stamps, client.wall_to_stamp(t_kill)))
-    # leg speed over 20 ms windows (5 samples at 250 Hz): well above the encoder noise
-    w = 5
+    w = 5  # leg speed over 50 ms windows (5 samples at 100 Hz): well above the encoder noise
     speed = np.abs(pos[w:] - pos[:-w]).max(axis=1) / (stamps[w:] - stamps[:-w])
     moving = np.flatnonzero(speed > 1e-3)
     t_rest = stamps[moving[-1] + w] if moving.size else stamps[k_kill]
-    assert t_rest - stamps[k_kill] <= WATCHDOG + 0.05, f"legs still moving {t_rest - stamps[k_kill]:.3f} s after the kill"
-    travel = np.abs(pos[-1] - pos[k_kill]).max()
-    # at most: the buffered (guard-checked) setpoints, the extrapolation, then the stopping distance
     drv = _CELL["joint_driver_sim"]["ros__parameters"]
     v = LIMITS["leg_velocity"]
-    bound = (v * (float(_PLANNER["stream_lead"]) + float(drv["extrapolation_limit"]))
-             + v**2 / (2 * float(drv["stop_deceleration"])))
+    t_bound = ahead + v / float(drv["stop_deceleration"]) + 0.1
+    assert t_rest - stamps[k_kill] <= t_bound, f"legs still moving {t_rest - stamps[k_kill]:.3f} s after the kill"
+    travel = np.abs(pos[-1] - pos[k_kill]).max()
+    # at most: the queued (guard-checked) trajectory, then the stopping distance
+    bound = v * ahead + v**2 / (2 * float(drv["stop_deceleration"]))
     assert travel < bound, f"{travel * 1e3:.2f} mm after the kill (bound {bound * 1e3:.1f} mm)"
 
 

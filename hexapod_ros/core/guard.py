@@ -14,6 +14,7 @@ All checks are vectorised over poses (N,). Joint axes default to each leg's dire
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from enum import IntFlag
 
@@ -195,19 +196,18 @@ class Guard:
     def check(self, position: FloatArray, rotation: FloatArray) -> GuardResult:
         """Check poses p (N, 3), R (N, 3, 3). One pose (a jog setpoint, a service call) goes through
         the compiled twin of these rules (core.kernels.guard_check_one); `check_batch` is the numpy path."""
-        p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
-        r = np.asarray(rotation, dtype=np.float64).reshape(-1, 3, 3)
-        if p.shape[0] == 1 and r.shape[0] == 1 and np.all(np.isfinite(p)) and np.all(np.isfinite(r)):
-            return self._check_one(p[0], r[0])
+        p = np.asarray(position, dtype=np.float64)
+        r = np.asarray(rotation, dtype=np.float64)
+        if p.size == 3 and r.size == 9 and all(map(math.isfinite, p.ravel().tolist() + r.ravel().tolist())):
+            return self._check_one(p.reshape(3), r.reshape(3, 3))
         return self.check_batch(p, r)
 
     def _check_one(self, p: FloatArray, r: FloatArray) -> GuardResult:
-        out6, out = np.empty((5, 6)), np.empty(5)
+        out6, out = np.empty((5, 6)), np.empty(5)  # C-contiguous: the kernel's compiled (cached) signature
         bits = guard_check_one(np.ascontiguousarray(p), np.ascontiguousarray(r), *self._one_args, out6, out)
         k = int(out[1])
-        return GuardResult(np.array([bits == 0]), np.array([bits], dtype=np.int64), out6[0][None].copy(),
-                           out6[1][None].copy(), out6[2][None].copy(), out6[3][None].copy(), out6[4][None].copy(),
-                           out[0:1].copy(), PAIRS[k][None].copy(), out[2:3].copy(), out[3:4].copy(), out[4:5].copy())
+        return GuardResult(np.array([bits == 0]), np.array([bits], dtype=np.int64), out6[0:1], out6[1:2], out6[2:3],
+                           out6[3:4], out6[4:5], out[0:1], PAIRS[k : k + 1], out[2:3], out[3:4], out[4:5])
 
     def check_batch(self, position: FloatArray, rotation: FloatArray) -> GuardResult:
         """Check poses p (N, 3), R (N, 3, 3), vectorised in numpy."""

@@ -154,6 +154,8 @@ class Kinematics:
         self._b = b
         self._a_c = np.ascontiguousarray(a, dtype=np.float64)
         self._b_c = np.ascontiguousarray(b, dtype=np.float64)
+        self._stroke_lists = (geometry.stroke_min.tolist(), geometry.stroke_max.tolist())
+        self._run_away = 10.0 * float(np.max(geometry.stroke_max))
         # Batch kernel: leg components C (18, m), row 6k + i = component k of leg i, as one GEMM
         # C = W F with features F (13, m) = [R00 R01 R02 R10 ... R22, px, py, pz, 1] per pose:
         # C[6k + i] = sum_j R[k, j] b[i, j] + p[k] - a[i, k].
@@ -350,6 +352,11 @@ class Kinematics:
         assembly mode; check_branch).
         """
         rho = np.asarray(lengths, dtype=np.float64)
+        if rho.shape == (6,) or rho.shape == (1, 6):
+            one = self._forward_one(rho.reshape(6), seed_position, seed_rotation, tolerance, max_iterations,
+                                    check_stroke, check_branch)
+            if one is not None:
+                return one
         if rho.ndim == 1:
             rho = rho[None, :]
         if rho.ndim != 2 or rho.shape[1] != 6:
@@ -397,6 +404,36 @@ class Kinematics:
             rot[idx[good]] = rs.T[good]
         success = status == FKStatus.CONVERGED
         return FKResult(pos, rot.reshape(n, 3, 3), success, status, iters, residual)
+
+    def _forward_one(self, rho: FloatArray, seed_position: ArrayLike | None, seed_rotation: ArrayLike | None,
+                     tolerance: float, max_iterations: int, check_stroke: bool, check_branch: bool) -> FKResult | None:
+        """One solve (a joint state, a service call) with the rules of `forward`, straight into the compiled
+        kernel: the array bookkeeping of the batch path costs ten times the solve. None when the seed is
+        not a single pose (the batch path then broadcasts it)."""
+        p0 = self.home_position if seed_position is None else np.asarray(seed_position, dtype=np.float64)
+        r0 = self.home_rotation if seed_rotation is None else np.asarray(seed_rotation, dtype=np.float64)
+        if p0.size != 3 or r0.size != 9:
+            return None
+        vals = rho.tolist()
+        seed_ok = all(math.isfinite(v) for v in p0.ravel().tolist()) and all(math.isfinite(v) for v in r0.ravel().tolist())
+        status = -1
+        if not (all(math.isfinite(v) and v > 0.0 for v in vals) and seed_ok):
+            status = int(FKStatus.INVALID_INPUT)
+        elif check_stroke:
+            lo, hi = self._stroke_lists
+            if any(v < a - tolerance or v > b + tolerance for v, a, b in zip(vals, lo, hi, strict=True)):
+                status = int(FKStatus.OUTSIDE_STROKE)
+        nan3, nan33 = np.full((1, 3), np.nan), np.full((1, 3, 3), np.nan)
+        if status >= 0:
+            return FKResult(nan3, nan33, np.array([False]), np.array([status], dtype=np.int64),
+                            np.zeros(1, dtype=np.int64), np.full(1, np.nan))
+        st, p1, r1, it, res = fk_newton_one(
+            np.ascontiguousarray(rho), np.ascontiguousarray(p0.reshape(3)), np.ascontiguousarray(r0.reshape(3, 3)),
+            self._a_c, self._b_c, self._column_scale, self._ref_position, self._run_away, float(tolerance),
+            int(max_iterations), int(self.home_det_sign), bool(check_branch))
+        ok = st == FKStatus.CONVERGED
+        return FKResult(p1[None] if ok else nan3, r1[None] if ok else nan33, np.array([ok]),
+                        np.array([st], dtype=np.int64), np.array([it], dtype=np.int64), np.array([res]))
 
     # --- structure-of-arrays Newton kernel: every quantity is (rows, m), one column per solve ---
     def _eval_soa(self, p: FloatArray, r: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -292,11 +292,8 @@ class TrajectoryQueue:
                 self.state = TrajectoryState.DONE
                 return Desired(self._x[-1].copy(), np.zeros(6), np.zeros(6), TrajectoryState.DONE)
             return Desired(self._x[-1].copy(), self._v[-1].copy(), np.zeros(6), TrajectoryState.RUNNING, dry=True)
-        x, v, a = self._hermite(t)
-        if self._k > 8:  # drop what has been executed (keep the interval in use)
-            drop = self._k - 1
-            self._t, self._x, self._v, self._k = ts[drop:], self._x[drop:], self._v[drop:], self._k - drop
-        return Desired(x, v, a, TrajectoryState.RUNNING)
+        _, x, v, a = self.desired_many(np.array([t]))  # the batch formula, so both paths agree to the bit
+        return Desired(x[0], v[0], a[0], TrajectoryState.RUNNING)
 
     def desired_many(self, t: FloatArray) -> tuple[int, FloatArray, FloatArray, FloatArray]:
         """Desired states (n, 6) at increasing times t (n,) while the queue holds them: the first m
