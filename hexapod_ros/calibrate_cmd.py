@@ -17,7 +17,7 @@ from typing import Any
 from hexapod_ros.bag.store import BagError
 from hexapod_ros.core.calibration_direct import CalibrationError
 from hexapod_ros.core.geometry import GeometryError, load_geometry
-from hexapod_ros.resources import default_geometry_file
+from hexapod_ros.resources import config_dir, default_geometry_file
 
 
 def _fail(args: argparse.Namespace, message: str) -> int:
@@ -63,7 +63,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         nominal = load_geometry(args.geometry or default_geometry_file())
-        truth = load_as_built(args.truth) if args.truth else None
+        truth = load_as_built(args.truth, geometry_dir=config_dir()) if args.truth else None
         data = read_campaign(args.bag)
     except (BagError, GeometryError) as exc:
         return _fail(args, str(exc))

@@ -26,12 +26,13 @@ CAMPAIGN_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
 def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1.0, validation_poses: int = 8,
                  topics: list[str] | None = None, say: Any = None, config: Path | None = None,
                  extra: dict[str, list[str]] | None = None, steps: tuple[str, ...] = STEPS,
-                 geometry: str = "") -> dict[str, Any]:
+                 geometry: str = "", as_built: str = "") -> dict[str, Any]:
     """Run the campaign (or some of its steps); returns {"bag": path, "steps": [...], "ok": bool}.
 
     geometry: a (calibrated) geometry file loaded by the controller side (kinematics_server,
     workspace_guard, trajectory_planner, calibration); '' = the nominal model. The simulated
-    machine (joint_driver_sim) is the as-built cell whatever the controller believes."""
+    machine (joint_driver_sim) is the as-built cell whatever the controller believes: `as_built` (a
+    file of the format of config/as_built_sim.yaml; '' = that file)."""
     bad = [s for s in steps if s not in STEPS]
     if bad or not steps:
         raise RuntimeError(f"unknown campaign steps {bad} (known: {', '.join(STEPS)})")
@@ -46,6 +47,14 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     if bag_path.exists():
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
     args = dict(extra or {})
+    from hexapod_ros.cell import as_built_args
+    from hexapod_ros.core.geometry import GeometryError
+
+    try:
+        for name, more in as_built_args(as_built).items():
+            args[name] = [*args.get(name, []), *more]
+    except GeometryError as exc:
+        raise RuntimeError(f"--as-built: {exc}") from None
     if geometry:
         gpath = str(Path(geometry).resolve())
         if not Path(gpath).is_file():

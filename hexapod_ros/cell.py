@@ -160,12 +160,26 @@ class CellMonitor:
         rclpy.utilities.try_shutdown()
 
 
+def as_built_args(as_built: str) -> dict[str, list[str]]:
+    """`--as-built FILE`: the simulated machine of the user's choice, checked here (a refusal names the
+    file and the field) and handed to joint_driver_sim. {} for the default machine."""
+    if not as_built:
+        return {}
+    from hexapod_ros.core.as_built import load_as_built
+
+    path = Path(as_built).resolve()
+    load_as_built(path, geometry_dir=config_dir())  # GeometryError with the reason
+    return {"joint_driver_sim": ["-p", f"as_built_file:={path}"]}
+
+
 def run_cell(config: str | None = None, enable: bool = False, status_period: float = 1.0,
-             duration: float = 0.0) -> int:
+             duration: float = 0.0, as_built: str = "") -> int:
     """The `hexapod cell` command. duration > 0 stops after that many seconds (for scripts)."""
+    from hexapod_ros.core.geometry import GeometryError
+
     try:
-        cell = Cell(Path(config) if config else None)
-    except FileNotFoundError as exc:
+        cell = Cell(Path(config) if config else None, extra_args=as_built_args(as_built))
+    except (FileNotFoundError, GeometryError) as exc:
         print(f"hexapod cell: {exc}", file=sys.stderr)
         return 2
     stop = threading.Event()

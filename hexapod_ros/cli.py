@@ -281,6 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--steps", default="", help="comma-separated steps to run (default: all five, in order)")
     camp.add_argument("--geometry", metavar="FILE", default="",
                       help="(calibrated) geometry the controller nodes load (default: nominal)")
+    camp.add_argument("--as-built", metavar="FILE", default="",
+                      help="the simulated machine (format of config/as_built_sim.yaml; default: that file)")
     camp.add_argument("--json", action="store_true", help="print the result as JSON")
     camp.set_defaults(func=None, show=None)
 
@@ -316,6 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     cell.add_argument("--config", default=None, help="cell parameters file (default: config/cell.yaml)")
     cell.add_argument("--enable", action="store_true", help="enable the drives once the driver is active")
     cell.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (default: run until Ctrl-C)")
+    cell.add_argument("--as-built", metavar="FILE", default="",
+                      help="the simulated machine (format of config/as_built_sim.yaml; default: that file)")
     cell.set_defaults(func=None, show=None)
 
     demo = sub.add_parser("demo", help="run the kinematics server and exercise it over ROS 2")
@@ -325,6 +329,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--bag-dir", default="bags", help="directory of the campaign bag (default bags/)")
     demo.add_argument("--sweep-share", type=float, default=1.0, help="share of the calibration sweeps used (default 1)")
     demo.add_argument("--validation-poses", type=int, default=8, help="poses of the accuracy check (default 8)")
+    demo.add_argument("--as-built", metavar="FILE", default="",
+                      help="the simulated machine the campaign measures and the calibration is checked against "
+                      "(format of config/as_built_sim.yaml; default: that file)")
     demo.set_defaults(func=None, show=None)
     return parser
 
@@ -343,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
                 topics = [t.strip() for t in args.topics.split(",") if t.strip()] or None
                 steps = tuple(t.strip() for t in args.steps.split(",") if t.strip())
                 res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics,
-                                   geometry=args.geometry, steps=steps or STEPS)
+                                   geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built)
             except (FileExistsError, RuntimeError) as exc:
                 raise CliError(str(exc)) from None
             if args.json:
@@ -370,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "cell":
             from hexapod_ros.cell import run_cell
 
-            return run_cell(args.config, enable=args.enable, duration=args.duration)
+            return run_cell(args.config, enable=args.enable, duration=args.duration, as_built=args.as_built)
         if args.command == "demo":
             from hexapod_ros.demo import run_demo
 
@@ -378,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise CliError(f"--sweep-share must be in (0, 1] and --validation-poses >= 1, got {args.sweep_share}, "
                                f"{args.validation_poses}")
             camp = None if args.no_campaign else {"bag_dir": args.bag_dir, "sweep_share": args.sweep_share,
-                                                  "validation_poses": args.validation_poses}
+                                                  "validation_poses": args.validation_poses, "as_built": args.as_built}
             return int(run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses, campaign=camp))
         out, code = args.func(args)
     except CliError as exc:

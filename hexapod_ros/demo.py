@@ -158,7 +158,9 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
     try:
         data = read_campaign(bag)
         nominal = load_geometry(default_geometry_file())
-        cal = run_calibration(data, nominal, info={"bag": str(bag)}, truth=load_as_built(config_dir() / "as_built_sim.yaml"))
+        truth_file = campaign.get("as_built") or str(config_dir() / "as_built_sim.yaml")
+        cal = run_calibration(data, nominal, info={"bag": str(bag)},
+                              truth=load_as_built(truth_file, geometry_dir=config_dir()))
         geometry_out = bag.with_name(bag.name + "-calibrated.yaml")
         summary = write_outputs(cal, geometry_out, bag.with_name(bag.name + "-report"), None, str(bag))
     except (BagError, CalibrationError, GeometryError) as exc:
@@ -177,7 +179,8 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
     try:
         ver = run_campaign(bag_dir=str(bag.parent), run_id=bag.name + "-verify", say=say,
                            validation_poses=int(campaign.get("validation_poses", 8)),
-                           steps=("register_station", "accuracy_check"), geometry=str(geometry_out))
+                           steps=("register_station", "accuracy_check"), geometry=str(geometry_out),
+                           as_built=str(campaign.get("as_built") or ""))
     except (FileExistsError, RuntimeError) as exc:
         say(f"   verification failed to start: {exc}")
         out["error"] = str(exc)

@@ -20,7 +20,19 @@ STEPS = ["register_station", "base_joints", "platform_joints", "actuators", "acc
 
 
 @pytest.fixture(scope="module")
-def campaign(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def busy_core() -> Any:
+    """One core kept 100 % busy by another process (a plain busy loop) while the campaign and its
+    verification run: the cell must hold on a loaded 2-core machine."""
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", "while True:\n    pass"])
+    yield proc
+    proc.kill()
+    proc.wait()
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory: pytest.TempPathFactory, busy_core: Any) -> dict[str, Any]:
     bag_dir = tmp_path_factory.mktemp("bags")
     res = subprocess.run([str(VENV_BIN / "hexapod"), "campaign", "--bag-dir", str(bag_dir), "--run-id", "sim-1",
                           "--sweep-share", "0.3", "--validation-poses", "3", "--json"],
@@ -51,7 +63,8 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
     assert names["leg_1_ball"] >= 9 + 3 and names["rod_6_ball"] >= 11 + 3
     assert names["platform_reflector"] >= 3 * (11 + 3 + 3)
     assert names["nest_1"] >= 1
-    assert counts["/hexapod/joint_states"] > 1000 and counts["/hexapod/planner/setpoint"] > 1000
+    # the motion goes as segments handed over ahead (about 2 a second), the joint states at 100 Hz
+    assert counts["/hexapod/joint_states"] > 1000 and counts["/hexapod/planner/trajectory"] > 40
     assert counts["/hexapod/guard/safety_state"] >= 1 and counts["/hexapod/driver/state"] > 100
     for step in STEPS:
         assert (step, "started", 0, 0) in events and (step, "completed", 0, 0) in events
@@ -83,10 +96,12 @@ def _hexapod(*args: str, cwd: Path, timeout: float = 400.0) -> tuple[int, dict[s
 
 
 def test_the_calibrated_model_in_the_controller_makes_the_commanded_pose_the_reached_pose(
-        campaign: dict[str, Any], tmp_path: Path) -> None:
+        campaign: dict[str, Any], tmp_path: Path, busy_core: Any) -> None:
     """The loop closed on the simulated as-built cell: calibrate the recorded (reduced) campaign,
     load the model into kinematics_server, workspace_guard, trajectory_planner and calibration,
-    command the validation poses again and measure them with the simulated tracker."""
+    command the validation poses again and measure them with the simulated tracker. Both campaigns
+    run with one core of two kept busy by another process (the busy_core fixture)."""
+    assert busy_core.poll() is None  # still burning its core
     bag = Path(campaign["bag"])
     model = tmp_path / "calibrated.yaml"
     code, cal = _hexapod("calibrate", str(bag), "--out", str(model), cwd=tmp_path)

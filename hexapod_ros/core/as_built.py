@@ -102,8 +102,11 @@ def _per_leg_scalars(data: Any, what: str, scale: float) -> FloatArray:
     return out
 
 
-def load_as_built(path: str | Path, nominal_path: str | Path | None = None) -> AsBuiltCell:
-    """Read config/as_built_sim.yaml (format documented in that file); GeometryError on refusal."""
+def load_as_built(path: str | Path, nominal_path: str | Path | None = None,
+                  geometry_dir: str | Path | None = None) -> AsBuiltCell:
+    """Read an as-built cell file (the format of config/as_built_sim.yaml, documented there and in the
+    README); GeometryError on refusal. Its `nominal_geometry` is looked up next to the file, then in
+    `geometry_dir` (the package's config directory, for a user's file kept elsewhere)."""
     p = Path(path)
     try:
         data = yaml.safe_load(p.read_text(encoding="utf-8"))
@@ -118,7 +121,11 @@ def load_as_built(path: str | Path, nominal_path: str | Path | None = None) -> A
         if unit not in LENGTH_UNITS:
             raise GeometryError(f"units.length must be one of {list(LENGTH_UNITS)}, got '{unit}'")
         scale = LENGTH_UNITS[unit]
-        nominal_file = Path(nominal_path) if nominal_path else p.parent / str(data.get("nominal_geometry", "moog_5000e.yaml"))
+        name = str(data.get("nominal_geometry", "moog_5000e.yaml"))
+        nominal_file = Path(nominal_path) if nominal_path else p.parent / name
+        if not nominal_path and not nominal_file.is_file() and not Path(name).is_absolute() and geometry_dir:
+            # a user's machine file elsewhere names one of the package's geometries (the nominal 5000E)
+            nominal_file = Path(geometry_dir) / name
         nominal = load_geometry(nominal_file)
         da = _per_leg_vectors(data.get("base_joint_errors"), "base_joint_errors", scale)
         db = _per_leg_vectors(data.get("platform_joint_errors"), "platform_joint_errors", scale)

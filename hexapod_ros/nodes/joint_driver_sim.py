@@ -142,7 +142,7 @@ class JointDriverSim(LifecycleNode):
         g = self.get_parameter
         try:
             path = str(g("as_built_file").value) or str(config_dir() / "as_built_sim.yaml")
-            cell = load_as_built(path)
+            cell = load_as_built(path, geometry_dir=config_dir())
             dparams = DriverParams(servo_rate=float(g("servo_rate").value),
                                    watchdog_timeout=float(g("watchdog_timeout").value),
                                    extrapolation_limit=float(g("extrapolation_limit").value),

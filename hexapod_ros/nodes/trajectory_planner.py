@@ -148,8 +148,9 @@ class TrajectoryPlanner(Node):
         self.create_service(SetFrames, f"{PREFIX}/set_frames", self._set_frames, callback_group=cb)
         self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry, callback_group=cb)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._feedback_timer = self.create_timer(1.0 / float(g("feedback_rate").value), self._feedback, callback_group=cb)
-        self._feedback_timer.cancel()  # runs only while a goal executes
+        # feedback is published by the executing goal's own loop at feedback_rate: no timer wakes the
+        # node while idle (and cancelling a timer under rclpy's multi-threaded executor can kill its spin:
+        # "failed to call timer: timer is canceled", seen here)
         self._action = ActionServer(self, ExecutePath, f"{PREFIX}/execute_path", execute_callback=self._execute,
                                     goal_callback=self._on_goal, cancel_callback=self._on_cancel, callback_group=cb)
         self.get_logger().info(f"planning on '{self._model.kin.geometry.name}', streaming at {rate:.0f} Hz")
@@ -441,7 +442,8 @@ class TrajectoryPlanner(Node):
         chunks = self._chunks(path.times.size)
         with self._lock:
             self._run = run
-        self._feedback_timer.reset()
+        fb_period = 1.0 / max(float(g("feedback_rate").value), 0.1)
+        next_fb = self._now()
         seq, nxt = 0, 0
         outcome: tuple[int, str] | None = None
         t_end = t0 + path.duration
@@ -509,8 +511,10 @@ class TrajectoryPlanner(Node):
                 outcome = (R.DRIVER_FAULT, "the driver did not report the end of the trajectory "
                                            f"{now - t_end:.1f} s after its planned end")
             if outcome is None:
+                if now >= next_fb:
+                    self._feedback()
+                    next_fb = now + fb_period
                 time.sleep(0.02)
-        self._feedback_timer.cancel()
         code, text = outcome
         self.get_logger().info(f"trajectory {traj_id}: {seq} segments sent")
         legs = self._measured_legs()
@@ -531,7 +535,7 @@ class TrajectoryPlanner(Node):
         return pose
 
     def _feedback(self) -> None:
-        """Timer at feedback_rate while a goal executes: progress, desired and actual pose, tracking error."""
+        """At feedback_rate while a goal executes: progress, desired and actual pose, tracking error."""
         run, ds = self._run, self._driver_state
         if run is None or run.handle is None or run.current is None:
             return
