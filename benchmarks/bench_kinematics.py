@@ -51,6 +51,7 @@ def bench_ik(kin: Kinematics) -> dict[str, Any]:
     r = tt_to_matrix(ph, th, sg)
     kin.leg_lengths_tt(xyz[:1000], ph[:1000], th[:1000], sg[:1000])
     t_tt = best_of(lambda: kin.leg_lengths_tt(xyz, ph, th, sg))
+    t_tt_numpy = best_of(lambda: kin.leg_lengths_tt_numpy(xyz, ph, th, sg))
     t_rot = best_of(lambda: kin.leg_lengths(xyz, r))
     a, b = kin.geometry.base_joints, kin.geometry.platform_joints
 
@@ -71,12 +72,14 @@ def bench_ik(kin: Kinematics) -> dict[str, Any]:
     return {
         "poses": n,
         "batch_from_tt_poses_per_s": n / t_tt,
+        "batch_from_tt_numpy_twin_poses_per_s": n / t_tt_numpy,
         "batch_from_rotation_poses_per_s": n / t_rot,
         "plain_numpy_poses_per_s": n / t_plain,
         "python_loop_poses_per_s": n / t_loop,
         "speedup_vs_loop": t_loop / t_tt,
-        "target_poses_per_s": 6e6,
-        "reference_genhexkins_c_poses_per_s": 5.3e6,
+        "target_poses_per_s": 3.1e6,
+        "reference": "genhexkins (C, -O2) 3.1e6 poses/s as measured by issue 11 on the slower machine; not rebuilt "
+                     "in this run (see the note of issue 11)",
     }
 
 
@@ -119,6 +122,8 @@ def bench_fk(kin: Kinematics) -> dict[str, Any]:
     # one solve at a time, as kinematics_server does per joint state (seeded with the previous pose)
     m = 2000
     t_single = best_of(lambda: [kin.forward(lengths[k + 1], p[k], r[k]) for k in range(m)], 3) / m
+    t_single_numpy = best_of(lambda: [kin._newton_one(lengths[k + 1], p[k].copy(), r[k].copy(), 1e-12, 30, True)
+                                      for k in range(m)], 3) / m
 
     seed_p = xyz + rng.normal(0, 2e-3, xyz.shape)
     seed_r = tt_to_matrix(*[rng.normal(0, np.radians(0.2), len(xyz)) for _ in range(3)]) @ rr
@@ -131,6 +136,8 @@ def bench_fk(kin: Kinematics) -> dict[str, Any]:
             "iterations_histogram": np.bincount(prev_iters).tolist(),
             "solves_per_s": (n - 1) / t_prev, "target_iterations": 3, "target_solves_per_s": 3e5,
             "single_solve_us": t_single * 1e6,
+            "single_solve_numpy_twin_us": t_single_numpy * 1e6,
+            "target_single_solve_us": 50.0,
         },
         "from_home_random_reachable": {
             "solves": len(ll), "success_rate": float(home.success.mean()),
@@ -140,6 +147,26 @@ def bench_fk(kin: Kinematics) -> dict[str, Any]:
         "reference_genhexkins_c": {"iterations": "9-12", "solves_per_s": "125k-170k"},
         "never_wrong_silently": {"from_home": audit(home, xyz, rr, ll), "from_previous": audit(from_prev, xyz, rr, ll)},
     }
+
+
+def bench_guard_single(kin: Kinematics) -> dict[str, Any]:
+    """One pose through Guard.check (the compiled kernel), next to the numpy batch check of one pose
+    and the batch check's cost per pose, same run."""
+    from hexapod_ros.core.guard import Guard
+
+    g = Guard(kin)
+    rng = np.random.default_rng(5)
+    xyz, ph, th, sg = random_poses(kin, 2000, rng, span=0.15, tilt=0.2)
+    rr = tt_to_matrix(ph, th, sg)
+    g.check(xyz[0], rr[0])
+    t_one = best_of(lambda: [g.check(xyz[k], rr[k]) for k in range(2000)], 3) / 2000
+    t_np = best_of(lambda: [g.check_batch(xyz[k], rr[k]) for k in range(500)], 3) / 500
+    n = 100_000
+    bx, bph, bth, bsg = random_poses(kin, n, rng, span=0.15, tilt=0.2)
+    br = tt_to_matrix(bph, bth, bsg)
+    t_batch = best_of(lambda: g.check_batch(bx, br), 2) / n
+    return {"single_pose_check_us": t_one * 1e6, "single_pose_numpy_batch_path_us": t_np * 1e6,
+            "batch_check_us_per_pose": t_batch * 1e6, "target_single_pose_us": 50.0}
 
 
 ECHO = r'''
@@ -240,6 +267,8 @@ def main() -> int:
     result["ik"] = bench_ik(kin)
     print("fk ...", file=sys.stderr)
     result["fk"] = bench_fk(kin)
+    print("guard, one pose ...", file=sys.stderr)
+    result["guard"] = bench_guard_single(kin)
     print("service round trip ...", file=sys.stderr)
     result["service"] = bench_service()
     print(json.dumps(result, indent=2))
