@@ -323,7 +323,7 @@ def _run_kinematics_demo(geometry: str | None, as_json: bool, n_poses: int, resu
         while (pub.get_subscription_count() == 0 or node.count_publishers("/hexapod/platform_pose") == 0) \
                 and time.monotonic() < end:
             time.sleep(0.05)
-        period = 0.002
+        period = 0.005  # 200 Hz: twice the cell's joint-state rate, with room for the client's own receiving on 2 cores
         say(f"\n3. streaming {n_poses} joint states at {1 / period:.0f} Hz on /hexapod/joint_states ...")
         t0 = time.perf_counter()
         for k in range(n_poses):

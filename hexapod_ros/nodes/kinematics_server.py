@@ -93,7 +93,7 @@ class KinematicsServer(Node):
         rel = str(self.get_parameter("joint_state_reliability").value)
         if rel not in ("reliable", "best_effort"):
             raise GeometryError(f"parameter joint_state_reliability must be 'reliable' or 'best_effort', got '{rel}'")
-        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE if rel == "reliable"
+        qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE if rel == "reliable"
                          else ReliabilityPolicy.BEST_EFFORT)
         self.create_subscription(JointState, self.get_parameter("joint_state_topic").value, self._on_joint_state, qos)
 
