@@ -153,7 +153,14 @@ def test_steps_fail_cleanly_when_the_tracker_is_offline_or_loses_the_beam(tmp_pa
         assert not r.success
     with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "lost", nodes=("joint_driver_sim", "tracker_ingester", "calibration"),
               extra_args={"tracker_ingester": ["-p", "lost_beam_probability:=1.0"]}):
-        time.sleep(1.0)
+        # every node serving and the driver's ground truth flowing before the first request
+        end = time.monotonic() + 60.0
+        while time.monotonic() < end and not (
+                {"/hexapod/calibration/register_station", "/tracker/measure", "/hexapod/driver/enable"}
+                <= {n for n, _ in rclpy_node.get_service_names_and_types()}
+                and rclpy_node.count_publishers("/hexapod/sim/ground_truth") > 0):
+            time.sleep(0.1)
+        time.sleep(2.0)
         r = _call(rclpy_node, "/hexapod/calibration/register_station")
         assert not r.success and "lost beam" in r.message
 

@@ -195,7 +195,9 @@ class TrajectoryQueue:
         lim = self.limits
         h = (t1 - t0)[:, None]
         dx = np.abs(x1 - x0 - 0.5 * h * (v0 + v1))
-        acc = np.abs(v1 - v0) / h
+        # a path's last sample can lie a few microseconds after the one before it (its end time is not
+        # a whole number of periods): the velocity step is judged over at least a millisecond
+        acc = np.abs(v1 - v0) / np.maximum(h, 1e-3)
         bad = (dx > lim.join_position) | (acc > lim.max_acceleration)
         if not np.any(bad):
             return None

@@ -27,6 +27,11 @@ def _interrupted_while_starting(signum: int, frame: Any) -> None:
 
 if os.path.basename(sys.argv[0]) in NODE_EXECUTABLES and threading.current_thread() is threading.main_thread():
     signal.signal(signal.SIGINT, _interrupted_while_starting)
+    # load the compiled kernels from numba's cache now, while Ctrl-C still means "leave quietly": an
+    # interrupt inside numba's loading (about a second) would otherwise end the node with a traceback
+    from hexapod_ros.core import kernels as _kernels
+
+    _kernels.warm_up()
 
 
 def startup_done() -> None:
