@@ -399,12 +399,7 @@ class SimulatedDriver:
         servo_on = self.state != DriveState.DISABLED
         self._tracking_error = self.x_d - self.bank.measured
         self.bank.step(self.x_d, self.v_d, self.a_d, self.load, servo_on)
-        if np.any(self.bank.at_hard_stop) and self.state != DriveState.FAULT:
-            legs = [LEG_NAMES[i] for i in np.flatnonzero(self.bank.at_hard_stop)]
-            self._hold_here()
-            self.state, self.fault = DriveState.FAULT, f"{', '.join(legs)} hit the mechanical hard stop"
-            self._ramp = None
-            self.queue.abort(self.fault)
+        self._check_hard_stop()
         self.sample_time = t + self.dt
         if servo_on:
             e = float(np.max(np.abs(self._tracking_error)))
@@ -446,12 +441,7 @@ class SimulatedDriver:
                     self.max_tracking_error, self.max_tracking_error_time = e, float(t[k + int(np.argmax(err))])
                 if self.queue.state == TrajectoryState.RUNNING:
                     self.queue.track(e)
-            if np.any(self.bank.at_hard_stop) and self.state != DriveState.FAULT:
-                legs = [LEG_NAMES[i] for i in np.flatnonzero(self.bank.at_hard_stop)]
-                self._hold_here()
-                self.state, self.fault = DriveState.FAULT, f"{', '.join(legs)} hit the mechanical hard stop"
-                self._ramp = None
-                self.queue.abort(self.fault)
+            self._check_hard_stop()
             k += done
         return meas, vel, frc
 
@@ -466,6 +456,15 @@ class SimulatedDriver:
             n = t.size
             return n, np.broadcast_to(self.x_d, (n, 6)).copy(), np.zeros((n, 6)), np.zeros((n, 6))
         return 0, np.empty((0, 6)), np.empty((0, 6)), np.empty((0, 6))
+
+    def _check_hard_stop(self) -> None:
+        """A leg at its mechanical end of travel: hold there, FAULT naming the legs, trajectory aborted."""
+        if np.any(self.bank.at_hard_stop) and self.state != DriveState.FAULT:
+            legs = [LEG_NAMES[i] for i in np.flatnonzero(self.bank.at_hard_stop)]
+            self._hold_here()
+            self.state, self.fault = DriveState.FAULT, f"{', '.join(legs)} hit the mechanical hard stop"
+            self._ramp = None
+            self.queue.abort(self.fault)
 
     def update_load(self, position: FloatArray, rotation: FloatArray) -> None:
         """Recompute the legs' gravity load at the true platform pose (called at a low rate)."""
