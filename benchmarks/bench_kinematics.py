@@ -78,8 +78,7 @@ def bench_ik(kin: Kinematics) -> dict[str, Any]:
         "python_loop_poses_per_s": n / t_loop,
         "speedup_vs_loop": t_loop / t_tt,
         "target_poses_per_s": 3.1e6,
-        "reference": "genhexkins (C, -O2) 3.1e6 poses/s as measured by issue 11 on the slower machine; not rebuilt "
-                     "in this run (see the note of issue 11)",
+        "reference": "genhexkins itself, same poses, same run: benchmarks/bench_genhexkins.py",
     }
 
 
@@ -144,7 +143,7 @@ def bench_fk(kin: Kinematics) -> dict[str, Any]:
             "iterations_mean": float(home.iterations[home.success].mean()),
             "iterations_max": int(home.iterations[home.success].max()), "solves_per_s": len(ll) / t_home,
         },
-        "reference_genhexkins_c": {"iterations": "9-12", "solves_per_s": "125k-170k"},
+        "reference_genhexkins_c": "benchmarks/bench_genhexkins.py (same poses, same run)",
         "never_wrong_silently": {"from_home": audit(home, xyz, rr, ll), "from_previous": audit(from_prev, xyz, rr, ll)},
     }
 

@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BENCHES = ["bench_kinematics.py", "bench_workspace.py", "bench_cell.py", "bench_cell_cpu.py", "bench_campaign.py",
+BENCHES = ["bench_kinematics.py", "bench_genhexkins.py",
+           "bench_workspace.py", "bench_cell.py", "bench_cell_cpu.py", "bench_campaign.py",
            "bench_campaign_cpu.py",
            "bench_calibrate.py"]
 
