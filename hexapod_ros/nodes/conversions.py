@@ -77,6 +77,11 @@ def _quaternion_one(r: FloatArray) -> tuple[float, float, float, float]:
     return x / n, y / n, z / n, w / n
 
 
+def quaternion_of(rotation: FloatArray) -> tuple[float, float, float, float]:
+    """(x, y, z, w), w >= 0, of one rotation matrix (3, 3)."""
+    return _quaternion_one(np.asarray(rotation, dtype=np.float64).reshape(3, 3))
+
+
 def arrays_to_pose(position: FloatArray, rotation: FloatArray, pose: Any) -> Any:
     """Fill geometry_msgs/Pose `pose` from position (3,) and rotation (3, 3); returns it."""
     q = _quaternion_one(np.asarray(rotation, dtype=np.float64).reshape(3, 3))

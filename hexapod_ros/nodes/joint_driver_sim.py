@@ -49,9 +49,11 @@ from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
 from hexapod_ros.core.leg_trajectory import LegSegment
 from hexapod_ros.nodes.common import StreamLane, run_node
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_state_lengths, stream_reader_qos
+from hexapod_ros.nodes.wire import JointStateWire, WireLayoutError
 from hexapod_ros.resources import config_dir
 
 PREFIX = "/hexapod/driver"
+JOINT_STATE_FRAME = "hexapod_base"  # frame_id of the joint states
 # periods simulated at once after a stalled tick: 1 s of machine time (about 60 ms of CPU). The
 # machine does not pause while the simulator's process is descheduled; a 118 ms stall seen on a
 # loaded 2-core machine, cut to 100 periods, made the plant jump and the planner abort at 8.6 mm.
@@ -112,6 +114,11 @@ class JointDriverSim(LifecycleNode):
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._state_pub = self.create_publisher(DriverState, f"{PREFIX}/state", latched)
         self._js_pub = self.create_publisher(JointState, str(self.get_parameter("joint_state_topic").value), 50)
+        try:
+            self._js_wire: JointStateWire | None = JointStateWire(LEG_NAMES, JOINT_STATE_FRAME)
+        except WireLayoutError as exc:
+            self.get_logger().warn(f"joint states as messages ({exc})")
+            self._js_wire = None
         self._truth_pub = self.create_publisher(GroundTruth, "/hexapod/sim/ground_truth", 20)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # the command stream has a lane of its own (node joint_driver_sim_stream): lifecycle,
@@ -127,9 +134,11 @@ class JointDriverSim(LifecycleNode):
             self.create_service(Trigger, f"{PREFIX}/{name}", fn)
         self._state_every = 1
         self._state_tick = 0
-        self.create_timer(1.0 / max(float(self.get_parameter("state_rate").value), 1.0), self._state_timer)
+        # while the servo thread runs it publishes the driver state and the ground truth itself, in the
+        # same wake-up as the joint states (each wake-up of a thread costs more than its work here: cold
+        # caches); this timer only publishes the state while it does not run (unconfigured, inactive)
+        self.create_timer(1.0 / max(float(self.get_parameter("idle_state_rate").value), 0.1), self._idle_state_timer)
         self.create_timer(1.0, self._publish_diagnostics)
-        self._truth_timer: Any = None
         self._publish_state()
         self._lane.start()
         if bool(self.get_parameter("autostart").value):
@@ -172,8 +181,9 @@ class JointDriverSim(LifecycleNode):
         with self._lock:
             self._driver = driver
         self._js_every = max(1, round(dparams.servo_rate / float(g("joint_state_rate").value)))
-        self._truth_timer = self.create_timer(1.0 / float(g("ground_truth_rate").value), self._publish_truth)
+        self._truth_period = 1.0 / float(g("ground_truth_rate").value)
         self._lifecycle = "inactive"
+        self._publish_state()
         self.get_logger().info(f"configured: as-built cell '{cell.true.name}' ({path}), servo {dparams.servo_rate:.0f} Hz")
         return TransitionCallbackReturn.SUCCESS
 
@@ -187,6 +197,7 @@ class JointDriverSim(LifecycleNode):
                 assert self._driver is not None
                 self._driver.enable()
         self.get_logger().info("active: servo loop running, drives " + self._driver_state_name())
+        self._publish_state()
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -201,21 +212,21 @@ class JointDriverSim(LifecycleNode):
             time.sleep(0.01)
         self._halt_thread()
         self._lifecycle = "inactive"
+        self._publish_state()
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._halt_thread()
-        if self._truth_timer is not None:
-            self.destroy_timer(self._truth_timer)
-            self._truth_timer = None
         with self._lock:
             self._driver = None
         self._lifecycle = "unconfigured"
+        self._publish_state()
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._halt_thread()
         self._lifecycle = "finalized"
+        self._publish_state()
         return TransitionCallbackReturn.SUCCESS
 
     def _halt_thread(self) -> None:
@@ -231,23 +242,25 @@ class JointDriverSim(LifecycleNode):
 
     # ---------------------------------------------------------------- servo thread
     def _servo_loop(self) -> None:
-        """The simulated servo in batches: the thread wakes every `batch_period` (10 ms) on absolute
+        """The simulated servo in batches: the thread wakes every `batch_period` (10-20 ms) on absolute
         deadlines and steps every servo period of simulated time that has become due since the last
-        wake-up (10 at 1 kHz), each with the desired state of its own instant: the same physics as one
+        wake-up (10-20 at 1 kHz), each with the desired state of its own instant: the same physics as one
         period per wake-up, without a 1 kHz wall-clock thread. The simulated clock stays locked to the
         node clock: a late wake-up steps more periods, so OS jitter shows in the wake-up statistics
         (servo_period_jitter_*), not as a tracking error. Joint states are the encoder samples of every
-        `servo_rate / joint_state_rate`-th period, stamped with that period's simulated time."""
+        `servo_rate / joint_state_rate`-th period, stamped with that period's simulated time. The
+        driver state and the ground truth go out from the same wake-up when they are due."""
         assert self._driver is not None
         self._set_realtime_priority()
         dt = self._driver.dt
         batch = min(max(float(self.get_parameter("batch_period").value), dt), 0.05)
-        clock = self.get_clock()
-        names = list(LEG_NAMES)
+        now_s = self._wall_clock()
+        state_period = 1.0 / max(float(self.get_parameter("state_rate").value), 1.0)
         k = 0
         start = time.perf_counter()
         last = start
-        t_sim = clock.now().nanoseconds * 1e-9  # time of the last simulated period
+        t_sim = now_s()  # time of the last simulated period
+        next_state = next_truth = t_sim
         while self._running.is_set():
             k += 1
             delay = start + k * batch - time.perf_counter()
@@ -256,7 +269,7 @@ class JointDriverSim(LifecycleNode):
             elif delay < -0.5:  # fell far behind: resynchronise the deadlines instead of bursting
                 start, k = time.perf_counter(), 0
             tick = time.perf_counter()
-            t_now = clock.now().nanoseconds * 1e-9
+            t_now = now_s()
             steps = int((t_now - t_sim) / dt)  # whole periods of simulated time due (batch / dt, usually 10)
             if steps > MAX_CATCH_UP:  # a stall longer than the catch-up window: time jumps
                 t_sim, steps = t_now - dt, 1
@@ -271,24 +284,51 @@ class JointDriverSim(LifecycleNode):
                     meas, vel, force = drv.step_many(times)
                     first = self._sim_periods + 1
                     for j in range(-first % self._js_every, steps, self._js_every):  # periods with an encoder sample
-                        samples.append((float(times[j]), meas[j].tolist(), vel[j].tolist(), force[j].tolist()))
+                        samples.append((float(times[j]), meas[j], vel[j], force[j]))
                     t_sim = float(times[-1])
                     self._sim_periods += steps
             self._periods.append((tick - last, steps))
             last = tick
             for t_s, pos, vel, force in samples:
-                msg = JointState()
                 sec = int(t_s)  # stamped with the encoder sample's (simulated) time
-                msg.header.stamp.sec, msg.header.stamp.nanosec = sec, int((t_s - sec) * 1e9)
-                msg.header.frame_id = "hexapod_base"
-                msg.name = names
-                msg.position, msg.velocity, msg.effort = pos, vel, force
                 try:
-                    self._js_pub.publish(msg)
+                    self._js_pub.publish(self._js_message(sec, int((t_s - sec) * 1e9), pos, vel, force))
                 except Exception:  # the context is shutting down (Ctrl-C): end the loop quietly
                     if not rclpy.utilities.ok():
                         return
                     raise
+            try:
+                if t_now >= next_state:
+                    next_state = max(next_state + state_period, t_now - state_period)
+                    self._state_timer()
+                if t_now >= next_truth:
+                    next_truth = max(next_truth + self._truth_period, t_now - self._truth_period)
+                    self._publish_truth()
+            except Exception:
+                if not rclpy.utilities.ok():
+                    return
+                raise
+
+    def _wall_clock(self) -> Any:
+        """Seconds now on the node's clock, as a function: the system clock read directly when the node
+        runs on it (rclpy's Clock.now costs about 50 us a call here after a sleep), else the node clock."""
+        if not bool(self.get_parameter("use_sim_time").value):
+            return time.time
+        clock = self.get_clock()
+        return lambda: clock.now().nanoseconds * 1e-9
+
+    def _js_message(self, sec: int, nanosec: int, pos: np.ndarray, vel: np.ndarray, force: np.ndarray) -> Any:
+        """One joint state (positions m, velocities m/s, efforts N of leg_1..leg_6), as the bytes of its
+        serialisation when this rclpy's layout is the one nodes.wire knows (the same message, without
+        rclpy's conversion), else as a message."""
+        if self._js_wire is not None:
+            return self._js_wire.write(sec, nanosec, pos, vel, force)
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        msg.header.frame_id = JOINT_STATE_FRAME
+        msg.name = list(LEG_NAMES)
+        msg.position, msg.velocity, msg.effort = pos.tolist(), vel.tolist(), force.tolist()
+        return msg
 
     def _set_realtime_priority(self) -> None:
         """SCHED_FIFO for the servo thread when `realtime_priority` > 0 and the OS allows it (as
@@ -375,8 +415,13 @@ class JointDriverSim(LifecycleNode):
     def _driver_state_name(self) -> str:
         return self._driver.state.name if self._driver is not None else "UNCONFIGURED"
 
+    def _idle_state_timer(self) -> None:
+        if self._thread is None:
+            self._state_timer()
+
     def _state_timer(self) -> None:
-        """At state_rate while moving or executing; at idle_state_rate at rest (and on every change)."""
+        """Called at state_rate: publishes at state_rate while moving or executing, at idle_state_rate
+        at rest, and on every change."""
         self._state_tick += 1
         with self._lock:
             drv = self._driver

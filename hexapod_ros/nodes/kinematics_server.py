@@ -7,7 +7,8 @@ Services (SI units):
 Topics:
   in  /hexapod/joint_states    sensor_msgs/JointState (leg_1..leg_6 positions = leg lengths, m)
   out /hexapod/platform_pose   geometry_msgs/PoseStamped (FK of each joint state, seeded with the last)
-  out /hexapod/markers         visualization_msgs/MarkerArray (base, platform, legs coloured by stroke) at marker_rate
+  out /hexapod/markers         visualization_msgs/MarkerArray (base, platform, legs coloured by stroke) at
+                               marker_rate while the platform moves, at 1 Hz at rest
 
 Parameters (config/kinematics_server.yaml): geometry_file, base_frame_id, joint_state_topic,
 pose_topic, fk_tolerance, fk_max_iterations. Setting geometry_file at run time loads it; a bad
@@ -17,6 +18,7 @@ file is refused with its reason and the old geometry stays.
 from __future__ import annotations
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from hexapod_interfaces.srv import LoadGeometry, SolveFK, SolveIK
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
@@ -26,7 +28,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from hexapod_ros.core.geometry import GeometryError
+from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
 from hexapod_ros.core.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
 from hexapod_ros.core.orientation import matrix_to_tt
 from hexapod_ros.nodes.common import load_model, run_node
@@ -36,8 +38,10 @@ from hexapod_ros.nodes.conversions import (
     joint_state_lengths,
     leg_lengths_from_request,
     pose_to_arrays,
+    quaternion_of,
 )
 from hexapod_ros.nodes.markers import hexapod_markers
+from hexapod_ros.nodes.wire import JointStateReader, PoseStampedWire
 
 SERVICE_PREFIX = "/hexapod/kinematics"
 
@@ -95,7 +99,15 @@ class KinematicsServer(Node):
             raise GeometryError(f"parameter joint_state_reliability must be 'reliable' or 'best_effort', got '{rel}'")
         qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE if rel == "reliable"
                          else ReliabilityPolicy.BEST_EFFORT)
-        self.create_subscription(JointState, self.get_parameter("joint_state_topic").value, self._on_joint_state, qos)
+        # raw: the joint states arrive as bytes, read by nodes.wire (rclpy's message conversion is most
+        # of what a 100 Hz topic costs); the pose goes out the same way
+        self._js_reader = JointStateReader(LEG_NAMES)
+        self._pose_wire: PoseStampedWire | None = None
+        self._last_rho: np.ndarray | None = None
+        self._last_fk: FKResult | None = None
+        self._marker_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self.create_subscription(JointState, self.get_parameter("joint_state_topic").value, self._on_joint_state, qos,
+                                 raw=True)
 
     # ---------------------------------------------------------------- geometry
     def _log_geometry(self, verb: str) -> None:
@@ -114,6 +126,7 @@ class KinematicsServer(Node):
         self._model = model
         self._seed_p = model.kin.home_position.copy()
         self._seed_r = model.kin.home_rotation.copy()
+        self._last_rho = self._last_fk = self._marker_pose = None  # the same legs are another pose now
         self._log_geometry("loaded")
         return True, f"loaded geometry '{model.kin.geometry.name}' from {model.path}"
 
@@ -206,35 +219,53 @@ class KinematicsServer(Node):
         return res
 
     # ---------------------------------------------------------------- joint states -> pose
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state(self, data: bytes) -> None:
         if self._pose_period > 0:  # decimated: at most max_pose_rate poses per second
             now = self.get_clock().now().nanoseconds * 1e-9
             if now - self._last_pose < self._pose_period:
                 return
             self._last_pose = now
         try:
-            rho = self._model.real(joint_state_lengths(msg.name, msg.position))
-        except RequestError as exc:
+            sec, nanosec, names, positions = self._js_reader.read(data)
+            rho = self._model.real(joint_state_lengths(names, positions))
+        except (RequestError, ValueError) as exc:
             self._bad_joint_states += 1
             self.get_logger().warning(f"ignored joint state ({self._bad_joint_states} so far): {exc}",
                                       throttle_duration_sec=1.0)
             return
-        res = self._fk(rho, self._seed_p, self._seed_r)
-        if not res.success[0]:
-            self.get_logger().warning(f"no platform pose for joint state: {res.message()}", throttle_duration_sec=1.0)
-            return
-        self._seed_p, self._seed_r = res.position[0], res.rotation[0]
-        out = PoseStamped()
-        out.header.stamp = msg.header.stamp if (msg.header.stamp.sec or msg.header.stamp.nanosec) \
-            else self.get_clock().now().to_msg()
-        out.header.frame_id = str(self.get_parameter("base_frame_id").value)
-        arrays_to_pose(res.position[0], res.rotation[0], out.pose)
-        self._pose_pub.publish(out)
+        if self._last_fk is not None and self._last_rho is not None and np.array_equal(rho, self._last_rho):
+            res = self._last_fk  # the legs have not moved: the same pose
+        else:
+            res = self._fk(rho, self._seed_p, self._seed_r)
+            if not res.success[0]:
+                self.get_logger().warning(f"no platform pose for joint state: {res.message()}",
+                                          throttle_duration_sec=1.0)
+                return
+            self._last_rho, self._last_fk = rho, res
+        p, r = res.position[0], res.rotation[0]
+        self._seed_p, self._seed_r = p, r
+        if not (sec or nanosec):
+            sec, nanosec = self.get_clock().now().seconds_nanoseconds()
+        frame = str(self.get_parameter("base_frame_id").value)
+        if self._pose_wire is None or self._pose_wire.frame_id != frame:
+            self._pose_wire = PoseStampedWire(frame)
+        self._pose_pub.publish(self._pose_wire.write(sec, nanosec, p, quaternion_of(r)))
+        self._publish_markers(p, r, rho, frame, sec, nanosec)
+
+    def _publish_markers(self, p: np.ndarray, r: np.ndarray, rho: np.ndarray, frame: str, sec: int,
+                         nanosec: int) -> None:
+        """At marker_rate while the platform moves (more than 1 um or 1 urad); at 1 Hz at rest."""
         now = self.get_clock().now().nanoseconds * 1e-9
-        if now - self._last_marker >= self._marker_period:
-            self._last_marker = now
-            self._marker_pub.publish(hexapod_markers(self._model.kin.geometry, res.position[0], res.rotation[0], rho,
-                                                     out.header.frame_id, out.header.stamp))
+        since = now - self._last_marker
+        if since < self._marker_period:
+            return
+        last = self._marker_pose
+        moved = last is None or np.max(np.abs(p - last[0])) > 1e-6 or np.max(np.abs(r - last[1])) > 1e-6
+        if not moved and since < max(1.0, self._marker_period):
+            return
+        self._last_marker, self._marker_pose = now, (p, r)
+        stamp = Time(sec=sec, nanosec=nanosec)
+        self._marker_pub.publish(hexapod_markers(self._model.kin.geometry, p, r, rho, frame, stamp))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,98 @@
+"""nodes.wire: the hot topics written and read as CDR bytes, against rclpy's own (de)serialisation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from hypothesis import given
+from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+
+from hexapod_ros.core.geometry import LEG_NAMES
+from hexapod_ros.nodes.wire import JointStateReader, JointStateWire, PoseStampedWire
+
+floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+six = st.lists(floats, min_size=6, max_size=6)
+frames = st.text(alphabet=st.characters(codec="utf-8", exclude_characters="\x00"), max_size=40)
+stamps = st.tuples(st.integers(-(2**31), 2**31 - 1), st.integers(0, 2**32 - 1))
+
+
+def _js(frame: str, names: list[str], sec: int, nsec: int, p: list[float], v: list[float], e: list[float]) -> JointState:
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+    m.header.frame_id, m.name = frame, names
+    m.position, m.velocity, m.effort = p, v, e
+    return m
+
+
+def _same(a: list[float], b: list[float]) -> bool:
+    return all((math.isnan(x) and math.isnan(y)) or x == y for x, y in zip(a, b, strict=True))
+
+
+@given(frames, stamps, six, six, six)
+def test_the_written_joint_state_is_rclpys_serialisation_byte_for_byte(frame, stamp, p, v, e) -> None:  # type: ignore[no-untyped-def]
+    wire = JointStateWire(LEG_NAMES, frame)
+    ours = wire.write(stamp[0], stamp[1], np.array(p), np.array(v), np.array(e))
+    assert ours == bytes(serialize_message(_js(frame, list(LEG_NAMES), *stamp, p, v, e)))
+    back = deserialize_message(ours, JointState)
+    assert back.header.frame_id == frame and list(back.name) == list(LEG_NAMES)
+    assert _same(list(back.position), p) and _same(list(back.effort), e)
+
+
+@given(frames, stamps, six)
+def test_the_reader_gives_what_rclpy_gives_on_both_paths(frame, stamp, p) -> None:  # type: ignore[no-untyped-def]
+    reader = JointStateReader(LEG_NAMES)
+    data = bytes(serialize_message(_js(frame, list(LEG_NAMES), *stamp, p, [0.0] * 6, [0.0] * 6)))
+    for _ in range(2):  # the first through rclpy (layout learnt), the second on the fast path
+        sec, nsec, names, pos = reader.read(data)
+        assert (sec, nsec, names) == (stamp[0], stamp[1], list(LEG_NAMES))
+        assert _same(pos.tolist(), p)
+    assert (reader.slow, reader.fast) == (1, 1)
+
+
+@given(st.permutations(list(LEG_NAMES)), st.integers(0, 6), six)
+def test_other_layouts_take_rclpys_path_and_keep_their_order(names, n_vel, p) -> None:  # type: ignore[no-untyped-def]
+    reader = JointStateReader(LEG_NAMES)
+    reader.read(bytes(serialize_message(_js("hexapod_base", list(LEG_NAMES), 1, 2, [1.0] * 6, [0.0] * 6, [0.0] * 6))))
+    data = bytes(serialize_message(_js("hexapod_base", names, 3, 4, p, [0.5] * n_vel, [])))
+    sec, nsec, got_names, pos = reader.read(data)
+    assert (sec, nsec, got_names) == (3, 4, names)
+    assert _same(pos.tolist(), p)
+
+
+def test_a_changed_frame_or_a_short_message_is_not_read_on_the_fast_path() -> None:
+    reader = JointStateReader(LEG_NAMES)
+    base = bytes(serialize_message(_js("hexapod_base", list(LEG_NAMES), 1, 2, [1.0] * 6, [0.0] * 6, [0.0] * 6)))
+    reader.read(base)
+    other = bytes(serialize_message(_js("hexapod_bass", list(LEG_NAMES), 1, 2, [2.0] * 6, [0.0] * 6, [0.0] * 6)))
+    assert reader.read(other)[3].tolist() == [2.0] * 6
+    assert reader.slow == 2
+    with pytest.raises(ValueError, match="not a sensor_msgs/JointState"):
+        reader.read(base[:-20])
+
+
+@given(st.binary(max_size=300))
+def test_garbage_is_a_value_error_never_a_crash(data: bytes) -> None:
+    reader = JointStateReader(LEG_NAMES)
+    try:
+        sec, nsec, names, pos = reader.read(data)
+    except ValueError as exc:
+        assert "joint_states" in str(exc)
+    else:  # some byte strings are valid JointStates: then they read as rclpy reads them
+        ref = deserialize_message(data, JointState)
+        assert names == list(ref.name) and _same(pos.tolist(), list(ref.position))
+
+
+@given(frames, stamps, st.lists(floats, min_size=7, max_size=7))
+def test_the_written_pose_is_rclpys_serialisation_byte_for_byte(frame, stamp, v) -> None:  # type: ignore[no-untyped-def]
+    m = PoseStamped()
+    m.header.stamp.sec, m.header.stamp.nanosec = stamp
+    m.header.frame_id = frame
+    p, o = m.pose.position, m.pose.orientation
+    p.x, p.y, p.z, o.x, o.y, o.z, o.w = v
+    assert PoseStampedWire(frame).write(stamp[0], stamp[1], np.array(v[:3]), np.array(v[3:])) == \
+        bytes(serialize_message(m))
