@@ -79,7 +79,7 @@ def test_a_changed_frame_or_a_short_message_is_not_read_on_the_fast_path() -> No
 def test_garbage_is_a_value_error_never_a_crash(data: bytes) -> None:
     reader = JointStateReader(LEG_NAMES)
     try:
-        sec, nsec, names, pos = reader.read(data)
+        _sec, _nsec, names, pos = reader.read(data)
     except ValueError as exc:
         assert "joint_states" in str(exc)
     else:  # some byte strings are valid JointStates: then they read as rclpy reads them
