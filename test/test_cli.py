@@ -97,3 +97,14 @@ def test_demo_main_job_passes(tmp_path: Path) -> None:
     assert out["ok"] and out["stream"]["received"] == 50
     assert out["workspace"]["guard_forwarded"] == 20 and out["workspace"]["guard_stopped"]
     assert "campaign" not in out
+
+
+def test_hostile_geometry_files_exit_2_with_one_line_and_no_traceback(tmp_path: Path) -> None:
+    """Issue 12 §2: `hexapod ik/fk --geometry FILE` on a bad file is bad input: exit 2, one line."""
+    from hostile_files import write_hostile_geometries
+
+    for name, path in write_hostile_geometries(tmp_path / "hostile").items():
+        for cmd in (("ik", "0", "0", "1176.9", "0", "0", "0"), ("fk", *["1397"] * 6)):
+            res = run(*cmd, "--geometry", str(path))
+            assert res.returncode == 2, (name, cmd[0], res.returncode, res.stderr)
+            assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1, (name, res.stderr)

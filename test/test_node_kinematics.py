@@ -201,3 +201,21 @@ def test_a_calibrated_geometry_applies_its_actuator_corrections(server: NodeProc
         assert fk.success and np.max(np.abs(got - p[0])) < 1e-9
     finally:
         assert set_param(rclpy_node, "geometry_file", "").results[0].successful
+
+
+def test_hostile_geometry_files_are_refused_and_the_server_keeps_serving(server: NodeProcess, rclpy_node: Any,
+                                                                         tmp_path: Path) -> None:
+    """Issue 12 §2: a binary file, a word where a number stands, a list where a mapping stands... each
+    answered with the reason (load_geometry and set_parameters alike); the old geometry stays."""
+    from hostile_files import write_hostile_geometries
+
+    for name, path in write_hostile_geometries(tmp_path / "hostile").items():
+        resp = call(rclpy_node, LoadGeometry, "/hexapod/kinematics/load_geometry", LoadGeometry.Request(path=str(path)))
+        assert not resp.success and resp.message, name
+        assert resp.geometry_name.startswith("MOOG FCS 5000E nominal"), name
+        res = set_param(rclpy_node, "geometry_file", str(path))
+        assert not res.results[0].successful and res.results[0].reason, name
+    req = SolveIK.Request()
+    req.pose.position.z = 1.2
+    assert call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", req).reachable
+    assert server.proc.poll() is None

@@ -69,7 +69,10 @@ def test_file_import_keeps_good_rows_and_names_bad_ones(tmp_path: Path, rclpy_no
         # a file that cannot be read at all: a clear refusal, and the node keeps serving
         bad = tmp_path / "bad.txt"
         bad.write_text("# units: furlong\nA 1 2 3\n")
-        for path, needle in ((bad, "furlong"), (tmp_path / "missing.csv", "cannot read")):
+        binary = tmp_path / "binary.csv"
+        binary.write_bytes(bytes(range(256)) * 16)
+        for path, needle in ((bad, "furlong"), (tmp_path / "missing.csv", "cannot read"), (binary, "not UTF-8"),
+                             (tmp_path, "directory")):
             r = call_service(rclpy_node, cli, ImportPoints.Request(path=str(path)))
             assert not r.success and needle in r.message
     finally:

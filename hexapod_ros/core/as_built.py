@@ -18,10 +18,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
 from .actuator import ActuatorErrors
+from .config_file import parse_guarded, read_yaml_file
 from .geometry import LEG_NAMES, LENGTH_UNITS, GeometryError, HexapodGeometry, load_geometry, make_geometry
 from .kinematics import Kinematics
 
@@ -108,12 +108,12 @@ def load_as_built(path: str | Path, nominal_path: str | Path | None = None,
     README); GeometryError on refusal. Its `nominal_geometry` is looked up next to the file, then in
     `geometry_dir` (the package's config directory, for a user's file kept elsewhere)."""
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise GeometryError(f"cannot read as-built file '{p}': {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise GeometryError(f"as-built file '{p}' is not valid YAML: {exc}") from None
+    data = read_yaml_file(p, "as-built file")
+    return parse_guarded(lambda d: _as_built_from_dict(d, p, nominal_path, geometry_dir), data, f"as-built file '{p}'")
+
+
+def _as_built_from_dict(data: Any, p: Path, nominal_path: str | Path | None,
+                        geometry_dir: str | Path | None) -> AsBuiltCell:
     try:
         if not isinstance(data, dict):
             raise GeometryError("expected a mapping at top level")

@@ -20,6 +20,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from .config_file import parse_guarded, read_yaml_file
 from .frame_fit import Rigid
 from .geometry import LEG_NAMES, LENGTH_UNITS, GeometryError, HexapodGeometry, geometry_from_dict
 
@@ -102,7 +103,7 @@ def actuator_correction_from_dict(data: Any, scale: float) -> ActuatorCorrection
         vals = data.get(key)
         if not isinstance(vals, dict) or set(vals) != set(LEG_NAMES):
             raise GeometryError(f"actuator_corrections.{key}: expected leg_1..leg_6, got {vals}")
-        arr = np.array([float(vals[n]) for n in LEG_NAMES]) * sc
+        arr = np.array([_number(vals[n], f"actuator_corrections.{key}.{n}") for n in LEG_NAMES]) * sc
         if not np.all(np.isfinite(arr)):
             raise GeometryError(f"actuator_corrections.{key}: values must be finite, got {arr.tolist()}")
         out.append(arr)
@@ -117,24 +118,31 @@ def calibrated_from_dict(data: Any, source: str = "") -> CalibratedModel:
     scale = LENGTH_UNITS[str(data["units"]["length"])]
     act = actuator_correction_from_dict(data.get("actuator_corrections"), scale)
     met = data.get("metrology") or {}
+    if not isinstance(met, dict):
+        raise GeometryError(f"metrology: expected a mapping (base_frame, reflectors_mm), got {type(met).__name__}")
+    info = data.get("calibration") or {}
+    if not isinstance(info, dict):
+        raise GeometryError(f"calibration: expected a mapping, got {type(info).__name__}")
     try:
         base = Rigid.from_dict(met["base_frame"]) if "base_frame" in met else Rigid.identity()
         refl = np.asarray(met.get("reflectors_mm", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3) * 1e-3
     except (ValueError, KeyError, TypeError) as exc:
         raise GeometryError(f"{source or 'geometry'}: metrology: {exc}") from None
-    return CalibratedModel(geom, act, base, refl, dict(data.get("calibration") or {}))
+    return CalibratedModel(geom, act, base, refl, dict(info))
+
+
+def _number(value: Any, field: str) -> float:
+    """A number of a file (bool is not one); GeometryError naming the field and the value."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise GeometryError(f"{field}: expected a number, got {value!r}")
+    return float(value)
 
 
 def load_calibrated(path: str | Path) -> CalibratedModel:
     """Any geometry file; the calibration sections are optional (identity corrections)."""
     p = Path(path)
+    data = read_yaml_file(p, "geometry file")
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise GeometryError(f"cannot read geometry file '{p}': {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise GeometryError(f"geometry file '{p}' is not valid YAML: {exc}") from None
-    try:
-        return calibrated_from_dict(data, str(p.resolve()))
+        return parse_guarded(lambda d: calibrated_from_dict(d, str(p.resolve())), data, "geometry")
     except GeometryError as exc:
         raise GeometryError(f"geometry file '{p}': {exc}") from None

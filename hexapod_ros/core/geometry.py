@@ -249,17 +249,12 @@ def geometry_from_dict(data: Any, source: str = "") -> HexapodGeometry:
 
 def load_geometry(path: str | Path) -> HexapodGeometry:
     """Load and validate a geometry YAML file; GeometryError names the file and the problem."""
+    from .config_file import parse_guarded, read_yaml_file  # it imports GeometryError from here
+
     p = Path(path)
+    data = read_yaml_file(p, "geometry file")
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise GeometryError(f"cannot read geometry file '{p}': {exc.strerror or exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise GeometryError(f"geometry file '{p}' is not valid YAML: {exc}") from None
-    try:
-        return geometry_from_dict(data, source=str(p.resolve()))
+        return parse_guarded(lambda d: geometry_from_dict(d, source=str(p.resolve())), data, "geometry")
     except GeometryError as exc:
         raise GeometryError(f"geometry file '{p}': {exc}") from None
 

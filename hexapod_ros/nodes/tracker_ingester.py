@@ -254,10 +254,16 @@ class TrackerIngester(LifecycleNode):
     def _import(self, req: ImportPoints.Request, resp: ImportPoints.Response) -> ImportPoints.Response:
         path = Path(req.path)
         try:
+            if path.is_dir():
+                raise IsADirectoryError(21, "it is a directory")
             text = path.read_text(encoding="utf-8")
             res = parse_points(text, source=path.name, default_unit=req.default_unit or "mm")
         except OSError as exc:
             resp.success, resp.message = False, f"cannot read '{path}': {exc.strerror or exc}"
+            return resp
+        except UnicodeDecodeError as exc:
+            resp.success, resp.message = False, (f"'{path}' is not UTF-8 text (byte {exc.start}: {exc.reason}); "
+                                                 "a point file is CSV or whitespace-separated text")
             return resp
         except PointFileError as exc:
             resp.success, resp.message = False, str(exc)

@@ -5,10 +5,12 @@ rclpy converts every message between Python objects and C structures, and that c
 what a 100 Hz topic costs a Python node. The joint states and the platform pose have a fixed layout
 once their frame and joint names are fixed, so this module serialises one template message with
 rclpy, finds where the stamp and the numbers sit in it, and afterwards only patches those bytes.
-Every layout is checked at construction against rclpy's own serialisation of random messages; one
-that does not match raises `WireLayoutError` and the caller uses plain messages instead. Reading
-takes the fast path only for a message whose bytes are the template's around the numbers (same
-frame, same names in the same order, same array sizes); anything else is deserialised by rclpy.
+Every layout is checked at construction: random messages written this way must read back through
+rclpy as written; one that does not raises `WireLayoutError` and the caller uses plain messages.
+(The bytes are not compared with a fresh serialisation: CDR alignment padding is not always zeroed
+by the serialiser.) Reading takes the fast path only for a message whose bytes are the template's
+around the numbers (same frame, same names in the same order, same array sizes, same padding);
+anything else is deserialised by rclpy.
 """
 
 from __future__ import annotations
@@ -83,8 +85,11 @@ class JointStateWire:
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
             msg.header.frame_id, msg.name = self.frame_id, list(self.names)
             msg.position, msg.velocity, msg.effort = p.tolist(), v.tolist(), f.tolist()
-            if bytes(serialize_message(msg)) != self.write(sec, nsec, p, v, f):
-                raise WireLayoutError("patched template differs from rclpy's serialisation")
+            back = deserialize_message(self.write(sec, nsec, p, v, f), JointState)
+            if (back.header.stamp.sec, back.header.stamp.nanosec, back.header.frame_id, list(back.name),
+                    list(back.position), list(back.velocity), list(back.effort)) != (
+                    sec, nsec, self.frame_id, list(self.names), p.tolist(), v.tolist(), f.tolist()):
+                raise WireLayoutError("the patched template does not read back as the message written")
 
     def write(self, sec: int, nanosec: int, position: ArrayLike, velocity: ArrayLike, effort: ArrayLike) -> bytes:
         """The serialised message: stamp sec/nanosec, position, velocity, effort (n,) each."""
@@ -160,10 +165,11 @@ class PoseStampedWire:
         v = rng.normal(size=7)
         msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 34
         p.x, p.y, p.z, o.x, o.y, o.z, o.w = (float(x) for x in v)
-        if bytes(serialize_message(msg)) != self.write(12, 34, v[:3], v[3:]):
-            raise WireLayoutError("patched template differs from rclpy's serialisation")
-        if deserialize_message(self.write(12, 34, v[:3], v[3:]), PoseStamped).header.frame_id != frame_id:
-            raise WireLayoutError("frame_id does not survive the round trip")
+        back = deserialize_message(self.write(12, 34, v[:3], v[3:]), PoseStamped)
+        bp, bo = back.pose.position, back.pose.orientation
+        if (back.header.stamp.sec, back.header.stamp.nanosec, back.header.frame_id,
+                [bp.x, bp.y, bp.z, bo.x, bo.y, bo.z, bo.w]) != (12, 34, frame_id, v.tolist()):
+            raise WireLayoutError("the patched template does not read back as the message written")
 
     def write(self, sec: int, nanosec: int, position: ArrayLike, quaternion_xyzw: ArrayLike) -> bytes:
         """The serialised message: stamp, position (3,) m, orientation quaternion (x, y, z, w)."""

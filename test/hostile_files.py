@@ -1,0 +1,40 @@
+"""Bad and hostile files for every loader (issue 12): each is refused with the project's error, by the
+core, by every node's service and by the CLI, and nothing goes down."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+CALIBRATED = ROOT / "bags" / "sample-campaign-calibrated.yaml"
+NOMINAL = ROOT / "config" / "moog_5000e.yaml"
+
+
+def write_hostile_geometries(d: Path) -> dict[str, Path]:
+    """name -> path of a file that no geometry loader may accept (or crash on)."""
+    d.mkdir(parents=True, exist_ok=True)
+    cal = CALIBRATED.read_text(encoding="utf-8")
+    files: dict[str, bytes | str] = {
+        "binary": bytes(range(256)) * 8,
+        "empty": "",
+        "yaml_list": "- 1\n- 2\n",
+        "yaml_scalar": "42\n",
+        "not_yaml": "units: {length: mm\nbase_joints: [",
+        "deep_nesting": "[" * 5000 + "]" * 5000,
+        "offset_word": cal.replace("offset:\n    leg_1: ", "offset:\n    leg_1: abc #", 1),
+        "metrology_list": cal.replace("metrology:", "metrology:\n- 1\n- 2\nunused_metrology:", 1),
+        "calibration_list": cal.replace("calibration:", "calibration:\n- 1\nunused_calibration:", 1),
+        "units_list": NOMINAL.read_text(encoding="utf-8").replace("units:", "units: [mm]\nunused_units:", 1),
+        "joint_word": NOMINAL.read_text(encoding="utf-8").replace("leg_1: [", "leg_1: [abc, ", 1),
+    }
+    out = {}
+    for name, content in files.items():
+        p = d / f"{name}.yaml"
+        if isinstance(content, bytes):
+            p.write_bytes(content)
+        else:
+            p.write_text(content, encoding="utf-8")
+        out[name] = p
+    out["directory"] = d
+    out["missing"] = d / "no-such-file.yaml"
+    return out
