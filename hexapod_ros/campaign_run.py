@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from hexapod_ros.cell import CELL_NODES, Cell
+from hexapod_ros.nodes.common import service_qos
 
 STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
 CAMPAIGN_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
@@ -77,7 +78,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     ex.add_node(node)
 
     def call(name: str, timeout: float) -> Any:
-        cli = node.create_client(Trigger, name)
+        cli = node.create_client(Trigger, name, qos_profile=service_qos())
         if not cli.wait_for_service(timeout_sec=30.0):
             raise RuntimeError(f"{name} not available (see the logs in {cell.log_dir})")
         fut = cli.call_async(Trigger.Request())

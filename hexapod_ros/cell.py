@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from hexapod_ros.nodes.common import service_qos
 from hexapod_ros.resources import config_dir
 
 CELL_NODES = ("kinematics_server", "workspace_guard", "joint_driver_sim", "trajectory_planner")
@@ -224,7 +225,7 @@ def run_cell(config: str | None = None, enable: bool = False, status_period: flo
 def _enable_driver(node: Any) -> bool:
     from std_srvs.srv import Trigger
 
-    client = node.create_client(Trigger, "/hexapod/driver/enable")
+    client = node.create_client(Trigger, "/hexapod/driver/enable", qos_profile=service_qos())
     if not client.wait_for_service(timeout_sec=2.0):
         return False
     fut = client.call_async(Trigger.Request())

@@ -42,6 +42,7 @@ from hexapod_ros.core.orientation import (
     rotation_angle_between,
     tt_to_matrix,
 )
+from hexapod_ros.nodes.common import service_qos
 from hexapod_ros.resources import default_geometry_file
 
 DEMO_POSES_MM_DEG: list[tuple[str, tuple[float, float, float, float, float, float]]] = [
@@ -261,8 +262,8 @@ def _run_kinematics_demo(geometry: str | None, as_json: bool, n_poses: int, resu
     executor.add_node(node)
     result.update({"geometry": g.name, "ik": [], "stream": {}})
     try:
-        ik_cli = node.create_client(SolveIK, "/hexapod/kinematics/solve_ik")
-        fk_cli = node.create_client(SolveFK, "/hexapod/kinematics/solve_fk")
+        ik_cli = node.create_client(SolveIK, "/hexapod/kinematics/solve_ik", qos_profile=service_qos())
+        fk_cli = node.create_client(SolveFK, "/hexapod/kinematics/solve_fk", qos_profile=service_qos())
         if not ik_cli.wait_for_service(timeout_sec=30.0):
             print(f"hexapod demo: kinematics_server did not come up; its log: {log}", file=sys.stderr)
             return 1

@@ -219,3 +219,49 @@ def test_hostile_geometry_files_are_refused_and_the_server_keeps_serving(server:
     req.pose.position.z = 1.2
     assert call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", req).reachable
     assert server.proc.poll() is None
+
+
+@pytest.mark.parametrize(("clients", "per_client"), [(4, 10), (4, 200)])
+def test_a_burst_of_requests_is_answered_every_one(server: NodeProcess, rclpy_node: Any, kin: Kinematics, clients: int,
+                                                   per_client: int) -> None:
+    """Issue 12 §5: with rclpy's default service depth of 10 the eleventh waiting request was dropped.
+    Every request of 4 clients sent at once gets its own answer (checked against IK of its own pose).
+    The servers keep 1000 requests; the clients use the same deep QoS (service_qos): every client of a
+    service receives every answer on the reply topic and keeps the ones addressed to it, so a client of
+    depth 10 loses its own answers under the others' (measured here: 14 of 40 answered)."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    from hexapod_ros.nodes.common import service_qos
+
+    ex = SingleThreadedExecutor()
+    nodes, pending = [], []
+    try:
+        for c in range(clients):
+            node = rclpy.create_node(f"burst_client_{c}_{time.monotonic_ns()}")
+            ex.add_node(node)
+            nodes.append(node)
+            cli = node.create_client(SolveIK, "/hexapod/kinematics/solve_ik", qos_profile=service_qos())
+            assert cli.wait_for_service(timeout_sec=20.0)
+            # the first answer after discovery can be lost on its way back (the server's reply writer
+            # not yet matched with this client): one warm-up call per client, counted, not part of the burst
+            warm = cli.call_async(SolveIK.Request())
+            ex.spin_until_future_complete(warm, timeout_sec=5.0)
+            pending.append((c, cli))
+        futures = []
+        for c, cli in pending:
+            for k in range(per_client):
+                p, r = pose_from_tt(0.001 * k, -0.001 * c, 1.2, 0.0, 0.0, 0.0)
+                futures.append((p, r, cli.call_async(ik_request(p[0], r[0]))))
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and not all(f.done() for _, _, f in futures):
+            ex.spin_once(timeout_sec=0.1)
+        answered = [(p, r, f.result()) for p, r, f in futures if f.done()]
+        lost = [k for k, (_, _, f) in enumerate(futures) if not f.done()]
+        assert len(answered) == clients * per_client, f"{len(answered)} of {clients * per_client} answered; lost {lost}"
+        for p, r, resp in answered:
+            np.testing.assert_allclose(resp.leg_lengths, kin.leg_lengths(p, r)[0], atol=1e-12)
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()

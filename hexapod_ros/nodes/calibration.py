@@ -37,7 +37,7 @@ from std_srvs.srv import Trigger
 
 from hexapod_ros.core import campaign
 from hexapod_ros.core.guard import Guard
-from hexapod_ros.nodes.common import exit_after_grace, load_model
+from hexapod_ros.nodes.common import exit_after_grace, load_model, service_qos
 from hexapod_ros.nodes.conversions import arrays_to_pose
 
 PREFIX = "/hexapod/calibration"
@@ -69,11 +69,12 @@ class Calibration(Node):
         self._busy = threading.Lock()
         cb = ReentrantCallbackGroup()
         self._events = self.create_publisher(CalibrationEvent, f"{PREFIX}/events", 100)
-        self._measure = self.create_client(Measure, "/tracker/measure", callback_group=cb)
-        self._register = self.create_client(RegisterStation, "/tracker/register_station", callback_group=cb)
+        self._measure = self.create_client(Measure, "/tracker/measure", callback_group=cb, qos_profile=service_qos())
+        self._register = self.create_client(RegisterStation, "/tracker/register_station", callback_group=cb,
+                                            qos_profile=service_qos())
         self._action = ActionClient(self, ExecutePath, "/hexapod/planner/execute_path", callback_group=cb)
         for name in ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check"):
-            self.create_service(Trigger, f"{PREFIX}/{name}", self._handler(name), callback_group=cb)
+            self.create_service(Trigger, f"{PREFIX}/{name}", self._handler(name), callback_group=cb, qos_profile=service_qos())
         self.get_logger().info(f"calibration ready (run {self._run_id})")
 
     # ---------------------------------------------------------------- plumbing

@@ -56,6 +56,19 @@ def load_model(path: str) -> Model:
     return Model(kin, p.resolve(), cal.actuators)
 
 
+# Services: requests and answers kept deep. rclpy's default service QoS keeps the last 10 requests,
+# so an eleventh waiting request (several clients, or one pipelining) was silently dropped.
+SERVICE_QUEUE_DEPTH = 1000
+
+
+def service_qos() -> Any:
+    """The QoS of every service of the cell: reliable, volatile, the last 1000 requests kept."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SERVICE_QUEUE_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
 EXECUTORS = ("events", "single", "multi")
 
 

@@ -47,7 +47,7 @@ from hexapod_ros.core.as_built import load_as_built
 from hexapod_ros.core.driver_sim import DriverParams, DriveState, SimulatedDriver
 from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
 from hexapod_ros.core.leg_trajectory import LegSegment
-from hexapod_ros.nodes.common import StreamLane, run_node
+from hexapod_ros.nodes.common import StreamLane, run_node, service_qos
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_state_lengths, stream_reader_qos
 from hexapod_ros.nodes.wire import JointStateWire, WireLayoutError
 from hexapod_ros.resources import config_dir
@@ -131,7 +131,7 @@ class JointDriverSim(LifecycleNode):
                                             self._on_segment, QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self._lead_min = np.inf
         for name, fn in (("enable", self._enable), ("disable", self._disable), ("stop", self._stop), ("home", self._home)):
-            self.create_service(Trigger, f"{PREFIX}/{name}", fn)
+            self.create_service(Trigger, f"{PREFIX}/{name}", fn, qos_profile=service_qos())
         self._state_every = 1
         self._state_tick = 0
         # while the servo thread runs it publishes the driver state and the ground truth itself, in the

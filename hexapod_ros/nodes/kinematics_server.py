@@ -31,7 +31,7 @@ from visualization_msgs.msg import MarkerArray
 from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
 from hexapod_ros.core.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
 from hexapod_ros.core.orientation import matrix_to_tt
-from hexapod_ros.nodes.common import load_model, run_node
+from hexapod_ros.nodes.common import load_model, run_node, service_qos
 from hexapod_ros.nodes.conversions import (
     RequestError,
     arrays_to_pose,
@@ -77,9 +77,9 @@ class KinematicsServer(Node):
         self._bad_joint_states = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.create_service(SolveIK, f"{SERVICE_PREFIX}/solve_ik", self._solve_ik)
-        self.create_service(SolveFK, f"{SERVICE_PREFIX}/solve_fk", self._solve_fk)
-        self.create_service(LoadGeometry, f"{SERVICE_PREFIX}/load_geometry", self._load_geometry)
+        self.create_service(SolveIK, f"{SERVICE_PREFIX}/solve_ik", self._solve_ik, qos_profile=service_qos())
+        self.create_service(SolveFK, f"{SERVICE_PREFIX}/solve_fk", self._solve_fk, qos_profile=service_qos())
+        self.create_service(LoadGeometry, f"{SERVICE_PREFIX}/load_geometry", self._load_geometry, qos_profile=service_qos())
         self._pose_pub = self.create_publisher(PoseStamped, self.get_parameter("pose_topic").value, 10)
         self.declare_parameter("marker_rate", 10.0, ParameterDescriptor(
             description="Hz of /hexapod/markers (MarkerArray of the hexapod at the measured pose); 0 = off",

@@ -31,7 +31,7 @@ from hexapod_ros.core.orientation import tt_to_matrix
 from hexapod_ros.core.pointfile import PointFileError, PointRecord, parse_points
 from hexapod_ros.core.tracker import RegistrationError, Station, TrackerErrorModel, measure, register_station
 from hexapod_ros.core.tracker_targets import DEFAULT_LAYOUT, target_positions
-from hexapod_ros.nodes.common import run_node
+from hexapod_ros.nodes.common import run_node, service_qos
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
 
 SOURCES = ("simulated", "file", "stream")
@@ -71,10 +71,10 @@ class TrackerIngester(LifecycleNode):
         # deep history: a file import publishes thousands of points at once, none may be dropped
         self._pub = self.create_publisher(TrackerMeasurement, "/tracker/measurements", 20000)
         self.create_subscription(GroundTruth, "/hexapod/sim/ground_truth", self._on_truth, 10)
-        self.create_service(Measure, "/tracker/measure", self._measure)
-        self.create_service(RegisterStation, "/tracker/register_station", self._register)
-        self.create_service(ImportPoints, "/tracker/import_file", self._import)
-        self.create_service(SetStation, "/tracker/set_station", self._set_station)
+        self.create_service(Measure, "/tracker/measure", self._measure, qos_profile=service_qos())
+        self.create_service(RegisterStation, "/tracker/register_station", self._register, qos_profile=service_qos())
+        self.create_service(ImportPoints, "/tracker/import_file", self._import, qos_profile=service_qos())
+        self.create_service(SetStation, "/tracker/set_station", self._set_station, qos_profile=service_qos())
         if bool(self.get_parameter("autostart").value):
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise ValueError("tracker_ingester: configuration refused (see the log above)")

@@ -45,7 +45,7 @@ from hexapod_ros.core.frames import Frame, platform_to_tcp
 from hexapod_ros.core.geometry import GeometryError
 from hexapod_ros.core.orientation import matrix_to_quaternion, tt_to_matrix
 from hexapod_ros.core.trajectory import MotionLimits, PathPlanner, PathType, PlanningError, TimedPath, path_twists
-from hexapod_ros.nodes.common import Model, exit_after_grace, load_model, make_executor, spin
+from hexapod_ros.nodes.common import Model, exit_after_grace, load_model, make_executor, service_qos, spin
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
 
 PREFIX = "/hexapod/planner"
@@ -144,16 +144,20 @@ class TrajectoryPlanner(Node):
         self.monitor = Node("trajectory_planner_monitor", start_parameter_services=False)
         self.monitor.create_subscription(DriverState, "/hexapod/driver/state", self._on_driver_state, latched)
         self.monitor.create_subscription(SafetyState, "/hexapod/guard/safety_state", self._on_guard_state, latched)
-        self._guard_client = self.create_client(CheckTrajectory, "/hexapod/guard/check_trajectory", callback_group=cb)
-        self.create_service(SetFrames, f"{PREFIX}/set_frames", self._set_frames, callback_group=cb)
-        self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry, callback_group=cb)
+        self._guard_client = self.create_client(CheckTrajectory, "/hexapod/guard/check_trajectory", callback_group=cb,
+                                                qos_profile=service_qos())
+        self.create_service(SetFrames, f"{PREFIX}/set_frames", self._set_frames, callback_group=cb, qos_profile=service_qos())
+        self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry, callback_group=cb,
+                            qos_profile=service_qos())
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # feedback is published by the executing goal's own loop at feedback_rate: no timer wakes the
         # node while idle (and cancelling a timer under rclpy's multi-threaded executor can kill its spin:
         # "failed to call timer: timer is canceled", seen here)
         self._action = ActionServer(self, ExecutePath, f"{PREFIX}/execute_path", execute_callback=self._execute,
-                                    goal_callback=self._on_goal, cancel_callback=self._on_cancel, callback_group=cb)
-        self.get_logger().info(f"planning on '{self._model.kin.geometry.name}', streaming at {rate:.0f} Hz")
+                                    goal_callback=self._on_goal, cancel_callback=self._on_cancel, callback_group=cb,
+                                    goal_service_qos_profile=service_qos(), result_service_qos_profile=service_qos(),
+                                    cancel_service_qos_profile=service_qos())
+        self.get_logger().info(f"planning on '{self._model.kin.geometry.name}', trajectories sampled at {rate:.0f} Hz")
 
     # ---------------------------------------------------------------- inputs
     def _now(self) -> float:

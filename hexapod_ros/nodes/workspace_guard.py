@@ -48,7 +48,7 @@ from visualization_msgs.msg import MarkerArray
 from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
 from hexapod_ros.core.guard import Envelope, Guard, GuardLimits, Violation
 from hexapod_ros.core.orientation import quaternion_to_matrix
-from hexapod_ros.nodes.common import Model, StreamLane, load_model, run_node
+from hexapod_ros.nodes.common import Model, StreamLane, load_model, run_node, service_qos
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
 
@@ -123,11 +123,11 @@ class WorkspaceGuard(Node):
                                             self._on_setpoint, stream_reader_qos())
         self._lead_min = np.inf
         self._callback_max = 0.0
-        self.create_service(CheckPose, f"{PREFIX}/check_pose", self._check_pose)
-        self.create_service(CheckTrajectory, f"{PREFIX}/check_trajectory", self._check_trajectory)
-        self.create_service(FurthestReachable, f"{PREFIX}/furthest_reachable", self._furthest)
-        self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry)
-        self.create_service(Trigger, f"{PREFIX}/reset", self._reset)
+        self.create_service(CheckPose, f"{PREFIX}/check_pose", self._check_pose, qos_profile=service_qos())
+        self.create_service(CheckTrajectory, f"{PREFIX}/check_trajectory", self._check_trajectory, qos_profile=service_qos())
+        self.create_service(FurthestReachable, f"{PREFIX}/furthest_reachable", self._furthest, qos_profile=service_qos())
+        self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry, qos_profile=service_qos())
+        self.create_service(Trigger, f"{PREFIX}/reset", self._reset, qos_profile=service_qos())
         self.create_timer(1.0, self._publish_diagnostics)
         self._publish_state()
         self._publish_envelope()
