@@ -8,12 +8,12 @@ validation could not run, e.g. a truncated bag: what could be computed is writte
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from hexapod_ros import json_out
 from hexapod_ros.bag.store import BagError
 from hexapod_ros.core.calibration_direct import CalibrationError
 from hexapod_ros.core.geometry import GeometryError, load_geometry
@@ -22,7 +22,7 @@ from hexapod_ros.resources import config_dir, default_geometry_file
 
 def _fail(args: argparse.Namespace, message: str) -> int:
     if args.json:
-        print(json.dumps({"error": message}))
+        print(json_out.dumps({"error": message}))
     else:
         print(f"hexapod calibrate: {message}", file=sys.stderr)
     return 2
@@ -77,7 +77,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         return _fail(args, str(exc))
     res["analysis_s"] = round(time.perf_counter() - t0, 3)
     if args.json:
-        print(json.dumps(res))
+        print(json_out.dumps(res))
     else:
         _print(res)
     return 0 if not out.errors and out.models else 3
@@ -98,7 +98,7 @@ def run_accuracy(args: argparse.Namespace) -> int:
         return _fail(args, str(exc))
     res = _r({"bag": str(args.bag), "model": str(args.model), **acc.summary()})
     if args.json:
-        print(json.dumps(res))
+        print(json_out.dumps(res))
         return 0
     print(f"{res['bag']}: {res['poses']} poses, commanded against measured (frames of {res['model']})")
     for row in res["per_pose"]:

@@ -14,7 +14,6 @@ Exit status: 0 done, 1 no solution (fk), 2 bad input.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from hexapod_ros import json_out
 from hexapod_ros.core.geometry import LEG_NAMES, GeometryError, load_geometry
 from hexapod_ros.core.kinematics import Kinematics
 from hexapod_ros.core.orientation import canonical_tt, matrix_to_tt, tt_to_matrix
@@ -84,6 +84,8 @@ def cmd_ik(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
         "lengths_mm": [float(v) for v in act.command(ik.lengths[0]) * 1e3],
         "real_lengths_mm": [float(v) for v in ik.lengths[0] * 1e3],
         "reachable": bool(ik.reachable[0]),
+        # "finite": false when the pose is so far away that its leg lengths overflow (they print as null)
+        "finite": bool(np.all(np.isfinite(ik.lengths[0]))),
         "violations": kin.violations(ik),
         "stroke_margin_mm": [float(v) for v in ik.stroke_margin[0] * 1e3],
         "stroke_mm": {"min": [float(v) for v in g.stroke_min * 1e3], "max": [float(v) for v in g.stroke_max * 1e3]},
@@ -101,6 +103,9 @@ def cmd_ik(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
 
 def cmd_fk(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     _finite(args.lengths, [f"L{i + 1}" for i in range(6)])
+    bad = [f"L{i + 1}={v:g}" for i, v in enumerate(args.lengths) if v <= 0]
+    if bad:
+        raise CliError(f"leg lengths are positive distances in mm; bad: {', '.join(bad)}")
     kin = _kinematics(args.geometry)
     rho = _corrections(args.geometry).real(np.array(args.lengths) * 1e-3)  # actuator -> real lengths
     seed_p = seed_r = None
@@ -354,7 +359,7 @@ def main(argv: list[str] | None = None) -> int:
             except (FileExistsError, RuntimeError) as exc:
                 raise CliError(str(exc)) from None
             if args.json:
-                print(json.dumps(res))
+                print(json_out.dumps(res))
             return 0 if res["ok"] else 1
         if args.command == "accuracy":
             from hexapod_ros.calibrate_cmd import run_accuracy
@@ -372,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
             except BagError as exc:
                 raise CliError(str(exc)) from None
             res = {"recovered_bag": str(out_dir), "messages": n}
-            print(json.dumps(res) if args.json else f"recovered {n} messages into {out_dir}")
+            print(json_out.dumps(res) if args.json else f"recovered {n} messages into {out_dir}")
             return 0
         if args.command == "cell":
             from hexapod_ros.cell import run_cell
@@ -390,12 +395,12 @@ def main(argv: list[str] | None = None) -> int:
         out, code = args.func(args)
     except CliError as exc:
         if getattr(args, "json", False):
-            print(json.dumps({"error": str(exc)}))
+            print(json_out.dumps({"error": str(exc)}))
         else:
             print(f"hexapod {args.command}: {exc}", file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps(out, allow_nan=True))
+        print(json_out.dumps(out))
     else:
         args.show(out)
     return int(code)

@@ -22,7 +22,6 @@ Human output in mm and degrees; --json prints one object.
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -34,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from hexapod_ros import json_out
 from hexapod_ros.core.geometry import GeometryError, load_geometry
 from hexapod_ros.core.kinematics import Kinematics, pose_from_tt
 from hexapod_ros.core.orientation import (
@@ -225,7 +225,7 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200, campaign: 
         say("\ndemo " + ("passed" if result["ok"] else "FAILED") + (f"; the run is in {res.get('bag')}" if res.get("ok") else ""))
         code = 0 if result["ok"] else 1
     if as_json:
-        print(json.dumps(result))
+        print(json_out.dumps(result))
     return code
 
 

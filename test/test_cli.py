@@ -108,3 +108,26 @@ def test_hostile_geometry_files_exit_2_with_one_line_and_no_traceback(tmp_path: 
             res = run(*cmd, "--geometry", str(path))
             assert res.returncode == 2, (name, cmd[0], res.returncode, res.stderr)
             assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1, (name, res.stderr)
+
+
+def _strict_json(text: str) -> object:
+    def refuse(name: str) -> None:
+        raise AssertionError(f"{name} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_numbers_at_the_edge_are_bad_input_or_null_never_infinity() -> None:
+    """Issue 12 §9: a negative length is bad input (exit 2, naming it); a pose so far away that its
+    lengths overflow is reported with nulls and "finite": false, in JSON every reader takes."""
+    res = run("fk", "-1397", "1397", "1397", "1397", "1397", "1397")
+    assert res.returncode == 2 and "L1=-1397" in res.stderr and "Traceback" not in res.stderr
+    res = run("fk", "0", "1397", "1397", "1397", "1397", "1397", "--json")
+    assert res.returncode == 2 and "L1=0" in _strict_json(res.stdout)["error"]  # type: ignore[index]
+    res = run("ik", "0", "0", "1e300", "0", "0", "0", "--json")
+    out = _strict_json(res.stdout)
+    assert res.returncode == 0 and out["finite"] is False and out["reachable"] is False  # type: ignore[index]
+    assert out["lengths_mm"] == [None] * 6  # type: ignore[index]
+    res = run("fk", "2000", "1397", "1397", "1397", "1397", "1397", "--json")  # outside the stroke: no pose, exit 1
+    out = _strict_json(res.stdout)
+    assert res.returncode == 1 and out["success"] is False and out["residual_mm"] is None  # type: ignore[index]

@@ -162,3 +162,16 @@ def test_the_compiled_single_pose_check_is_the_batch_check(kin: Kinematics) -> N
         assert seen & 2 and seen & 4 and seen & 8 and seen & 16 and seen & 32 and seen & 64  # every tier tripped
         if env is not None:
             assert seen & 128
+
+
+@pytest.mark.parametrize("z", [1e300, -1e300, 1e154, 1.0e3 + 1e-9, -2e3])
+def test_a_pose_beyond_any_machine_is_invalid_with_a_finite_story(guard: Guard, z: float) -> None:
+    """Issue 12 §9: at 1e300 m the leg lengths overflow; the guard says INVALID with margin -inf,
+    never NaN, by the single-pose path and the batch path alike."""
+    p = np.array([0.0, 0.0, z])
+    for res in (guard.check(p, np.eye(3)), guard.check_batch(p, np.eye(3)),
+                guard.check(np.array([z, 0.0, 1.2]), np.eye(3))):
+        assert not res.ok[0] and res.violations[0] == Violation.INVALID
+        assert res.margin[0] == -np.inf
+        assert "beyond 1000 m" in res.reasons(0)[0]
+    assert guard.check(np.array([0.0, 0.0, 1.2]), np.eye(3)).ok[0]

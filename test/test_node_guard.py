@@ -66,6 +66,8 @@ def test_check_pose_services(guard_node: NodeProcess, client: Any) -> None:
     bad = call(client, CheckPose, "/hexapod/guard/check_pose", CheckPose.Request(pose=pose(1.6)))
     assert not bad.ok and bad.violations & CheckPose.Response.VIOLATION_STROKE_MAX and bad.margin < 0
     assert len(bad.reasons) == 6 and "stroke" in bad.reasons[0]
+    far = call(client, CheckPose, "/hexapod/guard/check_pose", CheckPose.Request(pose=pose(1e300)))
+    assert not far.ok and far.violations == CheckPose.Response.VIOLATION_INVALID and far.margin == -math.inf
     nan = pose(math.nan)
     inv = call(client, CheckPose, "/hexapod/guard/check_pose", CheckPose.Request(pose=nan))
     assert not inv.ok and inv.violations == CheckPose.Response.VIOLATION_INVALID and "finite" in inv.reasons[0]

@@ -120,7 +120,7 @@ class GuardResult:
         v = Violation(int(self.violations[k]))
         out: list[str] = []
         if Violation.INVALID in v:
-            return ["invalid pose (non-finite values)"]
+            return [f"invalid pose (non-finite values, or a position beyond {POSITION_LIMIT:.0f} m)"]
         for i in range(6):
             if self.stroke_margin[k, i] < 0:
                 out.append(f"{LEG_NAMES[i]} stroke: length {self.lengths[k, i]:.6f} m outside limits by "
@@ -161,6 +161,9 @@ def segment_distances(p0: FloatArray, p1: FloatArray, q0: FloatArray, q1: FloatA
 
 
 PAIRS = np.array([(i, j) for i in range(6) for j in range(i + 1, 6)])
+# a position farther than this from the base origin is not a pose of any hexapod (and its squared leg
+# lengths would overflow to inf at 1e154 m): INVALID, with finite margins, instead of NaN arithmetic
+POSITION_LIMIT = 1.0e3  # m
 
 
 class Guard:
@@ -198,7 +201,8 @@ class Guard:
         the compiled twin of these rules (core.kernels.guard_check_one); `check_batch` is the numpy path."""
         p = np.asarray(position, dtype=np.float64)
         r = np.asarray(rotation, dtype=np.float64)
-        if p.size == 3 and r.size == 9 and all(map(math.isfinite, p.ravel().tolist() + r.ravel().tolist())):
+        if (p.size == 3 and r.size == 9 and all(map(math.isfinite, p.ravel().tolist() + r.ravel().tolist()))
+                and max(map(abs, p.ravel().tolist())) <= POSITION_LIMIT):
             return self._check_one(p.reshape(3), r.reshape(3, 3))
         return self.check_batch(p, r)
 
@@ -214,7 +218,8 @@ class Guard:
         p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
         r = np.asarray(rotation, dtype=np.float64).reshape(-1, 3, 3)
         n = p.shape[0]
-        invalid = ~(np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(r.reshape(n, 9)), axis=1))
+        invalid = ~(np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(r.reshape(n, 9)), axis=1)
+                    & np.all(np.abs(np.nan_to_num(p)) <= POSITION_LIMIT, axis=1))
         p = np.where(invalid[:, None], self.kin.home_position, p)
         r = np.where(invalid[:, None, None], self.kin.home_rotation, r)
         lim = self.limits
@@ -254,6 +259,7 @@ class Guard:
             env_bad = (env_margin < 0) | (tilt > e.max_tilt)
             viol |= np.where(env_bad, Violation.ENVELOPE, 0)
         margin = np.minimum(np.minimum(ik.stroke_margin.min(axis=1), clearance), env_margin)
+        margin = np.where(invalid, -np.inf, margin)  # the other figures are those of home, stand-ins
         viol = np.where(invalid, Violation.INVALID, viol)
         return GuardResult(viol == 0, viol, ik.lengths, ik.stroke_margin, ang_b, ang_p, ja_margin, clearance,
                            PAIRS[k], sm.min_singular_value, env_margin, margin)

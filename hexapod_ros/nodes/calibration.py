@@ -18,7 +18,6 @@ event and a failed answer; the measurements already taken stay published (and re
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 from typing import Any
@@ -35,6 +34,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
+from hexapod_ros import json_out
 from hexapod_ros.core import campaign
 from hexapod_ros.core.guard import Guard
 from hexapod_ros.nodes.common import exit_after_grace, load_model, service_qos
@@ -106,8 +106,8 @@ class Calibration(Node):
             try:
                 self._event(step, "started")
                 summary = getattr(self, f"_step_{step}")(step)
-                self._event(step, "completed", message=json.dumps(summary))
-                resp.success, resp.message = True, json.dumps(summary)
+                self._event(step, "completed", message=json_out.dumps(summary))
+                resp.success, resp.message = True, json_out.dumps(summary)
             except StepFailed as exc:
                 self._event(step, "failed", message=str(exc))
                 self.get_logger().error(f"{step} failed: {exc}")
