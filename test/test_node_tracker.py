@@ -98,6 +98,15 @@ def test_live_stream_over_tcp(tmp_path: Path, rclpy_node: Any, measurements: lis
         assert _spin_until(rclpy_node, lambda: any(m.name == "P1" for m in measurements), 5.0)
         p1 = next(m for m in measurements if m.name == "P1")
         assert p1.source == "stream" and p1.point_tracker.y == pytest.approx(2.0)
+        # a last record without its newline, the client closing its side: taken and answered (issue 12 §7)
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+            s.sendall(b"# units: MM\nP3 1000 2000 3000")
+            s.shutdown(socket.SHUT_WR)
+            reply = s.recv(4096).decode()
+        assert reply == "OK\n"
+        assert _spin_until(rclpy_node, lambda: any(m.name == "P3" for m in measurements), 5.0)
+        p3 = next(m for m in measurements if m.name == "P3")
+        assert p3.point_tracker.z == pytest.approx(3.0)
     finally:
         assert proc.stop() == 0, proc.log()
 

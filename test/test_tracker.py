@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hexapod_ros.core.orientation import tt_to_matrix
-from hexapod_ros.core.pointfile import PointFileError, parse_points
+from hexapod_ros.core.pointfile import PointStream, PointFileError, parse_points
 from hexapod_ros.core.tracker import RegistrationError, Station, TrackerErrorModel, measure, register_station
 
 NESTS_B = np.array([[1.2, 0.0, 0.02], [-0.6, 1.0, 0.02], [-0.6, -1.0, 0.02]])
@@ -110,3 +110,49 @@ def test_point_file_fatal_problems() -> None:
         parse_points("# units: furlong\nA 1 2 3\n")
     with pytest.raises(PointFileError, match="'z'"):
         parse_points("name, x, y\nA, 1, 2\n")
+
+
+@pytest.mark.parametrize("typo", ["1o0", "abc", "1.0.5"])
+def test_a_typo_in_the_first_row_of_a_headerless_file_rejects_that_row_alone(typo: str) -> None:
+    """Issue 12 §8: the header is decided by content; `p1,1o0,2,3` is a data row with a bad x."""
+    text = f"p1 {typo} 2 3\np2 100 2 3\np3 101 2 3\n"
+    res = parse_points(text, source="tracker.txt")
+    assert [r.name for r in res.records] == ["p2", "p3"]
+    assert len(res.errors) == 1 and "line 1" in res.errors[0] and "column x" in res.errors[0]
+
+
+def test_header_rows_are_told_from_data_rows_by_content() -> None:
+    # a header with unit suffixes, one without a name column alias, and a row of words that is no header
+    assert parse_points("Point;X[mm];Y[mm];Z[mm]\nA;1;2;3\n").records[0].name == "A"
+    res = parse_points("p2,a,b,c\np3,1,2,3\n")
+    assert [r.name for r in res.records] == ["p3"] and "column x: 'a'" in res.errors[0]
+    with pytest.raises(PointFileError, match="no 'z' column"):
+        parse_points("name, x, y\nA, 1, 2\n")
+
+
+def test_the_stream_refuses_an_endless_line_without_buffering_it() -> None:
+    """Issue 12 §7: a 100 MB line without a newline took 232 MB and 230 s; now it is refused at the
+    limit, the rest of it discarded as it arrives, and the next line is read normally."""
+    s = PointStream(max_line=65536)
+    replies = []
+    for _ in range(100):  # 100 MB, no newline: never more than the limit held
+        replies += [r for _rec, r in s.feed(b"9" * 1_000_000)]
+        assert len(s._buf) <= 65536
+    replies += [r for rec, r in s.feed(b"\nP1 1 2 3\n")]
+    assert replies[0].startswith("ERR line 1: longer than 65536 bytes") and len(replies) == 2
+    assert replies[1] == "OK"
+    assert len(s._buf) == 0
+
+
+def test_the_stream_names_the_field_takes_a_header_units_in_any_case_and_the_last_line() -> None:
+    s = PointStream()
+    out = s.feed(b"# units: MM\np2,a,b,c\nname;X;Y;Z\nA;1;2;3\n# units: furlong\nB;4;5;6")
+    replies = [r for _rec, r in out if r]  # the directive lines get no reply
+    assert replies[0].startswith("ERR stream line 2") and "column x: 'a' is not a number" in replies[0]
+    assert replies[1] == "OK header: name;X;Y;Z" and replies[2] == "OK"
+    assert replies[3].startswith("ERR stream line 5: unknown unit 'furlong'")
+    last = s.close()  # B had no newline before the disconnect
+    assert last[0][1] == "OK" and last[0][0][0].name == "B"
+    assert np.allclose(last[0][0][0].position, [0.004, 0.005, 0.006])  # still mm
+    a = next(rec for rec, _r in out if rec)[0]
+    assert a.name == "A" and np.allclose(a.position, [0.001, 0.002, 0.003])

@@ -4,7 +4,8 @@ Format (documented in the README):
 
     # comments start with '#' or '//'; blank lines are ignored
     # units: mm                 directive: mm | m | cm | in (default mm); or in the header, x[mm]
-    name, x, y, z, sx, sy, sz, time      optional header row; without one the columns are
+    name, x, y, z, sx, sy, sz, time      optional header row (no numbers, known column names); without
+                                          one the columns are
     leg1_ball_p01, 1012.331, 127.004, 310.552, 0.008, 0.008, 0.012, 12.250
                                           name x y z [sx sy sz] [time]
     Delimiters: comma, semicolon, tab or whitespace (detected per line). Standard deviations in the
@@ -78,17 +79,14 @@ def parse_points(text: str, source: str = "points", default_unit: str = "mm") ->
         line = raw.strip()
         if not line:
             continue
-        if line.startswith("#") or line.startswith("//"):
-            body = line.lstrip("#/").strip()
-            m = re.match(r"(?i)units?\s*[:=]\s*(\S+)", body)
-            if m:
-                unit = m.group(1).lower()
+        if is_comment(line):
+            unit = unit_directive(line) or unit
             continue
         content.append((no, line))
     columns: list[str] = list(_DEFAULT_COLUMNS)
     if content:
         first = _split(content[0][1])
-        if first and not _is_number(first[1] if len(first) > 1 else "x"):
+        if _is_header(first):
             columns = []
             for f in first:
                 key = f.strip().lower()
@@ -139,6 +137,128 @@ def parse_points(text: str, source: str = "points", default_unit: str = "mm") ->
         seen[name] = no
         out.records.append(PointRecord(name, xyz, sig, t, no))
     return out
+
+
+def is_comment(line: str) -> bool:
+    return line.startswith("#") or line.startswith("//")
+
+
+def unit_directive(line: str) -> str | None:
+    """The unit of a comment line `# units: mm` (any case, '#' or '//', ':' or '='), else None."""
+    m = re.match(r"(?i)units?\s*[:=]\s*(\S+)", line.lstrip("#/").strip())
+    return m.group(1).lower() if m else None
+
+
+class PointStream:
+    """The live TCP stream's lines, one record each: bytes in, records and one reply per line out.
+
+    A connection may send `# units: ...` directives and one header row (it then names the columns of
+    the rows after it); lines longer than `max_line` bytes are refused without being buffered; a last
+    record without its newline is taken when the connection closes. Buffering is linear in the data.
+    Every line but comments gets one reply: `OK`, `OK header: ...` or `ERR <line>: <why>`; a
+    refused `# units:` directive gets its ERR.
+    """
+
+    def __init__(self, default_unit: str = "mm", max_line: int = 65536) -> None:
+        self.unit = default_unit
+        self.max_line = max_line
+        self.header: str | None = None
+        self.lines = 0
+        self._buf = bytearray()
+        self._skipping = False  # inside an over-long line, until its newline
+
+    def feed(self, data: bytes) -> list[tuple[list[PointRecord], str]]:
+        """(records, reply) for every line completed by `data`."""
+        out: list[tuple[list[PointRecord], str]] = []
+        start = 0
+        while True:
+            nl = data.find(b"\n", start)
+            if nl < 0:
+                break
+            piece = data[start:nl]
+            start = nl + 1
+            if self._skipping:
+                self._skipping = False
+                self._buf.clear()
+                continue
+            if len(self._buf) + len(piece) > self.max_line:
+                self._buf.clear()
+                self.lines += 1
+                out.append(([], f"ERR line {self.lines}: longer than {self.max_line} bytes; discarded"))
+                continue
+            self._buf += piece
+            out.append(self._line(bytes(self._buf)))
+            self._buf.clear()
+        rest = data[start:]
+        if self._skipping:
+            return out
+        if len(self._buf) + len(rest) > self.max_line:
+            self._buf.clear()
+            self._skipping = True
+            self.lines += 1
+            out.append(([], f"ERR line {self.lines}: longer than {self.max_line} bytes without a newline; "
+                            "discarded up to its newline"))
+        else:
+            self._buf += rest
+        return out
+
+    def close(self) -> list[tuple[list[PointRecord], str]]:
+        """At disconnect: the last line if it had no newline."""
+        if self._skipping or not self._buf.strip():
+            self._buf.clear()
+            return []
+        last = self._line(bytes(self._buf))
+        self._buf.clear()
+        return [last]
+
+    def _line(self, raw: bytes) -> tuple[list[PointRecord], str]:
+        self.lines += 1
+        where = f"stream line {self.lines}"
+        try:
+            line = raw.decode("utf-8").strip()
+        except UnicodeDecodeError as exc:
+            return [], f"ERR {where}: not UTF-8 text (byte {exc.start})"
+        if not line:
+            return [], ""
+        if is_comment(line):
+            unit = unit_directive(line)
+            if unit is None:
+                return [], ""
+            if unit not in UNITS:
+                return [], f"ERR {where}: unknown unit '{unit}' (known: {', '.join(UNITS)}); still {self.unit}"
+            self.unit = unit
+            return [], ""  # comments and directives get no reply; a refused directive does
+        if _is_header(_split(line)):
+            try:
+                parse_points(line + "\n", source=where, default_unit=self.unit)
+            except PointFileError as exc:
+                return [], f"ERR {exc}"
+            self.header = line
+            return [], f"OK header: {line}"
+        text = (self.header + "\n" + line) if self.header else line
+        try:
+            res = parse_points(text, source=where, default_unit=self.unit)
+        except PointFileError as exc:
+            return [], f"ERR {exc}"
+        if res.records:
+            return res.records, "OK"
+        return [], "ERR " + "; ".join(e.replace(f"{where} line 2", where).replace(f"{where} line 1", where)
+                                      for e in res.errors)
+
+
+def _column_key(field: str) -> str:
+    key = field.strip().lower()
+    m = _UNIT_IN_HEADER.match(key)
+    return m.group(1) if m else key
+
+
+def _is_header(fields: list[str]) -> bool:
+    """A header row, decided by content: no number among its fields after the first (where the
+    coordinates of a data row stand) and at least one known column name. A data row with a typo in a
+    coordinate (`p1,1o0,2,3`) still has numbers there: it is a data row, refused alone."""
+    if len(fields) < 2 or any(_is_number(f) for f in fields[1:]):
+        return False
+    return any(_column_key(f) in names for f in fields for names in _ALIASES.values())
 
 
 def _is_number(s: str) -> bool:

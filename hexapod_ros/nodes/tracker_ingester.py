@@ -28,7 +28,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from hexapod_ros.core.orientation import tt_to_matrix
-from hexapod_ros.core.pointfile import PointFileError, PointRecord, parse_points
+from hexapod_ros.core.pointfile import PointFileError, PointRecord, PointStream, parse_points
 from hexapod_ros.core.tracker import RegistrationError, Station, TrackerErrorModel, measure, register_station
 from hexapod_ros.core.tracker_targets import DEFAULT_LAYOUT, target_positions
 from hexapod_ros.nodes.common import run_node, service_qos
@@ -55,6 +55,8 @@ class TrackerIngester(LifecycleNode):
         self.declare_parameter("lost_beam_probability", 0.0, desc(description="per measurement"))
         self.declare_parameter("registration_tolerance", 0.1e-3, desc(description="m, largest nest residual"))
         self.declare_parameter("stream_port", 0, desc(description="TCP port of the stream source (0 = any free port)"))
+        self.declare_parameter("stream_max_line", 65536, desc(
+            description="bytes: a stream line longer than this is refused (ERR) and discarded"))
         self.declare_parameter("seed", 1, desc(description="noise seed"))
         self._lock = threading.Lock()
         self._model = d
@@ -318,9 +320,8 @@ class TrackerIngester(LifecycleNode):
             threading.Thread(target=self._client, args=(conn,), daemon=True).start()
 
     def _client(self, conn: socket.socket) -> None:
-        unit = "mm"
-        buf = b""
-        n_line = 0
+        """One connection of the live stream (core.pointfile.PointStream: one reply per line)."""
+        stream = PointStream(default_unit="mm", max_line=int(self.get_parameter("stream_max_line").value))
         with conn:
             conn.settimeout(0.5)
             while self._server is not None:
@@ -332,23 +333,19 @@ class TrackerIngester(LifecycleNode):
                     break
                 if not data:
                     break
-                buf += data
-                *lines, buf = buf.split(b"\n")
-                for raw in lines:
-                    n_line += 1
-                    line = raw.decode("utf-8", errors="replace").strip()
-                    if line.lower().startswith("# units"):
-                        unit = line.split(":", 1)[-1].strip() if ":" in line else unit
-                        continue
-                    if not line or line.startswith("#"):
-                        continue
-                    try:
-                        res = parse_points(line, source=f"stream line {n_line}", default_unit=unit)
-                    except PointFileError as exc:
-                        self._reply(conn, f"ERR {exc}")
-                        continue
-                    self._publish_records(res.records, "stream")
-                    self._reply(conn, "OK" if res.records else "ERR " + "; ".join(res.errors))
+                self._answer(conn, stream.feed(data))
+            final = stream.close()
+            if final:
+                self.get_logger().info(f"stream: the last line came without a newline before the disconnect; "
+                                       f"taken ({final[0][1] or 'blank'})")
+                self._answer(conn, final)
+
+    def _answer(self, conn: socket.socket, results: list[tuple[list[Any], str]]) -> None:
+        for records, reply in results:
+            if records:
+                self._publish_records(records, "stream")
+            if reply:
+                self._reply(conn, reply)
 
     @staticmethod
     def _reply(conn: socket.socket, text: str) -> None:
