@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hexapod_ros.core.orientation import tt_to_matrix
-from hexapod_ros.core.pointfile import PointStream, PointFileError, parse_points
+from hexapod_ros.core.pointfile import PointFileError, PointStream, parse_points
 from hexapod_ros.core.tracker import RegistrationError, Station, TrackerErrorModel, measure, register_station
 
 NESTS_B = np.array([[1.2, 0.0, 0.02], [-0.6, 1.0, 0.02], [-0.6, -1.0, 0.02]])
