@@ -8,6 +8,7 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
 import pytest
 
 from conftest import NodeProcess, node_from_config, wait_for
@@ -163,3 +164,93 @@ def test_hostile_geometry_files_are_refused_and_the_guard_keeps_its_limits(guard
     ok = call(client, CheckPose, "/hexapod/guard/check_pose", CheckPose.Request(pose=pose(1.2)))
     assert ok.ok, ok.reasons
     assert guard_node.proc.poll() is None
+
+
+def test_a_reload_never_mixes_geometries_and_waits_for_the_stream_to_rest(guard_node: NodeProcess, client: Any,
+                                                                         rclpy_node: Any) -> None:
+    """Issue 12 §1: a constant pose streamed at 100 Hz while load_geometry alternates every 30 ms
+    between the nominal and the calibrated geometry. Every forwarded command is the one geometry's
+    conversion of the pose (checked against IK computed here for both), within that geometry's
+    stroke, and no reload is accepted while setpoints flow; once the stream rests, one is."""
+    from hexapod_interfaces.srv import LoadGeometry
+    from hostile_files import CALIBRATED
+
+    from conftest import CONFIG
+    from hexapod_ros.core.calibrated_model import load_calibrated
+    from hexapod_ros.core.kinematics import Kinematics
+
+    node, ex = client
+    srv_node = rclpy.create_node(f"guard_reload_client_{time.monotonic_ns()}")
+    srv_ex = SingleThreadedExecutor()
+    srv_ex.add_node(srv_node)
+    srv_client = (srv_node, srv_ex)
+    assert call(srv_client, Trigger, "/hexapod/guard/reset", Trigger.Request()).success
+    nominal, cal = load_calibrated(CONFIG / "moog_5000e.yaml"), load_calibrated(CALIBRATED)
+    z = 1.2
+    expected = {}
+    for name, m in (("nominal", nominal), ("calibrated", cal)):
+        kin = Kinematics(m.geometry)
+        real = np.linalg.norm(np.array([0.0, 0.0, z]) + m.geometry.platform_joints - m.geometry.base_joints, axis=1)
+        np.testing.assert_allclose(real, kin.leg_lengths(np.array([[0.0, 0.0, z]]), np.eye(3)[None])[0], atol=1e-12)
+        assert np.all((real > m.geometry.stroke_min) & (real < m.geometry.stroke_max))
+        expected[name] = (m.actuators.command(real), m.geometry)
+    assert np.max(np.abs(expected["nominal"][0] - expected["calibrated"][0])) > 1e-4  # the two differ visibly
+
+    commands: list[JointState] = []
+    node.create_subscription(JointState, "/hexapod/driver/command", commands.append, 1000)
+    pub = node.create_publisher(PoseStamped, "/hexapod/planner/setpoint", 100)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    assert wait_for(lambda: pub.get_subscription_count() > 0 and node.count_publishers("/hexapod/driver/command") > 0, 20)
+    stop = threading.Event()
+
+    def stream() -> None:
+        k = 0
+        while not stop.is_set():
+            msg = PoseStamped(pose=pose(z))
+            now = time.time()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = int(now), int((now % 1) * 1e9)
+            pub.publish(msg)
+            k += 1
+            time.sleep(0.01)
+
+    streamer = threading.Thread(target=stream, daemon=True)
+    streamer.start()
+    try:
+        assert wait_for(lambda: len(commands) > 0, 10)
+        accepted, refused = 0, 0
+        end = time.monotonic() + 4.0
+        k = 0
+        while time.monotonic() < end:
+            path = CALIBRATED if k % 2 == 0 else CONFIG / "moog_5000e.yaml"
+            resp = call(srv_client, LoadGeometry, "/hexapod/guard/load_geometry", LoadGeometry.Request(path=str(path)))
+            if resp.success:
+                accepted += 1
+            else:
+                refused += 1
+                assert "in flight" in resp.message, resp.message
+            k += 1
+            time.sleep(0.03)
+    finally:
+        stop.set()
+        streamer.join(5)
+    time.sleep(0.3)
+    assert accepted == 0 and refused > 50, (accepted, refused)
+    n_cmd = len(commands)
+    assert n_cmd > 200, n_cmd
+    used = set()
+    for c in commands:
+        pos = np.array(c.position)
+        which = [n for n, (cmd, _g) in expected.items() if np.max(np.abs(pos - cmd)) < 1e-9]
+        assert len(which) == 1, f"command {pos.tolist()} is neither geometry's conversion of the pose"
+        used.add(which[0])
+    assert len(used) == 1, used
+    # at rest (no setpoint due), a reload goes through; then back to the nominal geometry
+    time.sleep(0.6)
+    resp = call(srv_client, LoadGeometry, "/hexapod/guard/load_geometry", LoadGeometry.Request(path=str(CALIBRATED)))
+    assert resp.success, resp.message
+    back = call(srv_client, LoadGeometry, "/hexapod/guard/load_geometry",
+                LoadGeometry.Request(path=str(CONFIG / "moog_5000e.yaml")))
+    assert back.success, back.message
+    srv_ex.shutdown()
+    srv_node.destroy_node()

@@ -27,6 +27,7 @@ and a new geometry is refused while a motion is in flight.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, replace
 
@@ -97,6 +98,9 @@ class WorkspaceGuard(Node):
 
         model = load_model(str(self.get_parameter("geometry_file").value))
         self._pair = _Checker(model, Guard(model.kin, self._limits_from({})))
+        # held by a setpoint or segment from its check to its forwarding, and by a reload from its
+        # "nothing in flight?" to its swap: a reload never slips between a check and its forward
+        self._swap_lock = threading.Lock()
         self._motion_until = -np.inf  # node-clock time until which forwarded samples are due (a motion in flight)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._forwarding = True
@@ -174,10 +178,12 @@ class WorkspaceGuard(Node):
         try:
             model = load_model(str(changes["geometry_file"])) if "geometry_file" in changes else self._model
             if "geometry_file" in changes or any(k in LIMIT_PARAMS for k in changes):
-                busy = self._in_motion()
-                if busy:
-                    raise ValueError(busy)
-                self._pair = _Checker(model, Guard(model.kin, self._limits_from(changes)))
+                pair = _Checker(model, Guard(model.kin, self._limits_from(changes)))
+                with self._swap_lock:
+                    busy = self._in_motion()
+                    if busy:
+                        raise ValueError(busy)
+                    self._pair = pair
                 self._publish_envelope()
         except (GeometryError, ValueError, TypeError) as exc:
             self.get_logger().error(f"parameter change refused: {exc}")
@@ -192,7 +198,11 @@ class WorkspaceGuard(Node):
             model = load_model(req.path)
             # joint axes derive from the new geometry's home; the configured limits stay
             guard = Guard(model.kin, replace(self._guard.limits, base_joint_axes=None, platform_joint_axes=None))
-            self._pair = _Checker(model, guard)
+            with self._swap_lock:
+                busy = self._in_motion()  # again: a setpoint may have come while the file loaded
+                if busy:
+                    raise ValueError(busy)
+                self._pair = _Checker(model, guard)
             resp.success, resp.message = True, f"guard limits follow geometry '{model.kin.geometry.name}'"
         except (GeometryError, ValueError) as exc:
             resp.success, resp.message = False, str(exc)
@@ -283,7 +293,8 @@ class WorkspaceGuard(Node):
         if stamp > 0.0:
             self._lead_min = min(self._lead_min, stamp - self.get_clock().now().nanoseconds * 1e-9)
         try:
-            self._guard_setpoint(msg)
+            with self._swap_lock:
+                self._guard_setpoint(msg)
         finally:
             self._callback_max = max(self._callback_max, time.monotonic() - t0)
 
@@ -319,6 +330,10 @@ class WorkspaceGuard(Node):
     def _on_segment(self, msg: PoseTrajectorySegment) -> None:
         """Check every sample of a trajectory segment; forward it whole in leg space, or refuse it whole
         and latch off with the reason (nothing of a refused segment reaches the driver)."""
+        with self._swap_lock:
+            self._guard_segment(msg)
+
+    def _guard_segment(self, msg: PoseTrajectorySegment) -> None:
         t0 = time.monotonic()
         pair = self._pair
         n = len(msg.poses)
