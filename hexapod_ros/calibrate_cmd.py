@@ -1,7 +1,8 @@
 """`hexapod calibrate BAG`: read the campaign, run every method, write the model and the report.
 
 Exit status: 0 every method ran and the models were validated; 3 partial (a method or the
-validation could not run, e.g. a truncated bag: what could be computed is written and printed);
+validation could not run, or the bag is damaged or cut and part of it could not be read: what
+could be computed is written and printed, the damage named);
 2 the bag cannot be read or the input is bad.
 """
 
@@ -80,7 +81,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         print(json_out.dumps(res))
     else:
         _print(res)
-    return 0 if not out.errors and out.models else 3
+    return 0 if not out.errors and out.models and not data.partial else 3
 
 
 def run_accuracy(args: argparse.Namespace) -> int:

@@ -373,12 +373,22 @@ def main(argv: list[str] | None = None) -> int:
             from hexapod_ros.bag.store import BagError, recover
 
             try:
-                out_dir, n = recover(Path(args.bag))
+                out_dir, n, reports = recover(Path(args.bag))
             except BagError as exc:
                 raise CliError(str(exc)) from None
-            res = {"recovered_bag": str(out_dir), "messages": n}
-            print(json_out.dumps(res) if args.json else f"recovered {n} messages into {out_dir}")
-            return 0
+            res = {"recovered_bag": str(out_dir), "messages": n,
+                   "damaged": any(r.damaged for r in reports),
+                   "files": [{"file": r.file, "chunks_read": r.chunks_read,
+                              "skipped": [{"offset": k.offset, "reason": k.reason} for k in r.skipped],
+                              "torn_tail_bytes": r.torn_tail_bytes, "chunks_without_crc": r.chunks_without_crc}
+                             for r in reports]}
+            if args.json:
+                print(json_out.dumps(res))
+            else:
+                print(f"recovered {n} messages into {out_dir}")
+                for r in reports:
+                    print(f"  {r.describe()}")
+            return 0 if n > 0 else 1  # nothing recovered is a failure
         if args.command == "cell":
             from hexapod_ros.cell import run_cell
 

@@ -82,7 +82,7 @@ def test_a_truncated_bag_gives_the_results_of_its_complete_steps(tmp_path: Path)
     mcap.write_bytes(raw[: int(0.8 * len(raw))])  # the crash: the end of the file and the summary gone
     (bag / "metadata.yaml").unlink()
     data = read_campaign(bag)
-    assert "incomplete or damaged" in data.warnings[0]
+    assert data.partial and "damaged or incomplete" in data.warnings[0] and "torn" in data.warnings[0]
     full = read_campaign(SAMPLE)
     assert 0 < len(data.poses) < len(full.poses)
     code, out = _calibrate(str(bag), "--out", str(tmp_path / "cut.yaml"), cwd=tmp_path)

@@ -100,7 +100,11 @@ def test_after_sigkill_the_complete_chunks_are_recovered(tmp_path: Path, rclpy_n
     assert cli.returncode == 0, cli.stderr
     out = json.loads(cli.stdout)
     fixed, n = Path(out["recovered_bag"]), int(out["messages"])
-    assert n >= 500  # every message of the complete chunk(s)
+    # every message of the complete chunks, as the mcap library counts them in the cut file
+    from test_bag_damage import _chunks
+
+    whole = _chunks(next(bag.glob("*.mcap")).read_bytes())
+    assert n == sum(1 for _c, recs in whole for r in recs if type(r).__name__ == "Message") and n >= 500
     assert recover(bag)[1] == n  # the library call gives the same
     got = Counter(topic for topic, _, _ in read_messages(fixed))
     assert sum(got.values()) == n and got["/tracker/measurements"] >= 250

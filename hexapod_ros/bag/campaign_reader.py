@@ -1,16 +1,14 @@
 """Read a recorded calibration campaign from a bag into core.calibration_data.CampaignData.
 
 Topics: /hexapod/calibration/events (CalibrationEvent) and /tracker/measurements
-(TrackerMeasurement, the valid and registered ones, base frame). The bag is read with rosbags'
-AnyReader; a bag that AnyReader refuses (cut short by a crash: no metadata.yaml, no MCAP summary,
-a torn last chunk; or damaged) is read record by record up to the damage, with the same rosbags
-type store, and the result says so: the analysis then gives the results of the steps that are
-complete in what is left.
+(TrackerMeasurement, the valid and registered ones, base frame). The bag is read chunk by chunk
+(bag.mcap_scan: every whole chunk whose CRC holds, wherever the damage is; a cut bag up to the cut)
+and decoded with rosbags' type store; what could not be read is named in the result's warnings and
+sets `partial`: the analysis then gives the results of the steps that are complete in what is left.
 """
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -20,7 +18,8 @@ import numpy as np
 from hexapod_ros.core.calibration_data import CampaignData, EventRecord, PointRecord, assemble_campaign
 from hexapod_ros.core.orientation import quaternion_to_matrix
 
-from .store import BagError, make_typestore, read_messages
+from .mcap_scan import ChunkNote, McapScanError, scan_bag
+from .store import BagError, make_typestore
 
 EVENTS = "/hexapod/calibration/events"
 MEASUREMENTS = "/tracker/measurements"
@@ -52,51 +51,54 @@ def _records(messages: Iterator[tuple[str, int, Any]]) -> tuple[list[EventRecord
     return events, points, n
 
 
-def _stream_messages(path: Path) -> Iterator[tuple[str, int, Any]]:
-    """Record-by-record MCAP read up to the first damaged record (CDR decoded by rosbags)."""
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-
+def _scanned_messages(path: Path) -> tuple[list[tuple[str, int, Any]], list[str], list[str]]:
+    """The campaign topics' messages of every whole chunk (bag.mcap_scan), decoded by rosbags' type
+    store; a chunk with a message that does not decode is dropped whole. Returns the messages in log
+    time order, the notes on what could not be read (empty for an intact bag) and other notes."""
     store = make_typestore()
-    files = sorted(path.glob("*.mcap")) if path.is_dir() else [path]
-    if not files:
-        raise BagError(f"no .mcap file in '{path}'")
-    for f in files:
-        schemas: dict[int, str] = {}
-        channels: dict[int, tuple[str, str]] = {}
-        with open(f, "rb") as fh:
-            try:
-                for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
-                    if isinstance(rec, Schema):
-                        schemas[rec.id] = rec.name
-                    elif isinstance(rec, Channel) and rec.schema_id in schemas:
-                        channels[rec.id] = (rec.topic, schemas[rec.schema_id])
-                    elif isinstance(rec, Message) and rec.channel_id in channels:
-                        topic, typ = channels[rec.channel_id]
-                        if topic in TOPICS:
-                            yield topic, rec.log_time, store.deserialize_cdr(rec.data, typ)
-            except (McapError, EOFError, ValueError, OSError, AssertionError, struct.error, KeyError, IndexError):
-                return  # the damaged end: everything before it was delivered
+    decoded: list[tuple[int, str, int, Any]] = []
+    notes: list[str] = []
+    info: list[str] = []
+    try:
+        for raw, report in scan_bag(path):
+            bad: dict[int, str] = {}
+            for m in raw:
+                if m.topic not in TOPICS or m.chunk_offset in bad:
+                    continue
+                try:
+                    decoded.append((m.chunk_offset, m.topic, m.log_time, store.deserialize_cdr(m.data, m.msgtype)))
+                except Exception as exc:  # rosbags raises several types for malformed CDR
+                    bad[m.chunk_offset] = f"a {m.topic} message does not decode ({type(exc).__name__}: {exc})"
+            if bad:
+                report.undecodable = [ChunkNote(off, why) for off, why in bad.items()]
+                decoded = [d for d in decoded if d[0] not in bad]
+            if report.damaged:
+                notes.append(report.describe())
+            elif report.chunks_without_crc:
+                info.append(f"{report.file}: {report.chunks_without_crc} chunks carry no CRC (a bag written before "
+                             "chunk CRCs): damage inside them cannot be detected")
+    except McapScanError as exc:
+        raise BagError(f"bag '{path}' has no readable calibration events or tracker measurements ({exc})") from None
+    return [(t, lt, msg) for _off, t, lt, msg in decoded], notes, info
 
 
 def read_campaign(path: str | Path) -> CampaignData:
-    """The campaign in a bag directory (or .mcap file); BagError when nothing readable is there."""
+    """The campaign in a bag directory (or .mcap file); BagError when nothing readable is there. A
+    damaged or cut bag gives what its whole chunks hold, `partial` set and the damage in `warnings`."""
     p = Path(path)
     if not p.exists():
         raise BagError(f"bag '{p}' does not exist")
-    note = ""
-    try:
-        events, points, _n = _records(read_messages(p, TOPICS))
-    except BagError as exc:
-        events, points, n = _records(_stream_messages(p))
-        if n == 0:
-            raise BagError(f"bag '{p}' has no readable calibration events or tracker measurements ({exc})") from None
-        note = (f"bag '{p}' is incomplete or damaged ({exc}); read {n} messages record by record up to the damage: "
-                "results are those of the steps complete in them")
+    messages, notes, info = _scanned_messages(p)
+    events, points, n = _records(iter(messages))
+    if n == 0:
+        why = "; ".join(notes) or "no messages on the campaign topics"
+        raise BagError(f"bag '{p}' has no readable calibration events or tracker measurements ({why})")
     if not events:
         raise BagError(f"bag '{p}' holds no calibration events ({EVENTS}): not a calibration campaign")
     data = assemble_campaign(events, points, str(p))
-    if note:
-        data.warnings.insert(0, note)
+    data.warnings[:0] = info
+    if notes:
+        data.partial = True
+        data.warnings.insert(0, f"bag '{p}' is damaged or incomplete; results are those of the steps complete in "
+                                f"what could be read: {'; '.join(notes)}")
     return data

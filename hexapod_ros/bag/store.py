@@ -15,7 +15,9 @@ from __future__ import annotations
 import os
 import shutil
 import struct
-from collections.abc import Iterator
+import time
+import zlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -60,19 +62,71 @@ class _Conn:
 
 
 class BagWriter:
-    """One bag directory `path` (must not exist). Use as a context manager or call close()."""
+    """One bag directory `path` (must not exist). Use as a context manager or call close().
 
-    def __init__(self, path: Path, typestore: Any | None = None) -> None:
+    Chunks close at `chunk_bytes` (rosbags' 1 MiB) or when the open one is `chunk_seconds` old (at the
+    next write or `flush_due()`), whichever comes first; each closed chunk carries the CRC-32 of its
+    records and is pushed to disk (fsync), and every chunk repeats the schema and channel
+    definitions, so a crash loses at most about `chunk_seconds` and a damaged chunk only itself."""
+
+    def __init__(self, path: Path, typestore: Any | None = None, chunk_seconds: float = 1.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"bag directory '{self.path}' already exists; choose a new run id")
+        if not (0.0 < chunk_seconds < 3600.0):
+            raise BagError(f"chunk_seconds must be in (0, 3600) s, got {chunk_seconds}")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.store = typestore if typestore is not None else make_typestore()
         self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
+        self.chunk_seconds = chunk_seconds
+        self._clock = clock  # s, monotonic: the age of the open chunk
         self._conns: dict[str, _Conn] = {}
-        self._chunks = 0
+        self._chunk_opened: float | None = None  # monotonic time of the open chunk's first message
+        self.chunks_closed = 0
+        storage = getattr(self.writer, "storage", None)
+        if storage is None or not hasattr(storage, "close_chunk"):
+            raise BagError("this rosbags' MCAP writer has no chunk API (rosbags 0.11 expected)")
+        self._storage: Any = storage
+        self._close_chunk_plain = self._storage.close_chunk
+        self._storage.close_chunk = self._close_chunk  # also used by the writer's own close()
         self.closed = False
+
+    def _close_chunk(self) -> None:
+        """rosbags' close_chunk, then: the CRC-32 of the chunk's records written into its header (rosbags
+        writes 0: no check), the chunk pushed to disk, and the definitions repeated in the next chunk."""
+        from rosbags.rosbag2.storage_mcap import write_channel, write_schema
+
+        st = self._storage
+        records = st.chunk.bio.getvalue()
+        crc = zlib.crc32(records)
+        start = st.bio.tell()
+        self._close_chunk_plain()
+        end = st.bio.tell()
+        # the chunk record just written starts at `start` (rosbags' layout; the tests read the CRC back
+        # with the mcap library): opcode, record length, start/end time, uncompressed size, then the CRC
+        st.bio.seek(start + 1 + 8 + 24)
+        st.bio.write(struct.pack("<I", crc))
+        st.bio.seek(end)
+        st.bio.flush()
+        os.fsync(st.bio.fileno())
+        self.chunks_closed += 1
+        self._chunk_opened = None
+        for schema in st.schemas:
+            write_schema(st.chunk.bio, schema)
+        for channel in st.channels:
+            write_channel(st.chunk.bio, channel, st.schemas)
+
+    def flush_due(self) -> bool:
+        """Close the open chunk if it is `chunk_seconds` old (call it from a timer: a recording with
+        few messages still reaches the disk); True when a chunk was closed."""
+        if self.closed or self._chunk_opened is None:
+            return False
+        if self._clock() - self._chunk_opened < self.chunk_seconds:
+            return False
+        self._storage.close_chunk()
+        return True
 
     def add_topic(self, topic: str, msgtype: str, offered_qos_yaml: str = "") -> None:
         """Declare a topic once, with its ROS type name (pkg/msg/Type) and the offered QoS."""
@@ -90,16 +144,13 @@ class BagWriter:
         c = self._conns.get(topic)
         if c is None:
             raise BagError(f"topic {topic} was not added to the bag")
-        self.writer.write(c.conn, int(timestamp_ns), cdr)
+        self.writer.write(c.conn, int(timestamp_ns), cdr)  # closes the chunk itself at 1 MiB
         c.count += 1
-        storage = getattr(self.writer, "storage", None)
-        chunks = len(getattr(storage, "chunks", []))
-        if chunks != self._chunks:  # a chunk was just completed: push it to disk
-            self._chunks = chunks
-            bio = getattr(storage, "bio", None)
-            if bio is not None:
-                bio.flush()
-                os.fsync(bio.fileno())
+        if self._chunk_opened is None:
+            if self._storage.chunk.msgs:  # this message opened a chunk
+                self._chunk_opened = self._clock()
+        else:
+            self.flush_due()
 
     @property
     def counts(self) -> dict[str, int]:
@@ -133,40 +184,30 @@ def read_messages(path: Path, topics: list[str] | None = None) -> Iterator[tuple
         raise BagError(f"cannot read bag '{path}': {exc}") from exc
 
 
-def recover(path: Path) -> tuple[Path, int]:
-    """Rebuild a bag cut short (no metadata.yaml, MCAP without summary, possibly a torn last chunk)
-    into `<path>-recovered`: every message of every complete chunk, with its channel and schema.
-    Returns (new path, messages recovered)."""
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
+def recover(path: Path) -> tuple[Path, int, list[Any]]:
+    """Rebuild a bag cut short or damaged (no metadata.yaml, MCAP without summary, a torn last chunk,
+    damaged chunks) into `<path>-recovered`: every message of every whole chunk (bag.mcap_scan), with
+    its topic and type. Returns (new path, messages recovered, the scan reports saying what could not
+    be read)."""
+    from .mcap_scan import McapScanError, scan_bag
 
     path = Path(path)
-    files = sorted(path.glob("*.mcap"))
-    if not files:
-        raise BagError(f"no .mcap file in '{path}'")
     out = path.with_name(path.name + "-recovered")
+    try:
+        scans = list(scan_bag(path))
+    except McapScanError as exc:
+        raise BagError(str(exc)) from None
     if out.exists():
         shutil.rmtree(out)
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
     store = make_typestore()
     n = 0
     with BagWriter(out, store) as w:
-        for f in files:
-            with open(f, "rb") as fh:
+        for messages, _report in scans:
+            for m in messages:
                 try:
-                    for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
-                        if isinstance(rec, Schema):
-                            schemas[rec.id] = rec
-                        elif isinstance(rec, Channel):
-                            channels[rec.id] = rec
-                            sch = schemas.get(rec.schema_id)
-                            if sch is not None:
-                                w.add_topic(rec.topic, sch.name)
-                        elif isinstance(rec, Message) and rec.channel_id in channels:
-                            w.write(channels[rec.channel_id].topic, rec.log_time, rec.data)
-                            n += 1
-                except (McapError, EOFError, ValueError, OSError, AssertionError, struct.error):
-                    pass  # the torn end of the file: everything before it is kept
-    return out, n
+                    w.add_topic(m.topic, m.msgtype)
+                except BagError:
+                    continue  # a type this store does not know: counted as not recovered
+                w.write(m.topic, m.log_time, m.data)
+                n += 1
+    return out, n, [r for _m, r in scans]

@@ -61,6 +61,7 @@ class CampaignData:
     steps_failed: dict[str, str]  # step -> reason
     source: str = ""
     warnings: list[str] = field(default_factory=list)
+    partial: bool = False  # read from a damaged or cut bag: some of what was recorded could not be read
 
     def of_step(self, *steps: str) -> list[PoseData]:
         return [p for p in self.poses if p.step in steps]

@@ -5,7 +5,8 @@ Topics are subscribed as they appear, with their publishers' type and QoS (latch
 the guard's safety state are received with TRANSIENT_LOCAL, so their last message is in the bag).
 Messages are written as received (serialized CDR, receive time as the bag timestamp), our own
 types registered in the file. SIGINT closes the bag cleanly (metadata.yaml, MCAP summary); after
-SIGKILL every complete chunk is on disk and `hexapod bag-recover DIR` rebuilds the bag.
+SIGKILL every complete chunk is on disk (a chunk closes at 1 MiB or when 1 s old, with its CRC) and
+`hexapod bag-recover DIR` rebuilds the bag.
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ class Recorder(Node):
         self._subs: dict[str, Any] = {}
         self._diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(0.5, self._discover)
+        self.create_timer(0.25, self._flush_due)  # a chunk closes when 1 s old even if nothing else arrives
         self.create_timer(2.0, self._publish_diagnostics)
         self._discover()
         self.get_logger().info(f"recording {len(self._topics)} topics to {self.path}")
@@ -85,6 +87,10 @@ class Recorder(Node):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             self._subs[topic] = self.create_subscription(msg_cls, topic, self._writer_for(topic), qos, raw=True)
             self.get_logger().info(f"recording {topic} [{type_name}]" + (" (latched)" if latched else ""))
+
+    def _flush_due(self) -> None:
+        if not self.bag.closed:
+            self.bag.flush_due()
 
     def _writer_for(self, topic: str) -> Any:
         clock = self.get_clock()
