@@ -127,3 +127,74 @@ def test_registration_without_ground_truth_or_nests_is_refused(tmp_path: Path, r
     finally:
         assert proc.stop() == 0, proc.log()
 
+
+
+def test_a_large_import_delivers_what_it_reports_and_the_node_keeps_answering(tmp_path: Path, rclpy_node: Any) -> None:
+    """Issue 12 §6: 200 000 rows used to block the node for 81 s and report 200 000 while a reliable
+    subscriber got 58 000. Now every point reported is acknowledged by the subscriber (counted here),
+    and the node answers other services during the import."""
+    import threading
+
+    import rclpy
+    from hexapod_interfaces.msg import TrackerMeasurement
+    from hexapod_interfaces.srv import ImportPoints, RegisterStation
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from hexapod_ros.nodes.common import service_qos
+
+    n_rows = 200_000
+    f = tmp_path / "big.csv"
+    f.write_text("# units: mm\n" + "".join(f"p{k:06d} {k * 1e-3:.3f} 1 2\n" for k in range(n_rows)))
+    proc = _ingester(tmp_path, "big", "source:=file")
+    node = rclpy.create_node(f"big_import_client_{time.monotonic_ns()}")
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    # the counting subscriber: its own node, in no executor, drained by a tight take loop (an executor
+    # callback per message is what a Python subscriber of 200 000 points cannot afford)
+    sub_node = rclpy.create_node(f"big_import_counter_{time.monotonic_ns()}")
+    got = [0]
+    stop = threading.Event()
+
+    def drain(handle: Any) -> None:
+        while not stop.is_set():
+            with handle:
+                taken = handle.take_message(TrackerMeasurement, True)
+            if taken is None:
+                time.sleep(0.0005)
+            else:
+                got[0] += 1
+
+    try:
+        sub = sub_node.create_subscription(TrackerMeasurement, "/tracker/measurements", lambda _d: None,
+                                           QoSProfile(depth=n_rows + 1000, reliability=ReliabilityPolicy.RELIABLE),
+                                           raw=True)
+        drainer = threading.Thread(target=drain, args=(sub.handle,), daemon=True)
+        drainer.start()
+        imp = node.create_client(ImportPoints, "/tracker/import_file", qos_profile=service_qos())
+        reg = node.create_client(RegisterStation, "/tracker/register_station", qos_profile=service_qos())
+        assert imp.wait_for_service(timeout_sec=20.0) and reg.wait_for_service(timeout_sec=20.0)
+        end = time.monotonic() + 10
+        while node.count_publishers("/tracker/measurements") == 0 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        for _ in range(10):
+            ex.spin_once(timeout_sec=0.05)  # let the match complete both ways
+        fut = imp.call_async(ImportPoints.Request(path=str(f)))
+        answers_during = 0
+        end = time.monotonic() + 240.0
+        while not fut.done() and time.monotonic() < end:
+            r = reg.call_async(RegisterStation.Request())
+            ex.spin_until_future_complete(r, timeout_sec=20.0)
+            if r.done() and not fut.done():
+                answers_during += 1  # answered (a refusal: no nests measured) while the import ran
+            ex.spin_once(timeout_sec=0.2)
+        resp = fut.result()
+        assert resp.success and resp.imported == n_rows, resp.message
+        assert wait_for(lambda: got[0] >= n_rows, 60.0), got[0]
+        assert got[0] == n_rows  # every point reported was delivered, none twice
+        assert answers_during >= 1
+    finally:
+        stop.set()
+        node.destroy_node()
+        sub_node.destroy_node()
+        assert proc.stop() == 0, proc.log()

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import socket
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -24,17 +25,18 @@ import numpy as np
 from geometry_msgs.msg import Point
 from hexapod_interfaces.msg import GroundTruth, TrackerMeasurement
 from hexapod_interfaces.srv import ImportPoints, Measure, RegisterStation, SetStation
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from hexapod_ros.core.orientation import tt_to_matrix
 from hexapod_ros.core.pointfile import PointFileError, PointRecord, PointStream, parse_points
 from hexapod_ros.core.tracker import RegistrationError, Station, TrackerErrorModel, measure, register_station
 from hexapod_ros.core.tracker_targets import DEFAULT_LAYOUT, target_positions
-from hexapod_ros.nodes.common import run_node, service_qos
+from hexapod_ros.nodes.common import StreamLane, run_node, service_qos
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
 
 SOURCES = ("simulated", "file", "stream")
+HISTORY_DEPTH = 100_000  # points kept by the measurement publisher until acknowledged
 NAN3 = [math.nan] * 3
 
 
@@ -58,6 +60,14 @@ class TrackerIngester(LifecycleNode):
         self.declare_parameter("stream_max_line", 65536, desc(
             description="bytes: a stream line longer than this is refused (ERR) and discarded"))
         self.declare_parameter("seed", 1, desc(description="noise seed"))
+        self.declare_parameter("import_max_points", 500_000, desc(
+            description="points: a file with more is refused whole (split it)"))
+        self.declare_parameter("import_block", HISTORY_DEPTH // 2, desc(
+            description="points published between waits for every reliable subscriber's acknowledgement (at most "
+                        f"the publisher's history, {HISTORY_DEPTH}; each wait takes about 2 s: Fast DDS's heartbeat)",
+            integer_range=[IntegerRange(from_value=1, to_value=HISTORY_DEPTH, step=1)]))
+        self.declare_parameter("import_ack_timeout", 20.0, desc(
+            description="s a block may wait for its acknowledgements before the import stops, saying so"))
         self._lock = threading.Lock()
         self._model = d
         self._station_id = "S1"
@@ -70,12 +80,17 @@ class TrackerIngester(LifecycleNode):
         self._server_thread: threading.Thread | None = None
         self._active = False
         self.stream_port = 0
-        # deep history: a file import publishes thousands of points at once, none may be dropped
-        self._pub = self.create_publisher(TrackerMeasurement, "/tracker/measurements", 20000)
+        # deep history: a file import publishes its points in blocks of up to import_block, each block
+        # acknowledged by every reliable subscriber before the next, so none is overwritten unseen
+        self._pub = self.create_publisher(TrackerMeasurement, "/tracker/measurements", HISTORY_DEPTH)
         self.create_subscription(GroundTruth, "/hexapod/sim/ground_truth", self._on_truth, 10)
         self.create_service(Measure, "/tracker/measure", self._measure, qos_profile=service_qos())
         self.create_service(RegisterStation, "/tracker/register_station", self._register, qos_profile=service_qos())
-        self.create_service(ImportPoints, "/tracker/import_file", self._import, qos_profile=service_qos())
+        # a file import has a lane (node and thread) of its own: a long one must not hold up measuring
+        self._import_lane = StreamLane("tracker_ingester_import")
+        self._import_lane.node.create_service(ImportPoints, "/tracker/import_file", self._import,
+                                              qos_profile=service_qos())
+        self._import_lane.start()
         self.create_service(SetStation, "/tracker/set_station", self._set_station, qos_profile=service_qos())
         if bool(self.get_parameter("autostart").value):
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
@@ -127,6 +142,7 @@ class TrackerIngester(LifecycleNode):
 
     def destroy_node(self) -> None:
         self._stop_stream()
+        self._import_lane.close()
         super().destroy_node()
 
     # ---------------------------------------------------------------- publishing
@@ -149,17 +165,44 @@ class TrackerIngester(LifecycleNode):
         return m
 
     def _publish_records(self, records: list[PointRecord], source: str) -> int:
-        n = 0
-        for rec in records:
-            cov = np.diag(rec.sigma**2) if rec.sigma is not None else self._model.covariance(rec.position[None])[0]
-            stamp = self.get_clock().now().to_msg()
-            if rec.time is not None:
-                stamp.sec, stamp.nanosec = int(rec.time), int((rec.time - int(rec.time)) * 1e9)
+        """Publish imported or streamed points: the covariances (the file's sigmas, else the tracker's
+        error model) and the registered transform computed for all of them at once."""
+        if not records:
+            return 0
+        pos = np.array([r.position for r in records])  # (N, 3) m, tracker frame
+        cov = self._model.covariance(pos)  # (N, 3, 3)
+        for k, rec in enumerate(records):
+            if rec.sigma is not None:
+                cov[k] = np.diag(rec.sigma**2)
+        st = self._registered
+        if st is not None:
+            base = st.to_base(pos).tolist()
+            cov_b = np.einsum("ij,njk,lk->nil", st.rotation, cov, st.rotation).reshape(-1, 9).tolist()
+        now = self.get_clock().now().to_msg()
+        pos_l, cov_l = pos.tolist(), cov.reshape(-1, 9).tolist()
+        nan3, nan9 = Point(x=math.nan, y=math.nan, z=math.nan), [math.nan] * 9
+        for k, rec in enumerate(records):
             if rec.name.startswith("nest_"):
-                self._nest_meas[rec.name] = rec.position.copy()
-            self._pub.publish(self._message(rec.name, rec.position, cov, True, source, stamp))
-            n += 1
-        return n
+                with self._lock:
+                    self._nest_meas[rec.name] = rec.position.copy()
+            m = TrackerMeasurement(name=rec.name, station=self._station_id, source=source, valid=True)
+            if rec.time is not None:
+                m.header.stamp.sec, m.header.stamp.nanosec = int(rec.time), int((rec.time - int(rec.time)) * 1e9)
+            else:
+                m.header.stamp = now
+            m.header.frame_id = "hexapod_base"
+            x, y, z = pos_l[k]
+            m.point_tracker = Point(x=x, y=y, z=z)
+            m.covariance_tracker = cov_l[k]
+            if st is not None:
+                bx, by, bz = base[k]
+                m.point_base = Point(x=bx, y=by, z=bz)
+                m.covariance_base = cov_b[k]
+                m.registered = True
+            else:
+                m.point_base, m.covariance_base = nan3, nan9
+            self._pub.publish(m)
+        return len(records)
 
     # ---------------------------------------------------------------- simulated tracker
     def _on_truth(self, msg: GroundTruth) -> None:
@@ -270,13 +313,45 @@ class TrackerIngester(LifecycleNode):
         except PointFileError as exc:
             resp.success, resp.message = False, str(exc)
             return resp
+        limit = int(self.get_parameter("import_max_points").value)
+        if len(res.records) > limit:
+            resp.success, resp.message = False, (f"{path.name}: {len(res.records)} points, more than import_max_points "
+                                                 f"{limit}: split the file")
+            resp.errors = res.errors
+            return resp
         if req.station:
             self._station_id = req.station
-        resp.imported = self._publish_records(res.records, "file")
+        t0 = time.monotonic()
+        delivered, stopped = self._publish_acknowledged(res.records)
+        took = time.monotonic() - t0
+        resp.imported = delivered
         resp.errors = res.errors
-        resp.success = True
-        resp.message = f"{resp.imported} points imported from {path.name} ({res.unit}); {len(res.errors)} rows rejected"
+        resp.success = not stopped
+        resp.message = (f"{delivered} points imported from {path.name} ({res.unit}) and acknowledged by every reliable "
+                        f"subscriber in {took:.1f} s; {len(res.errors)} rows rejected")
+        if stopped:
+            resp.message += f"; {stopped}"
+            self.get_logger().error(resp.message)
         return resp
+
+    def _publish_acknowledged(self, records: list[PointRecord]) -> tuple[int, str]:
+        """Publish `records` in blocks, each acknowledged by every reliable subscriber before the next
+        (a burst larger than the publisher's history would otherwise overwrite unacknowledged points).
+        Returns (points delivered, '' or why the import stopped early)."""
+        from rclpy.duration import Duration
+
+        block = max(1, int(self.get_parameter("import_block").value))
+        timeout = Duration(seconds=float(self.get_parameter("import_ack_timeout").value))
+        done = 0
+        for start in range(0, len(records), block):
+            part = records[start:start + block]
+            self._publish_records(part, "file")
+            if not self._pub.wait_for_all_acked(timeout):
+                return done, (f"stopped after {done} points: points {done + 1}-{done + len(part)} were not "
+                              f"acknowledged within {timeout.nanoseconds * 1e-9:.0f} s (a reliable subscriber "
+                              "too slow or gone); the rest not sent")
+            done += len(part)
+        return done, ""
 
     def _set_station(self, req: SetStation.Request, resp: SetStation.Response) -> SetStation.Response:
         try:
