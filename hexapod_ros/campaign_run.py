@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from hexapod_ros.cell import CELL_NODES, Cell
-from hexapod_ros.nodes.common import service_qos
+from hexapod_ros.nodes.common import ServiceUnanswered, call_service, service_qos
 
 STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
 CAMPAIGN_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
@@ -78,14 +78,13 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     ex.add_node(node)
 
     def call(name: str, timeout: float) -> Any:
+        # a step moves the machine and records: sent once, never repeated (call_service waits until
+        # the service is matched both ways first); enabling the drives is idempotent
         cli = node.create_client(Trigger, name, qos_profile=service_qos())
-        if not cli.wait_for_service(timeout_sec=30.0):
-            raise RuntimeError(f"{name} not available (see the logs in {cell.log_dir})")
-        fut = cli.call_async(Trigger.Request())
-        ex.spin_until_future_complete(fut, timeout_sec=timeout)
-        if not fut.done():  # type: ignore[no-untyped-call]
-            raise RuntimeError(f"{name}: no answer within {timeout:.0f} s")
-        return fut.result()  # type: ignore[no-untyped-call]
+        try:
+            return call_service(node, ex, cli, Trigger.Request(), timeout, idempotent=name.endswith("/enable"))
+        except ServiceUnanswered as exc:
+            raise RuntimeError(f"{exc} (see the logs in {cell.log_dir})") from None
 
     cell.start()
     t0 = time.monotonic()

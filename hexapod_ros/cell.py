@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from hexapod_ros.nodes.common import service_qos
+from hexapod_ros.nodes.common import service_qos, wait_until_matched
 from hexapod_ros.resources import config_dir
 
 CELL_NODES = ("kinematics_server", "workspace_guard", "joint_driver_sim", "trajectory_planner")
@@ -226,7 +226,7 @@ def _enable_driver(node: Any) -> bool:
     from std_srvs.srv import Trigger
 
     client = node.create_client(Trigger, "/hexapod/driver/enable", qos_profile=service_qos())
-    if not client.wait_for_service(timeout_sec=2.0):
+    if not wait_until_matched(node, client, 2.0):
         return False
     fut = client.call_async(Trigger.Request())
     end = time.monotonic() + 3.0

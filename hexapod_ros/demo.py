@@ -42,7 +42,7 @@ from hexapod_ros.core.orientation import (
     rotation_angle_between,
     tt_to_matrix,
 )
-from hexapod_ros.nodes.common import service_qos
+from hexapod_ros.nodes.common import call_service, service_qos
 from hexapod_ros.resources import default_geometry_file
 
 DEMO_POSES_MM_DEG: list[tuple[str, tuple[float, float, float, float, float, float]]] = [
@@ -268,10 +268,8 @@ def _run_kinematics_demo(geometry: str | None, as_json: bool, n_poses: int, resu
             print(f"hexapod demo: kinematics_server did not come up; its log: {log}", file=sys.stderr)
             return 1
 
-        def call(cli: Any, req: Any) -> Any:
-            fut = cli.call_async(req)
-            executor.spin_until_future_complete(fut, timeout_sec=10.0)
-            return fut.result()
+        def call(cli: Any, req: Any) -> Any:  # IK and FK are idempotent: a lost answer is asked again, counted
+            return call_service(node, executor, cli, req, 10.0, idempotent=True)
 
         say("\n1-2. solve_ik, then solve_fk of its answer (over DDS):")
         say(f"  {'pose':44s} {'reach':5s} {'legs (mm)':>44s} {'min margin':>11s} {'cond':>6s} {'FK err':>9s} {'iter':>4s}")

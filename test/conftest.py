@@ -98,21 +98,43 @@ def rclpy_node() -> Iterator[object]:
     rclpy.try_shutdown()
 
 
-def call_service(node: Any, cli: Any, req: Any, timeout: float = 10.0) -> Any:
-    """Call a service from a plain rclpy node and return the answer. A request sent right after
-    discovery can lose its response (the client's response reader not yet matched at the server:
-    a known DDS service race), so an unanswered request is sent once more; two without an answer
-    fail the test."""
-    import rclpy
+class _GlobalSpin:
+    """spin_once of a node that is in no executor (the session's plain client node)."""
 
-    assert cli.wait_for_service(timeout_sec=20.0), f"{cli.srv_name} not available"
-    for _attempt in range(2):
-        fut = cli.call_async(req)
-        rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
-        if fut.done():
-            return fut.result()
-        cli.remove_pending_request(fut)
-    raise AssertionError(f"{cli.srv_name}: no answer to two requests")
+    def __init__(self, node: Any) -> None:
+        self.node = node
+
+    def spin_once(self, timeout_sec: float) -> None:
+        import rclpy
+
+        rclpy.spin_once(self.node, timeout_sec=timeout_sec)
+
+
+def call_service(node: Any, cli: Any, req: Any, timeout: float = 10.0, *, idempotent: bool = True) -> Any:
+    """Call a service the way the production clients do (hexapod_ros.nodes.common.call_service: wait
+    until matched both ways; an idempotent request that gets no answer is sent again, at most twice,
+    counted; any other request is sent once). The session fails past MAX_RETRIES retries in all."""
+    from hexapod_ros.nodes.common import ServiceUnanswered
+    from hexapod_ros.nodes.common import call_service as production_call
+
+    try:
+        return production_call(node, _GlobalSpin(node), cli, req, timeout, idempotent=idempotent, wait=20.0,
+                               answer_timeout=timeout)
+    except ServiceUnanswered as exc:
+        raise AssertionError(str(exc)) from None
+
+
+MAX_RETRIES = 3  # in the whole session: a few lost answers right after discovery are DDS; more is a bug
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _retries_are_counted() -> Iterator[None]:
+    from hexapod_ros.nodes.common import CALL_STATS
+
+    yield
+    print(f"\nservice calls: {CALL_STATS.calls}, sent again: {CALL_STATS.retries}" +
+          "".join(f"\n  {line}" for line in CALL_STATS.log))
+    assert CALL_STATS.retries <= MAX_RETRIES, CALL_STATS.log
 
 
 def wait_for(pred, timeout: float, step: float = 0.05) -> bool:  # type: ignore[no-untyped-def]

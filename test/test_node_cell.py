@@ -141,11 +141,11 @@ class Client:
         return fut.result()
 
     def call(self, client: Any, req: Any, timeout: float = 10.0) -> Any:
-        assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
-        try:
-            return self.wait(client.call_async(req), timeout)
-        except TimeoutError:  # the response lost to the DDS race right after discovery: once more
-            return self.wait(client.call_async(req), timeout)
+        """Sent once, after the service is matched both ways (the production clients' rule)."""
+        from hexapod_ros.nodes.common import wait_until_matched
+
+        assert wait_until_matched(self.node, client, timeout), f"service {client.srv_name} not available"
+        return self.wait(client.call_async(req), timeout)
 
     def send(self, goal: Any, feedback: list[Any] | None = None) -> Any:
         assert self.action.wait_for_server(timeout_sec=20.0)

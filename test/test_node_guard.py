@@ -41,18 +41,24 @@ def client(rclpy_node: Any) -> Iterator[tuple[Any, SingleThreadedExecutor]]:
     node.destroy_node()
 
 
+_CLIENTS: dict[tuple[str, str], Any] = {}  # one client per node and service, matched once
+
+
 def call(client: tuple[Any, SingleThreadedExecutor], srv: Any, name: str, req: Any) -> Any:
+    """As the production clients call: matched first; a query that gets no answer is asked again
+    (counted by the session); reset and load_geometry are sent once."""
+    from hexapod_ros.nodes.common import ServiceUnanswered, call_service
+
     node, ex = client
-    cli = node.create_client(srv, name)
-    assert cli.wait_for_service(timeout_sec=20.0), name
-    for _attempt in range(2):
-        # a request sent right after discovery can lose its response (the client's response reader
-        # not matched yet at the server: a known DDS service race); the second call must be answered
-        fut = cli.call_async(req)
-        ex.spin_until_future_complete(fut, timeout_sec=10.0)
-        if fut.done():
-            return fut.result()
-    raise AssertionError(f"{name}: no answer to two requests")
+    key = (node.get_fully_qualified_name(), name)
+    if key not in _CLIENTS:
+        _CLIENTS[key] = node.create_client(srv, name)
+    cli = _CLIENTS[key]
+    try:
+        return call_service(node, ex, cli, req, 10.0, idempotent=not name.endswith(("/reset", "/load_geometry")),
+                            wait=20.0)
+    except ServiceUnanswered as exc:
+        raise AssertionError(str(exc)) from None
 
 
 def pose(z: float, x: float = 0.0) -> Pose:

@@ -56,7 +56,7 @@ def test_file_import_keeps_good_rows_and_names_bad_ones(tmp_path: Path, rclpy_no
         # the points are published once (volatile): the subscription must be matched both ways first
         assert _spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/tracker/measurements") > 0, 10.0)
         _spin_until(rclpy_node, lambda: False, 0.5)
-        resp = call_service(rclpy_node, cli, ImportPoints.Request(path=str(f), station="S7"))
+        resp = call_service(rclpy_node, cli, ImportPoints.Request(path=str(f), station="S7"), idempotent=False)
         assert resp.success and resp.imported == 2, resp.message
         assert len(resp.errors) == 3
         assert any("line 4" in e and "not finite" in e for e in resp.errors)
@@ -73,7 +73,7 @@ def test_file_import_keeps_good_rows_and_names_bad_ones(tmp_path: Path, rclpy_no
         binary.write_bytes(bytes(range(256)) * 16)
         for path, needle in ((bad, "furlong"), (tmp_path / "missing.csv", "cannot read"), (binary, "not UTF-8"),
                              (tmp_path, "directory")):
-            r = call_service(rclpy_node, cli, ImportPoints.Request(path=str(path)))
+            r = call_service(rclpy_node, cli, ImportPoints.Request(path=str(path)), idempotent=False)
             assert not r.success and needle in r.message
     finally:
         assert proc.stop() == 0, proc.log()

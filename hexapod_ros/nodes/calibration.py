@@ -37,7 +37,7 @@ from std_srvs.srv import Trigger
 from hexapod_ros import json_out
 from hexapod_ros.core import campaign
 from hexapod_ros.core.guard import Guard
-from hexapod_ros.nodes.common import exit_after_grace, load_model, service_qos
+from hexapod_ros.nodes.common import exit_after_grace, load_model, service_qos, wait_until_matched
 from hexapod_ros.nodes.conversions import arrays_to_pose
 
 PREFIX = "/hexapod/calibration"
@@ -136,7 +136,7 @@ class Calibration(Node):
                              f"(code {res.error_code}): {res.error_string}")
 
     def _measure_targets(self, names: list[str]) -> list[Any]:
-        if not self._measure.wait_for_service(timeout_sec=5.0):
+        if not wait_until_matched(self, self._measure, 5.0):  # a measurement is sent once: matched first
             raise StepFailed("the tracker is offline (/tracker/measure not available)")
         retries = int(self.get_parameter("retries").value)
         got: dict[str, Any] = {}
@@ -178,7 +178,7 @@ class Calibration(Node):
 
     # ---------------------------------------------------------------- steps
     def _step_register_station(self, step: str) -> dict[str, Any]:
-        if not self._register.wait_for_service(timeout_sec=5.0):
+        if not wait_until_matched(self, self._register, 5.0):
             raise StepFailed("the tracker is offline (/tracker/register_station not available)")
         resp = self._wait(self._register.call_async(RegisterStation.Request()), 20.0, "registration")
         if not resp.success:

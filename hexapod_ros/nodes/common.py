@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import sys
 import threading
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,6 +68,79 @@ def service_qos() -> Any:
 
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SERVICE_QUEUE_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+class ServiceUnanswered(RuntimeError):
+    """A request that got no answer within its time (after the retries an idempotent one is allowed)."""
+
+
+@dataclass
+class CallStats:
+    """Process-wide count of service requests sent again (a retry is counted and logged, never silent)."""
+
+    calls: int = 0
+    retries: int = 0
+    log: list[str] = field(default_factory=list)
+
+
+CALL_STATS = CallStats()
+_READY_CLIENTS: weakref.WeakSet[Any] = weakref.WeakSet()  # clients matched once (a new client is matched again)
+DISCOVERY_SETTLE = 0.3  # s after a new client sees the server's reply writer, for the server to see its reader
+
+
+def wait_until_matched(node: Any, client: Any, timeout: float) -> bool:
+    """wait_for_service, then until the server's reply writer is in this node's graph, then a short
+    settle (once per client): the first answer after discovery is lost when the server has not yet
+    matched the client's reply reader (rmw_fastrtps waits 100 ms for it, then drops the answer)."""
+    if client in _READY_CLIENTS:
+        return True
+    import time
+
+    end = time.monotonic() + timeout
+    if not client.wait_for_service(timeout_sec=timeout):
+        return False
+    reply = "rr" + client.srv_name + "Reply"
+    while not node.get_publishers_info_by_topic(reply, no_mangle=True):
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.05)
+    time.sleep(DISCOVERY_SETTLE)
+    _READY_CLIENTS.add(client)
+    return True
+
+
+def call_service(node: Any, executor: Any, client: Any, request: Any, timeout: float, *, idempotent: bool,
+                 wait: float = 30.0, answer_timeout: float = 5.0, retries: int = 2) -> Any:
+    """Send `request` once the service is matched and return its answer.
+
+    An idempotent request (a computation, a query) that gets no answer within `answer_timeout` is
+    sent again, at most `retries` times, each logged and counted in CALL_STATS. Any other request is
+    sent once: no answer within `timeout` raises ServiceUnanswered saying the request may have run."""
+    import time
+
+    name = client.srv_name
+    if not wait_until_matched(node, client, wait):
+        raise ServiceUnanswered(f"{name} is not available (waited {wait:.0f} s)")
+    CALL_STATS.calls += 1
+    attempts = 1 + (retries if idempotent else 0)
+    per = min(answer_timeout, timeout) if idempotent else timeout
+    for k in range(attempts):
+        fut = client.call_async(request)
+        end = time.monotonic() + per
+        while not fut.done() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=min(0.1, max(end - time.monotonic(), 0.0)))
+        if fut.done():
+            return fut.result()
+        client.remove_pending_request(fut)
+        if k + 1 < attempts:
+            CALL_STATS.retries += 1
+            note = f"{name}: no answer within {per:.1f} s; sending the (idempotent) request again ({k + 1} of {retries})"
+            CALL_STATS.log.append(note)
+            node.get_logger().warning(note)
+    if idempotent:
+        raise ServiceUnanswered(f"{name}: no answer to {attempts} requests of {per:.1f} s each")
+    raise ServiceUnanswered(f"{name}: no answer within {timeout:.0f} s; the request was sent once and may have "
+                            "been carried out (it is not repeated: it is not idempotent)")
 
 
 EXECUTORS = ("events", "single", "multi")

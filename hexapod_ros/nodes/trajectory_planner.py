@@ -45,7 +45,15 @@ from hexapod_ros.core.frames import Frame, platform_to_tcp
 from hexapod_ros.core.geometry import GeometryError
 from hexapod_ros.core.orientation import matrix_to_quaternion, tt_to_matrix
 from hexapod_ros.core.trajectory import MotionLimits, PathPlanner, PathType, PlanningError, TimedPath, path_twists
-from hexapod_ros.nodes.common import Model, exit_after_grace, load_model, make_executor, service_qos, spin
+from hexapod_ros.nodes.common import (
+    Model,
+    exit_after_grace,
+    load_model,
+    make_executor,
+    service_qos,
+    spin,
+    wait_until_matched,
+)
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
 
 PREFIX = "/hexapod/planner"
@@ -370,7 +378,7 @@ class TrajectoryPlanner(Node):
         return self._stream(handle, goal, path)
 
     def _guard_check(self, path: TimedPath) -> tuple[int, str, float, int] | None:
-        if not self._guard_client.wait_for_service(timeout_sec=float(self.get_parameter("guard_timeout").value)):
+        if not wait_until_matched(self, self._guard_client, float(self.get_parameter("guard_timeout").value)):
             if bool(self.get_parameter("require_guard").value):
                 return R.UNREACHABLE, "workspace_guard is not available (/hexapod/guard/check_trajectory)", 0.0, 0
             self.get_logger().warn("workspace_guard not available: path not pre-validated (require_guard false)")
