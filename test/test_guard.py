@@ -175,3 +175,54 @@ def test_a_pose_beyond_any_machine_is_invalid_with_a_finite_story(guard: Guard, 
         assert res.margin[0] == -np.inf
         assert "beyond 1000 m" in res.reasons(0)[0]
     assert guard.check(np.array([0.0, 0.0, 1.2]), np.eye(3)).ok[0]
+
+
+TIER_BITS = {"base_angle": Violation.BASE_JOINT_ANGLE, "platform_angle": Violation.PLATFORM_JOINT_ANGLE,
+             "clearance": Violation.LEG_INTERFERENCE, "sigma_min": Violation.SINGULARITY}
+
+
+def tier_limits(tier: str, limit: float) -> GuardLimits:
+    """The tier under test at `limit`, the other tiers out of the way."""
+    lim = GuardLimits(base_joint_half_angle=np.radians(89.0), platform_joint_half_angle=np.radians(89.0),
+                      leg_diameter=0.0, min_singular_value=0.0)
+    field = {"base_angle": "base_joint_half_angle", "platform_angle": "platform_joint_half_angle",
+             "clearance": "leg_diameter", "sigma_min": "min_singular_value"}[tier]
+    return replace(lim, **{field: limit})
+
+
+@pytest.mark.parametrize("tier", ["base_angle", "platform_angle", "clearance", "sigma_min"])
+def test_every_tier_is_fuzzed_where_it_binds_against_an_independent_oracle(kin: Kinematics, tier: str) -> None:
+    """Issue 12 §10: each tier's limit set at the median of its value over random in-stroke poses (so it
+    binds for half of them), then poses bisected onto the threshold from both sides (within 1e-9 of
+    it). Against the plain-loop oracle (test/guard_oracle.py): false accepts 0, false rejects 0 outside
+    a 1e-9 band, by the batch path and by the compiled single-pose path."""
+    from guard_oracle import threshold_case, violates
+
+    case = threshold_case(kin, tier, {"base_angle": 1, "platform_angle": 2, "clearance": 3, "sigma_min": 4}[tier])
+    kin, limit, poses, values, pairs = case["kin"], case["limit"], case["poses"], case["values"], case["pairs"]
+    assert len(poses) > 300
+    g = Guard(kin, tier_limits(tier, limit))
+    bit = TIER_BITS[tier]
+    p = np.array([q[0] for q in poses])
+    r = np.array([q[1] for q in poses])
+    batch = g.check_batch(p, r)
+    fa = fr = 0
+    for j, v in enumerate(values):
+        if abs(v - limit) < 1e-9:
+            continue
+        want = violates(tier, v, limit)
+        got = bool(batch.violations[j] & bit)
+        fa += int(want and not got)
+        fr += int(got and not want)
+        if j % 10 == 0:  # the compiled path on every tenth
+            one = g.check(p[j], r[j])
+            assert bool(one.violations[0] & bit) == got
+    assert len(pairs) >= 20, len(pairs)
+    for (pin, rin), (pout, rout) in pairs:
+        for res in (g.check(pin, rin), g.check_batch(pin, rin)):
+            fr += int(bool(res.violations[0] & bit))
+        for res in (g.check(pout, rout), g.check_batch(pout, rout)):
+            fa += int(not res.violations[0] & bit)
+    print(f"{tier}: limit {limit:.6g}, {len(poses)} random poses and {len(pairs)} threshold pairs: "
+          f"false accepts {fa}, false rejects {fr}")
+    assert fa == 0 and fr == 0

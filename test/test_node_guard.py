@@ -260,3 +260,62 @@ def test_a_reload_never_mixes_geometries_and_waits_for_the_stream_to_rest(guard_
     assert back.success, back.message
     srv_ex.shutdown()
     srv_node.destroy_node()
+
+
+@pytest.mark.parametrize("tier", ["base_angle", "platform_angle", "clearance", "sigma_min"])
+def test_every_tier_over_dds_near_its_threshold(guard_node: NodeProcess, client: Any, tmp_path: Any, kin: Any,
+                                               tier: str) -> None:
+    """Issue 12 §10 over DDS: the guard node set to the tier's limit (and, for leg interference, a
+    geometry where it binds), answering CheckPose for poses bisected onto the threshold (within 1e-9)
+    from both sides, judged by the plain-loop oracle: no false accept, no false reject."""
+    from guard_oracle import threshold_case
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    from hexapod_ros.core.geometry import save_geometry
+    from hexapod_ros.core.orientation import matrix_to_quaternion
+
+    case = threshold_case(kin, tier, {"base_angle": 11, "platform_angle": 12, "clearance": 13, "sigma_min": 14}[tier],
+                          n_poses=2000, n_pairs=15)
+    geom = ""
+    if tier == "clearance":
+        geom = str(tmp_path / "crossing.yaml")
+        save_geometry(case["kin"].geometry, geom, unit="m")
+    limits = {"base_joint_half_angle": math.radians(89.0), "platform_joint_half_angle": math.radians(89.0),
+              "leg_diameter": 0.0, "min_singular_value": 0.0}
+    limits[{"base_angle": "base_joint_half_angle", "platform_angle": "platform_joint_half_angle",
+            "clearance": "leg_diameter", "sigma_min": "min_singular_value"}[tier]] = case["limit"]
+
+    def set_params(values: dict[str, Any]) -> None:
+        prms = [ParameterMsg(name=k, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v))
+                for k, v in values.items() if k != "geometry_file"]
+        if "geometry_file" in values:
+            prms.append(ParameterMsg(name="geometry_file", value=ParameterValue(
+                type=ParameterType.PARAMETER_STRING, string_value=values["geometry_file"])))
+        res = call(client, SetParameters, "/workspace_guard/set_parameters", SetParameters.Request(parameters=prms))
+        assert all(r.successful for r in res.results), [r.reason for r in res.results]
+
+    bit = {"base_angle": CheckPose.Response.VIOLATION_BASE_JOINT_ANGLE,
+           "platform_angle": CheckPose.Response.VIOLATION_PLATFORM_JOINT_ANGLE,
+           "clearance": CheckPose.Response.VIOLATION_LEG_INTERFERENCE,
+           "sigma_min": CheckPose.Response.VIOLATION_SINGULARITY}[tier]
+    time.sleep(0.6)  # nothing of an earlier test in flight: the geometry may change
+    set_params({**limits, "geometry_file": geom})
+    fa = fr = 0
+    try:
+        for inner, outer in case["pairs"]:
+            for (p, r), outside in ((inner, False), (outer, True)):
+                req = CheckPose.Request()
+                req.pose.position.x, req.pose.position.y, req.pose.position.z = (float(v) for v in p)
+                q = matrix_to_quaternion(r)
+                (req.pose.orientation.x, req.pose.orientation.y, req.pose.orientation.z,
+                 req.pose.orientation.w) = (float(v) for v in q)
+                got = bool(call(client, CheckPose, "/hexapod/guard/check_pose", req).violations & bit)
+                fa += int(outside and not got)
+                fr += int(got and not outside)
+    finally:
+        set_params({"base_joint_half_angle": math.radians(40.0), "platform_joint_half_angle": math.radians(40.0),
+                    "leg_diameter": 0.15, "min_singular_value": 0.05, "geometry_file": ""})
+    print(f"{tier} over DDS: {len(case['pairs'])} threshold pairs, false accepts {fa}, false rejects {fr}")
+    assert len(case["pairs"]) >= 10 and fa == 0 and fr == 0
