@@ -211,3 +211,15 @@ def test_calibrate_on_a_damaged_bag_is_partial_with_the_damage_named(chunked: Pa
                           "--report", str(tmp_path / "rep")], capture_output=True, text=True, timeout=300)
     assert res.returncode == 3, res.stderr
     assert "Traceback" not in res.stderr and "CRC mismatch" in res.stdout
+
+
+def test_bag_recover_of_what_is_not_a_bag_is_bad_input(tmp_path: Path) -> None:
+    """Issue 12 §12: `hexapod bag-recover` exit 2 with one line for a missing path or a file that is no MCAP."""
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    (junk / "junk.mcap").write_bytes(b"not a bag" * 50)
+    for target in (tmp_path / "missing", junk, tmp_path):
+        res = subprocess.run([str(VENV_BIN / "hexapod"), "bag-recover", str(target)], capture_output=True, text=True,
+                             timeout=60)
+        assert res.returncode == 2, (target, res.returncode, res.stdout, res.stderr)
+        assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1

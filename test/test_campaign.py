@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from conftest import CONFIG, VENV_BIN
+from conftest import CONFIG, VENV_BIN, wait_for
 from hexapod_ros.bag.store import read_messages
 from hexapod_ros.cell import CELL_NODES, Cell
 
@@ -130,25 +130,45 @@ def _quiet_start(node: Any) -> None:
 
 
 def _call(node: Any, name: str, timeout: float = 60.0) -> Any:
-    import rclpy
+    """Sent once, after the service is matched both ways (a step moves the machine: never repeated)."""
     from std_srvs.srv import Trigger
 
-    cli = node.create_client(Trigger, name)
-    assert cli.wait_for_service(timeout_sec=30.0), name
-    fut = cli.call_async(Trigger.Request())
-    rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
-    assert fut.done(), f"{name}: no answer"
-    return fut.result()
+    from conftest import call_service
+    from hexapod_ros.nodes.common import service_qos
+
+    cli = node.create_client(Trigger, name, qos_profile=service_qos())
+    return call_service(node, cli, Trigger.Request(), timeout, idempotent=False)
 
 
 def test_steps_fail_cleanly_when_the_tracker_is_offline_or_loses_the_beam(tmp_path: Path, rclpy_node: Any) -> None:
+    import rclpy
+
     with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "offline", nodes=(*CELL_NODES, "calibration")):
         _quiet_start(rclpy_node)
         assert _call(rclpy_node, "/hexapod/driver/enable").success
+        from hexapod_interfaces.msg import CalibrationEvent
+        from std_srvs.srv import Trigger
+
+        from hexapod_ros.nodes.common import service_qos, wait_until_matched
+
+        events: list[Any] = []
+        sub = rclpy_node.create_subscription(CalibrationEvent, "/hexapod/calibration/events", events.append, 100)
         r = _call(rclpy_node, "/hexapod/calibration/register_station")
         assert not r.success and "offline" in r.message
-        r = _call(rclpy_node, "/hexapod/calibration/base_joints", 120.0)
+        # base_joints moves to its first pose before it finds no tracker; meanwhile another step is refused
+        cli = rclpy_node.create_client(Trigger, "/hexapod/calibration/base_joints", qos_profile=service_qos())
+        assert wait_until_matched(rclpy_node, cli, 30.0)
+        running = cli.call_async(Trigger.Request())
+        assert wait_for(lambda: (rclpy.spin_once(rclpy_node, timeout_sec=0.05), any(
+            e.step == "base_joints" and e.event == "started" for e in events))[1], 30.0)
+        busy = _call(rclpy_node, "/hexapod/calibration/register_station")
+        assert not busy.success and "another calibration step is running" in busy.message
+        rclpy.spin_until_future_complete(rclpy_node, running, timeout_sec=120.0)
+        r = running.result()
         assert not r.success and "offline" in r.message  # it moved to the first pose, then found no tracker
+        assert wait_for(lambda: (rclpy.spin_once(rclpy_node, timeout_sec=0.05), any(
+            e.step == "base_joints" and e.event == "failed" and "offline" in e.message for e in events))[1], 10.0)
+        rclpy_node.destroy_subscription(sub)
         r = _call(rclpy_node, "/hexapod/calibration/register_station")  # re-runnable, still a clear answer
         assert not r.success
     with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "lost", nodes=("joint_driver_sim", "tracker_ingester", "calibration"),

@@ -601,6 +601,143 @@ def test_the_planner_loads_a_calibrated_geometry_by_service(client: Client) -> N
         client.node.destroy_client(cli)
 
 
+@pytest.mark.parametrize("cause", ["path_tolerance", "goal_tolerance", "driver_stop", "guard_latch"])
+def test_every_abort_path_of_the_planner_over_dds(client: Client, nominal_kin: Kinematics, cause: str) -> None:
+    """Issue 12 §12: PATH_TOLERANCE_VIOLATED (a path tolerance no servo meets), GOAL_TOLERANCE_VIOLATED
+    (a goal tolerance below the encoder's resolution), DRIVER_FAULT (the driver stopped mid-motion),
+    GUARD_STOPPED (the guard latched off mid-motion by a refused jog setpoint); each result named, the
+    legs at rest afterwards."""
+    from geometry_msgs.msg import PoseStamped
+    from hexapod_interfaces.action import ExecutePath
+    from std_srvs.srv import Trigger
+
+    _ready(client)
+    p0, _ = _current_pose(client, nominal_kin)
+    fields: dict[str, Any] = {}
+    if cause == "path_tolerance":
+        fields["path_tolerance"] = 1e-9
+    elif cause == "goal_tolerance":
+        fields["goal_tolerance"], fields["goal_time_tolerance"] = 1e-12, 0.05
+    handle = client.send(_goal([p0 + np.array([0.06, 0.0, 0.0])], **fields))
+    assert handle.accepted
+    if cause in ("driver_stop", "guard_latch"):
+        assert wait_for(lambda: client.latest["driver"].trajectory_state == 2
+                        and client.latest["driver"].trajectory_time > 0.5, 10.0)
+        if cause == "driver_stop":
+            assert client.call(client.trigger["stop"], Trigger.Request()).success
+        else:
+            pub = client.node.create_publisher(PoseStamped, "/hexapod/planner/setpoint", 10)
+            assert wait_for(lambda: pub.get_subscription_count() > 0, 10.0)
+            refused = client.latest["guard"].refused_count
+            end = time.monotonic() + 5.0
+            while client.latest["guard"].forwarding and time.monotonic() < end:
+                bad = PoseStamped()
+                bad.pose.position.z, bad.pose.orientation.w = 1.7, 1.0  # beyond the stroke
+                pub.publish(bad)
+                time.sleep(0.05)
+            client.node.destroy_publisher(pub)
+            assert client.latest["guard"].refused_count > refused  # the guard's own counter says why
+    res = _result(client, handle).result
+    want = {"path_tolerance": ExecutePath.Result.PATH_TOLERANCE_VIOLATED,
+            "goal_tolerance": ExecutePath.Result.GOAL_TOLERANCE_VIOLATED,
+            "driver_stop": ExecutePath.Result.DRIVER_FAULT, "guard_latch": ExecutePath.Result.GUARD_STOPPED}[cause]
+    assert res.error_code == want, (res.error_code, res.error_string)
+    assert res.error_string
+    assert wait_for(lambda: not client.latest["driver"].moving, 10.0)
+
+
+@pytest.mark.parametrize("frame", ["tool", "work"])
+def test_goals_in_the_tool_and_the_work_frame_reach_their_base_pose(client: Client, nominal_kin: Kinematics,
+                                                                   frame: str) -> None:
+    """Issue 12 §12: a tool-frame goal is relative to the TCP at the start; a work-frame goal is in the
+    planner's work frame (set by set_frames at rest). The legs end at the IK of the base pose the test
+    computes from the frames itself."""
+    from hexapod_interfaces.action import ExecutePath
+    from hexapod_interfaces.srv import SetFrames
+
+    _ready(client)
+    p0, r0 = _current_pose(client, nominal_kin)
+    req = SetFrames.Request()
+    req.tool_frame.orientation.w = 1.0
+    req.work_frame.orientation.w = 1.0
+    work_offset = np.array([0.01, -0.02, 1.1])
+    if frame == "work":
+        req.work_frame.position.x, req.work_frame.position.y, req.work_frame.position.z = (float(v) for v in work_offset)
+    assert client.call(client.set_frames, req).success
+    try:
+        if frame == "tool":
+            waypoint = np.array([0.02, 0.01, 0.0])  # in the tool frame, from the TCP at the start
+            target = p0 + r0 @ waypoint
+        else:
+            target = p0 + np.array([0.015, 0.0, 0.01])
+            waypoint = target - work_offset  # the work frame is a translation here
+        goal = _goal([waypoint])
+        goal.frame = frame
+        goal.waypoints[0].orientation.x, goal.waypoints[0].orientation.y = 0.0, 0.0
+        if frame == "tool":
+            goal.waypoints[0].orientation.w = 1.0
+        else:
+            from hexapod_ros.core.orientation import matrix_to_quaternion
+
+            q = matrix_to_quaternion(r0)
+            (goal.waypoints[0].orientation.x, goal.waypoints[0].orientation.y, goal.waypoints[0].orientation.z,
+             goal.waypoints[0].orientation.w) = (float(v) for v in q)
+        handle = client.send(goal)
+        res = _result(client, handle).result
+        assert res.error_code == ExecutePath.Result.SUCCESSFUL, res.error_string
+        assert wait_for(lambda: not client.latest["driver"].moving, 5.0)
+        want = nominal_kin.leg_lengths(target[None], r0[None])[0]
+        assert np.abs(np.array(client.latest["driver"].position) - want).max() < 0.02e-3
+    finally:
+        back = SetFrames.Request()
+        back.work_frame.orientation.w = back.tool_frame.orientation.w = 1.0
+        assert client.call(client.set_frames, back).success
+
+
+def test_driver_home_stop_and_lifecycle_over_dds(client: Client, nominal_kin: Kinematics) -> None:
+    """Issue 12 §12: home drives the legs to mid-stroke; stop during homing ends in a controlled stop;
+    the lifecycle deactivate/activate transitions are reported in the driver state, and a deactivated
+    driver refuses enable with the reason."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    from std_srvs.srv import Trigger
+
+    from hexapod_ros.nodes.common import service_qos
+
+    _ready(client)
+    g = nominal_kin.geometry
+    mid = 0.5 * (g.stroke_min + g.stroke_max)
+    p0, _ = _current_pose(client, nominal_kin)
+    # away from mid-stroke first, so that homing has somewhere to go
+    res = _result(client, client.send(_goal([p0 + np.array([0.0, 0.0, 0.03])]))).result
+    assert res.error_code == 0, res.error_string
+    r = client.call(client.trigger["home"], Trigger.Request())
+    assert r.success and "homing" in r.message
+    assert wait_for(lambda: client.latest["driver"].state_name == "ENABLED" and not client.latest["driver"].moving
+                    and np.abs(np.array(client.latest["driver"].position) - mid).max() < 0.05e-3, 30.0), \
+        client.latest["driver"]
+    # stop in the middle of a homing move
+    _result(client, client.send(_goal([p0 + np.array([0.0, 0.0, 0.03])])))
+    assert client.call(client.trigger["home"], Trigger.Request()).success
+    assert wait_for(lambda: client.latest["driver"].moving, 5.0)
+    assert client.call(client.trigger["stop"], Trigger.Request()).success
+    assert wait_for(lambda: not client.latest["driver"].moving, 10.0)
+    assert client.latest["driver"].state_name in ("DISABLED", "FAULT", "ENABLED")
+    assert np.abs(np.array(client.latest["driver"].position) - mid).max() > 1e-3  # stopped short of home
+    # lifecycle: deactivate, enable refused, activate, enable again
+    change = client.node.create_client(ChangeState, "/joint_driver_sim/change_state", qos_profile=service_qos())
+    r = client.call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_DEACTIVATE)))
+    assert r.success
+    assert wait_for(lambda: client.latest["driver"].lifecycle_state == "inactive", 5.0)
+    r = client.call(client.trigger["enable"], Trigger.Request())
+    assert not r.success and "not active" in r.message
+    r = client.call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_ACTIVATE)))
+    assert r.success
+    assert wait_for(lambda: client.latest["driver"].lifecycle_state == "active", 5.0)
+    _ready(client)
+    client.node.destroy_client(change)
+
+
 def test_killing_the_planner_mid_motion_stops_the_driver_when_its_queue_runs_dry(
         client: Client, cell: Cell, nominal_kin: Kinematics) -> None:
     """The driver executes what it was handed (validated by the guard) and no more: with the planner

@@ -198,3 +198,25 @@ def test_a_large_import_delivers_what_it_reports_and_the_node_keeps_answering(tm
         node.destroy_node()
         sub_node.destroy_node()
         assert proc.stop() == 0, proc.log()
+
+
+def test_set_station_moves_the_tracker_and_asks_for_a_new_registration(tmp_path: Path, rclpy_node: Any) -> None:
+    """Issue 12 §12: /tracker/set_station takes a pose (a bad one refused with its field), names the new
+    station and drops the registration, so that measuring needs a new one."""
+    from hexapod_interfaces.srv import SetStation
+
+    proc = _ingester(tmp_path, "station", "source:=simulated")
+    try:
+        cli = rclpy_node.create_client(SetStation, "/tracker/set_station")
+        req = SetStation.Request(station="S2")
+        req.pose.position.x, req.pose.position.y, req.pose.position.z = 3.0, 1.0, 1.4
+        req.pose.orientation.w = 1.0
+        r = call_service(rclpy_node, cli, req, idempotent=False)
+        assert r.success and "S2" in r.message and "register" in r.message
+        bad = SetStation.Request(station="S3")
+        bad.pose.position.x = float("nan")
+        bad.pose.orientation.w = 1.0
+        r = call_service(rclpy_node, cli, bad, idempotent=False)
+        assert not r.success and "pose" in r.message
+    finally:
+        assert proc.stop() == 0, proc.log()
