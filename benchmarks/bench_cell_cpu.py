@@ -93,6 +93,7 @@ def run_variant(name: str, tree: Path, env_extra: dict[str, str]) -> dict[str, A
         p0, _ = _current_pose(client, kin)
         stop = threading.Event()
         results: list[int] = []
+        failures: list[str] = []
 
         def mover() -> None:
             k = 0
@@ -101,6 +102,8 @@ def run_variant(name: str, tree: Path, env_extra: dict[str, str]) -> dict[str, A
                 handle = client.send(_goal([target]))
                 res = client.wait(handle.get_result_async(), 60.0).result
                 results.append(int(res.error_code))
+                if res.error_code != 0 and len(failures) < 3:
+                    failures.append(f"{res.error_code}: {res.error_string}")
                 k += 1
 
         th = threading.Thread(target=mover, daemon=True)
@@ -117,6 +120,7 @@ def run_variant(name: str, tree: Path, env_extra: dict[str, str]) -> dict[str, A
         out["path_messages_per_s"] = {t: round(v, 2) for t, v in rates.items()} | {
             "total": round(sum(rates.values()), 2)}
         out["move_results"] = results
+        out["move_failures"] = failures
         say(f"bench_cell_cpu {name}: moving {out['moving']}, path messages/s {out['path_messages_per_s']}")
         client.close()
     finally:
