@@ -743,11 +743,19 @@ def test_killing_the_planner_mid_motion_stops_the_driver_when_its_queue_runs_dry
     """The driver executes what it was handed (validated by the guard) and no more: with the planner
     dead, the motion goes on to the end of the queue (at most queue_ahead + one segment ahead), then
     stops under control with a FAULT that says so."""
+    from std_srvs.srv import Trigger
+
     _ready(client)
+    # from mid-stroke (earlier tests leave the platform elsewhere), so that 0.30 m in x is within the stroke
+    assert client.call(client.trigger["home"], Trigger.Request()).success
+    assert wait_for(lambda: client.latest["driver"].state_name == "ENABLED" and not client.latest["driver"].moving,
+                    30.0)
     p0, _ = _current_pose(client, nominal_kin)
     handle = client.send(_goal([p0 + np.array([0.30, 0.0, 0.0])]))  # about 6 s: longer than the queue
     assert handle.accepted
-    assert wait_for(lambda: client.latest["driver"].moving, 10.0)
+    if not wait_for(lambda: client.latest["driver"].moving, 10.0):
+        res = client.wait(handle.get_result_async(), 10.0).result
+        raise AssertionError(f"the legs never moved: {res.error_code} {res.error_string}; {client.latest['driver']}")
     time.sleep(0.8)
     planner = next(p for p in cell.procs if p.name == "trajectory_planner")
     planner.proc.send_signal(signal.SIGKILL)
