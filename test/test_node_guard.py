@@ -121,6 +121,18 @@ def test_in_line_forwarding_latch_and_reset(guard_node: NodeProcess, client: Any
         send(1.15, 0)
     time.sleep(0.2)
     commands.clear()
+
+    def counters() -> tuple[int, int]:
+        """(forwarded, refused) from the guard's own counters, in the next /diagnostics (1 Hz) after now:
+        not "nothing arrived" on a best-effort reader, which cannot tell a refusal from a lost sample."""
+        n0 = len(diags)
+        assert wait_for(lambda: len(diags) > n0, 5.0)
+        assert wait_for(lambda: len(diags) > n0 + 1, 5.0)  # one published wholly after this call
+        kv = {v.key: v.value for st in diags[-1].status if st.name.endswith("guard") or "guard" in st.name
+              for v in st.values}
+        return int(kv["forwarded"]), int(kv["refused"])
+
+    f0, r0 = counters()
     for k in range(10):
         send(1.15 + 0.005 * k, k)
     assert wait_for(lambda: len(commands) >= 10, 10), len(commands)
@@ -128,7 +140,8 @@ def test_in_line_forwarding_latch_and_reset(guard_node: NodeProcess, client: Any
     send(1.7, 100)  # beyond the stroke: stops the stream
     for k in range(5):
         send(1.2, 200 + k)  # valid, but refused until reset
-    time.sleep(0.5)
+    f1, r1 = counters()
+    assert (f1 - f0, r1 - r0) == (10, 6), (f1 - f0, r1 - r0)
     assert len(commands) == 10
 
     # a late subscriber still gets the latched state with the reason
