@@ -28,7 +28,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +39,9 @@ from hexapod_ros.core.orientation import tt_to_matrix
 from hexapod_ros.resources import default_geometry_file
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from bench_kinematics import best_of  # noqa: E402  (one timing helper for the kinematics benchmarks)
+
 CACHE = HERE / ".cache"
 MODULE_IN_DEB = "usr/lib/linuxcnc/modules/genhexkins.so"
 N_POSES = 10_000
@@ -111,15 +113,6 @@ def rot_of_rpy(abc: np.ndarray) -> np.ndarray:
         return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
 
     return rz(abc[:, 2]) @ ry(abc[:, 1]) @ rx(abc[:, 0])
-
-
-def best_of(fn: Any, repeats: int = 5) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def poses(kin: Kinematics) -> dict[str, np.ndarray]:
