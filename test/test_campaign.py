@@ -211,3 +211,31 @@ def test_an_unreachable_pose_ends_the_step_with_the_guards_reason(tmp_path: Path
         assert not r.success and "code -6" in r.message and "envelope" in r.message, r.message
         r = _call(rclpy_node, "/hexapod/calibration/register_station")  # the node still serves
         assert r.success
+
+
+def test_a_campaign_that_fails_on_the_machine_exits_1_and_keeps_its_bag(tmp_path: Path) -> None:
+    """The controller is given a model whose stroke ends at 1300 mm while the machine stands at
+    mid-stroke (1397 mm): the station registers (no motion), the first motion of base_joints is
+    refused because the measured legs are outside the model's stroke. `hexapod campaign` exits 1
+    (a failed campaign, not bad input: 2), says which step failed and why, shuts every node down
+    cleanly and keeps what was measured up to there in the bag."""
+    text = (CONFIG / "moog_5000e.yaml").read_text()
+    assert "  max: 1651.0" in text
+    short = tmp_path / "short_stroke.yaml"
+    short.write_text(text.replace("  max: 1651.0", "  max: 1300.0"))
+    bag_dir = tmp_path / "bags"
+    res = subprocess.run([str(VENV_BIN / "hexapod"), "campaign", "--bag-dir", str(bag_dir), "--run-id", "fails",
+                          "--geometry", str(short), "--steps", "register_station,base_joints", "--sweep-share", "0.3",
+                          "--json"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 1, res.stdout[-2000:] + res.stderr[-3000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["ok"] is False
+    assert [(s["step"], s["success"]) for s in out["steps"]] == [("register_station", True), ("base_joints", False)]
+    assert "stroke" in out["steps"][1]["error"], out["steps"][1]
+    assert all(code == 0 for code in out["exit_codes"].values()), out["exit_codes"]
+    assert "base_joints: FAILED" in res.stderr and "campaign stopped" in res.stderr
+    events = [(m.step, m.event) for topic, _, m in read_messages(Path(out["bag"]), ["/hexapod/calibration/events"])]
+    assert ("register_station", "completed") in events and ("base_joints", "failed") in events, events
+    assert ("base_joints", "completed") not in events
+    nests = [m.name for _, _, m in read_messages(Path(out["bag"]), ["/tracker/measurements"])]
+    assert {"nest_1", "nest_2", "nest_3"} <= set(nests), nests
