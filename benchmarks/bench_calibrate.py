@@ -2,7 +2,7 @@
 
   analysis:  `hexapod calibrate` of the committed sample bag: read + every method + validation,
              without and with the report (matplotlib), best of 3, in-process
-  accuracy:  validation position RMS of each method on simulated campaigns (core.campaign_sim:
+  accuracy:  validation position RMS of each method on simulated campaigns (core.sim.campaign:
              default tracker noise, AT500 MPE, sigma = MPE / 2, 3 repeats per target; 23
              identification and 8 validation poses) at sweep shares 1.0, 0.6 and 0.3, with the
              sphere fits' mean sigma along the cap axis and the largest across-leg error against truth
@@ -26,8 +26,8 @@ SAMPLE = ROOT / "bags" / "sample-campaign"
 def bench_analysis() -> dict[str, Any]:
     from hexapod_ros.bag.campaign_reader import read_campaign
     from hexapod_ros.calibration_report import write_outputs
-    from hexapod_ros.core.calibration_pipeline import run_calibration
-    from hexapod_ros.core.geometry import load_geometry
+    from hexapod_ros.core.calibration.pipeline import run_calibration
+    from hexapod_ros.core.model.geometry import load_geometry
 
     nominal = load_geometry(ROOT / "config" / "moog_5000e.yaml")
     plain, full = [], []
@@ -46,9 +46,9 @@ def bench_analysis() -> dict[str, Any]:
 
 
 def bench_accuracy(seeds: tuple[int, ...] = (1, 2, 3)) -> dict[str, Any]:
-    from hexapod_ros.core.as_built import load_as_built
-    from hexapod_ros.core.calibration_pipeline import run_calibration
-    from hexapod_ros.core.campaign_sim import simulate_campaign
+    from hexapod_ros.core.calibration.pipeline import run_calibration
+    from hexapod_ros.core.model.as_built import load_as_built
+    from hexapod_ros.core.sim.campaign import simulate_campaign
 
     cell = load_as_built(ROOT / "config" / "as_built_sim.yaml")
     res: dict[str, Any] = {"noise": "AT500 MPE, sigma = MPE/2, 3 repeats", "seeds": list(seeds)}

@@ -40,7 +40,7 @@ def export_text(n: int) -> str:
 
 
 def bench_parse(n: int = 20_000) -> dict[str, float]:
-    from hexapod_ros.core.pointfile import parse_points
+    from hexapod_ros.core.metrology.pointfile import parse_points
 
     text = export_text(n)
     t = time.perf_counter()

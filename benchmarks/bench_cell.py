@@ -30,10 +30,10 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from hexapod_ros.cell import Cell  # noqa: E402
-from hexapod_ros.core.as_built import load_as_built  # noqa: E402
-from hexapod_ros.core.driver_sim import SimulatedDriver  # noqa: E402
-from hexapod_ros.core.orientation import tt_to_matrix  # noqa: E402
-from hexapod_ros.core.trajectory import MotionLimits, PathPlanner, PathType  # noqa: E402
+from hexapod_ros.core.model.as_built import load_as_built  # noqa: E402
+from hexapod_ros.core.model.orientation import tt_to_matrix  # noqa: E402
+from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType  # noqa: E402
+from hexapod_ros.core.sim.driver import SimulatedDriver  # noqa: E402
 
 CONFIG = ROOT / "config"
 
@@ -170,7 +170,7 @@ def bench_latency(probe: Probe, steps: int = 40) -> dict[str, Any]:
     from sensor_msgs.msg import JointState
     from std_srvs.srv import Trigger
 
-    from hexapod_ros.core.kinematics import Kinematics
+    from hexapod_ros.core.model.kinematics import Kinematics
 
     kin = Kinematics(load_as_built(CONFIG / "as_built_sim.yaml").nominal)
     joints: list[tuple[float, np.ndarray]] = []
@@ -202,7 +202,7 @@ def bench_latency(probe: Probe, steps: int = 40) -> dict[str, Any]:
     msg = PoseStamped()
     msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = 0.0, 0.0, 0.0, 1.0
     q = np.array([0.0, 0.0, 0.0, 1.0])
-    from hexapod_ros.core.orientation import matrix_to_quaternion
+    from hexapod_ros.core.model.orientation import matrix_to_quaternion
 
     q = matrix_to_quaternion(r0)
     msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = (float(v) for v in q)
@@ -270,7 +270,7 @@ def bench_live(probe: Probe, tmp: Path) -> dict[str, Any]:
     from sensor_msgs.msg import JointState
     from std_srvs.srv import Trigger
 
-    from hexapod_ros.core.kinematics import Kinematics
+    from hexapod_ros.core.model.kinematics import Kinematics
 
     kin = Kinematics(load_as_built(CONFIG / "as_built_sim.yaml").nominal)
     legs: list[np.ndarray] = []

@@ -70,8 +70,8 @@ class Counter:
 def run_variant(name: str, tree: Path, env_extra: dict[str, str]) -> dict[str, Any]:
     from test_node_cell import Client, _current_pose, _goal, _ready
 
-    from hexapod_ros.core.geometry import load_geometry
-    from hexapod_ros.core.kinematics import Kinematics
+    from hexapod_ros.core.model.geometry import load_geometry
+    from hexapod_ros.core.model.kinematics import Kinematics
 
     env = dict(os.environ)
     env.update(env_extra)

@@ -33,9 +33,9 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.geometry import load_geometry
-from hexapod_ros.core.kinematics import Kinematics
-from hexapod_ros.core.orientation import tt_to_matrix
+from hexapod_ros.core.model.geometry import load_geometry
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.resources import default_geometry_file
 
 HERE = Path(__file__).resolve().parent
@@ -164,7 +164,7 @@ def run_genhexkins(module: Path, kin: Kinematics, ps: dict[str, np.ndarray]) -> 
 
 
 def ours(kin: Kinematics, ps: dict[str, np.ndarray]) -> dict[str, Any]:
-    from hexapod_ros.core.orientation import matrix_to_tt
+    from hexapod_ros.core.model.orientation import matrix_to_tt
 
     p, r, ll = ps["p"], ps["r"], ps["lengths"]
     ph, th, sg = matrix_to_tt(r)
@@ -201,7 +201,7 @@ def main() -> int:
     ok = gh["fk_status"] == 0
     fk = mine["fk"]
     both = ok & fk.success
-    from hexapod_ros.core.orientation import rotation_angle_between
+    from hexapod_ros.core.model.orientation import rotation_angle_between
 
     out["genhexkins"] = {
         "ik_poses_per_s": gh["ik_poses_per_s"], "fk_solves_per_s": gh["fk_solves_per_s"],

@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.geometry import load_geometry
-from hexapod_ros.core.kinematics import Kinematics
-from hexapod_ros.core.orientation import rotation_angle_between, tt_to_matrix
+from hexapod_ros.core.model.geometry import load_geometry
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import rotation_angle_between, tt_to_matrix
 from hexapod_ros.resources import default_geometry_file
 
 
@@ -151,7 +151,7 @@ def bench_fk(kin: Kinematics) -> dict[str, Any]:
 def bench_guard_single(kin: Kinematics) -> dict[str, Any]:
     """One pose through Guard.check (the compiled kernel), next to the numpy batch check of one pose
     and the batch check's cost per pose, same run."""
-    from hexapod_ros.core.guard import Guard
+    from hexapod_ros.core.motion.guard import Guard
 
     g = Guard(kin)
     rng = np.random.default_rng(5)

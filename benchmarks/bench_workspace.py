@@ -22,12 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.geometry import load_geometry
-from hexapod_ros.core.guard import Guard
-from hexapod_ros.core.kinematics import Kinematics
-from hexapod_ros.core.orientation import tt_to_matrix
-from hexapod_ros.core.tilt_cone import make_tilt_cone
-from hexapod_ros.core.workspace import inscribed_sphere, level_box, tilt_workspace
+from hexapod_ros.core.model.geometry import load_geometry
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import tt_to_matrix
+from hexapod_ros.core.motion.guard import Guard
+from hexapod_ros.core.workspace.analysis import inscribed_sphere, level_box, tilt_workspace
+from hexapod_ros.core.workspace.tilt_cone import make_tilt_cone
 from hexapod_ros.resources import default_geometry_file
 from hexapod_ros.workspace_report import sweep
 

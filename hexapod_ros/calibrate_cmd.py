@@ -16,8 +16,8 @@ from typing import Any
 
 from hexapod_ros import json_out
 from hexapod_ros.bag.store import BagError
-from hexapod_ros.core.calibration_direct import CalibrationError
-from hexapod_ros.core.geometry import GeometryError, load_geometry
+from hexapod_ros.core.calibration.direct import CalibrationError
+from hexapod_ros.core.model.geometry import GeometryError, load_geometry
 from hexapod_ros.resources import config_dir, default_geometry_file
 
 
@@ -58,8 +58,8 @@ def _print(res: dict[str, Any]) -> None:
 def run_calibrate(args: argparse.Namespace) -> int:
     from hexapod_ros.bag.campaign_reader import read_campaign
     from hexapod_ros.calibration_report import write_outputs
-    from hexapod_ros.core.as_built import load_as_built
-    from hexapod_ros.core.calibration_pipeline import run_calibration
+    from hexapod_ros.core.calibration.pipeline import run_calibration
+    from hexapod_ros.core.model.as_built import load_as_built
 
     t0 = time.perf_counter()
     try:
@@ -88,8 +88,8 @@ def run_accuracy(args: argparse.Namespace) -> int:
     """`hexapod accuracy BAG --model FILE`: commanded against measured poses of the accuracy check."""
     from hexapod_ros.bag.campaign_reader import read_campaign
     from hexapod_ros.calibration_report import _r
-    from hexapod_ros.core.calibrated_model import load_calibrated
-    from hexapod_ros.core.calibration_pipeline import commanded_vs_measured
+    from hexapod_ros.core.calibration.pipeline import commanded_vs_measured
+    from hexapod_ros.core.model.calibrated_model import load_calibrated
 
     try:
         model = load_calibrated(args.model)

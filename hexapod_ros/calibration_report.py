@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.calibrated_model import save_calibrated
-from hexapod_ros.core.calibration_pipeline import METHODS, CalibrationOutcome, joint_tables
-from hexapod_ros.core.geometry import LEG_NAMES
+from hexapod_ros.core.calibration.pipeline import METHODS, CalibrationOutcome, joint_tables
+from hexapod_ros.core.model.calibrated_model import save_calibrated
+from hexapod_ros.core.model.geometry import LEG_NAMES
 
 
 def _r(x: Any, nd: int = 4) -> Any:

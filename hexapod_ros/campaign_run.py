@@ -49,7 +49,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
     args = dict(extra or {})
     from hexapod_ros.cell import as_built_args
-    from hexapod_ros.core.geometry import GeometryError
+    from hexapod_ros.core.model.geometry import GeometryError
 
     try:
         for name, more in as_built_args(as_built).items():

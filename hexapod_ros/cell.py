@@ -166,7 +166,7 @@ def as_built_args(as_built: str) -> dict[str, list[str]]:
     file and the field) and handed to joint_driver_sim. {} for the default machine."""
     if not as_built:
         return {}
-    from hexapod_ros.core.as_built import load_as_built
+    from hexapod_ros.core.model.as_built import load_as_built
 
     path = Path(as_built).resolve()
     load_as_built(path, geometry_dir=config_dir())  # GeometryError with the reason
@@ -176,7 +176,7 @@ def as_built_args(as_built: str) -> dict[str, list[str]]:
 def run_cell(config: str | None = None, enable: bool = False, status_period: float = 1.0,
              duration: float = 0.0, as_built: str = "") -> int:
     """The `hexapod cell` command. duration > 0 stops after that many seconds (for scripts)."""
-    from hexapod_ros.core.geometry import GeometryError
+    from hexapod_ros.core.model.geometry import GeometryError
 
     try:
         cell = Cell(Path(config) if config else None, extra_args=as_built_args(as_built))

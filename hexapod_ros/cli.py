@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros import json_out
-from hexapod_ros.core.geometry import LEG_NAMES, GeometryError, load_geometry
-from hexapod_ros.core.kinematics import Kinematics
-from hexapod_ros.core.orientation import canonical_tt, matrix_to_tt, tt_to_matrix
+from hexapod_ros.core.model.geometry import LEG_NAMES, GeometryError, load_geometry
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import canonical_tt, matrix_to_tt, tt_to_matrix
 from hexapod_ros.resources import default_geometry_file
 
 
@@ -47,7 +47,7 @@ def _kinematics(path: str | None) -> Kinematics:
 
 def _corrections(path: str | None) -> Any:
     """The geometry file's actuator corrections (identity unless it is a calibrated model)."""
-    from hexapod_ros.core.calibrated_model import load_calibrated
+    from hexapod_ros.core.model.calibrated_model import load_calibrated
 
     try:
         return load_calibrated(path or default_geometry_file()).actuators

@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros import json_out
-from hexapod_ros.core.geometry import GeometryError, load_geometry
-from hexapod_ros.core.kinematics import Kinematics, pose_from_tt
-from hexapod_ros.core.orientation import (
+from hexapod_ros.core.model.geometry import GeometryError, load_geometry
+from hexapod_ros.core.model.kinematics import Kinematics, pose_from_tt
+from hexapod_ros.core.model.orientation import (
     matrix_to_quaternion,
     quaternion_to_matrix,
     rotation_angle_between,
@@ -147,9 +147,9 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
     from hexapod_ros.bag.store import BagError
     from hexapod_ros.calibration_report import write_outputs
     from hexapod_ros.campaign_run import run_campaign
-    from hexapod_ros.core.as_built import load_as_built
-    from hexapod_ros.core.calibration_direct import CalibrationError
-    from hexapod_ros.core.calibration_pipeline import commanded_vs_measured, run_calibration
+    from hexapod_ros.core.calibration.direct import CalibrationError
+    from hexapod_ros.core.calibration.pipeline import commanded_vs_measured, run_calibration
+    from hexapod_ros.core.model.as_built import load_as_built
     from hexapod_ros.resources import config_dir
 
     bag = Path(camp["bag"])

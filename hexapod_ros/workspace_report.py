@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.geometry import HexapodGeometry
-from hexapod_ros.core.workspace import (
+from hexapod_ros.core.model.geometry import HexapodGeometry
+from hexapod_ros.core.workspace.analysis import (
     TiltWorkspace,
     inscribed_cylinder,
     inscribed_sphere,

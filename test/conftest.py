@@ -13,8 +13,8 @@ from typing import Any
 import pytest
 from hypothesis import settings
 
-from hexapod_ros.core.geometry import HexapodGeometry, load_geometry
-from hexapod_ros.core.kinematics import Kinematics
+from hexapod_ros.core.model.geometry import HexapodGeometry, load_geometry
+from hexapod_ros.core.model.kinematics import Kinematics
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config"

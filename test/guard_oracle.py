@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.kinematics import Kinematics
-from hexapod_ros.core.orientation import tt_to_matrix
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import tt_to_matrix
 
 TIERS = ("base_angle", "platform_angle", "clearance", "sigma_min")
 
@@ -145,7 +145,7 @@ def crossing_legs_kinematics(nominal: Any) -> Kinematics:
     platform joints paired across them), so that leg interference binds over the workspace: on the
     MOOG 5000E the closest legs are always two that meet near a base joint pair, 254 mm apart, and
     the interference tier can only trip with legs over 254 mm thick."""
-    from hexapod_ros.core.geometry import make_geometry
+    from hexapod_ros.core.model.geometry import make_geometry
 
     c = np.radians(np.repeat([0.0, 120.0, 240.0], 2))
     sgn = np.tile([-1.0, 1.0], 3)

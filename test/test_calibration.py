@@ -11,16 +11,16 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from conftest import CONFIG
-from hexapod_ros.core.as_built import AsBuiltCell, load_as_built
-from hexapod_ros.core.calibrated_model import load_calibrated, save_calibrated
-from hexapod_ros.core.calibration_direct import IDENTIFICATION_STEPS, CalibrationError, direct_calibration
-from hexapod_ros.core.calibration_indirect import indirect_calibration, nominal_in_reflector_frame
-from hexapod_ros.core.calibration_pipeline import CalibrationOutcome, run_calibration
-from hexapod_ros.core.campaign_sim import simulate_campaign
-from hexapod_ros.core.frame_fit import Rigid, paper_frame
-from hexapod_ros.core.orientation import rotation_vector_to_matrix
-from hexapod_ros.core.sphere_fit import SphereFitError, algebraic_sphere, fit_sphere
-from hexapod_ros.core.tracker_targets import DEFAULT_LAYOUT
+from hexapod_ros.core.calibration.direct import IDENTIFICATION_STEPS, CalibrationError, direct_calibration
+from hexapod_ros.core.calibration.indirect import indirect_calibration, nominal_in_reflector_frame
+from hexapod_ros.core.calibration.pipeline import CalibrationOutcome, run_calibration
+from hexapod_ros.core.metrology.frame_fit import Rigid, paper_frame
+from hexapod_ros.core.metrology.sphere_fit import SphereFitError, algebraic_sphere, fit_sphere
+from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT
+from hexapod_ros.core.model.as_built import AsBuiltCell, load_as_built
+from hexapod_ros.core.model.calibrated_model import load_calibrated, save_calibrated
+from hexapod_ros.core.model.orientation import rotation_vector_to_matrix
+from hexapod_ros.core.sim.campaign import simulate_campaign
 
 
 def _cap(rng: np.random.Generator, n: int, half_angle: float, radius: float, centre: np.ndarray,
@@ -113,7 +113,7 @@ def test_degenerate_input_is_refused_with_a_reason(pts: np.ndarray, why: str) ->
        t=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)))
 def test_the_paper_frame_undoes_any_placement_of_the_nominal_joints(w: tuple[float, float, float],
                                                                     t: tuple[float, float, float]) -> None:
-    from hexapod_ros.core.geometry import load_geometry
+    from hexapod_ros.core.model.geometry import load_geometry
 
     nom = load_geometry(CONFIG / "moog_5000e.yaml")
     move = Rigid(rotation_vector_to_matrix(np.array(w)), np.array(t))
@@ -123,8 +123,8 @@ def test_the_paper_frame_undoes_any_placement_of_the_nominal_joints(w: tuple[flo
 
 
 def test_the_paper_frame_puts_the_barycentre_and_plane_where_the_nominal_ones_are() -> None:
-    from hexapod_ros.core.frame_fit import best_fit_plane
-    from hexapod_ros.core.geometry import load_geometry
+    from hexapod_ros.core.metrology.frame_fit import best_fit_plane
+    from hexapod_ros.core.model.geometry import load_geometry
 
     nom = load_geometry(CONFIG / "moog_5000e.yaml")
     rng = np.random.default_rng(5)

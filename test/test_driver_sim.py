@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from hexapod_ros.core.actuator import ActuatorBank, ActuatorErrors, ActuatorParams
-from hexapod_ros.core.as_built import AsBuiltCell, load_as_built
-from hexapod_ros.core.driver_sim import DriverParams, DriveState, SimulatedDriver
-from hexapod_ros.core.geometry import GeometryError
+from hexapod_ros.core.model.as_built import AsBuiltCell, load_as_built
+from hexapod_ros.core.model.geometry import GeometryError
+from hexapod_ros.core.sim.actuator import ActuatorBank, ActuatorErrors, ActuatorParams
+from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
 
 
 @pytest.fixture(scope="module")

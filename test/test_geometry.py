@@ -11,8 +11,8 @@ import pytest
 import yaml
 
 from conftest import CONFIG, DATA
-from hexapod_ros.core.geometry import GeometryError, HexapodGeometry, load_geometry, save_geometry
-from hexapod_ros.core.kinematics import Kinematics
+from hexapod_ros.core.model.geometry import GeometryError, HexapodGeometry, load_geometry, save_geometry
+from hexapod_ros.core.model.kinematics import Kinematics
 
 
 def nominal_dict() -> dict[str, Any]:

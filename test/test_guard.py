@@ -7,10 +7,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from hexapod_ros.core.geometry import make_geometry
-from hexapod_ros.core.guard import Envelope, Guard, GuardLimits, Violation, segment_distances
-from hexapod_ros.core.kinematics import Kinematics
-from hexapod_ros.core.orientation import tt_to_matrix
+from hexapod_ros.core.model.geometry import make_geometry
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import tt_to_matrix
+from hexapod_ros.core.motion.guard import Envelope, Guard, GuardLimits, Violation, segment_distances
 
 
 @pytest.fixture(scope="module")

@@ -8,9 +8,9 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from hexapod_ros.core.geometry import HexapodGeometry
-from hexapod_ros.core.kinematics import FKStatus, Kinematics, LegStatus, pose_from_tt
-from hexapod_ros.core.orientation import rotation_angle_between, tt_to_matrix
+from hexapod_ros.core.model.geometry import HexapodGeometry
+from hexapod_ros.core.model.kinematics import FKStatus, Kinematics, LegStatus, pose_from_tt
+from hexapod_ros.core.model.orientation import rotation_angle_between, tt_to_matrix
 
 
 def reference_lengths(geom: HexapodGeometry, p: np.ndarray, r: np.ndarray) -> np.ndarray:

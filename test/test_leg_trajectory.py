@@ -1,4 +1,4 @@
-"""The driver's motion buffer (core.leg_trajectory) and the batched simulated servo, against independent
+"""The driver's motion buffer (core.motion.leg_trajectory) and the batched simulated servo, against independent
 oracles: closed-form trajectories, the period-by-period stepping, the numpy twins of the compiled kernels."""
 
 from __future__ import annotations
@@ -9,10 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import CONFIG
-from hexapod_ros.core.actuator import ActuatorBank, ActuatorParams
-from hexapod_ros.core.as_built import AsBuiltCell, load_as_built
-from hexapod_ros.core.driver_sim import DriveState, SimulatedDriver
-from hexapod_ros.core.leg_trajectory import LegSegment, QueueLimits, TrajectoryQueue, TrajectoryState
+from hexapod_ros.core.model.as_built import AsBuiltCell, load_as_built
+from hexapod_ros.core.motion.leg_trajectory import LegSegment, QueueLimits, TrajectoryQueue, TrajectoryState
+from hexapod_ros.core.sim.actuator import ActuatorBank, ActuatorParams
+from hexapod_ros.core.sim.driver import DriveState, SimulatedDriver
 
 DIRECTION = np.array([1.0, -0.5, 0.3, 0.8, -1.0, 0.2])
 

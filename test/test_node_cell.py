@@ -22,10 +22,10 @@ import yaml
 
 from conftest import CONFIG, VENV_BIN, wait_for
 from hexapod_ros.cell import Cell
-from hexapod_ros.core.as_built import load_as_built
-from hexapod_ros.core.geometry import LEG_NAMES
-from hexapod_ros.core.kinematics import Kinematics
-from hexapod_ros.core.orientation import matrix_to_quaternion, quaternion_to_matrix
+from hexapod_ros.core.model.as_built import load_as_built
+from hexapod_ros.core.model.geometry import LEG_NAMES
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import matrix_to_quaternion, quaternion_to_matrix
 
 _CELL = yaml.safe_load((CONFIG / "cell.yaml").read_text())
 _PLANNER = _CELL["trajectory_planner"]["ros__parameters"]
@@ -677,7 +677,7 @@ def test_goals_in_the_tool_and_the_work_frame_reach_their_base_pose(client: Clie
         if frame == "tool":
             goal.waypoints[0].orientation.w = 1.0
         else:
-            from hexapod_ros.core.orientation import matrix_to_quaternion
+            from hexapod_ros.core.model.orientation import matrix_to_quaternion
 
             q = matrix_to_quaternion(r0)
             (goal.waypoints[0].orientation.x, goal.waypoints[0].orientation.y, goal.waypoints[0].orientation.z,

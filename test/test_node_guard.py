@@ -195,8 +195,8 @@ def test_a_reload_never_mixes_geometries_and_waits_for_the_stream_to_rest(guard_
     from hostile_files import CALIBRATED
 
     from conftest import CONFIG
-    from hexapod_ros.core.calibrated_model import load_calibrated
-    from hexapod_ros.core.kinematics import Kinematics
+    from hexapod_ros.core.model.calibrated_model import load_calibrated
+    from hexapod_ros.core.model.kinematics import Kinematics
 
     node, ex = client
     srv_node = rclpy.create_node(f"guard_reload_client_{time.monotonic_ns()}")
@@ -286,8 +286,8 @@ def test_every_tier_over_dds_near_its_threshold(guard_node: NodeProcess, client:
     from rcl_interfaces.msg import ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
 
-    from hexapod_ros.core.geometry import save_geometry
-    from hexapod_ros.core.orientation import matrix_to_quaternion
+    from hexapod_ros.core.model.geometry import save_geometry
+    from hexapod_ros.core.model.orientation import matrix_to_quaternion
 
     case = threshold_case(kin, tier, {"base_angle": 11, "platform_angle": 12, "clearance": 13, "sigma_min": 14}[tier],
                           n_poses=2000, n_pairs=15)

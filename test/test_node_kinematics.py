@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG, DATA, NodeProcess, call_service, node_from_config, wait_for
-from hexapod_ros.core.kinematics import FKStatus, Kinematics, pose_from_tt
-from hexapod_ros.core.orientation import matrix_to_quaternion, quaternion_to_matrix, rotation_angle_between
+from hexapod_ros.core.model.kinematics import FKStatus, Kinematics, pose_from_tt
+from hexapod_ros.core.model.orientation import matrix_to_quaternion, quaternion_to_matrix, rotation_angle_between
 
 rclpy = pytest.importorskip("rclpy")
 from geometry_msgs.msg import PoseStamped  # noqa: E402
@@ -110,7 +110,7 @@ def test_joint_states_to_platform_pose(server: NodeProcess, kin: Kinematics) -> 
 
     from rclpy.executors import SingleThreadedExecutor
 
-    from hexapod_ros.core.orientation import tt_to_matrix
+    from hexapod_ros.core.model.orientation import tt_to_matrix
 
     node = rclpy.create_node("test_joint_state_stream")
     executor = SingleThreadedExecutor()
@@ -181,7 +181,7 @@ def test_load_geometry_at_run_time(server: NodeProcess, rclpy_node: Any, tmp_pat
 def test_a_calibrated_geometry_applies_its_actuator_corrections(server: NodeProcess, rclpy_node: Any) -> None:
     """Leg lengths on the interface are actuator lengths: IK answers what to command, FK takes what
     the encoders say; the kinematics between them work on the real joint-centre distances."""
-    from hexapod_ros.core.calibrated_model import load_calibrated
+    from hexapod_ros.core.model.calibrated_model import load_calibrated
 
     path = Path(__file__).resolve().parent.parent / "bags" / "sample-campaign-calibrated.yaml"
     cal = load_calibrated(path)

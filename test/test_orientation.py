@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from hexapod_ros.core.orientation import (
+from hexapod_ros.core.model.orientation import (
     canonical_tt,
     matrix_to_quaternion,
     matrix_to_tt,

@@ -8,10 +8,10 @@ import ruckig
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hexapod_ros.core.frames import Frame, platform_to_tcp, tcp_to_platform
-from hexapod_ros.core.kinematics import Kinematics
-from hexapod_ros.core.orientation import rotation_angle_between, tt_to_matrix
-from hexapod_ros.core.trajectory import (
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import rotation_angle_between, tt_to_matrix
+from hexapod_ros.core.model.rigid import Frame, platform_to_tcp, tcp_to_platform
+from hexapod_ros.core.motion.trajectory import (
     MotionLimits,
     PathPlanner,
     PathType,

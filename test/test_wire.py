@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from hexapod_ros.core.geometry import LEG_NAMES
+from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.nodes.wire import JointStateReader, JointStateWire, PoseStampedWire
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)

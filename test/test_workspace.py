@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hexapod_ros.core.geometry import HexapodGeometry
-from hexapod_ros.core.kinematics import Kinematics
-from hexapod_ros.core.orientation import tt_to_matrix
-from hexapod_ros.core.tilt_cone import leg_length_extremes, make_tilt_cone, tilt_rotation, tilt_to_tt
-from hexapod_ros.core.workspace import (
+from hexapod_ros.core.model.geometry import HexapodGeometry
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import tt_to_matrix
+from hexapod_ros.core.workspace.analysis import (
     WorkspaceError,
     constant_orientation_workspace,
     inscribed_cylinder,
@@ -18,6 +17,7 @@ from hexapod_ros.core.workspace import (
     singularity_certificate,
     tilt_workspace,
 )
+from hexapod_ros.core.workspace.tilt_cone import leg_length_extremes, make_tilt_cone, tilt_rotation, tilt_to_tt
 
 TILT = np.radians(6.0)
 
@@ -159,7 +159,7 @@ def test_bad_requests(nominal: HexapodGeometry) -> None:
 
 
 def test_halfspace_volume_closed_form() -> None:
-    from hexapod_ros.core.cell_volume import halfspace_volume
+    from hexapod_ros.core.workspace.cell_volume import halfspace_volume
 
     rng = np.random.default_rng(7)
     s = 0.01
@@ -178,8 +178,8 @@ def test_halfspace_volume_closed_form() -> None:
 def test_partial_cell_volumes_bracket_monte_carlo(ws, nominal: HexapodGeometry) -> None:  # type: ignore[no-untyped-def]
     """Within the undecided cells, the certified partial volumes bracket a Monte Carlo estimate
     (points tested against a fine orientation grid: the sampled test over-, the certified under-counts)."""
-    from hexapod_ros.core.cell_volume import undecided_cell_volumes
-    from hexapod_ros.core.tilt_cone import leg_extremes_nested, make_nested_cone
+    from hexapod_ros.core.workspace.cell_volume import undecided_cell_volumes
+    from hexapod_ros.core.workspace.tilt_cone import leg_extremes_nested, make_nested_cone
 
     nc = make_nested_cone(nominal.platform_joints, TILT)
     c, s = ws.boundary.centres, float(ws.boundary.sides[0])
@@ -201,7 +201,7 @@ def test_partial_cell_volumes_bracket_monte_carlo(ws, nominal: HexapodGeometry) 
 
 
 def test_torsion_free_set_contains_the_zero_torsion_set(nominal: HexapodGeometry, kin: Kinematics) -> None:
-    from hexapod_ros.core.workspace import cone_margins, torsion_free_margins
+    from hexapod_ros.core.workspace.analysis import cone_margins, torsion_free_margins
 
     rng = np.random.default_rng(9)
     pts = kin.home_position + rng.uniform(-0.25, 0.25, (300, 3))
@@ -221,7 +221,7 @@ def test_torsion_free_set_contains_the_zero_torsion_set(nominal: HexapodGeometry
 
 
 def test_constant_orientation_with_joint_cones(nominal: HexapodGeometry, kin: Kinematics) -> None:
-    from hexapod_ros.core.guard import Guard, GuardLimits
+    from hexapod_ros.core.motion.guard import Guard, GuardLimits
 
     guard = Guard(kin, GuardLimits(base_joint_half_angle=np.radians(12), platform_joint_half_angle=np.radians(12)))
     lim = guard.limits

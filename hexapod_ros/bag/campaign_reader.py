@@ -1,4 +1,4 @@
-"""Read a recorded calibration campaign from a bag into core.calibration_data.CampaignData.
+"""Read a recorded calibration campaign from a bag into core.calibration.data.CampaignData.
 
 Topics: /hexapod/calibration/events (CalibrationEvent) and /tracker/measurements
 (TrackerMeasurement, the valid and registered ones, base frame). The bag is read chunk by chunk
@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.calibration_data import CampaignData, EventRecord, PointRecord, assemble_campaign
-from hexapod_ros.core.orientation import quaternion_to_matrix
+from hexapod_ros.core.calibration.data import CampaignData, EventRecord, PointRecord, assemble_campaign
+from hexapod_ros.core.model.orientation import quaternion_to_matrix
 
 from .mcap_scan import ChunkNote, McapScanError, scan_bag
 from .store import BagError, make_typestore

@@ -27,7 +27,7 @@ def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: Flo
                   measured_velocity: FloatArray, at_hard_stop: NDArray[np.bool_], x_d: FloatArray, v_d: FloatArray,
                   a_d: FloatArray, load: FloatArray, servo_on: bool, noise: FloatArray, params: FloatArray,
                   offset: FloatArray, gain: FloatArray, stop_min: FloatArray, stop_max: FloatArray) -> None:
-    """One servo period of the six actuators, in place (see core.actuator for the model).
+    """One servo period of the six actuators, in place (see core.sim.actuator for the model).
 
     params: [m_eff, Kp, Kv, Ki, v_max, F_max, c_viscous, F_coulomb, v_coulomb, dt, substeps,
     encoder_resolution]; noise (6,) encoder noise of this period, m."""

@@ -3,7 +3,7 @@
 Services (std_srvs/Trigger; the answer's message is the step's summary, progress goes to
 /hexapod/calibration/events as hexapod_interfaces/msg/CalibrationEvent):
   /hexapod/calibration/register_station  the tracker station from the three base nests
-  /hexapod/calibration/base_joints       poses sweeping every leg's lower body (core.campaign),
+  /hexapod/calibration/base_joints       poses sweeping every leg's lower body (core.calibration.campaign),
                                          leg balls and platform reflectors measured at each (the
                                          reflectors give the indirect method its translated poses)
   /hexapod/calibration/platform_joints   platform rotations sweeping the upper rods; rod balls and
@@ -35,8 +35,8 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from hexapod_ros import json_out
-from hexapod_ros.core import campaign
-from hexapod_ros.core.guard import Guard
+from hexapod_ros.core.calibration import campaign
+from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.nodes.common import exit_after_grace, load_model, service_qos, wait_until_matched
 from hexapod_ros.nodes.conversions import arrays_to_pose
 

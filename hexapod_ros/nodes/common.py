@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.calibrated_model import ActuatorCorrection, load_calibrated
-from hexapod_ros.core.geometry import GeometryError
-from hexapod_ros.core.kinematics import Kinematics
+from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, load_calibrated
+from hexapod_ros.core.model.geometry import GeometryError
+from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.resources import default_geometry_file
 
 

@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hexapod_ros.core.geometry import LEG_NAMES
-from hexapod_ros.core.orientation import quaternion_to_matrix
+from hexapod_ros.core.model.geometry import LEG_NAMES
+from hexapod_ros.core.model.orientation import quaternion_to_matrix
 
 FloatArray = NDArray[np.float64]
 

@@ -11,7 +11,7 @@ Deactivate stops the legs (controlled) and halts the servo thread.
 Topics (SI):
   in  /hexapod/driver/trajectory   hexapod_interfaces/msg/LegTrajectorySegment: the motion, handed over
                                    ahead in segments (from workspace_guard), queued and interpolated on
-                                   the driver's own clock (core.leg_trajectory)
+                                   the driver's own clock (core.motion.leg_trajectory)
   in  /hexapod/driver/command      sensor_msgs/JointState, leg_1..leg_6 lengths (m), header.stamp =
                                    the time the setpoint applies to (0 = on arrival): the jog stream
   out /hexapod/joint_states        sensor_msgs/JointState: encoder positions (m), velocities (m/s),
@@ -42,11 +42,11 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from hexapod_ros.core.actuator import ActuatorParams
-from hexapod_ros.core.as_built import load_as_built
-from hexapod_ros.core.driver_sim import DriverParams, DriveState, SimulatedDriver
-from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
-from hexapod_ros.core.leg_trajectory import LegSegment
+from hexapod_ros.core.model.as_built import load_as_built
+from hexapod_ros.core.model.geometry import LEG_NAMES, GeometryError
+from hexapod_ros.core.motion.leg_trajectory import LegSegment
+from hexapod_ros.core.sim.actuator import ActuatorParams
+from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
 from hexapod_ros.nodes.common import StreamLane, run_node, service_qos
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_state_lengths, stream_reader_qos
 from hexapod_ros.nodes.wire import JointStateWire, WireLayoutError
@@ -62,7 +62,7 @@ MAX_CATCH_UP = 1000
 
 
 class JointDriverSim(LifecycleNode):
-    """Thin ROS shell over hexapod_ros.core.driver_sim.SimulatedDriver."""
+    """Thin ROS shell over hexapod_ros.core.sim.driver.SimulatedDriver."""
 
     def __init__(self) -> None:
         super().__init__("joint_driver_sim")
@@ -88,7 +88,7 @@ class JointDriverSim(LifecycleNode):
             description="SCHED_FIFO priority of the servo thread (1..99; 0 = normal scheduling)"))
         for name in ("moving_mass", "max_force", "max_velocity", "encoder_resolution", "encoder_noise",
                      "position_gain", "velocity_bandwidth", "integral_corner"):
-            self.declare_parameter(f"actuator.{name}", float(getattr(ap, name)), desc(description="SI, see core.actuator"))
+            self.declare_parameter(f"actuator.{name}", float(getattr(ap, name)), desc(description="SI, see core.sim.actuator"))
         self.declare_parameter("batch_period", 0.01, desc(
             description="s of simulated servo periods stepped at once by the simulation thread (the servo and "
                         "plant still run at servo_rate in simulated time)"))
@@ -376,7 +376,7 @@ class JointDriverSim(LifecycleNode):
             self.get_logger().error(why)
 
     def _on_segment(self, msg: LegTrajectorySegment) -> None:
-        """A trajectory segment from the guard: queued by the drive (core.leg_trajectory), or refused
+        """A trajectory segment from the guard: queued by the drive (core.motion.leg_trajectory), or refused
         with its reason (a refused segment of the executing trajectory stops the drive with a FAULT)."""
         traj = msg.trajectory
         now = self.get_clock().now().nanoseconds * 1e-9

@@ -28,9 +28,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
-from hexapod_ros.core.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
-from hexapod_ros.core.orientation import matrix_to_tt
+from hexapod_ros.core.model.geometry import LEG_NAMES, GeometryError
+from hexapod_ros.core.model.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
+from hexapod_ros.core.model.orientation import matrix_to_tt
 from hexapod_ros.nodes.common import load_model, run_node, service_qos
 from hexapod_ros.nodes.conversions import (
     RequestError,
@@ -47,7 +47,7 @@ SERVICE_PREFIX = "/hexapod/kinematics"
 
 
 class KinematicsServer(Node):
-    """Thin ROS shell over hexapod_ros.core.kinematics."""
+    """Thin ROS shell over hexapod_ros.core.model.kinematics."""
 
     def __init__(self) -> None:
         super().__init__("kinematics_server")

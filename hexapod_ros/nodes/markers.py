@@ -10,9 +10,9 @@ from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from hexapod_ros.core.display import platform_joints_in_base, stroke_colours, stroke_fraction
-from hexapod_ros.core.geometry import LEG_NAMES, HexapodGeometry
-from hexapod_ros.core.guard import Envelope
+from hexapod_ros.core.model.display import platform_joints_in_base, stroke_colours, stroke_fraction
+from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
+from hexapod_ros.core.motion.guard import Envelope
 
 
 def _pt(v: np.ndarray) -> Point:

@@ -2,7 +2,7 @@
 
 Sources behind one interface (parameter `source`):
   simulated  a tracker at `station_pose` measuring the true target positions from
-             /hexapod/sim/ground_truth, with the range + two-angle noise of core.tracker and lost
+             /hexapod/sim/ground_truth, with the range + two-angle noise of core.metrology.tracker and lost
              beams; `/tracker/measure` measures named targets on request
   file       `/tracker/import_file` reads a point list (format in the README) and publishes it
   stream     a TCP server on 127.0.0.1:`stream_port` taking the same records, one per line
@@ -28,10 +28,10 @@ from hexapod_interfaces.srv import ImportPoints, Measure, RegisterStation, SetSt
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
-from hexapod_ros.core.orientation import tt_to_matrix
-from hexapod_ros.core.pointfile import PointFileError, PointRecord, PointStream, parse_points
-from hexapod_ros.core.tracker import RegistrationError, Station, TrackerErrorModel, measure, register_station
-from hexapod_ros.core.tracker_targets import DEFAULT_LAYOUT, target_positions
+from hexapod_ros.core.metrology.pointfile import PointFileError, PointRecord, PointStream, parse_points
+from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, target_positions
+from hexapod_ros.core.metrology.tracker import RegistrationError, Station, TrackerErrorModel, measure, register_station
+from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.nodes.common import StreamLane, run_node, service_qos
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
 
@@ -395,7 +395,7 @@ class TrackerIngester(LifecycleNode):
             threading.Thread(target=self._client, args=(conn,), daemon=True).start()
 
     def _client(self, conn: socket.socket) -> None:
-        """One connection of the live stream (core.pointfile.PointStream: one reply per line)."""
+        """One connection of the live stream (core.metrology.pointfile.PointStream: one reply per line)."""
         stream = PointStream(default_unit="mm", max_line=int(self.get_parameter("stream_max_line").value))
         with conn:
             conn.settimeout(0.5)

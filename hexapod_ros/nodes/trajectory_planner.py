@@ -11,7 +11,7 @@ Topics:
                                   the executing trajectory's time, tracking error and end
   in  /hexapod/guard/safety_state the guard's latched state (a refused segment aborts the goal)
 
-A goal is planned (core.trajectory), then checked whole by /hexapod/guard/check_trajectory before
+A goal is planned (core.motion.trajectory), then checked whole by /hexapod/guard/check_trajectory before
 any motion: refused with the guard's reason and the executable fraction. The validated, timed path is
 then handed over ahead of the clock in segments through the guard (which checks every sample again
 and converts to leg space) to the driver, which queues them and interpolates on its own clock: a
@@ -41,10 +41,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from hexapod_ros.core.frames import Frame, platform_to_tcp
-from hexapod_ros.core.geometry import GeometryError
-from hexapod_ros.core.orientation import matrix_to_quaternion, tt_to_matrix
-from hexapod_ros.core.trajectory import MotionLimits, PathPlanner, PathType, PlanningError, TimedPath, path_twists
+from hexapod_ros.core.model.geometry import GeometryError
+from hexapod_ros.core.model.orientation import matrix_to_quaternion, tt_to_matrix
+from hexapod_ros.core.model.rigid import Frame, platform_to_tcp
+from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, PlanningError, TimedPath, path_twists
 from hexapod_ros.nodes.common import (
     Model,
     exit_after_grace,
@@ -87,7 +87,7 @@ class _Run:
 
 
 class TrajectoryPlanner(Node):
-    """Thin ROS shell over hexapod_ros.core.trajectory."""
+    """Thin ROS shell over hexapod_ros.core.motion.trajectory."""
 
     def __init__(self) -> None:
         super().__init__("trajectory_planner")

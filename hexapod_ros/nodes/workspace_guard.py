@@ -46,9 +46,9 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
 
-from hexapod_ros.core.geometry import LEG_NAMES, GeometryError
-from hexapod_ros.core.guard import Envelope, Guard, GuardLimits, Violation
-from hexapod_ros.core.orientation import quaternion_to_matrix
+from hexapod_ros.core.model.geometry import LEG_NAMES, GeometryError
+from hexapod_ros.core.model.orientation import quaternion_to_matrix
+from hexapod_ros.core.motion.guard import Envelope, Guard, GuardLimits, Violation
 from hexapod_ros.nodes.common import Model, StreamLane, load_model, run_node, service_qos
 from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
@@ -72,7 +72,7 @@ def _rng(lo: float, hi: float) -> list[FloatingPointRange]:
 
 
 class WorkspaceGuard(Node):
-    """Thin ROS shell over hexapod_ros.core.guard."""
+    """Thin ROS shell over hexapod_ros.core.motion.guard."""
 
     def __init__(self) -> None:
         super().__init__("workspace_guard")

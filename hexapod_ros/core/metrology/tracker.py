@@ -114,7 +114,7 @@ class Registration:
 
 def fit_rigid(points_t: FloatArray, points_b: FloatArray) -> Station:
     """Least-squares rigid transform x_B = R x_T + p (Kabsch with the reflection guard), K >= 3 points."""
-    from .frame_fit import fit_rigid as kabsch
+    from hexapod_ros.core.metrology.frame_fit import fit_rigid as kabsch
 
     t = kabsch(points_t, points_b)
     return Station(t.rotation, t.translation)

@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .calibrated_model import ActuatorCorrection
-from .calibration_data import PoseData
-from .calibration_direct import CalibrationError, ReflectorFrame
-from .frame_fit import Rigid, fit_rigid
+from hexapod_ros.core.calibration.data import PoseData
+from hexapod_ros.core.calibration.direct import CalibrationError, ReflectorFrame
+from hexapod_ros.core.metrology.frame_fit import Rigid, fit_rigid
+from hexapod_ros.core.model.calibrated_model import ActuatorCorrection
 
 FloatArray = NDArray[np.float64]
 

@@ -1,4 +1,4 @@
-"""A calibration campaign simulated without ROS: the same poses (core.campaign), the as-built cell
+"""A calibration campaign simulated without ROS: the same poses (core.calibration.campaign), the as-built cell
 at rest at each commanded pose, the same tracker error model and target layout as the ingester.
 
 For tests and studies of the analysis against known truth (what the nodes record, minus the
@@ -10,9 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .as_built import AsBuiltCell
-from .calibration_data import CampaignData, PoseData
-from .campaign import (
+from hexapod_ros.core.calibration.campaign import (
     STEP_TARGETS,
     actuator_poses,
     base_joint_poses,
@@ -20,10 +18,12 @@ from .campaign import (
     scaled,
     validation_poses,
 )
-from .guard import Guard
-from .kinematics import Kinematics
-from .tracker import Station, TrackerErrorModel, measure
-from .tracker_targets import DEFAULT_LAYOUT, TargetLayout, target_positions
+from hexapod_ros.core.calibration.data import CampaignData, PoseData
+from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, TargetLayout, target_positions
+from hexapod_ros.core.metrology.tracker import Station, TrackerErrorModel, measure
+from hexapod_ros.core.model.as_built import AsBuiltCell
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.motion.guard import Guard
 
 FloatArray = NDArray[np.float64]
 DEFAULT_STATION = Station(np.eye(3), np.zeros(3))
@@ -35,7 +35,7 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
     """Every step's poses commanded on the nominal model, reached by the as-built cell, measured."""
     model = model or TrackerErrorModel()
     if station is None:
-        from .orientation import tt_to_matrix
+        from hexapod_ros.core.model.orientation import tt_to_matrix
 
         station = Station(tt_to_matrix(2.7, 0.05, 0.4).reshape(3, 3), np.array([3.2, -1.6, 1.3]))
     guard = Guard(Kinematics(cell.nominal))
@@ -64,4 +64,4 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
                     pose.points[name] = station.to_base(mean_t[j])
                     pose.covariances[name] = station.covariance_to_base(cov_t[j])
             poses.append(pose)
-    return CampaignData(poses, ["register_station", *steps], {}, "simulated (core.campaign_sim)")
+    return CampaignData(poses, ["register_station", *steps], {}, "simulated (core.sim.campaign)")

@@ -40,9 +40,9 @@ import ruckig
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
-from .frames import Frame, platform_to_tcp, tcp_to_platform
-from .kinematics import Kinematics
-from .orientation import matrix_to_rotation_vector, rotation_vector_to_matrix
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import matrix_to_rotation_vector, rotation_vector_to_matrix
+from hexapod_ros.core.model.rigid import Frame, platform_to_tcp, tcp_to_platform
 
 FloatArray = NDArray[np.float64]
 MIN_BLEND = 1e-6  # m: a shorter corner blend is no blend (the corner is stopped at)

@@ -20,9 +20,9 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from .config_file import parse_guarded, read_yaml_file
-from .frame_fit import Rigid
-from .geometry import LEG_NAMES, LENGTH_UNITS, GeometryError, HexapodGeometry, geometry_from_dict
+from hexapod_ros.core.config_file import parse_guarded, read_yaml_file
+from hexapod_ros.core.metrology.frame_fit import Rigid
+from hexapod_ros.core.model.geometry import LEG_NAMES, LENGTH_UNITS, GeometryError, HexapodGeometry, geometry_from_dict
 
 FloatArray = NDArray[np.float64]
 

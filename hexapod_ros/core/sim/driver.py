@@ -27,10 +27,10 @@ import numpy as np
 import ruckig
 from numpy.typing import NDArray
 
-from .actuator import ActuatorBank, ActuatorParams
-from .as_built import AsBuiltCell
-from .geometry import LEG_NAMES
-from .leg_trajectory import LegSegment, QueueLimits, TrajectoryQueue, TrajectoryState
+from hexapod_ros.core.model.as_built import AsBuiltCell
+from hexapod_ros.core.model.geometry import LEG_NAMES
+from hexapod_ros.core.motion.leg_trajectory import LegSegment, QueueLimits, TrajectoryQueue, TrajectoryState
+from hexapod_ros.core.sim.actuator import ActuatorBank, ActuatorParams
 
 FloatArray = NDArray[np.float64]
 STREAM_BUFFER = 512  # setpoints held ahead of time (about 1 s at 500 Hz)

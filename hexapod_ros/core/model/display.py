@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .geometry import HexapodGeometry
+from hexapod_ros.core.model.geometry import HexapodGeometry
 
 FloatArray = NDArray[np.float64]
 

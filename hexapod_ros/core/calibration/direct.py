@@ -8,7 +8,7 @@
    (base frame of the nests).
 3. Platform joint centres B_i: sphere fit of rod ball i, each point brought into F by its pose.
 4. Frames: the calibrated base frame from the A_i and the platform frame from the B_i, as the
-   paper defines them (core.frame_fit.paper_frame); Tables 2 and 3 against nominal.
+   paper defines them (core.metrology.frame_fit.paper_frame); Tables 2 and 3 against nominal.
 5. Actuators: at each pose with reflectors, the real length |B_i - A_i| against the commanded one:
    offset and gain per leg by least squares, residuals checked; Table 4 at the actuator-step poses.
 6. Accuracy (Table 5 style): at the validation poses (never used above) the pose measured with the
@@ -23,14 +23,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .calibrated_model import ActuatorCorrection, CalibratedModel
-from .calibration_data import CampaignData, PoseData
-from .frame_fit import Rigid, fit_rigid_batch, paper_frame
-from .geometry import LEG_NAMES, HexapodGeometry, make_geometry
-from .kinematics import Kinematics
-from .orientation import matrix_to_rotation_vector
-from .sphere_fit import SphereFit, SphereFitError, fit_sphere
-from .tracker_targets import LEG_BALLS, REFLECTORS, ROD_BALLS
+from hexapod_ros.core.calibration.data import CampaignData, PoseData
+from hexapod_ros.core.metrology.frame_fit import Rigid, fit_rigid_batch, paper_frame
+from hexapod_ros.core.metrology.sphere_fit import SphereFit, SphereFitError, fit_sphere
+from hexapod_ros.core.metrology.targets import LEG_BALLS, REFLECTORS, ROD_BALLS
+from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, CalibratedModel
+from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry, make_geometry
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import matrix_to_rotation_vector
 
 FloatArray = NDArray[np.float64]
 IDENTIFICATION_STEPS = ("base_joints", "platform_joints", "actuators")

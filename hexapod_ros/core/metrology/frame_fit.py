@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .orientation import rotation_vector_to_matrix
+from hexapod_ros.core.model.orientation import rotation_vector_to_matrix
 
 FloatArray = NDArray[np.float64]
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .kernels import actuator_step, actuator_steps
+from hexapod_ros.core.kernels import actuator_step, actuator_steps
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .guard import Guard
-from .orientation import matrix_to_rotation_vector, rotation_vector_to_matrix, tt_to_matrix
-from .tracker_targets import LEG_BALLS, REFLECTORS, ROD_BALLS
+from hexapod_ros.core.metrology.targets import LEG_BALLS, REFLECTORS, ROD_BALLS
+from hexapod_ros.core.model.orientation import matrix_to_rotation_vector, rotation_vector_to_matrix, tt_to_matrix
+from hexapod_ros.core.motion.guard import Guard
 
 FloatArray = NDArray[np.float64]
 STROKE_LEVELS = (0.08, 0.50, 0.92)

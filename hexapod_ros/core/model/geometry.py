@@ -249,7 +249,7 @@ def geometry_from_dict(data: Any, source: str = "") -> HexapodGeometry:
 
 def load_geometry(path: str | Path) -> HexapodGeometry:
     """Load and validate a geometry YAML file; GeometryError names the file and the problem."""
-    from .config_file import parse_guarded, read_yaml_file  # it imports GeometryError from here
+    from hexapod_ros.core.config_file import parse_guarded, read_yaml_file  # it imports GeometryError from here
 
     p = Path(path)
     data = read_yaml_file(p, "geometry file")

@@ -20,10 +20,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .actuator import ActuatorErrors
-from .config_file import parse_guarded, read_yaml_file
-from .geometry import LEG_NAMES, LENGTH_UNITS, GeometryError, HexapodGeometry, load_geometry, make_geometry
-from .kinematics import Kinematics
+from hexapod_ros.core.config_file import parse_guarded, read_yaml_file
+from hexapod_ros.core.model.geometry import LEG_NAMES, LENGTH_UNITS, GeometryError, HexapodGeometry, load_geometry, make_geometry
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.sim.actuator import ActuatorErrors
 
 FloatArray = NDArray[np.float64]
 GRAVITY = 9.80665  # m/s^2

@@ -24,10 +24,10 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .geometry import LEG_NAMES, HexapodGeometry
-from .kernels import fk_newton_one
-from .kernels import leg_lengths_tt as _leg_lengths_tt_kernel
-from .orientation import matrix_to_tt, rotation_vector_to_matrix, tt_to_matrix
+from hexapod_ros.core.kernels import fk_newton_one
+from hexapod_ros.core.kernels import leg_lengths_tt as _leg_lengths_tt_kernel
+from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
+from hexapod_ros.core.model.orientation import matrix_to_tt, rotation_vector_to_matrix, tt_to_matrix
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

@@ -21,10 +21,10 @@ from enum import IntFlag
 import numpy as np
 from numpy.typing import NDArray
 
-from .geometry import LEG_NAMES
-from .kernels import guard_check_one
-from .kinematics import Kinematics
-from .orientation import matrix_to_tt, rotation_vector_to_matrix
+from hexapod_ros.core.kernels import guard_check_one
+from hexapod_ros.core.model.geometry import LEG_NAMES
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import matrix_to_tt, rotation_vector_to_matrix
 
 FloatArray = NDArray[np.float64]
 

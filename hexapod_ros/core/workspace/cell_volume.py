@@ -19,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .geometry import HexapodGeometry
-from .tilt_cone import NestedCone, leg_extremes, leg_extremes_nested
+from hexapod_ros.core.model.geometry import HexapodGeometry
+from hexapod_ros.core.workspace.tilt_cone import NestedCone, leg_extremes, leg_extremes_nested
 
 FloatArray = NDArray[np.float64]
 

@@ -2,7 +2,7 @@
 accuracy check of every model on the validation poses, and (for a simulated cell) the truth.
 
 Methods:
-  direct        the paper's §3.1-3.3 (core.calibration_direct)
+  direct        the paper's §3.1-3.3 (core.calibration.direct)
   indirect_42   closure identification of A_i, B_i and length offsets (the classic 42 parameters)
   indirect_48   the same with the actuator gains (real = offset + (1 + gain) commanded)
 The validation poses (the accuracy-check step) are never used for identification; the `best`
@@ -18,10 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .as_built import AsBuiltCell
-from .calibrated_model import ActuatorCorrection, CalibratedModel
-from .calibration_data import CampaignData
-from .calibration_direct import (
+from hexapod_ros.core.calibration.data import CampaignData
+from hexapod_ros.core.calibration.direct import (
     IDENTIFICATION_STEPS,
     AccuracyCheck,
     CalibrationError,
@@ -32,10 +30,12 @@ from .calibration_direct import (
     joint_error_table,
     make_model,
 )
-from .calibration_indirect import IndirectResult, indirect_calibration, nominal_in_reflector_frame
-from .frame_fit import Rigid, fit_rigid, fit_rigid_batch
-from .geometry import HexapodGeometry
-from .tracker_targets import DEFAULT_LAYOUT, REFLECTORS
+from hexapod_ros.core.calibration.indirect import IndirectResult, indirect_calibration, nominal_in_reflector_frame
+from hexapod_ros.core.metrology.frame_fit import Rigid, fit_rigid, fit_rigid_batch
+from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, REFLECTORS
+from hexapod_ros.core.model.as_built import AsBuiltCell
+from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, CalibratedModel
+from hexapod_ros.core.model.geometry import HexapodGeometry
 
 FloatArray = NDArray[np.float64]
 METHODS = ("direct", "indirect_42", "indirect_48")
@@ -203,7 +203,7 @@ def commanded_vs_measured(data: CampaignData, model: CalibratedModel, step: str 
     rot, tr = fit_rigid_batch(refl, meas)
     pc = np.array([p.commanded_position for p in use])
     rc = np.array([p.commanded_rotation for p in use])
-    from .orientation import matrix_to_rotation_vector
+    from hexapod_ros.core.model.orientation import matrix_to_rotation_vector
 
     ang = np.linalg.norm(matrix_to_rotation_vector(np.einsum("nji,njk->nik", rc, rot)), axis=1)
     pred = np.einsum("nij,kj->nki", rc, refl) + pc[:, None, :]

@@ -30,7 +30,7 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import NDArray
 
-from .geometry import LEG_NAMES
+from hexapod_ros.core.model.geometry import LEG_NAMES
 
 FloatArray = NDArray[np.float64]
 

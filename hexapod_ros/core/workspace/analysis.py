@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .cell_volume import undecided_cell_volumes
-from .geometry import HexapodGeometry
-from .tilt_cone import (
+from hexapod_ros.core.model.geometry import HexapodGeometry
+from hexapod_ros.core.workspace.cell_volume import undecided_cell_volumes
+from hexapod_ros.core.workspace.tilt_cone import (
     NestedCone,
     TiltCone,
     leg_extremes,
@@ -553,7 +553,7 @@ def singularity_certificate(geom: HexapodGeometry, ws: TiltWorkspace, covering_a
     cell's half-diagonal and the cone's covering angle (about `covering_angle`, rad: the orientation
     grid is sized so that d_theta/2 and theta_max * d_alpha/2 are each at most half of it).
     """
-    from .kinematics import Kinematics
+    from hexapod_ros.core.model.kinematics import Kinematics
 
     kin = Kinematics(geom)
     n_theta = max(1, int(np.ceil(ws.theta_max / covering_angle)))
@@ -582,7 +582,7 @@ def singularity_certificate(geom: HexapodGeometry, ws: TiltWorkspace, covering_a
         sm = kin.singularity(cells, np.broadcast_to(r, (len(cells), 3, 3)))
         k = int(np.argmin(sm.min_singular_value))
         if sm.min_singular_value[k] < best[0]:
-            from .orientation import matrix_to_tt
+            from hexapod_ros.core.model.orientation import matrix_to_tt
 
             phi, th, sg = matrix_to_tt(r)
             best = (float(sm.min_singular_value[k]), np.r_[cells[k], phi, th, sg])

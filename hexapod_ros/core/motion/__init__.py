@@ -1,0 +1,1 @@
+"""Motion: the workspace guard's rules and the trajectories (Cartesian and leg space)."""

@@ -1,0 +1,1 @@
+"""The simulated cell: actuators, the joint driver, and a campaign simulated offline."""
