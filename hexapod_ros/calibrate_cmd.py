@@ -15,9 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from hexapod_ros import json_out
-from hexapod_ros.bag.store import BagError
-from hexapod_ros.core.calibration.direct import CalibrationError
-from hexapod_ros.core.model.geometry import GeometryError, load_geometry
+from hexapod_ros.core.errors import BagError, CalibrationError, GeometryError
+from hexapod_ros.core.model.geometry import load_geometry
 from hexapod_ros.resources import config_dir, default_geometry_file
 
 

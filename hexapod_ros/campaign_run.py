@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from hexapod_ros.cell import CELL_NODES, Cell
+from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestError
 from hexapod_ros.nodes.common import ServiceUnanswered, call_service, service_qos
 
 STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
@@ -36,7 +37,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     file of the format of config/as_built_sim.yaml; '' = that file)."""
     bad = [s for s in steps if s not in STEPS]
     if bad or not steps:
-        raise RuntimeError(f"unknown campaign steps {bad} (known: {', '.join(STEPS)})")
+        raise RequestError(f"unknown campaign steps {bad} (known: {', '.join(STEPS)})")
     import rclpy
     import rclpy.utilities
     from rclpy.executors import SingleThreadedExecutor
@@ -49,17 +50,15 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
     args = dict(extra or {})
     from hexapod_ros.cell import as_built_args
-    from hexapod_ros.core.model.geometry import GeometryError
-
     try:
         for name, more in as_built_args(as_built).items():
             args[name] = [*args.get(name, []), *more]
     except GeometryError as exc:
-        raise RuntimeError(f"--as-built: {exc}") from None
+        raise GeometryError(f"--as-built: {exc}") from None
     if geometry:
         gpath = str(Path(geometry).resolve())
         if not Path(gpath).is_file():
-            raise RuntimeError(f"geometry file '{geometry}' does not exist")
+            raise ConfigurationError(f"geometry file '{geometry}' does not exist")
         for name in ("kinematics_server", "workspace_guard", "trajectory_planner", "calibration"):
             args[name] = [*args.get(name, []), "-p", f"geometry_file:={gpath}"]
     args["calibration"] = [*args.get("calibration", []), "-p", f"sweep_share:={sweep_share}",

@@ -176,7 +176,7 @@ def as_built_args(as_built: str) -> dict[str, list[str]]:
 def run_cell(config: str | None = None, enable: bool = False, status_period: float = 1.0,
              duration: float = 0.0, as_built: str = "") -> int:
     """The `hexapod cell` command. duration > 0 stops after that many seconds (for scripts)."""
-    from hexapod_ros.core.model.geometry import GeometryError
+    from hexapod_ros.core.errors import GeometryError
 
     try:
         cell = Cell(Path(config) if config else None, extra_args=as_built_args(as_built))

@@ -22,13 +22,14 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros import json_out
-from hexapod_ros.core.model.geometry import LEG_NAMES, GeometryError, load_geometry
+from hexapod_ros.core.errors import GeometryError, HexapodError, RequestError
+from hexapod_ros.core.model.geometry import LEG_NAMES, load_geometry
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import canonical_tt, matrix_to_tt, tt_to_matrix
 from hexapod_ros.resources import default_geometry_file
 
 
-class CliError(Exception):
+class CliError(RequestError):
     """Bad command-line input: printed as one line (or JSON), exit status 2."""
 
 
@@ -70,7 +71,7 @@ def cmd_ik(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     kin = _kinematics(args.geometry)
     try:
         phi, theta, sigma = canonical_tt(np.radians(args.phi), np.radians(args.theta), np.radians(args.sigma))
-    except ValueError as exc:
+    except RequestError as exc:
         raise CliError(f"THETA={args.theta}: {exc}") from None
     p = np.array([args.x, args.y, args.z]) * 1e-3
     r = tt_to_matrix(phi, theta, sigma)
@@ -149,7 +150,7 @@ def cmd_workspace(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     try:
         out, ws = analyse(kin.geometry, tilt, torsion_free=args.torsion_free, min_cell_mm=args.min_cell_mm,
                           progress=_progress(args))
-    except ValueError as exc:
+    except HexapodError as exc:
         raise CliError(str(exc)) from None
     if args.plot:
         out["plots"] = [str(f) for f in plot_workspace(ws, out, Path(args.plot))]
@@ -356,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
                 steps = tuple(t.strip() for t in args.steps.split(",") if t.strip())
                 res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics,
                                    geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built)
-            except (FileExistsError, RuntimeError) as exc:
+            except (FileExistsError, RuntimeError, HexapodError) as exc:
                 raise CliError(str(exc)) from None
             if args.json:
                 print(json_out.dumps(res))
@@ -370,7 +371,8 @@ def main(argv: list[str] | None = None) -> int:
 
             return run_calibrate(args)
         if args.command == "bag-recover":
-            from hexapod_ros.bag.store import BagError, recover
+            from hexapod_ros.bag.store import recover
+            from hexapod_ros.core.errors import BagError
 
             try:
                 out_dir, n, reports = recover(Path(args.bag))
@@ -403,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
                                                   "validation_poses": args.validation_poses, "as_built": args.as_built}
             return int(run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses, campaign=camp))
         out, code = args.func(args)
-    except CliError as exc:
+    except HexapodError as exc:  # CliError and every refusal of the core: bad input
         if getattr(args, "json", False):
             print(json_out.dumps({"error": str(exc)}))
         else:

@@ -34,7 +34,8 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros import json_out
-from hexapod_ros.core.model.geometry import GeometryError, load_geometry
+from hexapod_ros.core.errors import GeometryError, HexapodError
+from hexapod_ros.core.model.geometry import load_geometry
 from hexapod_ros.core.model.kinematics import Kinematics, pose_from_tt
 from hexapod_ros.core.model.orientation import (
     matrix_to_quaternion,
@@ -144,11 +145,10 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
     """Steps 6 and 7: offline calibration of the campaign bag, then the validation poses measured
     again with the calibrated model in the controller nodes; before/after in the model's frames."""
     from hexapod_ros.bag.campaign_reader import read_campaign
-    from hexapod_ros.bag.store import BagError
     from hexapod_ros.calibration_report import write_outputs
     from hexapod_ros.campaign_run import run_campaign
-    from hexapod_ros.core.calibration.direct import CalibrationError
     from hexapod_ros.core.calibration.pipeline import commanded_vs_measured, run_calibration
+    from hexapod_ros.core.errors import BagError, CalibrationError
     from hexapod_ros.core.model.as_built import load_as_built
     from hexapod_ros.resources import config_dir
 
@@ -182,7 +182,7 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
                            validation_poses=int(campaign.get("validation_poses", 8)),
                            steps=("register_station", "accuracy_check"), geometry=str(geometry_out),
                            as_built=str(campaign.get("as_built") or ""))
-    except (FileExistsError, RuntimeError) as exc:
+    except (FileExistsError, RuntimeError, HexapodError) as exc:
         say(f"   verification failed to start: {exc}")
         out["error"] = str(exc)
         return out
@@ -213,7 +213,7 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200, campaign: 
         say("\n5. the calibration campaign on the simulated as-built cell, one service per step, recorded:")
         try:
             res = run_campaign(say=say, **campaign)
-        except (FileExistsError, RuntimeError) as exc:
+        except (FileExistsError, RuntimeError, HexapodError) as exc:
             res = {"ok": False, "error": str(exc)}
             say(f"   campaign failed to start: {exc}")
         result["campaign"] = res

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from hexapod_ros.core.errors import HexapodError
 from hexapod_ros.core.model.geometry import HexapodGeometry
 from hexapod_ros.core.workspace.analysis import (
     TiltWorkspace,
@@ -166,7 +167,7 @@ def _sweep_one(args: tuple[HexapodGeometry, float, float]) -> dict[str, Any]:
     geom, tilt, min_cell_mm = args
     try:
         row, _ = analyse(geom, tilt, min_cell_mm=min_cell_mm)
-    except ValueError as exc:
+    except HexapodError as exc:
         row = {"tilt_deg": tilt, "error": str(exc)}
     return row
 

@@ -17,7 +17,8 @@ import pytest
 
 from conftest import VENV_BIN
 from hexapod_ros.bag.campaign_reader import read_campaign
-from hexapod_ros.bag.store import BagError, BagWriter, make_typestore, read_messages, recover
+from hexapod_ros.bag.store import BagWriter, make_typestore, read_messages, recover
+from hexapod_ros.core.errors import BagError
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = ROOT / "bags" / "sample-campaign"

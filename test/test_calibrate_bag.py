@@ -13,7 +13,8 @@ import pytest
 
 from conftest import CONFIG, VENV_BIN
 from hexapod_ros.bag.campaign_reader import read_campaign
-from hexapod_ros.bag.store import BagError, BagWriter
+from hexapod_ros.bag.store import BagWriter
+from hexapod_ros.core.errors import BagError
 from hexapod_ros.core.model.calibrated_model import load_calibrated
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -11,11 +11,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from conftest import CONFIG
-from hexapod_ros.core.calibration.direct import IDENTIFICATION_STEPS, CalibrationError, direct_calibration
+from hexapod_ros.core.calibration.direct import IDENTIFICATION_STEPS, direct_calibration
 from hexapod_ros.core.calibration.indirect import indirect_calibration, nominal_in_reflector_frame
 from hexapod_ros.core.calibration.pipeline import CalibrationOutcome, run_calibration
+from hexapod_ros.core.errors import CalibrationError, SphereFitError
 from hexapod_ros.core.metrology.frame_fit import Rigid, paper_frame
-from hexapod_ros.core.metrology.sphere_fit import SphereFitError, algebraic_sphere, fit_sphere
+from hexapod_ros.core.metrology.sphere_fit import algebraic_sphere, fit_sphere
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT
 from hexapod_ros.core.model.as_built import AsBuiltCell, load_as_built
 from hexapod_ros.core.model.calibrated_model import load_calibrated, save_calibrated

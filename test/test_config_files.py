@@ -12,9 +12,10 @@ from hostile_files import CALIBRATED, ROOT, write_hostile_geometries
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from hexapod_ros.core.errors import GeometryError
 from hexapod_ros.core.model.as_built import load_as_built
 from hexapod_ros.core.model.calibrated_model import load_calibrated
-from hexapod_ros.core.model.geometry import GeometryError, load_geometry
+from hexapod_ros.core.model.geometry import load_geometry
 from hexapod_ros.nodes.common import load_model
 
 LOADERS = {"load_geometry": load_geometry, "load_calibrated": load_calibrated, "load_model": lambda p: load_model(str(p)),

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
+from hexapod_ros.core.errors import ConfigurationError, GeometryError
 from hexapod_ros.core.model.as_built import AsBuiltCell, load_as_built
-from hexapod_ros.core.model.geometry import GeometryError
 from hexapod_ros.core.sim.actuator import ActuatorBank, ActuatorErrors, ActuatorParams
 from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
 
@@ -172,5 +172,5 @@ def test_bad_as_built_files_are_refused(tmp_path: Path) -> None:
     bad.write_text(text.replace("    leg_2: -0.0020", "    leg_2: 0.2"))
     with pytest.raises(GeometryError, match="gain"):
         load_as_built(bad, CONFIG / "moog_5000e.yaml")
-    with pytest.raises(ValueError, match="servo_rate"):
+    with pytest.raises(ConfigurationError, match="servo_rate"):
         DriverParams(servo_rate=200.0)

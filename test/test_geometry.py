@@ -11,7 +11,8 @@ import pytest
 import yaml
 
 from conftest import CONFIG, DATA
-from hexapod_ros.core.model.geometry import GeometryError, HexapodGeometry, load_geometry, save_geometry
+from hexapod_ros.core.errors import GeometryError
+from hexapod_ros.core.model.geometry import HexapodGeometry, load_geometry, save_geometry
 from hexapod_ros.core.model.kinematics import Kinematics
 
 

@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from hexapod_ros.core.errors import ConfigurationError, RequestError
 from hexapod_ros.core.model.geometry import make_geometry
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import tt_to_matrix
@@ -104,7 +105,7 @@ def test_trajectory_check(guard: Guard, kin: Kinematics) -> None:
     ok, t_bad, frac, k = guard.check_trajectory(t, p, r)
     assert not ok and 1.4 < t_bad < 1.5 and 0.7 < frac < 0.75 and k > 0
     assert guard.check_trajectory(t[:100], p[:100], r[:100])[0]
-    with pytest.raises(ValueError, match="non-decreasing"):
+    with pytest.raises(RequestError, match="non-decreasing"):
         guard.check_trajectory(t[::-1], p, r)
 
 
@@ -116,7 +117,7 @@ def test_furthest_along(guard: Guard, kin: Kinematics) -> None:
     # rotation direction: about x
     s2, _, r2 = guard.furthest_along(kin.home_position, kin.home_rotation, np.array([0, 0, 0, 1.0, 0, 0]), 1.0)
     assert 0.05 < s2 < 1.0 and guard.check(kin.home_position[None], r2[None]).ok[0]
-    with pytest.raises(ValueError, match="direction"):
+    with pytest.raises(RequestError, match="direction"):
         guard.furthest_along(kin.home_position, kin.home_rotation, np.zeros(6), 1.0)
 
 
@@ -129,11 +130,11 @@ def test_limits_follow_the_geometry(kin: Kinematics) -> None:
 
 
 def test_bad_limits_refused() -> None:
-    with pytest.raises(ValueError, match="leg_diameter"):
+    with pytest.raises(ConfigurationError, match="leg_diameter"):
         GuardLimits(leg_diameter=-1.0)
-    with pytest.raises(ValueError, match="base_joint_half_angle"):
+    with pytest.raises(ConfigurationError, match="base_joint_half_angle"):
         GuardLimits(base_joint_half_angle=float("nan"))
-    with pytest.raises(ValueError, match="envelope"):
+    with pytest.raises(ConfigurationError, match="envelope"):
         Envelope((0.0, 0.0), -1.0, 1.0, 1.2, 0.1)
     assert replace(GuardLimits(), leg_diameter=0.2).leg_diameter == 0.2
 

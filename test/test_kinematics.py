@@ -8,6 +8,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from hexapod_ros.core.errors import RequestError
 from hexapod_ros.core.model.geometry import HexapodGeometry
 from hexapod_ros.core.model.kinematics import FKStatus, Kinematics, LegStatus, pose_from_tt
 from hexapod_ros.core.model.orientation import rotation_angle_between, tt_to_matrix
@@ -182,7 +183,7 @@ def test_fk_failure_modes(kin: Kinematics) -> None:
     assert wrong.status[0] == FKStatus.WRONG_BRANCH and not wrong.success[0]
     allowed = kin.forward(g.stroke_mid, p0 + 0.01, r0, check_branch=False)
     assert allowed.success[0] and allowed.position[0, 2] < 0
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(RequestError, match="shape"):
         kin.forward(np.ones(5))
 
 

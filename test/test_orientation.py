@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from hexapod_ros.core.errors import RequestError
 from hexapod_ros.core.model.orientation import (
     canonical_tt,
     matrix_to_quaternion,
@@ -106,11 +107,11 @@ def test_vectorised_shapes() -> None:
 
 
 def test_singular_tilt_and_bad_quaternion_refused() -> None:
-    with pytest.raises(ValueError, match="180"):
+    with pytest.raises(RequestError, match="180"):
         canonical_tt(0.0, np.pi, 0.0)
-    with pytest.raises(ValueError, match="norm"):
+    with pytest.raises(RequestError, match="norm"):
         quaternion_to_matrix([0.0, 0.0, 0.0, 0.0])
-    with pytest.raises(ValueError, match="non-finite"):
+    with pytest.raises(RequestError, match="non-finite"):
         quaternion_to_matrix([np.nan, 0.0, 0.0, 1.0])
 
 

@@ -14,7 +14,8 @@ import pytest
 import yaml
 
 from conftest import VENV_BIN, NodeProcess, wait_for
-from hexapod_ros.bag.store import BagError, read_messages, recover
+from hexapod_ros.bag.store import read_messages, recover
+from hexapod_ros.core.errors import BagError
 
 
 def _start(tmp: Path, run_id: str) -> NodeProcess:

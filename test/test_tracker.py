@@ -7,8 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hexapod_ros.core.metrology.pointfile import PointFileError, PointStream, parse_points
-from hexapod_ros.core.metrology.tracker import RegistrationError, Station, TrackerErrorModel, measure, register_station
+from hexapod_ros.core.errors import PointFileError, RegistrationError
+from hexapod_ros.core.metrology.pointfile import PointStream, parse_points
+from hexapod_ros.core.metrology.tracker import Station, TrackerErrorModel, measure, register_station
 from hexapod_ros.core.model.orientation import tt_to_matrix
 
 NESTS_B = np.array([[1.2, 0.0, 0.02], [-0.6, 1.0, 0.02], [-0.6, -1.0, 0.02]])

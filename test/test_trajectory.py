@@ -8,17 +8,11 @@ import ruckig
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hexapod_ros.core.errors import PlanningError
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import rotation_angle_between, tt_to_matrix
 from hexapod_ros.core.model.rigid import Frame, platform_to_tcp, tcp_to_platform
-from hexapod_ros.core.motion.trajectory import (
-    MotionLimits,
-    PathPlanner,
-    PathType,
-    PlanningError,
-    TimedPath,
-    profile_samples,
-)
+from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, TimedPath, profile_samples
 
 LIM = MotionLimits()
 DT = 0.002

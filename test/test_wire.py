@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
+from hexapod_ros.core.errors import RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.nodes.wire import JointStateReader, JointStateWire, PoseStampedWire
 
@@ -75,7 +76,7 @@ def test_a_changed_frame_or_a_short_message_is_not_read_on_the_fast_path() -> No
     other = bytes(serialize_message(_js("hexapod_bass", list(LEG_NAMES), 1, 2, [2.0] * 6, [0.0] * 6, [0.0] * 6)))
     assert reader.read(other)[3].tolist() == [2.0] * 6
     assert reader.slow == 2
-    with pytest.raises(ValueError, match="not a sensor_msgs/JointState"):
+    with pytest.raises(RequestError, match="not a sensor_msgs/JointState"):
         reader.read(base[:-20])
 
 
@@ -84,7 +85,7 @@ def test_garbage_is_a_value_error_never_a_crash(data: bytes) -> None:
     reader = JointStateReader(LEG_NAMES)
     try:
         _sec, _nsec, names, pos = reader.read(data)
-    except ValueError as exc:
+    except RequestError as exc:
         assert "joint_states" in str(exc)
     else:  # some byte strings are valid JointStates: then they read as rclpy reads them
         ref = deserialize_message(data, JointState)

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from hexapod_ros.core.errors import WorkspaceError
 from hexapod_ros.core.model.geometry import HexapodGeometry
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.core.workspace.analysis import (
-    WorkspaceError,
     constant_orientation_workspace,
     inscribed_cylinder,
     inscribed_sphere,

@@ -16,10 +16,11 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros.core.calibration.data import CampaignData, EventRecord, PointRecord, assemble_campaign
+from hexapod_ros.core.errors import BagError, McapScanError
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
 
-from .mcap_scan import ChunkNote, McapScanError, scan_bag
-from .store import BagError, make_typestore
+from .mcap_scan import ChunkNote, scan_bag
+from .store import make_typestore
 
 EVENTS = "/hexapod/calibration/events"
 MEASUREMENTS = "/tracker/measurements"

@@ -19,15 +19,14 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hexapod_ros.core.errors import McapScanError
+
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 OP_DATA_END = 0x0F
 KNOWN_OPS = set(range(0x01, 0x11))
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 
-
-class McapScanError(ValueError):
-    """Not an MCAP file at all (no magic), or unreadable."""
 
 
 @dataclass
@@ -84,7 +83,7 @@ class _Body:
 
     def take(self, n: int) -> bytes:
         if n < 0 or self.pos + n > self.end:
-            raise ValueError(f"record field of {n} bytes runs past its record")
+            raise McapScanError(f"record field of {n} bytes runs past its record")
         out = bytes(self.buf[self.pos:self.pos + n])
         self.pos += n
         return out
@@ -113,7 +112,7 @@ def _decompress(data: bytes, compression: str, size: int) -> bytes:
         import lz4.frame  # type: ignore[import-untyped]
 
         return bytes(lz4.frame.decompress(data))
-    raise ValueError(f"unknown chunk compression '{compression}'")
+    raise McapScanError(f"unknown chunk compression '{compression}'")
 
 
 class _Scan:
@@ -134,7 +133,7 @@ class _Scan:
             if usize > 1 << 31:
                 return f"uncompressed size {usize} is implausible"
             raw = _decompress(data, compression, usize)
-        except (ValueError, UnicodeDecodeError, struct.error, RuntimeError, OSError) as exc:
+        except (McapScanError, ValueError, UnicodeDecodeError, struct.error, RuntimeError, OSError) as exc:
             return f"chunk record unreadable ({exc})"
         except Exception as exc:  # zstandard/lz4 raise their own error types
             return f"chunk does not decompress ({type(exc).__name__}: {exc})"
@@ -230,7 +229,7 @@ class _Scan:
                             self._definition(iop, body)
                         elif iop == OP_MESSAGE:
                             self._message(body, pos)
-                except (ValueError, UnicodeDecodeError, struct.error) as exc:
+                except (McapScanError, ValueError, UnicodeDecodeError, struct.error) as exc:
                     rep.chunks_read -= 1
                     self.pending = [m for m in self.pending if m[3] != pos]
                     rep.skipped.append(ChunkNote(pos, f"chunk records unreadable ({exc})"))
@@ -241,7 +240,7 @@ class _Scan:
                         self._message(body, -1)
                     else:
                         self._definition(op, body)
-                except (ValueError, UnicodeDecodeError, struct.error) as exc:
+                except (McapScanError, ValueError, UnicodeDecodeError, struct.error) as exc:
                     rep.skipped.append(ChunkNote(pos, f"record unreadable ({exc})"))
             elif op == OP_DATA_END:
                 rep.summary_present = True

@@ -25,11 +25,10 @@ from typing import Any
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from hexapod_ros.core.errors import BagError
+
 CUSTOM_PACKAGE = "hexapod_interfaces"
 
-
-class BagError(ValueError):
-    """A bag that cannot be written or read; the message says which and why."""
 
 
 def interface_msg_dirs() -> list[Path]:
@@ -189,7 +188,9 @@ def recover(path: Path) -> tuple[Path, int, list[Any]]:
     damaged chunks) into `<path>-recovered`: every message of every whole chunk (bag.mcap_scan), with
     its topic and type. Returns (new path, messages recovered, the scan reports saying what could not
     be read)."""
-    from .mcap_scan import McapScanError, scan_bag
+    from hexapod_ros.core.errors import McapScanError
+
+    from .mcap_scan import scan_bag
 
     path = Path(path)
     out = path.with_name(path.name + "-recovered")

@@ -10,7 +10,7 @@ from typing import Any, TypeVar
 
 import yaml
 
-from hexapod_ros.core.model.geometry import GeometryError
+from hexapod_ros.core.errors import GeometryError
 
 T = TypeVar("T")
 MAX_FILE_BYTES = 16 * 2**20  # a geometry is a few kB; a larger file is a mistake, not a machine

@@ -36,6 +36,7 @@ from std_srvs.srv import Trigger
 
 from hexapod_ros import json_out
 from hexapod_ros.core.calibration import campaign
+from hexapod_ros.core.errors import HexapodError
 from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.nodes.common import exit_after_grace, load_model, service_qos, wait_until_matched
 from hexapod_ros.nodes.conversions import arrays_to_pose
@@ -171,7 +172,7 @@ class Calibration(Node):
         share = float(self.get_parameter("sweep_share").value)
         try:
             poses = campaign.scaled(poses, share)
-        except ValueError as exc:
+        except HexapodError as exc:
             raise StepFailed(str(exc)) from None
         measured = self._visit(step, poses)
         return {"step": step, "poses": len(poses.labels), "measurements": measured, "sweep_share": share}
@@ -215,7 +216,7 @@ def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
     try:
         node = Calibration()
-    except ValueError as exc:
+    except HexapodError as exc:
         print(f"calibration: {exc}", file=sys.stderr)
         rclpy.shutdown()
         return 2

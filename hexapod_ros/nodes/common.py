@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError
 from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, load_calibrated
-from hexapod_ros.core.model.geometry import GeometryError
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.resources import default_geometry_file
 
@@ -52,7 +52,7 @@ def load_model(path: str) -> Model:
     cal = load_calibrated(p)
     try:
         kin = Kinematics(cal.geometry)
-    except ValueError as exc:
+    except HexapodError as exc:
         raise GeometryError(f"geometry file '{p}': {exc}") from None
     return Model(kin, p.resolve(), cal.actuators)
 
@@ -159,7 +159,7 @@ def make_executor(kind: str | None = None) -> Any:
 
     kind = (kind or os.environ.get("HEXAPOD_EXECUTOR", "events")).strip().lower()
     if kind not in EXECUTORS:
-        raise ValueError(f"HEXAPOD_EXECUTOR must be one of {', '.join(EXECUTORS)}, got '{kind}'")
+        raise ConfigurationError(f"HEXAPOD_EXECUTOR must be one of {', '.join(EXECUTORS)}, got '{kind}'")
     if kind == "events":
         from rclpy.experimental import EventsExecutor  # type: ignore[attr-defined]
 
@@ -241,14 +241,14 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
     rclpy.init(args=args)
     try:
         node = factory()
-    except (GeometryError, ValueError) as exc:
+    except HexapodError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         if rclpy.utilities.ok():
             rclpy.shutdown()
         return 2
     try:
         executor = make_executor()
-    except ValueError as exc:
+    except ConfigurationError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         node.destroy_node()
         rclpy.shutdown()

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
 
@@ -32,9 +33,6 @@ def stream_reader_qos(depth: int = 50) -> Any:
 #: A request quaternion whose norm is further than this from 1 is refused, not normalised.
 QUATERNION_NORM_TOLERANCE = 1e-3
 
-
-class RequestError(ValueError):
-    """A request field that cannot be used; the message names the field and the value."""
 
 
 def pose_to_arrays(pose: Any, field: str = "pose") -> tuple[FloatArray, FloatArray]:

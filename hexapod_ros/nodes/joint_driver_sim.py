@@ -42,13 +42,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from hexapod_ros.core.errors import ConfigurationError, HexapodError, RequestError
 from hexapod_ros.core.model.as_built import load_as_built
-from hexapod_ros.core.model.geometry import LEG_NAMES, GeometryError
+from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.motion.leg_trajectory import LegSegment
 from hexapod_ros.core.sim.actuator import ActuatorParams
 from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
 from hexapod_ros.nodes.common import StreamLane, run_node, service_qos
-from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, joint_state_lengths, stream_reader_qos
+from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, stream_reader_qos
 from hexapod_ros.nodes.wire import JointStateWire, WireLayoutError
 from hexapod_ros.resources import config_dir
 
@@ -143,7 +144,7 @@ class JointDriverSim(LifecycleNode):
         self._lane.start()
         if bool(self.get_parameter("autostart").value):
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise ValueError("joint_driver_sim: configuration refused (see the log above)")
+                raise ConfigurationError("joint_driver_sim: configuration refused (see the log above)")
             self.trigger_activate()
 
     # ---------------------------------------------------------------- lifecycle
@@ -166,16 +167,16 @@ class JointDriverSim(LifecycleNode):
             aparams = replace(ActuatorParams(), **overrides)
             init = np.asarray(g("initial_lengths").value, dtype=np.float64)
             if init.shape != (6,):
-                raise ValueError(f"initial_lengths must have 6 values (m), got {init.tolist()}")
+                raise ConfigurationError(f"initial_lengths must have 6 values (m), got {init.tolist()}")
             start = None if np.all(init == 0) else init
             if start is not None and (np.any(start < cell.nominal.stroke_min) or np.any(start > cell.nominal.stroke_max)):
-                raise ValueError(f"initial_lengths {start.tolist()} m outside the stroke")
+                raise ConfigurationError(f"initial_lengths {start.tolist()} m outside the stroke")
             for name in ("joint_state_rate", "ground_truth_rate"):
                 v = float(g(name).value)
                 if not (np.isfinite(v) and 1.0 <= v <= dparams.servo_rate):
-                    raise ValueError(f"{name} must be in [1, servo_rate] Hz, got {v}")
+                    raise ConfigurationError(f"{name} must be in [1, servo_rate] Hz, got {v}")
             driver = SimulatedDriver(cell, dparams, aparams, start, seed=int(g("seed").value))
-        except (GeometryError, ValueError, TypeError) as exc:
+        except HexapodError as exc:
             self.get_logger().error(f"configure refused: {exc}")
             return TransitionCallbackReturn.FAILURE
         with self._lock:

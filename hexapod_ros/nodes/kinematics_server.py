@@ -28,12 +28,12 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from hexapod_ros.core.model.geometry import LEG_NAMES, GeometryError
+from hexapod_ros.core.errors import GeometryError, HexapodError, RequestError
+from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
 from hexapod_ros.core.model.orientation import matrix_to_tt
 from hexapod_ros.nodes.common import load_model, run_node, service_qos
 from hexapod_ros.nodes.conversions import (
-    RequestError,
     arrays_to_pose,
     joint_state_lengths,
     leg_lengths_from_request,
@@ -158,7 +158,7 @@ class KinematicsServer(Node):
             jac = kin.jacobian_of(ik, p[None])
             sm = kin.singularity_of(jac)
             phi, theta, sigma = matrix_to_tt(r)
-        except ValueError as exc:  # e.g. tilt of 180 deg
+        except RequestError as exc:  # e.g. tilt of 180 deg
             resp.valid, resp.reachable, resp.message = False, False, f"pose: {exc}"
             return resp
         resp.valid = True
@@ -228,7 +228,7 @@ class KinematicsServer(Node):
         try:
             sec, nanosec, names, positions = self._js_reader.read(data)
             rho = self._model.real(joint_state_lengths(names, positions))
-        except (RequestError, ValueError) as exc:
+        except HexapodError as exc:
             self._bad_joint_states += 1
             self.get_logger().warning(f"ignored joint state ({self._bad_joint_states} so far): {exc}",
                                       throttle_duration_sec=1.0)

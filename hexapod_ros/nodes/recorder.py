@@ -20,7 +20,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from hexapod_ros.bag.store import BagError, BagWriter
+from hexapod_ros.bag.store import BagWriter
+from hexapod_ros.core.errors import BagError, ConfigurationError, HexapodError
 from hexapod_ros.nodes.common import run_node
 
 DEFAULT_TOPICS = [  # the campaign's record; add /hexapod/platform_pose, /hexapod/driver/command, ... as needed
@@ -36,7 +37,7 @@ def get_message(type_name: str) -> Any:
 
     parts = type_name.split("/")
     if len(parts) != 3:
-        raise ValueError(f"not a message type name: {type_name}")
+        raise ConfigurationError(f"not a message type name: {type_name}")
     return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
 
 
@@ -51,13 +52,13 @@ class Recorder(Node):
         self.declare_parameter("run_id", "", desc(description="bag name; '' = run-<UTC date-time>"))
         run_id = str(self.get_parameter("run_id").value) or time.strftime("run-%Y%m%d-%H%M%S", time.gmtime())
         if "/" in run_id or run_id in (".", ".."):
-            raise ValueError(f"run_id '{run_id}' must be a plain directory name")
+            raise ConfigurationError(f"run_id '{run_id}' must be a plain directory name")
         self.path = Path(str(self.get_parameter("bag_dir").value)) / run_id
         self._topics = [str(t) for t in self.get_parameter("topics").value]
         try:
             self.bag = BagWriter(self.path)
         except BagError as exc:
-            raise ValueError(str(exc)) from None
+            raise ConfigurationError(str(exc)) from None
         self._subs: dict[str, Any] = {}
         self._diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(0.5, self._discover)
@@ -75,7 +76,7 @@ class Recorder(Node):
             try:
                 msg_cls = get_message(type_name)
                 self.bag.add_topic(topic, type_name)
-            except (BagError, AttributeError, ModuleNotFoundError, ValueError) as exc:
+            except (HexapodError, AttributeError, ModuleNotFoundError) as exc:
                 self.get_logger().error(f"cannot record {topic} ({type_name}): {exc}")
                 self._subs[topic] = None
                 continue

@@ -28,12 +28,13 @@ from hexapod_interfaces.srv import ImportPoints, Measure, RegisterStation, SetSt
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
-from hexapod_ros.core.metrology.pointfile import PointFileError, PointRecord, PointStream, parse_points
+from hexapod_ros.core.errors import ConfigurationError, HexapodError, PointFileError, RegistrationError, RequestError
+from hexapod_ros.core.metrology.pointfile import PointRecord, PointStream, parse_points
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, target_positions
-from hexapod_ros.core.metrology.tracker import RegistrationError, Station, TrackerErrorModel, measure, register_station
+from hexapod_ros.core.metrology.tracker import Station, TrackerErrorModel, measure, register_station
 from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.nodes.common import StreamLane, run_node, service_qos
-from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
+from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
 
 SOURCES = ("simulated", "file", "stream")
 HISTORY_DEPTH = 100_000  # points kept by the measurement publisher until acknowledged
@@ -94,7 +95,7 @@ class TrackerIngester(LifecycleNode):
         self.create_service(SetStation, "/tracker/set_station", self._set_station, qos_profile=service_qos())
         if bool(self.get_parameter("autostart").value):
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise ValueError("tracker_ingester: configuration refused (see the log above)")
+                raise ConfigurationError("tracker_ingester: configuration refused (see the log above)")
             self.trigger_activate()
 
     # ---------------------------------------------------------------- lifecycle
@@ -103,17 +104,17 @@ class TrackerIngester(LifecycleNode):
         try:
             src = str(g("source").value)
             if src not in SOURCES:
-                raise ValueError(f"source '{src}' unknown: use {', '.join(SOURCES)}")
+                raise ConfigurationError(f"source '{src}' unknown: use {', '.join(SOURCES)}")
             self._model = TrackerErrorModel(float(g("range_mpe_a").value), float(g("range_mpe_b").value),
                                             float(g("transverse_mpe_a").value), float(g("transverse_mpe_b").value),
                                             lost_beam_probability=float(g("lost_beam_probability").value))
             v = [float(x) for x in g("station_pose").value]
             if len(v) != 6 or not all(math.isfinite(x) for x in v):
-                raise ValueError(f"station_pose must be 6 finite values [x, y, z (m), phi, theta, sigma (rad)], got {v}")
+                raise ConfigurationError(f"station_pose must be 6 finite values [x, y, z (m), phi, theta, sigma (rad)], got {v}")
             self._true_station = Station(tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3), np.array(v[:3]))
             self._station_id = str(g("station_id").value)
             self._rng = np.random.default_rng(int(g("seed").value))
-        except ValueError as exc:
+        except HexapodError as exc:
             self.get_logger().error(f"configure refused: {exc}")
             return TransitionCallbackReturn.FAILURE
         self._source = src

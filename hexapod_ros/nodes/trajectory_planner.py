@@ -41,10 +41,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from hexapod_ros.core.model.geometry import GeometryError
+from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError, PlanningError, RequestError
 from hexapod_ros.core.model.orientation import matrix_to_quaternion, tt_to_matrix
 from hexapod_ros.core.model.rigid import Frame, platform_to_tcp
-from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, PlanningError, TimedPath, path_twists
+from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, TimedPath, path_twists
 from hexapod_ros.nodes.common import (
     Model,
     exit_after_grace,
@@ -54,7 +54,7 @@ from hexapod_ros.nodes.common import (
     spin,
     wait_until_matched,
 )
-from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays
+from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
 
 PREFIX = "/hexapod/planner"
 R = ExecutePath.Result
@@ -64,10 +64,10 @@ GUARD_SAMPLES_MAX = 5000
 
 
 def frame_from_param(values: list[float], name: str) -> Frame:
-    """[x, y, z, phi, theta, sigma] (m, rad; T&T angles) -> Frame; ValueError naming the parameter."""
+    """[x, y, z, phi, theta, sigma] (m, rad; T&T angles) -> Frame; ConfigurationError naming the parameter."""
     v = [float(x) for x in values]
     if len(v) != 6 or not all(math.isfinite(x) for x in v):
-        raise ValueError(f"{name} must be 6 finite values [x, y, z (m), phi, theta, sigma (rad)], got {v}")
+        raise ConfigurationError(f"{name} must be 6 finite values [x, y, z (m), phi, theta, sigma (rad)], got {v}")
     return Frame(np.array(v[:3]), tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3))
 
 
@@ -126,12 +126,12 @@ class TrajectoryPlanner(Node):
         self._tool = frame_from_param(list(g("tool_frame").value), "tool_frame")
         rate = float(g("sample_rate").value)
         if not (math.isfinite(rate) and 100.0 <= rate <= 2000.0):
-            raise ValueError(f"sample_rate must be in [100, 2000] Hz, got {rate}")
+            raise ConfigurationError(f"sample_rate must be in [100, 2000] Hz, got {rate}")
         for name, lo, hi in (("segment_duration", 0.05, 10.0), ("queue_ahead", 0.2, 30.0), ("start_delay", 0.02, 5.0),
                              ("stop_lead", 0.02, 5.0)):
             v = float(g(name).value)
             if not (math.isfinite(v) and lo <= v <= hi):
-                raise ValueError(f"{name} must be in [{lo}, {hi}] s, got {v}")
+                raise ConfigurationError(f"{name} must be in [{lo}, {hi}] s, got {v}")
         self._dt = 1.0 / rate
         self._planner = PathPlanner(self._model.kin, self._dt, self._tool)
         self._lock = threading.Lock()
@@ -187,11 +187,11 @@ class TrajectoryPlanner(Node):
             tool = frame_from_param(list(changes["tool_frame"]), "tool_frame") if "tool_frame" in changes else self._tool
             model = load_model(str(changes["geometry_file"])) if "geometry_file" in changes else self._model
             if "sample_rate" in changes:
-                raise ValueError("sample_rate is fixed at start-up")
+                raise ConfigurationError("sample_rate is fixed at start-up")
             for name in (*LIMIT_FIELDS, "leg_jerk"):
                 if name in changes:
                     MotionLimits(**{name: float(changes[name])})
-        except (ValueError, GeometryError, TypeError) as exc:
+        except HexapodError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self._work, self._tool, self._model = work, tool, model
         self._planner = PathPlanner(model.kin, self._dt, tool)
@@ -222,7 +222,7 @@ class TrajectoryPlanner(Node):
             wp, wr = pose_to_arrays(req.work_frame, "work_frame")
             tp, tr = pose_to_arrays(req.tool_frame, "tool_frame")
             self._work, self._tool = Frame(wp, wr), Frame(tp, tr)
-        except (RequestError, ValueError) as exc:
+        except HexapodError as exc:
             resp.success, resp.message = False, str(exc)
             return resp
         self._planner = PathPlanner(self._model.kin, self._dt, self._tool)
@@ -308,15 +308,17 @@ class TrajectoryPlanner(Node):
             return self._work.apply(pos, rot)
         if frame == "tool":
             return Frame(start_p, start_r).apply(pos, rot)
-        raise ValueError(f"frame '{goal.frame}' unknown: use 'base', 'work' or 'tool'")
+        raise RequestError(f"frame '{goal.frame}' unknown: use 'base', 'work' or 'tool'")
 
     # ---------------------------------------------------------------- execution
     def _execute(self, handle: ServerGoalHandle) -> ExecutePath.Result:
         goal: ExecutePath.Goal = handle.request
         try:
             return self._execute_goal(handle, goal)
-        except Exception as exc:  # never leave the action server wedged
-            self.get_logger().error(f"goal failed unexpectedly: {exc!r}")
+        except Exception as exc:  # a bug: never leave the action server wedged, and show where it is
+            import traceback
+
+            self.get_logger().error(f"goal failed unexpectedly (a bug): {exc!r}\n{traceback.format_exc()}")
             return self._finish(handle, R.INVALID_GOAL, f"internal error: {exc!r}")
 
     def _measured_legs(self) -> np.ndarray | None:
@@ -357,9 +359,7 @@ class TrajectoryPlanner(Node):
                 raise PlanningError(f"path_type {goal.path_type} unknown (0 point-to-point, 1 linear, 2 circular, 3 spline)")
             try:
                 way_p, way_r = self._waypoints(goal, tcp_p[0], tcp_r[0])
-            except ValueError as exc:
-                if isinstance(exc, PlanningError):
-                    raise
+            except RequestError as exc:
                 return self._finish(handle, R.INVALID_FRAME, str(exc))
             blend = float(goal.blend_radius) if goal.blend_radius != 0 else float(g("blend_radius").value)
             t_plan = time.perf_counter()
@@ -593,7 +593,7 @@ def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
     try:
         node = TrajectoryPlanner()
-    except (GeometryError, ValueError) as exc:
+    except HexapodError as exc:
         print(f"trajectory_planner: {exc}", file=sys.stderr)
         rclpy.shutdown()
         return 2

@@ -24,6 +24,8 @@ from numpy.typing import ArrayLike, NDArray
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
+from hexapod_ros.core.errors import RequestError
+
 FloatArray = NDArray[np.float64]
 _CDR_LE = b"\x00\x01"  # encapsulation: plain CDR, little endian
 _STAMP = struct.Struct("<iI")
@@ -123,7 +125,7 @@ class JointStateReader:
         self.fast, self.slow = 0, 0
 
     def read(self, data: bytes) -> tuple[int, int, list[str], FloatArray]:
-        """(sec, nanosec, joint names, positions) of one message. ValueError if `data` is not a JointState."""
+        """(sec, nanosec, joint names, positions) of one message. RequestError if `data` is not a JointState."""
         for w in self._wires:
             got = w.read(data)
             if got is not None:
@@ -133,7 +135,7 @@ class JointStateReader:
         try:
             msg = deserialize_message(data, JointState)
         except Exception as exc:  # rclpy raises its own error types for malformed CDR
-            raise ValueError(f"joint_states: not a sensor_msgs/JointState ({type(exc).__name__}: {exc})") from exc
+            raise RequestError(f"joint_states: not a sensor_msgs/JointState ({type(exc).__name__}: {exc})") from exc
         n = len(self.names)
         if (tuple(msg.name) == self.names and len(msg.position) == len(msg.velocity) == len(msg.effort) == n
                 and len(self._wires) < self._max):

@@ -46,11 +46,12 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
 
-from hexapod_ros.core.model.geometry import LEG_NAMES, GeometryError
+from hexapod_ros.core.errors import ConfigurationError, HexapodError, RequestError
+from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
 from hexapod_ros.core.motion.guard import Envelope, Guard, GuardLimits, Violation
 from hexapod_ros.nodes.common import Model, StreamLane, load_model, run_node, service_qos
-from hexapod_ros.nodes.conversions import RequestError, arrays_to_pose, pose_to_arrays, stream_reader_qos
+from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
 
 PREFIX = "/hexapod/guard"
@@ -163,7 +164,7 @@ class WorkspaceGuard(Node):
         if bool(val("envelope_enabled")):
             cxy = list(val("envelope_centre_xy"))  # type: ignore[call-overload]
             if len(cxy) != 2:
-                raise ValueError(f"envelope_centre_xy must have 2 values (m), got {cxy}")
+                raise ConfigurationError(f"envelope_centre_xy must have 2 values (m), got {cxy}")
             env = Envelope((float(cxy[0]), float(cxy[1])), float(val("envelope_radius")),  # type: ignore[arg-type]
                            float(val("envelope_z_min")), float(val("envelope_z_max")),  # type: ignore[arg-type]
                            float(val("envelope_max_tilt")))  # type: ignore[arg-type]
@@ -182,10 +183,10 @@ class WorkspaceGuard(Node):
                 with self._swap_lock:
                     busy = self._in_motion()
                     if busy:
-                        raise ValueError(busy)
+                        raise RequestError(busy)
                     self._pair = pair
                 self._publish_envelope()
-        except (GeometryError, ValueError, TypeError) as exc:
+        except HexapodError as exc:
             self.get_logger().error(f"parameter change refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -194,17 +195,17 @@ class WorkspaceGuard(Node):
         try:
             busy = self._in_motion()
             if busy:
-                raise ValueError(busy)
+                raise RequestError(busy)
             model = load_model(req.path)
             # joint axes derive from the new geometry's home; the configured limits stay
             guard = Guard(model.kin, replace(self._guard.limits, base_joint_axes=None, platform_joint_axes=None))
             with self._swap_lock:
                 busy = self._in_motion()  # again: a setpoint may have come while the file loaded
                 if busy:
-                    raise ValueError(busy)
+                    raise RequestError(busy)
                 self._pair = _Checker(model, guard)
             resp.success, resp.message = True, f"guard limits follow geometry '{model.kin.geometry.name}'"
-        except (GeometryError, ValueError) as exc:
+        except HexapodError as exc:
             resp.success, resp.message = False, str(exc)
         resp.geometry_name = self._model.kin.geometry.name
         resp.geometry_file = str(self._model.path)
@@ -244,7 +245,7 @@ class WorkspaceGuard(Node):
             p = np.array([a[0] for a in arrays])
             r = np.array([a[1] for a in arrays])
             ok, t_bad, frac, k = self._guard.check_trajectory(np.asarray(req.times, dtype=np.float64), p, r)
-        except (RequestError, ValueError) as exc:
+        except HexapodError as exc:
             resp.ok, resp.violations, resp.message, resp.fraction_executable = False, int(Violation.INVALID), str(exc), 0.0
             return resp
         resp.ok, resp.fraction_executable = ok, frac
@@ -262,7 +263,7 @@ class WorkspaceGuard(Node):
             d = np.array([req.direction.linear.x, req.direction.linear.y, req.direction.linear.z,
                           req.direction.angular.x, req.direction.angular.y, req.direction.angular.z])
             s, pe, re = self._guard.furthest_along(p, r, d, float(req.max_distance))
-        except (RequestError, ValueError) as exc:
+        except HexapodError as exc:
             resp.success, resp.message = False, str(exc)
             return resp
         resp.success = True

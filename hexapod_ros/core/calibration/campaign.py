@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import CalibrationError, ConfigurationError
 from hexapod_ros.core.metrology.targets import LEG_BALLS, REFLECTORS, ROD_BALLS
 from hexapod_ros.core.model.orientation import matrix_to_rotation_vector, rotation_vector_to_matrix, tt_to_matrix
 from hexapod_ros.core.motion.guard import Guard
@@ -42,7 +43,7 @@ def scaled(poses: CampaignPoses, share: float) -> CampaignPoses:
     """The sweep scaled towards its centre pose (the first): translations and rotation vectors
     times `share` in (0, 1] (the calibration node's `sweep_share`)."""
     if not 0 < share <= 1:
-        raise ValueError(f"sweep_share must be in (0, 1], got {share}")
+        raise ConfigurationError(f"sweep_share must be in (0, 1], got {share}")
     if share == 1:
         return poses
     centre = poses.positions[0]
@@ -101,7 +102,7 @@ def actuator_poses(guard: Guard, levels: tuple[float, ...] = STROKE_LEVELS) -> C
     for f in levels:
         fk = kin.forward(g.stroke_min + f * (g.stroke_max - g.stroke_min))
         if not fk.success[0]:
-            raise ValueError(f"no pose with every leg at {100 * f:.0f} % of stroke: {fk.message(0)}")
+            raise CalibrationError(f"no pose with every leg at {100 * f:.0f} % of stroke: {fk.message(0)}")
         pos.append(fk.position[0])
         rot.append(fk.rotation[0])
         labels.append(f"all legs at {100 * f:.0f} % of stroke")

@@ -24,8 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hexapod_ros.core.calibration.data import CampaignData, PoseData
+from hexapod_ros.core.errors import CalibrationError, SphereFitError
 from hexapod_ros.core.metrology.frame_fit import Rigid, fit_rigid_batch, paper_frame
-from hexapod_ros.core.metrology.sphere_fit import SphereFit, SphereFitError, fit_sphere
+from hexapod_ros.core.metrology.sphere_fit import SphereFit, fit_sphere
 from hexapod_ros.core.metrology.targets import LEG_BALLS, REFLECTORS, ROD_BALLS
 from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, CalibratedModel
 from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry, make_geometry
@@ -37,9 +38,6 @@ IDENTIFICATION_STEPS = ("base_joints", "platform_joints", "actuators")
 #: the actuator fit refuses a leg whose residual RMS exceeds this (m): the length model does not hold
 ACTUATOR_RESIDUAL_LIMIT = 0.1e-3
 
-
-class CalibrationError(ValueError):
-    """The campaign cannot give this result; the message says which data is missing or bad."""
 
 
 @dataclass

@@ -26,7 +26,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hexapod_ros.core.calibration.data import PoseData
-from hexapod_ros.core.calibration.direct import CalibrationError, ReflectorFrame
+from hexapod_ros.core.calibration.direct import ReflectorFrame
+from hexapod_ros.core.errors import CalibrationError
 from hexapod_ros.core.metrology.frame_fit import Rigid, fit_rigid
 from hexapod_ros.core.model.calibrated_model import ActuatorCorrection
 

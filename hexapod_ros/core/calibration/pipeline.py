@@ -22,7 +22,6 @@ from hexapod_ros.core.calibration.data import CampaignData
 from hexapod_ros.core.calibration.direct import (
     IDENTIFICATION_STEPS,
     AccuracyCheck,
-    CalibrationError,
     DirectResult,
     ReflectorFrame,
     accuracy_check,
@@ -31,6 +30,7 @@ from hexapod_ros.core.calibration.direct import (
     make_model,
 )
 from hexapod_ros.core.calibration.indirect import IndirectResult, indirect_calibration, nominal_in_reflector_frame
+from hexapod_ros.core.errors import CalibrationError, HexapodError
 from hexapod_ros.core.metrology.frame_fit import Rigid, fit_rigid, fit_rigid_batch
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, REFLECTORS
 from hexapod_ros.core.model.as_built import AsBuiltCell
@@ -124,7 +124,7 @@ def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nom
                                              [t_b.rotation @ c @ t_b.rotation.T for c in ca],
                                              [t_p.rotation @ c @ t_p.rotation.T for c in cb],
                                              ind.base_joints, ind.platform_joints, ind)
-            except (CalibrationError, np.linalg.LinAlgError, ValueError) as exc:
+            except (HexapodError, np.linalg.LinAlgError) as exc:
                 errors[method] = str(exc)
     before = None
     if direct is not None and val_frame is not None and val_frame.poses:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import GeometryError
 from hexapod_ros.core.model.orientation import rotation_vector_to_matrix
 
 FloatArray = NDArray[np.float64]
@@ -58,7 +59,7 @@ class Rigid:
         rot = np.asarray(data["rotation"], dtype=np.float64)
         tr = np.asarray(data["translation_mm"], dtype=np.float64) * 1e-3
         if rot.shape != (3, 3) or tr.shape != (3,) or not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6):
-            raise ValueError(f"a frame needs a 3x3 rotation and 3 translation_mm values, got {data}")
+            raise GeometryError(f"a frame needs a 3x3 rotation and 3 translation_mm values, got {data}")
         return Rigid(rot, tr)
 
 

@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import PointFileError
+
 FloatArray = NDArray[np.float64]
 
 UNITS = {"mm": 1e-3, "m": 1.0, "cm": 1e-2, "in": 0.0254, "inch": 0.0254}
@@ -38,9 +40,6 @@ _ALIASES = {
 }
 _DEFAULT_COLUMNS = ("name", "x", "y", "z", "sx", "sy", "sz", "time")
 
-
-class PointFileError(ValueError):
-    """A file that cannot be read at all (unknown unit, no coordinate columns)."""
 
 
 @dataclass(frozen=True)
@@ -124,11 +123,11 @@ def parse_points(text: str, source: str = "points", default_unit: str = "mm") ->
             if all(c in idx and idx[c] < len(fields) and fields[idx[c]] != "" for c in ("sx", "sy", "sz")):
                 sig = np.array([_number(fields[idx[c]], c) for c in ("sx", "sy", "sz")]) * scale
                 if np.any(sig < 0):
-                    raise ValueError(f"standard deviations must be >= 0, got {sig / scale}")
+                    raise PointFileError(f"standard deviations must be >= 0, got {sig / scale}")
             t = None
             if "time" in idx and idx["time"] < len(fields) and fields[idx["time"]] != "":
                 t = _number(fields[idx["time"]], "time")
-        except ValueError as exc:
+        except PointFileError as exc:
             out.errors.append(f"{where} ({name}): {exc}")
             continue
         if name in seen:
@@ -273,7 +272,7 @@ def _number(s: str, column: str) -> float:
     try:
         v = float(s)
     except ValueError:
-        raise ValueError(f"column {column}: '{s}' is not a number") from None
+        raise PointFileError(f"column {column}: '{s}' is not a number") from None
     if not math.isfinite(v):
-        raise ValueError(f"column {column}: '{s}' is not finite")
+        raise PointFileError(f"column {column}: '{s}' is not finite")
     return v

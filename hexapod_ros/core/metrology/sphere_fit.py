@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import SphereFitError
+
 FloatArray = NDArray[np.float64]
 
 #: warn when the centre's standard deviation along the cap axis exceeds this (m): the length
@@ -30,9 +32,6 @@ AXIAL_SIGMA_WARNING = 0.5e-3
 #: warn when the cap's half-angle is below this (rad)
 CAP_WARNING = np.radians(10.0)
 
-
-class SphereFitError(ValueError):
-    """The points cannot determine a sphere; the message says why (count, coplanarity, NaN)."""
 
 
 @dataclass(frozen=True)

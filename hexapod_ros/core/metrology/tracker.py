@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import ConfigurationError, RegistrationError
+
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
@@ -43,9 +45,9 @@ class TrackerErrorModel:
                      "lost_beam_probability", "max_range"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"tracker error model: {name} must be finite and >= 0, got {v!r}")
+                raise ConfigurationError(f"tracker error model: {name} must be finite and >= 0, got {v!r}")
         if self.lost_beam_probability > 1:
-            raise ValueError(f"lost_beam_probability must be in [0, 1], got {self.lost_beam_probability}")
+            raise ConfigurationError(f"lost_beam_probability must be in [0, 1], got {self.lost_beam_probability}")
 
     def sigmas(self, rng_m: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(range sigma (N,) m, transverse sigma (N,) m) at ranges (N,) m."""
@@ -100,9 +102,6 @@ def measure(points_b: FloatArray, station: Station, model: TrackerErrorModel, rn
     out[lost] = np.nan
     return out, model.covariance(out if not np.any(lost) else np.where(lost[:, None], pt, out)), lost
 
-
-class RegistrationError(ValueError):
-    """Station registration failed; the message names the nest(s) and the residuals."""
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hexapod_ros.core.config_file import parse_guarded, read_yaml_file
-from hexapod_ros.core.model.geometry import LEG_NAMES, LENGTH_UNITS, GeometryError, HexapodGeometry, load_geometry, make_geometry
+from hexapod_ros.core.errors import GeometryError
+from hexapod_ros.core.model.geometry import LEG_NAMES, LENGTH_UNITS, HexapodGeometry, load_geometry, make_geometry
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.sim.actuator import ActuatorErrors
 

@@ -21,8 +21,9 @@ import yaml
 from numpy.typing import NDArray
 
 from hexapod_ros.core.config_file import parse_guarded, read_yaml_file
+from hexapod_ros.core.errors import GeometryError
 from hexapod_ros.core.metrology.frame_fit import Rigid
-from hexapod_ros.core.model.geometry import LEG_NAMES, LENGTH_UNITS, GeometryError, HexapodGeometry, geometry_from_dict
+from hexapod_ros.core.model.geometry import LEG_NAMES, LENGTH_UNITS, HexapodGeometry, geometry_from_dict
 
 FloatArray = NDArray[np.float64]
 

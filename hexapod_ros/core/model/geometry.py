@@ -21,6 +21,8 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import GeometryError
+
 FloatArray = NDArray[np.float64]
 
 LEG_NAMES: tuple[str, ...] = tuple(f"leg_{i}" for i in range(1, 7))
@@ -33,9 +35,6 @@ MIN_JOINT_SEPARATION = 1e-3
 #: are a few mm out of plane (paper Tables 2-3, up to 1.8 mm); more than this is a wrong file.
 MAX_OUT_OF_PLANE = 0.05
 
-
-class GeometryError(ValueError):
-    """A geometry file or array that does not describe an assemblable 6-6 hexapod."""
 
 
 @dataclass(frozen=True)

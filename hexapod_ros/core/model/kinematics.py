@@ -24,6 +24,7 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hexapod_ros.core.errors import GeometryError, RequestError
 from hexapod_ros.core.kernels import fk_newton_one
 from hexapod_ros.core.kernels import leg_lengths_tt as _leg_lengths_tt_kernel
 from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
@@ -175,7 +176,7 @@ class Kinematics:
         self.home_position, self.home_rotation = self._find_home()
         self.home_det_sign = int(self.singularity(self.home_position, self.home_rotation).det_sign[0])
         if self.home_det_sign == 0:
-            raise ValueError(f"geometry '{geometry.name}': home pose is singular")
+            raise GeometryError(f"geometry '{geometry.name}': home pose is singular")
         # FK preconditioner H = J_home^-1 (see _solve_soa)
         self._precond = np.linalg.inv(self.jacobian(self.home_position, self.home_rotation)[0])
         self._precond_t = np.ascontiguousarray(self._precond.T)
@@ -186,7 +187,7 @@ class Kinematics:
         p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
         r9 = np.asarray(rotation, dtype=np.float64).reshape(-1, 9)
         if r9.shape[0] != p.shape[0]:
-            raise ValueError(f"{p.shape[0]} positions but {r9.shape[0]} rotations")
+            raise RequestError(f"{p.shape[0]} positions but {r9.shape[0]} rotations")
         n = p.shape[0]
         out = np.empty((n, 6))
         feats, comp, sq = self._buffers(min(CHUNK, n))
@@ -360,7 +361,7 @@ class Kinematics:
         if rho.ndim == 1:
             rho = rho[None, :]
         if rho.ndim != 2 or rho.shape[1] != 6:
-            raise ValueError(f"leg lengths must have shape (N, 6) or (6,), got {np.shape(lengths)}")
+            raise RequestError(f"leg lengths must have shape (N, 6) or (6,), got {np.shape(lengths)}")
         n = rho.shape[0]
         p = np.broadcast_to(
             np.asarray(self.home_position if seed_position is None else seed_position, dtype=np.float64), (n, 3)
@@ -632,7 +633,7 @@ class Kinematics:
         g = self.geometry
         res = self.forward(g.stroke_mid, g.level_assembly, np.eye(3), check_branch=False, max_iterations=100)
         if not res.success[0]:
-            raise ValueError(f"geometry '{g.name}': no pose with all legs at mid-stroke near the level assembly "
+            raise GeometryError(f"geometry '{g.name}': no pose with all legs at mid-stroke near the level assembly "
                              f"({res.message()})")
         return res.position[0], res.rotation[0]
 

@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hexapod_ros.core.errors import RequestError
+
 FloatArray = NDArray[np.float64]
 
 #: Below this |sin(theta)| the azimuth is numerically undefined and set to 0 (the orientation then
@@ -39,7 +41,7 @@ def canonical_tt(phi: ArrayLike, theta: ArrayLike, sigma: ArrayLike) -> tuple[Fl
 
     Uses {phi +- pi, -theta, sigma} == {phi, theta, sigma} for negative tilts, and theta -> theta - 2 pi
     periodicity. The tilt theta = pi (platform upside down) is a representational singularity and is
-    rejected with ValueError. At theta == 0 the azimuth is set to 0.
+    rejected with RequestError. At theta == 0 the azimuth is set to 0.
     """
     phi_a, theta_a, sigma_a = np.broadcast_arrays(
         np.asarray(phi, dtype=np.float64), np.asarray(theta, dtype=np.float64), np.asarray(sigma, dtype=np.float64)
@@ -49,7 +51,7 @@ def canonical_tt(phi: ArrayLike, theta: ArrayLike, sigma: ArrayLike) -> tuple[Fl
     ph = np.where(neg, phi_a + np.pi, phi_a)
     th = np.abs(th)
     if np.any(th >= np.pi):
-        raise ValueError("tilt theta = 180 deg is the representational singularity of T&T angles")
+        raise RequestError("tilt theta = 180 deg is the representational singularity of T&T angles")
     ph = np.where(np.sin(th) < AZIMUTH_DEGENERACY_SIN, 0.0, wrap_angle(ph))
     return ph, th, wrap_angle(sigma_a)
 
@@ -84,11 +86,11 @@ def matrix_to_tt(r: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     """
     m = np.asarray(r, dtype=np.float64)
     if m.shape[-2:] != (3, 3):
-        raise ValueError(f"rotation matrices must have shape (..., 3, 3), got {m.shape}")
+        raise RequestError(f"rotation matrices must have shape (..., 3, 3), got {m.shape}")
     s_theta = np.hypot(m[..., 0, 2], m[..., 1, 2])
     theta = np.arctan2(s_theta, m[..., 2, 2])
     if np.any(theta >= np.pi - 1e-12):
-        raise ValueError("tilt theta = 180 deg is the representational singularity of T&T angles")
+        raise RequestError("tilt theta = 180 deg is the representational singularity of T&T angles")
     phi = np.where(s_theta < AZIMUTH_DEGENERACY_SIN, 0.0, np.arctan2(m[..., 1, 2], m[..., 0, 2]))
     sigma = np.arctan2(m[..., 1, 0] - m[..., 0, 1], m[..., 0, 0] + m[..., 1, 1])
     return wrap_angle(phi), theta, wrap_angle(sigma)
@@ -115,15 +117,15 @@ def tt_to_quaternion(phi: ArrayLike, theta: ArrayLike, sigma: ArrayLike) -> Floa
 
 
 def normalise_quaternion(q: ArrayLike, *, field: str = "orientation") -> FloatArray:
-    """Normalise quaternions (N, 4) (x, y, z, w); a non-finite or near-zero one raises ValueError naming `field`."""
+    """Normalise quaternions (N, 4) (x, y, z, w); a non-finite or near-zero one raises RequestError naming `field`."""
     qa = np.asarray(q, dtype=np.float64)
     if qa.shape[-1] != 4:
-        raise ValueError(f"{field}: a quaternion has 4 components (x, y, z, w), got shape {qa.shape}")
+        raise RequestError(f"{field}: a quaternion has 4 components (x, y, z, w), got shape {qa.shape}")
     if not np.all(np.isfinite(qa)):
-        raise ValueError(f"{field}: quaternion has non-finite components {qa.tolist()}")
+        raise RequestError(f"{field}: quaternion has non-finite components {qa.tolist()}")
     n = np.linalg.norm(qa, axis=-1, keepdims=True)
     if np.any(n < 1e-6):
-        raise ValueError(f"{field}: quaternion norm {float(np.min(n)):.3g} is too small to define a rotation")
+        raise RequestError(f"{field}: quaternion norm {float(np.min(n)):.3g} is too small to define a rotation")
     out: FloatArray = qa / n
     return out
 
@@ -136,7 +138,7 @@ def quaternion_to_tt(q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     ch = np.hypot(z, w)
     theta = 2.0 * np.arctan2(sh, ch)
     if np.any(theta >= np.pi - 1e-12):
-        raise ValueError("tilt theta = 180 deg is the representational singularity of T&T angles")
+        raise RequestError("tilt theta = 180 deg is the representational singularity of T&T angles")
     half_sigma = np.arctan2(z, w)
     sigma = 2.0 * half_sigma
     phi = np.where(np.sin(theta) < AZIMUTH_DEGENERACY_SIN, 0.0, half_sigma + np.arctan2(-x, y))

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import GeometryError
+
 FloatArray = NDArray[np.float64]
 
 
@@ -27,10 +29,10 @@ class Frame:
         p = np.asarray(self.position, dtype=np.float64)
         r = np.asarray(self.rotation, dtype=np.float64)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ValueError(f"frame position must be 3 finite numbers (m), got {p.tolist()}")
+            raise GeometryError(f"frame position must be 3 finite numbers (m), got {p.tolist()}")
         if r.shape != (3, 3) or not np.all(np.isfinite(r)) or not np.allclose(r.T @ r, np.eye(3), atol=1e-6) \
                 or np.linalg.det(r) < 0:
-            raise ValueError("frame rotation must be a proper rotation matrix")
+            raise GeometryError("frame rotation must be a proper rotation matrix")
 
     def apply(self, position: FloatArray, rotation: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Express poses (N, 3), (N, 3, 3) given in this frame in the parent frame."""

@@ -21,6 +21,7 @@ from enum import IntFlag
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestError
 from hexapod_ros.core.kernels import guard_check_one
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.kinematics import Kinematics
@@ -57,7 +58,7 @@ class Envelope:
     def __post_init__(self) -> None:
         vals = [*self.centre_xy, self.radius, self.z_min, self.z_max, self.max_tilt]
         if not all(np.isfinite(vals)) or self.radius <= 0 or self.z_min >= self.z_max or not 0 <= self.max_tilt < np.pi:
-            raise ValueError(f"envelope: need finite radius > 0, z_min < z_max, 0 <= max_tilt < 180 deg; got {self}")
+            raise ConfigurationError(f"envelope: need finite radius > 0, z_min < z_max, 0 <= max_tilt < 180 deg; got {self}")
 
 
 @dataclass(frozen=True)
@@ -80,11 +81,11 @@ class GuardLimits:
         for name in ("base_joint_half_angle", "platform_joint_half_angle"):
             v = getattr(self, name)
             if not np.isfinite(v) or not 0 < v <= np.pi:
-                raise ValueError(f"{name} must be in (0, 180] deg, got {np.degrees(v)} deg")
+                raise ConfigurationError(f"{name} must be in (0, 180] deg, got {np.degrees(v)} deg")
         if not np.isfinite(self.leg_diameter) or self.leg_diameter < 0:
-            raise ValueError(f"leg_diameter must be >= 0 m, got {self.leg_diameter}")
+            raise ConfigurationError(f"leg_diameter must be >= 0 m, got {self.leg_diameter}")
         if not np.isfinite(self.min_singular_value) or self.min_singular_value < 0:
-            raise ValueError(f"min_singular_value must be >= 0, got {self.min_singular_value}")
+            raise ConfigurationError(f"min_singular_value must be >= 0, got {self.min_singular_value}")
 
 
 @dataclass(frozen=True)
@@ -181,7 +182,7 @@ class Guard:
         for name in ("base_joint_axes", "platform_joint_axes"):
             ax = np.asarray(getattr(lim, name), dtype=np.float64)
             if ax.shape != (6, 3) or not np.all(np.isfinite(ax)) or np.any(np.linalg.norm(ax, axis=1) < 1e-9):
-                raise ValueError(f"{name} must be six finite non-zero 3-vectors")
+                raise GeometryError(f"{name} must be six finite non-zero 3-vectors")
             object.__setattr__(lim, name, ax / np.linalg.norm(ax, axis=1, keepdims=True))
         self.limits = lim
         g = kin.geometry
@@ -270,7 +271,7 @@ class Guard:
         fraction of the duration executable before it, index of the first violating sample (-1))."""
         t = np.asarray(times, dtype=np.float64)
         if t.ndim != 1 or len(t) < 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
-            raise ValueError("times must be a non-empty, finite, non-decreasing sequence (s)")
+            raise RequestError("times must be a non-empty, finite, non-decreasing sequence (s)")
         res = self.check(position, rotation)
         bad = np.flatnonzero(~res.ok)
         if not bad.size:
@@ -293,9 +294,9 @@ class Guard:
         """
         d = np.asarray(direction, dtype=np.float64)
         if d.shape != (6,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
-            raise ValueError("direction must be 6 finite numbers, not all zero")
+            raise RequestError("direction must be 6 finite numbers, not all zero")
         if not np.isfinite(max_distance) or max_distance <= 0:
-            raise ValueError(f"max_distance must be > 0, got {max_distance}")
+            raise RequestError(f"max_distance must be > 0, got {max_distance}")
         p0 = np.asarray(position, dtype=np.float64)
         r0 = np.asarray(rotation, dtype=np.float64)
         scale = float(np.linalg.norm(d))

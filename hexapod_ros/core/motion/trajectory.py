@@ -40,6 +40,7 @@ import ruckig
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
+from hexapod_ros.core.errors import PlanningError
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import matrix_to_rotation_vector, rotation_vector_to_matrix
 from hexapod_ros.core.model.rigid import Frame, platform_to_tcp, tcp_to_platform
@@ -54,9 +55,6 @@ class PathType(IntEnum):
     CIRCULAR = 2
     SPLINE = 3
 
-
-class PlanningError(ValueError):
-    """A path that cannot be planned; the message names the field and the value."""
 
 
 @dataclass(frozen=True)

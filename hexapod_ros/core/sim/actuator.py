@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import ConfigurationError
 from hexapod_ros.core.kernels import actuator_step, actuator_steps
 
 FloatArray = NDArray[np.float64]
@@ -64,13 +65,13 @@ class ActuatorParams:
         for name in positive:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"actuator.{name} must be a finite positive number, got {v!r}")
+                raise ConfigurationError(f"actuator.{name} must be a finite positive number, got {v!r}")
         for name in ("viscous_friction", "coulomb_friction", "encoder_noise", "integral_corner"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"actuator.{name} must be finite and >= 0, got {v!r}")
+                raise ConfigurationError(f"actuator.{name} must be finite and >= 0, got {v!r}")
         if int(self.substeps) < 1:
-            raise ValueError(f"actuator.substeps must be >= 1, got {self.substeps!r}")
+            raise ConfigurationError(f"actuator.substeps must be >= 1, got {self.substeps!r}")
 
     @property
     def effective_mass(self) -> float:
@@ -111,7 +112,7 @@ class ActuatorBank:
                  hard_stop_max: FloatArray, initial_real: FloatArray, servo_period: float,
                  rng: np.random.Generator | None = None) -> None:
         if not (np.isfinite(servo_period) and 0 < servo_period <= 0.01):
-            raise ValueError(f"servo_period must be in (0, 0.01] s, got {servo_period!r}")
+            raise ConfigurationError(f"servo_period must be in (0, 0.01] s, got {servo_period!r}")
         self.p = params
         self.errors = errors
         self.dt = float(servo_period)

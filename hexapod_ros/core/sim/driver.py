@@ -27,6 +27,7 @@ import numpy as np
 import ruckig
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import ConfigurationError
 from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.motion.leg_trajectory import LegSegment, QueueLimits, TrajectoryQueue, TrajectoryState
@@ -66,15 +67,15 @@ class DriverParams:
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.servo_rate) and 500.0 <= self.servo_rate <= 10_000.0):
-            raise ValueError(f"servo_rate must be in [500, 10000] Hz (never below 500 Hz), got {self.servo_rate!r}")
+            raise ConfigurationError(f"servo_rate must be in [500, 10000] Hz (never below 500 Hz), got {self.servo_rate!r}")
         for name in ("watchdog_timeout", "extrapolation_limit", "max_setpoint_jump", "stop_deceleration", "stop_jerk",
                      "home_velocity", "home_acceleration", "home_jerk", "moving_velocity", "segment_join_tolerance",
                      "segment_velocity_tolerance", "max_leg_velocity", "max_leg_acceleration"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite positive number, got {v!r}")
+                raise ConfigurationError(f"{name} must be a finite positive number, got {v!r}")
         if self.extrapolation_limit >= self.watchdog_timeout:
-            raise ValueError(f"extrapolation_limit ({self.extrapolation_limit} s) must be below watchdog_timeout "
+            raise ConfigurationError(f"extrapolation_limit ({self.extrapolation_limit} s) must be below watchdog_timeout "
                              f"({self.watchdog_timeout} s)")
 
 

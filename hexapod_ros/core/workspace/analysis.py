@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import WorkspaceError
 from hexapod_ros.core.model.geometry import HexapodGeometry
 from hexapod_ros.core.workspace.cell_volume import undecided_cell_volumes
 from hexapod_ros.core.workspace.tilt_cone import (
@@ -45,9 +46,6 @@ CONE_RESOLUTION: list[tuple[float, tuple[int, int]]] = [
     (0.030, (36, 2)), (0.010, (72, 4)), (0.004, (180, 8)), (0.0, (360, 16)),
 ]
 
-
-class WorkspaceError(ValueError):
-    """Bad workspace request (the message names the parameter and its value)."""
 
 
 def check_tilt(theta_max: float) -> None:

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import WorkspaceError
+
 FloatArray = NDArray[np.float64]
 
 
@@ -98,9 +100,9 @@ def make_tilt_cone(platform_joints: FloatArray, theta_max: float, n_alpha: int, 
     tilt itself is sampled and the Taylor bound is one-sided there.
     """
     if not np.isfinite(theta_max) or not 0.0 <= theta_max < np.pi / 2:
-        raise ValueError(f"theta_max must be in [0, 90) deg, got {np.degrees(theta_max)} deg")
+        raise WorkspaceError(f"theta_max must be in [0, 90) deg, got {np.degrees(theta_max)} deg")
     if n_alpha < 1 or n_theta < 1:
-        raise ValueError(f"n_alpha and n_theta must be >= 1, got {n_alpha}, {n_theta}")
+        raise WorkspaceError(f"n_alpha and n_theta must be >= 1, got {n_alpha}, {n_theta}")
     da = np.pi / n_alpha
     a = (np.arange(n_alpha) + 0.5) * 2 * da
     dt = theta_max / (2 * n_theta)
@@ -217,7 +219,7 @@ class NestedCone:
 def make_nested_cone(platform_joints: FloatArray, theta_max: float, coarse: tuple[int, int] = (36, 2),
                      fine: tuple[int, int] = (360, 16)) -> NestedCone:
     if fine[0] % coarse[0] or fine[1] % coarse[1]:
-        raise ValueError(f"fine grid {fine} must refine the coarse grid {coarse}")
+        raise WorkspaceError(f"fine grid {fine} must refine the coarse grid {coarse}")
     c = make_tilt_cone(platform_joints, theta_max, *coarse)
     f = make_tilt_cone(platform_joints, theta_max, *fine)
     if theta_max == 0.0:  # one orientation in both grids

@@ -1,0 +1,76 @@
+"""The project's errors: one family, a subclass per concern.
+
+Every refusal the project makes on purpose (a bad file, a bad parameter, a bad request, a pose the
+workspace does not hold, a campaign that cannot give a result, a damaged bag) is a `HexapodError`
+whose message names the field and the value. Nodes catch the family and answer with its message;
+anything else (a `TypeError`, an `IndexError`, ...) is a bug and surfaces in the log with its
+traceback. The CLI maps the family to exit status 2 (bad input) or its own statuses.
+
+    HexapodError
+    ├── ConfigurationError     a configuration file or a node parameter
+    │   └── GeometryError      a geometry (nominal, as-built, calibrated) that cannot be loaded or assembled
+    ├── RequestError           a field of a request (service, action goal, stream line) out of its domain
+    ├── PlanningError          a path that cannot be planned within the limits
+    ├── WorkspaceError         a workspace computation asked for what it cannot give
+    ├── CalibrationError       a campaign that cannot give a calibration result
+    ├── MetrologyError         a measurement that cannot be used
+    │   ├── PointFileError     a tracker point file or stream line
+    │   ├── RegistrationError  the tracker station cannot be registered on the base nests
+    │   └── SphereFitError     too few or degenerate points for a joint centre
+    └── BagError               a file that is no readable bag
+        └── McapScanError      the MCAP framing itself is unreadable
+"""
+
+from __future__ import annotations
+
+
+class HexapodError(Exception):
+    """Base of every error the project raises on purpose; the message is for the user."""
+
+
+class ConfigurationError(HexapodError):
+    """A configuration file or a node parameter is missing, malformed or out of range."""
+
+
+class GeometryError(ConfigurationError):
+    """A geometry cannot be loaded or cannot be assembled; the message names the file and the field."""
+
+
+class RequestError(HexapodError):
+    """A field of a request is out of its domain; the message names the field and the value."""
+
+
+class PlanningError(HexapodError):
+    """A path cannot be planned within the leg-space limits."""
+
+
+class WorkspaceError(HexapodError):
+    """A workspace computation was asked for something it cannot give."""
+
+
+class CalibrationError(HexapodError):
+    """The campaign cannot give this result; the message says which data is missing or bad."""
+
+
+class MetrologyError(HexapodError):
+    """A measurement or measurement file cannot be used."""
+
+
+class PointFileError(MetrologyError):
+    """A tracker point file or stream line is malformed; the message names the line and the column."""
+
+
+class RegistrationError(MetrologyError):
+    """Station registration failed; the message names the nest(s) and the residuals."""
+
+
+class SphereFitError(MetrologyError):
+    """Too few or degenerate points to fit a sphere (a joint centre)."""
+
+
+class BagError(HexapodError):
+    """A path that is no readable bag, or a bag without what is asked of it."""
+
+
+class McapScanError(BagError):
+    """The MCAP framing (magic, record lengths) cannot be read."""
