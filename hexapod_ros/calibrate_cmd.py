@@ -87,7 +87,7 @@ def run_accuracy(args: argparse.Namespace) -> int:
     """`hexapod accuracy BAG --model FILE`: commanded against measured poses of the accuracy check."""
     from hexapod_ros.bag.campaign_reader import read_campaign
     from hexapod_ros.calibration_report import _r
-    from hexapod_ros.core.calibration.pipeline import commanded_vs_measured
+    from hexapod_ros.core.calibration.validation import commanded_vs_measured
     from hexapod_ros.core.model.calibrated_model import load_calibrated
 
     try:

@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.calibration.pipeline import METHODS, CalibrationOutcome, joint_tables
+from hexapod_ros.core.calibration.pipeline import METHODS, CalibrationOutcome
+from hexapod_ros.core.calibration.result import joint_tables
 from hexapod_ros.core.model.calibrated_model import save_calibrated
 from hexapod_ros.core.model.geometry import LEG_NAMES
 

@@ -147,7 +147,8 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
     from hexapod_ros.bag.campaign_reader import read_campaign
     from hexapod_ros.calibration_report import write_outputs
     from hexapod_ros.campaign_run import run_campaign
-    from hexapod_ros.core.calibration.pipeline import commanded_vs_measured, run_calibration
+    from hexapod_ros.core.calibration.pipeline import run_calibration
+    from hexapod_ros.core.calibration.validation import commanded_vs_measured
     from hexapod_ros.core.errors import BagError, CalibrationError
     from hexapod_ros.core.model.as_built import load_as_built
     from hexapod_ros.resources import config_dir

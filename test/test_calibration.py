@@ -15,12 +15,13 @@ from hexapod_ros.core.calibration.direct import IDENTIFICATION_STEPS, direct_cal
 from hexapod_ros.core.calibration.indirect import indirect_calibration, nominal_in_reflector_frame
 from hexapod_ros.core.calibration.pipeline import CalibrationOutcome, run_calibration
 from hexapod_ros.core.errors import CalibrationError, SphereFitError
-from hexapod_ros.core.metrology.frame_fit import Rigid, paper_frame
+from hexapod_ros.core.metrology.frame_fit import paper_frame
 from hexapod_ros.core.metrology.sphere_fit import algebraic_sphere, fit_sphere
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT
 from hexapod_ros.core.model.as_built import AsBuiltCell, load_as_built
 from hexapod_ros.core.model.calibrated_model import load_calibrated, save_calibrated
 from hexapod_ros.core.model.orientation import rotation_vector_to_matrix
+from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.core.sim.campaign import simulate_campaign
 
 

@@ -28,7 +28,7 @@ def write(tmp_path: Path, data: Any) -> Path:
 
 def test_nominal_table1_corrected(nominal: HexapodGeometry) -> None:
     assert nominal.base_joints.shape == (6, 3) and nominal.platform_joints.shape == (6, 3)
-    # three-fold symmetry radii of DESIGN.md §5 (SI inside)
+    # three-fold symmetry radii of the corrected Table 1 (README "Geometry files"; SI inside)
     np.testing.assert_allclose(np.linalg.norm(nominal.base_joints, axis=1), 1.0743, atol=1e-4)
     np.testing.assert_allclose(np.linalg.norm(nominal.platform_joints, axis=1), 0.8226, atol=1e-4)
     np.testing.assert_allclose(nominal.base_joints.mean(axis=0), 0.0, atol=1e-9)
@@ -38,7 +38,7 @@ def test_nominal_table1_corrected(nominal: HexapodGeometry) -> None:
 
 
 def test_home_all_legs_mid_stroke(kin: Kinematics) -> None:
-    """All legs at 1397 mm put P at z = 1176.9 mm (DESIGN.md §5)."""
+    """All legs at 1397 mm put P at z = 1176.9 mm (README "Geometry files")."""
     assert abs(kin.home_position[2] - 1.1769) < 1e-4
     np.testing.assert_allclose(kin.leg_lengths(kin.home_position, kin.home_rotation)[0], 1.397, atol=1e-12)
 

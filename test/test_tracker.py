@@ -9,22 +9,23 @@ from hypothesis import strategies as st
 
 from hexapod_ros.core.errors import PointFileError, RegistrationError
 from hexapod_ros.core.metrology.pointfile import PointStream, parse_points
-from hexapod_ros.core.metrology.tracker import Station, TrackerErrorModel, measure, register_station
+from hexapod_ros.core.metrology.tracker import TrackerErrorModel, measure, register_station
 from hexapod_ros.core.model.orientation import tt_to_matrix
+from hexapod_ros.core.model.rigid import Rigid
 
 NESTS_B = np.array([[1.2, 0.0, 0.02], [-0.6, 1.0, 0.02], [-0.6, -1.0, 0.02]])
 NAMES = ["nest_1", "nest_2", "nest_3"]
 
 
-def _station(seed: int) -> Station:
+def _station(seed: int) -> Rigid:
     rng = np.random.default_rng(seed)
     r = tt_to_matrix(rng.uniform(-np.pi, np.pi), rng.uniform(0, 0.2), rng.uniform(-np.pi, np.pi)).reshape(3, 3)
-    return Station(r, np.array([3.5, -1.0, 0.9]) + rng.uniform(-0.5, 0.5, 3))
+    return Rigid(r, np.array([3.5, -1.0, 0.9]) + rng.uniform(-0.5, 0.5, 3))
 
 
 def test_noise_is_anisotropic_with_the_mpe_sizes() -> None:
     model = TrackerErrorModel()
-    station = Station(np.eye(3), np.zeros(3))
+    station = Rigid(np.eye(3), np.zeros(3))
     target = np.array([[5.0, 0.0, 0.0]])  # 5 m along x
     rng = np.random.default_rng(0)
     pts = np.concatenate([measure(target, station, model, rng)[0] for _ in range(4000)])
@@ -40,7 +41,7 @@ def test_noise_is_anisotropic_with_the_mpe_sizes() -> None:
 
 def test_lost_beam_gives_nan_not_a_wrong_point() -> None:
     model = TrackerErrorModel(lost_beam_probability=0.5)
-    pts, _, lost = measure(np.tile(NESTS_B, (40, 1)), Station(np.eye(3), np.zeros(3)), model, np.random.default_rng(1))
+    pts, _, lost = measure(np.tile(NESTS_B, (40, 1)), Rigid(np.eye(3), np.zeros(3)), model, np.random.default_rng(1))
     assert 20 < lost.sum() < 100
     assert np.all(np.isnan(pts[lost])) and np.all(np.isfinite(pts[~lost]))
 
@@ -52,7 +53,7 @@ def test_registration_recovers_the_station(seed: int) -> None:
     pts, _, _ = measure(NESTS_B, station, TrackerErrorModel(), np.random.default_rng(seed))
     reg = register_station(pts, NESTS_B, NAMES, tolerance=0.1e-3)
     assert np.allclose(reg.station.rotation, station.rotation, atol=2e-4)
-    assert np.allclose(reg.station.position, station.position, atol=1e-3)
+    assert np.allclose(reg.station.translation, station.translation, atol=1e-3)
     assert reg.rms < 0.05e-3
 
 

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from hexapod_ros.core.errors import PlanningError
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import rotation_angle_between, tt_to_matrix
-from hexapod_ros.core.model.rigid import Frame, platform_to_tcp, tcp_to_platform
+from hexapod_ros.core.model.rigid import Rigid, platform_to_tcp, tcp_to_platform
 from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, TimedPath, profile_samples
 
 LIM = MotionLimits()
@@ -139,7 +139,7 @@ def test_point_to_point_moves_legs_on_a_straight_line(planner: PathPlanner, kin:
 
 
 def test_rotation_about_the_pivot_keeps_the_tcp_still(kin: Kinematics) -> None:
-    tool = Frame(np.array([0.0, 0.0, 0.3]), np.eye(3))
+    tool = Rigid(np.eye(3), np.array([0.0, 0.0, 0.3]))
     planner = PathPlanner(kin, DT, tool)
     tcp_p, tcp_r = platform_to_tcp(kin.home_position[None], kin.home_rotation[None], tool)
     target_r = tt_to_matrix(0.3, np.radians(5.0), 0.0)

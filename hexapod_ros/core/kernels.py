@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
 
 # FKStatus values (kinematics.FKStatus), repeated here so the kernel has no Python enum
 _CONVERGED, _MAX_ITERATIONS, _DIVERGED, _SINGULAR, _WRONG_BRANCH = 0, 3, 4, 5, 6

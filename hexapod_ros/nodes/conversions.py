@@ -6,13 +6,11 @@ import math
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from hexapod_ros.core.errors import RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
 
 
 def stream_reader_qos(depth: int = 50) -> Any:

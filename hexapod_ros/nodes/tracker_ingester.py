@@ -31,8 +31,9 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, PointFileError, RegistrationError, RequestError
 from hexapod_ros.core.metrology.pointfile import PointRecord, PointStream, parse_points
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, target_positions
-from hexapod_ros.core.metrology.tracker import Station, TrackerErrorModel, measure, register_station
+from hexapod_ros.core.metrology.tracker import TrackerErrorModel, measure, register_station
 from hexapod_ros.core.model.orientation import tt_to_matrix
+from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.nodes.common import StreamLane, run_node, service_qos
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
 
@@ -72,8 +73,8 @@ class TrackerIngester(LifecycleNode):
         self._lock = threading.Lock()
         self._model = d
         self._station_id = "S1"
-        self._true_station: Station | None = None
-        self._registered: Station | None = None
+        self._true_station: Rigid | None = None
+        self._registered: Rigid | None = None
         self._truth: GroundTruth | None = None
         self._nest_meas: dict[str, np.ndarray] = {}
         self._rng = np.random.default_rng(1)
@@ -111,7 +112,7 @@ class TrackerIngester(LifecycleNode):
             v = [float(x) for x in g("station_pose").value]
             if len(v) != 6 or not all(math.isfinite(x) for x in v):
                 raise ConfigurationError(f"station_pose must be 6 finite values [x, y, z (m), phi, theta, sigma (rad)], got {v}")
-            self._true_station = Station(tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3), np.array(v[:3]))
+            self._true_station = Rigid(tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3), np.array(v[:3]))
             self._station_id = str(g("station_id").value)
             self._rng = np.random.default_rng(int(g("seed").value))
         except HexapodError as exc:
@@ -156,9 +157,9 @@ class TrackerIngester(LifecycleNode):
         m.covariance_tracker = [float(v) for v in np.asarray(cov_t).reshape(9)]
         st = self._registered
         if st is not None and valid:
-            pb = st.to_base(p_t[None])[0]
+            pb = st.apply(p_t[None])[0]
             m.point_base = Point(x=float(pb[0]), y=float(pb[1]), z=float(pb[2]))
-            m.covariance_base = [float(v) for v in st.covariance_to_base(cov_t).reshape(9)]
+            m.covariance_base = [float(v) for v in st.apply_covariance(cov_t).reshape(9)]
             m.registered = True
         else:
             m.point_base = Point(x=math.nan, y=math.nan, z=math.nan)
@@ -177,7 +178,7 @@ class TrackerIngester(LifecycleNode):
                 cov[k] = np.diag(rec.sigma**2)
         st = self._registered
         if st is not None:
-            base = st.to_base(pos).tolist()
+            base = st.apply(pos).tolist()
             cov_b = np.einsum("ij,njk,lk->nil", st.rotation, cov, st.rotation).reshape(-1, 9).tolist()
         now = self.get_clock().now().to_msg()
         pos_l, cov_l = pos.tolist(), cov.reshape(-1, 9).tolist()
@@ -291,7 +292,7 @@ class TrackerIngester(LifecycleNode):
         self._registered = reg.station
         resp.success = True
         resp.nests, resp.residuals, resp.rms = names, reg.residuals.tolist(), reg.rms
-        arrays_to_pose(reg.station.position, reg.station.rotation, resp.station_pose)
+        arrays_to_pose(reg.station.translation, reg.station.rotation, resp.station_pose)
         resp.message = (f"station {self._station_id} registered: nest residuals "
                         + ", ".join(f"{n} {r * 1e3:.4f} mm" for n, r in zip(names, reg.residuals, strict=True)))
         self.get_logger().info(resp.message)
@@ -360,7 +361,7 @@ class TrackerIngester(LifecycleNode):
         except RequestError as exc:
             resp.success, resp.message = False, str(exc)
             return resp
-        self._true_station = Station(r, p)
+        self._true_station = Rigid(r, p)
         self._station_id = req.station or f"{self._station_id}+"
         self._registered = None
         self._nest_meas.clear()

@@ -43,7 +43,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError, PlanningError, RequestError
 from hexapod_ros.core.model.orientation import matrix_to_quaternion, tt_to_matrix
-from hexapod_ros.core.model.rigid import Frame, platform_to_tcp
+from hexapod_ros.core.model.rigid import Rigid, platform_to_tcp
 from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, TimedPath, path_twists
 from hexapod_ros.nodes.common import (
     Model,
@@ -63,12 +63,12 @@ LIMIT_FIELDS = ("linear_velocity", "linear_acceleration", "linear_jerk", "angula
 GUARD_SAMPLES_MAX = 5000
 
 
-def frame_from_param(values: list[float], name: str) -> Frame:
-    """[x, y, z, phi, theta, sigma] (m, rad; T&T angles) -> Frame; ConfigurationError naming the parameter."""
+def frame_from_param(values: list[float], name: str) -> Rigid:
+    """[x, y, z, phi, theta, sigma] (m, rad; T&T angles) -> Rigid; ConfigurationError naming the parameter."""
     v = [float(x) for x in values]
     if len(v) != 6 or not all(math.isfinite(x) for x in v):
         raise ConfigurationError(f"{name} must be 6 finite values [x, y, z (m), phi, theta, sigma (rad)], got {v}")
-    return Frame(np.array(v[:3]), tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3))
+    return Rigid(tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3), np.array(v[:3]))
 
 
 @dataclass
@@ -221,7 +221,7 @@ class TrajectoryPlanner(Node):
         try:
             wp, wr = pose_to_arrays(req.work_frame, "work_frame")
             tp, tr = pose_to_arrays(req.tool_frame, "tool_frame")
-            self._work, self._tool = Frame(wp, wr), Frame(tp, tr)
+            self._work, self._tool = Rigid(wr, wp), Rigid(tr, tp)
         except HexapodError as exc:
             resp.success, resp.message = False, str(exc)
             return resp
@@ -305,9 +305,9 @@ class TrajectoryPlanner(Node):
         if frame == "base":
             return pos, rot
         if frame == "work":
-            return self._work.apply(pos, rot)
+            return self._work.apply_pose(pos, rot)
         if frame == "tool":
-            return Frame(start_p, start_r).apply(pos, rot)
+            return Rigid(start_r, start_p).apply_pose(pos, rot)
         raise RequestError(f"frame '{goal.frame}' unknown: use 'base', 'work' or 'tool'")
 
     # ---------------------------------------------------------------- execution

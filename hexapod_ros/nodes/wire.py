@@ -20,13 +20,13 @@ from collections.abc import Sequence
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from hexapod_ros.core.errors import RequestError
+from hexapod_ros.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 _CDR_LE = b"\x00\x01"  # encapsulation: plain CDR, little endian
 _STAMP = struct.Struct("<iI")
 _SEC_MARK, _NSEC_MARK = 0x1A2B3C4D, 0x5E6F7A1B

@@ -17,14 +17,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from hexapod_ros.core.errors import CalibrationError, ConfigurationError
 from hexapod_ros.core.metrology.targets import LEG_BALLS, REFLECTORS, ROD_BALLS
 from hexapod_ros.core.model.orientation import matrix_to_rotation_vector, rotation_vector_to_matrix, tt_to_matrix
 from hexapod_ros.core.motion.guard import Guard
+from hexapod_ros.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 STROKE_LEVELS = (0.08, 0.50, 0.92)
 #: what each step measures at its poses (the calibration node and the campaign simulation); the
 #: reflectors everywhere give every pose its measured platform pose (the indirect method's data)

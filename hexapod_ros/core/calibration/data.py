@@ -13,10 +13,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
+
 STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
+
+
+#: a pose of a campaign: (step, index)
+PoseKey = tuple[str, int]
 
 
 @dataclass(frozen=True)
@@ -49,6 +53,11 @@ class PoseData:
     commanded_legs: FloatArray  # (6,) m
     points: dict[str, FloatArray] = field(default_factory=dict)  # name -> (3,) m, base frame
     covariances: dict[str, FloatArray] = field(default_factory=dict)  # name -> (3, 3) m^2
+
+    @property
+    def key(self) -> PoseKey:
+        """(step, index): unique within a campaign."""
+        return (self.step, self.index)
 
     def has(self, names: list[str]) -> bool:
         return all(n in self.points for n in names)

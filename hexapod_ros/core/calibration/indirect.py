@@ -23,15 +23,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from hexapod_ros.core.calibration.data import PoseData
-from hexapod_ros.core.calibration.direct import ReflectorFrame
+from hexapod_ros.core.calibration.reflectors import ReflectorFrame
 from hexapod_ros.core.errors import CalibrationError
-from hexapod_ros.core.metrology.frame_fit import Rigid, fit_rigid
 from hexapod_ros.core.model.calibrated_model import ActuatorCorrection
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.model.rigid import Rigid, fit_rigid
+from hexapod_ros.core.types import FloatArray
 
 
 @dataclass(frozen=True)
@@ -103,13 +101,13 @@ def _leg_residual(theta: FloatArray, rot: FloatArray, pos: FloatArray, cmd: Floa
 def indirect_calibration(poses: list[PoseData], frame: ReflectorFrame, a0: FloatArray, b0_f: FloatArray,
                          gains: bool = True, max_iterations: int = 30, tolerance: float = 1e-12) -> IndirectResult:
     """Identify A_i, B_i, o_i (and g_i) from the poses with a reflector pose (Gauss-Newton per leg)."""
-    use = [p for p in poses if id(p) in frame.poses]
+    use = frame.measured(poses)
     q = 8 if gains else 7
     if 6 * len(use) < 6 * q or len(use) < q:
         raise CalibrationError(f"indirect calibration: {len(use)} poses with the platform measured, at least {q} "
                                f"are needed for {q} parameters per leg")
-    rot = np.array([frame.poses[id(p)].rotation for p in use])
-    pos = np.array([frame.poses[id(p)].translation for p in use])
+    rot = np.array([frame.pose(p).rotation for p in use])
+    pos = np.array([frame.pose(p).translation for p in use])
     cmd = np.array([p.commanded_legs for p in use])
     thetas, blocks, residuals, legs_obs = [], [], [], []
     it_max = 0

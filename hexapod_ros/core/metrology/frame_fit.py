@@ -1,4 +1,4 @@
-"""Rigid transforms and the paper's frame definitions from measured joint centres (§3.1).
+"""The paper's frame definitions from measured joint centres (§3.1).
 
 The base frame of the calibrated model follows the paper: the optimal plane of the six measured
 base joint centres (least squares) is made to coincide with the nominal plane, their barycentre G
@@ -9,86 +9,14 @@ line of the nominal joints. The platform frame is defined the same way from the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-from numpy.typing import NDArray
 
-from hexapod_ros.core.errors import GeometryError
 from hexapod_ros.core.model.orientation import rotation_vector_to_matrix
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.model.rigid import Rigid
+from hexapod_ros.core.types import FloatArray
 
 #: the two joints whose midpoint fixes the rotation about the plane normal (legs 1 and 2)
 MIDPOINT_PAIR = (0, 1)
-
-
-@dataclass(frozen=True)
-class Rigid:
-    """x_to = rotation @ x_from + translation (SI)."""
-
-    rotation: FloatArray  # (3, 3)
-    translation: FloatArray  # (3,)
-
-    @staticmethod
-    def identity() -> Rigid:
-        return Rigid(np.eye(3), np.zeros(3))
-
-    def apply(self, points: FloatArray) -> FloatArray:
-        """Points (..., 3) -> (..., 3)."""
-        return np.asarray(np.asarray(points) @ self.rotation.T + self.translation)
-
-    def apply_rotation(self, rotations: FloatArray) -> FloatArray:
-        """Rotations (..., 3, 3) of a body, expressed in the `to` frame."""
-        return np.asarray(np.einsum("ij,...jk->...ik", self.rotation, rotations))
-
-    def inverse(self) -> Rigid:
-        rt = self.rotation.T
-        return Rigid(rt, -rt @ self.translation)
-
-    def compose(self, inner: Rigid) -> Rigid:
-        """self after inner: x -> self(inner(x))."""
-        return Rigid(self.rotation @ inner.rotation, self.rotation @ inner.translation + self.translation)
-
-    def to_dict(self) -> dict[str, list[float] | list[list[float]]]:
-        """For YAML: translation in mm, rotation matrix (row-major)."""
-        return {"translation_mm": (self.translation * 1e3).tolist(), "rotation": self.rotation.tolist()}
-
-    @staticmethod
-    def from_dict(data: dict[str, object]) -> Rigid:
-        rot = np.asarray(data["rotation"], dtype=np.float64)
-        tr = np.asarray(data["translation_mm"], dtype=np.float64) * 1e-3
-        if rot.shape != (3, 3) or tr.shape != (3,) or not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6):
-            raise GeometryError(f"a frame needs a 3x3 rotation and 3 translation_mm values, got {data}")
-        return Rigid(rot, tr)
-
-
-def fit_rigid(points_from: FloatArray, points_to: FloatArray) -> Rigid:
-    """Least-squares rigid transform (Kabsch, reflection guarded) with points_to ~ R points_from + t."""
-    a = np.asarray(points_from, dtype=np.float64)
-    b = np.asarray(points_to, dtype=np.float64)
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
-    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return Rigid(rot, cb - rot @ ca)
-
-
-def fit_rigid_batch(points_from: FloatArray, points_to: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Kabsch for many point sets at once: from (K, 3) shared or (N, K, 3), to (N, K, 3) ->
-    rotations (N, 3, 3), translations (N, 3)."""
-    b = np.asarray(points_to, dtype=np.float64)
-    a = np.broadcast_to(np.asarray(points_from, dtype=np.float64), b.shape)
-    ca, cb = a.mean(axis=1), b.mean(axis=1)
-    h = np.einsum("nki,nkj->nij", a - ca[:, None], b - cb[:, None])
-    u, _, vt = np.linalg.svd(h)
-    v = np.swapaxes(vt, 1, 2)
-    d = np.sign(np.linalg.det(v @ np.swapaxes(u, 1, 2)))
-    d[d == 0] = 1.0
-    fix = np.tile(np.eye(3), (len(b), 1, 1))
-    fix[:, 2, 2] = d
-    rot = v @ fix @ np.swapaxes(u, 1, 2)
-    return rot, cb - np.einsum("nij,nj->ni", rot, ca)
 
 
 def best_fit_plane(points: FloatArray, up: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:

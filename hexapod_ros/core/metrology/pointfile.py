@@ -23,11 +23,9 @@ import re
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
 from hexapod_ros.core.errors import PointFileError
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
 
 UNITS = {"mm": 1e-3, "m": 1.0, "cm": 1e-2, "in": 0.0254, "inch": 0.0254}
 _ALIASES = {

@@ -20,11 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from hexapod_ros.core.errors import SphereFitError
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
 
 #: warn when the centre's standard deviation along the cap axis exceeds this (m): the length
 #: offsets absorb much of it, but a joint this uncertain needs a wider sweep

@@ -15,9 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
 
 LEG_BALLS = [f"leg_{i}_ball" for i in range(1, 7)]
 ROD_BALLS = [f"rod_{i}_ball" for i in range(1, 7)]

@@ -18,12 +18,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from hexapod_ros.core.errors import ConfigurationError, RegistrationError
-
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
+from hexapod_ros.core.model.rigid import Rigid, fit_rigid
+from hexapod_ros.core.types import BoolArray, FloatArray
 
 
 @dataclass(frozen=True)
@@ -66,30 +64,13 @@ class TrackerErrorModel:
         return np.asarray(sr[:, None, None] ** 2 * along + st[:, None, None] ** 2 * (np.eye(3) - along))
 
 
-@dataclass(frozen=True)
-class Station:
-    """Tracker pose in the base frame: x_B = rotation @ x_T + position."""
-
-    rotation: FloatArray
-    position: FloatArray
-
-    def to_base(self, points_t: FloatArray) -> FloatArray:
-        return np.asarray(np.asarray(points_t) @ self.rotation.T + self.position)
-
-    def to_tracker(self, points_b: FloatArray) -> FloatArray:
-        return np.asarray((np.asarray(points_b) - self.position) @ self.rotation)
-
-    def covariance_to_base(self, cov_t: FloatArray) -> FloatArray:
-        return np.asarray(self.rotation @ cov_t @ self.rotation.T)
-
-
-def measure(points_b: FloatArray, station: Station, model: TrackerErrorModel, rng: np.random.Generator
+def measure(points_b: FloatArray, station: Rigid, model: TrackerErrorModel, rng: np.random.Generator
             ) -> tuple[FloatArray, FloatArray, BoolArray]:
     """Simulated measurement of true points (N, 3) in the base frame from a station.
 
     Returns (measured points in the tracker frame (N, 3), their covariance (N, 3, 3) in the tracker
     frame, lost (N,) True where the beam was lost: those points are NaN)."""
-    pt = station.to_tracker(np.asarray(points_b, dtype=np.float64).reshape(-1, 3))
+    pt = station.apply_inverse(np.asarray(points_b, dtype=np.float64).reshape(-1, 3))
     r = np.linalg.norm(pt, axis=1)
     az = np.arctan2(pt[:, 1], pt[:, 0])
     el = np.arcsin(np.clip(pt[:, 2] / np.where(r > 0, r, 1.0), -1.0, 1.0))
@@ -106,17 +87,9 @@ def measure(points_b: FloatArray, station: Station, model: TrackerErrorModel, rn
 
 @dataclass(frozen=True)
 class Registration:
-    station: Station
+    station: Rigid
     residuals: FloatArray  # (K,) m, |R x_T + p - x_B| per nest
     rms: float
-
-
-def fit_rigid(points_t: FloatArray, points_b: FloatArray) -> Station:
-    """Least-squares rigid transform x_B = R x_T + p (Kabsch with the reflection guard), K >= 3 points."""
-    from hexapod_ros.core.metrology.frame_fit import fit_rigid as kabsch
-
-    t = kabsch(points_t, points_b)
-    return Station(t.rotation, t.translation)
 
 
 def register_station(nests_t: FloatArray, nests_b: FloatArray, names: list[str], tolerance: float) -> Registration:
@@ -136,8 +109,8 @@ def register_station(nests_t: FloatArray, nests_b: FloatArray, names: list[str],
     if spread[1] < 0.05:
         raise RegistrationError(f"registration: the nests are nearly collinear (second spread {spread[1] * 1e3:.1f} mm); "
                                 "the station rotation is not determined")
-    st = fit_rigid(mt, mb)
-    res = np.linalg.norm(st.to_base(mt) - mb, axis=1)
+    st = fit_rigid(mt, mb)  # tracker frame -> base frame
+    res = np.linalg.norm(st.apply(mt) - mb, axis=1)
     if np.any(res > tolerance):
         # with three nests a single disturbed one spreads its error over all; name the worst and show all
         order = np.argsort(-res)

@@ -18,16 +18,29 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from hexapod_ros.core.config_file import parse_guarded, read_yaml_file
 from hexapod_ros.core.errors import GeometryError
 from hexapod_ros.core.model.geometry import LEG_NAMES, LENGTH_UNITS, HexapodGeometry, load_geometry, make_geometry
 from hexapod_ros.core.model.kinematics import Kinematics
-from hexapod_ros.core.sim.actuator import ActuatorErrors
+from hexapod_ros.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 GRAVITY = 9.80665  # m/s^2
+
+
+@dataclass
+class ActuatorErrors:
+    """How a leg's real length differs from what its controller believes (paper Table 4):
+    real = offset + (1 + gain) * commanded, per leg, offset (6,) m, gain (6,) dimensionless."""
+
+    offset: FloatArray
+    gain: FloatArray
+
+    def real_from_commanded(self, commanded: FloatArray) -> FloatArray:
+        return self.offset + (1.0 + self.gain) * commanded
+
+    def commanded_from_real(self, real: FloatArray) -> FloatArray:
+        return (real - self.offset) / (1.0 + self.gain)
 
 
 @dataclass

@@ -18,14 +18,12 @@ from typing import Any
 
 import numpy as np
 import yaml
-from numpy.typing import NDArray
 
 from hexapod_ros.core.config_file import parse_guarded, read_yaml_file
 from hexapod_ros.core.errors import GeometryError
-from hexapod_ros.core.metrology.frame_fit import Rigid
 from hexapod_ros.core.model.geometry import LEG_NAMES, LENGTH_UNITS, HexapodGeometry, geometry_from_dict
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.model.rigid import Rigid
+from hexapod_ros.core.types import FloatArray
 
 
 @dataclass(frozen=True)

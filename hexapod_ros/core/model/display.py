@@ -7,11 +7,9 @@ an end, red at an end (|2 f - 1| with f the stroke fraction).
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from hexapod_ros.core.model.geometry import HexapodGeometry
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
 
 
 def stroke_fraction(geometry: HexapodGeometry, lengths: FloatArray) -> FloatArray:

@@ -1,6 +1,6 @@
 """6-6 Gough-Stewart geometry: joint centres, stroke limits, loading and validation.
 
-Conventions (paper §2.2, DESIGN.md §5): base frame origin at the barycentre of the base joint
+Conventions (paper §2.2; README "Geometry files"): base frame origin at the barycentre of the base joint
 centres A_i, z up; platform frame origin P at the barycentre of the platform joint centres B_i.
 Leg i joins A_i (base frame) to B_i (platform frame); its length is |p + R b_i - a_i|.
 Everything here is SI (metres). Geometry files state their length unit (`units: {length: mm}`).
@@ -19,11 +19,9 @@ from typing import Any
 
 import numpy as np
 import yaml
-from numpy.typing import NDArray
 
 from hexapod_ros.core.errors import GeometryError
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
 
 LEG_NAMES: tuple[str, ...] = tuple(f"leg_{i}" for i in range(1, 7))
 

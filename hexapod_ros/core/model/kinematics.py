@@ -22,17 +22,14 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from hexapod_ros.core.errors import GeometryError, RequestError
 from hexapod_ros.core.kernels import fk_newton_one
 from hexapod_ros.core.kernels import leg_lengths_tt as _leg_lengths_tt_kernel
 from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
 from hexapod_ros.core.model.orientation import matrix_to_tt, rotation_vector_to_matrix, tt_to_matrix
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
+from hexapod_ros.core.types import BoolArray, FloatArray, IntArray
 
 #: FK stop rule: largest leg-length residual, m (1e-9 mm).
 FK_TOLERANCE = 1e-12

@@ -17,11 +17,10 @@ and quaternions of shape (N, 4) in ROS order (x, y, z, w). Angles are in radians
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from hexapod_ros.core.errors import RequestError
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
 
 #: Below this |sin(theta)| the azimuth is numerically undefined and set to 0 (the orientation then
 #: moves by at most 2e-15 rad; hypothesis found that 1e-12 moved it measurably).

@@ -26,8 +26,7 @@ from hexapod_ros.core.kernels import guard_check_one
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import matrix_to_tt, rotation_vector_to_matrix
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
 
 
 class Violation(IntFlag):

@@ -28,11 +28,9 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
-from numpy.typing import NDArray
 
 from hexapod_ros.core.model.geometry import LEG_NAMES
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
 
 
 class TrajectoryState(IntEnum):

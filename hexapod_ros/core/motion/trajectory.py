@@ -37,15 +37,14 @@ from typing import Protocol
 
 import numpy as np
 import ruckig
-from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
 from hexapod_ros.core.errors import PlanningError
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import matrix_to_rotation_vector, rotation_vector_to_matrix
-from hexapod_ros.core.model.rigid import Frame, platform_to_tcp, tcp_to_platform
+from hexapod_ros.core.model.rigid import Rigid, platform_to_tcp, tcp_to_platform
+from hexapod_ros.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 MIN_BLEND = 1e-6  # m: a shorter corner blend is no blend (the corner is stopped at)
 
 
@@ -310,13 +309,13 @@ def _chart(q: FloatArray, r0: FloatArray) -> tuple[FloatArray, FloatArray]:
 class PathPlanner:
     """Plans timed TCP paths on one kinematic model. `dt` = servo period of the stream (s)."""
 
-    def __init__(self, kin: Kinematics, dt: float = 0.001, tool: Frame | None = None,
+    def __init__(self, kin: Kinematics, dt: float = 0.001, tool: Rigid | None = None,
                  samples_per_section: int = 48) -> None:
         if not (math.isfinite(dt) and 1e-4 <= dt <= 0.01):
             raise PlanningError(f"servo period dt must be in [0.1, 10] ms, got {dt!r} s")
         self.kin = kin
         self.dt = dt
-        self.tool = tool or Frame()
+        self.tool = tool or Rigid()
         self.samples = samples_per_section
 
     # ---------------------------------------------------------------- public
@@ -448,7 +447,7 @@ class PathPlanner:
             if ends is not None:  # TCP twist per unit u from the Jacobian at both ends
                 for p, r in zip(*ends, strict=True):
                     twist = np.linalg.solve(self.kin.jacobian(p, r)[0], sec.l1 - sec.l0)
-                    vp = float(np.linalg.norm(twist[:3] + np.cross(twist[3:], r @ self.tool.position)))
+                    vp = float(np.linalg.norm(twist[:3] + np.cross(twist[3:], r @ self.tool.translation)))
                     vw = float(np.linalg.norm(twist[3:]))
                     vmax = min(vmax, lim.linear_velocity / max(vp, tiny), lim.angular_velocity / max(vw, tiny))
                     amax = min(amax, 0.7 * lim.linear_acceleration / max(vp, tiny),

@@ -30,13 +30,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from hexapod_ros.core.errors import ConfigurationError
 from hexapod_ros.core.kernels import actuator_step, actuator_steps
-
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
+from hexapod_ros.core.model.as_built import ActuatorErrors
+from hexapod_ros.core.types import FloatArray
 
 
 @dataclass(frozen=True)
@@ -85,21 +83,6 @@ class ActuatorParams:
     @property
     def integral_gain(self) -> float:
         return float(self.velocity_gain * 2.0 * np.pi * self.integral_corner)
-
-
-@dataclass
-class ActuatorErrors:
-    """How a leg's real length differs from what its controller believes (paper Table 4):
-    real = offset + (1 + gain) * commanded, per leg, offset (6,) m, gain (6,) dimensionless."""
-
-    offset: FloatArray
-    gain: FloatArray
-
-    def real_from_commanded(self, commanded: FloatArray) -> FloatArray:
-        return self.offset + (1.0 + self.gain) * commanded
-
-    def commanded_from_real(self, real: FloatArray) -> FloatArray:
-        return (real - self.offset) / (1.0 + self.gain)
 
 
 class ActuatorBank:

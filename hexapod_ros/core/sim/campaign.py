@@ -8,7 +8,6 @@ dynamics: the drives reach the commanded lengths exactly, as they do at rest wit
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from hexapod_ros.core.calibration.campaign import (
     STEP_TARGETS,
@@ -20,24 +19,24 @@ from hexapod_ros.core.calibration.campaign import (
 )
 from hexapod_ros.core.calibration.data import CampaignData, PoseData
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, TargetLayout, target_positions
-from hexapod_ros.core.metrology.tracker import Station, TrackerErrorModel, measure
+from hexapod_ros.core.metrology.tracker import TrackerErrorModel, measure
 from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.core.motion.guard import Guard
 
-FloatArray = NDArray[np.float64]
-DEFAULT_STATION = Station(np.eye(3), np.zeros(3))
+DEFAULT_STATION = Rigid(np.eye(3), np.zeros(3))
 
 
 def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: TrackerErrorModel | None = None,
-                      station: Station | None = None, layout: TargetLayout = DEFAULT_LAYOUT, sweep_share: float = 1.0,
+                      station: Rigid | None = None, layout: TargetLayout = DEFAULT_LAYOUT, sweep_share: float = 1.0,
                       validation: int = 8, repeats: int = 3) -> CampaignData:
     """Every step's poses commanded on the nominal model, reached by the as-built cell, measured."""
     model = model or TrackerErrorModel()
     if station is None:
         from hexapod_ros.core.model.orientation import tt_to_matrix
 
-        station = Station(tt_to_matrix(2.7, 0.05, 0.4).reshape(3, 3), np.array([3.2, -1.6, 1.3]))
+        station = Rigid(tt_to_matrix(2.7, 0.05, 0.4).reshape(3, 3), np.array([3.2, -1.6, 1.3]))
     guard = Guard(Kinematics(cell.nominal))
     nominal = guard.kin
     true_kin = Kinematics(cell.true)
@@ -61,7 +60,7 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
             pose = PoseData(step, k + 1, cp.labels[k], cp.positions[k], cp.rotations[k], cmd[k])
             for j, name in enumerate(names):
                 if np.all(np.isfinite(mean_t[j])):
-                    pose.points[name] = station.to_base(mean_t[j])
-                    pose.covariances[name] = station.covariance_to_base(cov_t[j])
+                    pose.points[name] = station.apply(mean_t[j])
+                    pose.covariances[name] = station.apply_covariance(cov_t[j])
             poses.append(pose)
     return CampaignData(poses, ["register_station", *steps], {}, "simulated (core.sim.campaign)")

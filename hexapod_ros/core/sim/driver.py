@@ -25,15 +25,14 @@ from enum import IntEnum
 
 import numpy as np
 import ruckig
-from numpy.typing import NDArray
 
 from hexapod_ros.core.errors import ConfigurationError
 from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.motion.leg_trajectory import LegSegment, QueueLimits, TrajectoryQueue, TrajectoryState
 from hexapod_ros.core.sim.actuator import ActuatorBank, ActuatorParams
+from hexapod_ros.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 STREAM_BUFFER = 512  # setpoints held ahead of time (about 1 s at 500 Hz)
 
 

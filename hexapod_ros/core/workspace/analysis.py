@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from hexapod_ros.core.errors import WorkspaceError
 from hexapod_ros.core.model.geometry import HexapodGeometry
+from hexapod_ros.core.types import FloatArray
 from hexapod_ros.core.workspace.cell_volume import undecided_cell_volumes
 from hexapod_ros.core.workspace.tilt_cone import (
     NestedCone,
@@ -38,8 +39,6 @@ from hexapod_ros.core.workspace.tilt_cone import (
     make_tilt_cone,
     tilt_rotation,
 )
-
-FloatArray = NDArray[np.float64]
 
 #: (n_alpha, n_theta) of the orientation grid by cell half-diagonal (m): slack well below the cell.
 CONE_RESOLUTION: list[tuple[float, tuple[int, int]]] = [

@@ -20,9 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hexapod_ros.core.model.geometry import HexapodGeometry
+from hexapod_ros.core.types import FloatArray
 from hexapod_ros.core.workspace.tilt_cone import NestedCone, leg_extremes, leg_extremes_nested
-
-FloatArray = NDArray[np.float64]
 
 CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.float64)  # (8, 3)
 

@@ -28,8 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hexapod_ros.core.errors import WorkspaceError
-
-FloatArray = NDArray[np.float64]
+from hexapod_ros.core.types import FloatArray
 
 
 def tilt_rotation(alpha: FloatArray, theta: FloatArray) -> FloatArray:

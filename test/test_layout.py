@@ -1,0 +1,92 @@
+"""The house: core/ packages import only downwards, no module imports in a cycle, core/ has no rclpy."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent.parent / "hexapod_ros"
+#: core's packages from the bottom up; a package may import itself, the shared modules and those below it
+LAYERS = ["model", "metrology", "workspace", "motion", "calibration", "sim"]
+SHARED = {"errors", "types", "config_file", "kernels"}
+ALLOWED_BELOW = {"workspace": {"model", "metrology"}, "motion": {"model", "metrology"}}
+
+
+def _imports(path: Path) -> set[str]:
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module)
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+    return {m for m in out if m.startswith("hexapod_ros") or m.split(".")[0] in ("rclpy", "rosbags", "mcap")}
+
+
+def _module(path: Path) -> str:
+    return ".".join(("hexapod_ros", *path.relative_to(PACKAGE).with_suffix("").parts)).removesuffix(".__init__")
+
+
+def test_core_packages_import_only_downwards() -> None:
+    bad = []
+    for path in (PACKAGE / "core").rglob("*.py"):
+        rel = path.relative_to(PACKAGE / "core").parts
+        own = rel[0] if len(rel) > 1 else None
+        for mod in _imports(path):
+            parts = mod.split(".")
+            if parts[0] != "hexapod_ros":
+                bad.append((str(path), mod))  # rclpy, rosbags, mcap: never in core
+                continue
+            if parts[1] != "core":
+                bad.append((str(path), mod))  # core imports nothing of nodes, bag or the CLI
+                continue
+            target = parts[2] if len(parts) > 2 else ""
+            if target in SHARED or own is None and target in SHARED:
+                continue
+            if own is None:
+                bad.append((str(path), mod))  # a shared module imports only shared modules
+            elif target != own:
+                below = set(LAYERS[: LAYERS.index(own)])
+                if own in ALLOWED_BELOW:
+                    below = ALLOWED_BELOW[own]
+                if target not in below:
+                    bad.append((str(path), mod))
+    assert not bad, "imports that point up or out of core:\n" + "\n".join(f"{p}: {m}" for p, m in bad)
+
+
+def test_no_import_cycles() -> None:
+    graph: dict[str, set[str]] = {}
+    for path in PACKAGE.rglob("*.py"):
+        graph[_module(path)] = {m for m in _imports(path) if m.startswith("hexapod_ros")}
+    modules = set(graph)
+
+    def resolve(m: str) -> str | None:
+        while m and m not in modules:
+            m = m.rpartition(".")[0]
+        return m or None
+
+    edges = {m: {r for d in deps if (r := resolve(d)) and r != m and r != "hexapod_ros"} for m, deps in graph.items()}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m: str) -> None:
+        state[m] = 1
+        stack.append(m)
+        for d in edges.get(m, ()):
+            if state.get(d) == 1:
+                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(d):] + [d]))
+            if d not in state:
+                visit(d)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(edges):
+        if m not in state:
+            visit(m)
+
+
+def test_nothing_cites_a_file_outside_the_repository() -> None:
+    root = PACKAGE.parent
+    texts = [*PACKAGE.rglob("*.py"), *(root / "test").glob("*.py"), root / "README.md"]
+    needles = ("DESIGN" + ".md", "../" + "shared")  # spelled in pieces so that this file does not cite them
+    bad = [str(p) for p in texts if any(n in p.read_text() for n in needles)]
+    assert not bad, f"cite what is in the repository instead: {bad}"
