@@ -38,7 +38,7 @@ from hexapod_ros import json_out
 from hexapod_ros.core.calibration import campaign
 from hexapod_ros.core.errors import HexapodError
 from hexapod_ros.core.motion.guard import Guard
-from hexapod_ros.nodes.common import exit_after_grace, load_model, service_qos, wait_until_matched
+from hexapod_ros.nodes.common import load_model, run_node, service_qos, wait_until_matched
 from hexapod_ros.nodes.conversions import arrays_to_pose
 
 PREFIX = "/hexapod/calibration"
@@ -204,35 +204,9 @@ class Calibration(Node):
         return {"step": step, "poses": len(poses.labels)}
 
 def main(args: list[str] | None = None) -> int:
-    import sys
-
-    import rclpy
-    import rclpy.utilities
-    from rclpy.executors import ExternalShutdownException
-
-    from hexapod_ros.nodes import startup_done
-
-    startup_done()
-    rclpy.init(args=args)
-    try:
-        node = Calibration()
-    except HexapodError as exc:
-        print(f"calibration: {exc}", file=sys.stderr)
-        rclpy.shutdown()
-        return 2
-    ex = MultiThreadedExecutor(num_threads=3)
-    ex.add_node(node)
-    try:
-        ex.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        exit_after_grace("calibration")
-        if rclpy.utilities.ok():
-            rclpy.shutdown()
-        ex.shutdown(timeout_sec=2.0)
-        node.destroy_node()
-    return 0
+    # a step's service callback blocks for the whole step: a multi-threaded executor, so that a second
+    # request is answered (refused) meanwhile
+    return run_node(Calibration, "calibration", args, executor=lambda: MultiThreadedExecutor(num_threads=3))
 
 
 if __name__ == "__main__":

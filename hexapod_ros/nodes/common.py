@@ -227,10 +227,16 @@ class StreamLane:
         self._executor = None
 
 
-def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = None, grace: float = 5.0) -> int:
-    """rclpy.init, build the node (a refused configuration exits 2 with its reason), spin until
-    Ctrl-C or shutdown, then clean up (within `grace` s, see exit_after_grace). The body of every
-    node's main()."""
+def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = None, grace: float = 5.0,
+             executor: Callable[[], Any] | None = None,
+             side_nodes: Callable[[Any], list[Any]] | None = None) -> int:
+    """The body of every node's main(): rclpy.init, build the node (a refused configuration exits 2
+    with its reason), spin until Ctrl-C or shutdown, then clean up (within `grace` s, see
+    exit_after_grace).
+
+    executor: what spins the node (default make_executor(): HEXAPOD_EXECUTOR); side_nodes(node):
+    further nodes of the process (a monitor that must answer while the node's callbacks block), each
+    spun by its own make_executor() on a daemon thread."""
     import rclpy
     import rclpy.utilities
     from rclpy.executors import ExternalShutdownException
@@ -247,15 +253,21 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
             rclpy.shutdown()
         return 2
     try:
-        executor = make_executor()
+        main_executor = (executor or make_executor)()
+        sides = [(n, make_executor()) for n in (side_nodes(node) if side_nodes else [])]
     except ConfigurationError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         node.destroy_node()
         rclpy.shutdown()
         return 2
-    executor.add_node(node)
+    main_executor.add_node(node)
+    threads = []
+    for side, ex in sides:
+        ex.add_node(side)
+        threads.append(threading.Thread(target=_spin_quietly, args=(ex,), name=f"{name}-side", daemon=True))
+        threads[-1].start()
     try:
-        spin(executor)
+        spin(main_executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:
@@ -265,11 +277,28 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
             raise
     finally:
         exit_after_grace(name, grace)
+        # order matters: stop every executor and wait for the side threads before destroying the nodes
+        # they spin (destroying a node under a spinning executor can crash the process)
         if rclpy.utilities.ok():
             rclpy.shutdown()
-        executor.shutdown(timeout_sec=2.0)
+        for _side, ex in sides:
+            ex.shutdown(timeout_sec=2.0)
+        for t in threads:
+            t.join(timeout=3.0)
+        main_executor.shutdown(timeout_sec=2.0)
+        for side, _ex in sides:
+            side.destroy_node()
         node.destroy_node()
     return 0
+
+
+def _spin_quietly(executor: Any) -> None:
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        spin(executor)
+    except (KeyboardInterrupt, ExternalShutdownException, RuntimeError):
+        pass
 
 
 def exit_after_grace(name: str, grace: float = 5.0) -> None:

@@ -26,7 +26,6 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import Pose, Twist
@@ -47,11 +46,9 @@ from hexapod_ros.core.model.rigid import Rigid, platform_to_tcp
 from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, TimedPath, path_twists
 from hexapod_ros.nodes.common import (
     Model,
-    exit_after_grace,
     load_model,
-    make_executor,
+    run_node,
     service_qos,
-    spin,
     wait_until_matched,
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
@@ -571,54 +568,11 @@ class TrajectoryPlanner(Node):
         run.handle.publish_feedback(fb)
 
 
-def _spin_quietly(executor: Any) -> None:
-    from rclpy.executors import ExternalShutdownException
-
-    try:
-        spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-
-
 def main(args: list[str] | None = None) -> int:
-    import sys
-
-    import rclpy
-    import rclpy.utilities
-    from rclpy.executors import ExternalShutdownException
-
-    from hexapod_ros.nodes import startup_done
-
-    startup_done()
-    rclpy.init(args=args)
-    try:
-        node = TrajectoryPlanner()
-    except HexapodError as exc:
-        print(f"trajectory_planner: {exc}", file=sys.stderr)
-        rclpy.shutdown()
-        return 2
-    executor = MultiThreadedExecutor(num_threads=3)
-    executor.add_node(node)
-    monitor = make_executor()
-    monitor.add_node(node.monitor)
-    thread = threading.Thread(target=_spin_quietly, args=(monitor,), name="monitor", daemon=True)
-    thread.start()
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        exit_after_grace("trajectory_planner")
-        # order matters: stop both executors and wait for the monitor thread before destroying the
-        # nodes they spin (destroying a node under a spinning executor can crash the process)
-        if rclpy.utilities.ok():
-            rclpy.shutdown()
-        monitor.shutdown(timeout_sec=2.0)
-        thread.join(timeout=3.0)
-        executor.shutdown(timeout_sec=2.0)
-        node.monitor.destroy_node()
-        node.destroy_node()
-    return 0
+    # goals block their callback for a whole motion: a multi-threaded executor, and the monitor (joint
+    # states, driver state) on its own so that it never waits behind them
+    return run_node(TrajectoryPlanner, "trajectory_planner", args,
+                    executor=lambda: MultiThreadedExecutor(num_threads=3), side_nodes=lambda n: [n.monitor])
 
 
 if __name__ == "__main__":
