@@ -25,7 +25,7 @@ SAMPLE = ROOT / "bags" / "sample-campaign"
 
 def bench_analysis() -> dict[str, Any]:
     from hexapod_ros.bag.campaign_reader import read_campaign
-    from hexapod_ros.calibration_report import write_outputs
+    from hexapod_ros.cli.calibration_report import write_outputs
     from hexapod_ros.core.calibration.pipeline import run_calibration
     from hexapod_ros.core.model.geometry import load_geometry
 

@@ -29,7 +29,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from hexapod_ros.cell import Cell  # noqa: E402
+from hexapod_ros.cli.cell import Cell  # noqa: E402
 from hexapod_ros.core.model.as_built import load_as_built  # noqa: E402
 from hexapod_ros.core.model.orientation import tt_to_matrix  # noqa: E402
 from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType  # noqa: E402

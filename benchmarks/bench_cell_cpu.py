@@ -39,7 +39,7 @@ PATH_TOPICS = ("/hexapod/planner/trajectory", "/hexapod/driver/trajectory", "/he
 
 from cpu_probe import cpu_share  # noqa: E402
 
-from hexapod_ros.cell import Cell  # noqa: E402
+from hexapod_ros.cli.cell import Cell  # noqa: E402
 
 
 def say(text: str) -> None:

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from hexapod_ros.cli.workspace_report import sweep
 from hexapod_ros.core.model.geometry import load_geometry
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import tt_to_matrix
@@ -29,7 +30,6 @@ from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.core.workspace.analysis import inscribed_sphere, level_box, tilt_workspace
 from hexapod_ros.core.workspace.tilt_cone import make_tilt_cone
 from hexapod_ros.resources import default_geometry_file
-from hexapod_ros.workspace_report import sweep
 
 
 def brute_voxels(geom: Any, theta: float, side: float) -> dict[str, Any]:

@@ -14,7 +14,7 @@ import pytest
 
 from conftest import CONFIG, VENV_BIN, wait_for
 from hexapod_ros.bag.store import read_messages
-from hexapod_ros.cell import CELL_NODES, Cell
+from hexapod_ros.cli.cell import CELL_NODES, Cell
 
 STEPS = ["register_station", "base_joints", "platform_joints", "actuators", "accuracy_check"]
 

@@ -16,7 +16,8 @@ def _imports(path: Path) -> set[str]:
     out: set[str] = set()
     for node in ast.walk(ast.parse(path.read_text(), str(path))):
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            out.add(node.module)
+            # `from pkg import mod` depends on pkg.mod (resolved to pkg when it is a name, not a module)
+            out.update(f"{node.module}.{a.name}" for a in node.names)
         elif isinstance(node, ast.Import):
             out.update(a.name for a in node.names)
     return {m for m in out if m.startswith("hexapod_ros") or m.split(".")[0] in ("rclpy", "rosbags", "mcap")}
@@ -40,7 +41,7 @@ def test_core_packages_import_only_downwards() -> None:
                 bad.append((str(path), mod))  # core imports nothing of nodes, bag or the CLI
                 continue
             target = parts[2] if len(parts) > 2 else ""
-            if target in SHARED or own is None and target in SHARED:
+            if target in SHARED or (own is None and target in SHARED):
                 continue
             if own is None:
                 bad.append((str(path), mod))  # a shared module imports only shared modules
@@ -73,7 +74,7 @@ def test_no_import_cycles() -> None:
         stack.append(m)
         for d in edges.get(m, ()):
             if state.get(d) == 1:
-                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(d):] + [d]))
+                raise AssertionError("import cycle: " + " -> ".join([*stack[stack.index(d):], d]))
             if d not in state:
                 visit(d)
         stack.pop()

@@ -1,6 +1,6 @@
 """The simulated cell end to end over DDS: planner -> guard -> driver, as a plain rclpy client sees it.
 
-The nodes run as separate processes (hexapod_ros.cell.Cell, config/cell.yaml) on this session's
+The nodes run as separate processes (hexapod_ros.cli.cell.Cell, config/cell.yaml) on this session's
 isolated domain. Tests run in file order; the last one kills the planner.
 """
 
@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 from conftest import CONFIG, VENV_BIN, wait_for
-from hexapod_ros.cell import Cell
+from hexapod_ros.cli.cell import Cell
 from hexapod_ros.core.model.as_built import load_as_built
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.kinematics import Kinematics

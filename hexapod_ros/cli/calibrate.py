@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from hexapod_ros import json_out
+from hexapod_ros.cli.common import add_common
 from hexapod_ros.core.errors import BagError, CalibrationError, GeometryError
 from hexapod_ros.core.model.geometry import load_geometry
 from hexapod_ros.resources import config_dir, default_geometry_file
@@ -56,7 +57,7 @@ def _print(res: dict[str, Any]) -> None:
 
 def run_calibrate(args: argparse.Namespace) -> int:
     from hexapod_ros.bag.campaign_reader import read_campaign
-    from hexapod_ros.calibration_report import write_outputs
+    from hexapod_ros.cli.calibration_report import write_outputs
     from hexapod_ros.core.calibration.pipeline import run_calibration
     from hexapod_ros.core.model.as_built import load_as_built
 
@@ -86,7 +87,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
 def run_accuracy(args: argparse.Namespace) -> int:
     """`hexapod accuracy BAG --model FILE`: commanded against measured poses of the accuracy check."""
     from hexapod_ros.bag.campaign_reader import read_campaign
-    from hexapod_ros.calibration_report import _r
+    from hexapod_ros.cli.calibration_report import _r
     from hexapod_ros.core.calibration.validation import commanded_vs_measured
     from hexapod_ros.core.model.calibrated_model import load_calibrated
 
@@ -108,3 +109,28 @@ def run_accuracy(args: argparse.Namespace) -> int:
     print(f"position RMS {res['position_rms_mm']:.4f} mm (horizontal {res['horizontal_rms_mm']:.4f} mm), "
           f"max {res['position_max_mm']:.4f} mm; orientation RMS {res['orientation_rms_deg']:.5f} deg")
     return 0
+
+
+def register(sub: Any) -> None:
+    cal = sub.add_parser("calibrate", help="offline calibration from a campaign bag: direct and indirect methods, "
+                         "calibrated geometry, report")
+    cal.add_argument("bag", help="campaign bag directory (bags/<run-id>) or .mcap file")
+    cal.add_argument("--out", metavar="FILE", help="calibrated geometry YAML (default: <bag>-calibrated.yaml)")
+    cal.add_argument("--report", metavar="DIR", help="write report.md and PNG plots to DIR")
+    cal.add_argument("--method", choices=["direct", "indirect_42", "indirect_48"],
+                     help="model written to --out (default: the best on the validation poses)")
+    cal.add_argument("--actuator-fit", choices=["all", "levels"], default="all",
+                     help="direct method's offset and gain fit: every identification pose with the platform measured "
+                     "(default) or the 8/50/92 %% stroke levels only, as the paper")
+    cal.add_argument("--truth", metavar="AS_BUILT", help="as-built cell YAML of a simulated campaign: compare with the truth")
+    add_common(cal)
+    cal.set_defaults(run=run_calibrate)
+
+    acc = sub.add_parser("accuracy", help="commanded against measured platform poses of a campaign bag's accuracy check, "
+                         "in a calibrated model's frames")
+    acc.add_argument("bag", help="bag with an accuracy_check step (e.g. from `hexapod campaign --geometry FILE "
+                     "--steps register_station,accuracy_check`)")
+    acc.add_argument("--model", metavar="FILE", required=True,
+                     help="calibrated geometry (its metrology section gives the frames)")
+    acc.add_argument("--json", action="store_true", help="print one JSON object")
+    acc.set_defaults(run=run_accuracy)

@@ -10,6 +10,7 @@ measured up to there.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
@@ -17,7 +18,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hexapod_ros.cell import CELL_NODES, Cell
+from hexapod_ros import json_out
+from hexapod_ros.cli.cell import CELL_NODES, Cell
+from hexapod_ros.cli.common import CliError
 from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestError
 from hexapod_ros.nodes.common import ServiceUnanswered, call_service, service_qos
 
@@ -49,7 +52,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     if bag_path.exists():
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
     args = dict(extra or {})
-    from hexapod_ros.cell import as_built_args
+    from hexapod_ros.cli.cell import as_built_args
     try:
         for name, more in as_built_args(as_built).items():
             args[name] = [*args.get(name, []), *more]
@@ -124,3 +127,36 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
         result["exit_codes"] = codes
     say(f"campaign {'complete' if result['ok'] else 'stopped'} in {result.get('seconds', 0):.1f} s; bag: {bag_path}")
     return result
+
+
+def register(sub: Any) -> None:
+    camp = sub.add_parser("campaign", help="run the calibration campaign on the simulated cell, recorded to bags/<run-id>")
+    camp.add_argument("--bag-dir", default="bags", help="directory of the run bags (default bags/)")
+    camp.add_argument("--run-id", default="", help="bag name (default run-<UTC time>)")
+    camp.add_argument("--sweep-share", type=float, default=1.0, help="share of the furthest sweeps used, (0, 1] (default 1)")
+    camp.add_argument("--validation-poses", type=int, default=8, help="poses of the accuracy check (default 8)")
+    camp.add_argument("--topics", default="", help="comma-separated topics to record (default: the recorder's list)")
+    camp.add_argument("--steps", default="", help="comma-separated steps to run (default: all five, in order)")
+    camp.add_argument("--geometry", metavar="FILE", default="",
+                      help="(calibrated) geometry the controller nodes load (default: nominal)")
+    camp.add_argument("--as-built", metavar="FILE", default="",
+                      help="the simulated machine (format of config/as_built_sim.yaml; default: that file)")
+    camp.add_argument("--json", action="store_true", help="print the result as JSON")
+    camp.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """`hexapod campaign`: 0 every step done, 1 a step failed on the machine, 2 bad input."""
+    if not 0 < args.sweep_share <= 1 or args.validation_poses < 1:
+        raise CliError(f"--sweep-share must be in (0, 1] and --validation-poses >= 1, got {args.sweep_share}, "
+                       f"{args.validation_poses}")
+    try:
+        topics = [t.strip() for t in args.topics.split(",") if t.strip()] or None
+        steps = tuple(t.strip() for t in args.steps.split(",") if t.strip())
+        res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics,
+                           geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built)
+    except (FileExistsError, RuntimeError) as exc:
+        raise CliError(str(exc)) from None
+    if args.json:
+        print(json_out.dumps(res))
+    return 0 if res["ok"] else 1

@@ -236,3 +236,13 @@ def _enable_driver(node: Any) -> bool:
     print(f"hexapod cell: enable drives: {fut.result().message if fut.done() and fut.result() else 'no answer'}",
           flush=True)
     return ok
+
+
+def register(sub: Any) -> None:
+    cell = sub.add_parser("cell", help="start the simulated cell's nodes (like a launch file); Ctrl-C stops all")
+    cell.add_argument("--config", default=None, help="cell parameters file (default: config/cell.yaml)")
+    cell.add_argument("--enable", action="store_true", help="enable the drives once the driver is active")
+    cell.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (default: run until Ctrl-C)")
+    cell.add_argument("--as-built", metavar="FILE", default="",
+                      help="the simulated machine (format of config/as_built_sim.yaml; default: that file)")
+    cell.set_defaults(run=lambda a: run_cell(a.config, enable=a.enable, duration=a.duration, as_built=a.as_built))

@@ -22,6 +22,7 @@ Human output in mm and degrees; --json prints one object.
 
 from __future__ import annotations
 
+import argparse
 import os
 import subprocess
 import sys
@@ -34,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros import json_out
+from hexapod_ros.cli.common import CliError, add_common
 from hexapod_ros.core.errors import GeometryError, HexapodError
 from hexapod_ros.core.model.geometry import load_geometry
 from hexapod_ros.core.model.kinematics import Kinematics, pose_from_tt
@@ -72,7 +74,7 @@ def _workspace_and_guard(kin: Kinematics, geom_path: Path, env: dict[str, str], 
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    from hexapod_ros.workspace_report import analyse
+    from hexapod_ros.cli.workspace_report import analyse
 
     say("\n4. maximum tilt workspace for tilts up to 10 deg (certified):")
     ws, _ = analyse(kin.geometry, 10.0)
@@ -145,8 +147,8 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
     """Steps 6 and 7: offline calibration of the campaign bag, then the validation poses measured
     again with the calibrated model in the controller nodes; before/after in the model's frames."""
     from hexapod_ros.bag.campaign_reader import read_campaign
-    from hexapod_ros.calibration_report import write_outputs
-    from hexapod_ros.campaign_run import run_campaign
+    from hexapod_ros.cli.calibration_report import write_outputs
+    from hexapod_ros.cli.campaign import run_campaign
     from hexapod_ros.core.calibration.pipeline import run_calibration
     from hexapod_ros.core.calibration.validation import commanded_vs_measured
     from hexapod_ros.core.errors import BagError, CalibrationError
@@ -208,7 +210,7 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200, campaign: 
     result: dict[str, Any] = {}
     code = _run_kinematics_demo(geometry, as_json, n_poses, result)
     if campaign is not None:
-        from hexapod_ros.campaign_run import run_campaign
+        from hexapod_ros.cli.campaign import run_campaign
 
         say = (lambda *a: None) if as_json else print
         say("\n5. the calibration campaign on the simulated as-built cell, one service per step, recorded:")
@@ -364,3 +366,26 @@ def _run_kinematics_demo(geometry: str | None, as_json: bool, n_poses: int, resu
             server.wait(10)
         except subprocess.TimeoutExpired:
             server.kill()
+
+
+def register(sub: Any) -> None:
+    demo = sub.add_parser("demo", help="run the kinematics server and exercise it over ROS 2")
+    add_common(demo)
+    demo.add_argument("--poses", type=int, default=200, help="joint states streamed through FK (default 200)")
+    demo.add_argument("--no-campaign", action="store_true", help="skip step 5, the recorded calibration campaign")
+    demo.add_argument("--bag-dir", default="bags", help="directory of the campaign bag (default bags/)")
+    demo.add_argument("--sweep-share", type=float, default=1.0, help="share of the calibration sweeps used (default 1)")
+    demo.add_argument("--validation-poses", type=int, default=8, help="poses of the accuracy check (default 8)")
+    demo.add_argument("--as-built", metavar="FILE", default="",
+                      help="the simulated machine the campaign measures and the calibration is checked against "
+                      "(format of config/as_built_sim.yaml; default: that file)")
+    demo.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 0 < args.sweep_share <= 1 or args.validation_poses < 1:
+        raise CliError(f"--sweep-share must be in (0, 1] and --validation-poses >= 1, got {args.sweep_share}, "
+                       f"{args.validation_poses}")
+    camp = None if args.no_campaign else {"bag_dir": args.bag_dir, "sweep_share": args.sweep_share,
+                                          "validation_poses": args.validation_poses, "as_built": args.as_built}
+    return int(run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses, campaign=camp))

@@ -1,0 +1,55 @@
+"""The `hexapod` command: offline and batch work at the human edge (mm and degrees, labelled).
+
+  hexapod ik X Y Z PHI THETA SIGMA      pose in mm and T&T degrees -> leg lengths (mm)
+  hexapod fk L1 L2 L3 L4 L5 L6          leg lengths in mm -> pose (mm, T&T degrees)
+  hexapod workspace --tilt DEG          maximum tilt workspace: certified volume bounds, inscribed sphere
+                                        and cylinder, singularity certificate [--torsion-free] [--plot DIR]
+  hexapod workspace-sweep               the same for tilts 0..--tilt-max by --step (paper Fig. 7 and 9)
+  hexapod cell                          the simulated cell's nodes, like a launch file (Ctrl-C stops all)
+  hexapod campaign                      the calibration campaign on the simulated cell, recorded to bags/<run-id>
+  hexapod calibrate BAG                 offline calibration of a campaign bag: calibrated geometry and report
+  hexapod accuracy BAG --model FILE     commanded against measured poses of a bag, in a calibrated model's frames
+  hexapod bag-recover BAG               a bag cut short or damaged, rebuilt from its whole chunks
+  hexapod demo                          the main job: kinematics over DDS, workspace, guard, campaign, calibration
+
+Every subcommand that reports numbers takes --json; those that compute on a geometry take
+--geometry FILE (default: nominal MOOG FCS 5000E). Exit status: 0 done, 1 the job failed (no FK
+solution, a failed campaign step, nothing recovered), 2 bad input, 3 a partial result (a damaged bag).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from hexapod_ros import json_out
+from hexapod_ros.cli import bag, calibrate, campaign, cell, demo, kinematics, workspace
+from hexapod_ros.core.errors import HexapodError
+
+#: each module adds its subcommands, every one with `run(args) -> exit status` as its default
+COMMAND_MODULES = (kinematics, workspace, cell, campaign, calibrate, bag, demo)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hexapod", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for module in COMMAND_MODULES:
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args))
+    except HexapodError as exc:  # CliError and every refusal of the core: bad input
+        if getattr(args, "json", False):
+            print(json_out.dumps({"error": str(exc)}))
+        else:
+            print(f"hexapod {args.command}: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
