@@ -161,7 +161,7 @@ def _joint_state_rate() -> float:
     import yaml
 
     cfg = yaml.safe_load((CONFIG / "cell.yaml").read_text())
-    return float(cfg["joint_driver_sim"]["ros__parameters"]["joint_state_rate"])
+    return float(cfg["/**/joint_driver_sim"]["ros__parameters"]["joint_state_rate"])
 
 
 def bench_latency(probe: Probe, steps: int = 40) -> dict[str, Any]:

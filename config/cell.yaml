@@ -1,12 +1,12 @@
 # The simulated cell: parameters of the four nodes in one ROS 2 parameters file. UNITS: SI (m, rad, s, Hz, N).
 # `hexapod cell` starts each node with `--ros-args --params-file config/cell.yaml`; every node reads its
-# own section. On a ROS install: ros2 run hexapod_ros <node> --ros-args --params-file <this file>.
-kinematics_server:
+# own section (keys `/**/<node>`: in any namespace). On a ROS install: ros2 run hexapod_ros <node> --ros-args --params-file <this file>.
+/**/kinematics_server:
   ros__parameters:
     geometry_file: ""                 # "" = nominal MOOG FCS 5000E (the controller's model)
     marker_rate: 10.0                 # Hz, /hexapod/markers (MarkerArray for RViz / Foxglove)
     max_pose_rate: 50.0               # Hz of /hexapod/platform_pose in the cell (FK costs CPU every joint state; 0 = all)
-workspace_guard:
+/**/workspace_guard:
   ros__parameters:
     geometry_file: ""
     base_joint_half_angle: 0.6981     # rad (40 deg)
@@ -14,7 +14,7 @@ workspace_guard:
     leg_diameter: 0.15                # m
     min_singular_value: 0.05
     envelope_enabled: false
-trajectory_planner:
+/**/trajectory_planner:
   ros__parameters:
     geometry_file: ""
     sample_rate: 100.0                # Hz, samples of the handed-over trajectory (the driver interpolates them at its 1 kHz servo)
@@ -37,7 +37,7 @@ trajectory_planner:
     goal_time_tolerance: 0.5          # s
     work_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # x, y, z (m), phi, theta, sigma (rad) in the base frame
     tool_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # TCP / pivot in the platform frame
-joint_driver_sim:
+/**/joint_driver_sim:
   ros__parameters:
     as_built_file: ""                 # "" = config/as_built_sim.yaml
     autostart: true                   # configure + activate at start-up (lifecycle)

@@ -1,7 +1,7 @@
 # Parameters of kinematics_server. UNITS: SI (m, rad, s).
 # Use: kinematics_server --ros-args --params-file config/kinematics_server.yaml
 #      (on a ROS install: ros2 run hexapod_ros kinematics_server --ros-args --params-file ...)
-kinematics_server:
+/**/kinematics_server:
   ros__parameters:
     geometry_file: ""              # geometry YAML; "" = nominal MOOG FCS 5000E (config/moog_5000e.yaml)
     base_frame_id: hexapod_base    # frame_id of /hexapod/platform_pose

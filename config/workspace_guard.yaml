@@ -1,6 +1,6 @@
 # Parameters of workspace_guard. UNITS: SI (m, rad).
 # Use: workspace_guard --ros-args --params-file config/workspace_guard.yaml
-workspace_guard:
+/**/workspace_guard:
   ros__parameters:
     geometry_file: ""                 # "" = nominal MOOG FCS 5000E; load a calibrated one to move the limits with it
     base_joint_half_angle: 0.6981     # rad (40 deg): Cardan joint cone half-angle about the leg direction at home

@@ -28,11 +28,11 @@ from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import matrix_to_quaternion, quaternion_to_matrix
 
 _CELL = yaml.safe_load((CONFIG / "cell.yaml").read_text())
-_PLANNER = _CELL["trajectory_planner"]["ros__parameters"]
+_PLANNER = _CELL["/**/trajectory_planner"]["ros__parameters"]
 LIMITS = {k: float(_PLANNER[k]) for k in ("linear_velocity", "linear_acceleration", "linear_jerk", "leg_velocity",
                                           "leg_acceleration")}
 DT = 1.0 / float(_PLANNER["sample_rate"])  # trajectory sample period
-WATCHDOG = float(_CELL["joint_driver_sim"]["ros__parameters"]["watchdog_timeout"])
+WATCHDOG = float(_CELL["/**/joint_driver_sim"]["ros__parameters"]["watchdog_timeout"])
 BASE = "hexapod_base"
 
 
@@ -774,7 +774,7 @@ def test_killing_the_planner_mid_motion_stops_the_driver_when_its_queue_runs_dry
     speed = np.abs(pos[w:] - pos[:-w]).max(axis=1) / (stamps[w:] - stamps[:-w])
     moving = np.flatnonzero(speed > 1e-3)
     t_rest = stamps[moving[-1] + w] if moving.size else stamps[k_kill]
-    drv = _CELL["joint_driver_sim"]["ros__parameters"]
+    drv = _CELL["/**/joint_driver_sim"]["ros__parameters"]
     v = LIMITS["leg_velocity"]
     t_bound = ahead + v / float(drv["stop_deceleration"]) + 0.1
     assert t_rest - stamps[k_kill] <= t_bound, f"legs still moving {t_rest - stamps[k_kill]:.3f} s after the kill"

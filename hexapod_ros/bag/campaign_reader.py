@@ -22,9 +22,15 @@ from hexapod_ros.core.model.orientation import quaternion_to_matrix
 from .mcap_scan import ChunkNote, scan_bag
 from .store import make_typestore
 
+#: the campaign's topics, in the root namespace; a cell run in a namespace records them under it
 EVENTS = "/hexapod/calibration/events"
 MEASUREMENTS = "/tracker/measurements"
 TOPICS = [EVENTS, MEASUREMENTS]
+
+
+def campaign_topic(topic: str) -> str:
+    """EVENTS or MEASUREMENTS for their names in any namespace ('/cell_a/tracker/measurements'), else ''."""
+    return next((t for t in TOPICS if topic == t or topic.endswith(t)), "")
 
 
 def _stamp(header: Any) -> float:
@@ -37,7 +43,8 @@ def _records(messages: Iterator[tuple[str, int, Any]]) -> tuple[list[EventRecord
     n = 0
     for topic, _t, msg in messages:
         n += 1
-        if topic == EVENTS:
+        kind = campaign_topic(topic)
+        if kind == EVENTS:
             o = msg.commanded_pose.orientation
             q = np.array([o.x, o.y, o.z, o.w])
             rot = quaternion_to_matrix(q / np.linalg.norm(q)) if np.linalg.norm(q) > 0 else np.eye(3)
@@ -45,7 +52,7 @@ def _records(messages: Iterator[tuple[str, int, Any]]) -> tuple[list[EventRecord
             events.append(EventRecord(_stamp(msg.header), str(msg.step), str(msg.event), int(msg.index),
                                       str(msg.message), np.array([pos.x, pos.y, pos.z]), np.asarray(rot).reshape(3, 3),
                                       np.asarray(msg.commanded_legs, dtype=np.float64)))
-        elif topic == MEASUREMENTS and msg.valid and msg.registered:
+        elif kind == MEASUREMENTS and msg.valid and msg.registered:
             pb = msg.point_base
             points.append(PointRecord(_stamp(msg.header), str(msg.name), np.array([pb.x, pb.y, pb.z]),
                                       np.asarray(msg.covariance_base, dtype=np.float64).reshape(3, 3)))
@@ -64,7 +71,7 @@ def _scanned_messages(path: Path) -> tuple[list[tuple[str, int, Any]], list[str]
         for raw, report in scan_bag(path):
             bad: dict[int, str] = {}
             for m in raw:
-                if m.topic not in TOPICS or m.chunk_offset in bad:
+                if not campaign_topic(m.topic) or m.chunk_offset in bad:
                     continue
                 try:
                     decoded.append((m.chunk_offset, m.topic, m.log_time, store.deserialize_cdr(m.data, m.msgtype)))

@@ -31,7 +31,7 @@ CAMPAIGN_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
 def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1.0, validation_poses: int = 8,
                  topics: list[str] | None = None, say: Any = None, config: Path | None = None,
                  extra: dict[str, list[str]] | None = None, steps: tuple[str, ...] = STEPS,
-                 geometry: str = "", as_built: str = "") -> dict[str, Any]:
+                 geometry: str = "", as_built: str = "", namespace: str = "") -> dict[str, Any]:
     """Run the campaign (or some of its steps); returns {"bag": path, "steps": [...], "ok": bool}.
 
     geometry: a (calibrated) geometry file loaded by the controller side (kinematics_server,
@@ -70,12 +70,13 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     if topics:
         rec += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in topics) + "]"]
     args["recorder"] = [*args.get("recorder", []), *rec]
-    cell = Cell(config, log_dir=bag_path.parent / f"{run_id}-logs", nodes=CAMPAIGN_NODES, extra_args=args)
+    cell = Cell(config, log_dir=bag_path.parent / f"{run_id}-logs", nodes=CAMPAIGN_NODES, extra_args=args,
+                namespace=namespace)
     result: dict[str, Any] = {"bag": str(bag_path), "run_id": run_id, "steps": [], "ok": False}
     own_context = not rclpy.utilities.ok()
     if own_context:
         rclpy.init()
-    node = rclpy.create_node(f"hexapod_campaign_{os.getpid()}")
+    node = rclpy.create_node(f"hexapod_campaign_{os.getpid()}", namespace=cell.namespace)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
 
@@ -94,18 +95,19 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
         say(f"campaign {run_id}: cell, tracker, calibration and recorder started; bag {bag_path}")
         # wait until every node serves, then let the start-up load (seven processes importing numpy
         # and scipy on a small machine) die down before the first motion
-        for srv in ("/hexapod/driver/enable", "/tracker/measure", "/hexapod/guard/check_trajectory",
-                    *(f"/hexapod/calibration/{s}" for s in steps)):
+        for srv in ("hexapod/driver/enable", "tracker/measure", "hexapod/guard/check_trajectory",
+                    *(f"hexapod/calibration/{s}" for s in steps)):
             end = time.monotonic() + 60.0
-            while not any(name == srv for name, _ in node.get_service_names_and_types()) and time.monotonic() < end:
+            while not any(name == node.resolve_service_name(srv) for name, _ in node.get_service_names_and_types()) \
+                    and time.monotonic() < end:
                 time.sleep(0.1)
         time.sleep(3.0)
-        r = call("/hexapod/driver/enable", 30.0)
+        r = call("hexapod/driver/enable", 30.0)
         say(f"  drives: {r.message}")
         ok = r.success
         for step in steps if ok else ():
             t = time.monotonic()
-            r = call(f"/hexapod/calibration/{step}", 900.0)
+            r = call(f"hexapod/calibration/{step}", 900.0)
             try:
                 summary = json.loads(r.message) if r.success else {"error": r.message}
             except json.JSONDecodeError:
@@ -141,6 +143,7 @@ def register(sub: Any) -> None:
                       help="(calibrated) geometry the controller nodes load (default: nominal)")
     camp.add_argument("--as-built", metavar="FILE", default="",
                       help="the simulated machine (format of config/as_built_sim.yaml; default: that file)")
+    camp.add_argument("--namespace", default="", help="run the cell in this ROS namespace (default: the root)")
     camp.add_argument("--json", action="store_true", help="print the result as JSON")
     camp.set_defaults(run=run)
 
@@ -154,7 +157,8 @@ def run(args: argparse.Namespace) -> int:
         topics = [t.strip() for t in args.topics.split(",") if t.strip()] or None
         steps = tuple(t.strip() for t in args.steps.split(",") if t.strip())
         res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics,
-                           geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built)
+                           geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built,
+                           namespace=args.namespace)
     except (FileExistsError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
     if args.json:

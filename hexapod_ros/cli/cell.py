@@ -49,11 +49,27 @@ class CellProcess:
         return "\n".join(text[-lines:])
 
 
+def normalise_namespace(namespace: str) -> str:
+    """'' or '/' = the root namespace; 'cell_a' -> '/cell_a'. A name ROS refuses is refused here."""
+    import re
+
+    from hexapod_ros.core.errors import ConfigurationError
+
+    ns = "/" + namespace.strip().strip("/")
+    if ns != "/" and not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", ns):
+        raise ConfigurationError(f"namespace '{namespace}' is not a ROS namespace (letters, digits, _ and /)")
+    return ns
+
+
 class Cell:
-    """The cell's processes. Use as a context manager: leaving it stops every node."""
+    """The cell's processes. Use as a context manager: leaving it stops every node.
+
+    namespace: every node of the cell runs in it (`-r __ns:=/cell_a`), and with it every topic,
+    service and action name (`/cell_a/hexapod/joint_states`); '' = the root namespace."""
 
     def __init__(self, config: Path | None = None, log_dir: Path | None = None, nodes: tuple[str, ...] = CELL_NODES,
-                 env: dict[str, str] | None = None, extra_args: dict[str, list[str]] | None = None) -> None:
+                 env: dict[str, str] | None = None, extra_args: dict[str, list[str]] | None = None,
+                 namespace: str = "") -> None:
         self.config = Path(config) if config else config_dir() / "cell.yaml"
         if not self.config.is_file():
             raise FileNotFoundError(f"cell config '{self.config}' not found")
@@ -63,6 +79,7 @@ class Cell:
         self.env = dict(env or os.environ)
         self.env.setdefault("PYTHONUNBUFFERED", "1")
         self.extra = extra_args or {}
+        self.namespace = normalise_namespace(namespace)
         self.procs: list[CellProcess] = []
 
     def start(self) -> None:
@@ -71,6 +88,8 @@ class Cell:
             path = self.log_dir / f"{name}.log"
             log = open(path, "wb")
             argv = [*node_command(name), "--ros-args", "--params-file", str(self.config), *self.extra.get(name, [])]
+            if self.namespace != "/":
+                argv += ["-r", f"__ns:={self.namespace}"]
             proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=self.env)
             self.procs.append(CellProcess(name, proc, path, log))
 
@@ -109,7 +128,7 @@ class Cell:
 class CellMonitor:
     """Subscribes to the nodes' state topics; `line()` is one status line."""
 
-    def __init__(self) -> None:
+    def __init__(self, namespace: str = "/") -> None:
         import rclpy
         import rclpy.utilities
         from hexapod_interfaces.msg import DriverState, SafetyState
@@ -118,12 +137,12 @@ class CellMonitor:
 
         if not rclpy.utilities.ok():
             rclpy.init()
-        self.node = rclpy.create_node(f"hexapod_cell_monitor_{os.getpid()}")
+        self.node = rclpy.create_node(f"hexapod_cell_monitor_{os.getpid()}", namespace=namespace)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.driver: Any = None
         self.guard: Any = None
-        self.node.create_subscription(DriverState, "/hexapod/driver/state", self._on_driver, latched)
-        self.node.create_subscription(SafetyState, "/hexapod/guard/safety_state", self._on_guard, latched)
+        self.node.create_subscription(DriverState, "hexapod/driver/state", self._on_driver, latched)
+        self.node.create_subscription(SafetyState, "hexapod/guard/safety_state", self._on_guard, latched)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -174,13 +193,13 @@ def as_built_args(as_built: str) -> dict[str, list[str]]:
 
 
 def run_cell(config: str | None = None, enable: bool = False, status_period: float = 1.0,
-             duration: float = 0.0, as_built: str = "") -> int:
+             duration: float = 0.0, as_built: str = "", namespace: str = "") -> int:
     """The `hexapod cell` command. duration > 0 stops after that many seconds (for scripts)."""
-    from hexapod_ros.core.errors import GeometryError
+    from hexapod_ros.core.errors import HexapodError
 
     try:
-        cell = Cell(Path(config) if config else None, extra_args=as_built_args(as_built))
-    except (FileNotFoundError, GeometryError) as exc:
+        cell = Cell(Path(config) if config else None, extra_args=as_built_args(as_built), namespace=namespace)
+    except (FileNotFoundError, HexapodError) as exc:
         print(f"hexapod cell: {exc}", file=sys.stderr)
         return 2
     stop = threading.Event()
@@ -191,12 +210,13 @@ def run_cell(config: str | None = None, enable: bool = False, status_period: flo
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
     cell.start()
-    print(f"hexapod cell: started {', '.join(cell.nodes)} (config {cell.config}; logs in {cell.log_dir}). "
+    where = f" in namespace {cell.namespace}" if cell.namespace != "/" else ""
+    print(f"hexapod cell: started {', '.join(cell.nodes)}{where} (config {cell.config}; logs in {cell.log_dir}). "
           "Ctrl-C stops all.", flush=True)
     monitor = None
     code = 0
     try:
-        monitor = CellMonitor()
+        monitor = CellMonitor(cell.namespace)
         t_end = time.monotonic() + duration if duration > 0 else float("inf")
         enabled = not enable
         while not stop.is_set() and time.monotonic() < t_end:
@@ -225,7 +245,7 @@ def run_cell(config: str | None = None, enable: bool = False, status_period: flo
 def _enable_driver(node: Any) -> bool:
     from std_srvs.srv import Trigger
 
-    client = node.create_client(Trigger, "/hexapod/driver/enable", qos_profile=service_qos())
+    client = node.create_client(Trigger, "hexapod/driver/enable", qos_profile=service_qos())
     if not wait_until_matched(node, client, 2.0):
         return False
     fut = client.call_async(Trigger.Request())
@@ -242,7 +262,10 @@ def register(sub: Any) -> None:
     cell = sub.add_parser("cell", help="start the simulated cell's nodes (like a launch file); Ctrl-C stops all")
     cell.add_argument("--config", default=None, help="cell parameters file (default: config/cell.yaml)")
     cell.add_argument("--enable", action="store_true", help="enable the drives once the driver is active")
+    cell.add_argument("--namespace", default="", help="run every node (and every name) in this ROS namespace "
+                      "(default: the root namespace)")
     cell.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (default: run until Ctrl-C)")
     cell.add_argument("--as-built", metavar="FILE", default="",
                       help="the simulated machine (format of config/as_built_sim.yaml; default: that file)")
-    cell.set_defaults(run=lambda a: run_cell(a.config, enable=a.enable, duration=a.duration, as_built=a.as_built))
+    cell.set_defaults(run=lambda a: run_cell(a.config, enable=a.enable, duration=a.duration, as_built=a.as_built,
+                                                   namespace=a.namespace))

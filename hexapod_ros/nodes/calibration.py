@@ -38,10 +38,10 @@ from hexapod_ros import json_out
 from hexapod_ros.core.calibration import campaign
 from hexapod_ros.core.errors import HexapodError
 from hexapod_ros.core.motion.guard import Guard
-from hexapod_ros.nodes.common import load_model, run_node, service_qos, wait_until_matched
+from hexapod_ros.nodes.common import declare_base_frame_id, load_model, run_node, service_qos, wait_until_matched
 from hexapod_ros.nodes.conversions import arrays_to_pose
 
-PREFIX = "/hexapod/calibration"
+PREFIX = "hexapod/calibration"
 
 
 class StepFailed(RuntimeError):
@@ -51,6 +51,7 @@ class StepFailed(RuntimeError):
 class Calibration(Node):
     def __init__(self) -> None:
         super().__init__("calibration")
+        self._base_frame = declare_base_frame_id(self)
         desc = ParameterDescriptor
         self.declare_parameter("geometry_file", "", desc(description="the controller's model; '' = nominal"))
         self.declare_parameter("run_id", "", desc(description="campaign id in the events ('' = time)"))
@@ -70,10 +71,10 @@ class Calibration(Node):
         self._busy = threading.Lock()
         cb = ReentrantCallbackGroup()
         self._events = self.create_publisher(CalibrationEvent, f"{PREFIX}/events", 100)
-        self._measure = self.create_client(Measure, "/tracker/measure", callback_group=cb, qos_profile=service_qos())
-        self._register = self.create_client(RegisterStation, "/tracker/register_station", callback_group=cb,
+        self._measure = self.create_client(Measure, "tracker/measure", callback_group=cb, qos_profile=service_qos())
+        self._register = self.create_client(RegisterStation, "tracker/register_station", callback_group=cb,
                                             qos_profile=service_qos())
-        self._action = ActionClient(self, ExecutePath, "/hexapod/planner/execute_path", callback_group=cb)
+        self._action = ActionClient(self, ExecutePath, "hexapod/planner/execute_path", callback_group=cb)
         for name in ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check"):
             self.create_service(Trigger, f"{PREFIX}/{name}", self._handler(name), callback_group=cb, qos_profile=service_qos())
         self.get_logger().info(f"calibration ready (run {self._run_id})")
@@ -83,7 +84,7 @@ class Calibration(Node):
                message: str = "") -> None:
         ev = CalibrationEvent(run_id=self._run_id, step=step, event=event, index=index, total=total, message=message)
         ev.header.stamp = self.get_clock().now().to_msg()
-        ev.header.frame_id = "hexapod_base"
+        ev.header.frame_id = self._base_frame
         if pose is not None:
             arrays_to_pose(pose[0], pose[1], ev.commanded_pose)
             # what the drives are commanded: actuator lengths (the model's corrections applied)

@@ -45,6 +45,23 @@ class Model:
         return not self.actuators.is_identity
 
 
+#: the frame id of the base frame (REP-103) every node stamps its base-frame data with, by default
+BASE_FRAME_ID = "hexapod_base"
+
+
+def declare_base_frame_id(node: Any) -> str:
+    """The `base_frame_id` parameter (read-only; default hexapod_base): the frame id of everything the
+    node stamps in the base frame. Two cells on one network each name their own (cell_a/hexapod_base)."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    node.declare_parameter("base_frame_id", BASE_FRAME_ID, ParameterDescriptor(
+        description="frame_id of the base frame in this node's messages", read_only=True))
+    value = str(node.get_parameter("base_frame_id").value).strip()
+    if not value:
+        raise ConfigurationError("base_frame_id must not be empty")
+    return value
+
+
 def load_model(path: str) -> Model:
     """Load a geometry file (empty = nominal MOOG 5000E; a calibrated one with its actuator
     corrections) into a kinematics model; GeometryError on refusal."""
@@ -99,7 +116,7 @@ def wait_until_matched(node: Any, client: Any, timeout: float) -> bool:
     end = time.monotonic() + timeout
     if not client.wait_for_service(timeout_sec=timeout):
         return False
-    reply = "rr" + client.srv_name + "Reply"
+    reply = "rr" + client.service_name + "Reply"  # the resolved name (a relative one carries the namespace)
     while not node.get_publishers_info_by_topic(reply, no_mangle=True):
         if time.monotonic() > end:
             return False

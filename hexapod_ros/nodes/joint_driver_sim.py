@@ -48,13 +48,12 @@ from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.motion.leg_trajectory import LegSegment
 from hexapod_ros.core.sim.actuator import ActuatorParams
 from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
-from hexapod_ros.nodes.common import StreamLane, run_node, service_qos
+from hexapod_ros.nodes.common import StreamLane, declare_base_frame_id, run_node, service_qos
 from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, stream_reader_qos
 from hexapod_ros.nodes.wire import JointStateWire, WireLayoutError
 from hexapod_ros.resources import config_dir
 
-PREFIX = "/hexapod/driver"
-JOINT_STATE_FRAME = "hexapod_base"  # frame_id of the joint states
+PREFIX = "hexapod/driver"
 # periods simulated at once after a stalled tick: 1 s of machine time (about 60 ms of CPU). The
 # machine does not pause while the simulator's process is descheduled; a 118 ms stall seen on a
 # loaded 2-core machine, cut to 100 periods, made the plant jump and the planner abort at 8.6 mm.
@@ -67,6 +66,7 @@ class JointDriverSim(LifecycleNode):
 
     def __init__(self) -> None:
         super().__init__("joint_driver_sim")
+        self._base_frame = declare_base_frame_id(self)
         dp, ap = DriverParams(), ActuatorParams()
         desc = ParameterDescriptor
         self.declare_parameter("as_built_file", "", desc(description="as-built cell YAML; '' = config/as_built_sim.yaml"))
@@ -97,7 +97,7 @@ class JointDriverSim(LifecycleNode):
         self.declare_parameter("idle_state_rate", 5.0, desc(description="Hz of /hexapod/driver/state at rest"))
         self.declare_parameter("command_topic", f"{PREFIX}/command", desc(read_only=True))
         self.declare_parameter("trajectory_topic", f"{PREFIX}/trajectory", desc(read_only=True))
-        self.declare_parameter("joint_state_topic", "/hexapod/joint_states", desc(read_only=True))
+        self.declare_parameter("joint_state_topic", "hexapod/joint_states", desc(read_only=True))
 
         self._lock = threading.Lock()
         self._driver: SimulatedDriver | None = None
@@ -116,11 +116,11 @@ class JointDriverSim(LifecycleNode):
         self._state_pub = self.create_publisher(DriverState, f"{PREFIX}/state", latched)
         self._js_pub = self.create_publisher(JointState, str(self.get_parameter("joint_state_topic").value), 50)
         try:
-            self._js_wire: JointStateWire | None = JointStateWire(LEG_NAMES, JOINT_STATE_FRAME)
+            self._js_wire: JointStateWire | None = JointStateWire(LEG_NAMES, self._base_frame)
         except WireLayoutError as exc:
             self.get_logger().warn(f"joint states as messages ({exc})")
             self._js_wire = None
-        self._truth_pub = self.create_publisher(GroundTruth, "/hexapod/sim/ground_truth", 20)
+        self._truth_pub = self.create_publisher(GroundTruth, "hexapod/sim/ground_truth", 20)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # the command stream has a lane of its own (node joint_driver_sim_stream): lifecycle,
         # parameter and drive services and the state timers never hold a setpoint back
@@ -326,7 +326,7 @@ class JointDriverSim(LifecycleNode):
             return self._js_wire.write(sec, nanosec, pos, vel, force)
         msg = JointState()
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-        msg.header.frame_id = JOINT_STATE_FRAME
+        msg.header.frame_id = self._base_frame
         msg.name = list(LEG_NAMES)
         msg.position, msg.velocity, msg.effort = pos.tolist(), vel.tolist(), force.tolist()
         return msg
@@ -486,7 +486,7 @@ class JointDriverSim(LifecycleNode):
         else:
             fk = kin.forward(real, seed[0], seed[1], check_stroke=False)
             msg = GroundTruth()
-            msg.header.frame_id = "hexapod_base"
+            msg.header.frame_id = self._base_frame
             msg.leg_lengths = real.tolist()
             msg.commanded_equivalent = cell.actuator_errors.commanded_from_real(real).tolist()
             msg.valid = bool(fk.success[0])

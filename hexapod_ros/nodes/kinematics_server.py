@@ -32,7 +32,7 @@ from hexapod_ros.core.errors import GeometryError, HexapodError, RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
 from hexapod_ros.core.model.orientation import matrix_to_tt
-from hexapod_ros.nodes.common import load_model, run_node, service_qos
+from hexapod_ros.nodes.common import declare_base_frame_id, load_model, run_node, service_qos
 from hexapod_ros.nodes.conversions import (
     arrays_to_pose,
     joint_state_lengths,
@@ -43,7 +43,7 @@ from hexapod_ros.nodes.conversions import (
 from hexapod_ros.nodes.markers import hexapod_markers
 from hexapod_ros.nodes.wire import JointStateReader, PoseStampedWire
 
-SERVICE_PREFIX = "/hexapod/kinematics"
+SERVICE_PREFIX = "hexapod/kinematics"
 
 
 class KinematicsServer(Node):
@@ -53,11 +53,10 @@ class KinematicsServer(Node):
         super().__init__("kinematics_server")
         self.declare_parameter("geometry_file", "", ParameterDescriptor(
             description="Geometry YAML (units stated in the file); empty = nominal MOOG FCS 5000E"))
-        self.declare_parameter("base_frame_id", "hexapod_base", ParameterDescriptor(
-            description="frame_id of published platform poses (the base frame)"))
-        self.declare_parameter("joint_state_topic", "/hexapod/joint_states", ParameterDescriptor(
+        self._base_frame = declare_base_frame_id(self)
+        self.declare_parameter("joint_state_topic", "hexapod/joint_states", ParameterDescriptor(
             description="sensor_msgs/JointState input, leg lengths in m", read_only=True))
-        self.declare_parameter("pose_topic", "/hexapod/platform_pose", ParameterDescriptor(
+        self.declare_parameter("pose_topic", "hexapod/platform_pose", ParameterDescriptor(
             description="geometry_msgs/PoseStamped output (FK of the joint states)", read_only=True))
         self.declare_parameter("joint_state_reliability", "reliable", ParameterDescriptor(
             description="QoS reliability of the joint state subscription: reliable (ros2_control's "
@@ -87,7 +86,7 @@ class KinematicsServer(Node):
         rate = float(self.get_parameter("marker_rate").value)
         self._marker_period = 1.0 / rate if rate > 0 else float("inf")
         self._last_marker = -float("inf")
-        self._marker_pub = self.create_publisher(MarkerArray, "/hexapod/markers", 1)
+        self._marker_pub = self.create_publisher(MarkerArray, "hexapod/markers", 1)
         self.declare_parameter("max_pose_rate", 0.0, ParameterDescriptor(
             description="Hz: solve FK for at most this many joint states per second (0 = every one)",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10000.0)], read_only=True))
@@ -246,7 +245,7 @@ class KinematicsServer(Node):
         self._seed_p, self._seed_r = p, r
         if not (sec or nanosec):
             sec, nanosec = self.get_clock().now().seconds_nanoseconds()
-        frame = str(self.get_parameter("base_frame_id").value)
+        frame = self._base_frame
         if self._pose_wire is None or self._pose_wire.frame_id != frame:
             self._pose_wire = PoseStampedWire(frame)
         self._pose_pub.publish(self._pose_wire.write(sec, nanosec, p, quaternion_of(r)))

@@ -24,10 +24,10 @@ from hexapod_ros.bag.store import BagWriter
 from hexapod_ros.core.errors import BagError, ConfigurationError, HexapodError
 from hexapod_ros.nodes.common import run_node
 
-DEFAULT_TOPICS = [  # the campaign's record; add /hexapod/platform_pose, /hexapod/driver/command, ... as needed
-    "/hexapod/joint_states", "/hexapod/planner/trajectory", "/hexapod/planner/setpoint", "/hexapod/driver/state",
-    "/hexapod/guard/safety_state",
-    "/tracker/measurements", "/hexapod/calibration/events", "/diagnostics",
+DEFAULT_TOPICS = [  # the campaign's record (relative: in the recorder's namespace); add hexapod/platform_pose, ...
+    "hexapod/joint_states", "hexapod/planner/trajectory", "hexapod/planner/setpoint", "hexapod/driver/state",
+    "hexapod/guard/safety_state",
+    "tracker/measurements", "hexapod/calibration/events", "/diagnostics",
 ]
 
 
@@ -54,7 +54,13 @@ class Recorder(Node):
         if "/" in run_id or run_id in (".", ".."):
             raise ConfigurationError(f"run_id '{run_id}' must be a plain directory name")
         self.path = Path(str(self.get_parameter("bag_dir").value)) / run_id
-        self._topics = [str(t) for t in self.get_parameter("topics").value]
+        # fully qualified: a relative name is in this node's namespace, and the bag names what was recorded
+        self._topics = []
+        for t in self.get_parameter("topics").value:
+            try:
+                self._topics.append(self.resolve_topic_name(str(t)))
+            except RuntimeError as exc:  # rclpy's RCLError for a name that is not a topic name
+                raise ConfigurationError(f"topics: '{t}' is not a valid topic name ({exc})") from None
         try:
             self.bag = BagWriter(self.path)
         except BagError as exc:

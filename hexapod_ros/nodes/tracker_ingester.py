@@ -34,7 +34,7 @@ from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, target_positions
 from hexapod_ros.core.metrology.tracker import TrackerErrorModel, measure, register_station
 from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.core.model.rigid import Rigid
-from hexapod_ros.nodes.common import StreamLane, run_node, service_qos
+from hexapod_ros.nodes.common import StreamLane, declare_base_frame_id, run_node, service_qos
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
 
 SOURCES = ("simulated", "file", "stream")
@@ -45,6 +45,7 @@ NAN3 = [math.nan] * 3
 class TrackerIngester(LifecycleNode):
     def __init__(self) -> None:
         super().__init__("tracker_ingester")
+        self._base_frame = declare_base_frame_id(self)
         d = TrackerErrorModel()
         desc = ParameterDescriptor
         self.declare_parameter("source", "simulated", desc(description="simulated | file | stream"))
@@ -84,16 +85,16 @@ class TrackerIngester(LifecycleNode):
         self.stream_port = 0
         # deep history: a file import publishes its points in blocks of up to import_block, each block
         # acknowledged by every reliable subscriber before the next, so none is overwritten unseen
-        self._pub = self.create_publisher(TrackerMeasurement, "/tracker/measurements", HISTORY_DEPTH)
-        self.create_subscription(GroundTruth, "/hexapod/sim/ground_truth", self._on_truth, 10)
-        self.create_service(Measure, "/tracker/measure", self._measure, qos_profile=service_qos())
-        self.create_service(RegisterStation, "/tracker/register_station", self._register, qos_profile=service_qos())
+        self._pub = self.create_publisher(TrackerMeasurement, "tracker/measurements", HISTORY_DEPTH)
+        self.create_subscription(GroundTruth, "hexapod/sim/ground_truth", self._on_truth, 10)
+        self.create_service(Measure, "tracker/measure", self._measure, qos_profile=service_qos())
+        self.create_service(RegisterStation, "tracker/register_station", self._register, qos_profile=service_qos())
         # a file import has a lane (node and thread) of its own: a long one must not hold up measuring
         self._import_lane = StreamLane("tracker_ingester_import")
-        self._import_lane.node.create_service(ImportPoints, "/tracker/import_file", self._import,
+        self._import_lane.node.create_service(ImportPoints, "tracker/import_file", self._import,
                                               qos_profile=service_qos())
         self._import_lane.start()
-        self.create_service(SetStation, "/tracker/set_station", self._set_station, qos_profile=service_qos())
+        self.create_service(SetStation, "tracker/set_station", self._set_station, qos_profile=service_qos())
         if bool(self.get_parameter("autostart").value):
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise ConfigurationError("tracker_ingester: configuration refused (see the log above)")
@@ -152,7 +153,7 @@ class TrackerIngester(LifecycleNode):
                  note: str = "") -> TrackerMeasurement:
         m = TrackerMeasurement(name=name, station=self._station_id, source=source, valid=valid, message=note)
         m.header.stamp = stamp
-        m.header.frame_id = "hexapod_base"
+        m.header.frame_id = self._base_frame
         m.point_tracker = Point(x=float(p_t[0]), y=float(p_t[1]), z=float(p_t[2]))
         m.covariance_tracker = [float(v) for v in np.asarray(cov_t).reshape(9)]
         st = self._registered
@@ -192,7 +193,7 @@ class TrackerIngester(LifecycleNode):
                 m.header.stamp.sec, m.header.stamp.nanosec = int(rec.time), int((rec.time - int(rec.time)) * 1e9)
             else:
                 m.header.stamp = now
-            m.header.frame_id = "hexapod_base"
+            m.header.frame_id = self._base_frame
             x, y, z = pos_l[k]
             m.point_tracker = Point(x=x, y=y, z=z)
             m.covariance_tracker = cov_l[k]

@@ -46,6 +46,7 @@ from hexapod_ros.core.model.rigid import Rigid, platform_to_tcp
 from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, TimedPath, path_twists
 from hexapod_ros.nodes.common import (
     Model,
+    declare_base_frame_id,
     load_model,
     run_node,
     service_qos,
@@ -53,7 +54,7 @@ from hexapod_ros.nodes.common import (
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
 
-PREFIX = "/hexapod/planner"
+PREFIX = "hexapod/planner"
 R = ExecutePath.Result
 LIMIT_FIELDS = ("linear_velocity", "linear_acceleration", "linear_jerk", "angular_velocity", "angular_acceleration",
                 "angular_jerk", "leg_velocity", "leg_acceleration")
@@ -88,6 +89,7 @@ class TrajectoryPlanner(Node):
 
     def __init__(self) -> None:
         super().__init__("trajectory_planner")
+        self._base_frame = declare_base_frame_id(self)
         d = MotionLimits()
         desc = ParameterDescriptor
         self.declare_parameter("geometry_file", "", desc(description="geometry YAML; '' = nominal MOOG FCS 5000E"))
@@ -147,9 +149,9 @@ class TrajectoryPlanner(Node):
         # The inputs go to a second node on an events executor of its own: rclpy's multi-threaded
         # executor (which the blocking action callback needs) costs milliseconds of CPU per message.
         self.monitor = Node("trajectory_planner_monitor", start_parameter_services=False)
-        self.monitor.create_subscription(DriverState, "/hexapod/driver/state", self._on_driver_state, latched)
-        self.monitor.create_subscription(SafetyState, "/hexapod/guard/safety_state", self._on_guard_state, latched)
-        self._guard_client = self.create_client(CheckTrajectory, "/hexapod/guard/check_trajectory", callback_group=cb,
+        self.monitor.create_subscription(DriverState, "hexapod/driver/state", self._on_driver_state, latched)
+        self.monitor.create_subscription(SafetyState, "hexapod/guard/safety_state", self._on_guard_state, latched)
+        self._guard_client = self.create_client(CheckTrajectory, "hexapod/guard/check_trajectory", callback_group=cb,
                                                 qos_profile=service_qos())
         self.create_service(SetFrames, f"{PREFIX}/set_frames", self._set_frames, callback_group=cb, qos_profile=service_qos())
         self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry, callback_group=cb,
@@ -407,7 +409,7 @@ class TrajectoryPlanner(Node):
         start = t0 + float(path.times[lo])
         sec = math.floor(start)
         msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), int((start - sec) * 1e9)
-        msg.header.frame_id = "hexapod_base"
+        msg.header.frame_id = self._base_frame
         msg.time_from_start = (path.times[lo:hi] - path.times[lo]).tolist()
         pos = path.platform_position[lo:hi].tolist()
         quat = matrix_to_quaternion(path.platform_rotation[lo:hi]).tolist()

@@ -50,11 +50,11 @@ from hexapod_ros.core.errors import ConfigurationError, HexapodError, RequestErr
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
 from hexapod_ros.core.motion.guard import Envelope, Guard, GuardLimits, Violation
-from hexapod_ros.nodes.common import Model, StreamLane, load_model, run_node, service_qos
+from hexapod_ros.nodes.common import Model, StreamLane, declare_base_frame_id, load_model, run_node, service_qos
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
 
-PREFIX = "/hexapod/guard"
+PREFIX = "hexapod/guard"
 LIMIT_PARAMS = ("base_joint_half_angle", "platform_joint_half_angle", "leg_diameter", "min_singular_value",
                 "envelope_enabled", "envelope_centre_xy", "envelope_radius", "envelope_z_min", "envelope_z_max",
                 "envelope_max_tilt")
@@ -77,6 +77,7 @@ class WorkspaceGuard(Node):
 
     def __init__(self) -> None:
         super().__init__("workspace_guard")
+        self._base_frame = declare_base_frame_id(self)
         d = GuardLimits()
         self.declare_parameter("geometry_file", "", ParameterDescriptor(
             description="Geometry YAML; empty = nominal MOOG FCS 5000E"))
@@ -94,8 +95,8 @@ class WorkspaceGuard(Node):
         self.declare_parameter("envelope_z_min", 1.1, ParameterDescriptor(description="cylinder bottom, m"))
         self.declare_parameter("envelope_z_max", 1.25, ParameterDescriptor(description="cylinder top, m"))
         self.declare_parameter("envelope_max_tilt", 0.1745, ParameterDescriptor(description="largest tilt, rad"))
-        self.declare_parameter("setpoint_topic", "/hexapod/planner/setpoint", ParameterDescriptor(read_only=True))
-        self.declare_parameter("command_topic", "/hexapod/driver/command", ParameterDescriptor(read_only=True))
+        self.declare_parameter("setpoint_topic", "hexapod/planner/setpoint", ParameterDescriptor(read_only=True))
+        self.declare_parameter("command_topic", "hexapod/driver/command", ParameterDescriptor(read_only=True))
 
         model = load_model(str(self.get_parameter("geometry_file").value))
         self._pair = _Checker(model, Guard(model.kin, self._limits_from({})))
@@ -120,8 +121,8 @@ class WorkspaceGuard(Node):
         self._lane = StreamLane("workspace_guard_stream")
         self._cmd_pub = self._lane.node.create_publisher(JointState, str(self.get_parameter("command_topic").value), 50)
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self._traj_pub = self._lane.node.create_publisher(LegTrajectorySegment, "/hexapod/driver/trajectory", reliable)
-        self._lane.node.create_subscription(PoseTrajectorySegment, "/hexapod/planner/trajectory", self._on_segment,
+        self._traj_pub = self._lane.node.create_publisher(LegTrajectorySegment, "hexapod/driver/trajectory", reliable)
+        self._lane.node.create_subscription(PoseTrajectorySegment, "hexapod/planner/trajectory", self._on_segment,
                                             reliable)
         self._segments_forwarded = 0
         self._lane.node.create_subscription(PoseStamped, str(self.get_parameter("setpoint_topic").value),
@@ -406,7 +407,7 @@ class WorkspaceGuard(Node):
     def _publish_state(self) -> None:
         st = SafetyState()
         st.header.stamp = self.get_clock().now().to_msg()
-        st.header.frame_id = "hexapod_base"
+        st.header.frame_id = self._base_frame
         st.forwarding = self._forwarding
         st.violations = self._last_violations
         st.reason = self._last_reason
@@ -415,7 +416,7 @@ class WorkspaceGuard(Node):
         self._state_pub.publish(st)
 
     def _publish_envelope(self) -> None:
-        self._env_pub.publish(envelope_markers(self._guard.limits.envelope, "hexapod_base",
+        self._env_pub.publish(envelope_markers(self._guard.limits.envelope, self._base_frame,
                                                self.get_clock().now().to_msg()))
 
     def _publish_diagnostics(self) -> None:
