@@ -7,7 +7,7 @@ export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export MPLBACKEND ?= Agg
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test test-fast lint bench clean
 
 setup:
 	@HEXAPOD_VENV=$(abspath $(VENV)) bash tools/bootstrap.sh
@@ -19,6 +19,12 @@ test: setup
 	$(PY) -m ruff check hexapod_ros test benchmarks tools
 	$(PY) -m mypy hexapod_ros
 	$(PY) -m pytest -q test
+
+# the core alone (mathematics, files, bags, CLI without the cell): about a minute and a half
+test-fast: setup
+	$(PY) -m ruff check hexapod_ros test benchmarks tools
+	$(PY) -m mypy hexapod_ros
+	$(PY) -m pytest -q -m "not node" test
 
 lint: setup
 	$(PY) -m ruff check hexapod_ros test benchmarks tools

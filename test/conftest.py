@@ -31,6 +31,24 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.ge
 os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
+#: modules whose tests start nodes as processes and talk DDS (marker `node`; `make test-fast` skips them)
+NODE_MODULES = ("test_node_", "test_campaign", "test_recorder", "test_colcon", "test_netns")
+#: single tests elsewhere that run the cell
+NODE_TESTS = ("test_demo_main_job_passes",)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "node: starts the nodes as processes and talks to them over DDS (slow)")
+    config.addinivalue_line("markers", "core: core mathematics, files and CLI without DDS (fast)")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        module = item.module.__name__ if item.module is not None else ""  # type: ignore[attr-defined]
+        dds = module.startswith(NODE_MODULES) or item.name.split("[")[0] in NODE_TESTS \
+            or "rclpy_node" in getattr(item, "fixturenames", ())
+        item.add_marker(pytest.mark.node if dds else pytest.mark.core)
+
 
 @pytest.fixture(scope="session")
 def nominal() -> HexapodGeometry:

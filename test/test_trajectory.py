@@ -217,3 +217,43 @@ def test_bad_limits_and_arcs_are_refused(planner: PathPlanner, kin: Kinematics) 
         planner.plan(PathType.CIRCULAR, p0, kin.home_rotation, (p0 + np.array([0.01, 0, 0]))[None], rr[:1], LIM)
     with pytest.raises(PlanningError, match="blend_radius"):
         planner.plan(PathType.LINEAR, p0, kin.home_rotation, (p0 + np.array([0.01, 0, 0]))[None], rr[:1], LIM, blend_radius=-1)
+
+
+@given(st.floats(0.0, 20.0, allow_nan=False), st.sampled_from([0.001, 0.002, 0.005, 0.01]))
+def test_sample_times_increase_strictly_and_end_on_the_duration(duration: float, dt: float) -> None:
+    """What the driver requires of every segment: strictly increasing times, no gap above dt. The
+    oracle is a plain loop over the grid."""
+    from hexapod_ros.core.motion.trajectory import sample_times
+
+    t = sample_times(duration, dt)
+    assert t[0] == 0.0 and t[-1] == duration
+    assert np.all(np.diff(t) > 0) and np.all(np.diff(t) <= dt * (1 + 1e-9))
+    expected = [0.0]  # the grid points before the end (a point within 1e-6 dt of it is the end), then the end
+    k = 1
+    while k * dt < duration - 1e-6 * dt:
+        expected.append(k * dt)
+        k += 1
+    if duration > 0:
+        expected.append(duration)
+    assert len(t) == len(expected) and np.allclose(t, expected, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("dz_mm", [1.0, 5.0, 7.0, 10.0, 14.0, 20.0, 28.0])
+def test_short_moves_have_strictly_increasing_sample_times(planner: PathPlanner, kin: Kinematics, dz_mm: float) -> None:
+    """A 20 mm move of 0.700 s once gave 72 samples with the last two equal, and the driver refused it."""
+    p = kin.home_position + np.array([0.0, 0.0, dz_mm * 1e-3])
+    for ptype in (PathType.LINEAR, PathType.POINT_TO_POINT):
+        path = planner.plan(ptype, kin.home_position, kin.home_rotation, p[None], kin.home_rotation[None], LIM)
+        assert np.all(np.diff(path.times) > 0), (ptype, path.times[-3:])
+        assert path.times[-1] == pytest.approx(path.duration)
+
+
+def test_a_duration_on_the_grid_gives_no_duplicate_end() -> None:
+    """Durations that are a whole number of periods as floats compute them (k * dt): the old
+    sampling took ceil(k * dt / dt) = k + 1 for some k and repeated the end sample."""
+    from hexapod_ros.core.motion.trajectory import sample_times
+
+    for dt in (0.01, 0.002, 0.001):
+        for k in range(1, 3000):
+            t = sample_times(k * dt, dt)
+            assert t.size == k + 1 and np.all(np.diff(t) > 0), (dt, k, t[-3:])

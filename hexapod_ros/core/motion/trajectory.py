@@ -216,6 +216,17 @@ class LegSection:
 
 
 # ------------------------------------------------------------------------------------------ timing
+
+def sample_times(duration: float, dt: float) -> FloatArray:
+    """Sample times (N,) of a path of `duration` s at period dt: 0, dt, 2 dt, ..., and the end itself,
+    strictly increasing. A duration within a millionth of a period above a grid point ends on that
+    point (0.7 s at 10 ms is 71 samples, not 72 with the last two 1e-16 s apart: the driver refuses
+    a segment whose times do not increase)."""
+    m = max(math.ceil(duration / dt - 1e-6), 1 if duration > 0 else 0)
+    times = np.arange(m + 1, dtype=np.float64) * dt
+    times[-1] = duration
+    return times
+
 def profile_samples(traj: ruckig.Trajectory, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Position, velocity, acceleration, jerk (N,) of a 1-DoF Ruckig trajectory at times t (N,),
     evaluated from its seven constant-jerk phases in one vectorised pass."""
@@ -527,8 +538,7 @@ class PathPlanner:
                     vj[k] = vj[k + 1] = 0.0
         else:
             raise PlanningError("timing failed: no jerk-limited profile for a section even from rest")
-        n = math.ceil(t0 / self.dt) + 1
-        times = np.asarray(np.minimum(np.arange(n) * self.dt, t0), dtype=np.float64)
+        times = sample_times(t0, self.dt)
         dummy = TimedPath(path_type, self.dt, times, np.empty((0, 3)), np.empty((0, 3, 3)), np.empty((0, 3)),
                           np.empty((0, 3, 3)), np.empty((0, 6)), np.empty(0), lim, 1.0, {}, st, r0)
         return self._evaluate(dummy, times)
