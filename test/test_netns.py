@@ -134,6 +134,7 @@ def test_the_cell_moves_with_the_driver_on_another_host(two_hosts: tuple[str, st
         assert out.get("error_code") == 0, f"{out}\n{tails}"
         assert out["travel_m"] > 0.005, out  # the legs moved (20 mm of TCP travel along z)
         crossed = _veth_bytes(ctl, f"hxc{tag}") - before
+        print(f"{crossed} bytes crossed the link; client: {out}")
         assert crossed > 100_000, f"only {crossed} bytes crossed the link"
     finally:
         for p in procs:

@@ -27,6 +27,19 @@ from hexapod_ros.nodes.common import service_qos, wait_until_matched
 from hexapod_ros.resources import config_dir
 
 CELL_NODES = ("kinematics_server", "workspace_guard", "joint_driver_sim", "trajectory_planner")
+#: every node executable of the project (a cell may run any of them)
+ALL_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
+
+
+def parse_nodes(text: str) -> tuple[str, ...]:
+    """'--nodes a,b': the named nodes, in the order given; '' = the cell's four."""
+    from hexapod_ros.core.errors import RequestError
+
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in ALL_NODES]
+    if bad or len(set(names)) != len(names):
+        raise RequestError(f"--nodes: {', '.join(bad) or 'a node named twice'} (known: {', '.join(ALL_NODES)})")
+    return names or CELL_NODES
 
 
 def node_command(name: str) -> list[str]:
@@ -193,12 +206,13 @@ def as_built_args(as_built: str) -> dict[str, list[str]]:
 
 
 def run_cell(config: str | None = None, enable: bool = False, status_period: float = 1.0,
-             duration: float = 0.0, as_built: str = "", namespace: str = "") -> int:
+             duration: float = 0.0, as_built: str = "", namespace: str = "", nodes: str = "") -> int:
     """The `hexapod cell` command. duration > 0 stops after that many seconds (for scripts)."""
     from hexapod_ros.core.errors import HexapodError
 
     try:
-        cell = Cell(Path(config) if config else None, extra_args=as_built_args(as_built), namespace=namespace)
+        cell = Cell(Path(config) if config else None, extra_args=as_built_args(as_built), namespace=namespace,
+                    nodes=parse_nodes(nodes))
     except (FileNotFoundError, HexapodError) as exc:
         print(f"hexapod cell: {exc}", file=sys.stderr)
         return 2
@@ -262,10 +276,12 @@ def register(sub: Any) -> None:
     cell = sub.add_parser("cell", help="start the simulated cell's nodes (like a launch file); Ctrl-C stops all")
     cell.add_argument("--config", default=None, help="cell parameters file (default: config/cell.yaml)")
     cell.add_argument("--enable", action="store_true", help="enable the drives once the driver is active")
+    cell.add_argument("--nodes", default="", help="comma-separated nodes to start (default: the cell's four); "
+                      "a cell spread over two machines runs part of them on each")
     cell.add_argument("--namespace", default="", help="run every node (and every name) in this ROS namespace "
                       "(default: the root namespace)")
     cell.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (default: run until Ctrl-C)")
     cell.add_argument("--as-built", metavar="FILE", default="",
                       help="the simulated machine (format of config/as_built_sim.yaml; default: that file)")
     cell.set_defaults(run=lambda a: run_cell(a.config, enable=a.enable, duration=a.duration, as_built=a.as_built,
-                                                   namespace=a.namespace))
+                                                   namespace=a.namespace, nodes=a.nodes))
