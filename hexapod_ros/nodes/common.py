@@ -186,16 +186,17 @@ def make_executor(kind: str | None = None) -> Any:
     return SingleThreadedExecutor()
 
 
-def spin(executor: Any) -> None:
-    """Spin until the context shuts down. rclpy 7.1.6's EventsExecutor.spin() processes no callbacks in
-    this build (checked: a 0.5 s timer never fires, while spin_once runs it on time), so an events
-    executor is spun by spin_once in a loop; the others by their own spin()."""
+def spin(executor: Any, stop: threading.Event | None = None) -> None:
+    """Spin until the context shuts down (or `stop` is set). rclpy 7.1.6's EventsExecutor.spin()
+    processes no callbacks in this build (checked: a 0.5 s timer never fires, while spin_once runs it
+    on time), so an events executor is spun by spin_once in a loop, which its shutdown() does not end:
+    `stop` does; the others by their own spin(), which shutdown() ends."""
     if type(executor).__name__ != "EventsExecutor":
         executor.spin()
         return
     context = executor.context
-    while context.ok():
-        executor.spin_once(timeout_sec=0.25)
+    while context.ok() and not (stop is not None and stop.is_set()):
+        executor.spin_once(timeout_sec=0.1)
 
 
 class StreamLane:
@@ -217,6 +218,7 @@ class StreamLane:
         self._executor = make_executor("single" if kind == "multi" else kind)
         self._executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
+        self._stop = threading.Event()
 
     def start(self) -> None:
         self._thread.start()
@@ -226,7 +228,7 @@ class StreamLane:
         from rclpy.executors import ExternalShutdownException
 
         try:
-            spin(self._executor)
+            spin(self._executor, self._stop)
         except ExternalShutdownException:
             pass
         except RuntimeError:
@@ -237,11 +239,53 @@ class StreamLane:
         """Stop the lane's executor and destroy its node (idempotent)."""
         if self._executor is None:
             return
+        self._stop.set()
         done = self._executor.shutdown(timeout_sec=1.0)
         self._thread.join(timeout=1.0)
         if done and not self._thread.is_alive():  # never destroy a node an executor may still hold
             self.node.destroy_node()
         self._executor = None
+
+
+def lifecycle_label(node: Any) -> str:
+    """A lifecycle node's state as rclpy's state machine has it ('unconfigured', 'inactive', 'active',
+    'finalized', or a transition such as 'activating'; rclpy 7.1 has no public getter)."""
+    return str(node._state_machine.current_state[1])
+
+
+def destroy_entities(node: Any, entities: list[Any]) -> None:
+    """Destroy what a lifecycle node's on_configure created (publishers, subscriptions, services, timers)."""
+    for e in entities:
+        kind = type(e).__name__
+        if kind == "LifecyclePublisher":
+            node.destroy_lifecycle_publisher(e)
+        elif kind == "Publisher":
+            node.destroy_publisher(e)
+        elif kind == "Subscription":
+            node.destroy_subscription(e)
+        elif kind == "Service":
+            node.destroy_service(e)
+        elif kind == "Timer":
+            node.destroy_timer(e)
+
+
+def autostart(node: Any) -> Any:
+    """A lifecycle node's `autostart` parameter, from outside its constructor (as a launch file's
+    lifecycle manager would): configure, then activate. A refused configuration is a
+    ConfigurationError (the node has logged why); returns the node."""
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    if not bool(node.get_parameter("autostart").value):
+        return node
+    if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+        name = node.get_name()
+        node.destroy_node()
+        raise ConfigurationError(f"{name}: configuration refused (see the log above)")
+    if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+        name = node.get_name()
+        node.destroy_node()
+        raise ConfigurationError(f"{name}: activation refused (see the log above)")
+    return node
 
 
 def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = None, grace: float = 5.0,

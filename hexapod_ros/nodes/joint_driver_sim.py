@@ -48,7 +48,15 @@ from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.motion.leg_trajectory import LegSegment
 from hexapod_ros.core.sim.actuator import ActuatorParams
 from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
-from hexapod_ros.nodes.common import StreamLane, declare_base_frame_id, run_node, service_qos
+from hexapod_ros.nodes.common import (
+    StreamLane,
+    autostart,
+    declare_base_frame_id,
+    destroy_entities,
+    lifecycle_label,
+    run_node,
+    service_qos,
+)
 from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, stream_reader_qos
 from hexapod_ros.nodes.wire import JointStateWire, WireLayoutError
 from hexapod_ros.resources import config_dir
@@ -106,22 +114,34 @@ class JointDriverSim(LifecycleNode):
         self._periods: deque[tuple[float, int]] = deque(maxlen=500)  # (wake-up interval s, periods stepped)
         self._sim_periods = 0
         self._last_published: tuple[Any, ...] = ()
-        self._lifecycle = "unconfigured"
+        self._lead_min = np.inf
+        self._state_every = 1
+        self._state_tick = 0
+        self._js_every = 1
+        self._truth_period = 0.01
         self._last_state: tuple[int, str] = (-1, "")
         self._truth_seed: tuple[np.ndarray, np.ndarray] | None = None
         self._truth_legs: np.ndarray | None = None
         self._truth_msg: GroundTruth | None = None
         self._base_points: list[Point] | None = None
+        self._entities: list[Any] = []  # what on_configure created, destroyed again by on_cleanup
+        self._lane: StreamLane | None = None
+
+    def _create_entities(self) -> None:
+        """Publishers, subscriptions, services and timers (on_configure). Joint states and ground truth
+        are lifecycle publishers: they publish only while active. The driver state (latched) and the
+        diagnostics are plain publishers, because inactive drives have a state to show too."""
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._state_pub = self.create_publisher(DriverState, f"{PREFIX}/state", latched)
-        self._js_pub = self.create_publisher(JointState, str(self.get_parameter("joint_state_topic").value), 50)
+        self._js_pub = self.create_lifecycle_publisher(JointState, str(self.get_parameter("joint_state_topic").value), 50)
         try:
             self._js_wire: JointStateWire | None = JointStateWire(LEG_NAMES, self._base_frame)
         except WireLayoutError as exc:
             self.get_logger().warn(f"joint states as messages ({exc})")
             self._js_wire = None
-        self._truth_pub = self.create_publisher(GroundTruth, "hexapod/sim/ground_truth", 20)
+        self._truth_pub = self.create_lifecycle_publisher(GroundTruth, "hexapod/sim/ground_truth", 20)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._entities = [self._state_pub, self._js_pub, self._truth_pub, self._diag_pub]
         # the command stream has a lane of its own (node joint_driver_sim_stream): lifecycle,
         # parameter and drive services and the state timers never hold a setpoint back
         self._lane = StreamLane("joint_driver_sim_stream")
@@ -130,24 +150,27 @@ class JointDriverSim(LifecycleNode):
         # trajectory segments: few and precious, reliable with a deep history (a segment lost is a motion stopped)
         self._lane.node.create_subscription(LegTrajectorySegment, str(self.get_parameter("trajectory_topic").value),
                                             self._on_segment, QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        self._lead_min = np.inf
         for name, fn in (("enable", self._enable), ("disable", self._disable), ("stop", self._stop), ("home", self._home)):
-            self.create_service(Trigger, f"{PREFIX}/{name}", fn, qos_profile=service_qos())
-        self._state_every = 1
-        self._state_tick = 0
+            self._entities.append(self.create_service(Trigger, f"{PREFIX}/{name}", fn, qos_profile=service_qos()))
         # while the servo thread runs it publishes the driver state and the ground truth itself, in the
         # same wake-up as the joint states (each wake-up of a thread costs more than its work here: cold
-        # caches); this timer only publishes the state while it does not run (unconfigured, inactive)
-        self.create_timer(1.0 / max(float(self.get_parameter("idle_state_rate").value), 0.1), self._idle_state_timer)
-        self.create_timer(1.0, self._publish_diagnostics)
-        self._publish_state()
+        # caches); this timer only publishes the state while it does not run (inactive)
+        self._entities.append(self.create_timer(1.0 / max(float(self.get_parameter("idle_state_rate").value), 0.1),
+                                                self._idle_state_timer))
+        self._entities.append(self.create_timer(1.0, self._publish_diagnostics))
         self._lane.start()
-        if bool(self.get_parameter("autostart").value):
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise ConfigurationError("joint_driver_sim: configuration refused (see the log above)")
-            self.trigger_activate()
 
-    # ---------------------------------------------------------------- lifecycle
+    def _destroy_entities(self) -> None:
+        if self._lane is not None:
+            self._lane.close()
+            self._lane = None
+        destroy_entities(self, self._entities)
+        self._entities = []
+
+    def lifecycle_label(self) -> str:
+        """The lifecycle state ('unconfigured', 'inactive', 'active', 'finalized' or a transition)."""
+        return lifecycle_label(self)
+
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         g = self.get_parameter
         try:
@@ -183,22 +206,22 @@ class JointDriverSim(LifecycleNode):
             self._driver = driver
         self._js_every = max(1, round(dparams.servo_rate / float(g("joint_state_rate").value)))
         self._truth_period = 1.0 / float(g("ground_truth_rate").value)
-        self._lifecycle = "inactive"
-        self._publish_state()
+        self._create_entities()
+        self._publish_state("inactive")
         self.get_logger().info(f"configured: as-built cell '{cell.true.name}' ({path}), servo {dparams.servo_rate:.0f} Hz")
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        super().on_activate(state)  # the lifecycle publishers (joint states, ground truth) start publishing
         self._running.set()
         self._thread = threading.Thread(target=self._servo_loop, name="servo", daemon=True)
         self._thread.start()
-        self._lifecycle = "active"
         if bool(self.get_parameter("enable_on_activate").value):
             with self._lock:
                 assert self._driver is not None
                 self._driver.enable()
         self.get_logger().info("active: servo loop running, drives " + self._driver_state_name())
-        self._publish_state()
+        self._publish_state("active")
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -212,22 +235,21 @@ class JointDriverSim(LifecycleNode):
                     break
             time.sleep(0.01)
         self._halt_thread()
-        self._lifecycle = "inactive"
-        self._publish_state()
-        return TransitionCallbackReturn.SUCCESS
+        self._publish_state("inactive")
+        return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._halt_thread()
+        self._publish_state("unconfigured")
         with self._lock:
             self._driver = None
-        self._lifecycle = "unconfigured"
-        self._publish_state()
+        self._destroy_entities()
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._halt_thread()
-        self._lifecycle = "finalized"
-        self._publish_state()
+        self._publish_state("finalized")
+        self._destroy_entities()
         return TransitionCallbackReturn.SUCCESS
 
     def _halt_thread(self) -> None:
@@ -237,8 +259,10 @@ class JointDriverSim(LifecycleNode):
             self._thread = None
 
     def destroy_node(self) -> None:
-        self._lane.close()
         self._halt_thread()
+        if self._lane is not None:
+            self._lane.close()
+            self._lane = None
         super().destroy_node()
 
     # ---------------------------------------------------------------- servo thread
@@ -359,7 +383,7 @@ class JointDriverSim(LifecycleNode):
         now = self.get_clock().now().nanoseconds * 1e-9
         with self._lock:
             drv = self._driver
-            if drv is None or self._lifecycle != "active":
+            if drv is None or self.lifecycle_label() != "active":
                 return
             try:
                 x = joint_state_lengths(msg.name, msg.position)
@@ -391,7 +415,7 @@ class JointDriverSim(LifecycleNode):
             why = "every point needs 6 positions and 6 velocities"
         with self._lock:
             drv = self._driver
-            if drv is None or self._lifecycle != "active":
+            if drv is None or self.lifecycle_label() != "active":
                 return
             if why:
                 why = f"trajectory {msg.trajectory_id} segment {msg.sequence} refused: {why}"
@@ -428,17 +452,22 @@ class JointDriverSim(LifecycleNode):
             drv = self._driver
             busy = drv is not None and (drv.moving or drv.queue.active or (drv.state != DriveState.ENABLED
                                         and drv.state != DriveState.DISABLED))
-            key: tuple[Any, ...] = (self._lifecycle,) if drv is None else (
-                self._lifecycle, drv.state, drv.fault, drv.queue.state, drv.queue.trajectory_id, drv.queue.message)
+            label = self.lifecycle_label()
+            key: tuple[Any, ...] = (label,) if drv is None else (
+                label, drv.state, drv.fault, drv.queue.state, drv.queue.trajectory_id, drv.queue.message)
         every = max(1, round(float(self.get_parameter("state_rate").value)
                              / max(float(self.get_parameter("idle_state_rate").value), 0.1)))
         if busy or key != self._last_published or self._state_tick % every == 0:
             self._publish_state()
 
-    def _publish_state(self) -> None:
+    def _publish_state(self, lifecycle: str = "") -> None:
+        """The driver state; `lifecycle` names the state a transition callback is going to (rclpy's
+        state machine still says 'configuring' while it runs)."""
+        if not self._entities:
+            return  # unconfigured: nothing to publish on
         st = DriverState()
         st.header.stamp = self.get_clock().now().to_msg()
-        st.lifecycle_state = self._lifecycle
+        st.lifecycle_state = lifecycle or self.lifecycle_label()
         events: list[str] = []
         with self._lock:
             drv = self._driver
@@ -462,7 +491,7 @@ class JointDriverSim(LifecycleNode):
                 st.segments_accepted, st.segments_refused = q.segments_accepted, q.segments_refused
                 st.trajectory_message = q.message
                 events, drv.events = drv.events, []
-                self._last_published = (self._lifecycle, drv.state, drv.fault, q.state, q.trajectory_id, q.message)
+                self._last_published = (st.lifecycle_state, drv.state, drv.fault, q.state, q.trajectory_id, q.message)
         for text in events:
             self.get_logger().warn(text)
         st.servo_rate, st.servo_period_jitter_p99, st.servo_period_jitter_max = self.servo_statistics()
@@ -516,8 +545,9 @@ class JointDriverSim(LifecycleNode):
     def _call(self, resp: Trigger.Response, what: str) -> Trigger.Response:
         with self._lock:
             drv = self._driver
-            if drv is None or self._lifecycle != "active":
-                resp.success, resp.message = False, f"{what}: driver is {self._lifecycle}, not active (lifecycle)"
+            label = self.lifecycle_label()
+            if drv is None or label != "active":
+                resp.success, resp.message = False, f"{what}: driver is {label}, not active (lifecycle)"
                 return resp
             resp.success, resp.message = getattr(drv, what)()
         self.get_logger().info(f"{what}: {resp.message}")
@@ -546,7 +576,7 @@ class JointDriverSim(LifecycleNode):
             state = drv.state if drv is not None else DriveState.DISABLED
             fault = drv.fault if drv is not None else ""
         status.level = DiagnosticStatus.ERROR if state == DriveState.FAULT else DiagnosticStatus.OK
-        status.message = f"{state.name}" + (f": {fault}" if fault else "") + f" ({self._lifecycle})"
+        status.message = f"{state.name}" + (f": {fault}" if fault else "") + f" ({self.lifecycle_label()})"
         status.values = [KeyValue(key="servo_rate_hz", value=f"{rate:.1f}"),
                          KeyValue(key="servo_jitter_p99_ms", value=f"{p99 * 1e3:.3f}"),
                          KeyValue(key="servo_jitter_max_ms", value=f"{jmax * 1e3:.3f}"),
@@ -565,7 +595,7 @@ def main(args: list[str] | None = None) -> int:
     # periods and catches up on a late wake-up, so Python's default switch interval (5 ms) costs at
     # most a late batch, never a tracking error; a shorter interval only costs CPU in thread switches.
     sys.setswitchinterval(0.002)
-    return run_node(JointDriverSim, "joint_driver_sim", args)
+    return run_node(lambda: autostart(JointDriverSim()), "joint_driver_sim", args)
 
 
 if __name__ == "__main__":

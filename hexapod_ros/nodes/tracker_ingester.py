@@ -34,7 +34,15 @@ from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, target_positions
 from hexapod_ros.core.metrology.tracker import TrackerErrorModel, measure, register_station
 from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.core.model.rigid import Rigid
-from hexapod_ros.nodes.common import StreamLane, declare_base_frame_id, run_node, service_qos
+from hexapod_ros.nodes.common import (
+    StreamLane,
+    autostart,
+    declare_base_frame_id,
+    destroy_entities,
+    lifecycle_label,
+    run_node,
+    service_qos,
+)
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
 
 SOURCES = ("simulated", "file", "stream")
@@ -81,24 +89,38 @@ class TrackerIngester(LifecycleNode):
         self._rng = np.random.default_rng(1)
         self._server: socket.socket | None = None
         self._server_thread: threading.Thread | None = None
-        self._active = False
         self.stream_port = 0
+        self._entities: list[Any] = []  # created by on_configure, destroyed by on_cleanup
+        self._import_lane: StreamLane | None = None
+
+    def _create_entities(self) -> None:
+        """The measurement publisher (a lifecycle publisher: it publishes only while active), the ground
+        truth subscription and the services (on_configure)."""
         # deep history: a file import publishes its points in blocks of up to import_block, each block
         # acknowledged by every reliable subscriber before the next, so none is overwritten unseen
-        self._pub = self.create_publisher(TrackerMeasurement, "tracker/measurements", HISTORY_DEPTH)
-        self.create_subscription(GroundTruth, "hexapod/sim/ground_truth", self._on_truth, 10)
-        self.create_service(Measure, "tracker/measure", self._measure, qos_profile=service_qos())
-        self.create_service(RegisterStation, "tracker/register_station", self._register, qos_profile=service_qos())
+        self._pub = self.create_lifecycle_publisher(TrackerMeasurement, "tracker/measurements", HISTORY_DEPTH)
+        self._entities = [
+            self._pub,
+            self.create_subscription(GroundTruth, "hexapod/sim/ground_truth", self._on_truth, 10),
+            self.create_service(Measure, "tracker/measure", self._measure, qos_profile=service_qos()),
+            self.create_service(RegisterStation, "tracker/register_station", self._register, qos_profile=service_qos()),
+            self.create_service(SetStation, "tracker/set_station", self._set_station, qos_profile=service_qos()),
+        ]
         # a file import has a lane (node and thread) of its own: a long one must not hold up measuring
         self._import_lane = StreamLane("tracker_ingester_import")
         self._import_lane.node.create_service(ImportPoints, "tracker/import_file", self._import,
                                               qos_profile=service_qos())
         self._import_lane.start()
-        self.create_service(SetStation, "tracker/set_station", self._set_station, qos_profile=service_qos())
-        if bool(self.get_parameter("autostart").value):
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise ConfigurationError("tracker_ingester: configuration refused (see the log above)")
-            self.trigger_activate()
+
+    def _destroy_entities(self) -> None:
+        if self._import_lane is not None:
+            self._import_lane.close()
+            self._import_lane = None
+        destroy_entities(self, self._entities)
+        self._entities = []
+
+    def _active(self) -> bool:
+        return lifecycle_label(self) == "active"
 
     # ---------------------------------------------------------------- lifecycle
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -120,32 +142,36 @@ class TrackerIngester(LifecycleNode):
             self.get_logger().error(f"configure refused: {exc}")
             return TransitionCallbackReturn.FAILURE
         self._source = src
+        self._create_entities()
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        super().on_activate(state)  # the measurement publisher starts publishing
         if self._source == "stream":
             self._start_stream(int(self.get_parameter("stream_port").value))
-        self._active = True
         self.get_logger().info(f"active: {self._source} tracker, station {self._station_id}"
                                + (f", stream on 127.0.0.1:{self.stream_port}" if self._source == "stream" else ""))
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._active = False
         self._stop_stream()
-        return TransitionCallbackReturn.SUCCESS
+        return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._stop_stream()
+        self._destroy_entities()
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._stop_stream()
+        self._destroy_entities()
         return TransitionCallbackReturn.SUCCESS
 
     def destroy_node(self) -> None:
         self._stop_stream()
-        self._import_lane.close()
+        if self._import_lane is not None:
+            self._import_lane.close()
+            self._import_lane = None
         super().destroy_node()
 
     # ---------------------------------------------------------------- publishing
@@ -244,8 +270,8 @@ class TrackerIngester(LifecycleNode):
 
     # ---------------------------------------------------------------- services
     def _measure(self, req: Measure.Request, resp: Measure.Response) -> Measure.Response:
-        if not self._active:
-            resp.success, resp.message = False, "tracker_ingester is not active (lifecycle)"
+        if not self._active():
+            resp.success, resp.message = False, f"tracker_ingester is {lifecycle_label(self)}, not active (lifecycle)"
             return resp
         if self._source != "simulated":
             resp.success, resp.message = False, f"measure on request needs the simulated source (source is {self._source})"
@@ -300,6 +326,9 @@ class TrackerIngester(LifecycleNode):
         return resp
 
     def _import(self, req: ImportPoints.Request, resp: ImportPoints.Response) -> ImportPoints.Response:
+        if not self._active():
+            resp.success, resp.message = False, f"tracker_ingester is {lifecycle_label(self)}, not active (lifecycle)"
+            return resp
         path = Path(req.path)
         try:
             if path.is_dir():
@@ -434,7 +463,7 @@ class TrackerIngester(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(TrackerIngester, "tracker_ingester", args)
+    return run_node(lambda: autostart(TrackerIngester()), "tracker_ingester", args)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,114 @@
+"""joint_driver_sim and tracker_ingester as lifecycle nodes: nothing but the lifecycle and parameter
+services before configure, entities from configure, data only while active, entities gone after
+cleanup; autostart drives the same transitions from outside the constructor."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from conftest import CONFIG, call_service, wait_for
+from hexapod_ros.cli.cell import Cell
+
+
+def _transition(node: Any, name: str, transition: int) -> bool:
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    from hexapod_ros.nodes.common import service_qos
+
+    cli = node.create_client(ChangeState, f"/{name}/change_state", qos_profile=service_qos())
+    r = call_service(node, cli, ChangeState.Request(transition=Transition(id=transition)), 20.0, idempotent=False)
+    node.destroy_client(cli)
+    return bool(r.success)
+
+
+def _label(node: Any, name: str) -> str:
+    from lifecycle_msgs.srv import GetState
+
+    from hexapod_ros.nodes.common import service_qos
+
+    cli = node.create_client(GetState, f"/{name}/get_state", qos_profile=service_qos())
+    r = call_service(node, cli, GetState.Request(), 10.0)
+    node.destroy_client(cli)
+    return str(r.current_state.label)
+
+
+def _services(node: Any, prefix: str) -> set[str]:
+    return {n for n, _ in node.get_service_names_and_types() if n.startswith(prefix)}
+
+
+def _received(node: Any, msgs: list[Any], seconds: float) -> int:
+    import rclpy
+
+    n0 = len(msgs)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.02)
+    return len(msgs) - n0
+
+
+def test_the_driver_and_the_tracker_follow_their_lifecycle(tmp_path: Path, rclpy_node: Any) -> None:
+    from hexapod_interfaces.msg import DriverState
+    from hexapod_interfaces.srv import Measure
+    from lifecycle_msgs.msg import Transition
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from hexapod_ros.nodes.common import service_qos
+
+    off = ["-p", "autostart:=false"]
+    with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "lc", nodes=("joint_driver_sim", "tracker_ingester"),
+              extra_args={"joint_driver_sim": off, "tracker_ingester": off}):
+        node = rclpy_node
+        joints: list[Any] = []
+        states: list[Any] = []
+        sub_js = node.create_subscription(JointState, "/hexapod/joint_states", joints.append, 100)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        sub_st = node.create_subscription(DriverState, "/hexapod/driver/state", states.append, latched)
+        for name in ("joint_driver_sim", "tracker_ingester"):
+            assert wait_for(lambda n=name: f"/{n}/change_state" in _services(node, f"/{n}/"), 30.0)
+            assert _label(node, name) == "unconfigured"
+        time.sleep(1.0)
+        # unconfigured: none of the nodes' own services or topics
+        assert not _services(node, "/hexapod/driver/") and not _services(node, "/tracker/")
+        assert node.count_publishers("/hexapod/joint_states") == 0 and node.count_publishers("/hexapod/driver/state") == 0
+
+        for name in ("joint_driver_sim", "tracker_ingester"):
+            assert _transition(node, name, Transition.TRANSITION_CONFIGURE)
+            assert _label(node, name) == "inactive"
+        assert wait_for(lambda: {"/hexapod/driver/enable", "/hexapod/driver/home"} <= _services(node, "/hexapod/driver/")
+                        and "/tracker/measure" in _services(node, "/tracker/"), 20.0)
+        assert wait_for(lambda: (_received(node, states, 0.1), bool(states) and states[-1].lifecycle_state == "inactive")[1],
+                        10.0)
+        assert _received(node, joints, 1.5) == 0  # a lifecycle publisher is silent while inactive
+        cli = node.create_client(Measure, "/tracker/measure", qos_profile=service_qos())
+        r = call_service(node, cli, Measure.Request(names=["nest_1"]), 10.0)
+        assert not r.success and "not active" in r.message, r.message
+
+        for name in ("joint_driver_sim", "tracker_ingester"):
+            assert _transition(node, name, Transition.TRANSITION_ACTIVATE)
+            assert _label(node, name) == "active"
+        assert _received(node, joints, 1.5) > 50  # 100 Hz once active
+        assert wait_for(lambda: (_received(node, states, 0.1), states[-1].lifecycle_state == "active")[1], 10.0)
+        r = call_service(node, cli, Measure.Request(names=["nest_1"]), 10.0)
+        assert r.success, r.message
+
+        assert _transition(node, "joint_driver_sim", Transition.TRANSITION_DEACTIVATE)
+        _received(node, joints, 0.5)
+        assert _received(node, joints, 1.5) == 0
+        node.destroy_client(cli)  # a client is in the graph as the service's name too
+        for name in ("joint_driver_sim", "tracker_ingester"):
+            if name == "tracker_ingester":
+                assert _transition(node, name, Transition.TRANSITION_DEACTIVATE)
+            assert _transition(node, name, Transition.TRANSITION_CLEANUP)
+            assert _label(node, name) == "unconfigured"
+        assert wait_for(lambda: not _services(node, "/hexapod/driver/") and not _services(node, "/tracker/"), 20.0), \
+            (_services(node, "/hexapod/driver/"), _services(node, "/tracker/"))
+        # and again: a cleaned-up node configures anew
+        assert _transition(node, "joint_driver_sim", Transition.TRANSITION_CONFIGURE)
+        assert _transition(node, "joint_driver_sim", Transition.TRANSITION_ACTIVATE)
+        assert _received(node, joints, 1.5) > 50
+        node.destroy_subscription(sub_js)
+        node.destroy_subscription(sub_st)
