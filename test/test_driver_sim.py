@@ -174,3 +174,63 @@ def test_bad_as_built_files_are_refused(tmp_path: Path) -> None:
         load_as_built(bad, CONFIG / "moog_5000e.yaml")
     with pytest.raises(ConfigurationError, match="servo_rate"):
         DriverParams(servo_rate=200.0)
+
+
+def test_gains_retuned_at_rest_are_bumpless_and_refused_while_moving(cell: AsBuiltCell) -> None:
+    """The paper's retrofit asked for access to the controller gains. At rest the integral term holds
+    the 2.5 t platform; a new integral gain must not change the force it holds (the integral state is
+    rescaled), and a changed gain must change how the legs track. While moving, refused."""
+    from dataclasses import replace
+
+    drv = SimulatedDriver(cell, seed=3)
+    assert drv.enable()[0]
+    t = 0.0
+    for _ in range(3000):  # settle at rest: the integral carries the load
+        t += drv.dt
+        drv.step(t)
+    held = []
+    for _ in range(200):  # the force held, averaged over the encoder noise (about 100 N a period)
+        t += drv.dt
+        drv.step(t)
+        held.append(drv.bank.force.copy())
+    force = np.mean(held, axis=0)
+    assert np.abs(force).min() > 1000.0  # the legs hold a 2.5 t platform
+    assert drv.retune(actuator=replace(drv.bank.p, integral_corner=4.0, position_gain=60.0)) == ""
+    after = []
+    for _ in range(20):
+        t += drv.dt
+        drv.step(t)
+        after.append(drv.bank.force.copy())
+    # the force held is the same right after the change (the old integral state with the halved Ki
+    # would drop the integral force, which is nearly all of it, by half for these first periods)
+    assert np.abs(np.mean(after, axis=0) - force).max() < 0.03 * np.abs(force).min()
+    for _ in range(500):
+        t += drv.dt
+        drv.step(t)
+    assert np.abs(drv.measured - drv.x_d).max() < 5e-6  # still holding
+    # the retuned position loop answers a 0.5 mm step with its own time constant, 1/Kp
+    def rise_time(d: SimulatedDriver, t0: float) -> float:
+        target = d.x_d + 0.5e-3
+        ok, why = d.setpoint(t0 + d.dt, target, arrival=t0)
+        assert ok, why
+        start = d.measured.copy()
+        for k in range(1, 400):
+            d.setpoint(t0 + k * d.dt, target, arrival=t0 + k * d.dt)
+            d.step(t0 + k * d.dt)
+            if np.all(d.measured - start > 0.63 * 0.5e-3):
+                return k * d.dt
+        return float("inf")
+
+    ref = SimulatedDriver(cell, seed=3)
+    ref.enable()
+    for k in range(1, 3000):
+        ref.step(k * ref.dt)
+    fast, slow = rise_time(ref, 3.0), rise_time(drv, t)
+    assert slow > 1.8 * fast, (fast, slow)  # Kp 150 -> 60 1/s: 2.5 times slower in theory
+    t += 0.4
+    drv.setpoint(t, drv.x_d + 1e-3, arrival=t)  # a new target: the legs move
+    drv.step(t + drv.dt)
+    assert "refused while" in drv.retune(actuator=replace(drv.bank.p, position_gain=150.0))  # moving
+    assert "servo_rate" in SimulatedDriver(cell).retune(params=replace(DriverParams(), servo_rate=2000.0))
+    with pytest.raises(ConfigurationError, match="moving_mass"):
+        SimulatedDriver(cell).bank.set_params(replace(ActuatorParams(), moving_mass=100.0))

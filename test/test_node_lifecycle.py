@@ -112,3 +112,44 @@ def test_the_driver_and_the_tracker_follow_their_lifecycle(tmp_path: Path, rclpy
         assert _received(node, joints, 1.5) > 50
         node.destroy_subscription(sub_js)
         node.destroy_subscription(sub_st)
+
+
+def test_the_driver_takes_new_gains_and_limits_at_rest_and_refuses_them_while_moving(tmp_path: Path,
+                                                                                      rclpy_node: Any) -> None:
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    from std_srvs.srv import Trigger
+
+    from hexapod_ros.nodes.common import service_qos
+
+    def value(v: float) -> ParameterValue:
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(v))
+
+    def set_param(name: str, v: float) -> Any:
+        req = SetParameters.Request(parameters=[Parameter(name=name, value=value(v))])
+        return call_service(node, setp, req, 10.0).results[0]
+
+    off_mid = "[1.40, 1.38, 1.42, 1.39, 1.41, 1.40]"
+    with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "gains", nodes=("joint_driver_sim",),
+              extra_args={"joint_driver_sim": ["-p", f"initial_lengths:={off_mid}"]}):
+        node = rclpy_node
+        setp = node.create_client(SetParameters, "/joint_driver_sim/set_parameters", qos_profile=service_qos())
+        getp = node.create_client(GetParameters, "/joint_driver_sim/get_parameters", qos_profile=service_qos())
+        trig = {n: node.create_client(Trigger, f"/hexapod/driver/{n}", qos_profile=service_qos()) for n in ("enable", "home")}
+        assert call_service(node, trig["enable"], Trigger.Request(), 20.0).success
+        r = set_param("actuator.position_gain", 60.0)
+        assert r.successful, r.reason
+        got = call_service(node, getp, GetParameters.Request(names=["actuator.position_gain"]), 10.0)
+        assert got.values[0].double_value == 60.0
+        assert not set_param("actuator.position_gain", 5000.0).successful  # outside its range [1, 1000] 1/s
+        r = set_param("servo_rate", 2000.0)
+        assert not r.successful and "configure" in r.reason, r.reason
+        assert set_param("stop_deceleration", 1.5).successful
+        home = call_service(node, trig["home"], Trigger.Request(), 10.0, idempotent=False)
+        assert home.success, home.message
+        time.sleep(0.2)  # homing 20 mm at 0.05 m/s: the legs move for about half a second
+        r = set_param("actuator.velocity_bandwidth", 40.0)
+        assert not r.successful and "move" in r.reason, r.reason
+        assert wait_for(lambda: set_param("actuator.velocity_bandwidth", 40.0).successful, 10.0)  # at rest again
+        for c in (setp, getp, *trig.values()):
+            node.destroy_client(c)

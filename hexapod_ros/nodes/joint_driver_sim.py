@@ -36,7 +36,7 @@ import rclpy.utilities
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from hexapod_interfaces.msg import DriverState, GroundTruth, LegTrajectorySegment
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -62,6 +62,34 @@ from hexapod_ros.nodes.wire import JointStateWire, WireLayoutError
 from hexapod_ros.resources import config_dir
 
 PREFIX = "hexapod/driver"
+#: driver limits and drive gains settable at run time ("access to controller gains", as the paper's
+#: retrofit asked): (description, lower, upper); refused while the legs move or a trajectory executes
+LIVE_DRIVER_PARAMS = {
+    "watchdog_timeout": ("s without a valid setpoint while moving -> stop + FAULT", 0.01, 2.0),
+    "extrapolation_limit": ("s a late stream is extrapolated", 0.001, 1.0),
+    "max_setpoint_jump": ("m from the desired position", 1e-5, 0.05),
+    "stop_deceleration": ("m/s^2 per leg, controlled stop", 0.1, 20.0),
+    "stop_jerk": ("m/s^3 per leg, controlled stop", 1.0, 1000.0),
+    "home_velocity": ("m/s per leg, homing", 0.001, 0.5),
+    "home_acceleration": ("m/s^2 per leg, homing", 0.01, 5.0),
+    "home_jerk": ("m/s^3 per leg, homing", 0.1, 100.0),
+}
+LIVE_ACTUATOR_PARAMS = {
+    "position_gain": ("1/s, position loop Kp", 1.0, 1000.0),
+    "velocity_bandwidth": ("Hz, velocity loop (Kv = m 2 pi f)", 1.0, 500.0),
+    "integral_corner": ("Hz, velocity loop integral corner (Ki = Kv 2 pi f); 0 = none", 0.0, 50.0),
+    "max_force": ("N, drive current limit through the screw", 100.0, 50_000.0),
+    "max_velocity": ("m/s, drive velocity limit", 0.001, 1.0),
+}
+#: read when the driver is configured; a change while it is configured is refused (clean up first)
+CONFIGURE_PARAMS = ("as_built_file", "servo_rate", "joint_state_rate", "ground_truth_rate", "initial_lengths", "seed",
+                    "actuator.moving_mass", "actuator.encoder_resolution", "actuator.encoder_noise", "batch_period")
+
+
+def _ranged(name: str, spec: tuple[str, float, float]) -> ParameterDescriptor:
+    text, lo, hi = spec
+    return ParameterDescriptor(description=f"{text}; settable at run time while at rest", floating_point_range=[
+        FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
 # periods simulated at once after a stalled tick: 1 s of machine time (about 60 ms of CPU). The
 # machine does not pause while the simulator's process is descheduled; a 118 ms stall seen on a
 # loaded 2-core machine, cut to 100 periods, made the plant jump and the planner abort at 8.6 mm.
@@ -83,21 +111,16 @@ class JointDriverSim(LifecycleNode):
         self.declare_parameter("servo_rate", dp.servo_rate, desc(description="servo loop rate, Hz (>= 500)"))
         self.declare_parameter("joint_state_rate", 500.0, desc(description="/hexapod/joint_states rate, Hz"))
         self.declare_parameter("ground_truth_rate", 100.0, desc(description="/hexapod/sim/ground_truth rate, Hz"))
-        self.declare_parameter("watchdog_timeout", dp.watchdog_timeout, desc(description="s without setpoint while moving"))
-        self.declare_parameter("extrapolation_limit", dp.extrapolation_limit, desc(description="s of late stream extrapolated"))
-        self.declare_parameter("max_setpoint_jump", dp.max_setpoint_jump, desc(description="m from the desired position"))
-        self.declare_parameter("stop_deceleration", dp.stop_deceleration, desc(description="m/s^2 per leg"))
-        self.declare_parameter("stop_jerk", dp.stop_jerk, desc(description="m/s^3 per leg"))
-        self.declare_parameter("home_velocity", dp.home_velocity, desc(description="m/s"))
-        self.declare_parameter("home_acceleration", dp.home_acceleration, desc(description="m/s^2"))
-        self.declare_parameter("home_jerk", dp.home_jerk, desc(description="m/s^3"))
+        for name, text in LIVE_DRIVER_PARAMS.items():  # settable at run time, at rest
+            self.declare_parameter(name, float(getattr(dp, name)), _ranged(name, text))
         self.declare_parameter("initial_lengths", [0.0] * 6, desc(description="m, controller units; zeros = mid-stroke"))
         self.declare_parameter("seed", 0, desc(description="random seed of the encoder noise"))
         self.declare_parameter("realtime_priority", 0, desc(
             description="SCHED_FIFO priority of the servo thread (1..99; 0 = normal scheduling)"))
-        for name in ("moving_mass", "max_force", "max_velocity", "encoder_resolution", "encoder_noise",
-                     "position_gain", "velocity_bandwidth", "integral_corner"):
+        for name in ("moving_mass", "encoder_resolution", "encoder_noise"):  # the machine's: fixed when configured
             self.declare_parameter(f"actuator.{name}", float(getattr(ap, name)), desc(description="SI, see core.sim.actuator"))
+        for name, text in LIVE_ACTUATOR_PARAMS.items():  # the controller's gains and limits: at run time, at rest
+            self.declare_parameter(f"actuator.{name}", float(getattr(ap, name)), _ranged(f"actuator.{name}", text))
         self.declare_parameter("batch_period", 0.01, desc(
             description="s of simulated servo periods stepped at once by the simulation thread (the servo and "
                         "plant still run at servo_rate in simulated time)"))
@@ -126,6 +149,35 @@ class JointDriverSim(LifecycleNode):
         self._base_points: list[Point] | None = None
         self._entities: list[Any] = []  # what on_configure created, destroyed again by on_cleanup
         self._lane: StreamLane | None = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        """Gains and limits of a configured driver change at rest, checked and applied whole; what is read
+        at configure is refused while configured; anything goes while unconfigured (read at configure)."""
+        changes = {p.name: p.value for p in params}
+        with self._lock:
+            drv = self._driver
+            if drv is None:
+                return SetParametersResult(successful=True)
+            fixed = sorted(n for n in changes if n in CONFIGURE_PARAMS)
+            if fixed:
+                return SetParametersResult(successful=False, reason=f"{', '.join(fixed)}: read when the driver is "
+                                           "configured; deactivate and clean up, then configure again")
+            dchanges = {n: float(v) for n, v in changes.items() if n in LIVE_DRIVER_PARAMS}
+            achanges: dict[str, Any] = {n.removeprefix("actuator."): float(v) for n, v in changes.items()
+                        if n.removeprefix("actuator.") in LIVE_ACTUATOR_PARAMS and n.startswith("actuator.")}
+            if not dchanges and not achanges:
+                return SetParametersResult(successful=True)
+            try:
+                why = drv.retune(replace(drv.params, **dchanges) if dchanges else None,
+                                 replace(drv.bank.p, **achanges) if achanges else None)
+            except HexapodError as exc:
+                why = str(exc)
+        if why:
+            self.get_logger().warn(f"parameter change refused: {why}")
+            return SetParametersResult(successful=False, reason=why)
+        self.get_logger().info("retuned: " + ", ".join(f"{k} = {v:g}" for k, v in {**dchanges, **achanges}.items()))
+        return SetParametersResult(successful=True)
 
     def _create_entities(self) -> None:
         """Publishers, subscriptions, services and timers (on_configure). Joint states and ground truth

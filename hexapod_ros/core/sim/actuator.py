@@ -123,6 +123,25 @@ class ActuatorBank:
         self._noise = np.zeros((0, 6))
         self._noise_k = 0
 
+    def set_params(self, params: ActuatorParams) -> None:
+        """New drive gains and limits at run time (the controller's tuning). Bumpless: the integral
+        state is rescaled so that the integral force (the load held at rest) is the same with the new
+        integral gain; with Ki = 0 the velocity loop holds the load alone. The plant parameters
+        (moving mass, rotor inertia, screw lead, friction, encoder) are the machine's and must not
+        change: refused."""
+        fixed = ("moving_mass", "rotor_inertia", "screw_lead", "viscous_friction", "coulomb_friction",
+                 "coulomb_velocity", "encoder_resolution", "encoder_noise", "substeps")
+        changed = [n for n in fixed if getattr(params, n) != getattr(self.p, n)]
+        if changed:
+            raise ConfigurationError(f"actuator.{', actuator.'.join(changed)}: properties of the machine, not of its "
+                                     "controller; they change only when the driver is configured again")
+        ki_new = params.integral_gain
+        if ki_new > 0:
+            self.integral *= self._ki / ki_new
+        self.p = params
+        self._kv, self._ki = params.velocity_gain, ki_new
+        self._kernel_params[1:6] = [params.position_gain, self._kv, self._ki, params.max_velocity, params.max_force]
+
     # ---------------------------------------------------------------- sensing
     def read_encoder(self) -> FloatArray:
         """Encoder positions (6,) in controller units (m): the commanded-equivalent of the real

@@ -20,7 +20,7 @@ the current desired position. A leg reaching its mechanical hard stop is a FAULT
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import IntEnum
 
 import numpy as np
@@ -185,6 +185,26 @@ class SimulatedDriver:
         """Desired minus measured leg lengths (6,), m (controller units), both at the start of the
         last servo period (the instant the drive sampled its encoders)."""
         return self._tracking_error
+
+    #: driver settings a running driver takes at run time (the rest are fixed when it is built)
+    LIVE_PARAMS = ("watchdog_timeout", "extrapolation_limit", "max_setpoint_jump", "stop_deceleration", "stop_jerk",
+                   "home_velocity", "home_acceleration", "home_jerk")
+
+    def retune(self, params: DriverParams | None = None, actuator: ActuatorParams | None = None) -> str:
+        """New driver limits and/or drive gains at run time; refused (the reason, else '') while the legs
+        move or a trajectory executes: a gain changed under way changes the motion being tracked."""
+        if self.moving or self.queue.active or self.state == DriveState.STOPPING:
+            return "refused while the legs move or a trajectory executes: stop first"
+        if params is not None:
+            fixed = [f.name for f in fields(DriverParams) if f.name not in self.LIVE_PARAMS
+                     and getattr(params, f.name) != getattr(self.params, f.name)]
+            if fixed:
+                return f"{', '.join(fixed)}: fixed when the driver is configured"
+        if actuator is not None:
+            self.bank.set_params(actuator)
+        if params is not None:
+            self.params = params
+        return ""
 
     @property
     def moving(self) -> bool:
