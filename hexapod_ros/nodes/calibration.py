@@ -38,7 +38,14 @@ from hexapod_ros import json_out
 from hexapod_ros.core.calibration import campaign
 from hexapod_ros.core.errors import HexapodError
 from hexapod_ros.core.motion.guard import Guard
-from hexapod_ros.nodes.common import declare_base_frame_id, load_model, run_node, service_qos, wait_until_matched
+from hexapod_ros.nodes.common import (
+    declare_base_frame_id,
+    load_model,
+    run_node,
+    service_qos,
+    sleep_on_node_clock,
+    wait_until_matched,
+)
 from hexapod_ros.nodes.conversions import arrays_to_pose
 
 PREFIX = "hexapod/calibration"
@@ -164,7 +171,7 @@ class Calibration(Node):
             p, r = poses.positions[k], poses.rotations[k]
             self._move(p, r)
             self._event(step, "pose_reached", k + 1, n, (p, r), label)
-            time.sleep(float(self.get_parameter("settle_time").value))
+            sleep_on_node_clock(self, float(self.get_parameter("settle_time").value))  # machine time
             self._measure_targets(targets)
             self._event(step, "measured", k + 1, n, (p, r), f"{label}: {len(targets)} targets")
         return n * len(targets)

@@ -49,6 +49,18 @@ class Model:
 BASE_FRAME_ID = "hexapod_base"
 
 
+def sleep_on_node_clock(node: Any, seconds: float) -> None:
+    """Sleep `seconds` of the node's clock: wall time normally, simulated time under use_sim_time (a
+    paused /clock pauses the sleeper too). Returns early when the context shuts down."""
+    from rclpy.duration import Duration
+    from rclpy.exceptions import NotInitializedException
+
+    try:
+        node.get_clock().sleep_for(Duration(nanoseconds=int(seconds * 1e9)))
+    except NotInitializedException:  # the context is shutting down (Ctrl-C): no more sleep
+        pass
+
+
 def declare_base_frame_id(node: Any) -> str:
     """The `base_frame_id` parameter (read-only; default hexapod_base): the frame id of everything the
     node stamps in the base frame. Two cells on one network each name their own (cell_a/hexapod_base)."""

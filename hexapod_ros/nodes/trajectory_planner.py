@@ -50,6 +50,7 @@ from hexapod_ros.nodes.common import (
     load_model,
     run_node,
     service_qos,
+    sleep_on_node_clock,
     wait_until_matched,
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
@@ -525,7 +526,7 @@ class TrajectoryPlanner(Node):
                 if now >= next_fb:
                     self._feedback()
                     next_fb = now + fb_period
-                time.sleep(0.02)
+                sleep_on_node_clock(self, 0.02)  # the node's clock: simulated time under use_sim_time
         code, text = outcome
         self.get_logger().info(f"trajectory {traj_id}: {seq} segments sent")
         legs = self._measured_legs()
