@@ -28,6 +28,53 @@ STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "acc
 CAMPAIGN_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
 
 
+def _node_args(args: dict[str, list[str]], geometry: str, as_built: str, sweep_share: float, validation_poses: int,
+               run_id: str, bag_path: Path, topics: list[str] | None) -> dict[str, list[str]]:
+    """The command-line parameters of each node of the campaign."""
+    from hexapod_ros.cli.cell import as_built_args
+
+    try:
+        for name, more in as_built_args(as_built).items():
+            args[name] = [*args.get(name, []), *more]
+    except GeometryError as exc:
+        raise GeometryError(f"--as-built: {exc}") from None
+    if geometry:
+        gpath = str(Path(geometry).resolve())
+        if not Path(gpath).is_file():
+            raise ConfigurationError(f"geometry file '{geometry}' does not exist")
+        for name in ("kinematics_server", "workspace_guard", "trajectory_planner", "calibration"):
+            args[name] = [*args.get(name, []), "-p", f"geometry_file:={gpath}"]
+    args["calibration"] = [*args.get("calibration", []), "-p", f"sweep_share:={sweep_share}",
+                           "-p", f"validation_poses:={validation_poses}", "-p", f"run_id:={run_id}"]
+    rec = ["-p", f"bag_dir:={bag_path.parent}", "-p", f"run_id:={run_id}"]
+    if topics:
+        rec += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in topics) + "]"]
+    args["recorder"] = [*args.get("recorder", []), *rec]
+    return args
+
+
+def _run_steps(call: Any, steps: tuple[str, ...], result: dict[str, Any], say: Any) -> bool:
+    """Enable the drives, then each step in order, each summary into result["steps"]; stops at the
+    first failure. True when every step completed."""
+    r = call("hexapod/driver/enable", 30.0)
+    say(f"  drives: {r.message}")
+    ok = bool(r.success)
+    for step in steps if ok else ():
+        t = time.monotonic()
+        r = call(f"hexapod/calibration/{step}", 900.0)
+        try:
+            summary = json.loads(r.message) if r.success else {"error": r.message}
+        except json.JSONDecodeError:
+            summary = {"message": r.message}
+        result["steps"].append({"step": step, "success": bool(r.success), "seconds": time.monotonic() - t, **summary})
+        say(f"  {step}: {'done' if r.success else 'FAILED'} in {time.monotonic() - t:.1f} s: "
+            + (r.message if not r.success else ", ".join(f"{k} {v}" for k, v in summary.items() if k != "step")))
+        if not r.success:
+            ok = False
+            break
+    return ok
+
+
 def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1.0, validation_poses: int = 8,
                  topics: list[str] | None = None, say: Any = None, config: Path | None = None,
                  extra: dict[str, list[str]] | None = None, steps: tuple[str, ...] = STEPS,
@@ -51,25 +98,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     bag_path = Path(bag_dir).resolve() / run_id
     if bag_path.exists():
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
-    args = dict(extra or {})
-    from hexapod_ros.cli.cell import as_built_args
-    try:
-        for name, more in as_built_args(as_built).items():
-            args[name] = [*args.get(name, []), *more]
-    except GeometryError as exc:
-        raise GeometryError(f"--as-built: {exc}") from None
-    if geometry:
-        gpath = str(Path(geometry).resolve())
-        if not Path(gpath).is_file():
-            raise ConfigurationError(f"geometry file '{geometry}' does not exist")
-        for name in ("kinematics_server", "workspace_guard", "trajectory_planner", "calibration"):
-            args[name] = [*args.get(name, []), "-p", f"geometry_file:={gpath}"]
-    args["calibration"] = [*args.get("calibration", []), "-p", f"sweep_share:={sweep_share}",
-                           "-p", f"validation_poses:={validation_poses}", "-p", f"run_id:={run_id}"]
-    rec = ["-p", f"bag_dir:={bag_path.parent}", "-p", f"run_id:={run_id}"]
-    if topics:
-        rec += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in topics) + "]"]
-    args["recorder"] = [*args.get("recorder", []), *rec]
+    args = _node_args(dict(extra or {}), geometry, as_built, sweep_share, validation_poses, run_id, bag_path, topics)
     cell = Cell(config, log_dir=bag_path.parent / f"{run_id}-logs", nodes=CAMPAIGN_NODES, extra_args=args,
                 namespace=namespace)
     result: dict[str, Any] = {"bag": str(bag_path), "run_id": run_id, "steps": [], "ok": False}
@@ -102,23 +131,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
                     and time.monotonic() < end:
                 time.sleep(0.1)
         time.sleep(3.0)
-        r = call("hexapod/driver/enable", 30.0)
-        say(f"  drives: {r.message}")
-        ok = r.success
-        for step in steps if ok else ():
-            t = time.monotonic()
-            r = call(f"hexapod/calibration/{step}", 900.0)
-            try:
-                summary = json.loads(r.message) if r.success else {"error": r.message}
-            except json.JSONDecodeError:
-                summary = {"message": r.message}
-            result["steps"].append({"step": step, "success": bool(r.success), "seconds": time.monotonic() - t, **summary})
-            say(f"  {step}: {'done' if r.success else 'FAILED'} in {time.monotonic() - t:.1f} s: "
-                + (r.message if not r.success else ", ".join(f"{k} {v}" for k, v in summary.items() if k != "step")))
-            if not r.success:
-                ok = False
-                break
-        result["ok"] = ok
+        result["ok"] = _run_steps(call, steps, result, say)
         result["seconds"] = time.monotonic() - t0
     finally:
         ex.shutdown(timeout_sec=2.0)

@@ -232,13 +232,104 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200, campaign: 
     return code
 
 
+def _ik_fk_over_dds(node: Any, executor: Any, ik_cli: Any, fk_cli: Any, say: Any) -> list[dict[str, Any]]:
+    """Steps 1-2: solve_ik of each demo pose, then solve_fk of its answer; one row per pose."""
+    from hexapod_interfaces.srv import SolveFK, SolveIK
+
+    rows: list[dict[str, Any]] = []
+
+    def call(cli: Any, req: Any) -> Any:  # IK and FK are idempotent: a lost answer is asked again, counted
+        return call_service(node, executor, cli, req, 10.0, idempotent=True)
+
+    say("\n1-2. solve_ik, then solve_fk of its answer (over DDS):")
+    say(f"  {'pose':44s} {'reach':5s} {'legs (mm)':>44s} {'min margin':>11s} {'cond':>6s} {'FK err':>9s} {'iter':>4s}")
+    for label, (x, y, z, phi, theta, sigma) in DEMO_POSES_MM_DEG:
+        p, r = pose_from_tt(x * 1e-3, y * 1e-3, z * 1e-3, np.radians(phi), np.radians(theta), np.radians(sigma))
+        req = SolveIK.Request()
+        req.pose.position.x, req.pose.position.y, req.pose.position.z = (float(v) for v in p[0])
+        q = matrix_to_quaternion(r[0])
+        (req.pose.orientation.x, req.pose.orientation.y,
+         req.pose.orientation.z, req.pose.orientation.w) = (float(v) for v in q)
+        ik = call(ik_cli, req)
+        row: dict[str, Any] = {"pose": label, "reachable": bool(ik.reachable),
+                               "lengths_mm": [v * 1e3 for v in ik.leg_lengths],
+                               "min_stroke_margin_mm": min(ik.stroke_margin) * 1e3,
+                               "condition_number": ik.condition_number, "violations": list(ik.violations)}
+        fk_txt, it_txt = "-", "-"
+        if ik.reachable:
+            fk = call(fk_cli, SolveFK.Request(leg_lengths=list(ik.leg_lengths)))
+            got = np.array([fk.pose.position.x, fk.pose.position.y, fk.pose.position.z])
+            qf = [fk.pose.orientation.x, fk.pose.orientation.y, fk.pose.orientation.z, fk.pose.orientation.w]
+            row["fk_position_error_mm"] = float(np.max(np.abs(got - p[0])) * 1e3)
+            row["fk_rotation_error_deg"] = float(np.degrees(rotation_angle_between(quaternion_to_matrix(qf), r[0])))
+            row["fk_iterations"] = int(fk.iterations)
+            fk_txt, it_txt = f"{row['fk_position_error_mm']:.1e}", str(fk.iterations)
+        rows.append(row)
+        legs = " ".join(f"{v:7.1f}" for v in row["lengths_mm"])
+        say(f"  {label:44s} {'yes' if ik.reachable else 'NO':5s} {legs:>44s} "
+            f"{row['min_stroke_margin_mm']:9.1f} mm {ik.condition_number:6.2f} {fk_txt:>6s} mm {it_txt:>4s}")
+        for v in ik.violations:
+            say(f"      {v}")
+    return rows
+
+
+def _stream_joint_states(node: Any, executor: Any, kin: Kinematics, n_poses: int, say: Any
+                         ) -> tuple[dict[str, Any], bool]:
+    """Step 3: joint states streamed at 200 Hz, each platform pose received back through FK and held
+    against the path (every pose, within 1e-9 m); the stream's figures and whether it held."""
+    from geometry_msgs.msg import PoseStamped
+    from sensor_msgs.msg import JointState
+
+    t = np.linspace(0.0, 1.0, n_poses)
+    path_p = kin.home_position + np.column_stack([0.1 * np.cos(2 * np.pi * t) - 0.1, 0.1 * np.sin(2 * np.pi * t),
+                                                  0.05 * np.sin(4 * np.pi * t)])
+    path_r = tt_to_matrix(2 * np.pi * t, np.radians(5.0) * np.sin(np.pi * t), np.zeros_like(t))
+    lengths = kin.leg_lengths(path_p, path_r)
+    received: dict[int, tuple[float, np.ndarray]] = {}
+    sent: dict[int, float] = {}
+
+    def on_pose(msg: PoseStamped) -> None:
+        received[msg.header.stamp.nanosec] = (time.perf_counter(), np.array(
+            [msg.pose.position.x, msg.pose.position.y, msg.pose.position.z]))
+
+    node.create_subscription(PoseStamped, "hexapod/platform_pose", on_pose, 1000)
+    pub = node.create_publisher(JointState, "hexapod/joint_states", 1000)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    end = time.monotonic() + 20.0
+    while (pub.get_subscription_count() == 0 or node.count_publishers("hexapod/platform_pose") == 0) \
+            and time.monotonic() < end:
+        time.sleep(0.05)
+    period = 0.005  # 200 Hz: twice the cell's joint-state rate, with room for the client's own receiving on 2 cores
+    say(f"\n3. streaming {n_poses} joint states at {1 / period:.0f} Hz on /hexapod/joint_states ...")
+    t0 = time.perf_counter()
+    for k in range(n_poses):
+        msg = JointState(name=[f"leg_{i + 1}" for i in range(6)], position=[float(v) for v in lengths[k]])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1, k
+        sent[k] = time.perf_counter()
+        pub.publish(msg)
+        time.sleep(max(0.0, t0 + (k + 1) * period - time.perf_counter()))
+    end = time.monotonic() + 10.0
+    while len(received) < n_poses and time.monotonic() < end:
+        time.sleep(0.02)
+    errs = [float(np.max(np.abs(pos - path_p[k]))) for k, (_, pos) in received.items()]
+    lat = np.array([(ts - sent[k]) * 1e3 for k, (ts, _) in received.items()])
+    stream = {"sent": n_poses, "received": len(received),
+              "max_position_error_mm": max(errs) * 1e3 if errs else None,
+              "latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
+              "latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else None}
+    if lat.size:
+        say(f"   received {len(received)}/{n_poses} platform poses; largest deviation from the path "
+            f"{stream['max_position_error_mm']:.2e} mm; joint state -> pose latency p50 "
+            f"{stream['latency_ms_p50']:.2f} ms, p99 {stream['latency_ms_p99']:.2f} ms")
+    return stream, len(received) == n_poses and all(e < 1e-9 for e in errs)
+
+
 def _run_kinematics_demo(geometry: str | None, as_json: bool, n_poses: int, result: dict[str, Any]) -> int:
     import rclpy
     import rclpy.utilities
-    from geometry_msgs.msg import PoseStamped
     from hexapod_interfaces.srv import SolveFK, SolveIK
     from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
 
     say = (lambda *a: None) if as_json else print
     geom_path = Path(geometry) if geometry else default_geometry_file()
@@ -271,87 +362,12 @@ def _run_kinematics_demo(geometry: str | None, as_json: bool, n_poses: int, resu
             print(f"hexapod demo: kinematics_server did not come up; its log: {log}", file=sys.stderr)
             return 1
 
-        def call(cli: Any, req: Any) -> Any:  # IK and FK are idempotent: a lost answer is asked again, counted
-            return call_service(node, executor, cli, req, 10.0, idempotent=True)
-
-        say("\n1-2. solve_ik, then solve_fk of its answer (over DDS):")
-        say(f"  {'pose':44s} {'reach':5s} {'legs (mm)':>44s} {'min margin':>11s} {'cond':>6s} {'FK err':>9s} {'iter':>4s}")
-        for label, (x, y, z, phi, theta, sigma) in DEMO_POSES_MM_DEG:
-            p, r = pose_from_tt(x * 1e-3, y * 1e-3, z * 1e-3, np.radians(phi), np.radians(theta), np.radians(sigma))
-            req = SolveIK.Request()
-            req.pose.position.x, req.pose.position.y, req.pose.position.z = (float(v) for v in p[0])
-            q = matrix_to_quaternion(r[0])
-            (req.pose.orientation.x, req.pose.orientation.y,
-             req.pose.orientation.z, req.pose.orientation.w) = (float(v) for v in q)
-            ik = call(ik_cli, req)
-            row: dict[str, Any] = {"pose": label, "reachable": bool(ik.reachable),
-                                   "lengths_mm": [v * 1e3 for v in ik.leg_lengths],
-                                   "min_stroke_margin_mm": min(ik.stroke_margin) * 1e3,
-                                   "condition_number": ik.condition_number, "violations": list(ik.violations)}
-            fk_txt, it_txt = "-", "-"
-            if ik.reachable:
-                fk = call(fk_cli, SolveFK.Request(leg_lengths=list(ik.leg_lengths)))
-                got = np.array([fk.pose.position.x, fk.pose.position.y, fk.pose.position.z])
-                qf = [fk.pose.orientation.x, fk.pose.orientation.y, fk.pose.orientation.z, fk.pose.orientation.w]
-                row["fk_position_error_mm"] = float(np.max(np.abs(got - p[0])) * 1e3)
-                row["fk_rotation_error_deg"] = float(np.degrees(rotation_angle_between(quaternion_to_matrix(qf), r[0])))
-                row["fk_iterations"] = int(fk.iterations)
-                fk_txt, it_txt = f"{row['fk_position_error_mm']:.1e}", str(fk.iterations)
-            result["ik"].append(row)
-            legs = " ".join(f"{v:7.1f}" for v in row["lengths_mm"])
-            say(f"  {label:44s} {'yes' if ik.reachable else 'NO':5s} {legs:>44s} "
-                f"{row['min_stroke_margin_mm']:9.1f} mm {ik.condition_number:6.2f} {fk_txt:>6s} mm {it_txt:>4s}")
-            for v in ik.violations:
-                say(f"      {v}")
-
-        # 3. stream joint states, receive platform poses
-        t = np.linspace(0.0, 1.0, n_poses)
-        path_p = kin.home_position + np.column_stack([0.1 * np.cos(2 * np.pi * t) - 0.1, 0.1 * np.sin(2 * np.pi * t),
-                                                      0.05 * np.sin(4 * np.pi * t)])
-        path_r = tt_to_matrix(2 * np.pi * t, np.radians(5.0) * np.sin(np.pi * t), np.zeros_like(t))
-        lengths = kin.leg_lengths(path_p, path_r)
-        received: dict[int, tuple[float, np.ndarray]] = {}
-        sent: dict[int, float] = {}
-
-        def on_pose(msg: PoseStamped) -> None:
-            received[msg.header.stamp.nanosec] = (time.perf_counter(), np.array(
-                [msg.pose.position.x, msg.pose.position.y, msg.pose.position.z]))
-
-        node.create_subscription(PoseStamped, "hexapod/platform_pose", on_pose, 1000)
-        pub = node.create_publisher(JointState, "hexapod/joint_states", 1000)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
-        end = time.monotonic() + 20.0
-        while (pub.get_subscription_count() == 0 or node.count_publishers("hexapod/platform_pose") == 0) \
-                and time.monotonic() < end:
-            time.sleep(0.05)
-        period = 0.005  # 200 Hz: twice the cell's joint-state rate, with room for the client's own receiving on 2 cores
-        say(f"\n3. streaming {n_poses} joint states at {1 / period:.0f} Hz on /hexapod/joint_states ...")
-        t0 = time.perf_counter()
-        for k in range(n_poses):
-            msg = JointState(name=[f"leg_{i + 1}" for i in range(6)], position=[float(v) for v in lengths[k]])
-            msg.header.stamp.sec, msg.header.stamp.nanosec = 1, k
-            sent[k] = time.perf_counter()
-            pub.publish(msg)
-            time.sleep(max(0.0, t0 + (k + 1) * period - time.perf_counter()))
-        end = time.monotonic() + 10.0
-        while len(received) < n_poses and time.monotonic() < end:
-            time.sleep(0.02)
-        errs = [float(np.max(np.abs(pos - path_p[k]))) for k, (_, pos) in received.items()]
-        lat = np.array([(ts - sent[k]) * 1e3 for k, (ts, _) in received.items()])
-        stream = {"sent": n_poses, "received": len(received),
-                  "max_position_error_mm": max(errs) * 1e3 if errs else None,
-                  "latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
-                  "latency_ms_p99": float(np.percentile(lat, 99)) if lat.size else None}
-        result["stream"] = stream
-        if lat.size:
-            say(f"   received {len(received)}/{n_poses} platform poses; largest deviation from the path "
-                f"{stream['max_position_error_mm']:.2e} mm; joint state -> pose latency p50 "
-                f"{stream['latency_ms_p50']:.2f} ms, p99 {stream['latency_ms_p99']:.2f} ms")
+        result["ik"] = _ik_fk_over_dds(node, executor, ik_cli, fk_cli, say)
+        result["stream"], stream_ok = _stream_joint_states(node, executor, kin, n_poses, say)
         # 4. the workspace the guard protects, and the guard in line
         result["workspace"] = _workspace_and_guard(kin, geom_path, env, log.parent, say)
-        ok = len(received) == n_poses and all(e < 1e-9 for e in errs) and all(
-            row.get("fk_position_error_mm", 0.0) < 1e-6 for row in result["ik"]) and result["workspace"]["ok"]
+        ok = stream_ok and all(row.get("fk_position_error_mm", 0.0) < 1e-6 for row in result["ik"]) \
+            and result["workspace"]["ok"]
         result["ok"] = ok
         say("\nsteps 1-4 " + ("passed: every answer checked against the commanded poses" if ok else "FAILED"))
         return 0 if ok else 1

@@ -491,34 +491,13 @@ class TrajectoryPlanner(Node):
                               f"path tolerance {path_tol * 1e3:.3f} mm: stopped along the path")
                 if reason is not None:
                     offset = float(ds.trajectory_offset) if mine and ds is not None else 0.0
-                    k = math.ceil((now + stop_lead - t0 - offset) / self._dt)
-                    if k < path.times.size - 1:
-                        k = max(k, 0)
-                        stop = self._planner.stop_from(path, float(path.times[k]))
-                        stop_tw = path_twists(stop)
-                        stop_tw[0] = twists[k]  # the stop starts at the path's own velocity there
-                        parts = [(lo, hi) for lo, hi in self._chunks(stop.times.size)]
-                        for j, (lo, hi) in enumerate(parts):
-                            self._pub.publish(self._segment(stop, stop_tw, lo, hi, t0 + float(path.times[k]), run, seq,
-                                                            j == 0, j == len(parts) - 1))
-                            seq += 1
-                        run.current, run.offset = stop, float(path.times[k])
-                        t_end = t0 + path.times[k] + stop.duration
+                    seq, stop_end = self._stop_along_path(run, twists, t0, now + stop_lead - offset, seq)
+                    t_end = stop_end if stop_end is not None else t_end
                     run.stopping, run.stop_reason = True, reason
             if mine and ds is not None and ds.trajectory_state == DriverState.TRAJECTORY_DONE:
                 ended_at = ended_at or now
-                if run.stopping:
-                    assert run.stop_reason is not None
-                    outcome = run.stop_reason
-                    break
-                final_err = float(np.max(np.abs(final_legs - np.asarray(ds.position))))
-                stamp = ds.header.stamp.sec + ds.header.stamp.nanosec * 1e-9
-                if stamp >= t_end + float(ds.trajectory_offset) and final_err <= goal_tol:
-                    outcome = (R.SUCCESSFUL, f"reached the goal within {goal_tol * 1e3:.3f} mm "
-                                             f"(largest leg error {final_err * 1e3:.4f} mm)")
-                elif now > max(hold_until, ended_at + time_tol):
-                    outcome = (R.GOAL_TOLERANCE_VIOLATED, f"largest leg error {final_err * 1e3:.4f} mm after "
-                               f"{time_tol:.2f} s beyond the planned end (tolerance {goal_tol * 1e3:.3f} mm)")
+                outcome = self._judge_end(run, ds, now, t_end, max(hold_until, ended_at + time_tol), goal_tol,
+                                          time_tol, final_legs)
             elif now > t_end + time_tol + 5.0:
                 outcome = (R.DRIVER_FAULT, "the driver did not report the end of the trajectory "
                                            f"{now - t_end:.1f} s after its planned end")
@@ -537,6 +516,44 @@ class TrajectoryPlanner(Node):
                             final_leg_error=float(np.max(np.abs(self._model.command(path.leg_lengths[-1])
                                                                 - self._model.command(legs))))
                             if legs is not None else math.nan, final_pose=end)
+
+    def _stop_along_path(self, run: _Run, twists: np.ndarray, t0: float, t_stop: float, seq: int
+                         ) -> tuple[int, float | None]:
+        """Replace the driver's queue, from the first sample after node-clock time t_stop on, with a
+        jerk-limited stop along the validated path. Returns the next segment sequence number and the
+        node-clock time the stop ends (None when the path ends before: nothing to replace)."""
+        path = run.path
+        k = math.ceil((t_stop - t0) / self._dt)
+        if k >= path.times.size - 1:
+            return seq, None
+        k = max(k, 0)
+        stop = self._planner.stop_from(path, float(path.times[k]))
+        stop_tw = path_twists(stop)
+        stop_tw[0] = twists[k]  # the stop starts at the path's own velocity there
+        parts = list(self._chunks(stop.times.size))
+        for j, (lo, hi) in enumerate(parts):
+            self._pub.publish(self._segment(stop, stop_tw, lo, hi, t0 + float(path.times[k]), run, seq,
+                                            j == 0, j == len(parts) - 1))
+            seq += 1
+        run.current, run.offset = stop, float(path.times[k])
+        return seq, float(t0 + path.times[k] + stop.duration)
+
+    def _judge_end(self, run: _Run, ds: DriverState, now: float, t_end: float, give_up: float, goal_tol: float,
+                   time_tol: float, final_legs: np.ndarray) -> tuple[int, str] | None:
+        """The driver reports the trajectory done: a stop's reason, success within the goal tolerance,
+        the goal tolerance violated once `give_up` has passed, or None (still settling)."""
+        if run.stopping:
+            assert run.stop_reason is not None
+            return run.stop_reason
+        final_err = float(np.max(np.abs(final_legs - np.asarray(ds.position))))
+        stamp = ds.header.stamp.sec + ds.header.stamp.nanosec * 1e-9
+        if stamp >= t_end + float(ds.trajectory_offset) and final_err <= goal_tol:
+            return (R.SUCCESSFUL, f"reached the goal within {goal_tol * 1e3:.3f} mm "
+                                  f"(largest leg error {final_err * 1e3:.4f} mm)")
+        if now > give_up:
+            return (R.GOAL_TOLERANCE_VIOLATED, f"largest leg error {final_err * 1e3:.4f} mm after "
+                    f"{time_tol:.2f} s beyond the planned end (tolerance {goal_tol * 1e3:.3f} mm)")
+        return None
 
     def _final_pose(self) -> Pose:
         pose = Pose()
