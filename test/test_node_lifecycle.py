@@ -35,8 +35,24 @@ def _label(node: Any, name: str) -> str:
     return str(r.current_state.label)
 
 
+#: the nodes of the two processes (a lane of each process is a node of its own)
+SERVERS = ("joint_driver_sim", "joint_driver_sim_stream", "tracker_ingester", "tracker_ingester_import")
+
+
 def _services(node: Any, prefix: str) -> set[str]:
-    return {n for n, _ in node.get_service_names_and_types() if n.startswith(prefix)}
+    """Services under `prefix` served by the two processes' nodes (a client of the same name, of this
+    session's other tests, is not a server)."""
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+    missing = _rclpy.NodeNameNonExistentError
+
+    names: set[str] = set()
+    for server in SERVERS:
+        try:
+            names |= {n for n, _ in node.get_service_names_and_types_by_node(server, "/") if n.startswith(prefix)}
+        except missing:  # not (yet, or no longer) in the graph
+            continue
+    return names
 
 
 def _received(node: Any, msgs: list[Any], seconds: float) -> int:
@@ -98,7 +114,7 @@ def test_the_driver_and_the_tracker_follow_their_lifecycle(tmp_path: Path, rclpy
         assert _transition(node, "joint_driver_sim", Transition.TRANSITION_DEACTIVATE)
         _received(node, joints, 0.5)
         assert _received(node, joints, 1.5) == 0
-        node.destroy_client(cli)  # a client is in the graph as the service's name too
+        node.destroy_client(cli)
         for name in ("joint_driver_sim", "tracker_ingester"):
             if name == "tracker_ingester":
                 assert _transition(node, name, Transition.TRANSITION_DEACTIVATE)
