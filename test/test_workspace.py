@@ -13,6 +13,7 @@ from hexapod_ros.core.workspace.analysis import (
     constant_orientation_workspace,
     inscribed_cylinder,
     inscribed_sphere,
+    level_box,
     orientation_margin,
     singularity_certificate,
     tilt_workspace,
@@ -129,6 +130,30 @@ def test_inscribed_sphere_is_inside_and_maximal(nominal: HexapodGeometry, ws) ->
     pts = sp.centre + (sp.radius + 5e-4) * d / np.linalg.norm(d, axis=1, keepdims=True)
     cone = make_tilt_cone(nominal.platform_joints, TILT, 360, 16)
     assert not brute_inside(nominal, pts, cone.rotations).all()
+
+
+def test_no_ball_a_brute_force_finds_beats_the_sphere_bound(nominal: HexapodGeometry, ws) -> None:  # type: ignore[no-untyped-def]
+    """radius_bound holds for every ball in the workspace: the largest ball a grid search finds (r* by
+    a plain min over legs and 360 orientations, every centre of a 5 mm grid around the optimum and a
+    60 mm one over the level workspace) is no larger; and the bound is within 0.5 mm of the radius."""
+    sp = inscribed_sphere(nominal, TILT, ws)
+    assert sp.radius <= sp.radius_upper <= sp.radius_bound <= sp.radius + 5e-4
+    cone = make_tilt_cone(nominal.platform_joints, TILT, 180, 1).rotations
+    lo, hi = level_box(nominal)
+    near = sp.centre + np.stack([g.ravel() for g in np.meshgrid(*[np.arange(-0.02, 0.0201, 0.005)] * 3,
+                                                                 indexing="ij")], axis=1)
+    far = np.stack([g.ravel() for g in np.meshgrid(*[np.arange(lo[d], hi[d], 0.06) for d in range(3)],
+                                                   indexing="ij")], axis=1)
+    best = -np.inf
+    for pts in (near, far):
+        pts = pts[pts[:, 2] > 0]
+        m = np.full(len(pts), np.inf)
+        for r in cone:
+            c = nominal.base_joints - nominal.platform_joints @ r.T
+            d = np.linalg.norm(pts[:, None, :] - c[None], axis=2)
+            m = np.minimum(m, np.minimum(d - nominal.stroke_min, nominal.stroke_max - d).min(axis=1))
+        best = max(best, float(m.max()))
+    assert sp.radius - 1e-3 < best <= sp.radius_bound, (best, sp.radius, sp.radius_bound)
 
 
 def test_inscribed_cylinder_is_inside(nominal: HexapodGeometry, ws) -> None:  # type: ignore[no-untyped-def]

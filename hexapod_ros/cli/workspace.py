@@ -21,6 +21,10 @@ def register(sub: Any) -> None:
     ws.add_argument("--torsion-free", action="store_true", help="torsion chosen per tilt direction (|sigma| <= 30 deg)")
     ws.add_argument("--plot", metavar="DIR", help="write PNG slices and a 3-D view to DIR")
     ws.add_argument("--min-cell-mm", type=float, default=12.5, help="finest octree cell (mm, default 12.5)")
+    ws.add_argument("--cylinder-radius-mm", type=float, metavar="R",
+                    help="also the tallest vertical cylinder of this radius (mm), with its bound")
+    ws.add_argument("--cylinder-height-mm", type=float, metavar="H",
+                    help="also the widest vertical cylinder of this height (mm), with its bound")
     add_common(ws)
     ws.set_defaults(run=run_workspace)
 
@@ -46,10 +50,15 @@ def run_workspace(args: argparse.Namespace) -> int:
     tilt = _tilt_arg(args.tilt)
     if not math.isfinite(args.min_cell_mm) or not 0.5 <= args.min_cell_mm <= 50.0:
         raise CliError(f"--min-cell-mm must be in [0.5, 50] mm, got {args.min_cell_mm}")
+    for name in ("cylinder_radius_mm", "cylinder_height_mm"):
+        v = getattr(args, name)
+        if v is not None and not (math.isfinite(v) and 0.0 < v < 5000.0):
+            raise CliError(f"--{name.replace('_', '-')} must be a positive length below 5000 mm, got {v}")
     kin = kinematics_of(args.geometry)
     try:
         out, ws = analyse(kin.geometry, tilt, torsion_free=args.torsion_free, min_cell_mm=args.min_cell_mm,
-                          progress=progress_of(args))
+                          progress=progress_of(args), cylinder_radius_mm=args.cylinder_radius_mm,
+                          cylinder_height_mm=args.cylinder_height_mm)
     except HexapodError as exc:
         raise CliError(str(exc)) from None
     if args.plot:
@@ -82,11 +91,21 @@ def _print_workspace(out: dict[str, Any]) -> None:
     print(f"maximum tilt workspace, tilt <= {out['tilt_deg']:g} deg, torsion {out['torsion']}:")
     print(f"  volume {out['volume_m3']:.5f} m^3, certified bounds [{lo:.5f}, {hi:.5f}] m^3 "
           f"(bracket {out['relative_bracket'] * 100:.1f} %, finest cell {out['finest_cell_mm']:.2f} mm)")
-    print(f"  inscribed sphere: radius {sp['radius_mm']:.2f} mm (no larger than {sp['radius_upper_mm']:.2f} mm there), "
+    print(f"  inscribed sphere: radius {sp['radius_mm']:.2f} mm (no larger than {sp['radius_upper_mm']:.2f} mm there, "
+          f"no ball anywhere larger than {sp['radius_bound_mm']:.2f} mm), "
           f"centre ({sp['center_mm'][0]:.1f}, {sp['center_mm'][1]:.1f}, {sp['center_mm'][2]:.1f}) mm")
     print(f"  inscribed vertical cylinder: radius {cy['radius_mm']:.1f} mm, height {cy['height_mm']:.1f} mm, "
-          f"volume {cy['volume_m3']:.5f} m^3, centre ({cy['center_mm'][0]:.1f}, {cy['center_mm'][1]:.1f}, "
+          f"volume {cy['volume_m3']:.5f} m^3 (no vertical cylinder is larger than {cy['volume_upper_m3']:.5f} m^3: "
+          f"within {cy['relative_gap'] * 100:.2f} %), centre ({cy['center_mm'][0]:.1f}, {cy['center_mm'][1]:.1f}, "
           f"{cy['center_mm'][2]:.1f}) mm")
+    if "cylinder_of_radius" in out:
+        c = out["cylinder_of_radius"]
+        print(f"  tallest cylinder of radius {c['radius_mm']:.1f} mm: height {c['height_mm']:.1f} mm "
+              f"(none is taller than {c['height_upper_mm']:.1f} mm)")
+    if "cylinder_of_height" in out:
+        c = out["cylinder_of_height"]
+        print(f"  widest cylinder {c['height_mm']:.1f} mm tall: radius {c['radius_mm']:.1f} mm "
+              f"(none is wider than {c['radius_upper_mm']:.1f} mm)")
     at = sg["at"]
     cert = (f"yes (certified over {sg['cells']} cells x {sg['orientations']} orientation cells)"
             if out["singularity_free"] else f"NOT certified on {sg['uncertified_cells']} cells, e.g. around "

@@ -16,16 +16,17 @@ from hexapod_ros.core.errors import HexapodError
 from hexapod_ros.core.model.geometry import HexapodGeometry
 from hexapod_ros.core.workspace.analysis import (
     TiltWorkspace,
-    inscribed_cylinder,
     inscribed_sphere,
     singularity_certificate,
     tilt_workspace,
     torsion_free_margins,
 )
+from hexapod_ros.core.workspace.cylinder import maximal_cylinder, tallest_cylinder, widest_cylinder
 
 
 def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = False, min_cell_mm: float = 12.5,
-            target_relative_bracket: float = 0.01, progress: Callable[[str], None] | None = None
+            target_relative_bracket: float = 0.01, progress: Callable[[str], None] | None = None,
+            cylinder_radius_mm: float | None = None, cylinder_height_mm: float | None = None
             ) -> tuple[dict[str, Any], TiltWorkspace]:
     """Maximum tilt workspace for tilt_deg, its inscribed sphere and cylinder, singularity certificate."""
     theta = float(np.radians(tilt_deg))
@@ -37,7 +38,8 @@ def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = Fals
     t_ws = time.perf_counter() - t0
     sphere = inscribed_sphere(geom, theta, None if torsion_free else ws)
     t_sp = time.perf_counter() - t0 - t_ws
-    cyl = inscribed_cylinder(geom, theta, 0.01, ws)  # 10 mm grid
+    cyl = maximal_cylinder(geom, theta)  # continuous, certified, with an upper bound (core.workspace.cylinder)
+    t_cyl = time.perf_counter() - t0 - t_ws - t_sp
     cert = singularity_certificate(geom, ws)
     lo, hi = ws.volume_bounds
     out: dict[str, Any] = {
@@ -48,9 +50,12 @@ def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = Fals
         "relative_bracket": ws.relative_bracket,
         "finest_cell_mm": ws.levels[-1]["side_m"] * 1e3,
         "sphere": {"center_mm": [float(v) for v in sphere.centre * 1e3], "radius_mm": sphere.radius * 1e3,
-                   "radius_upper_mm": sphere.radius_upper * 1e3},
+                   "radius_upper_mm": sphere.radius_upper * 1e3,  # no ball centred there is larger
+                   "radius_bound_mm": sphere.radius_bound * 1e3},  # no ball anywhere is larger
         "cylinder": {"center_mm": [float(v) for v in cyl.centre * 1e3], "radius_mm": cyl.radius * 1e3,
-                     "height_mm": cyl.height * 1e3, "volume_m3": cyl.volume},
+                     "height_mm": cyl.height * 1e3, "volume_m3": cyl.volume,
+                     "volume_upper_m3": cyl.volume_upper,  # no vertical cylinder in the workspace is larger
+                     "relative_gap": cyl.relative_gap, "certified": True},
         "singularity_free": cert.singularity_free,
         "singularity": {"min_singular_value": cert.min_singular_value,
                         "at": {"x_mm": float(cert.min_singular_value_at[0] * 1e3),
@@ -63,12 +68,22 @@ def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = Fals
                         "uncertified_cells": cert.uncertified_cells, "cells": cert.cells,
                         "uncertified_at_mm": [[float(v) for v in c * 1e3] for c in cert.uncertified_at],
                         "orientations": cert.orientations},
-        "elapsed_s": {"workspace": t_ws, "sphere": t_sp, "total": time.perf_counter() - t0},
+        "elapsed_s": {"workspace": t_ws, "sphere": t_sp, "cylinder": t_cyl, "total": time.perf_counter() - t0},
         "geometry": geom.name,
     }
+    if cylinder_radius_mm is not None:
+        tall = tallest_cylinder(geom, theta, cylinder_radius_mm * 1e-3)
+        out["cylinder_of_radius"] = {"radius_mm": tall.radius * 1e3, "height_mm": tall.height * 1e3,
+                                     "height_upper_mm": tall.height_upper * 1e3,
+                                     "center_mm": [float(v) for v in tall.centre * 1e3]}
+    if cylinder_height_mm is not None:
+        wide = widest_cylinder(geom, theta, cylinder_height_mm * 1e-3)
+        out["cylinder_of_height"] = {"height_mm": wide.height * 1e3, "radius_mm": wide.radius * 1e3,
+                                     "radius_upper_mm": wide.radius_upper * 1e3,
+                                     "center_mm": [float(v) for v in wide.centre * 1e3]}
     if torsion_free:
-        out["note"] = ("torsion-free set: first-order (coarse) volume bounds; the sphere is that of the zero-torsion "
-                       "set and the cylinder mixes both, so both are inside the torsion-free set but not maximal in it")
+        out["note"] = ("the sphere and the cylinder are those of the zero-torsion set: inside the torsion-free set "
+                       "(which holds it) but not maximal in it")
     return out, ws
 
 
@@ -118,7 +133,8 @@ def plot_workspace(ws: TiltWorkspace, result: dict[str, Any], outdir: Path) -> l
 
 
 def plot_sweep(rows: list[dict[str, Any]], outdir: Path) -> list[Path]:
-    """The paper's Fig. 7 (sphere radius and centre vs tilt) and Fig. 9 (cylinder radius, height, centre)."""
+    """The paper's Fig. 7 (sphere radius and centre vs tilt) and Fig. 9 (cylinder radius, height, volume,
+    centre), each optimum drawn with its certified bound (no sphere or cylinder is larger)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -127,30 +143,42 @@ def plot_sweep(rows: list[dict[str, Any]], outdir: Path) -> list[Path]:
     outdir.mkdir(parents=True, exist_ok=True)
     t = [r["tilt_deg"] for r in rows]
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
-    ax[0].plot(t, [r["sphere"]["radius_mm"] for r in rows], "o-")
+    ax[0].plot(t, [r["sphere"]["radius_mm"] for r in rows], "o-", ms=3, label="certified inscribed sphere")
+    if all("radius_bound_mm" in r["sphere"] for r in rows):
+        ax[0].plot(t, [r["sphere"]["radius_bound_mm"] for r in rows], "k--", lw=0.8, label="bound: no ball is larger")
     ax[0].set_xlabel("maximum tilt (deg)")
     ax[0].set_ylabel("radius of the maximal inscribed sphere (mm)")
+    ax[0].legend(fontsize=8)
     for k, name in enumerate("xyz"):
-        ax[1].plot(t, [r["sphere"]["center_mm"][k] for r in rows], "o-", label=name)
+        ax[1].plot(t, [r["sphere"]["center_mm"][k] for r in rows], "o-", ms=3, label=name)
     ax[1].set_xlabel("maximum tilt (deg)")
     ax[1].set_ylabel("sphere centre (mm)")
     ax[1].legend()
     fig.suptitle("maximal inscribed sphere vs tilt (cf. paper Fig. 7)")
+    fig.tight_layout()
     f7 = outdir / "sweep_sphere.png"
     fig.savefig(f7, dpi=110)
     plt.close(fig)
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.5))
-    ax[0].plot(t, [r["cylinder"]["radius_mm"] for r in rows], "o-")
+    fig, ax = plt.subplots(1, 4, figsize=(19, 4.5))
+    ax[0].plot(t, [r["cylinder"]["radius_mm"] for r in rows], "o-", ms=3)
     ax[0].set_ylabel("cylinder radius (mm)")
-    ax[1].plot(t, [r["cylinder"]["height_mm"] for r in rows], "o-")
+    ax[1].plot(t, [r["cylinder"]["height_mm"] for r in rows], "o-", ms=3)
     ax[1].set_ylabel("cylinder height (mm)")
+    ax[2].plot(t, [r["cylinder"]["volume_m3"] for r in rows], "o-", ms=3, label="certified cylinder")
+    if all("volume_upper_m3" in r["cylinder"] for r in rows):
+        ax[2].plot(t, [r["cylinder"]["volume_upper_m3"] for r in rows], "k--", lw=0.8,
+                   label="bound: no vertical cylinder is larger")
+    ax[2].set_ylabel("cylinder volume (m^3)")
+    ax[2].set_yscale("log")
+    ax[2].legend(fontsize=8)
     for k, name in enumerate("xyz"):
-        ax[2].plot(t, [r["cylinder"]["center_mm"][k] for r in rows], "o-", label=name)
-    ax[2].set_ylabel("cylinder centre (mm)")
-    ax[2].legend()
+        ax[3].plot(t, [r["cylinder"]["center_mm"][k] for r in rows], "o-", ms=3, label=name)
+    ax[3].set_ylabel("cylinder centre (mm)")
+    ax[3].legend()
     for a in ax:
         a.set_xlabel("maximum tilt (deg)")
     fig.suptitle("maximal-volume inscribed vertical cylinder vs tilt (cf. paper Fig. 9)")
+    fig.tight_layout()
     f9 = outdir / "sweep_cylinder.png"
     fig.savefig(f9, dpi=110)
     plt.close(fig)

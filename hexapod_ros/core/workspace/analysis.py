@@ -338,6 +338,7 @@ class InscribedSphere:
     centre: FloatArray  # (3,), m
     radius: float  # certified: the ball is inside the workspace for every orientation of the cone
     radius_upper: float  # no ball centred at `centre` is larger than this
+    radius_bound: float = float("inf")  # no ball anywhere in the workspace is larger than this
 
 
 def inscribed_sphere(geom: HexapodGeometry, theta_max: float, ws: TiltWorkspace | None = None,
@@ -399,7 +400,48 @@ def inscribed_sphere(geom: HexapodGeometry, theta_max: float, ws: TiltWorkspace 
             break
         fine = make_nested_cone(geom.platform_joints, theta_max, (36, 2), finer)
         lower, upper = (float(v[0]) for v in fine_margins(best_c[None]))
-    return InscribedSphere(best_c, max(lower, best_r), upper)
+    radius = max(lower, best_r)
+    # the bound on any ball: within the certification slack of the centre found plus 0.2 mm
+    bound = sphere_radius_bound(geom, theta_max, radius, tolerance=(upper - radius) + 2e-4)
+    return InscribedSphere(best_c, radius, upper, max(bound, upper))
+
+
+def sphere_radius_bound(geom: HexapodGeometry, theta_max: float, radius: float, tolerance: float = 3e-4,
+                        max_cells: int = 600_000) -> float:
+    """An upper bound, within `tolerance` (m) of `radius` where it can, on the radius of every ball in
+    the maximum tilt workspace: r* at a set of the cone's orientations bounds r* from above (fewer
+    constraints) and is 1-Lipschitz, so a cell of half-diagonal h around c holds no centre better than
+    r*_S(c) + h; cells that cannot beat radius + tolerance are dropped, the others split."""
+    from hexapod_ros.core.workspace.cylinder import cone_samples, rotations_of
+
+    rots = rotations_of(cone_samples(theta_max))
+    lo, hi = level_box(geom)
+    side = 0.05
+    axes = [np.arange(lo[d] + side / 2, hi[d], side) for d in range(3)]
+    cells = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+    closed, used = radius, 0
+
+    def sampled(pts: FloatArray) -> FloatArray:
+        m = np.full(len(pts), np.inf)
+        for r in rots:
+            m = np.minimum(m, orientation_margin(geom, pts, r))
+        return m
+
+    while len(cells):
+        used += len(cells)
+        h = side * np.sqrt(3) / 2
+        ub = sampled(cells) + h
+        if used > max_cells:
+            return float(max(closed, ub.max()))
+        done = ub <= radius + tolerance
+        if done.any():
+            closed = max(closed, float(ub[done].max()))
+        cells = cells[~done]
+        side /= 2
+        q = side / 2
+        offs = np.array([[sx, sy, sz] for sx in (-q, q) for sy in (-q, q) for sz in (-q, q)])
+        cells = (cells[:, None, :] + offs[None]).reshape(-1, 3)
+    return float(closed)
 
 
 def _rows_in(rows: NDArray[np.int64], table: NDArray[np.int64]) -> NDArray[np.bool_]:
