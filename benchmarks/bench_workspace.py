@@ -4,6 +4,10 @@
   octree trace, next to a brute-force voxel count at the same finest resolution in the same run
   (voxel centres tested leg by leg against a fixed orientation sample; uncertified);
 - inscribed sphere to 0.1 mm (given the workspace, and from scratch);
+- the maximal vertical cylinder at 0, 5, 10, 15 deg (issue 14): certified volume, its upper bound and
+  the time, next to the grid method of before (12.5 mm octree grid) in the same run; targets >= 0.063 m^3
+  at 0 deg and >= 0.0088 m^3 at 10 deg, each within 0.5 % of its upper bound, <= 5 s per tilt;
+- the torsion-free workspace at 10 deg: bracket width and time (target <= 5 % in <= 30 s);
 - the 0..20 deg sweep (workspace, sphere, cylinder, singularity certificate per tilt);
 - guard check throughput in batch.
 """
@@ -27,7 +31,14 @@ from hexapod_ros.core.model.geometry import load_geometry
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.core.motion.guard import Guard
-from hexapod_ros.core.workspace.analysis import inscribed_sphere, level_box, tilt_workspace
+from hexapod_ros.core.workspace.analysis import (
+    inscribed_cylinder,
+    inscribed_sphere,
+    level_box,
+    tilt_workspace,
+    torsion_free_margins,
+)
+from hexapod_ros.core.workspace.cylinder import maximal_cylinder
 from hexapod_ros.core.workspace.tilt_cone import make_tilt_cone
 from hexapod_ros.resources import default_geometry_file
 
@@ -54,6 +65,30 @@ def brute_voxels(geom: Any, theta: float, side: float) -> dict[str, Any]:
         count += int(ok.sum())
     return {"voxel_mm": side * 1e3, "orientations": len(rots), "volume_m3": count * side**3,
             "elapsed_s": time.perf_counter() - t0, "certified": False}
+
+
+def bench_cylinders(geom: Any) -> list[dict[str, Any]]:
+    rows = []
+    targets = {0.0: 0.063, 10.0: 0.0088}
+    for tilt in (0.0, 5.0, 10.0, 15.0):
+        theta = np.radians(tilt)
+        t0 = time.perf_counter()
+        ws = tilt_workspace(geom, theta, target_relative_bracket=0.01, max_levels=3)
+        grid = inscribed_cylinder(geom, theta, 0.01, ws)
+        t_grid = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        cyl = maximal_cylinder(geom, theta)
+        t_cyl = time.perf_counter() - t0
+        rows.append({"tilt_deg": tilt,
+                     "certified": {"volume_m3": cyl.volume, "volume_upper_m3": cyl.volume_upper,
+                                   "relative_gap": cyl.relative_gap, "radius_mm": cyl.radius * 1e3,
+                                   "height_mm": cyl.height * 1e3, "seconds": t_cyl,
+                                   "certified_height_evaluations": cyl.evaluations},
+                     "grid_method_before": {"volume_m3": grid.volume, "radius_mm": grid.radius * 1e3,
+                                            "height_mm": grid.height * 1e3, "seconds_with_its_workspace": t_grid},
+                     "gain": cyl.volume / grid.volume - 1.0 if grid.volume > 0 else None,
+                     "target_volume_m3": targets.get(tilt), "target_gap": 0.005, "target_s": 5.0})
+    return rows
 
 
 def main() -> int:
@@ -83,6 +118,14 @@ def main() -> int:
                                      "centre_mm": (sp.centre * 1e3).tolist(), "seconds_given_workspace": t_given,
                                      "seconds_from_scratch": t_scratch, "radius_from_scratch_mm": sp2.radius * 1e3,
                                      "target_s": 1.0}
+    print("cylinders ...", file=sys.stderr)
+    out["maximal_cylinder"] = bench_cylinders(geom)
+    print("torsion-free workspace 10 deg ...", file=sys.stderr)
+    t0 = time.perf_counter()
+    tf = tilt_workspace(geom, theta, target_relative_bracket=0.05, max_levels=5,
+                        margins=torsion_free_margins(geom, theta))
+    out["torsion_free_10deg"] = {"volume_bounds_m3": list(tf.volume_bounds), "relative_bracket": tf.relative_bracket,
+                                 "seconds": time.perf_counter() - t0, "target_bracket": 0.05, "target_s": 30.0}
     print("sweep 0..20 deg ...", file=sys.stderr)
     t0 = time.perf_counter()
     rows = []

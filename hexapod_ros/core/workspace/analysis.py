@@ -414,7 +414,7 @@ def sphere_radius_bound(geom: HexapodGeometry, theta_max: float, radius: float, 
     r*_S(c) + h; cells that cannot beat radius + tolerance are dropped, the others split."""
     from hexapod_ros.core.workspace.cylinder import cone_samples, rotations_of
 
-    rots = rotations_of(cone_samples(theta_max))
+    rots = rotations_of(cone_samples(theta_max, 48))  # any subset of the cone bounds r* from above
     lo, hi = level_box(geom)
     side = 0.05
     axes = [np.arange(lo[d] + side / 2, hi[d], side) for d in range(3)]
