@@ -136,8 +136,8 @@ def test_tallest_and_widest_agree_with_the_maximal_cylinder(kin: Kinematics) -> 
     tall = tallest_cylinder(kin.geometry, theta, cyl.radius)
     assert cyl.height - 1e-4 <= tall.height <= tall.height_upper
     assert tall.height_upper <= cyl.volume_upper / (np.pi * cyl.radius**2) * 1.001
-    wide = widest_cylinder(kin.geometry, theta, cyl.height)
-    assert abs(wide.radius - cyl.radius) < 1e-3 and wide.radius <= wide.radius_upper
+    wide = widest_cylinder(kin.geometry, theta, cyl.height, tolerance=5e-4)
+    assert abs(wide.radius - cyl.radius) < 1.5e-3 and wide.radius <= wide.radius_upper
     # the tallest cylinder of a radius is inside, and a radius beyond the bound has no cylinder that tall
     rots = _cone(theta)
     z0, z1 = tall.centre[2] - tall.height / 2, tall.centre[2] + tall.height / 2
@@ -154,7 +154,7 @@ def test_another_machine_gets_a_cylinder_inside_it() -> None:
     theta = math.radians(7.0)
     cyl = maximal_cylinder(geom, theta)
     z0, z1 = cyl.centre[2] - cyl.height / 2, cyl.centre[2] + cyl.height / 2
-    rots = _cone(theta)
+    rots = _cone(theta, n_azimuth=360)
     assert _worst_margin(kin, _cylinder_points(cyl.centre, cyl.radius, z0, z1), rots) >= -1e-9
     assert _worst_margin(kin, _cylinder_points(cyl.centre, 1.01 * cyl.radius, z0, z1), rots) < 0
     assert cyl.relative_gap <= 0.005

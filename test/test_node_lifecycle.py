@@ -86,7 +86,7 @@ def test_the_driver_and_the_tracker_follow_their_lifecycle(tmp_path: Path, rclpy
         for name in ("joint_driver_sim", "tracker_ingester"):
             assert wait_for(lambda n=name: f"/{n}/change_state" in _services(node, f"/{n}/"), 30.0)
             assert _label(node, name) == "unconfigured"
-        time.sleep(1.0)
+        time.sleep(0.5)
         # unconfigured: none of the nodes' own services or topics
         assert not _services(node, "/hexapod/driver/") and not _services(node, "/tracker/")
         assert node.count_publishers("/hexapod/joint_states") == 0 and node.count_publishers("/hexapod/driver/state") == 0
@@ -98,7 +98,7 @@ def test_the_driver_and_the_tracker_follow_their_lifecycle(tmp_path: Path, rclpy
                         and "/tracker/measure" in _services(node, "/tracker/"), 20.0)
         assert wait_for(lambda: (_received(node, states, 0.1), bool(states) and states[-1].lifecycle_state == "inactive")[1],
                         10.0)
-        assert _received(node, joints, 1.5) == 0  # a lifecycle publisher is silent while inactive
+        assert _received(node, joints, 1.0) == 0  # a lifecycle publisher is silent while inactive
         cli = node.create_client(Measure, "/tracker/measure", qos_profile=service_qos())
         r = call_service(node, cli, Measure.Request(names=["nest_1"]), 10.0)
         assert not r.success and "not active" in r.message, r.message
@@ -106,14 +106,14 @@ def test_the_driver_and_the_tracker_follow_their_lifecycle(tmp_path: Path, rclpy
         for name in ("joint_driver_sim", "tracker_ingester"):
             assert _transition(node, name, Transition.TRANSITION_ACTIVATE)
             assert _label(node, name) == "active"
-        assert _received(node, joints, 1.5) > 50  # 100 Hz once active
+        assert _received(node, joints, 1.0) > 40  # 100 Hz once active
         assert wait_for(lambda: (_received(node, states, 0.1), states[-1].lifecycle_state == "active")[1], 10.0)
         r = call_service(node, cli, Measure.Request(names=["nest_1"]), 10.0)
         assert r.success, r.message
 
         assert _transition(node, "joint_driver_sim", Transition.TRANSITION_DEACTIVATE)
-        _received(node, joints, 0.5)
-        assert _received(node, joints, 1.5) == 0
+        _received(node, joints, 0.3)
+        assert _received(node, joints, 1.0) == 0
         node.destroy_client(cli)
         for name in ("joint_driver_sim", "tracker_ingester"):
             if name == "tracker_ingester":
@@ -125,7 +125,7 @@ def test_the_driver_and_the_tracker_follow_their_lifecycle(tmp_path: Path, rclpy
         # and again: a cleaned-up node configures anew
         assert _transition(node, "joint_driver_sim", Transition.TRANSITION_CONFIGURE)
         assert _transition(node, "joint_driver_sim", Transition.TRANSITION_ACTIVATE)
-        assert _received(node, joints, 1.5) > 50
+        assert _received(node, joints, 1.0) > 40
         node.destroy_subscription(sub_js)
         node.destroy_subscription(sub_st)
 

@@ -45,7 +45,45 @@ def test_the_written_joint_state_reads_back_as_rclpys_serialisation_does(frame, 
     assert back.header.frame_id == frame and list(back.name) == list(LEG_NAMES)
     assert _same(list(back.position), p) and _same(list(back.velocity), v) and _same(list(back.effort), e)
     # byte for byte except CDR's alignment padding, which the serialiser does not always zero
-    assert sum(a != b for a, b in zip(ours, ref, strict=True)) <= 3 * 3
+    pad = _padding(ref)
+    assert all(a == b for k, (a, b) in enumerate(zip(ours, ref, strict=True)) if k not in pad)
+
+
+def _padding(buf: bytes) -> set[int]:
+    """Offsets of the alignment padding of a serialised JointState (little-endian CDR, alignment
+    relative to the payload after the 4-byte encapsulation header), by walking its layout."""
+    import struct
+
+    pad: set[int] = set()
+    pos = 4
+
+    def align(n: int) -> None:
+        nonlocal pos
+        while (pos - 4) % n:
+            pad.add(pos)
+            pos += 1
+
+    def u32() -> int:
+        nonlocal pos
+        align(4)
+        (v,) = struct.unpack_from("<I", buf, pos)
+        pos += 4
+        return int(v)
+
+    u32()
+    u32()  # stamp
+    n = u32()
+    pos += n  # frame_id (with its NUL)
+    for _ in range(u32()):  # names
+        n = u32()
+        pos += n
+    for _ in range(3):  # position, velocity, effort
+        n = u32()
+        if n:
+            align(8)
+        pos += 8 * n
+    assert pos == len(buf)
+    return pad
 
 
 @given(frames, stamps, six)

@@ -110,13 +110,14 @@ def _workspace_and_guard(kin: Kinematics, geom_path: Path, env: dict[str, str], 
         say("   workspace_guard in line: 20 setpoints rising 15 mm each from home, streamed to the driver topic ...")
         for k in range(20):
             msg = PoseStamped()
-            msg.header.stamp.sec = k
+            msg.header.stamp.sec = 100 + k  # told apart from the probes (stamp 0), whose answers may still come
             msg.pose.position.z = float(kin.home_position[2] + 0.015 * k)
             pub.publish(msg)
             rclpy.spin_once(node, timeout_sec=0.02)
         end = time.monotonic() + 3.0
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
+        commands = [c for c in commands if 100 <= c.header.stamp.sec < 120]
         early_stop = any(not st.forwarding for st in states)
         say(f"   forwarded {len(commands)} of 20 setpoints (the highest, 285 mm above home, is within the stroke)"
             + ("; the stream was stopped early" if early_stop else ""))
