@@ -28,7 +28,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from hexapod_ros.core.errors import GeometryError, HexapodError, RequestError
+from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError, RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
 from hexapod_ros.core.model.orientation import matrix_to_tt
@@ -95,7 +95,7 @@ class KinematicsServer(Node):
         self._last_pose = -float("inf")
         rel = str(self.get_parameter("joint_state_reliability").value)
         if rel not in ("reliable", "best_effort"):
-            raise GeometryError(f"parameter joint_state_reliability must be 'reliable' or 'best_effort', got '{rel}'")
+            raise ConfigurationError(f"parameter joint_state_reliability must be 'reliable' or 'best_effort', got '{rel}'")
         qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE if rel == "reliable"
                          else ReliabilityPolicy.BEST_EFFORT)
         # raw: the joint states arrive as bytes, read by nodes.wire (rclpy's message conversion is most
