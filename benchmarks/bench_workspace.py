@@ -122,7 +122,7 @@ def main() -> int:
     out["maximal_cylinder"] = bench_cylinders(geom)
     print("torsion-free workspace 10 deg ...", file=sys.stderr)
     t0 = time.perf_counter()
-    tf = tilt_workspace(geom, theta, target_relative_bracket=0.05, max_levels=5,
+    tf = tilt_workspace(geom, theta, target_relative_bracket=0.05, max_levels=3,  # first-order bounds: slow
                         margins=torsion_free_margins(geom, theta))
     out["torsion_free_10deg"] = {"volume_bounds_m3": list(tf.volume_bounds), "relative_bracket": tf.relative_bracket,
                                  "seconds": time.perf_counter() - t0, "target_bracket": 0.05, "target_s": 30.0}
