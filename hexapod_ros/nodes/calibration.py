@@ -28,7 +28,6 @@ from hexapod_interfaces.action import ExecutePath
 from hexapod_interfaces.msg import CalibrationEvent
 from hexapod_interfaces.srv import Measure, RegisterStation
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.action.client import ActionClient
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
@@ -41,6 +40,7 @@ from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.nodes.common import (
     declare_base_frame_id,
     load_model,
+    make_action_client,
     run_node,
     service_qos,
     sleep_on_node_clock,
@@ -81,7 +81,7 @@ class Calibration(Node):
         self._measure = self.create_client(Measure, "tracker/measure", callback_group=cb, qos_profile=service_qos())
         self._register = self.create_client(RegisterStation, "tracker/register_station", callback_group=cb,
                                             qos_profile=service_qos())
-        self._action = ActionClient(self, ExecutePath, "hexapod/planner/execute_path", callback_group=cb)
+        self._action = make_action_client(self, ExecutePath, "hexapod/planner/execute_path", callback_group=cb)
         for name in ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check"):
             self.create_service(Trigger, f"{PREFIX}/{name}", self._handler(name), callback_group=cb, qos_profile=service_qos())
         self.get_logger().info(f"calibration ready (run {self._run_id})")

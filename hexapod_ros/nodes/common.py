@@ -388,3 +388,39 @@ def exit_after_grace(name: str, grace: float = 5.0) -> None:
     timer = threading.Timer(grace, leave)
     timer.daemon = True
     timer.start()
+
+
+def make_action_client(node: Any, action_type: Any, name: str, **kwargs: Any) -> Any:
+    """An rclpy ActionClient safe under a multi-threaded executor.
+
+    rclpy 7.1's ActionClient sends a goal (cancel, result) request first and registers its sequence
+    number afterwards; an executor thread that takes the answer in between drops it ("Ignoring
+    unexpected goal response") and the caller's future never completes: seen once as a calibration
+    step's "planner goal: no answer within 10 s" with one core kept busy, while the planner had
+    accepted and executed the goal (ros2/rclpy#1123). Here sending and registering happen under a lock
+    that handling an answer takes too."""
+    from rclpy.action.client import ActionClient
+
+    class _LockedActionClient(ActionClient):
+        def __init__(self, *a: Any, **kw: Any) -> None:
+            self._send_lock = threading.RLock()
+            super().__init__(*a, **kw)
+
+        async def execute(self, taken_data: Any) -> None:
+            with self._send_lock:  # the request is registered by now
+                pass
+            await super().execute(taken_data)
+
+        def send_goal_async(self, *a: Any, **kw: Any) -> Any:
+            with self._send_lock:
+                return super().send_goal_async(*a, **kw)
+
+        def _cancel_goal_async(self, *a: Any, **kw: Any) -> Any:
+            with self._send_lock:
+                return super()._cancel_goal_async(*a, **kw)
+
+        def _get_result_async(self, *a: Any, **kw: Any) -> Any:
+            with self._send_lock:
+                return super()._get_result_async(*a, **kw)
+
+    return _LockedActionClient(node, action_type, name, **kwargs)
