@@ -342,18 +342,31 @@ def maximal_cylinder(geom: HexapodGeometry, theta_max: float, *, gap: float = 0.
                              max(upper, v_best), evaluations[0], witnesses)
 
 
+def _axis_radius_boxes(s: SampledConstraints, lo: FloatArray, hi: FloatArray, n: int = 8
+                       ) -> tuple[FloatArray, FloatArray]:
+    """n^3 boxes (centres (n^3, 3) of axis x, y and radius, half-widths (3,)) covering the admissible
+    axes and every radius up to the largest outer stroke."""
+    r_top = float(np.max(s.rho_max))
+    cx = lo[0] + (hi[0] - lo[0]) * (np.arange(n) + 0.5) / n
+    cy = lo[1] + (hi[1] - lo[1]) * (np.arange(n) + 0.5) / n
+    cr = r_top * (np.arange(n) + 0.5) / n
+    boxes = np.stack([v.ravel() for v in np.meshgrid(cx, cy, cr, indexing="ij")], axis=1)
+    return boxes, np.array([(hi[0] - lo[0]) / (2 * n), (hi[1] - lo[1]) / (2 * n), r_top / (2 * n)])
+
+
+def _split_boxes(boxes: FloatArray, half: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Each (axis, radius) box into its 8 halves; halves wholly at negative radius dropped."""
+    half = half / 2
+    offs = np.array([[sx, sy, sr] for sx in (-1, 1) for sy in (-1, 1) for sr in (-1, 1)]) * half
+    boxes = (boxes[:, None, :] + offs[None]).reshape(-1, 3)
+    return boxes[boxes[:, 2] + half[2] > 0], half
+
+
 def _volume_upper_bound(s: SampledConstraints, lo: FloatArray, hi: FloatArray, v_best: float, gap: float,
                         max_boxes: int) -> float:
     """max of pi r^2 h over boxes of (axis, r), refined until every box is within `gap` of v_best
     (or the budget is spent: then the largest open bound is returned)."""
-    r_top = float(np.max(s.rho_max))
-    n = 8
-    cx = lo[0] + (hi[0] - lo[0]) * (np.arange(n) + 0.5) / n
-    cy = lo[1] + (hi[1] - lo[1]) * (np.arange(n) + 0.5) / n
-    cr = r_top * (np.arange(n) + 0.5) / n
-    bx, by, br = (v.ravel() for v in np.meshgrid(cx, cy, cr, indexing="ij"))
-    boxes = np.stack([bx, by, br], axis=1)
-    half = np.array([(hi[0] - lo[0]) / (2 * n), (hi[1] - lo[1]) / (2 * n), r_top / (2 * n)])
+    boxes, half = _axis_radius_boxes(s, lo, hi)
     closed = v_best
     used = 0
     while len(boxes):
@@ -371,10 +384,7 @@ def _volume_upper_bound(s: SampledConstraints, lo: FloatArray, hi: FloatArray, v
         boxes = boxes[~done]
         if not len(boxes):
             break
-        half = half / 2
-        offs = np.array([[sx, sy, sr] for sx in (-1, 1) for sy in (-1, 1) for sr in (-1, 1)]) * half
-        boxes = (boxes[:, None, :] + offs[None]).reshape(-1, 3)
-        boxes = boxes[boxes[:, 2] + half[2] > 0]
+        boxes, half = _split_boxes(boxes, half)
     return closed
 
 
@@ -529,14 +539,7 @@ def _radius_upper_bound(s: SampledConstraints, lo: FloatArray, hi: FloatArray, h
                         max_boxes: int = 400_000) -> float:
     """The largest radius r_hi of an (axis, r) box whose height bound still reaches `height`, refined
     until the boxes are within 0.1 mm of radius: no cylinder of that height is wider."""
-    r_top = float(np.max(s.rho_max))
-    n = 8
-    cx = lo[0] + (hi[0] - lo[0]) * (np.arange(n) + 0.5) / n
-    cy = lo[1] + (hi[1] - lo[1]) * (np.arange(n) + 0.5) / n
-    cr = r_top * (np.arange(n) + 0.5) / n
-    bx, by, br = (v.ravel() for v in np.meshgrid(cx, cy, cr, indexing="ij"))
-    boxes = np.stack([bx, by, br], axis=1)
-    half = np.array([(hi[0] - lo[0]) / (2 * n), (hi[1] - lo[1]) / (2 * n), r_top / (2 * n)])
+    boxes, half = _axis_radius_boxes(s, lo, hi)
     reached = 0.0  # a radius the sampled constraints allow at some axis (their height there >= height)
     used = 0
     while len(boxes):
@@ -556,8 +559,5 @@ def _radius_upper_bound(s: SampledConstraints, lo: FloatArray, hi: FloatArray, h
         # a box whose top is below a radius the sampled constraints reach cannot hold their maximum,
         # which is at least the true one
         boxes = boxes[r_hi > reached]
-        half = half / 2
-        offs = np.array([[sx, sy, sr] for sx in (-1, 1) for sy in (-1, 1) for sr in (-1, 1)]) * half
-        boxes = (boxes[:, None, :] + offs[None]).reshape(-1, 3)
-        boxes = boxes[boxes[:, 2] + half[2] > 0]
+        boxes, half = _split_boxes(boxes, half)
     return reached
