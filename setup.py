@@ -21,12 +21,14 @@ NODES = [
     "recorder = hexapod_ros.nodes.recorder:main",
     "tracker_ingester = hexapod_ros.nodes.tracker_ingester:main",
     "calibration = hexapod_ros.nodes.calibration:main",
+    "operator_console = hexapod_ros.nodes.operator_console:main",
 ]
 
 setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*"]),
+    package_data={PACKAGE: ["console_static/*", "py.typed"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

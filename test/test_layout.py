@@ -7,9 +7,10 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent.parent / "hexapod_ros"
 #: core's packages from the bottom up; a package may import itself, the shared modules and those below it
-LAYERS = ["model", "metrology", "workspace", "motion", "calibration", "sim"]
+LAYERS = ["model", "metrology", "workspace", "motion", "calibration", "sim", "console"]
 SHARED = {"errors", "types", "config_file", "kernels"}
-ALLOWED_BELOW = {"workspace": {"model", "metrology"}, "motion": {"model", "metrology"}}
+ALLOWED_BELOW = {"workspace": {"model", "metrology"}, "motion": {"model", "metrology"},
+                 "console": {"model", "motion"}}
 
 
 def _imports(path: Path) -> set[str]:

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One-step set-up of a fresh machine for hexapod_ros (called by `make setup`).
-#   1. checks the system tools the interface build needs (cmake, ninja, a C/C++ compiler);
+#   1. checks the system tools the interface build needs (cmake, ninja, a C/C++ compiler), and
+#      installs Debian's chromium for the console's browser tests when it is missing;
 #   2. creates .venv with Python 3.11 and installs the pinned requirements.txt
 #      (ROS 2 Jazzy from the ros-jazzy-* wheels, numpy, scipy, ruckig, mcap, rosbags, ...);
 #   3. rewrites the wheels' foreign CMake include paths (tools/fix_wheel_cmake.py);
@@ -27,6 +28,18 @@ command -v cc >/dev/null 2>&1 || command -v gcc >/dev/null 2>&1 || missing+=("a 
 command -v c++ >/dev/null 2>&1 || command -v g++ >/dev/null 2>&1 || missing+=("a C++ compiler (g++)")
 if [ "${#missing[@]}" -gt 0 ]; then
   die "missing system tools: ${missing[*]}. Install them, e.g. 'apt-get install cmake ninja-build g++', then run 'make setup' again."
+fi
+
+# the operator console's browser tests drive Debian's Chromium (Playwright with the system browser,
+# nothing downloaded): installed here when missing and this machine can (root with apt-get)
+if ! command -v chromium >/dev/null 2>&1 && ! command -v chromium-browser >/dev/null 2>&1; then
+  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
+    echo "setup: installing Debian's chromium (the console's browser tests; a few minutes, once)" >&2
+    ( apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium ) > /tmp/hexapod_apt_chromium.log 2>&1 \
+      || { tail -n 20 /tmp/hexapod_apt_chromium.log >&2; die "apt-get install chromium failed (log above)"; }
+  else
+    echo "setup: WARNING: no chromium; the operator console's browser tests need it: 'sudo apt-get install chromium'" >&2
+  fi
 fi
 
 if [ -z "$python_bin" ]; then

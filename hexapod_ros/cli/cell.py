@@ -28,7 +28,7 @@ from hexapod_ros.resources import config_dir
 
 CELL_NODES = ("kinematics_server", "workspace_guard", "joint_driver_sim", "trajectory_planner")
 #: every node executable of the project (a cell may run any of them)
-ALL_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
+ALL_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder", "operator_console")
 
 
 def parse_nodes(text: str) -> tuple[str, ...]:

@@ -10,6 +10,7 @@ traceback. The CLI maps the family to exit status 2 (bad input) or its own statu
     ├── ConfigurationError     a configuration file or a node parameter
     │   └── GeometryError      a geometry (nominal, as-built, calibrated) that cannot be loaded or assembled
     ├── RequestError           a field of a request (service, action goal, stream line) out of its domain
+    │   └── AccessError        a console command without the right to it (token, read-only mode)
     ├── PlanningError          a path that cannot be planned within the limits
     ├── WorkspaceError         a workspace computation asked for what it cannot give
     ├── CalibrationError       a campaign that cannot give a calibration result
@@ -38,6 +39,10 @@ class GeometryError(ConfigurationError):
 
 class RequestError(HexapodError):
     """A field of a request is out of its domain; the message names the field and the value."""
+
+
+class AccessError(RequestError):
+    """A command the operator console refuses to this client: no token, a wrong one, or read-only mode."""
 
 
 class PlanningError(HexapodError):

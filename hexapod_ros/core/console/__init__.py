@@ -1,0 +1,1 @@
+"""The operator console's mathematics and bookkeeping (no ROS): jogging, signals, access, the view."""

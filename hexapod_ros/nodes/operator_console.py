@@ -1,0 +1,731 @@
+"""operator_console: the cell in a browser, for monitoring, jogging and data acquisition (paper §4, Fig. 15).
+
+Serves a web page (FastAPI + uvicorn, hexapod_ros/console_static/) on `host`:`port`
+(127.0.0.1:8080 by default) and wires it to the live cell:
+
+  in  hexapod/joint_states         the measured legs -> FK -> 3-D view, pose, strokes (own lane)
+  in  hexapod/driver/state         state, fault, tracking errors, motor forces, servo rate and jitter
+  in  hexapod/guard/safety_state   forwarding or stopped, and why
+  in  hexapod/calibration/events   the campaign's progress
+  in  tracker/measurements         the tracker: station, registration, last measurement
+  out hexapod/planner/setpoint     the jog stream (through the guard), `jog_stream_rate`, stamped
+                                   `jog_lead` ahead
+  calls hexapod/driver/{enable,disable,stop,home}, hexapod/guard/{reset,check_pose,check_trajectory},
+        hexapod/planner/execute_path (go-to), hexapod/calibration/<step>, and starts a `recorder`
+        process into bags/<name> on request
+
+The page gets a snapshot at `update_rate` over a WebSocket (/ws); commands are POST /api/command
+(JSON); GET /api/state, GET /api/csv?signals=..&seconds=.. (a time window of the signals). Access:
+core.console.access (a token off loopback, `read_only`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import Pose, PoseStamped
+from hexapod_interfaces.action import ExecutePath
+from hexapod_interfaces.msg import CalibrationEvent, DriverState, SafetyState, TrackerMeasurement
+from hexapod_interfaces.srv import CheckPose, CheckTrajectory
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from hexapod_ros.core.console.access import AccessPolicy
+from hexapod_ros.core.console.jog import JogProfile, jog_poses, jog_samples, resolve_axis
+from hexapod_ros.core.console.signals import SIGNALS, SignalStore, check_signals
+from hexapod_ros.core.console.view import PlatformView
+from hexapod_ros.core.errors import ConfigurationError, HexapodError, RequestError
+from hexapod_ros.core.model.orientation import tt_to_matrix
+from hexapod_ros.nodes.common import (
+    StreamLane,
+    declare_base_frame_id,
+    load_model,
+    make_action_client,
+    run_node,
+    service_qos,
+)
+from hexapod_ros.nodes.console_web import ConsoleServer, _clean
+from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, stream_reader_qos
+from hexapod_ros.nodes.trajectory_planner import frame_from_param
+
+CALIBRATION_STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
+DRIVER_COMMANDS = ("enable", "disable", "stop", "home")
+#: which topics a recording of each signal needs (the campaign's record keeps the state topics too)
+SIGNAL_TOPICS = {
+    "leg_lengths": ["hexapod/joint_states"],
+    "tracking_error": ["hexapod/driver/state"],
+    "motor_force": ["hexapod/joint_states", "hexapod/driver/state"],
+    "platform_pose": ["hexapod/joint_states", "hexapod/platform_pose"],
+    "servo": ["hexapod/driver/state"],
+}
+ALWAYS_RECORDED = ["hexapod/guard/safety_state", "hexapod/calibration/events", "tracker/measurements",
+                   "hexapod/planner/setpoint", "hexapod/planner/trajectory"]
+BAG_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
+
+
+def _stamp_s(stamp: Any) -> float:
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+class CommandLane:
+    """The console's service and action clients on a node of their own, spun by a single-threaded
+    executor on a daemon thread: the web server's threads call them and wait on the futures."""
+
+    def __init__(self, name: str, namespace: str) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.node = Node(name, namespace=namespace, start_parameter_services=False, enable_rosout=False)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, name=name, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # the context shut down
+            pass
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.thread.join(timeout=2.0)
+        if not self.thread.is_alive():
+            self.node.destroy_node()
+
+
+def wait_future(future: Any, timeout: float, what: str) -> Any:
+    done = threading.Event()
+    future.add_done_callback(lambda _f: done.set())
+    if not done.wait(timeout):
+        raise RequestError(f"{what}: no answer within {timeout:.0f} s (is the node running?)")
+    return future.result()
+
+
+class OperatorConsole(Node):
+    """Thin ROS shell: the page's commands to services, actions and the jog stream; the cell's topics to
+    the page's snapshot (core.console)."""
+
+    def __init__(self) -> None:
+        super().__init__("operator_console")
+        d = ParameterDescriptor
+        ro = {"read_only": True}
+        self.declare_parameter("host", "127.0.0.1", d(description="address to serve on (loopback by default)", **ro))
+        self.declare_parameter("port", 8080, d(description="TCP port (0 = any free port)", **ro,
+                                              integer_range=[IntegerRange(from_value=0, to_value=65535, step=1)]))
+        self.declare_parameter("token", "", d(description="token every command needs off loopback "
+                                                          "('' = drawn at start and logged)", **ro))
+        self.declare_parameter("read_only", False, d(description="refuse every command (monitoring only)", **ro))
+        self.declare_parameter("update_rate", 20.0, d(description="Hz, snapshots to the page", **ro,
+                                                      floating_point_range=[FloatingPointRange(from_value=1.0,
+                                                                                               to_value=50.0)]))
+        self.declare_parameter("geometry_file", "", d(description="geometry YAML of the FK ('' = nominal)", **ro))
+        self.declare_parameter("work_frame", [0.0] * 6, d(description="[x, y, z (m), phi, theta, sigma (rad)] in the "
+                                                                      "base frame (as the planner's)", **ro))
+        self.declare_parameter("tool_frame", [0.0] * 6, d(description="[x, y, z (m), phi, theta, sigma (rad)] in the "
+                                                                      "platform frame: the pivot (as the planner's)",
+                                                          **ro))
+        self.declare_parameter("jog_linear_speed", 0.01, d(description="m/s"))
+        self.declare_parameter("jog_angular_speed", 0.02, d(description="rad/s"))
+        self.declare_parameter("jog_linear_acceleration", 0.05, d(description="m/s^2"))
+        self.declare_parameter("jog_angular_acceleration", 0.1, d(description="rad/s^2"))
+        self.declare_parameter("jog_max_travel", 0.3, d(description="m (or rad) one continuous jog may go"))
+        self.declare_parameter("jog_stream_rate", 50.0, d(description="Hz of the jog stream", **ro))
+        self.declare_parameter("jog_lead", 0.1, d(description="s each setpoint is stamped ahead", **ro))
+        self.declare_parameter("jog_hold_timeout", 0.4, d(description="s without a hold from the page ends a "
+                                                                      "continuous jog (dead man)"))
+        self.declare_parameter("bag_dir", "bags", d(description="where recordings go", **ro))
+        self.declare_parameter("signal_seconds", 600.0, d(description="s of signals kept for plots and CSV", **ro))
+        g = self.get_parameter
+        self.base_frame = declare_base_frame_id(self)
+        self.model = load_model(str(g("geometry_file").value))
+        self.work = frame_from_param(list(g("work_frame").value), "work_frame")
+        self.tool = frame_from_param(list(g("tool_frame").value), "tool_frame")
+        self.access = AccessPolicy.make(str(g("host").value), str(g("token").value), bool(g("read_only").value))
+        self.update_rate = float(g("update_rate").value)
+        self.stream_rate = float(g("jog_stream_rate").value)
+        self.lead = float(g("jog_lead").value)
+        if not 5.0 <= self.stream_rate <= 250.0:
+            raise ConfigurationError(f"jog_stream_rate must be in [5, 250] Hz, got {self.stream_rate}")
+        if not 0.0 <= self.lead <= 0.5:
+            raise ConfigurationError(f"jog_lead must be in [0, 0.5] s, got {self.lead}")
+        self.bag_dir = Path(str(g("bag_dir").value))
+        seconds = float(g("signal_seconds").value)
+        if not (math.isfinite(seconds) and 1.0 <= seconds <= 7200.0):
+            raise ConfigurationError(f"signal_seconds must be in [1, 7200] s, got {seconds}")
+        self.signals = SignalStore(int(seconds * 110))  # joint states come at up to 100 Hz
+        self.view = PlatformView(self.model.kin, self.model.real)
+        self._lock = threading.Lock()
+        self._legs: tuple[float, np.ndarray] | None = None  # (stamp s, actuator lengths (6,))
+        self._legs_rx = 0
+        self._driver: Any = None
+        self._guard: Any = None
+        self._events: deque[dict[str, Any]] = deque(maxlen=50)
+        self._tracker: dict[str, Any] = {"measurements": 0}
+        self._messages: deque[dict[str, Any]] = deque(maxlen=20)  # what the console said to the operator
+        self._snapshot: dict[str, Any] = {}
+        self._seq = 0
+        self._jog: JogRun | None = None
+        self._goal: Any = None
+        self._goal_state = ""
+        self._calibration_running = ""
+        self._recording: dict[str, Any] | None = None
+
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(DriverState, "hexapod/driver/state", self._on_driver, latched)
+        self.create_subscription(SafetyState, "hexapod/guard/safety_state", self._on_guard, latched)
+        self.create_subscription(CalibrationEvent, "hexapod/calibration/events", self._on_event, 100)
+        self.create_subscription(TrackerMeasurement, "tracker/measurements", self._on_tracker, 100)
+        self.setpoints = self.create_publisher(PoseStamped, "hexapod/planner/setpoint", 10)
+        ns = self.get_namespace()
+        self._lane = StreamLane("operator_console_joint_states")
+        self._lane.node.create_subscription(JointState, self.resolve_topic_name("hexapod/joint_states"),
+                                            self._on_joint_state, stream_reader_qos(10))
+        self._lane.start()
+        self.cmd = CommandLane("operator_console_commands", ns)
+        n = self.cmd.node
+        q = service_qos()
+        self._driver_cli = {c: n.create_client(Trigger, self.resolve_service_name(f"hexapod/driver/{c}"), qos_profile=q)
+                            for c in DRIVER_COMMANDS}
+        self._reset_cli = n.create_client(Trigger, self.resolve_service_name("hexapod/guard/reset"), qos_profile=q)
+        self._check_pose = n.create_client(CheckPose, self.resolve_service_name("hexapod/guard/check_pose"),
+                                           qos_profile=q)
+        self._check_traj = n.create_client(CheckTrajectory, self.resolve_service_name(
+            "hexapod/guard/check_trajectory"), qos_profile=q)
+        self._cal_cli = {s: n.create_client(Trigger, self.resolve_service_name(f"hexapod/calibration/{s}"),
+                                            qos_profile=q) for s in CALIBRATION_STEPS}
+        self._planner = make_action_client(n, ExecutePath, self.resolve_topic_name("hexapod/planner/execute_path"))
+        self.create_timer(1.0 / self.update_rate, self._tick)
+        self.server = ConsoleServer(self, str(g("host").value), int(g("port").value))
+        self.server.start()
+        url = self.server.url
+        self.get_logger().info(f"operator console on {url}" + ("" if not self.access.needs_token else
+                                                               f" (commands need the token: {url}?token="
+                                                               f"{self.access.token})"))
+        print(f"operator_console: serving on {url}", flush=True)
+
+    # ------------------------------------------------------------------ topics
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            legs = joint_state_lengths(msg.name, msg.position)
+        except HexapodError:
+            return
+        t = _stamp_s(msg.header.stamp)
+        with self._lock:
+            self._legs = (t, legs)
+            self._legs_rx += 1
+        self.signals.append("leg_lengths", t, legs)
+        if len(msg.effort) == 6:
+            self.signals.append("motor_force", t, np.asarray(msg.effort, dtype=np.float64))
+
+    def _on_driver(self, msg: DriverState) -> None:
+        t = _stamp_s(msg.header.stamp)
+        with self._lock:
+            self._driver = msg
+        self.signals.append("tracking_error", t, np.asarray(msg.tracking_error, dtype=np.float64))
+        self.signals.append("servo", t, np.array([msg.servo_rate, msg.servo_period_jitter_p99,
+                                                  msg.servo_period_jitter_max]))
+
+    def _on_guard(self, msg: SafetyState) -> None:
+        with self._lock:
+            self._guard = msg
+
+    def _on_event(self, msg: CalibrationEvent) -> None:
+        with self._lock:
+            self._events.append({"t": _stamp_s(msg.header.stamp), "step": msg.step, "event": msg.event,
+                                 "index": int(msg.index), "total": int(msg.total), "message": msg.message})
+
+    def _on_tracker(self, msg: TrackerMeasurement) -> None:
+        with self._lock:
+            tr = self._tracker
+            tr["measurements"] = int(tr.get("measurements", 0)) + 1
+            tr["station"], tr["source"], tr["registered"] = msg.station, msg.source, bool(msg.registered)
+            tr["last"] = {"name": msg.name, "t": _stamp_s(msg.header.stamp), "valid": bool(msg.valid),
+                          "message": msg.message,
+                          "point_base_m": [msg.point_base.x, msg.point_base.y, msg.point_base.z]
+                          if msg.registered else None}
+
+    # ------------------------------------------------------------------ the page's snapshot
+    def _tick(self) -> None:
+        with self._lock:
+            legs = self._legs
+            drv, grd = self._driver, self._guard
+            events = list(self._events)[-8:]
+            tracker = json.loads(json.dumps(self._tracker))
+            messages = list(self._messages)
+        snap: dict[str, Any] = {"wall_time": time.time(), "base_frame": self.base_frame,
+                                "geometry": self.model.kin.geometry.name, "calibrated": self.model.calibrated,
+                                "read_only": self.access.read_only, "needs_token": self.access.needs_token}
+        if legs is not None:
+            t, lengths = legs
+            view = self.view.snapshot(lengths)
+            snap.update(view, stamp=t)
+            pose = view.get("pose")
+            if isinstance(pose, dict):
+                self.signals.append("platform_pose", t, np.array([*pose["position_m"], *pose["tt_rad"]]))
+        if drv is not None:
+            snap["driver"] = {
+                "state": drv.state_name, "fault": drv.fault, "lifecycle": drv.lifecycle_state, "moving": drv.moving,
+                "tracking_error_m": list(drv.tracking_error), "max_tracking_error_m": drv.max_tracking_error,
+                "motor_force_n": list(drv.motor_force), "at_hard_stop": list(drv.at_hard_stop),
+                "servo_rate_hz": drv.servo_rate, "jitter_p99_s": drv.servo_period_jitter_p99,
+                "jitter_max_s": drv.servo_period_jitter_max, "trajectory_state": int(drv.trajectory_state),
+                "trajectory_message": drv.trajectory_message, "setpoints_accepted": int(drv.setpoints_accepted),
+                "age_s": time.time() - _stamp_s(drv.header.stamp)}
+        if grd is not None:
+            snap["guard"] = {"forwarding": grd.forwarding, "reason": grd.reason, "violations": int(grd.violations),
+                             "forwarded": int(grd.forwarded_count), "refused": int(grd.refused_count)}
+        jog = self._jog
+        snap["jog"] = jog.status() if jog is not None else None
+        snap["goal"] = self._goal_state
+        snap["calibration"] = {"running": self._calibration_running, "events": events}
+        snap["tracker"] = tracker
+        snap["messages"] = messages
+        snap["recording"] = self._recording_status()
+        snap["signals"] = {n: (lambda x: None if x is None else {"t": x[0], "v": x[1].tolist()})(self.signals.latest(n))
+                           for n in SIGNALS}
+        self._seq += 1
+        snap["seq"] = self._seq
+        text = json.dumps(_clean(snap), allow_nan=False, default=_json_default)
+        with self._lock:
+            self._snapshot = snap
+        self.server.publish(text)
+
+    def snapshot(self) -> dict[str, Any]:
+        with self._lock:
+            return dict(self._snapshot)
+
+    def say(self, text: str, level: str = "info") -> None:
+        with self._lock:
+            self._messages.append({"t": time.time(), "level": level, "text": text})
+        (self.get_logger().warning if level != "info" else self.get_logger().info)(text)
+
+    # ------------------------------------------------------------------ commands
+    def command(self, body: dict[str, Any], token: str | None) -> dict[str, Any]:
+        """One command from the page: {"command": name, ...fields}. Returns {"ok", "message", ...};
+        a refusal is a HexapodError naming the field."""
+        name = body.get("command")
+        if not isinstance(name, str):
+            raise RequestError(f"command must be a string, got {name!r}")
+        handlers = {"enable": self._driver_call, "disable": self._driver_call, "home": self._driver_call,
+                    "stop": self._stop, "guard_reset": self._guard_reset, "jog_step": self._jog_step,
+                    "jog_start": self._jog_start, "jog_hold": self._jog_hold, "jog_release": self._jog_release,
+                    "check_pose": self._goto_check, "goto": self._goto, "calibrate": self._calibrate,
+                    "record_start": self._record_start, "record_stop": self._record_stop}
+        if name not in handlers:
+            raise RequestError(f"command: unknown '{name}' (known: {', '.join(handlers)})")
+        if name != "stop":  # stop is allowed from anyone who can reach the page: it only ever stops
+            self.access.check_command(name, token)
+        result: dict[str, Any] = handlers[name](name, body)
+        return result
+
+    def _trigger(self, cli: Any, what: str, timeout: float = 5.0) -> Any:
+        if not cli.service_is_ready():
+            raise RequestError(f"{what}: the service is not available")
+        return wait_future(cli.call_async(Trigger.Request()), timeout, what)
+
+    def _driver_call(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        r = self._trigger(self._driver_cli[name], f"driver {name}")
+        self.say(f"driver {name}: {r.message}", "info" if r.success else "warn")
+        return {"ok": bool(r.success), "message": r.message}
+
+    def _stop(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        """Stop everything that moves: the jog stream, the planner's goal, and the driver (a controlled
+        stop from any state; the driver's own service)."""
+        jog = self._jog
+        if jog is not None:
+            jog.abort("stopped by the operator")
+        goal = self._goal
+        if goal is not None:
+            try:
+                goal.cancel_goal_async()
+            except Exception as exc:  # a goal already done: nothing to cancel
+                self.get_logger().debug(f"cancel: {exc}")
+        r = self._trigger(self._driver_cli["stop"], "driver stop")
+        self.say(f"STOP: {r.message}", "warn")
+        return {"ok": bool(r.success), "message": r.message}
+
+    def _guard_reset(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        r = self._trigger(self._reset_cli, "guard reset")
+        self.say(f"guard reset: {r.message}")
+        return {"ok": bool(r.success), "message": r.message}
+
+    def current_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        with self._lock:
+            legs = self._legs
+        if legs is None:
+            raise RequestError("no joint states yet: the platform pose is unknown")
+        pose = PlatformView(self.model.kin, self.model.real).pose(legs[1])
+        if pose is None:
+            raise RequestError("the measured legs have no forward kinematics solution")
+        return pose
+
+    def _ready_to_move(self) -> None:
+        with self._lock:
+            drv, grd = self._driver, self._guard
+        if drv is None or drv.state_name != "ENABLED":
+            raise RequestError(f"the driver must be ENABLED to move (it is {drv.state_name if drv else 'unknown'})")
+        if drv.trajectory_state in (DriverState.TRAJECTORY_QUEUED, DriverState.TRAJECTORY_RUNNING) or self._goal:
+            raise RequestError("a trajectory is executing: wait for it or stop it")
+        if grd is not None and not grd.forwarding:
+            raise RequestError(f"the guard is stopped ({grd.reason}): reset it first")
+        if self._jog is not None and self._jog.active:
+            raise RequestError("a jog is running")
+
+    def _jog_args(self, body: dict[str, Any]) -> tuple[str, str]:
+        frame, axis = body.get("frame", "base"), body.get("axis")
+        if not isinstance(frame, str) or not isinstance(axis, str):
+            raise RequestError(f"frame and axis must be strings, got {frame!r}, {axis!r}")
+        return frame, axis
+
+    def _plan_jog(self, frame: str, axis: str, distance: float) -> JogRun:
+        p0, r0 = self.current_pose()
+        ax = resolve_axis(frame, axis, r0, p0, self.work, self.tool)
+        g = self.get_parameter
+        prof = JogProfile(float(g("jog_angular_speed" if ax.angular else "jog_linear_speed").value),
+                          float(g("jog_angular_acceleration" if ax.angular else "jog_linear_acceleration").value))
+        s = jog_samples(distance, 0.5e-3)  # 0.5 mm (0.5 mrad) between checked poses
+        pos, rot = jog_poses(ax, p0, r0, s)
+        req = CheckTrajectory.Request()
+        req.times = [float(abs(v)) / prof.speed for v in s]
+        req.poses = [arrays_to_pose(pos[k], rot[k], Pose()) for k in range(len(s))]
+        if not self._check_traj.service_is_ready():
+            raise RequestError("the guard's check_trajectory service is not available: no jog without the guard")
+        res = wait_future(self._check_traj.call_async(req), 5.0, "guard check_trajectory")
+        if res.ok:
+            limit, reason = abs(distance), ""
+        else:
+            k = int(res.first_violation_index)
+            limit = float(abs(s[k - 1])) if k > 0 else 0.0
+            reason = "; ".join(res.reasons) or res.message
+        unit = 1.0 if ax.angular else 1e3
+        label = f"{frame} {axis}"
+        return JogRun(self, ax, p0, r0, prof, math.copysign(1.0, distance), limit, abs(distance), reason, label,
+                      "deg" if ax.angular else "mm", 180.0 / math.pi if ax.angular else unit)
+
+    def _jog_step(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        frame, axis = self._jog_args(body)
+        distance = _finite(body.get("distance"), "distance")
+        lim = 0.05 if not axis.startswith("r") else math.radians(10.0)
+        if not 0 < abs(distance) <= lim:
+            raise RequestError(f"distance must be non-zero and at most {lim:g} (m or rad) per step, got {distance}")
+        self._ready_to_move()
+        run = self._plan_jog(frame, axis, distance)
+        self._start_run(run, held=None)
+        return {"ok": True, "message": run.describe_plan()}
+
+    def _jog_start(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        frame, axis = self._jog_args(body)
+        direction = body.get("direction")
+        if direction not in (1, -1):
+            raise RequestError(f"direction must be 1 or -1, got {direction!r}")
+        self._ready_to_move()
+        travel = float(self.get_parameter("jog_max_travel").value)
+        run = self._plan_jog(frame, axis, direction * travel)
+        self._start_run(run, held=time.monotonic())
+        return {"ok": True, "message": run.describe_plan()}
+
+    def _start_run(self, run: JogRun, held: float | None) -> None:
+        if run.limit <= 0.0:
+            self.say(f"jog {run.label}: refused at the start, the guard says: {run.reason}", "warn")
+            raise RequestError(f"the guard refuses the first step of this jog: {run.reason}")
+        self._jog = run
+        run.start(held, float(self.get_parameter("jog_hold_timeout").value))
+
+    def _jog_hold(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        jog = self._jog
+        if jog is None or not jog.active:
+            return {"ok": False, "message": "no jog running"}
+        jog.hold()
+        return {"ok": True, "message": ""}
+
+    def _jog_release(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        jog = self._jog
+        if jog is not None:
+            jog.release()
+        return {"ok": True, "message": "released"}
+
+    def _goto_request(self, body: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        p = body.get("position_m")
+        tt = body.get("tt_rad", [0.0, 0.0, 0.0])
+        if not isinstance(p, list) or len(p) != 3 or not isinstance(tt, list) or len(tt) != 3:
+            raise RequestError(f"position_m and tt_rad must be 3 numbers each, got {p!r}, {tt!r}")
+        pos = np.array([_finite(v, "position_m") for v in p])
+        ang = [_finite(v, "tt_rad") for v in tt]
+        return pos, tt_to_matrix(*ang).reshape(3, 3)
+
+    def _goto_check(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        pos, rot = self._goto_request(body)
+        if not self._check_pose.service_is_ready():
+            raise RequestError("the guard's check_pose service is not available")
+        req = CheckPose.Request()
+        arrays_to_pose(pos, rot, req.pose)
+        r = wait_future(self._check_pose.call_async(req), 5.0, "guard check_pose")
+        msg = "the guard accepts this pose" if r.ok else "the guard refuses this pose: " + "; ".join(r.reasons)
+        return {"ok": bool(r.ok), "message": msg, "margin_m": float(r.margin), "reasons": list(r.reasons)}
+
+    def _goto(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        pos, rot = self._goto_request(body)
+        self._ready_to_move()
+        check = self._goto_check(name, body)
+        if not check["ok"]:
+            self.say(f"go-to refused: {check['message']}", "warn")
+            return check
+        if not self._planner.server_is_ready():
+            raise RequestError("the planner's execute_path action is not available")
+        goal = ExecutePath.Goal()
+        goal.path_type = ExecutePath.Goal.POINT_TO_POINT
+        goal.frame = "base"
+        goal.waypoints = [arrays_to_pose(pos, rot, Pose())]
+        handle = wait_future(self._planner.send_goal_async(goal), 10.0, "planner goal")
+        if not handle.accepted:
+            raise RequestError("the planner rejected the goal (another goal is executing?)")
+        self._goal = handle
+        self._goal_state = "executing"
+        self.say(f"go-to ({', '.join(f'{v * 1e3:.1f}' for v in pos)}) mm accepted by the planner")
+
+        def done(fut: Any) -> None:
+            try:
+                res = fut.result().result
+                ok = res.error_code == 0
+                self._goal_state = "done" if ok else f"failed: {res.error_string}"
+                self.say(f"go-to {'reached' if ok else 'ended'}: {res.error_string or 'ok'}", "info" if ok else "warn")
+            finally:
+                self._goal = None
+        handle.get_result_async().add_done_callback(done)
+        return {"ok": True, "message": "go-to accepted"}
+
+    def _calibrate(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        step = body.get("step")
+        if step not in CALIBRATION_STEPS:
+            raise RequestError(f"step must be one of {', '.join(CALIBRATION_STEPS)}, got {step!r}")
+        if self._calibration_running:
+            raise RequestError(f"the calibration step '{self._calibration_running}' is running")
+        cli = self._cal_cli[str(step)]
+        if not cli.service_is_ready():
+            raise RequestError("the calibration node is not running (start it with the tracker: hexapod cell "
+                               "--nodes ...,tracker_ingester,calibration)")
+        self._calibration_running = str(step)
+        fut = cli.call_async(Trigger.Request())
+
+        def done(f: Any) -> None:
+            self._calibration_running = ""
+            try:
+                r = f.result()
+                self.say(f"calibration {step}: {r.message}", "info" if r.success else "warn")
+            except Exception as exc:  # the node went away
+                self.say(f"calibration {step}: no answer ({exc})", "warn")
+        fut.add_done_callback(done)
+        self.say(f"calibration {step} started")
+        return {"ok": True, "message": f"{step} started"}
+
+    # ------------------------------------------------------------------ recording
+    def _recording_status(self) -> dict[str, Any] | None:
+        rec = self._recording
+        if rec is None:
+            return None
+        proc = rec["proc"]
+        return {"name": rec["name"], "path": rec["path"], "topics": rec["topics"],
+                "running": proc.poll() is None, "exit_code": proc.poll(), "since": rec["since"]}
+
+    def _record_start(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        bag = body.get("name")
+        sigs = body.get("signals", list(SIGNALS))
+        if not isinstance(bag, str) or not BAG_NAME.fullmatch(bag):
+            raise RequestError(f"name must be a plain bag name (letters, digits, _ . -), got {bag!r}")
+        if not isinstance(sigs, list) or not all(isinstance(s, str) for s in sigs):
+            raise RequestError(f"signals must be a list of names, got {sigs!r}")
+        check_signals(sigs)
+        rec = self._recording
+        if rec is not None and rec["proc"].poll() is None:
+            raise RequestError(f"already recording into {rec['path']}")
+        path = self.bag_dir / bag
+        if path.exists():
+            raise RequestError(f"a bag named '{bag}' exists in {self.bag_dir}: choose another name")
+        topics: list[str] = []
+        for s in sigs:
+            topics += [t for t in SIGNAL_TOPICS[s] if t not in topics]
+        topics += [t for t in ALWAYS_RECORDED if t not in topics]
+        exe = Path(sys.executable).parent / "recorder"
+        argv = [str(exe)] if exe.exists() else [sys.executable, "-m", "hexapod_ros.nodes.recorder"]
+        argv += ["--ros-args", "-p", f"run_id:={bag}", "-p", f"bag_dir:={self.bag_dir}",
+                 "-p", "topics:=[" + ", ".join(topics) + "]"]
+        if self.get_namespace() != "/":
+            argv += ["-r", f"__ns:={self.get_namespace()}"]
+        self.bag_dir.mkdir(parents=True, exist_ok=True)
+        log = open(self.bag_dir / f"{bag}.recorder.log", "wb")
+        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ))
+        self._recording = {"name": bag, "path": str(path), "topics": topics, "proc": proc, "log": log,
+                           "since": time.time()}
+        self.say(f"recording {len(topics)} topics into {path}")
+        return {"ok": True, "message": f"recording into {path}", "path": str(path)}
+
+    def _record_stop(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        rec = self._recording
+        if rec is None or rec["proc"].poll() is not None:
+            return {"ok": False, "message": "not recording"}
+        proc = rec["proc"]
+        proc.send_signal(signal.SIGINT)  # the recorder closes the bag cleanly on SIGINT
+        try:
+            proc.wait(30.0)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            proc.wait(5.0)
+        rec["log"].close()
+        ok = proc.returncode == 0
+        self.say(f"recording stopped: {rec['path']} (recorder exit {proc.returncode})", "info" if ok else "warn")
+        return {"ok": ok, "message": f"bag closed: {rec['path']}", "path": rec["path"]}
+
+    # ------------------------------------------------------------------ CSV
+    def csv(self, names: list[str], seconds: float) -> str:
+        from hexapod_ros.core.console.signals import to_csv
+
+        if not (math.isfinite(seconds) and 0 < seconds <= 7200):
+            raise RequestError(f"seconds must be in (0, 7200], got {seconds}")
+        with self._lock:
+            newest = self._legs[0] if self._legs is not None else time.time()
+        t1 = max(newest, time.time())
+        return to_csv(self.signals.window(names, t1 - seconds, t1 + 1.0))
+
+    def destroy_node(self) -> None:
+        jog = self._jog
+        if jog is not None:
+            jog.abort("console shutting down")
+        rec = self._recording
+        if rec is not None and rec["proc"].poll() is None:
+            self._record_stop("record_stop", {})
+        self.server.stop()
+        self._lane.close()
+        self.cmd.close()
+        super().destroy_node()
+
+
+class JogRun:
+    """One jog on its own thread: the profile along the checked path, streamed as setpoints."""
+
+    def __init__(self, console: OperatorConsole, axis: Any, p0: np.ndarray, r0: np.ndarray, profile: JogProfile,
+                 sign: float, limit: float, asked: float, reason: str, label: str, unit: str, scale: float) -> None:
+        self.console, self.axis, self.p0, self.r0, self.profile = console, axis, p0, r0, profile
+        self.sign, self.limit, self.asked, self.reason, self.label = sign, limit, asked, reason, label
+        self.unit, self.scale = unit, scale
+        self.s = 0.0
+        self.v = 0.0
+        self._held_until: float | None = None
+        self._continuous = False
+        self._timeout = 0.4
+        self._abort = ""
+        self.active = False
+        self.outcome = ""
+        self._thread = threading.Thread(target=self._run, name="jog", daemon=True)
+
+    def describe_plan(self) -> str:
+        d = f"{self.asked * self.scale:.2f} {self.unit}"
+        if self.limit < self.asked:
+            return (f"jog {self.label}: the guard allows {self.limit * self.scale:.2f} {self.unit} of {d}; "
+                    f"it will stop at the boundary ({self.reason})")
+        return f"jog {self.label}: {d} checked by the guard"
+
+    def start(self, held: float | None, timeout: float) -> None:
+        self._continuous = held is not None
+        self._timeout = timeout
+        if held is not None:
+            self._held_until = held + timeout
+        self.active = True
+        self._thread.start()
+
+    def hold(self) -> None:
+        self._held_until = time.monotonic() + self._timeout
+
+    def release(self) -> None:
+        self._held_until = 0.0
+
+    def abort(self, why: str) -> None:
+        self._abort = why
+
+    def status(self) -> dict[str, Any]:
+        return {"label": self.label, "active": self.active, "travelled": self.s * self.scale, "unit": self.unit,
+                "limit": self.limit * self.scale, "boundary_reason": self.reason if self.limit < self.asked else "",
+                "outcome": self.outcome}
+
+    def _publish(self, s: float) -> None:
+        pos, rot = jog_poses(self.axis, self.p0, self.r0, np.array([self.sign * s]))
+        c = self.console
+        msg = PoseStamped()
+        t = c.get_clock().now().nanoseconds * 1e-9 + c.lead
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t - int(t)) * 1e9)
+        msg.header.frame_id = c.base_frame
+        arrays_to_pose(pos[0], rot[0], msg.pose)
+        c.setpoints.publish(msg)
+
+    def _run(self) -> None:
+        c = self.console
+        dt = 1.0 / c.stream_rate
+        nxt = time.monotonic()
+        settle = 0
+        try:
+            while True:
+                now = time.monotonic()
+                if self._abort:
+                    self.outcome = f"aborted: {self._abort}"
+                    return  # stop: the driver's own controlled stop takes over
+                held = (now <= self._held_until) if self._continuous and self._held_until is not None else True
+                self.s, self.v = self.profile.advance(self.s, self.v, dt, self.limit, held)
+                self._publish(self.s)
+                if self.v == 0.0 and (self.s >= self.limit or not held):
+                    settle += 1
+                    if settle > int(0.3 * c.stream_rate):  # the last setpoint a few more times, then done
+                        break
+                nxt += dt
+                time.sleep(max(0.0, nxt - time.monotonic()))
+                if time.monotonic() - nxt > 0.5:  # fell far behind (a stalled machine): resynchronise
+                    nxt = time.monotonic()
+            travelled = f"{self.s * self.scale:.2f} {self.unit}"
+            if self.s >= self.limit and self.limit < self.asked:
+                self.outcome = f"stopped at the workspace boundary after {travelled}: {self.reason}"
+                c.say(f"jog {self.label}: {self.outcome}", "warn")
+            else:
+                self.outcome = f"done: {travelled}"
+                c.say(f"jog {self.label}: {self.outcome}")
+        finally:
+            self.active = False
+
+
+def _finite(value: Any, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
+        raise RequestError(f"{field} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"not JSON: {type(obj).__name__}")
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(OperatorConsole, "operator_console", args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
