@@ -207,3 +207,28 @@ def test_the_compiled_actuator_period_is_its_numpy_twin(seed: int, servo_on: boo
         banks[1].step_reference(x_d, v_d, a_d, load, servo_on)
     for name in ("x", "v", "force", "integral", "measured", "measured_velocity"):
         assert np.allclose(getattr(banks[0], name), getattr(banks[1], name), rtol=1e-12, atol=1e-12), name
+
+
+def test_a_trajectory_after_a_jog_ends_where_it_ends_not_back_at_the_jog(cell: AsBuiltCell) -> None:
+    """Found by the operator console's browser test: after a jog stream had ended (at rest, its last
+    setpoints still held by the driver), a trajectory ran to its end and the driver then went back to
+    the jog's last setpoint, a step of the whole trajectory's length. The trajectory takes over the
+    stream: at its end the driver holds the trajectory's end."""
+    drv = SimulatedDriver(cell, seed=8)
+    drv.enable()
+    x0 = drv.x_d.copy()
+    t = 0.0
+    for k in range(60):  # a 0.4 mm jog at 50 Hz, then held
+        t = (k + 1) * 0.02
+        assert drv.setpoint(t, x0 + 1e-5 * min(k, 40) * DIRECTION, arrival=t)[0]
+        drv.step_many(np.arange(1, 21) * 1e-3 + t - 0.02)
+    drv.step_many(np.arange(1, 1001) * 1e-3 + t)  # a second at rest after the stream's last setpoint
+    x1 = drv.x_d.copy()
+    for seg in segments(x1, t + 1.2):
+        ok, why = drv.offer_segment(seg)
+        assert ok, why
+    drv.step_many(np.arange(1, 4001) * 1e-3 + t + 1.0)
+    assert drv.queue.state == TrajectoryState.DONE and drv.state == DriveState.ENABLED
+    end = x1 + 0.05 * DIRECTION
+    assert np.abs(drv.x_d - end).max() < 1e-9, (drv.x_d - end) * 1e3
+    assert np.abs(drv.measured - end).max() < 20e-6

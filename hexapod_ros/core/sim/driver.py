@@ -309,7 +309,11 @@ class SimulatedDriver:
                            "(setpoints are still due)")
         running = self.queue.active and self.queue.trajectory_id == seg.trajectory_id
         ok, why = self.queue.offer(seg, self.time, self.x_d, not self.moving, (self.stroke_min, self.stroke_max))
-        if not ok and running:
+        if ok:
+            # the trajectory takes over from a jog stream that has ended: its last setpoints, still
+            # held, must not pull the legs back to where the jog ended once the trajectory is done
+            self._clear_stream()
+        elif running:
             self.stop(why)
         return ok, why
 
