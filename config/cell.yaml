@@ -53,3 +53,22 @@
     max_setpoint_jump: 0.002          # m
     stop_deceleration: 2.0            # m/s^2
     stop_jerk: 100.0                  # m/s^3
+/**/operator_console:
+  ros__parameters:
+    host: "127.0.0.1"                 # loopback: this machine only; another address needs the token (README)
+    port: 8080                        # TCP
+    token: ""                         # off loopback: '' = drawn at start-up and logged
+    read_only: false                  # true: monitoring only (STOP still works)
+    update_rate: 20.0                 # Hz, snapshots to the page
+    work_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # as the planner's: x, y, z (m), phi, theta, sigma (rad)
+    tool_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # as the planner's: the pivot of rotation jogs
+    jog_linear_speed: 0.01            # m/s
+    jog_angular_speed: 0.02           # rad/s
+    jog_linear_acceleration: 0.05     # m/s^2
+    jog_angular_acceleration: 0.1     # rad/s^2
+    jog_max_travel: 0.3               # m (rad) one continuous jog may go before the button is pressed again
+    jog_stream_rate: 50.0             # Hz of the jog stream (the guard checks each setpoint)
+    jog_lead: 0.1                     # s each setpoint is stamped ahead
+    jog_hold_timeout: 0.4             # s: the page renews a held jog every 0.1 s; without it the jog stops
+    bag_dir: "bags"                   # recordings started from the page
+    signal_seconds: 600.0             # s of signals kept for the plots and the CSV export

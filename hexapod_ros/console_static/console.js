@@ -292,7 +292,8 @@ function render(s) {
   $("trk-count").textContent = tr.measurements;
   $("trk-last").textContent = tr.last ? `${tr.last.name}${tr.last.valid ? "" : " (invalid: " + tr.last.message + ")"}` : "-";
   const rec = s.recording;
-  $("rec-status").textContent = rec ? `${rec.running ? "recording" : "stopped"}: ${rec.path} (${rec.topics.length} topics)` : "not recording";
+  $("rec-status").textContent = !rec ? "not recording" : (rec.state === "starting"
+    ? `starting the recorder for ${rec.path} ...` : `${rec.state}: ${rec.path} (${rec.recording_topics.length} of ${rec.topics.length} topics)`);
   messages(s.messages || [], "messages");
   initSignals(Object.keys(s.signals || {}));
   recordHistory(s.signals);

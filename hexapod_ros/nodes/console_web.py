@@ -178,6 +178,10 @@ def _clean(obj: Any) -> Any:
     """JSON-safe: NaN and inf become None (the page shows them as absent)."""
     import math
 
+    import numpy as np
+
+    if isinstance(obj, np.generic):
+        obj = obj.item()
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):

@@ -26,7 +26,6 @@ import math
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -301,7 +300,7 @@ class OperatorConsole(Node):
                            for n in SIGNALS}
         self._seq += 1
         snap["seq"] = self._seq
-        text = json.dumps(_clean(snap), allow_nan=False, default=_json_default)
+        text = json.dumps(_clean(snap), allow_nan=False)
         with self._lock:
             self._snapshot = snap
         self.server.publish(text)
@@ -540,8 +539,18 @@ class OperatorConsole(Node):
         if rec is None:
             return None
         proc = rec["proc"]
-        return {"name": rec["name"], "path": rec["path"], "topics": rec["topics"],
-                "running": proc.poll() is None, "exit_code": proc.poll(), "since": rec["since"]}
+        running = proc.poll() is None
+        if running and len(rec["recording"]) < len(rec["topics"]):
+            # the recorder says in its log which topics it has subscribed ("recording /x [type]")
+            try:
+                text = Path(rec["log"].name).read_text(errors="replace")
+            except OSError:
+                text = ""
+            rec["recording"] = sorted(set(re.findall(r"recording (/\S+) \[", text)))
+        state = ("recording" if rec["recording"] else "starting") if running else "stopped"
+        return {"name": rec["name"], "path": rec["path"], "topics": rec["topics"], "state": state,
+                "recording_topics": rec["recording"], "running": running, "exit_code": proc.poll(),
+                "since": rec["since"]}
 
     def _record_start(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         bag = body.get("name")
@@ -571,7 +580,7 @@ class OperatorConsole(Node):
         log = open(self.bag_dir / f"{bag}.recorder.log", "wb")
         proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ))
         self._recording = {"name": bag, "path": str(path), "topics": topics, "proc": proc, "log": log,
-                           "since": time.time()}
+                           "since": time.time(), "recording": []}
         self.say(f"recording {len(topics)} topics into {path}")
         return {"ok": True, "message": f"recording into {path}", "path": str(path)}
 
@@ -709,18 +718,6 @@ def _finite(value: Any, field: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
         raise RequestError(f"{field} must be a finite number, got {value!r}")
     return float(value)
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    raise TypeError(f"not JSON: {type(obj).__name__}")
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    with socket.socket() as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,354 @@
+"""The operator console in a real browser (Debian's headless Chromium driven by Playwright) on the live cell.
+
+The cell's four nodes and operator_console run as processes on this session's domain; a plain rclpy
+client moves the platform and checks every motion on /hexapod/joint_states through its own forward
+kinematics, never on the page's numbers. Tests run in file order (module-scoped cell and page).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+import subprocess
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from test_node_cell import Client, _ready
+
+from conftest import CONFIG, ROOT, VENV_BIN, node_env, wait_for
+from hexapod_ros.cli.cell import CELL_NODES, Cell
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.orientation import rotation_angle_between
+
+DOCS = ROOT / "docs"
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _chromium() -> str:
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        pytest.fail("no chromium on PATH: `make setup` installs Debian's chromium (apt-get install chromium)")
+    return exe
+
+
+@pytest.fixture(scope="module")
+def console_cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Cell, str, Path]]:
+    port = _free_port()
+    bags = tmp_path_factory.mktemp("console_bags")
+    c = Cell(CONFIG / "cell.yaml", log_dir=tmp_path_factory.mktemp("console_cell"),
+             nodes=(*CELL_NODES, "operator_console"),
+             extra_args={"operator_console": ["-p", f"port:={port}", "-p", f"bag_dir:={bags}",
+                                              "-p", "jog_linear_speed:=0.02"]})
+    c.start()
+    url = f"http://127.0.0.1:{port}/"
+    console = next(p for p in c.procs if p.name == "operator_console")
+    assert wait_for(lambda: "serving on" in console.tail(50) or console.proc.poll() is not None, 30.0), console.tail()
+    assert console.proc.poll() is None, console.tail()
+    yield c, url, bags
+    codes = c.stop()
+    logs = "\n".join(f"--- {p.name}\n{p.tail(30)}" for p in c.procs)
+    assert all(code == 0 for code in codes.values()), f"{codes}\n{logs}"
+
+
+@pytest.fixture(scope="module")
+def client(console_cell: tuple[Cell, str, Path], rclpy_node: object) -> Iterator[Client]:
+    c = Client()
+    yield c
+    c.close()
+
+
+@pytest.fixture(scope="module")
+def page(console_cell: tuple[Cell, str, Path]) -> Iterator[Any]:
+    from playwright.sync_api import sync_playwright
+
+    exe = _chromium()
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=exe, args=["--no-sandbox"])
+        pg = browser.new_page(viewport={"width": 1400, "height": 900})
+        errors: list[str] = []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.goto(console_cell[1])
+        pg.wait_for_function("window.hexapodConsole && window.hexapodConsole.updates > 3", timeout=20000)
+        yield pg
+        browser.close()
+        assert not errors, f"errors in the page: {errors}"
+
+
+def _fk(client: Client, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
+    """The platform pose now, from the newest joint state (the test's own FK)."""
+    with client.lock:
+        legs = client.joints[-1][1]
+    fk = kin.forward(legs)
+    assert fk.success[0]
+    return fk.position[0], fk.rotation[0]
+
+
+def _at_rest(client: Client, kin: Kinematics, tol: float = 5e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Wait until two poses 0.3 s apart agree within tol (m), then return the pose."""
+    end = time.monotonic() + 30.0
+    prev = _fk(client, kin)
+    while time.monotonic() < end:
+        time.sleep(0.3)
+        cur = _fk(client, kin)
+        if np.abs(cur[0] - prev[0]).max() < tol and client.latest["driver"].trajectory_state != 2:
+            return cur
+        prev = cur
+    raise AssertionError("the platform did not come to rest")
+
+
+def _move(client: Client, target: np.ndarray, rotation: np.ndarray, scaling: float = 1.0) -> Any:
+    from geometry_msgs.msg import Pose
+    from hexapod_interfaces.action import ExecutePath
+
+    from hexapod_ros.nodes.conversions import arrays_to_pose
+
+    goal = ExecutePath.Goal(path_type=ExecutePath.Goal.LINEAR, frame="base", velocity_scaling=scaling)
+    goal.waypoints = [arrays_to_pose(target, rotation, Pose())]
+    return client.send(goal)
+
+
+def _page_pose(page: Any) -> np.ndarray:
+    return np.array([float(page.inner_text(f"#pose-{k}")) for k in "xyz"]) * 1e-3
+
+
+def _status(page: Any, sel: str, pattern: str, timeout: float = 20.0) -> str:
+    end = time.monotonic() + timeout
+    text = ""
+    while time.monotonic() < end:
+        text = page.inner_text(sel)
+        if re.search(pattern, text):
+            return text
+        time.sleep(0.1)
+    raise AssertionError(f"{sel} never matched {pattern!r}; last: {text!r}")
+
+
+def _post(url: str, body: Any, token: str | None = None, content_type: str = "application/json") -> tuple[int, Any]:
+    data = body if isinstance(body, bytes) else json.dumps(body).encode()
+    req = urllib.request.Request(url + "api/command", data=data, method="POST", headers={"Content-Type": content_type})
+    if token is not None:
+        req.add_header("X-Hexapod-Token", token)
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as e:
+        return e.code, json.loads(e.read() or b"{}")
+
+
+def test_the_page_follows_a_move_made_by_another_client(client: Client, page: Any, kin: Kinematics) -> None:
+    _ready(client)
+    p0, r0 = _at_rest(client, kin)
+    assert np.abs(_page_pose(page) - p0).max() < 0.01e-3  # the readout shows 3 decimals of mm
+    handle = _move(client, p0 + np.array([0.02, 0.0, 0.0]), r0)
+    assert handle.accepted
+    res = client.wait(handle.get_result_async(), 30.0).result
+    assert res.error_code == 0, res.error_string
+    p1, r1 = _at_rest(client, kin)
+    assert abs(p1[0] - p0[0] - 0.02) < 0.05e-3
+    assert wait_for(lambda: np.abs(_page_pose(page) - p1).max() < 0.01e-3, 5.0), (_page_pose(page), p1)
+    last = page.evaluate("window.hexapodConsole.last")
+    b = np.array(last["platform_joints_m"])
+    assert np.abs(b - (p1 + kin.geometry.platform_joints @ r1.T)).max() < 0.02e-3  # the 3-D view's joints
+    DOCS.mkdir(exist_ok=True)
+    page.screenshot(path=str(DOCS / "console_monitoring.png"))
+
+
+def test_a_step_jog_moves_the_platform_by_the_step(client: Client, page: Any, kin: Kinematics) -> None:
+    p0, r0 = _at_rest(client, kin)
+    accepted = client.latest["driver"].setpoints_accepted
+    page.click("button[data-view=jog]")
+    page.fill("#jog-step-mm", "3")
+    page.check("input[name=jog-mode][value=step]")
+    page.dispatch_event("#jog-y-plus", "pointerdown")
+    _status(page, "#jog-status", r"done: 3\.00 mm")
+    p1, r1 = _at_rest(client, kin)
+    assert np.abs(p1 - p0 - np.array([0.0, 0.003, 0.0])).max() < 0.03e-3, (p1 - p0) * 1e3
+    assert float(rotation_angle_between(r0[None], r1[None])[0]) < 2e-5
+    # the jog went through the guard's stream: the driver takes commands from the guard only
+    assert client.latest["driver"].setpoints_accepted > accepted + 20
+    # a rotation step about the pivot (the tool frame's origin: the platform centre by default)
+    page.fill("#jog-step-deg", "0.5")
+    page.dispatch_event("#jog-rz-plus", "pointerdown")
+    _status(page, "#jog-status", r"jog base rz: done: 0\.50 deg")
+    p2, r2 = _at_rest(client, kin)
+    assert np.abs(p2 - p1).max() < 0.03e-3
+    assert abs(math.degrees(float(rotation_angle_between(r1[None], r2[None])[0])) - 0.5) < 0.005
+    assert abs((r2 @ r1.T)[2, 2] - 1.0) < 1e-8  # about the base z axis
+
+
+def test_a_held_jog_moves_while_held_and_stops_when_released(client: Client, page: Any, kin: Kinematics) -> None:
+    p0, _ = _at_rest(client, kin)
+    page.check("input[name=jog-mode][value=hold]")
+    page.dispatch_event("#jog-x-minus", "pointerdown")
+    time.sleep(1.5)
+    mid, _ = _fk(client, kin)
+    page.dispatch_event("#jog-x-minus", "pointerup")
+    p1, _ = _at_rest(client, kin)
+    moved = p0[0] - p1[0]
+    assert mid[0] < p0[0] - 0.01  # moving while held (0.02 m/s after a 0.4 s ramp)
+    # after the release it decelerates at 0.05 m/s^2 from at most 0.02 m/s: at most 4 mm more, plus
+    # the page's and the stream's delays (0.2 s at 0.02 m/s)
+    assert 0.0 < moved - (p0[0] - mid[0]) < 0.008, moved
+    assert abs(p1[1] - p0[1]) < 0.03e-3 and abs(p1[2] - p0[2]) < 0.03e-3
+    page.check("input[name=jog-mode][value=step]")
+
+
+def test_a_jog_beyond_the_workspace_stops_at_the_boundary_with_the_guard_reason(client: Client, page: Any,
+                                                                               kin: Kinematics) -> None:
+    p0, r0 = _at_rest(client, kin)
+    handle = _move(client, np.array([p0[0], p0[1], kin.home_position[2] + 0.265]), r0)
+    res = client.wait(handle.get_result_async(), 60.0).result
+    d = client.latest["driver"]
+    assert res.error_code == 0, (res.error_string, d.trajectory_message, d.segments_refused, d.state_name,
+                                 d.trajectory_id, d.trajectory_state, d.segments_accepted, d.trajectory_time,
+                                 d.trajectory_queued_until, d.trajectory_offset, d.setpoints_accepted)
+    p1, _ = _at_rest(client, kin)
+    accepted = client.latest["driver"].setpoints_refused
+    page.fill("#jog-step-mm", "50")
+    page.dispatch_event("#jog-z-plus", "pointerdown")
+    text = _status(page, "#jog-status", r"stopped at the workspace boundary", 30.0)
+    assert "stroke" in text, text
+    p2, r2 = _at_rest(client, kin)
+    legs = kin.leg_lengths(p2[None], r2[None])[0]
+    g = kin.geometry
+    assert 0.005 < p2[2] - p1[2] < 0.05  # it went up, and not the whole 50 mm
+    assert np.all(legs <= g.stroke_max + 1e-6) and np.max(legs - g.stroke_max) > -0.002, legs - g.stroke_max
+    # the guard never had to refuse: the console stopped the jog at the boundary it had checked
+    assert client.latest["guard"].forwarding and client.latest["driver"].setpoints_refused == accepted
+    page.screenshot(path=str(DOCS / "console_jogging.png"))
+    handle = _move(client, p0, r0)
+    assert client.wait(handle.get_result_async(), 60.0).result.error_code == 0
+
+
+def test_the_stop_button_stops_a_move_in_progress(client: Client, page: Any, kin: Kinematics) -> None:
+    p0, r0 = _at_rest(client, kin)
+    target = p0 + np.array([0.0, 0.0, -0.15])
+    handle = _move(client, target, r0, scaling=0.3)
+    assert handle.accepted
+    assert wait_for(lambda: client.latest["driver"].moving and client.latest["driver"].trajectory_state == 2, 10.0)
+    time.sleep(1.0)
+    page.click("#stop")
+    res = client.wait(handle.get_result_async(), 30.0).result
+    assert res.error_code != 0  # it did not reach its goal
+    p1, _ = _at_rest(client, kin)
+    assert p0[2] - p1[2] > 0.5e-3 and p1[2] - target[2] > 0.1, (p0[2] - p1[2], p1[2] - target[2])
+    _ready(client)  # enable again for what follows
+
+
+def test_a_recording_started_from_the_page_is_a_bag_both_readers_read(console_cell: tuple[Cell, str, Path],
+                                                                      client: Client, page: Any,
+                                                                      kin: Kinematics) -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+
+    bags = console_cell[2]
+    page.click("button[data-view=daq]")
+    page.check("#daq-signals input[value=tracking_error]")
+    page.fill("#rec-name", "from_the_page")
+    page.click("#rec-start")
+    _status(page, "#rec-status", r"^recording: .*\(5 of", 30.0)  # every topic that has a publisher
+    time.sleep(1.5)
+    page.click("button[data-view=jog]")
+    page.fill("#jog-step-mm", "2")
+    page.dispatch_event("#jog-x-plus", "pointerdown")
+    _status(page, "#jog-status", r"done: 2\.00 mm")
+    page.click("button[data-view=daq]")
+    time.sleep(1.0)
+    page.screenshot(path=str(DOCS / "console_daq.png"))
+    page.click("#rec-stop")
+    _status(page, "#rec-status", r"^stopped")
+    path = bags / "from_the_page"
+    with AnyReader([path]) as reader:
+        counts: dict[str, int] = {}
+        for conn, _t, raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == "/hexapod/joint_states":
+                reader.deserialize(raw, conn.msgtype)
+    assert counts.get("/hexapod/joint_states", 0) > 150 and counts.get("/hexapod/driver/state", 0) > 20, counts
+    assert counts.get("/hexapod/planner/setpoint", 0) > 20, counts  # the jog's stream, recorded
+    mcap_file = next(path.glob("*.mcap"))
+    with open(mcap_file, "rb") as f:
+        n = sum(1 for _s, ch, _m, _msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+                if ch.topic == "/hexapod/joint_states")
+    assert n == counts["/hexapod/joint_states"]
+
+
+def test_the_csv_of_a_window_downloads_from_the_page(page: Any) -> None:
+    page.fill("#csv-seconds", "5")
+    page.dispatch_event("#csv-seconds", "input")
+    href = page.get_attribute("#csv-link", "href")
+    assert href is not None and "seconds=5" in href and "tracking_error" in href
+    with page.expect_download() as dl:
+        page.click("#csv-link")
+    text = Path(dl.value.path()).read_text()
+    legs = [r.split(",") for r in text.splitlines() if r.startswith("leg_lengths,")]
+    times = [float(r[1]) for r in legs]
+    assert 300 < len(legs) < 700, len(legs)  # 5 s at 100 Hz
+    assert max(times) - min(times) < 5.01 and all(1.1 < float(x) < 1.7 for x in legs[-1][2:])
+    assert "signal,time_s,leg_1_m_" not in text and "signal,time_s,leg_1_m," in text
+
+
+def test_bad_commands_are_answered_with_the_field_and_the_console_keeps_serving(
+        console_cell: tuple[Cell, str, Path]) -> None:
+    url = console_cell[1]
+    for body, status, words in (
+        ({"command": "jog_step", "axis": "y", "distance": "abc"}, 400, "distance must be a finite number"),
+        ({"command": "jog_step", "axis": "w", "distance": 0.001}, 400, "axis must be one of"),
+        ({"command": "jog_step", "axis": "y", "distance": 0.5}, 400, "at most 0.05"),
+        ({"command": "jog_start", "axis": "x", "direction": 2}, 400, "direction must be 1 or -1"),
+        ({"command": "goto", "position_m": [0, 0]}, 400, "position_m and tt_rad must be 3 numbers"),
+        ({"command": "calibrate", "step": "everything"}, 400, "step must be one of"),
+        ({"command": "record_start", "name": "../etc"}, 400, "plain bag name"),
+        ({"command": "record_start", "name": "x", "signals": ["nope"]}, 400, "unknown 'nope'"),
+        ({"command": "fly"}, 400, "unknown 'fly'"),
+        ({"command": 7}, 400, "command must be a string"),
+    ):
+        code, out = _post(url, body)
+        assert code == status and words in out["message"], (body, code, out)
+    code, _ = _post(url, b'{"command": "enable"}', content_type="text/plain")
+    assert code in (415, 422)  # a cross-site form post is not a command
+    code, _ = _post(url, b"[1, 2]")
+    assert code == 422
+    with urllib.request.urlopen(url + "api/state", timeout=5) as r:
+        assert r.status == 200 and json.loads(r.read())["driver"]["state"] == "ENABLED"
+    req = urllib.request.Request(url + "api/state", headers={"Origin": "http://evil.example"})
+    with pytest.raises(urllib.error.HTTPError) as exc:
+        urllib.request.urlopen(req, timeout=5)
+    assert exc.value.code == 403
+
+
+def test_off_loopback_every_command_needs_the_token(console_cell: tuple[Cell, str, Path], tmp_path: Path) -> None:
+    port = _free_port()
+    token = "console-test-token-123"
+    proc = subprocess.Popen([str(VENV_BIN / "operator_console"), "--ros-args", "-r", "__node:=operator_console_remote",
+                             "-p", "host:=0.0.0.0", "-p", f"port:={port}", "-p", f"token:={token}"],
+                            stdout=open(tmp_path / "remote.log", "wb"), stderr=subprocess.STDOUT, env=node_env())
+    try:
+        url = f"http://127.0.0.1:{port}/"
+        assert wait_for(lambda: "serving on" in (tmp_path / "remote.log").read_text(), 30.0)
+        code, out = _post(url, {"command": "guard_reset"})
+        assert code == 401 and "needs its token" in out["message"]
+        code, out = _post(url, {"command": "guard_reset"}, token="console-test-token-124")
+        assert code == 401 and "wrong token" in out["message"]
+        code, out = _post(url, {"command": "guard_reset"}, token=token)
+        assert code == 200 and out["ok"], out
+        with urllib.request.urlopen(url + "api/state", timeout=5) as r:  # reading stays open
+            assert json.loads(r.read())["needs_token"] is True
+    finally:
+        proc.send_signal(2)
+        assert proc.wait(15) == 0
