@@ -70,5 +70,6 @@
     jog_stream_rate: 50.0             # Hz of the jog stream (the guard checks each setpoint)
     jog_lead: 0.1                     # s each setpoint is stamped ahead
     jog_hold_timeout: 0.4             # s: the page renews a held jog every 0.1 s; without it the jog stops
+    full_rate_signals: false          # true: leg lengths and forces at the joint states' 100 Hz (costs CPU; else 20 Hz)
     bag_dir: "bags"                   # recordings started from the page
     signal_seconds: 600.0             # s of signals kept for the plots and the CSV export

@@ -190,6 +190,29 @@ def test_a_step_jog_moves_the_platform_by_the_step(client: Client, page: Any, ki
     assert abs((r2 @ r1.T)[2, 2] - 1.0) < 1e-8  # about the base z axis
 
 
+def test_go_to_a_pose_checks_it_with_the_guard_then_moves_there(client: Client, page: Any, kin: Kinematics) -> None:
+    p0, r0 = _at_rest(client, kin)
+    page.click("#goto-here")
+    assert abs(float(page.input_value("#goto-x")) - p0[0] * 1e3) < 0.01
+    page.fill("#goto-z", f"{(p0[2] + 0.40) * 1e3:.3f}")  # 400 mm up: beyond the stroke
+    page.click("#goto-check")
+    text = _status(page, "#goto-status", r"refuses")
+    assert "stroke" in text
+    page.click("#goto-go")
+    _status(page, "#goto-status", r"refuses")
+    p1, _ = _at_rest(client, kin)
+    assert np.abs(p1 - p0).max() < 5e-6  # nothing moved
+    page.fill("#goto-z", f"{(p0[2] + 0.01) * 1e3:.3f}")
+    page.fill("#goto-y", f"{(p0[1] - 0.005) * 1e3:.3f}")
+    page.click("#goto-check")
+    _status(page, "#goto-status", r"accepts")
+    page.click("#goto-go")
+    _status(page, "#goto-status", r"go-to: done", 30.0)
+    p2, r2 = _at_rest(client, kin)
+    assert np.abs(p2 - (p0 + np.array([0.0, -0.005, 0.01]))).max() < 0.02e-3, (p2 - p0) * 1e3
+    assert float(rotation_angle_between(r0[None], r2[None])[0]) < 1e-4  # the pose's angles, as filled in
+
+
 def test_a_held_jog_moves_while_held_and_stops_when_released(client: Client, page: Any, kin: Kinematics) -> None:
     p0, _ = _at_rest(client, kin)
     page.check("input[name=jog-mode][value=hold]")
@@ -261,7 +284,8 @@ def test_a_recording_started_from_the_page_is_a_bag_both_readers_read(console_ce
     page.check("#daq-signals input[value=tracking_error]")
     page.fill("#rec-name", "from_the_page")
     page.click("#rec-start")
-    _status(page, "#rec-status", r"^recording: .*\(5 of", 30.0)  # every topic that has a publisher
+    # the recorder has subscribed the topics of the cell (at least those with a publisher)
+    _status(page, "#rec-status", r"^recording: .*\([5-7] of 7", 30.0)
     time.sleep(1.5)
     page.click("button[data-view=jog]")
     page.fill("#jog-step-mm", "2")
@@ -288,7 +312,7 @@ def test_a_recording_started_from_the_page_is_a_bag_both_readers_read(console_ce
     assert n == counts["/hexapod/joint_states"]
 
 
-def test_the_csv_of_a_window_downloads_from_the_page(page: Any) -> None:
+def test_the_csv_of_a_window_downloads_from_the_page(client: Client, page: Any) -> None:
     page.fill("#csv-seconds", "5")
     page.dispatch_event("#csv-seconds", "input")
     href = page.get_attribute("#csv-link", "href")
@@ -298,8 +322,9 @@ def test_the_csv_of_a_window_downloads_from_the_page(page: Any) -> None:
     text = Path(dl.value.path()).read_text()
     legs = [r.split(",") for r in text.splitlines() if r.startswith("leg_lengths,")]
     times = [float(r[1]) for r in legs]
-    assert 300 < len(legs) < 700, len(legs)  # 5 s at 100 Hz
-    assert max(times) - min(times) < 5.01 and all(1.1 < float(x) < 1.7 for x in legs[-1][2:])
+    assert 20 <= len(legs) < 130, len(legs)  # 5 s of driver states: 5 Hz at rest, 20 Hz moving
+    assert max(times) - min(times) < 5.01 and np.all(np.diff(times) > 0)
+    assert np.allclose([float(x) for x in legs[-1][2:]], client.latest["driver"].position, atol=2e-6)
     assert "signal,time_s,leg_1_m_" not in text and "signal,time_s,leg_1_m," in text
 
 

@@ -78,8 +78,11 @@ def _run_steps(call: Any, steps: tuple[str, ...], result: dict[str, Any], say: A
 def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1.0, validation_poses: int = 8,
                  topics: list[str] | None = None, say: Any = None, config: Path | None = None,
                  extra: dict[str, list[str]] | None = None, steps: tuple[str, ...] = STEPS,
-                 geometry: str = "", as_built: str = "", namespace: str = "") -> dict[str, Any]:
+                 geometry: str = "", as_built: str = "", namespace: str = "", console: bool = False) -> dict[str, Any]:
     """Run the campaign (or some of its steps); returns {"bag": path, "steps": [...], "ok": bool}.
+
+    console: start the operator console too (on a free port of 127.0.0.1; its address is said and
+    returned as "console_url"), to watch the campaign in a browser.
 
     geometry: a (calibrated) geometry file loaded by the controller side (kinematics_server,
     workspace_guard, trajectory_planner, calibration); '' = the nominal model. The simulated
@@ -99,7 +102,11 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     if bag_path.exists():
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
     args = _node_args(dict(extra or {}), geometry, as_built, sweep_share, validation_poses, run_id, bag_path, topics)
-    cell = Cell(config, log_dir=bag_path.parent / f"{run_id}-logs", nodes=CAMPAIGN_NODES, extra_args=args,
+    nodes: tuple[str, ...] = CAMPAIGN_NODES
+    if console:
+        nodes = (*nodes, "operator_console")
+        args.setdefault("operator_console", []).extend(["-p", "port:=0", "-p", f"bag_dir:={bag_path.parent}"])
+    cell = Cell(config, log_dir=bag_path.parent / f"{run_id}-logs", nodes=nodes, extra_args=args,
                 namespace=namespace)
     result: dict[str, Any] = {"bag": str(bag_path), "run_id": run_id, "steps": [], "ok": False}
     own_context = not rclpy.utilities.ok()
@@ -122,6 +129,12 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     t0 = time.monotonic()
     try:
         say(f"campaign {run_id}: cell, tracker, calibration and recorder started; bag {bag_path}")
+        if console:
+            from hexapod_ros.cli.cell import console_url
+
+            result["console_url"] = console_url(cell)
+            say(f"operator console at {result['console_url']} (open it in a browser to watch the campaign)"
+                if result["console_url"] else "the operator console did not start (see its log)")
         # wait until every node serves, then let the start-up load (seven processes importing numpy
         # and scipy on a small machine) die down before the first motion
         for srv in ("hexapod/driver/enable", "tracker/measure", "hexapod/guard/check_trajectory",

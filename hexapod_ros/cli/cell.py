@@ -205,14 +205,34 @@ def as_built_args(as_built: str) -> dict[str, list[str]]:
     return {"joint_driver_sim": ["-p", f"as_built_file:={path}"]}
 
 
+def with_console(nodes: tuple[str, ...], console: bool) -> tuple[str, ...]:
+    """`--console`: the operator console too (once)."""
+    return (*nodes, "operator_console") if console and "operator_console" not in nodes else nodes
+
+
+def console_url(cell: Cell, timeout: float = 20.0) -> str:
+    """The console's address, as its log says it once it serves ('' if it does not within timeout)."""
+    import re
+
+    proc = next((p for p in cell.procs if p.name == "operator_console"), None)
+    end = time.monotonic() + timeout
+    while proc is not None and time.monotonic() < end and proc.proc.poll() is None:
+        m = re.search(r"serving on (http://\S+)", proc.tail(40))
+        if m:
+            return m.group(1)
+        time.sleep(0.1)
+    return ""
+
+
 def run_cell(config: str | None = None, enable: bool = False, status_period: float = 1.0,
-             duration: float = 0.0, as_built: str = "", namespace: str = "", nodes: str = "") -> int:
+             duration: float = 0.0, as_built: str = "", namespace: str = "", nodes: str = "",
+             console: bool = False) -> int:
     """The `hexapod cell` command. duration > 0 stops after that many seconds (for scripts)."""
     from hexapod_ros.core.errors import HexapodError
 
     try:
         cell = Cell(Path(config) if config else None, extra_args=as_built_args(as_built), namespace=namespace,
-                    nodes=parse_nodes(nodes))
+                    nodes=with_console(parse_nodes(nodes), console))
     except (FileNotFoundError, HexapodError) as exc:
         print(f"hexapod cell: {exc}", file=sys.stderr)
         return 2
@@ -227,6 +247,10 @@ def run_cell(config: str | None = None, enable: bool = False, status_period: flo
     where = f" in namespace {cell.namespace}" if cell.namespace != "/" else ""
     print(f"hexapod cell: started {', '.join(cell.nodes)}{where} (config {cell.config}; logs in {cell.log_dir}). "
           "Ctrl-C stops all.", flush=True)
+    if "operator_console" in cell.nodes:
+        url = console_url(cell)
+        print(f"hexapod cell: operator console at {url}" if url else
+              "hexapod cell: the operator console did not start (see its log)", flush=True)
     monitor = None
     code = 0
     try:
@@ -280,8 +304,10 @@ def register(sub: Any) -> None:
                       "a cell spread over two machines runs part of them on each")
     cell.add_argument("--namespace", default="", help="run every node (and every name) in this ROS namespace "
                       "(default: the root namespace)")
+    cell.add_argument("--console", action="store_true", help="start the operator console too (a web page on "
+                      "127.0.0.1:8080 by default; its address is printed)")
     cell.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (default: run until Ctrl-C)")
     cell.add_argument("--as-built", metavar="FILE", default="",
                       help="the simulated machine (format of config/as_built_sim.yaml; default: that file)")
     cell.set_defaults(run=lambda a: run_cell(a.config, enable=a.enable, duration=a.duration, as_built=a.as_built,
-                                                   namespace=a.namespace, nodes=a.nodes))
+                                                   namespace=a.namespace, nodes=a.nodes, console=a.console))

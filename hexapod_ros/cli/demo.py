@@ -396,6 +396,8 @@ def register(sub: Any) -> None:
     demo.add_argument("--as-built", metavar="FILE", default="",
                       help="the simulated machine the campaign measures and the calibration is checked against "
                       "(format of config/as_built_sim.yaml; default: that file)")
+    demo.add_argument("--no-console", action="store_true", help="do not start the operator console with the "
+                      "campaign (by default it serves on a free port of 127.0.0.1 and its address is printed)")
     demo.set_defaults(run=run)
 
 
@@ -404,5 +406,6 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--sweep-share must be in (0, 1] and --validation-poses >= 1, got {args.sweep_share}, "
                        f"{args.validation_poses}")
     camp = None if args.no_campaign else {"bag_dir": args.bag_dir, "sweep_share": args.sweep_share,
-                                          "validation_poses": args.validation_poses, "as_built": args.as_built}
+                                          "validation_poses": args.validation_poses, "as_built": args.as_built,
+                                          "console": not args.no_console}
     return int(run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses, campaign=camp))

@@ -151,6 +151,11 @@ def make_app(srv: ConsoleServer) -> Any:
             return refused(401 if "token" in str(exc) else 403, str(exc))
         except HexapodError as exc:
             return refused(400, str(exc))
+        except Exception as exc:  # a bug: logged with its traceback, answered, and the console keeps serving
+            import traceback
+
+            console.get_logger().error(f"command {body.get('command')!r} failed (a bug):\n{traceback.format_exc()}")
+            return refused(500, f"internal error in '{body.get('command')}': {type(exc).__name__}: {exc}")
         return JSONResponse(_clean(out))
 
     @app.websocket("/ws")

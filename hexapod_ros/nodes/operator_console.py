@@ -58,6 +58,7 @@ from hexapod_ros.nodes.common import (
     make_action_client,
     run_node,
     service_qos,
+    wait_until_matched,
 )
 from hexapod_ros.nodes.console_web import ConsoleServer, _clean
 from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, stream_reader_qos
@@ -148,6 +149,9 @@ class OperatorConsole(Node):
         self.declare_parameter("jog_lead", 0.1, d(description="s each setpoint is stamped ahead", **ro))
         self.declare_parameter("jog_hold_timeout", 0.4, d(description="s without a hold from the page ends a "
                                                                       "continuous jog (dead man)"))
+        self.declare_parameter("full_rate_signals", False, d(description="subscribe the joint states (100 Hz) for "
+                                                                     "leg lengths and forces at full rate (costs CPU)",
+                                                         **ro))
         self.declare_parameter("bag_dir", "bags", d(description="where recordings go", **ro))
         self.declare_parameter("signal_seconds", 600.0, d(description="s of signals kept for plots and CSV", **ro))
         g = self.get_parameter
@@ -192,10 +196,16 @@ class OperatorConsole(Node):
         self.create_subscription(TrackerMeasurement, "tracker/measurements", self._on_tracker, 100)
         self.setpoints = self.create_publisher(PoseStamped, "hexapod/planner/setpoint", 10)
         ns = self.get_namespace()
-        self._lane = StreamLane("operator_console_joint_states")
-        self._lane.node.create_subscription(JointState, self.resolve_topic_name("hexapod/joint_states"),
-                                            self._on_joint_state, stream_reader_qos(10))
-        self._lane.start()
+        # The page follows the driver's state (20 Hz: encoder legs, tracking errors, forces, servo
+        # statistics in one message). The joint states (100 Hz) cost the console most of its CPU
+        # (a Python callback per message): only `full_rate_signals` subscribes them, for the leg
+        # lengths and forces at full rate in the plots and the CSV.
+        self._lane: StreamLane | None = None
+        if bool(g("full_rate_signals").value):
+            self._lane = StreamLane("operator_console_joint_states")
+            self._lane.node.create_subscription(JointState, self.resolve_topic_name("hexapod/joint_states"),
+                                                self._on_joint_state, stream_reader_qos(10))
+            self._lane.start()
         self.cmd = CommandLane("operator_console_commands", ns)
         n = self.cmd.node
         q = service_qos()
@@ -208,8 +218,13 @@ class OperatorConsole(Node):
             "hexapod/guard/check_trajectory"), qos_profile=q)
         self._cal_cli = {s: n.create_client(Trigger, self.resolve_service_name(f"hexapod/calibration/{s}"),
                                             qos_profile=q) for s in CALIBRATION_STEPS}
-        self._planner = make_action_client(n, ExecutePath, self.resolve_topic_name("hexapod/planner/execute_path"))
-        self.create_timer(1.0 / self.update_rate, self._tick)
+        # the planner's action client exists only while a go-to runs: an action client receives the
+        # feedback and status of every goal of the planner (another client's too), 20 Hz while anything moves
+        self._planner: Any = None
+        # a snapshot follows each driver state (at most `update_rate`); this timer keeps the page at
+        # `update_rate` when driver states come slower (at rest, no driver, a stalled one)
+        self._last_tick = 0.0
+        self.create_timer(1.0 / self.update_rate, self._tick_if_quiet)
         self.server = ConsoleServer(self, str(g("host").value), int(g("port").value))
         self.server.start()
         url = self.server.url
@@ -234,11 +249,24 @@ class OperatorConsole(Node):
 
     def _on_driver(self, msg: DriverState) -> None:
         t = _stamp_s(msg.header.stamp)
+        legs = np.asarray(msg.position, dtype=np.float64)
         with self._lock:
             self._driver = msg
+            if self._lane is None and np.all(legs > 0):
+                self._legs = (t, legs)
         self.signals.append("tracking_error", t, np.asarray(msg.tracking_error, dtype=np.float64))
         self.signals.append("servo", t, np.array([msg.servo_rate, msg.servo_period_jitter_p99,
                                                   msg.servo_period_jitter_max]))
+        if self._lane is None:
+            self.signals.append("leg_lengths", t, legs)
+            self.signals.append("motor_force", t, np.asarray(msg.motor_force, dtype=np.float64))
+        if time.monotonic() - self._last_tick >= 0.5 / self.update_rate:
+            self._tick()
+
+    def _tick_if_quiet(self) -> None:
+        # at rest the driver says its state at 5 Hz: the page still updates at `update_rate`
+        if time.monotonic() - self._last_tick > 0.8 / self.update_rate:
+            self._tick()
 
     def _on_guard(self, msg: SafetyState) -> None:
         with self._lock:
@@ -261,6 +289,7 @@ class OperatorConsole(Node):
 
     # ------------------------------------------------------------------ the page's snapshot
     def _tick(self) -> None:
+        self._last_tick = time.monotonic()
         with self._lock:
             legs = self._legs
             drv, grd = self._driver, self._guard
@@ -300,10 +329,10 @@ class OperatorConsole(Node):
                            for n in SIGNALS}
         self._seq += 1
         snap["seq"] = self._seq
-        text = json.dumps(_clean(snap), allow_nan=False)
         with self._lock:
             self._snapshot = snap
-        self.server.publish(text)
+        if self.server.queues:  # JSON only for a page that is open
+            self.server.publish(json.dumps(_clean(snap), allow_nan=False))
 
     def snapshot(self) -> dict[str, Any]:
         with self._lock:
@@ -312,7 +341,10 @@ class OperatorConsole(Node):
     def say(self, text: str, level: str = "info") -> None:
         with self._lock:
             self._messages.append({"t": time.time(), "level": level, "text": text})
-        (self.get_logger().warning if level != "info" else self.get_logger().info)(text)
+        if level == "info":  # rclpy refuses one call site logging at two severities
+            self.get_logger().info(text)
+        else:
+            self.get_logger().warning(text)
 
     # ------------------------------------------------------------------ commands
     def command(self, body: dict[str, Any], token: str | None) -> dict[str, Any]:
@@ -333,8 +365,12 @@ class OperatorConsole(Node):
         result: dict[str, Any] = handlers[name](name, body)
         return result
 
+    def _matched(self, cli: Any, timeout: float = 3.0) -> bool:
+        """The service is there and matched both ways (the project's rule before a first call)."""
+        return bool(wait_until_matched(self.cmd.node, cli, timeout))
+
     def _trigger(self, cli: Any, what: str, timeout: float = 5.0) -> Any:
-        if not cli.service_is_ready():
+        if not self._matched(cli):
             raise RequestError(f"{what}: the service is not available")
         return wait_future(cli.call_async(Trigger.Request()), timeout, what)
 
@@ -403,7 +439,7 @@ class OperatorConsole(Node):
         req = CheckTrajectory.Request()
         req.times = [float(abs(v)) / prof.speed for v in s]
         req.poses = [arrays_to_pose(pos[k], rot[k], Pose()) for k in range(len(s))]
-        if not self._check_traj.service_is_ready():
+        if not self._matched(self._check_traj):
             raise RequestError("the guard's check_trajectory service is not available: no jog without the guard")
         res = wait_future(self._check_traj.call_async(req), 5.0, "guard check_trajectory")
         if res.ok:
@@ -470,7 +506,7 @@ class OperatorConsole(Node):
 
     def _goto_check(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         pos, rot = self._goto_request(body)
-        if not self._check_pose.service_is_ready():
+        if not self._matched(self._check_pose):
             raise RequestError("the guard's check_pose service is not available")
         req = CheckPose.Request()
         arrays_to_pose(pos, rot, req.pose)
@@ -485,14 +521,23 @@ class OperatorConsole(Node):
         if not check["ok"]:
             self.say(f"go-to refused: {check['message']}", "warn")
             return check
-        if not self._planner.server_is_ready():
+        planner = make_action_client(self.cmd.node, ExecutePath, self.resolve_topic_name("hexapod/planner/execute_path"))
+        if not planner.wait_for_server(timeout_sec=5.0):
+            planner.destroy()
             raise RequestError("the planner's execute_path action is not available")
+        time.sleep(0.5)  # a goal sent the instant the server is seen can lose its answer (discovery not done)
+        self._planner = planner
         goal = ExecutePath.Goal()
         goal.path_type = ExecutePath.Goal.POINT_TO_POINT
         goal.frame = "base"
         goal.waypoints = [arrays_to_pose(pos, rot, Pose())]
-        handle = wait_future(self._planner.send_goal_async(goal), 10.0, "planner goal")
+        try:
+            handle = wait_future(planner.send_goal_async(goal), 10.0, "planner goal")
+        except HexapodError:
+            self._drop_planner()
+            raise
         if not handle.accepted:
+            self._drop_planner()
             raise RequestError("the planner rejected the goal (another goal is executing?)")
         self._goal = handle
         self._goal_state = "executing"
@@ -506,8 +551,15 @@ class OperatorConsole(Node):
                 self.say(f"go-to {'reached' if ok else 'ended'}: {res.error_string or 'ok'}", "info" if ok else "warn")
             finally:
                 self._goal = None
+                self._drop_planner()
         handle.get_result_async().add_done_callback(done)
         return {"ok": True, "message": "go-to accepted"}
+
+    def _drop_planner(self) -> None:
+        planner, self._planner = self._planner, None
+        if planner is not None:
+            # destroyed from the command lane's own thread (the executor that may be handling it)
+            self.cmd.executor.create_task(planner.destroy)
 
     def _calibrate(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         step = body.get("step")
@@ -516,7 +568,7 @@ class OperatorConsole(Node):
         if self._calibration_running:
             raise RequestError(f"the calibration step '{self._calibration_running}' is running")
         cli = self._cal_cli[str(step)]
-        if not cli.service_is_ready():
+        if not self._matched(cli):
             raise RequestError("the calibration node is not running (start it with the tracker: hexapod cell "
                                "--nodes ...,tracker_ingester,calibration)")
         self._calibration_running = str(step)
@@ -619,7 +671,8 @@ class OperatorConsole(Node):
         if rec is not None and rec["proc"].poll() is None:
             self._record_stop("record_stop", {})
         self.server.stop()
-        self._lane.close()
+        if self._lane is not None:
+            self._lane.close()
         self.cmd.close()
         super().destroy_node()
 

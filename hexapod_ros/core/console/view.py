@@ -31,10 +31,16 @@ class PlatformView:
     def pose(self, legs: FloatArray) -> tuple[FloatArray, FloatArray] | None:
         """(position (3,), rotation (3, 3)) of the platform for actuator lengths (6,), or None when the
         legs have no solution (outside the stroke, another assembly mode)."""
-        real = self.to_real(np.asarray(legs, dtype=np.float64))
+        legs = np.asarray(legs, dtype=np.float64)
+        key = legs.tobytes()
+        if key == self._last.get("legs") and self._seed_p is not None and self._seed_r is not None:
+            return self._seed_p, self._seed_r  # the platform at rest: the same legs, the same pose
+        real = self.to_real(legs)
         fk = self.kin.forward(real, self._seed_p, self._seed_r)
+        self._last["legs"] = key
         if not bool(fk.success[0]):
             self._seed_p = self._seed_r = None
+            self._last.pop("legs", None)
             return None
         self._seed_p, self._seed_r = fk.position[0], fk.rotation[0]
         return fk.position[0], fk.rotation[0]
