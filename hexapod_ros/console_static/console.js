@@ -318,7 +318,8 @@ function draw() {
   if (!s) return;
   render(s);
   hc.last = s; hc.updates += 1; hc.drawnSeq = s.seq;
-  if (s.stamp) {
+  if (s.stamp && s.stamp !== hc.lastStamp) {  // the latency of new data only (at rest the legs repeat)
+    hc.lastStamp = s.stamp;
     const lat = Date.now() / 1000 - s.stamp;
     hc.latencies.push(lat); if (hc.latencies.length > 5000) hc.latencies.shift();
     const sorted = hc.latencies.slice(-200).sort((a, b) => a - b);

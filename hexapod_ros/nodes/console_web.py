@@ -35,6 +35,7 @@ from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Res
 from fastapi.staticfiles import StaticFiles
 
 from hexapod_ros.core.errors import AccessError, ConfigurationError, HexapodError
+from hexapod_ros.json_out import json_safe
 
 STATIC = Path(__file__).resolve().parent.parent / "console_static"
 LOOPBACK_HOSTS = {"127.0.0.1", "localhost", "[::1]", "::1"}
@@ -129,7 +130,7 @@ def make_app(srv: ConsoleServer) -> Any:
 
     @app.get("/api/state")
     def state() -> Any:
-        return JSONResponse(_clean(console.snapshot()))
+        return JSONResponse(json_safe(console.snapshot()))
 
     @app.get("/api/csv")
     def csv(signals: str = "leg_lengths", seconds: float = 60.0) -> Any:
@@ -156,7 +157,7 @@ def make_app(srv: ConsoleServer) -> Any:
 
             console.get_logger().error(f"command {body.get('command')!r} failed (a bug):\n{traceback.format_exc()}")
             return refused(500, f"internal error in '{body.get('command')}': {type(exc).__name__}: {exc}")
-        return JSONResponse(_clean(out))
+        return JSONResponse(json_safe(out))
 
     @app.websocket("/ws")
     async def ws(websocket: WebSocket) -> None:
@@ -177,20 +178,3 @@ def make_app(srv: ConsoleServer) -> Any:
             srv.queues.discard(q)
 
     return app
-
-
-def _clean(obj: Any) -> Any:
-    """JSON-safe: NaN and inf become None (the page shows them as absent)."""
-    import math
-
-    import numpy as np
-
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj

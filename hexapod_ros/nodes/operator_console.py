@@ -45,6 +45,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from hexapod_ros import json_out
 from hexapod_ros.core.console.access import AccessPolicy
 from hexapod_ros.core.console.jog import JogProfile, jog_poses, jog_samples, resolve_axis
 from hexapod_ros.core.console.signals import SIGNALS, SignalStore, check_signals
@@ -60,7 +61,7 @@ from hexapod_ros.nodes.common import (
     service_qos,
     wait_until_matched,
 )
-from hexapod_ros.nodes.console_web import ConsoleServer, _clean
+from hexapod_ros.nodes.console_web import ConsoleServer
 from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, stream_reader_qos
 from hexapod_ros.nodes.trajectory_planner import frame_from_param
 
@@ -260,7 +261,7 @@ class OperatorConsole(Node):
         if self._lane is None:
             self.signals.append("leg_lengths", t, legs)
             self.signals.append("motor_force", t, np.asarray(msg.motor_force, dtype=np.float64))
-        if time.monotonic() - self._last_tick >= 0.5 / self.update_rate:
+        if time.monotonic() - self._last_tick >= 0.25 / self.update_rate:  # new legs: show them now
             self._tick()
 
     def _tick_if_quiet(self) -> None:
@@ -308,15 +309,16 @@ class OperatorConsole(Node):
                 self.signals.append("platform_pose", t, np.array([*pose["position_m"], *pose["tt_rad"]]))
         if drv is not None:
             snap["driver"] = {
-                "state": drv.state_name, "fault": drv.fault, "lifecycle": drv.lifecycle_state, "moving": drv.moving,
-                "tracking_error_m": list(drv.tracking_error), "max_tracking_error_m": drv.max_tracking_error,
-                "motor_force_n": list(drv.motor_force), "at_hard_stop": list(drv.at_hard_stop),
+                "state": drv.state_name, "fault": drv.fault, "lifecycle": drv.lifecycle_state, "moving": bool(drv.moving),
+                "tracking_error_m": [float(x) for x in drv.tracking_error],
+                "max_tracking_error_m": float(drv.max_tracking_error),
+                "motor_force_n": [float(x) for x in drv.motor_force], "at_hard_stop": [bool(x) for x in drv.at_hard_stop],
                 "servo_rate_hz": drv.servo_rate, "jitter_p99_s": drv.servo_period_jitter_p99,
                 "jitter_max_s": drv.servo_period_jitter_max, "trajectory_state": int(drv.trajectory_state),
                 "trajectory_message": drv.trajectory_message, "setpoints_accepted": int(drv.setpoints_accepted),
                 "age_s": time.time() - _stamp_s(drv.header.stamp)}
         if grd is not None:
-            snap["guard"] = {"forwarding": grd.forwarding, "reason": grd.reason, "violations": int(grd.violations),
+            snap["guard"] = {"forwarding": bool(grd.forwarding), "reason": grd.reason, "violations": int(grd.violations),
                              "forwarded": int(grd.forwarded_count), "refused": int(grd.refused_count)}
         jog = self._jog
         snap["jog"] = jog.status() if jog is not None else None
@@ -332,7 +334,7 @@ class OperatorConsole(Node):
         with self._lock:
             self._snapshot = snap
         if self.server.queues:  # JSON only for a page that is open
-            self.server.publish(json.dumps(_clean(snap), allow_nan=False))
+            self.server.publish(json_out.dumps(snap))
 
     def snapshot(self) -> dict[str, Any]:
         with self._lock:
