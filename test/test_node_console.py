@@ -377,3 +377,20 @@ def test_off_loopback_every_command_needs_the_token(console_cell: tuple[Cell, st
     finally:
         proc.send_signal(2)
         assert proc.wait(15) == 0
+
+
+def test_hexapod_cell_console_prints_the_address(tmp_path: Path) -> None:
+    """`hexapod cell --console` starts the console with the cell's file and says where it serves."""
+    import yaml
+
+    cfg = yaml.safe_load((CONFIG / "cell.yaml").read_text())
+    cfg["/**/operator_console"]["ros__parameters"]["port"] = 0  # the test takes any free port
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    out = subprocess.run([str(VENV_BIN / "hexapod"), "cell", "--config", str(path), "--nodes", "kinematics_server",
+                          "--console", "--duration", "4"], capture_output=True, text=True, timeout=60,
+                         env=node_env(HEXAPOD_LOG_DIR=str(tmp_path / "log")))
+    assert out.returncode == 0, out.stdout + out.stderr
+    m = re.search(r"operator console at (http://127\.0\.0\.1:\d+/)", out.stdout)
+    assert m, out.stdout
+    assert "started kinematics_server, operator_console" in out.stdout
