@@ -51,7 +51,7 @@ def console_cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Cel
     port = _free_port()
     bags = tmp_path_factory.mktemp("console_bags")
     c = Cell(CONFIG / "cell.yaml", log_dir=tmp_path_factory.mktemp("console_cell"),
-             nodes=(*CELL_NODES, "operator_console"),
+             nodes=(*CELL_NODES, "tracker_ingester", "calibration", "operator_console"),
              extra_args={"operator_console": ["-p", f"port:={port}", "-p", f"bag_dir:={bags}",
                                               "-p", "jog_linear_speed:=0.02"]})
     c.start()
@@ -326,6 +326,18 @@ def test_the_csv_of_a_window_downloads_from_the_page(client: Client, page: Any) 
     assert max(times) - min(times) < 5.01 and np.all(np.diff(times) > 0)
     assert np.allclose([float(x) for x in legs[-1][2:]], client.latest["driver"].position, atol=2e-6)
     assert "signal,time_s,leg_1_m_" not in text and "signal,time_s,leg_1_m," in text
+
+
+def test_a_calibration_step_runs_from_the_page_with_its_progress_and_the_tracker_state(page: Any) -> None:
+    page.click("button[data-view=calibration]")
+    assert page.inner_text("#trk-registered") in ("-", "no")
+    page.click("#cal-register_station")
+    _status(page, "#cal-status", r"running: register_station|idle")
+    text = _status(page, "#cal-results", r"register_station: .*rms_mm", 30.0)
+    assert "FAILED" not in text, text
+    assert "register_station completed" in page.inner_text("#cal-events")
+    assert page.inner_text("#trk-registered") == "yes" and int(page.inner_text("#trk-count")) >= 3
+    page.screenshot(path=str(DOCS / "console_calibration.png"))
 
 
 def test_bad_commands_are_answered_with_the_field_and_the_console_keeps_serving(

@@ -286,9 +286,16 @@ function render(s) {
   const ev = cal.events || [];
   messages(ev.map((e) => ({ text: `${e.step} ${e.event} ${e.index}/${e.total} ${e.message}`,
     level: e.event === "failed" ? "warn" : "info" })), "cal-events");
+  messages(Object.entries(cal.results || {}).map(([k, r]) => ({ text: `${k}: ${r.ok ? "" : "FAILED: "}${r.message}`,
+    level: r.ok ? "info" : "warn" })), "cal-results");
   const tr = s.tracker || {};
   $("trk-station").textContent = tr.station || "-";
-  $("trk-registered").textContent = tr.registered === undefined ? "-" : (tr.registered ? "yes" : "no");
+  // registered: by the newest of the registration step's answer and the last measurement's own flag
+  const reg = (cal.results || {}).register_station;
+  const lastT = tr.last ? tr.last.t : -Infinity;
+  let registered = tr.registered === undefined ? "-" : (tr.registered ? "yes" : "no");
+  if (reg && reg.t > lastT) registered = reg.ok ? "yes" : "no";
+  $("trk-registered").textContent = registered;
   $("trk-count").textContent = tr.measurements;
   $("trk-last").textContent = tr.last ? `${tr.last.name}${tr.last.valid ? "" : " (invalid: " + tr.last.message + ")"}` : "-";
   const rec = s.recording;

@@ -188,6 +188,7 @@ class OperatorConsole(Node):
         self._goal: Any = None
         self._goal_state = ""
         self._calibration_running = ""
+        self._cal_results: dict[str, dict[str, Any]] = {}  # the last answer of each step
         self._recording: dict[str, Any] | None = None
 
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -323,7 +324,9 @@ class OperatorConsole(Node):
         jog = self._jog
         snap["jog"] = jog.status() if jog is not None else None
         snap["goal"] = self._goal_state
-        snap["calibration"] = {"running": self._calibration_running, "events": events}
+        with self._lock:
+            results = dict(self._cal_results)
+        snap["calibration"] = {"running": self._calibration_running, "events": events, "results": results}
         snap["tracker"] = tracker
         snap["messages"] = messages
         snap["recording"] = self._recording_status()
@@ -580,6 +583,8 @@ class OperatorConsole(Node):
             self._calibration_running = ""
             try:
                 r = f.result()
+                with self._lock:
+                    self._cal_results[str(step)] = {"ok": bool(r.success), "message": r.message, "t": time.time()}
                 self.say(f"calibration {step}: {r.message}", "info" if r.success else "warn")
             except Exception as exc:  # the node went away
                 self.say(f"calibration {step}: no answer ({exc})", "warn")
