@@ -7,10 +7,10 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent.parent / "hexapod_ros"
 #: core's packages from the bottom up; a package may import itself, the shared modules and those below it
-LAYERS = ["model", "metrology", "workspace", "motion", "calibration", "sim", "console"]
+LAYERS = ["model", "metrology", "workspace", "motion", "calibration", "sim", "console", "performance"]
 SHARED = {"errors", "types", "config_file", "kernels"}
 ALLOWED_BELOW = {"workspace": {"model", "metrology"}, "motion": {"model", "metrology"},
-                 "console": {"model", "motion"}}
+                 "console": {"model", "motion"}, "performance": {"model"}}
 
 
 def _imports(path: Path) -> set[str]:
