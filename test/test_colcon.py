@@ -47,6 +47,10 @@ def test_layout_of_install_space(install_space: Path) -> None:
     assert (install_space / "hexapod_ros/share/ament_index/resource_index/packages/hexapod_ros").is_file()
     assert (install_space / "hexapod_ros/share/hexapod_ros/config/moog_5000e.yaml").is_file()
     assert (install_space / "hexapod_interfaces/share/hexapod_interfaces/srv/SolveIK.srv").is_file()
+    # the operator console's page is package data: it must be installed with the modules
+    assert (install_space / "hexapod_ros/lib/hexapod_ros/operator_console").is_file()
+    pages = list(install_space.glob("hexapod_ros/lib/python3*/site-packages/hexapod_ros/console_static/index.html"))
+    assert len(pages) == 1, sorted(str(p) for p in install_space.rglob("console_static*"))
 
 
 def test_node_started_like_ros2_run(install_space: Path, rclpy_node: Any, tmp_path: Path) -> None:

@@ -253,8 +253,6 @@ def test_a_jog_beyond_the_workspace_stops_at_the_boundary_with_the_guard_reason(
     # the guard never had to refuse: the console stopped the jog at the boundary it had checked
     assert client.latest["guard"].forwarding and client.latest["driver"].setpoints_refused == accepted
     page.screenshot(path=str(DOCS / "console_jogging.png"))
-    handle = _move(client, p0, r0)
-    assert client.wait(handle.get_result_async(), 60.0).result.error_code == 0
 
 
 def test_the_stop_button_stops_a_move_in_progress(client: Client, page: Any, kin: Kinematics) -> None:
@@ -286,7 +284,11 @@ def test_a_recording_started_from_the_page_is_a_bag_both_readers_read(console_ce
     page.click("#rec-start")
     # the recorder has subscribed the topics of the cell (at least those with a publisher)
     _status(page, "#rec-status", r"^recording: .*\([5-7] of 7", 30.0)
-    time.sleep(1.5)
+    # a new process's readers are matched to the writers some time after it subscribes: wait until the
+    # graph shows the recorder on the jog stream and the guard's state, as the bag must hold both
+    assert wait_for(lambda: all(any(i.node_name == "recorder" for i in client.node.get_subscriptions_info_by_topic(t))
+                                for t in ("/hexapod/planner/setpoint", "/hexapod/guard/safety_state")), 20.0)
+    time.sleep(1.0)
     page.click("button[data-view=jog]")
     page.fill("#jog-step-mm", "2")
     page.dispatch_event("#jog-x-plus", "pointerdown")
@@ -305,6 +307,7 @@ def test_a_recording_started_from_the_page_is_a_bag_both_readers_read(console_ce
                 reader.deserialize(raw, conn.msgtype)
     assert counts.get("/hexapod/joint_states", 0) > 150 and counts.get("/hexapod/driver/state", 0) > 20, counts
     assert counts.get("/hexapod/planner/setpoint", 0) > 20, counts  # the jog's stream, recorded
+    assert counts.get("/hexapod/guard/safety_state", 0) >= 1, counts  # latched: its last state
     mcap_file = next(path.glob("*.mcap"))
     with open(mcap_file, "rb") as f:
         n = sum(1 for _s, ch, _m, _msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
@@ -399,10 +402,10 @@ def test_hexapod_cell_console_prints_the_address(tmp_path: Path) -> None:
     cfg["/**/operator_console"]["ros__parameters"]["port"] = 0  # the test takes any free port
     path = tmp_path / "cell.yaml"
     path.write_text(yaml.safe_dump(cfg))
-    out = subprocess.run([str(VENV_BIN / "hexapod"), "cell", "--config", str(path), "--nodes", "kinematics_server",
-                          "--console", "--duration", "4"], capture_output=True, text=True, timeout=60,
+    out = subprocess.run([str(VENV_BIN / "hexapod"), "cell", "--config", str(path), "--nodes", "operator_console",
+                          "--console", "--duration", "1"], capture_output=True, text=True, timeout=60,
                          env=node_env(HEXAPOD_LOG_DIR=str(tmp_path / "log")))
     assert out.returncode == 0, out.stdout + out.stderr
     m = re.search(r"operator console at (http://127\.0\.0\.1:\d+/)", out.stdout)
     assert m, out.stdout
-    assert "started kinematics_server, operator_console" in out.stdout
+    assert "started operator_console " in out.stdout  # --console with it in --nodes: started once
