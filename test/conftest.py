@@ -38,6 +38,7 @@ NODE_TESTS = ("test_demo_main_job_passes",)
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    config.pluginmanager.register(_CoreFirst(), "hexapod_core_first")
     config.addinivalue_line("markers", "node: starts the nodes as processes and talks to them over DDS (slow)")
     config.addinivalue_line("markers", "core: core mathematics, files and CLI without DDS (fast)")
 
@@ -48,6 +49,69 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         dds = module.startswith(NODE_MODULES) or item.name.split("[")[0] in NODE_TESTS \
             or "rclpy_node" in getattr(item, "fixturenames", ())
         item.add_marker(pytest.mark.node if dds else pytest.mark.core)
+
+
+class _CoreFirst:
+    """After the markers have selected the tests (trylast): the core tests first, then the node tests,
+    each in file order (a stable sort); when test_colcon is selected its colcon build starts now and runs
+    in the background (ColconBuild) on the core the core tests leave free."""
+
+    @pytest.hookimpl(trylast=True)
+    def pytest_collection_modifyitems(self, config: pytest.Config, items: list[pytest.Item]) -> None:
+        items.sort(key=lambda it: it.get_closest_marker("node") is not None)
+        if any("test_colcon.py" in it.nodeid for it in items):
+            ColconBuild.start()
+
+    def pytest_sessionfinish(self, session: pytest.Session) -> None:
+        ColconBuild.clean()
+
+
+class ColconBuild:
+    """`colcon build` of both packages into a temporary workspace, started at collection and awaited by
+    test_colcon (it takes about a minute; the core tests run meanwhile)."""
+
+    proc: subprocess.Popen[str] | None = None
+    workspace: Path | None = None
+    log: Path | None = None
+
+    @classmethod
+    def start(cls) -> None:
+        import shutil
+        import tempfile
+
+        if cls.proc is not None or shutil.which("colcon", path=str(VENV_BIN)) is None:
+            return  # test_colcon says what is missing
+        ws = Path(tempfile.mkdtemp(prefix="hexapod_colcon_ws_"))
+        venv = VENV_BIN.parent
+        env = dict(os.environ, PATH=f"{VENV_BIN}:{os.environ.get('PATH', '')}", AMENT_PREFIX_PATH=str(venv),
+                   CMAKE_PREFIX_PATH=str(venv))
+        cmd = [str(VENV_BIN / "colcon"), "--log-base", str(ws / "log"), "build",
+               "--paths", str(ROOT), str(ROOT / "msg_defs"),
+               "--build-base", str(ws / "build"), "--install-base", str(ws / "install"),
+               "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF", "-G", "Ninja"]
+        cls.workspace, cls.log = ws, ws / "colcon_build.log"
+        cls.proc = subprocess.Popen(cmd, cwd=ws, env=env, stdout=open(cls.log, "w"), stderr=subprocess.STDOUT,
+                                    text=True)
+
+    @classmethod
+    def clean(cls) -> None:
+        import shutil
+
+        if cls.proc is not None and cls.proc.poll() is None:
+            cls.proc.kill()
+            cls.proc.wait()
+        if cls.workspace is not None:
+            shutil.rmtree(cls.workspace, ignore_errors=True)
+
+    @classmethod
+    def install_space(cls, timeout: float = 300.0) -> Path:
+        if cls.proc is None:
+            cls.start()
+        if cls.proc is None or cls.workspace is None or cls.log is None:
+            pytest.fail("colcon is not in the venv: make setup installs it (requirements.txt)")
+        rc = cls.proc.wait(timeout)
+        assert rc == 0, cls.log.read_text()[-6000:]
+        return cls.workspace / "install"
 
 
 @pytest.fixture(scope="session")

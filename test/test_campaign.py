@@ -35,7 +35,7 @@ def busy_core() -> Any:
 def campaign(tmp_path_factory: pytest.TempPathFactory, busy_core: Any) -> dict[str, Any]:
     bag_dir = tmp_path_factory.mktemp("bags")
     res = subprocess.run([str(VENV_BIN / "hexapod"), "campaign", "--bag-dir", str(bag_dir), "--run-id", "sim-1",
-                          "--sweep-share", "0.3", "--validation-poses", "3", "--json"],
+                          "--sweep-share", "0.3", "--validation-poses", "3", "--console", "--json"],
                          capture_output=True, text=True, timeout=400, cwd=bag_dir)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])
@@ -46,6 +46,9 @@ def campaign(tmp_path_factory: pytest.TempPathFactory, busy_core: Any) -> dict[s
 def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]) -> None:
     assert campaign["ok"] and [s["step"] for s in campaign["steps"]] == STEPS
     assert all(code == 0 for code in campaign["exit_codes"].values()), campaign["exit_codes"]
+    # as `hexapod demo` runs it: with the operator console, whose address is said
+    assert "operator_console" in campaign["exit_codes"]
+    assert campaign["console_url"].startswith("http://127.0.0.1:") and campaign["console_url"] in campaign["stderr"]
     bag = Path(campaign["bag"])
     counts: Counter[str] = Counter()
     names: Counter[str] = Counter()

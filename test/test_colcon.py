@@ -5,15 +5,13 @@ lib/hexapod_ros/<executable>)."""
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from conftest import ROOT, VENV_BIN, NodeProcess, call_service
+from conftest import VENV_BIN, ColconBuild, NodeProcess, call_service
 
 rclpy = pytest.importorskip("rclpy")
 from hexapod_interfaces.srv import SolveIK  # noqa: E402
@@ -22,19 +20,10 @@ VENV = VENV_BIN.parent
 
 
 @pytest.fixture(scope="module")
-def install_space(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    if shutil.which("colcon", path=str(VENV_BIN)) is None:
-        pytest.fail("colcon is not in the venv: make setup installs it (requirements.txt)")
-    ws = tmp_path_factory.mktemp("colcon_ws")
-    env = dict(os.environ, PATH=f"{VENV_BIN}:{os.environ.get('PATH', '')}", AMENT_PREFIX_PATH=str(VENV),
-               CMAKE_PREFIX_PATH=str(VENV))
-    cmd = [str(VENV_BIN / "colcon"), "--log-base", str(ws / "log"), "build",
-           "--paths", str(ROOT), str(ROOT / "msg_defs"),
-           "--build-base", str(ws / "build"), "--install-base", str(ws / "install"),
-           "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF", "-G", "Ninja"]
-    res = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-4000:]
-    return ws / "install"
+def install_space() -> Path:
+    """Both packages built with colcon as on a real Jazzy install; the build starts at collection
+    (conftest.ColconBuild) and runs while the core tests do."""
+    return ColconBuild.install_space()
 
 
 def sourced(install: Path, command: str) -> list[str]:

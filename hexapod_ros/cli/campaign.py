@@ -170,6 +170,8 @@ def register(sub: Any) -> None:
     camp.add_argument("--as-built", metavar="FILE", default="",
                       help="the simulated machine (format of config/as_built_sim.yaml; default: that file)")
     camp.add_argument("--namespace", default="", help="run the cell in this ROS namespace (default: the root)")
+    camp.add_argument("--console", action="store_true", help="start the operator console too (a free port of "
+                      "127.0.0.1; its address is printed) to watch the campaign in a browser")
     camp.add_argument("--json", action="store_true", help="print the result as JSON")
     camp.set_defaults(run=run)
 
@@ -184,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
         steps = tuple(t.strip() for t in args.steps.split(",") if t.strip())
         res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics,
                            geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built,
-                           namespace=args.namespace)
+                           namespace=args.namespace, console=args.console)
     except (FileExistsError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
