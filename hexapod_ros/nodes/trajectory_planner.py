@@ -340,8 +340,10 @@ class TrajectoryPlanner(Node):
 
     def _execute_goal(self, handle: ServerGoalHandle, goal: ExecutePath.Goal) -> ExecutePath.Result:
         g = self.get_parameter
-        end = time.monotonic() + 5.0  # just started: give discovery a moment before refusing
-        while self._driver_state is None and time.monotonic() < end:
+        # just started, or the last driver state taken before this node's clock ran (time 0 under
+        # use_sim_time until the first /clock): give discovery and the next state a moment before refusing
+        end = time.monotonic() + 5.0
+        while self._measured_legs() is None and time.monotonic() < end:
             time.sleep(0.02)
         drv = self._driver_state
         if drv is None or drv.state != DriverState.ENABLED:
