@@ -152,7 +152,9 @@ def _post(url: str, body: Any, token: str | None = None, content_type: str = "ap
 def test_the_page_follows_a_move_made_by_another_client(client: Client, page: Any, kin: Kinematics) -> None:
     _ready(client)
     p0, r0 = _at_rest(client, kin)
-    assert np.abs(_page_pose(page) - p0).max() < 0.01e-3  # the readout shows 3 decimals of mm
+    # the page has a pose once the console has the driver's first state
+    assert wait_for(lambda: page.inner_text("#pose-x") != "-", 20.0)
+    assert wait_for(lambda: np.abs(_page_pose(page) - p0).max() < 0.01e-3, 5.0)  # 3 decimals of mm
     handle = _move(client, p0 + np.array([0.02, 0.0, 0.0]), r0)
     assert handle.accepted
     res = client.wait(handle.get_result_async(), 30.0).result
@@ -305,7 +307,8 @@ def test_a_recording_started_from_the_page_is_a_bag_both_readers_read(console_ce
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
             if conn.topic == "/hexapod/joint_states":
                 reader.deserialize(raw, conn.msgtype)
-    assert counts.get("/hexapod/joint_states", 0) > 150 and counts.get("/hexapod/driver/state", 0) > 20, counts
+    # about 3 s: joint states at 100 Hz, the driver's state at 5 Hz at rest and 20 Hz while the jog moves
+    assert counts.get("/hexapod/joint_states", 0) > 150 and counts.get("/hexapod/driver/state", 0) > 10, counts
     assert counts.get("/hexapod/planner/setpoint", 0) > 20, counts  # the jog's stream, recorded
     assert counts.get("/hexapod/guard/safety_state", 0) >= 1, counts  # latched: its last state
     mcap_file = next(path.glob("*.mcap"))

@@ -78,6 +78,11 @@ class Recorder(Node):
         for topic in self._topics:
             if topic in self._subs or topic not in known:
                 continue
+            pubs = self.get_publishers_info_by_topic(topic)
+            if not pubs:
+                # known only through a subscriber so far: wait for a publisher, whose QoS says how to
+                # subscribe (a latched topic subscribed VOLATILE would never get its last state)
+                continue
             type_name = known[topic][0]
             try:
                 msg_cls = get_message(type_name)
@@ -86,7 +91,6 @@ class Recorder(Node):
                 self.get_logger().error(f"cannot record {topic} ({type_name}): {exc}")
                 self._subs[topic] = None
                 continue
-            pubs = self.get_publishers_info_by_topic(topic)
             latched = bool(pubs) and all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
             reliable = bool(pubs) and all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
             qos = QoSProfile(depth=20000,  # deep: a burst (a file import) must not be dropped
