@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import shutil
 import subprocess
+import tempfile
 import time
 import urllib.error
 import urllib.request
@@ -28,7 +30,10 @@ from hexapod_ros.cli.cell import CELL_NODES, Cell
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import rotation_angle_between
 
-DOCS = ROOT / "docs"
+# the README's screenshots: `HEXAPOD_SCREENSHOTS=docs pytest test/test_node_console.py` writes them into
+# docs/; otherwise into the session's temporary directory (a test run leaves the tree as it was)
+DOCS = ROOT / "docs" if os.environ.get("HEXAPOD_SCREENSHOTS") == "docs" else \
+    Path(tempfile.mkdtemp(prefix="hexapod_console_shots_"))
 
 
 def _free_port() -> int:
@@ -165,7 +170,6 @@ def test_the_page_follows_a_move_made_by_another_client(client: Client, page: An
     last = page.evaluate("window.hexapodConsole.last")
     b = np.array(last["platform_joints_m"])
     assert np.abs(b - (p1 + kin.geometry.platform_joints @ r1.T)).max() < 0.02e-3  # the 3-D view's joints
-    DOCS.mkdir(exist_ok=True)
     page.screenshot(path=str(DOCS / "console_monitoring.png"))
 
 
