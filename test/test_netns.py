@@ -117,10 +117,10 @@ def test_the_cell_moves_with_the_driver_on_another_host(two_hosts: tuple[str, st
     procs = [
         subprocess.Popen(["ip", "netns", "exec", drv, hexapod, "cell", "--config", str(CONFIG / "cell.yaml"),
                           "--nodes", "joint_driver_sim"], env=env, stdout=logs["driver_host"],
-                         stderr=subprocess.STDOUT),
+                         stderr=subprocess.STDOUT, start_new_session=True),
         subprocess.Popen(["ip", "netns", "exec", ctl, hexapod, "cell", "--config", str(CONFIG / "cell.yaml"),
                           "--nodes", "kinematics_server,workspace_guard,trajectory_planner"], env=env,
-                         stdout=logs["controller_host"], stderr=subprocess.STDOUT),
+                         stdout=logs["controller_host"], stderr=subprocess.STDOUT, start_new_session=True),
     ]
     before = _veth_bytes(ctl, f"hxc{tag}")
     try:
@@ -143,8 +143,14 @@ def test_the_cell_moves_with_the_driver_on_another_host(two_hosts: tuple[str, st
             try:
                 p.wait(15)
             except subprocess.TimeoutExpired:
-                p.kill()
+                # the cell and its node processes are one process group: a cell killed alone left its
+                # nodes running (a workspace_guard was found an hour later)
+                os.killpg(p.pid, signal.SIGKILL)
                 p.wait()
+            try:
+                os.killpg(p.pid, signal.SIGKILL)  # whatever of the group outlived its cell
+            except ProcessLookupError:
+                pass
         for f in logs.values():
             f.close()
     time.sleep(0.1)
