@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_node_cell import Client, _ready
+from test_node_cell import Client, _current_pose, _ready
 
 from conftest import CONFIG, ROOT, VENV_BIN, node_env, wait_for
 from hexapod_ros.cli.cell import CELL_NODES, Cell
@@ -94,22 +94,13 @@ def page(console_cell: tuple[Cell, str, Path]) -> Iterator[Any]:
         assert not errors, f"errors in the page: {errors}"
 
 
-def _fk(client: Client, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
-    """The platform pose now, from the newest joint state (the test's own FK)."""
-    with client.lock:
-        legs = client.joints[-1][1]
-    fk = kin.forward(legs)
-    assert fk.success[0]
-    return fk.position[0], fk.rotation[0]
-
-
 def _at_rest(client: Client, kin: Kinematics, tol: float = 5e-6) -> tuple[np.ndarray, np.ndarray]:
     """Wait until two poses 0.3 s apart agree within tol (m), then return the pose."""
     end = time.monotonic() + 30.0
-    prev = _fk(client, kin)
+    prev = _current_pose(client, kin)
     while time.monotonic() < end:
         time.sleep(0.3)
-        cur = _fk(client, kin)
+        cur = _current_pose(client, kin)
         if np.abs(cur[0] - prev[0]).max() < tol and client.latest["driver"].trajectory_state != 2:
             return cur
         prev = cur
@@ -224,7 +215,7 @@ def test_a_held_jog_moves_while_held_and_stops_when_released(client: Client, pag
     page.check("input[name=jog-mode][value=hold]")
     page.dispatch_event("#jog-x-minus", "pointerdown")
     time.sleep(1.5)
-    mid, _ = _fk(client, kin)
+    mid, _ = _current_pose(client, kin)
     page.dispatch_event("#jog-x-minus", "pointerup")
     p1, _ = _at_rest(client, kin)
     moved = p0[0] - p1[0]

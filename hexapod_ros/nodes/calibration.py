@@ -44,6 +44,7 @@ from hexapod_ros.nodes.common import (
     run_node,
     service_qos,
     sleep_on_node_clock,
+    wait_future,
     wait_until_matched,
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose
@@ -101,11 +102,7 @@ class Calibration(Node):
 
     @staticmethod
     def _wait(fut: Any, timeout: float, what: str) -> Any:
-        done = threading.Event()
-        fut.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            raise StepFailed(f"{what}: no answer within {timeout:.0f} s")
-        return fut.result()
+        return wait_future(fut, timeout, what, StepFailed)
 
     def _handler(self, step: str) -> Any:
         def handle(req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:

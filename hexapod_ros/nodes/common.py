@@ -424,3 +424,14 @@ def make_action_client(node: Any, action_type: Any, name: str, **kwargs: Any) ->
                 return super()._get_result_async(*a, **kw)
 
     return _LockedActionClient(node, action_type, name, **kwargs)
+
+
+def wait_future(future: Any, timeout: float, what: str, error: type[Exception] = RuntimeError, hint: str = "") -> Any:
+    """The result of an rclpy future completed by an executor on another thread, waited for at most
+    `timeout` s; `error(what: no answer within ... hint)` when it does not come."""
+    done = threading.Event()
+    future.add_done_callback(lambda _f: done.set())
+    if not done.wait(timeout):
+        raise error(f"{what}: no answer within {timeout:.0f} s{hint}")
+    return future.result()
+

@@ -61,6 +61,7 @@ from hexapod_ros.nodes.common import (
     service_qos,
     wait_until_matched,
 )
+from hexapod_ros.nodes.common import wait_future as common_wait
 from hexapod_ros.nodes.console_web import ConsoleServer
 from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, stream_reader_qos
 from hexapod_ros.nodes.trajectory_planner import frame_from_param
@@ -111,11 +112,7 @@ class CommandLane:
 
 
 def wait_future(future: Any, timeout: float, what: str) -> Any:
-    done = threading.Event()
-    future.add_done_callback(lambda _f: done.set())
-    if not done.wait(timeout):
-        raise RequestError(f"{what}: no answer within {timeout:.0f} s (is the node running?)")
-    return future.result()
+    return common_wait(future, timeout, what, RequestError, " (is the node running?)")
 
 
 class OperatorConsole(Node):
