@@ -14,6 +14,7 @@
     leg_diameter: 0.15                # m
     min_singular_value: 0.05
     envelope_enabled: false
+    driver_connect_timeout: 5.0       # s a checked segment waits for the driver's subscription (discovery), then is dropped
 /**/trajectory_planner:
   ros__parameters:
     geometry_file: ""
@@ -21,6 +22,7 @@
     segment_duration: 0.5             # s of trajectory per segment (planner -> guard -> driver: about 2 messages a second)
     queue_ahead: 1.5                  # s: each segment is sent this far ahead of its time (the stall the cell rides through)
     start_delay: 0.3                  # s from sending a motion to its first sample
+    guard_connect_timeout: 5.0        # s a goal waits for the guard's subscription to the trajectory topic
     stop_lead: 0.25                   # s ahead of the clock a stop (cancel, path tolerance) replaces the queue
     linear_velocity: 0.05             # m/s (TCP)
     linear_acceleration: 0.25         # m/s^2

@@ -15,7 +15,7 @@ from conftest import NodeProcess, node_from_config, wait_for
 
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import Pose, PoseStamped  # noqa: E402
+from geometry_msgs.msg import Pose, PoseStamped, Twist  # noqa: E402
 from hexapod_interfaces.msg import SafetyState  # noqa: E402
 from hexapod_interfaces.srv import CheckPose, CheckTrajectory, FurthestReachable  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -332,3 +332,80 @@ def test_every_tier_over_dds_near_its_threshold(guard_node: NodeProcess, client:
                     "leg_diameter": 0.15, "min_singular_value": 0.05, "geometry_file": ""})
     print(f"{tier} over DDS: {len(case['pairs'])} threshold pairs, false accepts {fa}, false rejects {fr}")
     assert len(case["pairs"]) >= 10 and fa == 0 and fr == 0
+
+
+def test_a_segment_waits_for_the_drivers_subscription_and_is_dropped_without_one(guard_node: NodeProcess,
+                                                                                  client: Any) -> None:
+    """A checked segment published by the guard before a driver's subscription has matched would reach
+    nobody (the trajectory topic is volatile): the guard holds it until a driver subscribes (a driver on
+    another host is discovered seconds late), and drops it, counted and without latching, when none does
+    within driver_connect_timeout."""
+    from hexapod_interfaces.msg import LegTrajectorySegment, PoseTrajectorySegment
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    node, ex = client
+    diags: list[DiagnosticArray] = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+    reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(PoseTrajectorySegment, "/hexapod/planner/trajectory", reliable)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    assert wait_for(lambda: pub.get_subscription_count() > 0, 20)
+    assert node.count_subscribers("/hexapod/driver/trajectory") == 0
+
+    def set_timeout(v: float) -> Any:
+        prm = ParameterMsg(name="driver_connect_timeout",
+                           value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v))
+        return call(client, SetParameters, "/workspace_guard/set_parameters",
+                    SetParameters.Request(parameters=[prm])).results[0]
+
+    def segment(tid: int) -> PoseTrajectorySegment:
+        msg = PoseTrajectorySegment(trajectory_id=tid, sequence=0, last=True)
+        msg.poses = [pose(1.18), pose(1.1801)]
+        for q in msg.poses:
+            q.orientation.w = 1.0
+        msg.twists = [Twist(), Twist()]
+        msg.time_from_start = [0.0, 0.01]
+        return msg
+
+    def undelivered() -> int:
+        n0 = len(diags)
+        assert wait_for(lambda: len(diags) > n0 + 1, 5.0)
+        kv = {v.key: v.value for st in diags[-1].status if "guard" in st.name for v in st.values}
+        return int(kv["segments_undelivered"])
+
+    bad = set_timeout(-1.0)
+    assert not bad.successful and "driver_connect_timeout" in bad.reason
+    assert set_timeout(0.5).successful
+    try:
+        u0 = undelivered()
+        pub.publish(segment(7001))  # nobody ever subscribes: dropped after 0.5 s, counted, not latched
+        assert wait_for(lambda: undelivered() == u0 + 1, 10)
+        assert set_timeout(5.0).successful
+        got: list[LegTrajectorySegment] = []
+        pub.publish(segment(7002))  # a driver subscribes a second later: it still gets the segment
+        time.sleep(1.0)
+        drv = rclpy.create_node(f"late_driver_{time.monotonic_ns()}")
+        drv.create_subscription(LegTrajectorySegment, "/hexapod/driver/trajectory", got.append, reliable)
+        try:
+            end = time.monotonic() + 15
+            while not got and time.monotonic() < end:
+                rclpy.spin_once(drv, timeout_sec=0.1)
+        finally:
+            drv.destroy_node()
+        assert [m.trajectory_id for m in got] == [7002], [m.trajectory_id for m in got]
+        assert len(got[0].trajectory.points) == 2
+        assert undelivered() == u0 + 1
+        states: list[SafetyState] = []
+        late = rclpy.create_node(f"state_listener_{time.monotonic_ns()}")
+        late.create_subscription(SafetyState, "/hexapod/guard/safety_state", states.append, LATCHED)
+        end = time.monotonic() + 10
+        while not states and time.monotonic() < end:
+            rclpy.spin_once(late, timeout_sec=0.1)
+        late.destroy_node()
+        assert states and states[-1].forwarding, states[-1].reason if states else "no state"
+    finally:
+        set_timeout(5.0)
+    assert guard_node.alive()

@@ -118,6 +118,8 @@ class TrajectoryPlanner(Node):
         self.declare_parameter("start_delay", 0.3, desc(description="s from sending the first segment to its first sample"))
         self.declare_parameter("stop_lead", 0.25, desc(
             description="s ahead of the clock at which a stop segment replaces the queue (cancel, path tolerance)"))
+        self.declare_parameter("guard_connect_timeout", 5.0, desc(
+            description="s a goal waits for the workspace_guard to subscribe to hexapod/planner/trajectory"))
         self.declare_parameter("driver_state_timeout", 1.0, desc(description="s: an older /hexapod/driver/state = no driver"))
 
         g = self.get_parameter
@@ -377,6 +379,14 @@ class TrajectoryPlanner(Node):
             code, text, frac, bits = verdict
             return self._finish(handle, code, text, fraction_executable=frac, violations=bits,
                                 planned_duration=path.duration)
+        # a segment published before the guard's subscription has matched reaches nobody (volatile)
+        end = time.monotonic() + float(g("guard_connect_timeout").value)
+        while self._pub.get_subscription_count() == 0:
+            if time.monotonic() >= end:
+                return self._finish(handle, R.UNREACHABLE, f"no workspace_guard has subscribed to {self._pub.topic_name} "
+                                    "within guard_connect_timeout: nothing was sent",
+                                    planned_duration=path.duration)
+            time.sleep(0.01)
         return self._stream(handle, goal, path)
 
     def _guard_check(self, path: TimedPath) -> tuple[int, str, float, int] | None:
@@ -500,9 +510,11 @@ class TrajectoryPlanner(Node):
                 ended_at = ended_at or now
                 outcome = self._judge_end(run, ds, now, t_end, max(hold_until, ended_at + time_tol), goal_tol,
                                           time_tol, final_legs)
-            elif now > t_end + time_tol + 5.0:
+            elif now > t_end + (float(ds.trajectory_offset) if mine and ds is not None else 0.0) + time_tol + 5.0:
                 outcome = (R.DRIVER_FAULT, "the driver did not report the end of the trajectory "
-                                           f"{now - t_end:.1f} s after its planned end")
+                                           f"{now - t_end:.1f} s after its planned end" + (
+                                               "" if mine else " (it never reported this trajectory: see the "
+                                               "guard's log and its segments_undelivered diagnostic)"))
             if outcome is None:
                 if now >= next_fb:
                     self._feedback()

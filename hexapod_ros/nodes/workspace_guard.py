@@ -97,6 +97,9 @@ class WorkspaceGuard(Node):
         self.declare_parameter("envelope_max_tilt", 0.1745, ParameterDescriptor(description="largest tilt, rad"))
         self.declare_parameter("setpoint_topic", "hexapod/planner/setpoint", ParameterDescriptor(read_only=True))
         self.declare_parameter("command_topic", "hexapod/driver/command", ParameterDescriptor(read_only=True))
+        self.declare_parameter("driver_connect_timeout", 5.0, ParameterDescriptor(
+            description="s a checked trajectory segment waits for a joint driver to subscribe to "
+                        "hexapod/driver/trajectory (discovery across hosts takes seconds), then is dropped"))
 
         model = load_model(str(self.get_parameter("geometry_file").value))
         self._pair = _Checker(model, Guard(model.kin, self._limits_from({})))
@@ -125,6 +128,7 @@ class WorkspaceGuard(Node):
         self._lane.node.create_subscription(PoseTrajectorySegment, "hexapod/planner/trajectory", self._on_segment,
                                             reliable)
         self._segments_forwarded = 0
+        self._undelivered = 0  # checked segments no driver was subscribed to receive
         self._lane.node.create_subscription(PoseStamped, str(self.get_parameter("setpoint_topic").value),
                                             self._on_setpoint, stream_reader_qos())
         self._lead_min = np.inf
@@ -178,6 +182,10 @@ class WorkspaceGuard(Node):
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changes = {p.name: p.value for p in params}
         try:
+            if "driver_connect_timeout" in changes:
+                v = changes["driver_connect_timeout"]
+                if not isinstance(v, float) or not 0.0 <= v < 3600.0:
+                    raise RequestError(f"driver_connect_timeout must be a number of seconds in [0, 3600), got {v!r}")
             model = load_model(str(changes["geometry_file"])) if "geometry_file" in changes else self._model
             if "geometry_file" in changes or any(k in LIMIT_PARAMS for k in changes):
                 pair = _Checker(model, Guard(model.kin, self._limits_from(changes)))
@@ -398,11 +406,34 @@ class WorkspaceGuard(Node):
             pts.append(JointTrajectoryPoint(positions=cmd[k].tolist(), velocities=cmd_rate[k].tolist(),
                                             time_from_start=Duration(sec=sec, nanosec=int((tf[k] - sec) * 1e9))))
         out.trajectory.points = pts
+        if not self._driver_connected():
+            self._undelivered += 1
+            self.get_logger().error(f"{name} not forwarded: no joint driver has subscribed to "
+                                    f"{self._traj_pub.topic_name} within driver_connect_timeout")
+            return
         self._traj_pub.publish(out)
         self._forwarded += n
         self._segments_forwarded += 1
         self._motion_until = max(self._motion_until, stamp + float(tf[-1]) + 0.5)
         self._callback_max = max(self._callback_max, time.monotonic() - t0)
+
+    def _driver_connected(self) -> bool:
+        """True once a driver's subscription has matched the trajectory publisher, waiting for it up to
+        driver_connect_timeout: a volatile segment published before the match reaches nobody. The
+        driver on another host is discovered seconds after this node starts (the client that saw its
+        joint states proves nothing about this node's own match), and a goal sent in that window was
+        lost whole (test_netns, 3 runs in 10)."""
+        if self._traj_pub.get_subscription_count() > 0:
+            return True
+        t0 = time.monotonic()
+        end = t0 + float(self.get_parameter("driver_connect_timeout").value)
+        while self._traj_pub.get_subscription_count() == 0:
+            if time.monotonic() >= end:
+                return False
+            time.sleep(0.005)
+        self.get_logger().info(f"a joint driver subscribed to {self._traj_pub.topic_name} "
+                               f"{time.monotonic() - t0:.2f} s after the segment came: forwarded")
+        return True
 
     def _publish_state(self) -> None:
         st = SafetyState()
@@ -430,6 +461,7 @@ class WorkspaceGuard(Node):
                          KeyValue(key="violations", value=str(self._last_violations)),
                          KeyValue(key="geometry_file", value=str(self._model.path)),
                          KeyValue(key="segments_forwarded", value=str(self._segments_forwarded)),
+                         KeyValue(key="segments_undelivered", value=str(self._undelivered)),
                          # stream health since the last report: the least time a setpoint had left before
                          # its stamp when it arrived (the planner's lead minus the delay; near zero or
                          # negative, the driver is extrapolating) and the slowest in-line check
