@@ -18,7 +18,7 @@ demo: setup
 test: setup
 	$(PY) -m ruff check hexapod_ros test benchmarks tools
 	$(PY) -m mypy hexapod_ros
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q --durations=25 test
 
 # the core alone (mathematics, files, bags, CLI without the cell): about a minute and a half
 test-fast: setup
