@@ -61,9 +61,86 @@ class _CoreFirst:
         items.sort(key=lambda it: it.get_closest_marker("node") is not None)
         if any("test_colcon.py" in it.nodeid for it in items):
             ColconBuild.start()
+        campaign = any("test_campaign.py" in it.nodeid for it in items)
+        if campaign and sum(it.get_closest_marker("core") is not None for it in items) >= 50:
+            BackgroundCampaign.start_after(ColconBuild.proc)
 
     def pytest_sessionfinish(self, session: pytest.Session) -> None:
         ColconBuild.clean()
+        BackgroundCampaign.clean()
+
+
+#: the reduced calibration campaign that test_campaign checks (module fixture `campaign`)
+CAMPAIGN_ARGS = ("campaign", "--run-id", "sim-1", "--sweep-share", "0.3", "--validation-poses", "3", "--console",
+                 "--json")
+
+
+class BackgroundCampaign:
+    """test_campaign's recorded campaign, run during the core tests when the session has them.
+
+    It moves the simulated cell for about 70 s of wall time at under half a core: in the node phase it
+    was the slowest tenth of the suite. Started after the colcon build (never three loads at once), it
+    runs while pytest keeps one core 100 % busy with the core tests: the same load the busy_core fixture
+    puts on a campaign run in the module itself. It has a DDS domain of its own, so nothing of it is
+    seen by a node test that starts before it ends (a slower machine)."""
+
+    thread: Any = None
+    proc: subprocess.Popen[str] | None = None
+    bag_dir: Path | None = None
+    started: float = 0.0
+
+    @staticmethod
+    def domain() -> str:
+        return str((int(os.environ["ROS_DOMAIN_ID"]) - 10 + 45) % 90 + 10)
+
+    @classmethod
+    def start_after(cls, first: subprocess.Popen[str] | None) -> None:
+        import tempfile
+        import threading
+
+        if cls.thread is not None:
+            return
+        cls.bag_dir = Path(tempfile.mkdtemp(prefix="hexapod_campaign_"))
+
+        def run() -> None:
+            if first is not None:
+                first.wait()
+            cls.started = time.monotonic()
+            assert cls.bag_dir is not None
+            cls.proc = subprocess.Popen([str(VENV_BIN / "hexapod"), *CAMPAIGN_ARGS[:1], "--bag-dir", str(cls.bag_dir),
+                                         *CAMPAIGN_ARGS[1:]], cwd=cls.bag_dir, text=True,
+                                        env=dict(os.environ, ROS_DOMAIN_ID=cls.domain()),
+                                        stdout=open(cls.bag_dir / "campaign.stdout", "w"),
+                                        stderr=open(cls.bag_dir / "campaign.stderr", "w"))
+
+        cls.thread = threading.Thread(target=run, name="background-campaign", daemon=True)
+        cls.thread.start()
+
+    @classmethod
+    def result(cls, timeout: float = 400.0) -> tuple[int, str, str, Path] | None:
+        """(exit code, stdout, stderr, bag directory) of the background campaign, or None if the session
+        did not start one."""
+        if cls.thread is None:
+            return None
+        cls.thread.join(timeout)
+        assert cls.proc is not None and cls.bag_dir is not None
+        try:
+            rc = cls.proc.wait(max(timeout - (time.monotonic() - cls.started), 1.0))
+        except subprocess.TimeoutExpired:
+            cls.proc.kill()
+            rc = cls.proc.wait()
+        return (rc, (cls.bag_dir / "campaign.stdout").read_text(), (cls.bag_dir / "campaign.stderr").read_text(),
+                cls.bag_dir)
+
+    @classmethod
+    def clean(cls) -> None:
+        import shutil
+
+        if cls.proc is not None and cls.proc.poll() is None:
+            cls.proc.kill()
+            cls.proc.wait()
+        if cls.bag_dir is not None:
+            shutil.rmtree(cls.bag_dir, ignore_errors=True)
 
 
 class ColconBuild:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -12,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from conftest import CONFIG, VENV_BIN, wait_for
+from conftest import CAMPAIGN_ARGS, CONFIG, VENV_BIN, BackgroundCampaign, wait_for
 from hexapod_ros.bag.store import read_messages
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 
@@ -32,14 +33,24 @@ def busy_core() -> Any:
 
 
 @pytest.fixture(scope="module")
-def campaign(tmp_path_factory: pytest.TempPathFactory, busy_core: Any) -> dict[str, Any]:
-    bag_dir = tmp_path_factory.mktemp("bags")
-    res = subprocess.run([str(VENV_BIN / "hexapod"), "campaign", "--bag-dir", str(bag_dir), "--run-id", "sim-1",
-                          "--sweep-share", "0.3", "--validation-poses", "3", "--console", "--json"],
-                         capture_output=True, text=True, timeout=400, cwd=bag_dir)
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
-    out = json.loads(res.stdout.strip().splitlines()[-1])
-    out["stderr"] = res.stderr
+def campaign(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The reduced campaign on a loaded machine: run during the core tests (conftest.BackgroundCampaign,
+    pytest keeping one core busy), or here next to a busy loop when the session has no core tests."""
+    done = BackgroundCampaign.result()
+    if done is None:
+        bag_dir = tmp_path_factory.mktemp("bags")
+        load = subprocess.Popen([sys.executable, "-c", "while True:\n    pass"])
+        try:
+            res = subprocess.run([str(VENV_BIN / "hexapod"), CAMPAIGN_ARGS[0], "--bag-dir", str(bag_dir),
+                                  *CAMPAIGN_ARGS[1:]], capture_output=True, text=True, timeout=400, cwd=bag_dir)
+        finally:
+            load.kill()
+            load.wait()
+        done = (res.returncode, res.stdout, res.stderr, bag_dir)
+    rc, stdout, stderr, _ = done
+    assert rc == 0, stdout[-3000:] + stderr[-3000:]
+    out = json.loads(stdout.strip().splitlines()[-1])
+    out["stderr"] = stderr
     return out
 
 
