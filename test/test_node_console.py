@@ -211,13 +211,35 @@ def test_go_to_a_pose_checks_it_with_the_guard_then_moves_there(client: Client, 
 
 
 def test_a_held_jog_moves_while_held_and_stops_when_released(client: Client, page: Any, kin: Kinematics) -> None:
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    stream: list[tuple[float, np.ndarray]] = []  # the jog stream as the guard reads it (best effort)
+    sub = client.node.create_subscription(
+        PoseStamped, "/hexapod/planner/setpoint",
+        lambda m: stream.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec,
+                                 np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z]))),
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
+    assert wait_for(lambda: sub.get_publisher_count() > 0, 20.0)
     p0, _ = _at_rest(client, kin)
+    page.click("button[data-view=jog]")
     page.check("input[name=jog-mode][value=hold]")
     page.dispatch_event("#jog-x-minus", "pointerdown")
     time.sleep(1.5)
     mid, _ = _current_pose(client, kin)
     page.dispatch_event("#jog-x-minus", "pointerup")
     p1, _ = _at_rest(client, kin)
+    # the stream is one motion in time: between any two setpoints (stamps), no faster than the jog
+    # speed (0.02 m/s). A late wake-up of the streamer must not bunch stamps against positions (the
+    # driver refuses a setpoint that leaps from the stream it extrapolates, and faults).
+    client.node.destroy_subscription(sub)
+    sp = list(stream)
+    assert len(sp) > 50, len(sp)
+    stamps = np.array([s[0] for s in sp])
+    pos = np.array([s[1] for s in sp])
+    assert np.all(np.diff(stamps) > 0)
+    speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) / np.diff(stamps)
+    assert speed.max() <= 0.02 * 1.02 + 1e-6, (speed.max(), int(np.argmax(speed)))
     moved = p0[0] - p1[0]
     assert mid[0] < p0[0] - 0.01  # moving while held (0.02 m/s after a 0.4 s ramp)
     # after the release it decelerates at 0.05 m/s^2 from at most 0.02 m/s: at most 4 mm more, plus
@@ -279,8 +301,10 @@ def test_a_recording_started_from_the_page_is_a_bag_both_readers_read(console_ce
     page.check("#daq-signals input[value=tracking_error]")
     page.fill("#rec-name", "from_the_page")
     page.click("#rec-start")
-    # the recorder has subscribed the topics of the cell (at least those with a publisher)
-    _status(page, "#rec-status", r"^recording: .*\([5-7] of 7", 30.0)
+    # the recorder has subscribed every topic of the cell (each has a publisher here). A new process
+    # discovers some publishers only at DDS's next announcement, seconds later with one core busy: the
+    # page says how many are recorded, and a bag started before "7 of 7" misses the first seconds
+    _status(page, "#rec-status", r"^recording: .*\(7 of 7", 30.0)
     # a new process's readers are matched to the writers some time after it subscribes: wait until the
     # graph shows the recorder on the jog stream and the guard's state, as the bag must hold both
     assert wait_for(lambda: all(any(i.node_name == "recorder" for i in client.node.get_subscriptions_info_by_topic(t))

@@ -728,20 +728,28 @@ class JogRun:
                 "limit": self.limit * self.scale, "boundary_reason": self.reason if self.limit < self.asked else "",
                 "outcome": self.outcome}
 
-    def _publish(self, s: float) -> None:
+    def _publish(self, s: float, t: float) -> None:
+        """The setpoint at jog travel s, stamped t (node clock, s)."""
         pos, rot = jog_poses(self.axis, self.p0, self.r0, np.array([self.sign * s]))
         c = self.console
         msg = PoseStamped()
-        t = c.get_clock().now().nanoseconds * 1e-9 + c.lead
         msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t - int(t)) * 1e9)
         msg.header.frame_id = c.base_frame
         arrays_to_pose(pos[0], rot[0], msg.pose)
         c.setpoints.publish(msg)
 
     def _run(self) -> None:
+        """Stream the jog profile on a fixed time grid t_j = t_0 + j dt: the setpoint of sample j is the
+        profile at t_j, stamped t_j + jog_lead. A wake-up that comes late (a busy machine) advances the
+        profile through the samples it missed and publishes the newest one: positions and stamps stay
+        one motion, whatever the delays. (Stamping "now" on a profile advanced one dt per wake-up made
+        a late wake-up look like a stop and the catch-up burst like a leap: the driver refused a 2.7 mm
+        jump from its extrapolated stream and faulted, with one core busy.)"""
         c = self.console
         dt = 1.0 / c.stream_rate
-        nxt = time.monotonic()
+        t0_mono = time.monotonic()
+        t0_stamp = c.get_clock().now().nanoseconds * 1e-9 + c.lead
+        j = 0
         settle = 0
         try:
             while True:
@@ -750,16 +758,16 @@ class JogRun:
                     self.outcome = f"aborted: {self._abort}"
                     return  # stop: the driver's own controlled stop takes over
                 held = (now <= self._held_until) if self._continuous and self._held_until is not None else True
-                self.s, self.v = self.profile.advance(self.s, self.v, dt, self.limit, held)
-                self._publish(self.s)
+                due = max(j + 1, int((now - t0_mono) / dt) + 1)  # the next grid sample not yet in the past
+                while j < due:
+                    self.s, self.v = self.profile.advance(self.s, self.v, dt, self.limit, held)
+                    j += 1
+                self._publish(self.s, t0_stamp + j * dt)
                 if self.v == 0.0 and (self.s >= self.limit or not held):
                     settle += 1
                     if settle > int(0.3 * c.stream_rate):  # the last setpoint a few more times, then done
                         break
-                nxt += dt
-                time.sleep(max(0.0, nxt - time.monotonic()))
-                if time.monotonic() - nxt > 0.5:  # fell far behind (a stalled machine): resynchronise
-                    nxt = time.monotonic()
+                time.sleep(max(0.0, t0_mono + j * dt - time.monotonic()))
             travelled = f"{self.s * self.scale:.2f} {self.unit}"
             if self.s >= self.limit and self.limit < self.asked:
                 self.outcome = f"stopped at the workspace boundary after {travelled}: {self.reason}"
