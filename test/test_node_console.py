@@ -210,7 +210,8 @@ def test_go_to_a_pose_checks_it_with_the_guard_then_moves_there(client: Client, 
     assert float(rotation_angle_between(r0[None], r2[None])[0]) < 1e-4  # the pose's angles, as filled in
 
 
-def test_a_held_jog_moves_while_held_and_stops_when_released(client: Client, page: Any, kin: Kinematics) -> None:
+def test_a_held_jog_moves_while_held_and_stops_when_released(console_cell: tuple[Cell, str, Path], client: Client,
+                                                             page: Any, kin: Kinematics) -> None:
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -224,11 +225,16 @@ def test_a_held_jog_moves_while_held_and_stops_when_released(client: Client, pag
     p0, _ = _at_rest(client, kin)
     page.click("button[data-view=jog]")
     page.check("input[name=jog-mode][value=hold]")
-    page.dispatch_event("#jog-x-minus", "pointerdown")
-    time.sleep(1.5)
-    mid, _ = _current_pose(client, kin)
-    page.dispatch_event("#jog-x-minus", "pointerup")
-    p1, _ = _at_rest(client, kin)
+    try:
+        page.dispatch_event("#jog-x-minus", "pointerdown")
+        time.sleep(1.5)
+        mid, _ = _current_pose(client, kin)
+        page.dispatch_event("#jog-x-minus", "pointerup")
+        p1, _ = _at_rest(client, kin)
+        with urllib.request.urlopen(console_cell[1] + "api/state", timeout=10) as r:
+            code, st = r.status, json.loads(r.read())
+    finally:
+        page.check("input[name=jog-mode][value=step]")  # what follows steps, whatever happened here
     # the stream is one motion in time: between any two setpoints (stamps), no faster than the jog
     # speed (0.02 m/s). A late wake-up of the streamer must not bunch stamps against positions (the
     # driver refuses a setpoint that leaps from the stream it extrapolates, and faults).
@@ -242,11 +248,15 @@ def test_a_held_jog_moves_while_held_and_stops_when_released(client: Client, pag
     assert speed.max() <= 0.02 * 1.02 + 1e-6, (speed.max(), int(np.argmax(speed)))
     moved = p0[0] - p1[0]
     assert mid[0] < p0[0] - 0.01  # moving while held (0.02 m/s after a 0.4 s ramp)
-    # after the release it decelerates at 0.05 m/s^2 from at most 0.02 m/s: at most 4 mm more, plus
-    # the page's and the stream's delays (0.2 s at 0.02 m/s)
-    assert 0.0 < moved - (p0[0] - mid[0]) < 0.008, moved
+    # after the console took the release it decelerates at 0.05 m/s^2 from at most 0.02 m/s: at most
+    # v^2 / 2a = 4 mm more (the release's way from the page to the console is the machine's latency,
+    # not the jog's: measured from the console's own account of where the hold ended)
+    assert code == 200 and st["jog"]["released_at"] is not None, (code, st)
+    travelled, released = st["jog"]["travelled"] * 1e-3, st["jog"]["released_at"] * 1e-3
+    assert released >= p0[0] - mid[0] - 0.5e-3, (released, p0[0] - mid[0])  # released after `mid`
+    assert 0.0 <= travelled - released <= 0.02**2 / (2 * 0.05) + 0.2e-3, (travelled, released)
+    assert abs(moved - travelled) < 0.05e-3, (moved, travelled)  # the platform went where the stream said
     assert abs(p1[1] - p0[1]) < 0.03e-3 and abs(p1[2] - p0[2]) < 0.03e-3
-    page.check("input[name=jog-mode][value=step]")
 
 
 def test_a_jog_beyond_the_workspace_stops_at_the_boundary_with_the_guard_reason(client: Client, page: Any,

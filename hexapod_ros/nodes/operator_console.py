@@ -697,6 +697,7 @@ class JogRun:
         self._abort = ""
         self.active = False
         self.outcome = ""
+        self.released_s: float | None = None  # travel when a held jog's hold ended (release or dead man)
         self._thread = threading.Thread(target=self._run, name="jog", daemon=True)
 
     def describe_plan(self) -> str:
@@ -726,7 +727,8 @@ class JogRun:
     def status(self) -> dict[str, Any]:
         return {"label": self.label, "active": self.active, "travelled": self.s * self.scale, "unit": self.unit,
                 "limit": self.limit * self.scale, "boundary_reason": self.reason if self.limit < self.asked else "",
-                "outcome": self.outcome}
+                "outcome": self.outcome,
+                "released_at": None if self.released_s is None else self.released_s * self.scale}
 
     def _publish(self, s: float, t: float) -> None:
         """The setpoint at jog travel s, stamped t (node clock, s)."""
@@ -758,6 +760,8 @@ class JogRun:
                     self.outcome = f"aborted: {self._abort}"
                     return  # stop: the driver's own controlled stop takes over
                 held = (now <= self._held_until) if self._continuous and self._held_until is not None else True
+                if not held and self.released_s is None:
+                    self.released_s = self.s
                 due = max(j + 1, int((now - t0_mono) / dt) + 1)  # the next grid sample not yet in the past
                 while j < due:
                     self.s, self.v = self.profile.advance(self.s, self.v, dt, self.limit, held)
