@@ -22,6 +22,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import json
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -31,17 +32,57 @@ from hexapod_ros.core.model.geometry import load_geometry
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.core.motion.guard import Guard
+from hexapod_ros.core.types import FloatArray
 from hexapod_ros.core.workspace.analysis import (
     inscribed_cylinder,
     inscribed_sphere,
     level_box,
     tilt_workspace,
-    torsion_free_margins,
 )
 from hexapod_ros.core.workspace.cylinder import maximal_cylinder
-from hexapod_ros.core.workspace.tilt_cone import make_tilt_cone
+from hexapod_ros.core.workspace.tilt_cone import make_tilt_cone, tilt_rotation
+from hexapod_ros.core.workspace.torsion_free import torsion_free_box, torsion_free_margin_bounds
 from hexapod_ros.resources import default_geometry_file
 
+
+def first_order_torsion_margins(geom: Any, theta_max: float, n_alpha: int = 24, n_theta: int = 3,
+                         n_sigma: int = 13, sigma_max: float = np.radians(30.0)
+                         ) -> Callable[[FloatArray, float], tuple[FloatArray, FloatArray]]:
+    """The baseline (hexapod_ros before the branch and bound of core.workspace.torsion_free).
+
+    Margins of the larger set where the torsion may be chosen per tilt direction (|sigma| <= sigma_max).
+
+    r_tf(p) = min over directions of max over sigma of the margin at R(direction) Rz(sigma).
+    Lower bound: per direction cell (covering angle delta), the best sampled torsion minus |b| delta
+    (that torsion then serves the whole cell). Upper bound: sampled directions, best sampled torsion
+    plus |b| * (sigma step / 2) (no torsion between samples does better than that).
+    These are first-order bounds: the bracket is wide unless the grids are fine (costly).
+    """
+    cone = make_tilt_cone(geom.platform_joints, theta_max, n_alpha, n_theta)
+    sig = np.linspace(-sigma_max, sigma_max, n_sigma)
+    rz = np.zeros((n_sigma, 3, 3))
+    rz[:, 0, 0] = rz[:, 1, 1] = np.cos(sig)
+    rz[:, 0, 1], rz[:, 1, 0] = -np.sin(sig), np.sin(sig)
+    rz[:, 2, 2] = 1.0
+    rots = tilt_rotation(cone.alpha, cone.theta)  # (S, 3, 3)
+    full = np.einsum("sij,tjk->stik", rots, rz)  # (S, T, 3, 3)
+    c = geom.base_joints[None, None] - np.einsum("stij,lj->stli", full, geom.platform_joints)  # (S, T, 6, 3)
+    bmax = float(np.max(np.linalg.norm(geom.platform_joints, axis=1)))
+    delta = cone.covering_angle
+    dsig = (sig[1] - sig[0]) / 2 if n_sigma > 1 else 0.0
+
+    def margins(points: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
+        out_lo = np.empty(len(points))
+        for s in range(0, len(points), 256):
+            p = points[s : s + 256]
+            d = np.linalg.norm(p[:, None, None, None, :] - c[None], axis=-1)  # (n, S, T, 6)
+            m = np.minimum(d - geom.stroke_min, geom.stroke_max - d).min(axis=-1)  # (n, S, T)
+            best = m.max(axis=2)  # best torsion per direction
+            out_lo[s : s + 256] = best.min(axis=1)
+        below = points[:, 2] <= 0
+        return (np.where(below, -np.inf, out_lo - bmax * delta), np.where(below, -np.inf, out_lo + bmax * dsig))
+
+    return margins
 
 def brute_voxels(geom: Any, theta: float, side: float) -> dict[str, Any]:
     t0 = time.perf_counter()
@@ -122,10 +163,22 @@ def main() -> int:
     out["maximal_cylinder"] = bench_cylinders(geom)
     print("torsion-free workspace 10 deg ...", file=sys.stderr)
     t0 = time.perf_counter()
-    tf = tilt_workspace(geom, theta, target_relative_bracket=0.05, max_levels=3,  # first-order bounds: slow
-                        margins=torsion_free_margins(geom, theta))
+    # four octree levels (6.25 mm cells); the first-order baseline at three (12.5 mm) as it ran before
+    tf = tilt_workspace(geom, theta, target_relative_bracket=0.05, max_levels=4, fractional=False,
+                        margins=torsion_free_margin_bounds(geom, theta), box=torsion_free_box(geom))
+    t_tf = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    base = tilt_workspace(geom, theta, target_relative_bracket=0.05, max_levels=3,
+                          margins=first_order_torsion_margins(geom, theta))
     out["torsion_free_10deg"] = {"volume_bounds_m3": list(tf.volume_bounds), "relative_bracket": tf.relative_bracket,
-                                 "seconds": time.perf_counter() - t0, "target_bracket": 0.05, "target_s": 30.0}
+                                 "finest_cell_mm": tf.levels[-1]["side_m"] * 1e3,
+                                 "levels": [{k: lv[k] for k in ("side_m", "volume_lower_m3", "volume_upper_m3",
+                                                                "elapsed_s")} for lv in tf.levels],
+                                 "seconds": t_tf, "target_bracket": 0.05, "target_s": 30.0,
+                                 "baseline_first_order": {"volume_bounds_m3": list(base.volume_bounds),
+                                                          "relative_bracket": base.relative_bracket,
+                                                          "finest_cell_mm": base.levels[-1]["side_m"] * 1e3,
+                                                          "seconds": time.perf_counter() - t0}}
     print("sweep 0..20 deg ...", file=sys.stderr)
     t0 = time.perf_counter()
     rows = []

@@ -226,22 +226,24 @@ def test_partial_cell_volumes_bracket_monte_carlo(ws, nominal: HexapodGeometry) 
 
 
 def test_torsion_free_set_contains_the_zero_torsion_set(nominal: HexapodGeometry, kin: Kinematics) -> None:
-    from hexapod_ros.core.workspace.analysis import cone_margins, torsion_free_margins
+    from hexapod_ros.core.workspace.analysis import cone_margins
+    from hexapod_ros.core.workspace.torsion_free import torsion_free_margin_bounds
 
     rng = np.random.default_rng(9)
     pts = kin.home_position + rng.uniform(-0.25, 0.25, (300, 3))
-    tf_lo, tf_up = torsion_free_margins(nominal, TILT)(pts, 0.0)
+    tf_lo, tf_up = torsion_free_margin_bounds(nominal, TILT)(pts, np.inf)
     z_lo, _ = cone_margins(nominal, make_tilt_cone(nominal.platform_joints, TILT, 72, 4), pts)
     assert np.all(tf_lo <= tf_up)
     # choosing the torsion per direction can only help: the zero-torsion margin bounds it from below
     assert np.all(tf_up >= z_lo - 1e-12)
-    # certified torsion-free points: for each direction some torsion keeps the legs in stroke
-    ok = np.flatnonzero(tf_lo > 0)[:20]
+    # certified torsion-free points: for each direction some torsion keeps the legs in stroke (torsions
+    # 0.1 deg apart: a point certified by more than |b| * 0.05 deg = 0.72 mm has one among them)
+    ok = np.flatnonzero(tf_lo > 1e-3)[:20]
     assert ok.size > 0
-    sig = np.linspace(-np.radians(30), np.radians(30), 61)
+    sig = np.linspace(-np.radians(30), np.radians(30), 601)
     for k in ok:
         for phi in np.linspace(-np.pi, np.pi, 12, endpoint=False):
-            lengths = kin.leg_lengths(np.broadcast_to(pts[k], (61, 3)), tt_to_matrix(phi, TILT, sig))
+            lengths = kin.leg_lengths(np.broadcast_to(pts[k], (601, 3)), tt_to_matrix(phi, TILT, sig))
             assert np.any(np.all((lengths >= nominal.stroke_min) & (lengths <= nominal.stroke_max), axis=1))
 
 

@@ -19,9 +19,9 @@ from hexapod_ros.core.workspace.analysis import (
     inscribed_sphere,
     singularity_certificate,
     tilt_workspace,
-    torsion_free_margins,
 )
 from hexapod_ros.core.workspace.cylinder import maximal_cylinder, tallest_cylinder, widest_cylinder
+from hexapod_ros.core.workspace.torsion_free import torsion_free_box, torsion_free_margin_bounds
 
 
 def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = False, min_cell_mm: float = 12.5,
@@ -32,9 +32,12 @@ def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = Fals
     theta = float(np.radians(tilt_deg))
     t0 = time.perf_counter()
     levels = max(1, round(np.log2(50.0 / min_cell_mm)) + 1)
-    margins = torsion_free_margins(geom, theta) if torsion_free else None
+    # torsion free: G(p) = min over tilts of max over torsions of the stroke margin, bounded by branch
+    # and bound over tilts and torsions (core.workspace.torsion_free), in a box that holds positions
+    # reached only with a torsion
+    margins = torsion_free_margin_bounds(geom, theta) if torsion_free else None
     ws = tilt_workspace(geom, theta, target_relative_bracket=target_relative_bracket, max_levels=levels,
-                        margins=margins, progress=progress)
+                        margins=margins, progress=progress, box=torsion_free_box(geom) if torsion_free else None)
     t_ws = time.perf_counter() - t0
     sphere = inscribed_sphere(geom, theta, None if torsion_free else ws)
     t_sp = time.perf_counter() - t0 - t_ws

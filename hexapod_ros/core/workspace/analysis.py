@@ -207,6 +207,7 @@ def tilt_workspace(
     margins: Callable[[FloatArray, float], tuple[FloatArray, FloatArray]] | None = None,
     progress: Callable[[str], None] | None = None,
     fractional: bool | None = None,
+    box: tuple[FloatArray, FloatArray] | None = None,
 ) -> TiltWorkspace:
     """Maximum tilt workspace for tilts up to theta_max (rad), refined until the volume bracket is
     within target_relative_bracket (or max_levels octree levels).
@@ -215,6 +216,8 @@ def tilt_workspace(
     matched to the cell size (custom functions serve the constant-orientation and torsion cases).
     fractional: credit undecided cells with their certified partial volumes (`cell_volume`); default
     on for the tilt cone (off for custom margins, whose structure it does not know).
+    box: (lo (3,), hi (3,)) holding the set, m; default the level box (every set whose orientations
+    include R = I is in it).
     """
     check_tilt(theta_max)
     t0 = time.perf_counter()
@@ -224,7 +227,7 @@ def tilt_workspace(
     if margins is None:
         margins = TwoStageMargins(geom, theta_max)
 
-    lo, hi = level_box(geom)
+    lo, hi = level_box(geom) if box is None else box
     if np.any(hi <= lo):
         raise WorkspaceError("the level workspace is empty: no position reaches every leg's stroke at R = I")
     n = np.maximum(np.ceil((hi - lo) / initial_side).astype(int), 1)
@@ -292,44 +295,6 @@ def constant_orientation_workspace(geom: HexapodGeometry, rotation: FloatArray, 
         return m, m
 
     return tilt_workspace(geom, 0.0, margins=margins, **kw)  # type: ignore[arg-type]
-
-
-def torsion_free_margins(geom: HexapodGeometry, theta_max: float, n_alpha: int = 24, n_theta: int = 3,
-                         n_sigma: int = 13, sigma_max: float = np.radians(30.0)
-                         ) -> Callable[[FloatArray, float], tuple[FloatArray, FloatArray]]:
-    """Margins of the larger set where the torsion may be chosen per tilt direction (|sigma| <= sigma_max).
-
-    r_tf(p) = min over directions of max over sigma of the margin at R(direction) Rz(sigma).
-    Lower bound: per direction cell (covering angle delta), the best sampled torsion minus |b| delta
-    (that torsion then serves the whole cell). Upper bound: sampled directions, best sampled torsion
-    plus |b| * (sigma step / 2) (no torsion between samples does better than that).
-    These are first-order bounds: the bracket is wide unless the grids are fine (costly).
-    """
-    cone = make_tilt_cone(geom.platform_joints, theta_max, n_alpha, n_theta)
-    sig = np.linspace(-sigma_max, sigma_max, n_sigma)
-    rz = np.zeros((n_sigma, 3, 3))
-    rz[:, 0, 0] = rz[:, 1, 1] = np.cos(sig)
-    rz[:, 0, 1], rz[:, 1, 0] = -np.sin(sig), np.sin(sig)
-    rz[:, 2, 2] = 1.0
-    rots = tilt_rotation(cone.alpha, cone.theta)  # (S, 3, 3)
-    full = np.einsum("sij,tjk->stik", rots, rz)  # (S, T, 3, 3)
-    c = geom.base_joints[None, None] - np.einsum("stij,lj->stli", full, geom.platform_joints)  # (S, T, 6, 3)
-    bmax = float(np.max(np.linalg.norm(geom.platform_joints, axis=1)))
-    delta = cone.covering_angle
-    dsig = (sig[1] - sig[0]) / 2 if n_sigma > 1 else 0.0
-
-    def margins(points: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
-        out_lo = np.empty(len(points))
-        for s in range(0, len(points), 256):
-            p = points[s : s + 256]
-            d = np.linalg.norm(p[:, None, None, None, :] - c[None], axis=-1)  # (n, S, T, 6)
-            m = np.minimum(d - geom.stroke_min, geom.stroke_max - d).min(axis=-1)  # (n, S, T)
-            best = m.max(axis=2)  # best torsion per direction
-            out_lo[s : s + 256] = best.min(axis=1)
-        below = points[:, 2] <= 0
-        return (np.where(below, -np.inf, out_lo - bmax * delta), np.where(below, -np.inf, out_lo + bmax * dsig))
-
-    return margins
 
 
 # ---------------------------------------------------------------------------------------- sphere
