@@ -70,6 +70,17 @@ class _CoreFirst:
         BackgroundCampaign.clean()
 
 
+def _kill_and_remove(proc: subprocess.Popen[str] | None, directory: Path | None) -> None:
+    """End a background process of the session (if still running) and remove its directory."""
+    import shutil
+
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    if directory is not None:
+        shutil.rmtree(directory, ignore_errors=True)
+
+
 #: the reduced calibration campaign that test_campaign checks (module fixture `campaign`)
 CAMPAIGN_ARGS = ("campaign", "--run-id", "sim-1", "--sweep-share", "0.3", "--validation-poses", "3", "--console",
                  "--json")
@@ -134,13 +145,7 @@ class BackgroundCampaign:
 
     @classmethod
     def clean(cls) -> None:
-        import shutil
-
-        if cls.proc is not None and cls.proc.poll() is None:
-            cls.proc.kill()
-            cls.proc.wait()
-        if cls.bag_dir is not None:
-            shutil.rmtree(cls.bag_dir, ignore_errors=True)
+        _kill_and_remove(cls.proc, cls.bag_dir)
 
 
 class ColconBuild:
@@ -172,13 +177,7 @@ class ColconBuild:
 
     @classmethod
     def clean(cls) -> None:
-        import shutil
-
-        if cls.proc is not None and cls.proc.poll() is None:
-            cls.proc.kill()
-            cls.proc.wait()
-        if cls.workspace is not None:
-            shutil.rmtree(cls.workspace, ignore_errors=True)
+        _kill_and_remove(cls.proc, cls.workspace)
 
     @classmethod
     def install_space(cls, timeout: float = 300.0) -> Path:
