@@ -7,7 +7,8 @@ The cell's four nodes and operator_console run as processes (config/cell.yaml); 
   latency: for every snapshot the page draws, Date.now() minus the stamp of the joint state it shows
            (same machine, same clock), over the window; target p50 <= 100 ms;
   cpu:     the console process's CPU (utime + stime) over the window, as a share of one core, with the
-           page open and, for comparison in the same run, with no page; target <= 5 % with the page;
+           page open and, for comparison in the same run, with no page (and at rest before the moves:
+           what the process costs with nothing to show); target <= 5 % with the page;
   rate:    snapshots drawn per second (the page's own count), against `update_rate`.
 """
 
@@ -50,6 +51,11 @@ def free_port() -> int:
 
 
 def main() -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--update-rate", type=float, default=20.0, help="the console's update_rate, Hz")
+    args = ap.parse_args()
     from playwright.sync_api import sync_playwright
     from test_node_cell import Client, _current_pose, _goal, _ready
 
@@ -59,7 +65,8 @@ def main() -> int:
     kin = Kinematics(load_geometry(ROOT / "config" / "moog_5000e.yaml"))
     port = free_port()
     cell = Cell(ROOT / "config" / "cell.yaml", log_dir=Path(tempfile.mkdtemp(prefix="bench_console_")),
-                nodes=(*CELL_NODES, "operator_console"), extra_args={"operator_console": ["-p", f"port:={port}"]})
+                nodes=(*CELL_NODES, "operator_console"), extra_args={"operator_console": ["-p", f"port:={port}",
+                                                                         "-p", f"update_rate:={args.update_rate}"]})
     cell.start()
     out: dict[str, Any] = {"window_s": WINDOW}
     client = None
@@ -82,6 +89,9 @@ def main() -> int:
                 codes.append(int(client.wait(handle.get_result_async(), 60.0).result.error_code))
                 k += 1
 
+        time.sleep(2.0)
+        out["cpu_at_rest_no_page"] = round(cpu_share({"c": pid}, WINDOW / 3)["c"], 4)
+        say(f"bench_console: at rest, no page, console CPU {out['cpu_at_rest_no_page']:.3f} of a core")
         th = threading.Thread(target=mover, daemon=True)
         th.start()
         time.sleep(2.0)
@@ -111,7 +121,7 @@ def main() -> int:
                              "max": round(float(lat.max()) * 1e3, 1), "samples": int(lat.size),
                              "target_p50": 100.0}
         out["page_updates_per_s"] = round(updates / dt, 1)
-        out["update_rate_param_hz"] = 20.0
+        out["update_rate_param_hz"] = args.update_rate
         out["goals"] = {"sent": len(codes), "failed": sum(1 for c in codes if c != 0)}
         say(f"bench_console: page open: console CPU {cpu:.3f} of a core, latency p50 {out['latency_ms']['p50']} ms "
             f"p99 {out['latency_ms']['p99']} ms, {out['page_updates_per_s']} updates/s")

@@ -61,7 +61,7 @@
     port: 8080                        # TCP
     token: ""                         # off loopback: '' = drawn at start-up and logged
     read_only: false                  # true: monitoring only (STOP still works)
-    update_rate: 20.0                 # Hz, snapshots to the page
+    update_rate: 20.0                 # Hz, the most snapshots a second the page gets (one per driver state; >= 4 Hz)
     work_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # as the planner's: x, y, z (m), phi, theta, sigma (rad)
     tool_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # as the planner's: the pivot of rotation jogs
     jog_linear_speed: 0.01            # m/s

@@ -36,6 +36,13 @@ DOCS = ROOT / "docs" if os.environ.get("HEXAPOD_SCREENSHOTS") == "docs" else \
     Path(tempfile.mkdtemp(prefix="hexapod_console_shots_"))
 
 
+# below the driver's 20 Hz state rate while moving, so that the page's rate cap binds; the driver says
+# its state at 2 Hz at rest here, below the page's floor of 4 Hz, so that the console's own refresh
+# has to keep it (test_the_page_updates_with_the_driver_at_most_update_rate_and_at_least_4_hz)
+UPDATE_RATE = 8.0
+IDLE_STATE_RATE = 2.0
+
+
 def _free_port() -> int:
     import socket
 
@@ -58,7 +65,9 @@ def console_cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Cel
     c = Cell(CONFIG / "cell.yaml", log_dir=tmp_path_factory.mktemp("console_cell"),
              nodes=(*CELL_NODES, "tracker_ingester", "calibration", "operator_console"),
              extra_args={"operator_console": ["-p", f"port:={port}", "-p", f"bag_dir:={bags}",
-                                              "-p", "jog_linear_speed:=0.02"]})
+                                              "-p", "jog_linear_speed:=0.02",
+                                              "-p", f"update_rate:={UPDATE_RATE}"],
+                         "joint_driver_sim": ["-p", f"idle_state_rate:={IDLE_STATE_RATE}"]})
     c.start()
     url = f"http://127.0.0.1:{port}/"
     console = next(p for p in c.procs if p.name == "operator_console")
@@ -162,6 +171,35 @@ def test_the_page_follows_a_move_made_by_another_client(client: Client, page: An
     b = np.array(last["platform_joints_m"])
     assert np.abs(b - (p1 + kin.geometry.platform_joints @ r1.T)).max() < 0.02e-3  # the 3-D view's joints
     page.screenshot(path=str(DOCS / "console_monitoring.png"))
+
+
+def _page_rate(page: Any, seconds: float) -> float:
+    u0, t0 = page.evaluate("window.hexapodConsole.updates"), time.monotonic()
+    time.sleep(seconds)
+    return float(page.evaluate("window.hexapodConsole.updates") - u0) / (time.monotonic() - t0)
+
+
+def test_the_page_updates_with_the_driver_at_most_update_rate_and_at_least_4_hz(client: Client, page: Any,
+                                                                                  kin: Kinematics) -> None:
+    """Moving, the driver says its state at 20 Hz: the page gets at most `update_rate` (8 Hz here). At
+    rest it says it at 2 Hz here: the console's own refresh keeps the page at 4 Hz or more."""
+    from hexapod_ros.nodes.operator_console import FLOOR_PERIOD
+
+    p0, r0 = _at_rest(client, kin)
+    handle = _move(client, p0 + np.array([0.0, 0.05, 0.0]), r0, scaling=0.15)
+    assert handle.accepted
+    assert wait_for(lambda: client.latest["driver"].trajectory_state == 2, 10.0)
+    moving = _page_rate(page, 2.0)
+    running = client.latest["driver"].trajectory_state == 2
+    res = client.wait(handle.get_result_async(), 60.0).result
+    assert res.error_code == 0, res.error_string
+    assert running, "the move ended inside the window: make it slower"
+    _at_rest(client, kin)
+    rest = _page_rate(page, 2.0)
+    back = client.wait(_move(client, p0, r0).get_result_async(), 60.0).result  # where the next tests start
+    assert back.error_code == 0, back.error_string
+    assert 0.8 * UPDATE_RATE <= moving <= 1.1 * UPDATE_RATE, moving
+    assert 0.8 / FLOOR_PERIOD <= rest <= 1.1 * max(IDLE_STATE_RATE, 1.0 / FLOOR_PERIOD) + 1.0, rest
 
 
 def test_a_step_jog_moves_the_platform_by_the_step(client: Client, page: Any, kin: Kinematics) -> None:
@@ -357,7 +395,8 @@ def test_the_csv_of_a_window_downloads_from_the_page(client: Client, page: Any) 
     text = Path(dl.value.path()).read_text()
     legs = [r.split(",") for r in text.splitlines() if r.startswith("leg_lengths,")]
     times = [float(r[1]) for r in legs]
-    assert 20 <= len(legs) < 130, len(legs)  # 5 s of driver states: 5 Hz at rest, 20 Hz moving
+    # 5 s of driver states: IDLE_STATE_RATE at rest, 20 Hz moving
+    assert 5 * IDLE_STATE_RATE - 1 <= len(legs) < 130, len(legs)
     assert max(times) - min(times) < 5.01 and np.all(np.diff(times) > 0)
     assert np.allclose([float(x) for x in legs[-1][2:]], client.latest["driver"].position, atol=2e-6)
     assert "signal,time_s,leg_1_m_" not in text and "signal,time_s,leg_1_m," in text

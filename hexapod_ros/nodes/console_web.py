@@ -13,7 +13,7 @@ Routes:
   GET  /api/state        the newest snapshot (JSON)
   GET  /api/csv          ?signals=a,b&seconds=S: a time window of the signals (CSV download)
   POST /api/command      {"command": ..., fields}; header X-Hexapod-Token when the policy needs it
-  WS   /ws               snapshots as they are made (`update_rate`)
+  WS   /ws               snapshots as they are made (each driver state, at most `update_rate`)
 
 Cross-site protection: a command must be `application/json` (a cross-origin page then needs a CORS
 pre-flight, which this server never grants), a request carrying an Origin must come from this
@@ -60,11 +60,12 @@ class ConsoleServer:
         self.sock.setblocking(False)
         self.host = host
         self.port = int(self.sock.getsockname()[1])
-        self.loop: asyncio.AbstractEventLoop | None = None
         self.queues: set[asyncio.Queue[str]] = set()
+        self._floor: asyncio.Task[None] | None = None
+        self.loop: asyncio.AbstractEventLoop | None = None
         self.app = make_app(self)
         config = uvicorn.Config(self.app, log_level="warning", lifespan="off", ws_ping_interval=20.0,
-                                access_log=False)
+                                access_log=False, ws_per_message_deflate=False)
         self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self._serve, name="console-web", daemon=True)
 
@@ -85,13 +86,31 @@ class ConsoleServer:
         self.sock.close()
 
     def publish(self, text: str) -> None:
-        """A new snapshot for every connected page (from any thread; a slow page skips snapshots)."""
+        """A new snapshot for every connected page (from another thread; a slow page skips snapshots)."""
         loop = self.loop
-        if loop is None or not self.queues:
-            return
-        loop.call_soon_threadsafe(self._fan_out, text)
+        if loop is not None and self.queues:
+            loop.call_soon_threadsafe(self.fan_out, text)
 
-    def _fan_out(self, text: str) -> None:
+    def start_floor(self) -> None:
+        """While a page is open, the console's `refresh` in this loop (no ROS timer)."""
+        if self._floor is None or self._floor.done():
+            self._floor = asyncio.get_running_loop().create_task(self._keep_floor())
+
+    async def _keep_floor(self) -> None:
+        wait = 0.0
+        while self.queues:
+            await asyncio.sleep(wait)
+            if not self.queues:
+                break
+            try:
+                wait = self.console.refresh()
+            except Exception:  # a bug: logged with its traceback, the page keeps its last snapshot
+                import traceback
+
+                self.console.get_logger().error(f"snapshot failed (a bug):\n{traceback.format_exc()}")
+                wait = 1.0
+
+    def fan_out(self, text: str) -> None:
         for q in list(self.queues):
             if q.full():
                 q.get_nowait()
@@ -165,9 +184,10 @@ def make_app(srv: ConsoleServer) -> Any:
             await websocket.close(code=1008)
             return
         await websocket.accept()
-        srv.loop = asyncio.get_running_loop()
         q: asyncio.Queue[str] = asyncio.Queue(maxsize=1)
         srv.queues.add(q)
+        srv.loop = asyncio.get_running_loop()
+        srv.start_floor()
         try:
             while True:
                 text = await q.get()

@@ -14,14 +14,14 @@ Serves a web page (FastAPI + uvicorn, hexapod_ros/console_static/) on `host`:`po
         hexapod/planner/execute_path (go-to), hexapod/calibration/<step>, and starts a `recorder`
         process into bags/<name> on request
 
-The page gets a snapshot at `update_rate` over a WebSocket (/ws); commands are POST /api/command
+The page gets a snapshot with each driver state, at most `update_rate` and at least every 0.25 s, over a
+WebSocket (/ws); commands are POST /api/command
 (JSON); GET /api/state, GET /api/csv?signals=..&seconds=.. (a time window of the signals). Access:
 core.console.access (a token off loopback, `read_only`).
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -51,7 +51,7 @@ from hexapod_ros.core.console.jog import JogProfile, jog_poses, jog_samples, res
 from hexapod_ros.core.console.signals import SIGNALS, SignalStore, check_signals
 from hexapod_ros.core.console.view import PlatformView
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, RequestError
-from hexapod_ros.core.model.orientation import tt_to_matrix
+from hexapod_ros.core.model.orientation import matrix_to_tt, tt_to_matrix
 from hexapod_ros.nodes.common import (
     StreamLane,
     declare_base_frame_id,
@@ -67,6 +67,8 @@ from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, s
 from hexapod_ros.nodes.trajectory_planner import frame_from_param
 
 CALIBRATION_STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
+#: s: the page gets a snapshot at least this often, driver states or not
+FLOOR_PERIOD = 0.25
 DRIVER_COMMANDS = ("enable", "disable", "stop", "home")
 #: which topics a recording of each signal needs (the campaign's record keeps the state topics too)
 SIGNAL_TOPICS = {
@@ -129,7 +131,9 @@ class OperatorConsole(Node):
         self.declare_parameter("token", "", d(description="token every command needs off loopback "
                                                           "('' = drawn at start and logged)", **ro))
         self.declare_parameter("read_only", False, d(description="refuse every command (monitoring only)", **ro))
-        self.declare_parameter("update_rate", 20.0, d(description="Hz, snapshots to the page", **ro,
+        self.declare_parameter("update_rate", 20.0, d(description="Hz, the most snapshots a second the page gets "
+                                                                  "(one per driver state: 20 Hz moving, 5 Hz at "
+                                                                  "rest; at least 4 Hz without)", **ro,
                                                       floating_point_range=[FloatingPointRange(from_value=1.0,
                                                                                                to_value=50.0)]))
         self.declare_parameter("geometry_file", "", d(description="geometry YAML of the FK ('' = nominal)", **ro))
@@ -220,10 +224,18 @@ class OperatorConsole(Node):
         # the planner's action client exists only while a go-to runs: an action client receives the
         # feedback and status of every goal of the planner (another client's too), 20 Hz while anything moves
         self._planner: Any = None
-        # a snapshot follows each driver state (at most `update_rate`); this timer keeps the page at
-        # `update_rate` when driver states come slower (at rest, no driver, a stalled one)
+        # A snapshot follows each driver state (20 Hz moving, 5 Hz at rest), made here and only while a
+        # page is open, at most `update_rate` on average (a token bucket: the driver's jitter never holds
+        # a state back, a faster driver has every other state skipped). The web server's loop makes one
+        # when none came for `FLOOR_PERIOD` (no driver, a stalled one), and GET /api/state when the last
+        # is older than a period. No ROS timer, no snapshot for a page nobody watches, and no held-back
+        # state to deliver later: on this machine each thread wake-up costs about 0.25 ms of CPU.
         self._last_tick = 0.0
-        self.create_timer(1.0 / self.update_rate, self._tick_if_quiet)
+        self._tokens = 2.0  # snapshots the rate cap allows now (capacity 2)
+        self._token_time = time.monotonic()
+        self._tick_lock = threading.Lock()  # snapshots come from the executor and from the web thread
+        self._view_lock = threading.Lock()  # the forward kinematics' seed: the executor and the web thread
+        self._pose_stamp = -1.0  # stamp of the legs whose pose is the last platform_pose sample
         self.server = ConsoleServer(self, str(g("host").value), int(g("port").value))
         self.server.start()
         url = self.server.url
@@ -259,13 +271,36 @@ class OperatorConsole(Node):
         if self._lane is None:
             self.signals.append("leg_lengths", t, legs)
             self.signals.append("motor_force", t, np.asarray(msg.motor_force, dtype=np.float64))
-        if time.monotonic() - self._last_tick >= 0.25 / self.update_rate:  # new legs: show them now
-            self._tick()
+        with self._lock:
+            newest = self._legs
+        if newest is not None and newest[0] != self._pose_stamp:  # one platform_pose per measurement
+            with self._view_lock:
+                pose = self.view.pose(newest[1])
+            if pose is not None:
+                self._pose_stamp = newest[0]
+                phi, theta, sigma = matrix_to_tt(pose[1][None])
+                self.signals.append("platform_pose", newest[0],
+                                    np.array([*pose[0], float(phi[0]), float(theta[0]), float(sigma[0])]))
+        if self.server.queues and self._take_token():
+            self.server.publish(json_out.dumps(self._tick()))
 
-    def _tick_if_quiet(self) -> None:
-        # at rest the driver says its state at 5 Hz: the page still updates at `update_rate`
-        if time.monotonic() - self._last_tick > 0.8 / self.update_rate:
-            self._tick()
+    def _take_token(self) -> bool:
+        now = time.monotonic()
+        self._tokens = min(2.0, self._tokens + (now - self._token_time) * self.update_rate)
+        self._token_time = now
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
+
+    def refresh(self) -> float:
+        """The web server's floor while a page is open: a snapshot if none was made for FLOOR_PERIOD s
+        (published to the page). Returns the s until the next check."""
+        wait = self._last_tick + FLOOR_PERIOD - time.monotonic()
+        if wait <= 0.0:
+            self.server.fan_out(json_out.dumps(self._tick()))
+            return FLOOR_PERIOD
+        return wait
 
     def _on_guard(self, msg: SafetyState) -> None:
         with self._lock:
@@ -287,24 +322,26 @@ class OperatorConsole(Node):
                           if msg.registered else None}
 
     # ------------------------------------------------------------------ the page's snapshot
-    def _tick(self) -> None:
-        self._last_tick = time.monotonic()
+    def _tick(self) -> dict[str, Any]:
+        with self._tick_lock:
+            self._last_tick = time.monotonic()
+            return self._make_snapshot()
+
+    def _make_snapshot(self) -> dict[str, Any]:
         with self._lock:
             legs = self._legs
             drv, grd = self._driver, self._guard
             events = list(self._events)[-8:]
-            tracker = json.loads(json.dumps(self._tracker))
+            tracker = {k: dict(v) if isinstance(v, dict) else v for k, v in self._tracker.items()}
             messages = list(self._messages)
         snap: dict[str, Any] = {"wall_time": time.time(), "base_frame": self.base_frame,
                                 "geometry": self.model.kin.geometry.name, "calibrated": self.model.calibrated,
                                 "read_only": self.access.read_only, "needs_token": self.access.needs_token}
         if legs is not None:
             t, lengths = legs
-            view = self.view.snapshot(lengths)
+            with self._view_lock:
+                view = self.view.snapshot(lengths)
             snap.update(view, stamp=t)
-            pose = view.get("pose")
-            if isinstance(pose, dict):
-                self.signals.append("platform_pose", t, np.array([*pose["position_m"], *pose["tt_rad"]]))
         if drv is not None:
             snap["driver"] = {
                 "state": drv.state_name, "fault": drv.fault, "lifecycle": drv.lifecycle_state, "moving": bool(drv.moving),
@@ -333,10 +370,12 @@ class OperatorConsole(Node):
         snap["seq"] = self._seq
         with self._lock:
             self._snapshot = snap
-        if self.server.queues:  # JSON only for a page that is open
-            self.server.publish(json_out.dumps(snap))
+        return snap
 
     def snapshot(self) -> dict[str, Any]:
+        """The newest snapshot, made now if it is older than a period (no page open: nothing refreshes it)."""
+        if (time.monotonic() - self._last_tick) * self.update_rate > 1.0:
+            return self._tick()
         with self._lock:
             return dict(self._snapshot)
 

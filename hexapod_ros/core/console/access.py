@@ -13,6 +13,7 @@ import hmac
 import ipaddress
 import secrets
 from dataclasses import dataclass
+from functools import cached_property
 
 from hexapod_ros.core.errors import AccessError, ConfigurationError
 
@@ -43,8 +44,8 @@ class AccessPolicy:
             raise ConfigurationError(f"token must be at least 12 characters, got {len(token)}")
         return AccessPolicy(host, token, read_only)
 
-    @property
-    def needs_token(self) -> bool:
+    @cached_property
+    def needs_token(self) -> bool:  # asked at every snapshot
         return not is_loopback(self.host)
 
     def check_command(self, command: str, presented: str | None) -> None:

@@ -13,6 +13,7 @@ a geometry file reads it, and the calibration-aware ones apply the corrections.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -45,8 +46,8 @@ class ActuatorCorrection:
         """Commanded lengths (..., 6) that give the real ones."""
         return np.asarray((np.asarray(real) - self.offset) / (1.0 + self.gain))
 
-    @property
-    def is_identity(self) -> bool:
+    @cached_property
+    def is_identity(self) -> bool:  # asked at every conversion (the console: each snapshot)
         return bool(np.all(self.offset == 0) and np.all(self.gain == 0))
 
 
