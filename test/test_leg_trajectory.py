@@ -191,14 +191,18 @@ def test_the_jog_stream_and_a_trajectory_exclude_each_other(cell: AsBuiltCell) -
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.booleans())
-def test_the_compiled_actuator_period_is_its_numpy_twin(seed: int, servo_on: bool) -> None:
+@given(st.integers(0, 2**31 - 1), st.booleans(), st.sampled_from([0.0, 0.2e-3]))
+def test_the_compiled_actuator_period_is_its_numpy_twin(seed: int, servo_on: bool, periodic: float) -> None:
+    import dataclasses
+
     rng = np.random.default_rng(seed)
     cellm = load_as_built(CONFIG / "as_built_sim.yaml")
+    errors = dataclasses.replace(cellm.actuator_errors, amplitude=np.full(6, periodic),
+                                 phase=np.linspace(0.0, 5.0, 6))  # with a lead screw's periodic error too
     banks = []
     for _ in range(2):
         r = np.random.default_rng(seed)
-        banks.append(ActuatorBank(ActuatorParams(), cellm.actuator_errors, cellm.hard_stop_min, cellm.hard_stop_max,
+        banks.append(ActuatorBank(ActuatorParams(), errors, cellm.hard_stop_min, cellm.hard_stop_max,
                                   np.full(6, 1.4), 1e-3, r))
     x_d = banks[0].measured + rng.uniform(-1e-3, 1e-3, 6)
     v_d, a_d, load = rng.uniform(-0.05, 0.05, 6), rng.uniform(-0.5, 0.5, 6), rng.uniform(3e3, 6e3, 6)

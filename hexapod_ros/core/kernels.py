@@ -23,14 +23,29 @@ _CONVERGED, _MAX_ITERATIONS, _DIVERGED, _SINGULAR, _WRONG_BRANCH = 0, 3, 4, 5, 6
 
 
 @njit(cache=True, fastmath=False)
+def encoder_length(x: float, length_map: FloatArray, i: int) -> float:
+    """The controller-unit length leg i's encoder reads at real length x: the inverse of
+    real = offset + (1 + gain) c + amplitude sin(2 pi c / period + phase), length_map (5, 6) rows offset,
+    gain, amplitude, period, phase (core.model.as_built.ActuatorErrors). Newton from the linear solution
+    (monotonic: the as-built file keeps 2 pi amplitude / period below 1 + gain)."""
+    off, g, amp = length_map[0, i], length_map[1, i], length_map[2, i]
+    c = (x - off) / (1.0 + g)
+    if amp != 0.0:
+        k, ph = 2.0 * math.pi / length_map[3, i], length_map[4, i]
+        for _ in range(5):
+            c -= (off + (1.0 + g) * c + amp * math.sin(k * c + ph) - x) / ((1.0 + g) + amp * k * math.cos(k * c + ph))
+    return float(c)
+
+
+@njit(cache=True, fastmath=False)
 def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: FloatArray, measured: FloatArray,
                   measured_velocity: FloatArray, at_hard_stop: NDArray[np.bool_], x_d: FloatArray, v_d: FloatArray,
                   a_d: FloatArray, load: FloatArray, servo_on: bool, noise: FloatArray, params: FloatArray,
-                  offset: FloatArray, gain: FloatArray, stop_min: FloatArray, stop_max: FloatArray) -> None:
+                  length_map: FloatArray, stop_min: FloatArray, stop_max: FloatArray) -> None:
     """One servo period of the six actuators, in place (see core.sim.actuator for the model).
 
     params: [m_eff, Kp, Kv, Ki, v_max, F_max, c_viscous, F_coulomb, v_coulomb, dt, substeps,
-    encoder_resolution]; noise (6,) encoder noise of this period, m."""
+    encoder_resolution]; noise (6,) encoder noise of this period, m; length_map (5, 6): `encoder_length`."""
     m, kp, kv, ki, vmax, fmax = params[0], params[1], params[2], params[3], params[4], params[5]
     c, fc, vc, dt, nsub, res = params[6], params[7], params[8], params[9], int(params[10]), params[11]
     h = dt / nsub
@@ -65,7 +80,7 @@ def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: Flo
             integral[i] = 0.0
             at_hard_stop[i] = False
         prev = measured[i]
-        ideal = (x[i] - offset[i]) / (1.0 + gain[i]) + noise[i]
+        ideal = encoder_length(x[i], length_map, i) + noise[i]
         measured[i] = np.round(ideal / res) * res
         measured_velocity[i] = (measured[i] - prev) / dt
 
@@ -74,7 +89,7 @@ def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: Flo
 def actuator_steps(x: FloatArray, v: FloatArray, force: FloatArray, integral: FloatArray, measured: FloatArray,
                    measured_velocity: FloatArray, at_hard_stop: NDArray[np.bool_], x_d: FloatArray, v_d: FloatArray,
                    a_d: FloatArray, load: FloatArray, servo_on: bool, noise: FloatArray, params: FloatArray,
-                   offset: FloatArray, gain: FloatArray, stop_min: FloatArray, stop_max: FloatArray,
+                   length_map: FloatArray, stop_min: FloatArray, stop_max: FloatArray,
                    measured_out: FloatArray, velocity_out: FloatArray, force_out: FloatArray,
                    error_out: FloatArray) -> int:
     """n servo periods in a row: desired x_d, v_d, a_d and noise (n, 6), one period each (actuator_step).
@@ -88,7 +103,7 @@ def actuator_steps(x: FloatArray, v: FloatArray, force: FloatArray, integral: Fl
             e = max(e, abs(x_d[k, i] - measured[i]))
         error_out[k] = e
         actuator_step(x, v, force, integral, measured, measured_velocity, at_hard_stop, x_d[k], v_d[k], a_d[k], load,
-                      servo_on, noise[k], params, offset, gain, stop_min, stop_max)
+                      servo_on, noise[k], params, length_map, stop_min, stop_max)
         for i in range(6):
             measured_out[k, i] = measured[i]
             velocity_out[k, i] = measured_velocity[i]
@@ -419,12 +434,13 @@ def warm_up() -> None:
     b = np.ascontiguousarray(np.column_stack([0.8 * np.cos(ang + 0.5), 0.8 * np.sin(ang + 0.5), z6]))
     p = np.array([0.0, 0.0, 1.0])
     rho = np.empty((1, 6))
+    lmap = np.vstack([z6, z6, z6 + 1e-6, z6 + 0.01, z6])  # offset, gain, periodic amplitude, period, phase
     leg_lengths_tt(p[None].copy(), np.zeros(1), np.zeros(1), np.zeros(1), a, b, rho)
     actuator_step(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_), z6,
-                  z6, z6, z6, True, z6, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), z6, z6, z6 - 1, z6 + 1)
+                  z6, z6, z6, True, z6, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap, z6 - 1, z6 + 1)
     fk_newton_one(rho[0] + 0.01, p, eye, a, b, np.ones(6), p, 10.0, 1e-12, 30, 0, True)
     z16 = np.zeros((1, 6))
     actuator_steps(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_), z16,
-                   z16, z16, z6, True, z16, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), z6, z6, z6 - 1,
+                   z16, z16, z6, True, z16, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap, z6 - 1,
                    z6 + 1, z16.copy(), z16.copy(), z16.copy(), np.zeros(1))
     guard_check_one(p, eye, a, b, z6, z6 + 2, a, a, np.ones(4), 1.0, np.zeros(7), np.zeros((5, 6)), np.zeros(5))

@@ -31,8 +31,13 @@ from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.core.types import FloatArray
 
 IDENTIFICATION_STEPS = ("base_joints", "platform_joints", "actuators")
-#: the actuator fit refuses a leg whose residual RMS exceeds this (m): the length model does not hold
-ACTUATOR_RESIDUAL_LIMIT = 0.1e-3
+#: a leg whose actuator residual RMS exceeds this (m) does not follow the length model: the fit stands
+#: (its validation RMS says what the misfit costs) and the calibration warns, naming the legs. 0.05 mm
+#: is 3.7 times the largest leg residual of the default simulated campaign on a machine the model
+#: describes (0.0135 mm: the tracker's noise through the sphere fits); at the former 0.1 mm a lead
+#: screw's periodic error of 0.1 mm amplitude went unflagged while it took the validation RMS from
+#: 0.012 to 0.105 mm (test/test_errors_outside_model.py, README "Errors outside the model")
+ACTUATOR_RESIDUAL_LIMIT = 0.05e-3
 
 
 
@@ -69,6 +74,8 @@ class ActuatorFit:
     gain_sigma: FloatArray  # (6,)
     table: list[dict[str, Any]]  # Table 4: per actuator-step pose, per leg error mm and %
     poses: int
+    residuals: FloatArray = field(default_factory=lambda: np.zeros((0, 6)))  # (n, 6) m, real - fitted
+    warning: str = ""  # the legs over ACTUATOR_RESIDUAL_LIMIT, and what that means ("" when none)
 
 
 def fit_actuators(real: FloatArray, cmd: FloatArray, labels: list[str], table_rows: list[bool]) -> ActuatorFit:
@@ -78,12 +85,14 @@ def fit_actuators(real: FloatArray, cmd: FloatArray, labels: list[str], table_ro
         raise CalibrationError(f"actuator lengths: {n} poses with the platform measured; at least 3 are needed "
                                "(the actuator step's 8/50/92 % levels)")
     off, gain, rms, s_off, s_gain = (np.zeros(6) for _ in range(5))
+    residuals = np.zeros((n, 6))
     problems = []
     for i in range(6):
         a = np.column_stack([np.ones(n), cmd[:, i]])
         y = real[:, i] - cmd[:, i]
         sol, *_ = np.linalg.lstsq(a, y, rcond=None)
         res = y - a @ sol
+        residuals[:, i] = res
         off[i], gain[i] = sol
         rms[i] = float(np.sqrt(np.mean(res**2)))
         var = float(res @ res) / (n - 2) if n > 2 else 0.0
@@ -91,15 +100,22 @@ def fit_actuators(real: FloatArray, cmd: FloatArray, labels: list[str], table_ro
         s_off[i], s_gain[i] = np.sqrt(np.maximum(np.diag(cov), 0.0))
         if rms[i] > ACTUATOR_RESIDUAL_LIMIT:
             problems.append(f"{LEG_NAMES[i]} residual {rms[i] * 1e3:.3f} mm")
+    warning = ""
     if problems:
-        raise CalibrationError("actuator lengths do not follow offset + gain x length: " + "; ".join(problems)
-                               + f" (limit {ACTUATOR_RESIDUAL_LIMIT * 1e3:.3f} mm)")
+        worst = int(np.argmax(rms))
+        order = np.argsort(cmd[:, worst])
+        warning = ("actuator lengths do not follow offset + gain x length: " + "; ".join(problems)
+                   + f" (limit {ACTUATOR_RESIDUAL_LIMIT * 1e3:.3f} mm; {LEG_NAMES[worst]}'s residual swings "
+                   f"{np.ptp(residuals[:, worst]) * 1e3:.3f} mm over {n} poses from "
+                   f"{cmd[order[0], worst] * 1e3:.1f} to {cmd[order[-1], worst] * 1e3:.1f} mm): the model cannot "
+                   "follow an error that is not linear in the length (a lead screw's periodic error, joint "
+                   "play, thermal growth during the run); the validation RMS says what it costs")
     table = []
     for k in np.flatnonzero(table_rows):
         err = real[k] - cmd[k]
         table.append({"pose": labels[k], "commanded_mm": (cmd[k] * 1e3).tolist(), "error_mm": (err * 1e3).tolist(),
                       "error_percent": (100.0 * err / cmd[k]).tolist()})
-    return ActuatorFit(ActuatorCorrection(off, gain), rms, s_off, s_gain, table, n)
+    return ActuatorFit(ActuatorCorrection(off, gain), rms, s_off, s_gain, table, n, residuals, warning)
 
 
 @dataclass
@@ -148,7 +164,7 @@ def direct_calibration(data: CampaignData, nominal: HexapodGeometry, info: dict[
                                  act.correction, meta)
     base_cov = [t_b.rotation @ f.covariance @ t_b.rotation.T for f in base]
     plat_cov = [t_p.rotation @ f.covariance @ t_p.rotation.T for f in plat]
-    warnings = [f.warning for f in base + plat if f.warning]
+    warnings = [f.warning for f in base + plat if f.warning] + ([act.warning] if act.warning else [])
     return DirectResult(model, base, plat, frame, t_b, t_p, act,
                         joint_error_table(model.geometry.base_joints, nominal.base_joints, base_cov),
                         joint_error_table(model.geometry.platform_joints, nominal.platform_joints, plat_cov),

@@ -13,7 +13,7 @@ geometry at the real leg lengths.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,17 +30,41 @@ GRAVITY = 9.80665  # m/s^2
 
 @dataclass
 class ActuatorErrors:
-    """How a leg's real length differs from what its controller believes (paper Table 4):
-    real = offset + (1 + gain) * commanded, per leg, offset (6,) m, gain (6,) dimensionless."""
+    """How a leg's real length differs from what its controller believes, per leg:
+
+        real = offset + (1 + gain) * commanded + amplitude * sin(2 pi commanded / period + phase)
+
+    The first two terms are the paper's (Table 4) and what the calibration fits; the last is the lead
+    screw's periodic error (a lead error that repeats every turn of the screw), which the fitted model
+    cannot follow: zero amplitude by default. offset, amplitude, period (6,) m; gain (6,); phase (6,) rad."""
 
     offset: FloatArray
     gain: FloatArray
+    amplitude: FloatArray = field(default_factory=lambda: np.zeros(6))
+    period: FloatArray = field(default_factory=lambda: np.full(6, 0.010))
+    phase: FloatArray = field(default_factory=lambda: np.zeros(6))
 
     def real_from_commanded(self, commanded: FloatArray) -> FloatArray:
-        return self.offset + (1.0 + self.gain) * commanded
+        c = np.asarray(commanded, dtype=np.float64)
+        real = self.offset + (1.0 + self.gain) * c
+        if np.any(self.amplitude):
+            real = real + self.amplitude * np.sin(2.0 * np.pi * c / self.period + self.phase)
+        return np.asarray(real)
 
     def commanded_from_real(self, real: FloatArray) -> FloatArray:
-        return (real - self.offset) / (1.0 + self.gain)
+        r = np.asarray(real, dtype=np.float64)
+        c = (r - self.offset) / (1.0 + self.gain)
+        if np.any(self.amplitude):  # Newton (monotonic: 2 pi amplitude / period < 1 + gain, checked on load)
+            k = 2.0 * np.pi / self.period
+            for _ in range(5):
+                c = c - (self.offset + (1.0 + self.gain) * c + self.amplitude * np.sin(k * c + self.phase) - r) / (
+                    (1.0 + self.gain) + self.amplitude * k * np.cos(k * c + self.phase))
+        return np.asarray(c)
+
+    @property
+    def length_map(self) -> FloatArray:
+        """(5, 6): offset, gain, amplitude, period, phase (the compiled actuator kernel's form)."""
+        return np.vstack([self.offset, self.gain, self.amplitude, self.period, self.phase])
 
 
 @dataclass
@@ -148,6 +172,7 @@ def _as_built_from_dict(data: Any, p: Path, nominal_path: str | Path | None,
         gain = _per_leg_scalars(act.get("gain"), "actuator_errors.gain", 1.0)
         if np.any(np.abs(gain) > 0.05):
             raise GeometryError(f"actuator_errors.gain: |gain| must be below 0.05 (5 %), got {gain.tolist()}")
+        amp, period, phase = _periodic_error(data.get("lead_screw_periodic_error"), scale, gain)
         true = make_geometry(f"{nominal.name} (as built, simulated)", nominal.base_joints + da,
                              nominal.platform_joints + db, nominal.stroke_min, nominal.stroke_max, source=str(p))
         margin = float(data.get("hard_stop_margin", 3.0)) * scale
@@ -158,4 +183,39 @@ def _as_built_from_dict(data: Any, p: Path, nominal_path: str | Path | None,
                                 f"{margin}, {mass}, {com.tolist()}")
     except GeometryError as exc:
         raise GeometryError(f"as-built file '{p}': {exc}") from None
-    return AsBuiltCell(nominal, true, ActuatorErrors(offset, gain), margin, mass, com, str(p.resolve()))
+    return AsBuiltCell(nominal, true, ActuatorErrors(offset, gain, amp, period, phase), margin, mass, com,
+                       str(p.resolve()))
+
+
+def _per_leg_or_one(data: Any, what: str, scale: float) -> FloatArray:
+    """One value for every leg, or a mapping leg_1..leg_6 -> value."""
+    if isinstance(data, (int, float)) and not isinstance(data, bool):
+        v = np.full(6, float(data) * scale)
+        if not np.all(np.isfinite(v)):
+            raise GeometryError(f"{what}: must be finite, got {data!r}")
+        return v
+    return _per_leg_scalars(data, what, scale)
+
+
+def _periodic_error(data: Any, scale: float, gain: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """`lead_screw_periodic_error` (optional): amplitude (length unit), period (length unit, the screw
+    lead), phase_deg; each one value or per leg. Absent: no periodic error."""
+    if data is None:
+        return np.zeros(6), np.full(6, 0.010), np.zeros(6)
+    if not isinstance(data, dict):
+        raise GeometryError("lead_screw_periodic_error: expected a mapping with amplitude, period, phase_deg")
+    unknown = sorted(set(data) - {"amplitude", "period", "phase_deg"})
+    if unknown or "amplitude" not in data or "period" not in data:
+        raise GeometryError(f"lead_screw_periodic_error: needs amplitude and period (phase_deg optional); "
+                            f"unknown keys {unknown}")
+    amp = _per_leg_or_one(data["amplitude"], "lead_screw_periodic_error.amplitude", scale)
+    period = _per_leg_or_one(data["period"], "lead_screw_periodic_error.period", scale)
+    phase = np.radians(_per_leg_or_one(data.get("phase_deg", 0.0), "lead_screw_periodic_error.phase_deg", 1.0))
+    if np.any(amp < 0) or np.any(period <= 0):
+        raise GeometryError(f"lead_screw_periodic_error: amplitude >= 0 and period > 0 required, got amplitude "
+                            f"{(amp / scale).tolist()}, period {(period / scale).tolist()}")
+    slope = 2.0 * np.pi * amp / period
+    if np.any(slope >= 0.5 * (1.0 + gain)):
+        raise GeometryError(f"lead_screw_periodic_error: 2 pi amplitude / period must stay below 0.5 (the length "
+                            f"must grow with the command), got {slope.round(4).tolist()}")
+    return amp, period, phase

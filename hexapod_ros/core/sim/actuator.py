@@ -114,8 +114,7 @@ class ActuatorBank:
         self._prev_measured = self.measured.copy()
         self.measured_velocity = np.zeros(6)
         self.at_hard_stop = np.zeros(6, dtype=np.bool_)
-        self._offset = np.ascontiguousarray(errors.offset, dtype=np.float64)
-        self._gain = np.ascontiguousarray(errors.gain, dtype=np.float64)
+        self._length_map = np.ascontiguousarray(errors.length_map, dtype=np.float64)
         self._kernel_params = np.array([self._m, params.position_gain, self._kv, self._ki, params.max_velocity,
                                         params.max_force, params.viscous_friction, params.coulomb_friction,
                                         params.coulomb_velocity, self.dt, float(params.substeps),
@@ -164,7 +163,7 @@ class ActuatorBank:
                       self.at_hard_stop, np.ascontiguousarray(x_d, dtype=np.float64),
                       np.ascontiguousarray(v_d, dtype=np.float64), np.ascontiguousarray(a_d, dtype=np.float64),
                       np.ascontiguousarray(load, dtype=np.float64), bool(servo_on), self._noise[self._noise_k],
-                      self._kernel_params, self._offset, self._gain, self.stop_min, self.stop_max)
+                      self._kernel_params, self._length_map, self.stop_min, self.stop_max)
         self._noise_k += 1
 
     def steps(self, x_d: FloatArray, v_d: FloatArray, a_d: FloatArray, load: FloatArray, servo_on: bool
@@ -186,7 +185,7 @@ class ActuatorBank:
         self._prev_measured = self.measured.copy()
         done = actuator_steps(self.x, self.v, self.force, self.integral, self.measured, self.measured_velocity,
                               self.at_hard_stop, x_d, v_d, a_d, np.ascontiguousarray(load, dtype=np.float64),
-                              bool(servo_on), noise, self._kernel_params, self._offset, self._gain, self.stop_min,
+                              bool(servo_on), noise, self._kernel_params, self._length_map, self.stop_min,
                               self.stop_max, meas, vel, frc, err)
         if done < n:
             self._noise_k = max(0, self._noise_k - (n - done))  # noise not used stays for the next period

@@ -1,0 +1,117 @@
+"""Errors of the as-built machine that the fitted model does not contain (issue 16): a lead screw's
+periodic error. The calibration's model is real = offset + (1 + gain) x commanded; a machine whose
+legs also carry amplitude x sin(2 pi c / period + phase) must make the actuator residual check fire,
+name the legs and say what the model cannot follow, while the fit still stands and the validation RMS
+shows what the misfit costs.
+
+Oracles: the inverse of the length map is checked by composition (and the compiled encoder against the
+numpy one); the residual check against the simulated error's own size (a sinusoid of amplitude A
+sampled over many periods has an RMS near A / sqrt(2), which a straight line cannot remove).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import CONFIG
+from hexapod_ros.core.calibration.direct import ACTUATOR_RESIDUAL_LIMIT
+from hexapod_ros.core.calibration.pipeline import CalibrationOutcome, run_calibration
+from hexapod_ros.core.errors import GeometryError
+from hexapod_ros.core.kernels import encoder_length
+from hexapod_ros.core.model.as_built import ActuatorErrors, AsBuiltCell, load_as_built
+from hexapod_ros.core.sim.campaign import simulate_campaign
+
+AMPLITUDE = 0.1e-3  # m: far above a ground C5 screw's few um, so that the check has something to find
+PERIOD = 0.010  # m: the screw lead of the simulated legs (core.sim.actuator.ActuatorParams.screw_lead)
+
+
+def _with_periodic(cell: AsBuiltCell, amplitude: float) -> AsBuiltCell:
+    e = cell.actuator_errors
+    errors = ActuatorErrors(e.offset, e.gain, np.full(6, amplitude), np.full(6, PERIOD),
+                            np.radians([0.0, 50.0, 100.0, 150.0, 200.0, 250.0]))
+    return dataclasses.replace(cell, actuator_errors=errors)
+
+
+@pytest.fixture(scope="module")
+def cell() -> AsBuiltCell:
+    return load_as_built(CONFIG / "as_built_sim.yaml")
+
+
+@pytest.fixture(scope="module")
+def outcomes(cell: AsBuiltCell) -> tuple[CalibrationOutcome, CalibrationOutcome]:
+    """The same campaign (same tracker noise draws) on the machine without and with the periodic error."""
+    plain = run_calibration(simulate_campaign(cell, np.random.default_rng(16)), cell.nominal)
+    screw = _with_periodic(cell, AMPLITUDE)
+    return plain, run_calibration(simulate_campaign(screw, np.random.default_rng(16)), screw.nominal)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, 0.4e-3), st.floats(0.004, 0.02), st.floats(-np.pi, np.pi), st.floats(0.9, 1.8),
+       st.floats(-0.005, 0.005))
+def test_the_length_map_and_its_inverse_compose_to_the_identity(amp: float, period: float, phase: float,
+                                                                 commanded: float, gain: float) -> None:
+    if 2 * np.pi * amp / period >= 0.5:
+        return  # the as-built file refuses a map that does not grow with the command
+    e = ActuatorErrors(np.full(6, 2e-3), np.full(6, gain), np.full(6, amp), np.full(6, period), np.full(6, phase))
+    c = np.full(6, commanded)
+    real = e.real_from_commanded(c)
+    # the oracle: the formula written out, not the class's own code
+    assert np.allclose(real, 2e-3 + (1 + gain) * c + amp * np.sin(2 * np.pi * c / period + phase), atol=1e-15)
+    assert np.abs(e.commanded_from_real(real) - c).max() < 1e-12
+    lmap = np.ascontiguousarray(e.length_map)
+    assert abs(encoder_length(float(real[0]), lmap, 0) - commanded) < 1e-12  # the compiled encoder agrees
+
+
+def test_the_check_stays_quiet_on_a_machine_the_model_describes(outcomes: tuple[CalibrationOutcome,
+                                                                              CalibrationOutcome]) -> None:
+    plain, _ = outcomes
+    assert plain.direct is not None
+    assert plain.direct.actuators.residual_rms.max() < 0.5 * ACTUATOR_RESIDUAL_LIMIT
+    assert not [w for w in plain.warnings if "do not follow" in w], plain.warnings
+
+
+def test_a_periodic_screw_error_fires_the_residual_check_and_the_validation_shows_its_cost(
+        outcomes: tuple[CalibrationOutcome, CalibrationOutcome]) -> None:
+    plain, screw = outcomes
+    assert screw.direct is not None, screw.errors  # the fit stands: it is not refused
+    rms = screw.direct.actuators.residual_rms
+    # a line through a sinusoid sampled at 23 lengths across the stroke leaves about A / sqrt(2)
+    assert np.all(rms > 0.5 * AMPLITUDE / np.sqrt(2)) and np.all(rms < 1.5 * AMPLITUDE), rms * 1e3
+    over = [f"leg_{i + 1}" for i in np.flatnonzero(rms > ACTUATOR_RESIDUAL_LIMIT)]
+    assert over, rms * 1e3
+    text = next(w for w in screw.warnings if "do not follow offset + gain" in w)
+    assert all(f"{leg} residual" in text for leg in over) and "periodic" in text and "validation RMS" in text
+    # what it costs: the validated accuracy of the same campaign on the same machine without the error
+    # is at the tracker's noise; with it the position RMS grows by a good share of the amplitude
+    a0, a1 = plain.models["direct"].accuracy, screw.models["direct"].accuracy
+    assert a0 is not None and a1 is not None
+    assert a0.position_rms < 0.04e-3
+    assert a1.position_rms > a0.position_rms + 0.2 * AMPLITUDE, (a0.position_rms * 1e3, a1.position_rms * 1e3)
+
+
+def test_the_as_built_file_takes_a_periodic_error_and_refuses_one_that_does_not_grow(tmp_path: Path) -> None:
+    base = yaml.safe_load((CONFIG / "as_built_sim.yaml").read_text())
+    base["nominal_geometry"] = str(CONFIG / "moog_5000e.yaml")
+    good = dict(base, lead_screw_periodic_error={"amplitude": 0.004, "period": 10.0,
+                                                 "phase_deg": {f"leg_{i}": 30.0 * i for i in range(1, 7)}})
+    (tmp_path / "good.yaml").write_text(yaml.safe_dump(good))
+    e = load_as_built(tmp_path / "good.yaml").actuator_errors
+    assert np.allclose(e.amplitude, 4e-6) and np.allclose(e.period, 0.010)
+    assert np.allclose(np.degrees(e.phase), [30, 60, 90, 120, 150, 180])
+    plain = load_as_built(CONFIG / "as_built_sim.yaml").actuator_errors
+    assert not np.any(plain.amplitude)  # a file without the key: a machine without the error
+    for bad, field in (({"amplitude": 0.9, "period": 10.0}, "2 pi amplitude / period"),
+                       ({"amplitude": -0.01, "period": 10.0}, "amplitude >= 0"),
+                       ({"amplitude": 0.01}, "needs amplitude and period"),
+                       ({"amplitude": 0.01, "period": 10.0, "pitch": 3}, "unknown keys ['pitch']"),
+                       ({"amplitude": "x", "period": 10.0}, "lead_screw_periodic_error.amplitude")):
+        (tmp_path / "bad.yaml").write_text(yaml.safe_dump(dict(base, lead_screw_periodic_error=bad)))
+        with pytest.raises(GeometryError, match=field.replace("(", r"\(").replace("[", r"\[")):
+            load_as_built(tmp_path / "bad.yaml")
