@@ -25,7 +25,7 @@ from hexapod_ros.core.calibration.direct import ACTUATOR_RESIDUAL_LIMIT
 from hexapod_ros.core.calibration.pipeline import CalibrationOutcome, run_calibration
 from hexapod_ros.core.errors import GeometryError
 from hexapod_ros.core.kernels import encoder_length
-from hexapod_ros.core.model.as_built import ActuatorErrors, AsBuiltCell, load_as_built
+from hexapod_ros.core.model.as_built import STEEL_EXPANSION, ActuatorErrors, AsBuiltCell, ThermalDrift, load_as_built
 from hexapod_ros.core.sim.campaign import simulate_campaign
 
 AMPLITUDE = 0.1e-3  # m: far above a ground C5 screw's few um, so that the check has something to find
@@ -114,4 +114,76 @@ def test_the_as_built_file_takes_a_periodic_error_and_refuses_one_that_does_not_
                        ({"amplitude": "x", "period": 10.0}, "lead_screw_periodic_error.amplitude")):
         (tmp_path / "bad.yaml").write_text(yaml.safe_dump(dict(base, lead_screw_periodic_error=bad)))
         with pytest.raises(GeometryError, match=field.replace("(", r"\(").replace("[", r"\[")):
+            load_as_built(tmp_path / "bad.yaml")
+
+
+# ---------------------------------------------------------------- thermal growth of the legs
+CAMPAIGN_SECONDS = 31 * 45.0  # the default simulated campaign: 31 poses at 45 s each
+
+
+def _with_thermal(cell: AsBuiltCell, profile: list[list[float]]) -> AsBuiltCell:
+    prof = np.asarray(profile, dtype=np.float64)
+    return dataclasses.replace(cell, thermal=ThermalDrift(STEEL_EXPANSION, 20.0, prof[:, 0], prof[:, 1]))
+
+
+def test_a_steady_warmer_cell_is_a_gain_the_calibration_takes_up(cell: AsBuiltCell) -> None:
+    """At a constant 2 K above the reference every leg is 23.4 ppm longer: a gain change, which the
+    fit absorbs (physics as the oracle: expansion x 2 K x (1 + gain)); the validation at that
+    temperature is as good as without drift."""
+    plain = run_calibration(simulate_campaign(cell, np.random.default_rng(16)), cell.nominal)
+    warm_cell = _with_thermal(cell, [[0.0, 22.0]])
+    warm = run_calibration(simulate_campaign(warm_cell, np.random.default_rng(16)), cell.nominal)
+    assert plain.direct is not None and warm.direct is not None
+    shift = warm.direct.model.actuators.gain - plain.direct.model.actuators.gain
+    expected = STEEL_EXPANSION * 2.0 * (1.0 + cell.actuator_errors.gain)
+    assert np.abs(shift - expected).max() < 1.5e-6, (shift * 1e6, expected * 1e6)
+    a0, a1 = plain.models["direct"].accuracy, warm.models["direct"].accuracy
+    assert a0 is not None and a1 is not None and abs(a1.position_rms - a0.position_rms) < 2e-6
+
+
+def test_a_temperature_drift_during_the_campaign_degrades_the_validation_and_the_residual_check_misses_it(
+        cell: AsBuiltCell) -> None:
+    rms = []
+    for rise in (0.0, 1.0, 2.0):
+        c = _with_thermal(cell, [[0.0, 20.0], [CAMPAIGN_SECONDS, 20.0 + rise]])
+        out = run_calibration(simulate_campaign(c, np.random.default_rng(16)), cell.nominal)
+        acc = out.models["direct"].accuracy
+        assert acc is not None and out.direct is not None
+        rms.append(acc.position_rms)
+        assert out.direct.actuators.residual_rms.max() < ACTUATOR_RESIDUAL_LIMIT  # not seen by the check
+    assert rms[0] < rms[1] < rms[2], np.array(rms) * 1e3
+    assert rms[0] < 0.02e-3 < rms[2], np.array(rms) * 1e3  # 2 K over the run: past the aerospace 0.02 mm
+
+
+def test_the_simulated_driver_grows_its_legs_with_the_profile(cell: AsBuiltCell) -> None:
+    from hexapod_ros.core.sim.driver import SimulatedDriver
+
+    drv = SimulatedDriver(_with_thermal(cell, [[0.0, 20.0], [0.5, 30.0]]), seed=3)  # 10 K in 0.5 s
+    cold = drv.bank.x.copy()
+    assert np.allclose(drv.real_lengths, cold, rtol=0, atol=1e-12)  # t = 0: at the reference
+    drv.step_many(np.arange(1, 501) * 1e-3)  # drives off: the drives' lengths do not move
+    assert np.allclose(drv.bank.x, cold, atol=1e-9)
+    assert np.allclose(drv.real_lengths, cold * (1.0 + STEEL_EXPANSION * 10.0), rtol=0, atol=1e-9)
+    enc = drv.bank.measured.copy()
+    assert np.abs(enc - cell.actuator_errors.commanded_from_real(cold)).max() < 2e-6  # the encoders do not see it
+
+
+def test_the_as_built_file_takes_a_thermal_profile_and_refuses_a_bad_one(tmp_path: Path) -> None:
+    base = yaml.safe_load((CONFIG / "as_built_sim.yaml").read_text())
+    base["nominal_geometry"] = str(CONFIG / "moog_5000e.yaml")
+    good = dict(base, thermal={"reference_c": 20.0, "profile_c": [[0, 20.0], [3600, 21.5]]})
+    (tmp_path / "good.yaml").write_text(yaml.safe_dump(good))
+    th = load_as_built(tmp_path / "good.yaml").thermal
+    assert th is not None and th.expansion == STEEL_EXPANSION  # steel by default
+    assert abs(float(th.growth(1800.0)) - STEEL_EXPANSION * 0.75) < 1e-15  # linear between the points
+    assert abs(float(th.growth(9999.0)) - STEEL_EXPANSION * 1.5) < 1e-15  # held after the last
+    assert load_as_built(CONFIG / "as_built_sim.yaml").thermal is None
+    for bad, field in (({"profile_c": [[10, 20.0], [5, 21.0]]}, "times must start at 0 or later and increase"),
+                       ({"profile_c": [[0, 20.0, 1.0]]}, "thermal.profile_c: expected"),
+                       ({"profile_c": [[0, 90.0]]}, "more than 30 K"),
+                       ({"profile_c": [[0, 20.0]], "expansion_per_kelvin": -1.0}, "expansion_per_kelvin"),
+                       ({"reference_c": 20.0}, "needs profile_c"),
+                       ({"profile_c": [[0, 20.0]], "drift": 1}, "unknown keys \\['drift'\\]")):
+        (tmp_path / "bad.yaml").write_text(yaml.safe_dump(dict(base, thermal=bad)))
+        with pytest.raises(GeometryError, match=field):
             load_as_built(tmp_path / "bad.yaml")

@@ -67,6 +67,30 @@ class ActuatorErrors:
         return np.vstack([self.offset, self.gain, self.amplitude, self.period, self.phase])
 
 
+#: steel's linear expansion, 1/K (the legs' tubes and screws)
+STEEL_EXPANSION = 11.7e-6
+
+
+@dataclass
+class ThermalDrift:
+    """The legs grow with the cell's temperature: every real length is multiplied by
+    1 + expansion (T(t) - reference), T piecewise linear through `profile` (times (K,) s since the
+    machine started, temperatures (K,) deg C), held at its ends. The base and the platform are taken
+    at the reference temperature (their growth moves the joints; not modelled)."""
+
+    expansion: float  # 1/K
+    reference: float  # deg C
+    times: FloatArray  # (K,) s, increasing
+    temperatures: FloatArray  # (K,) deg C
+
+    def temperature(self, t: FloatArray | float) -> FloatArray:
+        return np.asarray(np.interp(np.asarray(t, dtype=np.float64), self.times, self.temperatures))
+
+    def growth(self, t: FloatArray | float) -> FloatArray:
+        """Relative length change (shape of t) at time t (s since start)."""
+        return np.asarray(self.expansion * (self.temperature(t) - self.reference))
+
+
 @dataclass
 class AsBuiltCell:
     """Nominal model (what the controller believes) and truth (what the machine is)."""
@@ -78,6 +102,11 @@ class AsBuiltCell:
     platform_mass: float  # kg, platform plus payload
     centre_of_mass: FloatArray  # (3,) m, platform frame
     source: str = ""
+    thermal: ThermalDrift | None = None  # the legs' thermal growth; None: a cell at its reference temperature
+
+    def leg_growth(self, t: float) -> float:
+        """Relative growth of every leg at t (s since the machine started); 0 without thermal drift."""
+        return 0.0 if self.thermal is None else float(self.thermal.growth(t))
 
     def __post_init__(self) -> None:
         self.true_kin = Kinematics(self.true)
@@ -173,6 +202,7 @@ def _as_built_from_dict(data: Any, p: Path, nominal_path: str | Path | None,
         if np.any(np.abs(gain) > 0.05):
             raise GeometryError(f"actuator_errors.gain: |gain| must be below 0.05 (5 %), got {gain.tolist()}")
         amp, period, phase = _periodic_error(data.get("lead_screw_periodic_error"), scale, gain)
+        thermal = _thermal(data.get("thermal"))
         true = make_geometry(f"{nominal.name} (as built, simulated)", nominal.base_joints + da,
                              nominal.platform_joints + db, nominal.stroke_min, nominal.stroke_max, source=str(p))
         margin = float(data.get("hard_stop_margin", 3.0)) * scale
@@ -184,7 +214,36 @@ def _as_built_from_dict(data: Any, p: Path, nominal_path: str | Path | None,
     except GeometryError as exc:
         raise GeometryError(f"as-built file '{p}': {exc}") from None
     return AsBuiltCell(nominal, true, ActuatorErrors(offset, gain, amp, period, phase), margin, mass, com,
-                       str(p.resolve()))
+                       str(p.resolve()), thermal)
+
+
+def _thermal(data: Any) -> ThermalDrift | None:
+    """`thermal` (optional): expansion_per_kelvin (default steel's), reference_c, profile_c
+    [[t_s, T_c], ...] (t increasing from 0). Absent: no thermal drift."""
+    if data is None:
+        return None
+    if not isinstance(data, dict):
+        raise GeometryError("thermal: expected a mapping with expansion_per_kelvin, reference_c, profile_c")
+    unknown = sorted(set(data) - {"expansion_per_kelvin", "reference_c", "profile_c"})
+    if unknown or "profile_c" not in data:
+        raise GeometryError(f"thermal: needs profile_c (expansion_per_kelvin, reference_c optional); unknown keys "
+                            f"{unknown}")
+    try:
+        expansion = float(data.get("expansion_per_kelvin", STEEL_EXPANSION))
+        reference = float(data.get("reference_c", 20.0))
+        prof = np.asarray(data["profile_c"], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise GeometryError(f"thermal: numbers expected, got {data!r}") from None
+    if prof.ndim != 2 or prof.shape[1] != 2 or prof.shape[0] < 1 or not np.all(np.isfinite(prof)):
+        raise GeometryError(f"thermal.profile_c: expected [[t_s, T_c], ...] of finite numbers, got {data['profile_c']!r}")
+    if np.any(np.diff(prof[:, 0]) <= 0) or prof[0, 0] < 0:
+        raise GeometryError(f"thermal.profile_c: times must start at 0 or later and increase, got {prof[:, 0].tolist()}")
+    if not (np.isfinite(expansion) and 0.0 <= expansion <= 1e-4 and np.isfinite(reference)):
+        raise GeometryError(f"thermal.expansion_per_kelvin must be in [0, 1e-4] 1/K (steel 11.7e-6), got {expansion}")
+    if np.any(np.abs(prof[:, 1] - reference) > 30.0):
+        raise GeometryError(f"thermal.profile_c: temperatures more than 30 K from reference_c {reference}: "
+                            f"{prof[:, 1].tolist()}")
+    return ThermalDrift(expansion, reference, prof[:, 0].copy(), prof[:, 1].copy())
 
 
 def _per_leg_or_one(data: Any, what: str, scale: float) -> FloatArray:

@@ -30,8 +30,9 @@ DEFAULT_STATION = Rigid(np.eye(3), np.zeros(3))
 
 def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: TrackerErrorModel | None = None,
                       station: Rigid | None = None, layout: TargetLayout = DEFAULT_LAYOUT, sweep_share: float = 1.0,
-                      validation: int = 8, repeats: int = 3) -> CampaignData:
-    """Every step's poses commanded on the nominal model, reached by the as-built cell, measured."""
+                      validation: int = 8, repeats: int = 3, seconds_per_pose: float = 45.0) -> CampaignData:
+    """Every step's poses commanded on the nominal model, reached by the as-built cell, measured. The k-th
+    pose is measured at k x seconds_per_pose s (the cell's thermal profile, when it has one)."""
     model = model or TrackerErrorModel()
     if station is None:
         from hexapod_ros.core.model.orientation import tt_to_matrix
@@ -44,9 +45,13 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
              "platform_joints": scaled(platform_joint_poses(guard), sweep_share),
              "actuators": actuator_poses(guard), "accuracy_check": validation_poses(guard, validation)}
     poses: list[PoseData] = []
+    k_all = 0
     for step, cp in steps.items():
         cmd = nominal.leg_lengths(cp.positions, cp.rotations)
-        real = cell.actuator_errors.real_from_commanded(cmd)
+        times = np.asarray((k_all + np.arange(len(cp.labels))) * seconds_per_pose, dtype=np.float64)
+        k_all += len(cp.labels)
+        growth = cell.thermal.growth(times) if cell.thermal is not None else np.zeros(len(cp.labels))
+        real = cell.actuator_errors.real_from_commanded(cmd) * (1.0 + growth[:, None])
         fk = true_kin.forward(real, cp.positions, cp.rotations, check_stroke=False)
         names = STEP_TARGETS[step]
         for k in range(len(cp.labels)):

@@ -148,6 +148,7 @@ class SimulatedDriver:
         self.state = DriveState.DISABLED
         self.fault = ""
         self.time = 0.0
+        self._t_start: float | None = None  # the clock at the first look at the legs (the thermal profile's 0)
         self.x_d = self.bank.measured.copy()
         self.v_d = np.zeros(6)
         self.a_d = np.zeros(6)
@@ -178,7 +179,13 @@ class SimulatedDriver:
 
     @property
     def real_lengths(self) -> FloatArray:
-        return self.bank.x
+        """Joint-centre to joint-centre lengths (6,) m now: the drives' lengths grown by the cell's
+        temperature (as-built `thermal`; the encoders do not see it)."""
+        if self.cell.thermal is None:
+            return self.bank.x
+        if self._t_start is None:
+            self._t_start = self.time
+        return np.asarray(self.bank.x * (1.0 + self.cell.leg_growth(self.time - self._t_start)))
 
     @property
     def tracking_error(self) -> FloatArray:
