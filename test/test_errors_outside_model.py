@@ -187,3 +187,61 @@ def test_the_as_built_file_takes_a_thermal_profile_and_refuses_a_bad_one(tmp_pat
         (tmp_path / "bad.yaml").write_text(yaml.safe_dump(dict(base, thermal=bad)))
         with pytest.raises(GeometryError, match=field):
             load_as_built(tmp_path / "bad.yaml")
+
+
+# ---------------------------------------------------------------- lost motion in the actuators
+def test_a_length_reached_from_above_and_from_below_differs_by_the_lost_motion(cell: AsBuiltCell) -> None:
+    """The servo closes on the nut's encoder; the rod, which carries the joint, lags it by the dead
+    band. Oracle: the play operator's defining property (the two approaches differ by exactly the
+    lost motion), not the code's formula; the encoder reads the same length both times."""
+    from hexapod_ros.core.sim.actuator import ActuatorBank, ActuatorParams
+
+    play = np.array([0.0, 0.01, 0.02, 0.03, 0.05, 0.08]) * 1e-3
+    bank = ActuatorBank(ActuatorParams(encoder_noise=0.0), cell.actuator_errors, cell.hard_stop_min,
+                        cell.hard_stop_max, np.full(6, 1.40), 1e-3, np.random.default_rng(1), play)
+    load = np.full(6, 4000.0)
+    target = bank.measured.copy()
+
+    def go(x_end: np.ndarray, seconds: float = 1.5) -> None:
+        x0 = bank.measured.copy()
+        n = int(seconds / 1e-3)
+        s = np.clip(np.arange(1, n + 1) / (0.5 * n), 0.0, 1.0)[:, None]
+        xd = np.ascontiguousarray(x0 + (x_end - x0) * (3 * s**2 - 2 * s**3))  # smooth, then held
+        bank.steps(xd, np.zeros_like(xd), np.zeros_like(xd), load, True)
+
+    go(target + 1e-3)
+    go(target)
+    from_above, enc_above = bank.rod.copy(), bank.measured.copy()
+    go(target - 1e-3)
+    go(target)
+    from_below, enc_below = bank.rod.copy(), bank.measured.copy()
+    assert np.abs(enc_above - enc_below).max() < 2e-6  # the servo put the nut at the same count
+    # real = offset + (1 + gain) x commanded: the difference is the dead band, to the encoder's count
+    assert np.allclose(from_above - from_below, play, atol=2.5e-6), (from_above - from_below) * 1e3
+
+
+def test_lost_motion_costs_the_calibration_what_its_size_says(cell: AsBuiltCell) -> None:
+    """Each pose of the campaign is reached from the previous one: a leg's rod sits half the lost
+    motion short or long of its nut, by the direction it came from, which the length model cannot
+    follow. The validation RMS grows with it (0.012 mm without, 0.044 mm with 0.05 mm here)."""
+    rms = []
+    for b in (0.0, 0.02e-3, 0.05e-3):
+        c = dataclasses.replace(cell, lost_motion=np.full(6, b))
+        acc = run_calibration(simulate_campaign(c, np.random.default_rng(16)), c.nominal).models["direct"].accuracy
+        assert acc is not None
+        rms.append(acc.position_rms)
+    assert rms[0] < rms[1] < rms[2], np.array(rms) * 1e3
+    assert rms[2] > rms[0] + 0.3 * 0.05e-3, np.array(rms) * 1e3
+
+
+def test_the_as_built_file_takes_lost_motion_and_refuses_a_bad_one(tmp_path: Path) -> None:
+    base = yaml.safe_load((CONFIG / "as_built_sim.yaml").read_text())
+    base["nominal_geometry"] = str(CONFIG / "moog_5000e.yaml")
+    (tmp_path / "good.yaml").write_text(yaml.safe_dump(dict(base, lost_motion=0.02)))
+    lm = load_as_built(tmp_path / "good.yaml").lost_motion
+    assert lm is not None and np.allclose(lm, 2e-5)
+    assert load_as_built(CONFIG / "as_built_sim.yaml").lost_motion is None
+    for bad in (-0.01, 5.0, "wide"):
+        (tmp_path / "bad.yaml").write_text(yaml.safe_dump(dict(base, lost_motion=bad)))
+        with pytest.raises(GeometryError, match="lost_motion"):
+            load_as_built(tmp_path / "bad.yaml")

@@ -191,8 +191,9 @@ def test_the_jog_stream_and_a_trajectory_exclude_each_other(cell: AsBuiltCell) -
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.booleans(), st.sampled_from([0.0, 0.2e-3]))
-def test_the_compiled_actuator_period_is_its_numpy_twin(seed: int, servo_on: bool, periodic: float) -> None:
+@given(st.integers(0, 2**31 - 1), st.booleans(), st.sampled_from([0.0, 0.2e-3]), st.sampled_from([0.0, 0.3e-3]))
+def test_the_compiled_actuator_period_is_its_numpy_twin(seed: int, servo_on: bool, periodic: float,
+                                                        play: float) -> None:
     import dataclasses
 
     rng = np.random.default_rng(seed)
@@ -203,13 +204,13 @@ def test_the_compiled_actuator_period_is_its_numpy_twin(seed: int, servo_on: boo
     for _ in range(2):
         r = np.random.default_rng(seed)
         banks.append(ActuatorBank(ActuatorParams(), errors, cellm.hard_stop_min, cellm.hard_stop_max,
-                                  np.full(6, 1.4), 1e-3, r))
+                                  np.full(6, 1.4), 1e-3, r, np.full(6, play)))
     x_d = banks[0].measured + rng.uniform(-1e-3, 1e-3, 6)
     v_d, a_d, load = rng.uniform(-0.05, 0.05, 6), rng.uniform(-0.5, 0.5, 6), rng.uniform(3e3, 6e3, 6)
     for _ in range(50):
         banks[0].step(x_d, v_d, a_d, load, servo_on)
         banks[1].step_reference(x_d, v_d, a_d, load, servo_on)
-    for name in ("x", "v", "force", "integral", "measured", "measured_velocity"):
+    for name in ("x", "v", "force", "integral", "measured", "measured_velocity", "rod"):
         assert np.allclose(getattr(banks[0], name), getattr(banks[1], name), rtol=1e-12, atol=1e-12), name
 
 

@@ -41,11 +41,13 @@ def encoder_length(x: float, length_map: FloatArray, i: int) -> float:
 def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: FloatArray, measured: FloatArray,
                   measured_velocity: FloatArray, at_hard_stop: NDArray[np.bool_], x_d: FloatArray, v_d: FloatArray,
                   a_d: FloatArray, load: FloatArray, servo_on: bool, noise: FloatArray, params: FloatArray,
-                  length_map: FloatArray, stop_min: FloatArray, stop_max: FloatArray) -> None:
+                  length_map: FloatArray, stop_min: FloatArray, stop_max: FloatArray, rod: FloatArray) -> None:
     """One servo period of the six actuators, in place (see core.sim.actuator for the model).
 
     params: [m_eff, Kp, Kv, Ki, v_max, F_max, c_viscous, F_coulomb, v_coulomb, dt, substeps,
-    encoder_resolution]; noise (6,) encoder noise of this period, m; length_map (5, 6): `encoder_length`."""
+    encoder_resolution]; noise (6,) encoder noise of this period, m; length_map (6, 6): `encoder_length`'s
+    rows, then the lost motion (m): the rod (6,), which carries the joint, follows the nut x with that
+    dead band (a play operator: backlash and the screw's friction wind-up)."""
     m, kp, kv, ki, vmax, fmax = params[0], params[1], params[2], params[3], params[4], params[5]
     c, fc, vc, dt, nsub, res = params[6], params[7], params[8], params[9], int(params[10]), params[11]
     h = dt / nsub
@@ -79,6 +81,8 @@ def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: Flo
             force[i] = 0.0
             integral[i] = 0.0
             at_hard_stop[i] = False
+        half = 0.5 * length_map[5, i]
+        rod[i] = min(max(rod[i], x[i] - half), x[i] + half)
         prev = measured[i]
         ideal = encoder_length(x[i], length_map, i) + noise[i]
         measured[i] = np.round(ideal / res) * res
@@ -89,7 +93,7 @@ def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: Flo
 def actuator_steps(x: FloatArray, v: FloatArray, force: FloatArray, integral: FloatArray, measured: FloatArray,
                    measured_velocity: FloatArray, at_hard_stop: NDArray[np.bool_], x_d: FloatArray, v_d: FloatArray,
                    a_d: FloatArray, load: FloatArray, servo_on: bool, noise: FloatArray, params: FloatArray,
-                   length_map: FloatArray, stop_min: FloatArray, stop_max: FloatArray,
+                   length_map: FloatArray, stop_min: FloatArray, stop_max: FloatArray, rod: FloatArray,
                    measured_out: FloatArray, velocity_out: FloatArray, force_out: FloatArray,
                    error_out: FloatArray) -> int:
     """n servo periods in a row: desired x_d, v_d, a_d and noise (n, 6), one period each (actuator_step).
@@ -103,7 +107,7 @@ def actuator_steps(x: FloatArray, v: FloatArray, force: FloatArray, integral: Fl
             e = max(e, abs(x_d[k, i] - measured[i]))
         error_out[k] = e
         actuator_step(x, v, force, integral, measured, measured_velocity, at_hard_stop, x_d[k], v_d[k], a_d[k], load,
-                      servo_on, noise[k], params, length_map, stop_min, stop_max)
+                      servo_on, noise[k], params, length_map, stop_min, stop_max, rod)
         for i in range(6):
             measured_out[k, i] = measured[i]
             velocity_out[k, i] = measured_velocity[i]
@@ -434,13 +438,14 @@ def warm_up() -> None:
     b = np.ascontiguousarray(np.column_stack([0.8 * np.cos(ang + 0.5), 0.8 * np.sin(ang + 0.5), z6]))
     p = np.array([0.0, 0.0, 1.0])
     rho = np.empty((1, 6))
-    lmap = np.vstack([z6, z6, z6 + 1e-6, z6 + 0.01, z6])  # offset, gain, periodic amplitude, period, phase
+    lmap = np.vstack([z6, z6, z6 + 1e-6, z6 + 0.01, z6, z6 + 1e-6])  # offset, gain, periodic, period, phase, play
     leg_lengths_tt(p[None].copy(), np.zeros(1), np.zeros(1), np.zeros(1), a, b, rho)
     actuator_step(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_), z6,
-                  z6, z6, z6, True, z6, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap, z6 - 1, z6 + 1)
+                  z6, z6, z6, True, z6, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap, z6 - 1, z6 + 1,
+                  z6.copy())
     fk_newton_one(rho[0] + 0.01, p, eye, a, b, np.ones(6), p, 10.0, 1e-12, 30, 0, True)
     z16 = np.zeros((1, 6))
     actuator_steps(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_), z16,
                    z16, z16, z6, True, z16, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap, z6 - 1,
-                   z6 + 1, z16.copy(), z16.copy(), z16.copy(), np.zeros(1))
+                   z6 + 1, z6.copy(), z16.copy(), z16.copy(), z16.copy(), np.zeros(1))
     guard_check_one(p, eye, a, b, z6, z6 + 2, a, a, np.ones(4), 1.0, np.zeros(7), np.zeros((5, 6)), np.zeros(5))

@@ -103,6 +103,9 @@ class AsBuiltCell:
     centre_of_mass: FloatArray  # (3,) m, platform frame
     source: str = ""
     thermal: ThermalDrift | None = None  # the legs' thermal growth; None: a cell at its reference temperature
+    #: (6,) m, each actuator's lost motion (backlash and the screw's friction wind-up): the rod follows the
+    #: nut, which the encoder measures, within this dead band; None: none
+    lost_motion: FloatArray | None = None
 
     def leg_growth(self, t: float) -> float:
         """Relative growth of every leg at t (s since the machine started); 0 without thermal drift."""
@@ -203,6 +206,11 @@ def _as_built_from_dict(data: Any, p: Path, nominal_path: str | Path | None,
             raise GeometryError(f"actuator_errors.gain: |gain| must be below 0.05 (5 %), got {gain.tolist()}")
         amp, period, phase = _periodic_error(data.get("lead_screw_periodic_error"), scale, gain)
         thermal = _thermal(data.get("thermal"))
+        lost = data.get("lost_motion")
+        lost_motion = None if lost is None else _per_leg_or_one(lost, "lost_motion", scale)
+        if lost_motion is not None and not np.all((lost_motion >= 0) & (lost_motion <= 1e-3)):
+            raise GeometryError(f"lost_motion: each leg's must be in [0, 1] mm, got {(lost_motion / scale).tolist()} "
+                                f"{unit}")
         true = make_geometry(f"{nominal.name} (as built, simulated)", nominal.base_joints + da,
                              nominal.platform_joints + db, nominal.stroke_min, nominal.stroke_max, source=str(p))
         margin = float(data.get("hard_stop_margin", 3.0)) * scale
@@ -214,7 +222,7 @@ def _as_built_from_dict(data: Any, p: Path, nominal_path: str | Path | None,
     except GeometryError as exc:
         raise GeometryError(f"as-built file '{p}': {exc}") from None
     return AsBuiltCell(nominal, true, ActuatorErrors(offset, gain, amp, period, phase), margin, mass, com,
-                       str(p.resolve()), thermal)
+                       str(p.resolve()), thermal, lost_motion)
 
 
 def _thermal(data: Any) -> ThermalDrift | None:

@@ -93,7 +93,7 @@ class ActuatorBank:
 
     def __init__(self, params: ActuatorParams, errors: ActuatorErrors, hard_stop_min: FloatArray,
                  hard_stop_max: FloatArray, initial_real: FloatArray, servo_period: float,
-                 rng: np.random.Generator | None = None) -> None:
+                 rng: np.random.Generator | None = None, lost_motion: FloatArray | None = None) -> None:
         if not (np.isfinite(servo_period) and 0 < servo_period <= 0.01):
             raise ConfigurationError(f"servo_period must be in (0, 0.01] s, got {servo_period!r}")
         self.p = params
@@ -114,7 +114,10 @@ class ActuatorBank:
         self._prev_measured = self.measured.copy()
         self.measured_velocity = np.zeros(6)
         self.at_hard_stop = np.zeros(6, dtype=np.bool_)
-        self._length_map = np.ascontiguousarray(errors.length_map, dtype=np.float64)
+        play = np.zeros(6) if lost_motion is None else np.asarray(lost_motion, dtype=np.float64)
+        self._length_map = np.ascontiguousarray(np.vstack([errors.length_map, play[None]]), dtype=np.float64)
+        #: the rods' real lengths (6,), m: the nut's (x) within the lost motion, which carries the joints
+        self.rod = self.x.copy()
         self._kernel_params = np.array([self._m, params.position_gain, self._kv, self._ki, params.max_velocity,
                                         params.max_force, params.viscous_friction, params.coulomb_friction,
                                         params.coulomb_velocity, self.dt, float(params.substeps),
@@ -163,7 +166,7 @@ class ActuatorBank:
                       self.at_hard_stop, np.ascontiguousarray(x_d, dtype=np.float64),
                       np.ascontiguousarray(v_d, dtype=np.float64), np.ascontiguousarray(a_d, dtype=np.float64),
                       np.ascontiguousarray(load, dtype=np.float64), bool(servo_on), self._noise[self._noise_k],
-                      self._kernel_params, self._length_map, self.stop_min, self.stop_max)
+                      self._kernel_params, self._length_map, self.stop_min, self.stop_max, self.rod)
         self._noise_k += 1
 
     def steps(self, x_d: FloatArray, v_d: FloatArray, a_d: FloatArray, load: FloatArray, servo_on: bool
@@ -186,7 +189,7 @@ class ActuatorBank:
         done = actuator_steps(self.x, self.v, self.force, self.integral, self.measured, self.measured_velocity,
                               self.at_hard_stop, x_d, v_d, a_d, np.ascontiguousarray(load, dtype=np.float64),
                               bool(servo_on), noise, self._kernel_params, self._length_map, self.stop_min,
-                              self.stop_max, meas, vel, frc, err)
+                              self.stop_max, self.rod, meas, vel, frc, err)
         if done < n:
             self._noise_k = max(0, self._noise_k - (n - done))  # noise not used stays for the next period
         if done >= 2:
@@ -225,6 +228,8 @@ class ActuatorBank:
             self.force = np.zeros(6)
             self.integral = np.zeros(6)
             self.at_hard_stop = np.zeros(6, dtype=bool)
+        half = 0.5 * self._length_map[5]
+        self.rod = np.minimum(np.maximum(self.rod, self.x - half), self.x + half)
         self._prev_measured = self.measured
         ideal = self.errors.commanded_from_real(self.x) + self._noise[self._noise_k]
         self._noise_k += 1

@@ -46,12 +46,21 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
              "actuators": actuator_poses(guard), "accuracy_check": validation_poses(guard, validation)}
     poses: list[PoseData] = []
     k_all = 0
+    # the rods within each actuator's lost motion, pose after pose in the campaign's order, from rest
+    # at mid-stroke (the nuts reach the commanded lengths exactly: no dynamics here)
+    half = np.zeros(6) if cell.lost_motion is None else 0.5 * cell.lost_motion
+    rod = cell.actuator_errors.real_from_commanded(np.asarray(cell.nominal.stroke_mid, dtype=np.float64))
     for step, cp in steps.items():
         cmd = nominal.leg_lengths(cp.positions, cp.rotations)
         times = np.asarray((k_all + np.arange(len(cp.labels))) * seconds_per_pose, dtype=np.float64)
         k_all += len(cp.labels)
         growth = cell.thermal.growth(times) if cell.thermal is not None else np.zeros(len(cp.labels))
-        real = cell.actuator_errors.real_from_commanded(cmd) * (1.0 + growth[:, None])
+        nut = cell.actuator_errors.real_from_commanded(cmd)
+        rods = np.empty_like(nut)
+        for k in range(nut.shape[0]):
+            rod = np.minimum(np.maximum(rod, nut[k] - half), nut[k] + half)
+            rods[k] = rod
+        real = rods * (1.0 + growth[:, None])
         fk = true_kin.forward(real, cp.positions, cp.rotations, check_stroke=False)
         names = STEP_TARGETS[step]
         for k in range(len(cp.labels)):

@@ -144,7 +144,7 @@ class SimulatedDriver:
         start = self.home_lengths if initial_lengths is None else np.asarray(initial_lengths, dtype=np.float64)
         self.bank = ActuatorBank(actuator or ActuatorParams(), cell.actuator_errors, cell.hard_stop_min,
                                  cell.hard_stop_max, cell.actuator_errors.real_from_commanded(start), self.dt,
-                                 np.random.default_rng(seed))
+                                 np.random.default_rng(seed), cell.lost_motion)
         self.state = DriveState.DISABLED
         self.fault = ""
         self.time = 0.0
@@ -179,13 +179,13 @@ class SimulatedDriver:
 
     @property
     def real_lengths(self) -> FloatArray:
-        """Joint-centre to joint-centre lengths (6,) m now: the drives' lengths grown by the cell's
-        temperature (as-built `thermal`; the encoders do not see it)."""
+        """Joint-centre to joint-centre lengths (6,) m now: the rods' (the nuts' within the lost motion),
+        grown by the cell's temperature (as-built `lost_motion`, `thermal`; the encoders see neither)."""
         if self.cell.thermal is None:
-            return self.bank.x
+            return self.bank.rod
         if self._t_start is None:
             self._t_start = self.time
-        return np.asarray(self.bank.x * (1.0 + self.cell.leg_growth(self.time - self._t_start)))
+        return np.asarray(self.bank.rod * (1.0 + self.cell.leg_growth(self.time - self._t_start)))
 
     @property
     def tracking_error(self) -> FloatArray:
