@@ -122,7 +122,8 @@ def test_the_calibrated_model_in_the_controller_makes_the_commanded_pose_the_rea
     assert code == 0, cal.get("errors")
     assert cal["accuracy"]["before (nominal model)"]["position_rms_mm"] > 1.0
     code, ver = _hexapod("campaign", "--bag-dir", str(tmp_path), "--run-id", "verify", "--geometry", str(model),
-                         "--steps", "register_station,accuracy_check", "--validation-poses", "3", cwd=tmp_path)
+                         "--steps", "register_station,accuracy_check,pose_test", "--validation-poses", "3",
+                         "--pose-test-cycles", "2", cwd=tmp_path)
     assert code == 0 and ver["ok"], ver
     code, before = _hexapod("accuracy", str(bag), "--model", str(model), cwd=tmp_path)
     assert code == 0 and before["poses"] == 3 and before["position_rms_mm"] > 1.0
@@ -131,6 +132,16 @@ def test_the_calibrated_model_in_the_controller_makes_the_commanded_pose_the_rea
     # about 0.01 mm with full sweeps (the sample bag)
     assert code == 0 and after["poses"] == 3 and after["position_rms_mm"] < 0.05, after
     assert after["orientation_rms_deg"] < 0.005
+    # the ISO 9283 pose test of the same run (2 cycles, the second the other way round), analysed offline
+    code, perf = _hexapod("performance", str(tmp_path / "verify"), "--model", str(model), "--report",
+                          str(tmp_path / "perf"), cwd=tmp_path)
+    assert code == 0, perf
+    test = perf["tests"][0]
+    assert test["step_completed"] and test["cycles_complete"] == 2 and not test["partial"]
+    for name in ("P1", "P2", "P3", "P4", "P5"):
+        row = test["poses"][name]
+        assert row["measurements"] == 2 and row["ap_mm"] < 0.08 and row["rp_mm"] < 0.1, (name, row)
+    assert (tmp_path / "perf" / "report.md").is_file() and (tmp_path / "perf" / "clusters_1.png").is_file()
 
 
 def _quiet_start(node: Any) -> None:

@@ -10,7 +10,10 @@ PACKAGE = Path(__file__).resolve().parent.parent / "hexapod_ros"
 LAYERS = ["model", "metrology", "workspace", "motion", "calibration", "sim", "console", "performance"]
 SHARED = {"errors", "types", "config_file", "kernels"}
 ALLOWED_BELOW = {"workspace": {"model", "metrology"}, "motion": {"model", "metrology"},
-                 "console": {"model", "motion"}, "performance": {"model"}}
+                 "console": {"model", "motion"},
+                 # the pose test measures the cell with the calibration's metrology (its campaign data and
+                 # frames), in the workspace's test cube, through the guard: never the simulator or the console
+                 "performance": {"model", "metrology", "workspace", "motion", "calibration"}}
 
 
 def _imports(path: Path) -> set[str]:

@@ -9,6 +9,7 @@
   hexapod campaign                      the calibration campaign on the simulated cell, recorded to bags/<run-id>
   hexapod calibrate BAG                 offline calibration of a campaign bag: calibrated geometry and report
   hexapod accuracy BAG --model FILE     commanded against measured poses of a bag, in a calibrated model's frames
+  hexapod performance BAG.. --model F   the ISO 9283 pose test of bags: AP, RP, drift [--report DIR]
   hexapod bag-recover BAG               a bag cut short or damaged, rebuilt from its whole chunks
   hexapod demo                          the main job: kinematics over DDS, workspace, guard, campaign, calibration
 
@@ -23,11 +24,11 @@ import argparse
 import sys
 
 from hexapod_ros import json_out
-from hexapod_ros.cli import bag, calibrate, campaign, cell, demo, kinematics, workspace
+from hexapod_ros.cli import bag, calibrate, campaign, cell, demo, kinematics, performance, workspace
 from hexapod_ros.core.errors import HexapodError
 
 #: each module adds its subcommands, every one with `run(args) -> exit status` as its default
-COMMAND_MODULES = (kinematics, workspace, cell, campaign, calibrate, bag, demo)
+COMMAND_MODULES = (kinematics, workspace, cell, campaign, calibrate, performance, bag, demo)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -25,6 +25,8 @@ from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestEr
 from hexapod_ros.nodes.common import ServiceUnanswered, call_service, service_qos
 
 STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
+#: steps `--steps` may name beyond the campaign's five (the ISO 9283 pose test: `hexapod performance`)
+EXTRA_STEPS = ("pose_test",)
 CAMPAIGN_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
 
 
@@ -78,7 +80,8 @@ def _run_steps(call: Any, steps: tuple[str, ...], result: dict[str, Any], say: A
 def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1.0, validation_poses: int = 8,
                  topics: list[str] | None = None, say: Any = None, config: Path | None = None,
                  extra: dict[str, list[str]] | None = None, steps: tuple[str, ...] = STEPS,
-                 geometry: str = "", as_built: str = "", namespace: str = "", console: bool = False) -> dict[str, Any]:
+                 geometry: str = "", as_built: str = "", namespace: str = "", console: bool = False,
+                 pose_test_cycles: int = 30) -> dict[str, Any]:
     """Run the campaign (or some of its steps); returns {"bag": path, "steps": [...], "ok": bool}.
 
     console: start the operator console too (on a free port of 127.0.0.1; its address is said and
@@ -88,9 +91,11 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     workspace_guard, trajectory_planner, calibration); '' = the nominal model. The simulated
     machine (joint_driver_sim) is the as-built cell whatever the controller believes: `as_built` (a
     file of the format of config/as_built_sim.yaml; '' = that file)."""
-    bad = [s for s in steps if s not in STEPS]
+    bad = [s for s in steps if s not in STEPS + EXTRA_STEPS]
     if bad or not steps:
-        raise RequestError(f"unknown campaign steps {bad} (known: {', '.join(STEPS)})")
+        raise RequestError(f"unknown campaign steps {bad} (known: {', '.join(STEPS + EXTRA_STEPS)})")
+    if not (isinstance(pose_test_cycles, int) and 1 <= pose_test_cycles <= 1000):
+        raise RequestError(f"pose_test_cycles must be an integer in [1, 1000], got {pose_test_cycles!r}")
     import rclpy
     import rclpy.utilities
     from rclpy.executors import SingleThreadedExecutor
@@ -102,6 +107,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     if bag_path.exists():
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
     args = _node_args(dict(extra or {}), geometry, as_built, sweep_share, validation_poses, run_id, bag_path, topics)
+    args["calibration"].extend(["-p", f"pose_test_cycles:={pose_test_cycles}"])
     nodes: tuple[str, ...] = CAMPAIGN_NODES
     if console:
         nodes = (*nodes, "operator_console")
@@ -164,7 +170,9 @@ def register(sub: Any) -> None:
     camp.add_argument("--sweep-share", type=float, default=1.0, help="share of the furthest sweeps used, (0, 1] (default 1)")
     camp.add_argument("--validation-poses", type=int, default=8, help="poses of the accuracy check (default 8)")
     camp.add_argument("--topics", default="", help="comma-separated topics to record (default: the recorder's list)")
-    camp.add_argument("--steps", default="", help="comma-separated steps to run (default: all five, in order)")
+    camp.add_argument("--steps", default="", help="comma-separated steps to run (default: all five, in order; "
+                      "also pose_test, the ISO 9283 pose test: `hexapod performance BAG`)")
+    camp.add_argument("--pose-test-cycles", type=int, default=30, help="cycles of the pose test (default 30)")
     camp.add_argument("--geometry", metavar="FILE", default="",
                       help="(calibrated) geometry the controller nodes load (default: nominal)")
     camp.add_argument("--as-built", metavar="FILE", default="",
@@ -186,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
         steps = tuple(t.strip() for t in args.steps.split(",") if t.strip())
         res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics,
                            geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built,
-                           namespace=args.namespace, console=args.console)
+                           namespace=args.namespace, console=args.console, pose_test_cycles=args.pose_test_cycles)
     except (FileExistsError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
     if args.json:

@@ -10,6 +10,10 @@ Services (std_srvs/Trigger; the answer's message is the step's summary, progress
                                          platform reflectors measured at each
   /hexapod/calibration/actuators         all legs at 8, 50, 92 % of stroke; balls and reflectors
   /hexapod/calibration/accuracy_check    validation poses measured with the platform reflectors
+  /hexapod/calibration/pose_test         the ISO 9283 pose test (core.performance.pose_test): P1..P5 of the
+                                         largest test cube, `pose_test_cycles` cycles (every second one the
+                                         other way round with `pose_test_alternate`), each measured at rest
+                                         with the platform reflectors; analysed offline by `hexapod performance`
 Each step drives the cell through /hexapod/planner/execute_path (so the guard checks everything),
 waits `settle_time`, measures through /tracker/measure, and is re-runnable. A lost beam (after
 `retries`), an unreachable pose or a tracker that does not answer ends the step with an error
@@ -65,6 +69,11 @@ class Calibration(Node):
         self.declare_parameter("run_id", "", desc(description="campaign id in the events ('' = time)"))
         self.declare_parameter("sweep_share", 1.0, desc(description="share of the furthest reachable sweep used (0, 1]"))
         self.declare_parameter("validation_poses", 8, desc(description="poses of the accuracy check"))
+        self.declare_parameter("pose_test_cycles", 30, desc(description="cycles of the ISO 9283 pose test (30 in the "
+                                                                        "standard)"))
+        self.declare_parameter("pose_test_alternate", True, desc(description="every second pose-test cycle the other "
+                                                                            "way round (each pose approached from "
+                                                                            "both sides)"))
         self.declare_parameter("repeats", 3, desc(description="tracker measurements averaged per target"))
         self.declare_parameter("retries", 2, desc(description="re-measurements after a lost beam"))
         self.declare_parameter("settle_time", 0.3, desc(description="s after a move before measuring"))
@@ -83,7 +92,7 @@ class Calibration(Node):
         self._register = self.create_client(RegisterStation, "tracker/register_station", callback_group=cb,
                                             qos_profile=service_qos())
         self._action = make_action_client(self, ExecutePath, "hexapod/planner/execute_path", callback_group=cb)
-        for name in ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check"):
+        for name in ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check", "pose_test"):
             self.create_service(Trigger, f"{PREFIX}/{name}", self._handler(name), callback_group=cb, qos_profile=service_qos())
         self.get_logger().info(f"calibration ready (run {self._run_id})")
 
@@ -207,6 +216,19 @@ class Calibration(Node):
         poses = campaign.validation_poses(self._guard, int(self.get_parameter("validation_poses").value))
         self._visit(step, poses)
         return {"step": step, "poses": len(poses.labels)}
+
+    def _step_pose_test(self, step: str) -> dict[str, Any]:
+        from hexapod_ros.core.performance.pose_test import pose_test_poses
+
+        try:
+            cube, poses = pose_test_poses(self._guard, int(self.get_parameter("pose_test_cycles").value),
+                                          bool(self.get_parameter("pose_test_alternate").value))
+        except HexapodError as exc:
+            raise StepFailed(str(exc)) from None
+        self._visit(step, poses)
+        return {"step": step, "poses": len(poses.labels), "cycles": len(poses.labels) // 5,
+                "cube_centre_mm": (cube.centre * 1e3).tolist(), "cube_side_mm": cube.side * 1e3}
+
 
 def main(args: list[str] | None = None) -> int:
     # a step's service callback blocks for the whole step: a multi-threaded executor, so that a second

@@ -28,7 +28,8 @@ STROKE_LEVELS = (0.08, 0.50, 0.92)
 #: what each step measures at its poses (the calibration node and the campaign simulation); the
 #: reflectors everywhere give every pose its measured platform pose (the indirect method's data)
 STEP_TARGETS = {"base_joints": LEG_BALLS + REFLECTORS, "platform_joints": ROD_BALLS + REFLECTORS,
-                "actuators": LEG_BALLS + ROD_BALLS + REFLECTORS, "accuracy_check": REFLECTORS}
+                "actuators": LEG_BALLS + ROD_BALLS + REFLECTORS, "accuracy_check": REFLECTORS,
+                "pose_test": REFLECTORS}  # the ISO 9283 pose test (core.performance.pose_test)
 
 
 @dataclass(frozen=True)

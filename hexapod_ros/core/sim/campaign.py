@@ -11,6 +11,7 @@ import numpy as np
 
 from hexapod_ros.core.calibration.campaign import (
     STEP_TARGETS,
+    CampaignPoses,
     actuator_poses,
     base_joint_poses,
     platform_joint_poses,
@@ -21,6 +22,7 @@ from hexapod_ros.core.calibration.data import CampaignData, PoseData
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, TargetLayout, target_positions
 from hexapod_ros.core.metrology.tracker import TrackerErrorModel, measure
 from hexapod_ros.core.model.as_built import AsBuiltCell
+from hexapod_ros.core.model.calibrated_model import CalibratedModel
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.core.motion.guard import Guard
@@ -30,9 +32,14 @@ DEFAULT_STATION = Rigid(np.eye(3), np.zeros(3))
 
 def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: TrackerErrorModel | None = None,
                       station: Rigid | None = None, layout: TargetLayout = DEFAULT_LAYOUT, sweep_share: float = 1.0,
-                      validation: int = 8, repeats: int = 3, seconds_per_pose: float = 45.0) -> CampaignData:
+                      validation: int = 8, repeats: int = 3, seconds_per_pose: float = 45.0,
+                      extra_steps: dict[str, CampaignPoses] | None = None,
+                      controller: CalibratedModel | None = None) -> CampaignData:
     """Every step's poses commanded on the nominal model, reached by the as-built cell, measured. The k-th
-    pose is measured at k x seconds_per_pose s (the cell's thermal profile, when it has one)."""
+    pose is measured at k x seconds_per_pose s (the cell's thermal profile, when it has one). `extra_steps`
+    (name -> poses; the name one of campaign.STEP_TARGETS) come after the campaign's, in that order.
+    `controller`: the model the controller commands with (its IK and actuator corrections, poses in its
+    frames), as with a calibrated model loaded in the cell; None: the nominal model."""
     model = model or TrackerErrorModel()
     if station is None:
         from hexapod_ros.core.model.orientation import tt_to_matrix
@@ -43,7 +50,8 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
     true_kin = Kinematics(cell.true)
     steps = {"base_joints": scaled(base_joint_poses(guard), sweep_share),
              "platform_joints": scaled(platform_joint_poses(guard), sweep_share),
-             "actuators": actuator_poses(guard), "accuracy_check": validation_poses(guard, validation)}
+             "actuators": actuator_poses(guard), "accuracy_check": validation_poses(guard, validation),
+             **(extra_steps or {})}
     poses: list[PoseData] = []
     k_all = 0
     # the rods within each actuator's lost motion, pose after pose in the campaign's order, from rest
@@ -51,7 +59,10 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
     half = np.zeros(6) if cell.lost_motion is None else 0.5 * cell.lost_motion
     rod = cell.actuator_errors.real_from_commanded(np.asarray(cell.nominal.stroke_mid, dtype=np.float64))
     for step, cp in steps.items():
-        cmd = nominal.leg_lengths(cp.positions, cp.rotations)
+        if controller is None:
+            cmd = nominal.leg_lengths(cp.positions, cp.rotations)
+        else:
+            cmd = controller.actuators.command(Kinematics(controller.geometry).leg_lengths(cp.positions, cp.rotations))
         times = np.asarray((k_all + np.arange(len(cp.labels))) * seconds_per_pose, dtype=np.float64)
         k_all += len(cp.labels)
         growth = cell.thermal.growth(times) if cell.thermal is not None else np.zeros(len(cp.labels))

@@ -1,0 +1,167 @@
+"""The ISO 9283 pose test on the cell (issue 16): where the test poses are, in what order the cell visits
+them, and the pose characteristics of what the tracker measured there.
+
+Poses: P1..P5 of §6.8 (`iso9283.cube_test_positions`) in the largest cube the workspace holds at the
+work orientation (`cube.inscribed_cube`, the level platform), shrunk until the guard passes all five
+(its envelope and margins are the cell's, not the geometry's). Each cycle visits P1 -> P5 -> P4 -> P3
+-> P2 (§7.2.1); by default every second cycle goes the other way round (P1 -> P2 -> ... -> P5), so that
+each pose is approached from both sides (the issue's "alternating directions": the drives' lost
+motion then shows in RP, as it does on a cell used in every direction). A pose's label is "P<k>
+cycle <c>".
+
+Analysis: at each measured pose the platform pose from the three reflectors, in a model's frames (the
+nest frame through the model's base frame, the model's reflector coordinates: the calibration's
+metrology), against the commanded pose; per test pose the barycentre, AP, RP (`iso9283.
+pose_characteristics`) and the drift of AP and RP over the run (`iso9283.pose_drift`).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hexapod_ros.core.calibration.campaign import CampaignPoses
+from hexapod_ros.core.calibration.data import CampaignData
+from hexapod_ros.core.errors import CalibrationError, RequestError
+from hexapod_ros.core.metrology.targets import REFLECTORS
+from hexapod_ros.core.model.calibrated_model import CalibratedModel
+from hexapod_ros.core.model.rigid import fit_rigid_batch
+from hexapod_ros.core.motion.guard import Guard
+from hexapod_ros.core.performance.iso9283 import PoseCharacteristics, cube_test_positions, pose_characteristics
+from hexapod_ros.core.types import FloatArray
+from hexapod_ros.core.workspace.cube import inscribed_cube
+
+STEP = "pose_test"
+POSES = ("P1", "P2", "P3", "P4", "P5")
+#: §7.2.1: the cycle's order
+CYCLE = ("P1", "P5", "P4", "P3", "P2")
+LABEL = re.compile(r"^(P[1-5]) cycle (\d+)$")
+
+
+@dataclass(frozen=True)
+class IsoTestCube:
+    centre: FloatArray  # (3,) m, base frame
+    side: float  # m
+    positions: FloatArray  # (5, 3) P1..P5, m
+
+
+def iso_test_cube(guard: Guard, shrink: float = 0.95, min_side: float = 0.01) -> IsoTestCube:
+    """The largest cube at the level work orientation, shrunk by `shrink` until the guard passes P1..P5."""
+    kin = guard.kin
+    cube = inscribed_cube(kin.geometry, 0.0, kin.home_position)
+    side = cube.side
+    rot = np.repeat(kin.home_rotation[None], 5, axis=0)
+    while side >= min_side:
+        pts = cube_test_positions(cube.centre, side)
+        if bool(np.all(guard.check(pts, rot).ok)):
+            return IsoTestCube(cube.centre.copy(), float(side), pts)
+        side *= shrink
+    raise CalibrationError(f"no test cube of {min_side * 1e3:.0f} mm or more passes the guard at "
+                           f"{np.round(cube.centre * 1e3, 1).tolist()} mm")
+
+
+def cycle_order(cycles: int, alternate: bool = True) -> list[str]:
+    """The poses' names in visiting order: P1 P5 P4 P3 P2 each cycle (§7.2.1); with `alternate`, every
+    second cycle the other way round (P1 P2 P3 P4 P5), so that each pose is approached from both sides
+    and the lost motion of the drives shows in RP."""
+    out: list[str] = []
+    for c in range(cycles):
+        out += list(CYCLE) if (c % 2 == 0 or not alternate) else [CYCLE[0], *CYCLE[:0:-1]]
+    return out
+
+
+def pose_test_poses(guard: Guard, cycles: int, alternate: bool = True) -> tuple[IsoTestCube, CampaignPoses]:
+    """The test cube and the cycles' poses in visiting order (5 x cycles), the work orientation."""
+    if not (isinstance(cycles, int) and 1 <= cycles <= 1000):
+        raise RequestError(f"pose_test_cycles must be an integer in [1, 1000], got {cycles!r}")
+    cube = iso_test_cube(guard)
+    names = cycle_order(cycles, alternate)
+    order = [POSES.index(n) for n in names]
+    labels = [f"{n} cycle {k // 5 + 1}" for k, n in enumerate(names)]
+    rot = np.repeat(guard.kin.home_rotation[None], len(order), axis=0)
+    return cube, CampaignPoses(cube.positions[order].copy(), rot, labels)
+
+
+@dataclass
+class PoseTestResult:
+    """Per test pose: its commanded position, the attained positions and rotations in time order, and
+    the characteristics (None for a pose with fewer than 2 complete measurements)."""
+
+    commanded: dict[str, FloatArray]  # name -> (3,) m
+    attained: dict[str, FloatArray]  # name -> (n, 3) m
+    rotations: dict[str, FloatArray]  # name -> (n, 3, 3)
+    characteristics: dict[str, PoseCharacteristics | None]
+    cycles_complete: int
+    warnings: list[str]
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"cycles_complete": self.cycles_complete, "warnings": self.warnings, "poses": {}}
+        for name in POSES:
+            ch = self.characteristics.get(name)
+            row: dict[str, Any] = {"measurements": len(self.attained.get(name, ()))}
+            if name in self.commanded:
+                row["commanded_mm"] = (self.commanded[name] * 1e3).tolist()
+            if ch is not None:
+                row.update(ap_mm=ch.ap_p * 1e3, ap_xyz_mm=(ch.ap_xyz * 1e3).tolist(), rp_mm=ch.rp_l * 1e3,
+                           l_mean_mm=ch.l_mean * 1e3, l_sd_mm=ch.l_sd * 1e3,
+                           barycentre_mm=(ch.barycentre * 1e3).tolist())
+                if ch.ap_abc is not None and ch.rp_abc is not None:
+                    row.update(ap_abc_deg=np.degrees(ch.ap_abc).tolist(), rp_abc_deg=np.degrees(ch.rp_abc).tolist())
+            out["poses"][name] = row
+        chars = [c for c in self.characteristics.values() if c is not None]
+        out["ap_max_mm"] = max(c.ap_p for c in chars) * 1e3 if chars else None
+        out["rp_max_mm"] = max(c.rp_l for c in chars) * 1e3 if chars else None
+        return out
+
+
+def attained_poses(data: CampaignData, model: CalibratedModel, step: str = STEP
+                   ) -> tuple[list[str], FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(labels, commanded positions (N, 3) and rotations (N, 3, 3), attained positions (N, 3) and
+    rotations (N, 3, 3)) at the step's poses with every reflector measured, in the model's frames, in
+    time order."""
+    refl = model.reflectors
+    if len(refl) < 3:
+        raise CalibrationError("the model has no reflector coordinates (metrology.reflectors_mm): it cannot "
+                               "measure platform poses")
+    use = [p for p in data.of_step(step) if p.has(REFLECTORS[: len(refl)])]
+    if not use:
+        raise CalibrationError(f"no pose of step '{step}' has the platform reflectors measured")
+    meas = np.array([[model.base_frame.apply(p.points[n]) for n in REFLECTORS[: len(refl)]] for p in use])
+    rot, tr = fit_rigid_batch(refl, meas)
+    return ([p.label for p in use], np.array([p.commanded_position for p in use]),
+            np.array([p.commanded_rotation for p in use]), tr, rot)
+
+
+def pose_test_characteristics(data: CampaignData, model: CalibratedModel, step: str = STEP) -> PoseTestResult:
+    labels, cmd, cmd_rot, pos, rot = attained_poses(data, model, step)
+    commanded: dict[str, FloatArray] = {}
+    commanded_rot: dict[str, FloatArray] = {}
+    idx: dict[str, list[int]] = {n: [] for n in POSES}
+    cycles: dict[str, set[int]] = {n: set() for n in POSES}
+    warnings: list[str] = []
+    for k, lab in enumerate(labels):
+        m = LABEL.match(lab)
+        if m is None:
+            warnings.append(f"pose '{lab}' of step {step} is not a test pose: left out")
+            continue
+        name = m.group(1)
+        if name in commanded and np.abs(commanded[name] - cmd[k]).max() > 1e-9:
+            raise CalibrationError(f"{name} was commanded at two positions in one test ({commanded[name]} and {cmd[k]}"
+                                   " m): one bag per test")
+        commanded[name], commanded_rot[name] = cmd[k], cmd_rot[k]
+        idx[name].append(k)
+        cycles[name].add(int(m.group(2)))
+    complete = len(set.intersection(*cycles.values())) if all(cycles.values()) else 0
+    attained = {n: pos[i] for n, i in idx.items() if i}
+    rotations = {n: rot[i] for n, i in idx.items() if i}
+    chars: dict[str, PoseCharacteristics | None] = {}
+    for n in POSES:
+        if len(idx[n]) >= 2:
+            chars[n] = pose_characteristics(commanded[n], attained[n], commanded_rot[n], rotations[n])
+        else:
+            chars[n] = None
+            warnings.append(f"{n}: {len(idx[n])} measurement(s), at least 2 are needed for its characteristics")
+    return PoseTestResult(commanded, attained, rotations, chars, complete, warnings)

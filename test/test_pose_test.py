@@ -1,0 +1,124 @@
+"""The ISO 9283 pose test (issue 16) on the simulated cell without ROS: the test poses, and the pose
+characteristics of what the simulated tracker measures there, before and after calibration.
+
+Oracles: the guard and the workspace's own certificate for the poses; for the characteristics, the
+machine's known errors (nominal model: millimetres of AP; calibrated: the calibration's validation
+level), the tracker's noise (RP the same before and after: calibration removes the systematic part
+only), and for the lost motion a prediction written here from its definition (a play operator on the
+nut lengths, the true forward kinematics), not from the code under test.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG
+from hexapod_ros.core.calibration.data import CampaignData
+from hexapod_ros.core.calibration.pipeline import run_calibration
+from hexapod_ros.core.model.as_built import AsBuiltCell, load_as_built
+from hexapod_ros.core.model.calibrated_model import CalibratedModel
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.motion.guard import Guard
+from hexapod_ros.core.performance.pose_test import CYCLE, POSES, cycle_order, pose_test_characteristics, pose_test_poses
+from hexapod_ros.core.sim.campaign import simulate_campaign
+
+CYCLES = 10
+
+
+@pytest.fixture(scope="module")
+def cell() -> AsBuiltCell:
+    return load_as_built(CONFIG / "as_built_sim.yaml")
+
+
+@pytest.fixture(scope="module")
+def model(cell: AsBuiltCell) -> CalibratedModel:
+    return run_calibration(simulate_campaign(cell, np.random.default_rng(16)), cell.nominal).model("direct")
+
+
+def _test_run(cell: AsBuiltCell, controller: CalibratedModel | None, seed: int = 5) -> CampaignData:
+    _, poses = pose_test_poses(Guard(Kinematics(cell.nominal)), CYCLES)
+    return simulate_campaign(cell, np.random.default_rng(seed), extra_steps={"pose_test": poses}, controller=controller)
+
+
+def test_the_test_poses_are_the_standards_in_a_cube_the_guard_passes(cell: AsBuiltCell) -> None:
+    guard = Guard(Kinematics(cell.nominal))
+    cube, poses = pose_test_poses(guard, 3)
+    assert len(poses.labels) == 15 and poses.labels[:5] == [f"{n} cycle 1" for n in CYCLE]
+    assert cycle_order(2) == ["P1", "P5", "P4", "P3", "P2", "P1", "P2", "P3", "P4", "P5"]
+    assert cycle_order(2, alternate=False) == list(CYCLE) * 2
+    assert np.allclose(cube.positions[0], cube.centre)
+    # P2..P5: on the cube's diagonal plane, 0.1 of the cube's diagonal in from its corners
+    d = np.linalg.norm(cube.positions[1:] - cube.centre, axis=1)
+    assert np.allclose(d, 0.4 * np.sqrt(3) * cube.side)
+    assert cube.side > 0.2  # the 5000E's level workspace holds a cube of about 0.3 m
+    assert np.all(guard.check(poses.positions, poses.rotations).ok)
+
+
+def test_calibration_removes_the_systematic_part_of_ap_and_not_rp(cell: AsBuiltCell, model: CalibratedModel) -> None:
+    before = pose_test_characteristics(_test_run(cell, None), model)
+    after = pose_test_characteristics(_test_run(cell, model), model)
+    assert before.cycles_complete == after.cycles_complete == CYCLES
+    for name in POSES:
+        b, a = before.characteristics[name], after.characteristics[name]
+        assert b is not None and a is not None and b.n == a.n == CYCLES
+        assert b.ap_p > 1e-3  # the nominal model on the as-built machine: millimetres
+        assert a.ap_p < 0.03e-3  # the calibration's validation level (0.012 mm RMS on this campaign)
+        # repeatability is the machine's and the tracker's: the same before and after (same noise draws)
+        assert abs(a.rp_l - b.rp_l) < 0.005e-3, (a.rp_l * 1e3, b.rp_l * 1e3)
+        assert a.rp_l < 0.05e-3
+        assert a.ap_abc is not None and np.degrees(np.abs(a.ap_abc)).max() < 0.002
+
+
+def _predicted_split(cell: AsBuiltCell, model: CalibratedModel, play: float) -> dict[str, float]:
+    """|barycentre of the odd cycles - barycentre of the even ones| per pose, m, from the lost motion's
+    definition: each rod stays within +-play/2 of its nut and moves only when pushed (a plain loop)."""
+    _, poses = pose_test_poses(Guard(Kinematics(cell.nominal)), CYCLES)
+    cmd = model.actuators.command(Kinematics(model.geometry).leg_lengths(poses.positions, poses.rotations))
+    nut = cell.actuator_errors.real_from_commanded(cmd)
+    # the campaign before the test leaves the rods somewhere: start from the first pose's own approach
+    rod = nut[0].copy()
+    rods = []
+    for k in range(len(nut)):
+        for i in range(6):
+            if rod[i] < nut[k, i] - play / 2:
+                rod[i] = nut[k, i] - play / 2
+            elif rod[i] > nut[k, i] + play / 2:
+                rod[i] = nut[k, i] + play / 2
+        rods.append(rod.copy())
+    fk = Kinematics(cell.true).forward(np.array(rods), poses.positions, poses.rotations, check_stroke=False)
+    out = {}
+    for name in POSES:
+        idx = [k for k, lab in enumerate(poses.labels) if lab.startswith(name + " ")]
+        odd, even = fk.position[idx[2::2]], fk.position[idx[1::2]]  # the first visit left out (its start)
+        out[name] = float(np.linalg.norm(odd.mean(axis=0) - even.mean(axis=0)))
+    return out
+
+
+def test_lost_motion_splits_each_pose_into_its_two_approaches_as_predicted(cell: AsBuiltCell,
+                                                                           model: CalibratedModel) -> None:
+    play = 0.05e-3
+    lossy = dataclasses.replace(cell, lost_motion=np.full(6, play))
+    res = pose_test_characteristics(_test_run(lossy, model), model)
+    plain = pose_test_characteristics(_test_run(cell, model), model)
+    predicted = _predicted_split(cell, model, play)
+    for name in POSES:
+        pts = res.attained[name]
+        measured = float(np.linalg.norm(pts[2::2].mean(axis=0) - pts[1::2].mean(axis=0)))
+        # the tracker's noise on a mean of 4 or 5 poses: a few um
+        assert abs(measured - predicted[name]) < 0.012e-3, (name, measured * 1e3, predicted[name] * 1e3)
+        c, c0 = res.characteristics[name], plain.characteristics[name]
+        assert c is not None and c0 is not None
+        if predicted[name] > 0.02e-3:  # a pose whose two approaches differ: RP grows by about half of it
+            assert c.rp_l > c0.rp_l + 0.25 * predicted[name], (name, c.rp_l * 1e3, c0.rp_l * 1e3)
+
+
+def test_a_run_cut_short_gives_the_cycles_that_are_complete(cell: AsBuiltCell, model: CalibratedModel) -> None:
+    data = _test_run(cell, model)
+    cut = [p for p in data.poses if p.step != "pose_test"] + data.of_step("pose_test")[: 5 * CYCLES - 3]
+    res = pose_test_characteristics(dataclasses.replace(data, poses=cut), model)
+    assert res.cycles_complete == CYCLES - 1
+    assert sum(len(v) for v in res.attained.values()) == 5 * CYCLES - 3
+    assert all(c is not None for c in res.characteristics.values())
