@@ -45,6 +45,16 @@ def _analyse(bag: str, model: Any) -> dict[str, Any]:
     return out
 
 
+def _save(fig: Any, report_dir: Path, png: str, caption: str) -> list[str]:
+    """The figure as report_dir/png (closed); the report's lines that show it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(report_dir / png, dpi=100)
+    plt.close(fig)
+    return [f"![{caption}]({png})", ""]
+
+
 def _report(tests: list[dict[str, Any]], report_dir: Path, model_path: str) -> Path:
     import matplotlib
 
@@ -83,11 +93,7 @@ def _report(tests: list[dict[str, Any]], report_dir: Path, model_path: str) -> P
             ax.set_ylabel("y - commanded (mm)")
             ax.set_aspect("equal", adjustable="datalim")
         fig.suptitle(f"{Path(t['bag']).name}: attained positions (colour: time), barycentre in red")
-        fig.tight_layout()
-        png = f"clusters_{k + 1}.png"
-        fig.savefig(report_dir / png, dpi=100)
-        plt.close(fig)
-        lines += [f"![clusters of {Path(t['bag']).name}]({png})", ""]
+        lines += _save(fig, report_dir, f"clusters_{k + 1}.png", f"clusters of {Path(t['bag']).name}")
         if t["drift"]:
             fig, ax = plt.subplots(figsize=(7, 3.4))
             for name, d in t["drift"].items():
@@ -97,11 +103,7 @@ def _report(tests: list[dict[str, Any]], report_dir: Path, model_path: str) -> P
             ax.set_ylabel("mm")
             ax.legend(fontsize=7, ncol=2)
             ax.set_title(f"{Path(t['bag']).name}: drift of AP and RP")
-            fig.tight_layout()
-            png = f"drift_{k + 1}.png"
-            fig.savefig(report_dir / png, dpi=100)
-            plt.close(fig)
-            lines += [f"![drift of {Path(t['bag']).name}]({png})", ""]
+            lines += _save(fig, report_dir, f"drift_{k + 1}.png", f"drift of {Path(t['bag']).name}")
     md = report_dir / "report.md"
     md.write_text("\n".join(lines) + "\n")
     return md
