@@ -7,7 +7,8 @@
 - the maximal vertical cylinder at 0, 5, 10, 15 deg (issue 14): certified volume, its upper bound and
   the time, next to the grid method of before (12.5 mm octree grid) in the same run; targets >= 0.063 m^3
   at 0 deg and >= 0.0088 m^3 at 10 deg, each within 0.5 % of its upper bound, <= 5 s per tilt;
-- the torsion-free workspace at 10 deg: bracket width and time (target <= 5 % in <= 30 s);
+- the torsion-free workspace at 10 deg: bracket width and time (target <= 5 % in <= 30 s), next to the
+  point-decided octree it replaces;
 - the 0..20 deg sweep (workspace, sphere, cylinder, singularity certificate per tilt);
 - guard check throughput in batch.
 """
@@ -42,7 +43,43 @@ from hexapod_ros.core.workspace.analysis import (
 from hexapod_ros.core.workspace.cylinder import maximal_cylinder
 from hexapod_ros.core.workspace.tilt_cone import make_tilt_cone, tilt_rotation
 from hexapod_ros.core.workspace.torsion_free import torsion_free_box, torsion_free_margin_bounds
+from hexapod_ros.core.workspace.torsion_free_volume import torsion_free_cell_volume_bounds, torsion_free_cell_volumes
 from hexapod_ros.resources import default_geometry_file
+
+
+def bench_torsion_free(geom: Any, theta: float) -> dict[str, Any]:
+    """The torsion-free workspace at `theta` as `hexapod workspace --torsion-free` computes it (octree to
+    50 mm, then second-order volumes of the 25 mm cells from 12.5 mm sub-cubes), next to the point-decided
+    octree to 12.5 mm cells (the method before) and the first-order sampled baseline, in the same run."""
+    box = torsion_free_box(geom)
+    t0 = time.perf_counter()
+    torsion_free_cell_volumes(geom, theta, np.array([[0.0, 0.0, 1.18], [0.3, 0.0, 1.1]]), 0.025)
+    t_compile = time.perf_counter() - t0  # numba compiles (or loads its cache) on the first call
+    t0 = time.perf_counter()
+    tf = tilt_workspace(geom, theta, target_relative_bracket=0.05, max_levels=2,
+                        margins=torsion_free_margin_bounds(geom, theta), box=box,
+                        cell_volumes=torsion_free_cell_volume_bounds(geom, theta, n_sub=2))
+    t_tf = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    before = tilt_workspace(geom, theta, target_relative_bracket=0.05, max_levels=3, fractional=False,
+                            margins=torsion_free_margin_bounds(geom, theta), box=box)
+    t_before = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    base = tilt_workspace(geom, theta, target_relative_bracket=0.05, max_levels=3,
+                          margins=first_order_torsion_margins(geom, theta))
+    t_base = time.perf_counter() - t0
+    return {"volume_bounds_m3": list(tf.volume_bounds), "relative_bracket": tf.relative_bracket,
+            "finest_cell_mm": tf.levels[-1]["side_m"] * 1e3 / 2, "method": "second-order cell volumes",
+            "levels": [{k: lv[k] for k in ("side_m", "volume_lower_m3", "volume_upper_m3", "elapsed_s")}
+                       for lv in tf.levels],
+            "seconds": t_tf, "seconds_first_call_compile": t_compile, "target_bracket": 0.05, "target_s": 30.0,
+            "before_point_decided_octree": {"volume_bounds_m3": list(before.volume_bounds),
+                                            "relative_bracket": before.relative_bracket,
+                                            "finest_cell_mm": before.levels[-1]["side_m"] * 1e3,
+                                            "seconds": t_before},
+            "baseline_first_order": {"volume_bounds_m3": list(base.volume_bounds),
+                                     "relative_bracket": base.relative_bracket,
+                                     "finest_cell_mm": base.levels[-1]["side_m"] * 1e3, "seconds": t_base}}
 
 
 def first_order_torsion_margins(geom: Any, theta_max: float, n_alpha: int = 24, n_theta: int = 3,
@@ -162,23 +199,7 @@ def main() -> int:
     print("cylinders ...", file=sys.stderr)
     out["maximal_cylinder"] = bench_cylinders(geom)
     print("torsion-free workspace 10 deg ...", file=sys.stderr)
-    t0 = time.perf_counter()
-    # four octree levels (6.25 mm cells); the first-order baseline at three (12.5 mm) as it ran before
-    tf = tilt_workspace(geom, theta, target_relative_bracket=0.05, max_levels=4, fractional=False,
-                        margins=torsion_free_margin_bounds(geom, theta), box=torsion_free_box(geom))
-    t_tf = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    base = tilt_workspace(geom, theta, target_relative_bracket=0.05, max_levels=3,
-                          margins=first_order_torsion_margins(geom, theta))
-    out["torsion_free_10deg"] = {"volume_bounds_m3": list(tf.volume_bounds), "relative_bracket": tf.relative_bracket,
-                                 "finest_cell_mm": tf.levels[-1]["side_m"] * 1e3,
-                                 "levels": [{k: lv[k] for k in ("side_m", "volume_lower_m3", "volume_upper_m3",
-                                                                "elapsed_s")} for lv in tf.levels],
-                                 "seconds": t_tf, "target_bracket": 0.05, "target_s": 30.0,
-                                 "baseline_first_order": {"volume_bounds_m3": list(base.volume_bounds),
-                                                          "relative_bracket": base.relative_bracket,
-                                                          "finest_cell_mm": base.levels[-1]["side_m"] * 1e3,
-                                                          "seconds": time.perf_counter() - t0}}
+    out["torsion_free_10deg"] = bench_torsion_free(geom, theta)
     print("sweep 0..20 deg ...", file=sys.stderr)
     t0 = time.perf_counter()
     rows = []

@@ -22,6 +22,10 @@ from hexapod_ros.core.workspace.analysis import (
 )
 from hexapod_ros.core.workspace.cylinder import maximal_cylinder, tallest_cylinder, widest_cylinder
 from hexapod_ros.core.workspace.torsion_free import torsion_free_box, torsion_free_margin_bounds
+from hexapod_ros.core.workspace.torsion_free_volume import torsion_free_cell_volume_bounds
+
+#: the torsion-free set's last cells are split into this many sub-cubes a side for their volumes
+TORSION_FREE_SUB_CUBES = 2
 
 
 def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = False, min_cell_mm: float = 12.5,
@@ -34,10 +38,16 @@ def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = Fals
     levels = max(1, round(np.log2(50.0 / min_cell_mm)) + 1)
     # torsion free: G(p) = min over tilts of max over torsions of the stroke margin, bounded by branch
     # and bound over tilts and torsions (core.workspace.torsion_free), in a box that holds positions
-    # reached only with a torsion
-    margins = torsion_free_margin_bounds(geom, theta) if torsion_free else None
-    ws = tilt_workspace(geom, theta, target_relative_bracket=target_relative_bracket, max_levels=levels,
-                        margins=margins, progress=progress, box=torsion_free_box(geom) if torsion_free else None)
+    # reached only with a torsion; the last level's cells (sub-cubes of min_cell_mm) get second-order
+    # certified volumes (core.workspace.torsion_free_volume) instead of a point decision
+    if torsion_free:
+        ws = tilt_workspace(geom, theta, target_relative_bracket=target_relative_bracket, max_levels=max(2, levels - 1),
+                            margins=torsion_free_margin_bounds(geom, theta), progress=progress,
+                            box=torsion_free_box(geom),
+                            cell_volumes=torsion_free_cell_volume_bounds(geom, theta, n_sub=TORSION_FREE_SUB_CUBES))
+    else:
+        ws = tilt_workspace(geom, theta, target_relative_bracket=target_relative_bracket, max_levels=levels,
+                            progress=progress)
     t_ws = time.perf_counter() - t0
     sphere = inscribed_sphere(geom, theta, None if torsion_free else ws)
     t_sp = time.perf_counter() - t0 - t_ws
@@ -51,7 +61,9 @@ def analyse(geom: HexapodGeometry, tilt_deg: float, *, torsion_free: bool = Fals
         "volume_m3": ws.volume,
         "volume_bounds_m3": [lo, hi],
         "relative_bracket": ws.relative_bracket,
-        "finest_cell_mm": ws.levels[-1]["side_m"] * 1e3,
+        "finest_cell_mm": ws.levels[-1]["side_m"] * 1e3 / (TORSION_FREE_SUB_CUBES if torsion_free else 1),
+        "volume_method": ("octree, then second-order certified volumes of the last cells (semiconcave lower, "
+                          "semiconvex upper bounds)" if torsion_free else "octree with certified partial volumes"),
         "sphere": {"center_mm": [float(v) for v in sphere.centre * 1e3], "radius_mm": sphere.radius * 1e3,
                    "radius_upper_mm": sphere.radius_upper * 1e3,  # no ball centred there is larger
                    "radius_bound_mm": sphere.radius_bound * 1e3},  # no ball anywhere is larger

@@ -208,6 +208,7 @@ def tilt_workspace(
     progress: Callable[[str], None] | None = None,
     fractional: bool | None = None,
     box: tuple[FloatArray, FloatArray] | None = None,
+    cell_volumes: Callable[[FloatArray, float], tuple[FloatArray, FloatArray]] | None = None,
 ) -> TiltWorkspace:
     """Maximum tilt workspace for tilts up to theta_max (rad), refined until the volume bracket is
     within target_relative_bracket (or max_levels octree levels).
@@ -218,6 +219,9 @@ def tilt_workspace(
     on for the tilt cone (off for custom margins, whose structure it does not know).
     box: (lo (3,), hi (3,)) holding the set, m; default the level box (every set whose orientations
     include R = I is in it).
+    cell_volumes(centres (N, 3), side) -> (certified inside volume (N,), upper bound (N,)), m^3: when
+    given, the last level (max_levels - 1, at least 1) is not decided point by point; every child of
+    the undecided cells gets these volumes (the torsion-free set's second-order bounds).
     """
     check_tilt(theta_max)
     t0 = time.perf_counter()
@@ -239,6 +243,21 @@ def tilt_workspace(
     bvb: tuple[float, float] | None = None
     for level in range(max_levels):
         h = side * np.sqrt(3.0) / 2
+        if cell_volumes is not None and level >= 1 and level == max_levels - 1:
+            v_cell_in, v_cell_up = cell_volumes(todo, side)
+            full = v_cell_in >= side**3 * (1.0 - 1e-12)
+            rest = ~full & (v_cell_up > 0.0)
+            inside.add(todo[full], side)
+            boundary.add(todo[rest], side)
+            bvb = (float(v_cell_in[rest].sum()), float(v_cell_up[rest].sum()))
+            v_in = inside.volume
+            levels.append({"level": level, "side_m": side, "cells": float(len(todo)), "inside_m3": v_in,
+                           "undecided_m3": float(rest.sum()) * side**3, "volume_lower_m3": v_in + bvb[0],
+                           "volume_upper_m3": v_in + bvb[1], "elapsed_s": time.perf_counter() - t0})
+            if progress:
+                progress(f"level {level}: cell {side * 1e3:.1f} mm, {len(todo)} cells with second-order volumes, "
+                         f"volume in [{v_in + bvb[0]:.5f}, {v_in + bvb[1]:.5f}] m^3")
+            break
         m_lo, m_up = margins(todo, h)
         is_in = m_lo >= h
         is_out = m_up <= -h

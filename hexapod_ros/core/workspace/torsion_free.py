@@ -229,10 +229,22 @@ def torsion_free_margin_bounds(geom: HexapodGeometry, theta_max: float, sigma_ma
     lo = np.ascontiguousarray(geom.stroke_min, dtype=np.float64)
     hi = np.ascontiguousarray(geom.stroke_max, dtype=np.float64)
 
+    reach = np.linalg.norm(b, axis=1)  # (6,) |b_i|
+
     def margins(points: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
         pts = np.ascontiguousarray(points, dtype=np.float64)
-        m_lo, m_up = torsion_free_bounds(pts, float(h), a, b, lo, hi, float(theta_max), float(sigma_max), 25,
-                                         float(tol), 2e-4, 1e-4)
+        # every orientation gives leg i a length within |p - a_i| -+ |b_i|: an upper bound of G that
+        # decides most of the box's far cells without the branch and bound
+        dist = np.linalg.norm(pts[:, None, :] - a[None], axis=2)  # (N, 6)
+        g_sphere = np.min(np.minimum(hi - dist + reach, dist + reach - lo), axis=1)
+        m_lo = np.full(len(pts), -np.inf)
+        m_up = g_sphere.copy()
+        todo = np.flatnonzero((g_sphere > -h) & (pts[:, 2] > 0))
+        if todo.size:
+            t_lo, t_up = torsion_free_bounds(np.ascontiguousarray(pts[todo]), float(h), a, b, lo, hi, float(theta_max),
+                                             float(sigma_max), 25, float(tol), 2e-4, 1e-4)
+            m_lo[todo] = t_lo
+            m_up[todo] = np.minimum(t_up, g_sphere[todo])
         below = pts[:, 2] <= 0
         return np.where(below, -np.inf, m_lo), np.where(below, -np.inf, m_up)
 
