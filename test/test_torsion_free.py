@@ -1,6 +1,6 @@
 """The torsion-free maximum tilt workspace (core.workspace.torsion_free) against plain sampling with the
 project's inverse kinematics and T&T matrices: its bounds of G(p) = min over tilts of max over torsions
-of the stroke margin hold and are tight; its volume bracket holds the zero-torsion set."""
+of the stroke margin hold and are tight (its volume bracket: test_torsion_free_volume)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from scipy.optimize import minimize
 from hexapod_ros.core.model.geometry import HexapodGeometry
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import tt_to_matrix
-from hexapod_ros.core.workspace.analysis import cone_margins, tilt_workspace
+from hexapod_ros.core.workspace.analysis import cone_margins
 from hexapod_ros.core.workspace.tilt_cone import make_tilt_cone
 from hexapod_ros.core.workspace.torsion_free import (
     SIGMA_MAX,
@@ -98,17 +98,6 @@ def test_the_zero_torsion_set_is_inside_and_a_torsion_widens_it(nominal: Hexapod
     assert ok.sum() > 20
     assert np.all(up[ok] >= zt_lo[ok] - 1e-9)
     assert np.any((zt_up < 0) & (lo > 0))  # the torsion reaches positions the zero-torsion set does not
-
-
-def test_the_volume_bracket_holds_the_zero_torsion_volume_and_narrows(nominal: HexapodGeometry) -> None:
-    theta = math.radians(2.0)  # a small cone: two octree levels in seconds
-    zt = tilt_workspace(nominal, theta, max_levels=2)
-    tf = tilt_workspace(nominal, theta, max_levels=2, initial_side=0.1, target_relative_bracket=0.0,
-                        margins=torsion_free_margin_bounds(nominal, theta), fractional=False,
-                        box=torsion_free_box(nominal))
-    (c_lo, c_up), (f_lo, f_up) = ((lv["volume_lower_m3"], lv["volume_upper_m3"]) for lv in tf.levels)
-    assert c_lo <= f_lo <= f_up <= c_up and f_up - f_lo < c_up - c_lo  # each level inside the last, narrower
-    assert f_up >= zt.volume_bounds[0]  # the torsion-free set holds the zero-torsion set
 
 
 def test_the_box_holds_every_position_some_orientation_reaches(nominal: HexapodGeometry, kin: Kinematics) -> None:
