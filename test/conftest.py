@@ -82,10 +82,12 @@ def _kill_and_remove(proc: subprocess.Popen[str] | None, directory: Path | None)
 
 
 #: the reduced calibration campaign that test_campaign checks (module fixture `campaign`)
-#: the five steps, then the ISO 9283 pose test (2 cycles) on the nominal model: `hexapod performance`
+#: the five steps, then the ISO 9283 pose test (2 cycles) and path test (the linear path at 100 %, 2 cycles,
+#: the tracker in continuous mode) on the nominal model: `hexapod performance`
 CAMPAIGN_ARGS = ("campaign", "--run-id", "sim-1", "--sweep-share", "0.3", "--validation-poses", "3", "--console",
-                 "--steps", "register_station,base_joints,platform_joints,actuators,accuracy_check,pose_test",
-                 "--pose-test-cycles", "2", "--json")
+                 "--steps", "register_station,base_joints,platform_joints,actuators,accuracy_check,pose_test,path_test",
+                 "--pose-test-cycles", "2", "--path-test-paths", "linear", "--path-test-speeds", "100",
+                 "--path-test-cycles", "2", "--json")
 
 
 class BackgroundCampaign:

@@ -55,7 +55,7 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 
 def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]) -> None:
-    assert campaign["ok"] and [s["step"] for s in campaign["steps"]] == [*STEPS, "pose_test"]
+    assert campaign["ok"] and [s["step"] for s in campaign["steps"]] == [*STEPS, "pose_test", "path_test"]
     assert all(code == 0 for code in campaign["exit_codes"].values()), campaign["exit_codes"]
     # as `hexapod demo` runs it: with the operator console, whose address is said
     assert "operator_console" in campaign["exit_codes"]
@@ -84,6 +84,9 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
         assert (step, "started", 0, 0) in events and (step, "completed", 0, 0) in events
     assert ("base_joints", "measured", 9, 9) in events and ("accuracy_check", "measured", 3, 3) in events
     assert ("pose_test", "completed", 0, 0) in events and ("pose_test", "measured", 10, 10) in events
+    # the path test: two traversals of the linear path, each bracketed by its events, the tracker following
+    assert ("path_test", "completed", 0, 0) in events and ("path_test", "path_done", 2, 2) in events
+    assert sum(1 for e in events if e[:2] == ("path_test", "path_waypoint")) == 2
 
 
 def test_an_independent_reader_decodes_the_same_bag(campaign: dict[str, Any]) -> None:
@@ -144,6 +147,15 @@ def test_the_calibrated_model_in_the_controller_makes_the_commanded_pose_the_rea
         row = test["poses"][name]
         assert row["measurements"] == 2 and 1.0 < row["ap_mm"] < 20.0 and row["rp_mm"] < 0.1, (name, row)
     assert (tmp_path / "perf" / "report.md").is_file() and (tmp_path / "perf" / "clusters_1.png").is_file()
+    # the path test of the same bag (the linear path at 150 mm/s, 2 cycles, a reflector tracked at 50 Hz): AT is
+    # the machine's millimetres too, RT the tracker's single shots, and the speed is the commanded one
+    path = test["path_test"]
+    assert path["step_completed"] and path["measured_point"].startswith("platform_reflector_1"), path
+    (row,) = path["paths"]
+    assert row["path"] == "linear" and row["speed_percent"] == 100 and row["cycles"] == 2, row
+    assert 1.0 < row["at_mm"] < 20.0 and row["rt_mm"] < 0.1, row
+    assert abs(row["av_percent"]) < 1.0 and row["rv_percent"] < 1.0 and row["commanded_speed_mm_s"] == 150.0, row
+    assert (tmp_path / "perf" / "paths_1.png").is_file()
 
 
 def _quiet_start(node: Any) -> None:
@@ -170,7 +182,9 @@ def _call(node: Any, name: str, timeout: float = 60.0) -> Any:
 def test_steps_fail_cleanly_when_the_tracker_is_offline_or_loses_the_beam(tmp_path: Path, rclpy_node: Any) -> None:
     import rclpy
 
-    with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "offline", nodes=(*CELL_NODES, "calibration")):
+    # the calibration node waits tracker_wait (5 s by default) for the tracker's services before it says "offline"
+    with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "offline", nodes=(*CELL_NODES, "calibration"),
+              extra_args={"calibration": ["-p", "tracker_wait:=1.0"]}):
         _quiet_start(rclpy_node)
         assert _call(rclpy_node, "/hexapod/driver/enable").success
         from hexapod_interfaces.msg import CalibrationEvent

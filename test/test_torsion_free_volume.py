@@ -133,25 +133,24 @@ def test_the_vertex_bounds_hold_against_inverse_kinematics_sampling(nominal: Hex
 
 
 def test_the_bracket_lies_in_the_first_order_octree_and_is_narrower(nominal: HexapodGeometry) -> None:
-    """At 2 deg (seconds): the first-order octree to 50 mm cells brackets the volume, each level inside the
-    last; the second-order volumes of the same 50 mm cells give a bracket inside it, at least 3 times
-    narrower, that holds the zero-torsion set's volume and a Monte Carlo estimate."""
+    """At 2 deg (seconds): the octree decides 100 mm cells with the first-order bounds, then the second-order
+    volumes of their 50 mm children give a bracket inside the first-order one, at least 5 times narrower,
+    that holds the zero-torsion set's volume and a Monte Carlo estimate."""
     theta = math.radians(2.0)
-    box = torsion_free_box(nominal)
-    first = tilt_workspace(nominal, theta, max_levels=2, initial_side=0.1, target_relative_bracket=0.0,
-                           margins=torsion_free_margin_bounds(nominal, theta), fractional=False, box=box)
-    second = tilt_workspace(nominal, theta, max_levels=2, initial_side=0.1, target_relative_bracket=0.0,
-                            margins=torsion_free_margin_bounds(nominal, theta), box=box,
-                            cell_volumes=torsion_free_cell_volume_bounds(nominal, theta, n_sub=N_SUB))
-    (c_lo, c_up), (f_lo, f_up) = ((lv["volume_lower_m3"], lv["volume_upper_m3"]) for lv in first.levels)
-    assert c_lo <= f_lo <= f_up <= c_up and f_up - f_lo < c_up - c_lo  # each level inside the last, narrower
-    s_lo, s_up = second.volume_bounds
+    ws = tilt_workspace(nominal, theta, max_levels=2, initial_side=0.1, target_relative_bracket=0.0,
+                        margins=torsion_free_margin_bounds(nominal, theta), box=torsion_free_box(nominal),
+                        cell_volumes=torsion_free_cell_volume_bounds(nominal, theta, n_sub=N_SUB))
+    first, second = ws.levels
+    f_lo, f_up = first["volume_lower_m3"], first["volume_upper_m3"]
+    s_lo, s_up = ws.volume_bounds
+    assert (second["volume_lower_m3"], second["volume_upper_m3"]) == (s_lo, s_up)
+    assert f_lo - 1e-12 <= s_lo <= s_up <= f_up + 1e-12, (first, ws.volume_bounds)
+    assert (s_up - s_lo) * 5 < f_up - f_lo, (first, ws.volume_bounds)
+    assert second["side_m"] == pytest.approx(0.05)
     # the torsion-free set holds the zero-torsion set (its own certified octree with partial volumes)
     assert s_up >= tilt_workspace(nominal, theta, max_levels=2).volume_bounds[0]
-    assert f_lo - 1e-12 <= s_lo <= s_up <= f_up + 1e-12, (first.volume_bounds, second.volume_bounds)
-    assert (s_up - s_lo) * 3 < f_up - f_lo, (first.volume_bounds, second.volume_bounds)
     # Monte Carlo with the first-order point decisions (h = 0.1 mm) in the box of the cells that count
-    cells_all = np.concatenate([second.inside.centres, second.boundary.centres])
+    cells_all = np.concatenate([ws.inside.centres, ws.boundary.centres])
     lo_b, hi_b = cells_all.min(axis=0) - 0.025, cells_all.max(axis=0) + 0.025
     rng = np.random.default_rng(2)
     n = 20000
@@ -162,10 +161,9 @@ def test_the_bracket_lies_in_the_first_order_octree_and_is_narrower(nominal: Hex
     p_in, p_maybe = float(np.mean(g_lo >= 1e-4)), float(np.mean(g_up > -1e-4))
     sigma = math.sqrt(p_maybe * (1 - p_maybe) / n) * box_vol
     assert p_maybe * box_vol >= s_lo - 4 * sigma and p_in * box_vol <= s_up + 4 * sigma, \
-        (p_in * box_vol, p_maybe * box_vol, second.volume_bounds, sigma)
-    print(f"2 deg: first order {first.volume_bounds}, second order {second.volume_bounds}, Monte Carlo "
+        (p_in * box_vol, p_maybe * box_vol, ws.volume_bounds, sigma)
+    print(f"2 deg: first order at 100 mm [{f_lo:.4f}, {f_up:.4f}], second order {ws.volume_bounds}, Monte Carlo "
           f"[{p_in * box_vol:.4f}, {p_maybe * box_vol:.4f}] +- {sigma:.4f} m^3")
-    assert second.levels[-1]["side_m"] == pytest.approx(0.05)
 
 
 def test_cells_far_inside_are_full_and_far_outside_are_empty(nominal: HexapodGeometry) -> None:

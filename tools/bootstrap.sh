@@ -122,4 +122,11 @@ if [ "$(cat "$stamps/kernels" 2>/dev/null)" != "$k_hash" ]; then
   OPENBLAS_NUM_THREADS=1 "$py" -c "from hexapod_ros.core import kernels; kernels.warm_up()" || die "compiling hexapod_ros/core/kernels.py failed"
   echo "$k_hash" > "$stamps/kernels"
 fi
+# the torsion-free workspace's kernels likewise (`hexapod workspace --torsion-free`, its tests)
+w_hash=$(hash_of "$root/hexapod_ros/core/workspace/torsion_free.py" "$root/hexapod_ros/core/workspace/torsion_free_volume.py" "$root/requirements.txt")
+if [ "$(cat "$stamps/workspace_kernels" 2>/dev/null)" != "$w_hash" ]; then
+  echo "setup: compiling the workspace kernels (hexapod_ros/core/workspace/torsion_free*.py; about 20 s, once)" >&2
+  OPENBLAS_NUM_THREADS=1 "$py" -c "from hexapod_ros.core.workspace import torsion_free_volume as t; t.warm_up()" || die "compiling the workspace kernels failed"
+  echo "$w_hash" > "$stamps/workspace_kernels"
+fi
 echo "setup: ready ($venv)" >&2

@@ -55,7 +55,8 @@ def _records(messages: Iterator[tuple[str, int, Any]]) -> tuple[list[EventRecord
         elif kind == MEASUREMENTS and msg.valid and msg.registered:
             pb = msg.point_base
             points.append(PointRecord(_stamp(msg.header), str(msg.name), np.array([pb.x, pb.y, pb.z]),
-                                      np.asarray(msg.covariance_base, dtype=np.float64).reshape(3, 3)))
+                                      np.asarray(msg.covariance_base, dtype=np.float64).reshape(3, 3),
+                                      str(msg.source)))
     return events, points, n
 
 

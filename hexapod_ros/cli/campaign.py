@@ -25,9 +25,37 @@ from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestEr
 from hexapod_ros.nodes.common import ServiceUnanswered, call_service, service_qos
 
 STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
-#: steps `--steps` may name beyond the campaign's five (the ISO 9283 pose test: `hexapod performance`)
-EXTRA_STEPS = ("pose_test",)
+#: steps `--steps` may name beyond the campaign's five (the ISO 9283 pose and path tests: `hexapod performance`)
+EXTRA_STEPS = ("pose_test", "path_test")
 CAMPAIGN_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
+
+
+def _path_test_params(opts: dict[str, Any]) -> dict[str, str]:
+    """The calibration node's path-test parameters from {cycles, paths, speeds, rated_speed} (any subset)."""
+    from hexapod_ros.core.performance.path_test import PATHS
+
+    out: dict[str, str] = {}
+    if "cycles" in opts:
+        c = opts["cycles"]
+        if not (isinstance(c, int) and 1 <= c <= 1000):
+            raise RequestError(f"path test cycles must be an integer in [1, 1000], got {c!r}")
+        out["path_test_cycles"] = str(c)
+    if "paths" in opts:
+        paths = list(opts["paths"])
+        if not paths or any(p not in PATHS for p in paths):
+            raise RequestError(f"path test paths must be some of {', '.join(PATHS)}, got {paths}")
+        out["path_test_paths"] = "[" + ", ".join(f"'{p}'" for p in paths) + "]"
+    if "speeds" in opts:
+        speeds = [float(v) for v in opts["speeds"]]
+        if not speeds or any(not 0 < v <= 1 for v in speeds):
+            raise RequestError(f"path test speeds must be fractions of the rated speed in (0, 1], got {speeds}")
+        out["path_test_speeds"] = "[" + ", ".join(repr(v) for v in speeds) + "]"
+    if "rated_speed" in opts:
+        v = float(opts["rated_speed"])
+        if not 0 < v <= 1:
+            raise RequestError(f"the path test's rated speed must be in (0, 1] m/s, got {v}")
+        out["path_test_rated_speed"] = repr(v)
+    return out
 
 
 def _node_args(args: dict[str, list[str]], geometry: str, as_built: str, sweep_share: float, validation_poses: int,
@@ -63,7 +91,8 @@ def _run_steps(call: Any, steps: tuple[str, ...], result: dict[str, Any], say: A
     ok = bool(r.success)
     for step in steps if ok else ():
         t = time.monotonic()
-        r = call(f"hexapod/calibration/{step}", 900.0)
+        # the full ISO path test (3 paths x 3 speeds x 10 cycles, down to 10 % speed) takes about half an hour
+        r = call(f"hexapod/calibration/{step}", 7200.0 if step == "path_test" else 900.0)
         try:
             summary = json.loads(r.message) if r.success else {"error": r.message}
         except json.JSONDecodeError:
@@ -81,7 +110,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
                  topics: list[str] | None = None, say: Any = None, config: Path | None = None,
                  extra: dict[str, list[str]] | None = None, steps: tuple[str, ...] = STEPS,
                  geometry: str = "", as_built: str = "", namespace: str = "", console: bool = False,
-                 pose_test_cycles: int = 30) -> dict[str, Any]:
+                 pose_test_cycles: int = 30, path_test: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run the campaign (or some of its steps); returns {"bag": path, "steps": [...], "ok": bool}.
 
     console: start the operator console too (on a free port of 127.0.0.1; its address is said and
@@ -108,6 +137,12 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
     args = _node_args(dict(extra or {}), geometry, as_built, sweep_share, validation_poses, run_id, bag_path, topics)
     args["calibration"].extend(["-p", f"pose_test_cycles:={pose_test_cycles}"])
+    for key, value in _path_test_params(path_test or {}).items():
+        args["calibration"].extend(["-p", f"{key}:={value}"])
+    if "path_test" in steps:
+        # the tracker follows the platform on the move: the simulated cell's truth at the rate of its servo
+        # batches (50 Hz; 20 Hz otherwise: at rest nothing needs more)
+        args.setdefault("joint_driver_sim", []).extend(["-p", "ground_truth_rate:=50.0"])
     nodes: tuple[str, ...] = CAMPAIGN_NODES
     if console:
         nodes = (*nodes, "operator_console")
@@ -171,8 +206,16 @@ def register(sub: Any) -> None:
     camp.add_argument("--validation-poses", type=int, default=8, help="poses of the accuracy check (default 8)")
     camp.add_argument("--topics", default="", help="comma-separated topics to record (default: the recorder's list)")
     camp.add_argument("--steps", default="", help="comma-separated steps to run (default: all five, in order; "
-                      "also pose_test, the ISO 9283 pose test: `hexapod performance BAG`)")
+                      "also pose_test and path_test, the ISO 9283 pose and path tests: `hexapod performance BAG`)")
     camp.add_argument("--pose-test-cycles", type=int, default=30, help="cycles of the pose test (default 30)")
+    camp.add_argument("--path-test-cycles", type=int, default=10, help="cycles of each path and speed of the path test "
+                      "(default 10)")
+    camp.add_argument("--path-test-paths", default="linear,circle,corner", help="paths of the path test (default "
+                      "linear,circle,corner)")
+    camp.add_argument("--path-test-speeds", default="100,50,10", help="speeds of the path test, %% of the rated speed "
+                      "(default 100,50,10)")
+    camp.add_argument("--path-test-rated-speed", type=float, default=150.0, help="the rated TCP speed of the path "
+                      "test, mm/s (default 150)")
     camp.add_argument("--geometry", metavar="FILE", default="",
                       help="(calibrated) geometry the controller nodes load (default: nominal)")
     camp.add_argument("--as-built", metavar="FILE", default="",
@@ -192,9 +235,17 @@ def run(args: argparse.Namespace) -> int:
     try:
         topics = [t.strip() for t in args.topics.split(",") if t.strip()] or None
         steps = tuple(t.strip() for t in args.steps.split(",") if t.strip())
+        try:
+            speeds = [float(v) / 100.0 for v in args.path_test_speeds.split(",") if v.strip()]
+        except ValueError:
+            raise CliError(f"--path-test-speeds must be comma-separated percentages, got '{args.path_test_speeds}'") \
+                from None
+        path_test = {"cycles": args.path_test_cycles, "speeds": speeds, "rated_speed": args.path_test_rated_speed * 1e-3,
+                     "paths": [p.strip() for p in args.path_test_paths.split(",") if p.strip()]}
         res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics,
                            geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built,
-                           namespace=args.namespace, console=args.console, pose_test_cycles=args.pose_test_cycles)
+                           namespace=args.namespace, console=args.console, pose_test_cycles=args.pose_test_cycles,
+                           path_test=path_test)
     except (FileExistsError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
     if args.json:

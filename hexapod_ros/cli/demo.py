@@ -15,8 +15,10 @@ Starts kinematics_server as its own process, then, as any client would over DDS:
   6. calibrates offline from that bag (`hexapod calibrate`): direct and indirect methods, the
      calibrated geometry in bags/<run-id>-calibrated.yaml, the report in bags/<run-id>-report/;
   7. loads the calibrated geometry into the controller nodes and measures the validation poses
-     again (`hexapod campaign --geometry ... --steps register_station,accuracy_check`, bag
-     bags/<run-id>-verify/), then prints commanded against measured poses before and after.
+     again (`hexapod campaign --geometry ... --steps register_station,accuracy_check,pose_test`, bag
+     bags/<run-id>-verify/), then prints commanded against measured poses before and after, and the
+     ISO 9283 pose test (`--pose-test-cycles`, run at the end of step 5 and of step 7): AP and RP per
+     test pose before and after calibration, in the calibrated model's frames.
 Human output in mm and degrees; --json prints one object.
 """
 
@@ -182,10 +184,12 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
     out["summary"] = {k: summary[k] for k in ("best_method", "accuracy", "output")}
     say("\n7. the calibrated model in the controller: the validation poses commanded and measured again:")
     try:
+        cycles = int(campaign.get("pose_test_cycles", 0))
         ver = run_campaign(bag_dir=str(bag.parent), run_id=bag.name + "-verify", say=say,
                            validation_poses=int(campaign.get("validation_poses", 8)),
-                           steps=("register_station", "accuracy_check"), geometry=str(geometry_out),
-                           as_built=str(campaign.get("as_built") or ""))
+                           steps=("register_station", "accuracy_check", *(("pose_test",) if cycles else ())),
+                           geometry=str(geometry_out), as_built=str(campaign.get("as_built") or ""),
+                           pose_test_cycles=max(cycles, 1))
     except (FileExistsError, RuntimeError, HexapodError) as exc:
         say(f"   verification failed to start: {exc}")
         out["error"] = str(exc)
@@ -202,7 +206,34 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
         say(f"   {label:28s} {s_['poses']:5d} {s_['position_rms_mm']:10.4f} mm {s_['position_max_mm']:9.4f} "
             f"{s_['horizontal_rms_mm']:9.4f} {s_['orientation_rms_deg']:12.5f} deg")
     out.update(before=before, after=after, ok=True)
+    if cycles:
+        out["pose_test"] = _pose_test_before_after(data, read_campaign(Path(ver["bag"])), model, cal.best, say)
+        out["ok"] = out["pose_test"] is not None
     return out
+
+
+def _pose_test_before_after(before_data: Any, after_data: Any, model: Any, best: str | None, say: Any
+                            ) -> dict[str, Any] | None:
+    """The ISO 9283 pose test of the campaign (nominal model in the controller) and of the verification
+    (calibrated model), both measured in the calibrated model's frames: AP and RP per pose."""
+    from hexapod_ros.core.errors import CalibrationError
+    from hexapod_ros.core.performance.pose_test import POSES, pose_test_characteristics
+
+    try:
+        rows = {"before": pose_test_characteristics(before_data, model).summary(),
+                "after": pose_test_characteristics(after_data, model).summary()}
+    except CalibrationError as exc:
+        say(f"   pose test: {exc}")
+        return None
+    say(f"\n   ISO 9283 pose test, {rows['after']['cycles_complete']} cycles (P1..P5 of the test cube, alternating "
+        "directions), measured with the reflectors:")
+    say(f"   {'':24s}" + "".join(f"{n:>20s}" for n in POSES) + f"{'worst':>20s}")
+    for label, key in (("before (nominal model)", "before"), (f"after ({best})", "after")):
+        r = rows[key]
+        cells = "".join(f"{r['poses'][n].get('ap_mm', float('nan')):9.4f}/{r['poses'][n].get('rp_mm', float('nan')):<9.4f}"
+                        f"{'':2s}" for n in POSES)
+        say(f"   {label:24s}{cells}{r['ap_max_mm']:9.4f}/{r['rp_max_mm']:<9.4f}  AP/RP mm")
+    return rows
 
 
 def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200, campaign: dict[str, Any] | None = None) -> int:
@@ -211,12 +242,16 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200, campaign: 
     result: dict[str, Any] = {}
     code = _run_kinematics_demo(geometry, as_json, n_poses, result)
     if campaign is not None:
-        from hexapod_ros.cli.campaign import run_campaign
+        from hexapod_ros.cli.campaign import STEPS, run_campaign
 
         say = (lambda *a: None) if as_json else print
         say("\n5. the calibration campaign on the simulated as-built cell, one service per step, recorded:")
         try:
-            res = run_campaign(say=say, **campaign)
+            cycles = int(campaign.get("pose_test_cycles", 0))
+            kwargs = {k: v for k, v in campaign.items() if k != "pose_test_cycles"}
+            if cycles:  # the pose test before calibration: the nominal model in the controller
+                kwargs.update(steps=(*STEPS, "pose_test"), pose_test_cycles=cycles)
+            res = run_campaign(say=say, **kwargs)
         except (FileExistsError, RuntimeError, HexapodError) as exc:
             res = {"ok": False, "error": str(exc)}
             say(f"   campaign failed to start: {exc}")
@@ -396,6 +431,9 @@ def register(sub: Any) -> None:
     demo.add_argument("--as-built", metavar="FILE", default="",
                       help="the simulated machine the campaign measures and the calibration is checked against "
                       "(format of config/as_built_sim.yaml; default: that file)")
+    demo.add_argument("--pose-test-cycles", type=int, default=3,
+                      help="cycles of the ISO 9283 pose test run before calibration (in the campaign) and after (in "
+                      "the verification), AP and RP printed; 0 skips it (default 3)")
     demo.add_argument("--no-console", action="store_true", help="do not start the operator console with the "
                       "campaign (by default it serves on a free port of 127.0.0.1 and its address is printed)")
     demo.set_defaults(run=run)
@@ -405,7 +443,9 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.sweep_share <= 1 or args.validation_poses < 1:
         raise CliError(f"--sweep-share must be in (0, 1] and --validation-poses >= 1, got {args.sweep_share}, "
                        f"{args.validation_poses}")
+    if not 0 <= args.pose_test_cycles <= 1000:
+        raise CliError(f"--pose-test-cycles must be in [0, 1000], got {args.pose_test_cycles}")
     camp = None if args.no_campaign else {"bag_dir": args.bag_dir, "sweep_share": args.sweep_share,
                                           "validation_poses": args.validation_poses, "as_built": args.as_built,
-                                          "console": not args.no_console}
+                                          "console": not args.no_console, "pose_test_cycles": args.pose_test_cycles}
     return int(run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses, campaign=camp))

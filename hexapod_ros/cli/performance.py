@@ -21,16 +21,41 @@ from hexapod_ros.core.errors import BagError, CalibrationError, GeometryError
 
 
 def _analyse(bag: str, model: Any) -> dict[str, Any]:
+    """The pose test and the path test of one bag (either may be absent, not both)."""
     from hexapod_ros.bag.campaign_reader import read_campaign
+    from hexapod_ros.core.performance import path_test, pose_test
+
+    data = read_campaign(bag)
+    has_pose = bool(data.of_step(pose_test.STEP))
+    has_path = any(e.step == path_test.STEP for e in data.events)
+    if not (has_pose or has_path):
+        raise CalibrationError(f"bag '{bag}' holds neither a pose test ({pose_test.STEP}) nor a path test "
+                               f"({path_test.STEP})")
+    out: dict[str, Any] = {"bag": str(bag), "partial": bool(data.partial), "warnings": list(data.warnings)}
+    if has_pose:
+        out.update(_pose(data, model))
+        out["warnings"] += out.pop("pose_warnings")
+    else:
+        out.update(cycles_complete=0, poses={}, drift={}, ap_max_mm=None, rp_max_mm=None, step_completed=False)
+    if has_path:
+        res = path_test.path_test_characteristics(data, model)
+        out["path_test"] = {"step_completed": path_test.STEP in data.steps_completed,
+                            "step_failed": data.steps_failed.get(path_test.STEP), **res.summary()}
+        out["warnings"] += res.warnings
+        out["_path_result"] = res
+    else:
+        out["path_test"] = None
+    return out
+
+
+def _pose(data: Any, model: Any) -> dict[str, Any]:
     from hexapod_ros.core.performance.iso9283 import pose_drift
     from hexapod_ros.core.performance.pose_test import POSES, STEP, pose_test_characteristics
 
-    data = read_campaign(bag)
     res = pose_test_characteristics(data, model)
-    out: dict[str, Any] = {"bag": str(bag), "partial": bool(data.partial),
-                           "step_completed": STEP in data.steps_completed,
-                           "step_failed": data.steps_failed.get(STEP), **res.summary()}
-    out["warnings"] = list(data.warnings) + list(out["warnings"])
+    out: dict[str, Any] = {"step_completed": STEP in data.steps_completed, "step_failed": data.steps_failed.get(STEP),
+                           **res.summary()}
+    out["pose_warnings"] = out.pop("warnings")
     drift: dict[str, Any] = {}
     for name in POSES:
         pts = res.attained.get(name)
@@ -76,7 +101,9 @@ def _report(tests: list[dict[str, Any]], report_dir: Path, model_path: str) -> P
                          f"{row['ap_mm']:.4f} | {xyz} | {row['rp_mm']:.4f} |")
     lines.append("")
     for k, t in enumerate(tests):
-        res = t["_result"]
+        res = t.get("_result")
+        if res is None:
+            continue
         fig, axes = plt.subplots(1, 5, figsize=(16, 3.4))
         for ax, name in zip(axes, POSES, strict=True):
             pts = res.attained.get(name)
@@ -104,9 +131,53 @@ def _report(tests: list[dict[str, Any]], report_dir: Path, model_path: str) -> P
             ax.legend(fontsize=7, ncol=2)
             ax.set_title(f"{Path(t['bag']).name}: drift of AP and RP")
             lines += _save(fig, report_dir, f"drift_{k + 1}.png", f"drift of {Path(t['bag']).name}")
+    lines += _path_report(tests, report_dir)
     md = report_dir / "report.md"
     md.write_text("\n".join(lines) + "\n")
     return md
+
+
+def _path_report(tests: list[dict[str, Any]], report_dir: Path) -> list[str]:
+    """The path test's table (AT, RT, CR, CO, AV, RV, FV per path and speed) and deviation plots."""
+    import matplotlib.pyplot as plt
+
+    done = [t for t in tests if t.get("path_test")]
+    if not done:
+        return []
+
+    def f(row: dict[str, Any], key: str, fmt: str = ".4f") -> str:
+        return format(row[key], fmt) if key in row else "-"
+
+    lines = ["# ISO 9283 path test", "",
+             "| bag | measured | path | speed (mm/s) | cycles | AT (mm) | RT (mm) | CR (mm) | CO (mm) | AV (%) | RV (%) "
+             "| FV (mm/s) |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for t in done:
+        pt = t["path_test"]
+        for row in pt["paths"]:
+            lines.append(f"| {Path(t['bag']).name} | {pt['measured_point']} | {row['path']} | "
+                         f"{row['commanded_speed_mm_s']:.1f} | {row['cycles']} | {f(row, 'at_mm')} | {f(row, 'rt_mm')} | "
+                         f"{f(row, 'cr_mm')} | {f(row, 'co_mm')} | {f(row, 'av_percent', '.2f')} | "
+                         f"{f(row, 'rv_percent', '.2f')} | {f(row, 'fv_mm_s', '.3f')} |")
+    lines.append("")
+    for k, t in enumerate(done):
+        res = t["_path_result"]
+        keys = sorted(res.rows)
+        fig, axes = plt.subplots(1, len(keys), figsize=(5 * len(keys), 3.4), squeeze=False)
+        for ax, key in zip(axes[0], keys, strict=True):
+            ch = res.rows[key].get("_path")
+            if ch is None:
+                ax.set_visible(False)
+                continue
+            s = np.linspace(0.0, 1.0, len(ch.deviation))
+            ax.plot(s, ch.deviation * 1e3, label="|barycentre - commanded|")
+            ax.plot(s, ch.repeatability * 1e3, "--", label="l + 3 S_l")
+            ax.set_xlabel("fraction of the path")
+            ax.set_ylabel("mm")
+            ax.set_title(f"{key[0]} at {res.rows[key]['commanded_speed_mm_s']:.0f} mm/s")
+            ax.legend(fontsize=7)
+        fig.suptitle(f"{Path(t['bag']).name}: path deviation and repeatability along the path")
+        lines += _save(fig, report_dir, f"paths_{k + 1}.png", f"path deviations of {Path(t['bag']).name}")
+    return lines
 
 
 def run(args: argparse.Namespace) -> int:
@@ -123,17 +194,25 @@ def run(args: argparse.Namespace) -> int:
             print(f"hexapod performance: {exc}", file=sys.stderr)
         return 2
     report = str(_report(tests, Path(args.report), args.model)) if args.report else None
-    public = [{k: v for k, v in t.items() if k != "_result"} for t in tests]
+    public = [{k: v for k, v in t.items() if not k.startswith("_")} for t in tests]
     if args.json:
         print(json_out.dumps({"model": str(args.model), "report": report, "tests": public}))
     else:
         for t in public:
-            print(f"{t['bag']}: {t['cycles_complete']} complete cycles"
+            print(f"{t['bag']}: {t['cycles_complete']} complete pose-test cycles"
                   + (" (bag cut short)" if t["partial"] else ""))
             for name, row in t["poses"].items():
                 if "ap_mm" in row:
                     print(f"  {name}  {row['measurements']:3d} measurements  AP {row['ap_mm']:8.4f} mm  "
                           f"RP {row['rp_mm']:8.4f} mm")
+            if t["path_test"]:
+                print(f"  path test, measured at the {t['path_test']['measured_point']}:")
+                for row in t["path_test"]["paths"]:
+                    extra = "".join(f"  {lab} {row[k]:.4f}{unit}" for k, lab, unit in (
+                        ("at_mm", "AT", " mm"), ("rt_mm", "RT", " mm"), ("cr_mm", "CR", " mm"), ("co_mm", "CO", " mm"),
+                        ("av_percent", "AV", " %"), ("rv_percent", "RV", " %"), ("fv_mm_s", "FV", " mm/s"))
+                        if k in row)
+                    print(f"    {row['path']:7s} {row['commanded_speed_mm_s']:7.1f} mm/s  {row['cycles']:2d} cycles{extra}")
             for w in t["warnings"]:
                 print(f"  warning: {w}")
         if report:
@@ -142,10 +221,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(sub: Any) -> None:
-    perf = sub.add_parser("performance", help="the ISO 9283 pose test of bags (AP, RP, drift), in a calibrated "
-                          "model's frames")
-    perf.add_argument("bags", nargs="+", metavar="BAG", help="bags with a pose_test step (`hexapod campaign --steps "
-                      "register_station,pose_test`), one per test run (e.g. nominal, then calibrated model)")
+    perf = sub.add_parser("performance", help="the ISO 9283 pose and path tests of bags (AP, RP, drift; AT, RT, "
+                          "CR, CO, AV, RV, FV), in a calibrated model's frames")
+    perf.add_argument("bags", nargs="+", metavar="BAG", help="bags with a pose_test or path_test step (`hexapod "
+                      "campaign --steps register_station,pose_test,path_test`), one per test run (e.g. nominal, then "
+                      "calibrated model)")
     perf.add_argument("--model", metavar="FILE", required=True,
                       help="calibrated geometry (its metrology section gives the measurement frames)")
     perf.add_argument("--report", metavar="DIR", help="write report.md and PNG plots to DIR")

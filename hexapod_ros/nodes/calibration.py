@@ -14,6 +14,11 @@ Services (std_srvs/Trigger; the answer's message is the step's summary, progress
                                          largest test cube, `pose_test_cycles` cycles (every second one the
                                          other way round with `pose_test_alternate`), each measured at rest
                                          with the platform reflectors; analysed offline by `hexapod performance`
+  /hexapod/calibration/path_test         the ISO 9283 path test (core.performance.path_test): `path_test_paths`
+                                         (linear, circle, corner) in the test cube's diagonal plane at
+                                         `path_test_speeds` x `path_test_rated_speed`, `path_test_cycles`
+                                         each, measured on the move by the tracker's continuous mode
+                                         (/tracker/continuous); events path_started, path_waypoint, path_done
 Each step drives the cell through /hexapod/planner/execute_path (so the guard checks everything),
 waits `settle_time`, measures through /tracker/measure, and is re-runnable. A lost beam (after
 `retries`), an unreachable pose or a tracker that does not answer ends the step with an error
@@ -35,7 +40,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from hexapod_ros import json_out
 from hexapod_ros.core.calibration import campaign
@@ -74,6 +79,17 @@ class Calibration(Node):
         self.declare_parameter("pose_test_alternate", True, desc(description="every second pose-test cycle the other "
                                                                             "way round (each pose approached from "
                                                                             "both sides)"))
+        self.declare_parameter("path_test_paths", ["linear", "circle", "corner"], desc(
+            description="paths of the ISO 9283 path test: linear, circle, corner"))
+        self.declare_parameter("path_test_speeds", [1.0, 0.5, 0.1], desc(
+            description="path test speeds, fractions of path_test_rated_speed (the standard's 100, 50, 10 %)"))
+        self.declare_parameter("path_test_rated_speed", 0.15, desc(description="m/s, the rated TCP speed of the path test"))
+        self.declare_parameter("path_test_cycles", 10, desc(description="cycles of each path and speed (10 in the standard)"))
+        self.declare_parameter("path_test_preroll", 0.3, desc(
+            description="s of continuous tracking at rest before and after each traversal"))
+        self.declare_parameter("tracker_wait", 5.0, desc(
+            description="s a step waits for the tracker's services to appear before it fails, saying the tracker is "
+                        "offline"))
         self.declare_parameter("repeats", 3, desc(description="tracker measurements averaged per target"))
         self.declare_parameter("retries", 2, desc(description="re-measurements after a lost beam"))
         self.declare_parameter("settle_time", 0.3, desc(description="s after a move before measuring"))
@@ -91,8 +107,10 @@ class Calibration(Node):
         self._measure = self.create_client(Measure, "tracker/measure", callback_group=cb, qos_profile=service_qos())
         self._register = self.create_client(RegisterStation, "tracker/register_station", callback_group=cb,
                                             qos_profile=service_qos())
+        self._continuous = self.create_client(SetBool, "tracker/continuous", callback_group=cb, qos_profile=service_qos())
         self._action = make_action_client(self, ExecutePath, "hexapod/planner/execute_path", callback_group=cb)
-        for name in ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check", "pose_test"):
+        for name in ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check", "pose_test",
+                     "path_test"):
             self.create_service(Trigger, f"{PREFIX}/{name}", self._handler(name), callback_group=cb, qos_profile=service_qos())
         self.get_logger().info(f"calibration ready (run {self._run_id})")
 
@@ -132,12 +150,16 @@ class Calibration(Node):
             return resp
         return handle
 
-    def _move(self, p: np.ndarray, r: np.ndarray) -> None:
+    def _move(self, p: np.ndarray, r: np.ndarray, path_type: int = ExecutePath.Goal.LINEAR,
+              waypoints: np.ndarray | None = None, speed: float = 0.0) -> None:
+        """Move to p, r (or along waypoints (W, 3) at rotation r with path_type) at the campaign's speed
+        (or `speed`, m/s, the TCP's)."""
         if not self._action.wait_for_server(timeout_sec=10.0):
             raise StepFailed("trajectory_planner is not available (/hexapod/planner/execute_path)")
-        goal = ExecutePath.Goal(path_type=ExecutePath.Goal.LINEAR)
-        goal.waypoints = [arrays_to_pose(p, r, Pose())]
-        goal.max_linear_velocity = float(self.get_parameter("max_linear_velocity").value)
+        goal = ExecutePath.Goal(path_type=path_type)
+        pts = [p] if waypoints is None else list(waypoints)
+        goal.waypoints = [arrays_to_pose(q, r, Pose()) for q in pts]
+        goal.max_linear_velocity = speed or float(self.get_parameter("max_linear_velocity").value)
         goal.max_angular_velocity = float(self.get_parameter("max_angular_velocity").value)
         goal.max_leg_velocity = 0.2
         goal.path_tolerance = float(self.get_parameter("move_path_tolerance").value)
@@ -151,7 +173,7 @@ class Calibration(Node):
                              f"(code {res.error_code}): {res.error_string}")
 
     def _measure_targets(self, names: list[str]) -> list[Any]:
-        if not wait_until_matched(self, self._measure, 5.0):  # a measurement is sent once: matched first
+        if not wait_until_matched(self, self._measure, self._tracker_wait()):  # a measurement is sent once: matched first
             raise StepFailed("the tracker is offline (/tracker/measure not available)")
         retries = int(self.get_parameter("retries").value)
         got: dict[str, Any] = {}
@@ -193,7 +215,7 @@ class Calibration(Node):
 
     # ---------------------------------------------------------------- steps
     def _step_register_station(self, step: str) -> dict[str, Any]:
-        if not wait_until_matched(self, self._register, 5.0):
+        if not wait_until_matched(self, self._register, self._tracker_wait()):
             raise StepFailed("the tracker is offline (/tracker/register_station not available)")
         resp = self._wait(self._register.call_async(RegisterStation.Request()), 20.0, "registration")
         if not resp.success:
@@ -227,6 +249,55 @@ class Calibration(Node):
             raise StepFailed(str(exc)) from None
         self._visit(step, poses)
         return {"step": step, "poses": len(poses.labels), "cycles": len(poses.labels) // 5,
+                "cube_centre_mm": (cube.centre * 1e3).tolist(), "cube_side_mm": cube.side * 1e3}
+
+
+    def _tracker_wait(self) -> float:
+        return max(0.1, float(self.get_parameter("tracker_wait").value))
+
+    def _set_continuous(self, on: bool) -> None:
+        if not wait_until_matched(self, self._continuous, self._tracker_wait()):
+            raise StepFailed("the tracker has no continuous mode (/tracker/continuous not available)")
+        resp = self._wait(self._continuous.call_async(SetBool.Request(data=on)), 10.0, "tracker")
+        if not resp.success:
+            raise StepFailed(f"tracker: {resp.message}")
+
+    def _continuous_off(self) -> None:
+        """Stop the tracker's continuous mode; a failure is logged, never masks the step's own outcome."""
+        try:
+            self._set_continuous(False)
+        except StepFailed as exc:
+            self.get_logger().warning(f"could not stop the tracker's continuous mode: {exc}")
+
+    def _step_path_test(self, step: str) -> dict[str, Any]:
+        from hexapod_ros.core.performance.path_test import path_test_plan
+
+        g = self.get_parameter
+        rated = float(g("path_test_rated_speed").value)
+        try:
+            cube, plan = path_test_plan(self._guard, tuple(str(n) for n in g("path_test_paths").value),
+                                        tuple(float(v) for v in g("path_test_speeds").value),
+                                        int(g("path_test_cycles").value), rated)
+        except HexapodError as exc:
+            raise StepFailed(str(exc)) from None
+        rot = self._model.kin.home_rotation
+        preroll = float(g("path_test_preroll").value)
+        n = len(plan)
+        for k, (spec, speed, _cycle, label) in enumerate(plan):
+            self._move(spec.start, rot)
+            sleep_on_node_clock(self, float(g("settle_time").value))
+            self._set_continuous(True)
+            try:
+                self._event(step, "path_started", k + 1, n, (spec.start, rot), label)
+                for wp in spec.waypoints:
+                    self._event(step, "path_waypoint", k + 1, n, (wp, rot), label)
+                sleep_on_node_clock(self, preroll)
+                self._move(spec.waypoints[-1], rot, spec.path_type, spec.waypoints, speed * rated)
+                sleep_on_node_clock(self, preroll)
+                self._event(step, "path_done", k + 1, n, (spec.waypoints[-1], rot), label)
+            finally:
+                self._continuous_off()
+        return {"step": step, "traversals": n, "rated_speed_mm_s": rated * 1e3,
                 "cube_centre_mm": (cube.centre * 1e3).tolist(), "cube_side_mm": cube.side * 1e3}
 
 

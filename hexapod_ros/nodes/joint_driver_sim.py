@@ -380,7 +380,7 @@ class JointDriverSim(LifecycleNode):
                     self._state_timer()
                 if t_now >= next_truth:
                     next_truth = max(next_truth + self._truth_period, t_now - self._truth_period)
-                    self._publish_truth()
+                    self._publish_truth(t_sim)
             except Exception:
                 if not rclpy.utilities.ok():
                     return
@@ -553,7 +553,9 @@ class JointDriverSim(LifecycleNode):
         self._last_state = key
         self._state_pub.publish(st)
 
-    def _publish_truth(self) -> None:
+    def _publish_truth(self, t_sim: float | None = None) -> None:
+        """The true pose now, stamped with the simulated time of the servo period it belongs to (t_sim, s
+        on the node's clock; None: the clock's now), as a tracker time-stamps its samples."""
         with self._lock:
             drv = self._driver
             if drv is None:
@@ -585,7 +587,11 @@ class JointDriverSim(LifecycleNode):
                         drv.update_load(p, r)
                     self._truth_seed = (p, r)
             self._truth_legs, self._truth_msg = real, msg
-        msg.header.stamp = self.get_clock().now().to_msg()
+        if t_sim is None:
+            msg.header.stamp = self.get_clock().now().to_msg()
+        else:
+            sec = int(t_sim)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, min(int((t_sim - sec) * 1e9), 999_999_999)
         self._truth_pub.publish(msg)
 
     def _truth_base_points(self, cell: Any) -> list[Point]:

@@ -6,6 +6,14 @@ Sources behind one interface (parameter `source`):
              beams; `/tracker/measure` measures named targets on request
   file       `/tracker/import_file` reads a point list (format in the README) and publishes it
   stream     a TCP server on 127.0.0.1:`stream_port` taking the same records, one per line
+Continuous mode (simulated source): `/tracker/continuous` (std_srvs/SetBool) starts and stops it. While on,
+the tracker measures `continuous_targets` at `continuous_rate` (at most the ground truth's rate, one
+sample per ground-truth message at or after the next sample time: 50 Hz on the simulated cell, whose
+servo runs in 20 ms batches), each sample a single shot with the
+same error model, stamped with the tracker's clock (the instant of the true pose plus
+`clock_offset`), source "continuous". One target is a reflector followed on the move, as a tracker
+does; the three platform reflectors at once stand for a six-degree-of-freedom target (a probe whose
+pose the tracker measures), so that orientation is measured on the move too.
 All sources publish hexapod_interfaces/msg/TrackerMeasurement on /tracker/measurements; once the
 station is registered (`/tracker/register_station`, the three base nests, best-fit rigid transform
 with a residual check) points also carry their base-frame coordinates and covariance. Moving the
@@ -27,6 +35,7 @@ from hexapod_interfaces.msg import GroundTruth, TrackerMeasurement
 from hexapod_interfaces.srv import ImportPoints, Measure, RegisterStation, SetStation
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from std_srvs.srv import SetBool
 
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, PointFileError, RegistrationError, RequestError
 from hexapod_ros.core.metrology.pointfile import PointRecord, PointStream, parse_points
@@ -79,6 +88,17 @@ class TrackerIngester(LifecycleNode):
             integer_range=[IntegerRange(from_value=1, to_value=HISTORY_DEPTH, step=1)]))
         self.declare_parameter("import_ack_timeout", 20.0, desc(
             description="s a block may wait for its acknowledgements before the import stops, saying so"))
+        self.declare_parameter("continuous_targets", ["platform_reflector_1"], desc(
+            description="targets measured in continuous mode (the three platform reflectors: a 6-DoF target)"))
+        self.declare_parameter("continuous_rate", 100.0, desc(
+            description="Hz, continuous-mode sample rate (at most the ground truth's rate)"))
+        self.declare_parameter("clock_offset", 0.0, desc(
+            description="s, the tracker's clock minus the cell's: added to the stamps of continuous samples"))
+        self._continuous = False
+        self._continuous_names: list[str] = []
+        self._sample_period = 0.01
+        self._truth_period: float | None = None
+        self._next_sample = -math.inf
         self._lock = threading.Lock()
         self._model = d
         self._station_id = "S1"
@@ -105,6 +125,7 @@ class TrackerIngester(LifecycleNode):
             self.create_service(Measure, "tracker/measure", self._measure, qos_profile=service_qos()),
             self.create_service(RegisterStation, "tracker/register_station", self._register, qos_profile=service_qos()),
             self.create_service(SetStation, "tracker/set_station", self._set_station, qos_profile=service_qos()),
+            self.create_service(SetBool, "tracker/continuous", self._set_continuous, qos_profile=service_qos()),
         ]
         # a file import has a lane (node and thread) of its own: a long one must not hold up measuring
         self._import_lane = StreamLane("tracker_ingester_import")
@@ -235,7 +256,57 @@ class TrackerIngester(LifecycleNode):
 
     # ---------------------------------------------------------------- simulated tracker
     def _on_truth(self, msg: GroundTruth) -> None:
+        t = float(msg.header.stamp.sec) + float(msg.header.stamp.nanosec) * 1e-9
+        if self._truth is not None:  # the ground truth's period, smoothed: the rate continuous mode can reach
+            prev = self._truth.header.stamp
+            dt = t - (float(prev.sec) + float(prev.nanosec) * 1e-9)
+            if 0 < dt < 1.0:
+                self._truth_period = dt if self._truth_period is None else 0.9 * self._truth_period + 0.1 * dt
         self._truth = msg
+        if self._continuous and self._active():
+            if t + 1e-6 >= self._next_sample:  # a tolerance for the ground truth's own stamp jitter
+                self._next_sample = max(self._next_sample + self._sample_period, t + 0.5 * self._sample_period)
+                self._sample_continuous()
+
+    def _sample_continuous(self) -> None:
+        out, why = self._simulate(self._continuous_names, 1)
+        if why:
+            return
+        offset = float(self.get_parameter("clock_offset").value)
+        for m in out:
+            m.source = "continuous"
+            if offset:
+                ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec + round(offset * 1e9)
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            self._pub.publish(m)
+
+    def _set_continuous(self, req: SetBool.Request, resp: SetBool.Response) -> SetBool.Response:
+        if req.data:
+            if not self._active() or self._source != "simulated":
+                resp.success = False
+                resp.message = (f"continuous mode needs an active simulated tracker (source {self._source}, "
+                                f"{lifecycle_label(self)})")
+                return resp
+            names = [str(n) for n in self.get_parameter("continuous_targets").value]
+            rate = float(self.get_parameter("continuous_rate").value)
+            known = set(DEFAULT_LAYOUT.names())
+            unknown = [n for n in names if n not in known]
+            if not names or unknown or not (math.isfinite(rate) and rate > 0):
+                resp.success = False
+                resp.message = (f"continuous_targets {names} (unknown: {unknown}) and continuous_rate {rate} Hz must "
+                                "name known targets and be > 0")
+                return resp
+            self._continuous_names, self._sample_period = names, 1.0 / rate
+            self._next_sample = -math.inf
+        self._continuous = bool(req.data)
+        resp.success = True
+        if req.data:
+            truth = f", the ground truth comes at {1.0 / self._truth_period:.0f} Hz" if self._truth_period else ""
+            resp.message = (f"continuous mode on: {', '.join(self._continuous_names)} at "
+                            f"{1.0 / self._sample_period:g} Hz at most{truth}")
+        else:
+            resp.message = "continuous mode off"
+        return resp
 
     def _simulate(self, names: list[str], repeats: int) -> tuple[list[TrackerMeasurement], str]:
         truth, st = self._truth, self._true_station

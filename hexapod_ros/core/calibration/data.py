@@ -41,6 +41,7 @@ class PointRecord:
     name: str
     point: FloatArray  # (3,) m, base frame
     covariance: FloatArray  # (3, 3) m^2
+    source: str = ""  # the tracker's source: simulated | file | stream | continuous
 
 
 @dataclass
@@ -71,15 +72,22 @@ class CampaignData:
     source: str = ""
     warnings: list[str] = field(default_factory=list)
     partial: bool = False  # read from a damaged or cut bag: some of what was recorded could not be read
+    #: every event in time order, and the tracker's continuous-mode samples (paths, stabilisation), which
+    #: belong to no measured pose
+    events: list[EventRecord] = field(default_factory=list)
+    continuous: list[PointRecord] = field(default_factory=list)
 
     def of_step(self, *steps: str) -> list[PoseData]:
         return [p for p in self.poses if p.step in steps]
 
 
 def assemble_campaign(events: list[EventRecord], points: list[PointRecord], source: str = "") -> CampaignData:
-    """Group measurements into the poses of the events (both lists in any order)."""
+    """Group measurements into the poses of the events (both lists in any order). The tracker's
+    continuous-mode samples are kept apart (`CampaignData.continuous`), never averaged into a pose."""
     events = sorted(events, key=lambda e: e.stamp)
     points = sorted(points, key=lambda p: p.stamp)
+    continuous = [p for p in points if p.source == "continuous"]
+    points = [p for p in points if p.source != "continuous"]
     stamps = np.array([p.stamp for p in points])
     poses: list[PoseData] = []
     completed: list[str] = []
@@ -106,7 +114,7 @@ def assemble_campaign(events: list[EventRecord], points: list[PointRecord], sour
                 warnings.append(f"{ev.step}: pose {open_pose[1].index} was reached but not measured "
                                 f"before the step failed ({ev.label})")
                 open_pose = None
-    return CampaignData(poses, completed, failed, source, warnings)
+    return CampaignData(poses, completed, failed, source, warnings, events=events, continuous=continuous)
 
 
 def _average_into(pose: PoseData, recs: list[PointRecord]) -> None:

@@ -548,3 +548,21 @@ def torsion_free_cell_volume_bounds(geom: HexapodGeometry, theta_max: float, sig
         return torsion_free_cell_volumes(geom, theta_max, centres, side, sigma_max=sigma_max, n_sub=n_sub)
 
     return cell_volumes
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the torsion-free workspace's kernels (this module's and
+    `torsion_free`'s) on a small regular hexapod: `make setup` calls this, so that the first
+    `hexapod workspace --torsion-free` does not pay the compile time."""
+    from hexapod_ros.core.workspace.torsion_free import torsion_free_bounds
+
+    z6 = np.zeros(6)
+    ang = np.radians([0.0, 60.0, 120.0, 180.0, 240.0, 300.0]) + 0.2 * np.array([1, -1, 1, -1, 1, -1])
+    a = np.ascontiguousarray(np.column_stack([np.cos(ang), np.sin(ang), z6]))
+    b = np.ascontiguousarray(np.column_stack([0.6 * np.cos(ang + 0.5), 0.6 * np.sin(ang + 0.5), z6]))
+    lo, hi = z6 + 0.9, z6 + 1.4
+    pts = np.array([[0.0, 0.0, 1.1], [0.2, 0.0, 1.0]])
+    theta = math.radians(5.0)
+    torsion_free_bounds(pts, 0.01, a, b, lo, hi, theta, SIGMA_MAX)  # with the defaults, and with every argument
+    torsion_free_bounds(pts, 0.01, a, b, lo, hi, theta, SIGMA_MAX, 25, 1e-4, 2e-4, 1e-4)
+    torsion_free_vertex_bounds(pts, 0.02, 2, a, b, lo, hi, theta, SIGMA_MAX, 3e-4, 50, 2, 16)
