@@ -68,7 +68,9 @@ def test_calibration_removes_the_systematic_part_of_ap_and_not_rp(cell: AsBuiltC
         assert a.ap_p < 0.03e-3  # the calibration's validation level (0.012 mm RMS on this campaign)
         # repeatability is the machine's and the tracker's: the same before and after (same noise draws)
         assert abs(a.rp_l - b.rp_l) < 0.005e-3, (a.rp_l * 1e3, b.rp_l * 1e3)
-        assert a.rp_l < 0.05e-3
+        # a machine without play or drift repeats exactly: RP is the measurement's, 50 tracker shots per
+        # reflector (campaign.STEP_REPEATS), below the aerospace target of 0.01 mm
+        assert 0 < a.rp_l < 0.01e-3, a.rp_l * 1e3
         assert a.ap_abc is not None and np.degrees(np.abs(a.ap_abc)).max() < 0.002
 
 

@@ -36,7 +36,7 @@ from geometry_msgs.msg import Pose
 from hexapod_interfaces.action import ExecutePath
 from hexapod_interfaces.msg import CalibrationEvent
 from hexapod_interfaces.srv import Measure, RegisterStation
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
@@ -79,6 +79,11 @@ class Calibration(Node):
         self.declare_parameter("pose_test_alternate", True, desc(description="every second pose-test cycle the other "
                                                                             "way round (each pose approached from "
                                                                             "both sides)"))
+        self.declare_parameter("pose_test_repeats", campaign.STEP_REPEATS["pose_test"], desc(
+            description="tracker shots averaged per reflector at each pose-test pose: ISO 9283 wants the measurement's "
+                        "uncertainty well below the repeatability it measures (50 shots: about 1.5 um at the TCP with "
+                        "the simulated tracker, against RP targets of 10 um; a tracker at 1 kHz takes them in 50 ms)",
+            integer_range=[IntegerRange(from_value=1, to_value=10000, step=1)]))
         self.declare_parameter("path_test_paths", ["linear", "circle", "corner"], desc(
             description="paths of the ISO 9283 path test: linear, circle, corner"))
         self.declare_parameter("path_test_speeds", [1.0, 0.5, 0.1], desc(
@@ -172,14 +177,15 @@ class Calibration(Node):
             raise StepFailed(f"move to ({p[0] * 1e3:.1f}, {p[1] * 1e3:.1f}, {p[2] * 1e3:.1f}) mm failed "
                              f"(code {res.error_code}): {res.error_string}")
 
-    def _measure_targets(self, names: list[str]) -> list[Any]:
+    def _measure_targets(self, names: list[str], repeats: int = 0) -> list[Any]:
+        """Measure the named targets (each averaged over `repeats` shots; 0: the `repeats` parameter)."""
         if not wait_until_matched(self, self._measure, self._tracker_wait()):  # a measurement is sent once: matched first
             raise StepFailed("the tracker is offline (/tracker/measure not available)")
         retries = int(self.get_parameter("retries").value)
         got: dict[str, Any] = {}
         todo = list(names)
         for _attempt in range(retries + 1):
-            req = Measure.Request(names=todo, repeats=int(self.get_parameter("repeats").value))
+            req = Measure.Request(names=todo, repeats=repeats or int(self.get_parameter("repeats").value))
             resp = self._wait(self._measure.call_async(req), 10.0, "tracker")
             if not resp.success:
                 raise StepFailed(f"tracker: {resp.message}")
@@ -191,16 +197,16 @@ class Calibration(Node):
                 return [got[n] for n in names]
         raise StepFailed(f"lost beam on {todo} after {retries} retries")
 
-    def _visit(self, step: str, poses: campaign.CampaignPoses) -> int:
-        """Move to each pose, settle, measure the step's targets; one event before and after each.
-        Returns the number of measurements taken."""
+    def _visit(self, step: str, poses: campaign.CampaignPoses, repeats: int = 0) -> int:
+        """Move to each pose, settle, measure the step's targets (`repeats` shots each; 0: the parameter);
+        one event before and after each. Returns the number of measurements taken."""
         n, targets = len(poses.labels), campaign.STEP_TARGETS[step]
         for k, label in enumerate(poses.labels):
             p, r = poses.positions[k], poses.rotations[k]
             self._move(p, r)
             self._event(step, "pose_reached", k + 1, n, (p, r), label)
             sleep_on_node_clock(self, float(self.get_parameter("settle_time").value))  # machine time
-            self._measure_targets(targets)
+            self._measure_targets(targets, repeats)
             self._event(step, "measured", k + 1, n, (p, r), f"{label}: {len(targets)} targets")
         return n * len(targets)
 
@@ -247,7 +253,7 @@ class Calibration(Node):
                                           bool(self.get_parameter("pose_test_alternate").value))
         except HexapodError as exc:
             raise StepFailed(str(exc)) from None
-        self._visit(step, poses)
+        self._visit(step, poses, int(self.get_parameter("pose_test_repeats").value))
         return {"step": step, "poses": len(poses.labels), "cycles": len(poses.labels) // 5,
                 "cube_centre_mm": (cube.centre * 1e3).tolist(), "cube_side_mm": cube.side * 1e3}
 

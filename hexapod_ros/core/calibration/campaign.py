@@ -30,6 +30,10 @@ STROKE_LEVELS = (0.08, 0.50, 0.92)
 STEP_TARGETS = {"base_joints": LEG_BALLS + REFLECTORS, "platform_joints": ROD_BALLS + REFLECTORS,
                 "actuators": LEG_BALLS + ROD_BALLS + REFLECTORS, "accuracy_check": REFLECTORS,
                 "pose_test": REFLECTORS}  # the ISO 9283 pose test (core.performance.pose_test)
+#: tracker shots averaged per target where a step needs more than the calibration's 3: the pose test
+#: measures repeatability, and ISO 9283 wants the measurement's uncertainty well below it (50 shots of the
+#: simulated tracker: about 1.5 um at the TCP, against RP targets of 10 um)
+STEP_REPEATS = {"pose_test": 50}
 
 
 @dataclass(frozen=True)

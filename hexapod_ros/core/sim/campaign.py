@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from hexapod_ros.core.calibration.campaign import (
+    STEP_REPEATS,
     STEP_TARGETS,
     CampaignPoses,
     actuator_poses,
@@ -34,12 +35,16 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
                       station: Rigid | None = None, layout: TargetLayout = DEFAULT_LAYOUT, sweep_share: float = 1.0,
                       validation: int = 8, repeats: int = 3, seconds_per_pose: float = 45.0,
                       extra_steps: dict[str, CampaignPoses] | None = None,
-                      controller: CalibratedModel | None = None) -> CampaignData:
+                      controller: CalibratedModel | None = None,
+                      step_repeats: dict[str, int] | None = None) -> CampaignData:
     """Every step's poses commanded on the nominal model, reached by the as-built cell, measured. The k-th
     pose is measured at k x seconds_per_pose s (the cell's thermal profile, when it has one). `extra_steps`
     (name -> poses; the name one of campaign.STEP_TARGETS) come after the campaign's, in that order.
     `controller`: the model the controller commands with (its IK and actuator corrections, poses in its
-    frames), as with a calibrated model loaded in the cell; None: the nominal model."""
+    frames), as with a calibrated model loaded in the cell; None: the nominal model. `step_repeats`: shots
+    per target of the steps that take more than `repeats` (default campaign.STEP_REPEATS, as the
+    calibration node does)."""
+    per_step = STEP_REPEATS if step_repeats is None else step_repeats
     model = model or TrackerErrorModel()
     if station is None:
         from hexapod_ros.core.model.orientation import tt_to_matrix
@@ -74,14 +79,15 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
         real = rods * (1.0 + growth[:, None])
         fk = true_kin.forward(real, cp.positions, cp.rotations, check_stroke=False)
         names = STEP_TARGETS[step]
+        n_shots = int(per_step.get(step, repeats))
         for k in range(len(cp.labels)):
             p, r = fk.position[k], fk.rotation[k]
             a = cell.true.base_joints
             b = p + cell.true.platform_joints @ r.T
             true_pts, _ = target_positions(names, layout, a, b, p, r)
-            pts, _cov, _lost = measure(np.repeat(true_pts, repeats, axis=0), station, model, rng)
-            mean_t = np.nanmean(pts.reshape(len(names), repeats, 3), axis=1)
-            cov_t = model.covariance(mean_t) / repeats
+            pts, _cov, _lost = measure(np.repeat(true_pts, n_shots, axis=0), station, model, rng)
+            mean_t = np.nanmean(pts.reshape(len(names), n_shots, 3), axis=1)
+            cov_t = model.covariance(mean_t) / n_shots
             pose = PoseData(step, k + 1, cp.labels[k], cp.positions[k], cp.rotations[k], cmd[k])
             for j, name in enumerate(names):
                 if np.all(np.isfinite(mean_t[j])):
