@@ -1,4 +1,5 @@
-"""tracker_ingester over DDS: file import (good and bad rows), the TCP line stream, registration refusal."""
+"""tracker_ingester over DDS: file import (good and bad rows), the TCP line stream, registration refusal,
+the continuous mode."""
 
 from __future__ import annotations
 
@@ -219,4 +220,77 @@ def test_set_station_moves_the_tracker_and_asks_for_a_new_registration(tmp_path:
         r = call_service(rclpy_node, cli, bad, idempotent=False)
         assert not r.success and "pose" in r.message
     finally:
+        assert proc.stop() == 0, proc.log()
+
+
+def test_continuous_mode_samples_the_true_pose_at_its_rate_with_the_trackers_clock(tmp_path: Path,
+                                                                                   rclpy_node: Any) -> None:
+    """Issue 16: the tracker follows a moving platform. The test plays the simulated cell's ground truth
+    at 100 Hz (a platform moving 1 mm per message); the tracker set to 50 Hz and a 6-DoF target (the
+    three reflectors) answers every second message with three samples stamped at the true pose's instant
+    plus its clock offset, each within the tracker's noise of the true reflector, and stops when told."""
+    import numpy as np
+    import rclpy
+    from geometry_msgs.msg import Point
+    from hexapod_interfaces.msg import GroundTruth, TrackerMeasurement
+    from std_srvs.srv import SetBool
+
+    from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT
+    from hexapod_ros.core.model.geometry import load_geometry
+    from hexapod_ros.core.model.kinematics import Kinematics
+    from hexapod_ros.core.model.orientation import tt_to_matrix
+    from hexapod_ros.resources import default_geometry_file
+
+    kin = Kinematics(load_geometry(default_geometry_file()))
+    names = ["platform_reflector_1", "platform_reflector_2", "platform_reflector_3"]
+    proc = _ingester(tmp_path, "continuous", "source:=simulated", "continuous_rate:=50.0", "clock_offset:=0.25",
+                     "continuous_targets:=[" + ",".join(f"'{n}'" for n in names) + "]")
+    got: list[Any] = []
+    sub = rclpy_node.create_subscription(TrackerMeasurement, "/tracker/measurements", got.append, 1000)
+    pub = rclpy_node.create_publisher(GroundTruth, "/hexapod/sim/ground_truth", 100)
+    try:
+        cli = rclpy_node.create_client(SetBool, "/tracker/continuous")
+        r = call_service(rclpy_node, cli, SetBool.Request(data=True), idempotent=True)
+        assert r.success and "50 Hz" in r.message, r.message
+        assert wait_for(lambda: pub.get_subscription_count() > 0, 10.0)
+        t0, n = 1000.0, 40
+        truth = {}
+        for k in range(n + 10):
+            if k == n:  # continuous mode off: the last ten messages give nothing
+                assert call_service(rclpy_node, cli, SetBool.Request(data=False), idempotent=True).success
+            p = kin.home_position + np.array([1e-3 * k, 0.0, 0.0])
+            rot = tt_to_matrix(0.0, 0.0, 0.0).reshape(3, 3)
+            msg = GroundTruth(valid=True)
+            stamp = t0 + 0.01 * k
+            msg.header.stamp.sec, msg.header.stamp.nanosec = int(stamp), round((stamp - int(stamp)) * 1e9)
+            msg.platform_pose.position.x, msg.platform_pose.position.y, msg.platform_pose.position.z = map(float, p)
+            msg.platform_pose.orientation.w = 1.0
+            msg.base_joints = [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])) for a in kin.geometry.base_joints]
+            msg.platform_joints = [Point(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+                                   for v in p + kin.geometry.platform_joints @ rot.T]
+            truth[round(stamp + 0.25, 3)] = p
+            pub.publish(msg)
+            end = time.monotonic() + 0.01
+            while time.monotonic() < end:
+                rclpy.spin_once(rclpy_node, timeout_sec=0.002)
+        _spin_until(rclpy_node, lambda: False, 1.0)
+        cont = [m for m in got if m.source == "continuous"]
+        stamps = sorted({round(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, 3) for m in cont})
+        assert 18 <= len(stamps) <= 21, stamps  # 50 of the 100 Hz, for the 40 messages while on
+        assert all(s in truth for s in stamps) and np.allclose(np.diff(stamps), 0.02, atol=1e-6), stamps
+        assert stamps[-1] < t0 + 0.01 * n + 0.25  # nothing after it was turned off
+        assert all(sum(1 for m in cont if abs(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 - s) < 1e-4) == 3
+                   for s in stamps)  # the three reflectors of the 6-DoF target in every sample
+        assert all(m.valid and not m.registered and m.name in names for m in cont)
+        # the samples follow the platform: 2 mm between successive samples of one reflector, in the tracker
+        # frame (rigid: distances are kept), within the tracker's noise (a few hundredths of a mm)
+        first = sorted((m for m in cont if m.name == names[0]), key=lambda m: m.header.stamp.nanosec
+                       + m.header.stamp.sec * 1_000_000_000)
+        pts = np.array([[m.point_tracker.x, m.point_tracker.y, m.point_tracker.z] for m in first])
+        moved = np.linalg.norm(pts[-1] - pts[0])
+        assert abs(moved - 2e-3 * (len(pts) - 1)) < 0.2e-3, (moved, len(pts))
+        assert len(DEFAULT_LAYOUT.reflectors) == 3
+    finally:
+        rclpy_node.destroy_subscription(sub)
+        rclpy_node.destroy_publisher(pub)
         assert proc.stop() == 0, proc.log()

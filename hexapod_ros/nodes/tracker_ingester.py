@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 from hexapod_interfaces.msg import GroundTruth, TrackerMeasurement
 from hexapod_interfaces.srv import ImportPoints, Measure, RegisterStation, SetStation
@@ -264,6 +265,8 @@ class TrackerIngester(LifecycleNode):
                 self._truth_period = dt if self._truth_period is None else 0.9 * self._truth_period + 0.1 * dt
         self._truth = msg
         if self._continuous and self._active():
+            if self._next_sample == -math.inf:  # the first message after the mode is turned on
+                self._next_sample = t
             if t + 1e-6 >= self._next_sample:  # a tolerance for the ground truth's own stamp jitter
                 self._next_sample = max(self._next_sample + self._sample_period, t + 0.5 * self._sample_period)
                 self._sample_continuous()
@@ -275,9 +278,10 @@ class TrackerIngester(LifecycleNode):
         offset = float(self.get_parameter("clock_offset").value)
         for m in out:
             m.source = "continuous"
-            if offset:
-                ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec + round(offset * 1e9)
-                m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            # a stamp of its own (the message shares the ground truth's Time object): the tracker's clock
+            ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec + round(offset * 1e9)
+            sec, nanosec = divmod(ns, 1_000_000_000)
+            m.header.stamp = Time(sec=sec, nanosec=nanosec)
             self._pub.publish(m)
 
     def _set_continuous(self, req: SetBool.Request, resp: SetBool.Response) -> SetBool.Response:
