@@ -147,6 +147,12 @@ def test_the_calibrated_model_in_the_controller_makes_the_commanded_pose_the_rea
         row = test["poses"][name]
         assert row["measurements"] == 2 and 1.0 < row["ap_mm"] < 20.0 and row["rp_mm"] < 0.1, (name, row)
     assert (tmp_path / "perf" / "report.md").is_file() and (tmp_path / "perf" / "clusters_1.png").is_file()
+    # each approach followed by the tracker in continuous mode: every pose settles into the 0.1 mm band
+    stab = test["stabilisation"]
+    assert stab is not None and set(stab["poses"]) == {"P1", "P2", "P3", "P4", "P5"}, stab
+    for name, row in stab["poses"].items():
+        assert row["approaches"] == 2 and row["never_settled"] == 0, (name, row)
+        assert 0 <= row["stabilisation_s_max"] < 1.0 and row["overshoot_mm_max"] < 0.5, (name, row)
     # the path test of the same bag (the linear path at 150 mm/s, 2 cycles, a reflector tracked at 50 Hz): AT is
     # the machine's millimetres too, RT the tracker's single shots, and the speed is the commanded one
     path = test["path_test"]

@@ -78,7 +78,10 @@ def test_stabilisation_time_and_overshoot_of_a_damped_approach() -> None:
     first = next(i for i in range(len(t)) if abs(x[i]) <= b)
     last_out = max(i for i in range(len(t)) if abs(x[i]) > b)
     assert st_.time == pytest.approx(t[last_out + 1] - t[first], abs=1e-9)
-    assert st_.overshoot == pytest.approx(max(abs(x[first:])), rel=1e-9)
+    # past the pose in the direction it came in (x decreasing): the deepest trough after the first entry
+    assert st_.overshoot == pytest.approx(max(-x[first:]), rel=1e-9)
+    creep = stabilisation(t, np.abs(pos), b, attained=np.zeros(3))  # never crosses to the far side
+    assert creep.overshoot == 0.0
     never = stabilisation(t, pos + 1.0, b, attained=np.zeros(3))
     assert math.isnan(never.time)
 

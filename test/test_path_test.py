@@ -184,3 +184,41 @@ def test_path_speeds_of_uniform_motion() -> None:
     x = np.outer(t, [0.03, 0.04, 0.0])  # 50 mm/s
     ts, v = path_speeds(t, x)
     assert len(ts) > 150 and np.allclose(v, 0.05)
+
+
+def test_pose_stabilisation_and_overshoot_of_a_damped_approach(nominal: HexapodGeometry) -> None:
+    """A pose-test approach followed in continuous mode: the platform arrives along x and rings about the
+    attained pose (a damped oscillation of 0.3 mm, 2 Hz, 0.15 s time constant). The stabilisation time,
+    the time after the 'attained pose' signal and the overshoot (past the pose, along the direction of
+    entry) are computed here by a plain loop over the samples, from the definitions."""
+    from hexapod_ros.core.performance.pose_test import stabilisation_characteristics
+
+    rate, band = 50.0, 0.1e-3
+    final = np.array([0.05, -0.02, 1.15])
+    t = np.arange(0.0, 3.0, 1.0 / rate)
+    t_arrive = 1.0  # the motion reaches the pose (the planner's signal) here, then rings
+    x = np.where(t < t_arrive, -5e-3 * (1.0 - t / t_arrive),
+                 0.3e-3 * np.exp(-(t - t_arrive) / 0.15) * np.cos(2 * np.pi * 2.0 * (t - t_arrive)))
+    tcp = final + np.outer(x, [1.0, 0.0, 0.0])
+    t0 = 50.0
+    label = "P3 cycle 1"
+    events = [EventRecord(t0 - 0.01, "pose_test", "approach_started", 1, label, final, ROT, np.zeros(6)),
+              EventRecord(t0 + t_arrive, "pose_test", "pose_reached", 1, label, final, ROT, np.zeros(6)),
+              EventRecord(t0 + t[-1] + 0.01, "pose_test", "measured", 1, f"{label}: 3 targets", final, ROT,
+                          np.zeros(6))]
+    points = _samples(t0 + t, tcp, ("platform_reflector_1", "platform_reflector_2", "platform_reflector_3"), Rigid(),
+                      np.random.default_rng(0), 0.0)
+    res = stabilisation_characteristics(assemble_campaign(events, points), _model(nominal), band)
+    row = res["poses"]["P3"]
+    # the oracle: a plain loop; the attained pose is the mean of the last 10 samples (the ringing has died)
+    att = tcp[-10:].mean(axis=0)
+    d = [float(np.linalg.norm(p - att)) for p in tcp]
+    first = next(k for k in range(len(d)) if d[k] <= band)
+    last_out = max([k for k in range(first, len(d)) if d[k] > band], default=first - 1)
+    settle = last_out + 1
+    assert row["approaches"] == 1 and row["never_settled"] == 0
+    assert row["stabilisation_s_max"] == pytest.approx(t[settle] - t[first], abs=1e-9)
+    assert row["after_signal_s_max"] == pytest.approx(t[settle] - t_arrive, abs=1e-6)
+    # past the pose along the entry direction (+x here): the largest x beyond the attained pose after the entry
+    assert row["overshoot_mm_max"] == pytest.approx(max(tcp[first:, 0] - att[0]) * 1e3, rel=1e-6)
+    assert 0.2 < row["overshoot_mm_max"] < 0.31 and row["stabilisation_s_max"] > 0.1

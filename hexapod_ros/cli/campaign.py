@@ -139,9 +139,9 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     args["calibration"].extend(["-p", f"pose_test_cycles:={pose_test_cycles}"])
     for key, value in _path_test_params(path_test or {}).items():
         args["calibration"].extend(["-p", f"{key}:={value}"])
-    if "path_test" in steps:
-        # the tracker follows the platform on the move: the simulated cell's truth at the rate of its servo
-        # batches (50 Hz; 20 Hz otherwise: at rest nothing needs more)
+    if "path_test" in steps or "pose_test" in steps:
+        # the tracker follows the platform on the move (paths, the pose test's approaches): the simulated
+        # cell's truth at the rate of its servo batches (50 Hz; 20 Hz otherwise: at rest nothing needs more)
         args.setdefault("joint_driver_sim", []).extend(["-p", "ground_truth_rate:=50.0"])
     nodes: tuple[str, ...] = CAMPAIGN_NODES
     if console:

@@ -20,7 +20,7 @@ from hexapod_ros.cli.common import add_common
 from hexapod_ros.core.errors import BagError, CalibrationError, GeometryError
 
 
-def _analyse(bag: str, model: Any) -> dict[str, Any]:
+def _analyse(bag: str, model: Any, band: float | None = None) -> dict[str, Any]:
     """The pose test and the path test of one bag (either may be absent, not both)."""
     from hexapod_ros.bag.campaign_reader import read_campaign
     from hexapod_ros.core.performance import path_test, pose_test
@@ -33,10 +33,11 @@ def _analyse(bag: str, model: Any) -> dict[str, Any]:
                                f"({path_test.STEP})")
     out: dict[str, Any] = {"bag": str(bag), "partial": bool(data.partial), "warnings": list(data.warnings)}
     if has_pose:
-        out.update(_pose(data, model))
+        out.update(_pose(data, model, band))
         out["warnings"] += out.pop("pose_warnings")
     else:
-        out.update(cycles_complete=0, poses={}, drift={}, ap_max_mm=None, rp_max_mm=None, step_completed=False)
+        out.update(cycles_complete=0, poses={}, drift={}, ap_max_mm=None, rp_max_mm=None, step_completed=False,
+                   stabilisation=None)
     if has_path:
         res = path_test.path_test_characteristics(data, model)
         out["path_test"] = {"step_completed": path_test.STEP in data.steps_completed,
@@ -48,9 +49,15 @@ def _analyse(bag: str, model: Any) -> dict[str, Any]:
     return out
 
 
-def _pose(data: Any, model: Any) -> dict[str, Any]:
+def _pose(data: Any, model: Any, band: float | None) -> dict[str, Any]:
     from hexapod_ros.core.performance.iso9283 import pose_drift
-    from hexapod_ros.core.performance.pose_test import POSES, STEP, pose_test_characteristics
+    from hexapod_ros.core.performance.pose_test import (
+        POSES,
+        STABILISATION_BAND,
+        STEP,
+        pose_test_characteristics,
+        stabilisation_characteristics,
+    )
 
     res = pose_test_characteristics(data, model)
     out: dict[str, Any] = {"step_completed": STEP in data.steps_completed, "step_failed": data.steps_failed.get(STEP),
@@ -66,6 +73,8 @@ def _pose(data: Any, model: Any) -> dict[str, Any]:
         drift[name] = {"group_cycles": group, "d_ap_mm": d.d_ap * 1e3, "d_rp_mm": d.d_rp * 1e3,
                        "ap_mm": (d.ap * 1e3).tolist(), "rp_mm": (d.rp * 1e3).tolist()}
     out["drift"] = drift
+    out["stabilisation"] = stabilisation_characteristics(data, model, STABILISATION_BAND if band is None else band) \
+        or None
     out["_result"] = res
     return out
 
@@ -100,6 +109,21 @@ def _report(tests: list[dict[str, Any]], report_dir: Path, model_path: str) -> P
             lines.append(f"| {Path(t['bag']).name} | {t['cycles_complete']} | {name} | {row['measurements']} | "
                          f"{row['ap_mm']:.4f} | {xyz} | {row['rp_mm']:.4f} |")
     lines.append("")
+    stab = [t for t in tests if t.get("stabilisation")]
+    if stab:
+        lines += ["## Pose stabilisation and overshoot", "",
+                  "| bag | pose | approaches | band (mm) | stabilisation mean / max (s) | after the signal, max (s) "
+                  "| overshoot max (mm) | never settled |", "|---|---|---|---|---|---|---|---|"]
+        for t in stab:
+            st = t["stabilisation"]
+            for name, row in st["poses"].items():
+                def fmt(v: float | None) -> str:
+                    return "-" if v is None else f"{v:.3f}"
+                lines.append(f"| {Path(t['bag']).name} | {name} | {row['approaches']} | {st['band_mm']:g} | "
+                             f"{fmt(row['stabilisation_s_mean'])} / {fmt(row['stabilisation_s_max'])} | "
+                             f"{fmt(row['after_signal_s_max'])} | {fmt(row['overshoot_mm_max'])} | "
+                             f"{row['never_settled']} |")
+        lines.append("")
     for k, t in enumerate(tests):
         res = t.get("_result")
         if res is None:
@@ -186,7 +210,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         model = load_calibrated(args.model)
-        tests = [_analyse(b, model) for b in args.bags]
+        if not 0 < args.stabilisation_band_mm < 100:
+            raise CalibrationError(f"--stabilisation-band-mm must be in (0, 100) mm, got {args.stabilisation_band_mm}")
+        tests = [_analyse(b, model, args.stabilisation_band_mm * 1e-3) for b in args.bags]
     except (BagError, GeometryError, CalibrationError) as exc:
         if args.json:
             print(json_out.dumps({"error": str(exc)}))
@@ -205,6 +231,15 @@ def run(args: argparse.Namespace) -> int:
                 if "ap_mm" in row:
                     print(f"  {name}  {row['measurements']:3d} measurements  AP {row['ap_mm']:8.4f} mm  "
                           f"RP {row['rp_mm']:8.4f} mm")
+            st = t.get("stabilisation")
+            if st:
+                print(f"  stabilisation (band {st['band_mm']:g} mm, {st['measured_point']}):")
+                for name, row in st["poses"].items():
+                    def g(v: float | None, unit: str) -> str:
+                        return "-" if v is None else f"{v:.3f}{unit}"
+                    print(f"    {name}  {row['approaches']:3d} approaches  time mean {g(row['stabilisation_s_mean'], ' s')}"
+                          f"  max {g(row['stabilisation_s_max'], ' s')}  after the signal {g(row['after_signal_s_max'], ' s')}"
+                          f"  overshoot {g(row['overshoot_mm_max'], ' mm')}  never settled {row['never_settled']}")
             if t["path_test"]:
                 print(f"  path test, measured at the {t['path_test']['measured_point']}:")
                 for row in t["path_test"]["paths"]:
@@ -229,5 +264,8 @@ def register(sub: Any) -> None:
     perf.add_argument("--model", metavar="FILE", required=True,
                       help="calibrated geometry (its metrology section gives the measurement frames)")
     perf.add_argument("--report", metavar="DIR", help="write report.md and PNG plots to DIR")
+    perf.add_argument("--stabilisation-band-mm", type=float, default=0.1,
+                      help="limit band of the pose stabilisation time, mm (default 0.1: above the continuous "
+                      "single shots' noise)")
     add_common(perf, geometry=False)
     perf.set_defaults(run=run)

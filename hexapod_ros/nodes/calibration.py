@@ -12,8 +12,10 @@ Services (std_srvs/Trigger; the answer's message is the step's summary, progress
   /hexapod/calibration/accuracy_check    validation poses measured with the platform reflectors
   /hexapod/calibration/pose_test         the ISO 9283 pose test (core.performance.pose_test): P1..P5 of the
                                          largest test cube, `pose_test_cycles` cycles (every second one the
-                                         other way round with `pose_test_alternate`), each measured at rest
-                                         with the platform reflectors; analysed offline by `hexapod performance`
+                                         other way round with `pose_test_alternate`), each approach followed
+                                         by the tracker's continuous mode until `pose_test_stabilisation_window`
+                                         after it (stabilisation, overshoot), each pose measured at rest with
+                                         the platform reflectors; analysed offline by `hexapod performance`
   /hexapod/calibration/path_test         the ISO 9283 path test (core.performance.path_test): `path_test_paths`
                                          (linear, circle, corner) in the test cube's diagonal plane at
                                          `path_test_speeds` x `path_test_rated_speed`, `path_test_cycles`
@@ -84,6 +86,9 @@ class Calibration(Node):
                         "uncertainty well below the repeatability it measures (50 shots: about 1.5 um at the TCP with "
                         "the simulated tracker, against RP targets of 10 um; a tracker at 1 kHz takes them in 50 ms)",
             integer_range=[IntegerRange(from_value=1, to_value=10000, step=1)]))
+        self.declare_parameter("pose_test_stabilisation_window", 1.0, desc(
+            description="s the tracker keeps following each pose-test approach after the pose is reached, in "
+                        "continuous mode, for the stabilisation time and overshoot (0: off)"))
         self.declare_parameter("path_test_paths", ["linear", "circle", "corner"], desc(
             description="paths of the ISO 9283 path test: linear, circle, corner"))
         self.declare_parameter("path_test_speeds", [1.0, 0.5, 0.1], desc(
@@ -197,15 +202,28 @@ class Calibration(Node):
                 return [got[n] for n in names]
         raise StepFailed(f"lost beam on {todo} after {retries} retries")
 
-    def _visit(self, step: str, poses: campaign.CampaignPoses, repeats: int = 0) -> int:
+    def _visit(self, step: str, poses: campaign.CampaignPoses, repeats: int = 0, track: float = 0.0) -> int:
         """Move to each pose, settle, measure the step's targets (`repeats` shots each; 0: the parameter);
-        one event before and after each. Returns the number of measurements taken."""
+        one event before and after each. track > 0: the tracker follows the approach in continuous mode
+        from the move's start until `track` s after the pose is reached (its stabilisation), then
+        measures at rest. Returns the number of measurements taken."""
         n, targets = len(poses.labels), campaign.STEP_TARGETS[step]
+        settle = float(self.get_parameter("settle_time").value)
         for k, label in enumerate(poses.labels):
             p, r = poses.positions[k], poses.rotations[k]
-            self._move(p, r)
-            self._event(step, "pose_reached", k + 1, n, (p, r), label)
-            sleep_on_node_clock(self, float(self.get_parameter("settle_time").value))  # machine time
+            if track > 0:
+                self._set_continuous(True)
+                try:
+                    self._event(step, "approach_started", k + 1, n, (p, r), label)
+                    self._move(p, r)
+                    self._event(step, "pose_reached", k + 1, n, (p, r), label)  # the 'attained pose' signal
+                    sleep_on_node_clock(self, max(track, settle))
+                finally:
+                    self._continuous_off()
+            else:
+                self._move(p, r)
+                self._event(step, "pose_reached", k + 1, n, (p, r), label)
+                sleep_on_node_clock(self, settle)  # machine time
             self._measure_targets(targets, repeats)
             self._event(step, "measured", k + 1, n, (p, r), f"{label}: {len(targets)} targets")
         return n * len(targets)
@@ -253,7 +271,8 @@ class Calibration(Node):
                                           bool(self.get_parameter("pose_test_alternate").value))
         except HexapodError as exc:
             raise StepFailed(str(exc)) from None
-        self._visit(step, poses, int(self.get_parameter("pose_test_repeats").value))
+        self._visit(step, poses, int(self.get_parameter("pose_test_repeats").value),
+                    float(self.get_parameter("pose_test_stabilisation_window").value))
         return {"step": step, "poses": len(poses.labels), "cycles": len(poses.labels) // 5,
                 "cube_centre_mm": (cube.centre * 1e3).tolist(), "cube_side_mm": cube.side * 1e3}
 

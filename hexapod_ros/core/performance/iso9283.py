@@ -11,8 +11,9 @@ Pose characteristics (§7): n attained poses of one commanded pose, reached from
                     AD_p = D̄ - D_c, RD_p = 3 sqrt(Σ (D_j - D̄)^2 / (n - 1)); per axis with the signed
                     components D_xj = x1_j - x2_j
   stabilisation     the time from the first entry into the limit band (radius `band` around the attained
-                    pose) until the pose stays in it; overshoot: the largest distance from the attained pose
-                    after that first entry
+                    pose) until the pose stays in it; overshoot: after that first entry, the largest excursion
+                    past the attained pose along the direction the motion entered the band (0 for an
+                    approach that creeps in)
   drift             dAP = |AP(first cycles) - AP(last cycles)|, dRP likewise (§7.6)
 Path characteristics (§8): n attained paths of one commanded path.
   AT_p = max over the path's points i of |x̄_i - x_ci|, x̄_i the barycentre of the attained paths where
@@ -108,7 +109,7 @@ def distance_characteristics(commanded_1: FloatArray, commanded_2: FloatArray, a
 @dataclass(frozen=True)
 class Stabilisation:
     time: float  # s from the first entry into the band until the pose stays in it (nan: never settles)
-    overshoot: float  # m, largest distance from the attained pose after the first entry
+    overshoot: float  # m, largest excursion past the attained pose (along the entry direction) after the first entry
     attained: FloatArray  # (3,) m
 
 
@@ -130,11 +131,17 @@ def stabilisation(times: FloatArray, positions: FloatArray, band: float, attaine
     if not inside.any():
         return Stabilisation(float("nan"), float("nan"), final)
     first = int(np.argmax(inside))
+    # overshoot: how far the motion carries past the attained pose, along the direction it entered the band
+    before = p[first - 1] if first > 0 else p[0]
+    u = final - before
+    n = float(np.linalg.norm(u))
+    beyond = (p[first:] - final) @ (u / n) if n > 0 else dist[first:]
+    overshoot = float(max(0.0, float(beyond.max())))
     outside_after = np.flatnonzero(~inside[first:])
     settle = first + (int(outside_after[-1]) + 1 if outside_after.size else 0)
     if settle >= len(p):
-        return Stabilisation(float("nan"), float(dist[first:].max()), final)
-    return Stabilisation(float(t[settle] - t[first]), float(dist[first:].max()), final)
+        return Stabilisation(float("nan"), overshoot, final)
+    return Stabilisation(float(t[settle] - t[first]), overshoot, final)
 
 
 @dataclass(frozen=True)

@@ -33,11 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.calibration.data import CampaignData, PointRecord
+from hexapod_ros.core.calibration.data import CampaignData
 from hexapod_ros.core.errors import CalibrationError, RequestError
 from hexapod_ros.core.metrology.targets import REFLECTORS
 from hexapod_ros.core.model.calibrated_model import CalibratedModel
-from hexapod_ros.core.model.rigid import fit_rigid_batch
 from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.core.performance.iso9283 import (
     PathCharacteristics,
@@ -45,7 +44,7 @@ from hexapod_ros.core.performance.iso9283 import (
     path_characteristics,
     path_velocity,
 )
-from hexapod_ros.core.performance.pose_test import IsoTestCube, iso_test_cube
+from hexapod_ros.core.performance.pose_test import IsoTestCube, continuous_positions, iso_test_cube
 from hexapod_ros.core.types import FloatArray
 
 STEP = "path_test"
@@ -239,7 +238,7 @@ def _traversals(data: CampaignData, model: CalibratedModel) -> tuple[list[Traver
                 warnings.append(f"traversal '{ev.label}' is not a test path with waypoints: left out")
                 continue
             lo, hi = np.searchsorted(stamps, st.stamp, "left"), np.searchsorted(stamps, ev.stamp, "right")
-            t, pos, what = _positions(samples[lo:hi], names, refl, model, st.commanded_rotation)
+            t, pos, what = continuous_positions(samples[lo:hi], names, refl, model, st.commanded_rotation)
             if len(t) < 5:
                 warnings.append(f"{ev.label}: {len(t)} continuous samples (the tracker's continuous mode was off?)")
                 continue
@@ -250,27 +249,6 @@ def _traversals(data: CampaignData, model: CalibratedModel) -> tuple[list[Traver
     for label in starts:
         warnings.append(f"{label}: started but not done (cut short): left out")
     return out, measured, warnings
-
-
-def _positions(recs: list[PointRecord], names: tuple[str, ...], refl: FloatArray, model: CalibratedModel,
-               rot_cmd: FloatArray) -> tuple[FloatArray, FloatArray, str]:
-    by_stamp: dict[float, dict[str, FloatArray]] = {}
-    for r in recs:
-        by_stamp.setdefault(round(r.stamp, 6), {})[r.name] = r.point
-    t = np.array(sorted(by_stamp))
-    if len(t) == 0:
-        return t, np.zeros((0, 3)), ""
-    full = [s for s in t if len(by_stamp[s]) == len(names)]
-    if len(refl) >= 3 and len(full) >= 0.9 * len(t):  # a 6-DoF target: the platform pose at each sample
-        tt = np.array(full)
-        meas = np.array([[model.base_frame.apply(by_stamp[s][n][None])[0] for n in names] for s in full])
-        _rot, tr = fit_rigid_batch(refl, meas)
-        return tt, tr, "TCP (6-DoF target: the three reflectors at once)"
-    first = names[0]
-    tt = np.array([s for s in t if first in by_stamp[s]])
-    pts = np.array([model.base_frame.apply(by_stamp[s][first][None])[0] for s in tt])
-    # the TCP's path seen at the reflector: shift the attained points back by the commanded offset
-    return tt, pts - rot_cmd @ refl[0], f"{first} (shifted by its commanded offset from the TCP)"
 
 
 def path_speeds(times: FloatArray, positions: FloatArray, window: float = SPEED_WINDOW) -> tuple[FloatArray, FloatArray]:

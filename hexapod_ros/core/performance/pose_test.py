@@ -24,13 +24,18 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros.core.calibration.campaign import CampaignPoses
-from hexapod_ros.core.calibration.data import CampaignData
+from hexapod_ros.core.calibration.data import CampaignData, PointRecord
 from hexapod_ros.core.errors import CalibrationError, RequestError
 from hexapod_ros.core.metrology.targets import REFLECTORS
 from hexapod_ros.core.model.calibrated_model import CalibratedModel
 from hexapod_ros.core.model.rigid import fit_rigid_batch
 from hexapod_ros.core.motion.guard import Guard
-from hexapod_ros.core.performance.iso9283 import PoseCharacteristics, cube_test_positions, pose_characteristics
+from hexapod_ros.core.performance.iso9283 import (
+    PoseCharacteristics,
+    cube_test_positions,
+    pose_characteristics,
+    stabilisation,
+)
 from hexapod_ros.core.types import FloatArray
 from hexapod_ros.core.workspace.cube import inscribed_cube
 
@@ -115,6 +120,100 @@ class PoseTestResult:
         out["ap_max_mm"] = max(c.ap_p for c in chars) * 1e3 if chars else None
         out["rp_max_mm"] = max(c.rp_l for c in chars) * 1e3 if chars else None
         return out
+
+
+def continuous_positions(recs: list[PointRecord], names: tuple[str, ...], refl: FloatArray, model: CalibratedModel,
+                         rot_cmd: FloatArray) -> tuple[FloatArray, FloatArray, str]:
+    """(times (M,), TCP positions (M, 3) in the model's base frame, what was measured) from the tracker's
+    continuous samples: the fitted platform pose where every sample has the three reflectors (a 6-DoF
+    target), else the first reflector shifted back by its commanded offset from the TCP."""
+    by_stamp: dict[float, dict[str, FloatArray]] = {}
+    for r in recs:
+        by_stamp.setdefault(round(r.stamp, 6), {})[r.name] = r.point
+    t = np.array(sorted(by_stamp))
+    if len(t) == 0:
+        return t, np.zeros((0, 3)), ""
+    full = [s for s in t if len(by_stamp[s]) == len(names)]
+    if len(refl) >= 3 and len(full) >= 0.9 * len(t):  # a 6-DoF target: the platform pose at each sample
+        tt = np.array(full)
+        meas = np.array([[model.base_frame.apply(by_stamp[s][n][None])[0] for n in names] for s in full])
+        _rot, tr = fit_rigid_batch(refl, meas)
+        return tt, tr, "TCP (6-DoF target: the three reflectors at once)"
+    first = names[0]
+    tt = np.array([s for s in t if first in by_stamp[s]])
+    pts = np.array([model.base_frame.apply(by_stamp[s][first][None])[0] for s in tt])
+    return tt, pts - rot_cmd @ refl[0], f"{first} (shifted by its commanded offset from the TCP)"
+
+
+#: m, the limit band of the stabilisation time: above the continuous single shots' noise (about 0.03 mm
+#: RMS at the TCP, 0.065 mm at most over a second of samples, with the simulated tracker)
+STABILISATION_BAND = 0.1e-3
+
+
+def stabilisation_characteristics(data: CampaignData, model: CalibratedModel, band: float = STABILISATION_BAND,
+                                  step: str = STEP) -> dict[str, Any]:
+    """Pose stabilisation time and overshoot (ISO 9283 §7.3-7.4) of every pose-test approach the tracker
+    followed in continuous mode (events approach_started .. pose_reached .. measured), per test pose:
+    the stabilisation times (first entry into the limit band of radius `band` around the attained
+    pose, the mean of the last samples, until it stays), the time from the 'attained pose' signal (the
+    planner's end of motion) until it stays, and the overshoot (after the first entry, the largest
+    excursion past the attained pose along the direction of entry). Empty when the test ran without
+    continuous tracking."""
+    if not (np.isfinite(band) and band > 0):
+        raise RequestError(f"the stabilisation band must be > 0 m, got {band}")
+    refl = model.reflectors
+    names = tuple(REFLECTORS[: len(refl)])
+    samples = sorted((p for p in data.continuous if p.name in names), key=lambda p: p.stamp)
+    if not samples:
+        return {}
+    stamps = np.array([p.stamp for p in samples])
+    per: dict[str, dict[str, list[float]]] = {}
+    start: dict[str, Any] = {}
+    signal: dict[str, float] = {}
+    measured = ""
+    for ev in data.events:
+        if ev.step != step:
+            continue
+        if ev.event == "approach_started":
+            start[ev.label] = ev
+        elif ev.event == "pose_reached" and ev.label in start:
+            signal[ev.label] = ev.stamp
+        elif ev.event == "measured" and ev.label.split(":")[0] in start:
+            label = ev.label.split(":")[0]
+            st = start.pop(label)
+            t_sig = signal.pop(label, None)
+            m = LABEL.match(label)
+            if m is None or t_sig is None:
+                continue
+            lo, hi = np.searchsorted(stamps, st.stamp, "left"), np.searchsorted(stamps, ev.stamp, "right")
+            t, pos, what = continuous_positions(samples[lo:hi], names, refl, model, st.commanded_rotation)
+            if len(t) < 12:
+                continue
+            measured = measured or what
+            s = stabilisation(t, pos, band)
+            row = per.setdefault(m.group(1), {"time_s": [], "after_signal_s": [], "overshoot_mm": []})
+            row["overshoot_mm"].append(s.overshoot * 1e3)
+            row["time_s"].append(s.time)
+            if np.isfinite(s.time):
+                first = float(t[int(np.argmax(np.linalg.norm(pos - s.attained, axis=1) <= band))])
+                row["after_signal_s"].append(max(0.0, first + s.time - t_sig))
+            else:
+                row["after_signal_s"].append(float("nan"))
+    out: dict[str, Any] = {"band_mm": band * 1e3, "measured_point": measured, "poses": {}}
+    for name in POSES:
+        if name not in per:
+            continue
+        times = np.array(per[name]["time_s"])
+        after = np.array(per[name]["after_signal_s"])
+        over = np.array(per[name]["overshoot_mm"])
+        ok = np.isfinite(times)
+        out["poses"][name] = {
+            "approaches": len(times), "never_settled": int((~ok).sum()),
+            "stabilisation_s_mean": float(times[ok].mean()) if ok.any() else None,
+            "stabilisation_s_max": float(times[ok].max()) if ok.any() else None,
+            "after_signal_s_max": float(np.nanmax(after)) if np.isfinite(after).any() else None,
+            "overshoot_mm_max": float(np.nanmax(over)) if np.isfinite(over).any() else None}
+    return out
 
 
 def attained_poses(data: CampaignData, model: CalibratedModel, step: str = STEP
