@@ -28,8 +28,22 @@ def measurements(rclpy_node: Any) -> Iterator[list[Any]]:
 
     got: list[Any] = []
     sub = rclpy_node.create_subscription(TrackerMeasurement, "/tracker/measurements", got.append, 100)
+    _SUBS[id(got)] = sub
     yield got
+    _SUBS.pop(id(got), None)
     rclpy_node.destroy_subscription(sub)
+
+
+#: the fixture's subscriptions, so that a test can wait until the reader has matched the tracker's writer
+_SUBS: dict[int, Any] = {}
+
+
+def _matched(node: Any, got: list[Any]) -> bool:
+    """The measurements' reader has matched a writer (not only seen one in the graph), then settled: a
+    reliable volatile message sent before the match would be lost."""
+    ok = _spin_until(node, lambda: _SUBS[id(got)].get_publisher_count() > 0, 10.0)
+    _spin_until(node, lambda: False, 0.5)  # and the writer's side of the match
+    return ok
 
 
 def _spin_until(node: Any, pred: Any, timeout: float) -> bool:
@@ -55,8 +69,7 @@ def test_file_import_keeps_good_rows_and_names_bad_ones(tmp_path: Path, rclpy_no
         cli = rclpy_node.create_client(ImportPoints, "/tracker/import_file")
         assert cli.wait_for_service(timeout_sec=20.0)
         # the points are published once (volatile): the subscription must be matched both ways first
-        assert _spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/tracker/measurements") > 0, 10.0)
-        _spin_until(rclpy_node, lambda: False, 0.5)
+        assert _matched(rclpy_node, measurements)
         resp = call_service(rclpy_node, cli, ImportPoints.Request(path=str(f), station="S7"), idempotent=False)
         assert resp.success and resp.imported == 2, resp.message
         assert len(resp.errors) == 3
@@ -85,8 +98,7 @@ def test_live_stream_over_tcp(tmp_path: Path, rclpy_node: Any, measurements: lis
     try:
         assert wait_for(lambda: "stream on 127.0.0.1:" in proc.log(), 20.0), proc.log()
         port = int(re.search(r"stream on 127\.0\.0\.1:(\d+)", proc.log()).group(1))  # type: ignore[union-attr]
-        assert _spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/tracker/measurements") > 0, 10.0)
-        _spin_until(rclpy_node, lambda: False, 0.5)  # let the match complete both ways
+        assert _matched(rclpy_node, measurements)
         replies: list[str] = []
         with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
             s.sendall(b"# units: m\nP1 1.0 2.0 3.0\nP2 1.5 abc 3.5\n")

@@ -16,7 +16,7 @@ from hexapod_ros.core.calibration.data import EventRecord, PointRecord, assemble
 from hexapod_ros.core.errors import CalibrationError
 from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, CalibratedModel
 from hexapod_ros.core.model.geometry import HexapodGeometry
-from hexapod_ros.core.model.orientation import tt_to_matrix
+from hexapod_ros.core.model.orientation import rotation_vector_to_matrix, tt_to_matrix
 from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.core.performance.path_test import (
     LABEL,
@@ -45,14 +45,14 @@ def _events(label: str, start: np.ndarray, waypoints: np.ndarray, t0: float, t1:
 
 
 def _samples(times: np.ndarray, tcp: np.ndarray, names: tuple[str, ...], frame: Rigid, rng: np.random.Generator,
-             noise: float) -> list[PointRecord]:
-    """The tracker's continuous samples of the reflectors on a platform at tcp (M, 3) with rotation ROT, in
+             noise: float, rot: np.ndarray = ROT) -> list[PointRecord]:
+    """The tracker's continuous samples of the reflectors on a platform at tcp (M, 3) with rotation rot, in
     the nest frame (the model's base frame maps it to its base frame)."""
     inv = frame.inverse()
     out = []
     for t, p in zip(times, tcp, strict=True):
         for j, name in enumerate(names):
-            x = p + ROT @ REFL[j] + rng.normal(0.0, noise, 3)
+            x = p + rot @ REFL[j] + rng.normal(0.0, noise, 3)
             out.append(PointRecord(float(t), name, inv.apply(x[None])[0], np.eye(3) * noise**2, "continuous"))
     return out
 
@@ -89,7 +89,11 @@ def test_a_straight_path_gives_its_offset_spread_and_speed_error(nominal: Hexapo
         label = f"linear 100% cycle {c} at {v_c * 1e3:g} mm/s"
         assert LABEL.match(label)
         events += _events(label, a, b[None], t[0] - 0.01, t[-1] + 0.01)
-        points += _samples(t, tcp, names, frame, rng, 0.05e-6)  # the tracker at 0.05 um: the construction shows
+        # the 6-DoF target also sees the orientation: off by a constant 0.01 deg about the commanded z, and
+        # by +-0.002 deg about x, alternately
+        rot = ROT @ rotation_vector_to_matrix(np.radians([0.002 if c % 2 else -0.002, 0.0, 0.01])[None])[0] \
+            if six_dof else ROT
+        points += _samples(t, tcp, names, frame, rng, 0.05e-6, rot)  # the tracker at 0.05 um: the construction shows
         t0 = t[-1] + 5.0
     data = assemble_campaign(events, points, "hand-made")
     assert data.poses == [] and len(data.continuous) == len(points)  # continuous samples are no pose's
@@ -101,6 +105,11 @@ def test_a_straight_path_gives_its_offset_spread_and_speed_error(nominal: Hexapo
     assert row["av_percent"] == pytest.approx(2.0, abs=0.05)
     assert abs(row["rv_percent"]) < 0.05 and row["fv_mm_s"] < 0.2
     assert res.measured_point.startswith("TCP") == six_dof
+    if six_dof:  # AT_c the constant 0.01 deg, RT_a 3 S of +-0.002 deg over 4 cycles (S = 0.002 sqrt(4/3))
+        assert row["at_abc_deg"] == pytest.approx([0.0, 0.0, 0.01], abs=2e-5)
+        assert row["rt_abc_deg"][0] == pytest.approx(3 * 0.002 * math.sqrt(4 / 3), rel=0.02)
+    else:
+        assert "at_abc_deg" not in row  # one reflector does not measure orientation
 
 
 def test_a_corner_gives_its_cut_and_its_overshoot(nominal: HexapodGeometry) -> None:

@@ -139,6 +139,9 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     args["calibration"].extend(["-p", f"pose_test_cycles:={pose_test_cycles}"])
     for key, value in _path_test_params(path_test or {}).items():
         args["calibration"].extend(["-p", f"{key}:={value}"])
+    if (path_test or {}).get("six_dof"):  # the tracker follows a 6-DoF target: the three reflectors at once
+        args.setdefault("tracker_ingester", []).extend(
+            ["-p", "continuous_targets:=['platform_reflector_1', 'platform_reflector_2', 'platform_reflector_3']"])
     if "path_test" in steps or "pose_test" in steps:
         # the tracker follows the platform on the move (paths, the pose test's approaches): the simulated
         # cell's truth at the rate of its servo batches (50 Hz; 20 Hz otherwise: at rest nothing needs more)
@@ -216,6 +219,8 @@ def register(sub: Any) -> None:
                       "(default 100,50,10)")
     camp.add_argument("--path-test-rated-speed", type=float, default=150.0, help="the rated TCP speed of the path "
                       "test, mm/s (default 150)")
+    camp.add_argument("--six-dof", action="store_true", help="the tracker follows a six-degree-of-freedom target "
+                      "in continuous mode (the TCP and its orientation on the move) instead of one reflector")
     camp.add_argument("--geometry", metavar="FILE", default="",
                       help="(calibrated) geometry the controller nodes load (default: nominal)")
     camp.add_argument("--as-built", metavar="FILE", default="",
@@ -241,7 +246,7 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"--path-test-speeds must be comma-separated percentages, got '{args.path_test_speeds}'") \
                 from None
         path_test = {"cycles": args.path_test_cycles, "speeds": speeds, "rated_speed": args.path_test_rated_speed * 1e-3,
-                     "paths": [p.strip() for p in args.path_test_paths.split(",") if p.strip()]}
+                     "paths": [p.strip() for p in args.path_test_paths.split(",") if p.strip()], "six_dof": args.six_dof}
         res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics,
                            geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built,
                            namespace=args.namespace, console=args.console, pose_test_cycles=args.pose_test_cycles,

@@ -161,6 +161,10 @@ def _report(tests: list[dict[str, Any]], report_dir: Path, model_path: str) -> P
     return md
 
 
+def _abc(row: dict[str, Any], key: str) -> str:
+    return ", ".join(f"{v:.4f}" for v in row[key]) if key in row else "-"
+
+
 def _path_report(tests: list[dict[str, Any]], report_dir: Path) -> list[str]:
     """The path test's table (AT, RT, CR, CO, AV, RV, FV per path and speed) and deviation plots."""
     import matplotlib.pyplot as plt
@@ -174,14 +178,15 @@ def _path_report(tests: list[dict[str, Any]], report_dir: Path) -> list[str]:
 
     lines = ["# ISO 9283 path test", "",
              "| bag | measured | path | speed (mm/s) | cycles | AT (mm) | RT (mm) | CR (mm) | CO (mm) | AV (%) | RV (%) "
-             "| FV (mm/s) |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| FV (mm/s) | AT a, b, c (deg) | RT a, b, c (deg) |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in done:
         pt = t["path_test"]
         for row in pt["paths"]:
             lines.append(f"| {Path(t['bag']).name} | {pt['measured_point']} | {row['path']} | "
                          f"{row['commanded_speed_mm_s']:.1f} | {row['cycles']} | {f(row, 'at_mm')} | {f(row, 'rt_mm')} | "
                          f"{f(row, 'cr_mm')} | {f(row, 'co_mm')} | {f(row, 'av_percent', '.2f')} | "
-                         f"{f(row, 'rv_percent', '.2f')} | {f(row, 'fv_mm_s', '.3f')} |")
+                         f"{f(row, 'rv_percent', '.2f')} | {f(row, 'fv_mm_s', '.3f')} | {_abc(row, 'at_abc_deg')} | "
+                         f"{_abc(row, 'rt_abc_deg')} |")
     lines.append("")
     for k, t in enumerate(done):
         res = t["_path_result"]
@@ -247,6 +252,9 @@ def run(args: argparse.Namespace) -> int:
                         ("at_mm", "AT", " mm"), ("rt_mm", "RT", " mm"), ("cr_mm", "CR", " mm"), ("co_mm", "CO", " mm"),
                         ("av_percent", "AV", " %"), ("rv_percent", "RV", " %"), ("fv_mm_s", "FV", " mm/s"))
                         if k in row)
+                    if "at_abc_deg" in row:
+                        extra += ("  AT a,b,c " + ", ".join(f"{v:.4f}" for v in row["at_abc_deg"]) + " deg  RT a,b,c "
+                                  + ", ".join(f"{v:.4f}" for v in row["rt_abc_deg"]) + " deg")
                     print(f"    {row['path']:7s} {row['commanded_speed_mm_s']:7.1f} mm/s  {row['cycles']:2d} cycles{extra}")
             for w in t["warnings"]:
                 print(f"  warning: {w}")

@@ -37,14 +37,16 @@ from hexapod_ros.core.calibration.data import CampaignData
 from hexapod_ros.core.errors import CalibrationError, RequestError
 from hexapod_ros.core.metrology.targets import REFLECTORS
 from hexapod_ros.core.model.calibrated_model import CalibratedModel
+from hexapod_ros.core.model.orientation import matrix_to_rotation_vector
 from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.core.performance.iso9283 import (
     PathCharacteristics,
     corner_characteristics,
+    crossings,
     path_characteristics,
     path_velocity,
 )
-from hexapod_ros.core.performance.pose_test import IsoTestCube, continuous_positions, iso_test_cube
+from hexapod_ros.core.performance.pose_test import IsoTestCube, continuous_poses, iso_test_cube
 from hexapod_ros.core.types import FloatArray
 
 STEP = "path_test"
@@ -192,6 +194,7 @@ class Traversal:
     times: FloatArray  # (M,) s
     positions: FloatArray  # (M, 3) m, of the measured point (TCP or reflector), model base frame
     spec: PathSpec  # the commanded path, from the recorded start and waypoints
+    rotations: FloatArray | None = None  # (M, 3, 3) attained, when a 6-DoF target measured them
 
 
 @dataclass
@@ -238,14 +241,14 @@ def _traversals(data: CampaignData, model: CalibratedModel) -> tuple[list[Traver
                 warnings.append(f"traversal '{ev.label}' is not a test path with waypoints: left out")
                 continue
             lo, hi = np.searchsorted(stamps, st.stamp, "left"), np.searchsorted(stamps, ev.stamp, "right")
-            t, pos, what = continuous_positions(samples[lo:hi], names, refl, model, st.commanded_rotation)
+            t, pos, rot, what = continuous_poses(samples[lo:hi], names, refl, model, st.commanded_rotation)
             if len(t) < 5:
                 warnings.append(f"{ev.label}: {len(t)} continuous samples (the tracker's continuous mode was off?)")
                 continue
             measured = measured or what
             out.append(Traversal(m.group(1), float(m.group(2)), int(m.group(3)), float(m.group(4)) * 1e-3,
                                  st.commanded_rotation, t, pos,
-                                 path_spec(m.group(1), st.commanded_position, np.array(wp))))
+                                 path_spec(m.group(1), st.commanded_position, np.array(wp)), rot))
     for label in starts:
         warnings.append(f"{label}: started but not done (cut short): left out")
     return out, measured, warnings
@@ -293,6 +296,8 @@ def path_test_characteristics(data: CampaignData, model: CalibratedModel) -> Pat
                 res.warnings.append(f"{name} {pct:g}%: {exc}")
         else:
             res.warnings.append(f"{name} {pct:g}%: {len(trs)} cycle(s); AT and RT need at least 2")
+        if len(trs) >= 2 and all(t.rotations is not None for t in trs):
+            row.update(_orientation_along(spec, trs))
         if spec.corner is not None:
             cs = [corner_characteristics(*spec.corner, p) for p in paths]
             row.update(cr_mm=max(c.cr for c in cs) * 1e3, co_mm=max(c.co for c in cs) * 1e3)
@@ -304,6 +309,32 @@ def path_test_characteristics(data: CampaignData, model: CalibratedModel) -> Pat
                            mean_speeds_mm_s=(pv.mean_speeds * 1e3).tolist())
         res.rows[(name, pct)] = row
     return res
+
+
+def _orientation_along(spec: PathSpec, trs: list[Traversal]) -> dict[str, Any]:
+    """Orientation path accuracy and repeatability (§8.2-8.3 for a, b, c), from a 6-DoF target: at each
+    commanded point the attained orientation of the sample nearest to where each cycle crosses its normal
+    plane, as a small rotation from the commanded one (rotation vector of R_c^T R, about the commanded
+    frame's x, y, z); AT_abc = the largest |mean| along the path, RT_abc = the largest 3 S."""
+    devs = []
+    for tr in trs:
+        assert tr.rotations is not None
+        x = crossings(spec.commanded, tr.positions, spec.tangents)  # (K, 3)
+        ok = np.all(np.isfinite(x), axis=1)
+        k = np.full(len(x), -1)
+        k[ok] = np.argmin(np.linalg.norm(tr.positions[None] - x[ok][:, None], axis=2), axis=1)
+        dev = np.full((len(x), 3), np.nan)
+        rel = np.einsum("ji,kjl->kil", tr.commanded_rotation, tr.rotations[k[ok]])
+        dev[ok] = matrix_to_rotation_vector(rel)
+        devs.append(dev)
+    d = np.stack(devs)  # (n, K, 3)
+    ok = np.all(np.isfinite(d), axis=(0, 2))
+    if not ok.any():
+        return {}
+    d = d[:, ok]
+    at = np.abs(d.mean(axis=0)).max(axis=0)
+    rt = 3.0 * np.std(d, axis=0, ddof=1).max(axis=0)
+    return {"at_abc_deg": np.degrees(at).tolist(), "rt_abc_deg": np.degrees(rt).tolist()}
 
 
 def _densified(tr: Traversal, factor: int = 4) -> FloatArray:

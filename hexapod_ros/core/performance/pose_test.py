@@ -127,22 +127,30 @@ def continuous_positions(recs: list[PointRecord], names: tuple[str, ...], refl: 
     """(times (M,), TCP positions (M, 3) in the model's base frame, what was measured) from the tracker's
     continuous samples: the fitted platform pose where every sample has the three reflectors (a 6-DoF
     target), else the first reflector shifted back by its commanded offset from the TCP."""
+    t, pos, _rot, what = continuous_poses(recs, names, refl, model, rot_cmd)
+    return t, pos, what
+
+
+def continuous_poses(recs: list[PointRecord], names: tuple[str, ...], refl: FloatArray, model: CalibratedModel,
+                     rot_cmd: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray | None, str]:
+    """`continuous_positions` and the platform rotations (M, 3, 3) when a 6-DoF target measured them
+    (None for one reflector)."""
     by_stamp: dict[float, dict[str, FloatArray]] = {}
     for r in recs:
         by_stamp.setdefault(round(r.stamp, 6), {})[r.name] = r.point
     t = np.array(sorted(by_stamp))
     if len(t) == 0:
-        return t, np.zeros((0, 3)), ""
+        return t, np.zeros((0, 3)), None, ""
     full = [s for s in t if len(by_stamp[s]) == len(names)]
     if len(refl) >= 3 and len(full) >= 0.9 * len(t):  # a 6-DoF target: the platform pose at each sample
         tt = np.array(full)
         meas = np.array([[model.base_frame.apply(by_stamp[s][n][None])[0] for n in names] for s in full])
-        _rot, tr = fit_rigid_batch(refl, meas)
-        return tt, tr, "TCP (6-DoF target: the three reflectors at once)"
+        rot, tr = fit_rigid_batch(refl, meas)
+        return tt, tr, rot, "TCP (6-DoF target: the three reflectors at once)"
     first = names[0]
     tt = np.array([s for s in t if first in by_stamp[s]])
     pts = np.array([model.base_frame.apply(by_stamp[s][first][None])[0] for s in tt])
-    return tt, pts - rot_cmd @ refl[0], f"{first} (shifted by its commanded offset from the TCP)"
+    return tt, pts - rot_cmd @ refl[0], None, f"{first} (shifted by its commanded offset from the TCP)"
 
 
 #: m, the limit band of the stabilisation time: above the continuous single shots' noise (about 0.03 mm
