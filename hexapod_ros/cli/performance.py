@@ -117,11 +117,9 @@ def _report(tests: list[dict[str, Any]], report_dir: Path, model_path: str) -> P
         for t in stab:
             st = t["stabilisation"]
             for name, row in st["poses"].items():
-                def fmt(v: float | None) -> str:
-                    return "-" if v is None else f"{v:.3f}"
                 lines.append(f"| {Path(t['bag']).name} | {name} | {row['approaches']} | {st['band_mm']:g} | "
-                             f"{fmt(row['stabilisation_s_mean'])} / {fmt(row['stabilisation_s_max'])} | "
-                             f"{fmt(row['after_signal_s_max'])} | {fmt(row['overshoot_mm_max'])} | "
+                             f"{_opt(row['stabilisation_s_mean'])} / {_opt(row['stabilisation_s_max'])} | "
+                             f"{_opt(row['after_signal_s_max'])} | {_opt(row['overshoot_mm_max'])} | "
                              f"{row['never_settled']} |")
         lines.append("")
     for k, t in enumerate(tests):
@@ -159,6 +157,11 @@ def _report(tests: list[dict[str, Any]], report_dir: Path, model_path: str) -> P
     md = report_dir / "report.md"
     md.write_text("\n".join(lines) + "\n")
     return md
+
+
+def _opt(v: float | None, unit: str = "") -> str:
+    """A value that may be missing, 3 decimals."""
+    return "-" if v is None else f"{v:.3f}{unit}"
 
 
 def _abc(row: dict[str, Any], key: str) -> str:
@@ -240,11 +243,11 @@ def run(args: argparse.Namespace) -> int:
             if st:
                 print(f"  stabilisation (band {st['band_mm']:g} mm, {st['measured_point']}):")
                 for name, row in st["poses"].items():
-                    def g(v: float | None, unit: str) -> str:
-                        return "-" if v is None else f"{v:.3f}{unit}"
-                    print(f"    {name}  {row['approaches']:3d} approaches  time mean {g(row['stabilisation_s_mean'], ' s')}"
-                          f"  max {g(row['stabilisation_s_max'], ' s')}  after the signal {g(row['after_signal_s_max'], ' s')}"
-                          f"  overshoot {g(row['overshoot_mm_max'], ' mm')}  never settled {row['never_settled']}")
+                    print(f"    {name}  {row['approaches']:3d} approaches"
+                          f"  time mean {_opt(row['stabilisation_s_mean'], ' s')}"
+                          f"  max {_opt(row['stabilisation_s_max'], ' s')}"
+                          f"  after the signal {_opt(row['after_signal_s_max'], ' s')}"
+                          f"  overshoot {_opt(row['overshoot_mm_max'], ' mm')}  never settled {row['never_settled']}")
             if t["path_test"]:
                 print(f"  path test, measured at the {t['path_test']['measured_point']}:")
                 for row in t["path_test"]["paths"]:

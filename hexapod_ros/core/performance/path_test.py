@@ -35,7 +35,6 @@ import numpy as np
 
 from hexapod_ros.core.calibration.data import CampaignData
 from hexapod_ros.core.errors import CalibrationError, RequestError
-from hexapod_ros.core.metrology.targets import REFLECTORS
 from hexapod_ros.core.model.calibrated_model import CalibratedModel
 from hexapod_ros.core.model.orientation import matrix_to_rotation_vector
 from hexapod_ros.core.motion.guard import Guard
@@ -46,7 +45,7 @@ from hexapod_ros.core.performance.iso9283 import (
     path_characteristics,
     path_velocity,
 )
-from hexapod_ros.core.performance.pose_test import IsoTestCube, continuous_poses, iso_test_cube
+from hexapod_ros.core.performance.pose_test import ContinuousSamples, IsoTestCube, iso_test_cube
 from hexapod_ros.core.types import FloatArray
 
 STEP = "path_test"
@@ -216,10 +215,7 @@ class PathTestResult:
 def _traversals(data: CampaignData, model: CalibratedModel) -> tuple[list[Traversal], str, list[str]]:
     """The continuous samples of each complete traversal (path_started .. path_done of one label), as
     positions of the TCP (all three reflectors in one sample: a 6-DoF target) or of the one reflector."""
-    refl = model.reflectors
-    names = tuple(REFLECTORS[: len(refl)])
-    samples = sorted((p for p in data.continuous if p.name in names), key=lambda p: p.stamp)
-    stamps = np.array([p.stamp for p in samples])
+    samples = ContinuousSamples(data, model)
     warnings: list[str] = []
     starts: dict[str, Any] = {}
     waypoints: dict[str, list[FloatArray]] = {}
@@ -240,8 +236,7 @@ def _traversals(data: CampaignData, model: CalibratedModel) -> tuple[list[Traver
             if m is None or not wp:
                 warnings.append(f"traversal '{ev.label}' is not a test path with waypoints: left out")
                 continue
-            lo, hi = np.searchsorted(stamps, st.stamp, "left"), np.searchsorted(stamps, ev.stamp, "right")
-            t, pos, rot, what = continuous_poses(samples[lo:hi], names, refl, model, st.commanded_rotation)
+            t, pos, rot, what = samples.poses(st.stamp, ev.stamp, st.commanded_rotation)
             if len(t) < 5:
                 warnings.append(f"{ev.label}: {len(t)} continuous samples (the tracker's continuous mode was off?)")
                 continue

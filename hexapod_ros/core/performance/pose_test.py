@@ -122,19 +122,31 @@ class PoseTestResult:
         return out
 
 
-def continuous_positions(recs: list[PointRecord], names: tuple[str, ...], refl: FloatArray, model: CalibratedModel,
-                         rot_cmd: FloatArray) -> tuple[FloatArray, FloatArray, str]:
-    """(times (M,), TCP positions (M, 3) in the model's base frame, what was measured) from the tracker's
-    continuous samples: the fitted platform pose where every sample has the three reflectors (a 6-DoF
-    target), else the first reflector shifted back by its commanded offset from the TCP."""
-    t, pos, _rot, what = continuous_poses(recs, names, refl, model, rot_cmd)
-    return t, pos, what
+class ContinuousSamples:
+    """The tracker's continuous-mode samples of the model's reflectors in time order, cut into the windows
+    the events bracket (a path's traversal, a pose's approach)."""
+
+    def __init__(self, data: CampaignData, model: CalibratedModel) -> None:
+        self.model = model
+        self.names = tuple(REFLECTORS[: len(model.reflectors)])
+        self.samples = sorted((p for p in data.continuous if p.name in self.names), key=lambda p: p.stamp)
+        self.stamps = np.array([p.stamp for p in self.samples])
+
+    def __bool__(self) -> bool:
+        return bool(self.samples)
+
+    def poses(self, t0: float, t1: float, rot_cmd: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray | None, str]:
+        """`continuous_poses` of the samples stamped in [t0, t1] s."""
+        lo, hi = np.searchsorted(self.stamps, t0, "left"), np.searchsorted(self.stamps, t1, "right")
+        return continuous_poses(self.samples[lo:hi], self.names, self.model.reflectors, self.model, rot_cmd)
 
 
 def continuous_poses(recs: list[PointRecord], names: tuple[str, ...], refl: FloatArray, model: CalibratedModel,
                      rot_cmd: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray | None, str]:
-    """`continuous_positions` and the platform rotations (M, 3, 3) when a 6-DoF target measured them
-    (None for one reflector)."""
+    """(times (M,), TCP positions (M, 3) in the model's base frame, platform rotations (M, 3, 3) or None,
+    what was measured) from the tracker's continuous samples: the fitted platform pose where every sample
+    has the three reflectors (a 6-DoF target), else the first reflector shifted back by its commanded
+    offset from the TCP (no rotations)."""
     by_stamp: dict[float, dict[str, FloatArray]] = {}
     for r in recs:
         by_stamp.setdefault(round(r.stamp, 6), {})[r.name] = r.point
@@ -169,12 +181,9 @@ def stabilisation_characteristics(data: CampaignData, model: CalibratedModel, ba
     continuous tracking."""
     if not (np.isfinite(band) and band > 0):
         raise RequestError(f"the stabilisation band must be > 0 m, got {band}")
-    refl = model.reflectors
-    names = tuple(REFLECTORS[: len(refl)])
-    samples = sorted((p for p in data.continuous if p.name in names), key=lambda p: p.stamp)
+    samples = ContinuousSamples(data, model)
     if not samples:
         return {}
-    stamps = np.array([p.stamp for p in samples])
     per: dict[str, dict[str, list[float]]] = {}
     start: dict[str, Any] = {}
     signal: dict[str, float] = {}
@@ -193,8 +202,7 @@ def stabilisation_characteristics(data: CampaignData, model: CalibratedModel, ba
             m = LABEL.match(label)
             if m is None or t_sig is None:
                 continue
-            lo, hi = np.searchsorted(stamps, st.stamp, "left"), np.searchsorted(stamps, ev.stamp, "right")
-            t, pos, what = continuous_positions(samples[lo:hi], names, refl, model, st.commanded_rotation)
+            t, pos, _rot, what = samples.poses(st.stamp, ev.stamp, st.commanded_rotation)
             if len(t) < 12:
                 continue
             measured = measured or what

@@ -48,6 +48,25 @@ SIGMA_MAX = math.radians(30.0)
 
 
 @njit(cache=True, fastmath=False)
+def leg_coefficients(px: float, py: float, pz: float, m: FloatArray, a: FloatArray, b: FloatArray,
+                     A: FloatArray, B: FloatArray, C: FloatArray) -> None:
+    """d_i(sigma)^2 = A_i + B_i cos(sigma) + C_i sin(sigma) (6,) at position p, the legs' platform joints
+    rotated by the tilt matrix m (9,) (row-major) and then Rz(sigma): q_i = p - a_i + b_iz m e_z,
+    U_i = m (b_ix, b_iy, 0), V_i = m (-b_iy, b_ix, 0)."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]
+    for i in range(6):
+        bx, by, bz = b[i, 0], b[i, 1], b[i, 2]
+        qx = px - a[i, 0] + bz * m02
+        qy = py - a[i, 1] + bz * m12
+        qz = pz - a[i, 2] + bz * m22
+        ux, uy, uz = bx * m00 + by * m01, bx * m10 + by * m11, bx * m20 + by * m21
+        vx, vy, vz = bx * m01 - by * m00, bx * m11 - by * m10, bx * m21 - by * m20
+        A[i] = qx * qx + qy * qy + qz * qz + (bx * bx + by * by)
+        B[i] = 2.0 * (qx * ux + qy * uy + qz * uz)
+        C[i] = 2.0 * (qx * vx + qy * vy + qz * vz)
+
+
+@njit(cache=True, fastmath=False)
 def _sigma_search(px: float, py: float, pz: float, wx: float, wy: float, a: FloatArray, b: FloatArray,
                   lo: FloatArray, hi: FloatArray, sigma_max: float, n_coarse: int, tol: float,
                   min_width: float) -> tuple[float, float]:
@@ -59,26 +78,18 @@ def _sigma_search(px: float, py: float, pz: float, wx: float, wy: float, a: Floa
     else:
         kx, ky = 1.0, 0.0
     c, s = math.cos(th), math.sin(th)
-    # columns of exp([w]) (Rodrigues with k = (kx, ky, 0))
-    r00, r10, r20 = c + (1 - c) * kx * kx, (1 - c) * kx * ky, -s * ky
-    r01, r11, r21 = (1 - c) * kx * ky, c + (1 - c) * ky * ky, s * kx
-    r02, r12, r22 = s * ky, -s * kx, c
+    # exp([w]) (Rodrigues with k = (kx, ky, 0)), row-major
+    m = np.empty(9)
+    m[0], m[3], m[6] = c + (1 - c) * kx * kx, (1 - c) * kx * ky, -s * ky
+    m[1], m[4], m[7] = (1 - c) * kx * ky, c + (1 - c) * ky * ky, s * kx
+    m[2], m[5], m[8] = s * ky, -s * kx, c
     A = np.empty(6)
     B = np.empty(6)
     C = np.empty(6)
+    leg_coefficients(px, py, pz, m, a, b, A, B, C)
     lip = 0.0
     for i in range(6):
-        bx, by, bz = b[i, 0], b[i, 1], b[i, 2]
-        qx = px - a[i, 0] + bz * r02
-        qy = py - a[i, 1] + bz * r12
-        qz = pz - a[i, 2] + bz * r22
-        ux, uy, uz = bx * r00 + by * r01, bx * r10 + by * r11, bx * r20 + by * r21
-        vx, vy, vz = bx * r01 - by * r00, bx * r11 - by * r10, bx * r21 - by * r20
-        bxy2 = bx * bx + by * by
-        A[i] = qx * qx + qy * qy + qz * qz + bxy2
-        B[i] = 2.0 * (qx * ux + qy * uy + qz * uz)
-        C[i] = 2.0 * (qx * vx + qy * vy + qz * vz)
-        lip = max(lip, math.sqrt(bxy2))
+        lip = max(lip, math.sqrt(b[i, 0] * b[i, 0] + b[i, 1] * b[i, 1]))
 
     def margin(sig: float) -> float:
         cs, sn = math.cos(sig), math.sin(sig)

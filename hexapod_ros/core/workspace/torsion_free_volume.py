@@ -55,7 +55,7 @@ from numba import njit, prange
 from hexapod_ros.core.model.geometry import HexapodGeometry
 from hexapod_ros.core.types import FloatArray
 from hexapod_ros.core.workspace.cell_volume import halfspace_volume, trilinear_bound
-from hexapod_ros.core.workspace.torsion_free import SIGMA_MAX
+from hexapod_ros.core.workspace.torsion_free import SIGMA_MAX, leg_coefficients
 
 #: torsion slopes kept within these bounds (rad per m, rad per rad): larger slopes only loosen C_T
 K_POSITION_MAX = 8.0
@@ -80,24 +80,7 @@ def _leg_coefficients(px: float, py: float, pz: float, th: float, ph: float, a: 
     """d_i(sigma)^2 = A_i + B_i cos(sigma) + C_i sin(sigma) at position p and tilt (theta, phi)."""
     m = np.empty(9)
     m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8] = _tilt_matrix(th, ph)
-    _leg_coefficients_m(px, py, pz, m, a, b, A, B, C)
-
-
-@njit(cache=True)
-def _leg_coefficients_m(px: float, py: float, pz: float, m: FloatArray, a: FloatArray, b: FloatArray,
-                        A: FloatArray, B: FloatArray, C: FloatArray) -> None:
-    """`_leg_coefficients` with the tilt matrix m (9,) (row-major) given."""
-    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8]
-    for i in range(6):
-        bx, by, bz = b[i, 0], b[i, 1], b[i, 2]
-        qx = px - a[i, 0] + bz * m02
-        qy = py - a[i, 1] + bz * m12
-        qz = pz - a[i, 2] + bz * m22
-        ux, uy, uz = m00 * bx + m01 * by, m10 * bx + m11 * by, m20 * bx + m21 * by
-        vx, vy, vz = -m00 * by + m01 * bx, -m10 * by + m11 * bx, -m20 * by + m21 * bx
-        A[i] = qx * qx + qy * qy + qz * qz + bx * bx + by * by
-        B[i] = 2.0 * (qx * ux + qy * uy + qz * uz)
-        C[i] = 2.0 * (qx * vx + qy * vy + qz * vz)
+    leg_coefficients(px, py, pz, m, a, b, A, B, C)
 
 
 @njit(cache=True)
@@ -154,6 +137,24 @@ def _sigma_near(px: float, py: float, pz: float, th: float, ph: float, s_ref: fl
     _leg_coefficients(px, py, pz, th, ph, a, b, A, B, C)
     w = 0.06
     return _best_sigma(A, B, C, lo, hi, max(-sigma_max, s_ref - w), min(sigma_max, s_ref + w), 7, 22)[1]
+
+
+@njit(cache=True)
+def _torsion_and_slopes(c: FloatArray, th: float, ph: float, dx: float, a: FloatArray, b: FloatArray,
+                        lo: FloatArray, hi: FloatArray, sigma_max: float, A: FloatArray, B: FloatArray,
+                        C: FloatArray) -> tuple[float, FloatArray]:
+    """The best torsion at position c and tilt (theta, phi), and its slopes (3,) in position (rad/m, forward
+    differences of dx on the same branch, within K_POSITION_MAX; 0 where the torsion is at its limit)."""
+    _leg_coefficients(c[0], c[1], c[2], th, ph, a, b, A, B, C)
+    _, sc = _best_sigma(A, B, C, lo, hi, -sigma_max, sigma_max, 25)
+    k = np.zeros(3)
+    if abs(sc) < sigma_max - 1e-9:
+        for j in range(3):
+            p = c.copy()
+            p[j] += dx
+            k[j] = (_sigma_near(p[0], p[1], p[2], th, ph, sc, a, b, lo, hi, sigma_max, A, B, C) - sc) / dx
+            k[j] = min(max(k[j], -K_POSITION_MAX), K_POSITION_MAX)
+    return sc, k
 
 
 @njit(cache=True)
@@ -241,17 +242,11 @@ def _cell_inside(c: FloatArray, side: float, X: FloatArray, t: float, a: FloatAr
         n_eval += 1
         thc, phc = 0.5 * (th0 + th1), 0.5 * (ph0 + ph1)
         s_th, s_ph = th1 - th0, ph1 - ph0
-        _leg_coefficients(c[0], c[1], c[2], thc, phc, a, b, A, B, C)
-        _, sc = _best_sigma(A, B, C, lo, hi, -sigma_max, sigma_max, 25)
-        # slopes of the best torsion (forward differences on the same branch)
+        # the best torsion and its slopes in position, then in tilt (forward differences on the same branch)
+        sc, kx = _torsion_and_slopes(c, thc, phc, 0.25 * t, a, b, lo, hi, sigma_max, A, B, C)
         k = np.zeros(5)
+        k[:3] = kx
         if abs(sc) < sigma_max - 1e-9:
-            dx = 0.25 * t
-            for j in range(3):
-                p = c.copy()
-                p[j] += dx
-                k[j] = (_sigma_near(p[0], p[1], p[2], thc, phc, sc, a, b, lo, hi, sigma_max, A, B, C) - sc) / dx
-                k[j] = min(max(k[j], -K_POSITION_MAX), K_POSITION_MAX)
             dth = 0.25 * s_th
             k[3] = (_sigma_near(c[0], c[1], c[2], thc + dth, phc, sc, a, b, lo, hi, sigma_max, A, B, C) - sc) / dth
             dph = 0.25 * s_ph
@@ -313,7 +308,7 @@ def _cell_inside(c: FloatArray, side: float, X: FloatArray, t: float, a: FloatAr
             if r >= U[v] or r > 2.0 * reach:
                 continue
             s_e = base + k[3] * (th1 - thc)
-            _leg_coefficients_m(X[v, 0], X[v, 1], X[v, 2], mats[4], a, b, A, B, C)
+            leg_coefficients(X[v, 0], X[v, 1], X[v, 2], mats[4], a, b, A, B, C)
             f_c, _ = _best_sigma(A, B, C, lo, hi, max(-sigma_max, s_e - 0.04), min(sigma_max, s_e + 0.04), 5, 6)
             if f_c < U[v]:
                 U[v] = f_c
@@ -349,16 +344,7 @@ def _cell_upper(c: FloatArray, side: float, X: FloatArray, t: float, th: float, 
     A = np.empty(6)
     B = np.empty(6)
     C = np.empty(6)
-    _leg_coefficients(c[0], c[1], c[2], th, ph, a, b, A, B, C)
-    _, sc = _best_sigma(A, B, C, lo, hi, -sigma_max, sigma_max, 25)
-    k = np.zeros(3)
-    if abs(sc) < sigma_max - 1e-9:
-        dx = 0.25 * t
-        for j in range(3):
-            p = c.copy()
-            p[j] += dx
-            k[j] = (_sigma_near(p[0], p[1], p[2], th, ph, sc, a, b, lo, hi, sigma_max, A, B, C) - sc) / dx
-            k[j] = min(max(k[j], -K_POSITION_MAX), K_POSITION_MAX)
+    sc, k = _torsion_and_slopes(c, th, ph, 0.25 * t, a, b, lo, hi, sigma_max, A, B, C)
     ext = (abs(k[0]) + abs(k[1]) + abs(k[2])) * 0.5 * side
     dt = (2.0 * (sigma_max + ext)) / (n_tau - 1)
     # a node at the best torsion of the centre: there the smallest piece changes (a crossing of two legs'
