@@ -44,3 +44,13 @@ actuator_errors:           # real = offset + (1 + gain) * commanded; error at 11
 hard_stop_margin: 3.0      # mm of real travel beyond the nominal stroke ends before the mechanical stop
 platform_mass_kg: 2500.0   # platform plus payload
 centre_of_mass: [0.0, 0.0, 150.0]   # mm, platform frame
+settling:                  # each rod rings on its leg after the nut stops (absent: rigid rods)
+  # The leg's share of the platform (platform_mass_kg / 6) on the leg's axial stiffness: 25 Hz is our
+  # estimate for a 2.5 t payload on electric legs (ball screws of about 100 N/um in series with the
+  # joints, frames and floor: platform modes of large motion bases sit in the tens of Hz, above the
+  # ~10 Hz of motion cueing); 3 % damping is bolted steel's (1-5 %). The rod's guide and wiper seals
+  # rub with about 20 N: the rod rests within friction / stiffness = 1.9 um of its nut, and a ring
+  # dies by 4 x that a cycle. Stiff: the planner's jerk-limited profiles barely excite it (README).
+  frequency_hz: 25.0       # Hz, one value or per leg
+  damping_ratio: 0.03      # of critical
+  guide_friction_n: 20.0   # N, Coulomb (stiction equal)

@@ -38,6 +38,45 @@ def encoder_length(x: float, length_map: FloatArray, i: int) -> float:
 
 
 @njit(cache=True, fastmath=False)
+def rod_settle(rod: FloatArray, i: int, x0: float, x1: float, nsub: int, h: float, length_map: FloatArray) -> None:
+    """Leg i's rod over one servo period in which its nut went from x0 to x1 (linearly over the nsub
+    substeps of h s), in place in rod (3, 6) (rows: length, velocity, rest length; see `actuator_step`).
+
+    rest' = play operator of half-width lost_motion / 2 on the nut. Without settling (omega 0) the rod
+    is at rest there. With it the rod is the leg's share of the platform on the leg's axial spring,
+    with structural damping on the spring and the Coulomb friction a of its guide and seals (stiction
+    equal to it) on the rod's own motion:
+
+        r'' = omega^2 (rest - r) + 2 zeta omega (rest' - r') - a sign(r')
+
+    stuck (r' = 0) while |omega^2 (rest - r) + 2 zeta omega rest'| <= a: a ringing rod stops anywhere within
+    a / omega^2 of its rest length, and sooner the larger a is. Semi-implicit Euler per substep."""
+    half = 0.5 * length_map[5, i]
+    w = length_map[6, i]
+    if w == 0.0:
+        rod[2, i] = min(max(rod[2, i], x1 - half), x1 + half)
+        rod[0, i], rod[1, i] = rod[2, i], 0.0
+        return
+    zeta, fa = length_map[7, i], length_map[8, i]
+    r, u, p = rod[0, i], rod[1, i], rod[2, i]
+    for s in range(nsub):
+        xs = x0 + (x1 - x0) * (s + 1) / nsub
+        p_new = min(max(p, xs - half), xs + half)
+        pdot = (p_new - p) / h
+        p = p_new
+        f = w * w * (p - r) + 2.0 * zeta * w * (pdot - u)
+        if u == 0.0:
+            if abs(f) <= fa:
+                continue
+            u = (f - fa * math.copysign(1.0, f)) * h
+        else:
+            u_new = u + (f - fa * math.copysign(1.0, u)) * h
+            u = 0.0 if u_new * u < 0.0 else u_new
+        r += u * h
+    rod[0, i], rod[1, i], rod[2, i] = r, u, p
+
+
+@njit(cache=True, fastmath=False)
 def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: FloatArray, measured: FloatArray,
                   measured_velocity: FloatArray, at_hard_stop: NDArray[np.bool_], x_d: FloatArray, v_d: FloatArray,
                   a_d: FloatArray, load: FloatArray, servo_on: bool, noise: FloatArray, params: FloatArray,
@@ -45,13 +84,17 @@ def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: Flo
     """One servo period of the six actuators, in place (see core.sim.actuator for the model).
 
     params: [m_eff, Kp, Kv, Ki, v_max, F_max, c_viscous, F_coulomb, v_coulomb, dt, substeps,
-    encoder_resolution]; noise (6,) encoder noise of this period, m; length_map (6, 6): `encoder_length`'s
-    rows, then the lost motion (m): the rod (6,), which carries the joint, follows the nut x with that
-    dead band (a play operator: backlash and the screw's friction wind-up)."""
+    encoder_resolution]; noise (6,) encoder noise of this period, m; length_map (9, 6): `encoder_length`'s
+    rows, then the lost motion (m), then the settling: omega (rad/s), zeta, guide friction (m/s^2).
+    rod (3, 6): the rod's length, its velocity and its rest length. The rest length follows the nut x
+    within the lost motion (a play operator: backlash and the screw's friction wind-up); the rod, which
+    carries the joint, is that rest length when omega is 0, else a mass on a spring to it
+    (`rod_settle`)."""
     m, kp, kv, ki, vmax, fmax = params[0], params[1], params[2], params[3], params[4], params[5]
     c, fc, vc, dt, nsub, res = params[6], params[7], params[8], params[9], int(params[10]), params[11]
     h = dt / nsub
     for i in range(6):
+        x0 = x[i]
         if servo_on:
             v_ref = v_d[i] + kp * (x_d[i] - measured[i])
             if v_ref > vmax:
@@ -81,8 +124,7 @@ def actuator_step(x: FloatArray, v: FloatArray, force: FloatArray, integral: Flo
             force[i] = 0.0
             integral[i] = 0.0
             at_hard_stop[i] = False
-        half = 0.5 * length_map[5, i]
-        rod[i] = min(max(rod[i], x[i] - half), x[i] + half)
+        rod_settle(rod, i, x0, x[i], nsub, h, length_map)
         prev = measured[i]
         ideal = encoder_length(x[i], length_map, i) + noise[i]
         measured[i] = np.round(ideal / res) * res
@@ -438,14 +480,15 @@ def warm_up() -> None:
     b = np.ascontiguousarray(np.column_stack([0.8 * np.cos(ang + 0.5), 0.8 * np.sin(ang + 0.5), z6]))
     p = np.array([0.0, 0.0, 1.0])
     rho = np.empty((1, 6))
-    lmap = np.vstack([z6, z6, z6 + 1e-6, z6 + 0.01, z6, z6 + 1e-6])  # offset, gain, periodic, period, phase, play
+    # offset, gain, periodic, period, phase, play, settling omega, zeta, friction
+    lmap = np.vstack([z6, z6, z6 + 1e-6, z6 + 0.01, z6, z6 + 1e-6, z6 + 60.0, z6 + 0.02, z6 + 0.1])
     leg_lengths_tt(p[None].copy(), np.zeros(1), np.zeros(1), np.zeros(1), a, b, rho)
     actuator_step(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_), z6,
                   z6, z6, z6, True, z6, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap, z6 - 1, z6 + 1,
-                  z6.copy())
+                  np.zeros((3, 6)))
     fk_newton_one(rho[0] + 0.01, p, eye, a, b, np.ones(6), p, 10.0, 1e-12, 30, 0, True)
     z16 = np.zeros((1, 6))
     actuator_steps(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_), z16,
                    z16, z16, z6, True, z16, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap, z6 - 1,
-                   z6 + 1, z6.copy(), z16.copy(), z16.copy(), z16.copy(), np.zeros(1))
+                   z6 + 1, np.zeros((3, 6)), z16.copy(), z16.copy(), z16.copy(), np.zeros(1))
     guard_check_one(p, eye, a, b, z6, z6 + 2, a, a, np.ones(4), 1.0, np.zeros(7), np.zeros((5, 6)), np.zeros(5))

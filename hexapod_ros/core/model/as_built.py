@@ -92,6 +92,36 @@ class ThermalDrift:
 
 
 @dataclass
+class Settling:
+    """How each leg's rod settles after its nut stops (as-built `settling`): the leg's share of the
+    platform (platform_mass / 6) on the leg's axial stiffness, a mode of `frequency` (6,) Hz with
+    `damping_ratio` (6,) of structural damping, against the Coulomb friction `guide_friction` (6,) N of
+    the rod's guide and seals (core.kernels.rod_settle). The six legs ring independently: the
+    platform's six coupled modes taken one per leg. A rod rings down by about 4 friction / stiffness a
+    cycle and stops anywhere within friction / stiffness of where the nut put it."""
+
+    frequency: FloatArray  # (6,) Hz
+    damping_ratio: FloatArray  # (6,)
+    guide_friction: FloatArray  # (6,) N
+    leg_mass: float  # kg, the platform's share each leg carries
+
+    @property
+    def stiffness(self) -> FloatArray:
+        """(6,) N/m: the leg's axial stiffness the mode implies."""
+        return np.asarray(self.leg_mass * (2.0 * np.pi * self.frequency) ** 2)
+
+    @property
+    def friction_band(self) -> FloatArray:
+        """(6,) m: how far from its rest length a rod can stick (friction / stiffness)."""
+        return np.asarray(self.guide_friction / self.stiffness)
+
+    @property
+    def kernel_rows(self) -> FloatArray:
+        """(3, 6): omega (rad/s), zeta, friction acceleration (m/s^2), the actuator kernel's rows."""
+        return np.vstack([2.0 * np.pi * self.frequency, self.damping_ratio, self.guide_friction / self.leg_mass])
+
+
+@dataclass
 class AsBuiltCell:
     """Nominal model (what the controller believes) and truth (what the machine is)."""
 
@@ -106,6 +136,7 @@ class AsBuiltCell:
     #: (6,) m, each actuator's lost motion (backlash and the screw's friction wind-up): the rod follows the
     #: nut, which the encoder measures, within this dead band; None: none
     lost_motion: FloatArray | None = None
+    settling: Settling | None = None  # the rods' ringing after a stop; None: rods rigid on their nuts
 
     def leg_growth(self, t: float) -> float:
         """Relative growth of every leg at t (s since the machine started); 0 without thermal drift."""
@@ -211,6 +242,7 @@ def _as_built_from_dict(data: Any, p: Path, nominal_path: str | Path | None,
         if lost_motion is not None and not np.all((lost_motion >= 0) & (lost_motion <= 1e-3)):
             raise GeometryError(f"lost_motion: each leg's must be in [0, 1] mm, got {(lost_motion / scale).tolist()} "
                                 f"{unit}")
+        settling = _settling(data.get("settling"), float(data.get("platform_mass_kg", 2500.0)))
         true = make_geometry(f"{nominal.name} (as built, simulated)", nominal.base_joints + da,
                              nominal.platform_joints + db, nominal.stroke_min, nominal.stroke_max, source=str(p))
         margin = float(data.get("hard_stop_margin", 3.0)) * scale
@@ -222,7 +254,7 @@ def _as_built_from_dict(data: Any, p: Path, nominal_path: str | Path | None,
     except GeometryError as exc:
         raise GeometryError(f"as-built file '{p}': {exc}") from None
     return AsBuiltCell(nominal, true, ActuatorErrors(offset, gain, amp, period, phase), margin, mass, com,
-                       str(p.resolve()), thermal, lost_motion)
+                       str(p.resolve()), thermal, lost_motion, settling)
 
 
 def _thermal(data: Any) -> ThermalDrift | None:
@@ -252,6 +284,35 @@ def _thermal(data: Any) -> ThermalDrift | None:
         raise GeometryError(f"thermal.profile_c: temperatures more than 30 K from reference_c {reference}: "
                             f"{prof[:, 1].tolist()}")
     return ThermalDrift(expansion, reference, prof[:, 0].copy(), prof[:, 1].copy())
+
+
+#: the settling mode's frequency range, Hz: below, no machine; above, the servo's 1 kHz (500 Hz at the
+#: slowest) substeps no longer resolve it
+SETTLING_FREQUENCY_RANGE = (0.5, 150.0)
+
+
+def _settling(data: Any, platform_mass: float) -> Settling | None:
+    """`settling` (optional): frequency_hz, damping_ratio, guide_friction_n; each one value or per leg.
+    Absent: rigid rods."""
+    if data is None:
+        return None
+    keys = {"frequency_hz", "damping_ratio", "guide_friction_n"}
+    if not isinstance(data, dict) or set(data) != keys:
+        got = sorted(data) if isinstance(data, dict) else repr(data)
+        raise GeometryError(f"settling: expected a mapping with exactly {sorted(keys)}, got {got}")
+    freq = _per_leg_or_one(data["frequency_hz"], "settling.frequency_hz", 1.0)
+    zeta = _per_leg_or_one(data["damping_ratio"], "settling.damping_ratio", 1.0)
+    friction = _per_leg_or_one(data["guide_friction_n"], "settling.guide_friction_n", 1.0)
+    lo, hi = SETTLING_FREQUENCY_RANGE
+    if not np.all((freq >= lo) & (freq <= hi)):
+        raise GeometryError(f"settling.frequency_hz: each leg's must be in [{lo}, {hi}] Hz, got {freq.tolist()}")
+    if not np.all((zeta >= 0) & (zeta <= 2)):
+        raise GeometryError(f"settling.damping_ratio: each leg's must be in [0, 2], got {zeta.tolist()}")
+    if not np.all((friction >= 0) & (friction <= 1e4)):
+        raise GeometryError(f"settling.guide_friction_n: each leg's must be in [0, 10000] N, got {friction.tolist()}")
+    if not (np.isfinite(platform_mass) and platform_mass > 0):
+        raise GeometryError(f"settling: needs platform_mass_kg > 0 (the mass that rings), got {platform_mass}")
+    return Settling(freq, zeta, friction, platform_mass / 6.0)
 
 
 def _per_leg_or_one(data: Any, what: str, scale: float) -> FloatArray:

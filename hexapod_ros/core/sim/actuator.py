@@ -93,7 +93,10 @@ class ActuatorBank:
 
     def __init__(self, params: ActuatorParams, errors: ActuatorErrors, hard_stop_min: FloatArray,
                  hard_stop_max: FloatArray, initial_real: FloatArray, servo_period: float,
-                 rng: np.random.Generator | None = None, lost_motion: FloatArray | None = None) -> None:
+                 rng: np.random.Generator | None = None, lost_motion: FloatArray | None = None,
+                 settling: FloatArray | None = None) -> None:
+        """lost_motion (6,) m; settling (3, 6): omega (rad/s), zeta, friction acceleration (m/s^2) per leg
+        (core.model.as_built.Settling.kernel_rows); None: no lost motion, rigid rods."""
         if not (np.isfinite(servo_period) and 0 < servo_period <= 0.01):
             raise ConfigurationError(f"servo_period must be in (0, 0.01] s, got {servo_period!r}")
         self.p = params
@@ -115,15 +118,22 @@ class ActuatorBank:
         self.measured_velocity = np.zeros(6)
         self.at_hard_stop = np.zeros(6, dtype=np.bool_)
         play = np.zeros(6) if lost_motion is None else np.asarray(lost_motion, dtype=np.float64)
-        self._length_map = np.ascontiguousarray(np.vstack([errors.length_map, play[None]]), dtype=np.float64)
-        #: the rods' real lengths (6,), m: the nut's (x) within the lost motion, which carries the joints
-        self.rod = self.x.copy()
+        settle = np.zeros((3, 6)) if settling is None else np.asarray(settling, dtype=np.float64).reshape(3, 6)
+        self._length_map = np.ascontiguousarray(np.vstack([errors.length_map, play[None], settle]), dtype=np.float64)
+        #: (3, 6): the rods' real lengths (m), their velocities (m/s) and their rest lengths (m: the nut's, x,
+        #: within the lost motion); the rods carry the joints (core.kernels.rod_settle)
+        self.rod_state = np.ascontiguousarray(np.vstack([self.x, np.zeros(6), self.x]))
         self._kernel_params = np.array([self._m, params.position_gain, self._kv, self._ki, params.max_velocity,
                                         params.max_force, params.viscous_friction, params.coulomb_friction,
                                         params.coulomb_velocity, self.dt, float(params.substeps),
                                         params.encoder_resolution])
         self._noise = np.zeros((0, 6))
         self._noise_k = 0
+
+    @property
+    def rod(self) -> FloatArray:
+        """The rods' real lengths (6,), m: what carries the joints."""
+        return np.asarray(self.rod_state[0])
 
     def set_params(self, params: ActuatorParams) -> None:
         """New drive gains and limits at run time (the controller's tuning). Bumpless: the integral
@@ -166,7 +176,7 @@ class ActuatorBank:
                       self.at_hard_stop, np.ascontiguousarray(x_d, dtype=np.float64),
                       np.ascontiguousarray(v_d, dtype=np.float64), np.ascontiguousarray(a_d, dtype=np.float64),
                       np.ascontiguousarray(load, dtype=np.float64), bool(servo_on), self._noise[self._noise_k],
-                      self._kernel_params, self._length_map, self.stop_min, self.stop_max, self.rod)
+                      self._kernel_params, self._length_map, self.stop_min, self.stop_max, self.rod_state)
         self._noise_k += 1
 
     def steps(self, x_d: FloatArray, v_d: FloatArray, a_d: FloatArray, load: FloatArray, servo_on: bool
@@ -189,7 +199,7 @@ class ActuatorBank:
         done = actuator_steps(self.x, self.v, self.force, self.integral, self.measured, self.measured_velocity,
                               self.at_hard_stop, x_d, v_d, a_d, np.ascontiguousarray(load, dtype=np.float64),
                               bool(servo_on), noise, self._kernel_params, self._length_map, self.stop_min,
-                              self.stop_max, self.rod, meas, vel, frc, err)
+                              self.stop_max, self.rod_state, meas, vel, frc, err)
         if done < n:
             self._noise_k = max(0, self._noise_k - (n - done))  # noise not used stays for the next period
         if done >= 2:
@@ -202,6 +212,7 @@ class ActuatorBank:
         p = self.p
         if self._noise_k >= self._noise.shape[0]:
             self._draw_noise()
+        x_start = self.x.copy()
         if servo_on:
             v_ref = np.clip(v_d + p.position_gain * (x_d - self.measured), -p.max_velocity, p.max_velocity)
             ev = v_ref - self.measured_velocity
@@ -228,14 +239,33 @@ class ActuatorBank:
             self.force = np.zeros(6)
             self.integral = np.zeros(6)
             self.at_hard_stop = np.zeros(6, dtype=bool)
-        half = 0.5 * self._length_map[5]
-        self.rod = np.minimum(np.maximum(self.rod, self.x - half), self.x + half)
+        self._settle_reference(x_start)
         self._prev_measured = self.measured
         ideal = self.errors.commanded_from_real(self.x) + self._noise[self._noise_k]
         self._noise_k += 1
         res = self.p.encoder_resolution
         self.measured = np.round(ideal / res) * res
         self.measured_velocity = (self.measured - self._prev_measured) / self.dt
+
+    def _settle_reference(self, x_start: FloatArray) -> None:
+        """The rods over the period just run, in numpy (core.kernels.rod_settle's twin)."""
+        lm, n = self._length_map, self.p.substeps
+        half, w, zeta, fa = 0.5 * lm[5], lm[6], lm[7], lm[8]
+        r, u, rest = (self.rod_state[k].copy() for k in range(3))
+        h = self.dt / n
+        rigid = w == 0.0
+        for s in range(n):
+            nut = x_start + (self.x - x_start) * (s + 1) / n
+            rest_new = np.clip(rest, nut - half, nut + half)
+            f = w**2 * (rest_new - r) + 2.0 * zeta * w * ((rest_new - rest) / h - u)
+            rest = rest_new
+            stuck = (u == 0.0) & (np.abs(f) <= fa)
+            direction = np.where(u == 0.0, np.sign(f), np.sign(u))
+            u_new = u + (f - fa * direction) * h
+            u_new = np.where((u != 0.0) & (u_new * u < 0.0), 0.0, u_new)
+            u = np.where(stuck, 0.0, u_new)
+            r = r + u * h
+        self.rod_state[:] = np.where(rigid, np.vstack([rest, np.zeros(6), rest]), np.vstack([r, u, rest]))
 
     def _draw_noise(self) -> None:
         """Encoder noise for the next periods, drawn in blocks (one generator call per second of servo)."""

@@ -144,7 +144,8 @@ class SimulatedDriver:
         start = self.home_lengths if initial_lengths is None else np.asarray(initial_lengths, dtype=np.float64)
         self.bank = ActuatorBank(actuator or ActuatorParams(), cell.actuator_errors, cell.hard_stop_min,
                                  cell.hard_stop_max, cell.actuator_errors.real_from_commanded(start), self.dt,
-                                 np.random.default_rng(seed), cell.lost_motion)
+                                 np.random.default_rng(seed), cell.lost_motion,
+                                 None if cell.settling is None else cell.settling.kernel_rows)
         self.state = DriveState.DISABLED
         self.fault = ""
         self.time = 0.0
@@ -179,8 +180,9 @@ class SimulatedDriver:
 
     @property
     def real_lengths(self) -> FloatArray:
-        """Joint-centre to joint-centre lengths (6,) m now: the rods' (the nuts' within the lost motion),
-        grown by the cell's temperature (as-built `lost_motion`, `thermal`; the encoders see neither)."""
+        """Joint-centre to joint-centre lengths (6,) m now: the rods' (the nuts' within the lost motion, ringing
+        after a stop), grown by the cell's temperature (as-built `lost_motion`, `settling`, `thermal`; the
+        encoders see none of them)."""
         if self.cell.thermal is None:
             return self.bank.rod
         if self._t_start is None:
