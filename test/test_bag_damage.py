@@ -80,7 +80,7 @@ def _raw_records(bag: Path) -> tuple[set[tuple[Any, ...]], set[tuple[Any, ...]],
     from hexapod_ros.bag.campaign_reader import _records, _scanned_messages
 
     messages, notes, _info = _scanned_messages(bag)
-    events, points, _n = _records(iter(messages))
+    events, points, _temps, _n = _records(iter(messages))
     ev = {(e.stamp, e.step, e.event, e.index, e.label, e.commanded_position.tobytes(), e.commanded_rotation.tobytes(),
            e.commanded_legs.tobytes()) for e in events}
     pts = {(p.stamp, p.name, p.point.tobytes(), p.covariance.tobytes()) for p in points}

@@ -73,6 +73,8 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
                 assert msg.registered and np.isfinite(msg.point_base.x)
         elif topic == "/hexapod/calibration/events":
             events.append((msg.step, msg.event, msg.index, msg.total))
+        elif topic == "/hexapod/cell_temperature":  # the default machine has no thermal profile: 20 deg C
+            assert msg.temperature == 20.0 and msg.header.stamp.sec > 0
     # 9 base poses x 6 leg balls; 11 platform poses + 3 actuator levels for rod balls
     assert names["leg_1_ball"] >= 9 + 3 and names["rod_6_ball"] >= 11 + 3
     assert names["platform_reflector"] >= 3 * (11 + 3 + 3)
@@ -80,6 +82,7 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
     # the motion goes as segments handed over ahead (about 2 a second), the joint states at 100 Hz
     assert counts["/hexapod/joint_states"] > 1000 and counts["/hexapod/planner/trajectory"] > 40
     assert counts["/hexapod/guard/safety_state"] >= 1 and counts["/hexapod/driver/state"] > 100
+    assert counts["/hexapod/cell_temperature"] > 60  # 1 Hz over a campaign of minutes
     for step in STEPS:
         assert (step, "started", 0, 0) in events and (step, "completed", 0, 0) in events
     assert ("base_joints", "measured", 9, 9) in events and ("accuracy_check", "measured", 3, 3) in events
@@ -125,6 +128,10 @@ def test_the_calibrated_model_in_the_controller_makes_the_commanded_pose_the_rea
     code, cal = _hexapod("calibrate", str(bag), "--out", str(model), cwd=tmp_path)
     assert code == 0, cal.get("errors")
     assert cal["accuracy"]["before (nominal model)"]["position_rms_mm"] > 1.0
+    # the bag has the cell's temperature at every pose: the model is temperature-compensated (auto), and the
+    # nodes below run it scaled by the driver's 20 deg C (a factor of 1)
+    from hexapod_ros.core.model.calibrated_model import load_calibrated
+    assert load_calibrated(model).thermal is not None
     code, ver = _hexapod("campaign", "--bag-dir", str(tmp_path), "--run-id", "verify", "--geometry", str(model),
                          "--steps", "register_station,accuracy_check", "--validation-poses", "3", cwd=tmp_path)
     assert code == 0 and ver["ok"], ver

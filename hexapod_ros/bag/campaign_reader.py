@@ -1,7 +1,8 @@
 """Read a recorded calibration campaign from a bag into core.calibration.data.CampaignData.
 
-Topics: /hexapod/calibration/events (CalibrationEvent) and /tracker/measurements
-(TrackerMeasurement, the valid and registered ones, base frame). The bag is read chunk by chunk
+Topics: /hexapod/calibration/events (CalibrationEvent), /tracker/measurements
+(TrackerMeasurement, the valid and registered ones, base frame) and /hexapod/cell_temperature
+(sensor_msgs/Temperature, each pose's cell temperature; optional). The bag is read chunk by chunk
 (bag.mcap_scan: every whole chunk whose CRC holds, wherever the damage is; a cut bag up to the cut)
 and decoded with rosbags' type store; what could not be read is named in the result's warnings and
 sets `partial`: the analysis then gives the results of the steps that are complete in what is left.
@@ -25,11 +26,13 @@ from .store import make_typestore
 #: the campaign's topics, in the root namespace; a cell run in a namespace records them under it
 EVENTS = "/hexapod/calibration/events"
 MEASUREMENTS = "/tracker/measurements"
-TOPICS = [EVENTS, MEASUREMENTS]
+TEMPERATURE = "/hexapod/cell_temperature"  # sensor_msgs/Temperature: each pose's cell temperature
+TOPICS = [EVENTS, MEASUREMENTS, TEMPERATURE]
 
 
 def campaign_topic(topic: str) -> str:
-    """EVENTS or MEASUREMENTS for their names in any namespace ('/cell_a/tracker/measurements'), else ''."""
+    """EVENTS, MEASUREMENTS or TEMPERATURE for their names in any namespace ('/cell_a/tracker/measurements'),
+    else ''."""
     return next((t for t in TOPICS if topic == t or topic.endswith(t)), "")
 
 
@@ -37,13 +40,19 @@ def _stamp(header: Any) -> float:
     return float(header.stamp.sec) + float(header.stamp.nanosec) * 1e-9
 
 
-def _records(messages: Iterator[tuple[str, int, Any]]) -> tuple[list[EventRecord], list[PointRecord], int]:
+def _records(messages: Iterator[tuple[str, int, Any]]
+             ) -> tuple[list[EventRecord], list[PointRecord], list[tuple[float, float]], int]:
     events: list[EventRecord] = []
     points: list[PointRecord] = []
+    temperatures: list[tuple[float, float]] = []
     n = 0
     for topic, _t, msg in messages:
-        n += 1
         kind = campaign_topic(topic)
+        if kind == TEMPERATURE:
+            if np.isfinite(msg.temperature):
+                temperatures.append((_stamp(msg.header), float(msg.temperature)))
+            continue
+        n += 1
         if kind == EVENTS:
             o = msg.commanded_pose.orientation
             q = np.array([o.x, o.y, o.z, o.w])
@@ -57,7 +66,7 @@ def _records(messages: Iterator[tuple[str, int, Any]]) -> tuple[list[EventRecord
             points.append(PointRecord(_stamp(msg.header), str(msg.name), np.array([pb.x, pb.y, pb.z]),
                                       np.asarray(msg.covariance_base, dtype=np.float64).reshape(3, 3),
                                       str(msg.source)))
-    return events, points, n
+    return events, points, temperatures, n
 
 
 def _scanned_messages(path: Path) -> tuple[list[tuple[str, int, Any]], list[str], list[str]]:
@@ -98,13 +107,14 @@ def read_campaign(path: str | Path) -> CampaignData:
     if not p.exists():
         raise BagError(f"bag '{p}' does not exist")
     messages, notes, info = _scanned_messages(p)
-    events, points, n = _records(iter(messages))
+    events, points, temperatures, n = _records(iter(messages))
     if n == 0:
         why = "; ".join(notes) or "no messages on the campaign topics"
         raise BagError(f"bag '{p}' has no readable calibration events or tracker measurements ({why})")
     if not events:
         raise BagError(f"bag '{p}' holds no calibration events ({EVENTS}): not a calibration campaign")
-    data = assemble_campaign(events, points, str(p))
+    temps = np.array(temperatures, dtype=np.float64).reshape(-1, 2)
+    data = assemble_campaign(events, points, str(p), (temps[:, 0], temps[:, 1]) if len(temps) else None)
     data.warnings[:0] = info
     if notes:
         data.partial = True

@@ -59,6 +59,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
     from hexapod_ros.bag.campaign_reader import read_campaign
     from hexapod_ros.cli.calibration_report import write_outputs
     from hexapod_ros.core.calibration.pipeline import run_calibration
+    from hexapod_ros.core.calibration.thermal import compensation_for
     from hexapod_ros.core.model.as_built import load_as_built
 
     t0 = time.perf_counter()
@@ -69,7 +70,12 @@ def run_calibrate(args: argparse.Namespace) -> int:
     except (BagError, GeometryError) as exc:
         return _fail(args, str(exc))
     bag = str(Path(args.bag))
-    out = run_calibration(data, nominal, info={"bag": bag}, truth=truth, actuator_fit=args.actuator_fit)
+    try:
+        thermal = compensation_for(data, args.temperature_compensation, args.expansion_per_kelvin)
+        out = run_calibration(data, nominal, info={"bag": bag}, truth=truth, actuator_fit=args.actuator_fit,
+                              thermal=thermal)
+    except CalibrationError as exc:
+        return _fail(args, str(exc))
     geometry_out = Path(args.out) if args.out else Path(str(Path(args.bag)).rstrip("/") + "-calibrated.yaml")
     try:
         res = write_outputs(out, geometry_out if out.models else None, Path(args.report) if args.report else None,
@@ -122,6 +128,12 @@ def register(sub: Any) -> None:
     cal.add_argument("--actuator-fit", choices=["all", "levels"], default="all",
                      help="direct method's offset and gain fit: every identification pose with the platform measured "
                      "(default) or the 8/50/92 %% stroke levels only, as the paper")
+    cal.add_argument("--temperature-compensation", choices=["auto", "on", "off"], default="auto",
+                     help="fit a temperature-compensated model (lengths at 20 deg C; the controller scales them by "
+                     "/hexapod/cell_temperature): on, off, or auto (default: on when the bag has the cell's temperature "
+                     "at every pose)")
+    cal.add_argument("--expansion-per-kelvin", type=float, default=11.7e-6, metavar="1/K",
+                     help="the legs' linear expansion for the compensation (default steel's 11.7e-6 1/K)")
     cal.add_argument("--truth", metavar="AS_BUILT", help="as-built cell YAML of a simulated campaign: compare with the truth")
     add_common(cal)
     cal.set_defaults(run=run_calibrate)

@@ -153,6 +153,7 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
     from hexapod_ros.cli.calibration_report import write_outputs
     from hexapod_ros.cli.campaign import run_campaign
     from hexapod_ros.core.calibration.pipeline import run_calibration
+    from hexapod_ros.core.calibration.thermal import compensation_for
     from hexapod_ros.core.calibration.validation import commanded_vs_measured
     from hexapod_ros.core.errors import BagError, CalibrationError
     from hexapod_ros.core.model.as_built import load_as_built
@@ -167,7 +168,8 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
         nominal = load_geometry(default_geometry_file())
         truth_file = campaign.get("as_built") or str(config_dir() / "as_built_sim.yaml")
         cal = run_calibration(data, nominal, info={"bag": str(bag)},
-                              truth=load_as_built(truth_file, geometry_dir=config_dir()))
+                              truth=load_as_built(truth_file, geometry_dir=config_dir()),
+                              thermal=compensation_for(data))
         geometry_out = bag.with_name(bag.name + "-calibrated.yaml")
         summary = write_outputs(cal, geometry_out, bag.with_name(bag.name + "-report"), None, str(bag))
     except (BagError, CalibrationError, GeometryError) as exc:

@@ -50,6 +50,7 @@ from hexapod_ros.core.errors import HexapodError
 from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.nodes.common import (
     declare_base_frame_id,
+    follow_cell_temperature,
     load_model,
     make_action_client,
     run_node,
@@ -108,7 +109,8 @@ class Calibration(Node):
         self.declare_parameter("max_angular_velocity", 0.3, desc(description="rad/s of the campaign moves"))
         self.declare_parameter("move_path_tolerance", 0.002, desc(
             description="m, leg tracking error that aborts a campaign move (measurements are taken at rest)"))
-        self._model = load_model(str(self.get_parameter("geometry_file").value))
+        self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
+        self._model = load_model(str(self.get_parameter("geometry_file").value), self._cell_temperature)
         self._guard = Guard(self._model.kin)
         self._run_id = str(self.get_parameter("run_id").value) or time.strftime("campaign-%Y%m%d-%H%M%S", time.gmtime())
         self._busy = threading.Lock()

@@ -14,9 +14,20 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError
-from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, load_calibrated
+from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, ThermalCompensation, load_calibrated
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.resources import default_geometry_file
+
+#: the cell's temperature (sensor_msgs/Temperature, deg C): joint_driver_sim's sensor on the legs; a
+#: temperature-compensated model (thermal_compensation) scales its legs by it
+CELL_TEMPERATURE_TOPIC = "hexapod/cell_temperature"
+
+
+@dataclass
+class CellTemperature:
+    """The newest reading of the cell's temperature, deg C (None: none yet), shared by a node's models."""
+
+    value: float | None = None
 
 
 @dataclass
@@ -31,14 +42,26 @@ class Model:
     kin: Kinematics
     path: Path
     actuators: ActuatorCorrection = field(default_factory=ActuatorCorrection.none)
+    #: a temperature-compensated model's compensation, and the reading it scales by (until the first
+    #: reading: the lengths as calibrated, at the reference temperature)
+    thermal: ThermalCompensation | None = None
+    temperature: CellTemperature = field(default_factory=CellTemperature)
+
+    def _factor(self) -> float:
+        t = self.temperature.value
+        return 1.0 if self.thermal is None or t is None else float(self.thermal.factor(t))
 
     def command(self, real: np.ndarray) -> np.ndarray:
-        """Actuator lengths (..., 6) m for real lengths."""
-        return real if self.actuators.is_identity else self.actuators.command(real)
+        """Actuator lengths (..., 6) m for real lengths (at the cell's temperature, when compensated)."""
+        f = self._factor()
+        r = real if f == 1.0 else np.asarray(real) / f
+        return r if self.actuators.is_identity else self.actuators.command(r)
 
     def real(self, command: np.ndarray) -> np.ndarray:
-        """Real lengths (..., 6) m of actuator lengths."""
-        return command if self.actuators.is_identity else self.actuators.real(command)
+        """Real lengths (..., 6) m of actuator lengths (at the cell's temperature, when compensated)."""
+        r = command if self.actuators.is_identity else self.actuators.real(command)
+        f = self._factor()
+        return r if f == 1.0 else np.asarray(r) * f
 
     @property
     def calibrated(self) -> bool:
@@ -74,16 +97,34 @@ def declare_base_frame_id(node: Any) -> str:
     return value
 
 
-def load_model(path: str) -> Model:
+def follow_cell_temperature(node: Any) -> CellTemperature:
+    """Subscribe `node` to the cell's temperature (CELL_TEMPERATURE_TOPIC, latched or not); the
+    holder to pass to load_model, so that every model the node loads scales by the newest reading."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Temperature
+
+    holder = CellTemperature()
+
+    def on_temperature(msg: Any) -> None:
+        if np.isfinite(msg.temperature) and -50.0 <= msg.temperature <= 150.0:
+            holder.value = float(msg.temperature)
+
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_subscription(Temperature, CELL_TEMPERATURE_TOPIC, on_temperature, qos)
+    return holder
+
+
+def load_model(path: str, temperature: CellTemperature | None = None) -> Model:
     """Load a geometry file (empty = nominal MOOG 5000E; a calibrated one with its actuator
-    corrections) into a kinematics model; GeometryError on refusal."""
+    corrections, and its thermal compensation scaled by `temperature`'s readings) into a kinematics
+    model; GeometryError on refusal."""
     p = Path(path) if path else default_geometry_file()
     cal = load_calibrated(p)
     try:
         kin = Kinematics(cal.geometry)
     except HexapodError as exc:
         raise GeometryError(f"geometry file '{p}': {exc}") from None
-    return Model(kin, p.resolve(), cal.actuators)
+    return Model(kin, p.resolve(), cal.actuators, cal.thermal, temperature or CellTemperature())
 
 
 # Services: requests and answers kept deep. rclpy's default service QoS keeps the last 10 requests,

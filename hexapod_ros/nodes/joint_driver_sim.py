@@ -18,6 +18,8 @@ Topics (SI):
                                    motor forces (N) at `joint_state_rate`
   out /hexapod/driver/state        hexapod_interfaces/msg/DriverState (TRANSIENT_LOCAL)
   out /hexapod/sim/ground_truth    hexapod_interfaces/msg/GroundTruth (simulated instruments only)
+  out /hexapod/cell_temperature    sensor_msgs/Temperature (deg C, as the message defines it), 1 Hz: the
+                                   cell's sensor on the legs (the as-built thermal profile; without one 20)
   out /diagnostics
 Services (std_srvs/Trigger): /hexapod/driver/enable, disable, stop, home.
 """
@@ -39,7 +41,7 @@ from hexapod_interfaces.msg import DriverState, GroundTruth, LegTrajectorySegmen
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, RequestError
@@ -49,6 +51,7 @@ from hexapod_ros.core.motion.leg_trajectory import LegSegment
 from hexapod_ros.core.sim.actuator import ActuatorParams
 from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
 from hexapod_ros.nodes.common import (
+    CELL_TEMPERATURE_TOPIC,
     StreamLane,
     autostart,
     declare_base_frame_id,
@@ -193,7 +196,8 @@ class JointDriverSim(LifecycleNode):
             self._js_wire = None
         self._truth_pub = self.create_lifecycle_publisher(GroundTruth, "hexapod/sim/ground_truth", 20)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._entities = [self._state_pub, self._js_pub, self._truth_pub, self._diag_pub]
+        self._temperature_pub = self.create_publisher(Temperature, CELL_TEMPERATURE_TOPIC, latched)
+        self._entities = [self._state_pub, self._js_pub, self._truth_pub, self._diag_pub, self._temperature_pub]
         # the command stream has a lane of its own (node joint_driver_sim_stream): lifecycle,
         # parameter and drive services and the state timers never hold a setpoint back
         self._lane = StreamLane("joint_driver_sim_stream")
@@ -210,6 +214,8 @@ class JointDriverSim(LifecycleNode):
         self._entities.append(self.create_timer(1.0 / max(float(self.get_parameter("idle_state_rate").value), 0.1),
                                                 self._idle_state_timer))
         self._entities.append(self.create_timer(1.0, self._publish_diagnostics))
+        self._entities.append(self.create_timer(1.0, self._publish_temperature))
+        self._publish_temperature()
         self._lane.start()
 
     def _destroy_entities(self) -> None:
@@ -623,6 +629,17 @@ class JointDriverSim(LifecycleNode):
 
     def _home(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         return self._call(resp, "home")
+
+    def _publish_temperature(self) -> None:
+        with self._lock:
+            drv = self._driver
+            if drv is None:
+                return
+            value = drv.cell_temperature()
+        msg = Temperature(temperature=round(value, 3), variance=0.0)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self._base_frame
+        self._temperature_pub.publish(msg)
 
     def _publish_diagnostics(self) -> None:
         arr = DiagnosticArray()

@@ -32,7 +32,7 @@ from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodEr
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
 from hexapod_ros.core.model.orientation import matrix_to_tt
-from hexapod_ros.nodes.common import declare_base_frame_id, load_model, run_node, service_qos
+from hexapod_ros.nodes.common import declare_base_frame_id, follow_cell_temperature, load_model, run_node, service_qos
 from hexapod_ros.nodes.conversions import (
     arrays_to_pose,
     joint_state_lengths,
@@ -69,7 +69,8 @@ class KinematicsServer(Node):
             description="FK Newton iteration limit",
             integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
 
-        self._model = load_model(self.get_parameter("geometry_file").value)
+        self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
+        self._model = load_model(self.get_parameter("geometry_file").value, self._cell_temperature)
         self._log_geometry("loaded")
         self._seed_p = self._model.kin.home_position.copy()
         self._seed_r = self._model.kin.home_rotation.copy()
@@ -118,7 +119,7 @@ class KinematicsServer(Node):
 
     def _swap_model(self, path: str) -> tuple[bool, str]:
         try:
-            model = load_model(path)
+            model = load_model(path, self._cell_temperature)
         except GeometryError as exc:
             self.get_logger().error(f"geometry refused, keeping '{self._model.kin.geometry.name}': {exc}")
             return False, str(exc)

@@ -55,6 +55,7 @@ from hexapod_ros.core.model.orientation import matrix_to_tt, tt_to_matrix
 from hexapod_ros.nodes.common import (
     StreamLane,
     declare_base_frame_id,
+    follow_cell_temperature,
     load_model,
     make_action_client,
     run_node,
@@ -158,7 +159,8 @@ class OperatorConsole(Node):
         self.declare_parameter("signal_seconds", 600.0, d(description="s of signals kept for plots and CSV", **ro))
         g = self.get_parameter
         self.base_frame = declare_base_frame_id(self)
-        self.model = load_model(str(g("geometry_file").value))
+        self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
+        self.model = load_model(str(g("geometry_file").value), self._cell_temperature)
         self.work = frame_from_param(list(g("work_frame").value), "work_frame")
         self.tool = frame_from_param(list(g("tool_frame").value), "tool_frame")
         self.access = AccessPolicy.make(str(g("host").value), str(g("token").value), bool(g("read_only").value))

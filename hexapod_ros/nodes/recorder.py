@@ -27,7 +27,7 @@ from hexapod_ros.nodes.common import run_node
 DEFAULT_TOPICS = [  # the campaign's record (relative: in the recorder's namespace); add hexapod/platform_pose, ...
     "hexapod/joint_states", "hexapod/planner/trajectory", "hexapod/planner/setpoint", "hexapod/driver/state",
     "hexapod/guard/safety_state",
-    "tracker/measurements", "hexapod/calibration/events", "/diagnostics",
+    "tracker/measurements", "hexapod/calibration/events", "hexapod/cell_temperature", "/diagnostics",
 ]
 
 

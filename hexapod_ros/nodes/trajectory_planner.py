@@ -47,6 +47,7 @@ from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathTy
 from hexapod_ros.nodes.common import (
     Model,
     declare_base_frame_id,
+    follow_cell_temperature,
     load_model,
     run_node,
     service_qos,
@@ -123,7 +124,8 @@ class TrajectoryPlanner(Node):
         self.declare_parameter("driver_state_timeout", 1.0, desc(description="s: an older /hexapod/driver/state = no driver"))
 
         g = self.get_parameter
-        self._model: Model = load_model(str(g("geometry_file").value))
+        self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
+        self._model: Model = load_model(str(g("geometry_file").value), self._cell_temperature)
         self._work = frame_from_param(list(g("work_frame").value), "work_frame")
         self._tool = frame_from_param(list(g("tool_frame").value), "tool_frame")
         rate = float(g("sample_rate").value)
@@ -187,7 +189,8 @@ class TrajectoryPlanner(Node):
         try:
             work = frame_from_param(list(changes["work_frame"]), "work_frame") if "work_frame" in changes else self._work
             tool = frame_from_param(list(changes["tool_frame"]), "tool_frame") if "tool_frame" in changes else self._tool
-            model = load_model(str(changes["geometry_file"])) if "geometry_file" in changes else self._model
+            model = load_model(str(changes["geometry_file"]), self._cell_temperature) if "geometry_file" in changes \
+                else self._model
             if "sample_rate" in changes:
                 raise ConfigurationError("sample_rate is fixed at start-up")
             for name in (*LIMIT_FIELDS, "leg_jerk"):
@@ -201,7 +204,7 @@ class TrajectoryPlanner(Node):
 
     def _load_geometry(self, req: LoadGeometry.Request, resp: LoadGeometry.Response) -> LoadGeometry.Response:
         try:
-            model = load_model(req.path)
+            model = load_model(req.path, self._cell_temperature)
         except GeometryError as exc:
             model, resp.success, resp.message = None, False, str(exc)
         with self._lock:  # a goal is accepted under the same lock

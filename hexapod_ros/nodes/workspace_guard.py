@@ -50,7 +50,15 @@ from hexapod_ros.core.errors import ConfigurationError, HexapodError, RequestErr
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
 from hexapod_ros.core.motion.guard import Envelope, Guard, GuardLimits, Violation
-from hexapod_ros.nodes.common import Model, StreamLane, declare_base_frame_id, load_model, run_node, service_qos
+from hexapod_ros.nodes.common import (
+    Model,
+    StreamLane,
+    declare_base_frame_id,
+    follow_cell_temperature,
+    load_model,
+    run_node,
+    service_qos,
+)
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
 
@@ -101,7 +109,8 @@ class WorkspaceGuard(Node):
             description="s a checked trajectory segment waits for a joint driver to subscribe to "
                         "hexapod/driver/trajectory (discovery across hosts takes seconds), then is dropped"))
 
-        model = load_model(str(self.get_parameter("geometry_file").value))
+        self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
+        model = load_model(str(self.get_parameter("geometry_file").value), self._cell_temperature)
         self._pair = _Checker(model, Guard(model.kin, self._limits_from({})))
         # held by a setpoint or segment from its check to its forwarding, and by a reload from its
         # "nothing in flight?" to its swap: a reload never slips between a check and its forward
@@ -186,7 +195,8 @@ class WorkspaceGuard(Node):
                 v = changes["driver_connect_timeout"]
                 if not isinstance(v, float) or not 0.0 <= v < 3600.0:
                     raise RequestError(f"driver_connect_timeout must be a number of seconds in [0, 3600), got {v!r}")
-            model = load_model(str(changes["geometry_file"])) if "geometry_file" in changes else self._model
+            model = load_model(str(changes["geometry_file"]), self._cell_temperature) if "geometry_file" in changes \
+                else self._model
             if "geometry_file" in changes or any(k in LIMIT_PARAMS for k in changes):
                 pair = _Checker(model, Guard(model.kin, self._limits_from(changes)))
                 with self._swap_lock:
@@ -205,7 +215,7 @@ class WorkspaceGuard(Node):
             busy = self._in_motion()
             if busy:
                 raise RequestError(busy)
-            model = load_model(req.path)
+            model = load_model(req.path, self._cell_temperature)
             # joint axes derive from the new geometry's home; the configured limits stay
             guard = Guard(model.kin, replace(self._guard.limits, base_joint_axes=None, platform_joint_axes=None))
             with self._swap_lock:

@@ -54,6 +54,7 @@ class PoseData:
     commanded_legs: FloatArray  # (6,) m
     points: dict[str, FloatArray] = field(default_factory=dict)  # name -> (3,) m, base frame
     covariances: dict[str, FloatArray] = field(default_factory=dict)  # name -> (3, 3) m^2
+    temperature_c: float = float("nan")  # the cell's temperature while measured, deg C (nan: not recorded)
 
     @property
     def key(self) -> PoseKey:
@@ -81,9 +82,15 @@ class CampaignData:
         return [p for p in self.poses if p.step in steps]
 
 
-def assemble_campaign(events: list[EventRecord], points: list[PointRecord], source: str = "") -> CampaignData:
+def assemble_campaign(events: list[EventRecord], points: list[PointRecord], source: str = "",
+                      temperatures: tuple[FloatArray, FloatArray] | None = None) -> CampaignData:
     """Group measurements into the poses of the events (both lists in any order). The tracker's
-    continuous-mode samples are kept apart (`CampaignData.continuous`), never averaged into a pose."""
+    continuous-mode samples are kept apart (`CampaignData.continuous`), never averaged into a pose.
+    temperatures: (stamps (K,) s, deg C (K,)) of the cell's temperature sensor; each pose gets the mean of
+    the readings in its window, else the newest before it (none before: not recorded)."""
+    t_stamps, t_values = (np.zeros(0), np.zeros(0)) if temperatures is None else temperatures
+    order = np.argsort(t_stamps)
+    t_stamps, t_values = np.asarray(t_stamps)[order], np.asarray(t_values)[order]
     events = sorted(events, key=lambda e: e.stamp)
     points = sorted(points, key=lambda p: p.stamp)
     continuous = [p for p in points if p.source == "continuous"]
@@ -103,6 +110,11 @@ def assemble_campaign(events: list[EventRecord], points: list[PointRecord], sour
             start, pose = open_pose
             lo, hi = np.searchsorted(stamps, start.stamp, "left"), np.searchsorted(stamps, ev.stamp, "right")
             _average_into(pose, points[lo:hi])
+            tlo, thi = np.searchsorted(t_stamps, start.stamp, "left"), np.searchsorted(t_stamps, ev.stamp, "right")
+            if thi > tlo:
+                pose.temperature_c = float(np.mean(t_values[tlo:thi]))
+            elif tlo > 0:
+                pose.temperature_c = float(t_values[tlo - 1])
             poses.append(pose)
             open_pose = None
         elif ev.event == "completed":

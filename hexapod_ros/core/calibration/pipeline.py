@@ -22,12 +22,13 @@ from hexapod_ros.core.calibration.direct import IDENTIFICATION_STEPS, DirectResu
 from hexapod_ros.core.calibration.indirect import indirect_calibration, nominal_in_reflector_frame
 from hexapod_ros.core.calibration.reflectors import ReflectorFrame, validation_frame
 from hexapod_ros.core.calibration.result import ModelResult, make_model
+from hexapod_ros.core.calibration.thermal import refer_to_reference, temperature_summary
 from hexapod_ros.core.calibration.truth import truth_comparison
 from hexapod_ros.core.calibration.validation import AccuracyCheck, accuracy_check
 from hexapod_ros.core.errors import CalibrationError, HexapodError
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT
 from hexapod_ros.core.model.as_built import AsBuiltCell
-from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, CalibratedModel
+from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, CalibratedModel, ThermalCompensation
 from hexapod_ros.core.model.geometry import HexapodGeometry
 from hexapod_ros.core.types import FloatArray
 
@@ -56,9 +57,14 @@ class CalibrationOutcome:
 
 def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nominal: FloatArray | None = None,
                     info: dict[str, Any] | None = None, truth: AsBuiltCell | None = None,
-                    actuator_fit: str = "all") -> CalibrationOutcome:
-    """Every method on the campaign; a method that cannot run is named in `errors`, the others stand."""
+                    actuator_fit: str = "all", thermal: ThermalCompensation | None = None) -> CalibrationOutcome:
+    """Every method on the campaign; a method that cannot run is named in `errors`, the others stand.
+    thermal: fit a temperature-compensated model (each pose's lengths referred to thermal.reference_c by
+    its recorded cell temperature, core.calibration.thermal); CalibrationError when a pose has none."""
     info = dict(info or {})
+    if thermal is not None:
+        data = refer_to_reference(data, thermal)
+        info["temperature_compensation"] = temperature_summary(data, thermal)
     errors: dict[str, str] = {}
     models: dict[str, ModelResult] = {}
     refl_nom = DEFAULT_LAYOUT.reflectors if reflectors_nominal is None else reflectors_nominal
@@ -97,6 +103,8 @@ def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nom
     if direct is not None and val_frame is not None and val_frame.poses:
         before = accuracy_check(val, val_frame, direct.t_b, direct.t_p, nominal, ActuatorCorrection.none(),
                                 direct.model.reflectors)
+    for r in models.values():
+        r.model.thermal = thermal
     scored = {m: r.accuracy.position_rms for m, r in models.items() if r.accuracy is not None and r.accuracy.labels}
     best = min(scored, key=lambda m: scored[m]) if scored else ("direct" if "direct" in models else None)
     if not val:

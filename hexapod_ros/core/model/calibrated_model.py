@@ -7,6 +7,8 @@ a geometry file reads it, and the calibration-aware ones apply the corrections.
                          commands (real - offset) / (1 + gain) to get the real length it wants
   metrology:             base_frame: the nest (tracker registration) frame -> calibrated base frame;
                          reflectors: the platform reflectors in the calibrated platform frame
+  thermal_compensation:  (optional) the temperature at which the lengths hold and the legs' expansion:
+                         the controller scales them by the measured cell temperature
   calibration:           method, bag, date, figures
 """
 
@@ -51,6 +53,47 @@ class ActuatorCorrection:
         return bool(np.all(self.offset == 0) and np.all(self.gain == 0))
 
 
+#: the reference temperature of dimensional metrology (ISO 1), deg C: a temperature-compensated model's
+#: lengths hold there
+REFERENCE_TEMPERATURE_C = 20.0
+
+
+@dataclass(frozen=True)
+class ThermalCompensation:
+    """A temperature-compensated model: its leg lengths hold at `reference_c`; at a cell temperature T
+    every real leg is (offset + (1 + gain) * commanded) * (1 + expansion * (T - reference_c)), so the
+    controller divides the real length it wants by that factor before the actuator correction."""
+
+    expansion: float  # 1/K (steel 11.7e-6)
+    reference_c: float = REFERENCE_TEMPERATURE_C
+
+    def factor(self, temperature_c: float | FloatArray) -> FloatArray:
+        """1 + expansion (T - reference): the legs' length at T over theirs at the reference."""
+        return np.asarray(1.0 + self.expansion * (np.asarray(temperature_c, dtype=np.float64) - self.reference_c))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model": "real = (offset + (1 + gain) * commanded) * (1 + expansion_per_kelvin * (T - reference_c))",
+                "expansion_per_kelvin": float(self.expansion), "reference_c": float(self.reference_c)}
+
+
+def thermal_from_dict(data: Any) -> ThermalCompensation | None:
+    """Parse a `thermal_compensation` section (absent: None); GeometryError naming the field."""
+    if data is None:
+        return None
+    if not isinstance(data, dict) or not {"expansion_per_kelvin", "reference_c"} <= set(data) \
+            or set(data) - {"expansion_per_kelvin", "reference_c", "model"}:
+        raise GeometryError(f"thermal_compensation: expected a mapping with expansion_per_kelvin and reference_c, got "
+                            f"{data!r}")
+    exp = _number(data["expansion_per_kelvin"], "thermal_compensation.expansion_per_kelvin")
+    ref = _number(data["reference_c"], "thermal_compensation.reference_c")
+    if not (np.isfinite(exp) and 0.0 <= exp <= 1e-4):
+        raise GeometryError(f"thermal_compensation.expansion_per_kelvin must be in [0, 1e-4] 1/K (steel 11.7e-6), got "
+                            f"{exp}")
+    if not (np.isfinite(ref) and -50.0 <= ref <= 100.0):
+        raise GeometryError(f"thermal_compensation.reference_c must be in [-50, 100] deg C, got {ref}")
+    return ThermalCompensation(exp, ref)
+
+
 @dataclass
 class CalibratedModel:
     geometry: HexapodGeometry  # A_i in the calibrated base frame, B_i in the calibrated platform frame
@@ -58,6 +101,20 @@ class CalibratedModel:
     base_frame: Rigid  # nest frame -> calibrated base frame
     reflectors: FloatArray  # (J, 3) m, calibrated platform frame
     info: dict[str, Any] = field(default_factory=dict)
+    thermal: ThermalCompensation | None = None  # None: lengths that hold at whatever temperature it was made
+
+    def command_at(self, real: FloatArray, temperature_c: float | FloatArray | None = None) -> FloatArray:
+        """Actuator lengths (..., 6) that give the real ones at the cell temperature (deg C, per pose (...)
+        or one; None or no compensation: as calibrated)."""
+        if self.thermal is None or temperature_c is None:
+            return self.actuators.command(real)
+        return self.actuators.command(np.asarray(real) / self.thermal.factor(temperature_c)[..., None])
+
+    def real_at(self, commanded: FloatArray, temperature_c: float | FloatArray | None = None) -> FloatArray:
+        """Real lengths (..., 6) of actuator lengths at the cell temperature (see command_at)."""
+        if self.thermal is None or temperature_c is None:
+            return self.actuators.real(commanded)
+        return np.asarray(self.actuators.real(commanded) * self.thermal.factor(temperature_c)[..., None])
 
     def to_dict(self, unit: str = "mm") -> dict[str, Any]:
         s = 1.0 / LENGTH_UNITS[unit]
@@ -69,6 +126,8 @@ class CalibratedModel:
         }
         d["metrology"] = {"base_frame": {"from": "tracker nest frame", **self.base_frame.to_dict()},
                           "reflectors_mm": (self.reflectors * 1e3).tolist()}
+        if self.thermal is not None:
+            d["thermal_compensation"] = self.thermal.to_dict()
         d["calibration"] = self.info
         return d
 
@@ -128,7 +187,7 @@ def calibrated_from_dict(data: Any, source: str = "") -> CalibratedModel:
         refl = np.asarray(met.get("reflectors_mm", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3) * 1e-3
     except (ValueError, KeyError, TypeError) as exc:
         raise GeometryError(f"{source or 'geometry'}: metrology: {exc}") from None
-    return CalibratedModel(geom, act, base, refl, dict(info))
+    return CalibratedModel(geom, act, base, refl, dict(info), thermal_from_dict(data.get("thermal_compensation")))
 
 
 def _number(value: Any, field: str) -> float:

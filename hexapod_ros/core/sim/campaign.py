@@ -64,13 +64,16 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
     half = np.zeros(6) if cell.lost_motion is None else 0.5 * cell.lost_motion
     rod = cell.actuator_errors.real_from_commanded(np.asarray(cell.nominal.stroke_mid, dtype=np.float64))
     for step, cp in steps.items():
-        if controller is None:
-            cmd = nominal.leg_lengths(cp.positions, cp.rotations)
-        else:
-            cmd = controller.actuators.command(Kinematics(controller.geometry).leg_lengths(cp.positions, cp.rotations))
         times = np.asarray((k_all + np.arange(len(cp.labels))) * seconds_per_pose, dtype=np.float64)
         k_all += len(cp.labels)
         growth = cell.thermal.growth(times) if cell.thermal is not None else np.zeros(len(cp.labels))
+        # the cell's temperature sensor (ideal), as joint_driver_sim publishes it; none without a profile
+        temps = cell.thermal.temperature(times) if cell.thermal is not None else np.full(len(cp.labels), np.nan)
+        if controller is None:
+            cmd = nominal.leg_lengths(cp.positions, cp.rotations)
+        else:  # a temperature-compensated model scales by the sensor's reading
+            real_wanted = Kinematics(controller.geometry).leg_lengths(cp.positions, cp.rotations)
+            cmd = controller.command_at(real_wanted, temps if cell.thermal is not None else None)
         nut = cell.actuator_errors.real_from_commanded(cmd)
         rods = np.empty_like(nut)
         for k in range(nut.shape[0]):
@@ -88,7 +91,8 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
             pts, _cov, _lost = measure(np.repeat(true_pts, n_shots, axis=0), station, model, rng)
             mean_t = np.nanmean(pts.reshape(len(names), n_shots, 3), axis=1)
             cov_t = model.covariance(mean_t) / n_shots
-            pose = PoseData(step, k + 1, cp.labels[k], cp.positions[k], cp.rotations[k], cmd[k])
+            pose = PoseData(step, k + 1, cp.labels[k], cp.positions[k], cp.rotations[k], cmd[k],
+                            temperature_c=float(temps[k]))
             for j, name in enumerate(names):
                 if np.all(np.isfinite(mean_t[j])):
                     pose.points[name] = station.apply(mean_t[j])

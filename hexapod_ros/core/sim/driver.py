@@ -189,6 +189,16 @@ class SimulatedDriver:
             self._t_start = self.time
         return np.asarray(self.bank.rod * (1.0 + self.cell.leg_growth(self.time - self._t_start)))
 
+    def cell_temperature(self) -> float:
+        """The cell's temperature now, deg C, as an ideal sensor on the legs reads it: the as-built thermal
+        profile (the same clock as the legs' growth), else its reference (a cell without drift: 20)."""
+        thermal = self.cell.thermal
+        if thermal is None:
+            return 20.0
+        if self._t_start is None:
+            self._t_start = self.time
+        return float(thermal.temperature(self.time - self._t_start))
+
     @property
     def tracking_error(self) -> FloatArray:
         """Desired minus measured leg lengths (6,), m (controller units), both at the start of the
