@@ -47,6 +47,7 @@ def bench_analysis() -> dict[str, Any]:
 
 def bench_accuracy(seeds: tuple[int, ...] = (1, 2, 3)) -> dict[str, Any]:
     from hexapod_ros.core.calibration.pipeline import run_calibration
+    from hexapod_ros.core.calibration.thermal import compensation_for
     from hexapod_ros.core.model.as_built import load_as_built
     from hexapod_ros.core.sim.campaign import simulate_campaign
 
@@ -57,7 +58,7 @@ def bench_accuracy(seeds: tuple[int, ...] = (1, 2, 3)) -> dict[str, Any]:
         axial, across = [], {"direct": 0.0, "indirect_48": 0.0}
         for seed in seeds:
             data = simulate_campaign(cell, np.random.default_rng(seed), sweep_share=share)
-            out = run_calibration(data, cell.nominal, truth=cell)
+            out = run_calibration(data, cell.nominal, truth=cell, thermal=compensation_for(data))
             assert out.before is not None and out.direct is not None and out.truth is not None
             rows.setdefault("before", []).append(out.before.position_rms * 1e3)
             for m, r in out.models.items():

@@ -49,8 +49,20 @@ settling:                  # each rod rings on its leg after the nut stops (abse
   # estimate for a 2.5 t payload on electric legs (ball screws of about 100 N/um in series with the
   # joints, frames and floor: platform modes of large motion bases sit in the tens of Hz, above the
   # ~10 Hz of motion cueing); 3 % damping is bolted steel's (1-5 %). The rod's guide and wiper seals
-  # rub with about 20 N: the rod rests within friction / stiffness = 1.9 um of its nut, and a ring
+  # rub with about 10 N: the rod rests within friction / stiffness = 1.0 um of its nut, and a ring
   # dies by 4 x that a cycle. Stiff: the planner's jerk-limited profiles barely excite it (README).
   frequency_hz: 25.0       # Hz, one value or per leg
   damping_ratio: 0.03      # of critical
-  guide_friction_n: 20.0   # N, Coulomb (stiction equal)
+  guide_friction_n: 10.0   # N, Coulomb (stiction equal)
+# Each rod follows its nut within this dead band: a preloaded ball nut has no backlash, what is left is
+# the screw's and the coupling's elastic wind-up under the friction torque, a few um on precision
+# screws (our estimate; absent: none).
+lost_motion: 0.003         # mm, one value or per leg
+# The legs grow with the cell's temperature (steel, 11.7 um/m/K; the encoders do not see it). The cell:
+# an assembly hall held at 20 +- 2 deg C that warms by 1 K in the first hour after the machine starts
+# (the morning's HVAC and the drives' own heat; our assumption), then by 0.5 K in the next. The
+# calibration compensates it with the cell's temperature sensor (README, Temperature compensation).
+thermal:
+  expansion_per_kelvin: 11.7e-6   # 1/K
+  reference_c: 20.0               # deg C at which the lengths above hold
+  profile_c: [[0, 20.0], [3600, 21.0], [7200, 21.5]]   # [s since the driver started, deg C]

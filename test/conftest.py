@@ -18,6 +18,18 @@ from hexapod_ros.core.model.kinematics import Kinematics
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config"
+
+
+def ideal_cell(path: Path | None = None) -> Any:
+    """The default as-built machine (or the file at `path`) without the errors of a real cell that the
+    fitted model does not describe (lost motion, settling, thermal drift): its geometry and actuator
+    errors only, for the tests whose oracle is a machine the model describes exactly."""
+    import dataclasses
+
+    from hexapod_ros.core.model.as_built import load_as_built
+
+    cell = load_as_built(path or CONFIG / "as_built_sim.yaml")
+    return dataclasses.replace(cell, lost_motion=None, settling=None, thermal=None)
 DATA = Path(__file__).resolve().parent / "data"
 VENV_BIN = Path(sys.executable).parent
 

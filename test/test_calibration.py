@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from conftest import CONFIG
+from conftest import CONFIG, ideal_cell
 from hexapod_ros.core.calibration.direct import IDENTIFICATION_STEPS, direct_calibration
 from hexapod_ros.core.calibration.indirect import indirect_calibration, nominal_in_reflector_frame
 from hexapod_ros.core.calibration.pipeline import CalibrationOutcome, run_calibration
@@ -18,7 +18,7 @@ from hexapod_ros.core.errors import CalibrationError, SphereFitError
 from hexapod_ros.core.metrology.frame_fit import paper_frame
 from hexapod_ros.core.metrology.sphere_fit import algebraic_sphere, fit_sphere
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT
-from hexapod_ros.core.model.as_built import AsBuiltCell, load_as_built
+from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.model.calibrated_model import load_calibrated, save_calibrated
 from hexapod_ros.core.model.orientation import rotation_vector_to_matrix
 from hexapod_ros.core.model.rigid import Rigid
@@ -142,7 +142,8 @@ def test_the_paper_frame_puts_the_barycentre_and_plane_where_the_nominal_ones_ar
 # ------------------------------------------------------------------------------------- the methods
 @pytest.fixture(scope="module")
 def cell() -> AsBuiltCell:
-    return load_as_built(CONFIG / "as_built_sim.yaml")
+    """The default machine as the fitted model describes it (no lost motion, settling or drift)."""
+    return ideal_cell()
 
 
 @pytest.fixture(scope="module")

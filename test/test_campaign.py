@@ -64,6 +64,7 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
     counts: Counter[str] = Counter()
     names: Counter[str] = Counter()
     events = []
+    temperatures: list[float] = []
     for topic, _, msg in read_messages(bag):
         counts[topic] += 1
         if topic == "/tracker/measurements":
@@ -73,8 +74,9 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
                 assert msg.registered and np.isfinite(msg.point_base.x)
         elif topic == "/hexapod/calibration/events":
             events.append((msg.step, msg.event, msg.index, msg.total))
-        elif topic == "/hexapod/cell_temperature":  # the default machine has no thermal profile: 20 deg C
-            assert msg.temperature == 20.0 and msg.header.stamp.sec > 0
+        elif topic == "/hexapod/cell_temperature":  # the default machine's profile: 20 deg C, 1 K in the first hour
+            temperatures.append(msg.temperature)
+            assert msg.header.stamp.sec > 0
     # 9 base poses x 6 leg balls; 11 platform poses + 3 actuator levels for rod balls
     assert names["leg_1_ball"] >= 9 + 3 and names["rod_6_ball"] >= 11 + 3
     assert names["platform_reflector"] >= 3 * (11 + 3 + 3)
@@ -83,6 +85,8 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
     assert counts["/hexapod/joint_states"] > 1000 and counts["/hexapod/planner/trajectory"] > 40
     assert counts["/hexapod/guard/safety_state"] >= 1 and counts["/hexapod/driver/state"] > 100
     assert counts["/hexapod/cell_temperature"] > 60  # 1 Hz over a campaign of minutes
+    assert 20.0 <= temperatures[0] < temperatures[-1] < 20.5  # warming, a campaign of minutes
+    assert np.all(np.diff(temperatures) >= 0)
     for step in STEPS:
         assert (step, "started", 0, 0) in events and (step, "completed", 0, 0) in events
     assert ("base_joints", "measured", 9, 9) in events and ("accuracy_check", "measured", 3, 3) in events

@@ -20,7 +20,7 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import CONFIG
+from conftest import CONFIG, ideal_cell
 from hexapod_ros.core.calibration.direct import ACTUATOR_RESIDUAL_LIMIT
 from hexapod_ros.core.calibration.pipeline import CalibrationOutcome, run_calibration
 from hexapod_ros.core.errors import GeometryError
@@ -41,7 +41,8 @@ def _with_periodic(cell: AsBuiltCell, amplitude: float) -> AsBuiltCell:
 
 @pytest.fixture(scope="module")
 def cell() -> AsBuiltCell:
-    return load_as_built(CONFIG / "as_built_sim.yaml")
+    """The default machine without its lost motion, settling and drift: one error at a time below."""
+    return ideal_cell()
 
 
 @pytest.fixture(scope="module")
@@ -177,7 +178,9 @@ def test_the_as_built_file_takes_a_thermal_profile_and_refuses_a_bad_one(tmp_pat
     assert th is not None and th.expansion == STEEL_EXPANSION  # steel by default
     assert abs(float(th.growth(1800.0)) - STEEL_EXPANSION * 0.75) < 1e-15  # linear between the points
     assert abs(float(th.growth(9999.0)) - STEEL_EXPANSION * 1.5) < 1e-15  # held after the last
-    assert load_as_built(CONFIG / "as_built_sim.yaml").thermal is None
+    without = {k: v for k, v in base.items() if k != "thermal"}
+    (tmp_path / "without.yaml").write_text(yaml.safe_dump(without))
+    assert load_as_built(tmp_path / "without.yaml").thermal is None  # a file without the key: no drift
     for bad, field in (({"profile_c": [[10, 20.0], [5, 21.0]]}, "times must start at 0 or later and increase"),
                        ({"profile_c": [[0, 20.0, 1.0]]}, "thermal.profile_c: expected"),
                        ({"profile_c": [[0, 90.0]]}, "more than 30 K"),
@@ -240,7 +243,9 @@ def test_the_as_built_file_takes_lost_motion_and_refuses_a_bad_one(tmp_path: Pat
     (tmp_path / "good.yaml").write_text(yaml.safe_dump(dict(base, lost_motion=0.02)))
     lm = load_as_built(tmp_path / "good.yaml").lost_motion
     assert lm is not None and np.allclose(lm, 2e-5)
-    assert load_as_built(CONFIG / "as_built_sim.yaml").lost_motion is None
+    without = {k: v for k, v in base.items() if k != "lost_motion"}
+    (tmp_path / "without.yaml").write_text(yaml.safe_dump(without))
+    assert load_as_built(tmp_path / "without.yaml").lost_motion is None  # a file without the key: none
     for bad in (-0.01, 5.0, "wide"):
         (tmp_path / "bad.yaml").write_text(yaml.safe_dump(dict(base, lost_motion=bad)))
         with pytest.raises(GeometryError, match="lost_motion"):

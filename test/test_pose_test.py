@@ -15,10 +15,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from conftest import CONFIG
+from conftest import ideal_cell
 from hexapod_ros.core.calibration.data import CampaignData
 from hexapod_ros.core.calibration.pipeline import run_calibration
-from hexapod_ros.core.model.as_built import AsBuiltCell, load_as_built
+from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.model.calibrated_model import CalibratedModel
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.motion.guard import Guard
@@ -30,7 +30,9 @@ CYCLES = 10
 
 @pytest.fixture(scope="module")
 def cell() -> AsBuiltCell:
-    return load_as_built(CONFIG / "as_built_sim.yaml")
+    """The default machine with its error sources off (no lost motion, settling or drift): RP at the
+    measurement's floor; each source is switched on where a test needs it."""
+    return ideal_cell()
 
 
 @pytest.fixture(scope="module")

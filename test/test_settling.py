@@ -162,7 +162,7 @@ def test_stabilisation_time_falls_with_friction() -> None:
 
 def test_a_hard_approach_rings_and_the_planners_profile_does_not() -> None:
     """A 6 Hz mode after a 50 mm move at 0.2 m/s, 2 m/s^2, 200 m/s^3 rings by millimetres (about twice
-    the quasi-static a / omega^2 = 1.4 mm). The default machine (as_built_sim.yaml: 25 Hz, 3 %, 20 N)
+    the quasi-static a / omega^2 = 1.4 mm). The default machine (as_built_sim.yaml: 25 Hz, 3 %, 10 N)
     after the planner's point-to-point profile (0.1 m/s, 0.5 m/s^2, 5 m/s^3, config/cell.yaml) stays
     within a few micrometres: below what the tracker resolves."""
     t, rod, t_end = _approach(6.0, 0.01, 20.0, 0.2, 2.0, 200.0)
