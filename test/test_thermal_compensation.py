@@ -127,3 +127,41 @@ def test_missing_temperatures_and_bad_sections_are_refused(tmp_path: Path,
         path.write_text(text.replace(old, new))
         with pytest.raises(GeometryError, match=match):
             load_calibrated(path)
+
+
+def test_the_drift_characteristic_shows_the_warming_cell_and_the_compensation_removes_it(
+        campaigns: dict[float, CampaignData]) -> None:
+    """ISO 9283 §7.6 on a 10-cycle pose test while the cell warms by about 1.25 K (a campaign at 20 deg C,
+    then 2 K an hour). Oracle: the legs' growth between the first and the last two cycles, delta L =
+    e dT L, moves the platform by J^-1 delta L (the nominal model's Jacobian at the pose), which is
+    what the uncalibrated-for-temperature model's AP drifts by; compensated, the drift is the noise's."""
+    from hexapod_ros.core.performance.iso9283 import pose_drift
+    from hexapod_ros.core.performance.pose_test import POSES
+
+    cell = _drifting(0.0, after=2.0)
+    data = campaigns[0.0]  # measured at 20 deg C
+    _, poses = pose_test_poses(Guard(Kinematics(cell.nominal)), 10)
+    kin = Kinematics(cell.nominal)
+    drift: dict[str, dict[str, float]] = {}
+    for name, thermal in (("plain", None), ("compensated", ThermalCompensation(STEEL_EXPANSION))):
+        model = run_calibration(data, cell.nominal, thermal=thermal).model("indirect_48")
+        run = simulate_campaign(cell, np.random.default_rng(5), extra_steps={"pose_test": poses}, controller=model)
+        res = pose_test_characteristics(run, model)
+        temps = {n: np.array([p.temperature_c for p in run.of_step("pose_test") if p.label.startswith(n + " ")])
+                 for n in POSES}
+        drift[name] = {}
+        for n in POSES:
+            d = pose_drift(res.commanded[n], res.attained[n], 2)
+            drift[name][n] = d.d_ap
+            if name == "plain":
+                t = temps[n]
+                d_t = t[-2:].mean() - t[:2].mean()
+                assert 0.8 < d_t < 1.3
+                i = POSES.index(n)
+                p, r = poses.positions[i], poses.rotations[i]
+                legs = kin.leg_lengths(p[None], r[None])[0]
+                shift = np.linalg.solve(kin.jacobian(p, r)[0], STEEL_EXPANSION * d_t * legs)[:3]
+                assert 0.5 * np.linalg.norm(shift) < d.d_ap < 1.3 * np.linalg.norm(shift) + 2e-6, \
+                    (n, d.d_ap * 1e3, np.linalg.norm(shift) * 1e3)
+    assert min(drift["plain"].values()) > 8e-6  # about 1 K on 1.4 m legs: 16 um along the legs
+    assert max(drift["compensated"].values()) < 3e-6, drift["compensated"]
