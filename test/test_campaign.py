@@ -65,6 +65,7 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
     names: Counter[str] = Counter()
     events = []
     temperatures: list[float] = []
+    tilts: list[float] = []
     for topic, _, msg in read_messages(bag):
         counts[topic] += 1
         if topic == "/tracker/measurements":
@@ -74,6 +75,9 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
                 assert msg.registered and np.isfinite(msg.point_base.x)
         elif topic == "/hexapod/calibration/events":
             events.append((msg.step, msg.event, msg.index, msg.total))
+            if msg.step in ("pose_test", "path_test") and msg.event in ("pose_reached", "path_started"):
+                o = msg.commanded_pose.orientation  # the tests' cube tilted by 5 deg toward azimuth 45 deg
+                tilts.append(np.degrees(2 * np.arcsin(np.hypot(o.x, o.y))))
         elif topic == "/hexapod/cell_temperature":  # the default machine's profile: 20 deg C, 1 K in the first hour
             temperatures.append(msg.temperature)
             assert msg.header.stamp.sec > 0
@@ -94,6 +98,10 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
     # the path test: two traversals of the linear path, each bracketed by its events, the tracker following
     assert ("path_test", "completed", 0, 0) in events and ("path_test", "path_done", 2, 2) in events
     assert sum(1 for e in events if e[:2] == ("path_test", "path_waypoint")) == 2
+    # --test-tilt 5: every pose and path of the ISO tests at the tilted orientation, in the step's summary too
+    assert len(tilts) == 10 + 2 and np.allclose(tilts, 5.0, atol=0.01), tilts
+    pose_step = next(s for s in campaign["steps"] if s["step"] == "pose_test")
+    assert abs(pose_step["cube_tilt_deg"] - 5.0) < 1e-9 and pose_step["cube_side_mm"] < 300.0, pose_step
 
 
 def test_an_independent_reader_decodes_the_same_bag(campaign: dict[str, Any]) -> None:

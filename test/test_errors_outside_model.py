@@ -162,7 +162,7 @@ def test_the_simulated_driver_grows_its_legs_with_the_profile(cell: AsBuiltCell)
     drv = SimulatedDriver(_with_thermal(cell, [[0.0, 20.0], [0.5, 30.0]]), seed=3)  # 10 K in 0.5 s
     cold = drv.bank.x.copy()
     assert np.allclose(drv.real_lengths, cold, rtol=0, atol=1e-12)  # t = 0: at the reference
-    drv.step_many(np.arange(1, 501) * 1e-3)  # drives off: the drives' lengths do not move
+    drv.step_many(np.arange(0, 501) * 1e-3)  # from the first period (the profile's 0); drives off: the nuts stay
     assert np.allclose(drv.bank.x, cold, atol=1e-9)
     assert np.allclose(drv.real_lengths, cold * (1.0 + STEEL_EXPANSION * 10.0), rtol=0, atol=1e-9)
     enc = drv.bank.measured.copy()

@@ -294,7 +294,13 @@ def test_ground_truth_differs_from_the_encoders_by_the_actuator_errors(client: C
     assert np.allclose(cellm.actuator_errors.commanded_from_real(real), truth.commanded_equivalent, atol=1e-12)
     with client.lock:
         enc = client.joints[-1][1]
-    assert np.abs(enc - np.array(truth.commanded_equivalent)).max() < 5e-6  # at rest
+    # at rest the encoders read the commanded equivalent of the real legs but for what the default machine
+    # hides from them: the rods within half their lost motion and their friction band of the nuts, and
+    # the legs' thermal growth (the cell's profile over the ten minutes this module runs, at most)
+    assert cellm.lost_motion is not None and cellm.settling is not None and cellm.thermal is not None
+    growth = float(cellm.thermal.growth(600.0)) * 1.7
+    hidden = 0.5 * cellm.lost_motion.max() + cellm.settling.friction_band.max() + growth
+    assert np.abs(enc - np.array(truth.commanded_equivalent)).max() < 5e-6 + hidden
     assert len(truth.base_joints) == 6 and len(truth.platform_joints) == 6
 
 

@@ -126,3 +126,33 @@ def test_a_run_cut_short_gives_the_cycles_that_are_complete(cell: AsBuiltCell, m
     assert res.cycles_complete == CYCLES - 1
     assert sum(len(v) for v in res.attained.values()) == 5 * CYCLES - 3
     assert all(c is not None for c in res.characteristics.values())
+
+
+def test_a_tilted_test_cube_holds_its_orientation_and_the_calibration_holds_there(cell: AsBuiltCell,
+                                                                                  model: CalibratedModel) -> None:
+    """The standard's cube at a tilted orientation (issue 16: "as an option, tilted"): the largest cube
+    the guard passes at 10 deg of tilt is smaller than the level one, every pose carries the tilted
+    orientation (T&T, zero torsion: the platform normal tilted by 10 deg toward azimuth 30 deg), and the
+    calibrated model reaches it as it reaches the level one (AP at the validation level, orientation
+    AP below 0.002 deg)."""
+    from hexapod_ros.core.errors import RequestError
+    from hexapod_ros.core.performance.pose_test import tilted_work_orientation
+
+    guard = Guard(Kinematics(cell.nominal))
+    level, _ = pose_test_poses(guard, 1)
+    rot = tilted_work_orientation(guard, np.radians(10.0), np.radians(30.0))
+    normal = rot @ guard.kin.home_rotation.T @ np.array([0.0, 0.0, 1.0])  # relative to the work orientation
+    assert np.degrees(np.arccos(normal[2])) == pytest.approx(10.0, abs=1e-9)
+    assert np.degrees(np.arctan2(normal[1], normal[0])) == pytest.approx(30.0, abs=1e-9)
+    cube, poses = pose_test_poses(guard, CYCLES, rotation=rot)
+    assert 0.05 < cube.side < level.side and np.allclose(cube.rotation, rot)
+    assert np.allclose(poses.rotations, rot) and np.all(guard.check(poses.positions, poses.rotations).ok)
+    run = simulate_campaign(cell, np.random.default_rng(5), extra_steps={"pose_test": poses}, controller=model)
+    res = pose_test_characteristics(run, model)
+    for name in POSES:
+        c = res.characteristics[name]
+        assert c is not None and c.ap_p < 0.03e-3, (name, c.ap_p if c else None)
+        assert c.ap_abc is not None and np.degrees(np.abs(c.ap_abc)).max() < 0.002
+    for tilt in (-0.1, np.radians(60.0), float("nan")):
+        with pytest.raises(RequestError, match="tilt must be in"):
+            tilted_work_orientation(guard, tilt)

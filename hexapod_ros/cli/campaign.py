@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -110,7 +111,8 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
                  topics: list[str] | None = None, say: Any = None, config: Path | None = None,
                  extra: dict[str, list[str]] | None = None, steps: tuple[str, ...] = STEPS,
                  geometry: str = "", as_built: str = "", namespace: str = "", console: bool = False,
-                 pose_test_cycles: int = 30, path_test: dict[str, Any] | None = None) -> dict[str, Any]:
+                 pose_test_cycles: int = 30, path_test: dict[str, Any] | None = None,
+                 test_tilt: float = 0.0, test_azimuth: float = 0.0) -> dict[str, Any]:
     """Run the campaign (or some of its steps); returns {"bag": path, "steps": [...], "ok": bool}.
 
     console: start the operator console too (on a free port of 127.0.0.1; its address is said and
@@ -119,12 +121,20 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     geometry: a (calibrated) geometry file loaded by the controller side (kinematics_server,
     workspace_guard, trajectory_planner, calibration); '' = the nominal model. The simulated
     machine (joint_driver_sim) is the as-built cell whatever the controller believes: `as_built` (a
-    file of the format of config/as_built_sim.yaml; '' = that file)."""
+    file of the format of config/as_built_sim.yaml; '' = that file).
+
+    test_tilt, test_azimuth (rad): the pose and path tests' cube and orientation tilted from the work
+    orientation (0: level)."""
     bad = [s for s in steps if s not in STEPS + EXTRA_STEPS]
     if bad or not steps:
         raise RequestError(f"unknown campaign steps {bad} (known: {', '.join(STEPS + EXTRA_STEPS)})")
     if not (isinstance(pose_test_cycles, int) and 1 <= pose_test_cycles <= 1000):
         raise RequestError(f"pose_test_cycles must be an integer in [1, 1000], got {pose_test_cycles!r}")
+    from hexapod_ros.core.performance.pose_test import MAX_TEST_TILT
+
+    if not (math.isfinite(test_tilt) and 0.0 <= test_tilt <= MAX_TEST_TILT and math.isfinite(test_azimuth)):
+        raise RequestError(f"the test cube's tilt must be in [0, {math.degrees(MAX_TEST_TILT):.0f}] deg and its azimuth "
+                           f"finite, got tilt {math.degrees(test_tilt)} deg, azimuth {math.degrees(test_azimuth)} deg")
     import rclpy
     import rclpy.utilities
     from rclpy.executors import SingleThreadedExecutor
@@ -136,7 +146,8 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     if bag_path.exists():
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
     args = _node_args(dict(extra or {}), geometry, as_built, sweep_share, validation_poses, run_id, bag_path, topics)
-    args["calibration"].extend(["-p", f"pose_test_cycles:={pose_test_cycles}"])
+    args["calibration"].extend(["-p", f"pose_test_cycles:={pose_test_cycles}", "-p", f"test_cube_tilt:={test_tilt!r}",
+                                "-p", f"test_cube_azimuth:={test_azimuth!r}"])
     for key, value in _path_test_params(path_test or {}).items():
         args["calibration"].extend(["-p", f"{key}:={value}"])
     if (path_test or {}).get("six_dof"):  # the tracker follows a 6-DoF target: the three reflectors at once
@@ -221,6 +232,10 @@ def register(sub: Any) -> None:
                       "test, mm/s (default 150)")
     camp.add_argument("--six-dof", action="store_true", help="the tracker follows a six-degree-of-freedom target "
                       "in continuous mode (the TCP and its orientation on the move) instead of one reflector")
+    camp.add_argument("--test-tilt", type=float, default=0.0, metavar="DEG", help="the pose and path tests' cube "
+                      "and orientation tilted by DEG from the work orientation (default 0: level, the paper's)")
+    camp.add_argument("--test-azimuth", type=float, default=0.0, metavar="DEG", help="the azimuth of --test-tilt's "
+                      "axis (default 0)")
     camp.add_argument("--geometry", metavar="FILE", default="",
                       help="(calibrated) geometry the controller nodes load (default: nominal)")
     camp.add_argument("--as-built", metavar="FILE", default="",
@@ -250,7 +265,8 @@ def run(args: argparse.Namespace) -> int:
         res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics,
                            geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built,
                            namespace=args.namespace, console=args.console, pose_test_cycles=args.pose_test_cycles,
-                           path_test=path_test)
+                           path_test=path_test, test_tilt=math.radians(args.test_tilt),
+                           test_azimuth=math.radians(args.test_azimuth))
     except (FileExistsError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
     if args.json:

@@ -29,6 +29,7 @@ event and a failed answer; the measurements already taken stay published (and re
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Any
@@ -90,6 +91,10 @@ class Calibration(Node):
         self.declare_parameter("pose_test_stabilisation_window", 1.0, desc(
             description="s the tracker keeps following each pose-test approach after the pose is reached, in "
                         "continuous mode, for the stabilisation time and overshoot (0: off)"))
+        self.declare_parameter("test_cube_tilt", 0.0, desc(
+            description="rad: the ISO 9283 pose and path tests' orientation tilted by this from the work orientation "
+                        "(0: the paper's level work orientation; the cube is then the largest the guard passes there)"))
+        self.declare_parameter("test_cube_azimuth", 0.0, desc(description="rad: the azimuth of test_cube_tilt's axis"))
         self.declare_parameter("path_test_paths", ["linear", "circle", "corner"], desc(
             description="paths of the ISO 9283 path test: linear, circle, corner"))
         self.declare_parameter("path_test_speeds", [1.0, 0.5, 0.1], desc(
@@ -270,13 +275,21 @@ class Calibration(Node):
 
         try:
             cube, poses = pose_test_poses(self._guard, int(self.get_parameter("pose_test_cycles").value),
-                                          bool(self.get_parameter("pose_test_alternate").value))
+                                          bool(self.get_parameter("pose_test_alternate").value), self._test_rotation())
         except HexapodError as exc:
             raise StepFailed(str(exc)) from None
         self._visit(step, poses, int(self.get_parameter("pose_test_repeats").value),
                     float(self.get_parameter("pose_test_stabilisation_window").value))
         return {"step": step, "poses": len(poses.labels), "cycles": len(poses.labels) // 5,
-                "cube_centre_mm": (cube.centre * 1e3).tolist(), "cube_side_mm": cube.side * 1e3}
+                "cube_centre_mm": (cube.centre * 1e3).tolist(), "cube_side_mm": cube.side * 1e3,
+                "cube_tilt_deg": math.degrees(float(self.get_parameter("test_cube_tilt").value))}
+
+    def _test_rotation(self) -> np.ndarray:
+        """The ISO tests' orientation (test_cube_tilt, test_cube_azimuth); RequestError when out of range."""
+        from hexapod_ros.core.performance.pose_test import tilted_work_orientation
+
+        g = self.get_parameter
+        return tilted_work_orientation(self._guard, float(g("test_cube_tilt").value), float(g("test_cube_azimuth").value))
 
 
     def _tracker_wait(self) -> float:
@@ -304,10 +317,10 @@ class Calibration(Node):
         try:
             cube, plan = path_test_plan(self._guard, tuple(str(n) for n in g("path_test_paths").value),
                                         tuple(float(v) for v in g("path_test_speeds").value),
-                                        int(g("path_test_cycles").value), rated)
+                                        int(g("path_test_cycles").value), rated, self._test_rotation())
         except HexapodError as exc:
             raise StepFailed(str(exc)) from None
-        rot = self._model.kin.home_rotation
+        rot = cube.rotation
         preroll = float(g("path_test_preroll").value)
         n = len(plan)
         for k, (spec, speed, _cycle, label) in enumerate(plan):

@@ -158,17 +158,18 @@ def iso_test_paths(cube: IsoTestCube, names: tuple[str, ...] = PATHS) -> list[Pa
     return out
 
 
-def path_test_plan(guard: Guard, names: tuple[str, ...], speeds: tuple[float, ...], cycles: int, rated_speed: float
-                   ) -> tuple[IsoTestCube, list[tuple[PathSpec, float, int, str]]]:
+def path_test_plan(guard: Guard, names: tuple[str, ...], speeds: tuple[float, ...], cycles: int, rated_speed: float,
+                   rotation: FloatArray | None = None) -> tuple[IsoTestCube, list[tuple[PathSpec, float, int, str]]]:
     """(cube, [(path, speed fraction, cycle, label)]) in running order: per path, per speed, the cycles.
-    rated_speed: m/s."""
+    rated_speed: m/s; rotation (3, 3): the test orientation (None: the work orientation; the paths run at
+    the cube's `rotation`)."""
     if not (math.isfinite(rated_speed) and 0 < rated_speed <= 1.0):
         raise RequestError(f"the path test's rated speed must be in (0, 1] m/s, got {rated_speed}")
     if not (isinstance(cycles, int) and 1 <= cycles <= 1000):
         raise RequestError(f"path_test_cycles must be an integer in [1, 1000], got {cycles!r}")
     if not speeds or any(not (math.isfinite(s) and 0 < s <= 1) for s in speeds):
         raise RequestError(f"path test speeds must be fractions of the rated speed in (0, 1], got {list(speeds)}")
-    cube = iso_test_cube(guard)
+    cube = iso_test_cube(guard, rotation=rotation)
     plan = []
     for spec in iso_test_paths(cube, names):
         for v in speeds:

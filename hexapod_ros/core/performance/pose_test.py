@@ -17,8 +17,9 @@ pose_characteristics`) and the drift of AP and RP over the run (`iso9283.pose_dr
 
 from __future__ import annotations
 
+import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -28,6 +29,7 @@ from hexapod_ros.core.calibration.data import CampaignData, PointRecord
 from hexapod_ros.core.errors import CalibrationError, RequestError
 from hexapod_ros.core.metrology.targets import REFLECTORS
 from hexapod_ros.core.model.calibrated_model import CalibratedModel
+from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.core.model.rigid import fit_rigid_batch
 from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.core.performance.iso9283 import (
@@ -51,18 +53,35 @@ class IsoTestCube:
     centre: FloatArray  # (3,) m, base frame
     side: float  # m
     positions: FloatArray  # (5, 3) P1..P5, m
+    rotation: FloatArray = field(default_factory=lambda: np.eye(3))  # (3, 3): the test orientation
 
 
-def iso_test_cube(guard: Guard, shrink: float = 0.95, min_side: float = 0.01) -> IsoTestCube:
-    """The largest cube at the level work orientation, shrunk by `shrink` until the guard passes P1..P5."""
+#: the largest tilt of a tilted test cube, rad (the 5000E's certified tilt cone is far below 45 deg)
+MAX_TEST_TILT = np.radians(45.0)
+
+
+def tilted_work_orientation(guard: Guard, tilt: float = 0.0, azimuth: float = 0.0) -> FloatArray:
+    """(3, 3): the work orientation (the model's home rotation, level on the 5000E) tilted by `tilt`
+    about the horizontal axis at `azimuth` (rad; T&T angles with zero torsion, eq. (1))."""
+    if not (math.isfinite(tilt) and 0.0 <= tilt <= MAX_TEST_TILT and math.isfinite(azimuth)):
+        raise RequestError(f"the test cube's tilt must be in [0, {np.degrees(MAX_TEST_TILT):.0f}] deg and its azimuth "
+                           f"finite, got tilt {np.degrees(tilt)} deg, azimuth {np.degrees(azimuth)} deg")
+    return np.asarray(tt_to_matrix(azimuth, tilt, 0.0).reshape(3, 3) @ guard.kin.home_rotation)
+
+
+def iso_test_cube(guard: Guard, shrink: float = 0.95, min_side: float = 0.01,
+                  rotation: FloatArray | None = None) -> IsoTestCube:
+    """The largest cube at the work orientation (or `rotation` (3, 3), a tilted one), shrunk by `shrink`
+    until the guard passes P1..P5 there."""
     kin = guard.kin
-    cube = inscribed_cube(kin.geometry, 0.0, kin.home_position)
+    r = kin.home_rotation if rotation is None else np.asarray(rotation, dtype=np.float64).reshape(3, 3)
+    cube = inscribed_cube(kin.geometry, 0.0, kin.home_position, rotation=r)
     side = cube.side
-    rot = np.repeat(kin.home_rotation[None], 5, axis=0)
+    rot = np.repeat(r[None], 5, axis=0)
     while side >= min_side:
         pts = cube_test_positions(cube.centre, side)
         if bool(np.all(guard.check(pts, rot).ok)):
-            return IsoTestCube(cube.centre.copy(), float(side), pts)
+            return IsoTestCube(cube.centre.copy(), float(side), pts, r.copy())
         side *= shrink
     raise CalibrationError(f"no test cube of {min_side * 1e3:.0f} mm or more passes the guard at "
                            f"{np.round(cube.centre * 1e3, 1).tolist()} mm")
@@ -78,15 +97,17 @@ def cycle_order(cycles: int, alternate: bool = True) -> list[str]:
     return out
 
 
-def pose_test_poses(guard: Guard, cycles: int, alternate: bool = True) -> tuple[IsoTestCube, CampaignPoses]:
-    """The test cube and the cycles' poses in visiting order (5 x cycles), the work orientation."""
+def pose_test_poses(guard: Guard, cycles: int, alternate: bool = True, rotation: FloatArray | None = None
+                    ) -> tuple[IsoTestCube, CampaignPoses]:
+    """The test cube and the cycles' poses in visiting order (5 x cycles), at the work orientation (or
+    `rotation` (3, 3): `tilted_work_orientation`'s)."""
     if not (isinstance(cycles, int) and 1 <= cycles <= 1000):
         raise RequestError(f"pose_test_cycles must be an integer in [1, 1000], got {cycles!r}")
-    cube = iso_test_cube(guard)
+    cube = iso_test_cube(guard, rotation=rotation)
     names = cycle_order(cycles, alternate)
     order = [POSES.index(n) for n in names]
     labels = [f"{n} cycle {k // 5 + 1}" for k, n in enumerate(names)]
-    rot = np.repeat(guard.kin.home_rotation[None], len(order), axis=0)
+    rot = np.repeat(cube.rotation[None], len(order), axis=0)
     return cube, CampaignPoses(cube.positions[order].copy(), rot, labels)
 
 

@@ -149,7 +149,7 @@ class SimulatedDriver:
         self.state = DriveState.DISABLED
         self.fault = ""
         self.time = 0.0
-        self._t_start: float | None = None  # the clock at the first look at the legs (the thermal profile's 0)
+        self._t_start: float | None = None  # the clock at the first servo period (the thermal profile's 0)
         self.x_d = self.bank.measured.copy()
         self.v_d = np.zeros(6)
         self.a_d = np.zeros(6)
@@ -185,9 +185,7 @@ class SimulatedDriver:
         encoders see none of them)."""
         if self.cell.thermal is None:
             return self.bank.rod
-        if self._t_start is None:
-            self._t_start = self.time
-        return np.asarray(self.bank.rod * (1.0 + self.cell.leg_growth(self.time - self._t_start)))
+        return np.asarray(self.bank.rod * (1.0 + self.cell.leg_growth(self.elapsed)))
 
     def cell_temperature(self) -> float:
         """The cell's temperature now, deg C, as an ideal sensor on the legs reads it: the as-built thermal
@@ -195,9 +193,14 @@ class SimulatedDriver:
         thermal = self.cell.thermal
         if thermal is None:
             return 20.0
-        if self._t_start is None:
-            self._t_start = self.time
-        return float(thermal.temperature(self.time - self._t_start))
+        return float(thermal.temperature(self.elapsed))
+
+    @property
+    def elapsed(self) -> float:
+        """s since the first servo period (0 before it): the clock of the cell's thermal profile. The node
+        steps on its clock (seconds since 1970, or a simulated clock), so the profile starts at the first
+        period, not at the clock's zero."""
+        return 0.0 if self._t_start is None else self.time - self._t_start
 
     @property
     def tracking_error(self) -> FloatArray:
@@ -400,6 +403,8 @@ class SimulatedDriver:
     def step(self, now: float | None = None) -> None:
         """Advance one servo period; `now` (s) is the clock the setpoint stamps refer to."""
         self.time = self.time + self.dt if now is None else float(now)
+        if self._t_start is None:
+            self._t_start = self.time
         t = self.time
         p = self.params
         if self.state == DriveState.ENABLED and self.queue.active:
@@ -473,6 +478,8 @@ class SimulatedDriver:
             done, err, bm, bv, bf = self.bank.steps(xd, vd, ad, self.load, servo_on)
             meas[k : k + done], vel[k : k + done], frc[k : k + done] = bm, bv, bf
             j = k + done - 1
+            if self._t_start is None:
+                self._t_start = float(t[k])
             self.time = float(t[j])
             self.x_d, self.v_d, self.a_d = xd[done - 1].copy(), vd[done - 1].copy(), ad[done - 1].copy()
             self.sample_time = self.time + self.dt

@@ -90,14 +90,17 @@ def _largest_side(inside: Callable[[FloatArray, float], bool], centre: FloatArra
 
 
 def inscribed_cube(geom: HexapodGeometry, tilt_max: float, start: FloatArray, tolerance: float = 2e-4,
-                   side_max: float = 1.0) -> InscribedCube:
+                   side_max: float = 1.0, rotation: FloatArray | None = None) -> InscribedCube:
     """The largest axis-aligned cube inside the workspace for tilts up to tilt_max (rad; 0 = the level
     platform only), found from `start` (3,) (e.g. the inscribed sphere's centre) by a pattern search of
-    its centre; side certified to `tolerance` (m)."""
+    its centre; side certified to `tolerance` (m). `rotation` (3, 3), with tilt_max 0: the constant
+    orientation to hold instead of the level one (a tilted test cube)."""
     if not (np.isfinite(tilt_max) and 0.0 <= tilt_max < np.pi / 2):
         raise WorkspaceError(f"tilt_max must be in [0, 90) deg, got {np.degrees(tilt_max)} deg")
+    if rotation is not None and tilt_max != 0.0:
+        raise WorkspaceError("inscribed_cube: a constant rotation or a tilt cone, not both")
     if tilt_max == 0.0:
-        rot = np.eye(3)[None]
+        rot = (np.eye(3) if rotation is None else np.asarray(rotation, dtype=np.float64).reshape(3, 3))[None]
 
         def inside(c: FloatArray, s: float) -> bool:
             return cube_inside_at(geom, rot, c, s)
