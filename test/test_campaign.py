@@ -165,7 +165,10 @@ def test_the_calibrated_model_in_the_controller_makes_the_commanded_pose_the_rea
     for name in ("P1", "P2", "P3", "P4", "P5"):
         row = test["poses"][name]
         assert row["measurements"] == 2 and 1.0 < row["ap_mm"] < 20.0 and row["rp_mm"] < 0.1, (name, row)
+    dist = test["distance"]  # AD and RD between P2 and P4 (§7.3), both cycles paired
+    assert dist["between"] == ["P2", "P4"] and dist["cycles"] == 2 and abs(dist["ad_mm"]) < 5.0, dist
     assert (tmp_path / "perf" / "report.md").is_file() and (tmp_path / "perf" / "clusters_1.png").is_file()
+    assert "Distance accuracy" in (tmp_path / "perf" / "report.md").read_text()
     # each approach followed by the tracker in continuous mode: every pose settles into the 0.1 mm band
     stab = test["stabilisation"]
     assert stab is not None and set(stab["poses"]) == {"P1", "P2", "P3", "P4", "P5"}, stab

@@ -156,3 +156,28 @@ def test_a_tilted_test_cube_holds_its_orientation_and_the_calibration_holds_ther
     for tilt in (-0.1, np.radians(60.0), float("nan")):
         with pytest.raises(RequestError, match="tilt must be in"):
             tilted_work_orientation(guard, tilt)
+
+
+def test_distance_accuracy_and_repeatability_pair_p2_and_p4_cycle_by_cycle(cell: AsBuiltCell,
+                                                                           model: CalibratedModel) -> None:
+    """AD and RD (§7.3) of the pose test, against a plain loop over the labels: per cycle the attained
+    P2 - P4 distance, AD its mean minus the commanded distance, RD three times its standard deviation;
+    after calibration both at the measurement's level, before it AD is the machine's scale error."""
+    from hexapod_ros.core.performance.pose_test import attained_poses
+
+    ads = []
+    for controller, ad_max in ((model, 0.01e-3), (None, 5e-3)):
+        run = _test_run(cell, controller)
+        res = pose_test_characteristics(run, model)
+        labels, cmd, _, pos, _ = attained_poses(run, model)
+        p2 = {lab.split()[-1]: k for k, lab in enumerate(labels) if lab.startswith("P2 ")}
+        p4 = {lab.split()[-1]: k for k, lab in enumerate(labels) if lab.startswith("P4 ")}
+        d = [float(np.linalg.norm(pos[p2[c]] - pos[p4[c]])) for c in sorted(p2) if c in p4]
+        dc = float(np.linalg.norm(cmd[p2["1"]] - cmd[p4["1"]]))
+        assert res.distance is not None and res.distance_pairs == len(d) == CYCLES
+        assert res.distance.ad_p == pytest.approx(np.mean(d) - dc, abs=1e-12)
+        assert res.distance.rd_p == pytest.approx(3 * np.std(d, ddof=1), abs=1e-12)
+        assert abs(res.distance.ad_p) < ad_max and res.distance.rd_p < 0.02e-3
+        assert res.summary()["distance"]["cycles"] == CYCLES
+        ads.append(abs(res.distance.ad_p))
+    assert ads[1] > 0.1e-3 > 10 * ads[0]  # the nominal model: 0.29 mm short over the diagonal; calibrated: 2 um

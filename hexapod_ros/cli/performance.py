@@ -37,7 +37,7 @@ def _analyse(bag: str, model: Any, band: float | None = None) -> dict[str, Any]:
         out["warnings"] += out.pop("pose_warnings")
     else:
         out.update(cycles_complete=0, poses={}, drift={}, ap_max_mm=None, rp_max_mm=None, step_completed=False,
-                   stabilisation=None)
+                   stabilisation=None, distance=None)
     if has_path:
         res = path_test.path_test_characteristics(data, model)
         out["path_test"] = {"step_completed": path_test.STEP in data.steps_completed,
@@ -109,6 +109,15 @@ def _report(tests: list[dict[str, Any]], report_dir: Path, model_path: str) -> P
             lines.append(f"| {Path(t['bag']).name} | {t['cycles_complete']} | {name} | {row['measurements']} | "
                          f"{row['ap_mm']:.4f} | {xyz} | {row['rp_mm']:.4f} |")
     lines.append("")
+    dist = [t for t in tests if t.get("distance")]
+    if dist:
+        lines += ["## Distance accuracy and repeatability (P2 to P4, cycle by cycle)", "",
+                  "| bag | cycles | AD (mm) | AD x, y, z (mm) | RD (mm) |", "|---|---|---|---|---|"]
+        for t in dist:
+            d = t["distance"]
+            xyz = ", ".join(f"{v:.4f}" for v in d["ad_xyz_mm"])
+            lines.append(f"| {Path(t['bag']).name} | {d['cycles']} | {d['ad_mm']:.4f} | {xyz} | {d['rd_mm']:.4f} |")
+        lines.append("")
     stab = [t for t in tests if t.get("stabilisation")]
     if stab:
         lines += ["## Pose stabilisation and overshoot", "",
@@ -239,6 +248,10 @@ def run(args: argparse.Namespace) -> int:
                 if "ap_mm" in row:
                     print(f"  {name}  {row['measurements']:3d} measurements  AP {row['ap_mm']:8.4f} mm  "
                           f"RP {row['rp_mm']:8.4f} mm")
+            dist = t.get("distance")
+            if dist:
+                print(f"  distance {dist['between'][0]}-{dist['between'][1]}  {dist['cycles']:3d} cycles        "
+                      f"AD {dist['ad_mm']:8.4f} mm  RD {dist['rd_mm']:8.4f} mm")
             st = t.get("stabilisation")
             if st:
                 print(f"  stabilisation (band {st['band_mm']:g} mm, {st['measured_point']}):")

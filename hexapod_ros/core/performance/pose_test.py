@@ -33,8 +33,10 @@ from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.core.model.rigid import fit_rigid_batch
 from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.core.performance.iso9283 import (
+    DistanceCharacteristics,
     PoseCharacteristics,
     cube_test_positions,
+    distance_characteristics,
     pose_characteristics,
     stabilisation,
 )
@@ -43,6 +45,8 @@ from hexapod_ros.core.workspace.cube import inscribed_cube
 
 STEP = "pose_test"
 POSES = ("P1", "P2", "P3", "P4", "P5")
+#: §7.3: the distance characteristics between these two (the cube's diagonal through P1)
+DISTANCE_POSES = ("P2", "P4")
 #: §7.2.1: the cycle's order
 CYCLE = ("P1", "P5", "P4", "P3", "P2")
 LABEL = re.compile(r"^(P[1-5]) cycle (\d+)$")
@@ -122,6 +126,9 @@ class PoseTestResult:
     characteristics: dict[str, PoseCharacteristics | None]
     cycles_complete: int
     warnings: list[str]
+    #: AD and RD (§7.3) between DISTANCE_POSES, cycle by cycle (None: fewer than 2 cycles with both)
+    distance: DistanceCharacteristics | None = None
+    distance_pairs: int = 0
 
     def summary(self) -> dict[str, Any]:
         out: dict[str, Any] = {"cycles_complete": self.cycles_complete, "warnings": self.warnings, "poses": {}}
@@ -140,6 +147,10 @@ class PoseTestResult:
         chars = [c for c in self.characteristics.values() if c is not None]
         out["ap_max_mm"] = max(c.ap_p for c in chars) * 1e3 if chars else None
         out["rp_max_mm"] = max(c.rp_l for c in chars) * 1e3 if chars else None
+        d = self.distance
+        out["distance"] = None if d is None else {
+            "between": list(DISTANCE_POSES), "cycles": self.distance_pairs, "ad_mm": d.ad_p * 1e3,
+            "ad_xyz_mm": (d.ad_xyz * 1e3).tolist(), "rd_mm": d.rd_p * 1e3, "rd_xyz_mm": (d.rd_xyz * 1e3).tolist()}
         return out
 
 
@@ -277,6 +288,7 @@ def pose_test_characteristics(data: CampaignData, model: CalibratedModel, step: 
     commanded_rot: dict[str, FloatArray] = {}
     idx: dict[str, list[int]] = {n: [] for n in POSES}
     cycles: dict[str, set[int]] = {n: set() for n in POSES}
+    by_cycle: dict[str, dict[int, int]] = {n: {} for n in POSES}  # pose -> cycle -> index
     warnings: list[str] = []
     for k, lab in enumerate(labels):
         m = LABEL.match(lab)
@@ -290,6 +302,7 @@ def pose_test_characteristics(data: CampaignData, model: CalibratedModel, step: 
         commanded[name], commanded_rot[name] = cmd[k], cmd_rot[k]
         idx[name].append(k)
         cycles[name].add(int(m.group(2)))
+        by_cycle[name][int(m.group(2))] = k
     complete = len(set.intersection(*cycles.values())) if all(cycles.values()) else 0
     attained = {n: pos[i] for n, i in idx.items() if i}
     rotations = {n: rot[i] for n, i in idx.items() if i}
@@ -300,4 +313,11 @@ def pose_test_characteristics(data: CampaignData, model: CalibratedModel, step: 
         else:
             chars[n] = None
             warnings.append(f"{n}: {len(idx[n])} measurement(s), at least 2 are needed for its characteristics")
-    return PoseTestResult(commanded, attained, rotations, chars, complete, warnings)
+    first, second = DISTANCE_POSES
+    pairs = sorted(set(by_cycle[first]) & set(by_cycle[second]))
+    distance = None
+    if len(pairs) >= 2:
+        distance = distance_characteristics(commanded[first], commanded[second],
+                                            pos[[by_cycle[first][c] for c in pairs]],
+                                            pos[[by_cycle[second][c] for c in pairs]])
+    return PoseTestResult(commanded, attained, rotations, chars, complete, warnings, distance, len(pairs))
