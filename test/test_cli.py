@@ -101,13 +101,18 @@ def test_demo_main_job_passes(tmp_path: Path) -> None:
 
 def test_hostile_geometry_files_exit_2_with_one_line_and_no_traceback(tmp_path: Path) -> None:
     """Issue 12 §2: `hexapod ik/fk --geometry FILE` on a bad file is bad input: exit 2, one line."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from hostile_files import write_hostile_geometries
 
-    for name, path in write_hostile_geometries(tmp_path / "hostile").items():
-        for cmd in (("ik", "0", "0", "1176.9", "0", "0", "0"), ("fk", *["1397"] * 6)):
-            res = run(*cmd, "--geometry", str(path))
-            assert res.returncode == 2, (name, cmd[0], res.returncode, res.stderr)
-            assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1, (name, res.stderr)
+    jobs = [(name, cmd, path) for name, path in write_hostile_geometries(tmp_path / "hostile").items()
+            for cmd in (("ik", "0", "0", "1176.9", "0", "0", "0"), ("fk", *["1397"] * 6))]
+    # two at a time (the machine's two cores: each run is a Python start-up), every one checked
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(lambda job: run(*job[1], "--geometry", str(job[2])), jobs))
+    for (name, cmd, _), res in zip(jobs, results, strict=True):
+        assert res.returncode == 2, (name, cmd[0], res.returncode, res.stderr)
+        assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1, (name, res.stderr)
 
 
 def _strict_json(text: str) -> object:
