@@ -130,11 +130,9 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
         raise RequestError(f"unknown campaign steps {bad} (known: {', '.join(STEPS + EXTRA_STEPS)})")
     if not (isinstance(pose_test_cycles, int) and 1 <= pose_test_cycles <= 1000):
         raise RequestError(f"pose_test_cycles must be an integer in [1, 1000], got {pose_test_cycles!r}")
-    from hexapod_ros.core.performance.pose_test import MAX_TEST_TILT
+    from hexapod_ros.core.performance.pose_test import check_test_tilt
 
-    if not (math.isfinite(test_tilt) and 0.0 <= test_tilt <= MAX_TEST_TILT and math.isfinite(test_azimuth)):
-        raise RequestError(f"the test cube's tilt must be in [0, {math.degrees(MAX_TEST_TILT):.0f}] deg and its azimuth "
-                           f"finite, got tilt {math.degrees(test_tilt)} deg, azimuth {math.degrees(test_azimuth)} deg")
+    check_test_tilt(test_tilt, test_azimuth)  # before a node starts
     import rclpy
     import rclpy.utilities
     from rclpy.executors import SingleThreadedExecutor

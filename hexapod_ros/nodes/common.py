@@ -14,7 +14,13 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError
-from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, ThermalCompensation, load_calibrated
+from hexapod_ros.core.model.calibrated_model import (
+    ActuatorCorrection,
+    ThermalCompensation,
+    command_at,
+    load_calibrated,
+    real_at,
+)
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.resources import default_geometry_file
 
@@ -47,21 +53,19 @@ class Model:
     thermal: ThermalCompensation | None = None
     temperature: CellTemperature = field(default_factory=CellTemperature)
 
-    def _factor(self) -> float:
-        t = self.temperature.value
-        return 1.0 if self.thermal is None or t is None else float(self.thermal.factor(t))
-
     def command(self, real: np.ndarray) -> np.ndarray:
         """Actuator lengths (..., 6) m for real lengths (at the cell's temperature, when compensated)."""
-        f = self._factor()
-        r = real if f == 1.0 else np.asarray(real) / f
-        return r if self.actuators.is_identity else self.actuators.command(r)
+        t = self.temperature.value
+        if self.thermal is None or t is None:
+            return real if self.actuators.is_identity else self.actuators.command(real)
+        return command_at(self.actuators, self.thermal, real, t)
 
     def real(self, command: np.ndarray) -> np.ndarray:
         """Real lengths (..., 6) m of actuator lengths (at the cell's temperature, when compensated)."""
-        r = command if self.actuators.is_identity else self.actuators.real(command)
-        f = self._factor()
-        return r if f == 1.0 else np.asarray(r) * f
+        t = self.temperature.value
+        if self.thermal is None or t is None:
+            return command if self.actuators.is_identity else self.actuators.real(command)
+        return real_at(self.actuators, self.thermal, command, t)
 
     @property
     def calibrated(self) -> bool:

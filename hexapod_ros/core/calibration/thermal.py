@@ -16,7 +16,7 @@ import numpy as np
 
 from hexapod_ros.core.calibration.data import CampaignData
 from hexapod_ros.core.errors import CalibrationError
-from hexapod_ros.core.model.as_built import STEEL_EXPANSION
+from hexapod_ros.core.model.as_built import STEEL_EXPANSION, expansion_problem
 from hexapod_ros.core.model.calibrated_model import REFERENCE_TEMPERATURE_C, ThermalCompensation
 
 
@@ -53,8 +53,8 @@ def compensation_for(data: CampaignData, mode: str = "auto", expansion: float = 
     temperature for every pose), 'off', or 'auto' (on when every pose has one). Lengths at 20 deg C."""
     if mode not in COMPENSATION_MODES:
         raise CalibrationError(f"temperature compensation: mode must be one of {list(COMPENSATION_MODES)}, got {mode!r}")
-    if not (np.isfinite(expansion) and 0.0 <= expansion <= 1e-4):
-        raise CalibrationError(f"expansion_per_kelvin must be in [0, 1e-4] 1/K (steel 11.7e-6), got {expansion}")
+    if problem := expansion_problem(expansion, "expansion_per_kelvin"):
+        raise CalibrationError(problem)
     if mode == "off" or (mode == "auto" and not has_temperatures(data)):
         return None
     return ThermalCompensation(float(expansion), REFERENCE_TEMPERATURE_C)

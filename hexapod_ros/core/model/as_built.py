@@ -69,6 +69,15 @@ class ActuatorErrors:
 
 #: steel's linear expansion, 1/K (the legs' tubes and screws)
 STEEL_EXPANSION = 11.7e-6
+#: the largest linear expansion a file or a calibration takes, 1/K (aluminium is 23e-6)
+MAX_EXPANSION = 1e-4
+
+
+def expansion_problem(value: float, field: str) -> str:
+    """'' for a linear expansion coefficient in [0, MAX_EXPANSION] 1/K; else the message naming `field`."""
+    if np.isfinite(value) and 0.0 <= value <= MAX_EXPANSION:
+        return ""
+    return f"{field} must be in [0, {MAX_EXPANSION:g}] 1/K (steel 11.7e-6), got {value}"
 
 
 @dataclass
@@ -278,8 +287,10 @@ def _thermal(data: Any) -> ThermalDrift | None:
         raise GeometryError(f"thermal.profile_c: expected [[t_s, T_c], ...] of finite numbers, got {data['profile_c']!r}")
     if np.any(np.diff(prof[:, 0]) <= 0) or prof[0, 0] < 0:
         raise GeometryError(f"thermal.profile_c: times must start at 0 or later and increase, got {prof[:, 0].tolist()}")
-    if not (np.isfinite(expansion) and 0.0 <= expansion <= 1e-4 and np.isfinite(reference)):
-        raise GeometryError(f"thermal.expansion_per_kelvin must be in [0, 1e-4] 1/K (steel 11.7e-6), got {expansion}")
+    if problem := expansion_problem(expansion, "thermal.expansion_per_kelvin"):
+        raise GeometryError(problem)
+    if not np.isfinite(reference):
+        raise GeometryError(f"thermal.reference_c must be finite, got {reference}")
     if np.any(np.abs(prof[:, 1] - reference) > 30.0):
         raise GeometryError(f"thermal.profile_c: temperatures more than 30 K from reference_c {reference}: "
                             f"{prof[:, 1].tolist()}")

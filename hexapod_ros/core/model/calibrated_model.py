@@ -24,6 +24,7 @@ import yaml
 
 from hexapod_ros.core.config_file import parse_guarded, read_yaml_file
 from hexapod_ros.core.errors import GeometryError
+from hexapod_ros.core.model.as_built import expansion_problem
 from hexapod_ros.core.model.geometry import LEG_NAMES, LENGTH_UNITS, HexapodGeometry, geometry_from_dict
 from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.core.types import FloatArray
@@ -86,9 +87,8 @@ def thermal_from_dict(data: Any) -> ThermalCompensation | None:
                             f"{data!r}")
     exp = _number(data["expansion_per_kelvin"], "thermal_compensation.expansion_per_kelvin")
     ref = _number(data["reference_c"], "thermal_compensation.reference_c")
-    if not (np.isfinite(exp) and 0.0 <= exp <= 1e-4):
-        raise GeometryError(f"thermal_compensation.expansion_per_kelvin must be in [0, 1e-4] 1/K (steel 11.7e-6), got "
-                            f"{exp}")
+    if problem := expansion_problem(exp, "thermal_compensation.expansion_per_kelvin"):
+        raise GeometryError(problem)
     if not (np.isfinite(ref) and -50.0 <= ref <= 100.0):
         raise GeometryError(f"thermal_compensation.reference_c must be in [-50, 100] deg C, got {ref}")
     return ThermalCompensation(exp, ref)
@@ -106,15 +106,12 @@ class CalibratedModel:
     def command_at(self, real: FloatArray, temperature_c: float | FloatArray | None = None) -> FloatArray:
         """Actuator lengths (..., 6) that give the real ones at the cell temperature (deg C, per pose (...)
         or one; None or no compensation: as calibrated)."""
-        if self.thermal is None or temperature_c is None:
-            return self.actuators.command(real)
-        return self.actuators.command(np.asarray(real) / self.thermal.factor(temperature_c)[..., None])
+        return command_at(self.actuators, self.thermal, real, temperature_c)
 
     def real_at(self, commanded: FloatArray, temperature_c: float | FloatArray | None = None) -> FloatArray:
         """Real lengths (..., 6) of actuator lengths at the cell temperature (see command_at)."""
-        if self.thermal is None or temperature_c is None:
-            return self.actuators.real(commanded)
-        return np.asarray(self.actuators.real(commanded) * self.thermal.factor(temperature_c)[..., None])
+        return real_at(self.actuators, self.thermal, commanded, temperature_c)
+
 
     def to_dict(self, unit: str = "mm") -> dict[str, Any]:
         s = 1.0 / LENGTH_UNITS[unit]
@@ -130,6 +127,23 @@ class CalibratedModel:
             d["thermal_compensation"] = self.thermal.to_dict()
         d["calibration"] = self.info
         return d
+
+
+def command_at(actuators: ActuatorCorrection, thermal: ThermalCompensation | None, real: FloatArray,
+               temperature_c: float | FloatArray | None) -> FloatArray:
+    """Actuator lengths (..., 6) for real lengths at the cell temperature: the real lengths referred to
+    the compensation's reference temperature, then the actuator correction (None: no compensation)."""
+    if thermal is None or temperature_c is None:
+        return actuators.command(real)
+    return actuators.command(np.asarray(real) / thermal.factor(temperature_c)[..., None])
+
+
+def real_at(actuators: ActuatorCorrection, thermal: ThermalCompensation | None, commanded: FloatArray,
+            temperature_c: float | FloatArray | None) -> FloatArray:
+    """Real lengths (..., 6) of actuator lengths at the cell temperature (command_at's inverse)."""
+    if thermal is None or temperature_c is None:
+        return actuators.real(commanded)
+    return np.asarray(actuators.real(commanded) * thermal.factor(temperature_c)[..., None])
 
 
 def save_calibrated(model: CalibratedModel, path: str | Path, header: str = "") -> None:

@@ -64,12 +64,17 @@ class IsoTestCube:
 MAX_TEST_TILT = np.radians(45.0)
 
 
-def tilted_work_orientation(guard: Guard, tilt: float = 0.0, azimuth: float = 0.0) -> FloatArray:
-    """(3, 3): the work orientation (the model's home rotation, level on the 5000E) tilted by `tilt`
-    about the horizontal axis at `azimuth` (rad; T&T angles with zero torsion, eq. (1))."""
+def check_test_tilt(tilt: float, azimuth: float) -> None:
+    """RequestError unless tilt (rad) is in [0, MAX_TEST_TILT] and azimuth (rad) is finite."""
     if not (math.isfinite(tilt) and 0.0 <= tilt <= MAX_TEST_TILT and math.isfinite(azimuth)):
         raise RequestError(f"the test cube's tilt must be in [0, {np.degrees(MAX_TEST_TILT):.0f}] deg and its azimuth "
                            f"finite, got tilt {np.degrees(tilt)} deg, azimuth {np.degrees(azimuth)} deg")
+
+
+def tilted_work_orientation(guard: Guard, tilt: float = 0.0, azimuth: float = 0.0) -> FloatArray:
+    """(3, 3): the work orientation (the model's home rotation, level on the 5000E) tilted by `tilt`
+    about the horizontal axis at `azimuth` (rad; T&T angles with zero torsion, eq. (1))."""
+    check_test_tilt(tilt, azimuth)
     return np.asarray(tt_to_matrix(azimuth, tilt, 0.0).reshape(3, 3) @ guard.kin.home_rotation)
 
 
