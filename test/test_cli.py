@@ -95,7 +95,7 @@ def test_demo_main_job_passes(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["ok"] and out["stream"]["received"] == 50
-    assert out["workspace"]["guard_forwarded"] == 20 and out["workspace"]["guard_stopped"]
+    assert out["workspace"]["guard_forwarded"] == 6 and out["workspace"]["guard_stopped"]
     assert "campaign" not in out
 
 

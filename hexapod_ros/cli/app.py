@@ -21,7 +21,9 @@ solution, a failed campaign step, nothing recovered), 2 bad input, 3 a partial r
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+from typing import Any
 
 from hexapod_ros import json_out
 from hexapod_ros.cli import bag, calibrate, campaign, cell, demo, kinematics, performance, workspace
@@ -31,8 +33,17 @@ from hexapod_ros.core.errors import HexapodError
 COMMAND_MODULES = (kinematics, workspace, cell, campaign, calibrate, performance, bag, demo)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse that takes a negative number in any notation as a value: `hexapod ik -1e-3 0 1176.9 0 0 0`
+    (argparse's own rule knows only -1 and -1.5, so -1e-3 would be read as an option)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hexapod", description=__doc__,
+    parser = _Parser(prog="hexapod", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     for module in COMMAND_MODULES:

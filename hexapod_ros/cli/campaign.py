@@ -159,6 +159,9 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     if console:
         nodes = (*nodes, "operator_console")
         args.setdefault("operator_console", []).extend(["-p", "port:=0", "-p", f"bag_dir:={bag_path.parent}"])
+    from hexapod_ros.cli.cell import scope_discovery
+
+    scope_discovery("hexapod campaign")
     cell = Cell(config, log_dir=bag_path.parent / f"{run_id}-logs", nodes=nodes, extra_args=args,
                 namespace=namespace)
     result: dict[str, Any] = {"bag": str(bag_path), "run_id": run_id, "steps": [], "ok": False}

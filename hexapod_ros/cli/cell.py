@@ -62,6 +62,21 @@ class CellProcess:
         return "\n".join(text[-lines:])
 
 
+def scope_discovery(prog: str) -> str:
+    """DDS discovery of this command and every node it starts: this machine only (LOCALHOST) unless the
+    user has set ROS_AUTOMATIC_DISCOVERY_RANGE (Jazzy's own default is SUBNET: anyone on the local network
+    with the same ROS_DOMAIN_ID could enable the drives and send goals). Said once on stderr."""
+    rng = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")
+    if not rng:
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = rng = "LOCALHOST"
+        line = (f"{prog}: DDS discovery on this machine only (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); for nodes on "
+                "two hosts set ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET (see README, Who can move the cell)")
+    else:
+        line = f"{prog}: DDS discovery range {rng} (ROS_AUTOMATIC_DISCOVERY_RANGE, as set)"
+    print(line, file=sys.stderr, flush=True)
+    return rng
+
+
 def normalise_namespace(namespace: str) -> str:
     """'' or '/' = the root namespace; 'cell_a' -> '/cell_a'. A name ROS refuses is refused here."""
     import re
@@ -91,6 +106,7 @@ class Cell:
         self.nodes = nodes
         self.env = dict(env or os.environ)
         self.env.setdefault("PYTHONUNBUFFERED", "1")
+        self.env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # see scope_discovery
         self.extra = extra_args or {}
         self.namespace = normalise_namespace(namespace)
         self.procs: list[CellProcess] = []
@@ -224,12 +240,29 @@ def console_url(cell: Cell, timeout: float = 20.0) -> str:
     return ""
 
 
+def console_token(cell: Cell) -> str:
+    """The token of a console bound off loopback, read from the 0600 file its log names ('' if none)."""
+    import re
+
+    proc = next((p for p in cell.procs if p.name == "operator_console"), None)
+    m = re.search(r"commands need the token: in (\S+), mode 0600", proc.tail(40)) if proc is not None else None
+    if m is None:
+        return ""
+    try:
+        from hexapod_ros.core.console.access import read_or_draw_token
+
+        return read_or_draw_token(m.group(1))
+    except Exception:  # the file went away: the console's log names it
+        return ""
+
+
 def run_cell(config: str | None = None, enable: bool = False, status_period: float = 1.0,
              duration: float = 0.0, as_built: str = "", namespace: str = "", nodes: str = "",
              console: bool = False) -> int:
     """The `hexapod cell` command. duration > 0 stops after that many seconds (for scripts)."""
     from hexapod_ros.core.errors import HexapodError
 
+    scope_discovery("hexapod cell")
     try:
         cell = Cell(Path(config) if config else None, extra_args=as_built_args(as_built), namespace=namespace,
                     nodes=with_console(parse_nodes(nodes), console))
@@ -251,6 +284,10 @@ def run_cell(config: str | None = None, enable: bool = False, status_period: flo
         url = console_url(cell)
         print(f"hexapod cell: operator console at {url}" if url else
               "hexapod cell: the operator console did not start (see its log)", flush=True)
+        token = console_token(cell) if url else ""
+        if token:  # shown once, on this terminal only (never in a log or on the bus)
+            print(f"hexapod cell: commands off loopback need the token: {url}?token={token}", file=sys.stderr,
+                  flush=True)
     monitor = None
     code = 0
     try:

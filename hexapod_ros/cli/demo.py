@@ -72,9 +72,8 @@ def _workspace_and_guard(kin: Kinematics, geom_path: Path, env: dict[str, str], 
     """Maximum tilt workspace at 10 deg, then workspace_guard refusing a setpoint outside it."""
     import rclpy
     from geometry_msgs.msg import PoseStamped
-    from hexapod_interfaces.msg import SafetyState
+    from hexapod_interfaces.msg import LegSetpoint, SafetyState
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
 
     from hexapod_ros.cli.workspace_report import analyse
 
@@ -88,10 +87,10 @@ def _workspace_and_guard(kin: Kinematics, geom_path: Path, env: dict[str, str], 
     guard = subprocess.Popen([*_exe("workspace_guard"), "--ros-args", "-p", f"geometry_file:={geom_path}"],
                              stdout=open(logdir / "workspace_guard.log", "wb"), stderr=subprocess.STDOUT, env=env)
     node = rclpy.create_node("hexapod_demo_guard_client")
-    commands: list[JointState] = []
+    commands: list[LegSetpoint] = []
     states: list[SafetyState] = []
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    node.create_subscription(JointState, "hexapod/driver/command", commands.append, 100)
+    node.create_subscription(LegSetpoint, "hexapod/driver/command", commands.append, 100)
     node.create_subscription(SafetyState, "hexapod/guard/safety_state", states.append, latched)
     pub = node.create_publisher(PoseStamped, "hexapod/planner/setpoint", 100)
     try:
@@ -109,19 +108,25 @@ def _workspace_and_guard(kin: Kinematics, geom_path: Path, env: dict[str, str], 
             for _ in range(4):
                 rclpy.spin_once(node, timeout_sec=0.05)
         commands.clear()
-        say("   workspace_guard in line: 20 setpoints rising 15 mm each from home, streamed to the driver topic ...")
-        for k in range(20):
+        # each setpoint is a motion of its own (a stream_gap of silence before it): the guard's arbiter
+        # refuses a setpoint 57 mm off the stream in force as a second stream (one motion at a time)
+        say("   workspace_guard in line: 6 setpoints rising 57 mm each from home, each a new motion, to the driver "
+            "topic ...")
+        for k in range(6):
+            end = time.monotonic() + 0.6
+            while time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.05)
             msg = PoseStamped()
             msg.header.stamp.sec = 100 + k  # told apart from the probes (stamp 0), whose answers may still come
-            msg.pose.position.z = float(kin.home_position[2] + 0.015 * k)
+            msg.pose.position.z = float(kin.home_position[2] + 0.057 * k)
             pub.publish(msg)
             rclpy.spin_once(node, timeout_sec=0.02)
         end = time.monotonic() + 3.0
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
-        commands = [c for c in commands if 100 <= c.header.stamp.sec < 120]
+        commands = [c for c in commands if 100 <= c.header.stamp.sec < 106]
         early_stop = any(not st.forwarding for st in states)
-        say(f"   forwarded {len(commands)} of 20 setpoints (the highest, 285 mm above home, is within the stroke)"
+        say(f"   forwarded {len(commands)} of 6 setpoints (the highest, 285 mm above home, is within the stroke)"
             + ("; the stream was stopped early" if early_stop else ""))
         # the stroke ends 292.9 mm above home: one more setpoint 350 mm above home must be refused
         msg = PoseStamped()
@@ -134,7 +139,7 @@ def _workspace_and_guard(kin: Kinematics, geom_path: Path, env: dict[str, str], 
         if stopped:
             say(f"   setpoint at z = {stopped[-1].refused_pose.position.z * 1e3:.1f} mm refused, forwarding latched off: "
                 f"{stopped[-1].reason.split(';')[0]}")
-        ok = len(commands) == 20 and bool(stopped) and ws["singularity_free"]
+        ok = len(commands) == 6 and bool(stopped) and ws["singularity_free"]
         return {**{k: ws[k] for k in ("volume_bounds_m3", "sphere", "cylinder", "singularity_free")},
                 "guard_forwarded": len(commands), "guard_stopped": bool(stopped), "ok": ok}
     finally:
@@ -382,8 +387,10 @@ def _run_kinematics_demo(geometry: str | None, as_json: bool, n_poses: int, resu
         f"({kin.home_position[0] * 1e3:.3f}, {kin.home_position[1] * 1e3:.3f}, {kin.home_position[2] * 1e3:.3f}) mm")
 
     log = Path(tempfile.mkdtemp(prefix="hexapod_demo_")) / "kinematics_server.log"
+    from hexapod_ros.cli.cell import scope_discovery
+
+    scope_discovery("hexapod demo")
     env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     server = subprocess.Popen(
         [*_exe("kinematics_server"), "--ros-args", "-p", f"geometry_file:={geom_path}"],
         stdout=open(log, "wb"), stderr=subprocess.STDOUT, env=env,

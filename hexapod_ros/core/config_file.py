@@ -10,30 +10,35 @@ from typing import Any, TypeVar
 
 import yaml
 
+from hexapod_ros.core.bounded_file import read_bounded_text
 from hexapod_ros.core.errors import GeometryError
 
 T = TypeVar("T")
 MAX_FILE_BYTES = 16 * 2**20  # a geometry is a few kB; a larger file is a mistake, not a machine
 
 
+class _PlainLoader(yaml.SafeLoader):  # type: ignore[misc]
+    """YAML without aliases: an alias (`*name`) is refused where it stands. A project file never needs
+    one, and nested aliases expand a few hundred bytes into billions of nodes (the "billion laughs")."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            ev = self.peek_event()
+            mark = ev.start_mark
+            raise GeometryError(f"YAML alias '*{ev.anchor}' at line {mark.line + 1}, column {mark.column + 1}: "
+                                "aliases are not accepted in the project's files (write the value out)")
+        return super().compose_node(parent, index)
+
+
 def read_yaml_file(path: str | Path, what: str) -> Any:
-    """The YAML content of the file at `path` (`what` names the kind of file in errors)."""
+    """The YAML content of the regular file at `path` (`what` names the kind of file in errors), read
+    through the bounded reader (core.bounded_file) and parsed without aliases."""
     p = Path(path)
+    text = read_bounded_text(p, MAX_FILE_BYTES, what, GeometryError)
     try:
-        size = p.stat().st_size
-        if p.is_dir():
-            raise GeometryError(f"cannot read {what} '{p}': it is a directory")
-        if size > MAX_FILE_BYTES:
-            raise GeometryError(f"{what} '{p}' is {size / 2**20:.1f} MiB; a {what} is at most "
-                                f"{MAX_FILE_BYTES // 2**20} MiB")
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise GeometryError(f"cannot read {what} '{p}': {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise GeometryError(f"{what} '{p}' is not UTF-8 text (byte {exc.start}: {exc.reason}); "
-                            "is it a binary file?") from None
-    try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_PlainLoader)
+    except GeometryError as exc:
+        raise GeometryError(f"{what} '{p}': {exc}") from None
     except yaml.YAMLError as exc:
         where = getattr(exc, "problem_mark", None)
         at = f" (line {where.line + 1}, column {where.column + 1})" if where is not None else ""

@@ -10,7 +10,8 @@ traceback. The CLI maps the family to exit status 2 (bad input) or its own statu
     ├── ConfigurationError     a configuration file or a node parameter
     │   └── GeometryError      a geometry (nominal, as-built, calibrated) that cannot be loaded or assembled
     ├── RequestError           a field of a request (service, action goal, stream line) out of its domain
-    │   └── AccessError        a console command without the right to it (token, read-only mode)
+    │   ├── AccessError        a console command without the right to it (token, read-only mode)
+    │   └── BusyError          a motion command while another motion runs (one motion at a time)
     ├── PlanningError          a path that cannot be planned within the limits
     ├── WorkspaceError         a workspace computation asked for what it cannot give
     ├── CalibrationError       a campaign that cannot give a calibration result
@@ -43,6 +44,10 @@ class RequestError(HexapodError):
 
 class AccessError(RequestError):
     """A command the operator console refuses to this client: no token, a wrong one, or read-only mode."""
+
+
+class BusyError(RequestError):
+    """A motion command refused because another motion of the cell is running (one motion at a time)."""
 
 
 class PlanningError(HexapodError):

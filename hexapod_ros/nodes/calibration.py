@@ -37,12 +37,13 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import Pose
 from hexapod_interfaces.action import ExecutePath
-from hexapod_interfaces.msg import CalibrationEvent
+from hexapod_interfaces.msg import CalibrationEvent, SafetyState
 from hexapod_interfaces.srv import Measure, RegisterStation
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool, Trigger
 
 from hexapod_ros import json_out
@@ -126,6 +127,13 @@ class Calibration(Node):
                                             qos_profile=service_qos())
         self._continuous = self.create_client(SetBool, "tracker/continuous", callback_group=cb, qos_profile=service_qos())
         self._action = make_action_client(self, ExecutePath, "hexapod/planner/execute_path", callback_group=cb)
+        # STOP ends a step: the guard counts every STOP (its own, the driver's, whoever asked it); a step
+        # whose count has moved since it started sends no further move
+        self._guard_state: SafetyState | None = None
+        self._step_stops = 0
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(SafetyState, "hexapod/guard/safety_state", self._on_guard_state, latched,
+                                 callback_group=cb)
         for name in ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check", "pose_test",
                      "path_test"):
             self.create_service(Trigger, f"{PREFIX}/{name}", self._handler(name), callback_group=cb, qos_profile=service_qos())
@@ -144,6 +152,19 @@ class Calibration(Node):
             ev.commanded_legs = self._model.command(real).tolist()
         self._events.publish(ev)
 
+    def _on_guard_state(self, msg: SafetyState) -> None:
+        self._guard_state = msg
+
+    def _stops(self) -> int:
+        gs = self._guard_state
+        return int(gs.stops) if gs is not None else 0
+
+    def _check_not_stopped(self) -> None:
+        if self._stops() != self._step_stops:
+            gs = self._guard_state
+            raise StepFailed(f"STOP ({gs.stop_reason if gs is not None else 'stopped'}): the step ends here; start it "
+                             "again to go on")
+
     @staticmethod
     def _wait(fut: Any, timeout: float, what: str) -> Any:
         return wait_future(fut, timeout, what, StepFailed)
@@ -154,6 +175,7 @@ class Calibration(Node):
                 resp.success, resp.message = False, "another calibration step is running"
                 return resp
             try:
+                self._step_stops = self._stops()
                 self._event(step, "started")
                 summary = getattr(self, f"_step_{step}")(step)
                 self._event(step, "completed", message=json_out.dumps(summary))
@@ -171,6 +193,7 @@ class Calibration(Node):
               waypoints: np.ndarray | None = None, speed: float = 0.0) -> None:
         """Move to p, r (or along waypoints (W, 3) at rotation r with path_type) at the campaign's speed
         (or `speed`, m/s, the TCP's)."""
+        self._check_not_stopped()
         if not self._action.wait_for_server(timeout_sec=10.0):
             raise StepFailed("trajectory_planner is not available (/hexapod/planner/execute_path)")
         goal = ExecutePath.Goal(path_type=path_type)
@@ -185,6 +208,7 @@ class Calibration(Node):
         if not handle.accepted:
             raise StepFailed("the planner rejected the move (another goal is executing?)")
         res = self._wait(handle.get_result_async(), timeout, "move").result
+        self._check_not_stopped()
         if res.error_code != ExecutePath.Result.SUCCESSFUL:
             raise StepFailed(f"move to ({p[0] * 1e3:.1f}, {p[1] * 1e3:.1f}, {p[2] * 1e3:.1f}) mm failed "
                              f"(code {res.error_code}): {res.error_string}")

@@ -34,7 +34,7 @@ from fastapi import FastAPI, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Response
 from fastapi.staticfiles import StaticFiles
 
-from hexapod_ros.core.errors import AccessError, ConfigurationError, HexapodError
+from hexapod_ros.core.errors import AccessError, BusyError, ConfigurationError, HexapodError
 from hexapod_ros.json_out import json_safe
 
 STATIC = Path(__file__).resolve().parent.parent / "console_static"
@@ -169,6 +169,8 @@ def make_app(srv: ConsoleServer) -> Any:
             out = console.command(body, request.headers.get("x-hexapod-token"))
         except AccessError as exc:
             return refused(401 if "token" in str(exc) else 403, str(exc))
+        except BusyError as exc:  # one motion at a time: the cell is busy, the request was fine
+            return refused(409, str(exc))
         except HexapodError as exc:
             return refused(400, str(exc))
         except Exception as exc:  # a bug: logged with its traceback, answered, and the console keeps serving

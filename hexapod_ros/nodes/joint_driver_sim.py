@@ -12,8 +12,11 @@ Topics (SI):
   in  /hexapod/driver/trajectory   hexapod_interfaces/msg/LegTrajectorySegment: the motion, handed over
                                    ahead in segments (from workspace_guard), queued and interpolated on
                                    the driver's own clock (core.motion.leg_trajectory)
-  in  /hexapod/driver/command      sensor_msgs/JointState, leg_1..leg_6 lengths (m), header.stamp =
+  in  /hexapod/driver/command      hexapod_interfaces/msg/LegSetpoint, leg_1..leg_6 lengths (m), header.stamp =
                                    the time the setpoint applies to (0 = on arrival): the jog stream
+  Both inputs carry the workspace guard's seal (core.motion.seal): an unsealed, wrongly sealed or replayed
+  command is refused, named and counted (DriverState.seal_refused); the driver executes only what the
+  guard passed.
   out /hexapod/joint_states        sensor_msgs/JointState: encoder positions (m), velocities (m/s),
                                    motor forces (N) at `joint_state_rate`
   out /hexapod/driver/state        hexapod_interfaces/msg/DriverState (TRANSIENT_LOCAL)
@@ -37,17 +40,18 @@ import numpy as np
 import rclpy.utilities
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
-from hexapod_interfaces.msg import DriverState, GroundTruth, LegTrajectorySegment
+from hexapod_interfaces.msg import DriverState, GroundTruth, LegSetpoint, LegTrajectorySegment
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
-from hexapod_ros.core.errors import ConfigurationError, HexapodError, RequestError
+from hexapod_ros.core.errors import ConfigurationError, HexapodError
 from hexapod_ros.core.model.as_built import load_as_built
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.motion.leg_trajectory import LegSegment
+from hexapod_ros.core.motion.seal import CHANNEL_SEGMENT, CHANNEL_SETPOINT, Verifier, load_key, segment_content, setpoint_content
 from hexapod_ros.core.sim.actuator import ActuatorParams
 from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
 from hexapod_ros.nodes.common import (
@@ -60,7 +64,7 @@ from hexapod_ros.nodes.common import (
     run_node,
     service_qos,
 )
-from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, stream_reader_qos
+from hexapod_ros.nodes.conversions import arrays_to_pose, stream_reader_qos
 from hexapod_ros.nodes.wire import JointStateWire, WireLayoutError
 from hexapod_ros.resources import config_dir
 
@@ -129,6 +133,9 @@ class JointDriverSim(LifecycleNode):
                         "plant still run at servo_rate in simulated time)"))
         self.declare_parameter("state_rate", 20.0, desc(description="Hz of /hexapod/driver/state while moving"))
         self.declare_parameter("idle_state_rate", 5.0, desc(description="Hz of /hexapod/driver/state at rest"))
+        self.declare_parameter("seal_key_file", "", desc(
+            description="the cell's secret (mode 0600) the guard seals commands with; '' = "
+                        "$ROS_HOME/hexapod_ros/cell_seal[_<namespace>].key, drawn when absent", read_only=True))
         self.declare_parameter("command_topic", f"{PREFIX}/command", desc(read_only=True))
         self.declare_parameter("trajectory_topic", f"{PREFIX}/trajectory", desc(read_only=True))
         self.declare_parameter("joint_state_topic", "hexapod/joint_states", desc(read_only=True))
@@ -152,6 +159,8 @@ class JointDriverSim(LifecycleNode):
         self._base_points: list[Point] | None = None
         self._entities: list[Any] = []  # what on_configure created, destroyed again by on_cleanup
         self._lane: StreamLane | None = None
+        self._verifier: Verifier | None = None
+        self._seal_message = ""
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
@@ -201,7 +210,7 @@ class JointDriverSim(LifecycleNode):
         # the command stream has a lane of its own (node joint_driver_sim_stream): lifecycle,
         # parameter and drive services and the state timers never hold a setpoint back
         self._lane = StreamLane("joint_driver_sim_stream")
-        self._lane.node.create_subscription(JointState, str(self.get_parameter("command_topic").value),
+        self._lane.node.create_subscription(LegSetpoint, str(self.get_parameter("command_topic").value),
                                             self._on_command, stream_reader_qos())
         # trajectory segments: few and precious, reliable with a deep history (a segment lost is a motion stopped)
         self._lane.node.create_subscription(LegTrajectorySegment, str(self.get_parameter("trajectory_topic").value),
@@ -257,11 +266,13 @@ class JointDriverSim(LifecycleNode):
                 if not (np.isfinite(v) and 1.0 <= v <= dparams.servo_rate):
                     raise ConfigurationError(f"{name} must be in [1, servo_rate] Hz, got {v}")
             driver = SimulatedDriver(cell, dparams, aparams, start, seed=int(g("seed").value))
+            verifier = Verifier(load_key(str(g("seal_key_file").value), self.get_namespace()))
         except HexapodError as exc:
             self.get_logger().error(f"configure refused: {exc}")
             return TransitionCallbackReturn.FAILURE
         with self._lock:
             self._driver = driver
+            self._verifier = verifier
         self._js_every = max(1, round(dparams.servo_rate / float(g("joint_state_rate").value)))
         self._truth_period = 1.0 / float(g("ground_truth_rate").value)
         self._create_entities()
@@ -437,18 +448,24 @@ class JointDriverSim(LifecycleNode):
         return float(per[:, 1].sum() / per[:, 0].sum()), float(np.percentile(dev, 99)), float(dev.max())
 
     # ---------------------------------------------------------------- topics
-    def _on_command(self, msg: JointState) -> None:
+    def _unsealed(self, channel: bytes, counter: int, seal: Any, content: bytes) -> bool:
+        """True (refused, named, counted) unless the command carries the workspace guard's seal."""
+        assert self._verifier is not None
+        why = self._verifier.check(channel, int(counter), bytes(seal), content)
+        if why:
+            self._seal_message = why
+            self.get_logger().error(why, throttle_duration_sec=1.0)
+        return bool(why)
+
+    def _on_command(self, msg: LegSetpoint) -> None:
         now = self.get_clock().now().nanoseconds * 1e-9
         with self._lock:
             drv = self._driver
             if drv is None or self.lifecycle_label() != "active":
                 return
-            try:
-                x = joint_state_lengths(msg.name, msg.position)
-            except RequestError as exc:
-                if drv.state == DriveState.ENABLED:
-                    drv.stop(f"command refused: {exc}")
-                    self.get_logger().error(f"command refused, stopping: {exc}")
+            x = np.array(msg.position, dtype=np.float64)
+            if self._unsealed(CHANNEL_SETPOINT, msg.seal_counter, msg.seal, setpoint_content(
+                    msg.header.stamp.sec, msg.header.stamp.nanosec, x.tolist())):
                 return
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             if stamp > 0.0:
@@ -475,7 +492,18 @@ class JointDriverSim(LifecycleNode):
             drv = self._driver
             if drv is None or self.lifecycle_label() != "active":
                 return
-            if why:
+            refused_seal = False
+            if not why:
+                tq = np.array([pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9 for pt in pts])
+                content = segment_content(msg.trajectory_id, msg.sequence, msg.mode, msg.last, traj.header.stamp.sec,
+                                          traj.header.stamp.nanosec, names, tq,
+                                          np.array([pt.positions for pt in pts], dtype=np.float64),
+                                          np.array([pt.velocities for pt in pts], dtype=np.float64))
+                refused_seal = self._unsealed(CHANNEL_SEGMENT, msg.seal_counter, msg.seal, content)
+            if refused_seal:  # not the guard's: refused and counted, the motion in force goes on
+                drv.queue.segments_refused += 1
+                ok, why = False, ""
+            elif why:
                 why = f"trajectory {msg.trajectory_id} segment {msg.sequence} refused: {why}"
                 running = drv.queue.active and drv.queue.trajectory_id == msg.trajectory_id
                 drv.queue.segments_refused += 1
@@ -491,7 +519,7 @@ class JointDriverSim(LifecycleNode):
                 seg = LegSegment(int(msg.trajectory_id), int(msg.sequence), stamp if stamp > 0 else now, tf, x, v,
                                  replace=msg.mode == LegTrajectorySegment.REPLACE, last=bool(msg.last))
                 ok, why = drv.offer_segment(seg)
-        if not ok:
+        if not ok and why:
             self.get_logger().error(why)
         self._publish_state()
 
@@ -548,6 +576,8 @@ class JointDriverSim(LifecycleNode):
                 st.trajectory_max_tracking_error = q.max_tracking_error
                 st.segments_accepted, st.segments_refused = q.segments_accepted, q.segments_refused
                 st.trajectory_message = q.message
+                if self._verifier is not None:
+                    st.seal_refused, st.seal_message = self._verifier.refused, self._seal_message
                 events, drv.events = drv.events, []
                 self._last_published = (st.lifecycle_state, drv.state, drv.fault, q.state, q.trajectory_id, q.message)
         for text in events:

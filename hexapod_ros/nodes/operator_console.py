@@ -35,6 +35,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from action_msgs.msg import GoalStatus, GoalStatusArray
+from action_msgs.srv import CancelGoal
 from geometry_msgs.msg import Pose, PoseStamped
 from hexapod_interfaces.action import ExecutePath
 from hexapod_interfaces.msg import CalibrationEvent, DriverState, SafetyState, TrackerMeasurement
@@ -46,11 +48,11 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from hexapod_ros import json_out
-from hexapod_ros.core.console.access import AccessPolicy
+from hexapod_ros.core.console.access import AccessPolicy, default_token_path, is_loopback, read_or_draw_token
 from hexapod_ros.core.console.jog import JogProfile, jog_poses, jog_samples, resolve_axis
 from hexapod_ros.core.console.signals import SIGNALS, SignalStore, check_signals
 from hexapod_ros.core.console.view import PlatformView
-from hexapod_ros.core.errors import ConfigurationError, HexapodError, RequestError
+from hexapod_ros.core.errors import BusyError, ConfigurationError, HexapodError, RequestError
 from hexapod_ros.core.model.orientation import matrix_to_tt, tt_to_matrix
 from hexapod_ros.nodes.common import (
     StreamLane,
@@ -129,8 +131,12 @@ class OperatorConsole(Node):
         self.declare_parameter("host", "127.0.0.1", d(description="address to serve on (loopback by default)", **ro))
         self.declare_parameter("port", 8080, d(description="TCP port (0 = any free port)", **ro,
                                               integer_range=[IntegerRange(from_value=0, to_value=65535, step=1)]))
-        self.declare_parameter("token", "", d(description="token every command needs off loopback "
-                                                          "('' = drawn at start and logged)", **ro))
+        self.declare_parameter("token", "", d(description="refused: a parameter is readable by any node on the domain; "
+                                                          "use token_file or HEXAPOD_CONSOLE_TOKEN", **ro))
+        self.declare_parameter("token_file", "", d(description="file (mode 0600) holding the token every command needs "
+                                                               "off loopback; drawn into it when absent ('' = "
+                                                               "$ROS_HOME/hexapod_ros/<node>.token); the environment's "
+                                                               "HEXAPOD_CONSOLE_TOKEN comes first", **ro))
         self.declare_parameter("read_only", False, d(description="refuse every command (monitoring only)", **ro))
         self.declare_parameter("update_rate", 20.0, d(description="Hz, the most snapshots a second the page gets "
                                                                   "(one per driver state: 20 Hz moving, 5 Hz at "
@@ -163,7 +169,15 @@ class OperatorConsole(Node):
         self.model = load_model(str(g("geometry_file").value), self._cell_temperature)
         self.work = frame_from_param(list(g("work_frame").value), "work_frame")
         self.tool = frame_from_param(list(g("tool_frame").value), "tool_frame")
-        self.access = AccessPolicy.make(str(g("host").value), str(g("token").value), bool(g("read_only").value))
+        if str(g("token").value):
+            raise ConfigurationError("token: a parameter is readable by any node on the domain (get_parameters); give "
+                                     "the token in a 0600 file (token_file) or in HEXAPOD_CONSOLE_TOKEN")
+        self._token_file: Path | None = None
+        token = os.environ.get("HEXAPOD_CONSOLE_TOKEN", "")
+        if not token and not is_loopback(str(g("host").value)):
+            self._token_file = Path(str(g("token_file").value) or default_token_path(self.get_name()))
+            token = read_or_draw_token(self._token_file)
+        self.access = AccessPolicy.make(str(g("host").value), token, bool(g("read_only").value))
         self.update_rate = float(g("update_rate").value)
         self.stream_rate = float(g("jog_stream_rate").value)
         self.lead = float(g("jog_lead").value)
@@ -193,6 +207,10 @@ class OperatorConsole(Node):
         self._calibration_running = ""
         self._cal_results: dict[str, dict[str, Any]] = {}  # the last answer of each step
         self._recording: dict[str, Any] | None = None
+        # one motion at a time, whatever the number of pages and requests: a motion command holds this
+        # from its "nothing moves?" to the motion's start; a second one finds it held and is refused (409)
+        self._motion_lock = threading.Lock()
+        self._planner_busy = False  # any goal of the planner (this console's or another client's) running
 
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(DriverState, "hexapod/driver/state", self._on_driver, latched)
@@ -200,6 +218,10 @@ class OperatorConsole(Node):
         self.create_subscription(CalibrationEvent, "hexapod/calibration/events", self._on_event, 100)
         self.create_subscription(TrackerMeasurement, "tracker/measurements", self._on_tracker, 100)
         self.setpoints = self.create_publisher(PoseStamped, "hexapod/planner/setpoint", 10)
+        status_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(GoalStatusArray, "hexapod/planner/execute_path/_action/status",
+                                 self._on_planner_status, status_qos)
         ns = self.get_namespace()
         # The page follows the driver's state (20 Hz: encoder legs, tracking errors, forces, servo
         # statistics in one message). The joint states (100 Hz) cost the console most of its CPU
@@ -221,6 +243,9 @@ class OperatorConsole(Node):
                                            qos_profile=q)
         self._check_traj = n.create_client(CheckTrajectory, self.resolve_service_name(
             "hexapod/guard/check_trajectory"), qos_profile=q)
+        self._guard_stop_cli = n.create_client(Trigger, self.resolve_service_name("hexapod/guard/stop"), qos_profile=q)
+        self._cancel_all_cli = n.create_client(CancelGoal, self.resolve_service_name(
+            "hexapod/planner/execute_path/_action/cancel_goal"), qos_profile=q)
         self._cal_cli = {s: n.create_client(Trigger, self.resolve_service_name(f"hexapod/calibration/{s}"),
                                             qos_profile=q) for s in CALIBRATION_STEPS}
         # the planner's action client exists only while a go-to runs: an action client receives the
@@ -241,9 +266,10 @@ class OperatorConsole(Node):
         self.server = ConsoleServer(self, str(g("host").value), int(g("port").value))
         self.server.start()
         url = self.server.url
-        self.get_logger().info(f"operator console on {url}" + ("" if not self.access.needs_token else
-                                                               f" (commands need the token: {url}?token="
-                                                               f"{self.access.token})"))
+        # the token never goes to a log or the bus: only where it is kept (a 0600 file, or the environment)
+        where = ("" if not self.access.needs_token else " (commands need the token: " + (
+            f"in {self._token_file}, mode 0600)" if self._token_file is not None else "from HEXAPOD_CONSOLE_TOKEN)"))
+        self.get_logger().info(f"operator console on {url}{where}")
         print(f"operator_console: serving on {url}", flush=True)
 
     # ------------------------------------------------------------------ topics
@@ -303,6 +329,10 @@ class OperatorConsole(Node):
             self.server.fan_out(json_out.dumps(self._tick()))
             return FLOOR_PERIOD
         return wait
+
+    def _on_planner_status(self, msg: GoalStatusArray) -> None:
+        live = (GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING, GoalStatus.STATUS_CANCELING)
+        self._planner_busy = any(st.status in live for st in msg.status_list)
 
     def _on_guard(self, msg: SafetyState) -> None:
         with self._lock:
@@ -423,20 +453,32 @@ class OperatorConsole(Node):
         return {"ok": bool(r.success), "message": r.message}
 
     def _stop(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
-        """Stop everything that moves: the jog stream, the planner's goal, and the driver (a controlled
-        stop from any state; the driver's own service)."""
+        """STOP every motion of the cell, whoever started it: the guard ends the motion in force (nothing
+        of it is forwarded again, core.motion.arbiter), the driver stops the legs (controlled), every
+        goal of the planner is cancelled (this console's or another client's), this console's jog ends;
+        the calibration node ends its step when it sees the guard's STOP. Nothing moves again until the
+        operator commands a new motion. Each part is tried whatever the others answer."""
         jog = self._jog
         if jog is not None:
             jog.abort("stopped by the operator")
-        goal = self._goal
-        if goal is not None:
+        parts: list[str] = []
+        ok = True
+        for what, cli in (("guard", self._guard_stop_cli), ("driver", self._driver_cli["stop"])):
             try:
-                goal.cancel_goal_async()
-            except Exception as exc:  # a goal already done: nothing to cancel
-                self.get_logger().debug(f"cancel: {exc}")
-        r = self._trigger(self._driver_cli["stop"], "driver stop")
-        self.say(f"STOP: {r.message}", "warn")
-        return {"ok": bool(r.success), "message": r.message}
+                r = wait_future(cli.call_async(Trigger.Request()), 3.0, f"{what} stop") if cli.service_is_ready() \
+                    else self._trigger(cli, f"{what} stop", 3.0)
+                parts.append(f"{what}: {r.message}")
+                ok = ok and bool(r.success)
+            except HexapodError as exc:
+                parts.append(f"{what}: {exc}")
+                ok = False
+        if self._cancel_all_cli.service_is_ready():
+            # an empty request (zero goal id, zero stamp) cancels every goal of the action server
+            self._cancel_all_cli.call_async(CancelGoal.Request())
+            parts.append("planner: every goal cancelled")
+        text = "; ".join(parts)
+        self.say(f"STOP: {text}", "warn")
+        return {"ok": ok, "message": text}
 
     def _guard_reset(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         r = self._trigger(self._reset_cli, "guard reset")
@@ -453,17 +495,49 @@ class OperatorConsole(Node):
             raise RequestError("the measured legs have no forward kinematics solution")
         return pose
 
+    def _motion_running(self) -> str:
+        """What is moving the cell ('' when nothing): this console's jog or go-to, a calibration step,
+        any goal of the planner, a setpoint stream or trajectory the guard forwards, moving legs."""
+        with self._lock:
+            drv, grd = self._driver, self._guard
+        if self._jog is not None and self._jog.active:
+            return "a jog is running"
+        if self._goal is not None:
+            return "a go-to is running"
+        if self._calibration_running:
+            return f"the calibration step '{self._calibration_running}' is running"
+        if self._planner_busy:
+            return "the planner is executing a goal"
+        if grd is not None and grd.motion:
+            return f"the guard is forwarding a motion ({grd.motion})"
+        if drv is not None and drv.trajectory_state in (DriverState.TRAJECTORY_QUEUED, DriverState.TRAJECTORY_RUNNING):
+            return "a trajectory is executing"
+        if drv is not None and (drv.moving or drv.state_name in ("HOMING", "STOPPING")):
+            return f"the legs are moving (driver {drv.state_name})"
+        return ""
+
     def _ready_to_move(self) -> None:
+        """BusyError (409) when a motion runs; RequestError when the cell cannot move now."""
+        busy = self._motion_running()
+        if busy:
+            raise BusyError(f"{busy}: one motion at a time (wait for it or STOP it)")
         with self._lock:
             drv, grd = self._driver, self._guard
         if drv is None or drv.state_name != "ENABLED":
             raise RequestError(f"the driver must be ENABLED to move (it is {drv.state_name if drv else 'unknown'})")
-        if drv.trajectory_state in (DriverState.TRAJECTORY_QUEUED, DriverState.TRAJECTORY_RUNNING) or self._goal:
-            raise RequestError("a trajectory is executing: wait for it or stop it")
         if grd is not None and not grd.forwarding:
             raise RequestError(f"the guard is stopped ({grd.reason}): reset it first")
-        if self._jog is not None and self._jog.active:
-            raise RequestError("a jog is running")
+
+    def _motion_command(self, start: Any) -> dict[str, Any]:
+        """Run `start` (it checks, plans and starts one motion) holding the motion slot: a second motion
+        command meanwhile, from any page or request, is refused with BusyError (409)."""
+        if not self._motion_lock.acquire(blocking=False):
+            raise BusyError("another motion command is being started: one motion at a time")
+        try:
+            result: dict[str, Any] = start()
+            return result
+        finally:
+            self._motion_lock.release()
 
     def _jog_args(self, body: dict[str, Any]) -> tuple[str, str]:
         frame, axis = body.get("frame", "base"), body.get("axis")
@@ -497,6 +571,9 @@ class OperatorConsole(Node):
                       "deg" if ax.angular else "mm", 180.0 / math.pi if ax.angular else unit)
 
     def _jog_step(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        return self._motion_command(lambda: self._jog_step_locked(name, body))
+
+    def _jog_step_locked(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         frame, axis = self._jog_args(body)
         distance = _finite(body.get("distance"), "distance")
         lim = 0.05 if not axis.startswith("r") else math.radians(10.0)
@@ -508,6 +585,9 @@ class OperatorConsole(Node):
         return {"ok": True, "message": run.describe_plan()}
 
     def _jog_start(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        return self._motion_command(lambda: self._jog_start_locked(name, body))
+
+    def _jog_start_locked(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         frame, axis = self._jog_args(body)
         direction = body.get("direction")
         if direction not in (1, -1):
@@ -558,6 +638,9 @@ class OperatorConsole(Node):
         return {"ok": bool(r.ok), "message": msg, "margin_m": float(r.margin), "reasons": list(r.reasons)}
 
     def _goto(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        return self._motion_command(lambda: self._goto_locked(name, body))
+
+    def _goto_locked(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         pos, rot = self._goto_request(body)
         self._ready_to_move()
         check = self._goto_check(name, body)
@@ -605,11 +688,15 @@ class OperatorConsole(Node):
             self.cmd.executor.create_task(planner.destroy)
 
     def _calibrate(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        return self._motion_command(lambda: self._calibrate_locked(name, body))
+
+    def _calibrate_locked(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         step = body.get("step")
         if step not in CALIBRATION_STEPS:
             raise RequestError(f"step must be one of {', '.join(CALIBRATION_STEPS)}, got {step!r}")
-        if self._calibration_running:
-            raise RequestError(f"the calibration step '{self._calibration_running}' is running")
+        busy = self._motion_running()
+        if busy:
+            raise BusyError(f"{busy}: one motion at a time (wait for it or STOP it)")
         cli = self._cal_cli[str(step)]
         if not self._matched(cli):
             raise RequestError("the calibration node is not running (start it with the tracker: hexapod cell "

@@ -38,6 +38,7 @@ from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import SetBool
 
+from hexapod_ros.core.bounded_file import read_bounded_text
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, PointFileError, RegistrationError, RequestError
 from hexapod_ros.core.metrology.pointfile import PointRecord, PointStream, parse_points
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, target_positions
@@ -57,6 +58,8 @@ from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
 
 SOURCES = ("simulated", "file", "stream")
 HISTORY_DEPTH = 100_000  # points kept by the measurement publisher until acknowledged
+#: bytes a point file may have: 500 000 rows of a tracker export (about 100 bytes each) fit with room to spare
+IMPORT_MAX_BYTES = 64 * 2**20
 NAN3 = [math.nan] * 3
 
 
@@ -406,17 +409,10 @@ class TrackerIngester(LifecycleNode):
             return resp
         path = Path(req.path)
         try:
-            if path.is_dir():
-                raise IsADirectoryError(21, "it is a directory")
-            text = path.read_text(encoding="utf-8")
+            # a regular file, read through the bounded reader: /dev/zero or a FIFO never end
+            text = read_bounded_text(path, IMPORT_MAX_BYTES, "point file", PointFileError,
+                                     "a point file is CSV or whitespace-separated text")
             res = parse_points(text, source=path.name, default_unit=req.default_unit or "mm")
-        except OSError as exc:
-            resp.success, resp.message = False, f"cannot read '{path}': {exc.strerror or exc}"
-            return resp
-        except UnicodeDecodeError as exc:
-            resp.success, resp.message = False, (f"'{path}' is not UTF-8 text (byte {exc.start}: {exc.reason}); "
-                                                 "a point file is CSV or whitespace-separated text")
-            return resp
         except PointFileError as exc:
             resp.success, resp.message = False, str(exc)
             return resp

@@ -84,6 +84,7 @@ class _Run:
     max_error: float = 0.0
     current: TimedPath | None = None  # the path whose samples the driver executes last (the stop path after a stop)
     offset: float = 0.0  # time of current's sample 0 from the goal's start, s
+    stops: int = 0  # the guard's STOP count when the goal was accepted: a STOP since ends it
 
 
 class TrajectoryPlanner(Node):
@@ -141,6 +142,7 @@ class TrajectoryPlanner(Node):
         self._lock = threading.Lock()
         self._run: _Run | None = None
         self._busy = False
+        self._goal_stops = 0  # the guard's STOP count when the goal in force was accepted
         self._driver_state: DriverState | None = None
         self._driver_state_time = -math.inf
         self._trajectory_counter = 0
@@ -243,6 +245,8 @@ class TrajectoryPlanner(Node):
                 self.get_logger().warn("goal rejected: another goal is executing (one active goal at a time)")
                 return GoalResponse.REJECT
             self._busy = True
+            gs = self._guard_state
+            self._goal_stops = gs.stops if gs is not None else 0
         return GoalResponse.ACCEPT
 
     def _on_cancel(self, handle: ServerGoalHandle) -> CancelResponse:
@@ -355,6 +359,10 @@ class TrajectoryPlanner(Node):
             why = "no /hexapod/driver/state" if drv is None else f"driver is {drv.state_name}" + (
                 f" ({drv.fault})" if drv.fault else "")
             return self._finish(handle, R.DRIVER_FAULT, f"driver not ready: {why}; enable it first")
+        gs = self._guard_state
+        if gs is not None and gs.motion == "stream":
+            return self._finish(handle, R.GUARD_STOPPED, "a setpoint stream (jog) is moving the cell: one motion at a "
+                                                         "time")
         start = self._start_pose()
         if isinstance(start, str):
             return self._finish(handle, R.DRIVER_FAULT, start)
@@ -381,6 +389,10 @@ class TrajectoryPlanner(Node):
         if verdict is not None:
             code, text, frac, bits = verdict
             return self._finish(handle, code, text, fraction_executable=frac, violations=bits,
+                                planned_duration=path.duration)
+        gs = self._guard_state
+        if gs is not None and gs.stops != self._goal_stops:
+            return self._finish(handle, R.GUARD_STOPPED, f"STOP before the motion started: {gs.stop_reason}",
                                 planned_duration=path.duration)
         # a segment published before the guard's subscription has matched reaches nobody (volatile)
         end = time.monotonic() + float(g("guard_connect_timeout").value)
@@ -464,7 +476,7 @@ class TrajectoryPlanner(Node):
         # unique over planner restarts: milliseconds since the epoch, times 256, plus a counter
         traj_id = (int(time.time() * 1e3) << 8) | (self._trajectory_counter & 0xFF)
         t0 = self._now() + float(g("start_delay").value)
-        run = _Run(path, t0, traj_id, handle=handle, current=path)
+        run = _Run(path, t0, traj_id, handle=handle, current=path, stops=self._goal_stops)
         twists = path_twists(path)
         chunks = self._chunks(path.times.size)
         with self._lock:
@@ -489,6 +501,12 @@ class TrajectoryPlanner(Node):
             if mine:
                 assert ds is not None
                 run.max_error = max(run.max_error, float(ds.trajectory_max_tracking_error))
+            if gs is not None and gs.stops != run.stops:
+                outcome = (R.GUARD_STOPPED, f"STOP: {gs.stop_reason}")
+                break
+            if gs is not None and gs.refused_trajectory_id == traj_id:
+                outcome = (R.GUARD_STOPPED, f"workspace_guard refused the trajectory: {gs.last_refusal}")
+                break
             if gs is not None and not gs.forwarding:
                 outcome = (R.GUARD_STOPPED, f"workspace_guard stopped the trajectory: {gs.reason}")
                 break

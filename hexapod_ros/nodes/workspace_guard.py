@@ -6,6 +6,7 @@ Services (SI units):
   /hexapod/guard/furthest_reachable  hexapod_interfaces/srv/FurthestReachable
   /hexapod/guard/load_geometry       hexapod_interfaces/srv/LoadGeometry (limits follow the geometry)
   /hexapod/guard/reset               std_srvs/srv/Trigger (resume forwarding after a violation)
+  /hexapod/guard/stop                std_srvs/srv/Trigger (STOP: end the motion in force; core.motion.arbiter)
 Topics:
   in  /hexapod/planner/trajectory    hexapod_interfaces/msg/PoseTrajectorySegment: the planner's timed path,
                                      handed over ahead in segments; every sample is checked before any of
@@ -14,13 +15,18 @@ Topics:
                                      velocities, m/s, from this node's model: J [v; w])
   in  /hexapod/planner/setpoint      geometry_msgs/PoseStamped: the jog / teleoperation stream (<= 50 Hz,
                                      stamped ahead), each setpoint checked, forwarded as
-  out /hexapod/driver/command        sensor_msgs/JointState (leg_1..leg_6 lengths, m) for valid setpoints
+  out /hexapod/driver/command        hexapod_interfaces/msg/LegSetpoint (leg_1..leg_6 lengths, m), sealed, for
+                                     valid setpoints of the motion in force
+  in  /hexapod/driver/state          a stop the driver reports (whoever asked it) ends the motion in force
   out /hexapod/guard/safety_state    hexapod_interfaces/msg/SafetyState, TRANSIENT_LOCAL (latched)
   out /diagnostics                   diagnostic_msgs/DiagnosticArray
   out /hexapod/guard/envelope_markers visualization_msgs/MarkerArray, TRANSIENT_LOCAL (the envelope)
 
 In line: the first invalid setpoint or segment stops forwarding; the state is published (latched) with
-the reason, and nothing is forwarded again until /hexapod/guard/reset. The geometry (model and rules) is
+the reason, and nothing is forwarded again until /hexapod/guard/reset. One motion at a time
+(core.motion.arbiter): a second setpoint stream, a trajectory while a stream moves, or anything of a
+motion that STOP ended is refused without stopping the motion in force. Everything forwarded carries
+the guard's seal (core.motion.seal): the driver executes nothing else. The geometry (model and rules) is
 one immutable pair swapped in one assignment, so a sample is checked and converted with the same one,
 and a new geometry is refused while a motion is in flight.
 """
@@ -35,13 +41,12 @@ import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseStamped
-from hexapod_interfaces.msg import LegTrajectorySegment, PoseTrajectorySegment, SafetyState
+from hexapod_interfaces.msg import DriverState, LegSetpoint, LegTrajectorySegment, PoseTrajectorySegment, SafetyState
 from hexapod_interfaces.srv import CheckPose, CheckTrajectory, FurthestReachable, LoadGeometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
@@ -49,7 +54,9 @@ from visualization_msgs.msg import MarkerArray
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
+from hexapod_ros.core.motion.arbiter import ArbiterLimits, MotionArbiter
 from hexapod_ros.core.motion.guard import Envelope, Guard, GuardLimits, Violation
+from hexapod_ros.core.motion.seal import CHANNEL_SEGMENT, CHANNEL_SETPOINT, Sealer, load_key, segment_content, setpoint_content
 from hexapod_ros.nodes.common import (
     Model,
     StreamLane,
@@ -105,6 +112,16 @@ class WorkspaceGuard(Node):
         self.declare_parameter("envelope_max_tilt", 0.1745, ParameterDescriptor(description="largest tilt, rad"))
         self.declare_parameter("setpoint_topic", "hexapod/planner/setpoint", ParameterDescriptor(read_only=True))
         self.declare_parameter("command_topic", "hexapod/driver/command", ParameterDescriptor(read_only=True))
+        self.declare_parameter("seal_key_file", "", ParameterDescriptor(
+            description="the cell's secret (mode 0600) the guard seals forwarded commands with, the driver's too; "
+                        "'' = $ROS_HOME/hexapod_ros/cell_seal[_<namespace>].key, drawn when absent", read_only=True))
+        a = ArbiterLimits()
+        self.declare_parameter("stream_gap", a.stream_gap, ParameterDescriptor(
+            description="s without setpoints that ends a setpoint stream (a new motion after STOP starts after it)",
+            read_only=True, floating_point_range=_rng(0.05, 10.0)))
+        self.declare_parameter("stream_max_jump", a.max_jump, ParameterDescriptor(
+            description="m per leg a setpoint may be off the stream in force (carried on to its stamp): more is a "
+                        "second stream, refused", read_only=True, floating_point_range=_rng(1e-5, 0.05)))
         self.declare_parameter("driver_connect_timeout", 5.0, ParameterDescriptor(
             description="s a checked trajectory segment waits for a joint driver to subscribe to "
                         "hexapod/driver/trajectory (discovery across hosts takes seconds), then is dropped"))
@@ -123,6 +140,13 @@ class WorkspaceGuard(Node):
         self._last_reason = ""
         self._last_violations = 0
         self._refused_pose = Pose()
+        self._arbiter = MotionArbiter(ArbiterLimits(float(self.get_parameter("stream_gap").value),
+                                                    float(self.get_parameter("stream_max_jump").value)))
+        self._refused_trajectory = 0
+        self._refusal_published = 0.0
+        self._published_motion = ""
+        self._driver_state = -1
+        self._sealer = Sealer(load_key(str(self.get_parameter("seal_key_file").value), self.get_namespace()))
 
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._state_pub = self.create_publisher(SafetyState, f"{PREFIX}/safety_state", latched)
@@ -131,7 +155,7 @@ class WorkspaceGuard(Node):
         # the setpoint stream has a lane of its own (node workspace_guard_stream): services and
         # timers on this node never hold a setpoint back
         self._lane = StreamLane("workspace_guard_stream")
-        self._cmd_pub = self._lane.node.create_publisher(JointState, str(self.get_parameter("command_topic").value), 50)
+        self._cmd_pub = self._lane.node.create_publisher(LegSetpoint, str(self.get_parameter("command_topic").value), 50)
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self._traj_pub = self._lane.node.create_publisher(LegTrajectorySegment, "hexapod/driver/trajectory", reliable)
         self._lane.node.create_subscription(PoseTrajectorySegment, "hexapod/planner/trajectory", self._on_segment,
@@ -147,7 +171,12 @@ class WorkspaceGuard(Node):
         self.create_service(FurthestReachable, f"{PREFIX}/furthest_reachable", self._furthest, qos_profile=service_qos())
         self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry, qos_profile=service_qos())
         self.create_service(Trigger, f"{PREFIX}/reset", self._reset, qos_profile=service_qos())
+        self.create_service(Trigger, f"{PREFIX}/stop", self._stop, qos_profile=service_qos())
+        latched_in = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(DriverState, "hexapod/driver/state", self._on_driver_state, latched_in)
         self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(0.2, self._publish_motion)  # the motion in force as it starts and ends
         self._publish_state()
         self._publish_envelope()
         self._lane.start()
@@ -302,6 +331,47 @@ class WorkspaceGuard(Node):
         self.get_logger().info(resp.message)
         return resp
 
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _stop(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        """STOP: the motion in force ends here (the driver's stop brings the legs to rest)."""
+        with self._swap_lock:
+            self._arbiter.stop(self._now(), "stop requested (hexapod/guard/stop)")
+        self._publish_state()
+        resp.success, resp.message = True, "stopped: the motion in force ends; nothing of it is forwarded again"
+        self.get_logger().warn(resp.message)
+        return resp
+
+    def _on_driver_state(self, msg: DriverState) -> None:
+        """A stop the driver reports (its stop service called by anyone, its watchdog, a fault) ends the
+        motion in force as the guard's own STOP does."""
+        state, was = int(msg.state), self._driver_state
+        self._driver_state = state
+        if was < 0 or state == was:
+            return
+        entering = state == DriverState.STOPPING or (
+            state in (DriverState.FAULT, DriverState.DISABLED) and was != DriverState.STOPPING)
+        if entering:
+            why = msg.fault or msg.trajectory_message or msg.state_name
+            with self._swap_lock:
+                self._arbiter.stop(self._now(), f"the driver is {msg.state_name}: {why}")
+            self._publish_state()
+
+    def _publish_motion(self) -> None:
+        if self._arbiter.motion(self._now()) != self._published_motion:
+            self._publish_state()
+
+    def _arbitration_refused(self, why: str, trajectory_id: int = 0) -> None:
+        self._refused += 1
+        if trajectory_id:
+            self._refused_trajectory = trajectory_id
+        self.get_logger().warn(why, throttle_duration_sec=1.0)
+        now = time.monotonic()
+        if trajectory_id or now - self._refusal_published > 0.2:  # a stray stream's 50 Hz: 5 states a second
+            self._refusal_published = now
+            self._publish_state()
+
     # ---------------------------------------------------------------- in-line guarding
     def destroy_node(self) -> None:
         self._lane.close()
@@ -338,13 +408,24 @@ class WorkspaceGuard(Node):
             self._publish_state()
             self._publish_diagnostics()
             return
-        out = JointState()
+        cmd = pair.model.command(res.lengths[0])
+        now = self._now()
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        starts = not self._arbiter.stream_live(now)
+        ok, why = self._arbiter.offer_setpoint(now, stamp if stamp > 0 else now, cmd)
+        if not ok:
+            self._arbitration_refused(why)
+            return
+        out = LegSetpoint()
         out.header = msg.header
-        out.name = list(LEG_NAMES)
-        out.position = pair.model.command(res.lengths[0]).tolist()
+        out.position = cmd.tolist()
+        out.seal_counter, seal = self._sealer.seal(CHANNEL_SETPOINT, setpoint_content(
+            msg.header.stamp.sec, msg.header.stamp.nanosec, out.position))
+        out.seal = list(seal)
         self._cmd_pub.publish(out)
         self._forwarded += 1
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if starts:
+            self._publish_state()
         self._motion_until = max(self._motion_until, max(stamp, self.get_clock().now().nanoseconds * 1e-9) + 0.5)
 
     def _on_segment(self, msg: PoseTrajectorySegment) -> None:
@@ -407,6 +488,10 @@ class WorkspaceGuard(Node):
         rate = np.einsum("nij,nj->ni", pair.model.kin.jacobian(p, r), tw)  # leg rates J [v; w], real lengths
         cmd = pair.model.command(real)
         cmd_rate = pair.model.command(real + rate) - cmd  # the correction is affine: its linear part
+        ok, why = self._arbiter.offer_segment(self._now(), int(msg.trajectory_id), stamp + float(tf[-1]))
+        if not ok:
+            self._arbitration_refused(f"{name} not forwarded: {why}", int(msg.trajectory_id))
+            return
         out = LegTrajectorySegment(trajectory_id=msg.trajectory_id, sequence=msg.sequence, mode=msg.mode, last=msg.last)
         out.trajectory.header = msg.header
         out.trajectory.joint_names = list(LEG_NAMES)
@@ -416,6 +501,10 @@ class WorkspaceGuard(Node):
             pts.append(JointTrajectoryPoint(positions=cmd[k].tolist(), velocities=cmd_rate[k].tolist(),
                                             time_from_start=Duration(sec=sec, nanosec=int((tf[k] - sec) * 1e9))))
         out.trajectory.points = pts
+        out.seal_counter, seal = self._sealer.seal(CHANNEL_SEGMENT, segment_content(
+            out.trajectory_id, out.sequence, out.mode, out.last, msg.header.stamp.sec, msg.header.stamp.nanosec,
+            LEG_NAMES, np.array([q.time_from_start.sec + q.time_from_start.nanosec * 1e-9 for q in pts]), cmd, cmd_rate))
+        out.seal = list(seal)
         if not self._driver_connected():
             self._undelivered += 1
             self.get_logger().error(f"{name} not forwarded: no joint driver has subscribed to "
@@ -454,6 +543,11 @@ class WorkspaceGuard(Node):
         st.reason = self._last_reason
         st.refused_pose = self._refused_pose
         st.forwarded_count, st.refused_count = self._forwarded, self._refused
+        arb = self._arbiter
+        st.motion = self._published_motion = arb.motion(self._now())
+        st.stops, st.stop_reason = arb.stops, arb.last_stop_reason
+        st.motion_refused, st.last_refusal = arb.refused, arb.last_refusal
+        st.refused_trajectory_id = self._refused_trajectory
         self._state_pub.publish(st)
 
     def _publish_envelope(self) -> None:

@@ -35,3 +35,7 @@ float64 trajectory_max_tracking_error  # m, largest |desired - measured| since t
 uint64 segments_accepted
 uint64 segments_refused
 string trajectory_message      # why it was aborted or a segment refused ("" when none)
+# Commands refused because the workspace guard's seal was missing, wrong or replayed (core.motion.seal),
+# and the last one's reason: the driver executes only what the guard passed.
+uint64 seal_refused
+string seal_message

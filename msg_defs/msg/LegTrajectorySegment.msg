@@ -11,3 +11,7 @@ uint8 REPLACE = 1
 uint8 mode
 bool last
 trajectory_msgs/JointTrajectory trajectory
+# The workspace guard's seal (core.motion.seal): HMAC-SHA256 over the content above, the channel and
+# seal_counter, keyed by the cell's secret. The driver refuses an unsealed, wrongly sealed or replayed segment.
+uint64 seal_counter
+uint8[32] seal
