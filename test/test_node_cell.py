@@ -402,20 +402,36 @@ def test_cancel_decelerates_one_goal_at_a_time_frames_locked(client: Client, nom
     assert r.success, r.message
 
 
+def _legs_setpoint(legs: np.ndarray, stamp: Any, seal_with: bytes | None) -> Any:
+    from hexapod_interfaces.msg import LegSetpoint
+
+    from hexapod_ros.core.motion.seal import CHANNEL_SETPOINT, Sealer, setpoint_content
+
+    msg = LegSetpoint(position=legs.tolist())
+    msg.header.stamp = stamp
+    if seal_with is not None:  # sealed as the guard seals (the test holds the cell's secret)
+        msg.seal_counter, mac = Sealer(seal_with).seal(CHANNEL_SETPOINT, setpoint_content(
+            stamp.sec, stamp.nanosec, msg.position.tolist()))
+        msg.seal = list(mac)
+    return msg
+
+
 def test_driver_refuses_setpoints_beyond_its_stroke_whatever_the_guard_said(client: Client) -> None:
-    from sensor_msgs.msg import JointState
+    """A sealed setpoint (as if the guard had passed it) beyond the stroke: the driver's own limit faults."""
+    from hexapod_interfaces.msg import LegSetpoint
+
+    from hexapod_ros.core.motion.seal import load_key
 
     _ready(client)
-    pub = client.node.create_publisher(JointState, "/hexapod/driver/command", 10)
+    pub = client.node.create_publisher(LegSetpoint, "/hexapod/driver/command", 10)
     with client.lock:
         legs = client.joints[-1][1].copy()
     legs[2] = 1.70  # beyond the 1651 mm stroke
-    msg = JointState(name=list(LEG_NAMES), position=legs.tolist())
-    msg.header.stamp = client.node.get_clock().now().to_msg()
+    key = load_key("", create=False)
     assert wait_for(lambda: pub.get_subscription_count() > 0, 5.0)
 
     def faulted() -> bool:  # the driver reads commands best effort: repeat until one gets through
-        pub.publish(msg)
+        pub.publish(_legs_setpoint(legs, client.node.get_clock().now().to_msg(), key))
         return bool(client.latest["driver"].state_name == "FAULT")
 
     assert wait_for(faulted, 5.0)
@@ -423,6 +439,64 @@ def test_driver_refuses_setpoints_beyond_its_stroke_whatever_the_guard_said(clie
     assert "leg_3" in fault and "stroke" in fault
     client.node.destroy_publisher(pub)
     _ready(client)  # enable clears the fault
+
+
+def test_driver_executes_only_what_the_guard_sealed(client: Client, nominal_kin: Kinematics) -> None:
+    """Issue 25 §6: commands published straight to the driver, inside the stroke: a jog setpoint without a
+    seal, with a wrong one, and a trajectory segment to a pose whose base joint is far outside its cone
+    (the guard would refuse it), unsealed. The driver refuses each, names why and counts it, and the legs
+    do not move."""
+    from builtin_interfaces.msg import Duration
+    from hexapod_interfaces.msg import LegSetpoint, LegTrajectorySegment
+    from trajectory_msgs.msg import JointTrajectoryPoint
+
+    from hexapod_ros.core.motion.guard import Guard
+
+    _ready(client)
+    with client.lock:
+        legs0 = client.joints[-1][1].copy()
+    d0 = client.latest["driver"]
+    refused0 = int(d0.seal_refused)
+    # a pose the guard refuses for its base joint cone, with every leg inside the stroke
+    guard = Guard(nominal_kin)
+    p = np.array([0.45, 0.0, 1.05])
+    r = np.eye(3)
+    res = guard.check(p[None], r[None])
+    assert not res.ok[0] and "base joint" in " ".join(res.reasons(0)) and np.all(res.stroke_margin[0] > 0)
+    target = nominal_kin.leg_lengths(p[None], r[None])[0]
+    seg = LegTrajectorySegment(trajectory_id=4242, sequence=0, mode=LegTrajectorySegment.APPEND, last=True)
+    seg.trajectory.header.stamp = client.node.get_clock().now().to_msg()
+    seg.trajectory.joint_names = list(LEG_NAMES)
+    n = 200
+    u = np.linspace(0.0, 1.0, n)
+    path = legs0 + (target - legs0) * (u * u * (3 - 2 * u))[:, None]
+    seg.trajectory.points = [JointTrajectoryPoint(positions=path[k].tolist(), velocities=[0.0] * 6,
+                                                  time_from_start=Duration(sec=int(k * 0.02),
+                                                                           nanosec=int((k * 0.02 % 1) * 1e9)))
+                             for k in range(n)]
+    seg_pub = client.node.create_publisher(LegTrajectorySegment, "/hexapod/driver/trajectory", 10)
+    cmd_pub = client.node.create_publisher(LegSetpoint, "/hexapod/driver/command", 10)
+    assert wait_for(lambda: seg_pub.get_subscription_count() > 0 and cmd_pub.get_subscription_count() > 0, 5.0)
+    seg_pub.publish(seg)
+    stamp = client.node.get_clock().now().to_msg()
+    bad = _legs_setpoint(legs0 + 0.5e-3, stamp, None)
+    wrong = _legs_setpoint(legs0 + 0.5e-3, stamp, b"not the cell's secret, 32 bytes!")
+
+    def counted() -> bool:
+        cmd_pub.publish(bad)
+        cmd_pub.publish(wrong)
+        return int(client.latest["driver"].seal_refused) >= refused0 + 3
+
+    assert wait_for(counted, 5.0)
+    time.sleep(1.0)
+    d = client.latest["driver"]
+    assert d.trajectory_id != 4242 and d.state_name == "ENABLED" and not d.moving
+    assert "seal" in d.seal_message
+    with client.lock:
+        legs1 = client.joints[-1][1].copy()
+    assert np.abs(legs1 - legs0).max() < 20e-6  # encoder noise and settling only
+    client.node.destroy_publisher(seg_pub)
+    client.node.destroy_publisher(cmd_pub)
 
 
 def test_markers_lifecycle_and_servo_rate(client: Client) -> None:

@@ -14,6 +14,7 @@ import re
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
 import urllib.error
 import urllib.request
@@ -23,12 +24,12 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_node_cell import Client, _current_pose, _ready
+from test_node_cell import BASE, Client, _current_pose, _ready
 
 from conftest import CONFIG, ROOT, VENV_BIN, node_env, wait_for
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 from hexapod_ros.core.model.kinematics import Kinematics
-from hexapod_ros.core.model.orientation import rotation_angle_between
+from hexapod_ros.core.model.orientation import matrix_to_quaternion, rotation_angle_between
 
 # the README's screenshots: `HEXAPOD_SCREENSHOTS=docs pytest test/test_node_console.py` writes them into
 # docs/; otherwise into the session's temporary directory (a test run leaves the tree as it was)
@@ -480,3 +481,142 @@ def test_hexapod_cell_console_prints_the_address(tmp_path: Path) -> None:
     m = re.search(r"operator console at (http://127\.0\.0\.1:\d+/)", out.stdout)
     assert m, out.stdout
     assert "started operator_console " in out.stdout  # --console with it in --nodes: started once
+
+
+# ---------------------------------------------------------------- issue 25: one motion, STOP stops all
+def _legs_now(client: Client) -> np.ndarray:
+    with client.lock:
+        return client.joints[-1][1].copy()
+
+
+def _travel_after(client: Client, t_from: float, t_to: float) -> float:
+    """Largest leg travel (m) on /hexapod/joint_states between perf_counter times t_from and t_to."""
+    with client.lock:
+        legs = np.array([j[1] for j in client.joints if t_from <= j[0] <= t_to])
+    assert legs.shape[0] > 5, legs.shape
+    return float(np.abs(legs - legs[0]).max())
+
+
+def _burst(url: str, bodies: list[dict[str, Any]]) -> list[tuple[int, Any]]:
+    """POST every body at the same moment (threads released together)."""
+    import threading
+
+    out: list[tuple[int, Any]] = [(0, None)] * len(bodies)
+    gate = threading.Barrier(len(bodies))
+
+    def one(k: int) -> None:
+        gate.wait()
+        out[k] = _post(url, bodies[k])
+
+    threads = [threading.Thread(target=one, args=(k,)) for k in range(len(bodies))]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(30.0)
+    return out
+
+
+@pytest.mark.parametrize("n", [4, 16])
+def test_simultaneous_motion_commands_start_exactly_one(console_cell: tuple[Cell, str, Path], client: Client,
+                                                        kin: Kinematics, n: int) -> None:
+    """Issue 25 §1: n jog_step / jog_start / goto requests at the same moment (as from two pages): exactly
+    one runs, every other one is answered 409 with the reason, and the driver never faults."""
+    url = console_cell[1]
+    _ready(client)
+    _at_rest(client, kin)
+    p0, _ = _current_pose(client, kin)
+    kinds = [{"command": "jog_step", "frame": "base", "axis": "x", "distance": 0.004},
+             {"command": "jog_start", "frame": "base", "axis": "y", "direction": 1},
+             {"command": "goto", "position_m": [float(p0[0]), float(p0[1]), float(p0[2] + 0.004)]}]
+    bodies = [kinds[k % 3] for k in range(n)]
+    answers = _burst(url, bodies)
+    codes = [c for c, _ in answers]
+    assert codes.count(200) == 1 and codes.count(409) == n - 1, answers
+    assert all("one motion at a time" in out["message"] for c, out in answers if c == 409), answers
+    winner = bodies[codes.index(200)]["command"]
+    if winner == "jog_start":
+        time.sleep(1.0)  # the dead man ends it (no hold comes)
+    end = time.monotonic() + 20.0
+    while time.monotonic() < end:
+        with urllib.request.urlopen(url + "api/state", timeout=5) as r:
+            st = json.loads(r.read())
+        if not (st["jog"] or {}).get("active") and st["goal"] != "executing" and not st["driver"]["moving"]:
+            break
+        time.sleep(0.2)
+    assert client.latest["driver"].state_name == "ENABLED", client.latest["driver"].fault
+    assert client.latest["driver"].fault == ""
+
+
+@pytest.mark.parametrize("kind", ["jog", "goto", "foreign_stream"])
+def test_stop_stops_every_motion(console_cell: tuple[Cell, str, Path], client: Client, kin: Kinematics,
+                                 kind: str) -> None:
+    """Issue 25 §2: STOP during a console jog, a go-to, and a setpoint stream from another client that
+    ignores STOP (plus a console jog at once, if it could start): leg travel from 0.3 s after STOP stays
+    below 0.05 mm on /hexapod/joint_states, and nothing moves until a new motion is commanded."""
+    from geometry_msgs.msg import PoseStamped
+
+    url = console_cell[1]
+    _ready(client)
+    p0, r0 = _at_rest(client, kin)
+    q0 = matrix_to_quaternion(r0)
+    streaming = threading.Event()
+    pub = None
+    thread = None
+    if kind == "jog":
+        code, out = _post(url, {"command": "jog_step", "frame": "base", "axis": "x", "distance": 0.03})
+        assert code == 200, out
+    elif kind == "goto":
+        code, out = _post(url, {"command": "goto", "position_m": [float(p0[0]), float(p0[1] - 0.04), float(p0[2])]})
+        assert code == 200, out
+    else:
+        pub = client.node.create_publisher(PoseStamped, "/hexapod/planner/setpoint", 50)
+        assert wait_for(lambda: pub.get_subscription_count() > 0, 10.0)
+        clock = client.node.get_clock()
+        streaming.set()
+
+        def stream() -> None:  # 10 mm/s in x, ramped, stamped 0.1 s ahead; it never stops by itself
+            t0 = time.monotonic()
+            while streaming.is_set():
+                t = time.monotonic() - t0
+                x = 0.01 * (t * t / 2.0 if t < 1.0 else t - 0.5)
+                m = PoseStamped()
+                s = clock.now().nanoseconds * 1e-9 + 0.1
+                m.header.stamp.sec, m.header.stamp.nanosec = int(s), int((s - int(s)) * 1e9)
+                m.header.frame_id = BASE
+                m.pose.position.x, m.pose.position.y, m.pose.position.z = float(p0[0] + x), float(p0[1]), float(p0[2])
+                m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = (
+                    float(v) for v in q0)
+                pub.publish(m)
+                time.sleep(0.02)
+
+        thread = threading.Thread(target=stream, daemon=True)
+        thread.start()
+    try:
+        time.sleep(1.2)
+        moving = _legs_now(client)
+        assert np.abs(moving - kin.leg_lengths(p0[None], r0[None])[0]).max() > 0.5e-3  # it moves
+        if kind == "foreign_stream":  # a console motion meanwhile is refused: the guard forwards a stream
+            code, out = _post(url, {"command": "jog_step", "frame": "base", "axis": "y", "distance": 0.01})
+            assert code == 409, out
+        code, out = _post(url, {"command": "stop"})
+        t_stop = time.perf_counter()
+        assert code == 200 and out["ok"], out
+        time.sleep(2.5)  # the foreign stream goes on all this time
+        travel = _travel_after(client, t_stop + 0.3, time.perf_counter())
+        assert travel < 0.05e-3, (kind, travel * 1e3)
+        assert client.latest["guard"].stops >= 1
+    finally:
+        streaming.clear()
+        if thread is not None:
+            thread.join(2.0)
+        if pub is not None:
+            client.node.destroy_publisher(pub)
+    # a new motion after STOP moves again
+    time.sleep(0.7)
+    _ready(client)
+    p_before, _ = _at_rest(client, kin)
+    code, out = _post(url, {"command": "jog_step", "frame": "base", "axis": "x", "distance": -0.002})
+    assert code == 200, out
+    time.sleep(1.0)
+    p_after, _ = _at_rest(client, kin)
+    assert abs((p_after[0] - p_before[0]) + 0.002) < 0.1e-3, (p_after - p_before) * 1e3

@@ -20,7 +20,6 @@ from hexapod_interfaces.msg import SafetyState  # noqa: E402
 from hexapod_interfaces.srv import CheckPose, CheckTrajectory, FurthestReachable  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -99,9 +98,11 @@ def test_trajectory_and_furthest(guard_node: NodeProcess, client: Any) -> None:
 
 def test_in_line_forwarding_latch_and_reset(guard_node: NodeProcess, client: Any) -> None:
     node, ex = client
-    commands: list[JointState] = []
+    from hexapod_interfaces.msg import LegSetpoint
+
+    commands: list[LegSetpoint] = []
     diags: list[DiagnosticArray] = []
-    node.create_subscription(JointState, "/hexapod/driver/command", commands.append, 100)
+    node.create_subscription(LegSetpoint, "/hexapod/driver/command", commands.append, 100)
     node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
     pub = node.create_publisher(PoseStamped, "/hexapod/planner/setpoint", 100)
     spin = threading.Thread(target=ex.spin, daemon=True)
@@ -133,10 +134,10 @@ def test_in_line_forwarding_latch_and_reset(guard_node: NodeProcess, client: Any
         return int(kv["forwarded"]), int(kv["refused"])
 
     f0, r0 = counters()
-    for k in range(10):
-        send(1.15 + 0.005 * k, k)
+    for k in range(10):  # one motion: 0.5 mm a setpoint (the arbiter refuses a leap as a second stream)
+        send(1.15 + 0.0005 * k, k + 1)  # stamps 1..10 s (0 would mean "on arrival")
     assert wait_for(lambda: len(commands) >= 10, 10), len(commands)
-    assert commands[0].name == [f"leg_{i}" for i in range(1, 7)] and commands[-1].header.stamp.sec == 9
+    assert len(commands[0].position) == 6 and commands[-1].header.stamp.sec == 10
     send(1.7, 100)  # beyond the stroke: stops the stream
     for k in range(5):
         send(1.2, 200 + k)  # valid, but refused until reset
@@ -215,8 +216,10 @@ def test_a_reload_never_mixes_geometries_and_waits_for_the_stream_to_rest(guard_
         expected[name] = (m.actuators.command(real), m.geometry)
     assert np.max(np.abs(expected["nominal"][0] - expected["calibrated"][0])) > 1e-4  # the two differ visibly
 
-    commands: list[JointState] = []
-    node.create_subscription(JointState, "/hexapod/driver/command", commands.append, 1000)
+    from hexapod_interfaces.msg import LegSetpoint
+
+    commands: list[LegSetpoint] = []
+    node.create_subscription(LegSetpoint, "/hexapod/driver/command", commands.append, 1000)
     pub = node.create_publisher(PoseStamped, "/hexapod/planner/setpoint", 100)
     spin = threading.Thread(target=ex.spin, daemon=True)
     spin.start()
