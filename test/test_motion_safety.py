@@ -74,7 +74,7 @@ def test_stop_refuses_the_stream_until_it_falls_silent_then_a_new_motion_moves()
     # silence, then a new motion from where the legs are
     t_new = t[-1] + 0.6
     assert arb.offer_setpoint(t_new, t_new, x[39])[0]
-    assert arb.motion(t_new) == "stream"
+    assert arb.stream_live(t_new)
 
 
 def test_trajectories_one_at_a_time_and_a_stopped_one_never_resumes() -> None:
@@ -90,7 +90,7 @@ def test_trajectories_one_at_a_time_and_a_stopped_one_never_resumes() -> None:
     assert not ok and "stopped" in why
     assert arb.offer_segment(1.2, 9, 3.0)[0]  # a new goal after STOP
     arb2 = MotionArbiter()
-    assert arb2.offer_setpoint(0.0, 0.0, X0)[0]
+    assert arb2.offer_setpoint(0.0, 0.2, X0)[0]  # stamped ahead: still due
     ok, why = arb2.offer_segment(0.1, 3, 1.0)
     assert not ok and "setpoint stream" in why
     assert arb2.offer_segment(0.7, 3, 1.0)[0]  # the stream has ended
@@ -232,7 +232,7 @@ def test_geometry_loader_refuses_aliases_endless_and_irregular_files(tmp_path: P
 
 
 def test_bounded_reader_stops_at_its_limit_whatever_the_size_says(tmp_path: Path) -> None:
-    from hexapod_ros.core.bounded_file import read_bounded, read_bounded_text
+    from hexapod_ros.core.config_file import read_bounded, read_bounded_text
 
     big = tmp_path / "big.txt"
     big.write_bytes(b"x" * 5000)

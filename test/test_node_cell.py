@@ -444,26 +444,20 @@ def test_driver_refuses_setpoints_beyond_its_stroke_whatever_the_guard_said(clie
 def test_driver_executes_only_what_the_guard_sealed(client: Client, nominal_kin: Kinematics) -> None:
     """Issue 25 §6: commands published straight to the driver, inside the stroke: a jog setpoint without a
     seal, with a wrong one, and a trajectory segment to a pose whose base joint is far outside its cone
-    (the guard would refuse it), unsealed. The driver refuses each, names why and counts it, and the legs
+    that no guard checked, unsealed. The driver refuses each, names why and counts it, and the legs
     do not move."""
     from builtin_interfaces.msg import Duration
     from hexapod_interfaces.msg import LegSetpoint, LegTrajectorySegment
     from trajectory_msgs.msg import JointTrajectoryPoint
-
-    from hexapod_ros.core.motion.guard import Guard
 
     _ready(client)
     with client.lock:
         legs0 = client.joints[-1][1].copy()
     d0 = client.latest["driver"]
     refused0 = int(d0.seal_refused)
-    # a pose the guard refuses for its base joint cone, with every leg inside the stroke
-    guard = Guard(nominal_kin)
-    p = np.array([0.45, 0.0, 1.05])
-    r = np.eye(3)
-    res = guard.check(p[None], r[None])
-    assert not res.ok[0] and "base joint" in " ".join(res.reasons(0)) and np.all(res.stroke_margin[0] > 0)
-    target = nominal_kin.leg_lengths(p[None], r[None])[0]
+    # a leg-space move inside every leg's stroke that no guard checked: 5 mm on leg 1 alone
+    target = legs0.copy()
+    target[0] += 5e-3
     seg = LegTrajectorySegment(trajectory_id=4242, sequence=0, mode=LegTrajectorySegment.APPEND, last=True)
     seg.trajectory.header.stamp = client.node.get_clock().now().to_msg()
     seg.trajectory.joint_names = list(LEG_NAMES)

@@ -444,26 +444,60 @@ def test_bad_commands_are_answered_with_the_field_and_the_console_keeps_serving(
     assert exc.value.code == 403
 
 
-def test_off_loopback_every_command_needs_the_token(console_cell: tuple[Cell, str, Path], tmp_path: Path) -> None:
-    port = _free_port()
+def test_off_loopback_every_command_needs_the_token(console_cell: tuple[Cell, str, Path], client: Client,
+                                                   tmp_path: Path) -> None:
+    """Off loopback every command needs the token; issue 25 §3: the token (given in a 0600 file, or drawn
+    into one) goes to no log file the node writes, not to /rosout, not to a parameter."""
+    from rcl_interfaces.msg import Log
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    rosout: list[str] = []
+    sub = client.node.create_subscription(Log, "/rosout", lambda m: rosout.append(f"{m.name}: {m.msg}"), QoSProfile(
+        depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    ros_home = tmp_path / "ros_home"
+    given = tmp_path / "given.token"
     token = "console-test-token-123"
-    proc = subprocess.Popen([str(VENV_BIN / "operator_console"), "--ros-args", "-r", "__node:=operator_console_remote",
-                             "-p", "host:=0.0.0.0", "-p", f"port:={port}", "-p", f"token:={token}"],
-                            stdout=open(tmp_path / "remote.log", "wb"), stderr=subprocess.STDOUT, env=node_env())
+    given.write_text(token + "\n")
+    given.chmod(0o600)
+    procs = []
     try:
-        url = f"http://127.0.0.1:{port}/"
-        assert wait_for(lambda: "serving on" in (tmp_path / "remote.log").read_text(), 30.0)
-        code, out = _post(url, {"command": "guard_reset"})
-        assert code == 401 and "needs its token" in out["message"]
-        code, out = _post(url, {"command": "guard_reset"}, token="console-test-token-124")
-        assert code == 401 and "wrong token" in out["message"]
-        code, out = _post(url, {"command": "guard_reset"}, token=token)
-        assert code == 200 and out["ok"], out
-        with urllib.request.urlopen(url + "api/state", timeout=5) as r:  # reading stays open
-            assert json.loads(r.read())["needs_token"] is True
+        for name, extra in (("operator_console_remote", ["-p", f"token_file:={given}"]),
+                            ("operator_console_drawn", [])):
+            port = _free_port()
+            log = tmp_path / f"{name}.log"
+            proc = subprocess.Popen([str(VENV_BIN / "operator_console"), "--ros-args", "-r", f"__node:={name}",
+                                     "-p", "host:=0.0.0.0", "-p", f"port:={port}", *extra],
+                                    stdout=open(log, "wb"), stderr=subprocess.STDOUT,
+                                    env=node_env(ROS_HOME=str(ros_home)))
+            procs.append(proc)
+            assert wait_for(lambda log=log: "serving on" in log.read_text(), 30.0), log.read_text()
+            url = f"http://127.0.0.1:{port}/"
+            tok = token if name.endswith("remote") else (ros_home / "hexapod_ros" / f"{name}.token").read_text().strip()
+            assert len(tok) >= 20 and (name.endswith("remote") or
+                                       ((ros_home / "hexapod_ros" / f"{name}.token").stat().st_mode & 0o777) == 0o600)
+            code, out = _post(url, {"command": "guard_reset"})
+            assert code == 401 and "needs its token" in out["message"]
+            code, out = _post(url, {"command": "guard_reset"}, token=tok + "x")
+            assert code == 401 and "wrong token" in out["message"]
+            code, out = _post(url, {"command": "guard_reset"}, token=tok)
+            assert code == 200 and out["ok"], out
+            with urllib.request.urlopen(url + "api/state", timeout=5) as r:  # reading stays open
+                assert json.loads(r.read())["needs_token"] is True
+            time.sleep(1.0)
+            texts = [f.read_text(errors="replace") for f in [*tmp_path.glob("*.log"), *ros_home.rglob("*.log*")]]
+            assert texts and not any(tok in t for t in texts), name
+            assert any(name in line for line in rosout), rosout[-5:]
+            assert not any(tok in line for line in rosout), name
+        # a token as a parameter is refused: a parameter is readable by any node on the domain
+        bad = subprocess.run([str(VENV_BIN / "operator_console"), "--ros-args", "-r", "__node:=operator_console_bad",
+                              "-p", "host:=0.0.0.0", "-p", f"port:={_free_port()}", "-p", f"token:={token}"],
+                             capture_output=True, text=True, timeout=60, env=node_env(ROS_HOME=str(ros_home)))
+        assert bad.returncode != 0 and "token_file" in bad.stdout + bad.stderr
     finally:
-        proc.send_signal(2)
-        assert proc.wait(15) == 0
+        client.node.destroy_subscription(sub)
+        for proc in procs:
+            proc.send_signal(2)
+            assert proc.wait(15) == 0
 
 
 def test_hexapod_cell_console_prints_the_address(tmp_path: Path) -> None:

@@ -4,17 +4,73 @@ large) is a `GeometryError` naming the file, never another exception."""
 
 from __future__ import annotations
 
+import os
+import stat
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
 
-from hexapod_ros.core.bounded_file import read_bounded_text
-from hexapod_ros.core.errors import GeometryError
+from hexapod_ros.core.errors import GeometryError, HexapodError
 
 T = TypeVar("T")
 MAX_FILE_BYTES = 16 * 2**20  # a geometry is a few kB; a larger file is a mistake, not a machine
+
+
+# Reading a user's file without trusting it: a regular file only, through a bounded reader. A size
+# from stat is no bound (/dev/zero, a FIFO or a /proc file read 0 and never end).
+CHUNK = 1 << 16
+
+
+def read_bounded(path: str | Path, limit: int, what: str, error: type[HexapodError]) -> bytes:
+    """The bytes of the regular file at `path`, at most `limit` of them; else `error` naming the file.
+
+    The file is opened without blocking (a FIFO with no writer would hold the open forever) and checked
+    on the open descriptor (no swap between the check and the read)."""
+    p = Path(path)
+    try:
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise error(f"cannot read {what} '{p}': {exc.strerror or exc}") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise error(f"cannot read {what} '{p}': it is a directory")
+        if not stat.S_ISREG(st.st_mode):
+            kind = ("a character device" if stat.S_ISCHR(st.st_mode) else "a block device" if stat.S_ISBLK(st.st_mode)
+                    else "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode)
+                    else "not a regular file")
+            raise error(f"cannot read {what} '{p}': it is {kind}, not a regular file")
+        if st.st_size > limit:
+            raise error(f"{what} '{p}' is {st.st_size / 2**20:.1f} MiB; a {what} is at most {limit / 2**20:.1f} MiB")
+        os.set_blocking(fd, True)
+        parts: list[bytes] = []
+        got = 0
+        while True:
+            chunk = os.read(fd, min(CHUNK, limit + 1 - got))
+            if not chunk:
+                break
+            parts.append(chunk)
+            got += len(chunk)
+            if got > limit:
+                raise error(f"{what} '{p}' goes on past {limit / 2**20:.1f} MiB (its size read {st.st_size} bytes): "
+                            f"a {what} is at most {limit / 2**20:.1f} MiB")
+        return b"".join(parts)
+    except OSError as exc:
+        raise error(f"cannot read {what} '{p}': {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
+
+
+def read_bounded_text(path: str | Path, limit: int, what: str, error: type[HexapodError], hint: str = "") -> str:
+    """`read_bounded` decoded as UTF-8; a file that is not UTF-8 is `error` naming the byte."""
+    data = read_bounded(path, limit, what, error)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{what} '{Path(path)}' is not UTF-8 text (byte {exc.start}: {exc.reason}); "
+                    + (hint or "is it a binary file?")) from None
 
 
 class _PlainLoader(yaml.SafeLoader):  # type: ignore[misc]

@@ -508,7 +508,8 @@ class OperatorConsole(Node):
             return f"the calibration step '{self._calibration_running}' is running"
         if self._planner_busy:
             return "the planner is executing a goal"
-        if grd is not None and grd.motion:
+        own_stream_just_ended = self._jog is not None and time.monotonic() < self._jog.ended_at + 1.0
+        if grd is not None and grd.motion and not (grd.motion == "stream" and own_stream_just_ended):
             return f"the guard is forwarding a motion ({grd.motion})"
         if drv is not None and drv.trajectory_state in (DriverState.TRAJECTORY_QUEUED, DriverState.TRAJECTORY_RUNNING):
             return "a trajectory is executing"
@@ -825,6 +826,7 @@ class JogRun:
         self._abort = ""
         self.active = False
         self.outcome = ""
+        self.ended_at = float("inf")
         self.released_s: float | None = None  # travel when a held jog's hold ended (release or dead man)
         self._thread = threading.Thread(target=self._run, name="jog", daemon=True)
 
@@ -908,6 +910,7 @@ class JogRun:
                 self.outcome = f"done: {travelled}"
                 c.say(f"jog {self.label}: {self.outcome}")
         finally:
+            self.ended_at = time.monotonic()  # the guard may report this stream for a moment after (its lead)
             self.active = False
 
 

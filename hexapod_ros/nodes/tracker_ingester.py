@@ -38,7 +38,7 @@ from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import SetBool
 
-from hexapod_ros.core.bounded_file import read_bounded_text
+from hexapod_ros.core.config_file import read_bounded_text
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, PointFileError, RegistrationError, RequestError
 from hexapod_ros.core.metrology.pointfile import PointRecord, PointStream, parse_points
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, target_positions

@@ -359,10 +359,6 @@ class TrajectoryPlanner(Node):
             why = "no /hexapod/driver/state" if drv is None else f"driver is {drv.state_name}" + (
                 f" ({drv.fault})" if drv.fault else "")
             return self._finish(handle, R.DRIVER_FAULT, f"driver not ready: {why}; enable it first")
-        gs = self._guard_state
-        if gs is not None and gs.motion == "stream":
-            return self._finish(handle, R.GUARD_STOPPED, "a setpoint stream (jog) is moving the cell: one motion at a "
-                                                         "time")
         start = self._start_pose()
         if isinstance(start, str):
             return self._finish(handle, R.DRIVER_FAULT, start)
@@ -501,9 +497,6 @@ class TrajectoryPlanner(Node):
             if mine:
                 assert ds is not None
                 run.max_error = max(run.max_error, float(ds.trajectory_max_tracking_error))
-            if gs is not None and gs.stops != run.stops:
-                outcome = (R.GUARD_STOPPED, f"STOP: {gs.stop_reason}")
-                break
             if gs is not None and gs.refused_trajectory_id == traj_id:
                 outcome = (R.GUARD_STOPPED, f"workspace_guard refused the trajectory: {gs.last_refusal}")
                 break
@@ -514,6 +507,9 @@ class TrajectoryPlanner(Node):
                     mine and ds.trajectory_state == DriverState.TRAJECTORY_ABORTED)):
                 why = ds.fault or ds.trajectory_message
                 outcome = (R.DRIVER_FAULT, f"driver left the trajectory: {ds.state_name}" + (f": {why}" if why else ""))
+                break
+            if gs is not None and gs.stops != run.stops:
+                outcome = (R.GUARD_STOPPED, f"STOP: {gs.stop_reason}")
                 break
             if not run.stopping:
                 reason = None

@@ -346,6 +346,9 @@ class WorkspaceGuard(Node):
     def _on_driver_state(self, msg: DriverState) -> None:
         """A stop the driver reports (its stop service called by anyone, its watchdog, a fault) ends the
         motion in force as the guard's own STOP does."""
+        if msg.trajectory_state in (DriverState.TRAJECTORY_DONE, DriverState.TRAJECTORY_ABORTED):
+            with self._swap_lock:
+                self._arbiter.trajectory_ended(int(msg.trajectory_id))
         state, was = int(msg.state), self._driver_state
         self._driver_state = state
         if was < 0 or state == was:
@@ -488,7 +491,8 @@ class WorkspaceGuard(Node):
         rate = np.einsum("nij,nj->ni", pair.model.kin.jacobian(p, r), tw)  # leg rates J [v; w], real lengths
         cmd = pair.model.command(real)
         cmd_rate = pair.model.command(real + rate) - cmd  # the correction is affine: its linear part
-        ok, why = self._arbiter.offer_segment(self._now(), int(msg.trajectory_id), stamp + float(tf[-1]))
+        ok, why = self._arbiter.offer_segment(self._now(), int(msg.trajectory_id), stamp + float(tf[-1]),
+                                              msg.mode == PoseTrajectorySegment.REPLACE)
         if not ok:
             self._arbitration_refused(f"{name} not forwarded: {why}", int(msg.trajectory_id))
             return

@@ -70,6 +70,22 @@ class MotionArbiter:
         """A setpoint run is moving the cell (forwarded setpoints within stream_gap, not stopped)."""
         return bool(self._stamps) and not self._run_stopped and now - self._arrival < self.limits.stream_gap
 
+    def stream_moving(self, now: float) -> bool:
+        """A live run that still moves the cell: its setpoints change, or the last one is still due. A
+        jog that has come to rest (its last setpoint repeated, now past) lets a trajectory in."""
+        if not self.stream_live(now):
+            return False
+        if now < self._stamps[-1]:
+            return True
+        if len(self._stamps) < 2:
+            return False
+        return bool(np.max(np.abs(self._points[-1] - self._points[0])) > 1e-9)
+
+    def trajectory_ended(self, trajectory_id: int) -> None:
+        """The driver reports this trajectory done or aborted: its samples are no longer due."""
+        if int(trajectory_id) == self._trajectory:
+            self._trajectory_until = -np.inf
+
     def trajectory_live(self, now: float) -> bool:
         return self._trajectory >= 0 and now < self._trajectory_until
 
@@ -77,7 +93,7 @@ class MotionArbiter:
         """'' at rest, 'stream' or 'trajectory <id>'."""
         if self.trajectory_live(now):
             return f"trajectory {self._trajectory}"
-        return "stream" if self.stream_live(now) else ""
+        return "stream" if self.stream_moving(now) else ""
 
     def _refuse(self, why: str) -> tuple[bool, str]:
         self.refused += 1
@@ -123,20 +139,21 @@ class MotionArbiter:
         return True, ""
 
     # ------------------------------------------------------------ trajectories
-    def offer_segment(self, now: float, trajectory_id: int, end: float) -> tuple[bool, str]:
-        """May a segment of `trajectory_id`, whose samples are due until `end`, be forwarded?"""
+    def offer_segment(self, now: float, trajectory_id: int, end: float, replace: bool = False) -> tuple[bool, str]:
+        """May a segment of `trajectory_id`, whose samples are due until `end`, be forwarded? A REPLACE
+        segment (a stop along the path) sets the end anew."""
         tid = int(trajectory_id)
         if tid in self._dead:
             return self._refuse(f"trajectory {tid} refused: it was stopped (STOP: {self.last_stop_reason})")
         if tid != self._trajectory:
-            if self.stream_live(now):
+            if self.stream_moving(now):
                 return self._refuse(f"trajectory {tid} refused: a setpoint stream is moving the cell (one motion "
                                     "at a time)")
             if self.trajectory_live(now):
                 return self._refuse(f"trajectory {tid} refused: trajectory {self._trajectory} is executing (one "
                                     "motion at a time)")
             self._trajectory, self._trajectory_until = tid, -np.inf
-        self._trajectory_until = max(self._trajectory_until, end)
+        self._trajectory_until = end if replace else max(self._trajectory_until, end)
         return True, ""
 
     # ------------------------------------------------------------ STOP
