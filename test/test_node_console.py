@@ -463,15 +463,17 @@ def test_off_loopback_every_command_needs_the_token(console_cell: tuple[Cell, st
     try:
         for name, extra in (("operator_console_remote", ["-p", f"token_file:={given}"]),
                             ("operator_console_drawn", [])):
-            port = _free_port()
             log = tmp_path / f"{name}.log"
             proc = subprocess.Popen([str(VENV_BIN / "operator_console"), "--ros-args", "-r", f"__node:={name}",
-                                     "-p", "host:=0.0.0.0", "-p", f"port:={port}", *extra],
+                                     "-p", "host:=0.0.0.0", "-p", "port:=0", *extra],  # any free port: no race
                                     stdout=open(log, "wb"), stderr=subprocess.STDOUT,
                                     env=node_env(ROS_HOME=str(ros_home)))
             procs.append(proc)
-            assert wait_for(lambda log=log: "serving on" in log.read_text(), 30.0), log.read_text()
-            url = f"http://127.0.0.1:{port}/"
+            assert wait_for(lambda log=log, proc=proc: "serving on" in log.read_text() or proc.poll() is not None,
+                            60.0), log.read_text()
+            m = re.search(r"serving on http://[^:]+:(\d+)/", log.read_text())
+            assert m is not None and proc.poll() is None, log.read_text()
+            url = f"http://127.0.0.1:{m.group(1)}/"
             tok = token if name.endswith("remote") else (ros_home / "hexapod_ros" / f"{name}.token").read_text().strip()
             assert len(tok) >= 20 and (name.endswith("remote") or
                                        ((ros_home / "hexapod_ros" / f"{name}.token").stat().st_mode & 0o777) == 0o600)

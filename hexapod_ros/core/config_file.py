@@ -73,6 +73,53 @@ def read_bounded_text(path: str | Path, limit: int, what: str, error: type[Hexap
                     + (hint or "is it a binary file?")) from None
 
 
+def private_dir() -> Path:
+    """Where the project keeps a cell's secrets: $ROS_HOME/hexapod_ros ($ROS_HOME defaults to ~/.ros, as
+    ROS's logging does)."""
+    home = os.environ.get("ROS_HOME") or os.path.join(os.path.expanduser("~"), ".ros")
+    return Path(home) / "hexapod_ros"
+
+
+def create_private_file(path: str | Path, text: str) -> Path:
+    """Write `text` to a new file at `path` that only its owner may read (0600, its folder 0700); an
+    existing file is kept. Atomic: written to a file of its own and linked into place, so a process
+    reading at the same moment finds the whole text or no file."""
+    import secrets
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+    if p.exists():
+        return p
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.{secrets.token_hex(4)}")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        try:
+            os.link(tmp, p)
+        except FileExistsError:
+            pass
+    finally:
+        tmp.unlink(missing_ok=True)
+    return p
+
+
+def read_private_text(path: str | Path, field: str, limit: int = 4096) -> str:
+    """The text (stripped) of a secret's file: a regular file no one but its owner may read, at most
+    `limit` bytes; else ConfigurationError naming `field` and the file."""
+    from hexapod_ros.core.errors import ConfigurationError
+
+    p = Path(path)
+    try:
+        st = os.stat(p)
+    except OSError as exc:
+        raise ConfigurationError(f"{field} '{p}': cannot read it ({exc.strerror or exc})") from None
+    if stat.S_ISREG(st.st_mode) and st.st_mode & 0o077:
+        raise ConfigurationError(f"{field} '{p}' has mode {stat.S_IMODE(st.st_mode):04o}: others may read the "
+                                 "secret; make it 0600 (chmod 600)")
+    return read_bounded_text(p, limit, field, ConfigurationError).strip()
+
+
 class _PlainLoader(yaml.SafeLoader):  # type: ignore[misc]
     """YAML without aliases: an alias (`*name`) is refused where it stands. A project file never needs
     one, and nested aliases expand a few hundred bytes into billions of nodes (the "billion laughs")."""

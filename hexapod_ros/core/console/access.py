@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import hmac
 import ipaddress
-import os
 import secrets
-import stat
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
+from hexapod_ros.core.config_file import create_private_file, private_dir, read_private_text
 from hexapod_ros.core.errors import AccessError, ConfigurationError
 
 
@@ -64,38 +63,17 @@ class AccessPolicy:
 
 
 def default_token_path(node_name: str) -> Path:
-    """$ROS_HOME/hexapod_ros/<node>.token ($ROS_HOME defaults to ~/.ros)."""
-    home = os.environ.get("ROS_HOME") or os.path.join(os.path.expanduser("~"), ".ros")
-    return Path(home) / "hexapod_ros" / f"{node_name}.token"
+    """private_dir()/<node>.token."""
+    return private_dir() / f"{node_name}.token"
 
 
 def read_or_draw_token(path: str | Path) -> str:
     """The token kept in `path` (a regular file only its owner may read), or a new one drawn into it
     (created 0600) when the file is absent. The token never goes anywhere else: not to a log, not to a
     parameter, not to the bus."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    try:
-        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    except FileExistsError:
-        pass
-    else:
-        with os.fdopen(fd, "w") as f:
-            f.write(secrets.token_urlsafe(18) + "\n")
-    try:
-        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
-    except OSError as exc:
-        raise ConfigurationError(f"token_file '{p}': cannot read it ({exc.strerror or exc})") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise ConfigurationError(f"token_file '{p}' is not a regular file")
-        if st.st_mode & 0o077:
-            raise ConfigurationError(f"token_file '{p}' has mode {stat.S_IMODE(st.st_mode):04o}: others may read the "
-                                     "token; make it 0600 (chmod 600)")
-        token = os.read(fd, 4096).decode("utf-8", errors="replace").strip()
-    finally:
-        os.close(fd)
+    create_private_file(path, secrets.token_urlsafe(18) + "\n")
+    token = read_private_text(path, "token_file")
     if len(token) < 12:
-        raise ConfigurationError(f"token_file '{p}' holds a token of {len(token)} characters; at least 12 are needed")
+        raise ConfigurationError(f"token_file '{path}' holds a token of {len(token)} characters; at least 12 are "
+                                 "needed")
     return token

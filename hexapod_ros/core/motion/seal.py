@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-import os
 import secrets
-import stat
 import struct
 import time
 from collections.abc import Sequence
@@ -27,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hexapod_ros.core.config_file import create_private_file, private_dir, read_private_text
 from hexapod_ros.core.errors import ConfigurationError
 
 KEY_BYTES = 32
@@ -36,32 +35,14 @@ CHANNEL_SEGMENT = b"hexapod/driver/trajectory"
 
 
 def default_key_path(namespace: str = "/") -> Path:
-    """$ROS_HOME/hexapod_ros/cell_seal.key, one per cell namespace (cell_seal_<ns>.key); $ROS_HOME
-    defaults to ~/.ros, as ROS's logging does."""
-    home = os.environ.get("ROS_HOME") or os.path.join(os.path.expanduser("~"), ".ros")
+    """private_dir()/cell_seal.key, one per cell namespace (cell_seal_<ns>.key)."""
     ns = namespace.strip("/").replace("/", "_")
-    return Path(home) / "hexapod_ros" / (f"cell_seal_{ns}.key" if ns else "cell_seal.key")
+    return private_dir() / (f"cell_seal_{ns}.key" if ns else "cell_seal.key")
 
 
 def create_key(path: str | Path) -> Path:
-    """Write a fresh secret to `path` (mode 0600); an existing file is kept. Atomic: the secret is written
-    to a file of its own and linked into place, so a node starting at the same moment reads a whole key."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    if p.exists():
-        return p
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.{secrets.token_hex(4)}")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(secrets.token_hex(KEY_BYTES) + "\n")
-        try:
-            os.link(tmp, p)
-        except FileExistsError:
-            pass
-    finally:
-        tmp.unlink(missing_ok=True)
-    return p
+    """Write a fresh secret to `path` (mode 0600, atomically); an existing file is kept."""
+    return create_private_file(path, secrets.token_hex(KEY_BYTES) + "\n")
 
 
 def load_key(path: str | Path, namespace: str = "/", create: bool = True) -> bytes:
@@ -70,20 +51,7 @@ def load_key(path: str | Path, namespace: str = "/", create: bool = True) -> byt
     p = Path(path) if str(path) else default_key_path(namespace)
     if create and not p.exists():
         create_key(p)
-    try:
-        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
-    except OSError as exc:
-        raise ConfigurationError(f"seal_key_file '{p}': cannot read it ({exc.strerror or exc})") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise ConfigurationError(f"seal_key_file '{p}' is not a regular file")
-        if st.st_mode & 0o077:
-            raise ConfigurationError(f"seal_key_file '{p}' has mode {stat.S_IMODE(st.st_mode):04o}: others may read "
-                                     "the cell's secret; make it 0600 (chmod 600) or remove it to draw a new one")
-        text = os.read(fd, 4 * KEY_BYTES + 2).decode("ascii", errors="replace").strip()
-    finally:
-        os.close(fd)
+    text = read_private_text(p, "seal_key_file", 4 * KEY_BYTES + 2)
     try:
         key = bytes.fromhex(text)
     except ValueError:
