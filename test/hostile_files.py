@@ -3,11 +3,27 @@ core, by every node's service and by the CLI, and nothing goes down."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 CALIBRATED = ROOT / "bags" / "sample-campaign-calibrated.yaml"
 NOMINAL = ROOT / "config" / "moog_5000e.yaml"
+
+
+def _alias_bomb(levels: int = 9) -> str:
+    lines = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    for k in range(1, levels):
+        lines.append(f"a{k}: &a{k} [" + ", ".join([f"*a{k - 1}"] * 9) + "]")
+    return "\n".join(lines) + "\n"
+
+
+def rss_mb(pid: int) -> float:
+    """Resident memory of process `pid`, MB (from /proc)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return 0.0
 
 
 def write_hostile_geometries(d: Path) -> dict[str, Path]:
@@ -26,6 +42,9 @@ def write_hostile_geometries(d: Path) -> dict[str, Path]:
         "calibration_list": cal.replace("calibration:", "calibration:\n- 1\nunused_calibration:", 1),
         "units_list": NOMINAL.read_text(encoding="utf-8").replace("units:", "units: [mm]\nunused_units:", 1),
         "joint_word": NOMINAL.read_text(encoding="utf-8").replace("leg_1: [", "leg_1: [abc, ", 1),
+        # billion laughs (issue 25 §5): 9 levels of 9 aliases expand to 9^9 nodes
+        "alias_bomb_min": _alias_bomb() + "leg_length: {min: *a8}\n",
+        "alias_bomb_name": _alias_bomb() + NOMINAL.read_text(encoding="utf-8").replace("name:", "name: *a8\nold_name:", 1),
     }
     out = {}
     for name, content in files.items():
@@ -37,4 +56,9 @@ def write_hostile_geometries(d: Path) -> dict[str, Path]:
         out[name] = p
     out["directory"] = d
     out["missing"] = d / "no-such-file.yaml"
+    out["dev_zero"] = Path("/dev/zero")  # endless, its size reads 0
+    fifo = d / "fifo.yaml"
+    if not fifo.exists():
+        os.mkfifo(fifo)  # no writer: an open that blocks, a read that never ends
+    out["fifo"] = fifo
     return out

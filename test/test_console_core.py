@@ -128,12 +128,21 @@ def test_the_csv_of_a_window_reads_back_with_its_units() -> None:
         store.append("leg_lengths", 100.0 + 0.01 * k, np.full(6, 1.397 + 1e-4 * k))
         store.append("platform_pose", 100.0 + 0.05 * k, np.array([0.0, 0.001 * k, 1.177, 0.0, 0.0, 0.0]))
     text = to_csv(store.window(["leg_lengths", "platform_pose"], 100.02, 100.3))
-    rows = [r for r in csv.reader(io.StringIO(text)) if r and not r[0].startswith("#")]
-    legs = [r for r in rows if r[0] == "leg_lengths"]
-    assert ["signal", "time_s", *[f"leg_{i}_m" for i in range(1, 7)]] in rows
-    assert len(legs) == 8 and float(legs[0][2]) == pytest.approx(1.3972)
-    pose = [r for r in rows if r[0] == "platform_pose"]
-    assert [float(r[1]) for r in pose] == pytest.approx([100.05, 100.1, 100.15, 100.2, 100.25, 100.3])
+    # one table (issue 25 §4): a time column and one column per quantity with its unit
+    rows = list(csv.DictReader(io.StringIO(text)))
+    head = text.splitlines()[0].split(",")
+    assert head == ["time_s", *[f"leg_lengths.leg_{i}_m" for i in range(1, 7)],
+                    "platform_pose.x_m", "platform_pose.y_m", "platform_pose.z_m", "platform_pose.phi_rad",
+                    "platform_pose.theta_rad", "platform_pose.sigma_rad"]
+    legs = [r for r in rows if r["leg_lengths.leg_1_m"]]
+    assert len(legs) == 8 and float(legs[0]["leg_lengths.leg_3_m"]) == pytest.approx(1.3972)
+    pose = [r for r in rows if r["platform_pose.y_m"]]
+    assert [float(r["time_s"]) for r in pose] == pytest.approx([100.05, 100.1, 100.15, 100.2, 100.25, 100.3])
+    assert [float(r["platform_pose.y_m"]) for r in pose] == pytest.approx([0.001 * k for k in range(1, 7)])
+    # the stamps both have (100.05, 100.1, ...) are one row with both filled
+    both = [r for r in rows if r["leg_lengths.leg_1_m"] and r["platform_pose.x_m"]]
+    assert [float(r["time_s"]) for r in both] == pytest.approx([100.05])
+    assert len(rows) == len({r["time_s"] for r in rows}) == 8 + 6 - 1
     with pytest.raises(RequestError, match="unknown 'legs'"):
         store.window(["legs"], 0, 1)
     with pytest.raises(RequestError, match="end >= start"):

@@ -154,3 +154,61 @@ def test_the_cell_moves_with_the_driver_on_another_host(two_hosts: tuple[str, st
         for f in logs.values():
             f.close()
     time.sleep(0.1)
+
+
+LISTENER = r'''
+import json, sys, time
+import rclpy
+from sensor_msgs.msg import JointState
+rclpy.init()
+node = rclpy.create_node("netns_listener")
+legs = []
+node.create_subscription(JointState, "/hexapod/joint_states", lambda m: legs.append(1), 50)
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.1)
+print(json.dumps({"joint_states": len(legs), "nodes": sorted(node.get_node_names())}), flush=True)
+'''
+
+
+def test_a_cell_started_with_no_range_set_cannot_be_discovered_from_another_host(two_hosts: tuple[str, str],
+                                                                                 tmp_path: Path) -> None:
+    """Issue 25 §6: `hexapod cell` with ROS_AUTOMATIC_DISCOVERY_RANGE unset scopes discovery to its own
+    machine (LOCALHOST) and says so: a listener on the other side of the link, on the same domain with
+    SUBNET, finds neither its nodes nor its joint states (the test above is the positive control: the
+    same link carries a whole cell with SUBNET set)."""
+    ctl, drv = two_hosts
+    base = {k: v for k, v in os.environ.items() if k != "ROS_AUTOMATIC_DISCOVERY_RANGE"}
+    base.update(ROS_DOMAIN_ID=str(100 + os.getpid() % 100), FASTDDS_BUILTIN_TRANSPORTS="UDPv4",
+                PYTHONUNBUFFERED="1")
+    log = open(tmp_path / "driver_host.log", "wb")
+    cell = subprocess.Popen(["ip", "netns", "exec", drv, str(VENV_BIN / "hexapod"), "cell", "--config",
+                             str(CONFIG / "cell.yaml"), "--nodes", "joint_driver_sim"], env=base, stdout=log,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        time.sleep(3.0)
+        res = subprocess.run(["ip", "netns", "exec", ctl, sys.executable, "-c", LISTENER, "15"],
+                             env=dict(base, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET"), capture_output=True, text=True,
+                             timeout=120)
+        text = (tmp_path / "driver_host.log").read_text(errors="replace")
+        assert res.returncode == 0, res.stderr[-2000:]
+        out = json.loads(res.stdout.strip().splitlines()[-1])
+        assert "DDS discovery on this machine only (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)" in text, text[-2000:]
+        assert out["joint_states"] == 0 and "joint_driver_sim" not in out["nodes"], (out, text[-2000:])
+        # on its own host the cell is there (the listener would have heard it)
+        local = subprocess.run(["ip", "netns", "exec", drv, sys.executable, "-c", LISTENER, "5"],
+                               env=dict(base, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"), capture_output=True,
+                               text=True, timeout=120)
+        here = json.loads(local.stdout.strip().splitlines()[-1])
+        assert here["joint_states"] > 0 and "joint_driver_sim" in here["nodes"], (here, local.stderr[-2000:])
+    finally:
+        cell.send_signal(signal.SIGINT)
+        try:
+            cell.wait(15)
+        except subprocess.TimeoutExpired:
+            pass
+        try:
+            os.killpg(cell.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        log.close()

@@ -7,6 +7,8 @@ kinematics, never on the page's numbers. Tests run in file order (module-scoped 
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import math
 import os
@@ -353,7 +355,7 @@ def test_a_recording_started_from_the_page_is_a_bag_both_readers_read(console_ce
     # the recorder has subscribed every topic of the cell (each has a publisher here). A new process
     # discovers some publishers only at DDS's next announcement, seconds later with one core busy: the
     # page says how many are recorded, and a bag started before "7 of 7" misses the first seconds
-    _status(page, "#rec-status", r"^recording: .*\(7 of 7", 30.0)
+    _status(page, "#rec-status", r"^recording: .*\(7 of 7 topics with a publisher, all recorded\)", 30.0)
     # a new process's readers are matched to the writers some time after it subscribes: wait until the
     # graph shows the recorder on the jog stream and the guard's state, as the bag must hold both
     assert wait_for(lambda: all(any(i.node_name == "recorder" for i in client.node.get_subscriptions_info_by_topic(t))
@@ -394,13 +396,15 @@ def test_the_csv_of_a_window_downloads_from_the_page(client: Client, page: Any) 
     with page.expect_download() as dl:
         page.click("#csv-link")
     text = Path(dl.value.path()).read_text()
-    legs = [r.split(",") for r in text.splitlines() if r.startswith("leg_lengths,")]
-    times = [float(r[1]) for r in legs]
+    rows = list(csv.DictReader(io.StringIO(text)))  # one table: a time column, a column per quantity
+    legs = [[r["time_s"], *[r[f"leg_lengths.leg_{i}_m"] for i in range(1, 7)]] for r in rows
+            if r["leg_lengths.leg_1_m"]]
+    times = [float(r[0]) for r in legs]
     # 5 s of driver states: IDLE_STATE_RATE at rest, 20 Hz moving
     assert 5 * IDLE_STATE_RATE - 1 <= len(legs) < 130, len(legs)
     assert max(times) - min(times) < 5.01 and np.all(np.diff(times) > 0)
-    assert np.allclose([float(x) for x in legs[-1][2:]], client.latest["driver"].position, atol=2e-6)
-    assert "signal,time_s,leg_1_m_" not in text and "signal,time_s,leg_1_m," in text
+    assert np.allclose([float(x) for x in legs[-1][1:]], client.latest["driver"].position, atol=2e-6)
+    assert text.splitlines()[0].startswith("time_s,") and "tracking_error.leg_6_m" in text.splitlines()[0]
 
 
 def test_a_calibration_step_runs_from_the_page_with_its_progress_and_the_tracker_state(page: Any) -> None:
@@ -602,7 +606,11 @@ def test_stop_stops_every_motion(console_cell: tuple[Cell, str, Path], client: C
         code, out = _post(url, {"command": "jog_step", "frame": "base", "axis": "x", "distance": 0.03})
         assert code == 200, out
     elif kind == "goto":
-        code, out = _post(url, {"command": "goto", "position_m": [float(p0[0]), float(p0[1] - 0.04), float(p0[2])]})
+        # 40 mm towards home (earlier tests may have left the platform near the top of the stroke)
+        home = kin.home_position
+        step = (home - p0) / np.linalg.norm(home - p0) if np.linalg.norm(home - p0) > 0.05 else np.array([0.0, -1.0, 0.0])
+        target = p0 + 0.04 * step
+        code, out = _post(url, {"command": "goto", "position_m": [float(v) for v in target]})
         assert code == 200, out
     else:
         pub = client.node.create_publisher(PoseStamped, "/hexapod/planner/setpoint", 50)
@@ -656,3 +664,34 @@ def test_stop_stops_every_motion(console_cell: tuple[Cell, str, Path], client: C
     time.sleep(1.0)
     p_after, _ = _at_rest(client, kin)
     assert abs((p_after[0] - p_before[0]) + 0.002) < 0.1e-3, (p_after - p_before) * 1e3
+
+
+def test_data_acquisition_plots_one_unit_a_strip_and_fits_a_1280_px_window(page: Any) -> None:
+    """Issue 25 §4: positions and angles on separate strips, each trace named with its unit; the azimuth is
+    left out at zero tilt and unwrapped across +-180 deg; the tab is no wider than a 1280 px window."""
+    page.set_viewport_size({"width": 1280, "height": 900})
+    try:
+        page.click("button[data-view=daq]")
+        page.check("#daq-signals input[value=platform_pose]")
+        page.check("#daq-signals input[value=servo]")
+        strips = [s for s in page.evaluate("window.hexapodPlotStrips()") if s["signal"] in ("platform_pose", "servo")]
+        units = {(s["signal"], s["label"]): s["unit"] for s in strips}
+        assert units[("platform_pose", "platform position")] == "mm"
+        assert units[("platform_pose", "platform orientation")] == "deg"
+        assert units[("servo", "servo rate")] == "Hz" and units[("servo", "servo period jitter")] == "ms"
+        assert len(strips) == 4 and [len(s["traces"]) for s in strips] == [3, 3, 1, 2]
+        # the azimuth: none at zero tilt, unwrapped where the tilt makes it meaningful (closed form here)
+        d = math.pi / 180
+        level = page.evaluate(f"scaleSignal('platform_pose', [0, 0, 1.177, {179.9 * d}, 0, 0], null)")
+        assert level[3] is None or (isinstance(level[3], float) and math.isnan(level[3]))
+        a = page.evaluate(f"scaleSignal('platform_pose', [0, 0, 1.177, {179.0 * d}, {1.0 * d}, 0], null)")
+        b = page.evaluate(f"scaleSignal('platform_pose', [0, 0, 1.177, {-179.0 * d}, {1.0 * d}, 0], "
+                          f"{json.dumps(a)})")
+        assert a[3] == pytest.approx(179.0) and b[3] == pytest.approx(181.0)
+        page.wait_for_timeout(500)
+        width = page.evaluate("Math.max(document.documentElement.scrollWidth, document.body.scrollWidth)")
+        assert width <= 1280, width
+    finally:
+        page.uncheck("#daq-signals input[value=platform_pose]")
+        page.uncheck("#daq-signals input[value=servo]")
+        page.set_viewport_size({"width": 1400, "height": 900})

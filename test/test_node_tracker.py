@@ -306,3 +306,71 @@ def test_continuous_mode_samples_the_true_pose_at_its_rate_with_the_trackers_clo
         rclpy_node.destroy_subscription(sub)
         rclpy_node.destroy_publisher(pub)
         assert proc.stop() == 0, proc.log()
+
+
+def test_an_import_waits_for_a_slow_subscriber_as_long_as_it_makes_progress(tmp_path: Path, rclpy_node: Any
+                                                                           ) -> None:
+    """Issue 25 §5: a reliable subscriber that keeps every sample (KEEP_ALL) and sleeps 1 ms per message
+    takes about 16 s for 8000 points, far more than import_ack_timeout (2 s here), and carries a backlog from
+    block to block: the import waits as long as the subscriber keeps up import_min_rate (200 points/s)
+    since the start and finishes, reporting as many sent as acknowledged, and the subscriber has them all."""
+    import threading
+
+    import rclpy
+    from hexapod_interfaces.msg import TrackerMeasurement
+    from hexapod_interfaces.srv import ImportPoints
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from hexapod_ros.nodes.common import service_qos
+
+    n_rows = 8000
+    f = tmp_path / "slow.csv"
+    f.write_text("# units: mm\n" + "".join(f"p{k:06d} {k * 1e-3:.3f} 1 2\n" for k in range(n_rows)))
+    proc = _ingester(tmp_path, "slow", "source:=file", "import_ack_timeout:=2.0", "import_block:=2000",
+                     "import_min_rate:=200.0")
+    node = rclpy.create_node(f"slow_import_client_{time.monotonic_ns()}")
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    sub_node = rclpy.create_node(f"slow_import_counter_{time.monotonic_ns()}")
+    got = [0]
+    stop = threading.Event()
+
+    def drain(handle: Any) -> None:
+        while not stop.is_set():
+            with handle:
+                taken = handle.take_message(TrackerMeasurement, True)
+            if taken is None:
+                time.sleep(0.0005)
+            else:
+                got[0] += 1
+                time.sleep(0.001)  # a slow subscriber: 1 ms per message
+
+    try:
+        sub = sub_node.create_subscription(TrackerMeasurement, "/tracker/measurements", lambda _d: None,
+                                           QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
+                                                      reliability=ReliabilityPolicy.RELIABLE), raw=True)
+        drainer = threading.Thread(target=drain, args=(sub.handle,), daemon=True)
+        drainer.start()
+        imp = node.create_client(ImportPoints, "/tracker/import_file", qos_profile=service_qos())
+        assert imp.wait_for_service(timeout_sec=20.0)
+        end = time.monotonic() + 10
+        while node.count_publishers("/tracker/measurements") == 0 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        for _ in range(10):
+            ex.spin_once(timeout_sec=0.05)
+        t0 = time.monotonic()
+        fut = imp.call_async(ImportPoints.Request(path=str(f)))
+        ex.spin_until_future_complete(fut, timeout_sec=240.0)
+        took = time.monotonic() - t0
+        resp = fut.result()
+        assert resp is not None
+        assert resp.success and resp.imported == resp.sent == n_rows, resp.message
+        assert wait_for(lambda: got[0] >= n_rows, 60.0), got[0]
+        assert got[0] == n_rows
+        print(f"slow subscriber: {n_rows} points in {took:.1f} s (import_ack_timeout 2 s, 2000-point blocks)")
+    finally:
+        stop.set()
+        node.destroy_node()
+        sub_node.destroy_node()
+        assert proc.stop() == 0, proc.log()

@@ -94,6 +94,20 @@ for (const s of STEPS) {
 // ----------------------------------------------------------------------------------------- data acquisition
 const SIGNAL_UNITS = { leg_lengths: ["mm", 1000], tracking_error: ["µm", 1e6], motor_force: ["N", 1],
   platform_pose: ["mm / deg", null], servo: ["Hz / ms", null] };
+const LEG_TRACES = ["leg_1", "leg_2", "leg_3", "leg_4", "leg_5", "leg_6"];
+// each plotted strip holds quantities of one unit, every trace labelled; the platform pose's recorded
+// columns (scaled) are x, y, z (mm), phi, theta, sigma (deg); phi is the azimuth of the tilt axis and
+// means nothing at zero tilt: it is drawn only where theta > 0.1 deg, and unwrapped
+const PLOT_STRIPS = {
+  leg_lengths: [{ label: "leg lengths", unit: "mm", cols: [0, 1, 2, 3, 4, 5], names: LEG_TRACES }],
+  tracking_error: [{ label: "tracking errors", unit: "µm", cols: [0, 1, 2, 3, 4, 5], names: LEG_TRACES }],
+  motor_force: [{ label: "motor forces", unit: "N", cols: [0, 1, 2, 3, 4, 5], names: LEG_TRACES }],
+  platform_pose: [{ label: "platform position", unit: "mm", cols: [0, 1, 2], names: ["x", "y", "z"] },
+                  { label: "platform orientation", unit: "deg", cols: [4, 5, 3],
+                    names: ["θ tilt", "σ torsion", "φ azimuth (where θ > 0.1°)"] }],
+  servo: [{ label: "servo rate", unit: "Hz", cols: [0], names: ["rate"] },
+          { label: "servo period jitter", unit: "ms", cols: [1, 2], names: ["p99", "max"] }],
+};
 const PLOT_SECONDS = 30;
 function selectedSignals() {
   return [...document.querySelectorAll("#daq-signals input:checked")].map((c) => c.value);
@@ -118,8 +132,13 @@ function initSignals(names) {
   }
   updateCsvLink();
 }
-function scaleSignal(name, v) {
-  if (name === "platform_pose") return v.map((x, i) => i < 3 ? x * 1000 : x * DEG);
+function scaleSignal(name, v, prev) {
+  if (name === "platform_pose") {
+    const out = v.map((x, i) => i < 3 ? x * 1000 : x * DEG);
+    if (out[4] < 0.1) out[3] = NaN;  // no tilt: no azimuth
+    else if (prev && Number.isFinite(prev[3])) out[3] -= 360 * Math.round((out[3] - prev[3]) / 360);  // unwrapped
+    return out;
+  }
   if (name === "servo") return [v[0], v[1] * 1000, v[2] * 1000];
   return v.map((x) => x * SIGNAL_UNITS[name][1]);
 }
@@ -128,42 +147,60 @@ function recordHistory(signals) {
     if (!s) continue;
     const h = hc.history[name] || (hc.history[name] = []);
     if (h.length && h[h.length - 1][0] >= s.t) continue;
-    h.push([s.t, scaleSignal(name, s.v)]);
+    h.push([s.t, scaleSignal(name, s.v, h.length ? h[h.length - 1][1] : null)]);
     while (h.length && h[0][0] < s.t - PLOT_SECONDS) h.shift();
   }
 }
 const COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"];
+function plotStrips() {
+  return selectedSignals().flatMap((name) => PLOT_STRIPS[name].map((strip) => ({ name, ...strip })));
+}
 function drawPlot() {
   const c = $("plot"), g = c.getContext("2d");
+  const strips = plotStrips();
+  c.width = Math.max(300, c.clientWidth || 600);  // the drawing follows the page's width
+  c.height = Math.max(130, 110 * strips.length);
   g.clearRect(0, 0, c.width, c.height);
-  const sel = selectedSignals();
-  if (!sel.length) return;
-  const strip = c.height / sel.length;
-  sel.forEach((name, k) => {
-    const h = hc.history[name] || [];
+  if (!strips.length) return;
+  const strip = c.height / strips.length;
+  strips.forEach((st, k) => {
+    const h = hc.history[st.name] || [];
     const y0 = k * strip;
     g.strokeStyle = "#c5ccd4"; g.strokeRect(0.5, y0 + 0.5, c.width - 1, strip - 1);
     g.fillStyle = "#1d232b"; g.font = "11px sans-serif";
-    g.fillText(`${name} (${SIGNAL_UNITS[name][0]}), last ${PLOT_SECONDS} s`, 6, y0 + 13);
+    g.fillText(`${st.label} (${st.unit}), last ${PLOT_SECONDS} s`, 6, y0 + 13);
+    let lx = 6;  // the legend: each trace's name in its colour, with the strip's unit
+    st.names.forEach((n, j) => {
+      g.fillStyle = COLOURS[j % COLOURS.length];
+      const text = `${n} [${st.unit}]`;
+      g.fillText(text, lx, y0 + 26);
+      lx += g.measureText(text).width + 10;
+    });
+    g.fillStyle = "#1d232b";
     if (h.length < 2) return;
     const t1 = h[h.length - 1][0], t0 = t1 - PLOT_SECONDS;
     let lo = Infinity, hi = -Infinity;
-    for (const [, v] of h) for (const x of v) { if (x < lo) lo = x; if (x > hi) hi = x; }
+    for (const [, v] of h) for (const j of st.cols) { const x = v[j]; if (!Number.isFinite(x)) continue; if (x < lo) lo = x; if (x > hi) hi = x; }
+    if (!Number.isFinite(lo)) return;
     if (hi - lo < 1e-9) { hi += 0.5; lo -= 0.5; }
-    g.fillText(`${hi.toPrecision(6)}`, c.width - 90, y0 + 13);
-    g.fillText(`${lo.toPrecision(6)}`, c.width - 90, y0 + strip - 4);
-    const ncol = h[0][1].length;
-    for (let j = 0; j < ncol; j++) {
+    g.fillText(`${hi.toPrecision(6)} ${st.unit}`, c.width - 110, y0 + 13);
+    g.fillText(`${lo.toPrecision(6)} ${st.unit}`, c.width - 110, y0 + strip - 4);
+    st.cols.forEach((col, j) => {
       g.strokeStyle = COLOURS[j % COLOURS.length]; g.beginPath();
-      h.forEach(([t, v], i) => {
-        const x = (t - t0) / PLOT_SECONDS * c.width, y = y0 + strip - 4 - (v[j] - lo) / (hi - lo) * (strip - 20);
-        if (i) g.lineTo(x, y); else g.moveTo(x, y);
-      });
+      let pen = false;
+      for (const [t, v] of h) {
+        const val = v[col];
+        if (!Number.isFinite(val)) { pen = false; continue; }  // a gap (azimuth at zero tilt)
+        const x = (t - t0) / PLOT_SECONDS * c.width, y = y0 + strip - 4 - (val - lo) / (hi - lo) * (strip - 34);
+        if (pen) g.lineTo(x, y); else g.moveTo(x, y);
+        pen = true;
+      }
       g.stroke();
-    }
+    });
   });
-  $("plot-units").textContent = "columns in order: leg_1..leg_6, or x, y, z, φ, θ, σ, or rate, jitter p99, jitter max";
+  $("plot-units").textContent = "each strip holds one unit; its traces are named in their colours";
 }
+window.hexapodPlotStrips = () => plotStrips().map((s) => ({ signal: s.name, label: s.label, unit: s.unit, traces: s.names }));
 
 // ----------------------------------------------------------------------------------------- 3-D view
 const cam = { az: -0.6, el: 0.35, zoom: 1.0 };
@@ -300,7 +337,8 @@ function render(s) {
   $("trk-last").textContent = tr.last ? `${tr.last.name}${tr.last.valid ? "" : " (invalid: " + tr.last.message + ")"}` : "-";
   const rec = s.recording;
   $("rec-status").textContent = !rec ? "not recording" : (rec.state === "starting"
-    ? `starting the recorder for ${rec.path} ...` : `${rec.state}: ${rec.path} (${rec.recording_topics.length} of ${rec.topics.length} topics)`);
+    ? `starting the recorder for ${rec.path} ...` : `${rec.state}: ${rec.path} (${rec.published_topics.filter(t => rec.recording_topics.includes(t)).length} of ${rec.published_topics.length} topics with a publisher`
+      + (rec.complete ? ", all recorded" : "") + (rec.absent_topics.length ? `; no publisher: ${rec.absent_topics.join(", ")}` : "") + ")");
   messages(s.messages || [], "messages");
   initSignals(Object.keys(s.signals || {}));
   recordHistory(s.signals);

@@ -733,9 +733,16 @@ class OperatorConsole(Node):
                 text = ""
             rec["recording"] = sorted(set(re.findall(r"recording (/\S+) \[", text)))
         state = ("recording" if rec["recording"] else "starting") if running else "stopped"
+        # a topic without a publisher in this cell (the tracker's, the calibration's events when those
+        # nodes do not run) is never subscribed: count and wait for the ones that have one, name the rest
+        names = {t: self.resolve_topic_name(t) for t in rec["topics"]}
+        present = [n for n in names.values() if self.count_publishers(n) > 0] if running else list(names.values())
+        absent = [n for n in names.values() if n not in present]
+        recorded = [n for n in present if n in rec["recording"]]
         return {"name": rec["name"], "path": rec["path"], "topics": rec["topics"], "state": state,
-                "recording_topics": rec["recording"], "running": running, "exit_code": proc.poll(),
-                "since": rec["since"]}
+                "recording_topics": rec["recording"], "published_topics": present, "absent_topics": absent,
+                "complete": bool(present) and len(recorded) == len(present), "running": running,
+                "exit_code": proc.poll(), "since": rec["since"]}
 
     def _record_start(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         bag = body.get("name")

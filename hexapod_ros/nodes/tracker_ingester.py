@@ -34,7 +34,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 from hexapod_interfaces.msg import GroundTruth, TrackerMeasurement
 from hexapod_interfaces.srv import ImportPoints, Measure, RegisterStation, SetStation
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import SetBool
 
@@ -88,10 +88,16 @@ class TrackerIngester(LifecycleNode):
             description="points: a file with more is refused whole (split it)"))
         self.declare_parameter("import_block", HISTORY_DEPTH // 2, desc(
             description="points published between waits for every reliable subscriber's acknowledgement (at most "
-                        f"the publisher's history, {HISTORY_DEPTH}; each wait takes about 2 s: Fast DDS's heartbeat)",
+                        f"the publisher's history, {HISTORY_DEPTH}; a wait takes from 10 ms to a few s: Fast DDS's "
+                        "heartbeat)",
             integer_range=[IntegerRange(from_value=1, to_value=HISTORY_DEPTH, step=1)]))
         self.declare_parameter("import_ack_timeout", 20.0, desc(
-            description="s a block may wait for its acknowledgements before the import stops, saying so"))
+            description="s the acknowledgements may come later than import_min_rate allows"))
+        self.declare_parameter("import_min_rate", 100.0, desc(
+            description="points/s: a subscriber slower than this since the import started counts as stalled: the "
+                        "first N points sent must be acknowledged import_ack_timeout + N / import_min_rate s after "
+                        "the start, else the import stops, saying what was sent and what was acknowledged",
+            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1e7)]))
         self.declare_parameter("continuous_targets", ["platform_reflector_1"], desc(
             description="targets measured in continuous mode (the three platform reflectors: a 6-DoF target)"))
         self.declare_parameter("continuous_rate", 100.0, desc(
@@ -425,9 +431,9 @@ class TrackerIngester(LifecycleNode):
         if req.station:
             self._station_id = req.station
         t0 = time.monotonic()
-        delivered, stopped = self._publish_acknowledged(res.records)
+        delivered, sent, stopped = self._publish_acknowledged(res.records)
         took = time.monotonic() - t0
-        resp.imported = delivered
+        resp.imported, resp.sent = delivered, sent
         resp.errors = res.errors
         resp.success = not stopped
         resp.message = (f"{delivered} points imported from {path.name} ({res.unit}) and acknowledged by every reliable "
@@ -437,24 +443,35 @@ class TrackerIngester(LifecycleNode):
             self.get_logger().error(resp.message)
         return resp
 
-    def _publish_acknowledged(self, records: list[PointRecord]) -> tuple[int, str]:
+    def _publish_acknowledged(self, records: list[PointRecord]) -> tuple[int, int, str]:
         """Publish `records` in blocks, each acknowledged by every reliable subscriber before the next
         (a burst larger than the publisher's history would otherwise overwrite unacknowledged points).
-        Returns (points delivered, '' or why the import stopped early)."""
+        A slow subscriber is waited for as long as it keeps up import_min_rate: the import stops only when
+        the points sent are not acknowledged import_ack_timeout + their number / import_min_rate s after the
+        start. Returns
+        (points acknowledged, points sent, '' or why the import stopped early)."""
         from rclpy.duration import Duration
 
         block = max(1, int(self.get_parameter("import_block").value))
-        timeout = Duration(seconds=float(self.get_parameter("import_ack_timeout").value))
+        slack = float(self.get_parameter("import_ack_timeout").value)
+        rate = float(self.get_parameter("import_min_rate").value)
         done = 0
+        t0 = time.monotonic()
         for start in range(0, len(records), block):
             part = records[start:start + block]
             self._publish_records(part, "file")
-            if not self._pub.wait_for_all_acked(timeout):
-                return done, (f"stopped after {done} points: points {done + 1}-{done + len(part)} were not "
-                              f"acknowledged within {timeout.nanoseconds * 1e-9:.0f} s (a reliable subscriber "
-                              "too slow or gone); the rest not sent")
+            # the points sent so far are due at import_min_rate since the start (a backlog a slow subscriber
+            # carries from block to block counts, as its progress does): one that keeps up is never given up
+            deadline = t0 + slack + (done + len(part)) / rate
+            timeout = max(deadline - time.monotonic(), 0.1)
+            if not self._pub.wait_for_all_acked(Duration(seconds=timeout)):
+                sent = done + len(part)
+                return done, sent, (f"stopped: {sent} points sent, {done} acknowledged by every reliable "
+                                    f"subscriber; points {done + 1}-{sent} were not acknowledged "
+                                    f"{time.monotonic() - t0:.0f} s into the import (a subscriber slower than "
+                                    f"{rate:g} points/s, stalled or gone); the rest not sent")
             done += len(part)
-        return done, ""
+        return done, done, ""
 
     def _set_station(self, req: SetStation.Request, resp: SetStation.Response) -> SetStation.Response:
         try:

@@ -119,18 +119,30 @@ def check_signals(names: list[str]) -> None:
         raise RequestError(f"signals: unknown {', '.join(repr(b) for b in bad)} (known: {', '.join(SIGNALS)})")
 
 
-def to_csv(data: dict[str, tuple[FloatArray, FloatArray]]) -> str:
-    """Long-format CSV of signal windows: one row per sample, `time_s,signal,<column>_<unit>...`.
+def csv_columns(names: list[str]) -> list[str]:
+    """The header of `to_csv`: time_s, then `<signal>.<column>_<unit>` for each chosen signal."""
+    return ["time_s"] + [f"{n}.{c}_{u}" for n in names for c, u in zip(SIGNALS[n].columns, SIGNALS[n].units,
+                                                                          strict=True)]
 
-    Signals are sampled at their own rates and stamps, so each keeps its own rows (no resampling);
-    a header line per signal names its columns and units."""
+
+def to_csv(data: dict[str, tuple[FloatArray, FloatArray]]) -> str:
+    """One table of signal windows, as a spreadsheet or `pandas.read_csv` reads it in one go: a time
+    column (s, ROS clock) and one column per quantity, named `<signal>.<column>_<unit>` (SI). Signals keep
+    their own stamps (no resampling): one row per distinct stamp, a cell left empty where that signal
+    has no sample at that stamp (the driver state's signals share their stamps, so few are)."""
+    names = list(data)
+    times = np.unique(np.concatenate([data[n][0] for n in names])) if names else np.empty(0)
+    width = sum(len(SIGNALS[n].columns) for n in names)
+    cells = np.full((times.size, width), np.nan)
+    col = 0
+    for n in names:
+        t, v = data[n]
+        k = len(SIGNALS[n].columns)
+        if t.size:
+            cells[np.searchsorted(times, t), col:col + k] = v
+        col += k
     out = io.StringIO()
-    out.write("# hexapod_ros operator console export; times in s (ROS clock), SI units\n")
-    for name, (t, v) in data.items():
-        spec = SIGNALS[name]
-        cols = ",".join(f"{c}_{u}" for c, u in zip(spec.columns, spec.units, strict=True))
-        out.write(f"# signal {name}: {spec.label}\n")
-        out.write(f"signal,time_s,{cols}\n")
-        for ti, row in zip(t, v, strict=True):
-            out.write(f"{name},{ti:.6f}," + ",".join(f"{x:.9g}" for x in row) + "\n")
+    out.write(",".join(csv_columns(names)) + "\n")
+    for ti, row in zip(times, cells, strict=True):
+        out.write(f"{ti:.6f}," + ",".join("" if np.isnan(x) else f"{x:.9g}" for x in row) + "\n")
     return out.getvalue()
