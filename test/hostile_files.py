@@ -11,6 +11,10 @@ CALIBRATED = ROOT / "bags" / "sample-campaign-calibrated.yaml"
 NOMINAL = ROOT / "config" / "moog_5000e.yaml"
 
 
+#: the inputs that once never ended (issue 25 §5): expanded to gigabytes or read forever
+ENDLESS = ("alias_bomb_min", "alias_bomb_name", "dev_zero", "fifo")
+
+
 def _alias_bomb(levels: int = 9) -> str:
     lines = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
     for k in range(1, levels):

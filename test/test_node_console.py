@@ -521,6 +521,28 @@ def test_hexapod_cell_console_prints_the_address(tmp_path: Path) -> None:
     m = re.search(r"operator console at (http://127\.0\.0\.1:\d+/)", out.stdout)
     assert m, out.stdout
     assert "started operator_console " in out.stdout  # --console with it in --nodes: started once
+    assert "DDS discovery on this machine only" in out.stderr  # issue 25 §6: said at start-up
+
+
+def test_hexapod_cell_shows_an_off_loopback_token_once_and_writes_it_to_no_log(tmp_path: Path) -> None:
+    """Issue 25 §3: a console bound off loopback under `hexapod cell`: the drawn token is shown once, on the
+    cell's terminal (stderr), and is in no log file the cell or ROS wrote."""
+    import yaml
+
+    cfg = yaml.safe_load((CONFIG / "cell.yaml").read_text())
+    cfg["/**/operator_console"]["ros__parameters"].update(port=0, host="0.0.0.0")
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    ros_home = tmp_path / "ros_home"
+    out = subprocess.run([str(VENV_BIN / "hexapod"), "cell", "--config", str(path), "--nodes", "operator_console",
+                          "--duration", "1"], capture_output=True, text=True, timeout=60,
+                         env=node_env(HEXAPOD_LOG_DIR=str(tmp_path / "log"), ROS_HOME=str(ros_home)))
+    assert out.returncode == 0, out.stdout + out.stderr
+    token = (ros_home / "hexapod_ros" / "operator_console.token").read_text().strip()
+    assert len(token) >= 20
+    assert out.stderr.count(f"?token={token}") == 1 and token not in out.stdout, (out.stdout, out.stderr)
+    logs = [f for f in [*(tmp_path / "log").rglob("*"), *ros_home.rglob("*.log*")] if f.is_file()]
+    assert logs and not any(token in f.read_text(errors="replace") for f in logs)
 
 
 # ---------------------------------------------------------------- issue 25: one motion, STOP stops all

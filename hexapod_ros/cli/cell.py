@@ -248,11 +248,12 @@ def console_token(cell: Cell) -> str:
     m = re.search(r"commands need the token: in (\S+), mode 0600", proc.tail(40)) if proc is not None else None
     if m is None:
         return ""
-    try:
-        from hexapod_ros.core.console.access import read_or_draw_token
+    from hexapod_ros.core.config_file import read_private_text
+    from hexapod_ros.core.errors import HexapodError
 
-        return read_or_draw_token(m.group(1))
-    except Exception:  # the file went away: the console's log names it
+    try:
+        return read_private_text(m.group(1), "token_file")
+    except HexapodError:  # the file went away or was opened to others: the console's log names it
         return ""
 
 

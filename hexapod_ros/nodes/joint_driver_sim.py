@@ -488,18 +488,17 @@ class JointDriverSim(LifecycleNode):
         pts = traj.points
         if not why and (not pts or any(len(pt.positions) != 6 or len(pt.velocities) != 6 for pt in pts)):
             why = "every point needs 6 positions and 6 velocities"
+        if not why:  # the samples as they came (the seal covers them so), outside the servo's lock
+            tf = np.array([pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9 for pt in pts])
+            x_in = np.array([pt.positions for pt in pts], dtype=np.float64)
+            v_in = np.array([pt.velocities for pt in pts], dtype=np.float64)
+            content = segment_content(msg.trajectory_id, msg.sequence, msg.mode, msg.last, traj.header.stamp.sec,
+                                      traj.header.stamp.nanosec, names, tf, x_in, v_in)
         with self._lock:
             drv = self._driver
             if drv is None or self.lifecycle_label() != "active":
                 return
-            refused_seal = False
-            if not why:
-                tq = np.array([pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9 for pt in pts])
-                content = segment_content(msg.trajectory_id, msg.sequence, msg.mode, msg.last, traj.header.stamp.sec,
-                                          traj.header.stamp.nanosec, names, tq,
-                                          np.array([pt.positions for pt in pts], dtype=np.float64),
-                                          np.array([pt.velocities for pt in pts], dtype=np.float64))
-                refused_seal = self._unsealed(CHANNEL_SEGMENT, msg.seal_counter, msg.seal, content)
+            refused_seal = not why and self._unsealed(CHANNEL_SEGMENT, msg.seal_counter, msg.seal, content)
             if refused_seal:  # not the guard's: refused and counted, the motion in force goes on
                 drv.queue.segments_refused += 1
                 ok, why = False, ""
@@ -513,9 +512,7 @@ class JointDriverSim(LifecycleNode):
                 ok = False
             else:
                 order = [names.index(n) for n in LEG_NAMES]
-                x = np.array([pt.positions for pt in pts], dtype=np.float64)[:, order]
-                v = np.array([pt.velocities for pt in pts], dtype=np.float64)[:, order]
-                tf = np.array([pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9 for pt in pts])
+                x, v = x_in[:, order], v_in[:, order]
                 seg = LegSegment(int(msg.trajectory_id), int(msg.sequence), stamp if stamp > 0 else now, tf, x, v,
                                  replace=msg.mode == LegTrajectorySegment.REPLACE, last=bool(msg.last))
                 ok, why = drv.offer_segment(seg)

@@ -73,6 +73,8 @@ CALIBRATION_STEPS = ("register_station", "base_joints", "platform_joints", "actu
 #: s: the page gets a snapshot at least this often, driver states or not
 FLOOR_PERIOD = 0.25
 DRIVER_COMMANDS = ("enable", "disable", "stop", "home")
+#: commands that start a motion: one at a time (the console's motion slot, HTTP 409 for the others)
+MOTION_COMMANDS = ("jog_step", "jog_start", "goto", "calibrate")
 #: which topics a recording of each signal needs (the campaign's record keeps the state topics too)
 SIGNAL_TOPICS = {
     "leg_lengths": ["hexapod/joint_states"],
@@ -435,6 +437,8 @@ class OperatorConsole(Node):
             raise RequestError(f"command: unknown '{name}' (known: {', '.join(handlers)})")
         if name != "stop":  # stop is allowed from anyone who can reach the page: it only ever stops
             self.access.check_command(name, token)
+        if name in MOTION_COMMANDS:
+            return self._motion_command(lambda: handlers[name](name, body))
         result: dict[str, Any] = handlers[name](name, body)
         return result
 
@@ -463,10 +467,10 @@ class OperatorConsole(Node):
             jog.abort("stopped by the operator")
         parts: list[str] = []
         ok = True
-        for what, cli in (("guard", self._guard_stop_cli), ("driver", self._driver_cli["stop"])):
+        # the driver first: it stops the legs (and the guard ends the motion on the driver's STOPPING too)
+        for what, cli in (("driver", self._driver_cli["stop"]), ("guard", self._guard_stop_cli)):
             try:
-                r = wait_future(cli.call_async(Trigger.Request()), 3.0, f"{what} stop") if cli.service_is_ready() \
-                    else self._trigger(cli, f"{what} stop", 3.0)
+                r = self._trigger(cli, f"{what} stop", 3.0)
                 parts.append(f"{what}: {r.message}")
                 ok = ok and bool(r.success)
             except HexapodError as exc:
@@ -517,11 +521,14 @@ class OperatorConsole(Node):
             return f"the legs are moving (driver {drv.state_name})"
         return ""
 
-    def _ready_to_move(self) -> None:
-        """BusyError (409) when a motion runs; RequestError when the cell cannot move now."""
+    def _refuse_if_busy(self) -> None:
         busy = self._motion_running()
         if busy:
             raise BusyError(f"{busy}: one motion at a time (wait for it or STOP it)")
+
+    def _ready_to_move(self) -> None:
+        """BusyError (409) when a motion runs; RequestError when the cell cannot move now."""
+        self._refuse_if_busy()
         with self._lock:
             drv, grd = self._driver, self._guard
         if drv is None or drv.state_name != "ENABLED":
@@ -572,9 +579,6 @@ class OperatorConsole(Node):
                       "deg" if ax.angular else "mm", 180.0 / math.pi if ax.angular else unit)
 
     def _jog_step(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
-        return self._motion_command(lambda: self._jog_step_locked(name, body))
-
-    def _jog_step_locked(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         frame, axis = self._jog_args(body)
         distance = _finite(body.get("distance"), "distance")
         lim = 0.05 if not axis.startswith("r") else math.radians(10.0)
@@ -586,9 +590,6 @@ class OperatorConsole(Node):
         return {"ok": True, "message": run.describe_plan()}
 
     def _jog_start(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
-        return self._motion_command(lambda: self._jog_start_locked(name, body))
-
-    def _jog_start_locked(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         frame, axis = self._jog_args(body)
         direction = body.get("direction")
         if direction not in (1, -1):
@@ -639,9 +640,6 @@ class OperatorConsole(Node):
         return {"ok": bool(r.ok), "message": msg, "margin_m": float(r.margin), "reasons": list(r.reasons)}
 
     def _goto(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
-        return self._motion_command(lambda: self._goto_locked(name, body))
-
-    def _goto_locked(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         pos, rot = self._goto_request(body)
         self._ready_to_move()
         check = self._goto_check(name, body)
@@ -689,15 +687,10 @@ class OperatorConsole(Node):
             self.cmd.executor.create_task(planner.destroy)
 
     def _calibrate(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
-        return self._motion_command(lambda: self._calibrate_locked(name, body))
-
-    def _calibrate_locked(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         step = body.get("step")
         if step not in CALIBRATION_STEPS:
             raise RequestError(f"step must be one of {', '.join(CALIBRATION_STEPS)}, got {step!r}")
-        busy = self._motion_running()
-        if busy:
-            raise BusyError(f"{busy}: one motion at a time (wait for it or STOP it)")
+        self._refuse_if_busy()
         cli = self._cal_cli[str(step)]
         if not self._matched(cli):
             raise RequestError("the calibration node is not running (start it with the tracker: hexapod cell "

@@ -429,7 +429,7 @@ class WorkspaceGuard(Node):
         self._forwarded += 1
         if starts:
             self._publish_state()
-        self._motion_until = max(self._motion_until, max(stamp, self.get_clock().now().nanoseconds * 1e-9) + 0.5)
+        self._motion_until = max(self._motion_until, max(stamp, now) + 0.5)
 
     def _on_segment(self, msg: PoseTrajectorySegment) -> None:
         """Check every sample of a trajectory segment; forward it whole in leg space, or refuse it whole
