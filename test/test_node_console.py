@@ -492,7 +492,8 @@ def test_off_loopback_every_command_needs_the_token(console_cell: tuple[Cell, st
             time.sleep(1.0)
             texts = [f.read_text(errors="replace") for f in [*tmp_path.glob("*.log"), *ros_home.rglob("*.log*")]]
             assert texts and not any(tok in t for t in texts), name
-            assert any(name in line for line in rosout), rosout[-5:]
+            # its own lines have reached /rosout (a reader sees them after discovery), none with the token
+            assert wait_for(lambda name=name: any(line.startswith(f"{name}:") for line in rosout), 15.0), rosout[-5:]
             assert not any(tok in line for line in rosout), name
         # a token as a parameter is refused: a parameter is readable by any node on the domain
         bad = subprocess.run([str(VENV_BIN / "operator_console"), "--ros-args", "-r", "__node:=operator_console_bad",
@@ -521,7 +522,7 @@ def test_hexapod_cell_console_prints_the_address(tmp_path: Path) -> None:
     m = re.search(r"operator console at (http://127\.0\.0\.1:\d+/)", out.stdout)
     assert m, out.stdout
     assert "started operator_console " in out.stdout  # --console with it in --nodes: started once
-    assert "DDS discovery on this machine only" in out.stderr  # issue 25 §6: said at start-up
+    assert "hexapod cell: DDS discovery" in out.stderr  # issue 25 §6: the range said at start-up (set here)
 
 
 def test_hexapod_cell_shows_an_off_loopback_token_once_and_writes_it_to_no_log(tmp_path: Path) -> None:
