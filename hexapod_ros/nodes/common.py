@@ -243,6 +243,18 @@ def make_executor(kind: str | None = None) -> Any:
     return SingleThreadedExecutor()
 
 
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """True when a KeyboardInterrupt is somewhere in the chain of causes of `exc`."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
+
+
 def spin(executor: Any, stop: threading.Event | None = None) -> None:
     """Spin until the context shuts down (or `stop` is set). rclpy 7.1.6's EventsExecutor.spin()
     processes no callbacks in this build (checked: a 0.5 s timer never fires, while spin_once runs it
@@ -388,6 +400,11 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
         spin(main_executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except SystemError as exc:
+        # Ctrl-C landing inside a compiled (numba) kernel comes out as a SystemError whose cause is the
+        # KeyboardInterrupt ("returned a result with an exception set"): a clean exit, anything else a bug
+        if not _caused_by_interrupt(exc):
+            raise
     except RuntimeError:
         # rclpy can fail to take a message while Ctrl-C tears the context down under load
         # (ros/joint_state_publisher#117); only then is it a clean exit
