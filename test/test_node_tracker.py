@@ -42,7 +42,9 @@ def _matched(node: Any, got: list[Any]) -> bool:
     """The measurements' reader has matched a writer (not only seen one in the graph), then settled: a
     reliable volatile message sent before the match would be lost."""
     ok = _spin_until(node, lambda: _SUBS[id(got)].get_publisher_count() > 0, 10.0)
-    _spin_until(node, lambda: False, 0.5)  # and the writer's side of the match
+    # and the writer's side of the match: on a loaded machine 0.5 s was once not enough (a live-stream
+    # point published after it was lost, 1 clean run in 3 of issue 25's session)
+    _spin_until(node, lambda: False, 1.5)
     return ok
 
 
