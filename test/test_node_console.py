@@ -718,3 +718,29 @@ def test_data_acquisition_plots_one_unit_a_strip_and_fits_a_1280_px_window(page:
         page.uncheck("#daq-signals input[value=platform_pose]")
         page.uncheck("#daq-signals input[value=servo]")
         page.set_viewport_size({"width": 1400, "height": 900})
+
+
+def test_stop_ends_a_calibration_step(console_cell: tuple[Cell, str, Path], client: Client, kin: Kinematics) -> None:
+    """Issue 25 §2: STOP during a calibration step (its planner goals): the legs stop (travel from 0.3 s
+    after STOP below 0.05 mm while the step would go on to its next pose) and the step ends, saying STOP."""
+    url = console_cell[1]
+    _ready(client)
+    _at_rest(client, kin)
+    code, out = _post(url, {"command": "calibrate", "step": "base_joints"})
+    assert code == 200, out
+    legs0 = _legs_now(client)
+    assert wait_for(lambda: np.abs(_legs_now(client) - legs0).max() > 1e-3, 30.0)  # the step moves
+    code, out = _post(url, {"command": "stop"})
+    t_stop = time.perf_counter()
+    assert code == 200 and out["ok"], out
+    time.sleep(4.0)  # a step left to itself would be at its next pose by now
+    assert _travel_after(client, t_stop + 0.3, time.perf_counter()) < 0.05e-3
+
+    def ended() -> bool:
+        with urllib.request.urlopen(url + "api/state", timeout=5) as r:
+            st = json.loads(r.read())
+        res = st["calibration"]["results"].get("base_joints")
+        return not st["calibration"]["running"] and res is not None and not res["ok"] and "STOP" in res["message"]
+
+    assert wait_for(ended, 30.0)
+    _ready(client)
