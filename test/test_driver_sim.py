@@ -108,6 +108,30 @@ def test_lost_stream_stops_under_control_then_faults_at_the_watchdog(cell: AsBui
     assert ok and "fault cleared" in msg and drv.state == DriveState.ENABLED
 
 
+@pytest.mark.parametrize("speed", [0.0, 2e-5, 0.9e-4])
+def test_a_stream_that_ends_below_the_moving_velocity_holds_it_does_not_creep(cell: AsBuiltCell, speed: float) -> None:
+    """A stream whose last segment is slower than moving_velocity ends without the watchdog: the driver
+    extrapolates it extrapolation_limit at most, then holds (no motion without a setpoint)."""
+    params = DriverParams()
+    assert speed < params.moving_velocity
+    drv = SimulatedDriver(cell, params, seed=5)
+    drv.enable()
+    x0 = drv.x_d.copy()
+    t = 0.0
+    for _ in range(200):  # 0.2 s of a slow steady stream
+        t += drv.dt
+        assert drv.setpoint(t, x0 + speed * t, arrival=t)[0]
+        drv.step(t)
+    t_last, x_last = t, x0 + speed * t
+    for _ in range(3000):  # 3 s with no setpoint
+        t += drv.dt
+        drv.step(t)
+    # oracle: the last setpoint carried on at its speed for extrapolation_limit, no further
+    assert np.abs(drv.x_d - x_last).max() <= speed * params.extrapolation_limit + 1e-12
+    assert np.abs(drv.v_d).max() == 0.0 and drv.state == DriveState.ENABLED and not drv.moving
+    assert t - t_last > 10 * params.extrapolation_limit
+
+
 def test_setpoints_beyond_the_stroke_or_jumping_are_refused_with_a_fault(cell: AsBuiltCell) -> None:
     drv = SimulatedDriver(cell, seed=4)
     drv.enable()

@@ -560,6 +560,21 @@ def _travel_after(client: Client, t_from: float, t_to: float) -> float:
     return float(np.abs(legs - legs[0]).max())
 
 
+def _console_idle(url: str, timeout: float = 20.0) -> dict[str, Any]:
+    """Wait until the console itself sees the driver ENABLED and nothing moving (its `busy` is what a motion
+    command would be refused for); returns that state."""
+    end = time.monotonic() + timeout
+    st: dict[str, Any] = {}
+    while time.monotonic() < end:
+        with urllib.request.urlopen(url + "api/state", timeout=5) as r:
+            st = json.loads(r.read())
+        if (st.get("driver") or {}).get("state") == "ENABLED" and st["busy"] == "" and st["goal"] != "executing":
+            return st
+        time.sleep(0.1)
+    raise AssertionError(f"the console did not see the cell idle in {timeout} s: busy={st.get('busy')!r}, "
+                         f"driver={st.get('driver')}")
+
+
 def _burst(url: str, bodies: list[dict[str, Any]]) -> list[tuple[int, Any]]:
     """POST every body at the same moment (threads released together)."""
     import threading
@@ -587,6 +602,7 @@ def test_simultaneous_motion_commands_start_exactly_one(console_cell: tuple[Cell
     url = console_cell[1]
     _ready(client)
     _at_rest(client, kin)
+    _console_idle(url)
     p0, _ = _current_pose(client, kin)
     kinds = [{"command": "jog_step", "frame": "base", "axis": "x", "distance": 0.004},
              {"command": "jog_start", "frame": "base", "axis": "y", "direction": 1},
@@ -599,13 +615,7 @@ def test_simultaneous_motion_commands_start_exactly_one(console_cell: tuple[Cell
     winner = bodies[codes.index(200)]["command"]
     if winner == "jog_start":
         time.sleep(1.0)  # the dead man ends it (no hold comes)
-    end = time.monotonic() + 20.0
-    while time.monotonic() < end:
-        with urllib.request.urlopen(url + "api/state", timeout=5) as r:
-            st = json.loads(r.read())
-        if not (st["jog"] or {}).get("active") and st["goal"] != "executing" and not st["driver"]["moving"]:
-            break
-        time.sleep(0.2)
+    _console_idle(url)
     assert client.latest["driver"].state_name == "ENABLED", client.latest["driver"].fault
     assert client.latest["driver"].fault == ""
 

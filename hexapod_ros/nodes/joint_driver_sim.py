@@ -537,7 +537,7 @@ class JointDriverSim(LifecycleNode):
                                         and drv.state != DriveState.DISABLED))
             label = self.lifecycle_label()
             key: tuple[Any, ...] = (label,) if drv is None else (
-                label, drv.state, drv.fault, drv.queue.state, drv.queue.trajectory_id, drv.queue.message)
+                label, drv.state, drv.fault, drv.queue.state, drv.queue.trajectory_id, drv.queue.message, drv.moving)
         every = max(1, round(float(self.get_parameter("state_rate").value)
                              / max(float(self.get_parameter("idle_state_rate").value), 0.1)))
         if busy or key != self._last_published or self._state_tick % every == 0:
@@ -576,7 +576,8 @@ class JointDriverSim(LifecycleNode):
                 if self._verifier is not None:
                     st.seal_refused, st.seal_message = self._verifier.refused, self._seal_message
                 events, drv.events = drv.events, []
-                self._last_published = (st.lifecycle_state, drv.state, drv.fault, q.state, q.trajectory_id, q.message)
+                self._last_published = (st.lifecycle_state, drv.state, drv.fault, q.state, q.trajectory_id, q.message,
+                                        st.moving)
         for text in events:
             self.get_logger().warn(text)
         st.servo_rate, st.servo_period_jitter_p99, st.servo_period_jitter_max = self.servo_statistics()

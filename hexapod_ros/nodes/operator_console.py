@@ -392,6 +392,7 @@ class OperatorConsole(Node):
         jog = self._jog
         snap["jog"] = jog.status() if jog is not None else None
         snap["goal"] = self._goal_state
+        snap["busy"] = self._motion_running()  # what a motion command would be refused for now ('' = none)
         with self._lock:
             results = dict(self._cal_results)
         snap["calibration"] = {"running": self._calibration_running, "events": events, "results": results}

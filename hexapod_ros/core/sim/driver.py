@@ -424,6 +424,12 @@ class SimulatedDriver:
                 self.stop(f"watchdog: setpoint stream interrupted while moving (no setpoint for "
                           f"{late * 1e3:.0f} ms past the last one)")
                 self._stream_interrupted = True
+            elif late > p.extrapolation_limit:
+                # the stream ended at (near) rest: hold where its extrapolation got to at the limit; never
+                # creep on below moving_velocity with no setpoint coming
+                self.x_d, _, _ = self._desired_from_stream(self._stamps[-1] + p.extrapolation_limit)
+                self.v_d, self.a_d = np.zeros(6), np.zeros(6)
+                self._clear_stream()
             else:
                 self.x_d, self.v_d, self.a_d = self._desired_from_stream(t)
         if self.state in (DriveState.STOPPING, DriveState.HOMING) and self._ramp is not None:
