@@ -44,7 +44,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 #: modules whose tests start nodes as processes and talk DDS (marker `node`; `make test-fast` skips them)
-NODE_MODULES = ("test_node_", "test_campaign", "test_recorder", "test_colcon", "test_netns")
+NODE_MODULES = ("test_node_", "test_campaign", "test_recorder", "test_colcon", "test_netns", "test_linuxcnc_")
 #: single tests elsewhere that run the cell
 NODE_TESTS = ("test_demo_main_job_passes",)
 

@@ -42,6 +42,19 @@ if ! command -v chromium >/dev/null 2>&1 && ! command -v chromium-browser >/dev/
   fi
 fi
 
+# LinuxCNC (the real open motion controller: `hexapod controller-config linuxcnc`, its tests): Debian's
+# linuxcnc-uspace, installed here when missing and this machine can (about 35 s and 300 MB, once)
+if ! command -v linuxcnc >/dev/null 2>&1; then
+  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
+    echo "setup: installing Debian's linuxcnc-uspace (the LinuxCNC configuration's tests; about a minute, once)" >&2
+    ( apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends linuxcnc-uspace ) \
+      > /tmp/hexapod_apt_linuxcnc.log 2>&1 \
+      || { tail -n 20 /tmp/hexapod_apt_linuxcnc.log >&2; die "apt-get install linuxcnc-uspace failed (log above)"; }
+  else
+    echo "setup: WARNING: no LinuxCNC; its configuration's tests need it: 'sudo apt-get install linuxcnc-uspace'" >&2
+  fi
+fi
+
 if [ -z "$python_bin" ]; then
   for cand in python3.11 python3; do
     if command -v "$cand" >/dev/null 2>&1 && "$cand" -c 'import sys; raise SystemExit(sys.version_info[:2] != (3, 11))'; then
@@ -128,5 +141,15 @@ if [ "$(cat "$stamps/workspace_kernels" 2>/dev/null)" != "$w_hash" ]; then
   echo "setup: compiling the workspace kernels (hexapod_ros/core/workspace/torsion_free*.py; about 20 s, once)" >&2
   OPENBLAS_NUM_THREADS=1 "$py" -c "from hexapod_ros.core.workspace import torsion_free_volume as t; t.warm_up()" || die "compiling the workspace kernels failed"
   echo "$w_hash" > "$stamps/workspace_kernels"
+fi
+# -- 7. LinuxCNC's Python modules (linuxcnc, hal: built for the system's Python 3.11, the venv's ABI) linked
+# into the venv, alone: the rest of the system's dist-packages stays out of it
+lcnc_dist=/usr/lib/python3/dist-packages
+if [ -f "$lcnc_dist/hal.py" ]; then
+  site=$("$py" -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
+  for f in "$lcnc_dist"/linuxcnc.cpython-311-*.so "$lcnc_dist"/_hal.cpython-311-*.so "$lcnc_dist/hal.py"; do
+    [ -e "$f" ] && ln -sf "$f" "$site/$(basename "$f")"
+  done
+  "$py" -c "import linuxcnc, hal" || die "LinuxCNC's Python modules do not import into the venv"
 fi
 echo "setup: ready ($venv)" >&2

@@ -11,6 +11,7 @@
   hexapod accuracy BAG --model FILE     commanded against measured poses of a bag, in a calibrated model's frames
   hexapod performance BAG.. --model F   the ISO 9283 pose test of bags: AP, RP, drift [--report DIR]
   hexapod bag-recover BAG               a bag cut short or damaged, rebuilt from its whole chunks
+  hexapod controller-config linuxcnc    a LinuxCNC machine configuration written from a (calibrated) model
   hexapod demo                          the main job: kinematics over DDS, workspace, guard, campaign, calibration
 
 Every subcommand that reports numbers takes --json; those that compute on a geometry take
@@ -26,11 +27,11 @@ import sys
 from typing import Any
 
 from hexapod_ros import json_out
-from hexapod_ros.cli import bag, calibrate, campaign, cell, demo, kinematics, performance, workspace
+from hexapod_ros.cli import bag, calibrate, campaign, cell, controller, demo, kinematics, performance, workspace
 from hexapod_ros.core.errors import HexapodError
 
 #: each module adds its subcommands, every one with `run(args) -> exit status` as its default
-COMMAND_MODULES = (kinematics, workspace, cell, campaign, calibrate, performance, bag, demo)
+COMMAND_MODULES = (kinematics, workspace, cell, campaign, calibrate, performance, bag, controller, demo)
 
 
 class _Parser(argparse.ArgumentParser):

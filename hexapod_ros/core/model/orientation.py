@@ -248,3 +248,25 @@ def matrix_to_rotation_vector(r: ArrayLike) -> FloatArray:
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
     return np.asarray(v * scale[..., None])
+
+
+def rpy_to_matrix(roll: ArrayLike, pitch: ArrayLike, yaw: ArrayLike) -> FloatArray:
+    """Rotation matrices (N, 3, 3) of roll, pitch, yaw (N,), rad: R = Rz(yaw) Ry(pitch) Rx(roll), fixed axes
+    (LinuxCNC's A, B, C as genhexkins and posemath's pmRpyMatConvert define them)."""
+    r, p, y = (np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in (roll, pitch, yaw))
+    sr, cr, sp, cp, sy, cy = np.sin(r), np.cos(r), np.sin(p), np.cos(p), np.sin(y), np.cos(y)
+    m = np.empty((r.shape[0], 3, 3))
+    m[:, 0, 0], m[:, 0, 1], m[:, 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    m[:, 1, 0], m[:, 1, 1], m[:, 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    m[:, 2, 0], m[:, 2, 1], m[:, 2, 2] = -sp, cp * sr, cp * cr
+    return m
+
+
+def matrix_to_rpy(r: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Roll, pitch, yaw (N,), rad, of rotation matrices (N, 3, 3) (rpy_to_matrix's inverse; pitch in
+    [-pi/2, pi/2], roll and yaw in (-pi, pi])."""
+    m = np.asarray(r, dtype=np.float64).reshape(-1, 3, 3)
+    pitch = np.arctan2(-m[:, 2, 0], np.hypot(m[:, 0, 0], m[:, 1, 0]))
+    roll = np.arctan2(m[:, 2, 1], m[:, 2, 2])
+    yaw = np.arctan2(m[:, 1, 0], m[:, 0, 0])
+    return roll, pitch, yaw

@@ -1,0 +1,103 @@
+"""`hexapod controller-config linuxcnc`: a LinuxCNC machine configuration written from the cell's model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hexapod_ros import json_out
+from hexapod_ros.cli.common import CliError
+from hexapod_ros.core.errors import HexapodError
+from hexapod_ros.resources import config_dir, default_geometry_file
+
+#: the cell parameters the controller's speed limits come from (the planner's, SI)
+LIMIT_KEYS = ("leg_velocity", "leg_acceleration", "linear_velocity", "linear_acceleration", "angular_velocity",
+              "angular_acceleration")
+
+
+def motion_limits(params_file: str | None) -> Any:
+    """The trajectory planner's limits in a cell parameters file (default config/cell.yaml)."""
+    from hexapod_ros.core.config_file import read_yaml_file
+    from hexapod_ros.core.controller.linuxcnc_config import MotionLimits
+
+    path = Path(params_file) if params_file else config_dir() / "cell.yaml"
+    try:
+        data = read_yaml_file(path, "cell parameters file")
+    except HexapodError as exc:
+        raise CliError(str(exc)) from None
+    section = None
+    if isinstance(data, dict):
+        for key, value in data.items():
+            if str(key).rsplit("/", 1)[-1] == "trajectory_planner" and isinstance(value, dict):
+                section = value.get("ros__parameters")
+    if not isinstance(section, dict):
+        raise CliError(f"cell parameters file '{path}': no trajectory_planner section with ros__parameters")
+    missing = [k for k in LIMIT_KEYS if k not in section]
+    if missing:
+        raise CliError(f"cell parameters file '{path}': trajectory_planner lacks {', '.join(missing)}")
+    try:
+        return MotionLimits(**{k: section[k] for k in LIMIT_KEYS})
+    except HexapodError as exc:
+        raise CliError(f"cell parameters file '{path}': {exc}") from None
+
+
+def run_controller_config(args: Any) -> int:
+    from hexapod_ros.core.controller.linuxcnc_config import (
+        controller_model_from_as_built,
+        controller_model_from_calibrated,
+        linuxcnc_config,
+    )
+    from hexapod_ros.core.model.as_built import load_as_built
+    from hexapod_ros.core.model.calibrated_model import load_calibrated
+
+    if args.model and args.as_built:
+        raise CliError("give --model or --as-built, not both (the controller holds one model)")
+    temp = args.temperature_c
+    if temp is not None and not np.isfinite(temp):
+        raise CliError(f"--temperature-c must be a finite number of deg C, got {temp}")
+    try:
+        if args.as_built:
+            model = controller_model_from_as_built(load_as_built(args.as_built), temp)
+        else:
+            model = controller_model_from_calibrated(load_calibrated(args.model or default_geometry_file()), temp)
+        config = linuxcnc_config(model, motion_limits(args.params_file), display=args.display or "")
+    except CliError:
+        raise
+    except HexapodError as exc:
+        raise CliError(str(exc)) from None
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out {out}: exists and is not a directory")
+    if out.is_dir() and (out / config.ini_name).exists() and not args.force:
+        raise CliError(f"--out {out}: holds a configuration already ({config.ini_name}); --force replaces it")
+    ini = config.write(out)
+    summary = {"ini": str(ini), "model": model.description, "files": sorted(config.files),
+               "display": args.display or "none (headless)"}
+    if args.json:
+        print(json_out.dumps(summary))
+    else:
+        print(f"LinuxCNC configuration for {model.description}")
+        print(f"  start it:  linuxcnc {ini}   (as root: see README, 'LinuxCNC')")
+        print(f"  files:     {', '.join(sorted(config.files))}")
+    return 0
+
+
+def register(sub: Any) -> None:
+    cc = sub.add_parser("controller-config", help="a motion controller's configuration written from the cell's model "
+                        "(LinuxCNC: INI, HAL, compensation tables)")
+    cc.add_argument("controller", choices=["linuxcnc"], help="the controller (LinuxCNC 2.9, genhexkins)")
+    cc.add_argument("--model", metavar="FILE", help="geometry or calibrated model YAML (default: nominal MOOG FCS 5000E)")
+    cc.add_argument("--as-built", metavar="FILE", help="an as-built cell YAML instead: its true geometry and actuator "
+                    "errors as the model (what a perfect calibration gives)")
+    cc.add_argument("--temperature-c", type=float, metavar="DEG_C",
+                    help="the cell temperature (deg C) the model's thermal compensation is applied at (LinuxCNC's "
+                    "tables are fixed: write the configuration again when it changes)")
+    cc.add_argument("--params-file", metavar="FILE", help="cell parameters file the speed limits come from "
+                    "(trajectory_planner section; default config/cell.yaml)")
+    cc.add_argument("--display", metavar="NAME", help="a LinuxCNC display (axis, gmoccapy, ...); default none: headless")
+    cc.add_argument("--out", metavar="DIR", required=True, help="directory to write the configuration into")
+    cc.add_argument("--force", action="store_true", help="replace a configuration already in --out")
+    cc.add_argument("--json", action="store_true", help="print one JSON object")
+    cc.set_defaults(run=run_controller_config)

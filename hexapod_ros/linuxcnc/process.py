@@ -1,0 +1,290 @@
+"""Start and stop LinuxCNC on a machine configuration, without a screen, from Python.
+
+LinuxCNC's shared memory and NML channels are per machine: one LinuxCNC runs at a time. This module
+holds a lock file for the whole run (a second start waits for it, then refuses with the reason), and
+never lets the `linuxcnc` script clean up an instance it did not start. As root, LinuxCNC refuses to run
+unless RTAPI_UID names a fallback user and RTAPI_FIFO_PATH is in a directory that user can write: both
+are set here (the user `nobody`, a directory of its own under the temporary directory).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import importlib
+import os
+import pwd
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+from typing import IO, Any
+
+from hexapod_ros.core.errors import HexapodError
+
+#: the machine-wide lock this module holds while its LinuxCNC runs (LinuxCNC's own is /tmp/linuxcnc.lock)
+LOCK_FILE = Path("/tmp/hexapod_ros_linuxcnc.lock")
+LINUXCNC_LOCK = Path("/tmp/linuxcnc.lock")
+
+
+class LinuxCncError(HexapodError):
+    """LinuxCNC is missing, would not start, or reported an error."""
+
+
+def modules() -> tuple[ModuleType, ModuleType]:
+    """LinuxCNC's Python modules `linuxcnc` and `hal` (make setup links them into the venv)."""
+    try:  # by name: they exist only where LinuxCNC is installed, and have no type information
+        hal = importlib.import_module("hal")
+        linuxcnc = importlib.import_module("linuxcnc")
+    except ImportError as exc:
+        raise LinuxCncError(f"LinuxCNC's Python modules do not import ({exc}): install linuxcnc-uspace and run "
+                            "`make setup`") from None
+    return linuxcnc, hal
+
+
+def available() -> str:
+    """'' when LinuxCNC can run here, else why not."""
+    if shutil.which("linuxcnc") is None:
+        return "the linuxcnc launcher is not installed (Debian: apt-get install linuxcnc-uspace; make setup does it)"
+    try:
+        modules()
+    except LinuxCncError as exc:
+        return str(exc)
+    return ""
+
+
+def _running_linuxcnc() -> bool:
+    out = subprocess.run(["pgrep", "-x", "linuxcncsvr"], capture_output=True, text=True, check=False)
+    return out.returncode == 0
+
+
+def _session_alive(sid: int) -> bool:
+    return subprocess.run(["pgrep", "-s", str(sid)], capture_output=True, check=False).returncode == 0
+
+
+@dataclass
+class LinuxCnc:
+    """One LinuxCNC run on `ini` (a written configuration), logging to `log_dir`. Use as a context manager
+    or call start() / stop(). `stat` and `command` are LinuxCNC's own channels."""
+
+    ini: Path
+    log_dir: Path
+    start_timeout: float = 60.0
+    lock_timeout: float = 120.0
+    keep_display: bool = False  # pass $DISPLAY on (a configuration written with a display)
+    proc: subprocess.Popen[bytes] | None = None
+    _lock: IO[str] | None = None
+    _log: IO[bytes] | None = None
+    _hal_component: Any = None
+    lcnc: Any = None
+    hal: Any = None
+    stat: Any = None
+    command: Any = None
+    errors: Any = None
+    started_in: float = 0.0
+    _fifo_dir: Path | None = None
+    env: dict[str, str] = field(default_factory=dict)
+
+    def __enter__(self) -> LinuxCnc:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # ---------------------------------------------------------------- start / stop
+    def _take_lock(self) -> None:
+        self._lock = open(LOCK_FILE, "a+", encoding="utf-8")
+        end = time.monotonic() + self.lock_timeout
+        while True:
+            try:
+                fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > end:
+                    self._lock.close()
+                    self._lock = None
+                    raise LinuxCncError(f"another hexapod_ros LinuxCNC run holds {LOCK_FILE} after "
+                                        f"{self.lock_timeout:.0f} s: one LinuxCNC runs at a time on a machine") from None
+                time.sleep(0.2)
+        settle = time.monotonic() + 10.0  # one that is shutting down (its clean-up takes a moment)
+        while _running_linuxcnc() and time.monotonic() < settle:
+            time.sleep(0.1)
+        if _running_linuxcnc():
+            self._release_lock()
+            raise LinuxCncError("another LinuxCNC is running on this machine (linuxcncsvr): stop it first; one "
+                                "LinuxCNC runs at a time (its shared memory and NML channels are per machine)")
+        if LINUXCNC_LOCK.exists():  # stale (nothing runs): the script would ask or clean up; clear it here
+            LINUXCNC_LOCK.unlink()
+
+    def _release_lock(self) -> None:
+        if self._lock is not None:
+            fcntl.flock(self._lock, fcntl.LOCK_UN)
+            self._lock.close()
+            self._lock = None
+
+    def _environment(self) -> dict[str, str]:
+        env = dict(os.environ)
+        if not self.keep_display:  # a configuration without a screen; and the script asks no Tk question
+            env.pop("DISPLAY", None)
+        if os.geteuid() == 0:
+            nobody = pwd.getpwnam("nobody")
+            # its own directory right under the temporary directory: the fallback user must reach it (a log
+            # directory under a root-only tree would not do)
+            fifo_dir = Path(tempfile.mkdtemp(prefix="hexapod_ros_rtapi_"))
+            os.chown(fifo_dir, nobody.pw_uid, nobody.pw_gid)
+            self._fifo_dir = fifo_dir
+            env["RTAPI_UID"] = str(nobody.pw_uid)
+            env["RTAPI_FIFO_PATH"] = str(fifo_dir / "rtapi_fifo")
+        return env
+
+    def start(self) -> None:
+        why = available()
+        if why:
+            raise LinuxCncError(why)
+        if not self.ini.is_file():
+            raise LinuxCncError(f"no LinuxCNC configuration at {self.ini}")
+        self.lcnc, self.hal = modules()
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self._take_lock()
+        t0 = time.monotonic()
+        try:
+            self.env = self._environment()
+            self._log = open(self.log_dir / "linuxcnc.log", "ab")
+            self.proc = subprocess.Popen(["linuxcnc", "-r", str(self.ini.resolve())], cwd=self.ini.parent, env=self.env,
+                                         stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
+                                         start_new_session=True)
+            end = t0 + self.start_timeout
+            while True:
+                if self.proc.poll() is not None:
+                    raise LinuxCncError(f"LinuxCNC exited ({self.proc.returncode}) while starting: "
+                                        f"{self.log_tail()}")
+                # the channels are there once the launcher has started the display (every HAL file loaded,
+                # the threads started). Polled before, linuxcnc.stat fails for good in this process (a
+                # SystemError on every later poll), so it is made only then
+                if self.stat is None and self._display_started():
+                    self.stat = self.lcnc.stat()
+                if self.stat is not None:
+                    self.stat.poll()
+                    if self.stat.task_state in (self.lcnc.STATE_ESTOP, self.lcnc.STATE_ESTOP_RESET,
+                                                self.lcnc.STATE_ON):
+                        break
+                if time.monotonic() > end:
+                    raise LinuxCncError(f"LinuxCNC not up after {self.start_timeout:.0f} s: {self.log_tail()}")
+                time.sleep(0.1)
+            self.command = self.lcnc.command()
+            self.errors = self.lcnc.error_channel()
+            self._hal_component = self.hal.component(f"hexapod-ros-{os.getpid()}")
+            self._hal_component.ready()
+        except BaseException:
+            self.stop()
+            raise
+        self.started_in = time.monotonic() - t0
+
+    def _display_started(self) -> bool:
+        """The launcher has started the display: every HAL file is loaded and the servo thread runs."""
+        out = subprocess.run(["pgrep", "-f", "-s", str(self.proc.pid if self.proc else 0), "hexapod_headless_display|"
+                              "axis|gmoccapy|touchy|qtvcp|gscreen"], capture_output=True, check=False)
+        return out.returncode == 0
+
+    def stop(self, timeout: float = 30.0) -> None:
+        """SIGTERM to the launcher's process group (its display ends, the script cleans up), then SIGKILL
+        and LinuxCNC's own clean-up if it is still there after `timeout`."""
+        proc, self.proc = self.proc, None
+        self._hal_component = None
+        self.stat = None
+        if proc is not None and proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(10.0)
+                subprocess.run(["halrun", "-U"], env=self.env or None, capture_output=True, check=False, timeout=30)
+        if proc is not None:
+            # the launcher has gone; its session's servers (linuxcncsvr, milltask, io, rtapi_app) go with its
+            # clean-up a moment later: wait for them, then kill what is left of this run (and only of it)
+            end = time.monotonic() + 15.0
+            while _session_alive(proc.pid) and time.monotonic() < end:
+                time.sleep(0.05)
+            if _session_alive(proc.pid):
+                subprocess.run(["pkill", "-KILL", "-s", str(proc.pid)], capture_output=True, check=False)
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        if self._fifo_dir is not None:
+            shutil.rmtree(self._fifo_dir, ignore_errors=True)
+            self._fifo_dir = None
+        self._release_lock()
+
+    def log_tail(self, n: int = 15) -> str:
+        path = self.log_dir / "linuxcnc.log"
+        lines = path.read_text(errors="replace").splitlines() if path.exists() else []
+        return " | ".join(ln.strip() for ln in lines[-n:] if ln.strip())
+
+    # ---------------------------------------------------------------- machine
+    def pin(self, name: str) -> float:
+        """A HAL pin's or signal's value."""
+        return float(self.hal.get_value(name))
+
+    def check_errors(self) -> None:
+        """LinuxCncError with LinuxCNC's newest error message, if it reported one."""
+        msg = self.errors.poll()
+        if msg:
+            raise LinuxCncError(f"LinuxCNC: {msg[1]}")
+
+    def _wait(self, done: Any, timeout: float, what: str) -> None:
+        end = time.monotonic() + timeout
+        while True:
+            self.stat.poll()
+            if done():
+                return
+            self.check_errors()
+            if time.monotonic() > end:
+                raise LinuxCncError(f"LinuxCNC: {what} not done in {timeout:.0f} s")
+            time.sleep(0.005)
+
+    def power_on_and_home(self, timeout: float = 30.0) -> None:
+        """Reset the E-stop, switch the machine on and home every joint (absolute encoders: no motion)."""
+        lc = self.lcnc
+        self.command.state(lc.STATE_ESTOP_RESET)
+        self.command.wait_complete()
+        self.command.state(lc.STATE_ON)
+        self.command.wait_complete()
+        self._wait(lambda: self.stat.task_state == lc.STATE_ON, timeout, "switching on")
+        self.command.mode(lc.MODE_MANUAL)
+        self.command.wait_complete()
+        self.command.home(-1)
+        self.command.wait_complete()
+        self._wait(lambda: all(self.stat.homed[:6]), timeout, "homing")
+
+    def mdi(self, line: str, timeout: float = 60.0, target: Sequence[float] | None = None) -> None:
+        """Run one MDI line and wait until motion is done and in position; with `target` (the world pose the
+        line commands, X Y Z A B C in machine units), also until LinuxCNC's commanded pose is there."""
+        lc = self.lcnc
+        if self.stat.task_mode != lc.MODE_MDI:
+            self.command.mode(lc.MODE_MDI)
+            self.command.wait_complete()
+        self.command.mdi(line)
+        self.command.wait_complete()
+        # done: the interpreter idle, nothing queued, motion in position, and the joints' commands unchanged
+        # over three polls 5 ms apart (the flags alone can read 'done' in the moment before the line starts)
+        last: list[tuple[float, ...]] = []
+
+        def done() -> bool:
+            last.append(tuple(j["output"] for j in self.stat.joint[:6]))
+            del last[:-3]
+            return (self.stat.state == lc.RCS_DONE and self.stat.interp_state == lc.INTERP_IDLE
+                    and self.stat.queue == 0 and bool(self.stat.inpos) and len(last) == 3
+                    and last[0] == last[1] == last[2]
+                    and (target is None or max(abs(a - b) for a, b in zip(self.stat.position[:6], target, strict=False)) < 1e-6))
+
+        self._wait(done, timeout, f"MDI '{line}'")
+        self.check_errors()

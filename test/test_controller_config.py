@@ -1,0 +1,190 @@
+"""Issue 26 §2: the LinuxCNC configuration's contents, checked without LinuxCNC (test_linuxcnc_machine runs
+it). The oracles: LinuxCNC's own rule for a joint's drive command, motor-pos-cmd = position + comp(position)
++ motor-offset with comp interpolated in the COMP_FILE and motor-offset = -HOME_OFFSET after an absolute-
+encoder homing (motion/control.c, homing.c), applied to the written files' text; the model file's numbers;
+rotations composed from elementary ones."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import CONFIG
+from hexapod_ros.core.controller.linuxcnc_config import (
+    COMP_TOLERANCE,
+    MAX_COMP_ENTRIES,
+    MotionLimits,
+    controller_model_from_as_built,
+    controller_model_from_calibrated,
+    linuxcnc_config,
+)
+from hexapod_ros.core.errors import ConfigurationError
+from hexapod_ros.core.model.as_built import load_as_built
+from hexapod_ros.core.model.calibrated_model import load_calibrated
+from hexapod_ros.core.model.orientation import matrix_to_rpy, rpy_to_matrix
+
+LIMITS = MotionLimits(0.1, 0.5, 0.05, 0.25, 0.1, 0.5)  # config/cell.yaml's planner limits
+
+
+def _elementary(a: float, b: float, c: float) -> np.ndarray:
+    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
+    rz = np.array([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+angles = st.floats(-3.1, 3.1)
+
+
+@settings(max_examples=200, deadline=None)
+@given(angles, st.floats(-1.5, 1.5), angles)
+def test_roll_pitch_yaw_are_genhexkins_abc(a: float, b: float, c: float) -> None:
+    """R = Rz(C) Ry(B) Rx(A) (posemath's pmRpyMatConvert), and matrix_to_rpy inverts it."""
+    r = rpy_to_matrix(a, b, c)[0]
+    assert np.allclose(r, _elementary(a, b, c), atol=1e-14)
+    back = np.array([v[0] for v in matrix_to_rpy(r[None])])
+    assert np.allclose(rpy_to_matrix(*back)[0], r, atol=1e-12)
+    assert np.allclose(back, [a, b, c], atol=1e-9)
+
+
+def _ini(text: str) -> dict[str, dict[str, list[str]]]:
+    """LinuxCNC's INI as sections of key -> values (a key may repeat, as HALFILE)."""
+    out: dict[str, dict[str, list[str]]] = {}
+    sec = ""
+    for line in text.splitlines():
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        if line.startswith("["):
+            sec = line.strip("[]")
+            out.setdefault(sec, {})
+            continue
+        k, v = (s.strip() for s in line.split("=", 1))
+        out[sec].setdefault(k, []).append(v)
+    return out
+
+
+def _motor_pos_cmd(files: dict[str, str], joint: int, position_mm: np.ndarray) -> np.ndarray:
+    """LinuxCNC's drive command at joint positions (mm): position + interpolated comp - HOME_OFFSET."""
+    ini = _ini(files["hexapod.ini"])[f"JOINT_{joint}"]
+    assert ini["COMP_FILE_TYPE"] == ["1"] and ini["HOME_ABSOLUTE_ENCODER"] == ["2"]
+    table = np.array([[float(x) for x in ln.split()] for ln in files[ini["COMP_FILE"][0]].splitlines()])
+    assert table.shape[1] == 3 and np.all(np.diff(table[:, 0]) > 0) and len(table) <= MAX_COMP_ENTRIES
+    assert np.array_equal(table[:, 1], table[:, 2])  # the same trim in both directions (no backlash model)
+    return position_mm + np.interp(position_mm, table[:, 0], table[:, 1]) - float(ini["HOME_OFFSET"][0])
+
+
+def _calibrated(tmp: Path, thermal: bool) -> Path:
+    d = yaml.safe_load((CONFIG / "moog_5000e.yaml").read_text())
+    legs = [f"leg_{i + 1}" for i in range(6)]
+    d["actuator_corrections"] = {"offset": dict(zip(legs, [2.1, -1.5, 0.8, 1.9, -4.0, 0.6], strict=True)),
+                                 "gain": dict(zip(legs, [1.2e-3, -2e-3, 5e-4, 3.1e-3, -3.6e-3, -2.4e-3], strict=True))}
+    if thermal:
+        d["thermal_compensation"] = {"expansion_per_kelvin": 11.7e-6, "reference_c": 20.0}
+    p = tmp / "cal.yaml"
+    p.write_text(yaml.safe_dump(d))
+    return p
+
+
+@pytest.mark.parametrize("temperature", [None, 31.0])
+def test_every_joints_drive_command_is_the_models_correction(tmp_path: Path, temperature: float | None) -> None:
+    path = _calibrated(tmp_path, thermal=temperature is not None)
+    d = yaml.safe_load(path.read_text())
+    model = controller_model_from_calibrated(load_calibrated(path), temperature)
+    files = linuxcnc_config(model, LIMITS).files
+    factor = 1.0 if temperature is None else 1.0 + 11.7e-6 * (temperature - 20.0)
+    rng = np.random.default_rng(7)
+    for i in range(6):
+        off, gain = d["actuator_corrections"]["offset"][f"leg_{i + 1}"], d["actuator_corrections"]["gain"][f"leg_{i + 1}"]
+        lengths = rng.uniform(1143.0, 1651.0, 200)
+        expected = (lengths / factor - off) / (1.0 + gain)  # the model file's closed form, mm
+        assert np.abs(_motor_pos_cmd(files, i, lengths) - expected).max() < 1e-6  # mm: 1 nm
+        assert len(files[f"comp_leg_{i + 1}.tbl"].splitlines()) == 2  # a linear correction: two entries
+
+
+def test_an_as_built_lead_screw_error_is_tabulated_within_the_tolerance(tmp_path: Path) -> None:
+    cell = load_as_built(CONFIG / "as_built_sim.yaml")
+    errs = dataclasses.replace(cell.actuator_errors, amplitude=np.full(6, 20e-6), period=np.full(6, 0.1),
+                               phase=np.linspace(0, 2, 6))
+    cell = dataclasses.replace(cell, actuator_errors=errs)
+    files = linuxcnc_config(controller_model_from_as_built(cell), LIMITS).files
+    rng = np.random.default_rng(8)
+    for i in range(6):
+        lengths = rng.uniform(cell.true.stroke_min[i], cell.true.stroke_max[i], 500)
+        # oracle: bisection of real(commanded) = L on the error model's formula, written here
+        lo, hi = lengths - 0.05, lengths + 0.05
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            real = errs.offset[i] + (1 + errs.gain[i]) * mid + errs.amplitude[i] * np.sin(
+                2 * np.pi * mid / errs.period[i] + errs.phase[i])
+            lo, hi = np.where(real < lengths, mid, lo), np.where(real < lengths, hi, mid)
+        got = _motor_pos_cmd(files, i, lengths * 1e3) * 1e-3
+        assert np.abs(got - 0.5 * (lo + hi)).max() < 2 * COMP_TOLERANCE
+        assert 2 < len(files[f"comp_leg_{i + 1}.tbl"].splitlines()) <= MAX_COMP_ENTRIES
+    # a periodic error too fine for 256 entries is refused, saying so
+    fine = dataclasses.replace(cell, actuator_errors=dataclasses.replace(errs, period=np.full(6, 0.004),
+                                                                          amplitude=np.full(6, 50e-6)))
+    with pytest.raises(ConfigurationError, match="256 compensation entries"):
+        linuxcnc_config(controller_model_from_as_built(fine), LIMITS)
+
+
+def test_the_ini_holds_the_models_stroke_speeds_kinematics_and_homing() -> None:
+    cal = load_calibrated(CONFIG / "moog_5000e.yaml")
+    files = linuxcnc_config(controller_model_from_calibrated(cal), LIMITS).files
+    ini = _ini(files["hexapod.ini"])
+    assert ini["EMCMOT"]["SERVO_PERIOD"] == ["1000000"] and ini["KINS"]["KINEMATICS"] == ["genhexkins"]
+    assert ini["TRAJ"]["LINEAR_UNITS"] == ["mm"] and ini["TRAJ"]["COORDINATES"] == ["X Y Z A B C"]
+    assert float(ini["TRAJ"]["MAX_LINEAR_VELOCITY"][0]) == pytest.approx(50.0)  # mm/s
+    assert float(ini["TRAJ"]["MAX_ANGULAR_VELOCITY"][0]) == pytest.approx(math.degrees(0.1))
+    assert ini["DISPLAY"]["DISPLAY"] == ["./hexapod_headless_display"] and "hexapod_headless_display" in files
+    assert ini["HAL"]["HALFILE"] == ["core.hal", "kinematics.hal", "drives_sim.hal"]
+    for i in range(6):
+        j = ini[f"JOINT_{i}"]
+        assert float(j["MIN_LIMIT"][0]) == pytest.approx(1143.0) and float(j["MAX_LIMIT"][0]) == pytest.approx(1651.0)
+        assert float(j["MAX_VELOCITY"][0]) == pytest.approx(100.0) and float(j["MAX_ACCELERATION"][0]) == pytest.approx(500.0)
+        assert j["HOME_SEARCH_VEL"] == ["0"] and j["HOME_LATCH_VEL"] == ["0"]
+    setp = {ln.split()[1]: float(ln.split()[2]) for ln in files["kinematics.hal"].splitlines() if ln.startswith("setp")}
+    nominal = yaml.safe_load((CONFIG / "moog_5000e.yaml").read_text())
+    for i in range(6):
+        for c, k in zip("xyz", range(3), strict=True):
+            assert setp[f"genhexkins.base.{i}.{c}"] == pytest.approx(nominal["base_joints"][f"leg_{i + 1}"][k], abs=1e-9)
+            assert setp[f"genhexkins.platform.{i}.{c}"] == pytest.approx(nominal["platform_joints"][f"leg_{i + 1}"][k], abs=1e-9)
+    # the tool offset never moves the kinematic model's joint centres
+    assert "tooloffset" not in files["core.hal"] + files["kinematics.hal"]
+    shown = linuxcnc_config(controller_model_from_calibrated(cal), LIMITS, display="axis").files
+    assert _ini(shown["hexapod.ini"])["DISPLAY"]["DISPLAY"] == ["axis"] and "hexapod_headless_display" not in shown
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "hexapod_ros.cli", "controller-config", "linuxcnc", *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_the_cli_refuses_bad_input_with_one_line(tmp_path: Path) -> None:
+    out = str(tmp_path / "cfg")
+    cases = [
+        (["--model", str(CONFIG / "moog_5000e.yaml"), "--as-built", str(CONFIG / "as_built_sim.yaml")], "not both"),
+        (["--temperature-c", "25"], "no thermal_compensation"),
+        (["--temperature-c", "nan"], "finite"),
+        (["--model", str(tmp_path / "missing.yaml")], "missing.yaml"),
+        (["--params-file", str(CONFIG / "moog_5000e.yaml")], "trajectory_planner"),
+        (["--display", "axis; rm -rf /"], "display"),
+    ]
+    for extra, needle in cases:
+        done = _cli(*extra, "--out", out)
+        assert done.returncode == 2, (extra, done.stdout, done.stderr)
+        assert needle in done.stderr and len(done.stderr.strip().splitlines()) == 1, (extra, done.stderr)
+        assert "Traceback" not in done.stderr
+    assert _cli("--out", out).returncode == 0
+    again = _cli("--out", out)
+    assert again.returncode == 2 and "--force" in again.stderr
+    assert _cli("--out", out, "--force").returncode == 0

@@ -1,0 +1,151 @@
+"""Issue 26 §3: the written LinuxCNC configuration, checked in LinuxCNC itself (not our code). LinuxCNC
+starts on a configuration written by `hexapod controller-config linuxcnc`, homes, and moves to random
+workspace poses as MDI world moves; LinuxCNC's joints, its drive commands (motor-pos-cmd) and its world
+position are compared with an oracle written here: a plain loop of |p + R b_i - a_i| over the model file's
+numbers, and the correction's closed form. One LinuxCNC at a time: the tests run one after another."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import CONFIG
+from hexapod_ros.linuxcnc.process import LinuxCnc, LinuxCncError, available
+
+pytestmark = pytest.mark.skipif(bool(available()), reason=f"LinuxCNC: {available()}")
+
+N_POSES = 50
+#: the test cell's speed limits (SI; the configuration takes them from the cell parameters file): fast, so
+#: that 50 moves take seconds (the drives are simulated)
+FAST_LIMITS = {"leg_velocity": 20.0, "leg_acceleration": 1000.0, "linear_velocity": 10.0, "linear_acceleration": 500.0,
+               "angular_velocity": 20.0, "angular_acceleration": 1000.0}
+
+
+def _rpy_matrix(a: float, b: float, c: float) -> np.ndarray:
+    """R = Rz(c) Ry(b) Rx(a), degrees (genhexkins' A B C), composed from elementary rotations."""
+    a, b, c = np.radians([a, b, c])
+    rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    rz = np.array([[np.cos(c), -np.sin(c), 0], [np.sin(c), np.cos(c), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def _legs(base: np.ndarray, platform: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Geometric leg lengths (6,), mm, of a pose X Y Z (mm) A B C (deg): a plain loop."""
+    r = _rpy_matrix(*pose[3:])
+    return np.array([float(np.linalg.norm(pose[:3] + r @ platform[i] - base[i])) for i in range(6)])
+
+
+def _model_file_numbers(path: Path) -> dict[str, Any]:
+    """The model file read as plain YAML (mm): joints, stroke, corrections, thermal."""
+    d = yaml.safe_load(path.read_text())
+    legs = [f"leg_{i + 1}" for i in range(6)]
+    out: dict[str, Any] = {
+        "base": np.array([d["base_joints"][n] for n in legs], dtype=float),
+        "platform": np.array([d["platform_joints"][n] for n in legs], dtype=float),
+        "min": float(d["leg_length"]["min"]), "max": float(d["leg_length"]["max"]),
+        "offset": np.zeros(6), "gain": np.zeros(6), "expansion": 0.0, "reference": 20.0}
+    if "actuator_corrections" in d:
+        out["offset"] = np.array([d["actuator_corrections"]["offset"][n] for n in legs], dtype=float)
+        out["gain"] = np.array([d["actuator_corrections"]["gain"][n] for n in legs], dtype=float)
+    if "thermal_compensation" in d:
+        out["expansion"] = float(d["thermal_compensation"]["expansion_per_kelvin"])
+        out["reference"] = float(d["thermal_compensation"]["reference_c"])
+    return out
+
+
+def _calibrated_file(tmp: Path, thermal: bool) -> Path:
+    """A calibrated model as `hexapod calibrate` writes them: the nominal joints moved by up to 2 mm, offsets
+    of millimetres, gains of 1e-3 (and a thermal compensation section)."""
+    d = yaml.safe_load((CONFIG / "moog_5000e.yaml").read_text())
+    rng = np.random.default_rng(26)
+    legs = [f"leg_{i + 1}" for i in range(6)]
+    for key in ("base_joints", "platform_joints"):
+        for n in legs:
+            d[key][n] = [float(round(v + rng.uniform(-2.0, 2.0), 6)) for v in d[key][n]]
+    d["name"] = "5000E calibrated (test)"
+    d["actuator_corrections"] = {"model": "real = offset + (1 + gain) * commanded",
+                                 "offset": {n: float(round(rng.uniform(-8.0, 8.0), 6)) for n in legs},
+                                 "gain": {n: float(rng.uniform(-3e-3, 3e-3)) for n in legs}}
+    if thermal:
+        d["thermal_compensation"] = {"expansion_per_kelvin": 11.7e-6, "reference_c": 20.0}
+    path = tmp / ("calibrated_thermal.yaml" if thermal else "calibrated.yaml")
+    path.write_text("# UNITS: lengths in mm\n" + yaml.safe_dump(d, sort_keys=False))
+    return path
+
+
+def _random_poses(m: dict[str, Any], home: np.ndarray, n: int, seed: int) -> np.ndarray:
+    """n poses (n, 6) mm/deg around home, every leg at least 5 mm inside the stroke (the oracle's lengths)."""
+    rng = np.random.default_rng(seed)
+    out: list[np.ndarray] = []
+    while len(out) < n:
+        pose = home + np.concatenate([rng.uniform(-120, 120, 2), rng.uniform(-100, 100, 1), rng.uniform(-6, 6, 3)])
+        lengths = _legs(m["base"], m["platform"], pose)
+        if np.all(lengths > m["min"] + 5.0) and np.all(lengths < m["max"] - 5.0):
+            out.append(pose)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("case", ["nominal", "calibrated", "calibrated_at_27.5C"])
+def test_linuxcnc_reaches_the_models_joint_lengths_drive_commands_and_poses(tmp_path: Path, case: str) -> None:
+    model = {"nominal": CONFIG / "moog_5000e.yaml", "calibrated": _calibrated_file(tmp_path, False),
+             "calibrated_at_27.5C": _calibrated_file(tmp_path, True)}[case]
+    temperature = 27.5 if case.endswith("C") else None
+    params = tmp_path / "cell.yaml"
+    params.write_text(yaml.safe_dump({"/**/trajectory_planner": {"ros__parameters": FAST_LIMITS}}))
+    out = tmp_path / "lcnc"
+    cmd = [sys.executable, "-m", "hexapod_ros.cli", "controller-config", "linuxcnc", "--model", str(model),
+           "--params-file", str(params), "--out", str(out)]
+    if temperature is not None:
+        cmd += ["--temperature-c", str(temperature)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+
+    m = _model_file_numbers(model)
+    factor = 1.0 + m["expansion"] * ((temperature if temperature is not None else m["reference"]) - m["reference"])
+
+    def drive(lengths: np.ndarray) -> np.ndarray:  # the correction's closed form (the model file's comment)
+        return (lengths / factor - m["offset"]) / (1.0 + m["gain"])
+
+    with LinuxCnc(out / "hexapod.ini", tmp_path / "log") as lc:
+        lc.power_on_and_home()
+        lc.stat.poll()
+        home = np.array(lc.stat.actual_position[:6])
+        poses = _random_poses(m, home, N_POSES, seed={"nominal": 1, "calibrated": 2}.get(case, 3))
+        errs: dict[str, list[float]] = {"joint": [], "motor": [], "xyz": [], "abc": []}
+        for pose in poses:
+            x, y, z, a, b, c = pose
+            lc.mdi(f"G21 G90 G1 X{x:.6f} Y{y:.6f} Z{z:.6f} A{a:.9f} B{b:.9f} C{c:.9f} F100000", target=pose)
+            lc.stat.poll()
+            lengths = _legs(m["base"], m["platform"], pose)
+            joints_fb = np.array([j["input"] for j in lc.stat.joint[:6]])
+            joints_cmd = np.array([j["output"] for j in lc.stat.joint[:6]])
+            motor = np.array([lc.pin(f"joint.{i}.motor-pos-cmd") for i in range(6)])
+            world = np.array(lc.stat.actual_position[:6])
+            errs["joint"].append(float(max(np.abs(joints_fb - lengths).max(), np.abs(joints_cmd - lengths).max())))
+            errs["motor"].append(float(np.abs(motor - drive(lengths)).max()))
+            errs["xyz"].append(float(np.abs(world[:3] - pose[:3]).max()))
+            errs["abc"].append(float(np.abs(world[3:] - pose[3:]).max()))
+        # LinuxCNC enforces the stroke itself: a pose with a leg beyond it is refused before anything moves
+        before = np.array([j["output"] for j in lc.stat.joint[:6]])
+        beyond = home + np.array([0.0, 0.0, 330.0, 0.0, 0.0, 0.0])
+        assert _legs(m["base"], m["platform"], beyond).max() > m["max"] + 1.0
+        with pytest.raises(LinuxCncError, match=r"exceed joint \d's positive limit"):
+            lc.mdi(f"G1 X{beyond[0]:.6f} Y{beyond[1]:.6f} Z{beyond[2]:.6f} A0 B0 C0 F100000", timeout=20.0)
+        lc.stat.poll()
+        assert np.array_equal(np.array([j["output"] for j in lc.stat.joint[:6]]), before)
+    worst = {k: max(v) for k, v in errs.items()}
+    print(f"{case}: worst joint {worst['joint'] * 1e3:.4f} um, motor-pos-cmd {worst['motor'] * 1e3:.4f} um, "
+          f"world {worst['xyz'] * 1e3:.4f} um, {worst['abc']:.2e} deg over {N_POSES} poses; LinuxCNC up in "
+          f"{lc.started_in:.1f} s")
+    assert worst["joint"] < 1e-3, errs["joint"]  # mm: 1 um
+    assert worst["motor"] < 1e-3, errs["motor"]
+    assert worst["xyz"] < 1e-3 and worst["abc"] < 1e-5, (errs["xyz"], errs["abc"])
+    if case != "nominal":  # the corrections are there: the drive lengths are not the geometric ones
+        assert float(np.abs(drive(lengths) - lengths).max()) > 1.0
