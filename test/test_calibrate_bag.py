@@ -112,3 +112,22 @@ def test_a_damaged_or_foreign_file_is_refused_clearly(tmp_path: Path) -> None:
     code, out = _calibrate(str(tmp_path / "missing"), cwd=tmp_path)
     assert code == 2 and "does not exist" in out["error"]
     shutil.rmtree(junk)
+
+
+def test_an_existing_model_is_not_replaced_without_force(tmp_path: Path) -> None:
+    """Issue 29 §5: `hexapod calibrate BAG` with BAG-calibrated.yaml there (the default output, or --out) exits 2
+    naming the file, before any work, and leaves it as it was; --force replaces it."""
+    import shutil
+
+    bag = tmp_path / "sample-campaign"
+    shutil.copytree(SAMPLE, bag)
+    model = tmp_path / "sample-campaign-calibrated.yaml"
+    model.write_text("# the model in use\n")
+    code, out = _calibrate(str(bag), cwd=tmp_path)
+    assert code == 2 and str(model) in out["error"] and "--force" in out["error"], out
+    assert model.read_text() == "# the model in use\n"
+    res = subprocess.run([str(VENV_BIN / "hexapod"), "calibrate", str(bag), "--out", str(model)], capture_output=True,
+                         text=True, timeout=120, cwd=tmp_path)
+    assert res.returncode == 2 and str(model) in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    code, out = _calibrate(str(bag), "--force", cwd=tmp_path)
+    assert code == 0 and load_calibrated(model).actuators.gain.any()

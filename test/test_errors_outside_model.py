@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from conftest import CONFIG, ideal_cell
@@ -58,8 +58,7 @@ def outcomes(cell: AsBuiltCell) -> tuple[CalibrationOutcome, CalibrationOutcome]
        st.floats(-0.005, 0.005))
 def test_the_length_map_and_its_inverse_compose_to_the_identity(amp: float, period: float, phase: float,
                                                                  commanded: float, gain: float) -> None:
-    if 2 * np.pi * amp / period >= 0.5:
-        return  # the as-built file refuses a map that does not grow with the command
+    assume(2 * np.pi * amp / period < 0.5)  # the as-built file refuses a map that does not grow with the command
     e = ActuatorErrors(np.full(6, 2e-3), np.full(6, gain), np.full(6, amp), np.full(6, period), np.full(6, phase))
     c = np.full(6, commanded)
     real = e.real_from_commanded(c)

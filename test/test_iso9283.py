@@ -106,6 +106,26 @@ def test_path_accuracy_and_repeatability_of_an_offset_line() -> None:
     assert pc.deviation.shape == (41,)
 
 
+def test_path_repeatability_of_a_known_spread_pins_the_three_and_the_n_minus_1() -> None:
+    """Four attained lines offset in z by z_i (1 + 5 s) along the commanded line x = s (s in [0, 0.2] m), so the
+    spread grows along the path. Closed form at each point: the distances to the barycentre are
+    |z_i - mean z| (1 + 5 s) = (2.5, 1.5, 0.5, 3.5) (1 + 5 s) x 10 um, their mean 20 um (1 + 5 s), their sample
+    deviation (n - 1 = 3) sqrt(5 / 3) 10 um (1 + 5 s): RT = (20 + 3 sqrt(5 / 3) 10) um (1 + 5 s), largest at the
+    end (a factor 2). With n in the denominator it would be 53.5 um at the start, with 2 S 45.8 um."""
+    s = np.linspace(0, 0.2, 41)
+    cmd = np.stack([s, np.zeros_like(s), np.full_like(s, 1.2)], axis=1)
+    d = 4e-5
+    z = np.array([0.0, 1.0, 3.0, 6.0]) * 1e-5
+    fine = np.linspace(-0.01, 0.21, 4001)
+    paths = [np.stack([fine, np.full_like(fine, d), 1.2 + zi * (1 + 5 * fine)], axis=1) for zi in z]
+    pc = path_characteristics(cmd, paths)
+    rt_start = 20e-6 + 3 * math.sqrt(5 / 3) * 10e-6
+    assert pc.repeatability == pytest.approx(rt_start * (1 + 5 * s), rel=1e-6)
+    assert pc.rt_p == pytest.approx(2 * rt_start, rel=1e-6)
+    # the barycentre's offset: (0, d, mean z (1 + 5 s)); AT at the end
+    assert pc.at_p == pytest.approx(math.hypot(d, 2.5e-5 * 2), rel=1e-6)
+
+
 @given(st.floats(-0.5, 0.5), st.floats(0.001, 0.05))
 def test_crossings_of_a_circle_with_the_normal_planes(phase: float, off: float) -> None:
     """A commanded circle and an attained concentric circle of radius R + off: every crossing is at

@@ -63,6 +63,10 @@ def run_calibrate(args: argparse.Namespace) -> int:
     from hexapod_ros.core.model.as_built import load_as_built
 
     t0 = time.perf_counter()
+    geometry_out = Path(args.out) if args.out else Path(str(Path(args.bag)).rstrip("/") + "-calibrated.yaml")
+    if geometry_out.exists() and not args.force:  # a model in use is never replaced by a re-run unasked
+        return _fail(args, f"{geometry_out} exists (a calibrated model, perhaps the one in use): --force replaces it, "
+                     "or --out names another file")
     try:
         nominal = load_geometry(args.geometry or default_geometry_file())
         truth = load_as_built(args.truth, geometry_dir=config_dir()) if args.truth else None
@@ -76,7 +80,6 @@ def run_calibrate(args: argparse.Namespace) -> int:
                               thermal=thermal)
     except CalibrationError as exc:
         return _fail(args, str(exc))
-    geometry_out = Path(args.out) if args.out else Path(str(Path(args.bag)).rstrip("/") + "-calibrated.yaml")
     try:
         res = write_outputs(out, geometry_out if out.models else None, Path(args.report) if args.report else None,
                             args.method, bag)
@@ -122,6 +125,8 @@ def register(sub: Any) -> None:
                          "calibrated geometry, report")
     cal.add_argument("bag", help="campaign bag directory (bags/<run-id>) or .mcap file")
     cal.add_argument("--out", metavar="FILE", help="calibrated geometry YAML (default: <bag>-calibrated.yaml)")
+    cal.add_argument("--force", action="store_true", help="replace the calibrated geometry file if it exists (refused "
+                     "otherwise: it may be the model in use)")
     cal.add_argument("--report", metavar="DIR", help="write report.md and PNG plots to DIR")
     cal.add_argument("--method", choices=["direct", "indirect_42", "indirect_48"],
                      help="model written to --out (default: the best on the validation poses)")
