@@ -10,12 +10,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hexapod_ros.core.errors import RequestError
-from hexapod_ros.core.model.orientation import rotation_vector_to_matrix
 from hexapod_ros.core.performance.iso9283 import (
     corner_characteristics,
     crossings,
     cube_test_positions,
     distance_characteristics,
+    multidirectional_variation,
     path_characteristics,
     path_velocity,
     pose_characteristics,
@@ -42,15 +42,37 @@ def test_a_cluster_with_a_known_barycentre_and_spread() -> None:
     assert pc.l_mean == pytest.approx(4e-6) and pc.l_sd == pytest.approx(sd) and pc.rp_l == pytest.approx(4e-6 + 3 * sd)
 
 
-def test_orientation_accuracy_and_repeatability_about_the_commanded_axes() -> None:
-    rc = rotation_vector_to_matrix(np.array([0.2, -0.1, 0.3]))
-    dev = np.array([[1e-4, 0, 0], [-1e-4, 0, 0], [0, 2e-4, 0], [0, -2e-4, 0]]) + np.array([0, 0, 5e-5])
-    ra = rc[None] @ rotation_vector_to_matrix(dev)  # deviations in the commanded frame
+def _rz_ry_rx(a: float, b: float, c: float) -> np.ndarray:
+    """R = Rz(c) Ry(b) Rx(a) from elementary rotations (the standard's a, b, c about x, y, z)."""
+    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
+    rz = np.array([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def test_orientation_accuracy_and_repeatability_in_the_standards_a_b_c() -> None:
+    """AP_a = ā - a_c, RP_a = 3 S_a (n - 1) on the angles about x, y, z (§7.2), at a commanded orientation far
+    from level (where a rotation vector's components would differ from a, b, c at second order)."""
+    abc_c = np.array([0.2, -0.1, 0.3])
+    dev = np.array([[1e-3, 0, 0], [-1e-3, 0, 0], [0, 2e-3, 0], [0, -2e-3, 0]]) + np.array([0, 0, 5e-4])
+    rc = _rz_ry_rx(*abc_c)
+    ra = np.array([_rz_ry_rx(*(abc_c + d)) for d in dev])
     pc = pose_characteristics(np.zeros(3), np.zeros((4, 3)) + 1e-9 * np.arange(12).reshape(4, 3), rc, ra)
     assert pc.ap_abc is not None and pc.rp_abc is not None
-    assert np.allclose(pc.ap_abc, [0, 0, 5e-5], atol=1e-12)
-    sd_a = math.sqrt((2 * 1e-8) / 3)
-    assert pc.rp_abc == pytest.approx([3 * sd_a, 3 * math.sqrt(2 * 4e-8 / 3), 0.0], abs=1e-12)
+    assert np.allclose(pc.ap_abc, [0, 0, 5e-4], atol=1e-12)
+    assert pc.rp_abc == pytest.approx([3 * math.sqrt(2e-6 / 3), 3 * math.sqrt(8e-6 / 3), 0.0], abs=1e-12)
+
+
+def test_multidirectional_pose_accuracy_variation() -> None:
+    """vAP (§7.3): the largest distance between the three directions' barycentres, and per angle the largest
+    difference of the directions' means."""
+    bary = np.array([[0.0, 0.0, 1.0], [3e-5, 4e-5, 1.0], [0.0, 0.0, 1.0 + 1e-5]])
+    abc = np.array([[0.0, 1e-4, 0.0], [2e-4, 0.0, 0.0], [-1e-4, 0.0, 3e-4]])
+    vap, vabc = multidirectional_variation(bary, abc)
+    assert vap == pytest.approx(math.sqrt(9e-10 + 16e-10 + 1e-10))
+    assert vabc is not None and vabc == pytest.approx([3e-4, 1e-4, 3e-4])
+    with pytest.raises(RequestError, match="three directions"):
+        multidirectional_variation(bary[:2])
 
 
 def test_distance_accuracy_and_repeatability() -> None:
@@ -104,6 +126,19 @@ def test_path_accuracy_and_repeatability_of_an_offset_line() -> None:
     pc = path_characteristics(cmd, paths)
     assert pc.at_p == pytest.approx(d, rel=1e-6) and pc.rt_p == pytest.approx(e, rel=1e-6)
     assert pc.deviation.shape == (41,)
+
+
+def test_points_whose_normal_plane_an_attained_path_does_not_reach_are_counted_as_left_out() -> None:
+    """Issue 29 §2: attained lines that stop 7 mm before the commanded end (and one that starts 3 mm late)
+    leave the last points and the first one without a crossing: counted, and where."""
+    s = np.linspace(0, 0.2, 41)  # a point every 5 mm
+    cmd = np.stack([s, np.zeros_like(s), np.full_like(s, 1.2)], axis=1)
+    paths = [np.stack([x, np.zeros_like(x), np.full_like(x, 1.2)], axis=1)
+             for x in (np.linspace(0.003, 0.193, 500), np.linspace(-0.01, 0.193, 500))]
+    pc = path_characteristics(cmd, paths)
+    assert pc.used is not None and int(np.count_nonzero(pc.used)) == 41 - 1 - 2
+    assert pc.left_out() == {"start": 1, "end": 2}
+    assert pc.deviation.shape == (38,)
 
 
 def test_path_repeatability_of_a_known_spread_pins_the_three_and_the_n_minus_1() -> None:

@@ -16,7 +16,7 @@ from hexapod_ros.core.calibration.data import EventRecord, PointRecord, assemble
 from hexapod_ros.core.errors import CalibrationError
 from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, CalibratedModel
 from hexapod_ros.core.model.geometry import HexapodGeometry
-from hexapod_ros.core.model.orientation import rotation_vector_to_matrix, tt_to_matrix
+from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.core.performance.path_test import (
     LABEL,
@@ -66,6 +66,19 @@ def _line_run(a: np.ndarray, b: np.ndarray, speed: float, offset: np.ndarray, t0
     return t, a + s * (b - a) + offset
 
 
+def _abc(r: np.ndarray) -> np.ndarray:
+    """The standard's a, b, c (rad) of R = Rz(c) Ry(b) Rx(a), written out."""
+    return np.array([math.atan2(r[2, 1], r[2, 2]), -math.asin(r[2, 0]), math.atan2(r[1, 0], r[0, 0])])
+
+
+def _from_abc(abc: np.ndarray) -> np.ndarray:
+    a, b, c = abc
+    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
+    rz = np.array([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
 @pytest.mark.parametrize("six_dof", [True, False])
 def test_a_straight_path_gives_its_offset_spread_and_speed_error(nominal: HexapodGeometry, six_dof: bool) -> None:
     rng = np.random.default_rng(3)
@@ -89,10 +102,9 @@ def test_a_straight_path_gives_its_offset_spread_and_speed_error(nominal: Hexapo
         label = f"linear 100% cycle {c} at {v_c * 1e3:g} mm/s"
         assert LABEL.match(label)
         events += _events(label, a, b[None], t[0] - 0.01, t[-1] + 0.01)
-        # the 6-DoF target also sees the orientation: off by a constant 0.01 deg about the commanded z, and
-        # by +-0.002 deg about x, alternately
-        rot = ROT @ rotation_vector_to_matrix(np.radians([0.002 if c % 2 else -0.002, 0.0, 0.01])[None])[0] \
-            if six_dof else ROT
+        # the 6-DoF target also sees the orientation: the standard's c (about z) off by a constant 0.01 deg,
+        # and a (about x) by +-0.002 deg, alternately, from ROT's own a, b, c (R = Rz(c) Ry(b) Rx(a))
+        rot = _from_abc(_abc(ROT) + np.radians([0.002 if c % 2 else -0.002, 0.0, 0.01])) if six_dof else ROT
         points += _samples(t, tcp, names, frame, rng, 0.05e-6, rot)  # the tracker at 0.05 um: the construction shows
         t0 = t[-1] + 5.0
     data = assemble_campaign(events, points, "hand-made")
@@ -102,6 +114,9 @@ def test_a_straight_path_gives_its_offset_spread_and_speed_error(nominal: Hexapo
     assert row["cycles"] == cycles
     assert row["at_mm"] == pytest.approx(np.linalg.norm(d_perp) * 1e3, abs=3e-4)  # the offset across the path
     assert row["rt_mm"] == pytest.approx(eps * 1e3, abs=5e-4)  # l_j = eps for every cycle, S_l = 0
+    # every point is accounted for: used, or left out with a warning that says where and why
+    assert row["points_used"] + sum(row["points_left_out"].values()) == row["points_total"] >= 100
+    assert bool(row["points_left_out"]) == any("commanded points" in w for w in res.warnings), res.warnings
     assert row["av_percent"] == pytest.approx(2.0, abs=0.05)
     assert abs(row["rv_percent"]) < 0.05 and row["fv_mm_s"] < 0.2
     assert res.measured_point.startswith("TCP") == six_dof

@@ -16,13 +16,24 @@ import numpy as np
 import pytest
 
 from conftest import ideal_cell
+from hexapod_ros.core.calibration.campaign import CampaignPoses
 from hexapod_ros.core.calibration.data import CampaignData
 from hexapod_ros.core.calibration.pipeline import run_calibration
 from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.model.calibrated_model import CalibratedModel
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.motion.guard import Guard
-from hexapod_ros.core.performance.pose_test import CYCLE, POSES, cycle_order, pose_test_characteristics, pose_test_poses
+from hexapod_ros.core.performance.pose_test import (
+    CYCLE,
+    DIRECTIONS,
+    POSES,
+    VAP_POSES,
+    cycle_order,
+    directional_poses,
+    lead_in,
+    pose_test_characteristics,
+    pose_test_poses,
+)
 from hexapod_ros.core.sim.campaign import simulate_campaign
 
 CYCLES = 10
@@ -49,8 +60,8 @@ def test_the_test_poses_are_the_standards_in_a_cube_the_guard_passes(cell: AsBui
     guard = Guard(Kinematics(cell.nominal))
     cube, poses = pose_test_poses(guard, 3)
     assert len(poses.labels) == 15 and poses.labels[:5] == [f"{n} cycle 1" for n in CYCLE]
-    assert cycle_order(2) == ["P1", "P5", "P4", "P3", "P2", "P1", "P2", "P3", "P4", "P5"]
-    assert cycle_order(2, alternate=False) == list(CYCLE) * 2
+    assert cycle_order(2) == list(CYCLE) * 2 == ["P1", "P5", "P4", "P3", "P2"] * 2  # §7.2.1, every cycle
+    assert cycle_order(2, alternate=True) == ["P1", "P5", "P4", "P3", "P2", "P1", "P2", "P3", "P4", "P5"]
     assert np.allclose(cube.positions[0], cube.centre)
     # P2..P5: on the cube's diagonal plane, 0.1 of the cube's diagonal in from its corners
     d = np.linalg.norm(cube.positions[1:] - cube.centre, axis=1)
@@ -76,13 +87,25 @@ def test_calibration_removes_the_systematic_part_of_ap_and_not_rp(cell: AsBuiltC
         assert a.ap_abc is not None and np.degrees(np.abs(a.ap_abc)).max() < 0.002
 
 
-def _predicted_split(cell: AsBuiltCell, model: CalibratedModel, play: float) -> dict[str, float]:
-    """|barycentre of the odd cycles - barycentre of the even ones| per pose, m, from the lost motion's
-    definition: each rod stays within +-play/2 of its nut and moves only when pushed (a plain loop)."""
-    _, poses = pose_test_poses(Guard(Kinematics(cell.nominal)), CYCLES)
-    cmd = model.actuators.command(Kinematics(model.geometry).leg_lengths(poses.positions, poses.rotations))
+def _run_with_directions(cell: AsBuiltCell, controller: CalibratedModel | None, seed: int = 5
+                         ) -> tuple[CampaignData, CampaignPoses]:
+    """The standard cycles, then the vAP approaches (each approach pose visited before its pose)."""
+    guard = Guard(Kinematics(cell.nominal))
+    cube, poses = pose_test_poses(guard, CYCLES)
+    plan = directional_poses(guard, cube, 4)
+    seq, start = plan.with_approaches(), lead_in(cube)
+    both = CampaignPoses(np.vstack([start.positions, poses.positions, seq.positions]),
+                         np.vstack([start.rotations, poses.rotations, seq.rotations]),
+                         start.labels + poses.labels + seq.labels)
+    return simulate_campaign(cell, np.random.default_rng(seed), extra_steps={"pose_test": both},
+                             controller=controller), both
+
+
+def _predicted_rods(cell: AsBuiltCell, model: CalibratedModel, seq: CampaignPoses, play: float) -> np.ndarray:
+    """The attained positions (N, 3) of a pose sequence from the lost motion's definition: each rod stays
+    within +-play/2 of its nut and moves only when pushed (a plain loop), then the true forward kinematics."""
+    cmd = model.actuators.command(Kinematics(model.geometry).leg_lengths(seq.positions, seq.rotations))
     nut = cell.actuator_errors.real_from_commanded(cmd)
-    # the campaign before the test leaves the rods somewhere: start from the first pose's own approach
     rod = nut[0].copy()
     rods = []
     for k in range(len(nut)):
@@ -92,31 +115,40 @@ def _predicted_split(cell: AsBuiltCell, model: CalibratedModel, play: float) -> 
             elif rod[i] > nut[k, i] + play / 2:
                 rod[i] = nut[k, i] + play / 2
         rods.append(rod.copy())
-    fk = Kinematics(cell.true).forward(np.array(rods), poses.positions, poses.rotations, check_stroke=False)
-    out = {}
-    for name in POSES:
-        idx = [k for k, lab in enumerate(poses.labels) if lab.startswith(name + " ")]
-        odd, even = fk.position[idx[2::2]], fk.position[idx[1::2]]  # the first visit left out (its start)
-        out[name] = float(np.linalg.norm(odd.mean(axis=0) - even.mean(axis=0)))
-    return out
+    return Kinematics(cell.true).forward(np.array(rods), seq.positions, seq.rotations, check_stroke=False).position
 
 
-def test_lost_motion_splits_each_pose_into_its_two_approaches_as_predicted(cell: AsBuiltCell,
-                                                                           model: CalibratedModel) -> None:
+def test_lost_motion_stays_out_of_rp_and_shows_in_vap_as_predicted(cell: AsBuiltCell, model: CalibratedModel) -> None:
+    """Issue 29 §1: the standard's cycle approaches each pose from one direction, so the drives' lost motion
+    stays out of RP; approached from +x, +y, +z it separates the directions' barycentres: vAP (§7.3), as the
+    play operator predicts it."""
     play = 0.05e-3
     lossy = dataclasses.replace(cell, lost_motion=np.full(6, play))
-    res = pose_test_characteristics(_test_run(lossy, model), model)
-    plain = pose_test_characteristics(_test_run(cell, model), model)
-    predicted = _predicted_split(cell, model, play)
+    data, seq = _run_with_directions(lossy, model)
+    res = pose_test_characteristics(data, model)
+    plain = pose_test_characteristics(_run_with_directions(cell, model)[0], model)
+    attained = _predicted_rods(cell, model, seq, play)
+    assert not any("not a test pose" in w for w in res.warnings)
     for name in POSES:
-        pts = res.attained[name]
-        measured = float(np.linalg.norm(pts[2::2].mean(axis=0) - pts[1::2].mean(axis=0)))
-        # the tracker's noise on a mean of 4 or 5 poses: a few um
-        assert abs(measured - predicted[name]) < 0.012e-3, (name, measured * 1e3, predicted[name] * 1e3)
         c, c0 = res.characteristics[name], plain.characteristics[name]
-        assert c is not None and c0 is not None
-        if predicted[name] > 0.02e-3:  # a pose whose two approaches differ: RP grows by about half of it
-            assert c.rp_l > c0.rp_l + 0.25 * predicted[name], (name, c.rp_l * 1e3, c0.rp_l * 1e3)
+        assert c is not None and c0 is not None and c.n == c0.n == CYCLES  # the vAP poses are not in AP, RP
+        # every approach from the same pose (the lead-in from P2 too): the play the same each time
+        assert abs(c.rp_l - c0.rp_l) < 0.004e-3, (name, c.rp_l * 1e3, c0.rp_l * 1e3)
+    grew = 0
+    for name in VAP_POSES:
+        bary = np.array([attained[[k for k, lab in enumerate(seq.labels) if lab.startswith(f"{name} from {d} ")
+                                   and not lab.endswith("approach")]].mean(axis=0) for d in DIRECTIONS])
+        predicted = max(float(np.linalg.norm(bary[h] - bary[k])) for h in range(3) for k in range(h + 1, 3))
+        vap, vap0 = res.vap[name], plain.vap[name]
+        assert vap is not None and vap0 is not None
+        assert res.direction_counts[name] == {"x": 4, "y": 4, "z": 4}
+        assert abs(vap - predicted) < 0.006e-3, (name, vap * 1e3, predicted * 1e3)  # the tracker's noise on 4 shots
+        assert vap0 < 0.006e-3  # no play: the measurement's floor
+        grew += predicted > 0.02e-3
+    assert grew >= 2  # the play shows at most of the poses
+    summary = res.summary()
+    assert summary["vap_max_mm"] == pytest.approx(max(v for v in res.vap.values() if v is not None) * 1e3)
+    assert "P3" not in res.vap and "vap_mm" in summary["poses"]["P1"]
 
 
 def test_a_run_cut_short_gives_the_cycles_that_are_complete(cell: AsBuiltCell, model: CalibratedModel) -> None:

@@ -139,7 +139,14 @@ def test_the_written_pose_reads_back_as_rclpys_serialisation_does(frame, stamp, 
     p.x, p.y, p.z, o.x, o.y, o.z, o.w = v
     ours = PoseStampedWire(frame).write(stamp[0], stamp[1], np.array(v[:3]), np.array(v[3:]))
     ref = bytes(serialize_message(m))
-    assert len(ours) == len(ref) and sum(a != b for a, b in zip(ours, ref, strict=True)) <= 3
+    # equal byte for byte except the alignment padding after the frame id (CDR leaves its value unspecified:
+    # rclpy's holds stale bytes, and so does our template taken from it): 4 encapsulation, 4 sec, 4 nanosec,
+    # 4 length, the string and its NUL, then padding to the doubles' 8-byte alignment (from after the
+    # encapsulation)
+    pad_start = 16 + len(frame.encode()) + 1
+    pad_end = 4 + -(-(pad_start - 4) // 8) * 8
+    assert len(ours) == len(ref) == pad_end + 7 * 8
+    assert ours[:pad_start] == ref[:pad_start] and ours[pad_end:] == ref[pad_end:]
     back = deserialize_message(ours, PoseStamped)
     bp, bo = back.pose.position, back.pose.orientation
     assert back.header.frame_id == frame and (back.header.stamp.sec, back.header.stamp.nanosec) == stamp

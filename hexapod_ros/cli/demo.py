@@ -232,14 +232,21 @@ def _pose_test_before_after(before_data: Any, after_data: Any, model: Any, best:
     except CalibrationError as exc:
         say(f"   pose test: {exc}")
         return None
-    say(f"\n   ISO 9283 pose test, {rows['after']['cycles_complete']} cycles (P1..P5 of the test cube, alternating "
-        "directions), measured with the reflectors:")
+    say(f"\n   ISO 9283 pose test, {rows['after']['cycles_complete']} cycles (P1 P5 P4 P3 P2 of the test cube, each pose "
+        "approached from one direction), measured with the reflectors:")
     say(f"   {'':24s}" + "".join(f"{n:>20s}" for n in POSES) + f"{'worst':>20s}")
     for label, key in (("before (nominal model)", "before"), (f"after ({best})", "after")):
         r = rows[key]
         cells = "".join(f"{r['poses'][n].get('ap_mm', float('nan')):9.4f}/{r['poses'][n].get('rp_mm', float('nan')):<9.4f}"
                         f"{'':2s}" for n in POSES)
         say(f"   {label:24s}{cells}{r['ap_max_mm']:9.4f}/{r['rp_max_mm']:<9.4f}  AP/RP mm")
+    if any(rows[k].get("vap_max_mm") is not None for k in rows):
+        say("   multi-directional pose accuracy variation (P1, P2, P4 approached from +x, +y, +z; §7.3):")
+        for label, key in (("before (nominal model)", "before"), (f"after ({best})", "after")):
+            r = rows[key]
+            cells = "".join(f"{n} {r['poses'][n]['vap_mm']:.4f}   " for n in POSES if "vap_mm" in r["poses"][n])
+            say(f"   {label:24s}{cells}worst {r['vap_max_mm']:.4f}  vAP mm" if r.get("vap_max_mm") is not None
+                else f"   {label:24s}no vAP")
     return rows
 
 

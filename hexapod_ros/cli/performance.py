@@ -109,6 +109,17 @@ def _report(tests: list[dict[str, Any]], report_dir: Path, model_path: str) -> P
             lines.append(f"| {Path(t['bag']).name} | {t['cycles_complete']} | {name} | {row['measurements']} | "
                          f"{row['ap_mm']:.4f} | {xyz} | {row['rp_mm']:.4f} |")
     lines.append("")
+    vap = [(t, n, t["poses"][n]) for t in tests for n in POSES if "vap_mm" in t["poses"].get(n, {})]
+    if vap:
+        lines += ["## Multi-directional pose accuracy variation vAP (ISO 9283 §7.3)", "",
+                  "Each pose approached from +x, +y and +z of the base frame; vAP is the largest distance between the "
+                  "three directions' barycentres (angles: a, b, c about the base frame's x, y, z).", "",
+                  "| bag | pose | approaches x / y / z | vAP (mm) | vAP a, b, c (deg) |", "|---|---|---|---|---|"]
+        for t, n, row in vap:
+            cnt = " / ".join(str(row["vap_approaches"].get(d, 0)) for d in "xyz")
+            abc = ", ".join(f"{v:.5f}" for v in row.get("vap_abc_deg", []))
+            lines.append(f"| {Path(t['bag']).name} | {n} | {cnt} | {row['vap_mm']:.4f} | {abc} |")
+        lines.append("")
     dist = [t for t in tests if t.get("distance")]
     if dist:
         lines += ["## Distance accuracy and repeatability (P2 to P4, cycle by cycle)", "",
@@ -189,17 +200,25 @@ def _path_report(tests: list[dict[str, Any]], report_dir: Path) -> list[str]:
         return format(row[key], fmt) if key in row else "-"
 
     lines = ["# ISO 9283 path test", "",
-             "| bag | measured | path | speed (mm/s) | cycles | AT (mm) | RT (mm) | CR (mm) | CO (mm) | AV (%) | RV (%) "
-             "| FV (mm/s) | AT a, b, c (deg) | RT a, b, c (deg) |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "AT and RT are the largest over the commanded points whose normal plane every attained path crosses "
+             "(points used of the total; the warnings say which were left out and why).", "",
+             "| bag | measured | path | speed (mm/s) | cycles | points used | AT (mm) | RT (mm) | CR (mm) | CO (mm) | AV (%) "
+             "| RV (%) | FV (mm/s) | AT a, b, c (deg) | RT a, b, c (deg) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in done:
         pt = t["path_test"]
         for row in pt["paths"]:
             lines.append(f"| {Path(t['bag']).name} | {pt['measured_point']} | {row['path']} | "
-                         f"{row['commanded_speed_mm_s']:.1f} | {row['cycles']} | {f(row, 'at_mm')} | {f(row, 'rt_mm')} | "
+                         f"{row['commanded_speed_mm_s']:.1f} | {row['cycles']} | "
+                         f"{row.get('points_used', '-')} / {row.get('points_total', '-')} | "
+                         f"{f(row, 'at_mm')} | {f(row, 'rt_mm')} | "
                          f"{f(row, 'cr_mm')} | {f(row, 'co_mm')} | {f(row, 'av_percent', '.2f')} | "
                          f"{f(row, 'rv_percent', '.2f')} | {f(row, 'fv_mm_s', '.3f')} | {_abc(row, 'at_abc_deg')} | "
                          f"{_abc(row, 'rt_abc_deg')} |")
     lines.append("")
+    notes = [(t, w) for t in done for w in t["warnings"] if "commanded points" in w]
+    if notes:
+        lines += ["Points left out of AT and RT:", ""] + [f"- {Path(t['bag']).name}: {w}" for t, w in notes] + [""]
     for k, t in enumerate(done):
         res = t["_path_result"]
         keys = sorted(res.rows)
@@ -246,8 +265,9 @@ def run(args: argparse.Namespace) -> int:
                   + (" (bag cut short)" if t["partial"] else ""))
             for name, row in t["poses"].items():
                 if "ap_mm" in row:
+                    vap = f"  vAP {row['vap_mm']:8.4f} mm" if "vap_mm" in row else ""
                     print(f"  {name}  {row['measurements']:3d} measurements  AP {row['ap_mm']:8.4f} mm  "
-                          f"RP {row['rp_mm']:8.4f} mm")
+                          f"RP {row['rp_mm']:8.4f} mm{vap}")
             dist = t.get("distance")
             if dist:
                 print(f"  distance {dist['between'][0]}-{dist['between'][1]}  {dist['cycles']:3d} cycles        "
@@ -271,6 +291,8 @@ def run(args: argparse.Namespace) -> int:
                     if "at_abc_deg" in row:
                         extra += ("  AT a,b,c " + ", ".join(f"{v:.4f}" for v in row["at_abc_deg"]) + " deg  RT a,b,c "
                                   + ", ".join(f"{v:.4f}" for v in row["rt_abc_deg"]) + " deg")
+                    if "points_total" in row:
+                        extra += f"  over {row['points_used']}/{row['points_total']} points"
                     print(f"    {row['path']:7s} {row['commanded_speed_mm_s']:7.1f} mm/s  {row['cycles']:2d} cycles{extra}")
             for w in t["warnings"]:
                 print(f"  warning: {w}")

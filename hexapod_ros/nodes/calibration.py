@@ -11,8 +11,10 @@ Services (std_srvs/Trigger; the answer's message is the step's summary, progress
   /hexapod/calibration/actuators         all legs at 8, 50, 92 % of stroke; balls and reflectors
   /hexapod/calibration/accuracy_check    validation poses measured with the platform reflectors
   /hexapod/calibration/pose_test         the ISO 9283 pose test (core.performance.pose_test): P1..P5 of the
-                                         largest test cube, `pose_test_cycles` cycles (every second one the
-                                         other way round with `pose_test_alternate`), each approach followed
+                                         largest test cube, `pose_test_cycles` cycles P1 P5 P4 P3 P2 (every
+                                         second one the other way round with `pose_test_alternate`, not the
+                                         standard's); then P1, P2, P4 approached from +x, +y, +z
+                                         `pose_test_direction_cycles` times each (vAP); each approach followed
                                          by the tracker's continuous mode until `pose_test_stabilisation_window`
                                          after it (stabilisation, overshoot), each pose measured at rest with
                                          the platform reflectors; analysed offline by `hexapod performance`
@@ -81,9 +83,15 @@ class Calibration(Node):
         self.declare_parameter("validation_poses", 8, desc(description="poses of the accuracy check"))
         self.declare_parameter("pose_test_cycles", 30, desc(description="cycles of the ISO 9283 pose test (30 in the "
                                                                         "standard)"))
-        self.declare_parameter("pose_test_alternate", True, desc(description="every second pose-test cycle the other "
-                                                                            "way round (each pose approached from "
-                                                                            "both sides)"))
+        self.declare_parameter("pose_test_alternate", False, desc(
+            description="every second pose-test cycle the other way round (each pose approached from both sides: "
+                        "not the standard's cycle, RP then includes the lost motion; default off)"))
+        self.declare_parameter("pose_test_direction_cycles", -1, desc(
+            description="approaches of P1, P2, P4 from each of +x, +y, +z for vAP (ISO 9283 §7.3) after the cycles; "
+                        "-1: as many as pose_test_cycles, 0: no vAP",
+            integer_range=[IntegerRange(from_value=-1, to_value=100, step=1)]))
+        self.declare_parameter("pose_test_approach_distance", 0.02, desc(
+            description="m before the pose each vAP approach starts (a straight move along the direction)"))
         self.declare_parameter("pose_test_repeats", campaign.STEP_REPEATS["pose_test"], desc(
             description="tracker shots averaged per reflector at each pose-test pose: ISO 9283 wants the measurement's "
                         "uncertainty well below the repeatability it measures (50 shots: about 1.5 um at the TCP with "
@@ -233,15 +241,19 @@ class Calibration(Node):
                 return [got[n] for n in names]
         raise StepFailed(f"lost beam on {todo} after {retries} retries")
 
-    def _visit(self, step: str, poses: campaign.CampaignPoses, repeats: int = 0, track: float = 0.0) -> int:
+    def _visit(self, step: str, poses: campaign.CampaignPoses, repeats: int = 0, track: float = 0.0,
+               approach: np.ndarray | None = None) -> int:
         """Move to each pose, settle, measure the step's targets (`repeats` shots each; 0: the parameter);
         one event before and after each. track > 0: the tracker follows the approach in continuous mode
         from the move's start until `track` s after the pose is reached (its stabilisation), then
-        measures at rest. Returns the number of measurements taken."""
+        measures at rest. approach (N, 3): each pose is reached from there (moved to first, not measured).
+        Returns the number of measurements taken."""
         n, targets = len(poses.labels), campaign.STEP_TARGETS[step]
         settle = float(self.get_parameter("settle_time").value)
         for k, label in enumerate(poses.labels):
             p, r = poses.positions[k], poses.rotations[k]
+            if approach is not None:
+                self._move(approach[k], r)
             if track > 0:
                 self._set_continuous(True)
                 try:
@@ -295,16 +307,28 @@ class Calibration(Node):
         return {"step": step, "poses": len(poses.labels)}
 
     def _step_pose_test(self, step: str) -> dict[str, Any]:
-        from hexapod_ros.core.performance.pose_test import pose_test_poses
+        from hexapod_ros.core.performance.pose_test import directional_poses, lead_in, pose_test_poses
 
         try:
             cube, poses = pose_test_poses(self._guard, int(self.get_parameter("pose_test_cycles").value),
                                           bool(self.get_parameter("pose_test_alternate").value), self._test_rotation())
         except HexapodError as exc:
             raise StepFailed(str(exc)) from None
-        self._visit(step, poses, int(self.get_parameter("pose_test_repeats").value),
-                    float(self.get_parameter("pose_test_stabilisation_window").value))
+        repeats = int(self.get_parameter("pose_test_repeats").value)
+        start = lead_in(cube)
+        self._move(start.positions[0], start.rotations[0])  # the first approach to P1 from P2, as every later one
+        self._visit(step, poses, repeats, float(self.get_parameter("pose_test_stabilisation_window").value))
+        dir_cycles = int(self.get_parameter("pose_test_direction_cycles").value)
+        dir_cycles = len(poses.labels) // 5 if dir_cycles < 0 else dir_cycles
+        try:
+            plan = directional_poses(self._guard, cube, dir_cycles,
+                                     float(self.get_parameter("pose_test_approach_distance").value))
+        except HexapodError as exc:
+            raise StepFailed(str(exc)) from None
+        if plan.poses.labels:
+            self._visit(step, plan.poses, repeats, approach=plan.approach)
         return {"step": step, "poses": len(poses.labels), "cycles": len(poses.labels) // 5,
+                "vap_approaches": len(plan.poses.labels),
                 "cube_centre_mm": (cube.centre * 1e3).tolist(), "cube_side_mm": cube.side * 1e3,
                 "cube_tilt_deg": math.degrees(float(self.get_parameter("test_cube_tilt").value))}
 

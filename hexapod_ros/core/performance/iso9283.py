@@ -1,29 +1,37 @@
-"""ISO 9283:1998 performance criteria of a manipulator, by the standard's formulas (SI units).
+"""ISO 9283:1998 performance criteria of a manipulator, by the standard's formulas (SI units). Section
+numbers are the standard's: §7.2 AP and RP, §7.3 vAP, §7.4 AD and RD, §7.5 stabilisation time, §7.6
+overshoot, §7.7 drift; §8.2 AT, §8.3 RT, §8.5 cornering, §8.6 path velocity.
 
-Pose characteristics (§7): n attained poses of one commanded pose, reached from alternating directions.
+Orientation: the standard's a, b, c, the rotations about the base frame's x, y, z (roll, pitch, yaw as in
+ISO 9787: R = Rz(c) Ry(b) Rx(a)). A deviation of orientation is a_j - a_c (wrapped to +-180 deg), likewise b, c.
+
+Pose characteristics (§7): n attained poses of one commanded pose, each approached from the same direction
+(the cycle P1 -> P5 -> P4 -> P3 -> P2).
   barycentre        x̄ = (1/n) Σ x_j (likewise y, z)
-  AP (accuracy)     AP_p = |x̄ - x_c| (the position's distance), AP_x = x̄ - x_c, ...; orientation:
-                    AP_a, AP_b, AP_c = the mean of the attained orientation's deviation from the commanded
-                    one, about the commanded frame's x, y, z (small rotation vectors of R_c^T R_j)
+  AP (accuracy)     AP_p = |x̄ - x_c| (the position's distance), AP_x = x̄ - x_c (signed), ...; orientation:
+                    AP_a = ā - a_c, AP_b = b̄ - b_c, AP_c = c̄ - c_c (§7.2.1)
   RP (repeatability) RP_l = l̄ + 3 S_l, l_j = |x_j - x̄|, S_l = sqrt(Σ (l_j - l̄)^2 / (n - 1));
-                    RP_a = 3 S_a, S_a = sqrt(Σ (a_j - ā)^2 / (n - 1)) (likewise b, c)
-  AD, RD (distance) between two commanded poses: D_j = |P1_j - P2_j|, D_c = |P1_c - P2_c|;
-                    AD_p = D̄ - D_c, RD_p = 3 sqrt(Σ (D_j - D̄)^2 / (n - 1)); per axis with the signed
-                    components D_xj = x1_j - x2_j
-  stabilisation     the time from the first entry into the limit band (radius `band` around the attained
-                    pose) until the pose stays in it; overshoot: after that first entry, the largest excursion
-                    past the attained pose along the direction the motion entered the band (0 for an
-                    approach that creeps in)
-  drift             dAP = |AP(first cycles) - AP(last cycles)|, dRP likewise (§7.6)
+                    RP_a = 3 S_a, S_a = sqrt(Σ (a_j - ā)^2 / (n - 1)) (likewise b, c) (§7.2.2)
+  vAP (§7.3)        the pose approached n times from each of three orthogonal directions: the largest
+                    distance between the three directions' barycentres, vAP_p = max_{h,k} |x̄_h - x̄_k|;
+                    orientation vAP_a = max_{h,k} |ā_h - ā_k| (likewise b, c)
+  AD, RD (distance, §7.4) between two commanded poses: D_j = |P1_j - P2_j|, D_c = |P1_c - P2_c|;
+                    AD_p = D̄ - D_c, RD_p = 3 sqrt(Σ (D_j - D̄)^2 / (n - 1)); per axis (§7.4.1, §7.4.2) with the
+                    signed components D_xj = x1_j - x2_j, D_cx = x1_c - x2_c: AD_x = D̄_x - D_cx, RD_x = 3 S_Dx
+  stabilisation     (§7.5) the time from the first entry into the limit band (radius `band` around the
+                    attained pose) until the pose stays in it; overshoot (§7.6): after that first entry, the
+                    largest excursion past the attained pose along the direction the motion entered the band
+                    (0 for an approach that creeps in)
+  drift             dAP = |AP(first cycles) - AP(last cycles)|, dRP likewise (§7.7)
 Path characteristics (§8): n attained paths of one commanded path.
   AT_p = max over the path's points i of |x̄_i - x_ci|, x̄_i the barycentre of the attained paths where
-         they cross the plane normal to the commanded path at point i
-  RT_p = max_i (l̄_i + 3 S_li), l_ij = |x_ij - x̄_i|
+         they cross the plane normal to the commanded path at point i (§8.2)
+  RT_p = max_i (l̄_i + 3 S_li), l_ij = |x_ij - x̄_i| (§8.3)
   corner deviation CR: the attained path's least distance to the commanded corner point; corner
          overshoot CO: its largest excursion beyond the outgoing segment's line, on the side the
-         incoming motion was heading
+         incoming motion was heading (§8.5)
   AV = (v̄ - v_c) / v_c, RV = 3 S_v / v_c, FV = max_j (v_max,j - v_min,j): v_j the mean path speed of
-         cycle j over the steady part, v̄ their mean, S_v their standard deviation (fractions; x 100 %)
+         cycle j over the steady part, v̄ their mean, S_v their standard deviation (fractions; x 100 %) (§8.6)
 """
 
 from __future__ import annotations
@@ -33,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hexapod_ros.core.errors import RequestError
-from hexapod_ros.core.model.orientation import matrix_to_rotation_vector
+from hexapod_ros.core.model.orientation import matrix_to_rpy
 from hexapod_ros.core.types import FloatArray
 
 
@@ -65,6 +73,37 @@ class PoseCharacteristics:
     rp_abc: FloatArray | None = None  # (3,) rad, 3 S_a, 3 S_b, 3 S_c
 
 
+def abc_angles(rotations: FloatArray) -> FloatArray:
+    """The standard's orientation angles a, b, c (N, 3), rad, of rotations (N, 3, 3): about the base frame's
+    x, y, z, R = Rz(c) Ry(b) Rx(a)."""
+    a, b, c = matrix_to_rpy(np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3))
+    return np.stack([a, b, c], axis=1)
+
+
+def abc_deviation(commanded_rotation: FloatArray, attained_rotations: FloatArray) -> FloatArray:
+    """a_j - a_c, b_j - b_c, c_j - c_c (n, 3), rad, wrapped to (-pi, pi], of attained rotations (n, 3, 3)
+    from the commanded one (3, 3)."""
+    d = abc_angles(attained_rotations) - abc_angles(np.asarray(commanded_rotation)[None])
+    out: FloatArray = (d + np.pi) % (2 * np.pi) - np.pi
+    return out
+
+
+def multidirectional_variation(barycentres: FloatArray, mean_abc: FloatArray | None = None
+                               ) -> tuple[float, FloatArray | None]:
+    """vAP (§7.3) of the barycentres (3, 3) of one pose approached from three orthogonal directions (one row
+    each), m: max_{h,k} |x̄_h - x̄_k|; with the directions' mean a, b, c (3, 3) rad, vAP_a, vAP_b, vAP_c =
+    max_{h,k} |ā_h - ā_k| (likewise b, c)."""
+    b = np.asarray(barycentres, dtype=np.float64)
+    if b.shape != (3, 3) or not np.all(np.isfinite(b)):
+        raise RequestError(f"vAP needs the barycentres of three directions (3, 3) in m, got shape {b.shape}")
+    vap = float(max(np.linalg.norm(b[h] - b[k]) for h in range(3) for k in range(h + 1, 3)))
+    vabc = None
+    if mean_abc is not None:
+        m = np.asarray(mean_abc, dtype=np.float64).reshape(3, 3)
+        vabc = np.max(np.abs(m[:, None, :] - m[None, :, :]), axis=(0, 1))
+    return vap, vabc
+
+
 def pose_characteristics(commanded: FloatArray, attained: FloatArray, commanded_rotation: FloatArray | None = None,
                          attained_rotations: FloatArray | None = None) -> PoseCharacteristics:
     """AP and RP of attained positions (n, 3) (and rotations (n, 3, 3)) of one commanded pose."""
@@ -79,7 +118,7 @@ def pose_characteristics(commanded: FloatArray, attained: FloatArray, commanded_
         ra = np.asarray(attained_rotations, dtype=np.float64)
         if ra.shape != (len(p), 3, 3):
             raise RequestError(f"attained_rotations must be ({len(p)}, 3, 3), got {ra.shape}")
-        dev = matrix_to_rotation_vector(rc.T[None] @ ra)  # (n, 3) about the commanded frame's axes
+        dev = abc_deviation(rc, ra)  # (n, 3): a_j - a_c, b_j - b_c, c_j - c_c
         ap_abc, rp_abc = dev.mean(axis=0), 3.0 * _sd(dev)
     return PoseCharacteristics(len(p), bary, float(np.linalg.norm(bary - c)), bary - c, l_mean + 3.0 * l_sd,
                                l_mean, l_sd, ap_abc, rp_abc)
@@ -206,14 +245,27 @@ class PathCharacteristics:
     at_p: float  # m
     rt_p: float  # m
     deviation: FloatArray  # (K,) m, |x̄_i - x_ci| along the path
-    repeatability: FloatArray  # (K,) m, l̄_i + 3 S_li along the path
+    repeatability: FloatArray  # (K_used,) m, l̄_i + 3 S_li along the path
     cycles: int
+    #: (K,) which of the commanded path's points were measured: a point whose normal plane some attained path
+    #: does not cross (it ends before it, or starts after it) has no barycentre and is left out
+    used: FloatArray | None = None
+
+    def left_out(self) -> dict[str, int]:
+        """How many of the commanded points were left out, where: {'start': n, 'middle': n, 'end': n}."""
+        if self.used is None or bool(np.all(self.used)):
+            return {}
+        u = np.asarray(self.used, dtype=bool)
+        first, last = int(np.argmax(u)), len(u) - 1 - int(np.argmax(u[::-1]))
+        out = {"start": first, "middle": int(np.count_nonzero(~u[first:last + 1])), "end": len(u) - 1 - last}
+        return {k: v for k, v in out.items() if v}
 
 
 def path_characteristics(commanded: FloatArray, attained_paths: list[FloatArray],
                          tangents: FloatArray | None = None) -> PathCharacteristics:
     """AT and RT (§8.2, §8.3) of n >= 2 attained paths of one commanded path (K, 3) (dense points; its
-    tangents (K, 3) when known, see `crossings`)."""
+    tangents (K, 3) when known, see `crossings`). The maxima are over the points whose normal plane every
+    attained path crosses (`used`); the others have no barycentre (`PathCharacteristics.left_out`)."""
     if len(attained_paths) < 2:
         raise RequestError(f"path characteristics need at least 2 attained paths, got {len(attained_paths)}")
     c = np.asarray(commanded, dtype=np.float64)
@@ -226,7 +278,7 @@ def path_characteristics(commanded: FloatArray, attained_paths: list[FloatArray]
     dev = np.linalg.norm(bary - c, axis=1)
     dist = np.linalg.norm(x - bary[None], axis=2)
     rep = dist.mean(axis=0) + 3.0 * _sd(dist)
-    return PathCharacteristics(float(dev.max()), float(rep.max()), dev, rep, len(attained_paths))
+    return PathCharacteristics(float(dev.max()), float(rep.max()), dev, rep, len(attained_paths), ok)
 
 
 @dataclass(frozen=True)

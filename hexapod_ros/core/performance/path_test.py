@@ -36,10 +36,10 @@ import numpy as np
 from hexapod_ros.core.calibration.data import CampaignData
 from hexapod_ros.core.errors import CalibrationError, RequestError
 from hexapod_ros.core.model.calibrated_model import CalibratedModel
-from hexapod_ros.core.model.orientation import matrix_to_rotation_vector
 from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.core.performance.iso9283 import (
     PathCharacteristics,
+    abc_deviation,
     corner_characteristics,
     crossings,
     path_characteristics,
@@ -288,6 +288,17 @@ def path_test_characteristics(data: CampaignData, model: CalibratedModel) -> Pat
                 else:  # AT and RT along the outgoing and incoming legs, not across the corner's direction jump
                     ch = _corner_path_characteristics(spec, paths)
                 row.update(at_mm=ch.at_p * 1e3, rt_mm=ch.rt_p * 1e3, _path=ch)
+                used = np.asarray(ch.used, dtype=bool) if ch.used is not None else np.ones(len(spec.commanded), bool)
+                left = ch.left_out()
+                row.update(points_total=int(used.size), points_used=int(used.sum()), points_left_out=left)
+                if left:
+                    where = ", ".join(f"{v} at the {k}" for k, v in left.items())
+                    why = ("the attained paths do not cross those points' normal planes (they end before them or "
+                           "start after them)")
+                    if spec.corner is not None and left.get("middle"):
+                        why += "; the 4 around the corner are left out for its direction jump"
+                    res.warnings.append(f"{name} {pct:g}%: AT and RT over {int(used.sum())} of {used.size} "
+                                        f"commanded points: {where} left out ({why})")
             except RequestError as exc:
                 res.warnings.append(f"{name} {pct:g}%: {exc}")
         else:
@@ -310,8 +321,8 @@ def path_test_characteristics(data: CampaignData, model: CalibratedModel) -> Pat
 def _orientation_along(spec: PathSpec, trs: list[Traversal]) -> dict[str, Any]:
     """Orientation path accuracy and repeatability (§8.2-8.3 for a, b, c), from a 6-DoF target: at each
     commanded point the attained orientation of the sample nearest to where each cycle crosses its normal
-    plane, as a small rotation from the commanded one (rotation vector of R_c^T R, about the commanded
-    frame's x, y, z); AT_abc = the largest |mean| along the path, RT_abc = the largest 3 S."""
+    plane, as the standard's angle deviations a - a_c, b - b_c, c - c_c (rotations about the base frame's
+    x, y, z: iso9283.abc_deviation); AT_abc = the largest |mean| along the path, RT_abc = the largest 3 S."""
     devs = []
     for tr in trs:
         assert tr.rotations is not None
@@ -320,8 +331,7 @@ def _orientation_along(spec: PathSpec, trs: list[Traversal]) -> dict[str, Any]:
         k = np.full(len(x), -1)
         k[ok] = np.argmin(np.linalg.norm(tr.positions[None] - x[ok][:, None], axis=2), axis=1)
         dev = np.full((len(x), 3), np.nan)
-        rel = np.einsum("ji,kjl->kil", tr.commanded_rotation, tr.rotations[k[ok]])
-        dev[ok] = matrix_to_rotation_vector(rel)
+        dev[ok] = abc_deviation(tr.commanded_rotation, tr.rotations[k[ok]])
         devs.append(dev)
     d = np.stack(devs)  # (n, K, 3)
     ok = np.all(np.isfinite(d), axis=(0, 2))
@@ -353,7 +363,10 @@ def _corner_path_characteristics(spec: PathSpec, paths: list[FloatArray]) -> Pat
             for sl in (slice(0, n - 2), slice(n + 2, None))]
     dev = np.concatenate([c.deviation for c in legs])
     rep = np.concatenate([c.repeatability for c in legs])
-    return PathCharacteristics(float(dev.max()), float(rep.max()), dev, rep, len(paths))
+    used = np.zeros(len(spec.commanded), dtype=bool)  # the 4 points around the corner: its direction jump
+    used[: n - 2] = np.asarray(legs[0].used, dtype=bool)
+    used[n + 2:] = np.asarray(legs[1].used, dtype=bool)
+    return PathCharacteristics(float(dev.max()), float(rep.max()), dev, rep, len(paths), used)
 
 
 def _steady_speeds(spec: PathSpec, tr: Traversal) -> FloatArray:

@@ -1,18 +1,26 @@
-"""The ISO 9283 pose test on the cell (issue 16): where the test poses are, in what order the cell visits
-them, and the pose characteristics of what the tracker measured there.
+"""The ISO 9283 pose test on the cell (issue 16, issue 29): where the test poses are, in what order the cell
+visits them, and the pose characteristics of what the tracker measured there.
 
 Poses: P1..P5 of §6.8 (`iso9283.cube_test_positions`) in the largest cube the workspace holds at the
 work orientation (`cube.inscribed_cube`, the level platform), shrunk until the guard passes all five
 (its envelope and margins are the cell's, not the geometry's). Each cycle visits P1 -> P5 -> P4 -> P3
--> P2 (§7.2.1); by default every second cycle goes the other way round (P1 -> P2 -> ... -> P5), so that
-each pose is approached from both sides (the issue's "alternating directions": the drives' lost
-motion then shows in RP, as it does on a cell used in every direction). A pose's label is "P<k>
-cycle <c>".
+-> P2, every cycle the same way round, from P2 before the first (LEAD_IN), so that each pose is
+approached from one direction and RP keeps the drives' lost motion out, as the standard does.
+(`alternate` turns every second cycle the other way round, P1 -> P2 -> ... -> P5: not the standard's
+cycle, for a cell used in every direction.) A pose's label is "P<k> cycle <c>".
+
+The direction effect is its own characteristic, vAP (§7.3): after the cycles, each of P1, P2 and P4 (the
+poses the standard's table of tests gives vAP at) is approached `direction_cycles` times from each of three
+orthogonal directions, along +x, +y and +z of the base frame from `approach_distance` before it (the
+approach pose is moved to, not measured). Those poses' labels are
+"P<k> from <x|y|z> cycle <c>"; they count for vAP only, never for AP and RP.
 
 Analysis: at each measured pose the platform pose from the three reflectors, in a model's frames (the
 nest frame through the model's base frame, the model's reflector coordinates: the calibration's
 metrology), against the commanded pose; per test pose the barycentre, AP, RP (`iso9283.
-pose_characteristics`) and the drift of AP and RP over the run (`iso9283.pose_drift`).
+pose_characteristics`), vAP (`iso9283.multidirectional_variation`) and the drift of AP and RP over the
+run (`iso9283.pose_drift`). Orientation figures are the standard's a, b, c (rotations about the base
+frame's x, y, z).
 """
 
 from __future__ import annotations
@@ -35,8 +43,10 @@ from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.core.performance.iso9283 import (
     DistanceCharacteristics,
     PoseCharacteristics,
+    abc_deviation,
     cube_test_positions,
     distance_characteristics,
+    multidirectional_variation,
     pose_characteristics,
     stabilisation,
 )
@@ -50,6 +60,16 @@ DISTANCE_POSES = ("P2", "P4")
 #: §7.2.1: the cycle's order
 CYCLE = ("P1", "P5", "P4", "P3", "P2")
 LABEL = re.compile(r"^(P[1-5]) cycle (\d+)$")
+#: §7.3: the three orthogonal approach directions (base frame axes), the poses the standard's table of tests
+#: measures vAP at, and a directional pose's label
+DIRECTIONS = ("x", "y", "z")
+VAP_POSES = ("P1", "P2", "P4")
+DIRECTION_LABEL = re.compile(r"^(P[1-5]) from ([xyz]) cycle (\d+)$")
+#: the pose the test starts from, moved to before the first cycle and not measured: P2, the cycle's last,
+#: so that the first approach to P1 comes from where every later one does
+LEAD_IN = "lead-in: P2 before cycle 1"
+#: how far before the pose each directional approach starts, m
+APPROACH_DISTANCE = 0.02
 
 
 @dataclass(frozen=True)
@@ -96,17 +116,17 @@ def iso_test_cube(guard: Guard, shrink: float = 0.95, min_side: float = 0.01,
                            f"{np.round(cube.centre * 1e3, 1).tolist()} mm")
 
 
-def cycle_order(cycles: int, alternate: bool = True) -> list[str]:
-    """The poses' names in visiting order: P1 P5 P4 P3 P2 each cycle (§7.2.1); with `alternate`, every
-    second cycle the other way round (P1 P2 P3 P4 P5), so that each pose is approached from both sides
-    and the lost motion of the drives shows in RP."""
+def cycle_order(cycles: int, alternate: bool = False) -> list[str]:
+    """The poses' names in visiting order: P1 P5 P4 P3 P2 each cycle (§7.2.1, the default); with `alternate`
+    (not the standard's), every second cycle the other way round (P1 P2 P3 P4 P5), so that each pose is
+    approached from both sides and the lost motion of the drives shows in RP."""
     out: list[str] = []
     for c in range(cycles):
         out += list(CYCLE) if (c % 2 == 0 or not alternate) else [CYCLE[0], *CYCLE[:0:-1]]
     return out
 
 
-def pose_test_poses(guard: Guard, cycles: int, alternate: bool = True, rotation: FloatArray | None = None
+def pose_test_poses(guard: Guard, cycles: int, alternate: bool = False, rotation: FloatArray | None = None
                     ) -> tuple[IsoTestCube, CampaignPoses]:
     """The test cube and the cycles' poses in visiting order (5 x cycles), at the work orientation (or
     `rotation` (3, 3): `tilted_work_orientation`'s)."""
@@ -120,6 +140,61 @@ def pose_test_poses(guard: Guard, cycles: int, alternate: bool = True, rotation:
     return cube, CampaignPoses(cube.positions[order].copy(), rot, labels)
 
 
+@dataclass(frozen=True)
+class DirectionalPlan:
+    """The vAP part of the pose test (§7.3): per measured pose (N) the pose and the approach position it is
+    reached from (N, 3), m (a straight move along +x, +y or +z of the base frame)."""
+
+    poses: CampaignPoses
+    approach: FloatArray  # (N, 3) m
+
+    def with_approaches(self) -> CampaignPoses:
+        """The approach poses interleaved before their poses, labelled '<pose's label> approach' (for a
+        simulation that measures every pose it visits; the analysis leaves them out)."""
+        n = len(self.poses.labels)
+        pos = np.empty((2 * n, 3))
+        pos[0::2], pos[1::2] = self.approach, self.poses.positions
+        rot = np.repeat(self.poses.rotations, 2, axis=0)
+        labels = [lab for lb in self.poses.labels for lab in (f"{lb} approach", lb)]
+        return CampaignPoses(pos, rot, labels)
+
+
+def lead_in(cube: IsoTestCube) -> CampaignPoses:
+    """The one pose the test starts from (LEAD_IN): P2 at the test orientation."""
+    return CampaignPoses(cube.positions[[POSES.index("P2")]].copy(), cube.rotation[None].copy(), [LEAD_IN])
+
+
+def directional_poses(guard: Guard, cube: IsoTestCube, cycles: int, approach_distance: float = APPROACH_DISTANCE
+                      ) -> DirectionalPlan:
+    """Each of VAP_POSES approached `cycles` times from each of the three directions (cycle by cycle: P1
+    from x, y, z, then P2 ...), the approach `approach_distance` (m) before the pose; RequestError for bad
+    numbers, CalibrationError when the guard refuses an approach pose."""
+    if not (isinstance(cycles, int) and 0 <= cycles <= 100):
+        raise RequestError(f"pose_test_direction_cycles must be an integer in [0, 100], got {cycles!r}")
+    if not (math.isfinite(approach_distance) and 0.001 <= approach_distance <= 0.2):
+        raise RequestError(f"pose_test_approach_distance must be in [0.001, 0.2] m, got {approach_distance}")
+    pos: list[FloatArray] = []
+    app: list[FloatArray] = []
+    labels: list[str] = []
+    for c in range(1, cycles + 1):
+        for name in VAP_POSES:
+            for j, axis in enumerate(DIRECTIONS):
+                p = cube.positions[POSES.index(name)]
+                pos.append(p)
+                app.append(p - approach_distance * np.eye(3)[j])
+                labels.append(f"{name} from {axis} cycle {c}")
+    n = len(labels)
+    if n:
+        a = np.array(app)
+        res = guard.check(a, np.repeat(cube.rotation[None], n, axis=0))
+        bad = np.flatnonzero(~res.ok)
+        if bad.size:
+            raise CalibrationError(f"the guard refuses the approach pose of {labels[bad[0]]} at "
+                                   f"{np.round(a[bad[0]] * 1e3, 2).tolist()} mm: {'; '.join(res.reasons(int(bad[0])))}")
+    rot = np.repeat(cube.rotation[None], n, axis=0)
+    return DirectionalPlan(CampaignPoses(np.array(pos).reshape(-1, 3), rot, labels), np.array(app).reshape(-1, 3))
+
+
 @dataclass
 class PoseTestResult:
     """Per test pose: its commanded position, the attained positions and rotations in time order, and
@@ -131,9 +206,14 @@ class PoseTestResult:
     characteristics: dict[str, PoseCharacteristics | None]
     cycles_complete: int
     warnings: list[str]
-    #: AD and RD (§7.3) between DISTANCE_POSES, cycle by cycle (None: fewer than 2 cycles with both)
+    #: AD and RD (§7.4) between DISTANCE_POSES, cycle by cycle (None: fewer than 2 cycles with both)
     distance: DistanceCharacteristics | None = None
     distance_pairs: int = 0
+    #: vAP (§7.3) per pose, m (None: not every direction measured), vAP_a, b, c (3,) rad, and how many
+    #: approaches each direction had (pose -> {x, y, z} -> count)
+    vap: dict[str, float | None] = field(default_factory=dict)
+    vap_abc: dict[str, FloatArray | None] = field(default_factory=dict)
+    direction_counts: dict[str, dict[str, int]] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         out: dict[str, Any] = {"cycles_complete": self.cycles_complete, "warnings": self.warnings, "poses": {}}
@@ -148,7 +228,17 @@ class PoseTestResult:
                            barycentre_mm=(ch.barycentre * 1e3).tolist())
                 if ch.ap_abc is not None and ch.rp_abc is not None:
                     row.update(ap_abc_deg=np.degrees(ch.ap_abc).tolist(), rp_abc_deg=np.degrees(ch.rp_abc).tolist())
+            if self.direction_counts.get(name):
+                row["vap_approaches"] = dict(self.direction_counts[name])
+            vap, vabc = self.vap.get(name), self.vap_abc.get(name)
+            if vap is not None:
+                row["vap_mm"] = vap * 1e3
+                if vabc is not None:
+                    row["vap_abc_deg"] = np.degrees(vabc).tolist()
             out["poses"][name] = row
+        vaps = [v for v in self.vap.values() if v is not None]
+        out["vap_max_mm"] = max(vaps) * 1e3 if vaps else None
+        out["orientation_angles"] = "a, b, c: rotations about the base frame's x, y, z (R = Rz(c) Ry(b) Rx(a))"
         chars = [c for c in self.characteristics.values() if c is not None]
         out["ap_max_mm"] = max(c.ap_p for c in chars) * 1e3 if chars else None
         out["rp_max_mm"] = max(c.rp_l for c in chars) * 1e3 if chars else None
@@ -295,9 +385,16 @@ def pose_test_characteristics(data: CampaignData, model: CalibratedModel, step: 
     cycles: dict[str, set[int]] = {n: set() for n in POSES}
     by_cycle: dict[str, dict[int, int]] = {n: {} for n in POSES}  # pose -> cycle -> index
     warnings: list[str] = []
+    directional: dict[str, dict[str, list[int]]] = {n: {d: [] for d in DIRECTIONS} for n in POSES}
     for k, lab in enumerate(labels):
         m = LABEL.match(lab)
         if m is None:
+            md = DIRECTION_LABEL.match(lab)
+            if md is not None:
+                directional[md.group(1)][md.group(2)].append(k)
+                continue
+            if lab == LEAD_IN or (lab.endswith(" approach") and DIRECTION_LABEL.match(lab[: -len(" approach")])):
+                continue  # where the test or a vAP approach starts: moved to, not a test pose
             warnings.append(f"pose '{lab}' of step {step} is not a test pose: left out")
             continue
         name = m.group(1)
@@ -325,4 +422,21 @@ def pose_test_characteristics(data: CampaignData, model: CalibratedModel, step: 
         distance = distance_characteristics(commanded[first], commanded[second],
                                             pos[[by_cycle[first][c] for c in pairs]],
                                             pos[[by_cycle[second][c] for c in pairs]])
-    return PoseTestResult(commanded, attained, rotations, chars, complete, warnings, distance, len(pairs))
+    vap: dict[str, float | None] = {}
+    vap_abc: dict[str, FloatArray | None] = {}
+    counts: dict[str, dict[str, int]] = {}
+    for n in POSES:
+        by_dir = directional[n]
+        counts[n] = {d: len(i) for d, i in by_dir.items() if i}
+        if not counts[n]:
+            continue
+        if not all(by_dir.values()):
+            vap[n] = vap_abc[n] = None
+            warnings.append(f"{n}: vAP needs every direction measured, got {counts[n]}")
+            continue
+        bary = np.array([pos[by_dir[d]].mean(axis=0) for d in DIRECTIONS])
+        c_rot = cmd_rot[by_dir[DIRECTIONS[0]][0]]
+        mean_abc = np.array([abc_deviation(c_rot, rot[by_dir[d]]).mean(axis=0) for d in DIRECTIONS])
+        vap[n], vap_abc[n] = multidirectional_variation(bary, mean_abc)
+    return PoseTestResult(commanded, attained, rotations, chars, complete, warnings, distance, len(pairs),
+                          vap, vap_abc, counts)
