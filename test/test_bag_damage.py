@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import zstandard
 
 from conftest import VENV_BIN
 from hexapod_ros.bag.campaign_reader import read_campaign
@@ -96,7 +97,9 @@ def test_every_chunk_has_its_crc_and_its_definitions_and_both_readers_read_it(ch
     chunks = _chunks(data)
     assert len(chunks) >= 8, len(chunks)  # closed by time: ~1 s of the run each
     for chunk, records in chunks:
-        assert chunk.uncompressed_crc != 0 and chunk.uncompressed_crc == zlib.crc32(chunk.data)
+        assert chunk.compression == "zstd" and chunk.uncompressed_size > len(chunk.data)  # the default: compressed
+        raw = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        assert chunk.uncompressed_crc != 0 and chunk.uncompressed_crc == zlib.crc32(raw)  # of the records
         assert any(isinstance(r, Schema) for r in records) and any(isinstance(r, Channel) for r in records)
     n_chunked = sum(isinstance(r, Message) for _c, rs in chunks for r in rs)
     n_sample = sum(1 for _ in read_messages(SAMPLE, ["/hexapod/calibration/events", "/tracker/measurements"]))

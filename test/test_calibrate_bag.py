@@ -75,12 +75,25 @@ def _multi_chunk_copy(src: Path, dst: Path, every: int = 40) -> int:
     return n
 
 
+def _offset_of_step(mcap: Path, step: str) -> int:
+    """The byte offset of the first chunk whose messages start after step `step` started (a cut there
+    keeps every step before it whole)."""
+    from mcap.reader import make_reader
+
+    started = next(e.stamp for e in read_campaign(SAMPLE).events if e.step == step and e.event == "started")
+    with open(mcap, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    return min(c.chunk_start_offset for c in summary.chunk_indexes if c.message_start_time > started * 1e9)
+
+
 def test_a_truncated_bag_gives_the_results_of_its_complete_steps(tmp_path: Path) -> None:
     bag = tmp_path / "cut"
     _multi_chunk_copy(SAMPLE, bag)
     mcap = next(bag.glob("*.mcap"))
     raw = mcap.read_bytes()
-    mcap.write_bytes(raw[: int(0.8 * len(raw))])  # the crash: the end of the file and the summary gone
+    cut = _offset_of_step(mcap, "accuracy_check") + 3000  # the crash, in the accuracy check's first chunks
+    mcap.write_bytes(raw[:cut])  # the end of the file and the summary gone
     (bag / "metadata.yaml").unlink()
     data = read_campaign(bag)
     assert data.partial and "damaged or incomplete" in data.warnings[0] and "torn" in data.warnings[0]
@@ -90,6 +103,25 @@ def test_a_truncated_bag_gives_the_results_of_its_complete_steps(tmp_path: Path)
     assert code == 3  # partial
     assert "accuracy_check" in out["errors"] or out["accuracy"]["direct"]["poses"] < 8
     assert out["direct"]["table2_base_joint_errors"]  # the base joints were complete before the cut
+
+
+def test_the_committed_sample_cut_at_60_percent_gives_the_steps_before_the_cut(tmp_path: Path) -> None:
+    """Issue 29 §5: the sample as committed (its own chunks, compressed, closed every second), cut at 60 %: the
+    steps completed before the cut give their results, exit 3 (a partial result), never 2."""
+    bag = tmp_path / "cut60"
+    shutil.copytree(SAMPLE, bag)
+    mcap = next(bag.glob("*.mcap"))
+    raw = mcap.read_bytes()
+    mcap.write_bytes(raw[: int(0.6 * len(raw))])
+    (bag / "metadata.yaml").unlink()
+    full, data = read_campaign(SAMPLE), read_campaign(bag)
+    assert data.partial and "damaged or incomplete" in data.warnings[0]
+    assert data.steps_completed == full.steps_completed[: len(data.steps_completed)]  # the steps before the cut
+    assert set(data.steps_completed) < set(full.steps_completed) and "accuracy_check" in data.steps_completed
+    assert 0 < len(data.continuous) < len(full.continuous)  # the cut is in the ISO tests' samples
+    code, out = _calibrate(str(bag), "--out", str(tmp_path / "cut60.yaml"), cwd=tmp_path)
+    assert code == 3, out
+    assert out["direct"]["table2_base_joint_errors"]  # the first steps were complete before the cut
 
 
 def test_a_damaged_or_foreign_file_is_refused_clearly(tmp_path: Path) -> None:

@@ -3,23 +3,23 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 93264611416
+    nanoseconds: 385134608329
   files:
   - duration:
-      nanoseconds: 93264611416
-    message_count: 2193
+      nanoseconds: 385134608329
+    message_count: 9181
     path: sample-campaign.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797295856719967802
-  message_count: 2193
+      nanoseconds_since_epoch: 1798073529157208965
+  message_count: 9181
   relative_file_paths:
   - sample-campaign.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797295856719967802
+    nanoseconds_since_epoch: 1798073529157208965
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 252
+  - message_count: 8333
     topic_metadata:
       name: /tracker/measurements
       offered_qos_profiles: []
@@ -27,7 +27,7 @@ rosbag2_bagfile_information:
       type: hexapod_interfaces/msg/TrackerMeasurement
       type_description_hash: 
         RIHS01_a2dd74d7875ae6fbe319d0c4960359fdb9bd3cd0354111be35ca08dede80d39c
-  - message_count: 72
+  - message_count: 227
     topic_metadata:
       name: /hexapod/calibration/events
       offered_qos_profiles: []
@@ -35,20 +35,20 @@ rosbag2_bagfile_information:
       type: hexapod_interfaces/msg/CalibrationEvent
       type_description_hash: 
         RIHS01_7a6feae5c93b7f56285f6889312a18e9520e5088ac32222dfb4c77b4678c563f
-  - message_count: 1
+  - message_count: 235
     topic_metadata:
       name: /hexapod/guard/safety_state
       offered_qos_profiles: []
       serialization_format: cdr
       type: hexapod_interfaces/msg/SafetyState
       type_description_hash: 
-        RIHS01_326bef47c5f67a98959fcfdd07f171e26fe0afd3540489a6aa802f5ff5c1e4ae
-  - message_count: 1868
+        RIHS01_a10be1a7d6c92bdc17f69d813ef105b053bc5a207acf8033cd8169e1a8cdb214
+  - message_count: 386
     topic_metadata:
-      name: /hexapod/driver/state
+      name: /hexapod/cell_temperature
       offered_qos_profiles: []
       serialization_format: cdr
-      type: hexapod_interfaces/msg/DriverState
+      type: sensor_msgs/msg/Temperature
       type_description_hash: 
-        RIHS01_d3158398408f388d7cc667bb14de08d296bc4a3fbd94bece92a92281ed630f64
+        RIHS01_72514a14126ab9f8a9abec974c78e5610a367b59db5da355ff1fb982d5bad4b8
   version: 9

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from hexapod_ros.core.errors import BagError
@@ -60,16 +61,21 @@ class _Conn:
     count: int = 0
 
 
+#: the chunk compressions a recording can have: "zstd" (the default: a campaign with the pose test is about
+#: 10 MB of chunks uncompressed) or "none"; every reader here (rosbags, mcap, core's record scan) reads both
+CHUNK_COMPRESSIONS = ("zstd", "none")
+
+
 class BagWriter:
     """One bag directory `path` (must not exist). Use as a context manager or call close().
 
-    Chunks close at `chunk_bytes` (rosbags' 1 MiB) or when the open one is `chunk_seconds` old (at the
-    next write or `flush_due()`), whichever comes first; each closed chunk carries the CRC-32 of its
-    records and is pushed to disk (fsync), and every chunk repeats the schema and channel
+    Chunks close at `chunk_bytes` (rosbags' 1 MiB of records) or when the open one is `chunk_seconds` old
+    (at the next write or `flush_due()`), whichever comes first; each closed chunk is compressed
+    (`compression`), carries the CRC-32 of its uncompressed records and is pushed to disk (fsync), and every chunk repeats the schema and channel
     definitions, so a crash loses at most about `chunk_seconds` and a damaged chunk only itself."""
 
     def __init__(self, path: Path, typestore: Any | None = None, chunk_seconds: float = 1.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, compression: str = "zstd") -> None:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"bag directory '{self.path}' already exists; choose a new run id")
@@ -77,7 +83,12 @@ class BagWriter:
             raise BagError(f"chunk_seconds must be in (0, 3600) s, got {chunk_seconds}")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.store = typestore if typestore is not None else make_typestore()
+        if compression not in CHUNK_COMPRESSIONS:
+            raise BagError(f"compression must be one of {', '.join(CHUNK_COMPRESSIONS)}, got '{compression}'")
         self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compression == "zstd":  # each MCAP chunk compressed (rosbag2's MCAP presets do the same)
+            self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        self.compression = compression
         self.writer.open()
         self.chunk_seconds = chunk_seconds
         self._clock = clock  # s, monotonic: the age of the open chunk

@@ -50,6 +50,8 @@ class Recorder(Node):
         self.declare_parameter("topics", DEFAULT_TOPICS, desc(description="topics to record"))
         self.declare_parameter("bag_dir", "bags", desc(description="directory of the run bags"))
         self.declare_parameter("run_id", "", desc(description="bag name; '' = run-<UTC date-time>"))
+        self.declare_parameter("compression", "zstd", desc(description="MCAP chunk compression: zstd or none",
+                                                             read_only=True))
         run_id = str(self.get_parameter("run_id").value) or time.strftime("run-%Y%m%d-%H%M%S", time.gmtime())
         if "/" in run_id or run_id in (".", ".."):
             raise ConfigurationError(f"run_id '{run_id}' must be a plain directory name")
@@ -62,7 +64,7 @@ class Recorder(Node):
             except RuntimeError as exc:  # rclpy's RCLError for a name that is not a topic name
                 raise ConfigurationError(f"topics: '{t}' is not a valid topic name ({exc})") from None
         try:
-            self.bag = BagWriter(self.path)
+            self.bag = BagWriter(self.path, compression=str(self.get_parameter("compression").value))
         except BagError as exc:
             raise ConfigurationError(str(exc)) from None
         self._subs: dict[str, Any] = {}
