@@ -72,7 +72,8 @@ class BagWriter:
     Chunks close at `chunk_bytes` (rosbags' 1 MiB of records) or when the open one is `chunk_seconds` old
     (at the next write or `flush_due()`), whichever comes first; each closed chunk is compressed
     (`compression`), carries the CRC-32 of its uncompressed records and is pushed to disk (fsync), and
-    every chunk repeats the schema and channel definitions, so a crash loses at most about `chunk_seconds` and a damaged chunk only itself."""
+    every chunk repeats the schema and channel definitions, so a crash loses at most about `chunk_seconds`
+    and a damaged chunk only itself."""
 
     def __init__(self, path: Path, typestore: Any | None = None, chunk_seconds: float = 1.0,
                  clock: Callable[[], float] = time.monotonic, compression: str = "zstd") -> None:
