@@ -98,7 +98,7 @@ def _kill_and_remove(proc: subprocess.Popen[str] | None, directory: Path | None)
 #: the tracker in continuous mode) on the nominal model: `hexapod performance`
 CAMPAIGN_ARGS = ("campaign", "--run-id", "sim-1", "--sweep-share", "0.3", "--validation-poses", "3", "--console",
                  "--steps", "register_station,base_joints,platform_joints,actuators,accuracy_check,pose_test,path_test",
-                 "--pose-test-cycles", "2", "--path-test-paths", "linear", "--path-test-speeds", "100",
+                 "--pose-test-cycles", "2", "--vap-cycles", "1", "--path-test-paths", "linear", "--path-test-speeds", "100",
                  "--path-test-cycles", "2", "--test-tilt", "5", "--test-azimuth", "45", "--json")
 
 

@@ -95,11 +95,12 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
         assert (step, "started", 0, 0) in events and (step, "completed", 0, 0) in events
     assert ("base_joints", "measured", 9, 9) in events and ("accuracy_check", "measured", 3, 3) in events
     assert ("pose_test", "completed", 0, 0) in events and ("pose_test", "measured", 10, 10) in events
+    assert ("pose_test", "measured", 9, 9) in events  # vAP: P1, P2, P4 from +x, +y, +z, once each
     # the path test: two traversals of the linear path, each bracketed by its events, the tracker following
     assert ("path_test", "completed", 0, 0) in events and ("path_test", "path_done", 2, 2) in events
     assert sum(1 for e in events if e[:2] == ("path_test", "path_waypoint")) == 2
     # --test-tilt 5: every pose and path of the ISO tests at the tilted orientation, in the step's summary too
-    assert len(tilts) == 10 + 2 and np.allclose(tilts, 5.0, atol=0.01), tilts
+    assert len(tilts) == 10 + 9 + 2 and np.allclose(tilts, 5.0, atol=0.01), tilts
     pose_step = next(s for s in campaign["steps"] if s["step"] == "pose_test")
     assert abs(pose_step["cube_tilt_deg"] - 5.0) < 1e-9 and pose_step["cube_side_mm"] < 300.0, pose_step
 
@@ -260,11 +261,15 @@ def test_the_committed_sample_bag_reads_with_both_readers() -> None:
 
     bag = Path(__file__).resolve().parent.parent / "bags" / "sample-campaign"
     ours = Counter(topic for topic, _, _ in read_messages(bag))
-    assert ours["/tracker/measurements"] == 252 and ours["/hexapod/calibration/events"] == 72
+    # the counts bags/README.md gives: zstd-compressed chunks, read by rosbags and by mcap (CRCs checked)
+    assert ours["/tracker/measurements"] == 8333 and ours["/hexapod/calibration/events"] == 227
+    assert ours["/hexapod/cell_temperature"] == 386
     with open(bag / "sample-campaign.mcap", "rb") as fh:
-        theirs = Counter(ch.topic for _s, ch, _m, _d in make_reader(fh, decoder_factories=[DecoderFactory()])
-                         .iter_decoded_messages())
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()], validate_crcs=True)
+        theirs = Counter(ch.topic for _s, ch, _m, _d in reader.iter_decoded_messages())
+        summary = reader.get_summary()
     assert theirs == ours
+    assert summary is not None and {c.compression for c in summary.chunk_indexes} == {"zstd"}
 
 
 def test_an_unreachable_pose_ends_the_step_with_the_guards_reason(tmp_path: Path, rclpy_node: Any) -> None:

@@ -112,7 +112,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
                  extra: dict[str, list[str]] | None = None, steps: tuple[str, ...] = STEPS,
                  geometry: str = "", as_built: str = "", namespace: str = "", console: bool = False,
                  pose_test_cycles: int = 30, path_test: dict[str, Any] | None = None,
-                 test_tilt: float = 0.0, test_azimuth: float = 0.0) -> dict[str, Any]:
+                 test_tilt: float = 0.0, test_azimuth: float = 0.0, vap_cycles: int = -1) -> dict[str, Any]:
     """Run the campaign (or some of its steps); returns {"bag": path, "steps": [...], "ok": bool}.
 
     console: start the operator console too (on a free port of 127.0.0.1; its address is said and
@@ -124,12 +124,15 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     file of the format of config/as_built_sim.yaml; '' = that file).
 
     test_tilt, test_azimuth (rad): the pose and path tests' cube and orientation tilted from the work
-    orientation (0: level)."""
+    orientation (0: level). vap_cycles: the pose test's approaches of P1, P2, P4 from each of +x, +y, +z
+    (vAP; -1: as many as pose_test_cycles, 0: none)."""
     bad = [s for s in steps if s not in STEPS + EXTRA_STEPS]
     if bad or not steps:
         raise RequestError(f"unknown campaign steps {bad} (known: {', '.join(STEPS + EXTRA_STEPS)})")
     if not (isinstance(pose_test_cycles, int) and 1 <= pose_test_cycles <= 1000):
         raise RequestError(f"pose_test_cycles must be an integer in [1, 1000], got {pose_test_cycles!r}")
+    if not (isinstance(vap_cycles, int) and -1 <= vap_cycles <= 100):
+        raise RequestError(f"vap_cycles must be an integer in [-1, 100], got {vap_cycles!r}")
     from hexapod_ros.core.performance.pose_test import check_test_tilt
 
     check_test_tilt(test_tilt, test_azimuth)  # before a node starts
@@ -144,7 +147,8 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     if bag_path.exists():
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
     args = _node_args(dict(extra or {}), geometry, as_built, sweep_share, validation_poses, run_id, bag_path, topics)
-    args["calibration"].extend(["-p", f"pose_test_cycles:={pose_test_cycles}", "-p", f"test_cube_tilt:={test_tilt!r}",
+    args["calibration"].extend(["-p", f"pose_test_cycles:={pose_test_cycles}",
+                                "-p", f"pose_test_direction_cycles:={vap_cycles}", "-p", f"test_cube_tilt:={test_tilt!r}",
                                 "-p", f"test_cube_azimuth:={test_azimuth!r}"])
     for key, value in _path_test_params(path_test or {}).items():
         args["calibration"].extend(["-p", f"{key}:={value}"])
@@ -223,6 +227,8 @@ def register(sub: Any) -> None:
     camp.add_argument("--steps", default="", help="comma-separated steps to run (default: all five, in order; "
                       "also pose_test and path_test, the ISO 9283 pose and path tests: `hexapod performance BAG`)")
     camp.add_argument("--pose-test-cycles", type=int, default=30, help="cycles of the pose test (default 30)")
+    camp.add_argument("--vap-cycles", type=int, default=-1, help="the pose test's approaches of P1, P2, P4 from each of "
+                      "+x, +y, +z for vAP (ISO 9283 §7.3; default -1: as many as --pose-test-cycles; 0: none)")
     camp.add_argument("--path-test-cycles", type=int, default=10, help="cycles of each path and speed of the path test "
                       "(default 10)")
     camp.add_argument("--path-test-paths", default="linear,circle,corner", help="paths of the path test (default "
@@ -267,7 +273,7 @@ def run(args: argparse.Namespace) -> int:
                            geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built,
                            namespace=args.namespace, console=args.console, pose_test_cycles=args.pose_test_cycles,
                            path_test=path_test, test_tilt=math.radians(args.test_tilt),
-                           test_azimuth=math.radians(args.test_azimuth))
+                           test_azimuth=math.radians(args.test_azimuth), vap_cycles=args.vap_cycles)
     except (FileExistsError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
     if args.json:

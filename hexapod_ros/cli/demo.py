@@ -196,7 +196,7 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
                            validation_poses=int(campaign.get("validation_poses", 8)),
                            steps=("register_station", "accuracy_check", *(("pose_test",) if cycles else ())),
                            geometry=str(geometry_out), as_built=str(campaign.get("as_built") or ""),
-                           pose_test_cycles=max(cycles, 1))
+                           pose_test_cycles=max(cycles, 1), vap_cycles=int(campaign.get("vap_cycles", -1)))
     except (FileExistsError, RuntimeError, HexapodError) as exc:
         say(f"   verification failed to start: {exc}")
         out["error"] = str(exc)
@@ -450,6 +450,9 @@ def register(sub: Any) -> None:
     demo.add_argument("--pose-test-cycles", type=int, default=3,
                       help="cycles of the ISO 9283 pose test run before calibration (in the campaign) and after (in "
                       "the verification), AP and RP printed; 0 skips it (default 3)")
+    demo.add_argument("--vap-cycles", type=int, default=2,
+                      help="the pose test's approaches of P1, P2, P4 from each of +x, +y, +z for vAP (ISO 9283 §7.3), "
+                      "before and after (default 2; 0: none)")
     demo.add_argument("--no-console", action="store_true", help="do not start the operator console with the "
                       "campaign (by default it serves on a free port of 127.0.0.1 and its address is printed)")
     demo.set_defaults(run=run)
@@ -461,7 +464,10 @@ def run(args: argparse.Namespace) -> int:
                        f"{args.validation_poses}")
     if not 0 <= args.pose_test_cycles <= 1000:
         raise CliError(f"--pose-test-cycles must be in [0, 1000], got {args.pose_test_cycles}")
+    if not 0 <= args.vap_cycles <= 100:
+        raise CliError(f"--vap-cycles must be in [0, 100], got {args.vap_cycles}")
     camp = None if args.no_campaign else {"bag_dir": args.bag_dir, "sweep_share": args.sweep_share,
                                           "validation_poses": args.validation_poses, "as_built": args.as_built,
-                                          "console": not args.no_console, "pose_test_cycles": args.pose_test_cycles}
+                                          "console": not args.no_console, "pose_test_cycles": args.pose_test_cycles,
+                                          "vap_cycles": args.vap_cycles}
     return int(run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses, campaign=camp))
