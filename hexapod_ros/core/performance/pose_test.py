@@ -55,7 +55,7 @@ from hexapod_ros.core.workspace.cube import inscribed_cube
 
 STEP = "pose_test"
 POSES = ("P1", "P2", "P3", "P4", "P5")
-#: §7.3: the distance characteristics between these two (the cube's diagonal through P1)
+#: §7.4: the distance characteristics between these two (the cube's diagonal through P1)
 DISTANCE_POSES = ("P2", "P4")
 #: §7.2.1: the cycle's order
 CYCLE = ("P1", "P5", "P4", "P3", "P2")
@@ -299,7 +299,7 @@ STABILISATION_BAND = 0.1e-3
 
 def stabilisation_characteristics(data: CampaignData, model: CalibratedModel, band: float = STABILISATION_BAND,
                                   step: str = STEP) -> dict[str, Any]:
-    """Pose stabilisation time and overshoot (ISO 9283 §7.3-7.4) of every pose-test approach the tracker
+    """Pose stabilisation time and overshoot (ISO 9283 §7.5 and §7.6) of every pose-test approach the tracker
     followed in continuous mode (events approach_started .. pose_reached .. measured), per test pose:
     the stabilisation times (first entry into the limit band of radius `band` around the attained
     pose, the mean of the last samples, until it stays), the time from the 'attained pose' signal (the

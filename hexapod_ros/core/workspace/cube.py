@@ -1,4 +1,4 @@
-"""The largest axis-aligned cube the workspace holds: the ISO 9283 test cube (§6.2) of the cell.
+"""The largest axis-aligned cube the workspace holds: the ISO 9283 test cube (§6.8) of the cell.
 
 A cube is inside one leg's shell {rho_min <= |p - c_i(R)| <= rho_max} for every orientation R of a set
 when, over the cube and the set,
