@@ -43,7 +43,7 @@ if ! command -v chromium >/dev/null 2>&1 && ! command -v chromium-browser >/dev/
 fi
 
 # LinuxCNC (the real open motion controller: `hexapod controller-config linuxcnc`, its tests): Debian's
-# linuxcnc-uspace, installed here when missing and this machine can (about 35 s and 300 MB, once)
+# linuxcnc-uspace, installed here when missing and this machine can (about 35 s and 210 MB, once)
 if ! command -v linuxcnc >/dev/null 2>&1; then
   if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
     echo "setup: installing Debian's linuxcnc-uspace (the LinuxCNC configuration's tests; about a minute, once)" >&2
