@@ -35,18 +35,33 @@ class FakeClock:
         return self.t
 
 
+def _calibration_end_ns() -> int:
+    """The sample's time when its pose test starts: before it, the five calibration steps (about 600
+    events and measurements; the ISO tests' thousands of continuous samples after it add nothing here)."""
+    return int(next(e.stamp for e in read_campaign(SAMPLE).events if e.step == "pose_test") * 1e9)
+
+
+def _sample_messages() -> int:
+    end = _calibration_end_ns()
+    return sum(1 for _topic, t, _raw in read_messages(SAMPLE, ["/hexapod/calibration/events", "/tracker/measurements"])
+               if t < end)
+
+
 @pytest.fixture(scope="module")
 def chunked(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The sample campaign's events and measurements re-recorded by our writer, 40 ms of chunk clock a
-    message: about 13 chunks. (Its DriverState messages predate that message's current definition.)"""
+    """The sample campaign's events and measurements of its calibration steps re-recorded by our writer,
+    40 ms of chunk clock a message: about 25 chunks."""
     from rosbags.highlevel import AnyReader
 
     out = tmp_path_factory.mktemp("bags") / "chunked"
     clock = FakeClock()
     store = make_typestore()
+    end = _calibration_end_ns()
     with AnyReader([SAMPLE], default_typestore=store) as reader, BagWriter(out, store, 1.0, clock) as w:
         conns = [c for c in reader.connections if c.topic in ("/hexapod/calibration/events", "/tracker/measurements")]
         for conn, t, raw in reader.messages(connections=conns):
+            if t >= end:
+                break
             w.add_topic(conn.topic, conn.msgtype)
             w.write(conn.topic, t, raw)
             clock.t += 0.04
@@ -102,7 +117,7 @@ def test_every_chunk_has_its_crc_and_its_definitions_and_both_readers_read_it(ch
         assert chunk.uncompressed_crc != 0 and chunk.uncompressed_crc == zlib.crc32(raw)  # of the records
         assert any(isinstance(r, Schema) for r in records) and any(isinstance(r, Channel) for r in records)
     n_chunked = sum(isinstance(r, Message) for _c, rs in chunks for r in rs)
-    n_sample = sum(1 for _ in read_messages(SAMPLE, ["/hexapod/calibration/events", "/tracker/measurements"]))
+    n_sample = _sample_messages()
     assert n_chunked == n_sample == sum(1 for _ in read_messages(chunked))  # rosbags checks the CRCs
     with open(_mcap(chunked), "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()], validate_crcs=True)

@@ -249,7 +249,7 @@ class LinuxCnc:
             self.check_errors()
             if time.monotonic() > end:
                 raise LinuxCncError(f"LinuxCNC: {what} not done in {timeout:.0f} s")
-            time.sleep(0.005)
+            time.sleep(0.001)
 
     def power_on_and_home(self, timeout: float = 30.0) -> None:
         """Reset the E-stop, switch the machine on and home every joint (absolute encoders: no motion)."""
@@ -275,7 +275,7 @@ class LinuxCnc:
         self.command.mdi(line)
         self.command.wait_complete()
         # done: the interpreter idle, nothing queued, motion in position, and the joints' commands unchanged
-        # over three polls 5 ms apart (the flags alone can read 'done' in the moment before the line starts)
+        # over three polls 1 ms apart (the flags alone can read 'done' in the moment before the line starts)
         last: list[tuple[float, ...]] = []
 
         def done() -> bool:

@@ -252,8 +252,13 @@ class Calibration(Node):
         settle = float(self.get_parameter("settle_time").value)
         for k, label in enumerate(poses.labels):
             p, r = poses.positions[k], poses.rotations[k]
-            if approach is not None:
-                self._move(approach[k], r)
+            if approach is not None:  # one goal: to the approach pose, stop, then straight into the pose
+                self._move(p, r, ExecutePath.Goal.LINEAR, np.array([approach[k], p]))
+                self._event(step, "pose_reached", k + 1, n, (p, r), label)
+                sleep_on_node_clock(self, settle)
+                self._measure_targets(targets, repeats)
+                self._event(step, "measured", k + 1, n, (p, r), f"{label}: {len(targets)} targets")
+                continue
             if track > 0:
                 self._set_continuous(True)
                 try:
