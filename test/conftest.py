@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -10,6 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from hypothesis import settings
 
@@ -318,3 +320,12 @@ def wait_for(pred, timeout: float, step: float = 0.05) -> bool:  # type: ignore[
             return True
         time.sleep(step)
     return False
+
+
+def rz_ry_rx(a: float, b: float, c: float) -> np.ndarray:
+    """R = Rz(c) Ry(b) Rx(a), rad, composed from elementary rotations: the test oracle of the roll, pitch, yaw
+    (ISO 9283's a, b, c about x, y, z; genhexkins' A, B, C)."""
+    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
+    rz = np.array([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
+    return rz @ ry @ rx

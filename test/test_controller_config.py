@@ -18,7 +18,7 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import CONFIG
+from conftest import CONFIG, rz_ry_rx
 from hexapod_ros.core.controller.linuxcnc_config import (
     COMP_TOLERANCE,
     MAX_COMP_ENTRIES,
@@ -35,12 +35,6 @@ from hexapod_ros.core.model.orientation import matrix_to_rpy, rpy_to_matrix
 LIMITS = MotionLimits(0.1, 0.5, 0.05, 0.25, 0.1, 0.5)  # config/cell.yaml's planner limits
 
 
-def _elementary(a: float, b: float, c: float) -> np.ndarray:
-    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
-    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
-    rz = np.array([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
 
 angles = st.floats(-3.1, 3.1)
 
@@ -50,7 +44,7 @@ angles = st.floats(-3.1, 3.1)
 def test_roll_pitch_yaw_are_genhexkins_abc(a: float, b: float, c: float) -> None:
     """R = Rz(C) Ry(B) Rx(A) (posemath's pmRpyMatConvert), and matrix_to_rpy inverts it."""
     r = rpy_to_matrix(a, b, c)[0]
-    assert np.allclose(r, _elementary(a, b, c), atol=1e-14)
+    assert np.allclose(r, rz_ry_rx(a, b, c), atol=1e-14)
     back = np.array([v[0] for v in matrix_to_rpy(r[None])])
     assert np.allclose(rpy_to_matrix(*back)[0], r, atol=1e-12)
     assert np.allclose(back, [a, b, c], atol=1e-9)

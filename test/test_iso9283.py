@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from conftest import rz_ry_rx
 from hexapod_ros.core.errors import RequestError
 from hexapod_ros.core.performance.iso9283 import (
     corner_characteristics,
@@ -42,21 +43,14 @@ def test_a_cluster_with_a_known_barycentre_and_spread() -> None:
     assert pc.l_mean == pytest.approx(4e-6) and pc.l_sd == pytest.approx(sd) and pc.rp_l == pytest.approx(4e-6 + 3 * sd)
 
 
-def _rz_ry_rx(a: float, b: float, c: float) -> np.ndarray:
-    """R = Rz(c) Ry(b) Rx(a) from elementary rotations (the standard's a, b, c about x, y, z)."""
-    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
-    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
-    rz = np.array([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
 
 def test_orientation_accuracy_and_repeatability_in_the_standards_a_b_c() -> None:
     """AP_a = ā - a_c, RP_a = 3 S_a (n - 1) on the angles about x, y, z (§7.2), at a commanded orientation far
     from level (where a rotation vector's components would differ from a, b, c at second order)."""
     abc_c = np.array([0.2, -0.1, 0.3])
     dev = np.array([[1e-3, 0, 0], [-1e-3, 0, 0], [0, 2e-3, 0], [0, -2e-3, 0]]) + np.array([0, 0, 5e-4])
-    rc = _rz_ry_rx(*abc_c)
-    ra = np.array([_rz_ry_rx(*(abc_c + d)) for d in dev])
+    rc = rz_ry_rx(*abc_c)
+    ra = np.array([rz_ry_rx(*(abc_c + d)) for d in dev])
     pc = pose_characteristics(np.zeros(3), np.zeros((4, 3)) + 1e-9 * np.arange(12).reshape(4, 3), rc, ra)
     assert pc.ap_abc is not None and pc.rp_abc is not None
     assert np.allclose(pc.ap_abc, [0, 0, 5e-4], atol=1e-12)

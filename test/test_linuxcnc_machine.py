@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import CONFIG
+from conftest import CONFIG, rz_ry_rx
 from hexapod_ros.linuxcnc.process import LinuxCnc, LinuxCncError, available
 
 pytestmark = pytest.mark.skipif(bool(available()), reason=f"LinuxCNC: {available()}")
@@ -27,18 +27,10 @@ FAST_LIMITS = {"leg_velocity": 20.0, "leg_acceleration": 1000.0, "linear_velocit
                "angular_velocity": 20.0, "angular_acceleration": 1000.0}
 
 
-def _rpy_matrix(a: float, b: float, c: float) -> np.ndarray:
-    """R = Rz(c) Ry(b) Rx(a), degrees (genhexkins' A B C), composed from elementary rotations."""
-    a, b, c = np.radians([a, b, c])
-    rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
-    ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
-    rz = np.array([[np.cos(c), -np.sin(c), 0], [np.sin(c), np.cos(c), 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
 
 def _legs(base: np.ndarray, platform: np.ndarray, pose: np.ndarray) -> np.ndarray:
     """Geometric leg lengths (6,), mm, of a pose X Y Z (mm) A B C (deg): a plain loop."""
-    r = _rpy_matrix(*pose[3:])
+    r = rz_ry_rx(*np.radians(pose[3:]))
     return np.array([float(np.linalg.norm(pose[:3] + r @ platform[i] - base[i])) for i in range(6)])
 
 

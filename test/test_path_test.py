@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import rz_ry_rx
 from hexapod_ros.core.calibration.data import EventRecord, PointRecord, assemble_campaign
 from hexapod_ros.core.errors import CalibrationError
 from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, CalibratedModel
@@ -71,13 +72,6 @@ def _abc(r: np.ndarray) -> np.ndarray:
     return np.array([math.atan2(r[2, 1], r[2, 2]), -math.asin(r[2, 0]), math.atan2(r[1, 0], r[0, 0])])
 
 
-def _from_abc(abc: np.ndarray) -> np.ndarray:
-    a, b, c = abc
-    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
-    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
-    rz = np.array([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
 
 @pytest.mark.parametrize("six_dof", [True, False])
 def test_a_straight_path_gives_its_offset_spread_and_speed_error(nominal: HexapodGeometry, six_dof: bool) -> None:
@@ -104,7 +98,7 @@ def test_a_straight_path_gives_its_offset_spread_and_speed_error(nominal: Hexapo
         events += _events(label, a, b[None], t[0] - 0.01, t[-1] + 0.01)
         # the 6-DoF target also sees the orientation: the standard's c (about z) off by a constant 0.01 deg,
         # and a (about x) by +-0.002 deg, alternately, from ROT's own a, b, c (R = Rz(c) Ry(b) Rx(a))
-        rot = _from_abc(_abc(ROT) + np.radians([0.002 if c % 2 else -0.002, 0.0, 0.01])) if six_dof else ROT
+        rot = rz_ry_rx(*_abc(ROT) + np.radians([0.002 if c % 2 else -0.002, 0.0, 0.01])) if six_dof else ROT
         points += _samples(t, tcp, names, frame, rng, 0.05e-6, rot)  # the tracker at 0.05 um: the construction shows
         t0 = t[-1] + 5.0
     data = assemble_campaign(events, points, "hand-made")

@@ -252,24 +252,19 @@ class Calibration(Node):
         settle = float(self.get_parameter("settle_time").value)
         for k, label in enumerate(poses.labels):
             p, r = poses.positions[k], poses.rotations[k]
-            if approach is not None:  # one goal: to the approach pose, stop, then straight into the pose
-                self._move(p, r, ExecutePath.Goal.LINEAR, np.array([approach[k], p]))
-                self._event(step, "pose_reached", k + 1, n, (p, r), label)
-                sleep_on_node_clock(self, settle)
-                self._measure_targets(targets, repeats)
-                self._event(step, "measured", k + 1, n, (p, r), f"{label}: {len(targets)} targets")
-                continue
+            # with an approach: one goal, to the approach pose, stop, then straight into the pose
+            via = None if approach is None else np.array([approach[k], p])
             if track > 0:
                 self._set_continuous(True)
                 try:
                     self._event(step, "approach_started", k + 1, n, (p, r), label)
-                    self._move(p, r)
+                    self._move(p, r, waypoints=via)
                     self._event(step, "pose_reached", k + 1, n, (p, r), label)  # the 'attained pose' signal
                     sleep_on_node_clock(self, max(track, settle))
                 finally:
                     self._continuous_off()
             else:
-                self._move(p, r)
+                self._move(p, r, waypoints=via)
                 self._event(step, "pose_reached", k + 1, n, (p, r), label)
                 sleep_on_node_clock(self, settle)  # machine time
             self._measure_targets(targets, repeats)

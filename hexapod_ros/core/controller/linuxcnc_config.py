@@ -34,6 +34,7 @@ from hexapod_ros.core.errors import ConfigurationError
 from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.model.calibrated_model import CalibratedModel, command_at
 from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
+from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.types import FloatArray
 
 #: LinuxCNC's limit of compensation triplets per joint (motion's table)
@@ -78,6 +79,7 @@ class ControllerModel:
     home_position: FloatArray  # (3,) m, base frame
     home_rotation: FloatArray  # (3, 3)
     description: str
+    home_lengths: FloatArray  # (6,) m, the geometric leg lengths at the home pose
 
 
 @dataclass(frozen=True)
@@ -95,14 +97,18 @@ class CompensationTable:
         return np.asarray(np.interp(lengths, self.nominal, self.trim))
 
 
+def _home(kin: Kinematics) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The home pose (3,), (3, 3) and its geometric leg lengths (6,), m."""
+    p, r = kin.home_position.copy(), kin.home_rotation.copy()
+    return p, r, kin.leg_lengths(p[None], r[None])[0]
+
+
 def compensation_tables(model: ControllerModel) -> tuple[list[CompensationTable], FloatArray, FloatArray]:
     """Per joint, the table of comp(L) = drive(L) - L - (drive(L_home) - L_home) over the stroke plus
     COMP_MARGIN, with as few entries as keep the interpolation within COMP_TOLERANCE (a linear correction:
     2); returns (tables, L_home (6,), drive(L_home) (6,)). ConfigurationError when 256 entries do not."""
     g = model.geometry
-    from hexapod_ros.core.model.kinematics import Kinematics
-
-    l_home = Kinematics(g).leg_lengths(model.home_position[None], model.home_rotation[None])[0]
+    l_home = model.home_lengths
     d_home = np.asarray(model.drive(l_home[None]))[0]
     c_home = d_home - l_home
     lo, hi = g.stroke_min - COMP_MARGIN, g.stroke_max + COMP_MARGIN
@@ -110,19 +116,19 @@ def compensation_tables(model: ControllerModel) -> tuple[list[CompensationTable]
     while True:
         nominal = lo[None, :] + (hi - lo)[None, :] * np.linspace(0.0, 1.0, k)[:, None]  # (k, 6)
         trim = np.asarray(model.drive(nominal)) - nominal - c_home
-        probe = lo[None, :] + (hi - lo)[None, :] * np.linspace(0.0, 1.0, 8 * (k - 1) + 1)[:, None]
-        exact = np.asarray(model.drive(probe)) - probe - c_home
-        err = max(float(np.max(np.abs(np.interp(probe[:, i], nominal[:, i], trim[:, i]) - exact[:, i])))
-                  for i in range(6))
         if not np.all(np.isfinite(trim)):
             raise ConfigurationError("the model's drive lengths are not finite over the stroke")
+        tables = [CompensationTable(nominal[:, i].copy(), trim[:, i].copy()) for i in range(6)]
+        probe = lo[None, :] + (hi - lo)[None, :] * np.linspace(0.0, 1.0, 8 * (k - 1) + 1)[:, None]
+        exact = np.asarray(model.drive(probe)) - probe - c_home
+        err = max(float(np.max(np.abs(t.at(probe[:, i]) - exact[:, i]))) for i, t in enumerate(tables))
         if err <= COMP_TOLERANCE:
             break
         if k >= MAX_COMP_ENTRIES:
             raise ConfigurationError(f"the actuator correction needs more than {MAX_COMP_ENTRIES} compensation entries "
                                      f"to stay within {COMP_TOLERANCE * 1e6:.3f} um (it is {err * 1e6:.3f} um)")
         k = min(2 * k - 1, MAX_COMP_ENTRIES)
-    return [CompensationTable(nominal[:, i].copy(), trim[:, i].copy()) for i in range(6)], l_home, d_home
+    return tables, l_home, d_home
 
 
 def _mm(v: float) -> str:
@@ -357,9 +363,6 @@ def controller_model_from_calibrated(cal: CalibratedModel, temperature_c: float 
                                      "section to apply it with")
         if not (np.isfinite(temperature_c) and -50.0 <= temperature_c <= 150.0):
             raise ConfigurationError(f"temperature_c must be in [-50, 150] deg C, got {temperature_c}")
-    from hexapod_ros.core.model.kinematics import Kinematics
-
-    kin = Kinematics(cal.geometry)
     actuators, thermal = cal.actuators, cal.thermal
 
     def drive(lengths: FloatArray) -> FloatArray:
@@ -367,17 +370,14 @@ def controller_model_from_calibrated(cal: CalibratedModel, temperature_c: float 
 
     what = "nominal geometry" if actuators.is_identity and thermal is None else "calibrated model"
     temp = "" if temperature_c is None else f", at {temperature_c:g} deg C"
-    return ControllerModel(cal.geometry, drive, kin.home_position.copy(), kin.home_rotation.copy(),
-                           f"{cal.geometry.name} ({what}{temp})")
+    p, r, lengths = _home(Kinematics(cal.geometry))
+    return ControllerModel(cal.geometry, drive, p, r, f"{cal.geometry.name} ({what}{temp})", lengths)
 
 
 def controller_model_from_as_built(cell: AsBuiltCell, temperature_c: float | None = None) -> ControllerModel:
     """An as-built cell as the controller's model (what a perfect calibration would give): its true joint
     centres, and drive(L) its actuators' commanded length for L (every error term, tabulated) at
     `temperature_c` (deg C; None: the cell's reference temperature)."""
-    from hexapod_ros.core.model.kinematics import Kinematics
-
-    kin = Kinematics(cell.true)
     errors, thermal = cell.actuator_errors, cell.thermal
     factor = 1.0 if thermal is None or temperature_c is None else 1.0 + thermal.expansion * (temperature_c - thermal.reference)
 
@@ -385,5 +385,5 @@ def controller_model_from_as_built(cell: AsBuiltCell, temperature_c: float | Non
         return errors.commanded_from_real(np.asarray(lengths) / factor)
 
     temp = "" if temperature_c is None else f", at {temperature_c:g} deg C"
-    return ControllerModel(cell.true, drive, kin.home_position.copy(), kin.home_rotation.copy(),
-                           f"{cell.true.name} (as-built cell{temp})")
+    p, r, lengths = _home(Kinematics(cell.true))
+    return ControllerModel(cell.true, drive, p, r, f"{cell.true.name} (as-built cell{temp})", lengths)
