@@ -8,8 +8,8 @@ For each driver (joint_driver_sim; joint_driver_linuxcnc on a LinuxCNC the cell 
            when LinuxCNC commanded it, from the stream's consumption), the largest trajectory tracking error,
            the goals' results;
   busy:    LinuxCNC only: the moving case again with one core kept 100 % busy by another process.
-CPU of LinuxCNC is every process of its session (rtapi_app with the servo thread, milltask, io,
-linuxcncsvr); the bridge is the joint_driver_linuxcnc process. Shares of one core (the machine has 2).
+CPU of LinuxCNC is every process of its run (rtapi_app with the servo thread, milltask, io,
+linuxcncsvr: LinuxCnc.processes()); the bridge is the joint_driver_linuxcnc process. Shares of one core (the machine has 2).
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ import json
 import multiprocessing
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import threading
@@ -49,17 +48,11 @@ def _spin() -> None:
 
 
 def _linuxcnc_pids(cell: Cell) -> dict[str, int]:
-    if cell.linuxcnc is None or cell.linuxcnc.proc is None:
+    """Every process of the cell's LinuxCNC run, rtapi_app (the servo thread) and linuxcncsvr included: they
+    detach from the launcher's session, so the session alone would miss them."""
+    if cell.linuxcnc is None:
         return {}
-    out = subprocess.run(["pgrep", "-s", str(cell.linuxcnc.proc.pid)], capture_output=True, text=True, check=False)
-    pids = {}
-    for pid in out.stdout.split():
-        try:
-            name = Path(f"/proc/{pid}/comm").read_text().strip()
-        except OSError:
-            continue
-        pids[f"linuxcnc:{name}:{pid}"] = int(pid)
-    return pids
+    return {f"linuxcnc:{name}:{pid}": pid for pid, name in cell.linuxcnc.processes().items()}
 
 
 def _summed(share: dict[str, float]) -> dict[str, float]:

@@ -276,9 +276,9 @@ def test_linear_path_executes_within_limits_and_tracks(client: Client, nominal_k
     assert res.error_code == ExecutePath.Result.SUCCESSFUL, res.error_string
     with client.lock:
         sps = list(client.setpoints)
-    assert len(sps) >= 0.9 * res.planned_duration / DT
+    assert len(sps) >= 0.9 * res.planned_duration / DT, (len(sps), res.planned_duration)
     runs = _contiguous(sps)
-    assert sum(len(r) for r in runs) >= 0.8 * len(sps)
+    assert sum(len(r) for r in runs) >= 0.8 * len(sps), ([len(r) for r in runs], len(sps))
     pos = np.array([s[2] for s in sps])
     legs = nominal_kin.leg_lengths(pos, np.array([s[3] for s in sps]))  # leg space through the nominal IK
     for idx in runs:
@@ -286,24 +286,25 @@ def test_linear_path_executes_within_limits_and_tracks(client: Client, nominal_k
         v = np.linalg.norm(np.diff(run, axis=0), axis=1) / DT
         a = np.linalg.norm(np.diff(run, 2, axis=0), axis=1) / DT**2
         j = np.linalg.norm(np.diff(run, 3, axis=0), axis=1) / DT**3
-        assert v.max() <= LIMITS["linear_velocity"] * 1.02
-        assert a.max() <= LIMITS["linear_acceleration"] * 1.02
-        assert j.max() <= LIMITS["linear_jerk"] * 1.02
-        assert np.abs(np.diff(lr, axis=0)).max() / DT <= LIMITS["leg_velocity"] * 1.02
+        assert v.max() <= LIMITS["linear_velocity"] * 1.02, v.max()
+        assert a.max() <= LIMITS["linear_acceleration"] * 1.02, a.max()
+        assert j.max() <= LIMITS["linear_jerk"] * 1.02, j.max()
+        assert np.abs(np.diff(lr, axis=0)).max() / DT <= LIMITS["leg_velocity"] * 1.02, np.abs(np.diff(lr, axis=0)).max()
         assert np.abs(np.diff(lr, 2, axis=0)).max() / DT**2 <= LIMITS["leg_acceleration"] * 1.02
     # the end: the commanded pose, tracked
-    assert np.linalg.norm(sps[-1][2] - target) < 1e-6
+    assert np.linalg.norm(sps[-1][2] - target) < 1e-6, sps[-1][2] - target
     assert res.max_tracking_error < 0.2e-3, res.max_tracking_error
-    assert res.final_leg_error < 0.1e-3
-    assert feedback and feedback[-1].progress > 0.8 and feedback[-1].planned_duration == pytest.approx(res.planned_duration)
+    assert res.final_leg_error < 0.1e-3, res.final_leg_error
+    assert feedback and feedback[-1].progress > 0.8, [f.progress for f in feedback[-3:]]
+    assert feedback[-1].planned_duration == pytest.approx(res.planned_duration)
     # the pose the controller believes (FK of measured legs on the nominal model) is the commanded one ...
     fin = np.array([res.final_pose.position.x, res.final_pose.position.y, res.final_pose.position.z])
-    assert np.linalg.norm(fin - target) < 0.05e-3
+    assert np.linalg.norm(fin - target) < 0.05e-3, fin - target
     # ... but the real machine (as built) is elsewhere, by millimetres, as the paper measured
     assert wait_for(lambda: "truth" in client.latest and client.latest["truth"].valid, 5.0)
     t = client.latest["truth"].platform_pose.position
     true_p = np.array([t.x, t.y, t.z])
-    assert 0.3e-3 < np.linalg.norm(true_p - target) < 10e-3
+    assert 0.3e-3 < np.linalg.norm(true_p - target) < 10e-3, true_p - target
 
 
 def test_ground_truth_differs_from_the_encoders_by_the_actuator_errors(client: Client) -> None:
@@ -885,6 +886,62 @@ def test_linuxcnc_own_faults_reach_the_driver_named_and_enable_clears_them(cell:
     r = client.call(client.trigger["enable"], Trigger.Request())
     assert r.success, r.message
     assert wait_for(lambda: client.latest["driver"].state_name == "ENABLED" and not client.latest["driver"].fault, 5.0)
+
+
+def test_linuxcnc_servo_thread_stalls_mid_motion_leave_the_trajectory_smooth_and_timed(
+        cell: Cell, client: Client, nominal_kin: Kinematics) -> None:
+    """On a kernel without PREEMPT_RT LinuxCNC's servo thread is sometimes descheduled for milliseconds, then
+    runs the late periods back to back. Here it is stopped for 6 ms (SIGSTOP to rtapi_app) every 0.12 s of a
+    trajectory: the legs still track every sample within the contract's 20 µm (a driver clock that jumped with
+    the stall would skip the trajectory by it: up to 0.28 mm at this speed), the trajectory ends where it
+    should, and the driver's diagnostics count the late readings of LinuxCNC's clock (the stalls were seen)."""
+    if cell.controller != "linuxcnc":
+        pytest.skip("LinuxCNC's servo thread (the simulated driver has its own servo loop)")
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    lc = cell.linuxcnc
+    assert lc is not None and lc.proc is not None
+    servo = lc.servo_pid()
+    diag: list[Any] = []
+    sub = client.node.create_subscription(DiagnosticArray, "/diagnostics", diag.append, 10)
+    assert sub is not None  # kept: see the test above
+
+    def late_readings() -> int:
+        for a in reversed(list(diag)):
+            for st in a.status:
+                for kv in st.values:
+                    if st.name == "hexapod/joint_driver_linuxcnc" and kv.key == "linuxcnc_late_clock_readings":
+                        return int(kv.value)
+        return -1
+
+    _ready(client)
+    assert wait_for(lambda: late_readings() >= 0, 5.0)
+    late0 = late_readings()
+    pub = _publisher(client)
+    segs, pos = _z_move(client, nominal_kin, 9104, rise=0.03, duration=1.2)
+    for m in segs:
+        pub.publish(m)
+    assert wait_for(lambda: client.latest["driver"].trajectory_id == 9104 and client.latest["driver"].moving, 5.0)
+    stalls = 0
+    while client.latest["driver"].moving and stalls < 12:
+        os.kill(servo, signal.SIGSTOP)
+        time.sleep(0.006)
+        os.kill(servo, signal.SIGCONT)
+        stalls += 1
+        time.sleep(0.12)
+    assert stalls >= 4, f"only {stalls} stalls in the motion"
+    assert wait_for(lambda: client.latest["driver"].trajectory_id == 9104
+                    and client.latest["driver"].trajectory_state == 3, 10.0)
+    d = client.latest["driver"]
+    assert d.state_name == "ENABLED", d.fault
+    assert d.trajectory_max_tracking_error < 0.02e-3, f"{d.trajectory_max_tracking_error * 1e6:.1f} µm"
+    _, r0 = _current_pose(client, nominal_kin)
+    legs_end = nominal_kin.leg_lengths(pos[-1][None], r0[None])[0]
+    assert np.abs(np.array(d.position) - legs_end).max() < 5e-6
+    assert wait_for(lambda: late_readings() > late0, 5.0), f"{stalls} stalls, no late reading counted"
+    print(f"{stalls} stalls of 6 ms: largest tracking error {d.trajectory_max_tracking_error * 1e6:.2f} µm, "
+          f"{late_readings() - late0} late readings of LinuxCNC's clock")
+    client.node.destroy_publisher(pub)
 
 
 def test_killing_the_planner_mid_motion_stops_the_driver_when_its_queue_runs_dry(

@@ -30,6 +30,7 @@ from hexapod_ros.core.errors import HexapodError
 #: the machine-wide lock this module holds while its LinuxCNC runs (LinuxCNC's own is /tmp/linuxcnc.lock)
 LOCK_FILE = Path("/tmp/hexapod_ros_linuxcnc.lock")
 LINUXCNC_LOCK = Path("/tmp/linuxcnc.lock")
+RUN_MARK = "HEXAPOD_ROS_LINUXCNC_RUN"  # in the environment of every process of one run (LinuxCnc.processes)
 
 
 class LinuxCncError(HexapodError):
@@ -130,6 +131,9 @@ class LinuxCnc:
 
     def _environment(self) -> dict[str, str]:
         env = dict(os.environ)
+        # every process of this run inherits the mark: rtapi_app (the servo thread) and linuxcncsvr detach into
+        # sessions of their own, so the launcher's session does not name them all (processes())
+        env[RUN_MARK] = f"{os.getpid()}-{time.monotonic_ns()}"
         if not self.keep_display:  # a configuration without a screen; and the script asks no Tk question
             env.pop("DISPLAY", None)
         if os.geteuid() == 0:
@@ -216,6 +220,12 @@ class LinuxCnc:
                 time.sleep(0.05)
             if _session_alive(proc.pid):
                 subprocess.run(["pkill", "-KILL", "-s", str(proc.pid)], capture_output=True, check=False)
+            # the servers in sessions of their own (rtapi_app, linuxcncsvr) end with the script's clean-up too
+            while self.processes() and time.monotonic() < end:
+                time.sleep(0.05)
+            for pid in self.processes():
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
         if self._log is not None:
             self._log.close()
             self._log = None
@@ -223,6 +233,32 @@ class LinuxCnc:
             shutil.rmtree(self._fifo_dir, ignore_errors=True)
             self._fifo_dir = None
         self._release_lock()
+
+    def processes(self) -> dict[int, str]:
+        """Every process of this run, pid -> name: the launcher's session (milltask, io, the display) and the
+        servers that detach from it (rtapi_app with the servo thread, linuxcncsvr), found by the run's mark in
+        their environment. Empty when not running."""
+        mark = self.env.get(RUN_MARK, "")
+        if not mark:
+            return {}
+        want = f"{RUN_MARK}={mark}".encode()
+        found: dict[int, str] = {}
+        for entry in Path("/proc").iterdir():
+            if not entry.name.isdigit():
+                continue
+            try:
+                if want in (entry / "environ").read_bytes().split(b"\0"):
+                    found[int(entry.name)] = (entry / "comm").read_text().strip()
+            except OSError:  # gone meanwhile, or not ours to read
+                continue
+        return found
+
+    def servo_pid(self) -> int:
+        """The process running LinuxCNC's servo thread (rtapi_app); LinuxCncError when it is not running."""
+        pids = [pid for pid, name in self.processes().items() if name == "rtapi_app"]
+        if len(pids) != 1:
+            raise LinuxCncError(f"rtapi_app of this LinuxCNC run: found {len(pids)} processes")
+        return pids[0]
 
     def log_tail(self, n: int = 15) -> str:
         path = self.log_dir / "linuxcnc.log"

@@ -28,7 +28,6 @@ from __future__ import annotations
 import re
 import threading
 import time
-from collections import deque
 from typing import Any
 
 import numpy as np
@@ -38,6 +37,7 @@ from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import Trigger
 
 from hexapod_ros.core.controller.linuxcnc_driver_config import STREAM_DELAY_PERIODS, follower_lead
+from hexapod_ros.core.controller.servo_clock import ServoClock
 from hexapod_ros.core.controller.stream_follower import CommandFollower
 from hexapod_ros.core.errors import ConfigurationError, HexapodError
 from hexapod_ros.core.model.as_built import load_as_built
@@ -50,6 +50,8 @@ from hexapod_ros.nodes.joint_driver_sim import JointDriverSim
 from hexapod_ros.resources import config_dir
 
 SERVO_PERIOD = 1e-3  # s: the driver configuration's SERVO_PERIOD
+TRACKING_WARN = 10e-6  # m: a tracking error worth a line in the log (the contract's bound is 20 µm)
+LATE_PERSIST = 20  # readings (100 ms at the default bridge_period) an offset of LinuxCNC's clock must persist
 
 
 def leg_names_in(message: str) -> str:
@@ -77,10 +79,8 @@ class JointDriverLinuxCnc(JointDriverSim):
         self._base = np.zeros(6)
         self._count_base = np.zeros(6, dtype=np.int64)
         self._machine_on = False
-        self._anchor: float | None = None
+        self._servo_clock = ServoClock(SERVO_PERIOD, persist=LATE_PERSIST)  # LinuxCNC's servo clock, as the stream shows it
         self._ring = np.zeros((1, 6))
-        self._timing: deque[float] = deque(maxlen=2000)  # s: a sample's time minus when LinuxCNC commands it
-        self._resyncs = 0
         self._underruns_seen = 0
         self._last_fb = np.zeros(6)
         self._last_fb_t = 0.0
@@ -192,7 +192,7 @@ class JointDriverLinuxCnc(JointDriverSim):
             self._base, self._count_base = base, counts
             self._follower(drv).place(base)
             self._ring[:] = base
-            self._anchor = None
+            self._servo_clock.reset()
             self._underruns_seen = link.underruns()
             self._first_index = link.written
             resp.success, resp.message = drv.enable()
@@ -295,13 +295,7 @@ class JointDriverLinuxCnc(JointDriverSim):
         # middle of it is taken); LinuxCNC commands it STREAM_DELAY_PERIODS later. A reading the bridge was
         # descheduled across (another thread had the GIL) says nothing about LinuxCNC's clock: skipped
         estimate = t + (STREAM_DELAY_PERIODS - 0.5) * SERVO_PERIOD - (consumed - 1) * SERVO_PERIOD
-        if self._anchor is None or abs(estimate - self._anchor) > 3 * SERVO_PERIOD:
-            if self._anchor is not None:
-                self._resyncs += 1
-            self._anchor = estimate
-        elif t1 - t0 < 2e-4:
-            self._anchor += 0.02 * (estimate - self._anchor)
-            self._timing.append(estimate - self._anchor)
+        anchor = self._servo_clock.reading(estimate, t1 - t0 < 2e-4, self._at_rest(drv))
         under = link.underruns()
         if under > self._underruns_seen:
             missed = under - self._underruns_seen
@@ -315,7 +309,7 @@ class JointDriverLinuxCnc(JointDriverSim):
         if n <= 0:
             return 0
         first = link.written
-        times = self._anchor + SERVO_PERIOD * np.arange(first, first + n, dtype=np.float64)
+        times = anchor + SERVO_PERIOD * np.arange(first, first + n, dtype=np.float64)
         if times[0] <= drv.time:  # the clock never runs back (a re-estimate within the smoothing)
             times = drv.time + SERVO_PERIOD * np.arange(1, n + 1, dtype=np.float64)
         drv.step_many(times)
@@ -333,10 +327,21 @@ class JointDriverLinuxCnc(JointDriverSim):
         e = max(float(np.max(np.abs(err))), cmd_err[0])
         if e > drv.max_tracking_error:
             drv.max_tracking_error, drv.max_tracking_error_time = e, t
+        if e > TRACKING_WARN:  # what the stream and the clock did when it happened, for the cell's log
+            clock = self._servo_clock
+            self.get_logger().warn(
+                f"tracking error {e * 1e6:.1f} µm (sample {first - 1}, stream depth {depth}, late clock readings "
+                f"{clock.late_readings}, re-anchorings {clock.reanchorings}, underruns {under})",
+                throttle_duration_sec=1.0)
         if drv.queue.active:
             drv.queue.track(e)
         self._last_fb, self._last_fb_t = fb, t
         return wrote
+
+    @staticmethod
+    def _at_rest(drv: SimulatedDriver) -> bool:
+        """No leg moves and none is about to: no trajectory queued or running, no homing or stop under way."""
+        return not (drv.moving or drv.queue.active or drv.state in (DriveState.HOMING, DriveState.STOPPING))
 
     @staticmethod
     def _follower(drv: SimulatedDriver) -> CommandFollower:
@@ -415,7 +420,7 @@ class JointDriverLinuxCnc(JointDriverSim):
 
     def servo_statistics(self) -> tuple[float, float, float]:
         """(LinuxCNC's servo rate Hz as the stream saw it, p99 |sample time - when commanded| s, max)."""
-        tim = np.abs(np.array(self._timing))
+        tim = np.abs(np.array(self._servo_clock.timing))
         per = np.array(self._periods)
         if tim.size < 10 or per.shape[0] < 10:
             return 0.0, 0.0, 0.0
@@ -435,7 +440,9 @@ class JointDriverLinuxCnc(JointDriverSim):
             except Exception:  # a configuration without timedelta (written by an older version): nothing to add
                 return []
         return [("linuxcnc_servo_period_min_ms", f"{lo * 1e3:.3f}"), ("linuxcnc_servo_period_max_ms", f"{hi * 1e3:.3f}"),
-                ("linuxcnc_servo_jitter_ms", f"{jitter * 1e3:.3f}")]
+                ("linuxcnc_servo_jitter_ms", f"{jitter * 1e3:.3f}"),
+                ("linuxcnc_late_clock_readings", str(self._servo_clock.late_readings)),
+                ("linuxcnc_clock_reanchorings", str(self._servo_clock.reanchorings))]
 
 
 def main(args: list[str] | None = None) -> int:
