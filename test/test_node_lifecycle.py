@@ -169,3 +169,26 @@ def test_the_driver_takes_new_gains_and_limits_at_rest_and_refuses_them_while_mo
         assert wait_for(lambda: set_param("actuator.velocity_bandwidth", 40.0).successful, 10.0)  # at rest again
         for c in (setp, getp, *trig.values()):
             node.destroy_client(c)
+
+
+def test_ctrl_c_while_a_node_is_being_built_is_a_clean_exit(tmp_path: Path) -> None:
+    """`hexapod cell` stopped while a slow node is still in its constructor or configure (seen once under the
+    whole suite's load: workspace_guard exited 1 with a KeyboardInterrupt traceback): the node says so and
+    exits 0. The real signal, into run_node's real start-up, with a factory that takes its time."""
+    import signal
+    import subprocess
+    import sys
+
+    from conftest import node_env
+
+    script = ("import time\nfrom hexapod_ros.nodes.common import run_node\n"
+              "def build():\n    print('building', flush=True)\n    time.sleep(60)\n"
+              "raise SystemExit(run_node(build, 'probe_node'))\n")
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=node_env(), cwd=tmp_path)
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "building"
+    proc.send_signal(signal.SIGINT)
+    _out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    assert "probe_node: interrupted while starting" in err and "Traceback" not in err, err

@@ -375,21 +375,25 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
 
     startup_done()
     rclpy.init(args=args)
+    node = None
     try:
         node = factory()
-    except HexapodError as exc:
-        print(f"{name}: {exc}", file=sys.stderr)
-        if rclpy.utilities.ok():
-            rclpy.shutdown()
-        return 2
-    try:
         main_executor = (executor or make_executor)()
         sides = [(n, make_executor()) for n in (side_nodes(node) if side_nodes else [])]
-    except ConfigurationError as exc:
+    except HexapodError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
-        node.destroy_node()
-        rclpy.shutdown()
+        _abandon_start(node)
         return 2
+    except (KeyboardInterrupt, ExternalShutdownException, SystemError) as exc:
+        # Ctrl-C while the node is still being built or configured (`hexapod cell` stopped while a slow node
+        # was starting): nothing has been commanded yet, a clean exit (inside a numba kernel it comes out as a
+        # SystemError caused by the KeyboardInterrupt; any other SystemError is a bug)
+        if isinstance(exc, SystemError) and not _caused_by_interrupt(exc):
+            raise
+        print(f"{name}: interrupted while starting: stopped", file=sys.stderr)
+        exit_after_grace(name, grace)
+        _abandon_start(node)
+        return 0
     main_executor.add_node(node)
     threads = []
     for side, ex in sides:
@@ -425,6 +429,20 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
             side.destroy_node()
         node.destroy_node()
     return 0
+
+
+def _abandon_start(node: Any) -> None:
+    """Undo a start-up that did not reach spinning: the node (if built) destroyed, rclpy shut down."""
+    import rclpy
+    import rclpy.utilities
+
+    if node is not None:
+        try:
+            node.destroy_node()
+        except Exception as exc:  # the process ends next: say what did not close, never a traceback
+            print(f"{node.get_name()}: clean-up after an unfinished start: {exc}", file=sys.stderr)
+    if rclpy.utilities.ok():
+        rclpy.shutdown()
 
 
 def _spin_quietly(executor: Any) -> None:
