@@ -58,7 +58,9 @@ class Oracle:
             self.axis_p.append(r0.T @ u)
         self.scale = kin.length_scale  # the rule's normalising length (platform radius), a constant of the rule
 
-    def values(self, p: np.ndarray, r: np.ndarray) -> dict[str, float]:
+    def values(self, p: np.ndarray, r: np.ndarray, only: str | None = None) -> dict[str, float]:
+        """Every tier's value of the pose and whether it is in the stroke; `only`: that tier alone (and
+        in_stroke), the others skipped (the clearance's 15 segment distances are most of the cost)."""
         legs, units, tops = [], [], []
         for i in range(6):
             top = p + r @ self.b[i]
@@ -67,17 +69,22 @@ class Oracle:
             legs.append(n)
             units.append(leg / n)
             tops.append(top)
-        ang_b = max(math.acos(max(-1.0, min(1.0, float(units[i] @ self.axis_b[i])))) for i in range(6))
-        ang_p = max(math.acos(max(-1.0, min(1.0, float(units[i] @ (r @ self.axis_p[i]))))) for i in range(6))
-        clear = min(segment_distance(self.a[i], tops[i], self.a[j], tops[j]) for i in range(6) for j in range(i + 1, 6))
-        jac = np.zeros((6, 6))
-        for i in range(6):
-            jac[i, :3] = units[i]
-            jac[i, 3:] = np.cross(r @ self.b[i], units[i]) / self.scale
-        smin = float(np.linalg.svd(jac, compute_uv=False)[-1])
-        in_stroke = all(self.stroke[0][i] <= legs[i] <= self.stroke[1][i] for i in range(6))
-        return {"base_angle": ang_b, "platform_angle": ang_p, "clearance": clear, "sigma_min": smin,
-                "in_stroke": float(in_stroke)}
+        out = {"in_stroke": float(all(self.stroke[0][i] <= legs[i] <= self.stroke[1][i] for i in range(6)))}
+        if only in (None, "base_angle"):
+            out["base_angle"] = max(math.acos(max(-1.0, min(1.0, float(units[i] @ self.axis_b[i])))) for i in range(6))
+        if only in (None, "platform_angle"):
+            out["platform_angle"] = max(math.acos(max(-1.0, min(1.0, float(units[i] @ (r @ self.axis_p[i])))))
+                                        for i in range(6))
+        if only in (None, "clearance"):
+            out["clearance"] = min(segment_distance(self.a[i], tops[i], self.a[j], tops[j])
+                                   for i in range(6) for j in range(i + 1, 6))
+        if only in (None, "sigma_min"):
+            jac = np.zeros((6, 6))
+            for i in range(6):
+                jac[i, :3] = units[i]
+                jac[i, 3:] = np.cross(r @ self.b[i], units[i]) / self.scale
+            out["sigma_min"] = float(np.linalg.svd(jac, compute_uv=False)[-1])
+        return out
 
 
 def violates(tier: str, value: float, limit: float) -> bool:
@@ -107,33 +114,33 @@ def pose_between(u: float, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray
 
 
 def boundary_pairs(oracle: Oracle, tier: str, limit: float, poses: list[tuple[np.ndarray, np.ndarray]],
-                   n: int, tol: float) -> list[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]]:
+                   n: int, tol: float, vals: list[dict[str, float]] | None = None
+                   ) -> list[tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]]:
     """Up to n (just inside, just outside) pose pairs of the tier's threshold, bisected until the
-    tier's value is within `tol` of the limit on each side; every pose within the stroke."""
-    vals = [oracle.values(p, r) for p, r in poses]
+    tier's value is within `tol` of the limit on each side; every pose within the stroke. `vals`: the
+    poses' oracle values when the caller has them already."""
+    if vals is None:
+        vals = [oracle.values(p, r, tier) for p, r in poses]
     good = [k for k, v in enumerate(vals) if v["in_stroke"] and not violates(tier, v[tier], limit)]
     bad = [k for k, v in enumerate(vals) if v["in_stroke"] and violates(tier, v[tier], limit)]
     out = []
     for gk, bk in zip(good, bad, strict=False):
         lo, hi = 0.0, 1.0  # lo inside, hi outside
-        def f(u: float, gk: int = gk, bk: int = bk) -> dict[str, Any]:
-            return oracle.values(*pose_between(u, poses[gk], poses[bk]))
-
+        vin, vout = vals[gk][tier], vals[bk][tier]
         ok = True
         for _ in range(60):
             mid = 0.5 * (lo + hi)
-            v = f(mid)
+            v = oracle.values(*pose_between(mid, poses[gk], poses[bk]), tier)
             if not v["in_stroke"]:
                 ok = False
                 break
             if violates(tier, v[tier], limit):
-                hi = mid
+                hi, vout = mid, v[tier]
             else:
-                lo = mid
-            vin, vout = f(lo)[tier], f(hi)[tier]
+                lo, vin = mid, v[tier]
             if abs(vin - limit) < tol and abs(vout - limit) < tol:
                 break
-        if ok and f(lo)["in_stroke"] and f(hi)["in_stroke"]:
+        if ok:  # lo and hi are poses the bisection evaluated within the stroke (or the two ends, both inside)
             out.append((pose_between(lo, poses[gk], poses[bk]), pose_between(hi, poses[gk], poses[bk])))
         if len(out) >= n:
             break
@@ -164,13 +171,13 @@ def threshold_case(kin: Kinematics, tier: str, seed: int, n_poses: int = 3000, n
         kin = crossing_legs_kinematics(kin.geometry)
     oracle = Oracle(kin)
     poses = random_poses(kin, n_poses, np.random.default_rng(seed))
-    vals = [oracle.values(p, r) for p, r in poses]
+    vals = [oracle.values(p, r, tier) for p, r in poses]
     inside = [k for k, v in enumerate(vals) if v["in_stroke"]]
     v_sorted = np.sort([vals[k][tier] for k in inside])
     m = len(v_sorted) // 2
     gaps = [j for j in range(len(v_sorted) - 1) if v_sorted[j + 1] - v_sorted[j] > 1e-6]
     j = min(gaps, key=lambda j: abs(j - m))
     limit = float(0.5 * (v_sorted[j] + v_sorted[j + 1]))
-    pairs = boundary_pairs(oracle, tier, limit, [poses[k] for k in inside], n_pairs, 1e-9)
+    pairs = boundary_pairs(oracle, tier, limit, [poses[k] for k in inside], n_pairs, 1e-9, [vals[k] for k in inside])
     return {"kin": kin, "oracle": oracle, "limit": limit, "poses": [poses[k] for k in inside],
             "values": [vals[k][tier] for k in inside], "pairs": pairs}

@@ -464,15 +464,23 @@ def test_off_loopback_every_command_needs_the_token(console_cell: tuple[Cell, st
     given.write_text(token + "\n")
     given.chmod(0o600)
     procs = []
+    # a token as a parameter is refused (a parameter is readable by any node on the domain): started now, judged last
+    bad = subprocess.Popen([str(VENV_BIN / "operator_console"), "--ros-args", "-r", "__node:=operator_console_bad",
+                            "-p", "host:=0.0.0.0", "-p", f"port:={_free_port()}", "-p", f"token:={token}"],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                           env=node_env(ROS_HOME=str(ros_home)))
     try:
+        started = []
         for name, extra in (("operator_console_remote", ["-p", f"token_file:={given}"]),
-                            ("operator_console_drawn", [])):
+                            ("operator_console_drawn", [])):  # both start at once: their start-ups overlap
             log = tmp_path / f"{name}.log"
             proc = subprocess.Popen([str(VENV_BIN / "operator_console"), "--ros-args", "-r", f"__node:={name}",
                                      "-p", "host:=0.0.0.0", "-p", "port:=0", *extra],  # any free port: no race
                                     stdout=open(log, "wb"), stderr=subprocess.STDOUT,
                                     env=node_env(ROS_HOME=str(ros_home)))
             procs.append(proc)
+            started.append((name, log, proc))
+        for name, log, proc in started:
             assert wait_for(lambda log=log, proc=proc: "serving on" in log.read_text() or proc.poll() is not None,
                             60.0), log.read_text()
             m = re.search(r"serving on http://[^:]+:(\d+)/", log.read_text())
@@ -495,12 +503,12 @@ def test_off_loopback_every_command_needs_the_token(console_cell: tuple[Cell, st
             # its own lines have reached /rosout (a reader sees them after discovery), none with the token
             assert wait_for(lambda name=name: any(line.startswith(f"{name}:") for line in rosout), 15.0), rosout[-5:]
             assert not any(tok in line for line in rosout), name
-        # a token as a parameter is refused: a parameter is readable by any node on the domain
-        bad = subprocess.run([str(VENV_BIN / "operator_console"), "--ros-args", "-r", "__node:=operator_console_bad",
-                              "-p", "host:=0.0.0.0", "-p", f"port:={_free_port()}", "-p", f"token:={token}"],
-                             capture_output=True, text=True, timeout=60, env=node_env(ROS_HOME=str(ros_home)))
-        assert bad.returncode != 0 and "token_file" in bad.stdout + bad.stderr
+        bad_out, _ = bad.communicate(timeout=60)
+        assert bad.returncode != 0 and "token_file" in bad_out, bad_out
     finally:
+        if bad.poll() is None:
+            bad.kill()
+            bad.communicate()
         client.node.destroy_subscription(sub)
         for proc in procs:
             proc.send_signal(2)

@@ -314,7 +314,7 @@ def test_continuous_mode_samples_the_true_pose_at_its_rate_with_the_trackers_clo
 def test_an_import_waits_for_a_slow_subscriber_as_long_as_it_makes_progress(tmp_path: Path, rclpy_node: Any
                                                                            ) -> None:
     """Issue 25 §5: a reliable subscriber that keeps every sample (KEEP_ALL) and sleeps 1 ms per message
-    takes about 16 s for 8000 points, far more than import_ack_timeout (2 s here), and carries a backlog from
+    takes about 8 s for 4000 points, far more than import_ack_timeout (1 s here), and carries a backlog from
     block to block: the import waits as long as the subscriber keeps up import_min_rate (200 points/s)
     since the start and finishes, reporting as many sent as acknowledged, and the subscriber has them all."""
     import threading
@@ -327,10 +327,10 @@ def test_an_import_waits_for_a_slow_subscriber_as_long_as_it_makes_progress(tmp_
 
     from hexapod_ros.nodes.common import service_qos
 
-    n_rows = 8000
+    n_rows = 4000
     f = tmp_path / "slow.csv"
     f.write_text("# units: mm\n" + "".join(f"p{k:06d} {k * 1e-3:.3f} 1 2\n" for k in range(n_rows)))
-    proc = _ingester(tmp_path, "slow", "source:=file", "import_ack_timeout:=2.0", "import_block:=2000",
+    proc = _ingester(tmp_path, "slow", "source:=file", "import_ack_timeout:=1.0", "import_block:=1000",
                      "import_min_rate:=200.0")
     node = rclpy.create_node(f"slow_import_client_{time.monotonic_ns()}")
     ex = SingleThreadedExecutor()
@@ -371,7 +371,7 @@ def test_an_import_waits_for_a_slow_subscriber_as_long_as_it_makes_progress(tmp_
         assert resp.success and resp.imported == resp.sent == n_rows, resp.message
         assert wait_for(lambda: got[0] >= n_rows, 60.0), got[0]
         assert got[0] == n_rows
-        print(f"slow subscriber: {n_rows} points in {took:.1f} s (import_ack_timeout 2 s, 2000-point blocks)")
+        print(f"slow subscriber: {n_rows} points in {took:.1f} s (import_ack_timeout 1 s, 1000-point blocks)")
     finally:
         stop.set()
         node.destroy_node()
