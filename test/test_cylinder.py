@@ -47,7 +47,8 @@ def _worst_margin(kin: Kinematics, points: np.ndarray, rotations: np.ndarray) ->
     worst = np.inf
     for k in range(0, len(rotations), 64):
         rb = np.einsum("kij,lj->kli", rotations[k:k + 64], g.platform_joints) - g.base_joints  # (K, 6, 3)
-        legs = np.linalg.norm(points[None, :, None, :] + rb[:, None, :, :], axis=3)  # (K, N, 6)
+        v = points[None, :, None, :] + rb[:, None, :, :]  # (K, N, 6, 3)
+        legs = np.sqrt(np.einsum("knli,knli->knl", v, v))  # (K, N, 6)
         worst = min(worst, float(np.min(np.minimum(legs - g.stroke_min, g.stroke_max - legs))))
     return worst
 
@@ -67,10 +68,20 @@ def _cylinder_points(centre: np.ndarray, r: float, z0: float, z1: float, n_rim: 
     return np.concatenate(pts)
 
 
+_MAXIMAL: dict[float, CertifiedCylinder] = {}
+
+
+def _maximal(kin: Kinematics, theta: float) -> CertifiedCylinder:
+    """maximal_cylinder of the nominal geometry, computed once per tilt for the module (seconds each)."""
+    if theta not in _MAXIMAL:
+        _MAXIMAL[theta] = maximal_cylinder(kin.geometry, theta)
+    return _MAXIMAL[theta]
+
+
 @pytest.fixture(scope="module", params=TILTS, ids=lambda t: f"tilt{t:g}")
 def optimum(request: pytest.FixtureRequest, kin: Kinematics) -> tuple[float, CertifiedCylinder]:
     theta = math.radians(request.param)
-    return theta, maximal_cylinder(kin.geometry, theta)
+    return theta, _maximal(kin, theta)
 
 
 def test_the_cylinder_is_inside_and_one_percent_more_is_not(optimum: tuple[float, CertifiedCylinder],
@@ -120,7 +131,7 @@ def _brute_height(kin: Kinematics, axis: np.ndarray, r: float, rots: np.ndarray,
 
 def test_no_cylinder_a_brute_force_finds_beats_the_bound(kin: Kinematics) -> None:
     theta = math.radians(10.0)
-    cyl = maximal_cylinder(kin.geometry, theta)
+    cyl = _maximal(kin, theta)
     rots = _cone(theta, n_azimuth=180, n_tilt=1)
     best = 0.0
     for x, y in ((0.0, 0.0), (0.01, 0.0), (-0.005, 0.008)):
@@ -132,7 +143,7 @@ def test_no_cylinder_a_brute_force_finds_beats_the_bound(kin: Kinematics) -> Non
 
 def test_tallest_and_widest_agree_with_the_maximal_cylinder(kin: Kinematics) -> None:
     theta = math.radians(10.0)
-    cyl = maximal_cylinder(kin.geometry, theta)
+    cyl = _maximal(kin, theta)
     tall = tallest_cylinder(kin.geometry, theta, cyl.radius)
     assert cyl.height - 1e-4 <= tall.height <= tall.height_upper
     assert tall.height_upper <= cyl.volume_upper / (np.pi * cyl.radius**2) * 1.001

@@ -36,8 +36,10 @@ def brute_inside(geom: HexapodGeometry, pts: np.ndarray, rots: np.ndarray) -> np
     ok = pts[:, 2] > 0
     for r in rots:
         for i in range(6):
-            d = np.linalg.norm(pts + r @ geom.platform_joints[i] - geom.base_joints[i], axis=1)
-            ok &= (d >= geom.stroke_min[i]) & (d <= geom.stroke_max[i])
+            idx = np.flatnonzero(ok)  # a point already out stays out: only the others are tested again
+            leg = pts[idx] + (r @ geom.platform_joints[i] - geom.base_joints[i])
+            d = np.sqrt(np.einsum("ij,ij->i", leg, leg))
+            ok[idx] = (d >= geom.stroke_min[i]) & (d <= geom.stroke_max[i])
     return ok
 
 
@@ -119,8 +121,14 @@ def test_tilt_shrinks_the_workspace(nominal: HexapodGeometry, ws) -> None:  # ty
     assert level.volume_bounds[0] > ws.volume_bounds[1]
 
 
-def test_inscribed_sphere_is_inside_and_maximal(nominal: HexapodGeometry, ws) -> None:  # type: ignore[no-untyped-def]
-    sp = inscribed_sphere(nominal, TILT, ws)
+@pytest.fixture(scope="module")
+def sphere(nominal: HexapodGeometry, ws):  # type: ignore[no-untyped-def]
+    """The inscribed sphere of the module's workspace (seconds to compute: once for the tests that judge it)."""
+    return inscribed_sphere(nominal, TILT, ws)
+
+
+def test_inscribed_sphere_is_inside_and_maximal(nominal: HexapodGeometry, sphere) -> None:  # type: ignore[no-untyped-def]
+    sp = sphere
     assert sp.radius > 0.1 and sp.radius_upper - sp.radius < 1e-4  # radius known to 0.1 mm
     rng = np.random.default_rng(5)
     d = rng.normal(size=(3000, 3))
@@ -132,11 +140,11 @@ def test_inscribed_sphere_is_inside_and_maximal(nominal: HexapodGeometry, ws) ->
     assert not brute_inside(nominal, pts, cone.rotations).all()
 
 
-def test_no_ball_a_brute_force_finds_beats_the_sphere_bound(nominal: HexapodGeometry, ws) -> None:  # type: ignore[no-untyped-def]
+def test_no_ball_a_brute_force_finds_beats_the_sphere_bound(nominal: HexapodGeometry, sphere) -> None:  # type: ignore[no-untyped-def]
     """radius_bound holds for every ball in the workspace: the largest ball a grid search finds (r* by
     a plain min over legs and 360 orientations, every centre of a 5 mm grid around the optimum and a
     60 mm one over the level workspace) is no larger; and the bound is within 0.5 mm of the radius."""
-    sp = inscribed_sphere(nominal, TILT, ws)
+    sp = sphere
     assert sp.radius <= sp.radius_upper <= sp.radius_bound <= sp.radius + 5e-4
     cone = make_tilt_cone(nominal.platform_joints, TILT, 180, 1).rotations
     lo, hi = level_box(nominal)
@@ -150,7 +158,8 @@ def test_no_ball_a_brute_force_finds_beats_the_sphere_bound(nominal: HexapodGeom
         m = np.full(len(pts), np.inf)
         for r in cone:
             c = nominal.base_joints - nominal.platform_joints @ r.T
-            d = np.linalg.norm(pts[:, None, :] - c[None], axis=2)
+            v = pts[:, None, :] - c[None]
+            d = np.sqrt(np.einsum("nli,nli->nl", v, v))
             m = np.minimum(m, np.minimum(d - nominal.stroke_min, nominal.stroke_max - d).min(axis=1))
         best = max(best, float(m.max()))
     assert sp.radius - 1e-3 < best <= sp.radius_bound, (best, sp.radius, sp.radius_bound)
