@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 import time
@@ -272,19 +273,67 @@ def test_the_committed_sample_bag_reads_with_both_readers() -> None:
     assert summary is not None and {c.compression for c in summary.chunk_indexes} == {"zstd"}
 
 
-def test_an_unreachable_pose_ends_the_step_with_the_guards_reason(tmp_path: Path, rclpy_node: Any) -> None:
-    """The guard's envelope (a 20 mm cylinder) makes the sweep unreachable: the step fails, saying why."""
-    guard_args = ["-p", "envelope_enabled:=true", "-p", "envelope_radius:=0.02", "-p", "envelope_z_min:=1.0",
-                  "-p", "envelope_z_max:=1.3"]
-    with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "env", nodes=(*CELL_NODES, "tracker_ingester", "calibration"),
-              extra_args={"workspace_guard": guard_args, "calibration": ["-p", "sweep_share:=0.3"]}):
+def test_the_campaign_plans_within_the_guards_own_limits_and_refuses_a_plan_before_moving(
+        tmp_path: Path, rclpy_node: Any, kin: Any) -> None:
+    """Issue 28 §1: the guard node owns the limits. Its cones at 25 deg and a user envelope (a 70 mm cylinder
+    off the axis, 8 deg of tilt): the steps plan inside them (the calibration node reads the guard's parameters
+    at each step), every pose commanded lies inside the envelope (its geometry) and within the cones (the
+    plain-loop oracle), and the guard passed it (the move went through it). The envelope then lowered at run
+    time below the actuators' 92 % stroke level: that step fails before its first motion, naming the pose and
+    the envelope."""
+    import rclpy
+    from guard_oracle import Oracle
+    from hexapod_interfaces.msg import CalibrationEvent
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    from conftest import call_service
+    from hexapod_ros.core.model.orientation import quaternion_to_matrix
+    from hexapod_ros.nodes.common import service_qos
+
+    cone, centre, radius, max_tilt = math.radians(25.0), (0.01, -0.02), 0.07, math.radians(8.0)
+    guard_args = ["-p", f"base_joint_half_angle:={cone}", "-p", f"platform_joint_half_angle:={cone}",
+                  "-p", "envelope_enabled:=true", "-p", f"envelope_centre_xy:=[{centre[0]}, {centre[1]}]",
+                  "-p", f"envelope_radius:={radius}", "-p", "envelope_z_min:=0.90", "-p", "envelope_z_max:=1.43",
+                  "-p", f"envelope_max_tilt:={max_tilt}"]
+    with Cell(CONFIG / "cell.yaml", log_dir=tmp_path / "limits", nodes=(*CELL_NODES, "tracker_ingester", "calibration"),
+              extra_args={"workspace_guard": guard_args,
+                          "calibration": ["-p", "validation_poses:=4", "-p", "settle_time:=0.1", "-p", "repeats:=1"]}):
         _quiet_start(rclpy_node)
+        events: list[Any] = []
+        sub = rclpy_node.create_subscription(CalibrationEvent, "/hexapod/calibration/events", events.append, 1000)
         assert _call(rclpy_node, "/hexapod/driver/enable").success
         assert _call(rclpy_node, "/hexapod/calibration/register_station").success
-        r = _call(rclpy_node, "/hexapod/calibration/base_joints", 120.0)
-        assert not r.success and "code -6" in r.message and "envelope" in r.message, r.message
-        r = _call(rclpy_node, "/hexapod/calibration/register_station")  # the node still serves
-        assert r.success
+        for step in ("accuracy_check", "actuators"):
+            r = _call(rclpy_node, f"/hexapod/calibration/{step}", 120.0)
+            assert r.success, r.message
+        # the guard's envelope lowered below the 92 % level: the plan is refused whole, nothing moves
+        setp = rclpy_node.create_client(SetParameters, "/workspace_guard/set_parameters", qos_profile=service_qos())
+        time.sleep(0.5)  # the last move's samples have run out (the guard takes no new limits while they are due)
+        res = call_service(rclpy_node, setp, SetParameters.Request(parameters=[ParameterMsg(
+            name="envelope_z_max", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=1.40))]))
+        assert res is not None and res.results[0].successful, res
+        r = _call(rclpy_node, "/hexapod/calibration/actuators", 60.0)
+        assert not r.success and "nothing moved" in r.message and "92 % of stroke" in r.message, r.message
+        assert "envelope" in r.message, r.message
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and not any(e.event == "failed" for e in events):
+            rclpy.spin_once(rclpy_node, timeout_sec=0.05)
+        rclpy_node.destroy_subscription(sub)
+    reached = [e for e in events if e.event == "pose_reached"]
+    assert len(reached) == 4 + 3, [(e.step, e.event) for e in events]  # 4 validation poses, 3 stroke levels
+    failed = [k for k, e in enumerate(events) if e.event == "failed"]
+    assert failed and not any(e.event == "pose_reached" for e in events[failed[0] - 1:]), "a refused plan moved"
+    oracle = Oracle(kin)
+    for e in reached:
+        p = np.array([e.commanded_pose.position.x, e.commanded_pose.position.y, e.commanded_pose.position.z])
+        q = e.commanded_pose.orientation
+        r_ = quaternion_to_matrix(np.array([q.x, q.y, q.z, q.w])).reshape(3, 3)
+        assert math.hypot(p[0] - centre[0], p[1] - centre[1]) <= radius + 1e-9 and 0.90 <= p[2] <= 1.43, (e.message, p)
+        assert math.acos(min(1.0, float(r_[2, 2]))) <= max_tilt + 1e-9, e.message
+        v = oracle.values(p, r_)
+        assert v["base_angle"] <= cone + 1e-9 and v["platform_angle"] <= cone + 1e-9, (e.message, v)
 
 
 def test_a_campaign_that_fails_on_the_machine_exits_1_and_keeps_its_bag(tmp_path: Path) -> None:

@@ -42,16 +42,18 @@ from hexapod_interfaces.action import ExecutePath
 from hexapod_interfaces.msg import CalibrationEvent, SafetyState
 from hexapod_interfaces.srv import Measure, RegisterStation
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rcl_interfaces.srv import GetParameters
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool, Trigger
 
 from hexapod_ros import json_out
 from hexapod_ros.core.calibration import campaign
 from hexapod_ros.core.errors import HexapodError
-from hexapod_ros.core.motion.guard import Guard
+from hexapod_ros.core.motion.guard import GUARD_LIMIT_PARAMETERS, Guard, guard_limits_from
 from hexapod_ros.nodes.common import (
     declare_base_frame_id,
     follow_cell_temperature,
@@ -125,7 +127,9 @@ class Calibration(Node):
             description="m, leg tracking error that aborts a campaign move (measurements are taken at rest)"))
         self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
         self._model = load_model(str(self.get_parameter("geometry_file").value), self._cell_temperature)
-        self._guard = Guard(self._model.kin)
+        self.declare_parameter("guard_node", "workspace_guard", desc(
+            description="the workspace_guard whose limits the steps plan their poses with (its parameters are read at "
+                        "the start of every step that moves: the guard owns the limits)", read_only=True))
         self._run_id = str(self.get_parameter("run_id").value) or time.strftime("campaign-%Y%m%d-%H%M%S", time.gmtime())
         self._busy = threading.Lock()
         cb = ReentrantCallbackGroup()
@@ -134,10 +138,13 @@ class Calibration(Node):
         self._register = self.create_client(RegisterStation, "tracker/register_station", callback_group=cb,
                                             qos_profile=service_qos())
         self._continuous = self.create_client(SetBool, "tracker/continuous", callback_group=cb, qos_profile=service_qos())
+        self._guard_params = self.create_client(GetParameters, f"{self.get_parameter('guard_node').value}/get_parameters",
+                                                callback_group=cb, qos_profile=service_qos())
         self._action = make_action_client(self, ExecutePath, "hexapod/planner/execute_path", callback_group=cb)
         # STOP ends a step: the guard counts every STOP (its own, the driver's, whoever asked it); a step
         # whose count has moved since it started sends no further move
         self._guard_state: SafetyState | None = None
+        self._step_guard: Guard | None = None  # the limits the running step planned with
         self._step_stops = 0
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(SafetyState, "hexapod/guard/safety_state", self._on_guard_state, latched,
@@ -173,6 +180,25 @@ class Calibration(Node):
             raise StepFailed(f"STOP ({gs.stop_reason if gs is not None else 'stopped'}): the step ends here; start it "
                              "again to go on")
 
+    def _planning_guard(self) -> Guard:
+        """The guard the step plans with: the controller's model under the limits the guard node has now (read
+        from its parameters through the same guard_limits_from it takes them with). Never a default: a step
+        whose guard does not answer fails, saying so."""
+        name = self._guard_params.srv_name
+        if not wait_until_matched(self, self._guard_params, 10.0):
+            raise StepFailed(f"the guard's limits: {name} not available (is workspace_guard running?)")
+        resp = self._wait(self._guard_params.call_async(GetParameters.Request(names=list(GUARD_LIMIT_PARAMETERS))),
+                          10.0, f"the guard's limits ({name})")
+        if len(resp.values) != len(GUARD_LIMIT_PARAMETERS):
+            raise StepFailed(f"the guard's limits: {name} answered {len(resp.values)} of "
+                             f"{len(GUARD_LIMIT_PARAMETERS)} parameters")
+        values = {n: parameter_value_to_python(v) for n, v in zip(GUARD_LIMIT_PARAMETERS, resp.values, strict=True)}
+        try:
+            self._step_guard = Guard(self._model.kin, guard_limits_from(values))
+        except HexapodError as exc:
+            raise StepFailed(f"the guard's limits: {exc}") from exc
+        return self._step_guard
+
     @staticmethod
     def _wait(fut: Any, timeout: float, what: str) -> Any:
         return wait_future(fut, timeout, what, StepFailed)
@@ -184,6 +210,7 @@ class Calibration(Node):
                 return resp
             try:
                 self._step_stops = self._stops()
+                self._step_guard = None  # read again by the step that plans (_planning_guard)
                 self._event(step, "started")
                 summary = getattr(self, f"_step_{step}")(step)
                 self._event(step, "completed", message=json_out.dumps(summary))
@@ -249,6 +276,11 @@ class Calibration(Node):
         measures at rest. approach (N, 3): each pose is reached from there (moved to first, not measured).
         Returns the number of measurements taken."""
         n, targets = len(poses.labels), campaign.STEP_TARGETS[step]
+        if self._step_guard is not None:  # the whole plan against the guard's limits, before the first motion
+            bad = campaign.refused_poses(self._step_guard, poses, approach)
+            if bad:
+                raise StepFailed(f"{len(bad)} planned pose(s) outside the guard's limits, nothing moved: "
+                                 f"{bad[0]}" + (f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""))
         settle = float(self.get_parameter("settle_time").value)
         for k, label in enumerate(poses.labels):
             p, r = poses.positions[k], poses.rotations[k]
@@ -291,27 +323,28 @@ class Calibration(Node):
                 "rms_mm": resp.rms * 1e3}
 
     def _step_base_joints(self, step: str) -> dict[str, Any]:
-        return self._sweep(step, campaign.base_joint_poses(self._guard))
+        return self._sweep(step, campaign.base_joint_poses(self._planning_guard()))
 
     def _step_platform_joints(self, step: str) -> dict[str, Any]:
-        return self._sweep(step, campaign.platform_joint_poses(self._guard))
+        return self._sweep(step, campaign.platform_joint_poses(self._planning_guard()))
 
     def _step_actuators(self, step: str) -> dict[str, Any]:
-        poses = campaign.actuator_poses(self._guard)
+        poses = campaign.actuator_poses(self._planning_guard())
         self._visit(step, poses)
         return {"step": step, "levels": list(campaign.STROKE_LEVELS), "poses": len(poses.labels)}
 
     def _step_accuracy_check(self, step: str) -> dict[str, Any]:
-        poses = campaign.validation_poses(self._guard, int(self.get_parameter("validation_poses").value))
+        poses = campaign.validation_poses(self._planning_guard(), int(self.get_parameter("validation_poses").value))
         self._visit(step, poses)
         return {"step": step, "poses": len(poses.labels)}
 
     def _step_pose_test(self, step: str) -> dict[str, Any]:
         from hexapod_ros.core.performance.pose_test import directional_poses, lead_in, pose_test_poses
 
+        guard = self._planning_guard()
         try:
-            cube, poses = pose_test_poses(self._guard, int(self.get_parameter("pose_test_cycles").value),
-                                          bool(self.get_parameter("pose_test_alternate").value), self._test_rotation())
+            cube, poses = pose_test_poses(guard, int(self.get_parameter("pose_test_cycles").value),
+                                          bool(self.get_parameter("pose_test_alternate").value), self._test_rotation(guard))
         except HexapodError as exc:
             raise StepFailed(str(exc)) from None
         repeats = int(self.get_parameter("pose_test_repeats").value)
@@ -321,7 +354,7 @@ class Calibration(Node):
         dir_cycles = int(self.get_parameter("pose_test_direction_cycles").value)
         dir_cycles = len(poses.labels) // 5 if dir_cycles < 0 else dir_cycles
         try:
-            plan = directional_poses(self._guard, cube, dir_cycles,
+            plan = directional_poses(guard, cube, dir_cycles,
                                      float(self.get_parameter("pose_test_approach_distance").value))
         except HexapodError as exc:
             raise StepFailed(str(exc)) from None
@@ -332,12 +365,12 @@ class Calibration(Node):
                 "cube_centre_mm": (cube.centre * 1e3).tolist(), "cube_side_mm": cube.side * 1e3,
                 "cube_tilt_deg": math.degrees(float(self.get_parameter("test_cube_tilt").value))}
 
-    def _test_rotation(self) -> np.ndarray:
+    def _test_rotation(self, guard: Guard) -> np.ndarray:
         """The ISO tests' orientation (test_cube_tilt, test_cube_azimuth); RequestError when out of range."""
         from hexapod_ros.core.performance.pose_test import tilted_work_orientation
 
         g = self.get_parameter
-        return tilted_work_orientation(self._guard, float(g("test_cube_tilt").value), float(g("test_cube_azimuth").value))
+        return tilted_work_orientation(guard, float(g("test_cube_tilt").value), float(g("test_cube_azimuth").value))
 
 
     def _tracker_wait(self) -> float:
@@ -362,10 +395,11 @@ class Calibration(Node):
 
         g = self.get_parameter
         rated = float(g("path_test_rated_speed").value)
+        guard = self._planning_guard()
         try:
-            cube, plan = path_test_plan(self._guard, tuple(str(n) for n in g("path_test_paths").value),
+            cube, plan = path_test_plan(guard, tuple(str(n) for n in g("path_test_paths").value),
                                         tuple(float(v) for v in g("path_test_speeds").value),
-                                        int(g("path_test_cycles").value), rated, self._test_rotation())
+                                        int(g("path_test_cycles").value), rated, self._test_rotation(guard))
         except HexapodError as exc:
             raise StepFailed(str(exc)) from None
         rot = cube.rotation

@@ -51,11 +51,18 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
 
-from hexapod_ros.core.errors import ConfigurationError, HexapodError, RequestError
+from hexapod_ros.core.errors import HexapodError, RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
 from hexapod_ros.core.motion.arbiter import ArbiterLimits, MotionArbiter
-from hexapod_ros.core.motion.guard import Envelope, Guard, GuardLimits, Violation
+from hexapod_ros.core.motion.guard import (
+    GUARD_LIMIT_PARAMETERS,
+    Guard,
+    GuardLimits,
+    Violation,
+    guard_limit_defaults,
+    guard_limits_from,
+)
 from hexapod_ros.core.motion.seal import CHANNEL_SEGMENT, CHANNEL_SETPOINT, Sealer, load_key, segment_content, setpoint_content
 from hexapod_ros.nodes.common import (
     Model,
@@ -93,23 +100,25 @@ class WorkspaceGuard(Node):
     def __init__(self) -> None:
         super().__init__("workspace_guard")
         self._base_frame = declare_base_frame_id(self)
-        d = GuardLimits()
+        d = guard_limit_defaults()
         self.declare_parameter("geometry_file", "", ParameterDescriptor(
             description="Geometry YAML; empty = nominal MOOG FCS 5000E"))
-        self.declare_parameter("base_joint_half_angle", d.base_joint_half_angle, ParameterDescriptor(
+        self.declare_parameter("base_joint_half_angle", d["base_joint_half_angle"], ParameterDescriptor(
             description="base Cardan joint cone half-angle, rad", floating_point_range=_rng(0.01, np.pi)))
-        self.declare_parameter("platform_joint_half_angle", d.platform_joint_half_angle, ParameterDescriptor(
+        self.declare_parameter("platform_joint_half_angle", d["platform_joint_half_angle"], ParameterDescriptor(
             description="platform Cardan joint cone half-angle, rad", floating_point_range=_rng(0.01, np.pi)))
-        self.declare_parameter("leg_diameter", d.leg_diameter, ParameterDescriptor(
+        self.declare_parameter("leg_diameter", d["leg_diameter"], ParameterDescriptor(
             description="legs as cylinders of this diameter: least axis distance, m", floating_point_range=_rng(0.0, 1.0)))
-        self.declare_parameter("min_singular_value", d.min_singular_value, ParameterDescriptor(
+        self.declare_parameter("min_singular_value", d["min_singular_value"], ParameterDescriptor(
             description="singularity margin: least sigma_min of the normalised Jacobian", floating_point_range=_rng(0.0, 10.0)))
-        self.declare_parameter("envelope_enabled", False, ParameterDescriptor(description="enforce the user envelope"))
-        self.declare_parameter("envelope_centre_xy", [0.0, 0.0], ParameterDescriptor(description="cylinder axis x, y, m"))
-        self.declare_parameter("envelope_radius", 0.1, ParameterDescriptor(description="cylinder radius, m"))
-        self.declare_parameter("envelope_z_min", 1.1, ParameterDescriptor(description="cylinder bottom, m"))
-        self.declare_parameter("envelope_z_max", 1.25, ParameterDescriptor(description="cylinder top, m"))
-        self.declare_parameter("envelope_max_tilt", 0.1745, ParameterDescriptor(description="largest tilt, rad"))
+        self.declare_parameter("envelope_enabled", d["envelope_enabled"], ParameterDescriptor(
+            description="enforce the user envelope"))
+        self.declare_parameter("envelope_centre_xy", d["envelope_centre_xy"], ParameterDescriptor(
+            description="cylinder axis x, y, m"))
+        self.declare_parameter("envelope_radius", d["envelope_radius"], ParameterDescriptor(description="cylinder radius, m"))
+        self.declare_parameter("envelope_z_min", d["envelope_z_min"], ParameterDescriptor(description="cylinder bottom, m"))
+        self.declare_parameter("envelope_z_max", d["envelope_z_max"], ParameterDescriptor(description="cylinder top, m"))
+        self.declare_parameter("envelope_max_tilt", d["envelope_max_tilt"], ParameterDescriptor(description="largest tilt, rad"))
         self.declare_parameter("setpoint_topic", "hexapod/planner/setpoint", ParameterDescriptor(read_only=True))
         self.declare_parameter("command_topic", "hexapod/driver/command", ParameterDescriptor(read_only=True))
         self.declare_parameter("seal_key_file", "", ParameterDescriptor(
@@ -200,22 +209,9 @@ class WorkspaceGuard(Node):
 
     # ---------------------------------------------------------------- configuration
     def _limits_from(self, overrides: dict[str, object]) -> GuardLimits:
-        def val(name: str) -> object:
-            return overrides[name] if name in overrides else self.get_parameter(name).value
-
-        env = None
-        if bool(val("envelope_enabled")):
-            cxy = list(val("envelope_centre_xy"))  # type: ignore[call-overload]
-            if len(cxy) != 2:
-                raise ConfigurationError(f"envelope_centre_xy must have 2 values (m), got {cxy}")
-            env = Envelope((float(cxy[0]), float(cxy[1])), float(val("envelope_radius")),  # type: ignore[arg-type]
-                           float(val("envelope_z_min")), float(val("envelope_z_max")),  # type: ignore[arg-type]
-                           float(val("envelope_max_tilt")))  # type: ignore[arg-type]
-        return GuardLimits(base_joint_half_angle=float(val("base_joint_half_angle")),  # type: ignore[arg-type]
-                           platform_joint_half_angle=float(val("platform_joint_half_angle")),  # type: ignore[arg-type]
-                           leg_diameter=float(val("leg_diameter")),  # type: ignore[arg-type]
-                           min_singular_value=float(val("min_singular_value")),  # type: ignore[arg-type]
-                           envelope=env)
+        """The limits of the parameters in force, with `overrides` (a parameter change being judged)."""
+        return guard_limits_from({name: overrides[name] if name in overrides else self.get_parameter(name).value
+                                  for name in GUARD_LIMIT_PARAMETERS})
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changes = {p.name: p.value for p in params}

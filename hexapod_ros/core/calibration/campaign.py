@@ -113,6 +113,22 @@ def actuator_poses(guard: Guard, levels: tuple[float, ...] = STROKE_LEVELS) -> C
     return CampaignPoses(np.array(pos), np.array(rot), labels)
 
 
+def refused_poses(guard: Guard, poses: CampaignPoses, approach: FloatArray | None = None) -> list[str]:
+    """'label: reasons' of every planned pose the guard refuses (and of every approach point (N, 3), taken at its
+    pose's rotation), checked at once: a step checks its whole plan before its first motion."""
+    out: list[str] = []
+    if not poses.labels:
+        return out
+    res = guard.check_batch(poses.positions, poses.rotations)
+    for k in np.flatnonzero(~res.ok):
+        out.append(f"{poses.labels[k]}: {'; '.join(res.reasons(int(k)))}")
+    if approach is not None:
+        via = guard.check_batch(np.asarray(approach, dtype=np.float64), poses.rotations)
+        for k in np.flatnonzero(~via.ok):
+            out.append(f"approach to {poses.labels[k]}: {'; '.join(via.reasons(int(k)))}")
+    return out
+
+
 def validation_poses(guard: Guard, n: int = 8, seed: int = 2010, share: float = 0.6) -> CampaignPoses:
     """n poses inside `share` of the swept translations and tilts, each checked by the guard."""
     kin = guard.kin

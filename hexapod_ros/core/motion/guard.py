@@ -87,6 +87,58 @@ class GuardLimits:
             raise ConfigurationError(f"min_singular_value must be >= 0, got {self.min_singular_value}")
 
 
+#: the guard's limits as the workspace_guard node's parameters name them (SI: rad, m), in one place: the guard
+#: node takes its limits through guard_limits_from, and whatever plans motions for it (the calibration node, an
+#: offline campaign) reads the same parameters through it, so that planning never assumes other limits
+GUARD_LIMIT_PARAMETERS: tuple[str, ...] = (
+    "base_joint_half_angle", "platform_joint_half_angle", "leg_diameter", "min_singular_value", "envelope_enabled",
+    "envelope_centre_xy", "envelope_radius", "envelope_z_min", "envelope_z_max", "envelope_max_tilt")
+
+#: the envelope's parameter defaults (the guard node's: used while envelope_enabled is false)
+ENVELOPE_DEFAULTS: dict[str, object] = {"envelope_enabled": False, "envelope_centre_xy": [0.0, 0.0],
+                                        "envelope_radius": 0.1, "envelope_z_min": 1.1, "envelope_z_max": 1.25,
+                                        "envelope_max_tilt": 0.1745}
+
+
+def guard_limit_defaults() -> dict[str, object]:
+    """Every name of GUARD_LIMIT_PARAMETERS with its default value (the guard node declares these)."""
+    d = GuardLimits()
+    return {"base_joint_half_angle": d.base_joint_half_angle, "platform_joint_half_angle": d.platform_joint_half_angle,
+            "leg_diameter": d.leg_diameter, "min_singular_value": d.min_singular_value, **ENVELOPE_DEFAULTS}
+
+
+def guard_limits_from(values: dict[str, object]) -> GuardLimits:
+    """GuardLimits from the guard's parameters (names of GUARD_LIMIT_PARAMETERS; a name absent takes its
+    default). A value of the wrong kind is a ConfigurationError naming the parameter and the value."""
+    unknown = sorted(set(values) - set(GUARD_LIMIT_PARAMETERS))
+    if unknown:
+        raise ConfigurationError(f"guard limits: unknown parameter(s) {', '.join(unknown)}")
+    v = {**guard_limit_defaults(), **values}
+
+    def number(name: str) -> float:
+        x = v[name]
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+            raise ConfigurationError(f"{name} must be a finite number (SI), got {x!r}")
+        return float(x)
+
+    env = None
+    enabled = v["envelope_enabled"]
+    if not isinstance(enabled, bool):
+        raise ConfigurationError(f"envelope_enabled must be true or false, got {enabled!r}")
+    if enabled:
+        raw = v["envelope_centre_xy"]
+        cxy = [] if isinstance(raw, (str, bytes)) or not hasattr(raw, "__iter__") else list(raw)
+        if len(cxy) != 2 or not all(
+                isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(float(c)) for c in cxy):
+            raise ConfigurationError(f"envelope_centre_xy must have 2 finite values (m), got {raw!r}")
+        env = Envelope((float(cxy[0]), float(cxy[1])), number("envelope_radius"), number("envelope_z_min"),
+                       number("envelope_z_max"), number("envelope_max_tilt"))
+    return GuardLimits(base_joint_half_angle=number("base_joint_half_angle"),
+                       platform_joint_half_angle=number("platform_joint_half_angle"),
+                       leg_diameter=number("leg_diameter"), min_singular_value=number("min_singular_value"),
+                       envelope=env)
+
+
 @dataclass(frozen=True)
 class GuardResult:
     """Checks of N poses.

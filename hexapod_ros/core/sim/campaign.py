@@ -26,7 +26,7 @@ from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.model.calibrated_model import CalibratedModel
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.rigid import Rigid
-from hexapod_ros.core.motion.guard import Guard
+from hexapod_ros.core.motion.guard import Guard, GuardLimits
 
 DEFAULT_STATION = Rigid(np.eye(3), np.zeros(3))
 
@@ -36,21 +36,22 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
                       validation: int = 8, repeats: int = 3, seconds_per_pose: float = 45.0,
                       extra_steps: dict[str, CampaignPoses] | None = None,
                       controller: CalibratedModel | None = None,
-                      step_repeats: dict[str, int] | None = None) -> CampaignData:
+                      step_repeats: dict[str, int] | None = None, limits: GuardLimits | None = None) -> CampaignData:
     """Every step's poses commanded on the nominal model, reached by the as-built cell, measured. The k-th
     pose is measured at k x seconds_per_pose s (the cell's thermal profile, when it has one). `extra_steps`
     (name -> poses; the name one of campaign.STEP_TARGETS) come after the campaign's, in that order.
     `controller`: the model the controller commands with (its IK and actuator corrections, poses in its
     frames), as with a calibrated model loaded in the cell; None: the nominal model. `step_repeats`: shots
     per target of the steps that take more than `repeats` (default campaign.STEP_REPEATS, as the
-    calibration node does)."""
+    calibration node does). `limits`: the cell's guard limits the poses are planned within (the calibration node
+    reads them from the guard node; here the caller states them); None: the guard's defaults."""
     per_step = STEP_REPEATS if step_repeats is None else step_repeats
     model = model or TrackerErrorModel()
     if station is None:
         from hexapod_ros.core.model.orientation import tt_to_matrix
 
         station = Rigid(tt_to_matrix(2.7, 0.05, 0.4).reshape(3, 3), np.array([3.2, -1.6, 1.3]))
-    guard = Guard(Kinematics(cell.nominal))
+    guard = Guard(Kinematics(cell.nominal), limits or GuardLimits())
     nominal = guard.kin
     true_kin = Kinematics(cell.true)
     steps = {"base_joints": scaled(base_joint_poses(guard), sweep_share),
