@@ -45,10 +45,9 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.ge
 os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
-#: modules whose tests start nodes as processes and talk DDS (marker `node`; `make test-fast` skips them)
-NODE_MODULES = ("test_node_", "test_campaign", "test_recorder", "test_colcon", "test_netns", "test_linuxcnc_")
-#: single tests elsewhere that run the cell
-NODE_TESTS = ("test_demo_main_job_passes",)
+# A test that starts nodes as processes and talks DDS carries the marker `node` (its module's
+# `pytestmark = pytest.mark.node`, or its own decorator; `make test-fast` skips them); every other test is
+# `core`. test_layout.py fails for a test that starts nodes without the marker (node_marking.py).
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -59,10 +58,8 @@ def pytest_configure(config: pytest.Config) -> None:
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
-        module = item.module.__name__ if item.module is not None else ""  # type: ignore[attr-defined]
-        dds = module.startswith(NODE_MODULES) or item.name.split("[")[0] in NODE_TESTS \
-            or "rclpy_node" in getattr(item, "fixturenames", ())
-        item.add_marker(pytest.mark.node if dds else pytest.mark.core)
+        if item.get_closest_marker("node") is None:
+            item.add_marker(pytest.mark.core)
 
 
 class _CoreFirst:
@@ -290,7 +287,7 @@ def call_service(node: Any, cli: Any, req: Any, timeout: float = 10.0, *, idempo
     """Call a service the way the production clients do (hexapod_ros.nodes.common.call_service: wait
     until matched both ways; an idempotent request that gets no answer is sent again, at most twice,
     counted; any other request is sent once). The session fails past MAX_RETRIES retries in all."""
-    from hexapod_ros.nodes.common import ServiceUnanswered
+    from hexapod_ros.core.errors import ServiceUnanswered
     from hexapod_ros.nodes.common import call_service as production_call
 
     try:

@@ -18,6 +18,8 @@ from conftest import CAMPAIGN_ARGS, CONFIG, VENV_BIN, BackgroundCampaign, wait_f
 from hexapod_ros.bag.store import read_messages
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
+
 STEPS = ["register_station", "base_joints", "platform_joints", "actuators", "accuracy_check"]
 
 

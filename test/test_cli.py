@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from conftest import DATA, VENV_BIN
 
 
@@ -87,6 +89,7 @@ def test_workspace_sweep_and_plots(tmp_path: Path) -> None:
     assert all(Path(f).stat().st_size > 10_000 for f in out["plots"])
 
 
+@pytest.mark.node  # hexapod demo starts the cell
 def test_demo_main_job_passes(tmp_path: Path) -> None:
     """`make demo` (hexapod demo) end to end, steps 1-4: nodes started, every answer checked, exit 0.
     Step 5, the campaign, is `hexapod campaign`, run end to end in test_campaign.py (once per suite)."""

@@ -13,6 +13,8 @@ import pytest
 
 from conftest import VENV_BIN, ColconBuild, NodeProcess, call_service
 
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
+
 rclpy = pytest.importorskip("rclpy")
 from hexapod_interfaces.srv import SolveIK  # noqa: E402
 

@@ -61,3 +61,32 @@ def test_a_refusal_names_the_field_and_the_value() -> None:
 
     with pytest.raises(errors.RequestError, match=r"pose\.orientation.*nan"):
         normalise_quaternion([float("nan"), 0.0, 0.0, 1.0], field="pose.orientation")
+
+
+def test_the_cells_failures_are_in_the_family_and_the_cli_exits_1_for_them(monkeypatch: pytest.MonkeyPatch,
+                                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 28 §5: a service that does not answer and a step that fails are HexapodErrors (CellError); the CLI
+    says so in one line and exits 1 (the cell failed), not 2 (bad input)."""
+    import argparse
+
+    from hexapod_ros.cli import app
+    from hexapod_ros.core.errors import CellError, HexapodError, ServiceUnanswered, StepFailed
+    from hexapod_ros.nodes import calibration, common
+
+    assert issubclass(ServiceUnanswered, CellError) and issubclass(StepFailed, CellError)
+    assert issubclass(CellError, HexapodError) and not issubclass(CellError, RuntimeError)
+    assert common.ServiceUnanswered is ServiceUnanswered and calibration.StepFailed is StepFailed
+
+    def failing(_args: argparse.Namespace) -> int:
+        raise ServiceUnanswered("/hexapod/calibration/base_joints: no answer within 60 s")
+
+    def parser() -> argparse.ArgumentParser:
+        p = argparse.ArgumentParser(prog="hexapod")
+        sub = p.add_subparsers(dest="command", required=True)
+        sub.add_parser("probe").set_defaults(run=failing)
+        return p
+
+    monkeypatch.setattr(app, "build_parser", parser)
+    assert app.main(["probe"]) == 1
+    err = capsys.readouterr().err
+    assert err.strip() == "hexapod probe: /hexapod/calibration/base_joints: no answer within 60 s"

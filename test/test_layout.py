@@ -97,3 +97,25 @@ def test_nothing_cites_a_file_outside_the_repository() -> None:
     needles = ("DESIGN" + ".md", "../" + "shared")  # spelled in pieces so that this file does not cite them
     bad = [str(p) for p in texts if any(n in p.read_text() for n in needles)]
     assert not bad, f"cite what is in the repository instead: {bad}"
+
+
+def test_every_test_that_starts_nodes_is_marked_node(tmp_path: Path) -> None:
+    """Issue 28 §5: `make test-fast` (-m "not node") must not start the cell. A test that starts nodes (a Cell,
+    a NodeProcess, rclpy, a node executable, `hexapod cell|demo|campaign`, directly or through its fixtures)
+    carries the marker, by its module's pytestmark or its own decorator."""
+    import sys
+
+    test_dir = Path(__file__).resolve().parent
+    sys.path.insert(0, str(test_dir))
+    from node_marking import unmarked_node_tests
+
+    conftest = test_dir / "conftest.py"
+    assert unmarked_node_tests(conftest, list(test_dir.glob("test_*.py"))) == []
+    # the checker sees one: a test that builds a Cell, one that asks for rclpy_node, without the marker
+    probe = tmp_path / "test_unmarked_probe.py"
+    cell = "Ce" + "ll"  # (spelt apart: this test itself starts nothing)
+    probe.write_text(f"from hexapod_ros.cli.cell import {cell}\n\n\ndef test_cell() -> None:\n    {cell}()\n\n\n"
+                     "def test_dds(rclpy_node) -> None:\n    pass\n\n\ndef test_math() -> None:\n    pass\n")
+    assert ast.parse(probe.read_text())
+    assert unmarked_node_tests(conftest, [probe]) == ["test_unmarked_probe.py::test_cell",
+                                                      "test_unmarked_probe.py::test_dds"]

@@ -18,7 +18,7 @@ import yaml
 from conftest import CONFIG, rz_ry_rx
 from hexapod_ros.linuxcnc.process import LinuxCnc, LinuxCncError, available
 
-pytestmark = pytest.mark.skipif(bool(available()), reason=f"LinuxCNC: {available()}")
+pytestmark = [pytest.mark.node, pytest.mark.skipif(bool(available()), reason=f"LinuxCNC: {available()}")]
 
 N_POSES = 50
 #: the test cell's speed limits (SI; the configuration takes them from the cell parameters file): fast, so

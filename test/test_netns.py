@@ -24,6 +24,8 @@ import pytest
 
 from conftest import CONFIG, VENV_BIN
 
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
+
 CLIENT = r'''
 import json, sys, time
 import rclpy

@@ -31,6 +31,8 @@ from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import matrix_to_quaternion, quaternion_to_matrix
 
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
+
 _CELL = yaml.safe_load((CONFIG / "cell.yaml").read_text())
 _PLANNER = _CELL["/**/trajectory_planner"]["ros__parameters"]
 LIMITS = {k: float(_PLANNER[k]) for k in ("linear_velocity", "linear_acceleration", "linear_jerk", "leg_velocity",

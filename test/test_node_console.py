@@ -33,6 +33,8 @@ from hexapod_ros.cli.cell import CELL_NODES, Cell
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import matrix_to_quaternion, rotation_angle_between
 
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
+
 # the README's screenshots: `HEXAPOD_SCREENSHOTS=docs pytest test/test_node_console.py` writes them into
 # docs/; otherwise into the session's temporary directory (a test run leaves the tree as it was)
 DOCS = ROOT / "docs" if os.environ.get("HEXAPOD_SCREENSHOTS") == "docs" else \

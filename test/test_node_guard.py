@@ -13,6 +13,8 @@ import pytest
 
 from conftest import NodeProcess, node_from_config, wait_for
 
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
+
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import Pose, PoseStamped, Twist  # noqa: E402
@@ -46,7 +48,8 @@ _CLIENTS: dict[tuple[str, str], Any] = {}  # one client per node and service, ma
 def call(client: tuple[Any, SingleThreadedExecutor], srv: Any, name: str, req: Any) -> Any:
     """As the production clients call: matched first; a query that gets no answer is asked again
     (counted by the session); reset and load_geometry are sent once."""
-    from hexapod_ros.nodes.common import ServiceUnanswered, call_service
+    from hexapod_ros.core.errors import ServiceUnanswered
+    from hexapod_ros.nodes.common import call_service
 
     node, ex = client
     key = (node.get_fully_qualified_name(), name)

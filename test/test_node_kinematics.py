@@ -15,6 +15,8 @@ from conftest import CONFIG, DATA, NodeProcess, call_service, node_from_config, 
 from hexapod_ros.core.model.kinematics import FKStatus, Kinematics, pose_from_tt
 from hexapod_ros.core.model.orientation import matrix_to_quaternion, quaternion_to_matrix, rotation_angle_between
 
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
+
 rclpy = pytest.importorskip("rclpy")
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from hexapod_interfaces.srv import LoadGeometry, SolveFK, SolveIK  # noqa: E402

@@ -8,8 +8,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from conftest import CONFIG, call_service, wait_for
 from hexapod_ros.cli.cell import Cell
+
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
 
 
 def _transition(node: Any, name: str, transition: int) -> bool:

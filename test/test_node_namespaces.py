@@ -14,6 +14,8 @@ from conftest import CONFIG, call_service, wait_for
 from hexapod_ros.cli.cell import CELL_NODES, Cell, normalise_namespace
 from hexapod_ros.core.errors import ConfigurationError
 
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
+
 FRAMES = {"cell_a": "hexapod_base", "cell_b": "cell_b/hexapod_base"}
 
 

@@ -10,9 +10,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from conftest import CONFIG, call_service, wait_for
 from hexapod_ros.cli.cell import CELL_NODES, Cell
+
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
 
 EPOCH = 1000.0  # s, the simulated clock's start
 RATE = 0.5  # simulated seconds per wall second: the cell runs at half speed

@@ -14,6 +14,8 @@ import pytest
 
 from conftest import VENV_BIN, NodeProcess, call_service, wait_for
 
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
+
 
 def _ingester(tmp: Path, name: str, *params: str) -> NodeProcess:
     argv = [str(VENV_BIN / "tracker_ingester"), "--ros-args"]

@@ -17,6 +17,8 @@ from conftest import VENV_BIN, NodeProcess, wait_for
 from hexapod_ros.bag.store import read_messages, recover
 from hexapod_ros.core.errors import BagError
 
+pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest checks every such test is marked)
+
 
 def _start(tmp: Path, run_id: str) -> NodeProcess:
     return NodeProcess([str(VENV_BIN / "recorder"), "--ros-args", "-p", f"bag_dir:={tmp}", "-p", f"run_id:={run_id}"],

@@ -28,7 +28,7 @@ from typing import Any
 
 from hexapod_ros import json_out
 from hexapod_ros.cli import bag, calibrate, campaign, cell, controller, demo, kinematics, performance, workspace
-from hexapod_ros.core.errors import HexapodError
+from hexapod_ros.core.errors import CellError, HexapodError
 
 #: each module adds its subcommands, every one with `run(args) -> exit status` as its default
 COMMAND_MODULES = (kinematics, workspace, cell, campaign, calibrate, performance, bag, controller, demo)
@@ -56,12 +56,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.run(args))
-    except HexapodError as exc:  # CliError and every refusal of the core: bad input
+    except HexapodError as exc:  # CliError and every refusal of the core: bad input; the cell's failures: 1
         if getattr(args, "json", False):
             print(json_out.dumps({"error": str(exc)}))
         else:
             print(f"hexapod {args.command}: {exc}", file=sys.stderr)
-        return 2
+        return 1 if isinstance(exc, CellError) else 2
 
 
 if __name__ == "__main__":

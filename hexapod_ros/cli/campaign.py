@@ -22,8 +22,8 @@ from typing import Any
 from hexapod_ros import json_out
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 from hexapod_ros.cli.common import CliError
-from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestError
-from hexapod_ros.nodes.common import ServiceUnanswered, call_service, service_qos
+from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestError, ServiceUnanswered
+from hexapod_ros.nodes.common import call_service, service_qos
 
 STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
 #: steps `--steps` may name beyond the campaign's five (the ISO 9283 pose and path tests: `hexapod performance`)

@@ -19,8 +19,14 @@ traceback. The CLI maps the family to exit status 2 (bad input) or its own statu
     │   ├── PointFileError     a tracker point file or stream line
     │   ├── RegistrationError  the tracker station cannot be registered on the base nests
     │   └── SphereFitError     too few or degenerate points for a joint centre
-    └── BagError               a file that is no readable bag
-        └── McapScanError      the MCAP framing itself is unreadable
+    ├── BagError               a file that is no readable bag
+    │   └── McapScanError      the MCAP framing itself is unreadable
+    └── CellError              the running cell did not do what was asked (not bad input: the CLI's exit 1)
+        ├── ServiceUnanswered  a request with no answer within its time
+        └── StepFailed         a calibration step that could not complete
+
+Outside the family on purpose: nodes.wire.WireLayoutError, which marks a bug (rclpy's serialisation is not the
+layout the code assumes), never a user's input.
 """
 
 from __future__ import annotations
@@ -84,3 +90,16 @@ class BagError(HexapodError):
 
 class McapScanError(BagError):
     """The MCAP framing (magic, record lengths) cannot be read."""
+
+
+class CellError(HexapodError):
+    """The running cell did not do what was asked: a service that did not answer, a step that failed. Not bad
+    input: the CLI exits 1 for it (2 is bad input)."""
+
+
+class ServiceUnanswered(CellError):
+    """A request that got no answer within its time (after the retries an idempotent one is allowed)."""
+
+
+class StepFailed(CellError):
+    """A calibration step that could not complete; the message says why (the step's event says it too)."""

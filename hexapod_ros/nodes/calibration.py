@@ -52,7 +52,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from hexapod_ros import json_out
 from hexapod_ros.core.calibration import campaign
-from hexapod_ros.core.errors import HexapodError
+from hexapod_ros.core.errors import HexapodError, StepFailed
 from hexapod_ros.core.motion.guard import GUARD_LIMIT_PARAMETERS, Guard, guard_limits_from
 from hexapod_ros.nodes.common import (
     declare_base_frame_id,
@@ -68,10 +68,6 @@ from hexapod_ros.nodes.common import (
 from hexapod_ros.nodes.conversions import arrays_to_pose
 
 PREFIX = "hexapod/calibration"
-
-
-class StepFailed(RuntimeError):
-    pass
 
 
 class Calibration(Node):

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError
+from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError, ServiceUnanswered
 from hexapod_ros.core.model.calibrated_model import (
     ActuatorCorrection,
     ThermalCompensation,
@@ -142,10 +142,6 @@ def service_qos() -> Any:
 
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SERVICE_QUEUE_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-
-
-class ServiceUnanswered(RuntimeError):
-    """A request that got no answer within its time (after the retries an idempotent one is allowed)."""
 
 
 @dataclass
