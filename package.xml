@@ -17,7 +17,6 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>action_msgs</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
@@ -26,6 +25,21 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-fastapi</exec_depend>
+  <exec_depend>python3-uvicorn</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- Imported, without a rosdep key (rosdistro's rosdep/python.yaml has none): installed from PyPI,
+       versions pinned in requirements.txt (make setup installs them). test_packaging.py checks this list
+       against the imports. -->
+  <!-- pip: ruckig (the trajectory planner's jerk-limited profiles) -->
+  <!-- pip: zstandard (MCAP chunks, zstd) -->
+  <!-- pip: lz4 (MCAP chunks, lz4) -->
+  <!-- pip: threadpoolctl (the workspace report's BLAS threads) -->
+  <!-- optional: linuxcnc, hal (LinuxCNC 2.9's own Python modules, for joint_driver_linuxcnc and the
+       controller checks; from LinuxCNC's packages, imported only when LinuxCNC is used) -->
 
   <test_depend>python3-pytest</test_depend>
 
