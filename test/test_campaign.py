@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 import time
@@ -63,6 +64,10 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
     # as `hexapod demo` runs it: with the operator console, whose address is said
     assert "operator_console" in campaign["exit_codes"]
     assert campaign["console_url"].startswith("http://127.0.0.1:") and campaign["console_url"] in campaign["stderr"]
+    # the step lines are for people: figures with units, no raw floats (issue 28 §5; --json keeps the precision)
+    lines = [ln for ln in campaign["stderr"].splitlines() if any(ln.startswith(f"  {s}: done") for s in STEPS)]
+    assert len(lines) == len(STEPS) and "residuals" in lines[0] and " mm" in lines[0], lines
+    assert not any(re.search(r"\d\.\d{6,}", ln) for ln in lines), lines
     bag = Path(campaign["bag"])
     counts: Counter[str] = Counter()
     names: Counter[str] = Counter()

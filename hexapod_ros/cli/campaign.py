@@ -22,6 +22,7 @@ from typing import Any
 from hexapod_ros import json_out
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 from hexapod_ros.cli.common import CliError
+from hexapod_ros.cli.human import summary_line
 from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestError, ServiceUnanswered
 from hexapod_ros.nodes.common import call_service, service_qos
 
@@ -100,7 +101,7 @@ def _run_steps(call: Any, steps: tuple[str, ...], result: dict[str, Any], say: A
             summary = {"message": r.message}
         result["steps"].append({"step": step, "success": bool(r.success), "seconds": time.monotonic() - t, **summary})
         say(f"  {step}: {'done' if r.success else 'FAILED'} in {time.monotonic() - t:.1f} s: "
-            + (r.message if not r.success else ", ".join(f"{k} {v}" for k, v in summary.items() if k != "step")))
+            + (r.message if not r.success else summary_line(summary)))
         if not r.success:
             ok = False
             break
