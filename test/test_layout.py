@@ -93,7 +93,7 @@ def test_no_import_cycles() -> None:
 
 def test_nothing_cites_a_file_outside_the_repository() -> None:
     root = PACKAGE.parent
-    texts = [*PACKAGE.rglob("*.py"), *(root / "test").glob("*.py"), root / "README.md"]
+    texts = [*PACKAGE.rglob("*.py"), *(root / "test").glob("*.py"), root / "README.md", *(root / "docs").glob("*.md")]
     needles = ("DESIGN" + ".md", "../" + "shared")  # spelled in pieces so that this file does not cite them
     bad = [str(p) for p in texts if any(n in p.read_text() for n in needles)]
     assert not bad, f"cite what is in the repository instead: {bad}"

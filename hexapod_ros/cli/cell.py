@@ -89,7 +89,7 @@ def scope_discovery(prog: str) -> str:
     if not rng:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = rng = "LOCALHOST"
         line = (f"{prog}: DDS discovery on this machine only (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); for nodes on "
-                "two hosts set ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET (see README, Who can move the cell)")
+                "two hosts set ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET (see docs/safety.md, Who can move the cell)")
     else:
         line = f"{prog}: DDS discovery range {rng} (ROS_AUTOMATIC_DISCOVERY_RANGE, as set)"
     print(line, file=sys.stderr, flush=True)

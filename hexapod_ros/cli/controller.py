@@ -87,7 +87,7 @@ def run_controller_config(args: Any) -> int:
         print(json_out.dumps(summary))
     else:
         print(f"LinuxCNC configuration for {model.description}")
-        print(f"  start it:  linuxcnc {ini}   (as root: see README, 'LinuxCNC')")
+        print(f"  start it:  linuxcnc {ini}   (as root: see docs/linuxcnc.md)")
         print(f"  files:     {', '.join(sorted(config.files))}")
     return 0
 
@@ -112,7 +112,7 @@ def _run_driver_config(args: Any) -> int:
         print(json_out.dumps(summary))
     else:
         print(f"LinuxCNC as the joint driver, over the stroke of {geometry.name}")
-        print(f"  start it:  linuxcnc {ini}   (as root: see README), then: ros2 run hexapod_ros joint_driver_linuxcnc")
+        print(f"  start it:  linuxcnc {ini}   (as root: see docs/linuxcnc.md), then: ros2 run hexapod_ros joint_driver_linuxcnc")
         print(f"  files:     {', '.join(sorted(config.files))}")
     return 0
 

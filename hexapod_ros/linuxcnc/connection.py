@@ -74,11 +74,11 @@ class DriverLink:
             self.component = self.hal.component(f"hexapod-driver-{os.getpid()}")
         except Exception as exc:
             raise LinuxCncError(f"LinuxCNC's HAL is not running here ({exc}): start LinuxCNC with the driver "
-                                "configuration first (README)") from None
+                                "configuration first (docs/linuxcnc.md)") from None
         if not self._pin_exists("streamer.0.pin.6") or not self._pin_exists("sampler.0.pin.12"):
             raise LinuxCncError("no LinuxCNC with the hexapod_ros driver configuration is running (HAL has no "
                                 "streamer.0 of 7 pins / sampler.0 of 13): start one with `hexapod controller-config "
-                                "linuxcnc-driver --out DIR` and `linuxcnc DIR/hexapod.ini` (README), or let "
+                                "linuxcnc-driver --out DIR` and `linuxcnc DIR/hexapod.ini` (docs/linuxcnc.md), or let "
                                 "`hexapod cell --controller linuxcnc` start it")
         try:
             self.stat = self.lcnc.stat()

@@ -9,7 +9,7 @@ what a controller keeps: machine on / E-stop, soft limits, following errors, lim
 faults. Each of those becomes a FAULT naming LinuxCNC's message.
 
 LinuxCNC must be running with the driver configuration before this node is configured (`hexapod cell
---controller linuxcnc` starts it; by hand: README). `enable` switches LinuxCNC's machine on (E-stop reset,
+--controller linuxcnc` starts it; by hand: docs/linuxcnc.md). `enable` switches LinuxCNC's machine on (E-stop reset,
 on, homed from the absolute encoders, MDI mode); `disable` switches it off.
 
 Timing: the state machine's clock is the time each sample is commanded by LinuxCNC (the node re-estimates

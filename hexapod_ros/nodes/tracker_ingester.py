@@ -4,7 +4,7 @@ Sources behind one interface (parameter `source`):
   simulated  a tracker at `station_pose` measuring the true target positions from
              /hexapod/sim/ground_truth, with the range + two-angle noise of core.metrology.tracker and lost
              beams; `/tracker/measure` measures named targets on request
-  file       `/tracker/import_file` reads a point list (format in the README) and publishes it
+  file       `/tracker/import_file` reads a point list (format in docs/nodes.md, tracker_ingester) and publishes it
   stream     a TCP server on 127.0.0.1:`stream_port` taking the same records, one per line
 Continuous mode (simulated source): `/tracker/continuous` (std_srvs/SetBool) starts and stops it. While on,
 the tracker measures `continuous_targets` at `continuous_rate` (at most the ground truth's rate, one

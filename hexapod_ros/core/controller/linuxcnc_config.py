@@ -221,7 +221,7 @@ def linuxcnc_config(model: ControllerModel, limits: MotionLimits, display: str =
         "[HAL]",
         "HALFILE = core.hal",
         "HALFILE = kinematics.hal",
-        "# the drives: the simulated ones for rehearsal; on the machine, replace by drives_machine.hal (README)",
+        "# the drives: the simulated ones for rehearsal; on the machine, replace by drives_machine.hal (docs/linuxcnc.md)",
         "HALFILE = drives_sim.hal",
         "",
         "[TRAJ]",

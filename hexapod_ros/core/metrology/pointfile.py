@@ -1,6 +1,6 @@
 """Point lists as metrology software exports them (SpatialAnalyzer, PolyWorks, Metrolog style).
 
-Format (documented in the README):
+Format (documented in docs/nodes.md, tracker_ingester):
 
     # comments start with '#' or '//'; blank lines are ignored
     # units: mm                 directive: mm | m | cm | in (default mm); or in the header, x[mm]

@@ -1,6 +1,6 @@
 """6-6 Gough-Stewart geometry: joint centres, stroke limits, loading and validation.
 
-Conventions (paper §2.2; README "Geometry files"): base frame origin at the barycentre of the base joint
+Conventions (paper §2.2; docs/files.md, "Geometry files"): base frame origin at the barycentre of the base joint
 centres A_i, z up; platform frame origin P at the barycentre of the platform joint centres B_i.
 Leg i joins A_i (base frame) to B_i (platform frame); its length is |p + R b_i - a_i|.
 Everything here is SI (metres). Geometry files state their length unit (`units: {length: mm}`).
