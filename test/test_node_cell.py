@@ -687,18 +687,26 @@ def test_the_jog_stream_goes_through_the_guard_and_stops_at_its_refusal(client: 
 def test_the_planner_loads_a_calibrated_geometry_by_service(client: Client) -> None:
     _planner_side_only(client)
     from hexapod_interfaces.srv import LoadGeometry
+    from rcl_interfaces.srv import GetParameters
 
     cli = client.node.create_client(LoadGeometry, "/hexapod/planner/load_geometry")
+    params = client.node.create_client(GetParameters, "/trajectory_planner/get_parameters")
+
+    def geometry_parameter() -> str:
+        return str(client.call(params, GetParameters.Request(names=["geometry_file"])).values[0].string_value)
+
     try:
         bad = client.call(cli, LoadGeometry.Request(path=str(CONFIG / "no_such_file.yaml")))
         assert not bad.success and "cannot read" in bad.message and bad.geometry_name.startswith("MOOG")
         cal = Path(__file__).resolve().parent.parent / "bags" / "sample-campaign-calibrated.yaml"
         ok = client.call(cli, LoadGeometry.Request(path=str(cal)))
         assert ok.success and "actuator corrections" in ok.message and ok.geometry_file == str(cal.resolve())
+        assert geometry_parameter() == str(cal)  # issue 28 §2: the parameter names the geometry in force
         back = client.call(cli, LoadGeometry.Request(path=""))
-        assert back.success and "nominal" in back.geometry_name
+        assert back.success and "nominal" in back.geometry_name and geometry_parameter() == ""
     finally:
         client.node.destroy_client(cli)
+        client.node.destroy_client(params)
 
 
 @pytest.mark.parametrize("cause", ["path_tolerance", "goal_tolerance", "driver_stop", "guard_latch"])

@@ -281,6 +281,10 @@ def test_a_reload_never_mixes_geometries_and_waits_for_the_stream_to_rest(guard_
     time.sleep(0.6)
     resp = call(srv_client, LoadGeometry, "/hexapod/guard/load_geometry", LoadGeometry.Request(path=str(CALIBRATED)))
     assert resp.success, resp.message
+    from rcl_interfaces.srv import GetParameters  # issue 28 §2: the parameter names the geometry in force
+
+    got = call(srv_client, GetParameters, "/workspace_guard/get_parameters", GetParameters.Request(names=["geometry_file"]))
+    assert got.values[0].string_value == str(CALIBRATED), got
     back = call(srv_client, LoadGeometry, "/hexapod/guard/load_geometry",
                 LoadGeometry.Request(path=str(CONFIG / "moog_5000e.yaml")))
     assert back.success, back.message

@@ -157,9 +157,13 @@ def set_param(node: Any, name: str, value: str) -> Any:
 
 
 def test_load_geometry_at_run_time(server: NodeProcess, rclpy_node: Any, tmp_path: Path) -> None:
+    from rcl_interfaces.srv import GetParameters
+
     bad = call(rclpy_node, LoadGeometry, "/hexapod/kinematics/load_geometry",
                LoadGeometry.Request(path=str(DATA / "table1_as_printed.yaml")))
     assert not bad.success and "cannot be assembled" in bad.message
+    got = call(rclpy_node, GetParameters, "/kinematics_server/get_parameters", GetParameters.Request(names=["geometry_file"]))
+    assert "table1_as_printed" not in got.values[0].string_value
     assert bad.geometry_name.startswith("MOOG FCS 5000E nominal")
     res = set_param(rclpy_node, "geometry_file", str(DATA / "table1_as_printed.yaml"))
     assert not res.results[0].successful and "cannot be assembled" in res.results[0].reason
@@ -172,6 +176,9 @@ def test_load_geometry_at_run_time(server: NodeProcess, rclpy_node: Any, tmp_pat
     moved.write_text(text)
     ok = call(rclpy_node, LoadGeometry, "/hexapod/kinematics/load_geometry", LoadGeometry.Request(path=str(moved)))
     assert ok.success and ok.geometry_file == str(moved.resolve())
+    # issue 28 §2: after the service, the parameter names the geometry in force (and a refused file changed nothing)
+    got = call(rclpy_node, GetParameters, "/kinematics_server/get_parameters", GetParameters.Request(names=["geometry_file"]))
+    assert got.values[0].string_value == str(moved), got
     req = SolveIK.Request()
     req.pose.position.z = 1.2
     l_moved = call(rclpy_node, SolveIK, "/hexapod/kinematics/solve_ik", req).leg_lengths

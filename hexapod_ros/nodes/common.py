@@ -502,6 +502,16 @@ def make_action_client(node: Any, action_type: Any, name: str, **kwargs: Any) ->
     return _LockedActionClient(node, action_type, name, **kwargs)
 
 
+def set_geometry_parameter(node: Any, path: str) -> tuple[bool, str]:
+    """A node's load_geometry service, its one way in: set the node's `geometry_file` parameter, whose callback
+    loads, checks and swaps the geometry (or refuses it). After it the parameter names the geometry in force,
+    whichever way it came. Returns (loaded, the refusal's reason)."""
+    from rclpy.parameter import Parameter
+
+    res = node.set_parameters([Parameter("geometry_file", Parameter.Type.STRING, str(path))])[0]
+    return bool(res.successful), str(res.reason)
+
+
 def wait_future(future: Any, timeout: float, what: str, error: type[Exception] = RuntimeError, hint: str = "") -> Any:
     """The result of an rclpy future completed by an executor on another thread, waited for at most
     `timeout` s; `error(what: no answer within ... hint)` when it does not come."""

@@ -32,7 +32,14 @@ from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodEr
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
 from hexapod_ros.core.model.orientation import matrix_to_tt
-from hexapod_ros.nodes.common import declare_base_frame_id, follow_cell_temperature, load_model, run_node, service_qos
+from hexapod_ros.nodes.common import (
+    declare_base_frame_id,
+    follow_cell_temperature,
+    load_model,
+    run_node,
+    service_qos,
+    set_geometry_parameter,
+)
 from hexapod_ros.nodes.conversions import (
     arrays_to_pose,
     joint_state_lengths,
@@ -139,8 +146,9 @@ class KinematicsServer(Node):
         return SetParametersResult(successful=True)
 
     def _load_geometry(self, req: LoadGeometry.Request, resp: LoadGeometry.Response) -> LoadGeometry.Response:
-        ok, msg = self._swap_model(req.path)
-        resp.success, resp.message = ok, msg
+        ok, why = set_geometry_parameter(self, req.path)  # through geometry_file: the parameter names what is loaded
+        resp.success = ok
+        resp.message = f"loaded geometry '{self._model.kin.geometry.name}' from {self._model.path}" if ok else why
         resp.geometry_name = self._model.kin.geometry.name
         resp.geometry_file = str(self._model.path)
         return resp

@@ -40,7 +40,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError, PlanningError, RequestError
+from hexapod_ros.core.errors import ConfigurationError, HexapodError, PlanningError, RequestError
 from hexapod_ros.core.model.orientation import matrix_to_quaternion, tt_to_matrix
 from hexapod_ros.core.model.rigid import Rigid, platform_to_tcp
 from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, TimedPath, path_twists
@@ -51,6 +51,7 @@ from hexapod_ros.nodes.common import (
     load_model,
     run_node,
     service_qos,
+    set_geometry_parameter,
     sleep_on_node_clock,
     wait_until_matched,
 )
@@ -200,23 +201,20 @@ class TrajectoryPlanner(Node):
                     MotionLimits(**{name: float(changes[name])})
         except HexapodError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        self._work, self._tool, self._model = work, tool, model
-        self._planner = PathPlanner(model.kin, self._dt, tool)
+        with self._lock:  # a goal is accepted under the same lock: never a swap under a goal being accepted
+            if self._busy and any(k in changes for k in ("work_frame", "tool_frame", "geometry_file")):
+                return SetParametersResult(successful=False, reason="a goal is executing: frames and geometry cannot "
+                                                                     "change while moving")
+            self._work, self._tool, self._model = work, tool, model
+            self._planner = PathPlanner(model.kin, self._dt, tool)
         return SetParametersResult(successful=True)
 
     def _load_geometry(self, req: LoadGeometry.Request, resp: LoadGeometry.Response) -> LoadGeometry.Response:
-        try:
-            model = load_model(req.path, self._cell_temperature)
-        except GeometryError as exc:
-            model, resp.success, resp.message = None, False, str(exc)
-        with self._lock:  # a goal is accepted under the same lock
-            if model is not None and self._busy:
-                resp.success, resp.message = False, "a goal is executing: the geometry cannot change while moving"
-            elif model is not None:
-                self._model, self._planner = model, PathPlanner(model.kin, self._dt, self._tool)
-                resp.success = True
-                resp.message = (f"planning on '{model.kin.geometry.name}'"
-                                + (" with its actuator corrections" if model.calibrated else ""))
+        """Through geometry_file (one way in: refused while a goal executes); the parameter then names it."""
+        ok, why = set_geometry_parameter(self, req.path)
+        resp.success = ok
+        resp.message = (f"planning on '{self._model.kin.geometry.name}'"
+                        + (" with its actuator corrections" if self._model.calibrated else "")) if ok else why
         resp.geometry_name = self._model.kin.geometry.name
         resp.geometry_file = str(self._model.path)
         return resp

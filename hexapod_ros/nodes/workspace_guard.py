@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Duration
@@ -72,6 +72,7 @@ from hexapod_ros.nodes.common import (
     load_model,
     run_node,
     service_qos,
+    set_geometry_parameter,
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
@@ -236,21 +237,11 @@ class WorkspaceGuard(Node):
         return SetParametersResult(successful=True)
 
     def _load_geometry(self, req: LoadGeometry.Request, resp: LoadGeometry.Response) -> LoadGeometry.Response:
-        try:
-            busy = self._in_motion()
-            if busy:
-                raise RequestError(busy)
-            model = load_model(req.path, self._cell_temperature)
-            # joint axes derive from the new geometry's home; the configured limits stay
-            guard = Guard(model.kin, replace(self._guard.limits, base_joint_axes=None, platform_joint_axes=None))
-            with self._swap_lock:
-                busy = self._in_motion()  # again: a setpoint may have come while the file loaded
-                if busy:
-                    raise RequestError(busy)
-                self._pair = _Checker(model, guard)
-            resp.success, resp.message = True, f"guard limits follow geometry '{model.kin.geometry.name}'"
-        except HexapodError as exc:
-            resp.success, resp.message = False, str(exc)
+        """Through geometry_file (one way in: refused while a motion is in flight, the limits of the parameters
+        in force on the new geometry's joint axes); the parameter then names the geometry in force."""
+        ok, why = set_geometry_parameter(self, req.path)
+        resp.success = ok
+        resp.message = f"guard limits follow geometry '{self._model.kin.geometry.name}'" if ok else why
         resp.geometry_name = self._model.kin.geometry.name
         resp.geometry_file = str(self._model.path)
         return resp
