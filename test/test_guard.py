@@ -227,3 +227,14 @@ def test_every_tier_is_fuzzed_where_it_binds_against_an_independent_oracle(kin: 
     print(f"{tier}: limit {limit:.6g}, {len(poses)} random poses and {len(pairs)} threshold pairs: "
           f"false accepts {fa}, false rejects {fr}")
     assert fa == 0 and fr == 0
+
+
+def test_the_violation_bits_are_the_interfaces() -> None:
+    """Issue 28 §3: the guard's tier bits are defined once in core (kernels, Violation built from them); here they
+    are checked against CheckPose.srv's constants, which every DDS client reads."""
+    from hexapod_interfaces.srv import CheckPose
+
+    names = [m for m in Violation.__members__ if m != "NONE"]
+    assert names and all(getattr(CheckPose.Response, f"VIOLATION_{m}") == int(Violation[m]) for m in names)
+    interface = {k[len("VIOLATION_"):] for k in dir(CheckPose.Response) if k.startswith("VIOLATION_")}
+    assert interface == set(names)

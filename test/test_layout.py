@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent.parent / "hexapod_ros"
@@ -119,3 +120,12 @@ def test_every_test_that_starts_nodes_is_marked_node(tmp_path: Path) -> None:
     assert ast.parse(probe.read_text())
     assert unmarked_node_tests(conftest, [probe]) == ["test_unmarked_probe.py::test_cell",
                                                       "test_unmarked_probe.py::test_dds"]
+
+
+def test_the_step_names_are_written_once() -> None:
+    """Issue 28 §3: the calibration steps' names are listed once (core.calibration.data.STEPS); the CLI, the nodes
+    and the console derive them, the page from the server's snapshot."""
+    listing = re.compile(r"""["']register_station["'],\s*["']base_joints["']""")
+    files = [p for p in PACKAGE.rglob("*") if p.suffix in (".py", ".js", ".html")]
+    hits = sorted(str(p.relative_to(PACKAGE)) for p in files if listing.search(p.read_text(errors="replace")))
+    assert hits == ["core/calibration/data.py"], hits

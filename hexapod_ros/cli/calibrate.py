@@ -16,6 +16,7 @@ from typing import Any
 
 from hexapod_ros import json_out
 from hexapod_ros.cli.common import add_common
+from hexapod_ros.core.calibration.pipeline import METHODS
 from hexapod_ros.core.errors import BagError, CalibrationError, GeometryError
 from hexapod_ros.core.model.geometry import load_geometry
 from hexapod_ros.resources import config_dir, default_geometry_file
@@ -128,7 +129,7 @@ def register(sub: Any) -> None:
     cal.add_argument("--force", action="store_true", help="replace the calibrated geometry file if it exists (refused "
                      "otherwise: it may be the model in use)")
     cal.add_argument("--report", metavar="DIR", help="write report.md and PNG plots to DIR")
-    cal.add_argument("--method", choices=["direct", "indirect_42", "indirect_48"],
+    cal.add_argument("--method", choices=list(METHODS),
                      help="model written to --out (default: the best on the validation poses)")
     cal.add_argument("--actuator-fit", choices=["all", "levels"], default="all",
                      help="direct method's offset and gain fit: every identification pose with the platform measured "

@@ -23,12 +23,12 @@ from hexapod_ros import json_out
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 from hexapod_ros.cli.common import CliError
 from hexapod_ros.cli.human import summary_line
+from hexapod_ros.core.calibration.data import ISO_STEPS, STEPS
 from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestError, ServiceUnanswered
 from hexapod_ros.nodes.common import call_service, service_qos
 
-STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
 #: steps `--steps` may name beyond the campaign's five (the ISO 9283 pose and path tests: `hexapod performance`)
-EXTRA_STEPS = ("pose_test", "path_test")
+EXTRA_STEPS = ISO_STEPS
 CAMPAIGN_NODES = (*CELL_NODES, "tracker_ingester", "calibration", "recorder")
 
 

@@ -257,7 +257,8 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200, campaign: 
     result: dict[str, Any] = {}
     code = _run_kinematics_demo(geometry, as_json, n_poses, result)
     if campaign is not None:
-        from hexapod_ros.cli.campaign import STEPS, run_campaign
+        from hexapod_ros.cli.campaign import run_campaign
+        from hexapod_ros.core.calibration.data import STEPS
 
         say = (lambda *a: None) if as_json else print
         on = " driven by LinuxCNC" if campaign.get("controller") == "linuxcnc" else ""

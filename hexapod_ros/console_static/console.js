@@ -7,7 +7,6 @@ if (params.get("token")) sessionStorage.setItem("hexapodToken", params.get("toke
 const token = sessionStorage.getItem("hexapodToken") || "";
 const DEG = 180 / Math.PI;
 const AXES = ["x", "y", "z", "rx", "ry", "rz"];
-const STEPS = ["register_station", "base_joints", "platform_joints", "actuators", "accuracy_check"];
 const $ = (id) => document.getElementById(id);
 const fmt = (v, d = 2) => (v === null || v === undefined || !isFinite(v)) ? "-" : Number(v).toFixed(d);
 
@@ -83,12 +82,18 @@ $("goto-check").addEventListener("click", () => post("check_pose", gotoFields(),
 $("goto-go").addEventListener("click", () => post("goto", gotoFields(), "goto-status"));
 
 // ----------------------------------------------------------------------------------------- calibration
-for (const s of STEPS) {
-  const b = document.createElement("button");
-  b.textContent = s.replace("_", " ");
-  b.id = `cal-${s}`;
-  b.addEventListener("click", () => post("calibrate", { step: s }, "cal-status"));
-  $("cal-steps").appendChild(b);
+// the steps' buttons, once, from the server's list (calibration.steps of the first snapshot): one list of names
+let stepsDrawn = false;
+function drawSteps(steps) {
+  if (stepsDrawn || !Array.isArray(steps)) return;
+  stepsDrawn = true;
+  for (const s of steps) {
+    const b = document.createElement("button");
+    b.textContent = s.replace("_", " ");
+    b.id = `cal-${s}`;
+    b.addEventListener("click", () => post("calibrate", { step: s }, "cal-status"));
+    $("cal-steps").appendChild(b);
+  }
 }
 
 // ----------------------------------------------------------------------------------------- data acquisition
@@ -319,6 +324,7 @@ function render(s) {
   }
   if (s.goal) $("goto-status").textContent = `go-to: ${s.goal}`;
   const cal = s.calibration || {};
+  drawSteps(cal.steps);
   $("cal-status").textContent = cal.running ? `running: ${cal.running}` : "idle";
   const ev = cal.events || [];
   messages(ev.map((e) => ({ text: `${e.step} ${e.event} ${e.index}/${e.total} ${e.message}`,

@@ -18,6 +18,18 @@ from numpy.typing import NDArray
 
 from hexapod_ros.core.types import FloatArray
 
+# The guard's violation bits, defined once here: core.motion.guard.Violation is built from them, and
+# test_guard checks them against the interface (CheckPose.srv's VIOLATION_* constants). numba reads them as
+# compile-time constants.
+VIOLATION_INVALID = 1
+VIOLATION_STROKE_MIN = 2
+VIOLATION_STROKE_MAX = 4
+VIOLATION_BASE_JOINT_ANGLE = 8
+VIOLATION_PLATFORM_JOINT_ANGLE = 16
+VIOLATION_LEG_INTERFERENCE = 32
+VIOLATION_SINGULARITY = 64
+VIOLATION_ENVELOPE = 128
+
 # FKStatus values (kinematics.FKStatus), repeated here so the kernel has no Python enum
 _CONVERGED, _MAX_ITERATIONS, _DIVERGED, _SINGULAR, _WRONG_BRANCH = 0, 3, 4, 5, 6
 
@@ -417,9 +429,9 @@ def guard_check_one(p: FloatArray, r: FloatArray, a: FloatArray, b: FloatArray, 
         out6[1, i] = sm
         smargin = min(smargin, sm)
         if lengths[i] < stroke_min[i]:
-            viol |= 2
+            viol |= VIOLATION_STROKE_MIN
         if lengths[i] > stroke_max[i]:
-            viol |= 4
+            viol |= VIOLATION_STROKE_MAX
         ux, uy, uz = legs[i, 0] / lengths[i], legs[i, 1] / lengths[i], legs[i, 2] / lengths[i]
         cb = ux * base_axes[i, 0] + uy * base_axes[i, 1] + uz * base_axes[i, 2]
         axp = np.empty(3)
@@ -431,9 +443,9 @@ def guard_check_one(p: FloatArray, r: FloatArray, a: FloatArray, b: FloatArray, 
         out6[2, i], out6[3, i] = ang_b, ang_p
         out6[4, i] = min(limits[0] - ang_b, limits[1] - ang_p)
         if ang_b > limits[0]:
-            viol |= 8
+            viol |= VIOLATION_BASE_JOINT_ANGLE
         if ang_p > limits[1]:
-            viol |= 16
+            viol |= VIOLATION_PLATFORM_JOINT_ANGLE
     bw = np.empty((6, 3))
     for i in range(6):
         for k in range(3):
@@ -449,7 +461,7 @@ def guard_check_one(p: FloatArray, r: FloatArray, a: FloatArray, b: FloatArray, 
             k += 1
     clearance = best - limits[2]
     if clearance < 0:
-        viol |= 32
+        viol |= VIOLATION_LEG_INTERFERENCE
     jac = np.empty((6, 6))
     _jacobian_one(rb, legs, lengths, jac)
     for i in range(6):
@@ -457,14 +469,14 @@ def guard_check_one(p: FloatArray, r: FloatArray, a: FloatArray, b: FloatArray, 
             jac[i, j] /= length_scale
     smin = _min_singular_value6(jac)
     if smin < limits[3]:
-        viol |= 64
+        viol |= VIOLATION_SINGULARITY
     env_margin = np.inf
     if envelope[0] > 0.5:
         rad = envelope[3] - math.hypot(p[0] - envelope[1], p[1] - envelope[2])
         env_margin = min(rad, min(p[2] - envelope[4], envelope[5] - p[2]))
         tilt = math.atan2(math.hypot(r[0, 2], r[1, 2]), r[2, 2])
         if env_margin < 0 or tilt > envelope[6]:
-            viol |= 128
+            viol |= VIOLATION_ENVELOPE
     out[0], out[1], out[2], out[3] = clearance, best_k, smin, env_margin
     out[4] = min(min(smargin, clearance), env_margin)
     return viol

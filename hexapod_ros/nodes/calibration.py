@@ -52,6 +52,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from hexapod_ros import json_out
 from hexapod_ros.core.calibration import campaign
+from hexapod_ros.core.calibration.data import ALL_STEPS
 from hexapod_ros.core.errors import HexapodError, StepFailed
 from hexapod_ros.core.motion.guard import GUARD_LIMIT_PARAMETERS, Guard, guard_limits_from
 from hexapod_ros.nodes.common import (
@@ -145,8 +146,7 @@ class Calibration(Node):
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(SafetyState, "hexapod/guard/safety_state", self._on_guard_state, latched,
                                  callback_group=cb)
-        for name in ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check", "pose_test",
-                     "path_test"):
+        for name in ALL_STEPS:
             self.create_service(Trigger, f"{PREFIX}/{name}", self._handler(name), callback_group=cb, qos_profile=service_qos())
         self.get_logger().info(f"calibration ready (run {self._run_id})")
 

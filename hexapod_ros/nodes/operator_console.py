@@ -48,6 +48,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from hexapod_ros import json_out
+from hexapod_ros.core.calibration.data import STEPS
 from hexapod_ros.core.console.access import AccessPolicy, default_token_path, is_loopback, read_or_draw_token
 from hexapod_ros.core.console.jog import JogProfile, jog_poses, jog_samples, resolve_axis
 from hexapod_ros.core.console.signals import SIGNALS, SignalStore, check_signals
@@ -69,7 +70,7 @@ from hexapod_ros.nodes.console_web import ConsoleServer
 from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, stream_reader_qos
 from hexapod_ros.nodes.trajectory_planner import frame_from_param
 
-CALIBRATION_STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
+CALIBRATION_STEPS = STEPS  # the page gets them from the snapshot (calibration.steps)
 #: s: the page gets a snapshot at least this often, driver states or not
 FLOOR_PERIOD = 0.25
 DRIVER_COMMANDS = ("enable", "disable", "stop", "home")
@@ -395,7 +396,8 @@ class OperatorConsole(Node):
         snap["busy"] = self._motion_running()  # what a motion command would be refused for now ('' = none)
         with self._lock:
             results = dict(self._cal_results)
-        snap["calibration"] = {"running": self._calibration_running, "events": events, "results": results}
+        snap["calibration"] = {"running": self._calibration_running, "events": events, "results": results,
+                               "steps": list(CALIBRATION_STEPS)}
         snap["tracker"] = tracker
         snap["messages"] = messages
         snap["recording"] = self._recording_status()

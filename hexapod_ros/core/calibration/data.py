@@ -16,7 +16,12 @@ import numpy as np
 
 from hexapod_ros.core.types import FloatArray
 
+#: the calibration campaign's steps, in order: the one list of their names (the calibration node's services, the
+#: CLI's --steps, the operator console's buttons, its page through the server's snapshot, the bag analysis)
 STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
+#: the ISO 9283 steps the calibration node offers after the campaign's (pose test, path test)
+ISO_STEPS = ("pose_test", "path_test")
+ALL_STEPS = STEPS + ISO_STEPS
 
 
 #: a pose of a campaign: (step, index)

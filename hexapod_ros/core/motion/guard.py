@@ -21,6 +21,7 @@ from enum import IntFlag
 import numpy as np
 from numpy.typing import NDArray
 
+from hexapod_ros.core import kernels
 from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestError
 from hexapod_ros.core.kernels import guard_check_one
 from hexapod_ros.core.model.geometry import LEG_NAMES
@@ -30,17 +31,17 @@ from hexapod_ros.core.types import FloatArray
 
 
 class Violation(IntFlag):
-    """Bitfield of violated limit tiers."""
+    """Bitfield of violated limit tiers (the bits of core.kernels, checked against CheckPose.srv by test_guard)."""
 
     NONE = 0
-    INVALID = 1
-    STROKE_MIN = 2
-    STROKE_MAX = 4
-    BASE_JOINT_ANGLE = 8
-    PLATFORM_JOINT_ANGLE = 16
-    LEG_INTERFERENCE = 32
-    SINGULARITY = 64
-    ENVELOPE = 128
+    INVALID = kernels.VIOLATION_INVALID
+    STROKE_MIN = kernels.VIOLATION_STROKE_MIN
+    STROKE_MAX = kernels.VIOLATION_STROKE_MAX
+    BASE_JOINT_ANGLE = kernels.VIOLATION_BASE_JOINT_ANGLE
+    PLATFORM_JOINT_ANGLE = kernels.VIOLATION_PLATFORM_JOINT_ANGLE
+    LEG_INTERFERENCE = kernels.VIOLATION_LEG_INTERFERENCE
+    SINGULARITY = kernels.VIOLATION_SINGULARITY
+    ENVELOPE = kernels.VIOLATION_ENVELOPE
 
 
 @dataclass(frozen=True)
