@@ -64,12 +64,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 class _CoreFirst:
     """After the markers have selected the tests (trylast): the core tests first, then the node tests,
-    each in file order (a stable sort); when test_colcon is selected its colcon build starts now and runs
-    in the background (ColconBuild) on the core the core tests leave free."""
+    each in file order (a stable sort), the tests of the background campaign's results last (by then it has
+    ended: waiting for it at the start of the node tests cost 57 s); when test_colcon is selected its colcon
+    build starts now and runs in the background (ColconBuild) on the core the core tests leave free."""
 
     @pytest.hookimpl(trylast=True)
     def pytest_collection_modifyitems(self, config: pytest.Config, items: list[pytest.Item]) -> None:
-        items.sort(key=lambda it: it.get_closest_marker("node") is not None)
+        items.sort(key=lambda it: (it.get_closest_marker("node") is not None,
+                                   "campaign" in getattr(it, "fixturenames", ())))
         if any("test_colcon.py" in it.nodeid for it in items):
             ColconBuild.start()
         campaign = any("test_campaign.py" in it.nodeid for it in items)
