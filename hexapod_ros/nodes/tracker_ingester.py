@@ -40,7 +40,7 @@ from std_srvs.srv import SetBool
 
 from hexapod_ros.core.config_file import read_bounded_text
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, PointFileError, RegistrationError, RequestError
-from hexapod_ros.core.metrology.pointfile import PointRecord, PointStream, parse_points
+from hexapod_ros.core.metrology.pointfile import PointFileRow, PointStream, parse_points
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, target_positions
 from hexapod_ros.core.metrology.tracker import TrackerErrorModel, measure, register_station
 from hexapod_ros.core.model.orientation import tt_to_matrix
@@ -224,7 +224,7 @@ class TrackerIngester(LifecycleNode):
             m.covariance_base = [math.nan] * 9
         return m
 
-    def _publish_records(self, records: list[PointRecord], source: str) -> int:
+    def _publish_records(self, records: list[PointFileRow], source: str) -> int:
         """Publish imported or streamed points: the covariances (the file's sigmas, else the tracker's
         error model) and the registered transform computed for all of them at once."""
         if not records:
@@ -443,7 +443,7 @@ class TrackerIngester(LifecycleNode):
             self.get_logger().error(resp.message)
         return resp
 
-    def _publish_acknowledged(self, records: list[PointRecord]) -> tuple[int, int, str]:
+    def _publish_acknowledged(self, records: list[PointFileRow]) -> tuple[int, int, str]:
         """Publish `records` in blocks, each acknowledged by every reliable subscriber before the next
         (a burst larger than the publisher's history would otherwise overwrite unacknowledged points).
         A slow subscriber is waited for as long as it keeps up import_min_rate: the import stops only when

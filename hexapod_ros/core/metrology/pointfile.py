@@ -41,7 +41,10 @@ _DEFAULT_COLUMNS = ("name", "x", "y", "z", "sx", "sy", "sz", "time")
 
 
 @dataclass(frozen=True)
-class PointRecord:
+class PointFileRow:
+    """One good row of a tracker point file or stream line, as read (a measurement recorded in a campaign is
+    core.calibration.data.PointRecord: stamped, in the base frame, with its covariance)."""
+
     name: str
     position: FloatArray  # (3,) m
     sigma: FloatArray | None  # (3,) m, or None when the file gives none
@@ -51,7 +54,7 @@ class PointRecord:
 
 @dataclass
 class ParseResult:
-    records: list[PointRecord] = field(default_factory=list)
+    records: list[PointFileRow] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     unit: str = "mm"
 
@@ -132,7 +135,7 @@ def parse_points(text: str, source: str = "points", default_unit: str = "mm") ->
             out.errors.append(f"{where}: duplicate point name '{name}' (first on line {seen[name]}); kept the first")
             continue
         seen[name] = no
-        out.records.append(PointRecord(name, xyz, sig, t, no))
+        out.records.append(PointFileRow(name, xyz, sig, t, no))
     return out
 
 
@@ -164,9 +167,9 @@ class PointStream:
         self._buf = bytearray()
         self._skipping = False  # inside an over-long line, until its newline
 
-    def feed(self, data: bytes) -> list[tuple[list[PointRecord], str]]:
+    def feed(self, data: bytes) -> list[tuple[list[PointFileRow], str]]:
         """(records, reply) for every line completed by `data`."""
-        out: list[tuple[list[PointRecord], str]] = []
+        out: list[tuple[list[PointFileRow], str]] = []
         start = 0
         while True:
             nl = data.find(b"\n", start)
@@ -199,7 +202,7 @@ class PointStream:
             self._buf += rest
         return out
 
-    def close(self) -> list[tuple[list[PointRecord], str]]:
+    def close(self) -> list[tuple[list[PointFileRow], str]]:
         """At disconnect: the last line if it had no newline."""
         if self._skipping or not self._buf.strip():
             self._buf.clear()
@@ -208,7 +211,7 @@ class PointStream:
         self._buf.clear()
         return [last]
 
-    def _line(self, raw: bytes) -> tuple[list[PointRecord], str]:
+    def _line(self, raw: bytes) -> tuple[list[PointFileRow], str]:
         self.lines += 1
         where = f"stream line {self.lines}"
         try:
