@@ -78,10 +78,6 @@ from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, stream
 from hexapod_ros.nodes.markers import envelope_markers
 
 PREFIX = "hexapod/guard"
-LIMIT_PARAMS = ("base_joint_half_angle", "platform_joint_half_angle", "leg_diameter", "min_singular_value",
-                "envelope_enabled", "envelope_centre_xy", "envelope_radius", "envelope_z_min", "envelope_z_max",
-                "envelope_max_tilt")
-
 
 @dataclass(frozen=True)
 class _Checker:
@@ -223,7 +219,7 @@ class WorkspaceGuard(Node):
                     raise RequestError(f"driver_connect_timeout must be a number of seconds in [0, 3600), got {v!r}")
             model = load_model(str(changes["geometry_file"]), self._cell_temperature) if "geometry_file" in changes \
                 else self._model
-            if "geometry_file" in changes or any(k in LIMIT_PARAMS for k in changes):
+            if "geometry_file" in changes or any(k in GUARD_LIMIT_PARAMETERS for k in changes):
                 pair = _Checker(model, Guard(model.kin, self._limits_from(changes)))
                 with self._swap_lock:
                     busy = self._in_motion()
