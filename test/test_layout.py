@@ -129,3 +129,36 @@ def test_the_step_names_are_written_once() -> None:
     files = [p for p in PACKAGE.rglob("*") if p.suffix in (".py", ".js", ".html")]
     hits = sorted(str(p.relative_to(PACKAGE)) for p in files if listing.search(p.read_text(errors="replace")))
     assert hits == ["core/calibration/data.py"], hits
+
+
+#: a string that is a topic, service or action name of the cell, whole
+_CELL_NAME = re.compile(r"/?(hexapod|tracker)/[a-z_]+(/[a-z_]+)*")
+
+
+def _name_literals(path: Path) -> list[str]:
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Constant) and isinstance(node.value, (str, bytes)):
+            text = node.value.decode("latin-1") if isinstance(node.value, bytes) else node.value
+            if _CELL_NAME.fullmatch(text):
+                out.append(f"{path.relative_to(PACKAGE)}:{node.lineno}: {text!r}")
+    return out
+
+
+def test_the_topic_and_service_names_are_written_once() -> None:
+    """Issue 28 §3: every topic, service and action name of the cell is written once, in hexapod_ros/names.py;
+    the nodes, the CLI and the bag reader use its constants. (core may not import it: the seal's channel names
+    are checked against it below.)"""
+    found = [hit for p in PACKAGE.rglob("*.py") if p.name != "names.py" and "core" not in p.relative_to(PACKAGE).parts
+             for hit in _name_literals(p)]
+    assert not found, "names written outside hexapod_ros/names.py:\n" + "\n".join(found)
+    # the probe can fail: a plain literal is found
+    assert _name_literals(PACKAGE / "names.py"), "the probe finds no name in names.py itself"
+
+
+def test_the_seal_signs_the_channels_the_guard_publishes_on() -> None:
+    from hexapod_ros import names
+    from hexapod_ros.core.motion import seal
+
+    assert seal.CHANNEL_SETPOINT.decode() == names.LEG_COMMAND
+    assert seal.CHANNEL_SEGMENT.decode() == names.LEG_TRAJECTORY

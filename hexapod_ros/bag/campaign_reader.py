@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from hexapod_ros import names
 from hexapod_ros.core.calibration.data import CampaignData, EventRecord, PointRecord, assemble_campaign
 from hexapod_ros.core.errors import BagError, McapScanError
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
@@ -24,9 +25,9 @@ from .mcap_scan import ChunkNote, scan_bag
 from .store import make_typestore
 
 #: the campaign's topics, in the root namespace; a cell run in a namespace records them under it
-EVENTS = "/hexapod/calibration/events"
-MEASUREMENTS = "/tracker/measurements"
-TEMPERATURE = "/hexapod/cell_temperature"  # sensor_msgs/Temperature: each pose's cell temperature
+EVENTS = names.absolute(names.CALIBRATION_EVENTS)
+MEASUREMENTS = names.absolute(names.TRACKER_MEASUREMENTS)
+TEMPERATURE = names.absolute(names.CELL_TEMPERATURE)  # sensor_msgs/Temperature: each pose's cell temperature
 TOPICS = [EVENTS, MEASUREMENTS, TEMPERATURE]
 
 

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hexapod_ros import json_out
+from hexapod_ros import json_out, names
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 from hexapod_ros.cli.common import CliError
 from hexapod_ros.cli.human import summary_line
@@ -88,13 +88,13 @@ def _node_args(args: dict[str, list[str]], geometry: str, as_built: str, sweep_s
 def _run_steps(call: Any, steps: tuple[str, ...], result: dict[str, Any], say: Any) -> bool:
     """Enable the drives, then each step in order, each summary into result["steps"]; stops at the
     first failure. True when every step completed."""
-    r = call("hexapod/driver/enable", 30.0)
+    r = call(names.DRIVER_ENABLE, 30.0)
     say(f"  drives: {r.message}")
     ok = bool(r.success)
     for step in steps if ok else ():
         t = time.monotonic()
         # the full ISO path test (3 paths x 3 speeds x 10 cycles, down to 10 % speed) takes about half an hour
-        r = call(f"hexapod/calibration/{step}", 7200.0 if step == "path_test" else 900.0)
+        r = call(names.calibration_service(step), 7200.0 if step == "path_test" else 900.0)
         try:
             summary = json.loads(r.message) if r.success else {"error": r.message}
         except json.JSONDecodeError:
@@ -202,8 +202,8 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
                 if result["console_url"] else "the operator console did not start (see its log)")
         # wait until every node serves, then let the start-up load (seven processes importing numpy
         # and scipy on a small machine) die down before the first motion
-        for srv in ("hexapod/driver/enable", "tracker/measure", "hexapod/guard/check_trajectory",
-                    *(f"hexapod/calibration/{s}" for s in steps)):
+        for srv in (names.DRIVER_ENABLE, names.TRACKER_MEASURE, names.CHECK_TRAJECTORY,
+                    *(names.calibration_service(s) for s in steps)):
             end = time.monotonic() + 60.0
             while not any(name == node.resolve_service_name(srv) for name, _ in node.get_service_names_and_types()) \
                     and time.monotonic() < end:

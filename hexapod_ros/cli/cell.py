@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from hexapod_ros import names
 from hexapod_ros.nodes.common import service_qos, wait_until_matched
 from hexapod_ros.resources import config_dir
 
@@ -209,8 +210,8 @@ class CellMonitor:
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.driver: Any = None
         self.guard: Any = None
-        self.node.create_subscription(DriverState, "hexapod/driver/state", self._on_driver, latched)
-        self.node.create_subscription(SafetyState, "hexapod/guard/safety_state", self._on_guard, latched)
+        self.node.create_subscription(DriverState, names.DRIVER_STATE, self._on_driver, latched)
+        self.node.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard, latched)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -365,7 +366,7 @@ def run_cell(config: str | None = None, enable: bool = False, status_period: flo
 def _enable_driver(node: Any) -> bool:
     from std_srvs.srv import Trigger
 
-    client = node.create_client(Trigger, "hexapod/driver/enable", qos_profile=service_qos())
+    client = node.create_client(Trigger, names.DRIVER_ENABLE, qos_profile=service_qos())
     if not wait_until_matched(node, client, 2.0):
         return False
     fut = client.call_async(Trigger.Request())

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros import json_out
+from hexapod_ros import json_out, names
 from hexapod_ros.cli.common import CliError, add_common
 from hexapod_ros.core.errors import GeometryError, HexapodError
 from hexapod_ros.core.model.geometry import load_geometry
@@ -90,12 +90,12 @@ def _workspace_and_guard(kin: Kinematics, geom_path: Path, env: dict[str, str], 
     commands: list[LegSetpoint] = []
     states: list[SafetyState] = []
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    node.create_subscription(LegSetpoint, "hexapod/driver/command", commands.append, 100)
-    node.create_subscription(SafetyState, "hexapod/guard/safety_state", states.append, latched)
-    pub = node.create_publisher(PoseStamped, "hexapod/planner/setpoint", 100)
+    node.create_subscription(LegSetpoint, names.LEG_COMMAND, commands.append, 100)
+    node.create_subscription(SafetyState, names.SAFETY_STATE, states.append, latched)
+    pub = node.create_publisher(PoseStamped, names.SETPOINT, 100)
     try:
         end = time.monotonic() + 20.0
-        while (pub.get_subscription_count() == 0 or node.count_publishers("hexapod/driver/command") == 0) \
+        while (pub.get_subscription_count() == 0 or node.count_publishers(names.LEG_COMMAND) == 0) \
                 and time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
         # the guard reads setpoints best effort: a writer that sees the reader can still lose the
@@ -345,12 +345,12 @@ def _stream_joint_states(node: Any, executor: Any, kin: Kinematics, n_poses: int
         received[msg.header.stamp.nanosec] = (time.perf_counter(), np.array(
             [msg.pose.position.x, msg.pose.position.y, msg.pose.position.z]))
 
-    node.create_subscription(PoseStamped, "hexapod/platform_pose", on_pose, 1000)
-    pub = node.create_publisher(JointState, "hexapod/joint_states", 1000)
+    node.create_subscription(PoseStamped, names.PLATFORM_POSE, on_pose, 1000)
+    pub = node.create_publisher(JointState, names.JOINT_STATES, 1000)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     end = time.monotonic() + 20.0
-    while (pub.get_subscription_count() == 0 or node.count_publishers("hexapod/platform_pose") == 0) \
+    while (pub.get_subscription_count() == 0 or node.count_publishers(names.PLATFORM_POSE) == 0) \
             and time.monotonic() < end:
         time.sleep(0.05)
     period = 0.005  # 200 Hz: twice the cell's joint-state rate, with room for the client's own receiving on 2 cores
@@ -411,8 +411,8 @@ def _run_kinematics_demo(geometry: str | None, as_json: bool, n_poses: int, resu
     executor.add_node(node)
     result.update({"geometry": g.name, "ik": [], "stream": {}})
     try:
-        ik_cli = node.create_client(SolveIK, "hexapod/kinematics/solve_ik", qos_profile=service_qos())
-        fk_cli = node.create_client(SolveFK, "hexapod/kinematics/solve_fk", qos_profile=service_qos())
+        ik_cli = node.create_client(SolveIK, names.SOLVE_IK, qos_profile=service_qos())
+        fk_cli = node.create_client(SolveFK, names.SOLVE_FK, qos_profile=service_qos())
         if not ik_cli.wait_for_service(timeout_sec=30.0):
             print(f"hexapod demo: kinematics_server did not come up; its log: {log}", file=sys.stderr)
             return 1

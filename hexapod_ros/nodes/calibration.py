@@ -50,7 +50,7 @@ from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool, Trigger
 
-from hexapod_ros import json_out
+from hexapod_ros import json_out, names
 from hexapod_ros.core.calibration import campaign
 from hexapod_ros.core.calibration.data import ALL_STEPS
 from hexapod_ros.core.errors import HexapodError, StepFailed
@@ -67,8 +67,6 @@ from hexapod_ros.nodes.common import (
     wait_until_matched,
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose
-
-PREFIX = "hexapod/calibration"
 
 
 class Calibration(Node):
@@ -130,24 +128,25 @@ class Calibration(Node):
         self._run_id = str(self.get_parameter("run_id").value) or time.strftime("campaign-%Y%m%d-%H%M%S", time.gmtime())
         self._busy = threading.Lock()
         cb = ReentrantCallbackGroup()
-        self._events = self.create_publisher(CalibrationEvent, f"{PREFIX}/events", 100)
-        self._measure = self.create_client(Measure, "tracker/measure", callback_group=cb, qos_profile=service_qos())
-        self._register = self.create_client(RegisterStation, "tracker/register_station", callback_group=cb,
+        self._events = self.create_publisher(CalibrationEvent, names.CALIBRATION_EVENTS, 100)
+        self._measure = self.create_client(Measure, names.TRACKER_MEASURE, callback_group=cb, qos_profile=service_qos())
+        self._register = self.create_client(RegisterStation, names.TRACKER_REGISTER_STATION, callback_group=cb,
                                             qos_profile=service_qos())
-        self._continuous = self.create_client(SetBool, "tracker/continuous", callback_group=cb, qos_profile=service_qos())
+        self._continuous = self.create_client(SetBool, names.TRACKER_CONTINUOUS, callback_group=cb, qos_profile=service_qos())
         self._guard_params = self.create_client(GetParameters, f"{self.get_parameter('guard_node').value}/get_parameters",
                                                 callback_group=cb, qos_profile=service_qos())
-        self._action = make_action_client(self, ExecutePath, "hexapod/planner/execute_path", callback_group=cb)
+        self._action = make_action_client(self, ExecutePath, names.EXECUTE_PATH, callback_group=cb)
         # STOP ends a step: the guard counts every STOP (its own, the driver's, whoever asked it); a step
         # whose count has moved since it started sends no further move
         self._guard_state: SafetyState | None = None
         self._step_guard: Guard | None = None  # the limits the running step planned with
         self._step_stops = 0
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(SafetyState, "hexapod/guard/safety_state", self._on_guard_state, latched,
+        self.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard_state, latched,
                                  callback_group=cb)
         for name in ALL_STEPS:
-            self.create_service(Trigger, f"{PREFIX}/{name}", self._handler(name), callback_group=cb, qos_profile=service_qos())
+            self.create_service(Trigger, names.calibration_service(name), self._handler(name), callback_group=cb,
+                                qos_profile=service_qos())
         self.get_logger().info(f"calibration ready (run {self._run_id})")
 
     # ---------------------------------------------------------------- plumbing

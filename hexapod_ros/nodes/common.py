@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from hexapod_ros import names
 from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError, ServiceUnanswered
 from hexapod_ros.core.model.calibrated_model import (
     ActuatorCorrection,
@@ -23,10 +24,6 @@ from hexapod_ros.core.model.calibrated_model import (
 )
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.resources import default_geometry_file
-
-#: the cell's temperature (sensor_msgs/Temperature, deg C): joint_driver_sim's sensor on the legs; a
-#: temperature-compensated model (thermal_compensation) scales its legs by it
-CELL_TEMPERATURE_TOPIC = "hexapod/cell_temperature"
 
 
 @dataclass
@@ -102,7 +99,7 @@ def declare_base_frame_id(node: Any) -> str:
 
 
 def follow_cell_temperature(node: Any) -> CellTemperature:
-    """Subscribe `node` to the cell's temperature (CELL_TEMPERATURE_TOPIC, latched or not); the
+    """Subscribe `node` to the cell's temperature (names.CELL_TEMPERATURE, latched or not); the
     holder to pass to load_model, so that every model the node loads scales by the newest reading."""
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Temperature
@@ -114,7 +111,7 @@ def follow_cell_temperature(node: Any) -> CellTemperature:
             holder.value = float(msg.temperature)
 
     qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    node.create_subscription(Temperature, CELL_TEMPERATURE_TOPIC, on_temperature, qos)
+    node.create_subscription(Temperature, names.CELL_TEMPERATURE, on_temperature, qos)
     return holder
 
 

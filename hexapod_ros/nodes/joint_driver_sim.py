@@ -47,6 +47,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
+from hexapod_ros import names
 from hexapod_ros.core.errors import ConfigurationError, HexapodError
 from hexapod_ros.core.model.as_built import load_as_built
 from hexapod_ros.core.model.geometry import LEG_NAMES
@@ -55,7 +56,6 @@ from hexapod_ros.core.motion.seal import CHANNEL_SEGMENT, CHANNEL_SETPOINT, Veri
 from hexapod_ros.core.sim.actuator import ActuatorParams
 from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
 from hexapod_ros.nodes.common import (
-    CELL_TEMPERATURE_TOPIC,
     StreamLane,
     autostart,
     declare_base_frame_id,
@@ -68,7 +68,6 @@ from hexapod_ros.nodes.conversions import arrays_to_pose, stream_reader_qos
 from hexapod_ros.nodes.wire import JointStateWire, WireLayoutError
 from hexapod_ros.resources import config_dir
 
-PREFIX = "hexapod/driver"
 #: driver limits and drive gains settable at run time ("access to controller gains", as the paper's
 #: retrofit asked): (description, lower, upper); refused while the legs move or a trajectory executes
 LIVE_DRIVER_PARAMS = {
@@ -116,8 +115,8 @@ class JointDriverSim(LifecycleNode):
         self.declare_parameter("autostart", True, desc(description="configure and activate at start-up"))
         self.declare_parameter("enable_on_activate", False, desc(description="enable the drives when activated"))
         self.declare_parameter("servo_rate", dp.servo_rate, desc(description="servo loop rate, Hz (>= 500)"))
-        self.declare_parameter("joint_state_rate", 500.0, desc(description="/hexapod/joint_states rate, Hz"))
-        self.declare_parameter("ground_truth_rate", 100.0, desc(description="/hexapod/sim/ground_truth rate, Hz"))
+        self.declare_parameter("joint_state_rate", 500.0, desc(description=f"/{names.JOINT_STATES} rate, Hz"))
+        self.declare_parameter("ground_truth_rate", 100.0, desc(description=f"/{names.GROUND_TRUTH} rate, Hz"))
         for name, text in LIVE_DRIVER_PARAMS.items():  # settable at run time, at rest
             self.declare_parameter(name, float(getattr(dp, name)), _ranged(name, text))
         self.declare_parameter("initial_lengths", [0.0] * 6, desc(description="m, controller units; zeros = mid-stroke"))
@@ -136,9 +135,9 @@ class JointDriverSim(LifecycleNode):
         self.declare_parameter("seal_key_file", "", desc(
             description="the cell's secret (mode 0600) the guard seals commands with; '' = "
                         "$ROS_HOME/hexapod_ros/cell_seal[_<namespace>].key, drawn when absent", read_only=True))
-        self.declare_parameter("command_topic", f"{PREFIX}/command", desc(read_only=True))
-        self.declare_parameter("trajectory_topic", f"{PREFIX}/trajectory", desc(read_only=True))
-        self.declare_parameter("joint_state_topic", "hexapod/joint_states", desc(read_only=True))
+        self.declare_parameter("command_topic", names.LEG_COMMAND, desc(read_only=True))
+        self.declare_parameter("trajectory_topic", names.LEG_TRAJECTORY, desc(read_only=True))
+        self.declare_parameter("joint_state_topic", names.JOINT_STATES, desc(read_only=True))
 
         self._lock = threading.Lock()
         self._driver: SimulatedDriver | None = None
@@ -196,16 +195,16 @@ class JointDriverSim(LifecycleNode):
         are lifecycle publishers: they publish only while active. The driver state (latched) and the
         diagnostics are plain publishers, because inactive drives have a state to show too."""
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._state_pub = self.create_publisher(DriverState, f"{PREFIX}/state", latched)
+        self._state_pub = self.create_publisher(DriverState, names.DRIVER_STATE, latched)
         self._js_pub = self.create_lifecycle_publisher(JointState, str(self.get_parameter("joint_state_topic").value), 50)
         try:
             self._js_wire: JointStateWire | None = JointStateWire(LEG_NAMES, self._base_frame)
         except WireLayoutError as exc:
             self.get_logger().warn(f"joint states as messages ({exc})")
             self._js_wire = None
-        self._truth_pub = self.create_lifecycle_publisher(GroundTruth, "hexapod/sim/ground_truth", 20)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._temperature_pub = self.create_publisher(Temperature, CELL_TEMPERATURE_TOPIC, latched)
+        self._truth_pub = self.create_lifecycle_publisher(GroundTruth, names.GROUND_TRUTH, 20)
+        self._diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self._temperature_pub = self.create_publisher(Temperature, names.CELL_TEMPERATURE, latched)
         self._entities = [self._state_pub, self._js_pub, self._truth_pub, self._diag_pub, self._temperature_pub]
         # the command stream has a lane of its own (node joint_driver_sim_stream): lifecycle,
         # parameter and drive services and the state timers never hold a setpoint back
@@ -216,7 +215,7 @@ class JointDriverSim(LifecycleNode):
         self._lane.node.create_subscription(LegTrajectorySegment, str(self.get_parameter("trajectory_topic").value),
                                             self._on_segment, QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         for name, fn in (("enable", self._enable), ("disable", self._disable), ("stop", self._stop), ("home", self._home)):
-            self._entities.append(self.create_service(Trigger, f"{PREFIX}/{name}", fn, qos_profile=service_qos()))
+            self._entities.append(self.create_service(Trigger, names.driver_service(name), fn, qos_profile=service_qos()))
         # while the servo thread runs it publishes the driver state and the ground truth itself, in the
         # same wake-up as the joint states (each wake-up of a thread costs more than its work here: cold
         # caches); this timer only publishes the state while it does not run (inactive)

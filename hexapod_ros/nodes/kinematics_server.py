@@ -28,6 +28,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from hexapod_ros import names
 from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError, RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
@@ -50,8 +51,6 @@ from hexapod_ros.nodes.conversions import (
 from hexapod_ros.nodes.markers import hexapod_markers
 from hexapod_ros.nodes.wire import JointStateReader, PoseStampedWire
 
-SERVICE_PREFIX = "hexapod/kinematics"
-
 
 class KinematicsServer(Node):
     """Thin ROS shell over hexapod_ros.core.model.kinematics."""
@@ -61,9 +60,9 @@ class KinematicsServer(Node):
         self.declare_parameter("geometry_file", "", ParameterDescriptor(
             description="Geometry YAML (units stated in the file); empty = nominal MOOG FCS 5000E"))
         self._base_frame = declare_base_frame_id(self)
-        self.declare_parameter("joint_state_topic", "hexapod/joint_states", ParameterDescriptor(
+        self.declare_parameter("joint_state_topic", names.JOINT_STATES, ParameterDescriptor(
             description="sensor_msgs/JointState input, leg lengths in m", read_only=True))
-        self.declare_parameter("pose_topic", "hexapod/platform_pose", ParameterDescriptor(
+        self.declare_parameter("pose_topic", names.PLATFORM_POSE, ParameterDescriptor(
             description="geometry_msgs/PoseStamped output (FK of the joint states)", read_only=True))
         self.declare_parameter("joint_state_reliability", "reliable", ParameterDescriptor(
             description="QoS reliability of the joint state subscription: reliable (ros2_control's "
@@ -84,9 +83,9 @@ class KinematicsServer(Node):
         self._bad_joint_states = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.create_service(SolveIK, f"{SERVICE_PREFIX}/solve_ik", self._solve_ik, qos_profile=service_qos())
-        self.create_service(SolveFK, f"{SERVICE_PREFIX}/solve_fk", self._solve_fk, qos_profile=service_qos())
-        self.create_service(LoadGeometry, f"{SERVICE_PREFIX}/load_geometry", self._load_geometry, qos_profile=service_qos())
+        self.create_service(SolveIK, names.SOLVE_IK, self._solve_ik, qos_profile=service_qos())
+        self.create_service(SolveFK, names.SOLVE_FK, self._solve_fk, qos_profile=service_qos())
+        self.create_service(LoadGeometry, names.KINEMATICS_LOAD_GEOMETRY, self._load_geometry, qos_profile=service_qos())
         self._pose_pub = self.create_publisher(PoseStamped, self.get_parameter("pose_topic").value, 10)
         self.declare_parameter("marker_rate", 10.0, ParameterDescriptor(
             description="Hz of /hexapod/markers (MarkerArray of the hexapod at the measured pose); 0 = off",
@@ -94,7 +93,7 @@ class KinematicsServer(Node):
         rate = float(self.get_parameter("marker_rate").value)
         self._marker_period = 1.0 / rate if rate > 0 else float("inf")
         self._last_marker = -float("inf")
-        self._marker_pub = self.create_publisher(MarkerArray, "hexapod/markers", 1)
+        self._marker_pub = self.create_publisher(MarkerArray, names.MARKERS, 1)
         self.declare_parameter("max_pose_rate", 0.0, ParameterDescriptor(
             description="Hz: solve FK for at most this many joint states per second (0 = every one)",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10000.0)], read_only=True))

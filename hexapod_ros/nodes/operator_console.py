@@ -47,7 +47,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from hexapod_ros import json_out
+from hexapod_ros import json_out, names
 from hexapod_ros.core.calibration.data import STEPS
 from hexapod_ros.core.console.access import AccessPolicy, default_token_path, is_loopback, read_or_draw_token
 from hexapod_ros.core.console.jog import JogProfile, jog_poses, jog_samples, resolve_axis
@@ -73,19 +73,18 @@ from hexapod_ros.nodes.trajectory_planner import frame_from_param
 CALIBRATION_STEPS = STEPS  # the page gets them from the snapshot (calibration.steps)
 #: s: the page gets a snapshot at least this often, driver states or not
 FLOOR_PERIOD = 0.25
-DRIVER_COMMANDS = ("enable", "disable", "stop", "home")
 #: commands that start a motion: one at a time (the console's motion slot, HTTP 409 for the others)
 MOTION_COMMANDS = ("jog_step", "jog_start", "goto", "calibrate")
 #: which topics a recording of each signal needs (the campaign's record keeps the state topics too)
 SIGNAL_TOPICS = {
-    "leg_lengths": ["hexapod/joint_states"],
-    "tracking_error": ["hexapod/driver/state"],
-    "motor_force": ["hexapod/joint_states", "hexapod/driver/state"],
-    "platform_pose": ["hexapod/joint_states", "hexapod/platform_pose"],
-    "servo": ["hexapod/driver/state"],
+    "leg_lengths": [names.JOINT_STATES],
+    "tracking_error": [names.DRIVER_STATE],
+    "motor_force": [names.JOINT_STATES, names.DRIVER_STATE],
+    "platform_pose": [names.JOINT_STATES, names.PLATFORM_POSE],
+    "servo": [names.DRIVER_STATE],
 }
-ALWAYS_RECORDED = ["hexapod/guard/safety_state", "hexapod/calibration/events", "tracker/measurements",
-                   "hexapod/planner/setpoint", "hexapod/planner/trajectory"]
+ALWAYS_RECORDED = [names.SAFETY_STATE, names.CALIBRATION_EVENTS, names.TRACKER_MEASUREMENTS,
+                   names.SETPOINT, names.POSE_TRAJECTORY]
 BAG_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
 
 
@@ -216,14 +215,14 @@ class OperatorConsole(Node):
         self._planner_busy = False  # any goal of the planner (this console's or another client's) running
 
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(DriverState, "hexapod/driver/state", self._on_driver, latched)
-        self.create_subscription(SafetyState, "hexapod/guard/safety_state", self._on_guard, latched)
-        self.create_subscription(CalibrationEvent, "hexapod/calibration/events", self._on_event, 100)
-        self.create_subscription(TrackerMeasurement, "tracker/measurements", self._on_tracker, 100)
-        self.setpoints = self.create_publisher(PoseStamped, "hexapod/planner/setpoint", 10)
+        self.create_subscription(DriverState, names.DRIVER_STATE, self._on_driver, latched)
+        self.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard, latched)
+        self.create_subscription(CalibrationEvent, names.CALIBRATION_EVENTS, self._on_event, 100)
+        self.create_subscription(TrackerMeasurement, names.TRACKER_MEASUREMENTS, self._on_tracker, 100)
+        self.setpoints = self.create_publisher(PoseStamped, names.SETPOINT, 10)
         status_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(GoalStatusArray, "hexapod/planner/execute_path/_action/status",
+        self.create_subscription(GoalStatusArray, names.action_status(names.EXECUTE_PATH),
                                  self._on_planner_status, status_qos)
         ns = self.get_namespace()
         # The page follows the driver's state (20 Hz: encoder legs, tracking errors, forces, servo
@@ -233,23 +232,23 @@ class OperatorConsole(Node):
         self._lane: StreamLane | None = None
         if bool(g("full_rate_signals").value):
             self._lane = StreamLane("operator_console_joint_states")
-            self._lane.node.create_subscription(JointState, self.resolve_topic_name("hexapod/joint_states"),
+            self._lane.node.create_subscription(JointState, self.resolve_topic_name(names.JOINT_STATES),
                                                 self._on_joint_state, stream_reader_qos(10))
             self._lane.start()
         self.cmd = CommandLane("operator_console_commands", ns)
         n = self.cmd.node
         q = service_qos()
-        self._driver_cli = {c: n.create_client(Trigger, self.resolve_service_name(f"hexapod/driver/{c}"), qos_profile=q)
-                            for c in DRIVER_COMMANDS}
-        self._reset_cli = n.create_client(Trigger, self.resolve_service_name("hexapod/guard/reset"), qos_profile=q)
-        self._check_pose = n.create_client(CheckPose, self.resolve_service_name("hexapod/guard/check_pose"),
+        self._driver_cli = {c: n.create_client(Trigger, self.resolve_service_name(names.driver_service(c)), qos_profile=q)
+                            for c in names.DRIVER_SERVICES}
+        self._reset_cli = n.create_client(Trigger, self.resolve_service_name(names.GUARD_RESET), qos_profile=q)
+        self._check_pose = n.create_client(CheckPose, self.resolve_service_name(names.CHECK_POSE),
                                            qos_profile=q)
         self._check_traj = n.create_client(CheckTrajectory, self.resolve_service_name(
-            "hexapod/guard/check_trajectory"), qos_profile=q)
-        self._guard_stop_cli = n.create_client(Trigger, self.resolve_service_name("hexapod/guard/stop"), qos_profile=q)
+            names.CHECK_TRAJECTORY), qos_profile=q)
+        self._guard_stop_cli = n.create_client(Trigger, self.resolve_service_name(names.GUARD_STOP), qos_profile=q)
         self._cancel_all_cli = n.create_client(CancelGoal, self.resolve_service_name(
-            "hexapod/planner/execute_path/_action/cancel_goal"), qos_profile=q)
-        self._cal_cli = {s: n.create_client(Trigger, self.resolve_service_name(f"hexapod/calibration/{s}"),
+            names.action_cancel(names.EXECUTE_PATH)), qos_profile=q)
+        self._cal_cli = {s: n.create_client(Trigger, self.resolve_service_name(names.calibration_service(s)),
                                             qos_profile=q) for s in CALIBRATION_STEPS}
         # the planner's action client exists only while a go-to runs: an action client receives the
         # feedback and status of every goal of the planner (another client's too), 20 Hz while anything moves
@@ -649,7 +648,7 @@ class OperatorConsole(Node):
         if not check["ok"]:
             self.say(f"go-to refused: {check['message']}", "warn")
             return check
-        planner = make_action_client(self.cmd.node, ExecutePath, self.resolve_topic_name("hexapod/planner/execute_path"))
+        planner = make_action_client(self.cmd.node, ExecutePath, self.resolve_topic_name(names.EXECUTE_PATH))
         if not planner.wait_for_server(timeout_sec=5.0):
             planner.destroy()
             raise RequestError("the planner's execute_path action is not available")

@@ -20,14 +20,15 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from hexapod_ros import names
 from hexapod_ros.bag.store import BagWriter
 from hexapod_ros.core.errors import BagError, ConfigurationError, HexapodError
 from hexapod_ros.nodes.common import run_node
 
 DEFAULT_TOPICS = [  # the campaign's record (relative: in the recorder's namespace); add hexapod/platform_pose, ...
-    "hexapod/joint_states", "hexapod/planner/trajectory", "hexapod/planner/setpoint", "hexapod/driver/state",
-    "hexapod/guard/safety_state",
-    "tracker/measurements", "hexapod/calibration/events", "hexapod/cell_temperature", "/diagnostics",
+    names.JOINT_STATES, names.POSE_TRAJECTORY, names.SETPOINT, names.DRIVER_STATE,
+    names.SAFETY_STATE,
+    names.TRACKER_MEASUREMENTS, names.CALIBRATION_EVENTS, names.CELL_TEMPERATURE, names.DIAGNOSTICS,
 ]
 
 
@@ -68,7 +69,7 @@ class Recorder(Node):
         except BagError as exc:
             raise ConfigurationError(str(exc)) from None
         self._subs: dict[str, Any] = {}
-        self._diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         self.create_timer(0.5, self._discover)
         self.create_timer(0.25, self._flush_due)  # a chunk closes when 1 s old even if nothing else arrives
         self.create_timer(2.0, self._publish_diagnostics)
@@ -116,7 +117,7 @@ class Recorder(Node):
     def _publish_diagnostics(self) -> None:
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus(name="hexapod/recorder", hardware_id=str(self.path), level=DiagnosticStatus.OK,
+        st = DiagnosticStatus(name=f"hexapod/{self.get_name()}", hardware_id=str(self.path), level=DiagnosticStatus.OK,
                               message=f"recording to {self.path}")
         st.values = [KeyValue(key=t, value=str(n)) for t, n in self.bag.counts.items()]
         arr.status = [st]

@@ -38,6 +38,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import SetBool
 
+from hexapod_ros import names
 from hexapod_ros.core.config_file import read_bounded_text
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, PointFileError, RegistrationError, RequestError
 from hexapod_ros.core.metrology.pointfile import PointFileRow, PointStream, parse_points
@@ -128,18 +129,18 @@ class TrackerIngester(LifecycleNode):
         truth subscription and the services (on_configure)."""
         # deep history: a file import publishes its points in blocks of up to import_block, each block
         # acknowledged by every reliable subscriber before the next, so none is overwritten unseen
-        self._pub = self.create_lifecycle_publisher(TrackerMeasurement, "tracker/measurements", HISTORY_DEPTH)
+        self._pub = self.create_lifecycle_publisher(TrackerMeasurement, names.TRACKER_MEASUREMENTS, HISTORY_DEPTH)
         self._entities = [
             self._pub,
-            self.create_subscription(GroundTruth, "hexapod/sim/ground_truth", self._on_truth, 10),
-            self.create_service(Measure, "tracker/measure", self._measure, qos_profile=service_qos()),
-            self.create_service(RegisterStation, "tracker/register_station", self._register, qos_profile=service_qos()),
-            self.create_service(SetStation, "tracker/set_station", self._set_station, qos_profile=service_qos()),
-            self.create_service(SetBool, "tracker/continuous", self._set_continuous, qos_profile=service_qos()),
+            self.create_subscription(GroundTruth, names.GROUND_TRUTH, self._on_truth, 10),
+            self.create_service(Measure, names.TRACKER_MEASURE, self._measure, qos_profile=service_qos()),
+            self.create_service(RegisterStation, names.TRACKER_REGISTER_STATION, self._register, qos_profile=service_qos()),
+            self.create_service(SetStation, names.TRACKER_SET_STATION, self._set_station, qos_profile=service_qos()),
+            self.create_service(SetBool, names.TRACKER_CONTINUOUS, self._set_continuous, qos_profile=service_qos()),
         ]
         # a file import has a lane (node and thread) of its own: a long one must not hold up measuring
         self._import_lane = StreamLane("tracker_ingester_import")
-        self._import_lane.node.create_service(ImportPoints, "tracker/import_file", self._import,
+        self._import_lane.node.create_service(ImportPoints, names.TRACKER_IMPORT_FILE, self._import,
                                               qos_profile=service_qos())
         self._import_lane.start()
 

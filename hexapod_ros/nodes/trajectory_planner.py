@@ -40,6 +40,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from hexapod_ros import names
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, PlanningError, RequestError
 from hexapod_ros.core.model.orientation import matrix_to_quaternion, tt_to_matrix
 from hexapod_ros.core.model.rigid import Rigid, platform_to_tcp
@@ -57,7 +58,6 @@ from hexapod_ros.nodes.common import (
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
 
-PREFIX = "hexapod/planner"
 R = ExecutePath.Result
 LIMIT_FIELDS = ("linear_velocity", "linear_acceleration", "linear_jerk", "angular_velocity", "angular_acceleration",
                 "angular_jerk", "leg_velocity", "leg_acceleration")
@@ -152,23 +152,23 @@ class TrajectoryPlanner(Node):
 
         cb = ReentrantCallbackGroup()
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._pub = self.create_publisher(PoseTrajectorySegment, f"{PREFIX}/trajectory",
+        self._pub = self.create_publisher(PoseTrajectorySegment, names.POSE_TRAJECTORY,
                                           QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         # The inputs go to a second node on an events executor of its own: rclpy's multi-threaded
         # executor (which the blocking action callback needs) costs milliseconds of CPU per message.
         self.monitor = Node("trajectory_planner_monitor", start_parameter_services=False)
-        self.monitor.create_subscription(DriverState, "hexapod/driver/state", self._on_driver_state, latched)
-        self.monitor.create_subscription(SafetyState, "hexapod/guard/safety_state", self._on_guard_state, latched)
-        self._guard_client = self.create_client(CheckTrajectory, "hexapod/guard/check_trajectory", callback_group=cb,
+        self.monitor.create_subscription(DriverState, names.DRIVER_STATE, self._on_driver_state, latched)
+        self.monitor.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard_state, latched)
+        self._guard_client = self.create_client(CheckTrajectory, names.CHECK_TRAJECTORY, callback_group=cb,
                                                 qos_profile=service_qos())
-        self.create_service(SetFrames, f"{PREFIX}/set_frames", self._set_frames, callback_group=cb, qos_profile=service_qos())
-        self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry, callback_group=cb,
+        self.create_service(SetFrames, names.SET_FRAMES, self._set_frames, callback_group=cb, qos_profile=service_qos())
+        self.create_service(LoadGeometry, names.PLANNER_LOAD_GEOMETRY, self._load_geometry, callback_group=cb,
                             qos_profile=service_qos())
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # feedback is published by the executing goal's own loop at feedback_rate: no timer wakes the
         # node while idle (and cancelling a timer under rclpy's multi-threaded executor can kill its spin:
         # "failed to call timer: timer is canceled", seen here)
-        self._action = ActionServer(self, ExecutePath, f"{PREFIX}/execute_path", execute_callback=self._execute,
+        self._action = ActionServer(self, ExecutePath, names.EXECUTE_PATH, execute_callback=self._execute,
                                     goal_callback=self._on_goal, cancel_callback=self._on_cancel, callback_group=cb,
                                     goal_service_qos_profile=service_qos(), result_service_qos_profile=service_qos(),
                                     cancel_service_qos_profile=service_qos())

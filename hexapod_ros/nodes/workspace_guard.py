@@ -51,6 +51,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
 
+from hexapod_ros import names
 from hexapod_ros.core.errors import HexapodError, RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
@@ -77,7 +78,6 @@ from hexapod_ros.nodes.common import (
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
 
-PREFIX = "hexapod/guard"
 
 @dataclass(frozen=True)
 class _Checker:
@@ -116,8 +116,8 @@ class WorkspaceGuard(Node):
         self.declare_parameter("envelope_z_min", d["envelope_z_min"], ParameterDescriptor(description="cylinder bottom, m"))
         self.declare_parameter("envelope_z_max", d["envelope_z_max"], ParameterDescriptor(description="cylinder top, m"))
         self.declare_parameter("envelope_max_tilt", d["envelope_max_tilt"], ParameterDescriptor(description="largest tilt, rad"))
-        self.declare_parameter("setpoint_topic", "hexapod/planner/setpoint", ParameterDescriptor(read_only=True))
-        self.declare_parameter("command_topic", "hexapod/driver/command", ParameterDescriptor(read_only=True))
+        self.declare_parameter("setpoint_topic", names.SETPOINT, ParameterDescriptor(read_only=True))
+        self.declare_parameter("command_topic", names.LEG_COMMAND, ParameterDescriptor(read_only=True))
         self.declare_parameter("seal_key_file", "", ParameterDescriptor(
             description="the cell's secret (mode 0600) the guard seals forwarded commands with, the driver's too; "
                         "'' = $ROS_HOME/hexapod_ros/cell_seal[_<namespace>].key, drawn when absent", read_only=True))
@@ -130,7 +130,7 @@ class WorkspaceGuard(Node):
                         "second stream, refused", read_only=True, floating_point_range=_rng(1e-5, 0.05)))
         self.declare_parameter("driver_connect_timeout", 5.0, ParameterDescriptor(
             description="s a checked trajectory segment waits for a joint driver to subscribe to "
-                        "hexapod/driver/trajectory (discovery across hosts takes seconds), then is dropped"))
+                        f"{names.LEG_TRAJECTORY} (discovery across hosts takes seconds), then is dropped"))
 
         self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
         model = load_model(str(self.get_parameter("geometry_file").value), self._cell_temperature)
@@ -155,16 +155,16 @@ class WorkspaceGuard(Node):
         self._sealer = Sealer(load_key(str(self.get_parameter("seal_key_file").value), self.get_namespace()))
 
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._state_pub = self.create_publisher(SafetyState, f"{PREFIX}/safety_state", latched)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._env_pub = self.create_publisher(MarkerArray, f"{PREFIX}/envelope_markers", latched)
+        self._state_pub = self.create_publisher(SafetyState, names.SAFETY_STATE, latched)
+        self._diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
+        self._env_pub = self.create_publisher(MarkerArray, names.ENVELOPE_MARKERS, latched)
         # the setpoint stream has a lane of its own (node workspace_guard_stream): services and
         # timers on this node never hold a setpoint back
         self._lane = StreamLane("workspace_guard_stream")
         self._cmd_pub = self._lane.node.create_publisher(LegSetpoint, str(self.get_parameter("command_topic").value), 50)
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self._traj_pub = self._lane.node.create_publisher(LegTrajectorySegment, "hexapod/driver/trajectory", reliable)
-        self._lane.node.create_subscription(PoseTrajectorySegment, "hexapod/planner/trajectory", self._on_segment,
+        self._traj_pub = self._lane.node.create_publisher(LegTrajectorySegment, names.LEG_TRAJECTORY, reliable)
+        self._lane.node.create_subscription(PoseTrajectorySegment, names.POSE_TRAJECTORY, self._on_segment,
                                             reliable)
         self._segments_forwarded = 0
         self._undelivered = 0  # checked segments no driver was subscribed to receive
@@ -172,15 +172,15 @@ class WorkspaceGuard(Node):
                                             self._on_setpoint, stream_reader_qos())
         self._lead_min = np.inf
         self._callback_max = 0.0
-        self.create_service(CheckPose, f"{PREFIX}/check_pose", self._check_pose, qos_profile=service_qos())
-        self.create_service(CheckTrajectory, f"{PREFIX}/check_trajectory", self._check_trajectory, qos_profile=service_qos())
-        self.create_service(FurthestReachable, f"{PREFIX}/furthest_reachable", self._furthest, qos_profile=service_qos())
-        self.create_service(LoadGeometry, f"{PREFIX}/load_geometry", self._load_geometry, qos_profile=service_qos())
-        self.create_service(Trigger, f"{PREFIX}/reset", self._reset, qos_profile=service_qos())
-        self.create_service(Trigger, f"{PREFIX}/stop", self._stop, qos_profile=service_qos())
+        self.create_service(CheckPose, names.CHECK_POSE, self._check_pose, qos_profile=service_qos())
+        self.create_service(CheckTrajectory, names.CHECK_TRAJECTORY, self._check_trajectory, qos_profile=service_qos())
+        self.create_service(FurthestReachable, names.FURTHEST_REACHABLE, self._furthest, qos_profile=service_qos())
+        self.create_service(LoadGeometry, names.GUARD_LOAD_GEOMETRY, self._load_geometry, qos_profile=service_qos())
+        self.create_service(Trigger, names.GUARD_RESET, self._reset, qos_profile=service_qos())
+        self.create_service(Trigger, names.GUARD_STOP, self._stop, qos_profile=service_qos())
         latched_in = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(DriverState, "hexapod/driver/state", self._on_driver_state, latched_in)
+        self.create_subscription(DriverState, names.DRIVER_STATE, self._on_driver_state, latched_in)
         self.create_timer(1.0, self._publish_diagnostics)
         self.create_timer(0.2, self._publish_motion)  # the motion in force as it starts and ends
         self._publish_state()
@@ -544,7 +544,7 @@ class WorkspaceGuard(Node):
     def _publish_diagnostics(self) -> None:
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        status = DiagnosticStatus(name="hexapod/workspace_guard", hardware_id=self._model.kin.geometry.name)
+        status = DiagnosticStatus(name=f"hexapod/{self.get_name()}", hardware_id=self._model.kin.geometry.name)
         status.level = DiagnosticStatus.OK if self._forwarding else DiagnosticStatus.ERROR
         status.message = "forwarding setpoints" if self._forwarding else f"stopped: {self._last_reason}"
         status.values = [KeyValue(key="forwarded", value=str(self._forwarded)),
