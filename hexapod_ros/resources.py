@@ -35,3 +35,8 @@ def config_dir() -> Path:
 def default_geometry_file() -> Path:
     """The nominal MOOG FCS 5000E geometry file (Table 1, B1/B6 corrected)."""
     return config_dir() / "moog_5000e.yaml"
+
+
+def geometry_path(path: str | Path | None) -> Path:
+    """The geometry file a parameter or option names; empty or None: the nominal MOOG FCS 5000E."""
+    return Path(path) if path else default_geometry_file()

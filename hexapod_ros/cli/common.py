@@ -12,10 +12,9 @@ import numpy as np
 
 from hexapod_ros import json_out
 from hexapod_ros.core.errors import GeometryError, RequestError
-from hexapod_ros.core.model.geometry import load_geometry
-from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.model.cell_model import CellModel, load_cell_model
 from hexapod_ros.core.model.orientation import matrix_to_tt
-from hexapod_ros.resources import default_geometry_file
+from hexapod_ros.resources import geometry_path
 
 
 class CliError(RequestError):
@@ -28,19 +27,11 @@ def require_finite(values: list[float], names: list[str]) -> None:
         raise CliError(f"non-finite input: {', '.join(bad)}")
 
 
-def kinematics_of(path: str | None) -> Kinematics:
+def model_of(path: str | None) -> CellModel:
+    """The --geometry file (default: the nominal MOOG FCS 5000E), loaded once by the one loader: its
+    kinematics, and its actuator corrections (identity unless it is a calibrated model)."""
     try:
-        return Kinematics(load_geometry(path or default_geometry_file()))
-    except GeometryError as exc:
-        raise CliError(str(exc)) from None
-
-
-def corrections_of(path: str | None) -> Any:
-    """The geometry file's actuator corrections (identity unless it is a calibrated model)."""
-    from hexapod_ros.core.model.calibrated_model import load_calibrated
-
-    try:
-        return load_calibrated(path or default_geometry_file()).actuators
+        return load_cell_model(geometry_path(path))
     except GeometryError as exc:
         raise CliError(str(exc)) from None
 

@@ -13,8 +13,7 @@ import numpy as np
 from hexapod_ros.cli.common import (
     CliError,
     add_common,
-    corrections_of,
-    kinematics_of,
+    model_of,
     pose_dict_mm_deg,
     report,
     require_finite,
@@ -42,7 +41,8 @@ def register(sub: Any) -> None:
 def run_ik(args: argparse.Namespace) -> int:
     vals = [args.x, args.y, args.z, args.phi, args.theta, args.sigma]
     require_finite(vals, ["X", "Y", "Z", "PHI", "THETA", "SIGMA"])
-    kin = kinematics_of(args.geometry)
+    model = model_of(args.geometry)
+    kin = model.kin
     try:
         phi, theta, sigma = canonical_tt(np.radians(args.phi), np.radians(args.theta), np.radians(args.sigma))
     except RequestError as exc:
@@ -52,11 +52,10 @@ def run_ik(args: argparse.Namespace) -> int:
     ik = kin.inverse(p[None], r[None])
     sm = kin.singularity(p[None], r[None])
     g = kin.geometry
-    act = corrections_of(args.geometry)
     out = {
         # actuator lengths (what the drives are commanded); with a calibrated geometry they differ
         # from the real joint-centre distances by its actuator_corrections
-        "lengths_mm": [float(v) for v in act.command(ik.lengths[0]) * 1e3],
+        "lengths_mm": [float(v) for v in model.command(ik.lengths[0]) * 1e3],
         "real_lengths_mm": [float(v) for v in ik.lengths[0] * 1e3],
         "reachable": bool(ik.reachable[0]),
         # "finite": false when the pose is so far away that its leg lengths overflow (they print as null)
@@ -81,8 +80,9 @@ def run_fk(args: argparse.Namespace) -> int:
     bad = [f"L{i + 1}={v:g}" for i, v in enumerate(args.lengths) if v <= 0]
     if bad:
         raise CliError(f"leg lengths are positive distances in mm; bad: {', '.join(bad)}")
-    kin = kinematics_of(args.geometry)
-    rho = corrections_of(args.geometry).real(np.array(args.lengths) * 1e-3)  # actuator -> real lengths
+    model = model_of(args.geometry)
+    kin = model.kin
+    rho = model.real(np.array(args.lengths) * 1e-3)  # actuator -> real lengths
     seed_p = seed_r = None
     if args.seed is not None:
         require_finite(args.seed, ["seed X", "seed Y", "seed Z", "seed PHI", "seed THETA", "seed SIGMA"])

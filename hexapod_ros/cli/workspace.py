@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.cli.common import CliError, add_common, kinematics_of, progress_of, report
+from hexapod_ros.cli.common import CliError, add_common, model_of, progress_of, report
 from hexapod_ros.core.errors import HexapodError
 
 
@@ -54,7 +54,7 @@ def run_workspace(args: argparse.Namespace) -> int:
         v = getattr(args, name)
         if v is not None and not (math.isfinite(v) and 0.0 < v < 5000.0):
             raise CliError(f"--{name.replace('_', '-')} must be a positive length below 5000 mm, got {v}")
-    kin = kinematics_of(args.geometry)
+    kin = model_of(args.geometry).kin
     try:
         out, ws = analyse(kin.geometry, tilt, torsion_free=args.torsion_free, min_cell_mm=args.min_cell_mm,
                           progress=progress_of(args), cylinder_radius_mm=args.cylinder_radius_mm,
@@ -74,7 +74,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         raise CliError(f"--step must be in [0.1, 60] deg, got {args.step}")
     if args.workers < 0:
         raise CliError(f"--workers must be >= 0, got {args.workers}")
-    kin = kinematics_of(args.geometry)
+    kin = model_of(args.geometry).kin
     tilts = np.arange(0.0, top + 1e-9, args.step)
     rows = sweep(kin.geometry, [float(t) for t in tilts], min_cell_mm=args.min_cell_mm, workers=args.workers,
                  progress=progress_of(args))

@@ -8,66 +8,14 @@ import threading
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from hexapod_ros import names
-from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError, ServiceUnanswered
-from hexapod_ros.core.model.calibrated_model import (
-    ActuatorCorrection,
-    ThermalCompensation,
-    command_at,
-    load_calibrated,
-    real_at,
-)
-from hexapod_ros.core.model.kinematics import Kinematics
-from hexapod_ros.resources import default_geometry_file
-
-
-@dataclass
-class CellTemperature:
-    """The newest reading of the cell's temperature, deg C (None: none yet), shared by a node's models."""
-
-    value: float | None = None
-
-
-@dataclass
-class Model:
-    """A loaded geometry, its kinematics, its actuator corrections and the file it came from.
-
-    The kinematics work in real lengths (joint centre to joint centre); on every ROS interface leg
-    lengths are the actuators' own (what the drives take and the encoders report). A calibrated
-    geometry file carries `actuator_corrections` (real = offset + (1 + gain) * actuator length);
-    `command` and `real` convert between the two (identity for an uncalibrated geometry)."""
-
-    kin: Kinematics
-    path: Path
-    actuators: ActuatorCorrection = field(default_factory=ActuatorCorrection.none)
-    #: a temperature-compensated model's compensation, and the reading it scales by (until the first
-    #: reading: the lengths as calibrated, at the reference temperature)
-    thermal: ThermalCompensation | None = None
-    temperature: CellTemperature = field(default_factory=CellTemperature)
-
-    def command(self, real: np.ndarray) -> np.ndarray:
-        """Actuator lengths (..., 6) m for real lengths (at the cell's temperature, when compensated)."""
-        t = self.temperature.value
-        if self.thermal is None or t is None:
-            return real if self.actuators.is_identity else self.actuators.command(real)
-        return command_at(self.actuators, self.thermal, real, t)
-
-    def real(self, command: np.ndarray) -> np.ndarray:
-        """Real lengths (..., 6) m of actuator lengths (at the cell's temperature, when compensated)."""
-        t = self.temperature.value
-        if self.thermal is None or t is None:
-            return command if self.actuators.is_identity else self.actuators.real(command)
-        return real_at(self.actuators, self.thermal, command, t)
-
-    @property
-    def calibrated(self) -> bool:
-        return not self.actuators.is_identity
-
+from hexapod_ros.core.errors import ConfigurationError, HexapodError, ServiceUnanswered
+from hexapod_ros.core.model.cell_model import CellModel, CellTemperature, load_cell_model
+from hexapod_ros.resources import geometry_path
 
 #: the frame id of the base frame (REP-103) every node stamps its base-frame data with, by default
 BASE_FRAME_ID = "hexapod_base"
@@ -115,17 +63,10 @@ def follow_cell_temperature(node: Any) -> CellTemperature:
     return holder
 
 
-def load_model(path: str, temperature: CellTemperature | None = None) -> Model:
-    """Load a geometry file (empty = nominal MOOG 5000E; a calibrated one with its actuator
-    corrections, and its thermal compensation scaled by `temperature`'s readings) into a kinematics
-    model; GeometryError on refusal."""
-    p = Path(path) if path else default_geometry_file()
-    cal = load_calibrated(p)
-    try:
-        kin = Kinematics(cal.geometry)
-    except HexapodError as exc:
-        raise GeometryError(f"geometry file '{p}': {exc}") from None
-    return Model(kin, p.resolve(), cal.actuators, cal.thermal, temperature or CellTemperature())
+def load_model(path: str, temperature: CellTemperature | None = None) -> CellModel:
+    """The geometry file a node's `geometry_file` parameter names ('' = the nominal MOOG FCS 5000E), through
+    the one loader (core.model.cell_model.load_cell_model); GeometryError on refusal."""
+    return load_cell_model(geometry_path(path), temperature)
 
 
 # Services: requests and answers kept deep. rclpy's default service QoS keeps the last 10 requests,

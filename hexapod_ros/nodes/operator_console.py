@@ -369,7 +369,7 @@ class OperatorConsole(Node):
             tracker = {k: dict(v) if isinstance(v, dict) else v for k, v in self._tracker.items()}
             messages = list(self._messages)
         snap: dict[str, Any] = {"wall_time": time.time(), "base_frame": self.base_frame,
-                                "geometry": self.model.kin.geometry.name, "calibrated": self.model.calibrated,
+                                "geometry": self.model.kin.geometry.name, "calibrated": self.model.is_calibrated,
                                 "read_only": self.access.read_only, "needs_token": self.access.needs_token}
         if legs is not None:
             t, lengths = legs

@@ -42,11 +42,11 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hexapod_ros import names
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, PlanningError, RequestError
+from hexapod_ros.core.model.cell_model import CellModel
 from hexapod_ros.core.model.orientation import matrix_to_quaternion, tt_to_matrix
 from hexapod_ros.core.model.rigid import Rigid, platform_to_tcp
 from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, TimedPath, path_twists
 from hexapod_ros.nodes.common import (
-    Model,
     declare_base_frame_id,
     follow_cell_temperature,
     load_model,
@@ -127,7 +127,7 @@ class TrajectoryPlanner(Node):
 
         g = self.get_parameter
         self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
-        self._model: Model = load_model(str(g("geometry_file").value), self._cell_temperature)
+        self._model: CellModel = load_model(str(g("geometry_file").value), self._cell_temperature)
         self._work = frame_from_param(list(g("work_frame").value), "work_frame")
         self._tool = frame_from_param(list(g("tool_frame").value), "tool_frame")
         rate = float(g("sample_rate").value)
@@ -214,7 +214,7 @@ class TrajectoryPlanner(Node):
         ok, why = set_geometry_parameter(self, req.path)
         resp.success = ok
         resp.message = (f"planning on '{self._model.kin.geometry.name}'"
-                        + (" with its actuator corrections" if self._model.calibrated else "")) if ok else why
+                        + (" with its actuator corrections" if self._model.is_calibrated else "")) if ok else why
         resp.geometry_name = self._model.kin.geometry.name
         resp.geometry_file = str(self._model.path)
         return resp

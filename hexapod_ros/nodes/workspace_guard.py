@@ -53,6 +53,7 @@ from visualization_msgs.msg import MarkerArray
 
 from hexapod_ros import names
 from hexapod_ros.core.errors import HexapodError, RequestError
+from hexapod_ros.core.model.cell_model import CellModel
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
 from hexapod_ros.core.motion.arbiter import ArbiterLimits, MotionArbiter
@@ -66,7 +67,6 @@ from hexapod_ros.core.motion.guard import (
 )
 from hexapod_ros.core.motion.seal import CHANNEL_SEGMENT, CHANNEL_SETPOINT, Sealer, load_key, segment_content, setpoint_content
 from hexapod_ros.nodes.common import (
-    Model,
     StreamLane,
     declare_base_frame_id,
     follow_cell_temperature,
@@ -83,7 +83,7 @@ from hexapod_ros.nodes.markers import envelope_markers
 class _Checker:
     """The geometry in force: the model that converts and the rules that check, always together."""
 
-    model: Model
+    model: CellModel
     guard: Guard
 
 
@@ -189,7 +189,7 @@ class WorkspaceGuard(Node):
         self.get_logger().info(f"guarding with geometry '{self._model.kin.geometry.name}' ({self._model.path})")
 
     @property
-    def _model(self) -> Model:
+    def _model(self) -> CellModel:
         return self._pair.model
 
     @property

@@ -133,8 +133,8 @@ def command_at(actuators: ActuatorCorrection, thermal: ThermalCompensation | Non
                temperature_c: float | FloatArray | None) -> FloatArray:
     """Actuator lengths (..., 6) for real lengths at the cell temperature: the real lengths referred to
     the compensation's reference temperature, then the actuator correction (None: no compensation)."""
-    if thermal is None or temperature_c is None:
-        return actuators.command(real)
+    if thermal is None or temperature_c is None:  # an uncalibrated model's lengths pass as they are
+        return np.asarray(real) if actuators.is_identity else actuators.command(real)
     return actuators.command(np.asarray(real) / thermal.factor(temperature_c)[..., None])
 
 
@@ -142,7 +142,7 @@ def real_at(actuators: ActuatorCorrection, thermal: ThermalCompensation | None, 
             temperature_c: float | FloatArray | None) -> FloatArray:
     """Real lengths (..., 6) of actuator lengths at the cell temperature (command_at's inverse)."""
     if thermal is None or temperature_c is None:
-        return actuators.real(commanded)
+        return np.asarray(commanded) if actuators.is_identity else actuators.real(commanded)
     return np.asarray(actuators.real(commanded) * thermal.factor(temperature_c)[..., None])
 
 
