@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from hexapod_ros import names
-from hexapod_ros.nodes.common import service_qos, wait_until_matched
+from hexapod_ros.nodes.common import Lane, await_future, service_qos, wait_until_matched
 from hexapod_ros.resources import config_dir
 
 CELL_NODES = ("kinematics_server", "workspace_guard", "joint_driver_sim", "trajectory_planner")
@@ -201,27 +201,18 @@ class CellMonitor:
         import rclpy
         import rclpy.utilities
         from hexapod_interfaces.msg import DriverState, SafetyState
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         if not rclpy.utilities.ok():
             rclpy.init()
-        self.node = rclpy.create_node(f"hexapod_cell_monitor_{os.getpid()}", namespace=namespace)
+        self._lane = Lane(f"hexapod_cell_monitor_{os.getpid()}", namespace, "single")
+        self.node = self._lane.node
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.driver: Any = None
         self.guard: Any = None
         self.node.create_subscription(DriverState, names.DRIVER_STATE, self._on_driver, latched)
         self.node.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard, latched)
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # the context was shut down
-            pass
+        self._lane.start()
 
     def _on_driver(self, msg: Any) -> None:
         self.driver = msg
@@ -243,9 +234,7 @@ class CellMonitor:
     def close(self) -> None:
         import rclpy.utilities
 
-        self.executor.shutdown(timeout_sec=2.0)
-        self.thread.join(timeout=2.0)
-        self.node.destroy_node()
+        self._lane.close()
         rclpy.utilities.try_shutdown()
 
 
@@ -370,9 +359,7 @@ def _enable_driver(node: Any) -> bool:
     if not wait_until_matched(node, client, 2.0):
         return False
     fut = client.call_async(Trigger.Request())
-    end = time.monotonic() + 3.0
-    while not fut.done() and time.monotonic() < end:
-        time.sleep(0.02)
+    await_future(fut, 3.0)  # the monitor's lane spins the node
     ok = bool(fut.done() and fut.result() is not None and fut.result().success)
     print(f"hexapod cell: enable drives: {fut.result().message if fut.done() and fut.result() else 'no answer'}",
           flush=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import sys
 import threading
+import time
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -102,8 +103,6 @@ def wait_until_matched(node: Any, client: Any, timeout: float) -> bool:
     matched the client's reply reader (rmw_fastrtps waits 100 ms for it, then drops the answer)."""
     if client in _READY_CLIENTS:
         return True
-    import time
-
     end = time.monotonic() + timeout
     if not client.wait_for_service(timeout_sec=timeout):
         return False
@@ -124,8 +123,6 @@ def call_service(node: Any, executor: Any, client: Any, request: Any, timeout: f
     An idempotent request (a computation, a query) that gets no answer within `answer_timeout` is
     sent again, at most `retries` times, each logged and counted in CALL_STATS. Any other request is
     sent once: no answer within `timeout` raises ServiceUnanswered saying the request may have run."""
-    import time
-
     name = client.srv_name
     if not wait_until_matched(node, client, wait):
         raise ServiceUnanswered(f"{name} is not available (waited {wait:.0f} s)")
@@ -134,10 +131,7 @@ def call_service(node: Any, executor: Any, client: Any, request: Any, timeout: f
     per = min(answer_timeout, timeout) if idempotent else timeout
     for k in range(attempts):
         fut = client.call_async(request)
-        end = time.monotonic() + per
-        while not fut.done() and time.monotonic() < end:
-            executor.spin_once(timeout_sec=min(0.1, max(end - time.monotonic(), 0.0)))
-        if fut.done():
+        if await_future(fut, per, executor):
             return fut.result()
         client.remove_pending_request(fut)
         if k + 1 < attempts:
@@ -202,36 +196,42 @@ def spin(executor: Any, stop: threading.Event | None = None) -> None:
         executor.spin_once(timeout_sec=0.1)
 
 
-class StreamLane:
-    """A second, bare node spun by its own single-threaded executor on a daemon thread, for one
-    high-rate stream (the guard's setpoints, the driver's commands).
+class Lane:
+    """A second, bare node spun by its own executor on a daemon thread: the one way a node of the cell
+    keeps one job apart from the rest (a high-rate stream: the guard's setpoints, the driver's commands;
+    the console's service clients, which the web server's threads wait on; the planner's and the
+    launcher's state monitors, which must answer while a goal blocks the node's own callbacks).
 
     rclpy's executor rebuilds its wait set from every entity of its nodes at each wake-up. A 250 Hz
     subscription on a node that also carries a dozen services (its own, the parameter services,
     lifecycle) paid about 1 ms of CPU per message here, and a slow service call or a burst of
     timers delayed the stream behind it. The lane's node has no parameter services and no rosout,
     so each message costs only its own callback, and nothing else on the node waits in front of it.
+
+    Create the lane, its entities on `lane.node`, then `start()` it; `close()` stops and destroys it.
     """
 
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, namespace: str | None = None, kind: str | None = None) -> None:
         from rclpy.node import Node
 
-        self.node = Node(name, start_parameter_services=False, enable_rosout=False)
-        kind = os.environ.get("HEXAPOD_EXECUTOR", "events")
-        self._executor = make_executor("single" if kind == "multi" else kind)
-        self._executor.add_node(self.node)
+        self.node = Node(name, namespace=namespace, start_parameter_services=False, enable_rosout=False)
+        kind = kind or os.environ.get("HEXAPOD_EXECUTOR", "events")
+        self.executor: Any = make_executor("single" if kind == "multi" else kind)
+        self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
         self._stop = threading.Event()
+        self._closed = False
 
-    def start(self) -> None:
+    def start(self) -> Lane:
         self._thread.start()
+        return self
 
     def _spin(self) -> None:
         import rclpy.utilities
         from rclpy.executors import ExternalShutdownException
 
         try:
-            spin(self._executor, self._stop)
+            spin(self.executor, self._stop)
         except ExternalShutdownException:
             pass
         except RuntimeError:
@@ -240,14 +240,15 @@ class StreamLane:
 
     def close(self) -> None:
         """Stop the lane's executor and destroy its node (idempotent)."""
-        if self._executor is None:
+        if self._closed:
             return
+        self._closed = True
         self._stop.set()
-        done = self._executor.shutdown(timeout_sec=1.0)
-        self._thread.join(timeout=1.0)
+        done = self.executor.shutdown(timeout_sec=1.0)
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
         if done and not self._thread.is_alive():  # never destroy a node an executor may still hold
             self.node.destroy_node()
-        self._executor = None
 
 
 def lifecycle_label(node: Any) -> str:
@@ -292,15 +293,13 @@ def autostart(node: Any) -> Any:
 
 
 def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = None, grace: float = 5.0,
-             executor: Callable[[], Any] | None = None,
-             side_nodes: Callable[[Any], list[Any]] | None = None) -> int:
+             executor: Callable[[], Any] | None = None) -> int:
     """The body of every node's main(): rclpy.init, build the node (a refused configuration exits 2
     with its reason), spin until Ctrl-C or shutdown, then clean up (within `grace` s, see
     exit_after_grace).
 
-    executor: what spins the node (default make_executor(): HEXAPOD_EXECUTOR); side_nodes(node):
-    further nodes of the process (a monitor that must answer while the node's callbacks block), each
-    spun by its own make_executor() on a daemon thread."""
+    executor: what spins the node (default make_executor(): HEXAPOD_EXECUTOR). A job that must not wait
+    behind the node's callbacks runs on a Lane of the node, which the node closes in destroy_node."""
     import rclpy
     import rclpy.utilities
     from rclpy.executors import ExternalShutdownException
@@ -313,7 +312,6 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
     try:
         node = factory()
         main_executor = (executor or make_executor)()
-        sides = [(n, make_executor()) for n in (side_nodes(node) if side_nodes else [])]
     except HexapodError as exc:
         print(f"{name}: {exc}", file=sys.stderr)
         _abandon_start(node)
@@ -329,11 +327,6 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
         _abandon_start(node)
         return 0
     main_executor.add_node(node)
-    threads = []
-    for side, ex in sides:
-        ex.add_node(side)
-        threads.append(threading.Thread(target=_spin_quietly, args=(ex,), name=f"{name}-side", daemon=True))
-        threads[-1].start()
     try:
         spin(main_executor)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -350,17 +343,11 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
             raise
     finally:
         exit_after_grace(name, grace)
-        # order matters: stop every executor and wait for the side threads before destroying the nodes
-        # they spin (destroying a node under a spinning executor can crash the process)
+        # order matters: stop the executor before destroying the node it spins (destroying a node under a
+        # spinning executor can crash the process); the node closes its lanes the same way
         if rclpy.utilities.ok():
             rclpy.shutdown()
-        for _side, ex in sides:
-            ex.shutdown(timeout_sec=2.0)
-        for t in threads:
-            t.join(timeout=3.0)
         main_executor.shutdown(timeout_sec=2.0)
-        for side, _ex in sides:
-            side.destroy_node()
         node.destroy_node()
     return 0
 
@@ -377,15 +364,6 @@ def _abandon_start(node: Any) -> None:
             print(f"{node.get_name()}: clean-up after an unfinished start: {exc}", file=sys.stderr)
     if rclpy.utilities.ok():
         rclpy.shutdown()
-
-
-def _spin_quietly(executor: Any) -> None:
-    from rclpy.executors import ExternalShutdownException
-
-    try:
-        spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException, RuntimeError):
-        pass
 
 
 def exit_after_grace(name: str, grace: float = 5.0) -> None:
@@ -450,12 +428,24 @@ def set_geometry_parameter(node: Any, path: str) -> tuple[bool, str]:
     return bool(res.successful), str(res.reason)
 
 
-def wait_future(future: Any, timeout: float, what: str, error: type[Exception] = RuntimeError, hint: str = "") -> Any:
-    """The result of an rclpy future completed by an executor on another thread, waited for at most
-    `timeout` s; `error(what: no answer within ... hint)` when it does not come."""
+def await_future(future: Any, timeout: float, executor: Any = None) -> bool:
+    """The one wait for an rclpy future (a service answer, a goal handle): True once it is done, within
+    `timeout` s. With `executor`, the caller spins it while waiting (a client with no spinning thread);
+    without, another thread's executor completes the future and this waits on its done callback."""
+    if executor is not None:
+        end = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=min(0.1, max(end - time.monotonic(), 0.0)))
+        return bool(future.done())
     done = threading.Event()
     future.add_done_callback(lambda _f: done.set())
-    if not done.wait(timeout):
+    return done.wait(timeout) or bool(future.done())
+
+
+def wait_future(future: Any, timeout: float, what: str, error: type[Exception] = ServiceUnanswered, hint: str = "",
+                executor: Any = None) -> Any:
+    """The future's result (await_future), or `error(what: no answer within ... hint)` when it does not come."""
+    if not await_future(future, timeout, executor):
         raise error(f"{what}: no answer within {timeout:.0f} s{hint}")
     return future.result()
 

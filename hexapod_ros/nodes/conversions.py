@@ -10,6 +10,7 @@ import numpy as np
 from hexapod_ros.core.errors import RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
+from hexapod_ros.core.motion.supervision import DriverReport, GuardReport
 from hexapod_ros.core.types import FloatArray
 
 
@@ -117,3 +118,27 @@ def joint_state_lengths(names: Any, positions: Any) -> FloatArray:
         raise RequestError(f"joint_states: missing joints {missing}")
     out = np.array([pos[names.index(n)] for n in LEG_NAMES], dtype=np.float64)
     return leg_lengths_from_request(out, "joint_states.position")
+
+
+def driver_report(msg: Any) -> DriverReport | None:
+    """hexapod_interfaces/DriverState -> core.motion.supervision.DriverReport (None stays None)."""
+    if msg is None:
+        return None
+    from hexapod_interfaces.msg import DriverState
+
+    return DriverReport(
+        enabled=msg.state == DriverState.ENABLED, state_name=str(msg.state_name), fault=str(msg.fault),
+        trajectory_id=int(msg.trajectory_id), trajectory_done=msg.trajectory_state == DriverState.TRAJECTORY_DONE,
+        trajectory_aborted=msg.trajectory_state == DriverState.TRAJECTORY_ABORTED,
+        trajectory_message=str(msg.trajectory_message), trajectory_offset=float(msg.trajectory_offset),
+        max_tracking_error=float(msg.trajectory_max_tracking_error), position=np.asarray(msg.position, dtype=np.float64),
+        stamp=msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+
+
+def guard_report(msg: Any) -> GuardReport | None:
+    """hexapod_interfaces/SafetyState -> core.motion.supervision.GuardReport (None stays None)."""
+    if msg is None:
+        return None
+    return GuardReport(forwarding=bool(msg.forwarding), reason=str(msg.reason),
+                       refused_trajectory_id=int(msg.refused_trajectory_id), last_refusal=str(msg.last_refusal),
+                       stops=int(msg.stops), stop_reason=str(msg.stop_reason))

@@ -56,7 +56,7 @@ from hexapod_ros.core.motion.seal import CHANNEL_SEGMENT, CHANNEL_SETPOINT, Veri
 from hexapod_ros.core.sim.actuator import ActuatorParams
 from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
 from hexapod_ros.nodes.common import (
-    StreamLane,
+    Lane,
     autostart,
     declare_base_frame_id,
     destroy_entities,
@@ -157,7 +157,7 @@ class JointDriverSim(LifecycleNode):
         self._truth_msg: GroundTruth | None = None
         self._base_points: list[Point] | None = None
         self._entities: list[Any] = []  # what on_configure created, destroyed again by on_cleanup
-        self._lane: StreamLane | None = None
+        self._lane: Lane | None = None
         self._verifier: Verifier | None = None
         self._seal_message = ""
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -208,7 +208,7 @@ class JointDriverSim(LifecycleNode):
         self._entities = [self._state_pub, self._js_pub, self._truth_pub, self._diag_pub, self._temperature_pub]
         # the command stream has a lane of its own (node joint_driver_sim_stream): lifecycle,
         # parameter and drive services and the state timers never hold a setpoint back
-        self._lane = StreamLane("joint_driver_sim_stream")
+        self._lane = Lane("joint_driver_sim_stream")
         self._lane.node.create_subscription(LegSetpoint, str(self.get_parameter("command_topic").value),
                                             self._on_command, stream_reader_qos())
         # trajectory segments: few and precious, reliable with a deep history (a segment lost is a motion stopped)

@@ -51,12 +51,13 @@ from hexapod_ros import json_out, names
 from hexapod_ros.core.calibration.data import STEPS
 from hexapod_ros.core.console.access import AccessPolicy, default_token_path, is_loopback, read_or_draw_token
 from hexapod_ros.core.console.jog import JogProfile, jog_poses, jog_samples, resolve_axis
+from hexapod_ros.core.console.settings import CONSOLE_PARAMETERS, console_settings
 from hexapod_ros.core.console.signals import SIGNALS, SignalStore, check_signals
 from hexapod_ros.core.console.view import PlatformView
-from hexapod_ros.core.errors import BusyError, ConfigurationError, HexapodError, RequestError
+from hexapod_ros.core.errors import BusyError, HexapodError, RequestError
 from hexapod_ros.core.model.orientation import matrix_to_tt, tt_to_matrix
 from hexapod_ros.nodes.common import (
-    StreamLane,
+    Lane,
     declare_base_frame_id,
     follow_cell_temperature,
     load_model,
@@ -92,32 +93,6 @@ def _stamp_s(stamp: Any) -> float:
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
 
 
-class CommandLane:
-    """The console's service and action clients on a node of their own, spun by a single-threaded
-    executor on a daemon thread: the web server's threads call them and wait on the futures."""
-
-    def __init__(self, name: str, namespace: str) -> None:
-        from rclpy.executors import SingleThreadedExecutor
-
-        self.node = Node(name, namespace=namespace, start_parameter_services=False, enable_rosout=False)
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, name=name, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # the context shut down
-            pass
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.thread.join(timeout=2.0)
-        if not self.thread.is_alive():
-            self.node.destroy_node()
-
-
 def wait_future(future: Any, timeout: float, what: str) -> Any:
     return common_wait(future, timeout, what, RequestError, " (is the node running?)")
 
@@ -128,71 +103,46 @@ class OperatorConsole(Node):
 
     def __init__(self) -> None:
         super().__init__("operator_console")
-        d = ParameterDescriptor
-        ro = {"read_only": True}
-        self.declare_parameter("host", "127.0.0.1", d(description="address to serve on (loopback by default)", **ro))
-        self.declare_parameter("port", 8080, d(description="TCP port (0 = any free port)", **ro,
-                                              integer_range=[IntegerRange(from_value=0, to_value=65535, step=1)]))
-        self.declare_parameter("token", "", d(description="refused: a parameter is readable by any node on the domain; "
-                                                          "use token_file or HEXAPOD_CONSOLE_TOKEN", **ro))
-        self.declare_parameter("token_file", "", d(description="file (mode 0600) holding the token every command needs "
-                                                               "off loopback; drawn into it when absent ('' = "
-                                                               "$ROS_HOME/hexapod_ros/<node>.token); the environment's "
-                                                               "HEXAPOD_CONSOLE_TOKEN comes first", **ro))
-        self.declare_parameter("read_only", False, d(description="refuse every command (monitoring only)", **ro))
-        self.declare_parameter("update_rate", 20.0, d(description="Hz, the most snapshots a second the page gets "
-                                                                  "(one per driver state: 20 Hz moving, 5 Hz at "
-                                                                  "rest; at least 4 Hz without)", **ro,
-                                                      floating_point_range=[FloatingPointRange(from_value=1.0,
-                                                                                               to_value=50.0)]))
-        self.declare_parameter("geometry_file", "", d(description="geometry YAML of the FK ('' = nominal)", **ro))
-        self.declare_parameter("work_frame", [0.0] * 6, d(description="[x, y, z (m), phi, theta, sigma (rad)] in the "
-                                                                      "base frame (as the planner's)", **ro))
-        self.declare_parameter("tool_frame", [0.0] * 6, d(description="[x, y, z (m), phi, theta, sigma (rad)] in the "
-                                                                      "platform frame: the pivot (as the planner's)",
-                                                          **ro))
-        self.declare_parameter("jog_linear_speed", 0.01, d(description="m/s"))
-        self.declare_parameter("jog_angular_speed", 0.02, d(description="rad/s"))
-        self.declare_parameter("jog_linear_acceleration", 0.05, d(description="m/s^2"))
-        self.declare_parameter("jog_angular_acceleration", 0.1, d(description="rad/s^2"))
-        self.declare_parameter("jog_max_travel", 0.3, d(description="m (or rad) one continuous jog may go"))
-        self.declare_parameter("jog_stream_rate", 50.0, d(description="Hz of the jog stream", **ro))
-        self.declare_parameter("jog_lead", 0.1, d(description="s each setpoint is stamped ahead", **ro))
-        self.declare_parameter("jog_hold_timeout", 0.4, d(description="s without a hold from the page ends a "
-                                                                      "continuous jog (dead man)"))
-        self.declare_parameter("full_rate_signals", False, d(description="subscribe the joint states (100 Hz) for "
-                                                                     "leg lengths and forces at full rate (costs CPU)",
-                                                         **ro))
-        self.declare_parameter("bag_dir", "bags", d(description="where recordings go", **ro))
-        self.declare_parameter("signal_seconds", 600.0, d(description="s of signals kept for plots and CSV", **ro))
-        g = self.get_parameter
+        self._declare_parameters()
+        cfg = console_settings({name: self.get_parameter(name).value for name in CONSOLE_PARAMETERS})
         self.base_frame = declare_base_frame_id(self)
         self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
-        self.model = load_model(str(g("geometry_file").value), self._cell_temperature)
-        self.work = frame_from_param(list(g("work_frame").value), "work_frame")
-        self.tool = frame_from_param(list(g("tool_frame").value), "tool_frame")
-        if str(g("token").value):
-            raise ConfigurationError("token: a parameter is readable by any node on the domain (get_parameters); give "
-                                     "the token in a 0600 file (token_file) or in HEXAPOD_CONSOLE_TOKEN")
+        self.model = load_model(cfg.geometry_file, self._cell_temperature)
+        self.work = frame_from_param(cfg.work_frame, "work_frame")
+        self.tool = frame_from_param(cfg.tool_frame, "tool_frame")
         self._token_file: Path | None = None
         token = os.environ.get("HEXAPOD_CONSOLE_TOKEN", "")
-        if not token and not is_loopback(str(g("host").value)):
-            self._token_file = Path(str(g("token_file").value) or default_token_path(self.get_name()))
+        if not token and not is_loopback(cfg.host):
+            self._token_file = Path(cfg.token_file or default_token_path(self.get_name()))
             token = read_or_draw_token(self._token_file)
-        self.access = AccessPolicy.make(str(g("host").value), token, bool(g("read_only").value))
-        self.update_rate = float(g("update_rate").value)
-        self.stream_rate = float(g("jog_stream_rate").value)
-        self.lead = float(g("jog_lead").value)
-        if not 5.0 <= self.stream_rate <= 250.0:
-            raise ConfigurationError(f"jog_stream_rate must be in [5, 250] Hz, got {self.stream_rate}")
-        if not 0.0 <= self.lead <= 0.5:
-            raise ConfigurationError(f"jog_lead must be in [0, 0.5] s, got {self.lead}")
-        self.bag_dir = Path(str(g("bag_dir").value))
-        seconds = float(g("signal_seconds").value)
-        if not (math.isfinite(seconds) and 1.0 <= seconds <= 7200.0):
-            raise ConfigurationError(f"signal_seconds must be in [1, 7200] s, got {seconds}")
-        self.signals = SignalStore(int(seconds * 110))  # joint states come at up to 100 Hz
+        self.access = AccessPolicy.make(cfg.host, token, cfg.read_only)
+        self.update_rate, self.stream_rate, self.lead, self.bag_dir = cfg.update_rate, cfg.stream_rate, cfg.lead, cfg.bag_dir
+        self.signals = SignalStore(cfg.signal_samples)
         self.view = PlatformView(self.model.kin, self.model.real)
+        self._init_state()
+        self._subscribe(cfg.full_rate_signals)
+        self._make_clients()
+        self.server = ConsoleServer(self, cfg.host, cfg.port)
+        self.server.start()
+        url = self.server.url
+        # the token never goes to a log or the bus: only where it is kept (a 0600 file, or the environment)
+        where = ("" if not self.access.needs_token else " (commands need the token: " + (
+            f"in {self._token_file}, mode 0600)" if self._token_file is not None else "from HEXAPOD_CONSOLE_TOKEN)"))
+        self.get_logger().info(f"operator console on {url}{where}")
+        print(f"operator_console: serving on {url}", flush=True)
+
+    def _declare_parameters(self) -> None:
+        """The parameters of core.console.settings.CONSOLE_PARAMETERS, with their descriptions and ranges."""
+        for name, (default, text, read_only, rng) in CONSOLE_PARAMETERS.items():
+            desc = ParameterDescriptor(description=text, read_only=read_only)
+            if rng is not None and isinstance(default, int):
+                desc.integer_range = [IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)]
+            elif rng is not None:
+                desc.floating_point_range = [FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]))]
+            self.declare_parameter(name, default, desc)
+
+    def _init_state(self) -> None:
+        """What the console keeps of the cell and of the operator's work."""
         self._lock = threading.Lock()
         self._legs: tuple[float, np.ndarray] | None = None  # (stamp s, actuator lengths (6,))
         self._legs_rx = 0
@@ -213,43 +163,6 @@ class OperatorConsole(Node):
         # from its "nothing moves?" to the motion's start; a second one finds it held and is refused (409)
         self._motion_lock = threading.Lock()
         self._planner_busy = False  # any goal of the planner (this console's or another client's) running
-
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(DriverState, names.DRIVER_STATE, self._on_driver, latched)
-        self.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard, latched)
-        self.create_subscription(CalibrationEvent, names.CALIBRATION_EVENTS, self._on_event, 100)
-        self.create_subscription(TrackerMeasurement, names.TRACKER_MEASUREMENTS, self._on_tracker, 100)
-        self.setpoints = self.create_publisher(PoseStamped, names.SETPOINT, 10)
-        status_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(GoalStatusArray, names.action_status(names.EXECUTE_PATH),
-                                 self._on_planner_status, status_qos)
-        ns = self.get_namespace()
-        # The page follows the driver's state (20 Hz: encoder legs, tracking errors, forces, servo
-        # statistics in one message). The joint states (100 Hz) cost the console most of its CPU
-        # (a Python callback per message): only `full_rate_signals` subscribes them, for the leg
-        # lengths and forces at full rate in the plots and the CSV.
-        self._lane: StreamLane | None = None
-        if bool(g("full_rate_signals").value):
-            self._lane = StreamLane("operator_console_joint_states")
-            self._lane.node.create_subscription(JointState, self.resolve_topic_name(names.JOINT_STATES),
-                                                self._on_joint_state, stream_reader_qos(10))
-            self._lane.start()
-        self.cmd = CommandLane("operator_console_commands", ns)
-        n = self.cmd.node
-        q = service_qos()
-        self._driver_cli = {c: n.create_client(Trigger, self.resolve_service_name(names.driver_service(c)), qos_profile=q)
-                            for c in names.DRIVER_SERVICES}
-        self._reset_cli = n.create_client(Trigger, self.resolve_service_name(names.GUARD_RESET), qos_profile=q)
-        self._check_pose = n.create_client(CheckPose, self.resolve_service_name(names.CHECK_POSE),
-                                           qos_profile=q)
-        self._check_traj = n.create_client(CheckTrajectory, self.resolve_service_name(
-            names.CHECK_TRAJECTORY), qos_profile=q)
-        self._guard_stop_cli = n.create_client(Trigger, self.resolve_service_name(names.GUARD_STOP), qos_profile=q)
-        self._cancel_all_cli = n.create_client(CancelGoal, self.resolve_service_name(
-            names.action_cancel(names.EXECUTE_PATH)), qos_profile=q)
-        self._cal_cli = {s: n.create_client(Trigger, self.resolve_service_name(names.calibration_service(s)),
-                                            qos_profile=q) for s in CALIBRATION_STEPS}
         # the planner's action client exists only while a go-to runs: an action client receives the
         # feedback and status of every goal of the planner (another client's too), 20 Hz while anything moves
         self._planner: Any = None
@@ -265,14 +178,43 @@ class OperatorConsole(Node):
         self._tick_lock = threading.Lock()  # snapshots come from the executor and from the web thread
         self._view_lock = threading.Lock()  # the forward kinematics' seed: the executor and the web thread
         self._pose_stamp = -1.0  # stamp of the legs whose pose is the last platform_pose sample
-        self.server = ConsoleServer(self, str(g("host").value), int(g("port").value))
-        self.server.start()
-        url = self.server.url
-        # the token never goes to a log or the bus: only where it is kept (a 0600 file, or the environment)
-        where = ("" if not self.access.needs_token else " (commands need the token: " + (
-            f"in {self._token_file}, mode 0600)" if self._token_file is not None else "from HEXAPOD_CONSOLE_TOKEN)"))
-        self.get_logger().info(f"operator console on {url}{where}")
-        print(f"operator_console: serving on {url}", flush=True)
+
+    def _subscribe(self, full_rate_signals: bool) -> None:
+        """The cell's state topics, the planner's goal status, and the jog stream's publisher."""
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(DriverState, names.DRIVER_STATE, self._on_driver, latched)
+        self.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard, latched)
+        self.create_subscription(CalibrationEvent, names.CALIBRATION_EVENTS, self._on_event, 100)
+        self.create_subscription(TrackerMeasurement, names.TRACKER_MEASUREMENTS, self._on_tracker, 100)
+        self.setpoints = self.create_publisher(PoseStamped, names.SETPOINT, 10)
+        self.create_subscription(GoalStatusArray, names.action_status(names.EXECUTE_PATH),
+                                 self._on_planner_status, latched)
+        # The page follows the driver's state (20 Hz: encoder legs, tracking errors, forces, servo
+        # statistics in one message). The joint states (100 Hz) cost the console most of its CPU
+        # (a Python callback per message): only `full_rate_signals` subscribes them, for the leg
+        # lengths and forces at full rate in the plots and the CSV.
+        self._lane: Lane | None = None
+        if full_rate_signals:
+            self._lane = Lane("operator_console_joint_states")
+            self._lane.node.create_subscription(JointState, self.resolve_topic_name(names.JOINT_STATES),
+                                                self._on_joint_state, stream_reader_qos(10))
+            self._lane.start()
+
+    def _make_clients(self) -> None:
+        """The service clients, on a lane of their own: the web server's threads call them and wait on the futures."""
+        self.cmd = Lane("operator_console_commands", self.get_namespace(), "single").start()
+        n, q = self.cmd.node, service_qos()
+
+        def client(kind: Any, name: str) -> Any:
+            return n.create_client(kind, self.resolve_service_name(name), qos_profile=q)
+
+        self._driver_cli = {c: client(Trigger, names.driver_service(c)) for c in names.DRIVER_SERVICES}
+        self._reset_cli = client(Trigger, names.GUARD_RESET)
+        self._check_pose = client(CheckPose, names.CHECK_POSE)
+        self._check_traj = client(CheckTrajectory, names.CHECK_TRAJECTORY)
+        self._guard_stop_cli = client(Trigger, names.GUARD_STOP)
+        self._cancel_all_cli = client(CancelGoal, names.action_cancel(names.EXECUTE_PATH))
+        self._cal_cli = {s: client(Trigger, names.calibration_service(s)) for s in CALIBRATION_STEPS}
 
     # ------------------------------------------------------------------ topics
     def _on_joint_state(self, msg: JointState) -> None:

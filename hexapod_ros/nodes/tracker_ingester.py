@@ -47,7 +47,7 @@ from hexapod_ros.core.metrology.tracker import TrackerErrorModel, measure, regis
 from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.nodes.common import (
-    StreamLane,
+    Lane,
     autostart,
     declare_base_frame_id,
     destroy_entities,
@@ -122,7 +122,7 @@ class TrackerIngester(LifecycleNode):
         self._server_thread: threading.Thread | None = None
         self.stream_port = 0
         self._entities: list[Any] = []  # created by on_configure, destroyed by on_cleanup
-        self._import_lane: StreamLane | None = None
+        self._import_lane: Lane | None = None
 
     def _create_entities(self) -> None:
         """The measurement publisher (a lifecycle publisher: it publishes only while active), the ground
@@ -139,7 +139,7 @@ class TrackerIngester(LifecycleNode):
             self.create_service(SetBool, names.TRACKER_CONTINUOUS, self._set_continuous, qos_profile=service_qos()),
         ]
         # a file import has a lane (node and thread) of its own: a long one must not hold up measuring
-        self._import_lane = StreamLane("tracker_ingester_import")
+        self._import_lane = Lane("tracker_ingester_import")
         self._import_lane.node.create_service(ImportPoints, names.TRACKER_IMPORT_FILE, self._import,
                                               qos_profile=service_qos())
         self._import_lane.start()

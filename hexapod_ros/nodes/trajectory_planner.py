@@ -45,8 +45,11 @@ from hexapod_ros.core.errors import ConfigurationError, HexapodError, PlanningEr
 from hexapod_ros.core.model.cell_model import CellModel
 from hexapod_ros.core.model.orientation import matrix_to_quaternion, tt_to_matrix
 from hexapod_ros.core.model.rigid import Rigid, platform_to_tcp
+from hexapod_ros.core.motion.supervision import ExecutionSupervisor, Tolerances
 from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, TimedPath, path_twists
 from hexapod_ros.nodes.common import (
+    Lane,
+    await_future,
     declare_base_frame_id,
     follow_cell_temperature,
     load_model,
@@ -56,7 +59,7 @@ from hexapod_ros.nodes.common import (
     sleep_on_node_clock,
     wait_until_matched,
 )
-from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
+from hexapod_ros.nodes.conversions import arrays_to_pose, driver_report, guard_report, pose_to_arrays
 
 R = ExecutePath.Result
 LIMIT_FIELDS = ("linear_velocity", "linear_acceleration", "linear_jerk", "angular_velocity", "angular_acceleration",
@@ -80,12 +83,9 @@ class _Run:
     t0: float  # node-clock time of sample 0 (s)
     trajectory_id: int
     handle: ServerGoalHandle | None = None
-    stopping: bool = False
-    stop_reason: tuple[int, str] | None = None
-    max_error: float = 0.0
     current: TimedPath | None = None  # the path whose samples the driver executes last (the stop path after a stop)
     offset: float = 0.0  # time of current's sample 0 from the goal's start, s
-    stops: int = 0  # the guard's STOP count when the goal was accepted: a STOP since ends it
+    supervisor: ExecutionSupervisor | None = None
 
 
 class TrajectoryPlanner(Node):
@@ -156,9 +156,10 @@ class TrajectoryPlanner(Node):
                                           QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         # The inputs go to a second node on an events executor of its own: rclpy's multi-threaded
         # executor (which the blocking action callback needs) costs milliseconds of CPU per message.
-        self.monitor = Node("trajectory_planner_monitor", start_parameter_services=False)
-        self.monitor.create_subscription(DriverState, names.DRIVER_STATE, self._on_driver_state, latched)
-        self.monitor.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard_state, latched)
+        self.monitor = Lane("trajectory_planner_monitor")
+        self.monitor.node.create_subscription(DriverState, names.DRIVER_STATE, self._on_driver_state, latched)
+        self.monitor.node.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard_state, latched)
+        self.monitor.start()
         self._guard_client = self.create_client(CheckTrajectory, names.CHECK_TRAJECTORY, callback_group=cb,
                                                 qos_profile=service_qos())
         self.create_service(SetFrames, names.SET_FRAMES, self._set_frames, callback_group=cb, qos_profile=service_qos())
@@ -175,6 +176,10 @@ class TrajectoryPlanner(Node):
         self.get_logger().info(f"planning on '{self._model.kin.geometry.name}', trajectories sampled at {rate:.0f} Hz")
 
     # ---------------------------------------------------------------- inputs
+    def destroy_node(self) -> None:
+        self.monitor.close()
+        super().destroy_node()
+
     def _now(self) -> float:
         return float(self.get_clock().now().nanoseconds * 1e-9)
 
@@ -410,9 +415,7 @@ class TrajectoryPlanner(Node):
         req.times = path.times[idx].tolist()
         req.poses = [arrays_to_pose(path.platform_position[k], path.platform_rotation[k], Pose()) for k in idx]
         fut = self._guard_client.call_async(req)
-        done = threading.Event()
-        fut.add_done_callback(lambda _f: done.set())
-        if not done.wait(float(self.get_parameter("guard_timeout").value)):
+        if not await_future(fut, float(self.get_parameter("guard_timeout").value)):
             return R.UNREACHABLE, "workspace_guard did not answer the path check in time", 0.0, 0
         resp = fut.result()
         if resp is None:
@@ -459,103 +462,63 @@ class TrajectoryPlanner(Node):
         return out
 
     def _stream(self, handle: ServerGoalHandle, goal: ExecutePath.Goal, path: TimedPath) -> ExecutePath.Result:
-        """Hand the validated path over ahead of the clock, watch the driver execute it, stop it along
-        the path on cancel or a tracking error, and judge the end."""
+        """Hand the validated path over ahead of the clock and carry out what the supervisor
+        (core.motion.supervision) judges of the driver's and the guard's reports: stop along the path,
+        or end."""
         g = self.get_parameter
-        path_tol = float(goal.path_tolerance) if goal.path_tolerance > 0 else float(g("path_tolerance").value)
-        goal_tol = float(goal.goal_tolerance) if goal.goal_tolerance > 0 else float(g("goal_tolerance").value)
-        time_tol = float(goal.goal_time_tolerance) if goal.goal_time_tolerance > 0 else float(g("goal_time_tolerance").value)
-        ahead, stop_lead = float(g("queue_ahead").value), float(g("stop_lead").value)
+
+        def tolerance(asked: float, name: str) -> float:
+            return float(asked) if asked > 0 else float(g(name).value)
+
+        tol = Tolerances(tolerance(goal.path_tolerance, "path_tolerance"), tolerance(goal.goal_tolerance, "goal_tolerance"),
+                         tolerance(goal.goal_time_tolerance, "goal_time_tolerance"))
+        ahead = float(g("queue_ahead").value)
         self._trajectory_counter += 1
         # unique over planner restarts: milliseconds since the epoch, times 256, plus a counter
         traj_id = (int(time.time() * 1e3) << 8) | (self._trajectory_counter & 0xFF)
         t0 = self._now() + float(g("start_delay").value)
-        run = _Run(path, t0, traj_id, handle=handle, current=path, stops=self._goal_stops)
-        twists = path_twists(path)
         chunks = self._chunks(path.times.size)
+        sup = ExecutionSupervisor(path.times, chunks, t0, traj_id, self._model.command(path.leg_lengths[-1]), tol,
+                                  float(g("stop_lead").value), self._dt, self._goal_stops)
+        run = _Run(path, t0, traj_id, handle=handle, current=path, supervisor=sup)
+        twists = path_twists(path)
         with self._lock:
             self._run = run
         fb_period = 1.0 / max(float(g("feedback_rate").value), 0.1)
         next_fb = self._now()
-        seq, nxt = 0, 0
-        outcome: tuple[int, str] | None = None
-        t_end = t0 + path.duration
-        hold_until = t_end + time_tol
-        ended_at: float | None = None
-        final_legs = self._model.command(path.leg_lengths[-1])
-        while outcome is None:
+        seq = 0
+        while True:
             now = self._now()
-            # keep the driver's queue filled `queue_ahead` ahead of the clock
-            while not run.stopping and nxt < len(chunks) and t0 + path.times[chunks[nxt][0]] - now < ahead:
-                lo, hi = chunks[nxt]
-                self._pub.publish(self._segment(path, twists, lo, hi, t0, run, seq, False, nxt == len(chunks) - 1))
-                seq, nxt = seq + 1, nxt + 1
-            ds, gs = self._driver_state, self._guard_state
-            mine = ds is not None and ds.trajectory_id == traj_id
-            if mine:
-                assert ds is not None
-                run.max_error = max(run.max_error, float(ds.trajectory_max_tracking_error))
-            if gs is not None and gs.refused_trajectory_id == traj_id:
-                outcome = (R.GUARD_STOPPED, f"workspace_guard refused the trajectory: {gs.last_refusal}")
+            for j in sup.due(now, ahead):  # the driver's queue filled `queue_ahead` ahead of the clock
+                lo, hi = chunks[j]
+                self._pub.publish(self._segment(path, twists, lo, hi, t0, run, seq, False, j == len(chunks) - 1))
+                seq += 1
+            verdict = sup.observe(now, driver_report(self._driver_state), guard_report(self._guard_state),
+                                  handle.is_cancel_requested)
+            if verdict.stop_sample is not None:
+                seq, stop_end = self._stop_along_path(run, twists, verdict.stop_sample, seq)
+                sup.stopping_until(stop_end)
+            if verdict.outcome is not None:
                 break
-            if gs is not None and not gs.forwarding:
-                outcome = (R.GUARD_STOPPED, f"workspace_guard stopped the trajectory: {gs.reason}")
-                break
-            if ds is not None and (ds.state != DriverState.ENABLED or (
-                    mine and ds.trajectory_state == DriverState.TRAJECTORY_ABORTED)):
-                why = ds.fault or ds.trajectory_message
-                outcome = (R.DRIVER_FAULT, f"driver left the trajectory: {ds.state_name}" + (f": {why}" if why else ""))
-                break
-            if gs is not None and gs.stops != run.stops:
-                outcome = (R.GUARD_STOPPED, f"STOP: {gs.stop_reason}")
-                break
-            if not run.stopping:
-                reason = None
-                if handle.is_cancel_requested:
-                    reason = (R.CANCELED, "canceled: decelerated to rest along the path")
-                elif run.max_error > path_tol:
-                    reason = (R.PATH_TOLERANCE_VIOLATED, f"leg tracking error {run.max_error * 1e3:.3f} mm beyond the "
-                              f"path tolerance {path_tol * 1e3:.3f} mm: stopped along the path")
-                if reason is not None:
-                    offset = float(ds.trajectory_offset) if mine and ds is not None else 0.0
-                    seq, stop_end = self._stop_along_path(run, twists, t0, now + stop_lead - offset, seq)
-                    t_end = stop_end if stop_end is not None else t_end
-                    run.stopping, run.stop_reason = True, reason
-            if mine and ds is not None and ds.trajectory_state == DriverState.TRAJECTORY_DONE:
-                ended_at = ended_at or now
-                outcome = self._judge_end(run, ds, now, t_end, max(hold_until, ended_at + time_tol), goal_tol,
-                                          time_tol, final_legs)
-            elif now > t_end + (float(ds.trajectory_offset) if mine and ds is not None else 0.0) + time_tol + 5.0:
-                outcome = (R.DRIVER_FAULT, "the driver did not report the end of the trajectory "
-                                           f"{now - t_end:.1f} s after its planned end" + (
-                                               "" if mine else " (it never reported this trajectory: see the "
-                                               "guard's log and its segments_undelivered diagnostic)"))
-            if outcome is None:
-                if now >= next_fb:
-                    self._feedback()
-                    next_fb = now + fb_period
-                sleep_on_node_clock(self, 0.02)  # the node's clock: simulated time under use_sim_time
-        code, text = outcome
+            if now >= next_fb:
+                self._feedback()
+                next_fb = now + fb_period
+            sleep_on_node_clock(self, 0.02)  # the node's clock: simulated time under use_sim_time
+        outcome, text = verdict.outcome
         self.get_logger().info(f"trajectory {traj_id}: {seq} segments sent")
         legs = self._measured_legs()
         end = self._final_pose()
-        return self._finish(handle, code, text,
+        return self._finish(handle, getattr(R, outcome.name), text,
                             fraction_executable=1.0, planned_duration=path.duration,
-                            executed_duration=self._now() - t0, max_tracking_error=run.max_error,
+                            executed_duration=self._now() - t0, max_tracking_error=sup.max_error,
                             final_leg_error=float(np.max(np.abs(self._model.command(path.leg_lengths[-1])
                                                                 - self._model.command(legs))))
                             if legs is not None else math.nan, final_pose=end)
 
-    def _stop_along_path(self, run: _Run, twists: np.ndarray, t0: float, t_stop: float, seq: int
-                         ) -> tuple[int, float | None]:
-        """Replace the driver's queue, from the first sample after node-clock time t_stop on, with a
-        jerk-limited stop along the validated path. Returns the next segment sequence number and the
-        node-clock time the stop ends (None when the path ends before: nothing to replace)."""
-        path = run.path
-        k = math.ceil((t_stop - t0) / self._dt)
-        if k >= path.times.size - 1:
-            return seq, None
-        k = max(k, 0)
+    def _stop_along_path(self, run: _Run, twists: np.ndarray, k: int, seq: int) -> tuple[int, float]:
+        """Replace the driver's queue, from sample k on, with a jerk-limited stop along the validated path.
+        Returns the next segment sequence number and the node-clock time the stop ends."""
+        path, t0 = run.path, run.t0
         stop = self._planner.stop_from(path, float(path.times[k]))
         stop_tw = path_twists(stop)
         stop_tw[0] = twists[k]  # the stop starts at the path's own velocity there
@@ -566,23 +529,6 @@ class TrajectoryPlanner(Node):
             seq += 1
         run.current, run.offset = stop, float(path.times[k])
         return seq, float(t0 + path.times[k] + stop.duration)
-
-    def _judge_end(self, run: _Run, ds: DriverState, now: float, t_end: float, give_up: float, goal_tol: float,
-                   time_tol: float, final_legs: np.ndarray) -> tuple[int, str] | None:
-        """The driver reports the trajectory done: a stop's reason, success within the goal tolerance,
-        the goal tolerance violated once `give_up` has passed, or None (still settling)."""
-        if run.stopping:
-            assert run.stop_reason is not None
-            return run.stop_reason
-        final_err = float(np.max(np.abs(final_legs - np.asarray(ds.position))))
-        stamp = ds.header.stamp.sec + ds.header.stamp.nanosec * 1e-9
-        if stamp >= t_end + float(ds.trajectory_offset) and final_err <= goal_tol:
-            return (R.SUCCESSFUL, f"reached the goal within {goal_tol * 1e3:.3f} mm "
-                                  f"(largest leg error {final_err * 1e3:.4f} mm)")
-        if now > give_up:
-            return (R.GOAL_TOLERANCE_VIOLATED, f"largest leg error {final_err * 1e3:.4f} mm after "
-                    f"{time_tol:.2f} s beyond the planned end (tolerance {goal_tol * 1e3:.3f} mm)")
-        return None
 
     def _final_pose(self) -> Pose:
         pose = Pose()
@@ -613,7 +559,7 @@ class TrajectoryPlanner(Node):
                 arrays_to_pose(tp[0], tr[0], fb.actual_pose)
         if ds is not None:
             fb.leg_tracking_error = list(ds.tracking_error)
-        fb.max_tracking_error = run.max_error
+        fb.max_tracking_error = run.supervisor.max_error if run.supervisor is not None else 0.0
         run.handle.publish_feedback(fb)
 
 
@@ -621,7 +567,7 @@ def main(args: list[str] | None = None) -> int:
     # goals block their callback for a whole motion: a multi-threaded executor, and the monitor (joint
     # states, driver state) on its own so that it never waits behind them
     return run_node(TrajectoryPlanner, "trajectory_planner", args,
-                    executor=lambda: MultiThreadedExecutor(num_threads=3), side_nodes=lambda n: [n.monitor])
+                    executor=lambda: MultiThreadedExecutor(num_threads=3))
 
 
 if __name__ == "__main__":

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Duration
@@ -55,7 +54,6 @@ from hexapod_ros import names
 from hexapod_ros.core.errors import HexapodError, RequestError
 from hexapod_ros.core.model.cell_model import CellModel
 from hexapod_ros.core.model.geometry import LEG_NAMES
-from hexapod_ros.core.model.orientation import quaternion_to_matrix
 from hexapod_ros.core.motion.arbiter import ArbiterLimits, MotionArbiter
 from hexapod_ros.core.motion.guard import (
     GUARD_LIMIT_PARAMETERS,
@@ -65,9 +63,10 @@ from hexapod_ros.core.motion.guard import (
     guard_limit_defaults,
     guard_limits_from,
 )
+from hexapod_ros.core.motion.guard_stage import CheckedSetpoint, GuardStage
 from hexapod_ros.core.motion.seal import CHANNEL_SEGMENT, CHANNEL_SETPOINT, Sealer, load_key, segment_content, setpoint_content
 from hexapod_ros.nodes.common import (
-    StreamLane,
+    Lane,
     declare_base_frame_id,
     follow_cell_temperature,
     load_model,
@@ -77,14 +76,6 @@ from hexapod_ros.nodes.common import (
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
-
-
-@dataclass(frozen=True)
-class _Checker:
-    """The geometry in force: the model that converts and the rules that check, always together."""
-
-    model: CellModel
-    guard: Guard
 
 
 def _rng(lo: float, hi: float) -> list[FloatingPointRange]:
@@ -134,7 +125,7 @@ class WorkspaceGuard(Node):
 
         self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
         model = load_model(str(self.get_parameter("geometry_file").value), self._cell_temperature)
-        self._pair = _Checker(model, Guard(model.kin, self._limits_from({})))
+        self._pair = GuardStage(model, Guard(model.kin, self._limits_from({})))
         # held by a setpoint or segment from its check to its forwarding, and by a reload from its
         # "nothing in flight?" to its swap: a reload never slips between a check and its forward
         self._swap_lock = threading.Lock()
@@ -160,7 +151,7 @@ class WorkspaceGuard(Node):
         self._env_pub = self.create_publisher(MarkerArray, names.ENVELOPE_MARKERS, latched)
         # the setpoint stream has a lane of its own (node workspace_guard_stream): services and
         # timers on this node never hold a setpoint back
-        self._lane = StreamLane("workspace_guard_stream")
+        self._lane = Lane("workspace_guard_stream")
         self._cmd_pub = self._lane.node.create_publisher(LegSetpoint, str(self.get_parameter("command_topic").value), 50)
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self._traj_pub = self._lane.node.create_publisher(LegTrajectorySegment, names.LEG_TRAJECTORY, reliable)
@@ -220,7 +211,7 @@ class WorkspaceGuard(Node):
             model = load_model(str(changes["geometry_file"]), self._cell_temperature) if "geometry_file" in changes \
                 else self._model
             if "geometry_file" in changes or any(k in GUARD_LIMIT_PARAMETERS for k in changes):
-                pair = _Checker(model, Guard(model.kin, self._limits_from(changes)))
+                pair = GuardStage(model, Guard(model.kin, self._limits_from(changes)))
                 with self._swap_lock:
                     busy = self._in_motion()
                     if busy:
@@ -381,20 +372,19 @@ class WorkspaceGuard(Node):
             return
         try:
             p, r = pose_to_arrays(msg.pose, "setpoint.pose")
-            res = pair.guard.check(p[None], r[None])
-            ok, reasons, bits = bool(res.ok[0]), res.reasons(0), int(res.violations[0])
+            checked = pair.setpoint(p, r)
         except RequestError as exc:
-            ok, reasons, bits = False, [str(exc)], int(Violation.INVALID)
-        if not ok:
+            checked = CheckedSetpoint(False, int(Violation.INVALID), str(exc), np.full(6, np.nan))
+        if not checked.ok:
             self._forwarding = False
             self._refused += 1
-            self._last_violations, self._last_reason = bits, "; ".join(reasons)
+            self._last_violations, self._last_reason = checked.violations, checked.reason
             self._refused_pose = msg.pose
             self.get_logger().error(f"setpoint refused, forwarding stopped until reset: {self._last_reason}")
             self._publish_state()
             self._publish_diagnostics()
             return
-        cmd = pair.model.command(res.lengths[0])
+        cmd = checked.command
         now = self._now()
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         starts = not self._arbiter.stream_live(now)
@@ -431,49 +421,24 @@ class WorkspaceGuard(Node):
                                    throttle_duration_sec=1.0)
             return
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        bits, reasons = 0, []
-        bad_pose: tuple[np.ndarray, np.ndarray] | None = None
-        try:
-            tf = np.asarray(msg.time_from_start, dtype=np.float64)
-            if n == 0 or len(msg.twists) != n or tf.shape != (n,):
-                raise RequestError(f"{name}: need as many time_from_start values and twists as poses, got "
-                                   f"{tf.size}, {len(msg.twists)} and {n}")
-            if not np.all(np.isfinite(tf)) or np.any(np.diff(tf) <= 0):
-                raise RequestError(f"{name}: time_from_start must be finite and increasing")
-            p = np.array([(q.position.x, q.position.y, q.position.z) for q in msg.poses])
-            quat = np.array([(q.orientation.x, q.orientation.y, q.orientation.z, q.orientation.w) for q in msg.poses])
-            tw = np.array([(t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z)
-                           for t in msg.twists])
-            if not (np.all(np.isfinite(p)) and np.all(np.isfinite(quat)) and np.all(np.isfinite(tw))):
-                raise RequestError(f"{name}: poses and twists must be finite")
-            norms = np.linalg.norm(quat, axis=1)
-            if np.any(np.abs(norms - 1.0) > 1e-3):
-                k = int(np.argmax(np.abs(norms - 1.0)))
-                raise RequestError(f"{name}: poses[{k}].orientation is not a unit quaternion (norm {norms[k]:.6g})")
-            r = quaternion_to_matrix(quat)
-            res = pair.guard.check_batch(p, r)
-            bad = np.flatnonzero(~res.ok)
-            if bad.size:
-                k = int(bad[0])
-                bad_pose = (p[k], r[k])
-                bits, reasons = int(res.violations[k]), [f"{name}: sample {k} at t = {tf[k]:.3f} s: " + "; ".join(
-                    res.reasons(k))]
-        except RequestError as exc:
-            bits, reasons = int(Violation.INVALID), [str(exc)]
-        if bits:
+        tf = np.asarray(msg.time_from_start, dtype=np.float64)
+        checked = pair.segment(
+            name, tf, np.array([(q.position.x, q.position.y, q.position.z) for q in msg.poses]).reshape(-1, 3),
+            np.array([(q.orientation.x, q.orientation.y, q.orientation.z, q.orientation.w)
+                      for q in msg.poses]).reshape(-1, 4),
+            np.array([(t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z)
+                      for t in msg.twists]).reshape(-1, 6))
+        if not checked.ok:
             self._forwarding = False
             self._refused += max(n, 1)
-            self._last_violations, self._last_reason = bits, "; ".join(reasons)
-            if bad_pose is not None:
-                arrays_to_pose(bad_pose[0], bad_pose[1], self._refused_pose)
+            self._last_violations, self._last_reason = checked.violations, checked.reason
+            if checked.bad_pose is not None:
+                arrays_to_pose(checked.bad_pose[0], checked.bad_pose[1], self._refused_pose)
             self.get_logger().error(f"trajectory segment refused, forwarding stopped until reset: {self._last_reason}")
             self._publish_state()
             self._publish_diagnostics()
             return
-        real = res.lengths
-        rate = np.einsum("nij,nj->ni", pair.model.kin.jacobian(p, r), tw)  # leg rates J [v; w], real lengths
-        cmd = pair.model.command(real)
-        cmd_rate = pair.model.command(real + rate) - cmd  # the correction is affine: its linear part
+        cmd, cmd_rate = checked.commands, checked.command_rates
         ok, why = self._arbiter.offer_segment(self._now(), int(msg.trajectory_id), stamp + float(tf[-1]),
                                               msg.mode == PoseTrajectorySegment.REPLACE)
         if not ok:
