@@ -22,3 +22,11 @@ def test_units_by_suffix() -> None:
     assert figure("move_s", 12.3456) == "move 12.3 s"
     assert figure("tracking_um", 0.734) == "tracking 0.7 µm"
     assert figure("ok", True) == "ok True" and figure("error", "lost beam") == "error lost beam"
+
+
+def test_a_group_of_figures_reads_by_the_same_rule() -> None:
+    line = summary_line({"step": "designed_poses", "poses": 10, "budget_s": 600.0,
+                         "indices": {"O1": 0.03934369539253526, "condition_number": 223.7016934008856, "rank": 48},
+                         "tracker_time_s": 597.912})
+    assert line == "poses 10, budget 600.0 s, indices (O1 0.03934, condition number 223.7, rank 48), tracker time 597.9 s"
+    assert not re.search(r"\d\.\d{6,}", line)

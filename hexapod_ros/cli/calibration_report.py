@@ -29,7 +29,22 @@ def _r(x: Any, nd: int = 4) -> Any:
     return x
 
 
-def summary(out: CalibrationOutcome) -> dict[str, Any]:
+def prediction_of(out: CalibrationOutcome) -> tuple[Any, str]:
+    """The closure model's predicted accuracy (core.calibration.prediction.predict_after) over the map's poses (the
+    level workspace at home height, within the guard's default limits) and its coverage on the validation poses;
+    (None, why) when it cannot be made."""
+    from hexapod_ros.core.calibration.prediction import map_poses, predict_after
+    from hexapod_ros.core.errors import HexapodError
+    from hexapod_ros.core.model.kinematics import Kinematics
+    from hexapod_ros.core.motion.guard import Guard
+
+    try:
+        return predict_after(out, map_poses(Guard(Kinematics(out.nominal)))), ""
+    except (HexapodError, np.linalg.LinAlgError) as exc:
+        return None, str(exc)
+
+
+def summary(out: CalibrationOutcome, prediction: Any = None, prediction_error: str = "") -> dict[str, Any]:
     data = out.data
     steps: dict[str, int] = {}
     for p in data.poses:
@@ -86,6 +101,14 @@ def summary(out: CalibrationOutcome) -> dict[str, Any]:
             "offset_difference_mm": ((a.model.actuators.offset - b.model.actuators.offset) * 1e3).tolist(),
             "note": "joint centres differ mostly along the legs, where a sphere fit on the swept cap is weak and the "
                     "length offset absorbs the difference; the validation errors are the comparison that matters"}
+    if prediction is not None:
+        res["prediction"] = prediction.summary()
+        res["prediction"]["note"] = ("predicted position error of the platform origin (95 % bound of its norm) of the "
+                                     f"{prediction.prediction.method} model over the level workspace at home height; "
+                                     "coverage: the validation poses whose measured error is inside its predicted "
+                                     "95 % bound (model and validation measurement)")
+    elif prediction_error:
+        res["prediction"] = {"error": prediction_error}
     if out.truth is not None:
         res["truth"] = out.truth
     out_: dict[str, Any] = _r(res)
@@ -95,7 +118,8 @@ def summary(out: CalibrationOutcome) -> dict[str, Any]:
 def write_outputs(out: CalibrationOutcome, geometry_out: Path | None, report_dir: Path | None, method: str | None,
                   bag: str) -> dict[str, Any]:
     """Write the calibrated geometry (best or chosen method) and the report; return the summary."""
-    res = summary(out)
+    prediction, why = prediction_of(out)
+    res = summary(out, prediction, why)
     if geometry_out is not None:
         chosen = method or out.best
         model = out.model(chosen)
@@ -111,11 +135,11 @@ def write_outputs(out: CalibrationOutcome, geometry_out: Path | None, report_dir
             "trajectory_planner; they apply actuator_corrections."))
         res["output"] = {"geometry": str(geometry_out), "method": chosen}
     if report_dir is not None:
-        res.setdefault("output", {})["report"] = str(write_report(out, res, report_dir))
+        res.setdefault("output", {})["report"] = str(write_report(out, res, report_dir, prediction))
     return res
 
 
-def write_report(out: CalibrationOutcome, res: dict[str, Any], report_dir: Path) -> Path:
+def write_report(out: CalibrationOutcome, res: dict[str, Any], report_dir: Path, prediction: Any = None) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -174,9 +198,34 @@ def write_report(out: CalibrationOutcome, res: dict[str, Any], report_dir: Path)
         fig.savefig(report_dir / "actuator_errors.png", dpi=110)
         plt.close(fig)
         pngs.append(("Actuator length errors at 8, 50, 92 % of stroke (Table 4)", "actuator_errors.png"))
+    if prediction is not None and prediction.prediction.bound95.size:
+        write_prediction_map(prediction.prediction, report_dir / "predicted_accuracy.png")
+        pngs.append(("Predicted accuracy over the workspace (95 % bound of the position error)", "predicted_accuracy.png"))
     lines = _markdown(out, res, pngs)
     path = report_dir / "report.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def write_prediction_map(pred: Any, path: Path, title: str = "") -> Path:
+    """The predicted 95 % bound of the position error (um) over the map's poses, as a coloured grid (x, y in mm)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 5.4))
+    sc = ax.scatter(pred.positions[:, 0] * 1e3, pred.positions[:, 1] * 1e3, c=pred.bound95 * 1e6, marker="s", s=60,
+                    cmap="viridis")
+    fig.colorbar(sc, ax=ax, label="predicted position error, 95 % bound (um)")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_aspect("equal")
+    ax.set_title(title or f"Predicted accuracy ({pred.method}, {pred.source}), level, at z = "
+                 f"{pred.positions[0, 2] * 1e3:.0f} mm", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
     return path
 
 
@@ -247,6 +296,18 @@ def _markdown(out: CalibrationOutcome, res: dict[str, Any], pngs: list[tuple[str
             if t:
                 L.append(f"| {m} | {t['across_leg_max_mm']:.4f} | {t['along_leg_max_mm']:.4f} | "
                          f"{t['all_within_3_sigma']} |")
+    pr = res.get("prediction")
+    if pr and "error" not in pr:
+        v = pr["validation"]
+        L += ["", "## Predicted accuracy", "",
+              f"{pr['method']} model: predicted position error over the level workspace at home height, 95 % bound "
+              f"{pr['position_error_95_median_mm']:.4f} mm (median over {pr['poses']} poses), "
+              f"{pr['position_error_95_mm']:.4f} mm (largest); RMS {pr['position_rms_mm']:.4f} mm. Birge ratio of the "
+              f"identification {pr['birge_ratio']:.2f}; unmodelled leg error {pr['unmodelled_leg_error_mm']:.4f} mm.",
+              f"Coverage on the validation poses: {v['inside_95']} of {v['poses']} measured errors inside their "
+              f"predicted 95 % bound ({100 * v['coverage']:.0f} %)."]
+    elif pr:
+        L += ["", "## Predicted accuracy", "", f"not predicted: {pr['error']}"]
     for title, png in pngs:
         L += ["", f"## {title}", "", f"![{title}]({png})"]
     return L

@@ -23,8 +23,9 @@ from hexapod_ros import json_out, names
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 from hexapod_ros.cli.common import CliError
 from hexapod_ros.cli.human import summary_line
-from hexapod_ros.core.calibration.data import ISO_STEPS, STEPS
-from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestError, ServiceUnanswered
+from hexapod_ros.core.calibration.data import CAMPAIGN_STEPS, DESIGNED_STEP, ISO_STEPS, STEPS
+from hexapod_ros.core.calibration.design import DESIGNS
+from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError, RequestError, ServiceUnanswered
 from hexapod_ros.nodes.common import call_service, service_qos
 
 #: steps `--steps` may name beyond the campaign's five (the ISO 9283 pose and path tests: `hexapod performance`)
@@ -131,9 +132,10 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     test_tilt, test_azimuth (rad): the pose and path tests' cube and orientation tilted from the work
     orientation (0: level). vap_cycles: the pose test's approaches of P1, P2, P4 from each of +x, +y, +z
     (vAP; -1: as many as pose_test_cycles, 0: none)."""
-    bad = [s for s in steps if s not in STEPS + EXTRA_STEPS]
+    known = (*STEPS, DESIGNED_STEP, *EXTRA_STEPS)
+    bad = [s for s in steps if s not in known]
     if bad or not steps:
-        raise RequestError(f"unknown campaign steps {bad} (known: {', '.join(STEPS + EXTRA_STEPS)})")
+        raise RequestError(f"unknown campaign steps {bad} (known: {', '.join(known)})")
     if not (isinstance(pose_test_cycles, int) and 1 <= pose_test_cycles <= 1000):
         raise RequestError(f"pose_test_cycles must be an integer in [1, 1000], got {pose_test_cycles!r}")
     if not (isinstance(vap_cycles, int) and -1 <= vap_cycles <= 100):
@@ -258,6 +260,15 @@ def register(sub: Any) -> None:
                            "configuration; the as-built machine behind its simulated drives)")
     camp.add_argument("--console", action="store_true", help="start the operator console too (a free port of "
                       "127.0.0.1; its address is printed) to watch the campaign in a browser")
+    camp.add_argument("--design", choices=DESIGNS, default="paper", help="the campaign's poses: paper (the paper's "
+                      "sweeps and stroke levels, default) or optimal (chosen for the identification within "
+                      "--time-budget-min; the reflectors measured)")
+    camp.add_argument("--time-budget-min", type=float, default=None, metavar="MIN", help="an optimal design's tracker "
+                      "time for its identification poses, min (moves, settling, shots, 45 s of the technician a pose)")
+    camp.add_argument("--predict-only", action="store_true", help="measure nothing: the design's tracker time, its "
+                      "observability indices and its predicted accuracy from the nominal model (no cell started)")
+    camp.add_argument("--report", metavar="DIR", default="", help="with --predict-only: write the prediction's map "
+                      "(PNG) and a Markdown summary there")
     camp.add_argument("--json", action="store_true", help="print the result as JSON")
     camp.set_defaults(run=run)
 
@@ -267,6 +278,9 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.sweep_share <= 1 or args.validation_poses < 1:
         raise CliError(f"--sweep-share must be in (0, 1] and --validation-poses >= 1, got {args.sweep_share}, "
                        f"{args.validation_poses}")
+    budget_s = _budget_s(args)
+    if args.predict_only:
+        return _predict_only(args, budget_s)
     try:
         topics = [t.strip() for t in args.topics.split(",") if t.strip()] or None
         steps = tuple(t.strip() for t in args.steps.split(",") if t.strip())
@@ -277,14 +291,111 @@ def run(args: argparse.Namespace) -> int:
                 from None
         path_test = {"cycles": args.path_test_cycles, "speeds": speeds, "rated_speed": args.path_test_rated_speed * 1e-3,
                      "paths": [p.strip() for p in args.path_test_paths.split(",") if p.strip()], "six_dof": args.six_dof}
-        res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics,
-                           geometry=args.geometry, steps=steps or STEPS, as_built=args.as_built,
+        if args.design == "optimal" and steps and any(st in STEPS[1:-1] for st in steps):
+            raise CliError(f"--design optimal measures {DESIGNED_STEP} instead of the paper's sweeps; --steps "
+                           f"{','.join(steps)} names some of them")
+        extra: dict[str, list[str]] = {}
+        if args.design == "optimal":
+            extra["calibration"] = ["-p", f"design_time_budget:={budget_s!r}"]
+        res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics, extra=extra,
+                           geometry=args.geometry, steps=steps or CAMPAIGN_STEPS[args.design], as_built=args.as_built,
                            namespace=args.namespace, console=args.console, pose_test_cycles=args.pose_test_cycles,
                            path_test=path_test, test_tilt=math.radians(args.test_tilt),
                            test_azimuth=math.radians(args.test_azimuth), vap_cycles=args.vap_cycles,
                            controller=args.controller)
     except (FileExistsError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
+    res["tracker_time_s"] = sum(float(st.get("tracker_time_s", 0.0)) for st in res["steps"])
+    try:
+        planned = _design(args, budget_s)
+        res["design"] = {k: v for k, v in planned.summary().items() if k != "time"}
+        designed = next((st for st in res["steps"] if st["step"] == DESIGNED_STEP), None)
+        if designed is not None and designed.get("fingerprint") not in (None, res["design"]["fingerprint"]):
+            res.setdefault("warnings", []).append(
+                "the calibration node's design differs from the one planned here (another geometry or guard limits): "
+                "its step summary is the record")
+    except HexapodError as exc:
+        res["design"] = {"design": args.design, "error": str(exc)}
     if args.json:
         print(json_out.dumps(res))
+    else:
+        print(f"tracker time {res['tracker_time_s'] / 60:.1f} min (time model), design {args.design}")
     return 0 if res["ok"] else 1
+
+
+def _budget_s(args: argparse.Namespace) -> float | None:
+    if args.design == "optimal":
+        m = args.time_budget_min
+        if m is None or not (math.isfinite(m) and 1.0 <= m <= 600.0):
+            raise CliError(f"--design optimal needs --time-budget-min in [1, 600] (minutes), got {m}")
+        return float(m) * 60.0
+    if args.time_budget_min is not None:
+        raise CliError("--time-budget-min applies to --design optimal only")
+    return None
+
+
+def _guard_of(args: argparse.Namespace) -> Any:
+    """The guard the campaign plans within: the geometry the controller loads and the guard's limits from the cell's
+    parameters file (the file the guard node reads)."""
+    from hexapod_ros.core.config_file import read_yaml_file
+    from hexapod_ros.core.model.cell_model import load_cell_model
+    from hexapod_ros.core.motion.guard import GUARD_LIMIT_PARAMETERS, Guard, guard_limits_from
+    from hexapod_ros.resources import config_dir, geometry_path
+
+    data = read_yaml_file(config_dir() / "cell.yaml", "cell parameters")
+    section: Any = next((v for k, v in (data or {}).items() if str(k).endswith("workspace_guard")), {}) or {}
+    params = (section.get("ros__parameters") or {}) if isinstance(section, dict) else {}
+    limits = guard_limits_from({k: v for k, v in params.items() if k in GUARD_LIMIT_PARAMETERS})
+    return Guard(load_cell_model(geometry_path(args.geometry)).kin, limits)
+
+
+def _design(args: argparse.Namespace, budget_s: float | None) -> Any:
+    from hexapod_ros.core.calibration.design import design_campaign
+
+    return design_campaign(_guard_of(args), args.design, budget_s, validation=args.validation_poses,
+                           sweep_share=args.sweep_share)
+
+
+def _predict_only(args: argparse.Namespace, budget_s: float | None) -> int:
+    """The design's plan, tracker time, indices and predicted accuracy (linear and Monte Carlo) from the nominal model,
+    before any pose is measured."""
+    from hexapod_ros.core.calibration.design import ClosureModel, MeasurementModel
+    from hexapod_ros.core.calibration.prediction import map_poses, predict_before, predict_monte_carlo
+
+    try:
+        guard = _guard_of(args)
+        planned = _design(args, budget_s)
+        model, mm = ClosureModel.nominal(guard.kin), MeasurementModel()
+        where = map_poses(guard)
+        linear = predict_before(model, planned.identification_poses, mm, where)
+        mc, _ = predict_monte_carlo(model, planned.identification_poses, mm, where, draws=200)
+    except HexapodError as exc:
+        raise CliError(str(exc)) from None
+    out = {**planned.summary(), "predict_only": True,
+           "prediction": {"linear": linear.summary(), "monte_carlo": mc.summary(),
+                          "note": "the identified model's own error (the tracker's through the identification), "
+                                  "before any pose is measured: errors the model does not describe come on top"}}
+    if args.report:
+        from hexapod_ros.cli.calibration_report import write_prediction_map
+
+        rep = Path(args.report)
+        rep.mkdir(parents=True, exist_ok=True)
+        write_prediction_map(linear, rep / "predicted_accuracy.png",
+                             f"Predicted accuracy of a {args.design} campaign (before measuring)")
+        out["report"] = str(rep / "predicted_accuracy.png")
+    if args.json:
+        print(json_out.dumps(out))
+    else:
+        t = out["time"]
+        o = out["indices"]
+        print(f"{args.design} campaign: {out['identification_poses']} identification poses, identification "
+              f"{t['identification_time_s'] / 60:.1f} min, whole campaign {t['tracker_time_s'] / 60:.1f} min of "
+              "tracker time (time model)")
+        print(f"  D-criterion {out['d_criterion']:.3f}; O1 {o['O1']:.4g}, O2 {o['O2']:.4g}, O3 {o['O3']:.4g}, "
+              f"O4 {o['O4']:.4g}, O5 {o['O5']:.4g}")
+        lin, m = out["prediction"]["linear"], out["prediction"]["monte_carlo"]
+        print(f"  predicted position error (95 % bound, level workspace at home height): median "
+              f"{lin['position_error_95_median_mm']:.4f} mm, largest {lin['position_error_95_mm']:.4f} mm (linear); "
+              f"{m['position_error_95_median_mm']:.4f} / {m['position_error_95_mm']:.4f} mm (Monte Carlo, "
+              f"{m['draws']} draws)")
+    return 0

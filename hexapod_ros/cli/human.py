@@ -33,6 +33,8 @@ def figure(key: str, value: Any) -> str:
         text = ", ".join(_number(v, fmt) for v in value)
     elif isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value):
         text = ", ".join(value)
+    elif isinstance(value, dict):  # a group of figures: each by the same rule, in parentheses
+        return f"{name} (" + ", ".join(figure(str(k), v) for k, v in value.items()) + ")"
     else:
         text = str(value)
     return f"{name} {text}" + (f" {unit}" if unit else "")

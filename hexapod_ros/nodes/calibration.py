@@ -41,7 +41,7 @@ from geometry_msgs.msg import Pose
 from hexapod_interfaces.action import ExecutePath
 from hexapod_interfaces.msg import CalibrationEvent, SafetyState
 from hexapod_interfaces.srv import Measure, RegisterStation
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.srv import GetParameters
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
@@ -51,7 +51,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import SetBool, Trigger
 
 from hexapod_ros import json_out, names
-from hexapod_ros.core.calibration import campaign
+from hexapod_ros.core.calibration import campaign, design
 from hexapod_ros.core.calibration.data import ALL_STEPS
 from hexapod_ros.core.errors import HexapodError, StepFailed
 from hexapod_ros.core.motion.guard import GUARD_LIMIT_PARAMETERS, Guard, guard_limits_from
@@ -113,6 +113,14 @@ class Calibration(Node):
             description="s a step waits for the tracker's services to appear before it fails, saying the tracker is "
                         "offline"))
         self.declare_parameter("repeats", 3, desc(description="tracker measurements averaged per target"))
+        self.declare_parameter("design_time_budget", 900.0, desc(
+            description="s of tracker time (the time model) the designed_poses step's identification may take: as many "
+                        "poses as fit, chosen for the predicted position error (core.calibration.design)",
+            floating_point_range=[FloatingPointRange(from_value=60.0, to_value=36000.0)]))
+        self.declare_parameter("design_seed", 30, desc(description="seed of the designed campaign's candidate rays"))
+        self.declare_parameter("technician_time_per_pose", 45.0, desc(
+            description="s of the technician's work at a pose on a real cell (the time model of every design)"))
+        self.declare_parameter("tracker_shot_time", 1.0, desc(description="s per tracker shot of one target (time model)"))
         self.declare_parameter("retries", 2, desc(description="re-measurements after a lost beam"))
         self.declare_parameter("settle_time", 0.3, desc(description="s after a move before measuring"))
         self.declare_parameter("move_timeout", 120.0, desc(description="s per move"))
@@ -140,6 +148,9 @@ class Calibration(Node):
         # whose count has moved since it started sends no further move
         self._guard_state: SafetyState | None = None
         self._step_guard: Guard | None = None  # the limits the running step planned with
+        # the time model's record: where the platform was left, and the last step's seconds by kind
+        self._at = (self._model.kin.home_position, self._model.kin.home_rotation)
+        self._last_step_time: tuple[dict[str, Any], Any] | None = None
         self._step_stops = 0
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard_state, latched,
@@ -207,7 +218,10 @@ class Calibration(Node):
                 self._step_stops = self._stops()
                 self._step_guard = None  # read again by the step that plans (_planning_guard)
                 self._event(step, "started")
+                self._last_step_time = None
                 summary = getattr(self, f"_step_{step}")(step)
+                if self._last_step_time is not None:  # the step's tracker time in the campaigns' time model
+                    summary["tracker_time_s"] = self._last_step_time[0]["tracker_time_s"]
                 self._event(step, "completed", message=json_out.dumps(summary))
                 resp.success, resp.message = True, json_out.dumps(summary)
             except StepFailed as exc:
@@ -264,13 +278,15 @@ class Calibration(Node):
         raise StepFailed(f"lost beam on {todo} after {retries} retries")
 
     def _visit(self, step: str, poses: campaign.CampaignPoses, repeats: int = 0, track: float = 0.0,
-               approach: np.ndarray | None = None) -> int:
+               approach: np.ndarray | None = None, via_home: bool = False) -> int:
         """Move to each pose, settle, measure the step's targets (`repeats` shots each; 0: the parameter);
         one event before and after each. track > 0: the tracker follows the approach in continuous mode
         from the move's start until `track` s after the pose is reached (its stabilisation), then
         measures at rest. approach (N, 3): each pose is reached from there (moved to first, not measured).
-        Returns the number of measurements taken."""
+        via_home: each pose reached from home and the step ended there (a designed pose: the straight move from home
+        is the one its design checked). Returns the number of measurements taken."""
         n, targets = len(poses.labels), campaign.STEP_TARGETS[step]
+        home = (self._model.kin.home_position, self._model.kin.home_rotation)
         if self._step_guard is not None:  # the whole plan against the guard's limits, before the first motion
             bad = campaign.refused_poses(self._step_guard, poses, approach)
             if bad:
@@ -291,11 +307,18 @@ class Calibration(Node):
                 finally:
                     self._continuous_off()
             else:
+                if via_home:
+                    self._move(*home)
                 self._move(p, r, waypoints=via)
                 self._event(step, "pose_reached", k + 1, n, (p, r), label)
                 sleep_on_node_clock(self, settle)  # machine time
             self._measure_targets(targets, repeats)
             self._event(step, "measured", k + 1, n, (p, r), f"{label}: {len(targets)} targets")
+        if via_home and n:
+            self._move(*home)
+        self._last_step_time = design.step_time(
+            design.PlannedStep(step, poses, tuple(targets), via_home), self._time_model(), self._at, home)
+        self._at = self._last_step_time[1]
         return n * len(targets)
 
     def _sweep(self, step: str, poses: campaign.CampaignPoses) -> dict[str, Any]:
@@ -314,8 +337,10 @@ class Calibration(Node):
         resp = self._wait(self._register.call_async(RegisterStation.Request()), 20.0, "registration")
         if not resp.success:
             raise StepFailed(resp.message)
+        tm = self._time_model()
         return {"step": step, "nests": list(resp.nests), "residuals_mm": [r * 1e3 for r in resp.residuals],
-                "rms_mm": resp.rms * 1e3}
+                "rms_mm": resp.rms * 1e3,
+                "tracker_time_s": len(resp.nests) * tm.repeats * tm.shot_s + tm.technician_s_per_pose}
 
     def _step_base_joints(self, step: str) -> dict[str, Any]:
         return self._sweep(step, campaign.base_joint_poses(self._planning_guard()))
@@ -327,6 +352,33 @@ class Calibration(Node):
         poses = campaign.actuator_poses(self._planning_guard())
         self._visit(step, poses)
         return {"step": step, "levels": list(campaign.STROKE_LEVELS), "poses": len(poses.labels)}
+
+    def _time_model(self) -> design.TimeModel:
+        g = self.get_parameter
+        try:
+            return design.TimeModel(technician_s_per_pose=float(g("technician_time_per_pose").value),
+                                    shot_s=float(g("tracker_shot_time").value), settle_s=float(g("settle_time").value),
+                                    linear_velocity=float(g("max_linear_velocity").value),
+                                    angular_velocity=float(g("max_angular_velocity").value),
+                                    repeats=int(g("repeats").value))
+        except HexapodError as exc:
+            raise StepFailed(str(exc)) from None
+
+    def _step_designed_poses(self, step: str) -> dict[str, Any]:
+        """The designed campaign's identification: the poses core.calibration.design chooses within
+        design_time_budget (within the guard's limits), each visited from home, the reflectors measured."""
+        guard = self._planning_guard()
+        try:
+            planned = design.optimal_design(guard, float(self.get_parameter("design_time_budget").value),
+                                            self._time_model(), validation=int(self.get_parameter("validation_poses").value),
+                                            seed=int(self.get_parameter("design_seed").value))
+        except HexapodError as exc:
+            raise StepFailed(f"no design: {exc}") from None
+        poses = planned.plan[0].poses
+        measured = self._visit(step, poses, via_home=True)
+        info = planned.summary()
+        return {"step": step, "poses": len(poses.labels), "measurements": measured,
+                **{k: info[k] for k in ("design", "budget_s", "d_criterion", "fingerprint", "indices", "candidates")}}
 
     def _step_accuracy_check(self, step: str) -> dict[str, Any]:
         poses = campaign.validation_poses(self._planning_guard(), int(self.get_parameter("validation_poses").value))

@@ -29,6 +29,7 @@ STROKE_LEVELS = (0.08, 0.50, 0.92)
 #: reflectors everywhere give every pose its measured platform pose (the indirect method's data)
 STEP_TARGETS = {"base_joints": LEG_BALLS + REFLECTORS, "platform_joints": ROD_BALLS + REFLECTORS,
                 "actuators": LEG_BALLS + ROD_BALLS + REFLECTORS, "accuracy_check": REFLECTORS,
+                "designed_poses": REFLECTORS,  # a designed campaign's (core.calibration.design): the closure's data
                 "pose_test": REFLECTORS}  # the ISO 9283 pose test (core.performance.pose_test)
 #: tracker shots averaged per target where a step needs more than the calibration's 3: the pose test
 #: measures repeatability, and ISO 9283 wants the measurement's uncertainty well below it (50 shots of the

@@ -19,9 +19,15 @@ from hexapod_ros.core.types import FloatArray
 #: the calibration campaign's steps, in order: the one list of their names (the calibration node's services, the
 #: CLI's --steps, the operator console's buttons, its page through the server's snapshot, the bag analysis)
 STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
+#: the identification step of a designed campaign (core.calibration.design): chosen poses, the reflectors measured
+DESIGNED_STEP = "designed_poses"
+#: a designed campaign's steps, in order (`hexapod campaign --design optimal`)
+DESIGNED_STEPS = ("register_station", DESIGNED_STEP, "accuracy_check")
+#: the steps of each design of campaign
+CAMPAIGN_STEPS = {"paper": STEPS, "optimal": DESIGNED_STEPS}
 #: the ISO 9283 steps the calibration node offers after the campaign's (pose test, path test)
 ISO_STEPS = ("pose_test", "path_test")
-ALL_STEPS = STEPS + ISO_STEPS
+ALL_STEPS = (*STEPS, DESIGNED_STEP, *ISO_STEPS)
 
 
 #: a pose of a campaign: (step, index)

@@ -30,7 +30,7 @@ from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
 from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.core.types import FloatArray
 
-IDENTIFICATION_STEPS = ("base_joints", "platform_joints", "actuators")
+IDENTIFICATION_STEPS = ("base_joints", "platform_joints", "actuators", "designed_poses")
 #: a leg whose actuator residual RMS exceeds this (m) does not follow the length model: the fit stands
 #: (its validation RMS says what the misfit costs) and the calibration warns, naming the legs. 0.05 mm
 #: is 3.7 times the largest leg residual of the default simulated campaign on a machine the model

@@ -20,7 +20,7 @@ import numpy as np
 from hexapod_ros.core.calibration.data import CampaignData
 from hexapod_ros.core.calibration.direct import IDENTIFICATION_STEPS, DirectResult, direct_calibration
 from hexapod_ros.core.calibration.indirect import indirect_calibration, nominal_in_reflector_frame
-from hexapod_ros.core.calibration.reflectors import ReflectorFrame, validation_frame
+from hexapod_ros.core.calibration.reflectors import ReflectorFrame, reflector_frame, validation_frame
 from hexapod_ros.core.calibration.result import ModelResult, make_model
 from hexapod_ros.core.calibration.thermal import refer_to_reference, temperature_summary
 from hexapod_ros.core.calibration.truth import truth_comparison
@@ -55,6 +55,14 @@ class CalibrationOutcome:
         return self.models[m].model
 
 
+def _frame_or_none(ident: list[Any], errors: dict[str, str]) -> ReflectorFrame | None:
+    try:
+        return reflector_frame(ident)
+    except CalibrationError as exc:
+        errors["reflectors"] = str(exc)
+        return None
+
+
 def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nominal: FloatArray | None = None,
                     info: dict[str, Any] | None = None, truth: AsBuiltCell | None = None,
                     actuator_fit: str = "all", thermal: ThermalCompensation | None = None) -> CalibrationOutcome:
@@ -69,11 +77,19 @@ def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nom
     models: dict[str, ModelResult] = {}
     refl_nom = DEFAULT_LAYOUT.reflectors if reflectors_nominal is None else reflectors_nominal
     direct: DirectResult | None = None
-    try:
-        direct = direct_calibration(data, nominal, info, actuator_fit)
-    except CalibrationError as exc:
-        errors["direct"] = str(exc)
-    val_frame = validation_frame(data, direct.frame.reference) if direct is not None else None
+    notes: list[str] = []
+    if data.of_step("base_joints", "platform_joints", "actuators"):
+        try:
+            direct = direct_calibration(data, nominal, info, actuator_fit)
+        except CalibrationError as exc:
+            errors["direct"] = str(exc)
+    else:  # a designed campaign: the reflectors only, the closure's data
+        notes.append("direct method not run: the campaign has none of its sweeps (a designed campaign measures the "
+                     "platform reflectors only; the indirect methods identify the model)")
+    ident = data.of_step(*IDENTIFICATION_STEPS)
+    # the reflector frame F: the direct method's, or (a designed campaign measures only the reflectors) its own
+    frame = direct.frame if direct is not None else _frame_or_none(ident, errors)
+    val_frame = validation_frame(data, frame.reference) if frame is not None else None
     val = data.of_step("accuracy_check")
     if direct is not None:
         acc = accuracy_check(val, val_frame, direct.t_b, direct.t_p, direct.model.geometry, direct.model.actuators,
@@ -81,15 +97,15 @@ def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nom
         models["direct"] = ModelResult("direct", direct.model, direct.t_b, direct.t_p, acc, direct.base_cov,
                                        direct.platform_cov, np.array([f.centre for f in direct.base_fits]),
                                        np.array([f.centre for f in direct.platform_fits]))
-        ident = data.of_step(*IDENTIFICATION_STEPS)
-        b0 = nominal_in_reflector_frame(nominal.platform_joints, refl_nom, direct.frame)
+    if frame is not None:
+        b0 = nominal_in_reflector_frame(nominal.platform_joints, refl_nom, frame)
         for method, gains in (("indirect_42", False), ("indirect_48", True)):
             try:
-                ind = indirect_calibration(ident, direct.frame, nominal.base_joints, b0, gains=gains)
+                ind = indirect_calibration(ident, frame, nominal.base_joints, b0, gains=gains)
                 meta = {**info, "method": f"indirect ({ind.parameters_per_leg * 6} parameters: A_i, B_i, length "
                         f"offsets{', gains' if gains else ''}; closure least squares on the reflector poses)"}
                 model, t_b, t_p = make_model(f"{nominal.name} (calibrated, {method})", nominal, ind.base_joints,
-                                             ind.platform_joints, direct.frame.reference, ind.correction, meta)
+                                             ind.platform_joints, frame.reference, ind.correction, meta)
                 ca, cb = ind.joint_covariances()
                 acc = accuracy_check(val, val_frame, t_b, t_p, model.geometry, model.actuators, model.reflectors) \
                     if val_frame and val_frame.poses else None
@@ -100,9 +116,10 @@ def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nom
             except (HexapodError, np.linalg.LinAlgError) as exc:
                 errors[method] = str(exc)
     before = None
-    if direct is not None and val_frame is not None and val_frame.poses:
-        before = accuracy_check(val, val_frame, direct.t_b, direct.t_p, nominal, ActuatorCorrection.none(),
-                                direct.model.reflectors)
+    ref = models.get("direct") or models.get("indirect_48") or models.get("indirect_42")
+    if ref is not None and val_frame is not None and val_frame.poses:
+        before = accuracy_check(val, val_frame, ref.t_b, ref.t_p, nominal, ActuatorCorrection.none(),
+                                ref.model.reflectors)
     for r in models.values():
         r.model.thermal = thermal
     scored = {m: r.accuracy.position_rms for m, r in models.items() if r.accuracy is not None and r.accuracy.labels}
@@ -110,9 +127,9 @@ def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nom
     if not val:
         errors["accuracy_check"] = "no validation pose measured (accuracy_check step missing): models are not validated"
     out = CalibrationOutcome(data, nominal, direct, models, before, errors, val_frame, best,
-                             warnings=list(data.warnings) + (direct.warnings if direct else []))
-    if truth is not None and direct is not None:
-        out.truth = truth_comparison(direct.frame, models, truth)
+                             warnings=list(data.warnings) + (direct.warnings if direct else []) + notes)
+    if truth is not None and frame is not None:
+        out.truth = truth_comparison(frame, models, truth)
     return out
 
 

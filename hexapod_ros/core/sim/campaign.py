@@ -36,7 +36,8 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
                       validation: int = 8, repeats: int = 3, seconds_per_pose: float = 45.0,
                       extra_steps: dict[str, CampaignPoses] | None = None,
                       controller: CalibratedModel | None = None,
-                      step_repeats: dict[str, int] | None = None, limits: GuardLimits | None = None) -> CampaignData:
+                      step_repeats: dict[str, int] | None = None, limits: GuardLimits | None = None,
+                      steps: dict[str, CampaignPoses] | None = None) -> CampaignData:
     """Every step's poses commanded on the nominal model, reached by the as-built cell, measured. The k-th
     pose is measured at k x seconds_per_pose s (the cell's thermal profile, when it has one). `extra_steps`
     (name -> poses; the name one of campaign.STEP_TARGETS) come after the campaign's, in that order.
@@ -44,7 +45,9 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
     frames), as with a calibrated model loaded in the cell; None: the nominal model. `step_repeats`: shots
     per target of the steps that take more than `repeats` (default campaign.STEP_REPEATS, as the
     calibration node does). `limits`: the cell's guard limits the poses are planned within (the calibration node
-    reads them from the guard node; here the caller states them); None: the guard's defaults."""
+    reads them from the guard node; here the caller states them); None: the guard's defaults. `steps`: the campaign's
+    identification and validation steps in order (name -> poses; a designed campaign's, core.calibration.design),
+    instead of the paper's four."""
     per_step = STEP_REPEATS if step_repeats is None else step_repeats
     model = model or TrackerErrorModel()
     if station is None:
@@ -54,10 +57,11 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
     guard = Guard(Kinematics(cell.nominal), limits or GuardLimits())
     nominal = guard.kin
     true_kin = Kinematics(cell.true)
-    steps = {"base_joints": scaled(base_joint_poses(guard), sweep_share),
-             "platform_joints": scaled(platform_joint_poses(guard), sweep_share),
-             "actuators": actuator_poses(guard), "accuracy_check": validation_poses(guard, validation),
-             **(extra_steps or {})}
+    if steps is None:
+        steps = {"base_joints": scaled(base_joint_poses(guard), sweep_share),
+                 "platform_joints": scaled(platform_joint_poses(guard), sweep_share),
+                 "actuators": actuator_poses(guard), "accuracy_check": validation_poses(guard, validation)}
+    steps = {**steps, **(extra_steps or {})}
     poses: list[PoseData] = []
     k_all = 0
     # the rods within each actuator's lost motion, pose after pose in the campaign's order, from rest

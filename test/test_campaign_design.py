@@ -1,0 +1,217 @@
+"""Issue 30: designed campaigns (core.calibration.design) and the predicted accuracy (core.calibration.prediction).
+
+Oracles: a brute-force search over a few candidates with the information matrix built pose by pose in a plain loop;
+the guard's own check of every returned pose; the time model summed by hand; a Monte Carlo through the production
+identification against the linear propagation; coverage of held-out poses on simulated machines whose errors the
+model does not hold (thermal drift, lost motion, settling).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hexapod_ros.core.calibration.campaign import CampaignPoses, validation_poses
+from hexapod_ros.core.calibration.design import (
+    MIN_DESIGN_POSES,
+    ClosureModel,
+    MeasurementModel,
+    PlannedStep,
+    TimeModel,
+    candidate_poses,
+    d_criterion,
+    exchange,
+    i_criterion,
+    identification_rows,
+    optimal_design,
+    paper_design,
+    prediction_weights,
+    residual_variances,
+    step_time,
+)
+from hexapod_ros.core.calibration.pipeline import run_calibration
+from hexapod_ros.core.calibration.prediction import predict_after, predict_before, predict_monte_carlo
+from hexapod_ros.core.calibration.thermal import compensation_for
+from hexapod_ros.core.errors import ConfigurationError
+from hexapod_ros.core.metrology.targets import REFLECTORS
+from hexapod_ros.core.model.as_built import load_as_built
+from hexapod_ros.core.model.geometry import load_geometry
+from hexapod_ros.core.model.kinematics import Kinematics
+from hexapod_ros.core.motion.guard import Guard, GuardLimits
+from hexapod_ros.core.sim.campaign import simulate_campaign
+from hexapod_ros.resources import config_dir, default_geometry_file
+
+
+@pytest.fixture(scope="module")
+def guard() -> Guard:
+    return Guard(Kinematics(load_geometry(default_geometry_file())))
+
+
+@pytest.fixture(scope="module")
+def candidates(guard: Guard) -> CampaignPoses:
+    return candidate_poses(guard, directions=60)
+
+
+def _plain_logdet(kin: Kinematics, poses: CampaignPoses, idx: tuple[int, ...], mm: MeasurementModel) -> float:
+    """log det of each leg's information, built pose by pose from the closure's gradient written out here."""
+    g = kin.geometry
+    total = 0.0
+    var = residual_variances(ClosureModel.nominal(kin), poses.positions[list(idx)], poses.rotations[list(idx)], mm)
+    for i in range(6):
+        m = np.zeros((8, 8))
+        for j, k in enumerate(idx):
+            p, r = poses.positions[k], poses.rotations[k]
+            leg = p + r @ g.platform_joints[i] - g.base_joints[i]
+            u = leg / np.linalg.norm(leg)
+            row = np.concatenate([-u, r.T @ u, [-1.0], [-np.linalg.norm(leg)]])
+            m += np.outer(row, row) / var[j, i]
+        total += np.linalg.slogdet(m)[1]
+    return total / 48.0
+
+
+def test_the_criterion_and_the_exchange_against_a_brute_force_search(guard: Guard, candidates: CampaignPoses) -> None:
+    mm = MeasurementModel()
+    rng = np.random.default_rng(4)
+    few = rng.choice(len(candidates.labels), 11, replace=False)
+    small = CampaignPoses(candidates.positions[few], candidates.rotations[few], [candidates.labels[k] for k in few])
+    model = ClosureModel.nominal(guard.kin)
+    rows = identification_rows(model, small.positions, small.rotations)
+    var = residual_variances(model, small.positions, small.rotations, mm)
+    values = {c: _plain_logdet(guard.kin, small, c, mm) for c in itertools.combinations(range(11), 9)}
+    for c in list(values)[:5]:
+        assert math.isclose(d_criterion(rows[list(c)], var[list(c)]), values[c], rel_tol=1e-9, abs_tol=1e-9)
+    best = max(values, key=lambda c: values[c])
+    got = tuple(exchange(rows, var, 9, seed=1))
+    assert values[got] >= values[best] - 1e-9, (got, best)
+
+
+def test_the_i_exchange_never_does_worse_than_the_d_optimal_set_it_starts_from(guard: Guard,
+                                                                              candidates: CampaignPoses) -> None:
+    mm = MeasurementModel()
+    model = ClosureModel.nominal(guard.kin)
+    rows = identification_rows(model, candidates.positions, candidates.rotations)
+    var = residual_variances(model, candidates.positions, candidates.rotations, mm)
+    use = validation_poses(guard, 40, seed=3)
+    w = prediction_weights(model, use.positions, use.rotations)
+    d_set = exchange(rows, var, 12, seed=2)
+    i_set = exchange(rows, var, 12, seed=2, weights=w)
+    assert i_criterion(rows[i_set], var[i_set], w) <= i_criterion(rows[d_set], var[d_set], w)
+    # the I-criterion written out: each leg's covariance M_i^-1 through the position's sensitivity to that leg,
+    # K = -(J^-1)[:3] with J's rows [u, (R b) x u], averaged over the use poses
+    g = guard.kin.geometry
+    m = [np.zeros((8, 8)) for _ in range(6)]
+    for k in i_set:
+        p, r = candidates.positions[k], candidates.rotations[k]
+        for i in range(6):
+            leg = p + r @ g.platform_joints[i] - g.base_joints[i]
+            u = leg / np.linalg.norm(leg)
+            row = np.concatenate([-u, r.T @ u, [-1.0], [-np.linalg.norm(leg)]])
+            m[i] += np.outer(row, row) / var[k, i]
+    total = 0.0
+    for p, r in zip(use.positions, use.rotations, strict=True):
+        jac, rows_u = np.zeros((6, 6)), []
+        for i in range(6):
+            rb = r @ g.platform_joints[i]
+            leg = p + rb - g.base_joints[i]
+            u = leg / np.linalg.norm(leg)
+            jac[i] = np.concatenate([u, np.cross(rb, u)])
+            rows_u.append(np.concatenate([-u, r.T @ u, [-1.0], [-np.linalg.norm(leg)]]))
+        kmat = -np.linalg.inv(jac)[:3]
+        for i in range(6):
+            total += float(kmat[:, i] @ kmat[:, i]) * float(rows_u[i] @ np.linalg.solve(m[i], rows_u[i]))
+    assert math.isclose(i_criterion(rows[i_set], var[i_set], w), total / len(use.labels), rel_tol=1e-8)
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.floats(9.5, 40.0), st.integers(1, 50))
+def test_the_budget_is_respected_and_every_pose_passes_the_guard(guard: Guard, candidates: CampaignPoses,
+                                                                  minutes: float, seed: int) -> None:
+    budget = minutes * 60.0
+    tm = TimeModel()
+    d = optimal_design(guard, budget, tm, validation=2, seed=seed, candidates=candidates)
+    step = d.plan[0]
+    assert d.time["identification_time_s"] <= budget
+    # the time summed by hand: via home, out and back, each pose's settle, shots and technician
+    home = (guard.kin.home_position, guard.kin.home_rotation)
+    n = len(step.poses.labels)
+    moves = sum(2 * float(tm.move_s(home[0][None], home[1][None], step.poses.positions[k][None],
+                                    step.poses.rotations[k][None])[0]) for k in range(n))
+    assert math.isclose(d.time["identification_time_s"],
+                        moves + n * (tm.settle_s + len(REFLECTORS) * tm.repeats * tm.shot_s + tm.technician_s_per_pose),
+                        rel_tol=1e-9)
+    assert n >= MIN_DESIGN_POSES
+    assert np.all(guard.check_batch(step.poses.positions, step.poses.rotations).ok)
+
+
+def test_a_designed_campaign_under_tighter_limits_stays_inside_them() -> None:
+    tight = Guard(Kinematics(load_geometry(default_geometry_file())),
+                  GuardLimits(base_joint_half_angle=math.radians(25), platform_joint_half_angle=math.radians(25)))
+    d = optimal_design(tight, 15 * 60.0, validation=4)
+    for s in d.plan:
+        assert np.all(tight.check_batch(s.poses.positions, s.poses.rotations).ok), s.name
+
+
+def test_a_budget_too_small_is_refused_naming_it(guard: Guard, candidates: CampaignPoses) -> None:
+    with pytest.raises(ConfigurationError, match=r"time budget 3\.0 min"):
+        optimal_design(guard, 180.0, candidates=candidates)
+    with pytest.raises(ConfigurationError, match="campaign step"):
+        PlannedStep("no_such_step", candidates, ())
+
+
+def test_the_paper_design_s_time_is_its_poses_in_the_time_model(guard: Guard) -> None:
+    d = paper_design(guard)
+    steps = d.time["steps"]
+    assert [steps[s]["poses"] for s in ("base_joints", "platform_joints", "actuators")] == [9, 11, 3]
+    tm = TimeModel()
+    b = d.plan[0]
+    t, _ = step_time(b, tm, (guard.kin.home_position, guard.kin.home_rotation),
+                     (guard.kin.home_position, guard.kin.home_rotation))
+    assert math.isclose(t["shots_s"], 9 * len(b.targets) * 3 * tm.shot_s)
+    assert d.time["identification_time_s"] == pytest.approx(sum(steps[s]["tracker_time_s"] for s in
+                                                                 ("base_joints", "platform_joints", "actuators")))
+
+
+def test_the_monte_carlo_agrees_with_the_linear_propagation_within_its_sampling_error(guard: Guard) -> None:
+    d = optimal_design(guard, 12 * 60.0, validation=2)
+    model, mm = ClosureModel.nominal(guard.kin), MeasurementModel()
+    at = validation_poses(guard, 12, seed=8)
+    lin = predict_before(model, d.identification_poses, mm, at)
+    draws = 300
+    mc, err = predict_monte_carlo(model, d.identification_poses, mm, at, draws=draws, seed=3)
+    # the mean squared error over the poses: its estimate from `draws` draws has a relative standard error of
+    # about sqrt(2 / draws) per pose (less over 12 correlated poses); 4 of them is the test's margin
+    ratio = float(np.mean(mc.rms**2) / np.mean(lin.rms**2))
+    assert abs(ratio - 1.0) < 4 * math.sqrt(2.0 / draws), ratio
+    assert np.all(np.isfinite(err))
+
+
+@pytest.mark.parametrize("machine", ["default", "other"])
+def test_the_prediction_covers_the_measured_errors_of_held_out_poses(guard: Guard, machine: str,
+                                                                     tmp_path_factory: pytest.TempPathFactory) -> None:
+    """At least 90 % of 40 held-out validation poses inside their predicted 95 % bound, on the default simulated
+    machine and on one with other joint and actuator errors, twice the lost motion and a faster drift."""
+    cell = load_as_built(config_dir() / "as_built_sim.yaml", geometry_dir=config_dir())
+    if machine == "other":
+        path = tmp_path_factory.mktemp("machine") / "other.yaml"
+        text = (config_dir() / "as_built_sim.yaml").read_text()
+        text = text.replace("leg_4: [ 1.60, -1.25,  1.05]", "leg_4: [-0.90,  1.70, -0.35]")
+        text = text.replace("leg_3: [ 1.85,  1.20, -0.75]", "leg_3: [-0.60, -1.40,  1.10]")
+        text = text.replace("leg_5: -4.0 ", "leg_5:  3.1 ").replace("leg_5: -0.0057", "leg_5:  0.0041")
+        text = text.replace("lost_motion: 0.003 ", "lost_motion: 0.006 ")
+        text = text.replace("[3600, 21.0], [7200, 21.5]", "[3600, 21.6], [7200, 22.4]")
+        path.write_text(text)
+        cell = load_as_built(path, nominal_path=config_dir() / "moog_5000e.yaml")
+    g = Guard(Kinematics(cell.nominal))
+    d = optimal_design(g, 14 * 60.0, validation=2)
+    steps = {s.name: s.poses for s in d.plan if s.name != "accuracy_check"}
+    steps["accuracy_check"] = validation_poses(g, 40, seed=91)
+    data = simulate_campaign(cell, np.random.default_rng(21 if machine == "default" else 22), steps=steps)
+    out = run_calibration(data, cell.nominal, thermal=compensation_for(data, "auto", 11.7e-6))
+    after = predict_after(out)
+    assert after.validation_error.size == 40
+    assert after.coverage >= 0.9, after.summary()["validation"]
