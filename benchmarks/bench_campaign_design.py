@@ -6,7 +6,7 @@ RMS against the identification's tracker time (core.calibration.design.TimeModel
   paper    the paper's campaign at 100 % of its time, and thinned (every pose of each step kept in proportion) to
            50 % and 25 %
   optimal  the designed campaign (I-optimal, reflectors only, each pose from home) at 25, 50 and 100 % of the
-           paper's identification time
+           paper's identification time, and the D-optimal one at 50 % (the criterion's choice)
 each over SEEDS simulated campaigns (paired: the same tracker noise seeds), on 30 held-out validation poses; the
 best model of each campaign (chosen on the validation poses, as `hexapod calibrate` does) and the closure model
 (indirect_48), with its predicted 95 % bound's coverage. Also the designs' O1-O5 and D-criterion, and the time a
@@ -99,17 +99,18 @@ def main() -> int:
         if share == 1.0:
             row["indices"] = indices(paper)
         res["curve"].append(row)
-    for share in (1.0, 0.5, 0.25):
+    for share, criterion in ((1.0, "I"), (0.5, "I"), (0.25, "I"), (0.5, "D")):
         t0 = time.perf_counter()
         try:
-            d = optimal_design(guard, share * full, validation=8)
+            d = optimal_design(guard, share * full, validation=8, criterion=criterion)
         except ConfigurationError as exc:
-            res["curve"].append({"design": "optimal", "share_of_paper_time": share, "error": str(exc)})
+            res["curve"].append({"design": "optimal", "criterion": criterion, "share_of_paper_time": share,
+                                 "error": str(exc)})
             continue
         took = time.perf_counter() - t0
         step = d.plan[0]
         print(f"optimal at {share:.0%}: {len(step.poses.labels)} poses ...", file=sys.stderr)
-        res["curve"].append({"design": "optimal", "share_of_paper_time": share,
+        res["curve"].append({"design": "optimal", "criterion": criterion, "share_of_paper_time": share,
                              "identification_time_s": d.time["identification_time_s"], "poses": len(step.poses.labels),
                              "design_s": took, "indices": indices(d),
                              **_run(cell, {step.name: step.poses, "accuracy_check": val})})

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from conftest import CAMPAIGN_ARGS, CONFIG, VENV_BIN, BackgroundCampaign, wait_for
+from conftest import CAMPAIGN_ARGS, CONFIG, DESIGNED_CAMPAIGN_ARGS, VENV_BIN, BackgroundCampaign, wait_for
 from hexapod_ros.bag.store import read_messages
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 
@@ -56,6 +56,59 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = json.loads(stdout.strip().splitlines()[-1])
     out["stderr"] = stderr
     return out
+
+
+@pytest.fixture(scope="module")
+def designed_campaign(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The designed campaign (issue 30) over DDS: run in the background after the reduced one, or here."""
+    done = BackgroundCampaign.designed_result()
+    if done is None:
+        bag_dir = tmp_path_factory.mktemp("designed")
+        res = subprocess.run([str(VENV_BIN / "hexapod"), DESIGNED_CAMPAIGN_ARGS[0], "--bag-dir", str(bag_dir),
+                              *DESIGNED_CAMPAIGN_ARGS[1:]], capture_output=True, text=True, timeout=600, cwd=bag_dir)
+        done = (res.returncode, res.stdout, res.stderr, bag_dir)
+    rc, stdout, stderr, _ = done
+    assert rc == 0, stdout[-3000:] + stderr[-3000:]
+    out = json.loads(stdout.strip().splitlines()[-1])
+    out["stderr"] = stderr
+    return out
+
+
+def test_a_designed_campaign_measures_its_design_within_its_budget_and_calibrates(designed_campaign: dict[str, Any],
+                                                                                tmp_path: Path) -> None:
+    """Issue 30 over DDS: the calibration node designs within the guard's limits and the budget, measures the
+    reflectors at each designed pose (reached from home), and `hexapod calibrate` identifies and predicts."""
+    from hexapod_ros.bag.campaign_reader import read_campaign
+    from hexapod_ros.core.calibration.design import optimal_design
+    from hexapod_ros.core.model.geometry import load_geometry
+    from hexapod_ros.core.model.kinematics import Kinematics
+    from hexapod_ros.core.motion.guard import Guard
+    from hexapod_ros.resources import default_geometry_file
+
+    c = designed_campaign
+    assert c["ok"] and [s["step"] for s in c["steps"]] == ["register_station", "designed_poses", "accuracy_check"]
+    designed = c["steps"][1]
+    assert designed["budget_s"] == 540.0 and designed["tracker_time_s"] <= 540.0 and designed["poses"] >= 9
+    # the node's design is the one planned offline from the same guard limits (the cell's file: the defaults)
+    assert designed["fingerprint"] == c["design"]["fingerprint"] and not c.get("warnings")
+    assert c["tracker_time_s"] == pytest.approx(sum(s["tracker_time_s"] for s in c["steps"]))
+    data = read_campaign(c["bag"])
+    poses = data.of_step("designed_poses")
+    assert len(poses) == designed["poses"] and all(set(p.points) == {f"platform_reflector_{j}" for j in (1, 2, 3)}
+                                                   for p in poses)
+    guard = Guard(Kinematics(load_geometry(default_geometry_file())))
+    plan = optimal_design(guard, 540.0, validation=2).plan[0].poses
+    assert np.allclose([p.commanded_position for p in poses], plan.positions, atol=1e-9)
+    assert np.all(guard.check_batch(plan.positions, plan.rotations).ok)
+    res = subprocess.run([str(VENV_BIN / "hexapod"), "calibrate", c["bag"], "--out", str(tmp_path / "m.yaml"),
+                          "--report", str(tmp_path / "report"), "--json"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    cal = json.loads(res.stdout)
+    assert cal["best_method"] == "indirect_48" and not cal["errors"]
+    assert cal["accuracy"]["indirect_48"]["position_rms_mm"] < 0.05  # from about 10 mm before (nominal)
+    pred = cal["prediction"]
+    assert pred["validation"]["poses"] == 2 and 0.0 < pred["position_error_95_mm"] < 0.1
+    assert (tmp_path / "report" / "predicted_accuracy.png").stat().st_size > 10_000
 
 
 def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]) -> None:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hexapod_ros.core.calibration.data import DESIGNED_STEP
 from hexapod_ros.core.errors import CalibrationError, ConfigurationError
 from hexapod_ros.core.metrology.targets import LEG_BALLS, REFLECTORS, ROD_BALLS
 from hexapod_ros.core.model.orientation import matrix_to_rotation_vector, rotation_vector_to_matrix, tt_to_matrix
@@ -29,7 +30,7 @@ STROKE_LEVELS = (0.08, 0.50, 0.92)
 #: reflectors everywhere give every pose its measured platform pose (the indirect method's data)
 STEP_TARGETS = {"base_joints": LEG_BALLS + REFLECTORS, "platform_joints": ROD_BALLS + REFLECTORS,
                 "actuators": LEG_BALLS + ROD_BALLS + REFLECTORS, "accuracy_check": REFLECTORS,
-                "designed_poses": REFLECTORS,  # a designed campaign's (core.calibration.design): the closure's data
+                DESIGNED_STEP: REFLECTORS,  # a designed campaign's (core.calibration.design): the closure's data
                 "pose_test": REFLECTORS}  # the ISO 9283 pose test (core.performance.pose_test)
 #: tracker shots averaged per target where a step needs more than the calibration's 3: the pose test
 #: measures repeatability, and ISO 9283 wants the measurement's uncertainty well below it (50 shots of the

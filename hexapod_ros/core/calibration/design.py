@@ -49,6 +49,7 @@ from hexapod_ros.core.calibration.campaign import (
     validation_poses,
 )
 from hexapod_ros.core.calibration.data import DESIGNED_STEP
+from hexapod_ros.core.calibration.direct import IDENTIFICATION_STEPS
 from hexapod_ros.core.calibration.indirect import Observability, observability
 from hexapod_ros.core.errors import ConfigurationError
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, REFLECTORS, TargetLayout
@@ -59,6 +60,8 @@ from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.core.types import BoolArray, FloatArray
 
 DESIGNS = ("paper", "optimal")
+#: D: the log-determinant of the identification's information; I: the predicted position error over the use poses
+CRITERIA = ("I", "D")
 #: the identification's parameters per leg: A_i (3), B_i (3), length offset, gain
 PARAMETERS_PER_LEG = 8
 #: the fewest poses a designed campaign measures: 8 parameters per leg and one degree of freedom left per leg for
@@ -129,7 +132,7 @@ class PlannedStep:
         return self.name in IDENTIFICATION
 
 
-IDENTIFICATION = ("base_joints", "platform_joints", "actuators", DESIGNED_STEP)
+IDENTIFICATION = IDENTIFICATION_STEPS
 
 
 def step_time(step: PlannedStep, tm: TimeModel, start: tuple[FloatArray, FloatArray],
@@ -533,7 +536,8 @@ def optimal_design(guard: Guard, budget_s: float, tm: TimeModel | None = None, m
                    use: CampaignPoses | None = None) -> CampaignDesign:
     """The D-optimal campaign whose identification fits in `budget_s` s of the time model: as many designed poses as
     the budget holds (each visited from home, its three reflectors measured), chosen by exchange from the
-    candidates; the same validation poses as the paper's campaign. ConfigurationError when the budget cannot hold
+    candidates for `criterion` (CRITERIA; `use`: the poses of the I-criterion, default 200 of the accuracy check's
+    region); the same validation poses as the paper's campaign. ConfigurationError when the budget cannot hold
     MIN_DESIGN_POSES poses."""
     tm, mm = tm or TimeModel(), mm or MeasurementModel()
     if not (math.isfinite(budget_s) and budget_s > 0):
@@ -554,6 +558,8 @@ def optimal_design(guard: Guard, budget_s: float, tm: TimeModel | None = None, m
         raise ConfigurationError(f"time budget {budget_s / 60:.1f} min holds {n} designed poses of {per_pose:.0f} s or "
                                  f"more; a designed campaign needs at least {MIN_DESIGN_POSES} (about "
                                  f"{need / 60:.1f} min)")
+    if criterion not in CRITERIA:
+        raise ConfigurationError(f"design criterion must be one of {CRITERIA}, got {criterion!r}")
     weights = None
     if criterion == "I":
         use = use if use is not None else validation_poses(guard, 200, seed=seed + 1)

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.calibration.data import CampaignData, PoseData
+from hexapod_ros.core.calibration.data import DESIGNED_STEP, CampaignData, PoseData
 from hexapod_ros.core.calibration.reflectors import ReflectorFrame, reflector_frame
 from hexapod_ros.core.calibration.result import joint_error_table, make_model, real_lengths
 from hexapod_ros.core.errors import CalibrationError, SphereFitError
@@ -30,7 +30,7 @@ from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
 from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.core.types import FloatArray
 
-IDENTIFICATION_STEPS = ("base_joints", "platform_joints", "actuators", "designed_poses")
+IDENTIFICATION_STEPS = ("base_joints", "platform_joints", "actuators", DESIGNED_STEP)
 #: a leg whose actuator residual RMS exceeds this (m) does not follow the length model: the fit stands
 #: (its validation RMS says what the misfit costs) and the calibration warns, naming the legs. 0.05 mm
 #: is 3.7 times the largest leg residual of the default simulated campaign on a machine the model

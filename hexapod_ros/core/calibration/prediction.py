@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros.core.calibration.campaign import CampaignPoses
-from hexapod_ros.core.calibration.data import PoseData
+from hexapod_ros.core.calibration.data import DESIGNED_STEP, PoseData
 from hexapod_ros.core.calibration.design import (
     ClosureModel,
     MeasurementModel,
@@ -140,7 +140,7 @@ def monte_carlo_errors(truth: ClosureModel, positions: FloatArray, rotations: Fl
         meas = station.apply(np.nanmean(shots.reshape(n * j, mm.repeats, 3), axis=1)).reshape(n, j, 3)
         poses = []
         for k in range(n):
-            pd = PoseData("designed_poses", k + 1, f"pose {k + 1}", p[k], r[k], cmd[k])
+            pd = PoseData(DESIGNED_STEP, k + 1, f"pose {k + 1}", p[k], r[k], cmd[k])
             for jj, name in enumerate(REFLECTORS[:j]):
                 pd.points[name] = meas[k, jj]
                 pd.covariances[name] = mm.point_covariance(meas[k, jj])
@@ -254,12 +254,9 @@ def predict_after(outcome: Any, at: CampaignPoses | None = None, method: str = "
     ind = res.indirect
     frame = outcome.validation_frame
     ident_all = outcome.data.of_step(*IDENTIFICATION_STEPS)
-    ref = res.model.reflectors  # calibrated platform frame
     t_p = res.t_p  # F -> calibrated platform
-    refl_f = t_p.inverse().apply(ref)
-    from hexapod_ros.core.calibration.reflectors import reflector_frame as _rf
-
-    id_frame = _rf(ident_all)
+    refl_f = t_p.inverse().apply(res.model.reflectors)  # the reflectors in F
+    id_frame = reflector_frame(ident_all)  # the frame the identification used (the same poses, the same fit)
     use = id_frame.measured(ident_all)
     names = REFLECTORS[: refl_f.shape[0]]
     model = ClosureModel(ind.base_joints, ind.platform_joints, ind.correction.offset, ind.correction.gain)
