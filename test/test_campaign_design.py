@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -215,3 +216,29 @@ def test_the_prediction_covers_the_measured_errors_of_held_out_poses(guard: Guar
     after = predict_after(out)
     assert after.validation_error.size == 40
     assert after.coverage >= 0.9, after.summary()["validation"]
+
+
+def test_predict_only_reports_time_indices_and_the_prediction_before_measuring(capsys: pytest.CaptureFixture[str],
+                                                                               tmp_path: Path) -> None:
+    import json
+
+    from hexapod_ros.cli.app import main
+
+    assert main(["campaign", "--design", "optimal", "--time-budget-min", "12", "--predict-only", "--json",
+                 "--report", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["design"] == "optimal" and out["predict_only"]
+    assert out["identification_time_s"] <= 720.0 < out["tracker_time_s"]
+    assert set(out["indices"]) >= {"O1", "O2", "O3", "O4", "O5"}
+    lin, mc = out["prediction"]["linear"], out["prediction"]["monte_carlo"]
+    assert 0.0 < lin["position_error_95_median_mm"] < 0.05
+    assert abs(mc["position_error_95_median_mm"] / lin["position_error_95_median_mm"] - 1.0) < 0.2
+    assert (tmp_path / "predicted_accuracy.png").stat().st_size > 10_000
+    assert main(["campaign", "--predict-only", "--json"]) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert paper["design"] == "paper" and paper["identification_poses"] == 23 and paper["tracker_time_s"] > 0
+    # bad input: the field and the value, exit 2
+    assert main(["campaign", "--design", "optimal", "--predict-only"]) == 2
+    assert "--time-budget-min" in capsys.readouterr().err
+    assert main(["campaign", "--design", "optimal", "--time-budget-min", "3", "--predict-only"]) == 2
+    assert "time budget 3.0 min" in capsys.readouterr().err

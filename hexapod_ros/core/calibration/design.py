@@ -16,8 +16,8 @@ Criterion: the predicted position error (I-optimality), reached from the D-optim
     leave over the use poses (the accuracy check's region: translations within 60 % of the sweeps, tilts to 4 deg),
     W_i = mean |K_i|^2 g_i g_i^T with K the forward kinematics' sensitivity to leg i's closure error. The exchange
     then minimises it (each swap by Sherman-Morrison). On the default simulated machine this took the validation
-    RMS at half the paper's tracker time from 11.8 um (D) to 10.6 um (I), the paper's campaign giving 10.7 um
-    (benchmarks/bench_campaign_design.py).
+    RMS at half the paper's tracker time from 11.8 um (D) to 9.9 um (I), the paper's whole campaign giving
+    10.3 um (benchmarks/bench_campaign_design.py).
 The weights var_k are each leg's closure-residual variance at the pose: the tracker's error model (range and
 transverse, at the pose's distance from the station) through the platform pose fitted to the reflectors.
 
