@@ -48,7 +48,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from hexapod_ros import json_out, names
-from hexapod_ros.core.calibration.data import STEPS
+from hexapod_ros.core.calibration.data import DESIGNED_STEP, STEPS
 from hexapod_ros.core.console.access import AccessPolicy, default_token_path, is_loopback, read_or_draw_token
 from hexapod_ros.core.console.jog import JogProfile, jog_poses, jog_samples, resolve_axis
 from hexapod_ros.core.console.settings import CONSOLE_PARAMETERS, console_settings
@@ -71,7 +71,9 @@ from hexapod_ros.nodes.console_web import ConsoleServer
 from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, stream_reader_qos
 from hexapod_ros.nodes.trajectory_planner import frame_from_param
 
-CALIBRATION_STEPS = STEPS  # the page gets them from the snapshot (calibration.steps)
+#: the paper's campaign's steps and a designed campaign's identification (its budget: the calibration node's
+#: design_time_budget); the page gets them from the snapshot (calibration.steps)
+CALIBRATION_STEPS = (*STEPS, DESIGNED_STEP)
 #: s: the page gets a snapshot at least this often, driver states or not
 FLOOR_PERIOD = 0.25
 #: commands that start a motion: one at a time (the console's motion slot, HTTP 409 for the others)
