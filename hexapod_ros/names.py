@@ -10,6 +10,8 @@ and a rename here that they did not expect fails them.
 
 from __future__ import annotations
 
+from hexapod_ros.core.errors import RequestError
+
 # -- the kinematics server -------------------------------------------------------------------------
 KINEMATICS = "hexapod/kinematics"
 SOLVE_IK = f"{KINEMATICS}/solve_ik"
@@ -63,7 +65,7 @@ DIAGNOSTICS = "/diagnostics"
 def driver_service(name: str) -> str:
     """The joint driver's Trigger service `name` (one of DRIVER_SERVICES)."""
     if name not in DRIVER_SERVICES:
-        raise ValueError(f"driver service {name!r} is not one of {DRIVER_SERVICES}")
+        raise RequestError(f"driver service {name!r} is not one of {DRIVER_SERVICES}")
     return f"{DRIVER}/{name}"
 
 

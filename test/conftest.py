@@ -71,8 +71,7 @@ class _CoreFirst:
     @pytest.hookimpl(trylast=True)
     def pytest_collection_modifyitems(self, config: pytest.Config, items: list[pytest.Item]) -> None:
         items.sort(key=lambda it: (it.get_closest_marker("node") is not None,
-                                   any(f in getattr(it, "fixturenames", ()) for f in ("campaign", "designed_campaign")),
-                                   "designed_campaign" in getattr(it, "fixturenames", ())))
+                                   "campaign" in getattr(it, "fixturenames", ())))
         if any("test_colcon.py" in it.nodeid for it in items):
             ColconBuild.start()
         campaign = any("test_campaign.py" in it.nodeid for it in items)
@@ -97,14 +96,13 @@ def _kill_and_remove(proc: subprocess.Popen[str] | None, directory: Path | None)
 
 #: the reduced calibration campaign that test_campaign checks (module fixture `campaign`)
 #: the five steps, then the ISO 9283 pose test (2 cycles) and path test (the linear path at 100 %, 2 cycles,
-#: the tracker in continuous mode) on the nominal model: `hexapod performance`
+#: the tracker in continuous mode) on the nominal model: `hexapod performance`; then a designed campaign's
+#: identification at the least budget that holds one (9 min: 9 poses; issue 30)
 CAMPAIGN_ARGS = ("campaign", "--run-id", "sim-1", "--sweep-share", "0.3", "--validation-poses", "3", "--console",
-                 "--steps", "register_station,base_joints,platform_joints,actuators,accuracy_check,pose_test,path_test",
+                 "--steps", "register_station,base_joints,platform_joints,actuators,accuracy_check,pose_test,path_test,"
+                 "designed_poses", "--time-budget-min", "9",
                  "--pose-test-cycles", "2", "--vap-cycles", "1", "--path-test-paths", "linear", "--path-test-speeds", "100",
                  "--path-test-cycles", "2", "--test-tilt", "5", "--test-azimuth", "45", "--json")
-#: the designed campaign (issue 30) at the least budget that holds a design, run after CAMPAIGN_ARGS in the background
-DESIGNED_CAMPAIGN_ARGS = ("campaign", "--run-id", "designed-1", "--design", "optimal", "--time-budget-min", "9",
-                          "--validation-poses", "2", "--json")
 
 
 class BackgroundCampaign:
@@ -120,9 +118,6 @@ class BackgroundCampaign:
     proc: subprocess.Popen[str] | None = None
     bag_dir: Path | None = None
     started: float = 0.0
-    #: the designed campaign, started when the first ends (the core tests still run on a typical machine)
-    designed: subprocess.Popen[str] | None = None
-    designed_started: float = 0.0
 
     @staticmethod
     def domain() -> str:
@@ -147,31 +142,9 @@ class BackgroundCampaign:
                                         env=dict(os.environ, ROS_DOMAIN_ID=cls.domain()),
                                         stdout=open(cls.bag_dir / "campaign.stdout", "w"),
                                         stderr=open(cls.bag_dir / "campaign.stderr", "w"))
-            cls.proc.wait()
-            cls.designed_started = time.monotonic()
-            cls.designed = subprocess.Popen(
-                [str(VENV_BIN / "hexapod"), *DESIGNED_CAMPAIGN_ARGS[:1], "--bag-dir", str(cls.bag_dir),
-                 *DESIGNED_CAMPAIGN_ARGS[1:]], cwd=cls.bag_dir, text=True, env=dict(os.environ, ROS_DOMAIN_ID=cls.domain()),
-                stdout=open(cls.bag_dir / "designed.stdout", "w"), stderr=open(cls.bag_dir / "designed.stderr", "w"))
 
         cls.thread = threading.Thread(target=run, name="background-campaign", daemon=True)
         cls.thread.start()
-
-    @classmethod
-    def designed_result(cls, timeout: float = 600.0) -> tuple[int, str, str, Path] | None:
-        """(exit code, stdout, stderr, bag directory) of the background designed campaign, or None if the session
-        did not start one."""
-        if cls.thread is None:
-            return None
-        cls.thread.join(timeout)
-        assert cls.designed is not None and cls.bag_dir is not None
-        try:
-            rc = cls.designed.wait(max(timeout - (time.monotonic() - cls.designed_started), 1.0))
-        except subprocess.TimeoutExpired:
-            cls.designed.kill()
-            rc = cls.designed.wait()
-        return (rc, (cls.bag_dir / "designed.stdout").read_text(), (cls.bag_dir / "designed.stderr").read_text(),
-                cls.bag_dir)
 
     @classmethod
     def result(cls, timeout: float = 400.0) -> tuple[int, str, str, Path] | None:
@@ -179,8 +152,7 @@ class BackgroundCampaign:
         did not start one."""
         if cls.thread is None:
             return None
-        while cls.proc is None and cls.thread.is_alive():  # the thread waits for the first only to start it
-            time.sleep(0.1)
+        cls.thread.join(timeout)
         assert cls.proc is not None and cls.bag_dir is not None
         try:
             rc = cls.proc.wait(max(timeout - (time.monotonic() - cls.started), 1.0))
@@ -192,9 +164,6 @@ class BackgroundCampaign:
 
     @classmethod
     def clean(cls) -> None:
-        if cls.designed is not None and cls.designed.poll() is None:
-            cls.designed.kill()
-            cls.designed.wait()
         _kill_and_remove(cls.proc, cls.bag_dir)
 
 

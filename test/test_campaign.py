@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from conftest import CAMPAIGN_ARGS, CONFIG, DESIGNED_CAMPAIGN_ARGS, VENV_BIN, BackgroundCampaign, wait_for
+from conftest import CAMPAIGN_ARGS, CONFIG, VENV_BIN, BackgroundCampaign, wait_for
 from hexapod_ros.bag.store import read_messages
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 
@@ -58,61 +58,50 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     return out
 
 
-@pytest.fixture(scope="module")
-def designed_campaign(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """The designed campaign (issue 30) over DDS: run in the background after the reduced one, or here."""
-    done = BackgroundCampaign.designed_result()
-    if done is None:
-        bag_dir = tmp_path_factory.mktemp("designed")
-        res = subprocess.run([str(VENV_BIN / "hexapod"), DESIGNED_CAMPAIGN_ARGS[0], "--bag-dir", str(bag_dir),
-                              *DESIGNED_CAMPAIGN_ARGS[1:]], capture_output=True, text=True, timeout=600, cwd=bag_dir)
-        done = (res.returncode, res.stdout, res.stderr, bag_dir)
-    rc, stdout, stderr, _ = done
-    assert rc == 0, stdout[-3000:] + stderr[-3000:]
-    out = json.loads(stdout.strip().splitlines()[-1])
-    out["stderr"] = stderr
-    return out
-
-
-def test_a_designed_campaign_measures_its_design_within_its_budget_and_calibrates(designed_campaign: dict[str, Any],
-                                                                                tmp_path: Path) -> None:
-    """Issue 30 over DDS: the calibration node designs within the guard's limits and the budget, measures the
-    reflectors at each designed pose (reached from home), and `hexapod calibrate` identifies and predicts."""
+def test_a_designed_identification_measures_its_design_within_its_budget_and_calibrates(campaign: dict[str, Any],
+                                                                                      tmp_path: Path) -> None:
+    """Issue 30 over DDS: the calibration node's designed_poses step (9 min: 9 poses, after the reduced campaign)
+    designs within the guard's limits and the budget, measures the reflectors at each designed pose (reached from
+    home); the designed campaign alone (its registration, its poses, the validation poses) identifies and predicts."""
     from hexapod_ros.bag.campaign_reader import read_campaign
+    from hexapod_ros.cli.calibration_report import write_outputs
+    from hexapod_ros.core.calibration.data import CampaignData
     from hexapod_ros.core.calibration.design import optimal_design
+    from hexapod_ros.core.calibration.pipeline import run_calibration
+    from hexapod_ros.core.calibration.thermal import compensation_for
     from hexapod_ros.core.model.geometry import load_geometry
     from hexapod_ros.core.model.kinematics import Kinematics
     from hexapod_ros.core.motion.guard import Guard
     from hexapod_ros.resources import default_geometry_file
 
-    c = designed_campaign
-    assert c["ok"] and [s["step"] for s in c["steps"]] == ["register_station", "designed_poses", "accuracy_check"]
-    designed = c["steps"][1]
-    assert designed["budget_s"] == 540.0 and designed["tracker_time_s"] <= 540.0 and designed["poses"] >= 9
-    # the node's design is the one planned offline from the same guard limits (the cell's file: the defaults)
-    assert designed["fingerprint"] == c["design"]["fingerprint"] and not c.get("warnings")
-    assert c["tracker_time_s"] == pytest.approx(sum(s["tracker_time_s"] for s in c["steps"]))
-    data = read_campaign(c["bag"])
+    designed = next(s for s in campaign["steps"] if s["step"] == "designed_poses")
+    assert designed["budget_s"] == 540.0 and designed["identification_time_s"] <= 540.0 and designed["poses"] >= 9
+    # as run: the design's time and the move from where the path test left the platform to home
+    assert designed["identification_time_s"] <= designed["tracker_time_s"] <= designed["identification_time_s"] + 30.0
+    assert all(s["tracker_time_s"] > 0 for s in campaign["steps"] if s["step"] != "path_test")
+    guard = Guard(Kinematics(load_geometry(default_geometry_file())))
+    planned = optimal_design(guard, 540.0, validation=3)  # the cell's guard has the default limits
+    assert designed["fingerprint"] == planned.fingerprint()
+    data = read_campaign(campaign["bag"])
     poses = data.of_step("designed_poses")
     assert len(poses) == designed["poses"] and all(set(p.points) == {f"platform_reflector_{j}" for j in (1, 2, 3)}
                                                    for p in poses)
-    guard = Guard(Kinematics(load_geometry(default_geometry_file())))
-    plan = optimal_design(guard, 540.0, validation=2).plan[0].poses
+    plan = planned.plan[0].poses
     assert np.allclose([p.commanded_position for p in poses], plan.positions, atol=1e-9)
     assert np.all(guard.check_batch(plan.positions, plan.rotations).ok)
-    res = subprocess.run([str(VENV_BIN / "hexapod"), "calibrate", c["bag"], "--out", str(tmp_path / "m.yaml"),
-                          "--report", str(tmp_path / "report"), "--json"], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    cal = json.loads(res.stdout)
-    assert cal["best_method"] == "indirect_48" and not cal["errors"]
-    assert cal["accuracy"]["indirect_48"]["position_rms_mm"] < 0.05  # from about 10 mm before (nominal)
-    pred = cal["prediction"]
-    assert pred["validation"]["poses"] == 2 and 0.0 < pred["position_error_95_mm"] < 0.1
+    alone = CampaignData([p for p in data.poses if p.step in ("designed_poses", "accuracy_check")],
+                         ["register_station", "designed_poses", "accuracy_check"], {}, data.source)
+    out = run_calibration(alone, guard.kin.geometry, thermal=compensation_for(alone, "auto", 11.7e-6))
+    assert out.best == "indirect_48" and "direct" not in out.errors and "direct" not in out.models
+    assert out.models["indirect_48"].accuracy.position_rms < 0.05e-3  # from about 10 mm before (nominal)
+    res = write_outputs(out, tmp_path / "m.yaml", tmp_path / "report", None, campaign["bag"])
+    assert res["prediction"]["validation"]["poses"] == 3 and 0.0 < res["prediction"]["position_error_95_mm"] < 0.1
     assert (tmp_path / "report" / "predicted_accuracy.png").stat().st_size > 10_000
 
 
 def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]) -> None:
-    assert campaign["ok"] and [s["step"] for s in campaign["steps"]] == [*STEPS, "pose_test", "path_test"]
+    assert campaign["ok"] and [s["step"] for s in campaign["steps"]] == [*STEPS, "pose_test", "path_test",
+                                                                        "designed_poses"]
     assert all(code == 0 for code in campaign["exit_codes"].values()), campaign["exit_codes"]
     # as `hexapod demo` runs it: with the operator console, whose address is said
     assert "operator_console" in campaign["exit_codes"]

@@ -267,6 +267,7 @@ def register(sub: Any) -> None:
                       "time for its identification poses, min (moves, settling, shots, 45 s of the technician a pose)")
     camp.add_argument("--predict-only", action="store_true", help="measure nothing: the design's tracker time, its "
                       "observability indices and its predicted accuracy from the nominal model (no cell started)")
+    camp.add_argument("--draws", type=int, default=200, help="with --predict-only: Monte Carlo draws (default 200)")
     camp.add_argument("--report", metavar="DIR", default="", help="with --predict-only: write the prediction's map "
                       "(PNG) and a Markdown summary there")
     camp.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -279,6 +280,8 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--sweep-share must be in (0, 1] and --validation-poses >= 1, got {args.sweep_share}, "
                        f"{args.validation_poses}")
     budget_s = _budget_s(args)
+    if not 10 <= args.draws <= 100_000:
+        raise CliError(f"--draws must be in [10, 100000], got {args.draws}")
     if args.predict_only:
         return _predict_only(args, budget_s)
     try:
@@ -295,7 +298,7 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"--design optimal measures {DESIGNED_STEP} instead of the paper's sweeps; --steps "
                            f"{','.join(steps)} names some of them")
         extra: dict[str, list[str]] = {}
-        if args.design == "optimal":
+        if budget_s is not None:
             extra["calibration"] = ["-p", f"design_time_budget:={budget_s!r}"]
         res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics, extra=extra,
                            geometry=args.geometry, steps=steps or CAMPAIGN_STEPS[args.design], as_built=args.as_built,
@@ -324,13 +327,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _budget_s(args: argparse.Namespace) -> float | None:
-    if args.design == "optimal":
-        m = args.time_budget_min
+    """The designed identification's budget, s: needed by --design optimal, allowed with a designed_poses step."""
+    m = args.time_budget_min
+    designed_step = DESIGNED_STEP in [t.strip() for t in (args.steps or "").split(",")]
+    if args.design == "optimal" or (m is not None and designed_step):
         if m is None or not (math.isfinite(m) and 1.0 <= m <= 600.0):
             raise CliError(f"--design optimal needs --time-budget-min in [1, 600] (minutes), got {m}")
         return float(m) * 60.0
-    if args.time_budget_min is not None:
-        raise CliError("--time-budget-min applies to --design optimal only")
+    if m is not None:
+        raise CliError(f"--time-budget-min applies to --design optimal or to --steps with {DESIGNED_STEP}")
     return None
 
 
@@ -368,7 +373,7 @@ def _predict_only(args: argparse.Namespace, budget_s: float | None) -> int:
         model, mm = ClosureModel.nominal(guard.kin), MeasurementModel()
         where = map_poses(guard)
         linear = predict_before(model, planned.identification_poses, mm, where)
-        mc, _ = predict_monte_carlo(model, planned.identification_poses, mm, where, draws=200)
+        mc, _ = predict_monte_carlo(model, planned.identification_poses, mm, where, draws=args.draws)
     except HexapodError as exc:
         raise CliError(str(exc)) from None
     out = {**planned.summary(), "predict_only": True,

@@ -377,8 +377,11 @@ class Calibration(Node):
         poses = planned.plan[0].poses
         measured = self._visit(step, poses, via_home=True)
         info = planned.summary()
+        # identification_time_s: the design's own time (from home, what the budget bounds); the step's tracker_time_s
+        # adds the move from wherever the previous step left the platform
         return {"step": step, "poses": len(poses.labels), "measurements": measured,
-                **{k: info[k] for k in ("design", "budget_s", "d_criterion", "fingerprint", "indices", "candidates")}}
+                **{k: info[k] for k in ("design", "budget_s", "identification_time_s", "d_criterion", "fingerprint",
+                                        "indices", "candidates")}}
 
     def _step_accuracy_check(self, step: str) -> dict[str, Any]:
         poses = campaign.validation_poses(self._planning_guard(), int(self.get_parameter("validation_poses").value))
