@@ -81,7 +81,9 @@ def test_a_designed_identification_measures_its_design_within_its_budget_and_cal
     assert all(s["tracker_time_s"] > 0 for s in campaign["steps"] if s["step"] != "path_test")
     guard = Guard(Kinematics(load_geometry(default_geometry_file())))
     planned = optimal_design(guard, 540.0, validation=3)  # the cell's guard has the default limits
-    assert designed["fingerprint"] == planned.fingerprint()
+    assert designed["fingerprint"] == planned.fingerprint() == campaign["design"]["fingerprint"]
+    assert not campaign.get("warnings") and campaign["design"]["design"] == "optimal"
+    assert campaign["tracker_time_s"] == pytest.approx(sum(s.get("tracker_time_s", 0.0) for s in campaign["steps"]))
     data = read_campaign(campaign["bag"])
     poses = data.of_step("designed_poses")
     assert len(poses) == designed["poses"] and all(set(p.points) == {f"platform_reflector_{j}" for j in (1, 2, 3)}

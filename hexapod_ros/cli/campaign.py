@@ -310,7 +310,9 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     res["tracker_time_s"] = sum(float(st.get("tracker_time_s", 0.0)) for st in res["steps"])
     try:
-        planned = _design(args, budget_s)
+        # a campaign with a designed_poses step has a designed identification, whatever --design says
+        ran = "optimal" if any(st["step"] == DESIGNED_STEP for st in res["steps"]) else args.design
+        planned = _design(args, budget_s, ran)
         res["design"] = {k: v for k, v in planned.summary().items() if k != "time"}
         designed = next((st for st in res["steps"] if st["step"] == DESIGNED_STEP), None)
         if designed is not None and designed.get("fingerprint") not in (None, res["design"]["fingerprint"]):
@@ -322,7 +324,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json_out.dumps(res))
     else:
-        print(f"tracker time {res['tracker_time_s'] / 60:.1f} min (time model), design {args.design}")
+        print(f"tracker time {res['tracker_time_s'] / 60:.1f} min (time model), design {res['design']['design']}")
     return 0 if res["ok"] else 1
 
 
@@ -354,10 +356,10 @@ def _guard_of(args: argparse.Namespace) -> Any:
     return Guard(load_cell_model(geometry_path(args.geometry)).kin, limits)
 
 
-def _design(args: argparse.Namespace, budget_s: float | None) -> Any:
+def _design(args: argparse.Namespace, budget_s: float | None, design: str = "") -> Any:
     from hexapod_ros.core.calibration.design import design_campaign
 
-    return design_campaign(_guard_of(args), args.design, budget_s, validation=args.validation_poses,
+    return design_campaign(_guard_of(args), design or args.design, budget_s, validation=args.validation_poses,
                            sweep_share=args.sweep_share)
 
 
