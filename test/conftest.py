@@ -71,12 +71,15 @@ class _CoreFirst:
     @pytest.hookimpl(trylast=True)
     def pytest_collection_modifyitems(self, config: pytest.Config, items: list[pytest.Item]) -> None:
         items.sort(key=lambda it: (it.get_closest_marker("node") is not None,
-                                   "campaign" in getattr(it, "fixturenames", ())))
-        if any("test_colcon.py" in it.nodeid for it in items):
-            ColconBuild.start()
+                                   "campaign" in getattr(it, "fixturenames", ()) or "test_colcon.py" in it.nodeid))
         campaign = any("test_campaign.py" in it.nodeid for it in items)
+        colcon = any("test_colcon.py" in it.nodeid for it in items)
         if campaign and sum(it.get_closest_marker("core") is not None for it in items) >= 50:
-            BackgroundCampaign.start_after(ColconBuild.proc)
+            # the campaign first, during the core tests (it moves the cell: it must not wait behind the build),
+            # the colcon build when it has ended (test_colcon runs last with the campaign's tests)
+            BackgroundCampaign.start_after(None, then=ColconBuild.start if colcon else None)
+        elif colcon:
+            ColconBuild.start()
 
     def pytest_sessionfinish(self, session: pytest.Session) -> None:
         ColconBuild.clean()
@@ -124,7 +127,7 @@ class BackgroundCampaign:
         return str((int(os.environ["ROS_DOMAIN_ID"]) - 10 + 45) % 90 + 10)
 
     @classmethod
-    def start_after(cls, first: subprocess.Popen[str] | None) -> None:
+    def start_after(cls, first: subprocess.Popen[str] | None, then: Any = None) -> None:
         import tempfile
         import threading
 
@@ -142,6 +145,9 @@ class BackgroundCampaign:
                                         env=dict(os.environ, ROS_DOMAIN_ID=cls.domain()),
                                         stdout=open(cls.bag_dir / "campaign.stdout", "w"),
                                         stderr=open(cls.bag_dir / "campaign.stderr", "w"))
+            if then is not None:
+                cls.proc.wait()
+                then()
 
         cls.thread = threading.Thread(target=run, name="background-campaign", daemon=True)
         cls.thread.start()
@@ -152,7 +158,8 @@ class BackgroundCampaign:
         did not start one."""
         if cls.thread is None:
             return None
-        cls.thread.join(timeout)
+        while cls.proc is None and cls.thread.is_alive():  # the thread starts the campaign, then may wait for it
+            time.sleep(0.1)
         assert cls.proc is not None and cls.bag_dir is not None
         try:
             rc = cls.proc.wait(max(timeout - (time.monotonic() - cls.started), 1.0))
@@ -168,8 +175,8 @@ class BackgroundCampaign:
 
 
 class ColconBuild:
-    """`colcon build` of both packages into a temporary workspace, started at collection and awaited by
-    test_colcon (it takes about a minute; the core tests run meanwhile)."""
+    """`colcon build` of both packages into a temporary workspace, started at collection (or when the background
+    campaign has ended) and awaited by test_colcon (it takes about a minute; other tests run meanwhile)."""
 
     proc: subprocess.Popen[str] | None = None
     workspace: Path | None = None

@@ -225,14 +225,15 @@ def test_predict_only_reports_time_indices_and_the_prediction_before_measuring(c
     from hexapod_ros.cli.app import main
 
     assert main(["campaign", "--design", "optimal", "--time-budget-min", "12", "--predict-only", "--json",
-                 "--draws", "60", "--report", str(tmp_path)]) == 0
+                 "--draws", "20", "--report", str(tmp_path)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["design"] == "optimal" and out["predict_only"]
     assert out["identification_time_s"] <= 720.0 < out["tracker_time_s"]
     assert set(out["indices"]) >= {"O1", "O2", "O3", "O4", "O5"}
     lin, mc = out["prediction"]["linear"], out["prediction"]["monte_carlo"]
     assert 0.0 < lin["position_error_95_median_mm"] < 0.05
-    assert abs(mc["position_error_95_median_mm"] / lin["position_error_95_median_mm"] - 1.0) < 0.25  # 60 draws
+    # 20 draws: the percentile is rough (the agreement is the Monte Carlo test's), but of the same size
+    assert mc["draws"] == 20 and 0.5 < mc["position_error_95_median_mm"] / lin["position_error_95_median_mm"] < 1.5
     assert (tmp_path / "predicted_accuracy.png").stat().st_size > 10_000
     assert main(["campaign", "--predict-only", "--json", "--draws", "10"]) == 0
     paper = json.loads(capsys.readouterr().out)

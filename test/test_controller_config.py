@@ -163,7 +163,11 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
                           capture_output=True, text=True, timeout=120)
 
 
-def test_the_cli_refuses_bad_input_with_one_line(tmp_path: Path) -> None:
+def test_the_cli_refuses_bad_input_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Each refusal through the CLI's own entry point (in-process: the same parsing and the same one-line report);
+    one of them, and the writes, through a real process."""
+    from hexapod_ros.cli.app import main
+
     out = str(tmp_path / "cfg")
     cases = [
         (["--model", str(CONFIG / "moog_5000e.yaml"), "--as-built", str(CONFIG / "as_built_sim.yaml")], "not both"),
@@ -174,10 +178,13 @@ def test_the_cli_refuses_bad_input_with_one_line(tmp_path: Path) -> None:
         (["--display", "axis; rm -rf /"], "display"),
     ]
     for extra, needle in cases:
-        done = _cli(*extra, "--out", out)
-        assert done.returncode == 2, (extra, done.stdout, done.stderr)
-        assert needle in done.stderr and len(done.stderr.strip().splitlines()) == 1, (extra, done.stderr)
-        assert "Traceback" not in done.stderr
+        code = main(["controller-config", "linuxcnc", *extra, "--out", out])
+        err = capsys.readouterr().err
+        assert code == 2, (extra, err)
+        assert needle in err and len(err.strip().splitlines()) == 1, (extra, err)
+    done = _cli(*cases[-1][0], "--out", out)
+    assert done.returncode == 2 and cases[-1][1] in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in done.stderr
     assert _cli("--out", out).returncode == 0
     again = _cli("--out", out)
     assert again.returncode == 2 and "--force" in again.stderr
