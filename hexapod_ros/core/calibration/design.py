@@ -192,24 +192,29 @@ class MeasurementModel:
         return np.asarray(cov.reshape(*p.shape[:-1], 3, 3))
 
 
-def _skew(v: FloatArray) -> FloatArray:
+def skew(v: FloatArray) -> FloatArray:
+    """[v]x (..., 3, 3) of vectors v (..., 3)."""
     z = np.zeros(v.shape[:-1])
     return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
                      np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
 
 
+def pose_covariance_from(points: FloatArray, covariances: FloatArray, rotations: FloatArray,
+                         reflectors: FloatArray) -> FloatArray:
+    """Covariance (N, 6, 6) of poses [dp; dw] (base frame: dp of the platform origin, dw a small rotation) fitted
+    to reflectors (J, 3) (platform frame) measured at points (N, J, 3) with covariances (N, J, 3, 3): the
+    linearised Kabsch fit, (sum_j A_j^T C_j^-1 A_j)^-1 with A_j = [I, -[R r_j]x]."""
+    rr = np.einsum("nij,kj->nki", np.asarray(rotations).reshape(-1, 3, 3), reflectors)
+    w = np.linalg.inv(np.asarray(covariances))
+    a = np.concatenate([np.broadcast_to(np.eye(3), (*rr.shape, 3)), -skew(rr)], axis=-1)
+    return np.asarray(np.linalg.inv(np.einsum("nkia,nkij,nkjb->nab", a, w, a)))
+
+
 def pose_covariance(positions: FloatArray, rotations: FloatArray, mm: MeasurementModel) -> FloatArray:
-    """Covariance (N, 6, 6) of the platform pose [dp; dw] (base frame: dp of the platform origin, dw a small
-    rotation) fitted to the reflectors at each pose: the linearised Kabsch fit, (sum_j A_j^T C_j^-1 A_j)^-1 with
-    A_j = [I, -[R r_j]x]."""
-    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    """pose_covariance_from at the points the tracker model expects at the poses (before the campaign)."""
     r = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
-    rr = np.einsum("nij,kj->nki", r, mm.layout.reflectors)  # (N, J, 3): R r_j
-    cov = mm.point_covariance(p[:, None, :] + rr)  # (N, J, 3, 3)
-    w = np.linalg.inv(cov)
-    a = np.concatenate([np.broadcast_to(np.eye(3), (*rr.shape, 3)), -_skew(rr)], axis=-1)  # (N, J, 3, 6)
-    info = np.einsum("nkia,nkij,nkjb->nab", a, w, a)
-    return np.asarray(np.linalg.inv(info))
+    pts = np.asarray(positions, dtype=np.float64).reshape(-1, 1, 3) + np.einsum("nij,kj->nki", r, mm.layout.reflectors)
+    return pose_covariance_from(pts, mm.point_covariance(pts), r, mm.layout.reflectors)
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,10 @@ from hexapod_ros.core.calibration.design import (
     ClosureModel,
     MeasurementModel,
     identification_rows,
+    pose_covariance,
+    pose_covariance_from,
     residual_sensitivity,
+    skew,
 )
 from hexapod_ros.core.calibration.indirect import indirect_calibration, nominal_in_reflector_frame
 from hexapod_ros.core.calibration.reflectors import reflector_frame
@@ -47,29 +50,6 @@ from hexapod_ros.core.types import FloatArray
 
 #: standard normal draws for the percentiles of a position error's norm (fixed: the same bound every run)
 _NORMALS = np.random.default_rng(95).standard_normal((4000, 3))
-
-
-def _skew(v: FloatArray) -> FloatArray:
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
-
-
-def pose_covariance_from(points: FloatArray, covariances: FloatArray, rotations: FloatArray,
-                         reflectors: FloatArray) -> FloatArray:
-    """Covariance (N, 6, 6) of poses [dp; dw] (base frame) fitted to reflectors (J, 3) (platform frame) measured at
-    points (N, J, 3) with covariances (N, J, 3, 3): (sum_j A_j^T C_j^-1 A_j)^-1, A_j = [I, -[R r_j]x]."""
-    rr = np.einsum("nij,kj->nki", np.asarray(rotations).reshape(-1, 3, 3), reflectors)
-    w = np.linalg.inv(np.asarray(covariances))
-    a = np.concatenate([np.broadcast_to(np.eye(3), (*rr.shape, 3)), -_skew(rr)], axis=-1)
-    return np.asarray(np.linalg.inv(np.einsum("nkia,nkij,nkjb->nab", a, w, a)))
-
-
-def nominal_pose_covariance(positions: FloatArray, rotations: FloatArray, mm: MeasurementModel) -> FloatArray:
-    """pose_covariance_from at the points the tracker model expects at the poses (before the campaign)."""
-    r = np.asarray(rotations).reshape(-1, 3, 3)
-    pts = np.asarray(positions).reshape(-1, 1, 3) + np.einsum("nij,kj->nki", r, mm.layout.reflectors)
-    return pose_covariance_from(pts, mm.point_covariance(pts), r, mm.layout.reflectors)
 
 
 def parameter_covariance(model: ClosureModel, positions: FloatArray, rotations: FloatArray,
@@ -97,7 +77,7 @@ def point_sensitivity(model: ClosureModel, positions: FloatArray, rotations: Flo
     jinv = np.linalg.inv(residual_sensitivity(model, p, r))  # (M, 6, 6)
     c = np.zeros(3) if point is None else np.asarray(point, dtype=np.float64)
     rc = r @ c
-    to_point = np.concatenate([np.broadcast_to(np.eye(3), (p.shape[0], 3, 3)), -_skew(rc)], axis=-1)  # (M, 3, 6)
+    to_point = np.concatenate([np.broadcast_to(np.eye(3), (p.shape[0], 3, 3)), -skew(rc)], axis=-1)  # (M, 3, 6)
     k = -np.einsum("mab,mbi->mai", to_point, jinv)  # (M, 3, 6): per leg's closure error
     return np.asarray(np.einsum("mai,miq->maiq", k, rows).reshape(p.shape[0], 3, 6 * rows.shape[2]))
 
@@ -195,7 +175,7 @@ def map_poses(guard: Any, spacing: float = 0.04, z: float | None = None) -> Camp
 def predict_before(model: ClosureModel, design_poses: CampaignPoses, mm: MeasurementModel, at: CampaignPoses,
                    ) -> Prediction:
     """The linear prediction before the campaign: the design's poses measured as the tracker model says."""
-    pose_cov = nominal_pose_covariance(design_poses.positions, design_poses.rotations, mm)
+    pose_cov = pose_covariance(design_poses.positions, design_poses.rotations, mm)
     cov = parameter_covariance(model, design_poses.positions, design_poses.rotations, pose_cov)
     pc = position_covariance(point_sensitivity(model, at.positions, at.rotations), cov)
     return Prediction(at.positions, at.rotations, norm_percentile(pc), np.sqrt(np.trace(pc, axis1=1, axis2=2)))
@@ -292,7 +272,7 @@ def predict_after(outcome: Any, at: CampaignPoses | None = None, method: str = "
         cm = position_covariance(point_sensitivity(model, pv, rv, c_f), cov) + _leg_noise(model, pv, rv, c_f, excess)
         vpts, vcovs = _measured(val, names)
         vpose = pose_covariance_from(vpts, vcovs, rv, frame.reference)
-        to_point = np.concatenate([np.broadcast_to(np.eye(3), (len(val), 3, 3)), -_skew(rv @ c_f)], axis=-1)
+        to_point = np.concatenate([np.broadcast_to(np.eye(3), (len(val), 3, 3)), -skew(rv @ c_f)], axis=-1)
         cmeas = np.einsum("mab,mbc,mdc->mad", to_point, vpose, to_point)
         vb = norm_percentile(cm + cmeas)
         ve = np.linalg.norm(res.accuracy.position_error, axis=1)
@@ -316,6 +296,6 @@ def _leg_noise(model: ClosureModel, p: FloatArray, r: FloatArray, c: FloatArray,
     """(M, 3, 3): the position covariance of a platform point from an independent leg-length error of `variance`
     m^2 in each leg (dx = J^-1 dl)."""
     jinv = np.linalg.inv(residual_sensitivity(model, p, r))
-    to_point = np.concatenate([np.broadcast_to(np.eye(3), (p.shape[0], 3, 3)), -_skew(r @ c)], axis=-1)
+    to_point = np.concatenate([np.broadcast_to(np.eye(3), (p.shape[0], 3, 3)), -skew(r @ c)], axis=-1)
     k = np.einsum("mab,mbi->mai", to_point, jinv)
     return np.asarray(variance * np.einsum("mai,mbi->mab", k, k))
