@@ -212,7 +212,12 @@ def test_the_driver_configuration_streams_the_stroke_in_controller_units() -> No
     """The driver configuration read as LinuxCNC reads it: identity kinematics on six linear coordinates,
     each joint's and axis's limits the model's stroke in mm, the stream into the external offsets at 1 nm a
     count, the sampler last in the thread (after the drives), the encoders' resolution in their HAL."""
-    from hexapod_ros.core.controller.linuxcnc_driver_config import EOFFSET_SCALE_MM, linuxcnc_driver_config
+    from hexapod_ros.core.controller.linuxcnc_driver_config import (
+        EOFFSET_SCALE_MM,
+        DriverLimits,
+        linuxcnc_driver_config,
+    )
+    from hexapod_ros.core.errors import ConfigurationError
     from hexapod_ros.core.model.geometry import load_geometry
 
     d = yaml.safe_load((CONFIG / "moog_5000e.yaml").read_text())
@@ -227,11 +232,33 @@ def test_the_driver_configuration_streams_the_stroke_in_controller_units() -> No
         assert ini[f"JOINT_{i}"]["HOME_ABSOLUTE_ENCODER"] == ["2"] and float(ini[f"JOINT_{i}"]["HOME"][0]) == pytest.approx(
             (lo + hi) / 2)
     stream = cfg.files["stream.hal"]
-    assert "loadrt streamer depth=4096 cfg=sssssss" in stream
+    assert "loadrt streamer depth=4096 cfg=ffffffs" in stream
+    lines = stream.splitlines()
+    addf = [ln.split()[1] for ln in lines if ln.startswith("addf ")]
     for i, letter in enumerate("xyzuvw"):
-        assert f"net stream-leg_{i + 1} streamer.0.pin.{i} => axis.{letter}.eoffset-counts" in stream
+        # each leg's sample goes through its stream guard (the limiter) into the offsets
+        assert f"net stream-leg_{i + 1} streamer.0.pin.{i} => hxs{i}-pick.in0" in stream
+        assert f"net guard-leg_{i + 1}-target hxs{i}-pick.out => hxs{i}-lim.in" in stream
+        assert f"net stream-leg_{i + 1}-counts mux-gen.{i:02d}.out-s32 => axis.{letter}.eoffset-counts" in stream
         assert f"setp axis.{letter}.eoffset-scale {EOFFSET_SCALE_MM:g}" in stream
-    assert "addf sampler.0" not in stream and "\naddf sampler.0 servo-thread\n" in cfg.files["record.hal"]
+        # in the thread after the streamer, each computed before what reads it
+        order = [f"hxs{i}-{f}" for f in ("vel", "speed", "speedp", "vv", "stop-at", "latch", "vcap", "vlatch", "pick",
+                                         "lim")] + [f"mux-gen.{i:02d}"]
+        assert [addf.index(f) for f in order] == sorted(addf.index(f) for f in order)
+        assert addf.index("streamer.0") < addf.index("hxs-stall") < addf.index(order[0])
+    # the latch: set by an empty FIFO or the driver's trip, cleared only by the driver; the limiter loaded while open
+    assert "net stream-empty streamer.0.empty => hxs-trip.in0" in stream
+    assert "net stream-stall-set hxs-trip.out => hxs-stall.set" in stream
+    assert "net stream-flowing => hxs0-lim.load" in stream and "net stream-flowing hxs-stall.out-not" in stream
+    a_counts = 0.5 * 1e3 / EOFFSET_SCALE_MM  # the default stall deceleration, m/s^2 -> counts/s^2
+    assert f"setp hxs0-lim.maxa {a_counts:.9g}" in stream and f"setp hxs0-stop-at.gain {1 / (2 * a_counts):.9g}" in stream
+    assert "addf sampler.0" not in stream and "addf sampler.0 servo-thread" in cfg.files["record.hal"].splitlines()
+    # the stall deceleration is the cell's (the planner's leg acceleration, passed by the cell), refused unless > 0
+    slow = linuxcnc_driver_config(load_geometry(CONFIG / "moog_5000e.yaml"), DriverLimits(stall_deceleration=0.25))
+    assert f"setp hxs3-lim.maxa {0.25e9:.9g}" in slow.files["stream.hal"]
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ConfigurationError, match="stall_deceleration"):
+            DriverLimits(stall_deceleration=bad)
     assert "setp drv0-q.gain0 2000" in cfg.files["drives_sim.hal"]  # 0.5 um a count
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -143,26 +144,72 @@ def test_linuxcnc_reaches_the_models_joint_lengths_drive_commands_and_poses(tmp_
         assert float(np.abs(drive(lengths) - lengths).max()) > 1.0
 
 
+def _driver_linuxcnc(tmp_path: Path) -> Path:
+    out = tmp_path / "driver"
+    res = subprocess.run([sys.executable, "-m", "hexapod_ros.cli", "controller-config", "linuxcnc-driver", "--out",
+                          str(out), "--json"], capture_output=True, text=True, check=False)
+    assert res.returncode == 0, res.stderr
+    return out / "hexapod.ini"
+
+
+def _stream_setup(lc: Any) -> tuple[Any, Any, np.ndarray, np.ndarray]:
+    """LinuxCNC on, MDI; the stream and sampler.0 opened as the driver opens them; (stream, sampler, base (6,)
+    m, the offsets' counts now (6,))."""
+    import hal
+
+    from hexapod_ros.core.controller.linuxcnc_driver_config import SAMPLE_CFG, STREAM_CFG
+
+    lc.power_on_and_home()
+    lc.command.mode(lc.lcnc.MODE_MDI)
+    lc.command.wait_complete()
+    lc.stat.poll()
+    base = np.array([lc.stat.position[i] for i in (0, 1, 2, 6, 7, 8)]) * 1e-3
+    comp = lc._hal_component
+    stream = hal.stream(comp, hal.streamer_base, STREAM_CFG)
+    sampler = hal.stream(comp, hal.sampler_base, SAMPLE_CFG)
+    c0 = np.array([int(lc.pin(f"axis.{c}.eoffset-counts")) for c in "xyzuvw"], dtype=np.int64)
+    while sampler.readable:  # what it recorded (and, full, stopped recording) before the stream starts
+        sampler.read()
+    return stream, sampler, base, c0
+
+
+def _run_stream(lc: Any, stream: Any, sampler: Any, counts: np.ndarray, settle_rows: int, rearm_at: int = 20,
+                rearm: bool = True) -> np.ndarray:
+    """Write every sample of counts (n, 6) with indices 1..n, re-arming the stream guard (its latch was set by
+    the empty FIFO before) once `rearm_at` samples are in (the first ones hold the start); read sampler.0 until
+    `settle_rows` rows after the last sample. Returns its rows (m, 13)."""
+    from hexapod_ros.core.controller.linuxcnc_driver_config import STALL_REARM_PIN
+
+    rows: list[Any] = []
+    k, armed, n = 0, not rearm, counts.shape[0]
+    last_row = None
+    while last_row is None or len(rows) < last_row + settle_rows:
+        while k < n and stream.writable:
+            stream.write((*(float(c) for c in counts[k]), k + 1))
+            k += 1
+        if not armed and k >= rearm_at:
+            lc.hal.set_p(STALL_REARM_PIN, "1")
+            time.sleep(0.004)
+            lc.hal.set_p(STALL_REARM_PIN, "0")
+            armed = True
+        while sampler.readable:
+            rows.append(sampler.read())
+            if last_row is None and int(rows[-1][12]) == n:
+                last_row = len(rows)
+        time.sleep(0.001)
+    return np.array(rows, dtype=np.float64)
+
+
 def test_the_driver_stream_is_commanded_sample_for_sample_by_linuxcnc(tmp_path: Path) -> None:
     """Issue 27: the driver configuration's stream, checked in LinuxCNC. Random smooth leg motions (six legs,
     each its own amplitude and period, up to 0.12 m/s) are written through the streamer exactly as
     joint_driver_linuxcnc writes them (STREAM_DELAY_PERIODS early, follower_lead ahead); LinuxCNC's sampler
     shows, period by period, motor-pos-cmd equal to the sample emitted STREAM_DELAY_PERIODS before, within
-    0.5 um moving and 0.1 um at rest: the oracle is the sample sequence itself, from a closed form here."""
-    import hal
-
-    from hexapod_ros.core.controller.linuxcnc_driver_config import (
-        SAMPLE_CFG,
-        STREAM_CFG,
-        STREAM_DELAY_PERIODS,
-        follower_lead,
-    )
+    0.5 um moving and 0.1 um at rest: the oracle is the sample sequence itself, from a closed form here. The
+    stream guard passes every sample unchanged while the stream flows (issue 36)."""
+    from hexapod_ros.core.controller.linuxcnc_driver_config import STALL_STATE_PIN, STREAM_DELAY_PERIODS, follower_lead
     from hexapod_ros.linuxcnc.connection import counts_of
 
-    out = tmp_path / "driver"
-    res = subprocess.run([sys.executable, "-m", "hexapod_ros.cli", "controller-config", "linuxcnc-driver", "--out",
-                          str(out), "--json"], capture_output=True, text=True, check=False)
-    assert res.returncode == 0, res.stderr
     rng = np.random.default_rng(27)
     n = 2500
     t = np.arange(n) * 1e-3
@@ -174,36 +221,19 @@ def test_the_driver_stream_is_commanded_sample_for_sample_by_linuxcnc(tmp_path: 
     x_rel = amp * np.sin(w * t[:, None]) * ramp[:, None] ** 2  # (n, 6) m
     v = np.gradient(x_rel, 1e-3, axis=0)
     assert np.abs(v).max() < 0.12
-    with LinuxCnc(out / "hexapod.ini", tmp_path / "log") as lc:
-        lc.power_on_and_home()
-        lc.command.mode(lc.lcnc.MODE_MDI)
-        lc.command.wait_complete()
-        lc.stat.poll()
-        base = np.array([lc.stat.position[i] for i in (0, 1, 2, 6, 7, 8)]) * 1e-3
-        comp = lc._hal_component
-        stream = hal.stream(comp, hal.streamer_base, STREAM_CFG)
-        sampler = hal.stream(comp, hal.sampler_base, SAMPLE_CFG)
-        c0 = np.array([int(lc.pin(f"streamer.0.pin.{i}")) for i in range(6)], dtype=np.int64)
+    with LinuxCnc(_driver_linuxcnc(tmp_path), tmp_path / "log") as lc:
+        stream, sampler, base, c0 = _stream_setup(lc)
+        assert lc.pin(STALL_STATE_PIN) == 1.0  # the empty FIFO set the guard's latch: it holds until re-armed
         counts = counts_of(base + x_rel + follower_lead(v), base, c0)
-        while sampler.readable:  # what it recorded (and, full, stopped recording) before the stream starts
-            sampler.read()
-        rows: list[Any] = []
-        k = 0
-        while len(rows) < n + 200:
-            while k < n and stream.writable:
-                stream.write((*(int(c) for c in counts[k]), k + 1))
-                k += 1
-            while sampler.readable:
-                rows.append(sampler.read())
-        del stream, sampler, comp
+        r = _run_stream(lc, stream, sampler, counts, 200)
+        del stream, sampler
         lc.check_errors()
-    r = np.array(rows, dtype=np.float64)
     idx = r[:, 12].astype(np.int64)
     cmd = r[:, :6] * 1e-3
     fb = r[:, 6:12] * 1e-3
     src = np.concatenate([np.zeros(STREAM_DELAY_PERIODS, dtype=np.int64), idx[:-STREAM_DELAY_PERIODS]])
-    ok = (src >= 1) & (src <= n)
-    assert ok.sum() > n - 10
+    ok = (src >= 25) & (src <= n)  # from after the re-arming (the first samples hold the start)
+    assert ok.sum() > n - 40
     err = cmd[ok] - (base + x_rel[src[ok] - 1])
     e = np.abs(err).max(axis=1)
     k = int(np.argmax(e))
@@ -213,3 +243,66 @@ def test_the_driver_stream_is_commanded_sample_for_sample_by_linuxcnc(tmp_path: 
     # the simulated drives follow in the same period; their encoders read to 0.5 um
     assert np.abs(fb[ok] - cmd[ok]).max() <= 0.25e-6 + 1e-12
     assert np.abs(fb[ok] - cmd[ok]).max() > 0.1e-6  # quantised: not the command itself
+
+
+@pytest.mark.parametrize("speed", [0.004, 0.043, 0.2])
+def test_a_stream_that_runs_dry_mid_motion_is_stopped_in_linuxcnc_within_the_leg_acceleration(
+        tmp_path: Path, speed: float) -> None:
+    """Issue 36 §1.3: the bridge stalls (here: the samples simply end) while the legs move at `speed` (m/s, the
+    fastest leg; each leg its own share and sign). LinuxCNC's stream guard brings every leg to rest in its own
+    servo thread: the acceleration of the drive commands (sampler.0, period by period) never beyond the
+    stall deceleration (0.5 m/s^2, the cell's leg acceleration; 2nd differences of 1 ms samples), no speed-up,
+    no reversal, the stop distance v^2 / 2a plus the guard's margin and the detection delay; then it holds,
+    and samples written later are not followed until the guard is re-armed. Before the end the stream is
+    followed within 0.5 um (the guard passes it unchanged)."""
+    from hexapod_ros.core.controller.linuxcnc_driver_config import (
+        STALL_MARGIN_PERIODS,
+        STALL_STATE_PIN,
+        STREAM_DELAY_PERIODS,
+        follower_lead,
+    )
+    from hexapod_ros.linuxcnc.connection import counts_of
+
+    a_stall, dt = 0.5, 1e-3
+    share = np.array([1.0, -1.0, 0.5, -0.5, 0.8, -0.2])
+    n_ramp = int(speed / 0.4 / dt) + 1  # up at 0.4 m/s^2, then cruise 300 ms, then nothing more
+    t = np.arange(n_ramp + 300 + 30) * dt
+    vel = np.clip(0.4 * (t - 0.030), 0.0, speed)  # 30 ms at rest first (held while the guard re-arms)
+    x_rel = (np.cumsum(vel) * dt)[:, None] * share[None, :]
+    v = vel[:, None] * share[None, :]
+    with LinuxCnc(_driver_linuxcnc(tmp_path), tmp_path / "log") as lc:
+        stream, sampler, base, c0 = _stream_setup(lc)
+        counts = counts_of(base + x_rel + follower_lead(v), base, c0)
+        r = _run_stream(lc, stream, sampler, counts, 1500)
+        assert lc.pin(STALL_STATE_PIN) == 1.0  # latched by the dry FIFO
+        held = np.array([lc.pin(f"joint.{i}.motor-pos-cmd") for i in range(6)])
+        # more samples now (a bridge waking up): not followed, the legs stay where the guard stopped them
+        more = counts_of(base + x_rel[-1] + np.outer(np.arange(1, 201) * dt, v[-1]), base, c0)
+        r2 = _run_stream(lc, stream, sampler, more, 100, rearm=False)
+        del stream, sampler
+        lc.check_errors()
+    assert np.abs(r2[:, :6] * 1e-3 - held * 1e-3).max() < 1e-9
+    idx = r[:, 12].astype(np.int64)
+    cmd = r[:, :6] * 1e-3
+    end = int(np.flatnonzero(idx == counts.shape[0])[0])  # the period the last sample was emitted
+    # followed exactly before the end
+    src = np.concatenate([np.zeros(STREAM_DELAY_PERIODS, dtype=np.int64), idx[:-STREAM_DELAY_PERIODS]])
+    ok = (src >= 40) & (np.arange(len(idx)) < end + STREAM_DELAY_PERIODS)
+    assert np.abs(cmd[ok] - (base + x_rel[src[ok] - 1])).max() < 0.5e-6
+    after = cmd[end - 5 :]
+    vel_cmd = np.diff(after, axis=0) / dt
+    acc = np.diff(vel_cmd, axis=0) / dt
+    assert np.abs(acc).max() <= a_stall * 1.02, np.abs(acc).max(axis=0)
+    v0 = speed * share
+    s = np.sign(share)
+    assert (s * vel_cmd).max(axis=0).max() <= speed * 1.001 + 1e-6  # never faster than at the end of the stream
+    progress = s * (after - after[0])
+    back = (np.maximum.accumulate(progress, axis=0) - progress).max()
+    assert back < 0.5e-6, back  # never back from where a leg got (limit3's landing: a fraction of an encoder count)
+    assert np.abs(vel_cmd[-100:]).max() < 1e-6  # at rest
+    travel = s * (after[-1] - after[0])
+    shortest = v0**2 / (2 * a_stall)
+    longest = shortest + np.abs(v0) * dt * (STALL_MARGIN_PERIODS + STREAM_DELAY_PERIODS + 8)
+    assert np.all(travel >= shortest * 0.98) and np.all(travel <= longest), (travel, shortest, longest)
+    print(f"{speed * 1e3:.0f} mm/s: largest drive acceleration {np.abs(acc).max():.3f} m/s^2, travel after the last "
+          f"sample {travel.max() * 1e3:.3f} mm (v^2/2a {shortest.max() * 1e3:.3f} mm)")

@@ -117,9 +117,10 @@ class Cell:
 
     def __init__(self, config: Path | None = None, log_dir: Path | None = None, nodes: tuple[str, ...] = CELL_NODES,
                  env: dict[str, str] | None = None, extra_args: dict[str, list[str]] | None = None,
-                 namespace: str = "", controller: str = "sim") -> None:
+                 namespace: str = "", controller: str = "sim", linuxcnc_wait: float = 0.0) -> None:
         """controller 'linuxcnc': the driver is joint_driver_linuxcnc, and the cell starts LinuxCNC with the
-        driver configuration (in <log_dir>/linuxcnc) before its nodes and stops it after them."""
+        driver configuration (in <log_dir>/linuxcnc) before its nodes, starts it again when a part of it is lost,
+        and stops it after them. linuxcnc_wait: s to wait for another run's LinuxCNC to end (0: refuse at once)."""
         self.config = Path(config) if config else config_dir() / "cell.yaml"
         if not self.config.is_file():
             raise FileNotFoundError(f"cell config '{self.config}' not found")
@@ -134,11 +135,18 @@ class Cell:
         self.namespace = normalise_namespace(namespace)
         self.procs: list[CellProcess] = []
         self.linuxcnc: Any = None
+        self.linuxcnc_wait = linuxcnc_wait
+        self.linuxcnc_events: list[str] = []  # what the LinuxCNC supervisor did (lost, restarted)
+        self._stopping = threading.Event()
+        self._supervisor: threading.Thread | None = None
 
     def start(self) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         if self.controller == "linuxcnc" and "joint_driver_linuxcnc" in self.nodes:
             self._start_linuxcnc()
+            self._supervisor = threading.Thread(target=self._supervise_linuxcnc, name="linuxcnc-supervisor",
+                                                daemon=True)
+            self._supervisor.start()
         for name in self.nodes:
             path = self.log_dir / f"{name}.log"
             log = open(path, "wb")
@@ -148,22 +156,66 @@ class Cell:
             proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=self.env)
             self.procs.append(CellProcess(name, proc, path, log))
 
-    def _start_linuxcnc(self) -> None:
-        """LinuxCNC with the driver configuration over the nominal geometry's stroke, simulated drives."""
-        from hexapod_ros.core.controller.linuxcnc_driver_config import linuxcnc_driver_config
+    def _start_linuxcnc(self, start_lengths: list[float] | None = None) -> None:
+        """LinuxCNC with the driver configuration over the nominal geometry's stroke, simulated drives powering
+        up at `start_lengths` (6, m; None: mid-stroke), its stream guard stopping at the cell's leg acceleration
+        (the planner's leg_acceleration in the cell parameters file)."""
+        import numpy as np
+
+        from hexapod_ros.core.controller.linuxcnc_driver_config import DriverLimits, linuxcnc_driver_config
         from hexapod_ros.core.model.geometry import load_geometry
         from hexapod_ros.linuxcnc.process import LinuxCnc
 
         out = self.log_dir / "linuxcnc"
-        ini = linuxcnc_driver_config(load_geometry(config_dir() / "moog_5000e.yaml")).write(out)
-        self.linuxcnc = LinuxCnc(ini, out)
+        limits = DriverLimits(stall_deceleration=planner_leg_acceleration(self.config))
+        start = None if start_lengths is None else np.asarray(start_lengths, dtype=np.float64)
+        ini = linuxcnc_driver_config(load_geometry(config_dir() / "moog_5000e.yaml"), limits,
+                                     start_lengths=start).write(out)
+        self.linuxcnc = LinuxCnc(ini, out, lock_timeout=self.linuxcnc_wait)
         self.linuxcnc.start()
+
+    def _supervise_linuxcnc(self) -> None:
+        """While the cell runs: LinuxCNC watched every 0.2 s; when a part of it is lost (a process died), and once
+        the driver has left its HAL (it declares the FAULT itself), LinuxCNC is started again with the simulated
+        drives where the legs stood. The driver stays FAULT until its next enable connects to the new one."""
+        from hexapod_ros.core.errors import HexapodError
+
+        last: list[float] = []
+        while not self._stopping.wait(0.2):
+            lc = self.linuxcnc
+            if lc is None:
+                continue
+            lost = lc.lost()
+            if not lost:
+                last = lc.drive_positions() or last
+                continue
+            print(f"hexapod cell: LinuxCNC lost: {lost}; starting it again (the driver stays FAULT until enabled)",
+                  file=sys.stderr, flush=True)
+            self.linuxcnc_events.append(f"lost: {lost}")
+            released = driver_lock_free(5.0, self._stopping)
+            if self._stopping.is_set():
+                return
+            last = lc.drive_positions() or last
+            try:
+                lc.stop()
+                self._start_linuxcnc(last or None)
+            except HexapodError as exc:
+                self.linuxcnc = None
+                print(f"hexapod cell: LinuxCNC did not start again: {exc}", file=sys.stderr, flush=True)
+                self.linuxcnc_events.append(f"not restarted: {exc}")
+                return
+            self.linuxcnc_events.append("restarted" + ("" if released else " (the driver had not left its HAL)"))
+            print("hexapod cell: LinuxCNC is running again: enable the drives to go on", file=sys.stderr, flush=True)
 
     def dead(self) -> list[CellProcess]:
         return [p for p in self.procs if p.proc.poll() is not None]
 
     def stop(self, grace: float = 8.0) -> dict[str, int]:
         """SIGINT every node (the driver first stops its legs), then escalate. Returns exit codes."""
+        self._stopping.set()
+        if self._supervisor is not None:
+            self._supervisor.join(timeout=10.0)
+            self._supervisor = None
         for p in reversed(self.procs):
             if p.proc.poll() is None:
                 p.proc.send_signal(signal.SIGINT)
@@ -192,6 +244,41 @@ class Cell:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def planner_leg_acceleration(config: Path) -> float:
+    """The planner's leg_acceleration (m/s^2) in a cell parameters file (0.5, the default, if it has none)."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(config.read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return 0.5
+    for key, value in data.items() if isinstance(data, dict) else ():
+        if str(key).rsplit("/", 1)[-1] == "trajectory_planner" and isinstance(value, dict):
+            v = (value.get("ros__parameters") or {}).get("leg_acceleration")
+            if isinstance(v, (int, float)) and v > 0:
+                return float(v)
+    return 0.5
+
+
+def driver_lock_free(timeout: float, stop: threading.Event) -> bool:
+    """Wait until no joint_driver_linuxcnc holds its link to LinuxCNC (the driver lock is free): True, or False
+    after `timeout` s."""
+    import fcntl
+
+    from hexapod_ros.linuxcnc.connection import DRIVER_LOCK
+
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            with open(DRIVER_LOCK, "a+", encoding="utf-8") as fh:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fh, fcntl.LOCK_UN)
+            return True
+        except BlockingIOError:
+            if time.monotonic() > end or stop.wait(0.05):
+                return False
 
 
 class CellMonitor:

@@ -19,10 +19,14 @@ from hexapod_ros.core.controller.linuxcnc_driver_config import (
     COORDINATES,
     EOFFSET_SCALE_MM,
     SAMPLE_CFG,
+    STALL_REARM_PIN,
+    STALL_STATE_PIN,
+    STALL_TRIP_PIN,
     STREAM_CFG,
 )
+from hexapod_ros.core.controller.linuxcnc_health import LinuxCncParts
 from hexapod_ros.core.types import FloatArray
-from hexapod_ros.linuxcnc.process import LinuxCncError, modules
+from hexapod_ros.linuxcnc.process import LinuxCncError, find_parts, modules, process_state, running_linuxcnc_ini
 
 #: held by the one joint_driver_linuxcnc of this machine while it is connected: a second driver on the same
 #: LinuxCNC would write a second stream of samples into the same FIFO, two motions at once
@@ -66,10 +70,18 @@ class DriverLink:
         try:
             self._connect()
         except BaseException:
-            _release(self._lock)
+            self.close()
             raise
 
     def _connect(self) -> None:
+        self.component: Any = None
+        self.stream: Any = None
+        self.samples: Any = None
+        # the processes first: a LinuxCNC with a part missing is not touched (its HAL may be half gone)
+        parts = find_parts(running_linuxcnc_ini())
+        if parts.missing and len(parts.missing) < 4:
+            raise LinuxCncError(f"LinuxCNC is not whole: {', '.join(parts.missing)} not running; stop it and start it "
+                                "again (hexapod cell --controller linuxcnc does both)")
         try:  # HAL's shared memory: there only while LinuxCNC runs (a component attaches this process to it)
             self.component = self.hal.component(f"hexapod-driver-{os.getpid()}")
         except Exception as exc:
@@ -80,17 +92,40 @@ class DriverLink:
                                 "streamer.0 of 7 pins / sampler.0 of 13): start one with `hexapod controller-config "
                                 "linuxcnc-driver --out DIR` and `linuxcnc DIR/hexapod.ini` (docs/linuxcnc.md), or let "
                                 "`hexapod cell --controller linuxcnc` start it")
+        if not self._pin_exists(STALL_STATE_PIN):
+            raise LinuxCncError("the running LinuxCNC's driver configuration has no stream guard (HAL has no "
+                                f"{STALL_STATE_PIN}): it was written by an older hexapod_ros; write it again with "
+                                "`hexapod controller-config linuxcnc-driver --out DIR` (docs/linuxcnc.md)")
+        self._open_channels()
         try:
-            self.stat = self.lcnc.stat()
-            self.stat.poll()
-        except Exception as exc:  # linuxcnc.error: the NML channels are not there
-            raise LinuxCncError(f"LinuxCNC's status channel does not answer ({exc})") from None
-        self.command = self.lcnc.command()
-        self.errors = self.lcnc.error_channel()
-        self.component.ready()
-        self.stream = self.hal.stream(self.component, self.hal.streamer_base, STREAM_CFG)
-        self.samples = self.hal.stream(self.component, self.hal.sampler_base, SAMPLE_CFG)
+            self.component.ready()
+            self.stream = self.hal.stream(self.component, self.hal.streamer_base, STREAM_CFG)
+            self.samples = self.hal.stream(self.component, self.hal.sampler_base, SAMPLE_CFG)
+        except Exception as exc:  # HAL's streams are not there (LinuxCNC half gone)
+            raise LinuxCncError(f"LinuxCNC's sample streams do not open ({exc})") from None
         self.written = 0  # samples written since connecting
+        #: the processes of the LinuxCNC this link drives, watched for as long as it is connected
+        self.parts: LinuxCncParts = find_parts(str(getattr(self.stat, "ini_filename", "") or running_linuxcnc_ini()))
+        if self.parts.missing:
+            raise LinuxCncError(f"LinuxCNC is not whole: {', '.join(self.parts.missing)} not running; stop it and "
+                                "start it again (hexapod cell --controller linuxcnc does both)")
+
+    def _open_channels(self, tries: int = 20) -> None:
+        """LinuxCNC's NML status, command and error channels, each checked by a first read (a channel opened
+        while LinuxCNC's server is still setting up stays invalid: opened again, up to `tries` times)."""
+        why = ""
+        for _ in range(tries):
+            try:
+                self.stat = self.lcnc.stat()
+                self.stat.poll()
+                self.command = self.lcnc.command()
+                self.errors = self.lcnc.error_channel()
+                self.errors.poll()
+                return
+            except Exception as exc:  # linuxcnc.error: a channel is not (yet) there
+                why = str(exc)
+                time.sleep(0.1)
+        raise LinuxCncError(f"LinuxCNC's NML channels do not answer ({why})")
 
     def _pin_exists(self, name: str) -> bool:
         try:
@@ -100,10 +135,22 @@ class DriverLink:
         return True
 
     def close(self) -> None:
+        """Leave LinuxCNC's HAL (so that LinuxCNC can stop or restart without signalling this process) and
+        release the driver lock."""
         self.stream = None
         self.samples = None
-        self.component = None
+        comp, self.component = self.component, None
+        if comp is not None:
+            try:
+                comp.exit()
+            except Exception:  # HAL already gone with LinuxCNC: nothing left to leave
+                pass
         _release(self._lock)
+
+    def lost(self) -> str:
+        """'' while every process of this LinuxCNC runs, else the first one that does not (core.controller.
+        linuxcnc_health)."""
+        return self.parts.lost(process_state)
 
     # ---------------------------------------------------------------- pins
     def pins(self, template: str) -> FloatArray:
@@ -114,9 +161,10 @@ class DriverLink:
         """The drives' encoders, as LinuxCNC reads them (6,), m."""
         return self.pins("joint.{}.motor-pos-fb")
 
-    def stream_output(self) -> np.ndarray:
-        """The counts the streamer outputs now (6,), int."""
-        return np.array([int(self.hal.get_value(f"streamer.0.pin.{i}")) for i in range(6)], dtype=np.int64)
+    def offset_counts(self) -> np.ndarray:
+        """The external-offset counts motion follows now (6,), int: the stream guard's output."""
+        return np.array([int(self.hal.get_value(f"axis.{c.lower()}.eoffset-counts")) for c in COORDINATES],
+                        dtype=np.int64)
 
     def fifo_depth(self) -> int:
         depth: int = self.stream.depth
@@ -128,7 +176,33 @@ class DriverLink:
         return tuple(float(self.hal.get_value(f"timedelta.0.{k}")) * 1e-9 for k in ("min", "max", "jitter"))  # type: ignore[return-value]
 
     def underruns(self) -> int:
-        return int(self.stream.num_underruns)
+        """The servo periods the streamer found its FIFO empty since LinuxCNC started (its pin
+        streamer.0.underruns: LinuxCNC 2.9 never reads an empty FIFO, so the FIFO's own counter stays 0)."""
+        return int(self.hal.get_value("streamer.0.underruns"))
+
+    # ---------------------------------------------------------------- the stream guard (stream_guard_hal)
+    def stall_latched(self) -> bool:
+        """The stream guard holds the legs (its latch is set: the FIFO ran dry, or the driver tripped it)."""
+        return bool(self.hal.get_value(STALL_STATE_PIN))
+
+    def trip(self) -> None:
+        """Stop every leg in LinuxCNC's servo thread from the next period on (at the guard's deceleration), and
+        hold them there whatever the stream does next, until rearm(): the stop that needs no NML command."""
+        self.hal.set_p(STALL_TRIP_PIN, "1")
+
+    def rearm_begin(self) -> None:
+        """Open the guard's latch (first half: its reset held; rearm_end() a few servo periods later): the legs
+        follow the stream again. Only with the stream flowing (samples in the FIFO) at the guard's output
+        position, with the legs at rest."""
+        self.hal.set_p(STALL_TRIP_PIN, "0")
+        self.hal.set_p(STALL_REARM_PIN, "1")
+
+    def rearm_end(self) -> None:
+        self.hal.set_p(STALL_REARM_PIN, "0")
+
+    def guard_output(self) -> FloatArray:
+        """The stream guard's output (6,) m relative to the offsets' zero: what motion follows now."""
+        return np.array([float(self.hal.get_value(f"hxs{i}-lim.out")) for i in range(6)]) * EOFFSET_SCALE_MM * 1e-3
 
     # ---------------------------------------------------------------- the stream
     def write(self, counts: np.ndarray, first_index: int) -> int:
@@ -137,10 +211,14 @@ class DriverLink:
         for row in counts:
             if not self.stream.writable:
                 break
-            self.stream.write((*(int(v) for v in row), int(first_index + n) & 0x7FFFFFFF))
+            self.stream.write((*(float(v) for v in row), int(first_index + n) & 0x7FFFFFFF))
             n += 1
         self.written += n
         return n
+
+    def rows_waiting(self) -> bool:
+        """The sampler has recorded a row not read yet (the servo thread ran since the last read_samples)."""
+        return bool(self.samples.readable)
 
     def read_samples(self) -> np.ndarray:
         """The sampler's rows since the last read (n, 13): six drive commands (mm), six encoders (mm) and the

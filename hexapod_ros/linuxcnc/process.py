@@ -25,6 +25,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import IO, Any
 
+from hexapod_ros.core.controller.linuxcnc_health import GONE_STATES, ROLES, LinuxCncParts, Part
 from hexapod_ros.core.errors import HexapodError
 
 #: the machine-wide lock this module holds while its LinuxCNC runs (LinuxCNC's own is /tmp/linuxcnc.lock)
@@ -59,6 +60,94 @@ def available() -> str:
     return ""
 
 
+def process_state(pid: int) -> str | None:
+    """The state letter of process `pid` (R, S, D, Z, T, ...: /proc/<pid>/stat), None when there is none."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return text[text.rfind(")") + 2 :][:1] or None
+
+
+def _ini_value(ini: str, section: str, key: str, default: str) -> str:
+    """One value of a LinuxCNC INI file ('' file or no such key: `default`)."""
+    try:
+        lines = Path(ini).read_text(errors="replace").splitlines()
+    except OSError:
+        return default
+    current = ""
+    for line in lines:
+        line = line.split("#", 1)[0].strip()
+        if line.startswith("[") and line.endswith("]"):
+            current = line[1:-1].strip()
+        elif current == section and "=" in line:
+            k, v = (t.strip() for t in line.split("=", 1))
+            if k == key and v:
+                return v.split()[0]
+    return default
+
+
+def find_parts(ini: str) -> LinuxCncParts:
+    """The running processes of the (one) LinuxCNC of this machine: rtapi_app, linuxcncsvr, and the task and
+    I/O controllers the INI names ([TASK]TASK, [EMCIO]EMCIO; milltask and io by default)."""
+    want = {"rtapi": "rtapi_app", "server": "linuxcncsvr",
+            "task": Path(_ini_value(ini, "TASK", "TASK", "milltask")).name[:15],
+            "io": Path(_ini_value(ini, "EMCIO", "EMCIO", "io")).name[:15]}
+    found: dict[str, list[int]] = {name: [] for name in want.values()}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            comm = (entry / "comm").read_text().strip()
+        except OSError:
+            continue
+        if comm in found and process_state(int(entry.name)) not in (None, *GONE_STATES):
+            found[comm].append(int(entry.name))
+    parts = tuple(Part(role, name, max(found[name])) for role, name in want.items() if found[name])
+    missing = tuple(f"{name} ({ROLES[role]})" for role, name in want.items() if not found[name])
+    return LinuxCncParts(parts, ini, missing)
+
+
+def running_linuxcnc_ini() -> str:
+    """The INI file of the LinuxCNC running here, from its task controller's or server's command line."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"-ini" in argv[:-1] and Path(argv[0].decode(errors="replace")).name in ("milltask", "linuxcncsvr"):
+            return argv[argv.index(b"-ini") + 1].decode(errors="replace")
+    return ""
+
+
+def _nml_keys(nml: Path = Path("/usr/share/linuxcnc/linuxcnc.nml")) -> list[int]:
+    """The System V IPC keys of LinuxCNC's NML buffers (the `B ... SHMEM` lines of its NML file)."""
+    keys: list[int] = []
+    try:
+        lines = nml.read_text(errors="replace").splitlines()
+    except OSError:
+        return [1001, 1002, 1003, 1004, 1005]
+    for line in lines:
+        f = line.split()
+        if len(f) >= 10 and f[0] == "B" and f[2] == "SHMEM" and f[9].isdigit():
+            keys.append(int(f[9]))
+    return keys
+
+
+def clear_stale_nml() -> None:
+    """Remove the NML buffers' shared memory and semaphores a LinuxCNC that died left behind (only when no
+    LinuxCNC runs). A semaphore left taken by a killed process makes the next LinuxCNC's buffers unusable (its
+    error channel stays invalid: 'Error buffer invalid'); LinuxCNC's own clean-up removes the memory, not the
+    semaphores."""
+    if _running_linuxcnc():
+        return
+    for key in _nml_keys():
+        for flag in ("-M", "-S"):
+            subprocess.run(["ipcrm", flag, str(key)], capture_output=True, check=False)
+
+
 def _running_linuxcnc() -> bool:
     out = subprocess.run(["pgrep", "-x", "linuxcncsvr"], capture_output=True, text=True, check=False)
     return out.returncode == 0
@@ -76,7 +165,7 @@ class LinuxCnc:
     ini: Path
     log_dir: Path
     start_timeout: float = 60.0
-    lock_timeout: float = 120.0
+    lock_timeout: float = 0.0  # s to wait for another hexapod_ros LinuxCNC run to end (0: refuse at once)
     keep_display: bool = False  # pass $DISPLAY on (a configuration written with a display)
     proc: subprocess.Popen[bytes] | None = None
     _lock: IO[str] | None = None
@@ -90,6 +179,7 @@ class LinuxCnc:
     started_in: float = 0.0
     _fifo_dir: Path | None = None
     env: dict[str, str] = field(default_factory=dict)
+    _watched: LinuxCncParts | None = None
 
     def __enter__(self) -> LinuxCnc:
         self.start()
@@ -100,6 +190,9 @@ class LinuxCnc:
 
     # ---------------------------------------------------------------- start / stop
     def _take_lock(self) -> None:
+        """The machine-wide lock of one hexapod_ros LinuxCNC run. Held by another run: refused at once, naming
+        it (its pid and INI), unless `lock_timeout` > 0 s, then waited for that long (Ctrl-C ends the wait: the
+        sleep is short and a KeyboardInterrupt passes)."""
         self._lock = open(LOCK_FILE, "a+", encoding="utf-8")
         end = time.monotonic() + self.lock_timeout
         while True:
@@ -107,21 +200,32 @@ class LinuxCnc:
                 fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 break
             except BlockingIOError:
-                if time.monotonic() > end:
+                if time.monotonic() >= end:
+                    self._lock.seek(0)
+                    holder = self._lock.read().strip() or "another process"
                     self._lock.close()
                     self._lock = None
-                    raise LinuxCncError(f"another hexapod_ros LinuxCNC run holds {LOCK_FILE} after "
-                                        f"{self.lock_timeout:.0f} s: one LinuxCNC runs at a time on a machine") from None
-                time.sleep(0.2)
+                    waited = f" after waiting {self.lock_timeout:.0f} s" if self.lock_timeout > 0 else ""
+                    raise LinuxCncError(f"LinuxCNC is in use by {holder}{waited}: one LinuxCNC runs at a time on a "
+                                        "machine; stop that run, or wait for it (--wait-for-linuxcnc S)") from None
+                time.sleep(0.1)
         settle = time.monotonic() + 10.0  # one that is shutting down (its clean-up takes a moment)
         while _running_linuxcnc() and time.monotonic() < settle:
             time.sleep(0.1)
         if _running_linuxcnc():
+            ini = running_linuxcnc_ini()
+            pids = subprocess.run(["pgrep", "-x", "linuxcncsvr"], capture_output=True, text=True, check=False).stdout.split()
             self._release_lock()
-            raise LinuxCncError("another LinuxCNC is running on this machine (linuxcncsvr): stop it first; one "
-                                "LinuxCNC runs at a time (its shared memory and NML channels are per machine)")
+            raise LinuxCncError(f"LinuxCNC is in use by pid {pids[0] if pids else '?'} ({ini or 'its INI unknown'}), "
+                                "started outside hexapod_ros: stop it first; one LinuxCNC runs at a time (its shared "
+                                "memory and NML channels are per machine)")
+        self._lock.seek(0)
+        self._lock.truncate()
+        self._lock.write(f"pid {os.getpid()} ({self.ini.resolve()})\n")
+        self._lock.flush()
         if LINUXCNC_LOCK.exists():  # stale (nothing runs): the script would ask or clean up; clear it here
             LINUXCNC_LOCK.unlink()
+        clear_stale_nml()
 
     def _release_lock(self) -> None:
         if self._lock is not None:
@@ -200,6 +304,7 @@ class LinuxCnc:
         """SIGTERM to the launcher's process group (its display ends, the script cleans up), then SIGKILL
         and LinuxCNC's own clean-up if it is still there after `timeout`."""
         proc, self.proc = self.proc, None
+        self._watched = None
         self._hal_component = None
         self.stat = None
         if proc is not None and proc.poll() is None:
@@ -252,6 +357,30 @@ class LinuxCnc:
             except OSError:  # gone meanwhile, or not ours to read
                 continue
         return found
+
+    def lost(self) -> str:
+        """'' while every part of this run runs (rtapi_app, linuxcncsvr, the task and I/O controllers), else
+        which is not (core.controller.linuxcnc_health). '' when not started. The processes are found once (a
+        scan of /proc), then only their states are read."""
+        if self.proc is None:
+            return ""
+        if self._watched is None:
+            procs = self.processes()
+            found = []
+            for role, name in (("rtapi", "rtapi_app"), ("server", "linuxcncsvr"), ("task", "milltask"), ("io", "io")):
+                pids = [pid for pid, comm in procs.items() if comm == name]
+                if not pids:
+                    return f"{name}, {ROLES[role]}, is not running"
+                found.append(Part(role, name, max(pids)))
+            self._watched = LinuxCncParts(tuple(found), str(self.ini))
+        return self._watched.lost(process_state)
+
+    def drive_positions(self) -> list[float]:
+        """The drives' encoders now (joint.N.motor-pos-fb, 6 values, m); [] when HAL does not answer."""
+        try:
+            return [float(self.hal.get_value(f"joint.{i}.motor-pos-fb")) * 1e-3 for i in range(6)]
+        except Exception:  # HAL gone with its realtime process
+            return []
 
     def servo_pid(self) -> int:
         """The process running LinuxCNC's servo thread (rtapi_app); LinuxCncError when it is not running."""

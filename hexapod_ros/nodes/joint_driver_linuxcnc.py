@@ -15,8 +15,16 @@ on, homed from the absolute encoders, MDI mode); `disable` switches it off.
 Timing: the state machine's clock is the time each sample is commanded by LinuxCNC (the node re-estimates
 it from the stream's consumption every wake-up; DriverState.servo_period_jitter_* report the deviation).
 A stop asked of this driver (stop service, watchdog) takes effect after the samples already handed over,
-at most `stream_lead` later; a planner's REPLACE arrives its own stop lead ahead and is exact; LinuxCNC's
-own stops (E-stop, machine off, following error) act in the next servo period.
+at most `stream_lead` later; a planner's REPLACE arrives its own stop lead ahead and is exact. LinuxCNC's
+following-error trip acts in the next servo period; an E-stop or machine-off sent through NML goes through
+LinuxCNC's task first (docs/linuxcnc.md, Stops: 25-33 ms measured by benchmarks/bench_linuxcnc_stops.py).
+
+Supervision of LinuxCNC itself (core.controller.linuxcnc_health): its processes (rtapi_app with the servo thread,
+the task controller, io, linuxcncsvr) and the servo thread's progress are watched every 20 ms. When one stops,
+the driver trips the stream guard (the legs stop in LinuxCNC's servo thread, if it still runs), declares a FAULT
+naming the part, and leaves LinuxCNC's HAL, so that LinuxCNC can be restarted; `enable` connects to the
+LinuxCNC running then, or says plainly that none runs. A stream that runs dry (the bridge stalled past
+`stream_lead`) is stopped by LinuxCNC's stream guard at the cell's leg acceleration and is a FAULT too.
 
 With simulated drives (drives_sim.hal) the node also simulates the machine behind them: the as-built cell
 (`as_built_file`, every error source) driven by the drive commands LinuxCNC outputs (recorded by HAL every
@@ -36,7 +44,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import Trigger
 
-from hexapod_ros.core.controller.linuxcnc_driver_config import STREAM_DELAY_PERIODS, follower_lead
+from hexapod_ros.core.controller.linuxcnc_driver_config import SERVO_PERIOD, STREAM_DELAY_PERIODS, follower_lead
+from hexapod_ros.core.controller.linuxcnc_health import ServoProgress
 from hexapod_ros.core.controller.servo_clock import ServoClock
 from hexapod_ros.core.controller.stream_follower import CommandFollower
 from hexapod_ros.core.errors import ConfigurationError, HexapodError
@@ -49,9 +58,10 @@ from hexapod_ros.nodes.common import autostart, run_node
 from hexapod_ros.nodes.joint_driver_sim import JointDriverSim
 from hexapod_ros.resources import config_dir
 
-SERVO_PERIOD = 1e-3  # s: the driver configuration's SERVO_PERIOD
 TRACKING_WARN = 10e-6  # m: a tracking error worth a line in the log (the contract's bound is 20 µm)
 LATE_PERSIST = 20  # readings (100 ms at the default bridge_period) an offset of LinuxCNC's clock must persist
+REARM_TIMEOUT = 0.5  # s an enable waits for LinuxCNC's stream guard to open again
+REARM_HOLD = 0.004  # s the guard latch's reset is held, and then left before it is read (several servo periods)
 
 
 def leg_names_in(message: str) -> str:
@@ -87,6 +97,12 @@ class JointDriverLinuxCnc(JointDriverSim):
         self._periods_commanded = 0
         self._idx_hist = np.zeros(0, dtype=np.int64)  # the sample indices of the last periods (the delay line)
         self._first_index = 1 << 62  # the first sample streamed since the last enable
+        self._lost = ""  # why the LinuxCNC under this driver was lost ('' while connected and whole)
+        self._progress = ServoProgress()
+        self._rearm = 0  # the stream guard's re-arming after an enable: 0 done, 1 to begin, 2 to end, 3 to check
+        self._rearm_t = 0.0  # when its last step was taken (monotonic s)
+        self._rest_underruns = 0  # underruns at rest (nothing moved; the guard re-armed at once), for diagnostics
+        self._held = False  # the stream guard holds the legs (it stopped them: the driver has declared the FAULT)
 
     # ---------------------------------------------------------------- lifecycle
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -160,29 +176,35 @@ class JointDriverLinuxCnc(JointDriverSim):
     # ---------------------------------------------------------------- services
     def _enable(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         """LinuxCNC's machine on (after the samples still queued have run out), then the drive state machine's
-        enable at LinuxCNC's position."""
+        enable at LinuxCNC's position, and LinuxCNC's stream guard re-armed (the legs follow the stream again).
+        A LinuxCNC lost since (a process died) is connected again if one runs now."""
         with self._lock:
             drv, link = self._driver, self._link
             label = self.lifecycle_label()
-            if drv is None or link is None or label != "active":
+            if drv is None or label != "active":
                 resp.success, resp.message = False, f"enable: driver is {label}, not active (lifecycle)"
                 return resp
-            if drv.state in (DriveState.ENABLED, DriveState.HOMING) and self._machine_on:
+            if link is not None and drv.state in (DriveState.ENABLED, DriveState.HOMING) and self._machine_on:
                 resp.success, resp.message = True, f"already {drv.state.name}"
                 return resp
             if drv.state == DriveState.STOPPING:
                 resp.success, resp.message = False, "stopping: wait until the stop completes, then enable"
                 return resp
             self._machine_on = False  # the bridge writes nothing until LinuxCNC is on and re-anchored
+        if link is None:
+            link = self._reconnect(resp)
+            if link is None:
+                return resp
         try:
             end = time.monotonic() + float(self.get_parameter("stream_lead").value) + 1.0
             while link.fifo_depth() > 0 and time.monotonic() < end:  # samples from before: let them run out
                 time.sleep(0.002)
+            self._wait_guard_at_rest(link)
             with self._nml_lock:
                 link.poll_error()  # what LinuxCNC said before this enable is not this enable's fault
                 link.machine_on()
                 base = link.position()
-            counts = link.stream_output()
+            counts = link.offset_counts()
         except HexapodError as exc:
             resp.success, resp.message = False, f"enable: {leg_names_in(str(exc))}"
             self.get_logger().error(resp.message)
@@ -196,23 +218,78 @@ class JointDriverLinuxCnc(JointDriverSim):
             self._underruns_seen = link.underruns()
             self._first_index = link.written
             resp.success, resp.message = drv.enable()
+            self._held = False
+            self._rearm = 1
             self._machine_on = True
-        resp.message += " (LinuxCNC: machine on, homed)"
+        end = time.monotonic() + REARM_TIMEOUT
+        while self._rearm and time.monotonic() < end:
+            time.sleep(0.002)
+        with self._lock:
+            rearmed = self._rearm == 0 and self._link is link and not self._held
+        if not rearmed:
+            why = "LinuxCNC's stream guard did not open again (hxs-stall stays set): the legs stay held"
+            with self._lock:
+                if self._driver is not None:
+                    self._driver.controller_fault(why, self._driver.measured)
+            resp.success, resp.message = False, f"enable: {why}"
+            self.get_logger().error(resp.message)
+            self._publish_state()
+            return resp
+        resp.message += " (LinuxCNC: machine on, homed, stream guard armed)"
         self.get_logger().info(f"enable: {resp.message}")
         self._publish_state()
         return resp
+
+    def _reconnect(self, resp: Trigger.Response) -> Any:
+        """A link to the LinuxCNC running now, after the last one was lost; None (resp says why) if none runs."""
+        from hexapod_ros.linuxcnc.connection import DriverLink
+
+        try:
+            link = DriverLink(timeout=float(self.get_parameter("linuxcnc_timeout").value))
+        except HexapodError as exc:
+            resp.success = False
+            resp.message = (f"enable: LinuxCNC is not running here ({exc}); it was lost: {self._lost or 'not connected'}. "
+                            "Start LinuxCNC with the driver configuration again (hexapod cell --controller linuxcnc "
+                            "restarts it), then enable")
+            self.get_logger().error(resp.message)
+            return None
+        with self._lock:
+            self._link = link
+            self._lost = ""
+            self._progress.reset(time.monotonic())
+            self._idx_hist = np.zeros(0, dtype=np.int64)
+        self.get_logger().info(f"connected to LinuxCNC again ({link.parts.describe()})")
+        return link
+
+    @staticmethod
+    def _wait_guard_at_rest(link: Any, timeout: float = 3.0) -> None:
+        """Until the stream guard's output has stopped moving (a stop it made has ended): re-anchoring on a
+        moving leg would step it."""
+        end = time.monotonic() + timeout
+        last = link.guard_output()
+        while time.monotonic() < end:
+            time.sleep(0.02)
+            now = link.guard_output()
+            if np.max(np.abs(now - last)) < 1e-9:
+                return
+            last = now
+        raise HexapodError(f"LinuxCNC's stream guard still moves the legs after {timeout:.0f} s")
 
     def _disable(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         with self._lock:
             drv, link = self._driver, self._link
             label = self.lifecycle_label()
-            if drv is None or link is None or label != "active":
+            if drv is None or label != "active":
                 resp.success, resp.message = False, f"disable: driver is {label}, not active (lifecycle)"
                 return resp
             resp.success, resp.message = drv.disable()
             if not resp.success:
                 return resp
             self._machine_on = False
+        if link is None:
+            resp.message += f" (LinuxCNC not connected: {self._lost})"
+            self._publish_state()
+            return resp
         with self._nml_lock:
             try:
                 link.machine_off()
@@ -248,9 +325,9 @@ class JointDriverLinuxCnc(JointDriverSim):
                 start, k = time.perf_counter(), 0
             tick = time.perf_counter()
             with self._lock:
-                if self._driver is None or self._link is None:
+                if self._driver is None:
                     break
-                n = self._bridge_step(now_s, lead_periods)
+                n = self._bridge_step(now_s, lead_periods) if self._link is not None else 0
             self._periods.append((tick - last, n))
             last = tick
             t_now = now_s()
@@ -277,6 +354,7 @@ class JointDriverLinuxCnc(JointDriverSim):
         drv, link = self._driver, self._link
         assert drv is not None and link is not None
         rows = link.read_samples()
+        self._progress.rows(rows.shape[0], time.monotonic())
         cmd_err = self._command_error(rows)
         if rows.shape[0] and self._machine is not None:  # the machine behind the drives, every servo period
             x = np.ascontiguousarray(rows[:, :6] * 1e-3)
@@ -296,15 +374,7 @@ class JointDriverLinuxCnc(JointDriverSim):
         # descheduled across (another thread had the GIL) says nothing about LinuxCNC's clock: skipped
         estimate = t + (STREAM_DELAY_PERIODS - 0.5) * SERVO_PERIOD - (consumed - 1) * SERVO_PERIOD
         anchor = self._servo_clock.reading(estimate, t1 - t0 < 2e-4, self._at_rest(drv))
-        under = link.underruns()
-        if under > self._underruns_seen:
-            missed = under - self._underruns_seen
-            self._underruns_seen = under
-            if drv.moving or drv.queue.active:
-                why = (f"stream underrun: LinuxCNC held the legs {missed} servo period(s) (the bridge was more than "
-                       f"stream_lead = {lead_periods} ms late)")
-                drv.controller_fault(why, link.feedback())
-                self._ring[:] = drv.bank.measured
+        under = self._guard_step(drv, link, lead_periods)
         n = consumed + lead_periods - link.written
         if n <= 0:
             return 0
@@ -315,12 +385,15 @@ class JointDriverLinuxCnc(JointDriverSim):
         drv.step_many(times)
         x, v = self._follower(drv).take()
         wrote: int = link.write(counts_of(x + follower_lead(v), self._base, self._count_base), first)
+        if wrote and self._rearm == 1:  # samples at the legs' position in the FIFO: the guard may follow them
+            link.rearm_begin()
+            self._rearm, self._rearm_t = 2, time.monotonic()
         ring = self._ring
         idx = (first + np.arange(wrote)) % ring.shape[0]
         ring[idx] = x[:wrote]
         # the tracking error: each period's sample against the encoders after LinuxCNC commanded it (sampler)
         fb = link.feedback()
-        if cmd_err is None:
+        if cmd_err is None or self._held:  # a stop the stream guard made is not a tracking error of the stream
             return wrote
         err = cmd_err[1]
         drv._tracking_error = err
@@ -337,6 +410,55 @@ class JointDriverLinuxCnc(JointDriverSim):
             drv.queue.track(e)
         self._last_fb, self._last_fb_t = fb, t
         return wrote
+
+    def _guard_step(self, drv: SimulatedDriver, link: Any, lead_periods: int) -> int:
+        """LinuxCNC's stream guard, each wake-up: the re-arming after an enable, and a latch found set (the FIFO
+        ran dry: the bridge was later than stream_lead; or the driver tripped it) while the machine is on: a
+        FAULT, the legs stopped and held in LinuxCNC's servo thread. Returns the underrun count."""
+        under: int = link.underruns()
+        now = time.monotonic()
+        if self._rearm and not self._at_rest(drv):  # a motion began before the guard followed again
+            self._rearm, self._held = 0, True
+            drv.controller_fault("LinuxCNC's stream guard was re-arming when a motion began: the legs stay held",
+                                 link.feedback())
+            self._ring[:] = drv.bank.measured
+            return under
+        if self._rearm == 2:  # the latch's reset held over a few servo periods (wake-ups can come back to back)
+            if now - self._rearm_t >= REARM_HOLD:
+                link.rearm_end()
+                self._rearm, self._rearm_t = 3, now
+            return under
+        latched = link.stall_latched()
+        if self._rearm == 3:
+            if now - self._rearm_t < REARM_HOLD:
+                return under
+            self._rearm = 0
+            self._underruns_seen = under
+            if latched:
+                self._held = True
+            return under
+        if latched and not self._held and self._rearm == 0:
+            missed = under - self._underruns_seen
+            if self._at_rest(drv):
+                # nothing moved: the guard latched its own position (a bridge held off at rest); it follows the
+                # hold samples again at once, a warning and a count, no FAULT
+                self._rest_underruns += 1
+                self.get_logger().warn(f"stream underrun at rest: the FIFO ran dry for {missed} servo period(s) (the "
+                                       f"bridge was held off more than stream_lead = {lead_periods} ms); nothing moved, "
+                                       "LinuxCNC's stream guard re-armed", throttle_duration_sec=1.0)
+                self._rearm = 1
+            else:
+                if missed > 0:
+                    why = (f"stream underrun: the FIFO ran dry for {missed} servo period(s) (the bridge was more than "
+                           f"stream_lead = {lead_periods} ms late); LinuxCNC's stream guard stopped the legs at the "
+                           "cell's leg acceleration and holds them")
+                else:
+                    why = "LinuxCNC's stream guard stopped the legs (tripped) and holds them"
+                self._held = True
+                drv.controller_fault(why, link.feedback())
+                self._ring[:] = drv.bank.measured
+        self._underruns_seen = under
+        return under
 
     @staticmethod
     def _at_rest(drv: SimulatedDriver) -> bool:
@@ -371,12 +493,19 @@ class JointDriverLinuxCnc(JointDriverSim):
     def _watch_linuxcnc(self) -> None:
         """LinuxCNC's errors and state (every 20 ms): a message, a machine that went off, an offset held at a
         soft limit become a FAULT naming it."""
+        link = self._link
+        if link is None:
+            return
+        try:
+            lost = link.lost() or self._progress.stalled(time.monotonic(), link.rows_waiting())
+        except Exception as exc:  # its HAL is not there any more
+            lost = f"LinuxCNC's HAL does not answer ({exc})"
+        if lost:
+            self._declare_lost(link, lost)
+            return
         if not self._nml_lock.acquire(blocking=False):
             return  # a service is switching LinuxCNC on or off: it reads the channels itself
         try:
-            link = self._link
-            if link is None:
-                return
             msg = link.poll_error()
             on = link.task_state() == link.lcnc.STATE_ON
             limited = link.eoffset_limited()
@@ -404,6 +533,34 @@ class JointDriverLinuxCnc(JointDriverSim):
                     self._ring[:] = fb
                 else:
                     drv.stop(why)
+
+    def _declare_lost(self, link: Any, what: str) -> None:
+        """A part of LinuxCNC stopped: trip the stream guard (the legs stop in the servo thread, if it runs), FAULT
+        naming the part, and leave LinuxCNC's HAL so that it can be restarted (enable connects again)."""
+        why = f"LinuxCNC lost: {what}"
+        try:
+            link.trip()
+            fb = link.feedback()
+        except Exception:  # HAL's memory went with it: the last feedback read
+            fb = self._last_fb
+        with self._lock:
+            if self._link is not link:
+                return
+            self._link = None
+            self._lost = why
+            self._machine_on = False
+            self._rearm = 0
+            self._held = False
+            self._servo_clock.timing.clear()  # LinuxCNC's servo statistics end with it
+            drv = self._driver
+            if drv is not None:
+                drv.controller_fault(why, fb)
+                self._ring[:] = fb
+        self.get_logger().error(f"FAULT: {why}; the driver left LinuxCNC's HAL (enable connects to a LinuxCNC "
+                                "started again)")
+        with self._nml_lock:
+            link.close()
+        self._publish_state()
 
     def _publish_joint_state(self, t: float) -> None:
         """LinuxCNC's joint feedback (the drives' encoders), m; velocity from the last two readings; no effort."""
@@ -442,7 +599,8 @@ class JointDriverLinuxCnc(JointDriverSim):
         return [("linuxcnc_servo_period_min_ms", f"{lo * 1e3:.3f}"), ("linuxcnc_servo_period_max_ms", f"{hi * 1e3:.3f}"),
                 ("linuxcnc_servo_jitter_ms", f"{jitter * 1e3:.3f}"),
                 ("linuxcnc_late_clock_readings", str(self._servo_clock.late_readings)),
-                ("linuxcnc_clock_reanchorings", str(self._servo_clock.reanchorings))]
+                ("linuxcnc_clock_reanchorings", str(self._servo_clock.reanchorings)),
+                ("linuxcnc_underruns_at_rest", str(self._rest_underruns))]
 
 
 def main(args: list[str] | None = None) -> int:

@@ -16,6 +16,12 @@ How the guard-checked leg trajectory enters LinuxCNC, and why this way:
     limits (the stroke: an offset that would pass one is held there and reported), the following error of
     every joint against its drive's encoder, the hardware limit switches and amplifier faults. Each trips
     LinuxCNC's own error, which the driver turns into a FAULT naming it;
+  * a stream guard in HAL between the streamer and the offsets (stream_guard_hal): while the stream flows,
+    each sample passes unchanged (limit3 loaded: out = in); when the FIFO runs dry (the bridge stalled longer
+    than its lead) or the driver trips it, a latch switches every leg to a controlled stop in the realtime
+    thread: from its velocity to rest at `stall_deceleration` (the planner's leg acceleration), on the spot it
+    can stop at, never back. The latch holds the legs there, whatever the stream does next, until the driver
+    re-arms it (an enable at rest). The bridge cannot act while it is stalled; the servo thread can;
   * a `sampler`, last in the thread, records every servo period's drive commands (joint.N.motor-pos-cmd),
     the encoders after the drives ran, and the index of the sample the streamer emitted: the driver's
     tracking error (sample minus encoder, same period) and the positions the machine was driven to (what
@@ -42,6 +48,8 @@ from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
 #: the streamer runs after motion in the thread, motion reads it the next period, and its external-offset
 #: planner and the joint command follow; test_node_driver... checks it. The driver writes this much early)
 STREAM_DELAY_PERIODS = 4
+#: LinuxCNC's servo period in the driver configuration, s (its INI's SERVO_PERIOD; the driver reads it from here)
+SERVO_PERIOD = 1e-3
 #: one count of axis.L.eoffset-counts, mm (1 nm; an s32 then reaches +-2.1 m)
 EOFFSET_SCALE_MM = 1e-6
 #: the axes' acceleration, mm/s^2, of which the external offsets get OFFSET_AV_RATIO: a follower, not a limit
@@ -51,19 +59,35 @@ FOLLOWER_ACCELERATION_MM = 1.0e5
 OFFSET_AV_RATIO = 0.9
 #: the coordinate letters of identity kinematics, joint N = letter N (all linear)
 COORDINATES = "XYZUVW"
-#: the streamer's pins: six drive lengths (counts) and the sample's index
-STREAM_CFG = "sssssss"
+#: the streamer's pins: six drive lengths (external-offset counts, as floats: whole counts while streaming) and
+#: the sample's index
+STREAM_CFG = "ffffffs"
+#: the stream guard's HAL names (stream_guard_hal): the latch, the pin the driver trips it with, the pin that
+#: re-arms it, and per leg the limiter whose output the offsets follow
+STALL_LATCH = "hxs-stall"
+STALL_TRIP_PIN = "hxs-trip.in1"
+STALL_REARM_PIN = "hxs-stall.reset"
+STALL_STATE_PIN = "hxs-stall.out"
+GUARD_OUTPUT = "hxs{}-lim.out"  # float counts, leg index 0..5
+#: the margin (servo periods of travel) the stop point of a dry stream is placed beyond the shortest stop: the
+#: point is latched a period before the limiter starts the stop, and limit3 needs a period to land on a point
+#: (measured on limit3's algorithm: with 3 periods and the speed held to its latched value the stop never speeds
+#: up, never reverses by more than 0.05 um, and never decelerates harder than the limit, from 0.01 to 500 mm/s)
+STALL_MARGIN_PERIODS = 3.0
 #: the sampler's pins: six drive commands (mm), the six encoders after the drives ran (mm), and the index of
 #: the sample the streamer emitted in the same period (the commands of period k come from the sample emitted
 #: STREAM_DELAY_PERIODS before)
 SAMPLE_CFG = "ffffffffffffs"
+#: the observer's sampler (sampler.1): the six drive commands (mm) every period, for whoever reads it
+OBSERVER_CFG = "ffffff"
+OBSERVER_DEPTH = 16384
 
 
 @dataclass(frozen=True)
 class DriverLimits:
     """The drives' limits LinuxCNC enforces, SI: leg velocity (m/s; the external offsets' share), joint
     velocity and acceleration for LinuxCNC's own joint jogging (m/s, m/s^2), the following error (m),
-    the limit switches' distance beyond the stroke (m)."""
+    the limit switches' distance beyond the stroke (m), the deceleration of the stream guard's stop (m/s^2)."""
 
     leg_velocity: float = 0.5
     jog_velocity: float = 0.05
@@ -72,10 +96,13 @@ class DriverLimits:
     limit_switch_margin: float = 0.002
     encoder_resolution: float = 0.5e-6  # m, the simulated drives' absolute encoders (as joint_driver_sim's)
     stream_depth: int = 4096  # samples the streamer FIFO holds (4 s at 1 kHz)
+    #: m/s^2: the realtime stop of a stream that ran dry (the bridge stalled past its lead) or that the driver
+    #: tripped: the cell's leg acceleration (the planner's leg_acceleration), so that no stop is harsher
+    stall_deceleration: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("leg_velocity", "jog_velocity", "jog_acceleration", "following_error", "limit_switch_margin",
-                     "encoder_resolution"):
+                     "encoder_resolution", "stall_deceleration"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ConfigurationError(f"driver limit {name} must be a positive number, got {v!r}")
@@ -89,6 +116,70 @@ def follower_lead(v: np.ndarray) -> np.ndarray:
     a = FOLLOWER_ACCELERATION_MM * OFFSET_AV_RATIO * 1e-3
     vel = np.asarray(v, dtype=np.float64)
     out: np.ndarray = vel * np.abs(vel) / (2.0 * a)
+    return out
+
+
+def stream_guard_hal(stall_deceleration: float, servo_period: float = SERVO_PERIOD) -> list[str]:
+    """HAL lines of the stream guard between streamer.0 and the external offsets (after `addf streamer.0`).
+
+    Per leg i: hxs<i>-pick chooses the limiter's input (the stream's sample, or the latched stop point), and
+    hxs<i>-lim (limit3) follows it: loaded (out = in, exactly) while the latch is open, limited to
+    `stall_deceleration` (m/s^2) while it is set. hxs<i>-vel (ddt), -speed (abs), -speedp, -vv (mult2) and
+    -stop-at (scale) compute, every period, where the leg would come to rest from its velocity v at that
+    deceleration: out + v|v| / 2a + STALL_MARGIN_PERIODS T v; hxs<i>-latch holds that point from the moment the
+    latch is set, and hxs<i>-vlatch the speed then (-vcap: |v| + 1 count/s), the limiter's speed limit: the stop
+    never speeds the leg up. mux-gen.0<i> turns the limiter's output (float counts) into the offsets' s32 counts.
+    The latch hxs-stall is set by an empty FIFO or by the driver (hxs-trip.in1), and only the driver clears it
+    (hxs-stall.reset, with the stream flowing again at the legs' position). The realtime thread acts in the
+    next period whatever the bridge does."""
+    a = stall_deceleration * 1e3 / EOFFSET_SCALE_MM  # counts/s^2
+    legs = range(6)
+    out = [
+        "# the stream guard (core.controller.linuxcnc_driver_config.stream_guard_hal): each sample passes to the",
+        "# offsets unchanged while the stream flows; a dry FIFO (the bridge stalled past its lead) or the driver",
+        f"# sets the latch hxs-stall, and every leg then stops from its velocity at {stall_deceleration:g} m/s^2 in this",
+        "# thread and holds until the driver re-arms the latch (an enable at rest). Counts: "
+        f"{EOFFSET_SCALE_MM:g} mm. These modules",
+        "# are loaded here with these names: a machine HAL that needs more instances adds names to these lines.",
+        "loadrt or2 names=hxs-trip",
+        "loadrt flipflop names=hxs-stall",
+        "loadrt ddt names=" + ",".join(f"hxs{i}-vel" for i in legs),
+        "loadrt abs names=" + ",".join(f"hxs{i}-speed" for i in legs),
+        "loadrt scale names=" + ",".join(f"hxs{i}-speedp,hxs{i}-stop-at,hxs{i}-vcap" for i in legs),
+        "loadrt mult2 names=" + ",".join(f"hxs{i}-vv" for i in legs),
+        "loadrt mux2 names=" + ",".join(f"hxs{i}-latch,hxs{i}-vlatch,hxs{i}-pick" for i in legs),
+        "loadrt limit3 names=" + ",".join(f"hxs{i}-lim" for i in legs),
+        "loadrt mux_generic config=" + ",".join("fs2" for _ in legs),
+        "addf hxs-trip servo-thread", "addf hxs-stall servo-thread",
+        "net stream-empty streamer.0.empty => hxs-trip.in0",
+        "net stream-stall-set hxs-trip.out => hxs-stall.set",
+        "net stream-stall hxs-stall.out",
+        "net stream-flowing hxs-stall.out-not",
+    ]
+    for i in legs:
+        out += [
+            f"# {LEG_NAMES[i]}",
+            *(f"addf hxs{i}-{f} servo-thread" for f in ("vel", "speed", "speedp", "vv", "stop-at", "latch", "vcap",
+                                                          "vlatch", "pick", "lim")),
+            f"addf mux-gen.{i:02d} servo-thread",
+            f"net stream-{LEG_NAMES[i]} streamer.0.pin.{i} => hxs{i}-pick.in0",
+            f"net guard-{LEG_NAMES[i]} hxs{i}-lim.out => hxs{i}-vel.in hxs{i}-stop-at.offset mux-gen.{i:02d}.in-float-00",
+            f"net guard-{LEG_NAMES[i]}-v hxs{i}-vel.out => hxs{i}-speed.in hxs{i}-vv.in0",
+            f"net guard-{LEG_NAMES[i]}-speed hxs{i}-speed.out => hxs{i}-speedp.in hxs{i}-vcap.in",
+            f"setp hxs{i}-vcap.gain 1.0", f"setp hxs{i}-vcap.offset 1.0",
+            f"net guard-{LEG_NAMES[i]}-vcap hxs{i}-vcap.out => hxs{i}-vlatch.in0",
+            f"net guard-{LEG_NAMES[i]}-vmax hxs{i}-vlatch.out => hxs{i}-vlatch.in1 hxs{i}-lim.maxv",
+            f"setp hxs{i}-speedp.gain 1.0", f"setp hxs{i}-speedp.offset {2.0 * a * STALL_MARGIN_PERIODS * servo_period:.9g}",
+            f"net guard-{LEG_NAMES[i]}-speedp hxs{i}-speedp.out => hxs{i}-vv.in1",
+            f"net guard-{LEG_NAMES[i]}-vv hxs{i}-vv.out => hxs{i}-stop-at.in",
+            f"setp hxs{i}-stop-at.gain {1.0 / (2.0 * a):.9g}",
+            f"net guard-{LEG_NAMES[i]}-stop-at hxs{i}-stop-at.out => hxs{i}-latch.in0",
+            f"net guard-{LEG_NAMES[i]}-latched hxs{i}-latch.out => hxs{i}-latch.in1 hxs{i}-pick.in1",
+            f"net stream-stall => hxs{i}-latch.sel hxs{i}-vlatch.sel hxs{i}-pick.sel",
+            f"net guard-{LEG_NAMES[i]}-target hxs{i}-pick.out => hxs{i}-lim.in",
+            f"net stream-flowing => hxs{i}-lim.load",
+            f"setp hxs{i}-lim.maxa {a:.9g}",
+        ]
     return out
 
 
@@ -125,7 +216,7 @@ def linuxcnc_driver_config(geometry: HexapodGeometry, limits: DriverLimits | Non
         "",
         "[RS274NGC]", "PARAMETER_FILE = hexapod.var", "RS274NGC_STARTUP_CODE = G21 G90 G40 G49 G94 G17",
         "",
-        "[EMCMOT]", "EMCMOT = motmod", "COMM_TIMEOUT = 1.0", "SERVO_PERIOD = 1000000",
+        "[EMCMOT]", "EMCMOT = motmod", "COMM_TIMEOUT = 1.0", f"SERVO_PERIOD = {round(SERVO_PERIOD * 1e9)}",
         "",
         "[TASK]", "TASK = milltask", "CYCLE_TIME = 0.001",
         "",
@@ -169,21 +260,26 @@ def linuxcnc_driver_config(geometry: HexapodGeometry, limits: DriverLimits | Non
         f"({EOFFSET_SCALE_MM:g} mm each), pin 6 the sample's index.",
         "# sampler.0 records per period the drive commands (mm) and the index of the sample they came from.",
         f"loadrt streamer depth={lim.stream_depth} cfg={STREAM_CFG}",
-        f"loadrt sampler depth={lim.stream_depth} cfg={SAMPLE_CFG}",
+        f"loadrt sampler depth={lim.stream_depth},{OBSERVER_DEPTH} cfg={SAMPLE_CFG},{OBSERVER_CFG}",
         "addf streamer.0 servo-thread",
     ]
+    stream += stream_guard_hal(lim.stall_deceleration)
     for i in range(6):
         letter = COORDINATES[i].lower()
-        stream += [f"net stream-{LEG_NAMES[i]} streamer.0.pin.{i} => axis.{letter}.eoffset-counts",
+        stream += [f"net stream-{LEG_NAMES[i]}-counts mux-gen.{i:02d}.out-s32 => axis.{letter}.eoffset-counts",
                    f"setp axis.{letter}.eoffset-scale {EOFFSET_SCALE_MM:g}",
                    f"setp axis.{letter}.eoffset-enable 1"]
     stream += ["setp streamer.0.enable 1"]
     stream += [f"net j{i}-motor-cmd joint.{i}.motor-pos-cmd => sampler.0.pin.{i}" for i in range(6)]
     stream += [f"net j{i}-motor-fb => sampler.0.pin.{i + 6}" for i in range(6)]
     stream += ["net stream-index streamer.0.pin.6 => sampler.0.pin.12"]
+    stream += ["# sampler.1: the drive commands again, for an observer outside the driver (halsampler -c 1, tests, benchmarks:",
+               "# what the drives were told, period by period); full, it drops rows and counts them"]
+    stream += [f"net j{i}-motor-cmd => sampler.1.pin.{i}" for i in range(6)]
     record = ["# hexapod_ros driver: the sampler runs last in the servo thread, after the drives: each row is one",
               "# period's commands, the encoders they gave, and the index of the sample the streamer emitted.",
               "addf sampler.0 servo-thread",
+              "addf sampler.1 servo-thread",
               "# timedelta, first in the thread: LinuxCNC's own measure of its servo periods (min, max, jitter, ns)",
               "loadrt timedelta", "addf timedelta.0 servo-thread 1"]
     sim = [

@@ -37,6 +37,16 @@ from hexapod_ros.core.types import FloatArray
 STREAM_BUFFER = 512  # setpoints held ahead of time (about 1 s at 500 Hz)
 
 
+def with_consequence(cause: str, consequence: str) -> str:
+    """A fault's text: the first cause stays first, what followed from it is appended ('' cause: the
+    consequence is the cause). The same consequence is not appended twice."""
+    if not cause:
+        return consequence
+    if not consequence or consequence == cause or f"; then: {consequence}" in cause:
+        return cause
+    return f"{cause}; then: {consequence}"
+
+
 class DriveState(IntEnum):
     DISABLED = 0
     ENABLED = 1
@@ -264,12 +274,17 @@ class SimulatedDriver:
         return True, "disabled: drives off, brakes holding"
 
     def stop(self, reason: str = "") -> tuple[bool, str]:
-        """Controlled stop (jerk-limited) to ENABLED holding; with `reason`, to FAULT."""
+        """Controlled stop (jerk-limited) to ENABLED holding; with `reason`, to FAULT. A FAULT holds already: it
+        stays (only enable clears it), with `reason` added as a consequence."""
         if self.state in (DriveState.DISABLED,):
             return True, "disabled: not moving"
+        if self.state == DriveState.FAULT:
+            if reason:
+                self.fault = with_consequence(self.fault, reason)
+            return True, f"FAULT: holding ({self.fault})"
         if self.state == DriveState.STOPPING:
-            if reason and not self._pending_fault:
-                self._pending_fault = reason
+            if reason:
+                self._pending_fault = with_consequence(self._pending_fault, reason)
             return True, "already stopping"
         p = self.params
         self._ramp = _ramp_to_rest(self.x_d, self.v_d, self.time, p.stop_deceleration, p.stop_jerk)
@@ -450,7 +465,7 @@ class SimulatedDriver:
             why = f"watchdog: no valid setpoint for {p.watchdog_timeout * 1e3:.0f} ms while moving"
             self._stream_interrupted = False
             if self.state == DriveState.STOPPING:
-                self._pending_fault = why
+                self._pending_fault = with_consequence(self._pending_fault, why)
             elif self.state == DriveState.ENABLED:
                 self.state, self.fault = DriveState.FAULT, why
         servo_on = self.state != DriveState.DISABLED
@@ -521,7 +536,9 @@ class SimulatedDriver:
         if np.any(self.bank.at_hard_stop) and self.state != DriveState.FAULT:
             legs = [LEG_NAMES[i] for i in np.flatnonzero(self.bank.at_hard_stop)]
             self._hold_here()
-            self.state, self.fault = DriveState.FAULT, f"{', '.join(legs)} hit the mechanical hard stop"
+            why = f"{', '.join(legs)} hit the mechanical hard stop"
+            self.state, self.fault = DriveState.FAULT, with_consequence(self._pending_fault, why)
+            self._pending_fault = ""
             self._ramp = None
             self.queue.abort(self.fault)
 
@@ -533,11 +550,15 @@ class SimulatedDriver:
             place(position)
         self._hold_here()
         self._ramp = None
+        # the first cause stays the fault's text: a stop already under way for a fault, or a FAULT already
+        # declared, was the cause; this is its consequence
+        first = self.fault if self.state == DriveState.FAULT else self._pending_fault
         self._pending_fault = ""
-        if self.state != DriveState.FAULT:
-            self.state, self.fault = DriveState.FAULT, why
-            self.events.append(f"FAULT: {why}")
-        self.queue.abort(why)
+        fault = with_consequence(first, why)
+        if fault != self.fault or self.state != DriveState.FAULT:
+            self.events.append(f"FAULT: {fault}")
+        self.state, self.fault = DriveState.FAULT, fault
+        self.queue.abort(first or why)
 
     def update_load(self, position: FloatArray, rotation: FloatArray) -> None:
         """Recompute the legs' gravity load at the true platform pose (called at a low rate)."""
