@@ -214,6 +214,7 @@ def test_the_driver_configuration_streams_the_stroke_in_controller_units() -> No
     count, the sampler last in the thread (after the drives), the encoders' resolution in their HAL."""
     from hexapod_ros.core.controller.linuxcnc_driver_config import (
         EOFFSET_SCALE_MM,
+        STALL_SHARE,
         DriverLimits,
         linuxcnc_driver_config,
     )
@@ -250,12 +251,13 @@ def test_the_driver_configuration_streams_the_stroke_in_controller_units() -> No
     assert "net stream-empty streamer.0.empty => hxs-trip.in0" in stream
     assert "net stream-stall-set hxs-trip.out => hxs-stall.set" in stream
     assert "net stream-flowing => hxs0-lim.load" in stream and "net stream-flowing hxs-stall.out-not" in stream
-    a_counts = 0.5 * 1e3 / EOFFSET_SCALE_MM  # the default stall deceleration, m/s^2 -> counts/s^2
+    a_counts = STALL_SHARE * 0.5 * 1e3 / EOFFSET_SCALE_MM  # the default stall deceleration, m/s^2 -> counts/s^2
     assert f"setp hxs0-lim.maxa {a_counts:.9g}" in stream and f"setp hxs0-stop-at.gain {1 / (2 * a_counts):.9g}" in stream
     assert "addf sampler.0" not in stream and "addf sampler.0 servo-thread" in cfg.files["record.hal"].splitlines()
     # the stall deceleration is the cell's (the planner's leg acceleration, passed by the cell), refused unless > 0
     slow = linuxcnc_driver_config(load_geometry(CONFIG / "moog_5000e.yaml"), DriverLimits(stall_deceleration=0.25))
-    assert f"setp hxs3-lim.maxa {0.25e9:.9g}" in slow.files["stream.hal"]
+    assert f"setp hxs3-lim.maxa {STALL_SHARE * 0.25e9:.9g}" in slow.files["stream.hal"]
+    assert 0.5 < STALL_SHARE < 1.0
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ConfigurationError, match="stall_deceleration"):
             DriverLimits(stall_deceleration=bad)

@@ -252,11 +252,12 @@ def test_a_stream_that_runs_dry_mid_motion_is_stopped_in_linuxcnc_within_the_leg
     fastest leg; each leg its own share and sign). LinuxCNC's stream guard brings every leg to rest in its own
     servo thread: the acceleration of the drive commands (sampler.0, period by period) never beyond the
     stall deceleration (0.5 m/s^2, the cell's leg acceleration; 2nd differences of 1 ms samples), no speed-up,
-    no reversal, the stop distance v^2 / 2a plus the guard's margin and the detection delay; then it holds,
+    no reversal, the stop distance v^2 / 2a (at the guard's share of a) plus its margin and the detection delay; then it holds,
     and samples written later are not followed until the guard is re-armed. Before the end the stream is
     followed within 0.5 um (the guard passes it unchanged)."""
     from hexapod_ros.core.controller.linuxcnc_driver_config import (
         STALL_MARGIN_PERIODS,
+        STALL_SHARE,
         STALL_STATE_PIN,
         STREAM_DELAY_PERIODS,
         follower_lead,
@@ -292,7 +293,7 @@ def test_a_stream_that_runs_dry_mid_motion_is_stopped_in_linuxcnc_within_the_leg
     after = cmd[end - 5 :]
     vel_cmd = np.diff(after, axis=0) / dt
     acc = np.diff(vel_cmd, axis=0) / dt
-    assert np.abs(acc).max() <= a_stall * 1.02, np.abs(acc).max(axis=0)
+    assert np.abs(acc).max() <= a_stall, np.abs(acc).max(axis=0)  # the cell's leg acceleration, strictly
     v0 = speed * share
     s = np.sign(share)
     assert (s * vel_cmd).max(axis=0).max() <= speed * 1.001 + 1e-6  # never faster than at the end of the stream
@@ -301,7 +302,7 @@ def test_a_stream_that_runs_dry_mid_motion_is_stopped_in_linuxcnc_within_the_leg
     assert back < 0.5e-6, back  # never back from where a leg got (limit3's landing: a fraction of an encoder count)
     assert np.abs(vel_cmd[-100:]).max() < 1e-6  # at rest
     travel = s * (after[-1] - after[0])
-    shortest = v0**2 / (2 * a_stall)
+    shortest = v0**2 / (2 * STALL_SHARE * a_stall)
     longest = shortest + np.abs(v0) * dt * (STALL_MARGIN_PERIODS + STREAM_DELAY_PERIODS + 8)
     assert np.all(travel >= shortest * 0.98) and np.all(travel <= longest), (travel, shortest, longest)
     print(f"{speed * 1e3:.0f} mm/s: largest drive acceleration {np.abs(acc).max():.3f} m/s^2, travel after the last "

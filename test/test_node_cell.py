@@ -954,6 +954,190 @@ def test_linuxcnc_servo_thread_stalls_mid_motion_leave_the_trajectory_smooth_and
     client.node.destroy_publisher(pub)
 
 
+class DriveObserver:
+    """LinuxCNC's sampler.1 (the drive commands every servo period and the period's number, issue 36), read by
+    LinuxCNC's own `halsampler` in a process of its own: a HAL component in this process would be signalled by
+    LinuxCNC's shutdown when the cell restarts it."""
+
+    def __init__(self, cell: Cell) -> None:
+        lc = cell.linuxcnc
+        self._from = lc.pin("hxs-clock.out")  # the servo period now: what the FIFO held before is not observed
+        self.proc = subprocess.Popen(["halsampler", "-c", "1"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                     text=True, env=lc.env or None)
+        self._rows: list[list[float]] = []
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            f = line.split()
+            if len(f) == 7:  # the six drive commands (mm), the servo period's number
+                self._rows.append([float(v) for v in f])
+
+    def rows(self) -> np.ndarray:
+        """The drive commands (n, 6), m, one row per servo period since the observer started: the newest run of
+        consecutive periods (a row dropped by a full FIFO is a gap)."""
+        r = np.array(self._rows, dtype=np.float64).reshape(-1, 7)
+        r = r[r[:, 6] >= self._from]
+        if r.shape[0] == 0:
+            return np.empty((0, 6))
+        breaks = np.flatnonzero(np.abs(np.diff(r[:, 6]) - 1.0) > 0.5)
+        first = int(breaks[-1]) + 1 if breaks.size else 0
+        return r[first:, :6] * 1e-3
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            self.proc.wait(5)
+
+
+def _from_home_moving(client: Client, kin: Kinematics, dx: float = 0.15) -> tuple[Any, np.ndarray]:
+    """Home, then a LINEAR move of dx in x (legs at about 43 mm/s), returned once the legs have cruised 1 s."""
+    from std_srvs.srv import Trigger
+
+    _ready(client)
+    assert client.call(client.trigger["home"], Trigger.Request()).success
+    assert wait_for(lambda: client.latest["driver"].state_name == "ENABLED" and not client.latest["driver"].moving,
+                    30.0)
+    time.sleep(0.3)
+    p0, _ = _current_pose(client, kin)
+    handle = client.send(_goal([p0 + np.array([dx, 0.0, 0.0])]))
+    assert handle.accepted
+    assert wait_for(lambda: client.latest["driver"].moving, 10.0)
+    time.sleep(1.2)
+    return handle, p0
+
+
+def _first_fault_after(client: Client, t0: float, timeout: float = 5.0) -> float:
+    """The time (monotonic) the driver state first said FAULT, polled every ms from t0."""
+    end = t0 + timeout
+    while time.monotonic() < end:
+        if client.latest["driver"].state_name == "FAULT":
+            return time.monotonic()
+        time.sleep(0.001)
+    raise AssertionError(f"no FAULT within {timeout} s: {client.latest['driver']}")
+
+
+def _recovers(client: Client, cell: Cell, kin: Kinematics, restarted: int) -> None:
+    """The cell has started LinuxCNC again (its `restarted` events reach that count); stop leaves the FAULT as it
+    is; enable connects to the new LinuxCNC; a move reaches its goal."""
+    from hexapod_interfaces.action import ExecutePath
+    from std_srvs.srv import Trigger
+
+    if restarted:
+        assert wait_for(lambda: sum(e.startswith("restarted") for e in cell.linuxcnc_events) >= restarted, 60.0), \
+            cell.linuxcnc_events
+    r = client.call(client.trigger["stop"], Trigger.Request())
+    assert r.success and client.latest["driver"].state_name == "FAULT"
+    time.sleep(0.2)
+    assert client.latest["driver"].state_name == "FAULT"  # a stop of a FAULT holds: never STOPPING for good
+    r = client.call(client.trigger["enable"], Trigger.Request(), timeout=20.0)
+    assert r.success, r.message
+    assert wait_for(lambda: client.latest["driver"].state_name == "ENABLED" and not client.latest["driver"].fault, 5.0)
+    p0, _ = _current_pose(client, kin)
+    res = _result(client, client.send(_goal([p0 + np.array([-0.01, 0.0, 0.0])])))
+    assert res.result.error_code == ExecutePath.Result.SUCCESSFUL, res.result.error_string
+
+
+@pytest.mark.parametrize("part", ["milltask", "rtapi_app"])
+def test_a_linuxcnc_part_that_dies_mid_motion_is_a_fault_naming_it_and_the_cell_recovers(
+        cell: Cell, client: Client, nominal_kin: Kinematics, part: str) -> None:
+    """Issue 36 §1.1-1.2, injected: LinuxCNC's task controller or its realtime process killed (SIGKILL) while the
+    legs move at about 43 mm/s. The driver declares a FAULT within 0.2 s that names the part; the goal fails
+    with DRIVER_FAULT; with the task gone the stream guard stops the legs in the servo thread within the leg
+    acceleration (the drive commands, period by period); the cell starts LinuxCNC again, and enable and a move
+    work on it."""
+    from hexapod_interfaces.action import ExecutePath
+
+    if cell.controller != "linuxcnc":
+        pytest.skip("LinuxCNC's own processes")
+    handle, _ = _from_home_moving(client, nominal_kin)
+    obs = DriveObserver(cell)
+    restarted = sum(e.startswith("restarted") for e in cell.linuxcnc_events)
+    pid = next(pid for pid, name in cell.linuxcnc.processes().items() if name == part)
+    t_kill = time.monotonic()
+    os.kill(pid, signal.SIGKILL)
+    t_fault = _first_fault_after(client, t_kill)
+    fault = client.latest["driver"].fault
+    res = _result(client, handle)
+    time.sleep(0.6)  # the guard's stop (under 0.1 s at this speed) and the hold after it
+    rows = obs.rows()
+    obs.close()
+    print(f"{part} killed: FAULT after {(t_fault - t_kill) * 1e3:.0f} ms: {fault}")
+    assert t_fault - t_kill < 0.2
+    assert "LinuxCNC lost" in fault and part in fault, fault
+    assert res.result.error_code == ExecutePath.Result.DRIVER_FAULT, res.result.error_string
+    if part == "milltask":  # the servo thread still runs: the guard's stop is in the drive commands
+        v = np.diff(rows, axis=0) / 1e-3
+        a = np.diff(v, axis=0) / 1e-3
+        leg_a = LIMITS["leg_acceleration"]
+        assert np.abs(a).max() <= leg_a, np.abs(a).max()
+        assert np.abs(v[-50:]).max() < 1e-6  # at rest, held (until the cell stopped that LinuxCNC)
+        vmax = np.abs(v).max()
+        assert 0.02 < vmax < 0.06, vmax  # it was moving
+        moving = np.flatnonzero(np.abs(v).max(axis=1) > 1e-4)
+        assert moving[-1] - moving[0] < (vmax / leg_a + 0.3) / 1e-3 + 1500  # stopped within the decel, 1.5 s of cruise
+    _recovers(client, cell, nominal_kin, restarted + 1)
+
+
+def test_a_bridge_that_stalls_mid_motion_is_stopped_by_linuxcnc_within_the_leg_acceleration(
+        cell: Cell, client: Client, nominal_kin: Kinematics) -> None:
+    """Issue 36 §1.3, injected: the driver process stopped for 300 ms (SIGSTOP) while the legs move at about 43 mm/s,
+    past its 100 ms stream lead. LinuxCNC's stream guard brings the legs to rest within the planner's leg
+    acceleration (the largest acceleration of the drive commands from the cruise before the stall to rest, period
+    by period: never a step of speed), the driver declares the underrun a FAULT, and enable and a move work
+    again."""
+    from hexapod_interfaces.action import ExecutePath
+
+    if cell.controller != "linuxcnc":
+        pytest.skip("LinuxCNC's stream (the simulated driver has no bridge)")
+    handle, _ = _from_home_moving(client, nominal_kin)
+    obs = DriveObserver(cell)
+    time.sleep(0.2)
+    driver = next(p for p in cell.procs if p.name == "joint_driver_linuxcnc")
+    t0 = time.monotonic()
+    os.kill(driver.proc.pid, signal.SIGSTOP)
+    time.sleep(0.3)
+    os.kill(driver.proc.pid, signal.SIGCONT)
+    _first_fault_after(client, t0)
+    fault = client.latest["driver"].fault
+    res = _result(client, handle)
+    time.sleep(0.5)
+    rows = obs.rows()
+    obs.close()
+    v = np.diff(rows, axis=0) / 1e-3
+    a = np.diff(v, axis=0) / 1e-3
+    print(f"bridge stalled 300 ms: {fault}; largest drive acceleration {np.abs(a).max():.3f} m/s^2, speed "
+          f"{np.abs(v).max() * 1e3:.1f} mm/s")
+    assert "stream underrun" in fault, fault
+    assert res.result.error_code == ExecutePath.Result.DRIVER_FAULT, res.result.error_string
+    assert np.abs(v).max() > 0.02  # it moved at speed when the bridge stalled
+    assert np.abs(a).max() <= LIMITS["leg_acceleration"], np.abs(a).max()
+    assert np.abs(v[-200:]).max() < 1e-6
+    _recovers(client, cell, nominal_kin, 0)
+
+
+def test_a_linuxcnc_following_error_stays_the_faults_first_cause(cell: Cell, client: Client) -> None:
+    """Issue 36 §1.4: a following error makes LinuxCNC switch the machine off; the driver saw the one, then the other
+    (3 of 10 faults read 'the machine was switched off'). 20 times in a row: the fault's text starts with the
+    following error; what followed is appended."""
+    from std_srvs.srv import Trigger
+
+    if cell.controller != "linuxcnc":
+        pytest.skip("LinuxCNC's following error")
+    lc = cell.linuxcnc
+    for k in range(20):
+        _ready(client)
+        lc.hal.set_p("drv4-fb.in1", "2.0")  # leg_5's encoder jumps 2 mm: past FERROR (1 mm)
+        assert wait_for(lambda: client.latest["driver"].state_name == "FAULT", 5.0)
+        time.sleep(0.15)  # LinuxCNC switches off after the trip: both reach the driver
+        fault = client.latest["driver"].fault
+        lc.hal.set_p("drv4-fb.in1", "0.0")
+        assert fault.startswith("LinuxCNC: joint 4 (leg_5) following error"), f"run {k}: {fault}"
+        assert client.call(client.trigger["enable"], Trigger.Request()).success
+
+
 def test_killing_the_planner_mid_motion_stops_the_driver_when_its_queue_runs_dry(
         client: Client, cell: Cell, nominal_kin: Kinematics) -> None:
     """The driver executes what it was handed (validated by the guard) and no more: with the planner
@@ -1001,11 +1185,14 @@ def test_killing_the_planner_mid_motion_stops_the_driver_when_its_queue_runs_dry
 
 
 def test_hexapod_cell_starts_reports_and_stops_on_ctrl_c(tmp_path: Any) -> None:
+    """Ctrl-C as a terminal sends it: SIGINT to the whole process group (the cell and every node at once, and then
+    the cell's own SIGINT to each node). Every node stops, exit 0, and no log holds a traceback (issue 36 §1.7:
+    every node's log had a KeyboardInterrupt traceback from inside destroy_node)."""
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str((int(os.environ["ROS_DOMAIN_ID"]) + 50) % 101)
     env["HEXAPOD_LOG_DIR"] = str(tmp_path)
-    proc = subprocess.Popen([str(VENV_BIN / "hexapod"), "cell", "--enable"], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, env=env, text=True, cwd=tmp_path)
+    proc = subprocess.Popen([str(VENV_BIN / "hexapod"), "cell", "--enable", "--console"], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, env=env, text=True, cwd=tmp_path, start_new_session=True)
     lines: list[str] = []
 
     def read() -> None:
@@ -1016,7 +1203,7 @@ def test_hexapod_cell_starts_reports_and_stops_on_ctrl_c(tmp_path: Any) -> None:
     th = threading.Thread(target=read, daemon=True)
     th.start()
     ok = wait_for(lambda: any("driver: ENABLED" in ln for ln in lines), 40.0)
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)
     code = proc.wait(30)
     th.join(5)
     text = "".join(lines)
@@ -1024,5 +1211,9 @@ def test_hexapod_cell_starts_reports_and_stops_on_ctrl_c(tmp_path: Any) -> None:
     assert code == 0, text
     assert "all nodes stopped" in text and "non-zero" not in text, text
     assert "servo" in text
-
-
+    logs = sorted(tmp_path.glob("cell-*/*.log"))
+    assert {p.stem for p in logs} >= {"kinematics_server", "workspace_guard", "joint_driver_sim", "trajectory_planner",
+                                      "operator_console"}, logs
+    for log in logs:
+        text = log.read_text(errors="replace")
+        assert "Traceback" not in text and "KeyboardInterrupt" not in text, f"{log.name}:\n{text[-3000:]}"

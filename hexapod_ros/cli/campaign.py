@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from hexapod_ros import json_out, names
-from hexapod_ros.cli.cell import CELL_NODES, Cell
+from hexapod_ros.cli.cell import CELL_NODES, Cell, add_linuxcnc_wait
 from hexapod_ros.cli.common import CliError
 from hexapod_ros.cli.human import summary_line
 from hexapod_ros.core.calibration.data import CAMPAIGN_STEPS, DESIGNED_STEP, ISO_STEPS, STEPS
@@ -115,7 +115,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
                  geometry: str = "", as_built: str = "", namespace: str = "", console: bool = False,
                  pose_test_cycles: int = 30, path_test: dict[str, Any] | None = None,
                  test_tilt: float = 0.0, test_azimuth: float = 0.0, vap_cycles: int = -1,
-                 controller: str = "sim") -> dict[str, Any]:
+                 controller: str = "sim", linuxcnc_wait: float = 0.0) -> dict[str, Any]:
     """Run the campaign (or some of its steps); returns {"bag": path, "steps": [...], "ok": bool}.
 
     console: start the operator console too (on a free port of 127.0.0.1; its address is said and
@@ -174,7 +174,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
 
     scope_discovery("hexapod campaign")
     cell = Cell(config, log_dir=bag_path.parent / f"{run_id}-logs", nodes=nodes, extra_args=args,
-                namespace=namespace, controller=controller)
+                namespace=namespace, controller=controller, linuxcnc_wait=linuxcnc_wait)
     result: dict[str, Any] = {"bag": str(bag_path), "run_id": run_id, "steps": [], "ok": False}
     own_context = not rclpy.utilities.ok()
     if own_context:
@@ -255,6 +255,7 @@ def register(sub: Any) -> None:
     camp.add_argument("--as-built", metavar="FILE", default="",
                       help="the simulated machine (format of config/as_built_sim.yaml; default: that file)")
     camp.add_argument("--namespace", default="", help="run the cell in this ROS namespace (default: the root)")
+    add_linuxcnc_wait(camp)
     camp.add_argument("--controller", choices=("sim", "linuxcnc"), default="sim",
                       help="the joint driver: sim (default) or linuxcnc (LinuxCNC started with the driver "
                            "configuration; the as-built machine behind its simulated drives)")
@@ -305,7 +306,7 @@ def run(args: argparse.Namespace) -> int:
                            namespace=args.namespace, console=args.console, pose_test_cycles=args.pose_test_cycles,
                            path_test=path_test, test_tilt=math.radians(args.test_tilt),
                            test_azimuth=math.radians(args.test_azimuth), vap_cycles=args.vap_cycles,
-                           controller=args.controller)
+                           controller=args.controller, linuxcnc_wait=args.wait_for_linuxcnc)
     except (FileExistsError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
     res["tracker_time_s"] = sum(float(st.get("tracker_time_s", 0.0)) for st in res["steps"])

@@ -193,9 +193,9 @@ class Cell:
                   file=sys.stderr, flush=True)
             self.linuxcnc_events.append(f"lost: {lost}")
             released = driver_lock_free(5.0, self._stopping)
+            last = legs_at_rest(lc, self._stopping) or last  # a stop the stream guard is making ends first
             if self._stopping.is_set():
                 return
-            last = lc.drive_positions() or last
             try:
                 lc.stop()
                 self._start_linuxcnc(last or None)
@@ -260,6 +260,19 @@ def planner_leg_acceleration(config: Path) -> float:
             if isinstance(v, (int, float)) and v > 0:
                 return float(v)
     return 0.5
+
+
+def legs_at_rest(lc: Any, stop: threading.Event, timeout: float = 5.0) -> list[float]:
+    """The drives' positions once they no longer change (a stop LinuxCNC's stream guard is making has ended, or
+    the servo thread is gone), m; [] when HAL does not answer. Waits at most `timeout` s."""
+    last = lc.drive_positions()
+    end = time.monotonic() + timeout
+    while last and time.monotonic() < end and not stop.wait(0.05):
+        now = lc.drive_positions()
+        if not now or max(abs(a - b) for a, b in zip(now, last, strict=True)) < 1e-9:
+            return now or last
+        last = now
+    return last
 
 
 def driver_lock_free(timeout: float, stop: threading.Event) -> bool:
@@ -375,44 +388,57 @@ def console_token(cell: Cell) -> str:
 
 def run_cell(config: str | None = None, enable: bool = False, status_period: float = 1.0,
              duration: float = 0.0, as_built: str = "", namespace: str = "", nodes: str = "",
-             console: bool = False, controller: str = "sim") -> int:
-    """The `hexapod cell` command. duration > 0 stops after that many seconds (for scripts)."""
-    from hexapod_ros.core.errors import HexapodError
+             console: bool = False, controller: str = "sim", wait_for_linuxcnc: float = 0.0) -> int:
+    """The `hexapod cell` command. duration > 0 stops after that many seconds (for scripts). Exit status: 0
+    stopped by Ctrl-C, SIGTERM or the duration; 1 a node died; 2 refused (a bad option, LinuxCNC in use); 130
+    interrupted while starting."""
+    import math
+
+    from hexapod_ros.core.errors import HexapodError, RequestError
 
     scope_discovery("hexapod cell")
     try:
+        if not (math.isfinite(wait_for_linuxcnc) and wait_for_linuxcnc >= 0):
+            raise RequestError(f"--wait-for-linuxcnc must be a number of seconds >= 0, got {wait_for_linuxcnc}")
         cell = Cell(Path(config) if config else None, extra_args=as_built_args(as_built), namespace=namespace,
-                    nodes=with_console(parse_nodes(nodes), console), controller=controller)
+                    nodes=with_console(parse_nodes(nodes), console), controller=controller,
+                    linuxcnc_wait=wait_for_linuxcnc)
     except (FileNotFoundError, HexapodError) as exc:
         print(f"hexapod cell: {exc}", file=sys.stderr)
         return 2
     stop = threading.Event()
 
     def on_signal(signum: int, frame: object) -> None:
+        # the first Ctrl-C (or SIGTERM) ends whatever the cell is doing, at every stage: waiting for LinuxCNC,
+        # starting nodes, running; the clean-up that follows ignores a second one
         stop.set()
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise KeyboardInterrupt
 
     old_int = signal.signal(signal.SIGINT, on_signal)
     old_term = signal.signal(signal.SIGTERM, on_signal)
-    try:
-        cell.start()
-    except HexapodError as exc:
-        print(f"hexapod cell: {exc}", file=sys.stderr)
-        cell.stop()
-        return 2
-    where = f" in namespace {cell.namespace}" if cell.namespace != "/" else ""
-    print(f"hexapod cell: started {', '.join(cell.nodes)}{where} (config {cell.config}; logs in {cell.log_dir}). "
-          "Ctrl-C stops all.", flush=True)
-    if "operator_console" in cell.nodes:
-        url = console_url(cell)
-        print(f"hexapod cell: operator console at {url}" if url else
-              "hexapod cell: the operator console did not start (see its log)", flush=True)
-        token = console_token(cell) if url else ""
-        if token:  # shown once, on this terminal only (never in a log or on the bus)
-            print(f"hexapod cell: commands off loopback need the token: {url}?token={token}", file=sys.stderr,
-                  flush=True)
     monitor = None
     code = 0
+    started = False
     try:
+        try:
+            cell.start()
+        except HexapodError as exc:
+            print(f"hexapod cell: {exc}", file=sys.stderr)
+            return 2
+        started = True
+        where = f" in namespace {cell.namespace}" if cell.namespace != "/" else ""
+        print(f"hexapod cell: started {', '.join(cell.nodes)}{where} (config {cell.config}; logs in {cell.log_dir}). "
+              "Ctrl-C stops all.", flush=True)
+        if "operator_console" in cell.nodes:
+            url = console_url(cell)
+            print(f"hexapod cell: operator console at {url}" if url else
+                  "hexapod cell: the operator console did not start (see its log)", flush=True)
+            token = console_token(cell) if url else ""
+            if token:  # shown once, on this terminal only (never in a log or on the bus)
+                print(f"hexapod cell: commands off loopback need the token: {url}?token={token}", file=sys.stderr,
+                      flush=True)
         monitor = CellMonitor(cell.namespace)
         t_end = time.monotonic() + duration if duration > 0 else float("inf")
         enabled = not enable
@@ -428,14 +454,21 @@ def run_cell(config: str | None = None, enable: bool = False, status_period: flo
                 enabled = _enable_driver(monitor.node)
             print(monitor.line(), flush=True)
             stop.wait(status_period)
+    except KeyboardInterrupt:
+        if not started:
+            print("hexapod cell: interrupted while starting: stopping what had started", file=sys.stderr, flush=True)
+            code = 130
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if monitor is not None:
             monitor.close()
         codes = cell.stop()
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
         bad = {k: v for k, v in codes.items() if v not in (0, -signal.SIGINT, 130)}
-        print("hexapod cell: all nodes stopped" + (f" (non-zero exits: {bad})" if bad else ""), flush=True)
+        if started or codes:
+            print("hexapod cell: all nodes stopped" + (f" (non-zero exits: {bad})" if bad else ""), flush=True)
     return code
 
 
@@ -469,6 +502,14 @@ def register(sub: Any) -> None:
     cell.add_argument("--controller", choices=CONTROLLERS, default="sim",
                       help="the joint driver: sim (simulated drives, default) or linuxcnc (LinuxCNC started with "
                            "the driver configuration, its simulated drives on the as-built machine)")
+    add_linuxcnc_wait(cell)
     cell.set_defaults(run=lambda a: run_cell(a.config, enable=a.enable, duration=a.duration, as_built=a.as_built,
                                                    namespace=a.namespace, nodes=a.nodes, console=a.console,
-                                                   controller=a.controller))
+                                                   controller=a.controller, wait_for_linuxcnc=a.wait_for_linuxcnc))
+
+
+def add_linuxcnc_wait(parser: Any) -> None:
+    """`--wait-for-linuxcnc S` of every command that can start LinuxCNC."""
+    parser.add_argument("--wait-for-linuxcnc", metavar="S", type=float, default=0.0,
+                        help="with --controller linuxcnc: wait up to S seconds for another run's LinuxCNC to end (one "
+                             "LinuxCNC runs on a machine; default 0: refuse at once, naming the run that has it)")

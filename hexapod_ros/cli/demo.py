@@ -197,7 +197,8 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
                            steps=("register_station", "accuracy_check", *(("pose_test",) if cycles else ())),
                            geometry=str(geometry_out), as_built=str(campaign.get("as_built") or ""),
                            pose_test_cycles=max(cycles, 1), vap_cycles=int(campaign.get("vap_cycles", -1)),
-                           controller=str(campaign.get("controller", "sim")))
+                           controller=str(campaign.get("controller", "sim")),
+                           linuxcnc_wait=float(campaign.get("linuxcnc_wait", 0.0)))
     except (FileExistsError, RuntimeError, HexapodError) as exc:
         say(f"   verification failed to start: {exc}")
         out["error"] = str(exc)
@@ -456,6 +457,9 @@ def register(sub: Any) -> None:
     demo.add_argument("--vap-cycles", type=int, default=2,
                       help="the pose test's approaches of P1, P2, P4 from each of +x, +y, +z for vAP (ISO 9283 §7.3), "
                       "before and after (default 2; 0: none)")
+    from hexapod_ros.cli.cell import add_linuxcnc_wait
+
+    add_linuxcnc_wait(demo)
     demo.add_argument("--controller", choices=("sim", "linuxcnc"), default="sim",
                       help="the campaign's joint driver: sim (default) or linuxcnc (LinuxCNC started with the driver "
                            "configuration, the as-built machine behind its simulated drives)")
@@ -475,5 +479,6 @@ def run(args: argparse.Namespace) -> int:
     camp = None if args.no_campaign else {"bag_dir": args.bag_dir, "sweep_share": args.sweep_share,
                                           "validation_poses": args.validation_poses, "as_built": args.as_built,
                                           "console": not args.no_console, "pose_test_cycles": args.pose_test_cycles,
-                                          "vap_cycles": args.vap_cycles, "controller": args.controller}
+                                          "vap_cycles": args.vap_cycles, "controller": args.controller,
+                                          "linuxcnc_wait": args.wait_for_linuxcnc}
     return int(run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses, campaign=camp))

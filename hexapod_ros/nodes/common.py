@@ -323,6 +323,7 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
         if isinstance(exc, SystemError) and not _caused_by_interrupt(exc):
             raise
         print(f"{name}: interrupted while starting: stopped", file=sys.stderr)
+        ignore_interrupts()
         exit_after_grace(name, grace)
         _abandon_start(node)
         return 0
@@ -342,6 +343,9 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
         if rclpy.utilities.ok():
             raise
     finally:
+        # stopping: a second Ctrl-C (the terminal's SIGINT to the process group, then `hexapod cell`'s own to each
+        # node) must not interrupt the clean-up with a traceback; exit_after_grace bounds it
+        ignore_interrupts()
         exit_after_grace(name, grace)
         # order matters: stop the executor before destroying the node it spins (destroying a node under a
         # spinning executor can crash the process); the node closes its lanes the same way
@@ -350,6 +354,13 @@ def run_node(factory: Callable[[], Any], name: str, args: list[str] | None = Non
         main_executor.shutdown(timeout_sec=2.0)
         node.destroy_node()
     return 0
+
+
+def ignore_interrupts() -> None:
+    """From now on SIGINT is ignored by this process (it is stopping already)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _abandon_start(node: Any) -> None:

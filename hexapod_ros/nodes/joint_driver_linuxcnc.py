@@ -33,7 +33,10 @@ servo period) gives the platform's true pose on /hexapod/sim/ground_truth, as jo
 
 from __future__ import annotations
 
+import faulthandler
+import os
 import re
+import sys
 import threading
 import time
 from typing import Any
@@ -102,6 +105,8 @@ class JointDriverLinuxCnc(JointDriverSim):
         self._rearm = 0  # the stream guard's re-arming after an enable: 0 done, 1 to begin, 2 to end, 3 to check
         self._rearm_t = 0.0  # when its last step was taken (monotonic s)
         self._rest_underruns = 0  # underruns at rest (nothing moved; the guard re-armed at once), for diagnostics
+        self._pub_thread: threading.Thread | None = None  # the topics' thread (_publish_loop)
+        self._fb_sample: tuple[float, np.ndarray] | None = None  # (time s, LinuxCNC's feedback (6,) m) last read
         self._held = False  # the stream guard holds the legs (it stopped them: the driver has declared the FAULT)
 
     # ---------------------------------------------------------------- lifecycle
@@ -302,19 +307,20 @@ class JointDriverLinuxCnc(JointDriverSim):
 
     # ---------------------------------------------------------------- the bridge
     def _servo_loop(self) -> None:
-        """Every `bridge_period`: read what LinuxCNC did (the sampler's drive commands, its feedback, its
-        errors), estimate when the next samples will be commanded, run the drive state machine for the
-        periods up to `stream_lead` ahead and write their samples; publish joint states, driver state and
-        ground truth when due."""
+        """The bridge, every `bridge_period`: read what LinuxCNC did (the sampler's drive commands, its feedback),
+        estimate when the next samples will be commanded, run the drive state machine for the periods up to
+        `stream_lead` ahead and write their samples; every 20 ms, LinuxCNC's health and errors. Nothing here
+        waits on DDS: a publish can block (a reliable writer's history full of samples a slow reader has not
+        acknowledged: 200 ms and more seen), and a bridge held that long runs the stream dry. The topics go out
+        from the publisher thread (_publish_loop)."""
         assert self._driver is not None
         self._set_realtime_priority()
         g = self.get_parameter
         period = float(g("bridge_period").value)
         lead_periods = round(float(g("stream_lead").value) / SERVO_PERIOD)
-        js_period = 1.0 / float(g("joint_state_rate").value)
-        state_period = 1.0 / max(float(g("state_rate").value), 1.0)
         now_s = self._wall_clock()
-        next_js = next_state = next_truth = next_nml = now_s()
+        next_nml = now_s()
+        held_off = 0.8 * lead_periods * SERVO_PERIOD
         k, start, last = 0, time.perf_counter(), time.perf_counter()
         while self._running.is_set():
             k += 1
@@ -324,6 +330,12 @@ class JointDriverLinuxCnc(JointDriverSim):
             elif delay < -0.5:
                 start, k = time.perf_counter(), 0
             tick = time.perf_counter()
+            # streaming, a bridge held off for most of the stream lead: every thread's stack goes to the log (who
+            # held it). Not while LinuxCNC is off: enable's NML commands hold the GIL for 100s of ms, harmlessly
+            if self._machine_on:
+                faulthandler.dump_traceback_later(held_off, repeat=False, file=sys.stderr)
+            else:
+                faulthandler.cancel_dump_traceback_later()
             with self._lock:
                 if self._driver is None:
                     break
@@ -331,10 +343,26 @@ class JointDriverLinuxCnc(JointDriverSim):
             self._periods.append((tick - last, n))
             last = tick
             t_now = now_s()
+            if t_now >= next_nml:
+                next_nml = t_now + 0.02
+                self._watch_linuxcnc()
+        faulthandler.cancel_dump_traceback_later()
+
+    def _publish_loop(self) -> None:
+        """The topics, on a thread of their own: joint states (LinuxCNC's feedback as the bridge last read it),
+        the driver state and the ground truth, each at its rate."""
+        g = self.get_parameter
+        js_period = 1.0 / float(g("joint_state_rate").value)
+        state_period = 1.0 / max(float(g("state_rate").value), 1.0)
+        now_s = self._wall_clock()
+        next_js = next_state = next_truth = now_s()
+        while self._running.is_set():
+            t_now = now_s()
+            due = min(next_js, next_state, next_truth)
+            if due > t_now:
+                time.sleep(min(due - t_now, 0.05))
+                continue
             try:
-                if t_now >= next_nml:
-                    next_nml = t_now + 0.02
-                    self._watch_linuxcnc()
                 if t_now >= next_js:
                     next_js = max(next_js + js_period, t_now - js_period)
                     self._publish_joint_state(t_now)
@@ -348,6 +376,18 @@ class JointDriverLinuxCnc(JointDriverSim):
                 if not rclpy.utilities.ok():
                     return
                 raise
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        out = super().on_activate(state)
+        self._pub_thread = threading.Thread(target=self._publish_loop, name="publisher", daemon=True)
+        self._pub_thread.start()
+        return out
+
+    def _halt_thread(self) -> None:
+        super()._halt_thread()
+        thread, self._pub_thread = self._pub_thread, None
+        if thread is not None:
+            thread.join(timeout=2.0)
 
     def _bridge_step(self, now_s: Any, lead_periods: int) -> int:
         """One wake-up's stream work (under the node lock); returns the samples written."""
@@ -367,6 +407,8 @@ class JointDriverLinuxCnc(JointDriverSim):
         t1 = now_s()
         t = 0.5 * (t0 + t1)
         consumed = link.written - depth
+        fb = link.feedback()  # the drives' encoders now: the joint states, the tracking error
+        self._fb_sample = (t, fb)
         if not self._machine_on:
             return 0
         # the sample emitted in the current period is consumed - 1, some time in the last servo period (the
@@ -392,7 +434,6 @@ class JointDriverLinuxCnc(JointDriverSim):
         idx = (first + np.arange(wrote)) % ring.shape[0]
         ring[idx] = x[:wrote]
         # the tracking error: each period's sample against the encoders after LinuxCNC commanded it (sampler)
-        fb = link.feedback()
         if cmd_err is None or self._held:  # a stop the stream guard made is not a tracking error of the stream
             return wrote
         err = cmd_err[1]
@@ -560,20 +601,20 @@ class JointDriverLinuxCnc(JointDriverSim):
                                 "started again)")
         with self._nml_lock:
             link.close()
-        self._publish_state()
 
     def _publish_joint_state(self, t: float) -> None:
-        """LinuxCNC's joint feedback (the drives' encoders), m; velocity from the last two readings; no effort."""
+        """LinuxCNC's joint feedback (the drives' encoders, as the bridge last read it), m; velocity from the last
+        two readings; no effort. Nothing while LinuxCNC is not connected (no feedback to report)."""
         with self._lock:
-            link = self._link
-            if link is None:
-                return
-            fb = link.feedback()
-        prev, t_prev = getattr(self, "_js_prev", (fb, t))
-        vel = (fb - prev) / (t - t_prev) if t > t_prev else np.zeros(6)
-        self._js_prev = (fb, t)
-        sec = int(t)
-        self._js_pub.publish(self._js_message(sec, int((t - sec) * 1e9), fb, vel, np.zeros(6)))
+            sample = self._fb_sample if self._link is not None else None
+        if sample is None:
+            return
+        t_fb, fb = sample
+        prev, t_prev = getattr(self, "_js_prev", (fb, t_fb))
+        vel = (fb - prev) / (t_fb - t_prev) if t_fb > t_prev else np.zeros(6)
+        self._js_prev = (fb, t_fb)
+        sec = int(t_fb)
+        self._js_pub.publish(self._js_message(sec, int((t_fb - sec) * 1e9), fb, vel, np.zeros(6)))
 
     def servo_statistics(self) -> tuple[float, float, float]:
         """(LinuxCNC's servo rate Hz as the stream saw it, p99 |sample time - when commanded| s, max)."""
@@ -604,9 +645,10 @@ class JointDriverLinuxCnc(JointDriverSim):
 
 
 def main(args: list[str] | None = None) -> int:
-    import sys
-
     sys.setswitchinterval(0.002)
+    # Fast DDS's synchronous publication sends in the caller's thread and can block there (a slow reliable
+    # reader); rclpy holds the GIL meanwhile, so it would hold the bridge too: this node publishes asynchronously
+    os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")
     return run_node(lambda: autostart(JointDriverLinuxCnc()), "joint_driver_linuxcnc", args)
 
 

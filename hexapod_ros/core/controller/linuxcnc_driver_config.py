@@ -74,12 +74,16 @@ GUARD_OUTPUT = "hxs{}-lim.out"  # float counts, leg index 0..5
 #: (measured on limit3's algorithm: with 3 periods and the speed held to its latched value the stop never speeds
 #: up, never reverses by more than 0.05 um, and never decelerates harder than the limit, from 0.01 to 500 mm/s)
 STALL_MARGIN_PERIODS = 3.0
+#: the share of stall_deceleration the guard's limiter runs at: limit3 lands on its stop point with a ripple of a
+#: few per cent above its own limit (measured: 0.527 m/s^2 at 0.5), so that the stop stays within the cell's
+STALL_SHARE = 0.9
 #: the sampler's pins: six drive commands (mm), the six encoders after the drives ran (mm), and the index of
 #: the sample the streamer emitted in the same period (the commands of period k come from the sample emitted
 #: STREAM_DELAY_PERIODS before)
 SAMPLE_CFG = "ffffffffffffs"
-#: the observer's sampler (sampler.1): the six drive commands (mm) every period, for whoever reads it
-OBSERVER_CFG = "ffffff"
+#: the observer's sampler (sampler.1): the six drive commands (mm) every period and the period's number (a clock
+#: counting servo periods: rows a full FIFO dropped show as a gap), for whoever reads it
+OBSERVER_CFG = "fffffff"
 OBSERVER_DEPTH = 16384
 
 
@@ -124,7 +128,7 @@ def stream_guard_hal(stall_deceleration: float, servo_period: float = SERVO_PERI
 
     Per leg i: hxs<i>-pick chooses the limiter's input (the stream's sample, or the latched stop point), and
     hxs<i>-lim (limit3) follows it: loaded (out = in, exactly) while the latch is open, limited to
-    `stall_deceleration` (m/s^2) while it is set. hxs<i>-vel (ddt), -speed (abs), -speedp, -vv (mult2) and
+    STALL_SHARE x `stall_deceleration` (m/s^2) while it is set. hxs<i>-vel (ddt), -speed (abs), -speedp, -vv (mult2) and
     -stop-at (scale) compute, every period, where the leg would come to rest from its velocity v at that
     deceleration: out + v|v| / 2a + STALL_MARGIN_PERIODS T v; hxs<i>-latch holds that point from the moment the
     latch is set, and hxs<i>-vlatch the speed then (-vcap: |v| + 1 count/s), the limiter's speed limit: the stop
@@ -132,12 +136,12 @@ def stream_guard_hal(stall_deceleration: float, servo_period: float = SERVO_PERI
     The latch hxs-stall is set by an empty FIFO or by the driver (hxs-trip.in1), and only the driver clears it
     (hxs-stall.reset, with the stream flowing again at the legs' position). The realtime thread acts in the
     next period whatever the bridge does."""
-    a = stall_deceleration * 1e3 / EOFFSET_SCALE_MM  # counts/s^2
+    a = STALL_SHARE * stall_deceleration * 1e3 / EOFFSET_SCALE_MM  # counts/s^2
     legs = range(6)
     out = [
         "# the stream guard (core.controller.linuxcnc_driver_config.stream_guard_hal): each sample passes to the",
         "# offsets unchanged while the stream flows; a dry FIFO (the bridge stalled past its lead) or the driver",
-        f"# sets the latch hxs-stall, and every leg then stops from its velocity at {stall_deceleration:g} m/s^2 in this",
+        f"# sets the latch hxs-stall, and every leg then stops from its velocity within {stall_deceleration:g} m/s^2 in this",
         "# thread and holds until the driver re-arms the latch (an enable at rest). Counts: "
         f"{EOFFSET_SCALE_MM:g} mm. These modules",
         "# are loaded here with these names: a machine HAL that needs more instances adds names to these lines.",
@@ -274,11 +278,15 @@ def linuxcnc_driver_config(geometry: HexapodGeometry, limits: DriverLimits | Non
     stream += [f"net j{i}-motor-fb => sampler.0.pin.{i + 6}" for i in range(6)]
     stream += ["net stream-index streamer.0.pin.6 => sampler.0.pin.12"]
     stream += ["# sampler.1: the drive commands again, for an observer outside the driver (halsampler -c 1, tests, benchmarks:",
-               "# what the drives were told, period by period); full, it drops rows and counts them"]
+               "# what the drives were told, period by period), and the number of the servo period (hxs-clock counts",
+               "# them); full, it drops rows, which shows as a gap in that number"]
     stream += [f"net j{i}-motor-cmd => sampler.1.pin.{i}" for i in range(6)]
+    stream += ["loadrt integ names=hxs-clock", f"setp hxs-clock.in {1.0 / SERVO_PERIOD:g}",
+               "net servo-period-count hxs-clock.out => sampler.1.pin.6"]
     record = ["# hexapod_ros driver: the sampler runs last in the servo thread, after the drives: each row is one",
               "# period's commands, the encoders they gave, and the index of the sample the streamer emitted.",
               "addf sampler.0 servo-thread",
+              "addf hxs-clock servo-thread",
               "addf sampler.1 servo-thread",
               "# timedelta, first in the thread: LinuxCNC's own measure of its servo periods (min, max, jitter, ns)",
               "loadrt timedelta", "addf timedelta.0 servo-thread 1"]

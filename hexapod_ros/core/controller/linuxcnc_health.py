@@ -23,8 +23,10 @@ ROLES = {
     "io": "the I/O controller (the E-stop chain)",
     "server": "the NML server (LinuxCNC's command and status channels)",
 }
-#: process states (the third field of /proc/<pid>/stat) of a process that no longer runs
-GONE_STATES = {"Z": "has exited", "X": "has exited", "T": "is stopped (SIGSTOP)", "t": "is stopped (traced)"}
+#: process states (the third field of /proc/<pid>/stat) of a process that has ended. A stopped process (T) is not
+#: among them: a realtime thread descheduled for milliseconds is normal on a kernel without PREEMPT_RT; one that
+#: stays stopped is caught by ServoProgress (no sampler row for its timeout)
+GONE_STATES = {"Z": "has exited", "X": "has exited"}
 
 
 @dataclass(frozen=True)
