@@ -1,0 +1,188 @@
+"""How fast each of LinuxCNC's stops acts on moving legs (issue 36 §1.6). Prints one JSON object.
+
+LinuxCNC with the driver configuration (simulated drives), switched on and homed; the legs driven through the
+sample stream exactly as joint_driver_linuxcnc drives them, at 43 mm/s (the fastest leg; each its own share),
+then stopped, 10 times each way:
+  estop_nml:        linuxcnc.command().state(STATE_ESTOP), through NML and the task controller;
+  machine_off_nml:  linuxcnc.command().state(STATE_OFF), the same way;
+  following_error:  leg_6's encoder made to jump past FERROR (1 mm): motion trips in the servo thread;
+  guard_trip:       the stream guard tripped by the driver's HAL pin (STALL_TRIP_PIN): the driver's own realtime
+                    stop, no NML (a controlled stop at the guard's deceleration);
+  stream_dry:       the stream simply ends (a stalled bridge): the guard's stop after the FIFO runs dry.
+For each: the latency from the command to the first servo period the drive commands react (motor-pos-cmd stops
+changing, or for the guard leaves its cruise speed), its median and largest, and the travel of the fastest leg
+after the command (mm): to its first held period for the trips, to rest for the guard. The drive commands come
+from sampler.1 (every period, with the period's number); the command's period from the period clock read just
+before it was sent.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hexapod_ros.core.controller.linuxcnc_driver_config import (  # noqa: E402
+    OBSERVER_CFG,
+    STALL_REARM_PIN,
+    STALL_TRIP_PIN,
+    STREAM_CFG,
+    follower_lead,
+    linuxcnc_driver_config,
+)
+from hexapod_ros.core.model.geometry import load_geometry  # noqa: E402
+from hexapod_ros.linuxcnc.connection import counts_of  # noqa: E402
+from hexapod_ros.linuxcnc.process import LinuxCnc, available  # noqa: E402
+from hexapod_ros.resources import config_dir  # noqa: E402
+
+SPEED = 0.043  # m/s, the fastest leg (the issue's LINEAR move)
+SHARE = np.array([1.0, -1.0, 0.5, -0.5, 0.8, -0.2])
+REPEATS = 10
+DT = 1e-3
+
+
+def say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+class Rig:
+    """One LinuxCNC, its stream and its observer sampler, opened by this process."""
+
+    def __init__(self, lc: LinuxCnc) -> None:
+        import hal
+
+        self.lc, self.hal = lc, hal
+        comp = lc._hal_component
+        self.stream = hal.stream(comp, hal.streamer_base, STREAM_CFG)
+        self.obs = hal.stream(comp, hal.sampler_base + 1, OBSERVER_CFG)
+        self.index = 0
+        self.runs = 0
+
+    def drain(self) -> np.ndarray:
+        rows = []
+        while self.obs.readable:
+            rows.append(self.obs.read())
+        return np.array(rows, dtype=np.float64).reshape(-1, 7)
+
+    def on(self) -> tuple[np.ndarray, np.ndarray]:
+        lc = self.lc
+        lc.power_on_and_home()
+        lc.command.mode(lc.lcnc.MODE_MDI)
+        lc.command.wait_complete()
+        lc.stat.poll()
+        base = np.array([lc.stat.position[i] for i in (0, 1, 2, 6, 7, 8)]) * 1e-3
+        c0 = np.array([int(lc.pin(f"axis.{c}.eoffset-counts")) for c in "xyzuvw"], dtype=np.int64)
+        return base, c0
+
+    def write(self, counts: np.ndarray) -> None:
+        for row in counts:
+            while not self.stream.writable:
+                time.sleep(0.001)
+            self.index += 1
+            self.stream.write((*(float(c) for c in row), self.index))
+
+    def run(self, case: str) -> dict[str, float]:
+        """One stop of `case` from cruise; returns latency (s) and travel (m) of the fastest leg."""
+        lc, hal = self.lc, self.hal
+        base, c0 = self.on()
+        ramp = int(SPEED / 0.4 / DT)
+        vel = np.concatenate([np.zeros(30), np.linspace(0.0, SPEED, ramp), np.full(4000, SPEED)])
+        share = SHARE * (1.0 if self.runs % 2 == 0 else -1.0)  # back and forth: the legs stay within their stroke
+        self.runs += 1
+        x = (np.cumsum(vel) * DT)[:, None] * share[None, :]
+        v = vel[:, None] * share[None, :]
+        counts = counts_of(base + x + follower_lead(v), base, c0)
+        self.write(counts[:20])
+        hal.set_p(STALL_REARM_PIN, "1")
+        time.sleep(0.004)
+        hal.set_p(STALL_REARM_PIN, "0")
+        self.drain()
+        k = 20
+        end_cruise = 30 + ramp + 600  # 0.6 s of cruise, then the stop
+        t_cmd = 0.0
+        while True:  # the driver's way: the FIFO topped up to 100 samples ahead
+            depth = int(self.stream.depth)
+            n = max(0, min(100 - depth, counts.shape[0] - k))
+            if case == "stream_dry" and k >= end_cruise:
+                break  # the bridge stalls: nothing more is written
+            self.write(counts[k : k + n])
+            k += n
+            if case != "stream_dry" and k - depth >= end_cruise:  # the legs at cruise now: the stop
+                t_cmd = lc.pin("hxs-clock.out")
+                if case == "estop_nml":
+                    lc.command.state(lc.lcnc.STATE_ESTOP)
+                elif case == "machine_off_nml":
+                    lc.command.state(lc.lcnc.STATE_OFF)
+                elif case == "following_error":  # on leg_6 (the slowest): leg_1's command is measured
+                    hal.set_p("drv5-fb.in1", "2.0")
+                elif case == "guard_trip":
+                    hal.set_p(STALL_TRIP_PIN, "1")
+                break
+            time.sleep(0.002)
+        time.sleep(0.6)
+        rows = self.drain()
+        hal.set_p("drv5-fb.in1", "0.0")
+        hal.set_p(STALL_TRIP_PIN, "0")
+        lc.errors.poll()
+        if case == "stream_dry":  # from the last period at cruise speed (the FIFO ran dry after it)
+            sp = np.abs(np.diff(rows[:, 0])) * 1e-3 / DT
+            t_cmd = float(rows[1:, 6][np.flatnonzero(sp > 0.99 * SPEED)[-1]])
+        sel = rows[:, 6] >= t_cmd
+        r = rows[sel]
+        cmd = r[:, 0] * 1e-3  # leg_1: the fastest
+        step = np.abs(np.diff(cmd))
+        if case in ("guard_trip", "stream_dry"):
+            react = np.flatnonzero(step / DT < 0.99 * SPEED)
+            rest = np.flatnonzero(step < 1e-12)
+            first, stop = int(react[0]), int(rest[0]) if rest.size else len(step)
+        else:
+            held = np.flatnonzero(step < 1e-12)
+            first = stop = int(held[0]) if held.size else len(step)
+        out = {"latency_s": first * DT, "travel_m": float(abs(cmd[stop] - cmd[0]))}
+        if case in ("guard_trip", "stream_dry"):
+            acc = np.abs(np.diff(np.diff(cmd))) / DT**2
+            out["largest_acceleration_m_s2"] = float(acc.max())
+        lc.command.state(lc.lcnc.STATE_ESTOP)
+        lc.command.wait_complete()
+        time.sleep(0.2)
+        self.drain()
+        return out
+
+
+def main() -> int:
+    why = available()
+    if why:
+        print(json.dumps({"skipped": f"LinuxCNC: {why}"}))
+        return 0
+    out: dict[str, Any] = {"speed_mm_s": SPEED * 1e3, "repeats": REPEATS}
+    with tempfile.TemporaryDirectory() as tmp:
+        ini = linuxcnc_driver_config(load_geometry(config_dir() / "moog_5000e.yaml")).write(Path(tmp) / "driver")
+        with LinuxCnc(ini, Path(tmp) / "log") as lc:
+            rig = Rig(lc)
+            for case in ("estop_nml", "machine_off_nml", "following_error", "guard_trip", "stream_dry"):
+                runs = [rig.run(case) for _ in range(REPEATS)]
+                lat = np.array([r["latency_s"] for r in runs]) * 1e3
+                trav = np.array([r["travel_m"] for r in runs]) * 1e3
+                res = {"travel_mm_median": round(float(np.median(trav)), 3), "travel_mm_max": round(float(trav.max()), 3)}
+                if case != "stream_dry":  # a dry stream has no command to time: its stop is timed by the guard
+                    res = {"latency_ms_median": round(float(np.median(lat)), 1),
+                           "latency_ms_max": round(float(lat.max()), 1), **res}
+                if "largest_acceleration_m_s2" in runs[0]:
+                    res["largest_acceleration_m_s2"] = round(max(r["largest_acceleration_m_s2"] for r in runs), 3)
+                out[case] = res
+                say(f"{case}: {res}")
+            del rig
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
