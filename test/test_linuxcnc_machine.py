@@ -307,3 +307,37 @@ def test_a_stream_that_runs_dry_mid_motion_is_stopped_in_linuxcnc_within_the_leg
     assert np.all(travel >= shortest * 0.98) and np.all(travel <= longest), (travel, shortest, longest)
     print(f"{speed * 1e3:.0f} mm/s: largest drive acceleration {np.abs(acc).max():.3f} m/s^2, travel after the last "
           f"sample {travel.max() * 1e3:.3f} mm (v^2/2a {shortest.max() * 1e3:.3f} mm)")
+
+
+def test_a_second_linuxcnc_cell_is_refused_at_once_and_ctrl_c_ends_its_wait(tmp_path: Path) -> None:
+    """Issue 36 §1.5: with a LinuxCNC run on this machine, `hexapod cell --controller linuxcnc` refuses at once
+    (exit 2) naming the run that has it (pid, INI); with --wait-for-linuxcnc it waits, and Ctrl-C ends the wait
+    within a second (exit 130), no traceback."""
+    import os
+    import signal
+
+    from conftest import VENV_BIN
+
+    env = dict(os.environ, HEXAPOD_LOG_DIR=str(tmp_path / "cells"))
+    ini = _driver_linuxcnc(tmp_path)
+    with LinuxCnc(ini, tmp_path / "log"):
+        t0 = time.monotonic()
+        done = subprocess.run([str(VENV_BIN / "hexapod"), "cell", "--controller", "linuxcnc", "--duration", "5"],
+                              capture_output=True, text=True, timeout=60, env=env)
+        took = time.monotonic() - t0
+        assert done.returncode == 2, done.stdout + done.stderr
+        assert f"LinuxCNC is in use by pid {os.getpid()} ({ini.resolve()})" in done.stderr, done.stderr
+        assert "Traceback" not in done.stderr + done.stdout
+        assert took < 15.0, took  # at once: the command's own start-up, no wait (it waited 121.5 s)
+        proc = subprocess.Popen([str(VENV_BIN / "hexapod"), "cell", "--controller", "linuxcnc", "--duration", "5",
+                                 "--wait-for-linuxcnc", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, env=env, start_new_session=True)
+        time.sleep(6.0)  # well into its wait (the imports take a few seconds on a slow machine)
+        assert proc.poll() is None, proc.communicate()
+        t1 = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+        stopped_in = time.monotonic() - t1
+        assert proc.returncode == 130, out + err
+        assert stopped_in < 1.0, stopped_in
+        assert "interrupted while starting" in err and "Traceback" not in out + err, out + err
