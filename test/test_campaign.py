@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from conftest import CAMPAIGN_ARGS, CONFIG, VENV_BIN, BackgroundCampaign, wait_for
+from conftest import CAMPAIGN_ARGS, CONFIG, DESIGN_SEED, VENV_BIN, BackgroundCampaign, wait_for
 from hexapod_ros.bag.store import read_messages
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 
@@ -80,8 +80,12 @@ def test_a_designed_identification_measures_its_design_within_its_budget_and_cal
     assert designed["identification_time_s"] <= designed["tracker_time_s"] <= designed["identification_time_s"] + 30.0
     assert all(s["tracker_time_s"] > 0 for s in campaign["steps"] if s["step"] != "path_test")
     guard = Guard(Kinematics(load_geometry(default_geometry_file())))
-    planned = optimal_design(guard, 540.0, validation=3)  # the cell's guard has the default limits
+    planned = optimal_design(guard, 540.0, validation=3, seed=DESIGN_SEED)  # the cell's guard: the default limits
     assert designed["fingerprint"] == planned.fingerprint() == campaign["design"]["fingerprint"]
+    # issue 36 §2: the plan visits home, where the platform stands each time it comes back: a goal already
+    # reached is SUCCESSFUL at once, the step goes on
+    home = guard.kin.home_position
+    assert np.min(np.linalg.norm(planned.plan[0].poses.positions - home, axis=1)) < 1e-9
     assert not campaign.get("warnings") and campaign["design"]["design"] == "optimal"
     assert campaign["tracker_time_s"] == pytest.approx(sum(s.get("tracker_time_s", 0.0) for s in campaign["steps"]))
     data = read_campaign(campaign["bag"])

@@ -350,7 +350,6 @@ def test_unreachable_goal_is_refused_before_any_motion(client: Client, nominal_k
 @pytest.mark.parametrize(("fields", "code_name", "needle"), [
     ({"points": [[math.nan, 0.0, 1.17]]}, "INVALID_GOAL", "finite"),
     ({"points": []}, "INVALID_GOAL", "waypoints"),
-    ({"frame": "tool", "points": [[0.0, 0.0, 0.0]]}, "INVALID_GOAL", "zero-length"),  # no relative motion
     ({"max_linear_velocity": -1.0}, "INVALID_GOAL", "max_linear_velocity"),
     ({"frame": "flange"}, "INVALID_FRAME", "flange"),
     ({"tt_angles": [0.0, 0.1]}, "INVALID_GOAL", "tt_angles"),
@@ -373,6 +372,33 @@ def test_bad_goals_get_clear_results(client: Client, nominal_kin: Kinematics, fi
     assert res.error_code == getattr(ExecutePath.Result, code_name), res.error_string
     assert needle in res.error_string, res.error_string
     assert client.latest["driver"].state_name == "ENABLED"  # the planner keeps serving
+
+
+def test_a_goal_already_reached_succeeds_at_once_with_no_motion(client: Client, nominal_kin: Kinematics) -> None:
+    """Issue 36 §2: a goal where the platform stands (the tool frame's origin: no relative motion; the base-frame pose
+    the platform is at) is SUCCESSFUL at once after the goal-tolerance check, with zero duration and nothing sent
+    to the guard or the driver, as ros2_control's trajectory controller answers a goal already reached; a goal a
+    hair away (1 um) is a real move, executed."""
+    _planner_side_only(client)
+    from hexapod_interfaces.action import ExecutePath
+
+    _ready(client)
+    with client.lock:
+        client.segments.clear()
+    accepted = client.latest["driver"].segments_accepted
+    t0 = time.monotonic()
+    res = _result(client, client.send(_goal([np.zeros(3)], frame="tool"))).result
+    took = time.monotonic() - t0
+    assert res.error_code == ExecutePath.Result.SUCCESSFUL, res.error_string
+    assert "already at the goal" in res.error_string and res.planned_duration == 0.0 and res.executed_duration == 0.0
+    assert res.final_leg_error <= float(_PLANNER["goal_tolerance"])
+    assert took < 2.0, took
+    time.sleep(0.3)
+    assert not client.segments and client.latest["driver"].segments_accepted == accepted  # nothing was sent
+    p0, _ = _current_pose(client, nominal_kin)
+    res = _result(client, client.send(_goal([p0 + np.array([1e-6, 0.0, 0.0])]))).result
+    assert res.error_code == ExecutePath.Result.SUCCESSFUL and res.planned_duration > 0.0, res.error_string
+    assert client.latest["driver"].segments_accepted > accepted
 
 
 def test_cancel_decelerates_one_goal_at_a_time_frames_locked(client: Client, nominal_kin: Kinematics) -> None:

@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -163,3 +164,26 @@ def test_the_outcomes_are_the_actions_result_codes() -> None:
     text = (Path(__file__).resolve().parent.parent / "msg_defs" / "action" / "ExecutePath.action").read_text()
     codes = set(re.findall(r"^int32 ([A-Z_]+) = -?\d+", text, re.M))
     assert {o.name for o in Outcome} <= codes, {o.name for o in Outcome} - codes
+
+
+def test_a_goal_already_reached_is_judged_against_the_goal_tolerance_at_its_boundary() -> None:
+    """Issue 36 §2: the verdict on a goal where the platform stands. The oracle is the tolerance itself: a leg error
+    at it succeeds, a hair above fails; not-finite legs never succeed."""
+    from hexapod_ros.core.motion.supervision import judge_reached
+
+    measured = np.full(6, 1.397)
+    tol = 1e-4
+    for leg in range(6):
+        at = measured.copy()
+        at[leg] += tol
+        v = judge_reached(measured, at, tol)
+        assert v.outcome == Outcome.SUCCESSFUL and v.error == pytest.approx(tol) and "already at the goal" in v.text
+        over = measured.copy()
+        over[leg] -= tol * (1 + 1e-9) + 1e-15
+        v = judge_reached(measured, over, tol)
+        assert v.outcome == Outcome.GOAL_TOLERANCE_VIOLATED and v.error > tol and "mm" in v.text
+    assert judge_reached(measured, measured, 0.0).outcome == Outcome.SUCCESSFUL
+    bad = measured.copy()
+    bad[2] = math.nan
+    assert judge_reached(measured, bad, tol).outcome == Outcome.GOAL_TOLERANCE_VIOLATED
+    assert judge_reached(np.full(6, math.nan), measured, 1.0).outcome == Outcome.GOAL_TOLERANCE_VIOLATED

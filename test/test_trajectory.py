@@ -257,3 +257,26 @@ def test_a_duration_on_the_grid_gives_no_duplicate_end() -> None:
         for k in range(1, 3000):
             t = sample_times(k * dt, dt)
             assert t.size == k + 1 and np.all(np.diff(t) > 0), (dt, k, t[-3:])
+
+
+def test_a_path_has_no_length_only_when_every_waypoint_is_the_start(kin: Kinematics) -> None:
+    """Issue 36 §2: the zero-length test the planner node answers at once (a goal already reached), both sides of
+    its threshold, in position and in orientation; the planner itself refuses such a path with the reason."""
+    from hexapod_ros.core.motion.trajectory import ZERO_LENGTH, is_zero_length, path_points
+
+    p0, r0 = kin.home_position, kin.home_rotation
+    same = path_points(p0, r0, np.stack([p0, p0]), np.stack([r0, r0]))
+    assert same.shape == (3, 6) and np.abs(same[1:] - same[0]).max() == 0.0 and is_zero_length(same)
+    for axis in range(3):
+        d = np.zeros(3)
+        d[axis] = 0.5 * ZERO_LENGTH
+        assert is_zero_length(path_points(p0, r0, (p0 + d)[None], r0[None]))
+        d[axis] = 2.0 * ZERO_LENGTH
+        assert not is_zero_length(path_points(p0, r0, (p0 + d)[None], r0[None]))
+        turn = tt_to_matrix(np.array([0.0]), np.array([2.0 * ZERO_LENGTH]), np.array([0.0]))[0] @ r0
+        assert not is_zero_length(path_points(p0, r0, p0[None], turn[None]))  # a rotation alone is a path
+    # a path that comes back to the start is no zero-length path: it moves in between
+    away = p0 + np.array([0.01, 0.0, 0.0])
+    assert not is_zero_length(path_points(p0, r0, np.stack([away, p0]), np.stack([r0, r0])))
+    with pytest.raises(PlanningError, match="zero-length"):
+        PathPlanner(kin, DT).plan(PathType.LINEAR, p0, r0, p0[None], r0[None], LIM)

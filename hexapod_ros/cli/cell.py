@@ -265,10 +265,10 @@ def planner_leg_acceleration(config: Path) -> float:
 def legs_at_rest(lc: Any, stop: threading.Event, timeout: float = 5.0) -> list[float]:
     """The drives' positions once they no longer change (a stop LinuxCNC's stream guard is making has ended, or
     the servo thread is gone), m; [] when HAL does not answer. Waits at most `timeout` s."""
-    last = lc.drive_positions()
+    last: list[float] = lc.drive_positions()
     end = time.monotonic() + timeout
     while last and time.monotonic() < end and not stop.wait(0.05):
-        now = lc.drive_positions()
+        now: list[float] = lc.drive_positions()
         if not now or max(abs(a - b) for a, b in zip(now, last, strict=True)) < 1e-9:
             return now or last
         last = now

@@ -44,9 +44,17 @@ from hexapod_ros import names
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, PlanningError, RequestError
 from hexapod_ros.core.model.cell_model import CellModel
 from hexapod_ros.core.model.orientation import matrix_to_quaternion, tt_to_matrix
-from hexapod_ros.core.model.rigid import Rigid, platform_to_tcp
-from hexapod_ros.core.motion.supervision import ExecutionSupervisor, Tolerances
-from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType, TimedPath, path_twists
+from hexapod_ros.core.model.rigid import Rigid, platform_to_tcp, tcp_to_platform
+from hexapod_ros.core.motion.supervision import ExecutionSupervisor, Outcome, Tolerances, judge_reached
+from hexapod_ros.core.motion.trajectory import (
+    MotionLimits,
+    PathPlanner,
+    PathType,
+    TimedPath,
+    is_zero_length,
+    path_points,
+    path_twists,
+)
 from hexapod_ros.nodes.common import (
     Lane,
     await_future,
@@ -375,6 +383,8 @@ class TrajectoryPlanner(Node):
                 way_p, way_r = self._waypoints(goal, tcp_p[0], tcp_r[0])
             except RequestError as exc:
                 return self._finish(handle, R.INVALID_FRAME, str(exc))
+            if is_zero_length(path_points(tcp_p[0], tcp_r[0], way_p, way_r)):
+                return self._reached(handle, goal, way_p[-1], way_r[-1])
             blend = float(goal.blend_radius) if goal.blend_radius != 0 else float(g("blend_radius").value)
             t_plan = time.perf_counter()
             path = self._planner.plan(PathType(goal.path_type), tcp_p[0], tcp_r[0], way_p, way_r, limits, blend)
@@ -402,6 +412,19 @@ class TrajectoryPlanner(Node):
                                     planned_duration=path.duration)
             time.sleep(0.01)
         return self._stream(handle, goal, path)
+
+    def _reached(self, handle: ServerGoalHandle, goal: ExecutePath.Goal, tcp_p: np.ndarray,
+                 tcp_r: np.ndarray) -> ExecutePath.Result:
+        """A goal where the platform already stands: judged at once against the goal tolerance, nothing sent."""
+        asked = float(goal.goal_tolerance)
+        tolerance = asked if asked > 0 else float(self.get_parameter("goal_tolerance").value)
+        legs = self._measured_legs()
+        plat_p, plat_r = tcp_to_platform(tcp_p[None], tcp_r[None], self._tool)
+        goal_legs = self._model.kin.leg_lengths(plat_p, plat_r)[0]
+        verdict = judge_reached(np.full(6, np.nan) if legs is None else legs, goal_legs, tolerance)
+        code = R.SUCCESSFUL if verdict.outcome == Outcome.SUCCESSFUL else R.GOAL_TOLERANCE_VIOLATED
+        return self._finish(handle, code, verdict.text, planned_duration=0.0, executed_duration=0.0,
+                            fraction_executable=1.0, final_leg_error=verdict.error if math.isfinite(verdict.error) else 0.0)
 
     def _guard_check(self, path: TimedPath) -> tuple[int, str, float, int] | None:
         if not wait_until_matched(self, self._guard_client, float(self.get_parameter("guard_timeout").value)):

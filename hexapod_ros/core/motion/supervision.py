@@ -185,3 +185,26 @@ class ExecutionSupervisor:
             return (Outcome.GOAL_TOLERANCE_VIOLATED, f"largest leg error {final_err * 1e3:.4f} mm after "
                     f"{tol.goal_time:.2f} s beyond the planned end (tolerance {tol.goal * 1e3:.3f} mm)")
         return None
+
+
+@dataclass(frozen=True)
+class ReachedVerdict:
+    """A goal whose path has no length (every waypoint is where the platform stands): judged at once, as
+    ros2_control's trajectory controller does an already-reached goal: SUCCESSFUL with zero duration when the
+    measured legs are within the goal tolerance of the goal's legs, else GOAL_TOLERANCE_VIOLATED."""
+
+    outcome: Outcome
+    error: float  # m, the largest leg error
+    text: str
+
+
+def judge_reached(measured: FloatArray, goal: FloatArray, goal_tolerance: float) -> ReachedVerdict:
+    """The verdict on a goal already reached: measured and goal leg lengths (6,), m."""
+    err = float(np.max(np.abs(np.asarray(goal, dtype=np.float64) - np.asarray(measured, dtype=np.float64))))
+    if not math.isfinite(err):
+        return ReachedVerdict(Outcome.GOAL_TOLERANCE_VIOLATED, err, "the goal's or the measured legs are not finite")
+    if err <= goal_tolerance:
+        return ReachedVerdict(Outcome.SUCCESSFUL, err, f"already at the goal: no motion (largest leg error "
+                              f"{err * 1e3:.4f} mm, goal tolerance {goal_tolerance * 1e3:.4f} mm)")
+    return ReachedVerdict(Outcome.GOAL_TOLERANCE_VIOLATED, err, f"the goal is where the platform stands, but its legs "
+                          f"are {err * 1e3:.4f} mm from the measured ones (goal tolerance {goal_tolerance * 1e3:.4f} mm)")

@@ -317,6 +317,28 @@ def _chart(q: FloatArray, r0: FloatArray) -> tuple[FloatArray, FloatArray]:
     return q[:, :3], r0 @ rotation_vector_to_matrix(q[:, 3:])
 
 
+#: a path whose every step (position m, rotation vector rad, from the start orientation) is below this has no
+#: length: its goal is where the platform stands
+ZERO_LENGTH = 1e-7
+
+
+def path_points(start_p: FloatArray, start_r: FloatArray, way_p: FloatArray, way_r: FloatArray) -> FloatArray:
+    """The path's points (K+1, 6): the start and each waypoint as position (m) and rotation vector (rad) of its
+    orientation relative to the start's, from the start pose (3,), (3, 3) and waypoints (K, 3), (K, 3, 3)."""
+    r0 = np.asarray(start_r, dtype=np.float64)
+    way_p = np.asarray(way_p, dtype=np.float64).reshape(-1, 3)
+    way_r = np.asarray(way_r, dtype=np.float64).reshape(-1, 3, 3)
+    q_start = np.concatenate([np.asarray(start_p, dtype=np.float64), np.zeros(3)])
+    q_way = np.concatenate([way_p, matrix_to_rotation_vector(np.swapaxes(r0, -1, -2)[None] @ way_r)], axis=1)
+    out: FloatArray = np.vstack([q_start, q_way])
+    return out
+
+
+def is_zero_length(points: FloatArray) -> bool:
+    """Every waypoint of `points` (K+1, 6) (path_points) equals the start: a goal already reached."""
+    return bool(np.linalg.norm(np.diff(points, axis=0), axis=1).max() < ZERO_LENGTH)
+
+
 class PathPlanner:
     """Plans timed TCP paths on one kinematic model. `dt` = servo period of the stream (s)."""
 
@@ -342,16 +364,14 @@ class PathPlanner:
         if not (math.isfinite(blend_radius) and blend_radius >= 0):
             raise PlanningError(f"blend_radius must be finite and >= 0 (m), got {blend_radius!r}")
         r0 = np.asarray(start_r, dtype=np.float64)
-        q_start = np.concatenate([start_p, np.zeros(3)])
-        q_way = np.concatenate([way_p, matrix_to_rotation_vector(np.swapaxes(r0, -1, -2)[None] @ way_r)], axis=1)
-        angles = np.linalg.norm(q_way[:, 3:], axis=1)
+        pts = path_points(start_p, r0, way_p, way_r)
+        angles = np.linalg.norm(pts[1:, 3:], axis=1)
         if np.any(angles > np.radians(170.0)):
             raise PlanningError(f"waypoints: orientation {np.degrees(angles.max()):.1f} deg from the start; "
                                 "a path turns by at most 170 deg")
-        pts = np.vstack([q_start, q_way])
-        steps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        if steps.max() < 1e-7:
-            raise PlanningError("waypoints: zero-length path (every waypoint equals the start pose)")
+        if is_zero_length(pts):
+            raise PlanningError("waypoints: zero-length path (every waypoint equals the start pose): a goal "
+                                "already reached is no path (the planner node answers it at once)")
         sections = self._sections(path_type, pts, blend_radius, r0)
         k = 1.0
         for _ in range(max_slowdowns + 1):
