@@ -47,6 +47,7 @@
     servo_rate: 1000.0                # Hz (>= 500)
     batch_period: 0.02                # s: the simulation thread steps the servo periods due every 20 ms (simulated time at servo_rate;
                                       # joint states go out in pairs: each wake-up of a thread costs more CPU than its work)
+    idle_batch_period: 0.04           # s: the same at rest (nothing moving, queued or streamed): the idle cell's largest cost
     realtime_priority: 0              # SCHED_FIFO priority of the simulation thread (0 = normal; see README)
     joint_state_rate: 100.0           # Hz (every subscriber pays per message in Python; the servo runs at 1 kHz regardless)
     ground_truth_rate: 20.0           # Hz (for simulated instruments: the tracker measures at rest)

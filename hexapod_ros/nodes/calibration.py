@@ -56,6 +56,7 @@ from hexapod_ros.core.calibration.data import ALL_STEPS
 from hexapod_ros.core.errors import HexapodError, StepFailed
 from hexapod_ros.core.motion.guard import GUARD_LIMIT_PARAMETERS, Guard, guard_limits_from
 from hexapod_ros.nodes.common import (
+    Lane,
     declare_base_frame_id,
     follow_cell_temperature,
     load_model,
@@ -128,7 +129,10 @@ class Calibration(Node):
         self.declare_parameter("max_angular_velocity", 0.3, desc(description="rad/s of the campaign moves"))
         self.declare_parameter("move_path_tolerance", 0.002, desc(
             description="m, leg tracking error that aborts a campaign move (measurements are taken at rest)"))
-        self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
+        # the latched inputs on a lane of their own (an events executor): on the multi-threaded executor the step
+        # services need, a latched 1 Hz topic alone cost 5 % of a core at rest (issue 36 §4)
+        self._monitor = Lane("calibration_monitor")
+        self._cell_temperature = follow_cell_temperature(self._monitor.node)  # a compensated model scales by it
         self._model = load_model(str(self.get_parameter("geometry_file").value), self._cell_temperature)
         self.declare_parameter("guard_node", "workspace_guard", desc(
             description="the workspace_guard whose limits the steps plan their poses with (its parameters are read at "
@@ -153,12 +157,16 @@ class Calibration(Node):
         self._last_step_time: tuple[dict[str, Any], Any] | None = None
         self._step_stops = 0
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard_state, latched,
-                                 callback_group=cb)
+        self._monitor.node.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard_state, latched)
+        self._monitor.start()
         for name in ALL_STEPS:
             self.create_service(Trigger, names.calibration_service(name), self._handler(name), callback_group=cb,
                                 qos_profile=service_qos())
         self.get_logger().info(f"calibration ready (run {self._run_id})")
+
+    def destroy_node(self) -> None:
+        self._monitor.close()
+        super().destroy_node()
 
     # ---------------------------------------------------------------- plumbing
     def _event(self, step: str, event: str, index: int = 0, total: int = 0, pose: tuple[Any, Any] | None = None,

@@ -89,7 +89,8 @@ LIVE_ACTUATOR_PARAMS = {
 }
 #: read when the driver is configured; a change while it is configured is refused (clean up first)
 CONFIGURE_PARAMS = ("as_built_file", "servo_rate", "joint_state_rate", "ground_truth_rate", "initial_lengths", "seed",
-                    "actuator.moving_mass", "actuator.encoder_resolution", "actuator.encoder_noise", "batch_period")
+                    "actuator.moving_mass", "actuator.encoder_resolution", "actuator.encoder_noise", "batch_period",
+                    "idle_batch_period")
 
 
 def _ranged(name: str, spec: tuple[str, float, float]) -> ParameterDescriptor:
@@ -101,6 +102,10 @@ def _ranged(name: str, spec: tuple[str, float, float]) -> ParameterDescriptor:
 # loaded 2-core machine, cut to 100 periods, made the plant jump and the planner abort at 8.6 mm.
 # Only a longer stall makes time jump.
 MAX_CATCH_UP = 1000
+#: m: the ground truth is solved again when a real leg length has changed by this much since (at rest the rods
+#: creep by thermal growth and settling, far below any instrument: an FK at every truth cost most of the idle
+#: driver's work)
+TRUTH_RESOLUTION = 1e-9
 
 
 class JointDriverSim(LifecycleNode):
@@ -130,6 +135,11 @@ class JointDriverSim(LifecycleNode):
         self.declare_parameter("batch_period", 0.01, desc(
             description="s of simulated servo periods stepped at once by the simulation thread (the servo and "
                         "plant still run at servo_rate in simulated time)"))
+        self.declare_parameter("idle_batch_period", 0.04, desc(
+            description="s between the simulation thread's wake-ups while nothing moves, no motion is queued and no jog "
+                        "stream runs (>= batch_period, <= 0.05; the servo and plant still run at servo_rate in "
+                        "simulated time): each wake-up of the thread costs more CPU than its work, at rest most of "
+                        "the idle cell's"))
         self.declare_parameter("state_rate", 20.0, desc(description="Hz of /hexapod/driver/state while moving"))
         self.declare_parameter("idle_state_rate", 5.0, desc(description="Hz of /hexapod/driver/state at rest"))
         self.declare_parameter("seal_key_file", "", desc(
@@ -143,7 +153,8 @@ class JointDriverSim(LifecycleNode):
         self._driver: SimulatedDriver | None = None
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
-        self._periods: deque[tuple[float, int]] = deque(maxlen=500)  # (wake-up interval s, periods stepped)
+        #: (wake-up interval s, periods stepped[, the interval planned s]) of the last wake-ups
+        self._periods: deque[tuple[float, ...]] = deque(maxlen=500)
         self._sim_periods = 0
         self._last_published: tuple[Any, ...] = ()
         self._lead_min = np.inf
@@ -347,20 +358,23 @@ class JointDriverSim(LifecycleNode):
         self._set_realtime_priority()
         dt = self._driver.dt
         batch = min(max(float(self.get_parameter("batch_period").value), dt), 0.05)
+        idle_batch = min(max(float(self.get_parameter("idle_batch_period").value), batch), 0.05)
         now_s = self._wall_clock()
         state_period = 1.0 / max(float(self.get_parameter("state_rate").value), 1.0)
-        k = 0
         start = time.perf_counter()
+        deadline = start
         last = start
         t_sim = now_s()  # time of the last simulated period
         next_state = next_truth = t_sim
+        resting = False
         while self._running.is_set():
-            k += 1
-            delay = start + k * batch - time.perf_counter()
+            planned = idle_batch if resting else batch
+            deadline += planned
+            delay = deadline - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
             elif delay < -0.5:  # fell far behind: resynchronise the deadlines instead of bursting
-                start, k = time.perf_counter(), 0
+                deadline = time.perf_counter()
             tick = time.perf_counter()
             t_now = now_s()
             steps = int((t_now - t_sim) / dt)  # whole periods of simulated time due (batch / dt, usually 10)
@@ -380,7 +394,8 @@ class JointDriverSim(LifecycleNode):
                         samples.append((float(times[j]), meas[j], vel[j], force[j]))
                     t_sim = float(times[-1])
                     self._sim_periods += steps
-            self._periods.append((tick - last, steps))
+                resting = self._resting(drv)
+            self._periods.append((tick - last, steps, planned))
             last = tick
             for t_s, pos, vel, force in samples:
                 sec = int(t_s)  # stamped with the encoder sample's (simulated) time
@@ -401,6 +416,12 @@ class JointDriverSim(LifecycleNode):
                 if not rclpy.utilities.ok():
                     return
                 raise
+
+    @staticmethod
+    def _resting(drv: SimulatedDriver) -> bool:
+        """Nothing moves or is about to: no leg moving, no trajectory queued, no homing or stop, no jog stream."""
+        return not (drv.moving or drv.queue.active or drv.streaming or drv.state in (DriveState.HOMING,
+                                                                                   DriveState.STOPPING))
 
     def _wall_clock(self) -> Any:
         """Seconds now on the node's clock, as a function: the system clock read directly when the node
@@ -442,8 +463,7 @@ class JointDriverSim(LifecycleNode):
         per = np.array(self._periods)
         if per.shape[0] < 10 or self._driver is None:
             return 0.0, 0.0, 0.0
-        batch = min(max(float(self.get_parameter("batch_period").value), self._driver.dt), 0.05)
-        dev = np.abs(per[:, 0] - batch)
+        dev = np.abs(per[:, 0] - per[:, 2])  # each wake-up against its own planned interval (batch or idle batch)
         return float(per[:, 1].sum() / per[:, 0].sum()), float(np.percentile(dev, 99)), float(dev.max())
 
     # ---------------------------------------------------------------- topics
@@ -597,8 +617,9 @@ class JointDriverSim(LifecycleNode):
             cell = drv.cell
         kin = cell.true_kin
         seed = self._truth_seed or (kin.home_position, kin.home_rotation)
-        if self._truth_legs is not None and np.max(np.abs(real - self._truth_legs)) == 0.0 and self._truth_msg is not None:
-            msg = self._truth_msg  # the machine has not moved since: the same truth, newly stamped
+        if (self._truth_legs is not None and np.max(np.abs(real - self._truth_legs)) < TRUTH_RESOLUTION
+                and self._truth_msg is not None):
+            msg = self._truth_msg  # the machine has not moved since (by a nanometre): the same truth, newly stamped
         else:
             fk = kin.forward(real, seed[0], seed[1], check_stroke=False)
             msg = GroundTruth()

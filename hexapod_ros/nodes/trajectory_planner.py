@@ -134,7 +134,11 @@ class TrajectoryPlanner(Node):
         self.declare_parameter("driver_state_timeout", 1.0, desc(description="s: an older /hexapod/driver/state = no driver"))
 
         g = self.get_parameter
-        self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
+        # The inputs go to a second node on an events executor of its own: rclpy's multi-threaded executor (which
+        # the blocking action callback needs) costs milliseconds of CPU per message; the latched 1 Hz cell
+        # temperature on it alone cost 5 % of a core at rest (issue 36 §4: 0.5 % with it on the lane)
+        self.monitor = Lane("trajectory_planner_monitor")
+        self._cell_temperature = follow_cell_temperature(self.monitor.node)  # a compensated model scales by it
         self._model: CellModel = load_model(str(g("geometry_file").value), self._cell_temperature)
         self._work = frame_from_param(list(g("work_frame").value), "work_frame")
         self._tool = frame_from_param(list(g("tool_frame").value), "tool_frame")
@@ -162,9 +166,6 @@ class TrajectoryPlanner(Node):
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._pub = self.create_publisher(PoseTrajectorySegment, names.POSE_TRAJECTORY,
                                           QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-        # The inputs go to a second node on an events executor of its own: rclpy's multi-threaded
-        # executor (which the blocking action callback needs) costs milliseconds of CPU per message.
-        self.monitor = Lane("trajectory_planner_monitor")
         self.monitor.node.create_subscription(DriverState, names.DRIVER_STATE, self._on_driver_state, latched)
         self.monitor.node.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard_state, latched)
         self.monitor.start()

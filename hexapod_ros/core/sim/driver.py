@@ -242,6 +242,11 @@ class SimulatedDriver:
         return ""
 
     @property
+    def streaming(self) -> bool:
+        """Jog setpoints are held (a stream runs, or has just ended and is extrapolated to its limit)."""
+        return bool(self._stamps) or self._stream_interrupted
+
+    @property
     def moving(self) -> bool:
         lim = self.params.moving_velocity
         return bool(np.max(np.abs(self.v_d)) > lim or np.max(np.abs(self.bank.v)) > 10 * lim)
