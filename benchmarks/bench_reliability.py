@@ -63,7 +63,11 @@ def _publisher(node: Any, stop: threading.Event, stamps: list[float]) -> None:
         time.sleep(max(0.0, t0 + k * 0.01 - time.monotonic()))
 
 
-def bench_recorder(kills: int = 6) -> dict[str, Any]:
+#: where a bag that could not be recovered is kept (the benchmark's own directory is removed)
+KEEP_DIR = Path(os.environ.get("HEXAPOD_BENCH_KEEP", Path(tempfile.gettempdir()) / "hexapod_bench_failed_bags"))
+
+
+def bench_recorder(kills: int = int(os.environ.get("HEXAPOD_BENCH_KILLS", "6"))) -> dict[str, Any]:
     import rclpy
 
     from hexapod_ros.bag.store import read_messages
@@ -95,8 +99,10 @@ def bench_recorder(kills: int = 6) -> dict[str, Any]:
             out = json.loads(res.stdout) if res.stdout.strip() else {}
             if "recovered_bag" not in out:  # kept, and said: what the bag and the tool looked like
                 files = sorted((p.name, p.stat().st_size) for p in (work / run).glob("*"))
+                kept = KEEP_DIR / f"{run}-{time.strftime('%Y%m%d-%H%M%S')}"
+                shutil.copytree(work / run, kept)  # the failing bag outlives the benchmark's directory
                 failures.append({"kill": k, "exit": res.returncode, "answer": out or res.stderr[-500:],
-                                 "files": files, "seconds_recorded": round(t_kill - t_start, 2)})
+                                 "files": files, "seconds_recorded": round(t_kill - t_start, 2), "kept": str(kept)})
                 say(f"bench_reliability: kill {k}: bag-recover exit {res.returncode}: {failures[-1]}")
                 continue
             times = [t for _topic, t, _m in read_messages(Path(out["recovered_bag"]))]

@@ -28,7 +28,9 @@ from hexapod_ros.core.calibration.design import (
     d_criterion,
     exchange,
     i_criterion,
+    i_swap_values,
     identification_rows,
+    plan_time,
     optimal_design,
     paper_design,
     prediction_weights,
@@ -126,6 +128,80 @@ def test_the_i_exchange_never_does_worse_than_the_d_optimal_set_it_starts_from(g
         for i in range(6):
             total += float(kmat[:, i] @ kmat[:, i]) * float(rows_u[i] @ np.linalg.solve(m[i], rows_u[i]))
     assert math.isclose(i_criterion(rows[i_set], var[i_set], w), total / len(use.labels), rel_tol=1e-8)
+
+
+def test_each_sherman_morrison_swap_value_is_the_i_criterion_of_the_swapped_set(guard: Guard,
+                                                                                candidates: CampaignPoses) -> None:
+    """Issue 36 §3: the I-exchange's swap values (a mutation flipping the Sherman-Morrison update's sign passed every
+    test). For chosen sets and positions, every candidate's value is i_criterion of the set with that candidate in
+    that position, computed afresh (the inverse of the information matrix, no update): the oracle."""
+    mm = MeasurementModel()
+    model = ClosureModel.nominal(guard.kin)
+    rng = np.random.default_rng(36)
+    few = rng.choice(len(candidates.labels), 40, replace=False)
+    rows = identification_rows(model, candidates.positions[few], candidates.rotations[few])
+    var = residual_variances(model, candidates.positions[few], candidates.rotations[few], mm)
+    use = validation_poses(guard, 20, seed=5)
+    w = prediction_weights(model, use.positions, use.rotations)
+    g = rows / np.sqrt(var)[..., None]
+    checked = 0
+    for trial in range(3):
+        chosen = [int(k) for k in rng.choice(40, 12, replace=False)]
+        for pos in (0, 5, 11):
+            values = i_swap_values(g, chosen, pos, w)
+            assert values is not None
+            now, after = values
+            assert math.isclose(now, i_criterion(rows[chosen], var[chosen], w), rel_tol=1e-9)
+            for c in range(40):
+                if c in chosen:
+                    assert after[c] == math.inf
+                    continue
+                swapped = list(chosen)
+                swapped[pos] = c
+                assert math.isclose(after[c], i_criterion(rows[swapped], var[swapped], w), rel_tol=1e-7), \
+                    (trial, pos, c, after[c])
+                checked += 1
+    assert checked == 3 * 3 * 28
+
+
+@pytest.mark.parametrize("seed", [2, 4, 5])
+def test_the_i_exchange_reaches_the_brute_force_i_optimum(guard: Guard, candidates: CampaignPoses, seed: int) -> None:
+    """Issue 36 §3: the I-optimum of 12 candidates choose 9 by brute force (220 sets, the criterion of each computed
+    afresh); the exchange from the D-optimal set reaches it, and the D-optimal set is not it (an exchange that did
+    nothing passed every test)."""
+    mm = MeasurementModel()
+    model = ClosureModel.nominal(guard.kin)
+    few = np.random.default_rng(seed).choice(len(candidates.labels), 12, replace=False)
+    rows = identification_rows(model, candidates.positions[few], candidates.rotations[few])
+    var = residual_variances(model, candidates.positions[few], candidates.rotations[few], mm)
+    use = validation_poses(guard, 40, seed=3)
+    w = prediction_weights(model, use.positions, use.rotations)
+    values = {c: i_criterion(rows[list(c)], var[list(c)], w) for c in itertools.combinations(range(12), 9)}
+    best = min(values, key=lambda c: values[c])
+    d_set = tuple(exchange(rows, var, 9, seed=1))
+    i_set = tuple(exchange(rows, var, 9, seed=1, weights=w))
+    assert values[i_set] <= values[best] * (1 + 1e-9), (i_set, best, values[i_set] / values[best])
+    assert values[d_set] > values[best] * 1.01 and d_set != i_set  # the I step did something
+
+
+def test_the_time_model_counts_the_technician_at_every_pose_and_at_the_registration(guard: Guard) -> None:
+    """Issue 36 §3: the time model's figures by hand (a mutation leaving the technician's time out of pose_s and of the
+    registration passed every test): a pose costs settle + targets x repeats x shot + technician; the registration
+    its nests' shots + technician; a step of n poses, n technicians; 10 s more of technician per pose cost a paper
+    campaign 10 s x (poses + 1)."""
+    tm = TimeModel(technician_s_per_pose=45.0, shot_s=1.0, settle_s=0.3, repeats=3, registration_targets=3)
+    assert tm.pose_s(3) == pytest.approx(0.3 + 3 * 3 * 1.0 + 45.0)
+    assert tm.pose_s(2, repeats=5) == pytest.approx(0.3 + 2 * 5 * 1.0 + 45.0)
+    d = paper_design(guard, tm)
+    reg = d.time["steps"]["register_station"]["tracker_time_s"]
+    assert reg == pytest.approx(3 * 3 * 1.0 + 45.0)
+    poses = sum(st["poses"] for st in d.time["steps"].values())
+    for step in d.time["steps"].values():
+        if step["poses"]:
+            assert step["technician_s"] == pytest.approx(step["poses"] * 45.0)
+    slower = plan_time(d.plan, TimeModel(technician_s_per_pose=55.0, shot_s=1.0, settle_s=0.3, repeats=3),
+                       guard.kin)
+    assert slower["tracker_time_s"] - d.time["tracker_time_s"] == pytest.approx(10.0 * (poses + 1))
 
 
 @settings(max_examples=4, deadline=None)

@@ -165,6 +165,27 @@ def test_seal_round_trip_and_its_oracle(tmp_path: Path) -> None:
     assert "stale" in Verifier(key).check(CHANNEL_SEGMENT, old, stale, content)
 
 
+def test_a_forged_seal_is_refused_whichever_byte_is_wrong_and_whatever_its_length(tmp_path: Path) -> None:
+    """Issue 36 §3: every byte of the tag counts (a mutation comparing its first 4 bytes passed every test): a tag
+    with one bit flipped in any of its 32 bytes, the first and the last among them, is refused; so are a tag cut
+    short by one byte or by half, and the true tag with a byte added. The true tag, fresh, passes after all."""
+    key = _key(tmp_path)
+    s, v = Sealer(key), Verifier(key)
+    content = setpoint_content(12, 34, [1.4] * 6)
+    counter, mac = s.seal(CHANNEL_SETPOINT, content)
+    assert len(mac) == 32
+    for i in range(32):
+        for bit in (0x01, 0x80):
+            forged = bytearray(mac)
+            forged[i] ^= bit
+            why = v.check(CHANNEL_SETPOINT, counter, bytes(forged), content)
+            assert why and ("wrongly sealed" in why or "unsealed" in why), (i, bit, why)
+    for bad in (mac[:-1], mac[:16], mac[1:], mac + b"\0", mac + mac[:1], b""):
+        assert v.check(CHANNEL_SETPOINT, counter, bad, content), len(bad)
+    assert v.refused == 64 + 6
+    assert v.check(CHANNEL_SETPOINT, counter, mac, content) == ""  # nothing forged was taken as the last counter
+
+
 def test_segment_content_covers_every_field() -> None:
     base = dict(trajectory_id=5, sequence=2, mode=0, last=False, sec=10, nanosec=20,
                 joint_names=[f"leg_{i}" for i in range(1, 7)], times=np.array([0.0, 0.01]),

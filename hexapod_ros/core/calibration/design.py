@@ -349,26 +349,39 @@ def exchange(rows: FloatArray, variances: FloatArray, n: int, seed: int = 0, pas
     return sorted(int(k) for k in chosen)
 
 
+def i_swap_values(g: FloatArray, chosen: list[int], pos: int, w: FloatArray) -> tuple[float, FloatArray] | None:
+    """The I-criterion of the chosen set (whitened rows g (C, 6, 8), weights w (6, 8, 8)) now, and (C,) with its
+    candidate at `pos` swapped for each candidate c (inf for the chosen ones), by Sherman-Morrison: the leaving
+    row removed, (M - a a^T)^-1 = M^-1 + M^-1 a a^T M^-1 / (1 - a^T M^-1 a), then each entering row b,
+    tr((M1 + b b^T)^-1 W) = tr(M1^-1 W) - b^T M1^-1 W M1^-1 b / (1 + b^T M1^-1 b). None when removing it leaves a
+    leg unidentifiable (only a swap could then)."""
+    m = np.einsum("nka,nkb->kab", g[chosen], g[chosen])
+    minv = np.linalg.inv(m)
+    a = g[chosen[pos]]  # (6, 8) leaving
+    ma = np.einsum("kab,kb->ka", minv, a)
+    da = np.einsum("ka,ka->k", a, ma)
+    if np.any(da >= 1.0 - 1e-12):
+        return None
+    m1 = minv + np.einsum("ka,kb->kab", ma, ma) / (1.0 - da)[:, None, None]  # (M - a a^T)^-1
+    now = float(np.sum(minv * np.swapaxes(w, -1, -2)))
+    base = np.sum(m1 * np.swapaxes(w, -1, -2), axis=(1, 2))  # (6,) tr(M1^-1 W)
+    q = np.einsum("kab,kbc,kcd->kad", m1, w, m1)
+    num = np.einsum("cka,kab,ckb->ck", g, q, g)
+    den = 1.0 + np.einsum("cka,kab,ckb->ck", g, m1, g)
+    after: FloatArray = np.sum(base[None] - num / den, axis=1)  # (C,) the criterion with candidate c in pos
+    after[chosen] = np.inf
+    return now, after
+
+
 def _exchange_passes_i(g: FloatArray, chosen: list[int], passes: int, w: FloatArray) -> list[int]:
     chosen = list(chosen)
     for _ in range(passes):
         improved = False
         for pos in range(len(chosen)):
-            m = np.einsum("nka,nkb->kab", g[chosen], g[chosen])
-            minv = np.linalg.inv(m)
-            a = g[chosen[pos]]  # (6, 8) leaving
-            ma = np.einsum("kab,kb->ka", minv, a)
-            da = np.einsum("ka,ka->k", a, ma)
-            if np.any(da >= 1.0 - 1e-12):  # removing it leaves a leg unidentifiable: only a swap can, skip
+            values = i_swap_values(g, chosen, pos, w)
+            if values is None:
                 continue
-            m1 = minv + np.einsum("ka,kb->kab", ma, ma) / (1.0 - da)[:, None, None]  # (M - a a^T)^-1
-            now = float(np.sum(minv * np.swapaxes(w, -1, -2)))
-            base = np.sum(m1 * np.swapaxes(w, -1, -2), axis=(1, 2))  # (6,) tr(M1^-1 W)
-            q = np.einsum("kab,kbc,kcd->kad", m1, w, m1)
-            num = np.einsum("cka,kab,ckb->ck", g, q, g)
-            den = 1.0 + np.einsum("cka,kab,ckb->ck", g, m1, g)
-            after = np.sum(base[None] - num / den, axis=1)  # (C,) the criterion with candidate c in pos
-            after[chosen] = np.inf
+            now, after = values
             k = int(np.argmin(after))
             if after[k] < now * (1.0 - 1e-9):
                 chosen[pos] = k
