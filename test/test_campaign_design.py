@@ -294,6 +294,73 @@ def test_the_prediction_covers_the_measured_errors_of_held_out_poses(guard: Guar
     assert after.coverage >= 0.9, after.summary()["validation"]
 
 
+def _campaign_outcome(cell: object, g: Guard, validation: int, noise: float = 1.0, seed: int = 21) -> object:
+    """A designed campaign (14 min) and `validation` held-out poses simulated on `cell` with the tracker's noise
+    `noise` x its stated model, the recorded covariances the stated model's (a tracker that claims better than it
+    does: noise > 1), identified."""
+    from hexapod_ros.core.metrology.tracker import TrackerErrorModel
+
+    d = optimal_design(g, 14 * 60.0, validation=2)
+    steps = {s.name: s.poses for s in d.plan if s.name != "accuracy_check"}
+    steps["accuracy_check"] = validation_poses(g, validation, seed=91)
+    data = simulate_campaign(cell, np.random.default_rng(seed), TrackerErrorModel(sigma_fraction=0.5 * noise),  # type: ignore[arg-type]
+                             steps=steps)
+    for pose in data.poses:
+        pose.covariances = {n: c / noise**2 for n, c in pose.covariances.items()}
+    thermal = compensation_for(data, "auto", 11.7e-6) if getattr(cell, "thermal", None) is not None else None
+    return run_calibration(data, cell.nominal, thermal=thermal)  # type: ignore[attr-defined]
+
+
+def test_the_prediction_is_neither_too_narrow_nor_too_wide_on_200_held_out_poses(guard: Guard) -> None:
+    """Issue 36 §3, two-sided (a bound 1.5 times too wide, or the 99.9th percentile for the 95th, passed every test):
+    on the default machine (every error source), of 200 held-out poses between 90 % and 99 % inside their 95 %
+    bound, and the median of measured error / bound where a 3-D Gaussian puts it (about 0.55: the median over the
+    95th percentile of a chi with 3 degrees of freedom, 1.54 / 2.80; a band for anisotropy and the model's own
+    error)."""
+    cell = load_as_built(config_dir() / "as_built_sim.yaml", geometry_dir=config_dir())
+    after = predict_after(_campaign_outcome(cell, Guard(Kinematics(cell.nominal)), 200))
+    assert after.validation_error.size == 200
+    ratio = after.validation_error / after.validation_bound95
+    assert 0.90 <= after.coverage <= 0.99, after.coverage
+    assert 0.40 <= float(np.median(ratio)) <= 0.70, float(np.median(ratio))
+
+
+def test_the_birge_ratio_scales_the_prediction_only_when_the_residuals_say_the_tracker_claimed_too_little(
+        guard: Guard) -> None:
+    """Issue 36 §3: the Birge ratio on a machine the model describes exactly, measured by a tracker whose real noise is
+    a known multiple of what it states (recorded covariances of the stated model). Twice the noise: the ratio twice
+    the stated tracker's, and the parameters' covariance scaled by its square; half: the ratio half, and no scaling
+    below 1 (a campaign never claims better than its instrument). A mutation never applying the scale, or applying
+    it below 1 too, passed every test."""
+    from conftest import ideal_cell
+
+    cell = ideal_cell()
+    g = Guard(Kinematics(cell.nominal))
+    runs = {k: predict_after(_campaign_outcome(cell, g, 20, noise=k)) for k in (1.0, 2.0, 0.5)}
+    b = {k: a.birge_ratio for k, a in runs.items()}
+    assert 0.6 <= b[1.0] <= 1.25, b
+    assert b[2.0] / b[1.0] == pytest.approx(2.0, rel=0.05) and b[0.5] / b[1.0] == pytest.approx(0.5, rel=0.05), b
+    assert b[2.0] > 1.0 > b[0.5]
+    trace = {k: float(np.trace(a.parameter_covariance)) for k, a in runs.items()}
+    # the same poses and the same draws: the unscaled covariance is the same (to the fitted parameters' change)
+    assert trace[2.0] / trace[1.0] == pytest.approx(max(1.0, b[2.0]) ** 2 / max(1.0, b[1.0]) ** 2, rel=0.02), trace
+    assert trace[0.5] / trace[1.0] == pytest.approx(1.0 / max(1.0, b[1.0]) ** 2, rel=0.02), trace
+    assert runs[2.0].prediction.scale == pytest.approx(b[2.0] ** 2) and runs[0.5].prediction.scale == 1.0
+
+
+def test_the_monte_carlo_95_percentile_agrees_with_the_linear_one(guard: Guard) -> None:
+    """Issue 36 §3 (a Monte Carlo at the 68th percentile passed every test): with 400 draws the Monte Carlo 95 % bound
+    of each pose agrees with the linear propagation's, median over the poses within 6 % (the 95th percentile's
+    sampling error at 400 draws is about 4 %), and neither the 68th nor the 99th would."""
+    d = optimal_design(guard, 12 * 60.0, validation=2)
+    model, mm = ClosureModel.nominal(guard.kin), MeasurementModel()
+    at = validation_poses(guard, 12, seed=8)
+    lin = predict_before(model, d.identification_poses, mm, at)
+    mc, _ = predict_monte_carlo(model, d.identification_poses, mm, at, draws=400, seed=5)
+    ratio = float(np.median(mc.bound95 / lin.bound95))
+    assert abs(ratio - 1.0) < 0.06, ratio
+
+
 def test_predict_only_reports_time_indices_and_the_prediction_before_measuring(capsys: pytest.CaptureFixture[str],
                                                                                tmp_path: Path) -> None:
     import json

@@ -200,6 +200,8 @@ class AfterCampaign:
     validation_bound95: FloatArray  # (V,) m: model error and validation measurement, 95 % bound of the norm
     validation_error: FloatArray  # (V,) m: the measured position error's norm
     birge_ratio: float
+    #: (48, 48): the identified parameters' covariance the prediction propagates (m, m/m), scaled by max(1, Birge)^2
+    parameter_covariance: FloatArray = field(default_factory=lambda: np.zeros((48, 48)))
 
     @property
     def coverage(self) -> float:
@@ -289,7 +291,7 @@ def predict_after(outcome: Any, at: CampaignPoses | None = None, method: str = "
                           method, "linear", scale, {"unmodelled_leg_error_mm": float(np.sqrt(excess) * 1e3)})
     else:
         pred = Prediction(at.positions, at.rotations, np.zeros(0), np.zeros(0), method, "linear", scale)
-    return AfterCampaign(pred, vb, ve, birge)
+    return AfterCampaign(pred, vb, ve, birge, cov)
 
 
 def _leg_noise(model: ClosureModel, p: FloatArray, r: FloatArray, c: FloatArray, variance: float) -> FloatArray:
