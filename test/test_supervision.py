@@ -77,14 +77,39 @@ def test_segments_are_handed_over_ahead_of_their_first_sample_and_never_after_a_
 def test_the_goal_is_reached_once_the_driver_ends_within_the_goal_tolerance() -> None:
     end = T0 + TIMES[-1]
     outcome, stops, at = _run(_sup(), lambda now: _driver(now, done=now >= end, leg_error=2e-6))
-    assert outcome[0] is Outcome.SUCCESSFUL and not stops and at >= end
+    assert outcome[0] is Outcome.SUCCESSFUL and not stops and end <= at < end + 0.025  # the first look at the end
 
 
 def test_a_goal_not_settled_is_a_goal_tolerance_violation_only_after_its_time_tolerance() -> None:
     end = T0 + TIMES[-1]
     outcome, _, at = _run(_sup(), lambda now: _driver(now, done=now >= end, leg_error=5e-5))
     assert outcome[0] is Outcome.GOAL_TOLERANCE_VIOLATED
-    assert end + TOL.goal_time < at < end + TOL.goal_time + 0.05
+    assert end + TOL.goal_time < at < end + TOL.goal_time + 0.025  # the first look after the time tolerance
+
+
+@pytest.mark.parametrize(("share", "reached"), [(0.999, True), (0.5, True), (1.001, False), (4.0, False)])
+def test_the_goal_tolerance_holds_at_its_boundary(share: float, reached: bool) -> None:
+    """Issue 36 §3 (the goal tolerance x4 or x0.25 passed every test): a final leg error a hair inside the tolerance
+    is SUCCESSFUL at the end, a hair outside it a GOAL_TOLERANCE_VIOLATED once the time tolerance has passed."""
+    end = T0 + TIMES[-1]
+    outcome, _, at = _run(_sup(), lambda now: _driver(now, done=now >= end, leg_error=share * TOL.goal))
+    if reached:
+        assert outcome[0] is Outcome.SUCCESSFUL and at < end + 0.025, outcome
+    else:
+        assert outcome[0] is Outcome.GOAL_TOLERANCE_VIOLATED and at > end + TOL.goal_time, outcome
+        assert f"{share * TOL.goal * 1e3:.4f} mm" in outcome[1]
+
+
+def test_a_driver_that_reports_the_end_early_is_not_a_success_before_the_planned_end() -> None:
+    """Issue 36 §3 (success declared before the planned end passed every test): the driver says the trajectory is done
+    0.3 s early, its legs already on the final lengths; the goal is reached at the planned end, not before (as
+    ros2_control: the trajectory's time is part of the goal). Running late by an offset moves that end with it."""
+    end = T0 + TIMES[-1]
+    outcome, _, at = _run(_sup(), lambda now: _driver(now, done=now >= end - 0.3))
+    assert outcome[0] is Outcome.SUCCESSFUL and end <= at < end + 0.025, (outcome, at - end)
+    late = 0.2
+    outcome, _, at = _run(_sup(), lambda now: _driver(now, done=now >= end - 0.3, offset=late))
+    assert outcome[0] is Outcome.SUCCESSFUL and end + late <= at < end + late + 0.025, (outcome, at - end)
 
 
 def test_a_tracking_error_beyond_the_path_tolerance_stops_along_the_path_at_the_stop_lead() -> None:
