@@ -190,7 +190,8 @@ def test_the_actuator_errors_are_recovered(outcome: CalibrationOutcome, cell: As
         act = outcome.models[m].model.actuators
         # offsets absorb the along-leg joint error: compare the real length at mid stroke
         mid = cell.nominal.stroke_mid
-        assert np.allclose(act.real(mid), cell.actuator_errors.real_from_commanded(mid), atol=1e-3)
+        # 0.18 mm seen (both methods, this campaign): about 3 times that
+        assert np.allclose(act.real(mid), cell.actuator_errors.real_from_commanded(mid), atol=0.55e-3)
         assert np.allclose(act.gain, cell.actuator_errors.gain, atol=1e-4)
 
 

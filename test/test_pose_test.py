@@ -11,6 +11,7 @@ nut lengths, the true forward kinematics), not from the code under test.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -213,3 +214,39 @@ def test_distance_accuracy_and_repeatability_pair_p2_and_p4_cycle_by_cycle(cell:
         assert res.summary()["distance"]["cycles"] == CYCLES
         ads.append(abs(res.distance.ad_p))
     assert ads[1] > 0.1e-3 > 10 * ads[0]  # the nominal model: 0.29 mm short over the diagonal; calibrated: 2 um
+
+
+def test_the_barycentres_are_means_under_noise(cell: AsBuiltCell, model: CalibratedModel) -> None:
+    """Issue 36 §3 (a barycentre replaced by the last shot passed every test): a metamorphic oracle. Every measured
+    point of each directional approach and of each cycle pose is moved by a rigid translation (millimetres, so far
+    above the tracker's noise that a shot stands out), chosen to sum to zero over the shots of that pose and
+    direction, and over the cycles of that pose: each barycentre is unchanged, so vAP and AP are unchanged to
+    within the fit's rounding, while RP, the spread about the barycentre, grows."""
+    from hexapod_ros.core.performance.pose_test import DIRECTION_LABEL, LABEL
+
+    data, _ = _run_with_directions(cell, model)
+    base = pose_test_characteristics(data, model)
+    rng = np.random.default_rng(36)
+    groups: dict[tuple[str, str], list[Any]] = {}
+    for pose in data.poses:
+        if pose.step != "pose_test":
+            continue
+        m = DIRECTION_LABEL.match(pose.label)
+        c = LABEL.match(pose.label)
+        key = (m.group(1), m.group(2)) if m else (c.group(1), "cycles") if c else None
+        if key is not None:
+            groups.setdefault(key, []).append(pose)
+    assert {k[1] for k in groups} == {"x", "y", "z", "cycles"} and len(groups) >= 5 + 3
+    for poses in groups.values():
+        shifts = rng.normal(0.0, 1e-3, (len(poses), 3))
+        shifts -= shifts.mean(axis=0)  # zero over the group: the same barycentre
+        for pose, t in zip(poses, shifts, strict=True):
+            pose.points = {n: p + t for n, p in pose.points.items()}
+    moved = pose_test_characteristics(data, model)
+    for name in VAP_POSES:
+        assert abs(moved.vap[name] - base.vap[name]) < 1e-9, (name, moved.vap[name], base.vap[name])  # type: ignore[operator]
+    for name in POSES:
+        a, b = moved.characteristics[name], base.characteristics[name]
+        assert a is not None and b is not None
+        assert abs(a.ap_p - b.ap_p) < 1e-9 and np.abs(a.barycentre - b.barycentre).max() < 1e-9
+        assert a.rp_l > 100 * b.rp_l  # the shots themselves moved by millimetres

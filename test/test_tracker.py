@@ -53,7 +53,7 @@ def test_registration_recovers_the_station(seed: int) -> None:
     pts, _, _ = measure(NESTS_B, station, TrackerErrorModel(), np.random.default_rng(seed))
     reg = register_station(pts, NESTS_B, NAMES, tolerance=0.1e-3)
     assert np.allclose(reg.station.rotation, station.rotation, atol=2e-4)
-    assert np.allclose(reg.station.translation, station.translation, atol=1e-3)
+    assert np.allclose(reg.station.translation, station.translation, atol=0.45e-3)  # worst of 430 seeds: 0.15 mm
     assert reg.rms < 0.05e-3
 
 
