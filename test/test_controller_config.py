@@ -102,7 +102,33 @@ def test_every_joints_drive_command_is_the_models_correction(tmp_path: Path, tem
         lengths = rng.uniform(1143.0, 1651.0, 200)
         expected = (lengths / factor - off) / (1.0 + gain)  # the model file's closed form, mm
         assert np.abs(_motor_pos_cmd(files, i, lengths) - expected).max() < 1e-6  # mm: 1 nm
-        assert len(files[f"comp_leg_{i + 1}.tbl"].splitlines()) == 2  # a linear correction: two entries
+        assert len(files[f"comp_leg_{i + 1}.tbl"].splitlines()) == 3  # a linear correction: its two ends and home
+
+
+@pytest.mark.parametrize("case", ["calibrated", "calibrated_at_31C", "lead_screw"])
+def test_the_compensation_is_zero_at_home_where_the_absolute_encoders_home(tmp_path: Path, case: str) -> None:
+    """Issue 36 §3 (a table and HOME_OFFSET shifted together passed every test: the same drive command everywhere):
+    LinuxCNC homes each joint from its absolute encoder at HOME, where the position must be the leg's with no
+    correction left to interpolate. So comp(HOME) = 0 in every joint's table (to a nanometre), HOME_OFFSET is
+    HOME - drive(HOME), and the drive command at HOME is the model's drive length there."""
+    if case == "lead_screw":
+        cell = load_as_built(CONFIG / "as_built_sim.yaml")
+        errs = dataclasses.replace(cell.actuator_errors, amplitude=np.full(6, 20e-6), period=np.full(6, 0.1),
+                                   phase=np.linspace(0, 2, 6))
+        model = controller_model_from_as_built(dataclasses.replace(cell, actuator_errors=errs))
+    else:
+        model = controller_model_from_calibrated(load_calibrated(_calibrated(tmp_path, case != "calibrated")),
+                                                 31.0 if case.endswith("C") else None)
+    files = linuxcnc_config(model, LIMITS).files
+    drive_home = np.asarray(model.drive(model.home_lengths[None]))[0] * 1e3  # mm
+    for i in range(6):
+        ini = _ini(files["hexapod.ini"])[f"JOINT_{i}"]
+        home = float(ini["HOME"][0])
+        assert home == pytest.approx(model.home_lengths[i] * 1e3, abs=1e-6)
+        table = np.array([[float(x) for x in ln.split()] for ln in files[ini["COMP_FILE"][0]].splitlines()])
+        assert abs(float(np.interp(home, table[:, 0], table[:, 1]))) < 1e-6, (i, np.interp(home, table[:, 0], table[:, 1]))
+        assert float(ini["HOME_OFFSET"][0]) == pytest.approx(home - drive_home[i], abs=1e-6)
+        assert float(_motor_pos_cmd(files, i, np.array([home]))[0]) == pytest.approx(drive_home[i], abs=1e-6)
 
 
 def test_an_as_built_lead_screw_error_is_tabulated_within_the_tolerance(tmp_path: Path) -> None:

@@ -106,7 +106,8 @@ def _home(kin: Kinematics) -> tuple[FloatArray, FloatArray, FloatArray]:
 def compensation_tables(model: ControllerModel) -> tuple[list[CompensationTable], FloatArray, FloatArray]:
     """Per joint, the table of comp(L) = drive(L) - L - (drive(L_home) - L_home) over the stroke plus
     COMP_MARGIN, with as few entries as keep the interpolation within COMP_TOLERANCE (a linear correction:
-    2); returns (tables, L_home (6,), drive(L_home) (6,)). ConfigurationError when 256 entries do not."""
+    2, and the home length: a node of every table); returns (tables, L_home (6,), drive(L_home) (6,)). ConfigurationError
+    when 256 entries do not."""
     g = model.geometry
     l_home = model.home_lengths
     d_home = np.asarray(model.drive(l_home[None]))[0]
@@ -114,20 +115,29 @@ def compensation_tables(model: ControllerModel) -> tuple[list[CompensationTable]
     lo, hi = g.stroke_min - COMP_MARGIN, g.stroke_max + COMP_MARGIN
     k = 2
     while True:
-        nominal = lo[None, :] + (hi - lo)[None, :] * np.linspace(0.0, 1.0, k)[:, None]  # (k, 6)
-        trim = np.asarray(model.drive(nominal)) - nominal - c_home
-        if not np.all(np.isfinite(trim)):
-            raise ConfigurationError("the model's drive lengths are not finite over the stroke")
-        tables = [CompensationTable(nominal[:, i].copy(), trim[:, i].copy()) for i in range(6)]
+        grid = lo[None, :] + (hi - lo)[None, :] * np.linspace(0.0, 1.0, k)[:, None]  # (k, 6)
+        tables = []
+        for i in range(6):
+            # the home length is a node of every table (a grid node within a micrometre of it gives way): comp(L_home)
+            # = 0 as LinuxCNC interpolates it, not only to the table's tolerance (the joint homes from its absolute
+            # encoder there)
+            nodes = np.sort(np.append(grid[np.abs(grid[:, i] - l_home[i]) > 1e-6, i], l_home[i]))
+            lengths = np.repeat(l_home[None, :], nodes.size, axis=0)
+            lengths[:, i] = nodes
+            trim = np.asarray(model.drive(lengths))[:, i] - nodes - c_home[i]
+            if not np.all(np.isfinite(trim)):
+                raise ConfigurationError("the model's drive lengths are not finite over the stroke")
+            trim[np.flatnonzero(nodes == l_home[i])] = 0.0  # exactly: drive(L_home) - L_home - c_home but for rounding
+            tables.append(CompensationTable(nodes, trim))
         probe = lo[None, :] + (hi - lo)[None, :] * np.linspace(0.0, 1.0, 8 * (k - 1) + 1)[:, None]
         exact = np.asarray(model.drive(probe)) - probe - c_home
         err = max(float(np.max(np.abs(t.at(probe[:, i]) - exact[:, i]))) for i, t in enumerate(tables))
         if err <= COMP_TOLERANCE:
             break
-        if k >= MAX_COMP_ENTRIES:
+        if k >= MAX_COMP_ENTRIES - 1:
             raise ConfigurationError(f"the actuator correction needs more than {MAX_COMP_ENTRIES} compensation entries "
                                      f"to stay within {COMP_TOLERANCE * 1e6:.3f} um (it is {err * 1e6:.3f} um)")
-        k = min(2 * k - 1, MAX_COMP_ENTRIES)
+        k = min(2 * k - 1, MAX_COMP_ENTRIES - 1)  # and the home node
     return tables, l_home, d_home
 
 
