@@ -175,6 +175,39 @@ def test_a_cut_bag_keeps_what_came_before_the_cut(chunked: Path, tmp_path: Path,
     assert cli.returncode == 0 and json.loads(cli.stdout)["messages"] == n_whole
 
 
+def test_a_torn_compressed_chunk_at_any_byte_or_a_flipped_byte_anywhere_recovers_the_whole_chunks(
+        chunked: Path, tmp_path: Path) -> None:
+    """Issue 36 §5: a recovery once failed with a KeyError after a SIGKILL (60 kills of benchmarks/bench_reliability.py
+    did not reproduce it; the benchmark now keeps any bag it cannot recover). The shape first suspected, a zstd chunk
+    torn anywhere in it: the bag cut at 150 places in its last two chunks and at 30 places before, and one byte
+    flipped at 40 places. Every recovery either recovers or says why as a BagError (never another exception); a
+    cut one recovers exactly the messages of the whole chunks before the cut (the mcap library's count)."""
+    from hexapod_ros.core.errors import BagError
+
+    data = _mcap(chunked).read_bytes()
+    whole = _chunks(data)
+    assert len(whole) >= 4 and all(c.compression == "zstd" for c, _ in whole)
+    ends = [data.rfind(c.data) + len(c.data) for c, _ in whole]  # each chunk's last byte + 1
+    starts = [data.rfind(c.data) for c, _ in whole]
+    span = ends[-1] + 40 - (starts[-2] - 40)
+    cuts = sorted(set(range(starts[-2] - 40, ends[-1] + 40, max(1, span // 150)))
+                  | set(range(16, starts[-2], max(1, starts[-2] // 30))))
+    rng = np.random.default_rng(36)
+    flips = sorted(int(k) for k in rng.integers(8, len(data), 40))
+    for kind, at in [("cut", c) for c in cuts] + [("flip", f) for f in flips]:
+        d = tmp_path / f"{kind}{at}"
+        d.mkdir()
+        torn = data[:at] if kind == "cut" else data[:at] + bytes([data[at] ^ 0x5A]) + data[at + 1:]
+        (d / "b.mcap").write_bytes(torn)
+        try:
+            _out, n, _reports = recover(d)
+        except BagError:
+            continue
+        if kind == "cut":
+            expected = sum(1 for _c, rs in _chunks(torn) for r in rs if type(r).__name__ == "Message")
+            assert n == expected, (at, n, expected)
+
+
 def test_nothing_recovered_is_a_failure(tmp_path: Path, chunked: Path) -> None:
     d = tmp_path / "stub"
     d.mkdir()
