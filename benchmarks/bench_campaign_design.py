@@ -114,8 +114,63 @@ def main() -> int:
                              "identification_time_s": d.time["identification_time_s"], "poses": len(step.poses.labels),
                              "design_s": took, "indices": indices(d),
                              **_run(cell, {step.name: step.poses, "accuracy_check": val})})
+    res["regions"] = _regions()
     print(json.dumps(res, indent=2))
     return 0
+
+
+def _regions() -> dict[str, Any]:
+    """Issue 36 §2b: the design's criterion over each region (REGIONS) at half the paper's identification time, against
+    the paper's full campaign, on the machine with every error source outside the model (the default's and a
+    lead-screw error): the validation RMS measured over 120 poses drawn over the whole workspace and over 30 of the
+    accuracy check's region (the same seeds for every design), and the prediction (linear, the tracker's error through
+    the identification) over the same sets."""
+    import dataclasses
+
+    from hexapod_ros.core.calibration.campaign import validation_poses, workspace_poses
+    from hexapod_ros.core.calibration.design import (
+        REGIONS,
+        ClosureModel,
+        MeasurementModel,
+        optimal_design,
+        paper_design,
+    )
+    from hexapod_ros.core.calibration.prediction import predict_before
+    from hexapod_ros.core.model.as_built import load_as_built
+    from hexapod_ros.core.model.kinematics import Kinematics
+    from hexapod_ros.core.motion.guard import Guard
+    from hexapod_ros.resources import config_dir
+
+    cell = load_as_built(config_dir() / "as_built_sim.yaml", geometry_dir=config_dir())
+    errs = dataclasses.replace(cell.actuator_errors, amplitude=np.full(6, 4e-6), period=np.full(6, 5e-3),
+                               phase=np.linspace(0, 2, 6))
+    cell = dataclasses.replace(cell, actuator_errors=errs)
+    guard = Guard(Kinematics(cell.nominal))
+    sets = {"workspace": workspace_poses(guard, 120, seed=5150), "accuracy-check": validation_poses(guard, 30, seed=77)}
+    paper = paper_design(guard)
+    full = paper.time["identification_time_s"]
+    model, mm = ClosureModel.nominal(guard.kin), MeasurementModel()
+    designs: dict[str, Any] = {"paper_100": paper}
+    for region in REGIONS:
+        designs[f"optimal_50_{region}"] = optimal_design(guard, 0.5 * full, validation=8, region=region)
+    out: dict[str, Any] = {"machine": "config/as_built_sim.yaml + lead-screw error 4 um / 5 mm", "rows": []}
+    for name, d in designs.items():
+        ident = {s.name: s.poses for s in d.plan if s.identification}
+        poses = d.identification_poses
+        row: dict[str, Any] = {"design": name, "identification_time_s": d.time["identification_time_s"],
+                               "poses": len(poses.labels)}
+        for where, val in sets.items():
+            print(f"regions: {name} measured over {where} ...", file=sys.stderr)
+            measured = _run(cell, {**ident, "accuracy_check": val})
+            lin = predict_before(model, poses, mm, val)
+            row[where] = {"measured_rms_mm": measured["validation_rms_best_mm"],
+                          "predicted_rms_mm": float(np.sqrt(np.mean(lin.rms**2)) * 1e3),
+                          "predicted_95_median_mm": float(np.median(lin.bound95) * 1e3)}
+        out["rows"].append(row)
+    base = out["rows"][0]
+    for row in out["rows"]:
+        row["measured_over_paper"] = {w: round(row[w]["measured_rms_mm"] / base[w]["measured_rms_mm"], 3) for w in sets}
+    return out
 
 
 if __name__ == "__main__":

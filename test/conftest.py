@@ -100,13 +100,15 @@ def _kill_and_remove(proc: subprocess.Popen[str] | None, directory: Path | None)
 #: the designed identification's seed in the suite's campaign: its 9 poses include home, where the platform stands
 #: when the step starts (issue 36 §2: a move to where the platform stands failed the step)
 DESIGN_SEED = 21
+#: ... with the criterion over the accuracy check's region (the workspace's, the default, never picks home at 9 min)
+DESIGN_REGION = "accuracy-check"
 #: the reduced calibration campaign that test_campaign checks (module fixture `campaign`)
 #: the five steps, then the ISO 9283 pose test (2 cycles) and path test (the linear path at 100 %, 2 cycles,
 #: the tracker in continuous mode) on the nominal model: `hexapod performance`; then a designed campaign's
 #: identification at the least budget that holds one (9 min: 9 poses; issue 30)
 CAMPAIGN_ARGS = ("campaign", "--run-id", "sim-1", "--sweep-share", "0.3", "--validation-poses", "3", "--console",
                  "--steps", "register_station,base_joints,platform_joints,actuators,accuracy_check,pose_test,path_test,"
-                 "designed_poses", "--time-budget-min", "9", "--design-seed", str(DESIGN_SEED),
+                 "designed_poses", "--time-budget-min", "9", "--design-seed", str(DESIGN_SEED), "--region", DESIGN_REGION,
                  "--pose-test-cycles", "2", "--vap-cycles", "1", "--path-test-paths", "linear", "--path-test-speeds", "100",
                  "--path-test-cycles", "2", "--test-tilt", "5", "--test-azimuth", "45", "--json")
 

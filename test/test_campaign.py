@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from conftest import CAMPAIGN_ARGS, CONFIG, DESIGN_SEED, VENV_BIN, BackgroundCampaign, wait_for
+from conftest import CAMPAIGN_ARGS, CONFIG, DESIGN_REGION, DESIGN_SEED, VENV_BIN, BackgroundCampaign, wait_for
 from hexapod_ros.bag.store import read_messages
 from hexapod_ros.cli.cell import CELL_NODES, Cell
 
@@ -80,7 +80,7 @@ def test_a_designed_identification_measures_its_design_within_its_budget_and_cal
     assert designed["identification_time_s"] <= designed["tracker_time_s"] <= designed["identification_time_s"] + 30.0
     assert all(s["tracker_time_s"] > 0 for s in campaign["steps"] if s["step"] != "path_test")
     guard = Guard(Kinematics(load_geometry(default_geometry_file())))
-    planned = optimal_design(guard, 540.0, validation=3, seed=DESIGN_SEED)  # the cell's guard: the default limits
+    planned = optimal_design(guard, 540.0, validation=3, seed=DESIGN_SEED, region=DESIGN_REGION)  # the default limits
     assert designed["fingerprint"] == planned.fingerprint() == campaign["design"]["fingerprint"]
     # issue 36 §2: the plan visits home, where the platform stands each time it comes back: a goal already
     # reached is SUCCESSFUL at once, the step goes on

@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -386,3 +387,98 @@ def test_predict_only_reports_time_indices_and_the_prediction_before_measuring(c
     assert "--time-budget-min" in capsys.readouterr().err
     assert main(["campaign", "--design", "optimal", "--time-budget-min", "3", "--predict-only"]) == 2
     assert "time budget 3.0 min" in capsys.readouterr().err
+
+
+def _machine_outside_the_model() -> Any:
+    """The default simulated machine (thermal drift, lost motion, settling) with a lead-screw error too: every error
+    source the closure model does not describe."""
+    import dataclasses
+
+    cell = load_as_built(config_dir() / "as_built_sim.yaml", geometry_dir=config_dir())
+    errs = dataclasses.replace(cell.actuator_errors, amplitude=np.full(6, 4e-6), period=np.full(6, 5e-3),
+                               phase=np.linspace(0, 2, 6))
+    return dataclasses.replace(cell, actuator_errors=errs)
+
+
+def test_by_default_half_the_paper_s_time_is_within_15_percent_of_its_accuracy_over_the_whole_workspace() -> None:
+    """Issue 36 §2b: judged over the whole workspace the guard passes (120 held-out poses drawn over it), on a machine
+    with error sources outside the model, the default design (the criterion over the workspace) at half the paper's
+    identification time is within 1.15 x the paper's full campaign (the accuracy check's region gave 1.3 x); over
+    the accuracy check's own region it stays within 1.15 x too. Paired campaigns: the same 3 seeds."""
+    from hexapod_ros.core.calibration.campaign import workspace_poses
+
+    cell = _machine_outside_the_model()
+    g = Guard(Kinematics(cell.nominal))
+    paper = paper_design(g)
+    half = optimal_design(g, 0.5 * paper.time["identification_time_s"], validation=8)  # the default region
+    assert half.time["identification_time_s"] <= 0.5 * paper.time["identification_time_s"]
+    sets = {"workspace": workspace_poses(g, 120, seed=5150), "accuracy-check": validation_poses(g, 30, seed=77)}
+    plans = {"paper": {s.name: s.poses for s in paper.plan if s.identification},
+             "half": {half.plan[0].name: half.plan[0].poses}}
+    rms: dict[tuple[str, str], list[float]] = {}
+    for name, steps in plans.items():
+        for where, val in sets.items():
+            for seed in (200, 201, 202):
+                data = simulate_campaign(cell, np.random.default_rng(seed), steps={**steps, "accuracy_check": val})
+                out = run_calibration(data, cell.nominal, thermal=compensation_for(data, "auto", 11.7e-6))
+                rms.setdefault((name, where), []).append(out.models[out.best].accuracy.position_rms)
+    for where in sets:
+        ratio = float(np.mean(rms[("half", where)]) / np.mean(rms[("paper", where)]))
+        print(f"{where}: half the time / the paper's campaign = {ratio:.3f}")
+        assert ratio <= 1.15, (where, ratio, rms)
+
+
+def test_each_region_s_design_is_the_better_one_over_its_own_region(guard: Guard) -> None:
+    """The criterion follows the region: the workspace design predicts the lower error over the workspace, the accuracy
+    check's design over the accuracy check's region (the I-criterion of each over both, from both sides); a file of
+    poses is a region too, refused when the guard refuses one of its poses."""
+    from hexapod_ros.core.calibration.design import region_poses
+
+    mm = MeasurementModel()
+    model = ClosureModel.nominal(guard.kin)
+    designs = {r: optimal_design(guard, 10 * 60.0, validation=2, region=r) for r in ("workspace", "accuracy-check")}
+    score = {}
+    for where in ("workspace", "accuracy-check"):
+        use = region_poses(guard, where, seed=99)
+        w = prediction_weights(model, use.positions, use.rotations)
+        for r, d in designs.items():
+            p = d.plan[0].poses
+            score[(r, where)] = i_criterion(identification_rows(model, p.positions, p.rotations),
+                                            residual_variances(model, p.positions, p.rotations, mm), w)
+    assert score[("workspace", "workspace")] < score[("accuracy-check", "workspace")], score
+    assert score[("accuracy-check", "accuracy-check")] < score[("workspace", "accuracy-check")], score
+
+
+def test_a_region_file_of_poses_is_read_and_refused_naming_the_line_and_field(guard: Guard, tmp_path: Path) -> None:
+    from hexapod_ros.core.calibration.campaign import read_pose_file
+    from hexapod_ros.core.calibration.design import region_poses
+
+    home = guard.kin.home_position * 1e3
+    good = tmp_path / "poses.csv"
+    good.write_text("# my cell's working poses (mm, T&T deg)\ntheta_deg,phi_deg,sigma_deg,x_mm,y_mm,z_mm\n"
+                    + "".join(f"{th},{30 * k},0,{home[0] + 10 * k},{home[1]},{home[2] - 5 * k}\n"
+                              for k, th in enumerate((0.0, 2.0, 5.0, 4.0, 3.0, 1.0, 6.0, 4.0, 2.0, 3.0))))
+    poses = read_pose_file(good)
+    assert len(poses.labels) == 10 and np.allclose(poses.positions[3] * 1e3, [home[0] + 30, home[1], home[2] - 15])
+    from hexapod_ros.core.model.orientation import tt_to_matrix
+
+    assert np.allclose(poses.rotations[2], tt_to_matrix(np.radians(60.0), np.radians(5.0), 0.0))
+    assert region_poses(guard, str(good)) is not None
+    d = optimal_design(guard, 10 * 60.0, validation=2, region=str(good))
+    assert len(d.plan[0].poses.labels) >= MIN_DESIGN_POSES
+    cases = {"x_mm,y_mm,z_mm,phi_deg,theta_deg\n1,2,3,4,5\n": "header lacks sigma_deg",
+             "x_mm,y_mm,z_mm,phi_deg,theta_deg,sigma_deg\n1,2,3,4,5\n": "line 2: 5 fields",
+             "x_mm,y_mm,z_mm,phi_deg,theta_deg,sigma_deg\n1,2,x,4,5,6\n": "line 2: not a number",
+             "x_mm,y_mm,z_mm,phi_deg,theta_deg,sigma_deg\n1,2,nan,4,5,6\n": "line 2: z_mm not finite",
+             "x_mm,y_mm,z_mm,phi_deg,theta_deg,sigma_deg\n": "a header and no pose", "": "empty"}
+    for k, (text, needle) in enumerate(cases.items()):
+        bad = tmp_path / f"bad{k}.csv"
+        bad.write_text(text)
+        with pytest.raises(ConfigurationError, match=needle):
+            region_poses(guard, str(bad))
+    far = tmp_path / "far.csv"
+    far.write_text(f"x_mm,y_mm,z_mm,phi_deg,theta_deg,sigma_deg\n{home[0]},{home[1]},{home[2] + 900},0,0,0\n")
+    with pytest.raises(ConfigurationError, match="outside the guard's limits"):
+        region_poses(guard, str(far))
+    with pytest.raises(ConfigurationError, match="workspace, accuracy-check or a file"):
+        region_poses(guard, "workspce")

@@ -261,6 +261,11 @@ def register(sub: Any) -> None:
                            "configuration; the as-built machine behind its simulated drives)")
     camp.add_argument("--console", action="store_true", help="start the operator console too (a free port of "
                       "127.0.0.1; its address is printed) to watch the campaign in a browser")
+    camp.add_argument("--region", default="workspace", metavar="REGION",
+                      help="where a designed campaign's criterion averages the predicted position error: workspace (the "
+                           "whole workspace the guard passes, default), accuracy-check (the validation poses' region, "
+                           "60 %% of the sweeps, tilts to 4 deg), or a CSV file of poses with the header "
+                           "x_mm,y_mm,z_mm,phi_deg,theta_deg,sigma_deg")
     camp.add_argument("--design-seed", type=int, default=30, metavar="N", help="the seed of a designed campaign's "
                       "candidate rays and exchange starts (default 30: the calibration node's design_seed)")
     camp.add_argument("--design", choices=DESIGNS, default="paper", help="the campaign's poses: paper (the paper's "
@@ -302,7 +307,8 @@ def run(args: argparse.Namespace) -> int:
                            f"{','.join(steps)} names some of them")
         extra: dict[str, list[str]] = {}
         if budget_s is not None:
-            extra["calibration"] = ["-p", f"design_time_budget:={budget_s!r}", "-p", f"design_seed:={args.design_seed}"]
+            extra["calibration"] = ["-p", f"design_time_budget:={budget_s!r}", "-p", f"design_seed:={args.design_seed}",
+                                    "-p", f"design_region:={region_arg(args.region)}"]
         res = run_campaign(args.bag_dir, args.run_id, args.sweep_share, args.validation_poses, topics, extra=extra,
                            geometry=args.geometry, steps=steps or CAMPAIGN_STEPS[args.design], as_built=args.as_built,
                            namespace=args.namespace, console=args.console, pose_test_cycles=args.pose_test_cycles,
@@ -363,7 +369,14 @@ def _design(args: argparse.Namespace, budget_s: float | None, design: str = "") 
     from hexapod_ros.core.calibration.design import design_campaign
 
     return design_campaign(_guard_of(args), design or args.design, budget_s, validation=args.validation_poses,
-                           sweep_share=args.sweep_share, seed=args.design_seed)
+                           sweep_share=args.sweep_share, seed=args.design_seed, region=region_arg(args.region))
+
+
+def region_arg(region: str) -> str:
+    """--region: a named region as it is, a file as its absolute path (the calibration node runs elsewhere)."""
+    from hexapod_ros.core.calibration.design import REGIONS
+
+    return region if region in REGIONS else str(Path(region).resolve())
 
 
 def _predict_only(args: argparse.Namespace, budget_s: float | None) -> int:

@@ -119,6 +119,10 @@ class Calibration(Node):
                         "poses as fit, chosen for the predicted position error (core.calibration.design)",
             floating_point_range=[FloatingPointRange(from_value=60.0, to_value=36000.0)]))
         self.declare_parameter("design_seed", 30, desc(description="seed of the designed campaign's candidate rays"))
+        self.declare_parameter("design_region", design.DEFAULT_REGION, desc(
+            description="where the designed campaign's criterion averages the predicted error: workspace (the whole "
+                        "workspace the guard passes), accuracy-check (the validation poses' region) or a CSV file of "
+                        "poses (x_mm,y_mm,z_mm,phi_deg,theta_deg,sigma_deg)"))
         self.declare_parameter("technician_time_per_pose", 45.0, desc(
             description="s of the technician's work at a pose on a real cell (the time model of every design)"))
         self.declare_parameter("tracker_shot_time", 1.0, desc(description="s per tracker shot of one target (time model)"))
@@ -379,7 +383,8 @@ class Calibration(Node):
         try:
             planned = design.optimal_design(guard, float(self.get_parameter("design_time_budget").value),
                                             self._time_model(), validation=int(self.get_parameter("validation_poses").value),
-                                            seed=int(self.get_parameter("design_seed").value))
+                                            seed=int(self.get_parameter("design_seed").value),
+                                            region=str(self.get_parameter("design_region").value))
         except HexapodError as exc:
             raise StepFailed(f"no design: {exc}") from None
         poses = planned.plan[0].poses

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -129,6 +130,75 @@ def refused_poses(guard: Guard, poses: CampaignPoses, approach: FloatArray | Non
         for k in np.flatnonzero(~via.ok):
             out.append(f"approach to {poses.labels[k]}: {'; '.join(via.reasons(int(k)))}")
     return out
+
+
+def workspace_poses(guard: Guard, n: int = 200, seed: int = 2036, reach: float = 0.6, tilt_deg: float = 30.0,
+                    torsion_deg: float = 30.0) -> CampaignPoses:
+    """n poses drawn uniformly over the whole workspace the guard passes: positions in a box of +-`reach` in x and y
+    and +-reach/2 in z about home, orientations of tilt up to `tilt_deg` (any azimuth) and torsion within
+    +-`torsion_deg`, each kept when the guard passes it (rejection sampling; the box and the angles enclose the
+    5000E's reachable set under the guard's default limits: x and y within 0.46 m of home, z -0.22 to +0.20 m,
+    tilt and torsion to 25 deg, so it is the guard that bounds the set)."""
+    kin = guard.kin
+    rng = np.random.default_rng(seed)
+    pos: list[FloatArray] = []
+    rot: list[FloatArray] = []
+    for _ in range(400):
+        m = 4 * n
+        p = kin.home_position + rng.uniform(-1.0, 1.0, (m, 3)) * np.array([reach, reach, reach / 2])
+        # tilt uniform over the spherical cap (cos uniform), azimuth and torsion uniform
+        cos_t = rng.uniform(np.cos(np.radians(tilt_deg)), 1.0, m)
+        rr = tt_to_matrix(rng.uniform(-np.pi, np.pi, m), np.arccos(cos_t),
+                          np.radians(rng.uniform(-torsion_deg, torsion_deg, m))).reshape(m, 3, 3)
+        ok = guard.check_batch(p, rr).ok
+        pos.extend(p[ok])
+        rot.extend(rr[ok])
+        if len(pos) >= n:
+            break
+    if len(pos) < n:
+        raise ConfigurationError(f"the guard passes too few poses of the workspace box to draw {n} (got {len(pos)})")
+    return CampaignPoses(np.array(pos[:n]), np.array(rot[:n]), [f"workspace {k + 1}" for k in range(n)])
+
+
+#: the columns of a pose file (the design region's, the user's own poses): mm and T&T degrees
+POSE_FILE_COLUMNS = ("x_mm", "y_mm", "z_mm", "phi_deg", "theta_deg", "sigma_deg")
+
+
+def read_pose_file(path: str | Path) -> CampaignPoses:
+    """Poses from a CSV file: a header line naming POSE_FILE_COLUMNS (in any order; `#` lines are comments), then one
+    pose per line, platform origin in the base frame (mm) and orientation in Tilt-and-Torsion angles (deg).
+    ConfigurationError naming the file, the line and the field of what is wrong."""
+    from hexapod_ros.core.config_file import read_bounded_text
+
+    text = read_bounded_text(path, 10 << 20, "pose file", ConfigurationError)
+    rows = [(k + 1, ln) for k, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
+    if not rows:
+        raise ConfigurationError(f"pose file '{path}': empty (a header {','.join(POSE_FILE_COLUMNS)}, then a pose a line)")
+    header = [h.strip() for h in rows[0][1].split(",")]
+    missing = [c for c in POSE_FILE_COLUMNS if c not in header]
+    if missing:
+        raise ConfigurationError(f"pose file '{path}' line {rows[0][0]}: header lacks {', '.join(missing)} (columns "
+                                 f"{','.join(POSE_FILE_COLUMNS)}: mm and T&T degrees)")
+    cols = [header.index(c) for c in POSE_FILE_COLUMNS]
+    values = []
+    for line_no, line in rows[1:]:
+        fields = [f.strip() for f in line.split(",")]
+        if len(fields) != len(header):
+            raise ConfigurationError(f"pose file '{path}' line {line_no}: {len(fields)} fields, the header has "
+                                     f"{len(header)}")
+        try:
+            v = [float(fields[c]) for c in cols]
+        except ValueError:
+            raise ConfigurationError(f"pose file '{path}' line {line_no}: not a number in {line.strip()!r}") from None
+        bad = [POSE_FILE_COLUMNS[k] for k, x in enumerate(v) if not np.isfinite(x)]
+        if bad:
+            raise ConfigurationError(f"pose file '{path}' line {line_no}: {', '.join(bad)} not finite")
+        values.append(v)
+    if not values:
+        raise ConfigurationError(f"pose file '{path}': a header and no pose")
+    a = np.array(values)
+    rot = tt_to_matrix(np.radians(a[:, 3]), np.radians(a[:, 4]), np.radians(a[:, 5])).reshape(-1, 3, 3)
+    return CampaignPoses(a[:, :3] * 1e-3, rot, [f"{Path(path).name} pose {k + 1}" for k in range(len(values))])
 
 
 def validation_poses(guard: Guard, n: int = 8, seed: int = 2010, share: float = 0.6) -> CampaignPoses:

@@ -47,6 +47,7 @@ from hexapod_ros.core.calibration.campaign import (
     platform_joint_poses,
     scaled,
     validation_poses,
+    workspace_poses,
 )
 from hexapod_ros.core.calibration.data import DESIGNED_STEP
 from hexapod_ros.core.calibration.direct import IDENTIFICATION_STEPS
@@ -62,6 +63,38 @@ from hexapod_ros.core.types import BoolArray, FloatArray
 DESIGNS = ("paper", "optimal")
 #: D: the log-determinant of the identification's information; I: the predicted position error over the use poses
 CRITERIA = ("I", "D")
+#: where the I-criterion averages the predicted error (the region the cell is used in): the accuracy check's (60 % of
+#: the sweeps, tilts to 4 deg), or the whole workspace the guard passes; or the user's own poses (design_region_poses)
+REGIONS = ("workspace", "accuracy-check")
+#: the region by default: a cell is calibrated for its whole working range
+DEFAULT_REGION = "workspace"
+
+
+def region_poses(guard: Guard, region: str | CampaignPoses, seed: int = 30, n: int = 200) -> CampaignPoses:
+    """The poses (n of the named region, drawn with `seed`; a pose file's, campaign.read_pose_file; or the given
+    ones) the I-criterion averages over."""
+    if isinstance(region, str) and region not in REGIONS:
+        from pathlib import Path
+
+        from hexapod_ros.core.calibration.campaign import read_pose_file
+
+        if not Path(region).is_file():
+            raise ConfigurationError(f"design region must be one of {', '.join(REGIONS)} or a file of poses; there is "
+                                     f"no file {region!r}")
+        region = read_pose_file(region)
+    if isinstance(region, CampaignPoses):
+        if len(region.labels) < 1:
+            raise ConfigurationError("the design region's pose list is empty")
+        bad = np.flatnonzero(~guard.check_batch(region.positions, region.rotations).ok)
+        if bad.size:
+            raise ConfigurationError(f"{bad.size} of the design region's {len(region.labels)} poses are outside the "
+                                     f"guard's limits (the first: {region.labels[int(bad[0])]})")
+        return region
+    if region == "workspace":
+        return workspace_poses(guard, n, seed=seed + 2)
+    if region == "accuracy-check":
+        return validation_poses(guard, n, seed=seed + 1)
+    raise ConfigurationError(f"design region must be one of {', '.join(REGIONS)} or a file of poses, got {region!r}")
 #: the identification's parameters per leg: A_i (3), B_i (3), length offset, gain
 PARAMETERS_PER_LEG = 8
 #: the fewest poses a designed campaign measures: 8 parameters per leg and one degree of freedom left per leg for
@@ -551,12 +584,12 @@ def paper_design(guard: Guard, tm: TimeModel | None = None, mm: MeasurementModel
 def optimal_design(guard: Guard, budget_s: float, tm: TimeModel | None = None, mm: MeasurementModel | None = None,
                    validation: int = 8, seed: int = 30, directions: int = 160,
                    candidates: CampaignPoses | None = None, criterion: str = "I",
-                   use: CampaignPoses | None = None) -> CampaignDesign:
-    """The D-optimal campaign whose identification fits in `budget_s` s of the time model: as many designed poses as
+                   use: CampaignPoses | None = None, region: str | CampaignPoses = DEFAULT_REGION) -> CampaignDesign:
+    """The optimal campaign whose identification fits in `budget_s` s of the time model: as many designed poses as
     the budget holds (each visited from home, its three reflectors measured), chosen by exchange from the
-    candidates for `criterion` (CRITERIA; `use`: the poses of the I-criterion, default 200 of the accuracy check's
-    region); the same validation poses as the paper's campaign. ConfigurationError when the budget cannot hold
-    MIN_DESIGN_POSES poses."""
+    candidates for `criterion` (CRITERIA) over `region` (REGIONS, or poses: region_poses; `use` overrides it with
+    the poses themselves); the same validation poses as the paper's campaign. ConfigurationError when the budget
+    cannot hold MIN_DESIGN_POSES poses."""
     tm, mm = tm or TimeModel(), mm or MeasurementModel()
     if not (math.isfinite(budget_s) and budget_s > 0):
         raise ConfigurationError(f"time budget must be a positive number of seconds, got {budget_s!r}")
@@ -580,7 +613,7 @@ def optimal_design(guard: Guard, budget_s: float, tm: TimeModel | None = None, m
         raise ConfigurationError(f"design criterion must be one of {CRITERIA}, got {criterion!r}")
     weights = None
     if criterion == "I":
-        use = use if use is not None else validation_poses(guard, 200, seed=seed + 1)
+        use = use if use is not None else region_poses(guard, region, seed)
         weights = prediction_weights(model, use.positions, use.rotations)
     while True:
         chosen = exchange(rows, var, n, seed, weights=weights)
@@ -608,12 +641,12 @@ def _designed_step(cand: CampaignPoses, chosen: list[int]) -> PlannedStep:
 
 def design_campaign(guard: Guard, design: str, budget_s: float | None = None, tm: TimeModel | None = None,
                     mm: MeasurementModel | None = None, validation: int = 8, sweep_share: float = 1.0,
-                    seed: int = 30) -> CampaignDesign:
-    """The campaign of `design` (one of DESIGNS); 'optimal' needs `budget_s`."""
+                    seed: int = 30, region: str | CampaignPoses = DEFAULT_REGION) -> CampaignDesign:
+    """The campaign of `design` (one of DESIGNS); 'optimal' needs `budget_s` and takes `region`."""
     if design == "paper":
         return paper_design(guard, tm, mm, validation, sweep_share)
     if design == "optimal":
         if budget_s is None:
             raise ConfigurationError("an optimal design needs a time budget (--time-budget-min, design_time_budget)")
-        return optimal_design(guard, budget_s, tm, mm, validation, seed)
+        return optimal_design(guard, budget_s, tm, mm, validation, seed, region=region)
     raise ConfigurationError(f"design must be one of {DESIGNS}, got {design!r}")
