@@ -99,8 +99,11 @@ def test_a_designed_identification_measures_its_design_within_its_budget_and_cal
                          ["register_station", "designed_poses", "accuracy_check"], {}, data.source)
     out = run_calibration(alone, guard.kin.geometry, thermal=compensation_for(alone, "auto", 11.7e-6))
     assert out.best == "indirect_48" and "direct" not in out.errors and "direct" not in out.models
-    assert out.models["indirect_48"].accuracy.position_rms < 0.05e-3  # from about 10 mm before (nominal)
+    rms = out.models["indirect_48"].accuracy.position_rms
     res = write_outputs(out, tmp_path / "m.yaml", tmp_path / "report", None, campaign["bag"])
+    print(f"designed campaign alone: validation RMS {rms * 1e3:.4f} mm, predicted 95 % bound "
+          f"{res['prediction']['position_error_95_mm']:.4f} mm")
+    assert rms < 0.05e-3  # from about 10 mm before (nominal)
     assert res["prediction"]["validation"]["poses"] == 3 and 0.0 < res["prediction"]["position_error_95_mm"] < 0.1
     assert (tmp_path / "report" / "predicted_accuracy.png").stat().st_size > 10_000
 

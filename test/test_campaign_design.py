@@ -375,9 +375,9 @@ def test_predict_only_reports_time_indices_and_the_prediction_before_measuring(c
     assert out["identification_time_s"] <= 720.0 < out["tracker_time_s"]
     assert set(out["indices"]) >= {"O1", "O2", "O3", "O4", "O5"}
     lin, mc = out["prediction"]["linear"], out["prediction"]["monte_carlo"]
-    assert 0.0 < lin["position_error_95_median_mm"] < 0.05
-    # 20 draws: the percentile is rough (the agreement is the Monte Carlo test's), but of the same size
-    assert mc["draws"] == 20 and 0.5 < mc["position_error_95_median_mm"] / lin["position_error_95_median_mm"] < 1.5
+    assert 0.004 < lin["position_error_95_median_mm"] < 0.04  # 0.0127 mm: about 3 times either way
+    # 20 draws: the percentile is rough (the agreement is the Monte Carlo test's), but of the same size (0.94 here)
+    assert mc["draws"] == 20 and 0.8 < mc["position_error_95_median_mm"] / lin["position_error_95_median_mm"] < 1.2
     assert (tmp_path / "predicted_accuracy.png").stat().st_size > 10_000
     assert main(["campaign", "--predict-only", "--json", "--draws", "10"]) == 0
     paper = json.loads(capsys.readouterr().out)

@@ -143,7 +143,8 @@ def test_lost_motion_stays_out_of_rp_and_shows_in_vap_as_predicted(cell: AsBuilt
         vap, vap0 = res.vap[name], plain.vap[name]
         assert vap is not None and vap0 is not None
         assert res.direction_counts[name] == {"x": 4, "y": 4, "z": 4}
-        assert abs(vap - predicted) < 0.006e-3, (name, vap * 1e3, predicted * 1e3)  # the tracker's noise on 4 shots
+        # the tracker's noise on 4 shots: 0.31 um the worst of the three here, about 3 times that
+        assert abs(vap - predicted) < 1.0e-6, (name, vap * 1e3, predicted * 1e3)
         assert vap0 < 0.006e-3  # no play: the measurement's floor
         grew += predicted > 0.02e-3
     assert grew >= 2  # the play shows at most of the poses
