@@ -31,7 +31,7 @@ import json, sys, time
 import rclpy
 from geometry_msgs.msg import Pose
 from hexapod_interfaces.action import ExecutePath
-from rclpy.action import ActionClient
+from hexapod_ros.nodes.common import make_action_client
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from hexapod_ros.nodes.common import call_service, service_qos
@@ -51,7 +51,7 @@ if legs:
     cli = node.create_client(Trigger, "/hexapod/driver/enable", qos_profile=service_qos())
     r = call_service(node, ex, cli, Trigger.Request(), 30.0, idempotent=True)
     out["enable"] = [bool(r.success), r.message]
-    act = ActionClient(node, ExecutePath, "/hexapod/planner/execute_path")
+    act = make_action_client(node, ExecutePath, "/hexapod/planner/execute_path")
     out["planner"] = bool(act.wait_for_server(timeout_sec=60.0))
     start = list(legs[-1])
     goal = ExecutePath.Goal(path_type=ExecutePath.Goal.LINEAR, frame="tool")

@@ -53,12 +53,13 @@ class Client:
         from hexapod_interfaces.msg import DriverState, GroundTruth, SafetyState
         from hexapod_interfaces.srv import SetFrames
         from lifecycle_msgs.srv import GetState
-        from rclpy.action import ActionClient
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from std_srvs.srv import Trigger
         from visualization_msgs.msg import MarkerArray
+
+        from hexapod_ros.nodes.common import make_action_client
 
         if not rclpy.ok():
             rclpy.init()
@@ -92,7 +93,9 @@ class Client:
         self.guard_reset = self.node.create_client(Trigger, "/hexapod/guard/reset")
         self.set_frames = self.node.create_client(SetFrames, "/hexapod/planner/set_frames")
         self.lifecycle = self.node.create_client(GetState, f"/{driver}/get_state")
-        self.action = ActionClient(self.node, ExecutePath, "/hexapod/planner/execute_path")
+        # the production client (nodes.common.make_action_client): rclpy's own drops a goal's answer taken
+        # before its sequence number is registered (ros2/rclpy#1123), seen here as a first goal with no answer
+        self.action = make_action_client(self.node, ExecutePath, "/hexapod/planner/execute_path")
         self._action_settled = False
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)

@@ -63,9 +63,10 @@ def _move(node: Any, ns: str, dz: float) -> Any:
     import rclpy
     from geometry_msgs.msg import Pose
     from hexapod_interfaces.action import ExecutePath
-    from rclpy.action import ActionClient
 
-    client = ActionClient(node, ExecutePath, f"/{ns}/hexapod/planner/execute_path")
+    from hexapod_ros.nodes.common import make_action_client
+
+    client = make_action_client(node, ExecutePath, f"/{ns}/hexapod/planner/execute_path")
     assert client.wait_for_server(timeout_sec=30.0), f"no planner action server in /{ns}"
     goal = ExecutePath.Goal(path_type=ExecutePath.Goal.LINEAR, frame="tool")
     w = Pose()

@@ -58,11 +58,10 @@ def test_a_move_on_a_simulated_clock(tmp_path: Path, rclpy_node: Any) -> None:
     import rclpy
     from geometry_msgs.msg import Pose
     from hexapod_interfaces.action import ExecutePath
-    from rclpy.action import ActionClient
     from sensor_msgs.msg import JointState
     from std_srvs.srv import Trigger
 
-    from hexapod_ros.nodes.common import service_qos
+    from hexapod_ros.nodes.common import make_action_client, service_qos
 
     clock = SimClock()
     sim = {name: ["-p", "use_sim_time:=true"] for name in CELL_NODES}
@@ -82,7 +81,7 @@ def test_a_move_on_a_simulated_clock(tmp_path: Path, rclpy_node: Any) -> None:
             assert abs(stamps[-1] - clock.now()) < 1.0, (stamps[-1], clock.now())
             enable = node.create_client(Trigger, "/hexapod/driver/enable", qos_profile=service_qos())
             assert call_service(node, enable, Trigger.Request(), 20.0).success
-            act = ActionClient(node, ExecutePath, "/hexapod/planner/execute_path")
+            act = make_action_client(node, ExecutePath, "/hexapod/planner/execute_path")
             assert act.wait_for_server(timeout_sec=30.0)
             goal = ExecutePath.Goal(path_type=ExecutePath.Goal.LINEAR, frame="tool")
             w = Pose()
