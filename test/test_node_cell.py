@@ -1156,15 +1156,18 @@ def test_a_linuxcnc_following_error_stays_the_faults_first_cause(cell: Cell, cli
     if cell.controller != "linuxcnc":
         pytest.skip("LinuxCNC's following error")
     lc = cell.linuxcnc
+    _ready(client)
     for k in range(20):
-        _ready(client)
         lc.hal.set_p("drv4-fb.in1", "2.0")  # leg_5's encoder jumps 2 mm: past FERROR (1 mm)
         assert wait_for(lambda: client.latest["driver"].state_name == "FAULT", 5.0)
-        time.sleep(0.15)  # LinuxCNC switches off after the trip: both reach the driver
+        time.sleep(0.1)  # LinuxCNC switches off after the trip: both reach the driver
         fault = client.latest["driver"].fault
         lc.hal.set_p("drv4-fb.in1", "0.0")
         assert fault.startswith("LinuxCNC: joint 4 (leg_5) following error"), f"run {k}: {fault}"
-        assert client.call(client.trigger["enable"], Trigger.Request()).success
+        r = client.call(client.trigger["enable"], Trigger.Request())
+        assert r.success, r.message
+        assert wait_for(lambda: client.latest["driver"].state_name == "ENABLED" and not client.latest["driver"].fault,
+                        5.0)
 
 
 def test_killing_the_planner_mid_motion_stops_the_driver_when_its_queue_runs_dry(
