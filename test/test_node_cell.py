@@ -1106,7 +1106,7 @@ def test_a_linuxcnc_part_that_dies_mid_motion_is_a_fault_naming_it_and_the_cell_
         assert np.abs(v[-50:]).max() < 1e-6  # at rest, held (until the cell stopped that LinuxCNC)
         vmax = np.abs(v).max()
         assert 0.02 < vmax < 0.06, vmax  # it was moving
-        travel = float(np.abs(rows[-1] - rows[min(int(round((t_fault - obs.t0) / 1e-3)), len(rows) - 1)]).max())
+        travel = float(np.abs(rows[-1] - rows[min(round((t_fault - obs.t0) / 1e-3), len(rows) - 1)]).max())
         print(f"{part}: {vmax * 1e3:.1f} mm/s, largest drive acceleration {np.abs(a).max():.3f} m/s^2, travel after "
               f"the FAULT {travel * 1e3:.2f} mm (v^2/2a at the guard's 0.45 m/s^2: {vmax**2 / 0.9 * 1e3:.2f} mm)")
         moving = np.flatnonzero(np.abs(v).max(axis=1) > 1e-4)
