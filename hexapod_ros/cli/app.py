@@ -13,6 +13,8 @@
   hexapod bag-recover BAG               a bag cut short or damaged, rebuilt from its whole chunks
   hexapod controller-config linuxcnc    a LinuxCNC machine configuration written from a (calibrated) model
   hexapod demo                          the main job: kinematics over DDS, workspace, guard, campaign, calibration
+  hexapod tracker-emulator              a T2SA server or stream adapter on the simulated cell (tests, rehearsal)
+  hexapod tracker-import FILE           an operator's tracker export into the running cell
 
 Every subcommand that reports numbers takes --json; those that compute on a geometry take
 --geometry FILE (default: nominal MOOG FCS 5000E). Exit status: 0 done, 1 the job failed (no FK
@@ -27,11 +29,11 @@ import sys
 from typing import Any
 
 from hexapod_ros import json_out
-from hexapod_ros.cli import bag, calibrate, campaign, cell, controller, demo, kinematics, performance, workspace
+from hexapod_ros.cli import bag, calibrate, campaign, cell, controller, demo, kinematics, performance, tracker, workspace
 from hexapod_ros.core.errors import CellError, HexapodError
 
 #: each module adds its subcommands, every one with `run(args) -> exit status` as its default
-COMMAND_MODULES = (kinematics, workspace, cell, campaign, calibrate, performance, bag, controller, demo)
+COMMAND_MODULES = (kinematics, workspace, cell, campaign, calibrate, performance, bag, controller, demo, tracker)
 
 
 class _Parser(argparse.ArgumentParser):

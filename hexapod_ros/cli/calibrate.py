@@ -56,6 +56,24 @@ def _print(res: dict[str, Any]) -> None:
     print(f"analysis took {res['analysis_s']:.2f} s")
 
 
+def drift_screened(data: Any, accept: bool, quiet: bool) -> Any:
+    """The campaign without the steps its drift check flagged (their nests moved more than the tolerance since the
+    registration: the station moved, the points since are suspect), said on stderr; all of it with --accept-drift."""
+    flagged = data.drift_flagged()
+    if not flagged:
+        return data
+    detail = ", ".join(f"{st} (nests moved {data.drift[st].get('max_mm')} mm, tolerance {data.drift[st].get('tolerance_mm')}"
+                       " mm)" for st in flagged)
+    if accept:
+        if not quiet:
+            print(f"hexapod calibrate: drift flagged on {detail}: used all the same (--accept-drift)", file=sys.stderr)
+        return data
+    if not quiet:
+        print(f"hexapod calibrate: drift flagged on {detail}: these steps' poses are left out (--accept-drift uses "
+              "them); measure again after registering the station", file=sys.stderr)
+    return data.without_steps(flagged, "their drift check flagged them (--accept-drift uses them)")
+
+
 def run_calibrate(args: argparse.Namespace) -> int:
     from hexapod_ros.bag.campaign_reader import read_campaign
     from hexapod_ros.cli.calibration_report import write_outputs
@@ -74,6 +92,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         data = read_campaign(args.bag)
     except (BagError, GeometryError) as exc:
         return _fail(args, str(exc))
+    data = drift_screened(data, args.accept_drift, args.json)
     bag = str(Path(args.bag))
     try:
         thermal = compensation_for(data, args.temperature_compensation, args.expansion_per_kelvin)
@@ -140,6 +159,9 @@ def register(sub: Any) -> None:
                      "at every pose)")
     cal.add_argument("--expansion-per-kelvin", type=float, default=11.7e-6, metavar="1/K",
                      help="the legs' linear expansion for the compensation (default steel's 11.7e-6 1/K)")
+    cal.add_argument("--accept-drift", action="store_true", help="use the steps whose drift check flagged them (the "
+                                                                  "nests moved more than the tolerance); default: "
+                                                                  "left out, said on stderr")
     cal.add_argument("--truth", metavar="AS_BUILT", help="as-built cell YAML of a simulated campaign: compare with the truth")
     add_common(cal)
     cal.set_defaults(run=run_calibrate)

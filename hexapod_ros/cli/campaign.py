@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from hexapod_ros import json_out, names
-from hexapod_ros.cli.cell import CELL_NODES, Cell, add_linuxcnc_wait
+from hexapod_ros.cli.cell import CELL_NODES, Cell, add_linuxcnc_wait, add_tracker_options
 from hexapod_ros.cli.common import CliError
 from hexapod_ros.cli.human import summary_line
 from hexapod_ros.core.calibration.data import CAMPAIGN_STEPS, DESIGNED_STEP, ISO_STEPS, STEPS
@@ -115,7 +115,8 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
                  geometry: str = "", as_built: str = "", namespace: str = "", console: bool = False,
                  pose_test_cycles: int = 30, path_test: dict[str, Any] | None = None,
                  test_tilt: float = 0.0, test_azimuth: float = 0.0, vap_cycles: int = -1,
-                 controller: str = "sim", linuxcnc_wait: float = 0.0) -> dict[str, Any]:
+                 controller: str = "sim", linuxcnc_wait: float = 0.0, tracker: str = "simulated",
+                 tracker_address: str = "") -> dict[str, Any]:
     """Run the campaign (or some of its steps); returns {"bag": path, "steps": [...], "ok": bool}.
 
     console: start the operator console too (on a free port of 127.0.0.1; its address is said and
@@ -153,7 +154,10 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     bag_path = Path(bag_dir).resolve() / run_id
     if bag_path.exists():
         raise FileExistsError(f"bag '{bag_path}' already exists; choose another --run-id")
-    args = _node_args(dict(extra or {}), geometry, as_built, sweep_share, validation_poses, run_id, bag_path, topics)
+    from hexapod_ros.cli.cell import merge_args, tracker_args
+
+    args = _node_args(merge_args(dict(extra or {}), tracker_args(tracker, tracker_address)), geometry, as_built,
+                      sweep_share, validation_poses, run_id, bag_path, topics)
     args["calibration"].extend(["-p", f"pose_test_cycles:={pose_test_cycles}",
                                 "-p", f"pose_test_direction_cycles:={vap_cycles}", "-p", f"test_cube_tilt:={test_tilt!r}",
                                 "-p", f"test_cube_azimuth:={test_azimuth!r}"])
@@ -182,6 +186,10 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     node = rclpy.create_node(f"hexapod_campaign_{os.getpid()}", namespace=cell.namespace)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
+    if tracker == "operator":  # the terminal shows what the operator is asked, as the console does
+        from hexapod_ros.cli.tracker import follow_prompt
+
+        follow_prompt(node, say)
 
     def call(name: str, timeout: float) -> Any:
         # a step moves the machine and records: sent once, never repeated (call_service waits until
@@ -259,6 +267,7 @@ def register(sub: Any) -> None:
     camp.add_argument("--controller", choices=("sim", "linuxcnc"), default="sim",
                       help="the joint driver: sim (default) or linuxcnc (LinuxCNC started with the driver "
                            "configuration; the as-built machine behind its simulated drives)")
+    add_tracker_options(camp)
     camp.add_argument("--console", action="store_true", help="start the operator console too (a free port of "
                       "127.0.0.1; its address is printed) to watch the campaign in a browser")
     camp.add_argument("--region", default="workspace", metavar="REGION",
@@ -314,7 +323,8 @@ def run(args: argparse.Namespace) -> int:
                            namespace=args.namespace, console=args.console, pose_test_cycles=args.pose_test_cycles,
                            path_test=path_test, test_tilt=math.radians(args.test_tilt),
                            test_azimuth=math.radians(args.test_azimuth), vap_cycles=args.vap_cycles,
-                           controller=args.controller, linuxcnc_wait=args.wait_for_linuxcnc)
+                           controller=args.controller, linuxcnc_wait=args.wait_for_linuxcnc, tracker=args.tracker,
+                           tracker_address=args.tracker_address)
     except (FileExistsError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
     res["tracker_time_s"] = sum(float(st.get("tracker_time_s", 0.0)) for st in res["steps"])

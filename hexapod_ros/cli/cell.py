@@ -388,7 +388,8 @@ def console_token(cell: Cell) -> str:
 
 def run_cell(config: str | None = None, enable: bool = False, status_period: float = 1.0,
              duration: float = 0.0, as_built: str = "", namespace: str = "", nodes: str = "",
-             console: bool = False, controller: str = "sim", wait_for_linuxcnc: float = 0.0) -> int:
+             console: bool = False, controller: str = "sim", wait_for_linuxcnc: float = 0.0,
+             tracker: str = "simulated", tracker_address: str = "") -> int:
     """The `hexapod cell` command. duration > 0 stops after that many seconds (for scripts). Exit status: 0
     stopped by Ctrl-C, SIGTERM or the duration; 1 a node died; 2 refused (a bad option, LinuxCNC in use); 130
     interrupted while starting."""
@@ -400,7 +401,9 @@ def run_cell(config: str | None = None, enable: bool = False, status_period: flo
     try:
         if not (math.isfinite(wait_for_linuxcnc) and wait_for_linuxcnc >= 0):
             raise RequestError(f"--wait-for-linuxcnc must be a number of seconds >= 0, got {wait_for_linuxcnc}")
-        cell = Cell(Path(config) if config else None, extra_args=as_built_args(as_built), namespace=namespace,
+        cell = Cell(Path(config) if config else None,
+                    extra_args=merge_args(as_built_args(as_built), tracker_args(tracker, tracker_address)),
+                    namespace=namespace,
                     nodes=with_console(parse_nodes(nodes), console), controller=controller,
                     linuxcnc_wait=wait_for_linuxcnc)
     except (FileNotFoundError, HexapodError) as exc:
@@ -503,9 +506,62 @@ def register(sub: Any) -> None:
                       help="the joint driver: sim (simulated drives, default) or linuxcnc (LinuxCNC started with "
                            "the driver configuration, its simulated drives on the as-built machine)")
     add_linuxcnc_wait(cell)
+    add_tracker_options(cell)
     cell.set_defaults(run=lambda a: run_cell(a.config, enable=a.enable, duration=a.duration, as_built=a.as_built,
                                                    namespace=a.namespace, nodes=a.nodes, console=a.console,
-                                                   controller=a.controller, wait_for_linuxcnc=a.wait_for_linuxcnc))
+                                                   controller=a.controller, wait_for_linuxcnc=a.wait_for_linuxcnc,
+                                                   tracker=a.tracker, tracker_address=a.tracker_address))
+
+
+TRACKERS = ("simulated", "t2sa", "stream", "operator")
+
+
+def add_tracker_options(parser: Any) -> None:
+    """`--tracker` and `--tracker-address` of every command that starts the tracker ingester."""
+    parser.add_argument("--tracker", choices=TRACKERS, default="simulated",
+                        help="the tracker the calibration measures with: simulated (default), t2sa (SpatialAnalyzer's "
+                             "T2SA interface at --tracker-address), stream (an adapter connecting to the ingester's "
+                             "stream port, --tracker-address 127.0.0.1:PORT), operator (measured by hand, imported)")
+    parser.add_argument("--tracker-address", default="", metavar="HOST:PORT",
+                        help="t2sa: SA's T2SA interface; stream: where the ingester listens (the host must be local)")
+
+
+def tracker_args(tracker: str, address: str) -> dict[str, list[str]]:
+    """The node parameters of a `--tracker` choice (tracker_ingester's source, the calibration's request timeout)."""
+    from hexapod_ros.core.errors import ConfigurationError
+    from hexapod_ros.tracker.t2sa_client import parse_address
+
+    if tracker not in TRACKERS:
+        raise ConfigurationError(f"--tracker '{tracker}': one of {', '.join(TRACKERS)}")
+    if tracker == "simulated":
+        if address:
+            raise ConfigurationError("--tracker-address is for --tracker t2sa or stream")
+        return {}
+    ing = ["-p", f"source:={tracker}"]
+    cal: list[str] = []
+    if tracker == "t2sa":
+        if not address:
+            raise ConfigurationError("--tracker t2sa needs --tracker-address HOST:PORT (SA's T2SA interface)")
+        parse_address(address, "--tracker-address")
+        ing += ["-p", f"t2sa_address:={address}"]
+    elif tracker == "stream":
+        if address:
+            host, port = parse_address(address, "--tracker-address")
+            if host not in ("127.0.0.1", "localhost"):
+                raise ConfigurationError(f"--tracker-address {address}: the stream source listens on 127.0.0.1 only")
+            ing += ["-p", f"stream_port:={port}"]
+    else:  # operator: a pose takes the technician minutes; the step waits as long
+        if address:
+            raise ConfigurationError("--tracker-address is for --tracker t2sa or stream")
+        cal += ["-p", "measure_timeout:=1800.0", "-p", "tracker_wait:=30.0"]
+    return {"tracker_ingester": ing, **({"calibration": cal} if cal else {})}
+
+
+def merge_args(a: dict[str, list[str]], b: dict[str, list[str]]) -> dict[str, list[str]]:
+    out = {k: list(v) for k, v in a.items()}
+    for k, v in b.items():
+        out[k] = [*out.get(k, []), *v]
+    return out
 
 
 def add_linuxcnc_wait(parser: Any) -> None:

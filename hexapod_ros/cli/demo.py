@@ -198,7 +198,9 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
                            geometry=str(geometry_out), as_built=str(campaign.get("as_built") or ""),
                            pose_test_cycles=max(cycles, 1), vap_cycles=int(campaign.get("vap_cycles", -1)),
                            controller=str(campaign.get("controller", "sim")),
-                           linuxcnc_wait=float(campaign.get("linuxcnc_wait", 0.0)))
+                           linuxcnc_wait=float(campaign.get("linuxcnc_wait", 0.0)),
+                           tracker=str(campaign.get("tracker", "simulated")),
+                           tracker_address=str(campaign.get("tracker_address", "")))
     except (FileExistsError, RuntimeError, HexapodError) as exc:
         say(f"   verification failed to start: {exc}")
         out["error"] = str(exc)
@@ -457,9 +459,10 @@ def register(sub: Any) -> None:
     demo.add_argument("--vap-cycles", type=int, default=2,
                       help="the pose test's approaches of P1, P2, P4 from each of +x, +y, +z for vAP (ISO 9283 §7.3), "
                       "before and after (default 2; 0: none)")
-    from hexapod_ros.cli.cell import add_linuxcnc_wait
+    from hexapod_ros.cli.cell import add_linuxcnc_wait, add_tracker_options
 
     add_linuxcnc_wait(demo)
+    add_tracker_options(demo)
     demo.add_argument("--controller", choices=("sim", "linuxcnc"), default="sim",
                       help="the campaign's joint driver: sim (default) or linuxcnc (LinuxCNC started with the driver "
                            "configuration, the as-built machine behind its simulated drives)")
@@ -480,5 +483,6 @@ def run(args: argparse.Namespace) -> int:
                                           "validation_poses": args.validation_poses, "as_built": args.as_built,
                                           "console": not args.no_console, "pose_test_cycles": args.pose_test_cycles,
                                           "vap_cycles": args.vap_cycles, "controller": args.controller,
-                                          "linuxcnc_wait": args.wait_for_linuxcnc}
+                                          "linuxcnc_wait": args.wait_for_linuxcnc, "tracker": args.tracker,
+                                          "tracker_address": args.tracker_address}
     return int(run_demo(geometry=args.geometry, as_json=args.json, n_poses=args.poses, campaign=camp))

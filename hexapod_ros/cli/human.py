@@ -40,6 +40,6 @@ def figure(key: str, value: Any) -> str:
     return f"{name} {text}" + (f" {unit}" if unit else "")
 
 
-def summary_line(summary: dict[str, Any], skip: tuple[str, ...] = ("step",)) -> str:
+def summary_line(summary: dict[str, Any], skip: tuple[str, ...] = ("step", "layout")) -> str:
     """A step's summary as one line: 'poses 9, measurements 27, sweep share 0.3'."""
     return ", ".join(figure(k, v) for k, v in summary.items() if k not in skip)

@@ -345,11 +345,54 @@ function render(s) {
   $("rec-status").textContent = !rec ? "not recording" : (rec.state === "starting"
     ? `starting the recorder for ${rec.path} ...` : `${rec.state}: ${rec.path} (${rec.published_topics.filter(t => rec.recording_topics.includes(t)).length} of ${rec.published_topics.length} topics with a publisher`
       + (rec.complete ? ", all recorded" : "") + (rec.absent_topics.length ? `; no publisher: ${rec.absent_topics.join(", ")}` : "") + ")");
+  operatorPanel(s.operator_prompt);
   messages(s.messages || [], "messages");
   initSignals(Object.keys(s.signals || {}));
   recordHistory(s.signals);
   drawScene(s);
   if (!$("view-daq").classList.contains("hidden")) drawPlot();
+}
+
+// ----------------------------------------------------------------------------------------- operator source
+async function importText(text) { return post("tracker_paste", { text }, "op-status"); }
+$("op-file").addEventListener("change", async (e) => {
+  const f = e.target.files[0]; if (!f) return;
+  await importText(await f.text()); e.target.value = "";
+});
+$("op-drop").addEventListener("dragover", (e) => e.preventDefault());
+$("op-drop").addEventListener("drop", async (e) => {
+  e.preventDefault(); const f = e.dataTransfer.files[0]; if (f) await importText(await f.text());
+});
+$("op-paste-go").addEventListener("click", async () => {
+  const out = await importText($("op-paste").value); if (out.ok) $("op-paste").value = "";
+});
+$("op-abort").addEventListener("click", () => post("tracker_abort", {}, "op-status"));
+function operatorPanel(op) {
+  const body = $("op-targets").querySelector("tbody");
+  if (!op || !op.active) {
+    $("op-prompt").textContent = "no request waiting"; body.innerHTML = ""; hc.prompt = op || null; return;
+  }
+  hc.prompt = op;
+  const where = op.index ? `, pose ${op.index} of ${op.total} (${op.label})` : (op.label ? ` (${op.label})` : "");
+  $("op-prompt").textContent = `${op.step || "measure"}${where}: measure ${op.targets.length} targets, ` +
+    `${op.repeats} shot(s) each; expected positions in the ${op.frame} frame; waiting ${fmt(op.elapsed_s, 0)} s of ` +
+    `${fmt(op.timeout_s, 0)} s`;
+  const key = JSON.stringify(op.targets.map((t) => [t.name, t.status])) + op.request_id;
+  if (body.dataset.key === key) return;
+  body.dataset.key = key; body.innerHTML = "";
+  for (const t of op.targets) {
+    const tr = document.createElement("tr"); tr.dataset.target = t.name;
+    const e = t.expected_tracker_mm || t.expected_base_mm || [NaN, NaN, NaN];
+    for (const v of [t.name, t.status + (t.error ? `: ${t.error}` : ""), fmt(e[0], 1), fmt(e[1], 1), fmt(e[2], 1)]) {
+      const td = document.createElement("td"); td.textContent = v; tr.appendChild(td);
+    }
+    const td = document.createElement("td");
+    for (const [label, cmd] of [["skip", "tracker_skip"], ["again", "tracker_again"]]) {
+      const b = document.createElement("button"); b.textContent = label; b.className = `op-${label}`;
+      b.addEventListener("click", () => post(cmd, { target: t.name }, "op-status")); td.appendChild(b);
+    }
+    tr.appendChild(td); body.appendChild(tr);
+  }
 }
 
 // ----------------------------------------------------------------------------------------- link

@@ -37,7 +37,7 @@ import time
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import Pose
+from geometry_msgs.msg import Point, Pose
 from hexapod_interfaces.action import ExecutePath
 from hexapod_interfaces.msg import CalibrationEvent, SafetyState
 from hexapod_interfaces.srv import Measure, RegisterStation
@@ -54,6 +54,7 @@ from hexapod_ros import json_out, names
 from hexapod_ros.core.calibration import campaign, design
 from hexapod_ros.core.calibration.data import ALL_STEPS
 from hexapod_ros.core.errors import HexapodError, StepFailed
+from hexapod_ros.core.metrology.targets import load_layout, target_positions
 from hexapod_ros.core.motion.guard import GUARD_LIMIT_PARAMETERS, Guard, guard_limits_from
 from hexapod_ros.nodes.common import (
     Lane,
@@ -127,6 +128,18 @@ class Calibration(Node):
             description="s of the technician's work at a pose on a real cell (the time model of every design)"))
         self.declare_parameter("tracker_shot_time", 1.0, desc(description="s per tracker shot of one target (time model)"))
         self.declare_parameter("retries", 2, desc(description="re-measurements after a lost beam"))
+        self.declare_parameter("measure_timeout", 60.0, desc(
+            description="s one measurement request may take (the tracker's answer for every target of a pose; with an "
+                        "operator measuring by hand, minutes: the step fails after it, what was measured kept)",
+            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=86400.0)]))
+        self.declare_parameter("target_layout_file", "", desc(
+            description="the cell's targets (config/targets.yaml's format); '' = the built-in layout. Recorded in the "
+                        "bag (register_station's summary)", read_only=True))
+        self.declare_parameter("drift_check", True, desc(
+            description="measure the base nests again at the end of each step that moves: a step whose nests moved more "
+                        "than registration_tolerance since the registration is flagged (its data kept and marked)"))
+        self.declare_parameter("registration_tolerance", 0.1e-3, desc(
+            description="m: the largest nest drift a step's drift check accepts (as the ingester's registration)"))
         self.declare_parameter("settle_time", 0.3, desc(description="s after a move before measuring"))
         self.declare_parameter("move_timeout", 120.0, desc(description="s per move"))
         self.declare_parameter("max_linear_velocity", 0.15, desc(description="m/s of the campaign moves"))
@@ -138,6 +151,8 @@ class Calibration(Node):
         self._monitor = Lane("calibration_monitor")
         self._cell_temperature = follow_cell_temperature(self._monitor.node)  # a compensated model scales by it
         self._model = load_model(str(self.get_parameter("geometry_file").value), self._cell_temperature)
+        self._layout = load_layout(str(self.get_parameter("target_layout_file").value))
+        self._measure_times: list[float] = []  # s per measurement request of the running step (technician's time)
         self.declare_parameter("guard_node", "workspace_guard", desc(
             description="the workspace_guard whose limits the steps plan their poses with (its parameters are read at "
                         "the start of every step that moves: the guard owns the limits)", read_only=True))
@@ -231,9 +246,15 @@ class Calibration(Node):
                 self._step_guard = None  # read again by the step that plans (_planning_guard)
                 self._event(step, "started")
                 self._last_step_time = None
+                self._measure_times = []
                 summary = getattr(self, f"_step_{step}")(step)
                 if self._last_step_time is not None:  # the step's tracker time in the campaigns' time model
                     summary["tracker_time_s"] = self._last_step_time[0]["tracker_time_s"]
+                if self._measure_times:  # the time the measurements took (with an operator: the technician's)
+                    summary["measure_time_s"] = round(sum(self._measure_times), 3)
+                    summary["technician_time_model_s"] = self._time_model().technician_s_per_pose
+                if step != "register_station" and bool(self.get_parameter("drift_check").value):
+                    summary["drift"] = self._drift_check(step)
                 self._event(step, "completed", message=json_out.dumps(summary))
                 resp.success, resp.message = True, json_out.dumps(summary)
             except StepFailed as exc:
@@ -269,25 +290,74 @@ class Calibration(Node):
             raise StepFailed(f"move to ({p[0] * 1e3:.1f}, {p[1] * 1e3:.1f}, {p[2] * 1e3:.1f}) mm failed "
                              f"(code {res.error_code}): {res.error_string}")
 
-    def _measure_targets(self, names: list[str], repeats: int = 0) -> list[Any]:
-        """Measure the named targets (each averaged over `repeats` shots; 0: the `repeats` parameter)."""
+    def _expected(self, names: list[str], pose: tuple[Any, Any] | None) -> list[Point]:
+        """Where each target should be in the base frame at the commanded pose (home when None: the nests do not
+        depend on it), from the controller's model and the cell's target layout; NaN where the layout does not know
+        the name. The operator is shown it to find the nest."""
+        geo = self._model.kin.geometry
+        p, r = (self._model.kin.home_position, self._model.kin.home_rotation) if pose is None else pose
+        b = np.asarray(p) + np.asarray(geo.platform_joints) @ np.asarray(r).T
+        pts, _unknown = target_positions(names, self._layout, np.asarray(geo.base_joints), b, np.asarray(p), np.asarray(r))
+        return [Point(x=float(q[0]), y=float(q[1]), z=float(q[2])) for q in pts]
+
+    def _measure_targets(self, names: list[str], repeats: int = 0, step: str = "", where: tuple[int, int, str] = (0, 0, ""),
+                         pose: tuple[Any, Any] | None = None) -> list[Any]:
+        """Measure the named targets (each averaged over `repeats` shots; 0: the `repeats` parameter). where: (pose
+        index, of total, label) and pose (p, r): the request's context (an operator is shown it). Returns the valid
+        measurements; a target the operator skipped is left out."""
         if not wait_until_matched(self, self._measure, self._tracker_wait()):  # a measurement is sent once: matched first
             raise StepFailed("the tracker is offline (/tracker/measure not available)")
         retries = int(self.get_parameter("retries").value)
+        timeout = float(self.get_parameter("measure_timeout").value)
         got: dict[str, Any] = {}
+        skipped: list[str] = []
+        why: dict[str, str] = {}
         todo = list(names)
         for _attempt in range(retries + 1):
-            req = Measure.Request(names=todo, repeats=repeats or int(self.get_parameter("repeats").value))
-            resp = self._wait(self._measure.call_async(req), 10.0, "tracker")
+            req = Measure.Request(names=todo, repeats=repeats or int(self.get_parameter("repeats").value), step=step,
+                                  index=where[0], total=where[1], label=where[2], expected=self._expected(todo, pose),
+                                  timeout=timeout)
+            resp = self._wait(self._measure.call_async(req), timeout + 15.0, "tracker")
+            self._measure_times.append(float(resp.elapsed))
             if not resp.success:
                 raise StepFailed(f"tracker: {resp.message}")
             for m in resp.measurements:
                 if m.valid:
                     got[m.name] = m
-            todo = [n for n in names if n not in got]
+                elif m.message.startswith("skipped"):
+                    skipped.append(m.name)
+                else:
+                    why[m.name] = m.message or "lost beam"
+            todo = [n for n in names if n not in got and n not in skipped]
             if not todo:
-                return [got[n] for n in names]
-        raise StepFailed(f"lost beam on {todo} after {retries} retries")
+                return [got[n] for n in names if n in got]
+        detail = "; ".join(f"{n}: {why.get(n, 'lost beam')}" for n in todo)
+        raise StepFailed(f"no measurement of {todo} after {retries} retries ({detail})")
+
+    def _drift_check(self, step: str) -> dict[str, Any]:
+        """The base nests measured again at the end of a step: their distance from where the registration put them.
+        Flagged (an event, the summary) when one moved more than registration_tolerance: the step's data is kept."""
+        nests = [f"nest_{k + 1}" for k in range(len(self._layout.nests))]
+        ms = self._measure_targets(nests, 0, step, (0, 0, "drift check: the base nests again"))
+        by = {m.name: m for m in ms}
+        drift = {}
+        for k, n in enumerate(nests):
+            m = by.get(n)
+            if m is not None and m.registered:
+                q = np.array([m.point_base.x, m.point_base.y, m.point_base.z])
+                drift[n] = float(np.linalg.norm(q - self._layout.nests[k]))
+        tol = float(self.get_parameter("registration_tolerance").value)
+        worst = max(drift.values()) if drift else math.nan
+        flagged = bool(drift) and worst > tol
+        out = {"nests_mm": {n: round(d * 1e3, 4) for n, d in drift.items()}, "max_mm": round(worst * 1e3, 4),
+               "tolerance_mm": tol * 1e3, "flagged": flagged}
+        if flagged:
+            msg = (f"drift check: nests moved up to {worst * 1e3:.3f} mm since the registration (tolerance "
+                   f"{tol * 1e3:.3f} mm): the step's data is kept and flagged; `hexapod calibrate` leaves it out unless "
+                   "--accept-drift")
+            self.get_logger().warning(f"{step}: {msg}")
+            self._event(step, "drift_flagged", message=json_out.dumps(out))
+        return out
 
     def _visit(self, step: str, poses: campaign.CampaignPoses, repeats: int = 0, track: float = 0.0,
                approach: np.ndarray | None = None, via_home: bool = False) -> int:
@@ -324,8 +394,10 @@ class Calibration(Node):
                 self._move(p, r, waypoints=via)
                 self._event(step, "pose_reached", k + 1, n, (p, r), label)
                 sleep_on_node_clock(self, settle)  # machine time
-            self._measure_targets(targets, repeats)
-            self._event(step, "measured", k + 1, n, (p, r), f"{label}: {len(targets)} targets")
+            t_measure = time.monotonic()
+            self._measure_targets(targets, repeats, step, (k + 1, n, label), (p, r))
+            self._event(step, "measured", k + 1, n, (p, r),
+                        f"{label}: {len(targets)} targets, measured in {time.monotonic() - t_measure:.1f} s")
         if via_home and n:
             self._move(*home)
         self._last_step_time = design.step_time(
@@ -346,12 +418,13 @@ class Calibration(Node):
     def _step_register_station(self, step: str) -> dict[str, Any]:
         if not wait_until_matched(self, self._register, self._tracker_wait()):
             raise StepFailed("the tracker is offline (/tracker/register_station not available)")
-        resp = self._wait(self._register.call_async(RegisterStation.Request()), 20.0, "registration")
+        timeout = float(self.get_parameter("measure_timeout").value)
+        resp = self._wait(self._register.call_async(RegisterStation.Request()), timeout + 20.0, "registration")
         if not resp.success:
             raise StepFailed(resp.message)
         tm = self._time_model()
         return {"step": step, "nests": list(resp.nests), "residuals_mm": [r * 1e3 for r in resp.residuals],
-                "rms_mm": resp.rms * 1e3,
+                "rms_mm": resp.rms * 1e3, "layout": self._layout.to_dict(),
                 "tracker_time_s": len(resp.nests) * tm.repeats * tm.shot_s + tm.technician_s_per_pose}
 
     def _step_base_joints(self, step: str) -> dict[str, Any]:

@@ -142,3 +142,12 @@ def guard_report(msg: Any) -> GuardReport | None:
     return GuardReport(forwarding=bool(msg.forwarding), reason=str(msg.reason),
                        refused_trajectory_id=int(msg.refused_trajectory_id), last_refusal=str(msg.last_refusal),
                        stops=int(msg.stops), stop_reason=str(msg.stop_reason))
+
+
+def truth_arrays(msg: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """A GroundTruth message as arrays: true A_i (6, 3), B_i (6, 3) in the base frame, platform position (3,) and
+    rotation (3, 3)."""
+    a = np.array([[q.x, q.y, q.z] for q in msg.base_joints], dtype=np.float64).reshape(-1, 3)
+    b = np.array([[q.x, q.y, q.z] for q in msg.platform_joints], dtype=np.float64).reshape(-1, 3)
+    p, r = pose_to_arrays(msg.platform_pose, "ground_truth.platform_pose")
+    return a, b, p, r

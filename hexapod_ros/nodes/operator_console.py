@@ -40,11 +40,12 @@ from action_msgs.srv import CancelGoal
 from geometry_msgs.msg import Pose, PoseStamped
 from hexapod_interfaces.action import ExecutePath
 from hexapod_interfaces.msg import CalibrationEvent, DriverState, SafetyState, TrackerMeasurement
-from hexapod_interfaces.srv import CheckPose, CheckTrajectory
+from hexapod_interfaces.srv import CheckPose, CheckTrajectory, OperatorAction
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from hexapod_ros import json_out, names
@@ -78,6 +79,7 @@ CALIBRATION_STEPS = (*STEPS, DESIGNED_STEP)
 FLOOR_PERIOD = 0.25
 #: commands that start a motion: one at a time (the console's motion slot, HTTP 409 for the others)
 MOTION_COMMANDS = ("jog_step", "jog_start", "goto", "calibrate")
+PASTE_MAX_CHARS = 4 * 2**20  # an export pasted or dropped on the page: 40 000 points of about 100 characters
 #: which topics a recording of each signal needs (the campaign's record keeps the state topics too)
 SIGNAL_TOPICS = {
     "leg_lengths": [names.JOINT_STATES],
@@ -152,6 +154,7 @@ class OperatorConsole(Node):
         self._guard: Any = None
         self._events: deque[dict[str, Any]] = deque(maxlen=50)
         self._tracker: dict[str, Any] = {"measurements": 0}
+        self._prompt: dict[str, Any] = {"active": False}  # the operator source's request (tracker_ingester)
         self._messages: deque[dict[str, Any]] = deque(maxlen=20)  # what the console said to the operator
         self._snapshot: dict[str, Any] = {}
         self._seq = 0
@@ -188,6 +191,7 @@ class OperatorConsole(Node):
         self.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard, latched)
         self.create_subscription(CalibrationEvent, names.CALIBRATION_EVENTS, self._on_event, 100)
         self.create_subscription(TrackerMeasurement, names.TRACKER_MEASUREMENTS, self._on_tracker, 100)
+        self.create_subscription(String, names.TRACKER_OPERATOR_PROMPT, self._on_prompt, latched)
         self.setpoints = self.create_publisher(PoseStamped, names.SETPOINT, 10)
         self.create_subscription(GoalStatusArray, names.action_status(names.EXECUTE_PATH),
                                  self._on_planner_status, latched)
@@ -217,6 +221,7 @@ class OperatorConsole(Node):
         self._guard_stop_cli = client(Trigger, names.GUARD_STOP)
         self._cancel_all_cli = client(CancelGoal, names.action_cancel(names.EXECUTE_PATH))
         self._cal_cli = {s: client(Trigger, names.calibration_service(s)) for s in CALIBRATION_STEPS}
+        self._operator_cli = client(OperatorAction, names.TRACKER_OPERATOR_ACTION)
 
     # ------------------------------------------------------------------ topics
     def _on_joint_state(self, msg: JointState) -> None:
@@ -299,6 +304,17 @@ class OperatorConsole(Node):
                           "point_base_m": [msg.point_base.x, msg.point_base.y, msg.point_base.z]
                           if msg.registered else None}
 
+    def _on_prompt(self, msg: String) -> None:
+        import json
+
+        try:
+            prompt = json.loads(msg.data)
+        except json.JSONDecodeError:
+            return
+        if isinstance(prompt, dict):
+            with self._lock:
+                self._prompt = prompt
+
     # ------------------------------------------------------------------ the page's snapshot
     def _tick(self) -> dict[str, Any]:
         with self._tick_lock:
@@ -342,6 +358,8 @@ class OperatorConsole(Node):
         snap["calibration"] = {"running": self._calibration_running, "events": events, "results": results,
                                "steps": list(CALIBRATION_STEPS)}
         snap["tracker"] = tracker
+        with self._lock:
+            snap["operator_prompt"] = self._prompt
         snap["messages"] = messages
         snap["recording"] = self._recording_status()
         snap["signals"] = {n: (lambda x: None if x is None else {"t": x[0], "v": x[1].tolist()})(self.signals.latest(n))
@@ -378,7 +396,9 @@ class OperatorConsole(Node):
                     "stop": self._stop, "guard_reset": self._guard_reset, "jog_step": self._jog_step,
                     "jog_start": self._jog_start, "jog_hold": self._jog_hold, "jog_release": self._jog_release,
                     "check_pose": self._goto_check, "goto": self._goto, "calibrate": self._calibrate,
-                    "record_start": self._record_start, "record_stop": self._record_stop}
+                    "record_start": self._record_start, "record_stop": self._record_stop,
+                    "tracker_skip": self._tracker_action, "tracker_again": self._tracker_action,
+                    "tracker_abort": self._tracker_action, "tracker_paste": self._tracker_action}
         if name not in handlers:
             raise RequestError(f"command: unknown '{name}' (known: {', '.join(handlers)})")
         if name != "stop":  # stop is allowed from anyone who can reach the page: it only ever stops
@@ -387,6 +407,27 @@ class OperatorConsole(Node):
             return self._motion_command(lambda: handlers[name](name, body))
         result: dict[str, Any] = handlers[name](name, body)
         return result
+
+    def _tracker_action(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
+        """The operator source's actions (tracker_ingester /tracker/operator_action): skip or measure again a target,
+        abort the request, paste (or drop, or pick) an export's text."""
+        action = name.removeprefix("tracker_")
+        target, text, unit = body.get("target", ""), body.get("text", ""), body.get("unit", "")
+        for field, v in (("target", target), ("text", text), ("unit", unit)):
+            if not isinstance(v, str):
+                raise RequestError(f"{field} must be a string, got {type(v).__name__}")
+        if len(text) > PASTE_MAX_CHARS:
+            raise RequestError(f"text: {len(text)} characters, at most {PASTE_MAX_CHARS} (import a larger export with "
+                               "`hexapod tracker-import FILE`)")
+        if action == "paste" and not text.strip():
+            raise RequestError("text: empty (paste the export's points, or drop its file)")
+        if not self._matched(self._operator_cli):
+            raise RequestError(f"{name}: the tracker ingester's {names.TRACKER_OPERATOR_ACTION} is not available")
+        req = OperatorAction.Request(action=action, target=target, text=text, default_unit=unit)
+        resp = wait_future(self._operator_cli.call_async(req), 30.0, name)
+        self.say(f"tracker {action}{' ' + target if target else ''}: {resp.message}",
+                 "info" if resp.success else "warning")
+        return {"ok": bool(resp.success), "message": resp.message}
 
     def _matched(self, cli: Any, timeout: float = 3.0) -> bool:
         """The service is there and matched both ways (the project's rule before a first call)."""

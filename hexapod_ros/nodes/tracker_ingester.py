@@ -1,11 +1,21 @@
 """tracker_ingester: laser-tracker measurements in, named and registered points out (a lifecycle node).
 
-Sources behind one interface (parameter `source`):
+Sources behind one interface (parameter `source`); `/tracker/measure` asks any of them for named targets and
+waits until each has arrived, failed or timed out (core.metrology.request; docs/tracker.md):
   simulated  a tracker at `station_pose` measuring the true target positions from
              /hexapod/sim/ground_truth, with the range + two-angle noise of core.metrology.tracker and lost
-             beams; `/tracker/measure` measures named targets on request
-  file       `/tracker/import_file` reads a point list (format in docs/nodes.md, tracker_ingester) and publishes it
-  stream     a TCP server on 127.0.0.1:`stream_port` taking the same records, one per line
+             beams
+  t2sa       SpatialAnalyzer's T2SA interface at `t2sa_address` (hexapod_ros.tracker.t2sa_client): a target
+             `leg_1_ball` is SA's point `<t2sa_collection>;<t2sa_group>;leg_1_ball` unless `target_map` names another
+  stream     a TCP server on 127.0.0.1:`stream_port` taking point records, one per line; a connected adapter that
+             said `ADAPTER` is sent `MEASURE <id> <repeats> <targets>` and answers `@<id> <record>` or
+             `@<id> ERR <target> <why>` (core.metrology.stream_protocol)
+  operator   the paper's manual procedure: the request is published on /tracker/operator_prompt (the targets,
+             where each should be in the tracker frame); the operator measures with the tracker's software and
+             imports the export (/tracker/import_file, or paste through /tracker/operator_action, which also
+             skips a target, measures one again or aborts the request)
+  file       `/tracker/import_file` reads a point list or SA export (format in docs/tracker.md) and publishes it
+The cell's targets are its `target_layout_file` (config/targets.yaml's format; "" = the built-in layout).
 Continuous mode (simulated source): `/tracker/continuous` (std_srvs/SetBool) starts and stops it. While on,
 the tracker measures `continuous_targets` at `continuous_rate` (at most the ground truth's rate, one
 sample per ground-truth message at or after the next sample time: 50 Hz on the simulated cell, whose
@@ -33,16 +43,21 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 from hexapod_interfaces.msg import GroundTruth, TrackerMeasurement
-from hexapod_interfaces.srv import ImportPoints, Measure, RegisterStation, SetStation
+from hexapod_interfaces.srv import ImportPoints, Measure, OperatorAction, RegisterStation, SetStation
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
-from hexapod_ros import names
+from hexapod_ros import json_out, names
 from hexapod_ros.core.config_file import read_bounded_text
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, PointFileError, RegistrationError, RequestError
+from hexapod_ros.core.metrology import stream_protocol
 from hexapod_ros.core.metrology.pointfile import PointFileRow, PointStream, parse_points
-from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, target_positions
+from hexapod_ros.core.metrology.request import MeasurementRequest, TargetOutcome
+from hexapod_ros.core.metrology.target_map import TargetMap, load_target_map
+from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, TargetLayout, load_layout, target_positions
 from hexapod_ros.core.metrology.tracker import TrackerErrorModel, measure, register_station
 from hexapod_ros.core.model.orientation import tt_to_matrix
 from hexapod_ros.core.model.rigid import Rigid
@@ -55,9 +70,12 @@ from hexapod_ros.nodes.common import (
     run_node,
     service_qos,
 )
-from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays
+from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, truth_arrays
+from hexapod_ros.tracker.t2sa_client import LinkLost, T2saClient, parse_address
 
-SOURCES = ("simulated", "file", "stream")
+SOURCES = ("simulated", "file", "stream", "t2sa", "operator")
+#: the sources that measure on request through a MeasurementRequest (the simulated one answers at once)
+REQUEST_SOURCES = ("t2sa", "stream", "operator")
 HISTORY_DEPTH = 100_000  # points kept by the measurement publisher until acknowledged
 #: bytes a point file may have: 500 000 rows of a tracker export (about 100 bytes each) fit with room to spare
 IMPORT_MAX_BYTES = 64 * 2**20
@@ -70,7 +88,26 @@ class TrackerIngester(LifecycleNode):
         self._base_frame = declare_base_frame_id(self)
         d = TrackerErrorModel()
         desc = ParameterDescriptor
-        self.declare_parameter("source", "simulated", desc(description="simulated | file | stream"))
+        self.declare_parameter("source", "simulated", desc(description="simulated | t2sa | stream | operator | file"))
+        self.declare_parameter("target_layout_file", "", desc(
+            description="the cell's targets (config/targets.yaml's format, m); '' = the built-in layout"))
+        self.declare_parameter("t2sa_address", "", desc(description="HOST:PORT of SpatialAnalyzer's T2SA interface"))
+        self.declare_parameter("t2sa_collection", "A", desc(description="SA collection of the cell's points"))
+        self.declare_parameter("t2sa_group", "HEXAPOD", desc(description="SA point group of the cell's points"))
+        self.declare_parameter("target_map", "", desc(
+            description="file naming other SA points for some targets ('<cell target> <SA point>' lines); '' = none"))
+        self.declare_parameter("t2sa_read_timeout", 10.0, desc(description="s a T2SA command waits for its reply"))
+        self.declare_parameter("t2sa_retries", 2, desc(description="re-measurements after ERR-305 (beam lost)"))
+        self.declare_parameter("t2sa_busy_timeout", 30.0, desc(description="s a T2SA ERR-201 (busy) is waited out"))
+        self.declare_parameter("measure_timeout", 60.0, desc(
+            description="s a measurement request may take when the request gives none (t2sa, stream)"))
+        self.declare_parameter("operator_timeout", 1800.0, desc(
+            description="s the operator source waits for a request's targets when the request gives no timeout"))
+        self.declare_parameter("adapter_reconnect_timeout", 10.0, desc(
+            description="s the stream source waits for its adapter to reconnect after its connection dropped mid-step"))
+        self.declare_parameter("registration_repeats", 5, desc(description="shots per nest of a registration"))
+        self.declare_parameter("registration_retries", 2, desc(
+            description="re-measurements of a nest that failed (a lost beam) during a registration by request"))
         self.declare_parameter("autostart", True, desc(description="configure and activate at start-up"))
         self.declare_parameter("station_id", "S1", desc(description="station name"))
         self.declare_parameter("station_pose", [3.2, -1.6, 1.3, 2.7, 0.05, 0.4],
@@ -123,6 +160,18 @@ class TrackerIngester(LifecycleNode):
         self.stream_port = 0
         self._entities: list[Any] = []  # created by on_configure, destroyed by on_cleanup
         self._import_lane: Lane | None = None
+        self._measure_lane: Lane | None = None
+        self._layout: TargetLayout = DEFAULT_LAYOUT
+        self._target_map = TargetMap()
+        self._t2sa: T2saClient | None = None
+        self._request: MeasurementRequest | None = None  # the request in progress (one at a time)
+        self._request_info: dict[str, Any] = {}
+        self._request_lock = threading.Lock()  # one request at a time
+        self._request_ids = 0
+        self._adapter: socket.socket | None = None  # the stream adapter requests go to (the latest to say ADAPTER)
+        self._adapter_name = ""
+        self._adapter_lost = threading.Event()  # the adapter's connection closed (set by its reader)
+        self._stream_step, self._stream_drops = "", 0  # drops of the adapter's connection in the current step
 
     def _create_entities(self) -> None:
         """The measurement publisher (a lifecycle publisher: it publishes only while active), the ground
@@ -133,9 +182,9 @@ class TrackerIngester(LifecycleNode):
         self._entities = [
             self._pub,
             self.create_subscription(GroundTruth, names.GROUND_TRUTH, self._on_truth, 10),
-            self.create_service(Measure, names.TRACKER_MEASURE, self._measure, qos_profile=service_qos()),
-            self.create_service(RegisterStation, names.TRACKER_REGISTER_STATION, self._register, qos_profile=service_qos()),
             self.create_service(SetStation, names.TRACKER_SET_STATION, self._set_station, qos_profile=service_qos()),
+            self.create_service(OperatorAction, names.TRACKER_OPERATOR_ACTION, self._operator_action,
+                                qos_profile=service_qos()),
             self.create_service(SetBool, names.TRACKER_CONTINUOUS, self._set_continuous, qos_profile=service_qos()),
         ]
         # a file import has a lane (node and thread) of its own: a long one must not hold up measuring
@@ -143,11 +192,28 @@ class TrackerIngester(LifecycleNode):
         self._import_lane.node.create_service(ImportPoints, names.TRACKER_IMPORT_FILE, self._import,
                                               qos_profile=service_qos())
         self._import_lane.start()
+        # measuring has a lane of its own: a request to a real tracker (or an operator) takes seconds to minutes,
+        # while imports, operator actions and the ground truth go on
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._prompt_pub = self.create_publisher(String, names.TRACKER_OPERATOR_PROMPT, latched)
+        self._entities.append(self._prompt_pub)
+        self._measure_lane = Lane("tracker_ingester_measure")
+        self._measure_lane.node.create_service(Measure, names.TRACKER_MEASURE, self._measure, qos_profile=service_qos())
+        self._measure_lane.node.create_service(RegisterStation, names.TRACKER_REGISTER_STATION, self._register,
+                                               qos_profile=service_qos())
+        self._measure_lane.start()
+        self._publish_prompt()
 
     def _destroy_entities(self) -> None:
-        if self._import_lane is not None:
-            self._import_lane.close()
-            self._import_lane = None
+        req = self._request
+        if req is not None:
+            req.abort("the tracker ingester is shutting down")
+        for lane in (self._import_lane, self._measure_lane):
+            if lane is not None:
+                lane.close()
+        self._import_lane = self._measure_lane = None
+        if self._t2sa is not None:
+            self._t2sa.close()
         destroy_entities(self, self._entities)
         self._entities = []
 
@@ -170,6 +236,20 @@ class TrackerIngester(LifecycleNode):
             self._true_station = Rigid(tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3), np.array(v[:3]))
             self._station_id = str(g("station_id").value)
             self._rng = np.random.default_rng(int(g("seed").value))
+            self._layout = load_layout(str(g("target_layout_file").value))
+            self._target_map = load_target_map(str(g("target_map").value), str(g("t2sa_collection").value),
+                                               str(g("t2sa_group").value))
+            for name in ("measure_timeout", "operator_timeout", "t2sa_read_timeout", "t2sa_busy_timeout"):
+                limit = float(g(name).value)
+                if not (math.isfinite(limit) and limit > 0):
+                    raise ConfigurationError(f"{name} must be > 0 s, got {limit}")
+            self._t2sa = None
+            if src == "t2sa":
+                address = str(g("t2sa_address").value)
+                parse_address(address)
+                self._t2sa = T2saClient(address, self._target_map, float(g("t2sa_read_timeout").value),
+                                        int(g("t2sa_retries").value), busy_timeout=float(g("t2sa_busy_timeout").value),
+                                        log=self.get_logger().warning)
         except HexapodError as exc:
             self.get_logger().error(f"configure refused: {exc}")
             return TransitionCallbackReturn.FAILURE
@@ -181,8 +261,9 @@ class TrackerIngester(LifecycleNode):
         super().on_activate(state)  # the measurement publisher starts publishing
         if self._source == "stream":
             self._start_stream(int(self.get_parameter("stream_port").value))
-        self.get_logger().info(f"active: {self._source} tracker, station {self._station_id}"
-                               + (f", stream on 127.0.0.1:{self.stream_port}" if self._source == "stream" else ""))
+        extra = (f", stream on 127.0.0.1:{self.stream_port}" if self._source == "stream"
+                 else f", SA at {self._t2sa.address}" if self._t2sa is not None else "")
+        self.get_logger().info(f"active: {self._source} tracker, station {self._station_id}{extra}")
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -201,9 +282,7 @@ class TrackerIngester(LifecycleNode):
 
     def destroy_node(self) -> None:
         self._stop_stream()
-        if self._import_lane is not None:
-            self._import_lane.close()
-            self._import_lane = None
+        self._destroy_entities()
         super().destroy_node()
 
     # ---------------------------------------------------------------- publishing
@@ -303,7 +382,7 @@ class TrackerIngester(LifecycleNode):
                 return resp
             names = [str(n) for n in self.get_parameter("continuous_targets").value]
             rate = float(self.get_parameter("continuous_rate").value)
-            known = set(DEFAULT_LAYOUT.names())
+            known = set(self._layout.names())
             unknown = [n for n in names if n not in known]
             if not names or unknown or not (math.isfinite(rate) and rate > 0):
                 resp.success = False
@@ -326,13 +405,10 @@ class TrackerIngester(LifecycleNode):
         truth, st = self._truth, self._true_station
         if truth is None or not truth.valid or st is None:
             return [], "no ground truth from joint_driver_sim (/hexapod/sim/ground_truth): is the simulated cell running?"
-        a = np.array([[q.x, q.y, q.z] for q in truth.base_joints])
-        b = np.array([[q.x, q.y, q.z] for q in truth.platform_joints])
-        pose = truth.platform_pose
-        p, r = pose_to_arrays(pose, "ground_truth.platform_pose")
-        true_b, unknown = target_positions(names, DEFAULT_LAYOUT, a, b, p, r)
+        a, b, p, r = truth_arrays(truth)
+        true_b, unknown = target_positions(names, self._layout, a, b, p, r)
         if unknown:
-            return [], f"unknown target names {unknown} (known: {', '.join(DEFAULT_LAYOUT.names())})"
+            return [], f"unknown target names {unknown} (known: {', '.join(self._layout.names())})"
         k = max(1, repeats)
         pts, _cov, lost = measure(np.repeat(true_b, k, axis=0), st, self._model, self._rng)
         pts = pts.reshape(len(names), k, 3)
@@ -355,32 +431,268 @@ class TrackerIngester(LifecycleNode):
 
     # ---------------------------------------------------------------- services
     def _measure(self, req: Measure.Request, resp: Measure.Response) -> Measure.Response:
+        t0 = time.monotonic()
+        try:
+            return self._measure_answer(req, resp)
+        finally:
+            resp.elapsed = time.monotonic() - t0
+
+    def _measure_answer(self, req: Measure.Request, resp: Measure.Response) -> Measure.Response:
         if not self._active():
             resp.success, resp.message = False, f"tracker_ingester is {lifecycle_label(self)}, not active (lifecycle)"
             return resp
-        if self._source != "simulated":
-            resp.success, resp.message = False, f"measure on request needs the simulated source (source is {self._source})"
+        names_ = [str(n) for n in req.names]
+        if not names_ or len(set(names_)) != len(names_):
+            resp.success, resp.message = False, f"names must be one or more distinct targets, got {names_}"
             return resp
-        try:
-            out, why = self._simulate(list(req.names), int(req.repeats))
-        except RequestError as exc:
-            out, why = [], str(exc)
-        if why:
-            resp.success, resp.message = False, why
+        if self._source == "file":
+            resp.success, resp.message = False, ("the file source measures nothing on request: import the points "
+                                                 "(/tracker/import_file), or use the t2sa, stream or operator source")
             return resp
-        for m in out:
-            self._pub.publish(m)
-        resp.measurements = out
-        lost = [m.name for m in out if not m.valid]
-        resp.success = True
-        resp.message = f"lost beam on {lost}" if lost else f"{len(out)} targets measured"
+        if self._source == "simulated":
+            try:
+                out, why = self._simulate(names_, int(req.repeats))
+            except RequestError as exc:
+                out, why = [], str(exc)
+            if why:
+                resp.success, resp.message = False, why
+                return resp
+            for m in out:
+                self._pub.publish(m)
+            resp.measurements = out
+            lost = [m.name for m in out if not m.valid]
+            resp.success = True
+            resp.message = f"lost beam on {lost}" if lost else f"{len(out)} targets measured"
+            return resp
+        expected = [(q.x, q.y, q.z) for q in req.expected]
+        if expected and len(expected) != len(names_):
+            resp.success, resp.message = False, f"expected has {len(expected)} points for {len(names_)} names"
+            return resp
+        timeout = float(req.timeout)
+        if not (math.isfinite(timeout) and timeout >= 0):
+            resp.success, resp.message = False, f"timeout must be >= 0 s, got {timeout}"
+            return resp
+        info = {"step": str(req.step), "index": int(req.index), "total": int(req.total), "label": str(req.label),
+                "expected_base": expected}
+        ok, message, outcomes = self.request_targets(names_, int(req.repeats), timeout, info)
+        resp.measurements = self._publish_outcomes(outcomes)
+        resp.success, resp.message = ok, message
         return resp
 
+    def request_targets(self, names_: list[str], repeats: int, timeout: float, info: dict[str, Any]
+                        ) -> tuple[bool, str, list[TargetOutcome]]:
+        """Ask the request source for `names_` and wait for every target: (answered as a whole, message, one
+        outcome per target). One request at a time (a second waits for the first)."""
+        g = self.get_parameter
+        if timeout <= 0:
+            timeout = float(g("operator_timeout" if self._source == "operator" else "measure_timeout").value)
+        with self._request_lock:
+            self._request_ids += 1
+            request = MeasurementRequest(self._request_ids, names_, repeats if repeats > 0 else 1, timeout)
+            self._request, self._request_info = request, info
+            try:
+                ok, why = self._dispatch(request, info)
+            finally:
+                self._request = None
+                self._publish_prompt()
+            outcomes = request.outcomes()
+        got = [o.name for o in outcomes if o.ok]
+        bad = [f"{o.name}: {o.error}" for o in outcomes if not o.ok]
+        if ok and not request.done():
+            ok, why = False, (f"timed out after {timeout:g} s: measured {got or 'nothing'}, missing "
+                              f"{request.pending()}")
+        if not ok:
+            return False, f"{self._source}: {why}" + (f" ({'; '.join(bad)})" if bad and why not in bad[0] else ""), outcomes
+        return True, (f"{len(got)} targets measured" + (f"; failed: {'; '.join(bad)}" if bad else "")), outcomes
+
+    def _dispatch(self, request: MeasurementRequest, info: dict[str, Any]) -> tuple[bool, str]:
+        """Send `request` to the source and wait; (False, why) when it could not be answered as a whole."""
+        if self._source == "t2sa":
+            assert self._t2sa is not None
+            try:
+                self._t2sa.measure(request, str(info.get("step", "")))
+            except LinkLost as exc:
+                request.abort(str(exc))
+                self.get_logger().error(str(exc))
+                return False, str(exc)
+            return True, ""
+        if self._source == "stream":
+            return self._dispatch_stream(request, str(info.get("step", "")))
+        # operator: the prompt says what to measure; imports, pastes and the operator's actions answer
+        self._publish_prompt()
+        self.get_logger().info(f"operator: measure {', '.join(request.names)}"
+                               + (f" (pose {info['index']} of {info['total']}, {info['label']})" if info.get("index") else ""))
+        while not request.wait(1.0):
+            if time.monotonic() >= request.deadline or request.aborted:
+                break
+            self._publish_prompt()  # the elapsed time, once a second
+        if request.aborted:
+            return False, request.aborted
+        return True, ""
+
+    def _dispatch_stream(self, request: MeasurementRequest, step: str) -> tuple[bool, str]:
+        """The request to the connected adapter; a dropped connection is waited out once per step (the adapter
+        reconnects, the targets still pending are asked again), a second drop in the step fails the request."""
+        if step != self._stream_step:
+            self._stream_step, self._stream_drops = step, 0
+        reconnect = float(self.get_parameter("adapter_reconnect_timeout").value)
+        while True:
+            conn = self._adapter
+            if conn is None:
+                end = time.monotonic() + (reconnect if self._stream_drops else 0.0)
+                while self._adapter is None and time.monotonic() < min(end, request.deadline):
+                    time.sleep(0.05)
+                conn = self._adapter
+            if conn is None:
+                why = (f"no tracker adapter is connected to the stream port 127.0.0.1:{self.stream_port} (an adapter "
+                       "connects and sends 'ADAPTER <name>'; docs/tracker.md)")
+                if self._stream_drops:
+                    why = f"the adapter did not reconnect within {reconnect:g} s after its connection dropped"
+                request.abort(why)
+                return False, why
+            self._adapter_lost.clear()
+            try:
+                line = stream_protocol.request_line(request.request_id, request.repeats, request.pending())
+            except RequestError as exc:
+                request.abort(str(exc))
+                return False, str(exc)
+            try:
+                conn.sendall((line + "\n").encode())
+            except OSError:
+                self._adapter_lost.set()
+            while not request.done() and not self._adapter_lost.is_set() and time.monotonic() < request.deadline:
+                request.wait(0.2)
+            if not self._adapter_lost.is_set() or request.done():
+                return (False, request.aborted) if request.aborted else (True, "")
+            self._stream_drops += 1
+            if self._stream_drops > 1:
+                why = (f"the adapter's connection dropped a second time in step '{step or '-'}'; the step fails "
+                       f"({request.pending()} not measured)")
+                request.abort(why)
+                self.get_logger().error(why)
+                return False, why
+            self.get_logger().warning(f"stream: the adapter's connection dropped during step '{step or '-'}'; waiting "
+                                      f"{reconnect:g} s for it to reconnect, then asking again for {request.pending()}")
+
+    def _publish_outcomes(self, outcomes: list[TargetOutcome]) -> list[TrackerMeasurement]:
+        """Each outcome as a TrackerMeasurement (published: what arrived is recorded whatever the request's end)."""
+        out = []
+        now = self.get_clock().now().to_msg()
+        for o in outcomes:
+            if o.point is None:
+                m = self._message(o.name, np.array(NAN3), np.full((3, 3), math.nan), False, self._source, now, o.error)
+            else:
+                cov = o.covariance if o.covariance is not None else self._model.covariance(o.point[None])[0] / max(o.shots, 1)
+                note = o.note + (f"; the source's time {o.stamp:.3f}" if o.stamp is not None else "")
+                m = self._message(o.name, o.point, cov, True, self._source, now, note.strip("; "))
+                if o.name.startswith("nest_"):
+                    with self._lock:
+                        self._nest_meas[o.name] = o.point.copy()
+            self._pub.publish(m)
+            out.append(m)
+        return out
+
+    def _prompt(self) -> dict[str, Any]:
+        """What the operator is asked (the operator source), as /tracker/operator_prompt carries it."""
+        req, info = self._request, self._request_info
+        if req is None or self._source != "operator":
+            return {"active": False, "source": self._source, "station": self._station_id}
+        st = self._registered
+        targets = []
+        outcomes = {o.name: o for o in req.outcomes()}
+        pending = set(req.pending())
+        expected = info.get("expected_base") or []
+        for k, name in enumerate(req.names):
+            e = np.array(expected[k], dtype=float) if k < len(expected) else np.full(3, math.nan)
+            where: dict[str, Any] = {}
+            if np.all(np.isfinite(e)):
+                where["expected_base_mm"] = [round(float(v) * 1e3, 1) for v in e]
+                if st is not None:
+                    where["expected_tracker_mm"] = [round(float(v) * 1e3, 1) for v in st.apply_inverse(e[None])[0]]
+            o = outcomes[name]
+            status = "pending" if name in pending else "measured" if o.ok else ("skipped" if o.error.startswith("skipped")
+                                                                                else "failed")
+            item = {"name": name, "status": status, **where}
+            if o.ok and o.point is not None:
+                item["measured_tracker_mm"] = [round(float(v) * 1e3, 3) for v in o.point]
+            elif status != "pending":
+                item["error"] = o.error
+            targets.append(item)
+        return {"active": True, "source": "operator", "request_id": req.request_id, "station": self._station_id,
+                "registered": st is not None, "step": info.get("step", ""), "index": info.get("index", 0),
+                "total": info.get("total", 0), "label": info.get("label", ""), "repeats": req.repeats,
+                "elapsed_s": round(time.monotonic() - req.started, 1), "timeout_s": req.timeout, "targets": targets,
+                "frame": "tracker" if st is not None else "base (the station is not registered yet)"}
+
+    def _publish_prompt(self) -> None:
+        pub = getattr(self, "_prompt_pub", None)
+        if pub is not None:
+            try:
+                pub.publish(String(data=json_out.dumps(self._prompt())))
+            except Exception:
+                pass
+
+    def _operator_action(self, req: OperatorAction.Request, resp: OperatorAction.Response) -> OperatorAction.Response:
+        action, target = str(req.action), str(req.target)
+        request = self._request
+        if action == "paste":
+            try:
+                res = parse_points(str(req.text), source="pasted points", default_unit=req.default_unit or "mm",
+                                   target_map=self._target_map)
+            except PointFileError as exc:
+                resp.success, resp.message = False, str(exc)
+                return resp
+            answered, published = self._take_records(res.records, "operator")
+            resp.success = bool(res.records)
+            resp.message = (f"{len(res.records)} points pasted: {answered} answered the request, {published} published "
+                            f"as they are; {len(res.errors)} rows rejected" + (f" ({'; '.join(res.errors[:3])})"
+                                                                               if res.errors else ""))
+            return resp
+        if request is None or self._source != "operator":
+            resp.success, resp.message = False, f"no operator request is waiting (source {self._source})"
+            return resp
+        if action == "abort":
+            left = request.abort("aborted by the operator")
+            resp.success, resp.message = True, f"request aborted; {left} not measured"
+        elif action in ("skip", "again"):
+            if target not in request.names:
+                resp.success, resp.message = False, f"target '{target}' is not in the request ({request.names})"
+                return resp
+            if action == "skip":
+                resp.success = request.fail(target, "skipped by the operator")
+                resp.message = f"{target} skipped" if resp.success else f"{target} is no longer pending"
+            else:
+                resp.success = request.again(target)
+                resp.message = f"{target}: measure it again" if resp.success else f"{target} is still pending"
+        else:
+            resp.success, resp.message = False, f"action '{action}' unknown: skip, again, abort or paste"
+            return resp
+        self._publish_prompt()
+        return resp
+
+    def _take_records(self, records: list[PointFileRow], source: str) -> tuple[int, int]:
+        """Records that answer the operator request's pending targets go to it (published with its answer); the rest
+        are published as they are. Returns (answered, published)."""
+        request = self._request if self._source == "operator" else None
+        rest = []
+        answered = 0
+        for rec in records:
+            if request is not None and rec.name in request.pending():
+                cov = np.diag(rec.sigma**2) if rec.sigma is not None else None
+                if request.offer(rec.name, rec.position, cov, rec.time):
+                    answered += 1
+                    continue
+            rest.append(rec)
+        if answered:
+            self._publish_prompt()
+        return answered, self._publish_records(rest, source) if rest else 0
+
     def _register(self, req: RegisterStation.Request, resp: RegisterStation.Response) -> RegisterStation.Response:
-        names = [f"nest_{k + 1}" for k in range(len(DEFAULT_LAYOUT.nests))]
+        names = [f"nest_{k + 1}" for k in range(len(self._layout.nests))]
+        repeats = int(self.get_parameter("registration_repeats").value)
         if self._source == "simulated":
             self._nest_meas.clear()  # a registration uses nests measured now, from this station
-            nests, why = self._simulate(names, 5)
+            nests, why = self._simulate(names, repeats)
             for m in nests:
                 self._pub.publish(m)
             if why:
@@ -390,13 +702,33 @@ class TrackerIngester(LifecycleNode):
             if lost:
                 resp.success, resp.message = False, f"registration: lost beam on {lost}; nothing registered"
                 return resp
+        elif self._source in REQUEST_SOURCES:
+            if not self._active():
+                resp.success, resp.message = False, f"tracker_ingester is {lifecycle_label(self)}, not active"
+                return resp
+            with self._lock:
+                self._nest_meas.clear()
+            info = {"step": "register_station", "index": 0, "total": 0, "label": "the base nests",
+                    "expected_base": self._layout.nests.tolist()}
+            todo = list(names)
+            for attempt in range(1 + int(self.get_parameter("registration_retries").value)):
+                ok, message, outcomes = self.request_targets(todo, 1 if self._source == "operator" else repeats, 0.0,
+                                                             info)
+                self._publish_outcomes(outcomes)
+                todo = [o.name for o in outcomes if not o.ok]
+                if not ok or not todo:
+                    break
+                self.get_logger().warning(f"registration: {message}; measuring {todo} again ({attempt + 1})")
+            if not ok or todo:
+                resp.success, resp.message = False, f"registration: {message}; nothing registered"
+                return resp
         missing = [n for n in names if n not in self._nest_meas]
         if missing:
             resp.success, resp.message = False, f"registration: nests {missing} not measured from station {self._station_id}"
             return resp
         tol = float(req.tolerance) if req.tolerance > 0 else float(self.get_parameter("registration_tolerance").value)
         try:
-            reg = register_station(np.array([self._nest_meas[n] for n in names]), DEFAULT_LAYOUT.nests, names, tol)
+            reg = register_station(np.array([self._nest_meas[n] for n in names]), self._layout.nests, names, tol)
         except RegistrationError as exc:
             self._registered = None
             resp.success, resp.message, resp.nests = False, str(exc), names
@@ -419,7 +751,8 @@ class TrackerIngester(LifecycleNode):
             # a regular file, read through the bounded reader: /dev/zero or a FIFO never end
             text = read_bounded_text(path, IMPORT_MAX_BYTES, "point file", PointFileError,
                                      "a point file is CSV or whitespace-separated text")
-            res = parse_points(text, source=path.name, default_unit=req.default_unit or "mm")
+            res = parse_points(text, source=path.name, default_unit=req.default_unit or "mm",
+                               target_map=self._target_map)
         except PointFileError as exc:
             resp.success, resp.message = False, str(exc)
             return resp
@@ -432,13 +765,22 @@ class TrackerIngester(LifecycleNode):
         if req.station:
             self._station_id = req.station
         t0 = time.monotonic()
-        delivered, sent, stopped = self._publish_acknowledged(res.records)
+        records = res.records
+        answered = 0
+        if self._request is not None and self._source == "operator":  # the operator's export answers the request
+            pending = set(self._request.pending())
+            mine = [r for r in records if r.name in pending]
+            answered, _ = self._take_records(mine, "file")
+            records = [r for r in records if r.name not in pending]
+        delivered, sent, stopped = self._publish_acknowledged(records)
+        delivered, sent = delivered + answered, sent + answered
         took = time.monotonic() - t0
         resp.imported, resp.sent = delivered, sent
         resp.errors = res.errors
         resp.success = not stopped
         resp.message = (f"{delivered} points imported from {path.name} ({res.unit}) and acknowledged by every reliable "
-                        f"subscriber in {took:.1f} s; {len(res.errors)} rows rejected")
+                        f"subscriber in {took:.1f} s; {len(res.errors)} rows rejected"
+                        + (f"; {answered} answered the operator's request" if answered else ""))
         if stopped:
             resp.message += f"; {stopped}"
             self.get_logger().error(resp.message)
@@ -518,6 +860,7 @@ class TrackerIngester(LifecycleNode):
     def _client(self, conn: socket.socket) -> None:
         """One connection of the live stream (core.metrology.pointfile.PointStream: one reply per line)."""
         stream = PointStream(default_unit="mm", max_line=int(self.get_parameter("stream_max_line").value))
+        stream.line_hook = lambda line: self._adapter_line(conn, stream, line)
         with conn:
             conn.settimeout(0.5)
             while self._server is not None:
@@ -530,11 +873,50 @@ class TrackerIngester(LifecycleNode):
                 if not data:
                     break
                 self._answer(conn, stream.feed(data))
+            if self._adapter is conn:
+                self._adapter = None
+                self._adapter_lost.set()
+                self.get_logger().warning(f"stream: the adapter {self._adapter_name} disconnected")
             final = stream.close()
             if final:
                 self.get_logger().info(f"stream: the last line came without a newline before the disconnect; "
                                        f"taken ({final[0][1] or 'blank'})")
                 self._answer(conn, final)
+
+    def _adapter_line(self, conn: socket.socket, stream: PointStream, line: str
+                      ) -> tuple[list[PointFileRow], str] | None:
+        """The two-way stream's lines (core.metrology.stream_protocol): ADAPTER, and answers tagged @<id>."""
+        if line.split(None, 1)[0] == stream_protocol.HELLO:
+            if self._adapter is not None and self._adapter is not conn:  # a new adapter replaces one: its requests
+                self._adapter_lost.set()  # are asked again of the new one
+            self._adapter, self._adapter_name = conn, ([*line.split(None, 1), "adapter"])[1].strip()
+            self.get_logger().info(f"stream: adapter '{self._adapter_name}' connected: measurement on request goes to it")
+            return [], "OK adapter"
+        tagged = stream_protocol.parse_tagged(line)
+        if tagged is None:
+            return None
+        req = self._request
+        if req is None or req.request_id != tagged.request_id:
+            return [], f"ERR request {tagged.request_id} is not waiting (late or unknown); the line is not used"
+        if not tagged.record:
+            ok = req.fail(tagged.error_target, f"adapter: {tagged.error}")
+            return [], "OK" if ok else f"ERR target '{tagged.error_target}' is not pending in request {req.request_id}"
+        try:
+            res = parse_points((stream.header + "\n" if stream.header else "") + tagged.record, source="stream line",
+                               default_unit=stream.unit, target_map=self._target_map)
+        except PointFileError as exc:
+            return [], f"ERR {exc}"
+        if not res.records:
+            why = "; ".join(res.errors)
+            name = tagged.record.replace(",", " ").split()[0] if tagged.record.strip() else ""
+            if name in req.names:
+                req.fail(name, f"adapter sent a bad record: {why}")
+            return [], f"ERR {why}"
+        rec = res.records[0]
+        cov = np.diag(rec.sigma**2) if rec.sigma is not None else None
+        if not req.offer(rec.name, rec.position, cov, rec.time, req.repeats):
+            return [], f"ERR target '{rec.name}' is not pending in request {req.request_id}"
+        return [], "OK"
 
     def _answer(self, conn: socket.socket, results: list[tuple[list[Any], str]]) -> None:
         for records, reply in results:

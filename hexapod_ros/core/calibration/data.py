@@ -10,7 +10,9 @@ covariances.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import json
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -88,9 +90,25 @@ class CampaignData:
     #: belong to no measured pose
     events: list[EventRecord] = field(default_factory=list)
     continuous: list[PointRecord] = field(default_factory=list)
+    #: step -> its drift check (the nests measured again at its end: max_mm, tolerance_mm, flagged), as recorded
+    drift: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: the cell's target layout as the run recorded it (register_station's summary; None: an older bag, the default)
+    layout: dict[str, Any] | None = None
 
     def of_step(self, *steps: str) -> list[PoseData]:
         return [p for p in self.poses if p.step in steps]
+
+    def drift_flagged(self) -> list[str]:
+        """The steps whose drift check flagged them (their nests moved more than the tolerance)."""
+        return [step for step, d in self.drift.items() if d.get("flagged")]
+
+    def without_steps(self, steps: list[str], why: str) -> CampaignData:
+        """The campaign with the poses of `steps` left out, and a warning saying so."""
+        if not steps:
+            return self
+        kept = [p for p in self.poses if p.step not in steps]
+        n = len(self.poses) - len(kept)
+        return replace(self, poses=kept, warnings=[*self.warnings, f"left out {n} poses of {', '.join(steps)}: {why}"])
 
 
 def assemble_campaign(events: list[EventRecord], points: list[PointRecord], source: str = "",
@@ -112,6 +130,8 @@ def assemble_campaign(events: list[EventRecord], points: list[PointRecord], sour
     failed: dict[str, str] = {}
     warnings: list[str] = []
     open_pose: tuple[EventRecord, PoseData] | None = None
+    drift: dict[str, dict[str, Any]] = {}
+    layout: dict[str, Any] | None = None
     for ev in events:
         if ev.event == "pose_reached":
             open_pose = (ev, PoseData(ev.step, ev.index, ev.label, ev.commanded_position, ev.commanded_rotation,
@@ -131,13 +151,28 @@ def assemble_campaign(events: list[EventRecord], points: list[PointRecord], sour
         elif ev.event == "completed":
             completed.append(ev.step)
             failed.pop(ev.step, None)
+            summary = _summary(ev.label)
+            if isinstance(summary.get("drift"), dict):
+                drift[ev.step] = summary["drift"]
+            if ev.step == "register_station" and isinstance(summary.get("layout"), dict):
+                layout = summary["layout"]
         elif ev.event == "failed":
             failed[ev.step] = ev.label
             if open_pose is not None and open_pose[1].step == ev.step:
                 warnings.append(f"{ev.step}: pose {open_pose[1].index} was reached but not measured "
                                 f"before the step failed ({ev.label})")
                 open_pose = None
-    return CampaignData(poses, completed, failed, source, warnings, events=events, continuous=continuous)
+    return CampaignData(poses, completed, failed, source, warnings, events=events, continuous=continuous, drift=drift,
+                        layout=layout)
+
+
+def _summary(text: str) -> dict[str, Any]:
+    """A step's summary (its `completed` event's JSON message), or {} when it is none."""
+    try:
+        out = json.loads(text)
+    except (json.JSONDecodeError, TypeError):
+        return {}
+    return out if isinstance(out, dict) else {}
 
 
 def _average_into(pose: PoseData, recs: list[PointRecord]) -> None:

@@ -25,8 +25,8 @@ from hexapod_ros.core.calibration.result import ModelResult, make_model
 from hexapod_ros.core.calibration.thermal import refer_to_reference, temperature_summary
 from hexapod_ros.core.calibration.truth import truth_comparison
 from hexapod_ros.core.calibration.validation import AccuracyCheck, accuracy_check
-from hexapod_ros.core.errors import CalibrationError, HexapodError
-from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT
+from hexapod_ros.core.errors import CalibrationError, ConfigurationError, HexapodError
+from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, TargetLayout
 from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, CalibratedModel, ThermalCompensation
 from hexapod_ros.core.model.geometry import HexapodGeometry
@@ -75,7 +75,13 @@ def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nom
         info["temperature_compensation"] = temperature_summary(data, thermal)
     errors: dict[str, str] = {}
     models: dict[str, ModelResult] = {}
-    refl_nom = DEFAULT_LAYOUT.reflectors if reflectors_nominal is None else reflectors_nominal
+    if reflectors_nominal is None:  # the run's own layout when the bag recorded it
+        try:
+            reflectors_nominal = (TargetLayout.from_dict(data.layout, "the bag's target layout").reflectors
+                                  if data.layout is not None else DEFAULT_LAYOUT.reflectors)
+        except ConfigurationError as exc:
+            raise CalibrationError(str(exc)) from None
+    refl_nom = reflectors_nominal
     direct: DirectResult | None = None
     notes: list[str] = []
     if data.of_step("base_joints", "platform_joints", "actuators"):

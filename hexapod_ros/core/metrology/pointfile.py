@@ -20,11 +20,14 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from hexapod_ros.core.errors import PointFileError
+from hexapod_ros.core.errors import MetrologyError, PointFileError
+from hexapod_ros.core.metrology.t2sa import PointPath
+from hexapod_ros.core.metrology.target_map import TargetMap
 from hexapod_ros.core.types import FloatArray
 
 UNITS = {"mm": 1e-3, "m": 1.0, "cm": 1e-2, "in": 0.0254, "inch": 0.0254}
@@ -70,8 +73,10 @@ def _split(line: str) -> list[str]:
 _UNIT_IN_HEADER = re.compile(r"^\s*([a-z_]+)\s*[\[(]\s*([a-z]+)\s*[\])]\s*$")
 
 
-def parse_points(text: str, source: str = "points", default_unit: str = "mm") -> ParseResult:
-    """Parse a point list; see the module docstring for the format."""
+def parse_points(text: str, source: str = "points", default_unit: str = "mm", target_map: TargetMap | None = None
+                 ) -> ParseResult:
+    """Parse a point list or an SA export; see the module docstring for the format. target_map: SA points
+    named otherwise in the cell (core.metrology.target_map), applied to SA rows and to the name column."""
     out = ParseResult(unit=default_unit)
     unit = default_unit
     content: list[tuple[int, str]] = []
@@ -107,9 +112,21 @@ def parse_points(text: str, source: str = "points", default_unit: str = "mm") ->
     scale = UNITS[unit]
     seen: dict[str, int] = {}
     idx = {c: columns.index(c) for c in columns if not c.startswith("?")}
+    header = columns != list(_DEFAULT_COLUMNS)
     for no, line in content:
         fields = _split(line)
         where = f"{source} line {no}"
+        if not header and len(fields) >= 5 and not _is_number(fields[1]):
+            row = _sa_row(fields, scale, where, target_map)
+            if isinstance(row, str):
+                out.errors.append(row)
+            elif row.name in seen:
+                out.errors.append(f"{where}: duplicate point name '{row.name}' (first on line {seen[row.name]}); "
+                                  "kept the first")
+            else:
+                seen[row.name] = no
+                out.records.append(PointFileRow(row.name, row.position, row.sigma, row.time, no))
+            continue
         n_need = max(idx["name"], idx["x"], idx["y"], idx["z"]) + 1
         if len(fields) < n_need:
             out.errors.append(f"{where}: {len(fields)} fields, need at least {n_need} (name, x, y, z): '{line}'")
@@ -131,6 +148,8 @@ def parse_points(text: str, source: str = "points", default_unit: str = "mm") ->
         except PointFileError as exc:
             out.errors.append(f"{where} ({name}): {exc}")
             continue
+        if target_map is not None:
+            name = target_map.cell_name(None, None, name) if ";" not in name else _mapped(name, target_map)
         if name in seen:
             out.errors.append(f"{where}: duplicate point name '{name}' (first on line {seen[name]}); kept the first")
             continue
@@ -159,7 +178,9 @@ class PointStream:
     refused `# units:` directive gets its ERR.
     """
 
-    def __init__(self, default_unit: str = "mm", max_line: int = 65536) -> None:
+    def __init__(self, default_unit: str = "mm", max_line: int = 65536,
+                 line_hook: Callable[[str], tuple[list[PointFileRow], str] | None] | None = None) -> None:
+        self.line_hook = line_hook  # sees each decoded line first: its answer (records, reply), or None to parse it
         self.unit = default_unit
         self.max_line = max_line
         self.header: str | None = None
@@ -220,6 +241,10 @@ class PointStream:
             return [], f"ERR {where}: not UTF-8 text (byte {exc.start})"
         if not line:
             return [], ""
+        if self.line_hook is not None:
+            hooked = self.line_hook(line)
+            if hooked is not None:
+                return hooked
         if is_comment(line):
             unit = unit_directive(line)
             if unit is None:
@@ -277,3 +302,76 @@ def _number(s: str, column: str) -> float:
     if not math.isfinite(v):
         raise PointFileError(f"column {column}: '{s}' is not finite")
     return v
+
+
+# ---------------------------------------------------------------- SpatialAnalyzer's ASCII export
+_DATE = re.compile(r"^(\d{4})[-/.](\d{1,2})[-/.](\d{1,2})(?:[T ](\d{1,2}):(\d{2}):(\d{2}(?:\.\d*)?))?$|"
+                   r"^(\d{1,2})/(\d{1,2})/(\d{4})$")
+_CLOCK = re.compile(r"^(\d{1,2}):(\d{2}):(\d{2}(?:\.\d*)?)$")
+
+
+def _mapped(text: str, target_map: TargetMap) -> str:
+    try:
+        p = PointPath.parse(text, target_map.collection, target_map.group)
+    except MetrologyError:
+        return text
+    return target_map.cell_name(p.collection, p.group, p.target)
+
+
+def _sa_time(tokens: list[str]) -> float | None:
+    """Seconds since the epoch (UTC) of SA's date and time tokens ('2026/12/25 10:01:02.5', '12/25/2026 10:01:02',
+    '2026-12-25T10:01:02'); None when there are none; PointFileError when they are not a date."""
+    import datetime as dt
+
+    if not tokens:
+        return None
+    text = " ".join(tokens)
+    m = _DATE.match(tokens[0])
+    clock = _CLOCK.match(tokens[1]) if len(tokens) > 1 else None
+    if m is None or len(tokens) > 2 or (len(tokens) == 2 and clock is None):
+        raise PointFileError(f"time stamp '{text}' is not a date and time (YYYY/MM/DD hh:mm:ss, MM/DD/YYYY hh:mm:ss "
+                             "or ISO 8601)")
+    if m.group(1):
+        y, mo, d = int(m.group(1)), int(m.group(2)), int(m.group(3))
+    else:
+        mo, d, y = int(m.group(7)), int(m.group(8)), int(m.group(9))
+    hh, mm, ss = (int(m.group(4)), int(m.group(5)), float(m.group(6))) if m.group(4) else (0, 0, 0.0)
+    if clock is not None:
+        hh, mm, ss = int(clock.group(1)), int(clock.group(2)), float(clock.group(3))
+    try:
+        t = dt.datetime(y, mo, d, hh, mm, int(ss), tzinfo=dt.UTC)
+    except ValueError as exc:
+        raise PointFileError(f"time stamp '{text}': {exc}") from None
+    return t.timestamp() + (ss - int(ss))
+
+
+def _sa_row(fields: list[str], scale: float, where: str, target_map: TargetMap | None) -> PointFileRow | str:
+    """One row of SA's ASCII export: `[Collection] [Group] Target X Y Z [u | ux uy uz] [date time]`; a
+    PointFileRow (line 0), or the error naming the line and the field."""
+    i = next((k for k, f in enumerate(fields) if _is_number(f)), len(fields))
+    names, rest = fields[:i], fields[i:]
+    if not 1 <= len(names) <= 3 or len(rest) < 3:
+        return (f"{where}: an SA row is [collection] [group] target x y z [uncertainty] [date time]; got "
+                f"{len(names)} name fields and {len(rest)} after them: '{' '.join(fields)}'")
+    coll = names[0] if len(names) == 3 else None
+    group = names[-2] if len(names) >= 2 else None
+    target = names[-1]
+    name = target_map.cell_name(coll, group, target) if target_map is not None else target
+    try:
+        xyz = np.array([_number(rest[k], c) for k, c in enumerate(("x", "y", "z"))]) * scale
+        more = rest[3:]
+        nums = []
+        while more and _is_number(more[0]) and not _DATE.match(more[0]):
+            nums.append(_number(more.pop(0), "uncertainty"))
+        if len(nums) not in (0, 1, 3):
+            raise PointFileError(f"{len(nums)} uncertainty columns: an SA row has none, one (each axis) or three "
+                                 "(ux uy uz)")
+        sig = None
+        if nums:
+            sig = np.array(nums * 3 if len(nums) == 1 else nums) * scale
+            if np.any(sig < 0):
+                raise PointFileError(f"uncertainties must be >= 0, got {nums}")
+        t = _sa_time(more)
+    except PointFileError as exc:
+        return f"{where} ({name}): {exc}"
+    return PointFileRow(name, xyz, sig, t, 0)
