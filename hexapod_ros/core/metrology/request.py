@@ -57,7 +57,8 @@ class MeasurementRequest:
         """A point for `name`: True when the target was pending (it is now arrived)."""
         p = np.asarray(point, dtype=np.float64).reshape(3)
         if not np.all(np.isfinite(p)):
-            return self.fail(name, f"non-finite point {p.tolist()}")
+            self.fail(name, f"non-finite point {p.tolist()}")
+            return False  # not taken as a point: the target failed
         with self._cond:
             if name not in self.names or name in self._out or self.aborted:
                 return False

@@ -86,8 +86,10 @@ class PointPath:
         parts = [p.strip() for p in text.strip().split(";")]
         if not 1 <= len(parts) <= 3 or not all(parts):
             raise MetrologyError(f"SA point '{text}': expected collection;group;target, group;target or target")
-        while len(parts) < 3:
-            parts.insert(0, group if len(parts) == 2 else collection)
+        if len(parts) == 1:
+            return PointPath(collection, group, parts[0])
+        if len(parts) == 2:
+            return PointPath(collection, parts[0], parts[1])
         return PointPath(*parts)
 
 
