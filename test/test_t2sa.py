@@ -102,7 +102,7 @@ def test_a_clean_measurement_averages_its_shots_and_names_what_it_measured() -> 
 
 @pytest.mark.parametrize("lost, ok", [(2, True), (3, False)])
 def test_a_lost_beam_is_retried_up_to_retries_then_the_target_fails(lost: int, ok: bool) -> None:
-    srv, inst = _server(f"beam-lost:1-{lost}")
+    srv, _inst = _server(f"beam-lost:1-{lost}")
     try:
         cl = _client(srv, retries=2)
         req = MeasurementRequest(1, ["leg_1_ball", "nest_1"], 1, 10.0)
@@ -140,7 +140,7 @@ def test_busy_is_waited_out_and_a_busy_that_lasts_fails_the_target() -> None:
 
 @pytest.mark.parametrize("fault, code", [("not-ready", "ERR-338"), ("unknown", "ERR-306")])
 def test_not_ready_and_unknown_target_fail_at_once_naming_the_target(fault: str, code: str) -> None:
-    srv, inst = _server(f"{fault}:leg_1_ball")
+    srv, _inst = _server(f"{fault}:leg_1_ball")
     try:
         req = MeasurementRequest(1, ["leg_1_ball", "nest_1"], 3, 10.0)
         cl = _client(srv)
