@@ -834,6 +834,71 @@ def test_goals_in_the_tool_and_the_work_frame_reach_their_base_pose(client: Clie
         assert client.call(client.set_frames, back).success
 
 
+def client_kin_home() -> np.ndarray:
+    from hexapod_ros.core.model.geometry import load_geometry
+
+    return Kinematics(load_geometry(CONFIG / "moog_5000e.yaml")).home_position
+
+
+def test_a_calibration_step_measures_through_t2sa_against_the_emulator(cell: Cell, client: Client,
+                                                                        tmp_path: Path) -> None:
+    """Issue 37: the calibration node measures through the tracker ingester's T2SA client, on each driver, against
+    `hexapod tracker-emulator --protocol t2sa` (SA's interface served from the cell's ground truth, with the tracker
+    noise model). Oracle: the true reflector positions at each measured pose (the ground truth the test reads
+    itself), within the tracker's noise."""
+    import re
+
+    from hexapod_interfaces.msg import CalibrationEvent, TrackerMeasurement
+    from std_srvs.srv import Trigger
+
+    from conftest import NodeProcess
+    from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT
+    from hexapod_ros.nodes.conversions import truth_arrays
+
+    _ready(client)
+    emu = NodeProcess([str(VENV_BIN / "hexapod"), "tracker-emulator", "--protocol", "t2sa", "--port", "0"],
+                      tmp_path / "emulator.log")
+    procs = [emu]
+    got: list[Any] = []
+    events: list[Any] = []
+    subs = [client.node.create_subscription(TrackerMeasurement, "/tracker/measurements", got.append, 500),
+            client.node.create_subscription(CalibrationEvent, "/hexapod/calibration/events", events.append, 100)]
+    try:
+        assert wait_for(lambda: re.search(r"T2SA on 127\.0\.0\.1:(\d+)", emu.log()) is not None, 20.0), emu.log()
+        port = re.search(r"T2SA on 127\.0\.0\.1:(\d+)", emu.log()).group(1)  # type: ignore[union-attr]
+        procs.append(NodeProcess([str(VENV_BIN / "tracker_ingester"), "--ros-args", "-p", "source:=t2sa",
+                                  "-p", f"t2sa_address:=127.0.0.1:{port}"], tmp_path / "ingester.log"))
+        procs.append(NodeProcess([str(VENV_BIN / "calibration"), "--ros-args", "-p", "validation_poses:=2",
+                                  "-p", "max_linear_velocity:=0.25"], tmp_path / "calibration.log"))
+        reg = client.node.create_client(Trigger, "/hexapod/calibration/register_station")
+        acc = client.node.create_client(Trigger, "/hexapod/calibration/accuracy_check")
+        r = client.call(reg, Trigger.Request(), 60.0)
+        assert r.success, r.message
+        r = client.call(acc, Trigger.Request(), 120.0)
+        assert r.success, (r.message, procs[-1].log()[-2000:])
+        assert '"flagged": false' in r.message  # the drift check of the nests at the step's end
+        assert wait_for(lambda: sum(1 for e in events if e.step == "accuracy_check" and e.event == "measured") == 2,
+                        5.0)
+        refl = [m for m in got if m.name.startswith("platform_reflector") and m.valid]
+        assert len(refl) == 6 and all(m.source == "t2sa" and m.registered for m in refl)
+        # at rest at the second pose now: its reflectors against the truth
+        _a, _b, p, rot = truth_arrays(client.latest["truth"])
+        true = p + DEFAULT_LAYOUT.reflectors @ rot.T
+        meas = np.array([[m.point_base.x, m.point_base.y, m.point_base.z] for m in refl[-3:]])
+        err = np.linalg.norm(meas - true, axis=1)
+        # the tracker at about 3 m: 3 shots of a 15 um + 6 um/m transverse MPE, half of it one sigma, plus the
+        # registration's own error: 0.1 mm bounds it; the nominal model's own error is millimetres (the wrong oracle
+        # would be off by that much)
+        assert np.all(err < 0.1e-3), err
+        home = _goal([client_kin_home()])
+        assert _result(client, client.send(home), 60.0).result.error_code == 0  # back home for the tests after it
+    finally:
+        for sub in subs:
+            client.node.destroy_subscription(sub)
+        for proc in reversed(procs):
+            proc.stop()
+
+
 def test_driver_home_stop_and_lifecycle_over_dds(client: Client, nominal_kin: Kinematics) -> None:
     """Issue 12 §12: home drives the legs to mid-stroke; stop during homing ends in a controlled stop;
     the lifecycle deactivate/activate transitions are reported in the driver state, and a deactivated
