@@ -419,7 +419,9 @@ class Calibration(Node):
         if not wait_until_matched(self, self._register, self._tracker_wait()):
             raise StepFailed("the tracker is offline (/tracker/register_station not available)")
         timeout = float(self.get_parameter("measure_timeout").value)
+        t0 = time.monotonic()
         resp = self._wait(self._register.call_async(RegisterStation.Request()), timeout + 20.0, "registration")
+        self._measure_times.append(time.monotonic() - t0)
         if not resp.success:
             raise StepFailed(resp.message)
         tm = self._time_model()

@@ -662,8 +662,13 @@ class TrackerIngester(LifecycleNode):
                 resp.success = request.fail(target, "skipped by the operator")
                 resp.message = f"{target} skipped" if resp.success else f"{target} is no longer pending"
             else:
+                before = next(o for o in request.outcomes() if o.name == target)
                 resp.success = request.again(target)
                 resp.message = f"{target}: measure it again" if resp.success else f"{target} is still pending"
+                if resp.success:  # the discarded value stays in the log: the record of what the operator set aside
+                    was = (f"[{', '.join(f'{v * 1e3:.4f}' for v in before.point)}] mm (tracker frame)"
+                           if before.point is not None else before.error)
+                    self.get_logger().info(f"operator: {target} measured again; discarded {was}")
         else:
             resp.success, resp.message = False, f"action '{action}' unknown: skip, again, abort or paste"
             return resp
