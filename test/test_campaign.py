@@ -162,6 +162,15 @@ def test_every_step_runs_and_the_bag_holds_the_campaign(campaign: dict[str, Any]
     assert len(tilts) == 10 + 9 + 2 and np.allclose(tilts, 5.0, atol=0.01), tilts
     pose_step = next(s for s in campaign["steps"] if s["step"] == "pose_test")
     assert abs(pose_step["cube_tilt_deg"] - 5.0) < 1e-9 and pose_step["cube_side_mm"] < 300.0, pose_step
+    # issue 37: the run's target layout is in the bag, and every step after the registration checked the nests
+    from hexapod_ros.bag.campaign_reader import read_campaign
+    from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT
+
+    data = read_campaign(bag)
+    assert data.layout == DEFAULT_LAYOUT.to_dict()
+    assert set(data.drift) == {s["step"] for s in campaign["steps"]} - {"register_station"}, data.drift
+    assert not data.drift_flagged() and all(0 < d["max_mm"] < 0.1 for d in data.drift.values()), data.drift
+    assert names["nest_1"] >= 1 + len(data.drift)  # the registration, then each drift check
 
 
 def test_an_independent_reader_decodes_the_same_bag(campaign: dict[str, Any]) -> None:

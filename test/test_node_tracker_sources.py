@@ -6,6 +6,7 @@ answer, what arrived is published, and the node keeps serving."""
 from __future__ import annotations
 
 import json
+import re
 import socket
 import time
 from collections.abc import Iterator
@@ -262,3 +263,38 @@ def test_the_operator_is_prompted_and_answers_by_import_paste_skip_again_and_abo
     finally:
         rclpy_node.destroy_subscription(sub)
         assert proc.stop() == 0, proc.log()
+
+
+def test_a_campaign_with_the_operator_prompts_in_the_terminal_and_takes_tracker_import(tmp_path: Path) -> None:
+    """`hexapod campaign --tracker operator` prints what to measure; `hexapod tracker-import FILE` answers it."""
+    import subprocess
+
+    from hexapod_ros.core.metrology.request import MeasurementRequest
+    from hexapod_ros.tracker.t2sa_client import T2saClient
+
+    emu = NodeProcess([str(VENV_BIN / "hexapod"), "tracker-emulator", "--protocol", "t2sa", "--port", "0"],
+                      tmp_path / "emulator.log")
+    camp = NodeProcess([str(VENV_BIN / "hexapod"), "campaign", "--tracker", "operator", "--steps", "register_station",
+                        "--bag-dir", str(tmp_path), "--run-id", "op", "--json"], tmp_path / "campaign.log")
+    try:
+        assert wait_for(lambda: re.search(r"T2SA on 127\.0\.0\.1:(\d+)", emu.log()) is not None, 20.0), emu.log()
+        port = re.search(r"T2SA on 127\.0\.0\.1:(\d+)", emu.log()).group(1)  # type: ignore[union-attr]
+        assert wait_for(lambda: "operator: register_station" in camp.log(), 90.0), camp.log()[-3000:]
+        log = camp.log()
+        for k in (1, 2, 3):  # each nest with where to find it (the base frame: the station is not registered yet)
+            assert re.search(rf"\[ \] nest_{k} +-?\d+\.\d", log), log[-2000:]
+        req = MeasurementRequest(0, ["nest_1", "nest_2", "nest_3"], 3, 30.0)
+        T2saClient(f"127.0.0.1:{port}", log=lambda s: None).measure(req, "operator")
+        export = tmp_path / "nests.txt"
+        export.write_text("".join(f"A HEXAPOD {o.name} " + " ".join(f"{v * 1e3:.4f}" for v in o.point) + "\n"
+                                  for o in req.outcomes()))
+        out = subprocess.run([str(VENV_BIN / "hexapod"), "tracker-import", str(export), "--json"], capture_output=True,
+                             text=True, timeout=60)
+        assert out.returncode == 0, out.stderr
+        assert "3 answered the operator's request" in json.loads(out.stdout)["message"]
+        assert camp.proc.wait(120) == 0, camp.log()[-3000:]
+        res = json.loads(camp.log().strip().splitlines()[-1])
+        assert res["ok"] and res["steps"][0]["measure_time_s"] > 0
+    finally:
+        camp.stop()
+        emu.stop()

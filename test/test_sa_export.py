@@ -113,3 +113,31 @@ def test_a_target_map_file(tmp_path: Path) -> None:
     assert m.sa_point("nest_1").text() == "B;NESTS;N1" and m.sa_point("leg_1_ball").text() == "B;G;leg_1_ball"
     with pytest.raises(ConfigurationError, match="target map"):
         load_target_map(tmp_path / "missing.txt")
+
+
+def test_calibrate_leaves_a_drift_flagged_step_out_unless_accepted(capsys: pytest.CaptureFixture[str]) -> None:
+    from hexapod_ros.cli.calibrate import drift_screened
+    from hexapod_ros.core.calibration.data import CampaignData, EventRecord, PointRecord, assemble_campaign
+
+    z3, eye = np.zeros(3), np.eye(3)
+
+    def ev(t: float, step: str, event: str, k: int = 0, label: str = "") -> EventRecord:
+        return EventRecord(t, step, event, k, label, z3, eye, np.zeros(6))
+
+    drift_ok = '{"step": "base_joints", "drift": {"max_mm": 0.02, "tolerance_mm": 0.1, "flagged": false}}'
+    drift_bad = '{"step": "platform_joints", "drift": {"max_mm": 0.31, "tolerance_mm": 0.1, "flagged": true}}'
+    events = [ev(0, "register_station", "completed", label='{"layout": {"leg_ball_offset": 0.25}}'),
+              ev(1, "base_joints", "pose_reached", 1), ev(2, "base_joints", "measured", 1),
+              ev(3, "base_joints", "completed", label=drift_ok),
+              ev(4, "platform_joints", "pose_reached", 1), ev(5, "platform_joints", "measured", 1),
+              ev(6, "platform_joints", "pose_reached", 2), ev(7, "platform_joints", "measured", 2),
+              ev(8, "platform_joints", "completed", label=drift_bad)]
+    points = [PointRecord(t, "leg_1_ball", np.ones(3), eye * 1e-10) for t in (1.5, 4.5, 6.5)]
+    data: CampaignData = assemble_campaign(events, points)
+    assert data.layout == {"leg_ball_offset": 0.25} and data.drift_flagged() == ["platform_joints"]
+    left = drift_screened(data, accept=False, quiet=False)
+    assert [p.step for p in left.poses] == ["base_joints"] and "left out 2 poses of platform_joints" in left.warnings[-1]
+    err = capsys.readouterr().err
+    assert "platform_joints (nests moved 0.31 mm, tolerance 0.1 mm)" in err and "--accept-drift" in err
+    kept = drift_screened(data, accept=True, quiet=False)
+    assert len(kept.poses) == 3 and "used all the same" in capsys.readouterr().err
