@@ -153,6 +153,7 @@ class Calibration(Node):
         self._model = load_model(str(self.get_parameter("geometry_file").value), self._cell_temperature)
         self._layout = load_layout(str(self.get_parameter("target_layout_file").value))
         self._measure_times: list[float] = []  # s per measurement request of the running step (technician's time)
+        self._no_continuous = ""  # why the running step measured no stabilisation ('' = it did, or had none)
         self.declare_parameter("guard_node", "workspace_guard", desc(
             description="the workspace_guard whose limits the steps plan their poses with (its parameters are read at "
                         "the start of every step that moves: the guard owns the limits)", read_only=True))
@@ -247,7 +248,10 @@ class Calibration(Node):
                 self._event(step, "started")
                 self._last_step_time = None
                 self._measure_times = []
+                self._no_continuous = ""
                 summary = getattr(self, f"_step_{step}")(step)
+                if self._no_continuous:
+                    summary["stabilisation"] = self._no_continuous
                 if self._last_step_time is not None:  # the step's tracker time in the campaigns' time model
                     summary["tracker_time_s"] = self._last_step_time[0]["tracker_time_s"]
                 if self._measure_times:  # the time the measurements took (with an operator: the technician's)
@@ -379,8 +383,9 @@ class Calibration(Node):
             p, r = poses.positions[k], poses.rotations[k]
             # with an approach: one goal, to the approach pose, stop, then straight into the pose
             via = None if approach is None else np.array([approach[k], p])
+            if track > 0 and not self._continuous_probe(step):
+                track = 0.0  # a tracker without continuous mode (T2SA, a stream adapter, an operator): at rest only
             if track > 0:
-                self._set_continuous(True)
                 try:
                     self._event(step, "approach_started", k + 1, n, (p, r), label)
                     self._move(p, r, waypoints=via)
@@ -513,6 +518,20 @@ class Calibration(Node):
 
     def _tracker_wait(self) -> float:
         return max(0.1, float(self.get_parameter("tracker_wait").value))
+
+    def _continuous_probe(self, step: str) -> bool:
+        """Turn the tracker's continuous mode on for a stabilisation window: False (and the step's summary says why)
+        when the source has none, so the step measures at rest only."""
+        try:
+            self._set_continuous(True)
+            return True
+        except StepFailed as exc:
+            if "needs an active simulated tracker" not in str(exc):
+                raise
+            self._no_continuous = (f"not measured: the tracker has no continuous mode ({exc}); each pose measured at "
+                                   "rest only")
+            self.get_logger().warning(f"{step}: stabilisation {self._no_continuous}")
+            return False
 
     def _set_continuous(self, on: bool) -> None:
         if not wait_until_matched(self, self._continuous, self._tracker_wait()):
