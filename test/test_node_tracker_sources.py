@@ -298,3 +298,34 @@ def test_a_campaign_with_the_operator_prompts_in_the_terminal_and_takes_tracker_
     finally:
         camp.stop()
         emu.stop()
+
+
+def test_hostile_requests_are_refused_naming_the_field_and_the_node_keeps_serving(tmp_path: Path,
+                                                                                  rclpy_node: Any) -> None:
+    from hexapod_interfaces.srv import Measure, OperatorAction
+
+    srv = T2saServer(_instrument, FaultPlan(), 0, log=lambda s: None).start()
+    proc = _ingester(tmp_path, "hostile", "source:=t2sa", f"t2sa_address:=127.0.0.1:{srv.port}")
+    try:
+        mcli, _rcli, _icli, ocli = _clients(rclpy_node)
+        for req, what in ((Measure.Request(names=[]), "names must be"),
+                          (Measure.Request(names=["a", "a"]), "distinct"),
+                          (Measure.Request(names=["nest_1"], repeats=2**31), "repeats must be at most"),
+                          (Measure.Request(names=["nest_1"], timeout=float("nan")), "timeout must be"),
+                          (Measure.Request(names=["nest_1"], timeout=-1.0), "timeout must be"),
+                          (Measure.Request(names=["nest_1", "nest_2"], expected=[__import__("geometry_msgs.msg", fromlist=[
+                              "Point"]).Point()]), "expected has 1 points for 2 names")):
+            r = call_service(rclpy_node, mcli, req, timeout=20.0, idempotent=False)
+            assert not r.success and what in r.message, (what, r.message)
+        r = _measure(rclpy_node, mcli, ["nest_1", "a;b:c\r\n!LST:0"])  # an SA path injection: that target refused
+        assert r.success and r.measurements[0].valid and not r.measurements[1].valid
+        assert "holds ';', ':' or a line break" in r.measurements[1].message
+        r = call_service(rclpy_node, ocli, OperatorAction.Request(action="rm -rf"), timeout=20.0, idempotent=False)
+        assert not r.success and ("unknown" in r.message or "no operator request" in r.message)
+        r = call_service(rclpy_node, ocli, OperatorAction.Request(action="paste", text="\x00\x01garbage"), timeout=20.0,
+                         idempotent=False)
+        assert not r.success
+        assert _measure(rclpy_node, mcli, ["nest_2"]).success  # still serving
+    finally:
+        srv.close()
+        assert proc.stop() == 0, proc.log()

@@ -76,6 +76,8 @@ from hexapod_ros.tracker.t2sa_client import LinkLost, T2saClient, parse_address
 SOURCES = ("simulated", "file", "stream", "t2sa", "operator")
 #: the sources that measure on request through a MeasurementRequest (the simulated one answers at once)
 REQUEST_SOURCES = ("t2sa", "stream", "operator")
+MAX_TARGETS = 1000  # targets one request may name
+MAX_REPEATS = 10_000  # shots per target one request may ask (the pose test takes 50)
 HISTORY_DEPTH = 100_000  # points kept by the measurement publisher until acknowledged
 #: bytes a point file may have: 500 000 rows of a tracker export (about 100 bytes each) fit with room to spare
 IMPORT_MAX_BYTES = 64 * 2**20
@@ -442,8 +444,12 @@ class TrackerIngester(LifecycleNode):
             resp.success, resp.message = False, f"tracker_ingester is {lifecycle_label(self)}, not active (lifecycle)"
             return resp
         names_ = [str(n) for n in req.names]
-        if not names_ or len(set(names_)) != len(names_):
-            resp.success, resp.message = False, f"names must be one or more distinct targets, got {names_}"
+        if not names_ or len(set(names_)) != len(names_) or len(names_) > MAX_TARGETS:
+            resp.success, resp.message = False, (f"names must be 1 to {MAX_TARGETS} distinct targets, got "
+                                                 f"{len(names_)}: {names_[:10]}")
+            return resp
+        if int(req.repeats) > MAX_REPEATS:
+            resp.success, resp.message = False, f"repeats must be at most {MAX_REPEATS}, got {req.repeats}"
             return resp
         if self._source == "file":
             resp.success, resp.message = False, ("the file source measures nothing on request: import the points "
