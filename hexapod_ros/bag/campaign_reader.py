@@ -20,6 +20,7 @@ from hexapod_ros import names
 from hexapod_ros.core.calibration.data import CampaignData, EventRecord, PointRecord, assemble_campaign
 from hexapod_ros.core.errors import BagError, McapScanError
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
+from hexapod_ros.core.stamps import join_seconds
 
 from .mcap_scan import ChunkNote, scan_bag
 from .store import make_typestore
@@ -38,7 +39,7 @@ def campaign_topic(topic: str) -> str:
 
 
 def _stamp(header: Any) -> float:
-    return float(header.stamp.sec) + float(header.stamp.nanosec) * 1e-9
+    return join_seconds(header.stamp.sec, header.stamp.nanosec)
 
 
 def _records(messages: Iterator[tuple[str, int, Any]]

@@ -21,12 +21,12 @@ traceback. The CLI maps the family to exit status 2 (bad input) or its own statu
     │   └── SphereFitError     too few or degenerate points for a joint centre
     ├── BagError               a file that is no readable bag
     │   └── McapScanError      the MCAP framing itself is unreadable
-    └── CellError              the running cell did not do what was asked (not bad input: the CLI's exit 1)
-        ├── ServiceUnanswered  a request with no answer within its time
-        └── StepFailed         a calibration step that could not complete
-
-Outside the family on purpose: nodes.wire.WireLayoutError, which marks a bug (rclpy's serialisation is not the
-layout the code assumes), never a user's input.
+    ├── CellError              the running cell did not do what was asked (not bad input: the CLI's exit 1)
+    │   ├── ServiceUnanswered  a request with no answer within its time
+    │   └── StepFailed         a calibration step that could not complete
+    └── InternalError          an assumption of the project's own code about a library does not hold: a bug or an
+        └── WireLayoutError    unsupported version, never a user's input (rclpy's serialisation is not the layout
+                               nodes.wire assumes; the caller falls back to plain messages and logs why)
 """
 
 from __future__ import annotations
@@ -103,3 +103,12 @@ class ServiceUnanswered(CellError):
 
 class StepFailed(CellError):
     """A calibration step that could not complete; the message says why (the step's event says it too)."""
+
+
+class InternalError(HexapodError):
+    """An assumption of the project's code about a library does not hold (a bug, or a version it does not support):
+    never the user's input; whoever catches it logs it with its reason."""
+
+
+class WireLayoutError(InternalError):
+    """rclpy's serialisation of a message does not have the layout nodes.wire assumes."""

@@ -11,6 +11,7 @@ from hexapod_ros.core.errors import RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
 from hexapod_ros.core.motion.supervision import DriverReport, GuardReport
+from hexapod_ros.core.stamps import join_seconds, split_seconds
 from hexapod_ros.core.types import FloatArray
 
 
@@ -132,7 +133,7 @@ def driver_report(msg: Any) -> DriverReport | None:
         trajectory_aborted=msg.trajectory_state == DriverState.TRAJECTORY_ABORTED,
         trajectory_message=str(msg.trajectory_message), trajectory_offset=float(msg.trajectory_offset),
         max_tracking_error=float(msg.trajectory_max_tracking_error), position=np.asarray(msg.position, dtype=np.float64),
-        stamp=msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+        stamp=stamp_s(msg.header.stamp))
 
 
 def guard_report(msg: Any) -> GuardReport | None:
@@ -151,3 +152,14 @@ def truth_arrays(msg: Any) -> tuple[FloatArray, FloatArray, FloatArray, FloatArr
     b = np.array([[q.x, q.y, q.z] for q in msg.platform_joints], dtype=np.float64).reshape(-1, 3)
     p, r = pose_to_arrays(msg.platform_pose, "ground_truth.platform_pose")
     return a, b, p, r
+
+
+def stamp_s(stamp: Any) -> float:
+    """Seconds of a builtin_interfaces Time or Duration (core.stamps.join_seconds)."""
+    return join_seconds(stamp.sec, stamp.nanosec)
+
+
+def set_stamp(stamp: Any, t: float) -> Any:
+    """Set a Time or Duration to `t` s (core.stamps.split_seconds: floor, the nanoseconds clamped); returns it."""
+    stamp.sec, stamp.nanosec = split_seconds(t)
+    return stamp

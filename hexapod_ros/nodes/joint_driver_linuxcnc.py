@@ -56,6 +56,7 @@ from hexapod_ros.core.model.as_built import load_as_built
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.sim.actuator import ActuatorBank, ActuatorParams
 from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
+from hexapod_ros.core.stamps import split_seconds
 from hexapod_ros.linuxcnc.connection import counts_of
 from hexapod_ros.nodes.common import autostart, run_node
 from hexapod_ros.nodes.joint_driver_sim import JointDriverSim
@@ -613,8 +614,7 @@ class JointDriverLinuxCnc(JointDriverSim):
         prev, t_prev = getattr(self, "_js_prev", (fb, t_fb))
         vel = (fb - prev) / (t_fb - t_prev) if t_fb > t_prev else np.zeros(6)
         self._js_prev = (fb, t_fb)
-        sec = int(t_fb)
-        self._js_pub.publish(self._js_message(sec, int((t_fb - sec) * 1e9), fb, vel, np.zeros(6)))
+        self._js_pub.publish(self._js_message(*split_seconds(t_fb), fb, vel, np.zeros(6)))
 
     def servo_statistics(self) -> tuple[float, float, float]:
         """(LinuxCNC's servo rate Hz as the stream saw it, p99 |sample time - when commanded| s, max)."""

@@ -48,13 +48,14 @@ from sensor_msgs.msg import JointState, Temperature
 from std_srvs.srv import Trigger
 
 from hexapod_ros import names
-from hexapod_ros.core.errors import ConfigurationError, HexapodError
+from hexapod_ros.core.errors import ConfigurationError, HexapodError, WireLayoutError
 from hexapod_ros.core.model.as_built import load_as_built
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.motion.leg_trajectory import LegSegment
 from hexapod_ros.core.motion.seal import CHANNEL_SEGMENT, CHANNEL_SETPOINT, Verifier, load_key, segment_content, setpoint_content
 from hexapod_ros.core.sim.actuator import ActuatorParams
 from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
+from hexapod_ros.core.stamps import split_seconds
 from hexapod_ros.nodes.common import (
     Lane,
     autostart,
@@ -64,8 +65,8 @@ from hexapod_ros.nodes.common import (
     run_node,
     service_qos,
 )
-from hexapod_ros.nodes.conversions import arrays_to_pose, stream_reader_qos
-from hexapod_ros.nodes.wire import JointStateWire, WireLayoutError
+from hexapod_ros.nodes.conversions import arrays_to_pose, set_stamp, stamp_s, stream_reader_qos
+from hexapod_ros.nodes.wire import JointStateWire
 from hexapod_ros.resources import config_dir
 
 #: driver limits and drive gains settable at run time ("access to controller gains", as the paper's
@@ -398,9 +399,8 @@ class JointDriverSim(LifecycleNode):
             self._periods.append((tick - last, steps, planned))
             last = tick
             for t_s, pos, vel, force in samples:
-                sec = int(t_s)  # stamped with the encoder sample's (simulated) time
-                try:
-                    self._js_pub.publish(self._js_message(sec, int((t_s - sec) * 1e9), pos, vel, force))
+                try:  # stamped with the encoder sample's (simulated) time
+                    self._js_pub.publish(self._js_message(*split_seconds(t_s), pos, vel, force))
                 except Exception:  # the context is shutting down (Ctrl-C): end the loop quietly
                     if not rclpy.utilities.ok():
                         return
@@ -486,7 +486,7 @@ class JointDriverSim(LifecycleNode):
             if self._unsealed(CHANNEL_SETPOINT, msg.seal_counter, msg.seal, setpoint_content(
                     msg.header.stamp.sec, msg.header.stamp.nanosec, x.tolist())):
                 return
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            stamp = stamp_s(msg.header.stamp)
             if stamp > 0.0:
                 self._lead_min = min(self._lead_min, stamp - now)
             was = drv.state
@@ -499,7 +499,7 @@ class JointDriverSim(LifecycleNode):
         with its reason (a refused segment of the executing trajectory stops the drive with a FAULT)."""
         traj = msg.trajectory
         now = self.get_clock().now().nanoseconds * 1e-9
-        stamp = traj.header.stamp.sec + traj.header.stamp.nanosec * 1e-9
+        stamp = stamp_s(traj.header.stamp)
         names = list(traj.joint_names)
         why = ""
         if sorted(names) != sorted(LEG_NAMES) or len(names) != 6:
@@ -508,7 +508,7 @@ class JointDriverSim(LifecycleNode):
         if not why and (not pts or any(len(pt.positions) != 6 or len(pt.velocities) != 6 for pt in pts)):
             why = "every point needs 6 positions and 6 velocities"
         if not why:  # the samples as they came (the seal covers them so), outside the servo's lock
-            tf = np.array([pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9 for pt in pts])
+            tf = np.array([stamp_s(pt.time_from_start) for pt in pts])
             x_in = np.array([pt.positions for pt in pts], dtype=np.float64)
             v_in = np.array([pt.velocities for pt in pts], dtype=np.float64)
             content = segment_content(msg.trajectory_id, msg.sequence, msg.mode, msg.last, traj.header.stamp.sec,
@@ -644,8 +644,7 @@ class JointDriverSim(LifecycleNode):
         if t_sim is None:
             msg.header.stamp = self.get_clock().now().to_msg()
         else:
-            sec = int(t_sim)
-            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, min(int((t_sim - sec) * 1e9), 999_999_999)
+            set_stamp(msg.header.stamp, t_sim)
         self._truth_pub.publish(msg)
 
     def _truth_base_points(self, cell: Any) -> list[Point]:

@@ -69,7 +69,7 @@ from hexapod_ros.nodes.common import (
 )
 from hexapod_ros.nodes.common import wait_future as common_wait
 from hexapod_ros.nodes.console_web import ConsoleServer
-from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, stream_reader_qos
+from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, set_stamp, stamp_s, stream_reader_qos
 from hexapod_ros.nodes.trajectory_planner import frame_from_param
 
 #: the paper's campaign's steps and a designed campaign's identification (its budget: the calibration node's
@@ -91,10 +91,6 @@ SIGNAL_TOPICS = {
 ALWAYS_RECORDED = [names.SAFETY_STATE, names.CALIBRATION_EVENTS, names.TRACKER_MEASUREMENTS,
                    names.SETPOINT, names.POSE_TRAJECTORY]
 BAG_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
-
-
-def _stamp_s(stamp: Any) -> float:
-    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
 
 
 def wait_future(future: Any, timeout: float, what: str) -> Any:
@@ -229,7 +225,7 @@ class OperatorConsole(Node):
             legs = joint_state_lengths(msg.name, msg.position)
         except HexapodError:
             return
-        t = _stamp_s(msg.header.stamp)
+        t = stamp_s(msg.header.stamp)
         with self._lock:
             self._legs = (t, legs)
             self._legs_rx += 1
@@ -238,7 +234,7 @@ class OperatorConsole(Node):
             self.signals.append("motor_force", t, np.asarray(msg.effort, dtype=np.float64))
 
     def _on_driver(self, msg: DriverState) -> None:
-        t = _stamp_s(msg.header.stamp)
+        t = stamp_s(msg.header.stamp)
         legs = np.asarray(msg.position, dtype=np.float64)
         with self._lock:
             self._driver = msg
@@ -291,7 +287,7 @@ class OperatorConsole(Node):
 
     def _on_event(self, msg: CalibrationEvent) -> None:
         with self._lock:
-            self._events.append({"t": _stamp_s(msg.header.stamp), "step": msg.step, "event": msg.event,
+            self._events.append({"t": stamp_s(msg.header.stamp), "step": msg.step, "event": msg.event,
                                  "index": int(msg.index), "total": int(msg.total), "message": msg.message})
 
     def _on_tracker(self, msg: TrackerMeasurement) -> None:
@@ -299,7 +295,7 @@ class OperatorConsole(Node):
             tr = self._tracker
             tr["measurements"] = int(tr.get("measurements", 0)) + 1
             tr["station"], tr["source"], tr["registered"] = msg.station, msg.source, bool(msg.registered)
-            tr["last"] = {"name": msg.name, "t": _stamp_s(msg.header.stamp), "valid": bool(msg.valid),
+            tr["last"] = {"name": msg.name, "t": stamp_s(msg.header.stamp), "valid": bool(msg.valid),
                           "message": msg.message,
                           "point_base_m": [msg.point_base.x, msg.point_base.y, msg.point_base.z]
                           if msg.registered else None}
@@ -345,7 +341,7 @@ class OperatorConsole(Node):
                 "servo_rate_hz": drv.servo_rate, "jitter_p99_s": drv.servo_period_jitter_p99,
                 "jitter_max_s": drv.servo_period_jitter_max, "trajectory_state": int(drv.trajectory_state),
                 "trajectory_message": drv.trajectory_message, "setpoints_accepted": int(drv.setpoints_accepted),
-                "age_s": time.time() - _stamp_s(drv.header.stamp)}
+                "age_s": time.time() - stamp_s(drv.header.stamp)}
         if grd is not None:
             snap["guard"] = {"forwarding": bool(grd.forwarding), "reason": grd.reason, "violations": int(grd.violations),
                              "forwarded": int(grd.forwarded_count), "refused": int(grd.refused_count)}
@@ -852,7 +848,7 @@ class JogRun:
         pos, rot = jog_poses(self.axis, self.p0, self.r0, np.array([self.sign * s]))
         c = self.console
         msg = PoseStamped()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int((t - int(t)) * 1e9)
+        set_stamp(msg.header.stamp, t)
         msg.header.frame_id = c.base_frame
         arrays_to_pose(pos[0], rot[0], msg.pose)
         c.setpoints.publish(msg)

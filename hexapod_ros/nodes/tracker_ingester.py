@@ -70,7 +70,7 @@ from hexapod_ros.nodes.common import (
     run_node,
     service_qos,
 )
-from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, truth_arrays
+from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, set_stamp, stamp_s, truth_arrays
 from hexapod_ros.tracker.t2sa_client import LinkLost, T2saClient, parse_address
 
 SOURCES = ("simulated", "file", "stream", "t2sa", "operator")
@@ -329,7 +329,7 @@ class TrackerIngester(LifecycleNode):
                     self._nest_meas[rec.name] = rec.position.copy()
             m = TrackerMeasurement(name=rec.name, station=self._station_id, source=source, valid=True)
             if rec.time is not None:
-                m.header.stamp.sec, m.header.stamp.nanosec = int(rec.time), int((rec.time - int(rec.time)) * 1e9)
+                set_stamp(m.header.stamp, rec.time)
             else:
                 m.header.stamp = now
             m.header.frame_id = self._base_frame
@@ -348,10 +348,10 @@ class TrackerIngester(LifecycleNode):
 
     # ---------------------------------------------------------------- simulated tracker
     def _on_truth(self, msg: GroundTruth) -> None:
-        t = float(msg.header.stamp.sec) + float(msg.header.stamp.nanosec) * 1e-9
+        t = stamp_s(msg.header.stamp)
         if self._truth is not None:  # the ground truth's period, smoothed: the rate continuous mode can reach
             prev = self._truth.header.stamp
-            dt = t - (float(prev.sec) + float(prev.nanosec) * 1e-9)
+            dt = t - stamp_s(prev)
             if 0 < dt < 1.0:
                 self._truth_period = dt if self._truth_period is None else 0.9 * self._truth_period + 0.1 * dt
         self._truth = msg

@@ -67,7 +67,7 @@ from hexapod_ros.nodes.common import (
     sleep_on_node_clock,
     wait_until_matched,
 )
-from hexapod_ros.nodes.conversions import arrays_to_pose, driver_report, guard_report, pose_to_arrays
+from hexapod_ros.nodes.conversions import arrays_to_pose, driver_report, guard_report, pose_to_arrays, set_stamp
 
 R = ExecutePath.Result
 LIMIT_FIELDS = ("linear_velocity", "linear_acceleration", "linear_jerk", "angular_velocity", "angular_acceleration",
@@ -456,8 +456,7 @@ class TrajectoryPlanner(Node):
         msg = PoseTrajectorySegment(trajectory_id=run.trajectory_id, sequence=seq, last=last,
                                     mode=PoseTrajectorySegment.REPLACE if replace else PoseTrajectorySegment.APPEND)
         start = t0 + float(path.times[lo])
-        sec = math.floor(start)
-        msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), int((start - sec) * 1e9)
+        set_stamp(msg.header.stamp, start)
         msg.header.frame_id = self._base_frame
         msg.time_from_start = (path.times[lo:hi] - path.times[lo]).tolist()
         pos = path.platform_position[lo:hi].tolist()

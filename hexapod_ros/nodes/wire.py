@@ -24,16 +24,12 @@ from numpy.typing import ArrayLike
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from hexapod_ros.core.errors import RequestError
+from hexapod_ros.core.errors import RequestError, WireLayoutError
 from hexapod_ros.core.types import FloatArray
 
 _CDR_LE = b"\x00\x01"  # encapsulation: plain CDR, little endian
 _STAMP = struct.Struct("<iI")
 _SEC_MARK, _NSEC_MARK = 0x1A2B3C4D, 0x5E6F7A1B
-
-
-class WireLayoutError(RuntimeError):
-    """rclpy's serialisation of the message does not have the layout this module assumes."""
 
 
 def _marker(k: int) -> float:

@@ -74,7 +74,7 @@ from hexapod_ros.nodes.common import (
     service_qos,
     set_geometry_parameter,
 )
-from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, stream_reader_qos
+from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, set_stamp, stamp_s, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
 
 
@@ -356,7 +356,7 @@ class WorkspaceGuard(Node):
 
     def _on_setpoint(self, msg: PoseStamped) -> None:
         t0 = time.monotonic()
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = stamp_s(msg.header.stamp)
         if stamp > 0.0:
             self._lead_min = min(self._lead_min, stamp - self.get_clock().now().nanoseconds * 1e-9)
         try:
@@ -386,7 +386,7 @@ class WorkspaceGuard(Node):
             return
         cmd = checked.command
         now = self._now()
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = stamp_s(msg.header.stamp)
         starts = not self._arbiter.stream_live(now)
         ok, why = self._arbiter.offer_setpoint(now, stamp if stamp > 0 else now, cmd)
         if not ok:
@@ -420,7 +420,7 @@ class WorkspaceGuard(Node):
             self.get_logger().warn(f"{name} not forwarded: forwarding is stopped ({self._last_reason})",
                                    throttle_duration_sec=1.0)
             return
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = stamp_s(msg.header.stamp)
         tf = np.asarray(msg.time_from_start, dtype=np.float64)
         checked = pair.segment(
             name, tf, np.array([(q.position.x, q.position.y, q.position.z) for q in msg.poses]).reshape(-1, 3),
@@ -449,13 +449,12 @@ class WorkspaceGuard(Node):
         out.trajectory.joint_names = list(LEG_NAMES)
         pts = []
         for k in range(n):
-            sec = int(tf[k])
             pts.append(JointTrajectoryPoint(positions=cmd[k].tolist(), velocities=cmd_rate[k].tolist(),
-                                            time_from_start=Duration(sec=sec, nanosec=int((tf[k] - sec) * 1e9))))
+                                            time_from_start=set_stamp(Duration(), float(tf[k]))))
         out.trajectory.points = pts
         out.seal_counter, seal = self._sealer.seal(CHANNEL_SEGMENT, segment_content(
             out.trajectory_id, out.sequence, out.mode, out.last, msg.header.stamp.sec, msg.header.stamp.nanosec,
-            LEG_NAMES, np.array([q.time_from_start.sec + q.time_from_start.nanosec * 1e-9 for q in pts]), cmd, cmd_rate))
+            LEG_NAMES, np.array([stamp_s(q.time_from_start) for q in pts]), cmd, cmd_rate))
         out.seal = list(seal)
         if not self._driver_connected():
             self._undelivered += 1

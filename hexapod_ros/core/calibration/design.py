@@ -97,6 +97,8 @@ def region_poses(guard: Guard, region: str | CampaignPoses, seed: int = 30, n: i
     raise ConfigurationError(f"design region must be one of {', '.join(REGIONS)} or a file of poses, got {region!r}")
 #: the identification's parameters per leg: A_i (3), B_i (3), length offset, gain
 PARAMETERS_PER_LEG = 8
+#: the closure model's parameters: six legs of PARAMETERS_PER_LEG
+N_PARAMETERS = 6 * PARAMETERS_PER_LEG
 #: the fewest poses a designed campaign measures: 8 parameters per leg and one degree of freedom left per leg for
 #: the residual's variance (the identification's s^2)
 MIN_DESIGN_POSES = 9
@@ -314,7 +316,7 @@ def d_criterion(rows: FloatArray, variances: FloatArray) -> float:
     signs, logdets = np.linalg.slogdet(information(rows, variances))
     if np.any(signs <= 0):
         return -math.inf
-    return float(np.sum(logdets) / (6 * PARAMETERS_PER_LEG))
+    return float(np.sum(logdets) / N_PARAMETERS)
 
 
 def position_sensitivity(model: ClosureModel, positions: FloatArray, rotations: FloatArray) -> FloatArray:

@@ -32,6 +32,7 @@ import numpy as np
 from hexapod_ros.core.calibration.campaign import CampaignPoses
 from hexapod_ros.core.calibration.data import DESIGNED_STEP, PoseData
 from hexapod_ros.core.calibration.design import (
+    N_PARAMETERS,
     ClosureModel,
     MeasurementModel,
     identification_rows,
@@ -201,7 +202,7 @@ class AfterCampaign:
     validation_error: FloatArray  # (V,) m: the measured position error's norm
     birge_ratio: float
     #: (48, 48): the identified parameters' covariance the prediction propagates (m, m/m), scaled by max(1, Birge)^2
-    parameter_covariance: FloatArray = field(default_factory=lambda: np.zeros((48, 48)))
+    parameter_covariance: FloatArray = field(default_factory=lambda: np.zeros((N_PARAMETERS, N_PARAMETERS)))
 
     @property
     def coverage(self) -> float:
@@ -254,7 +255,7 @@ def predict_after(outcome: Any, at: CampaignPoses | None = None, method: str = "
     _u, _, rho = model.legs(p, r)
     cmd = np.array([q.commanded_legs for q in use])
     resid = rho - (1.0 + model.gain) * cmd - model.offset
-    dof = resid.size - 48
+    dof = resid.size - N_PARAMETERS
     chi2 = float(np.sum(resid**2 / var))
     birge = float(np.sqrt(chi2 / dof)) if dof > 0 else 1.0
     scale = max(1.0, birge) ** 2
