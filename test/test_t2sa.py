@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hexapod_ros.core.errors import ConfigurationError, MetrologyError
+from hexapod_ros.core.errors import ConfigurationError, MetrologyError, RequestError
 from hexapod_ros.core.metrology import t2sa
 from hexapod_ros.core.metrology.request import MeasurementRequest
 from hexapod_ros.core.metrology.target_map import TargetMap, parse_target_map
@@ -236,5 +236,5 @@ def test_a_request_is_answered_target_by_target_from_other_threads() -> None:
     r3 = MeasurementRequest(3, ["a", "b"], 1, 5.0)
     r3.offer("a", np.zeros(3))
     assert r3.abort("aborted by the operator") == ["b"] and r3.outcomes()[0].ok and not r3.offer("b", np.zeros(3))
-    with pytest.raises(ValueError):
+    with pytest.raises(RequestError, match="named twice"):
         MeasurementRequest(4, ["a", "a"], 1, 1.0)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hexapod_ros.core.errors import RequestError
 from hexapod_ros.core.types import FloatArray
 
 
@@ -39,7 +40,7 @@ class MeasurementRequest:
     def __init__(self, request_id: int, names: list[str], repeats: int, timeout: float,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if len(set(names)) != len(names):
-            raise ValueError(f"target names repeated in one request: {names}")
+            raise RequestError(f"names: a target named twice in one request: {names}")
         self.request_id = request_id
         self.names = list(names)
         self.repeats = max(1, int(repeats))
