@@ -125,10 +125,30 @@ def test_every_test_that_starts_nodes_is_marked_node(tmp_path: Path) -> None:
 def test_the_step_names_are_written_once() -> None:
     """Issue 28 §3: the calibration steps' names are listed once (core.calibration.data.STEPS); the CLI, the nodes
     and the console derive them, the page from the server's snapshot."""
-    listing = re.compile(r"""["']register_station["'],\s*["']base_joints["']""")
+    listing = re.compile(r"""["']register_station["'],\s*["']base_joints["']|REGISTER_STATION,\s*BASE_JOINTS""")
     files = [p for p in PACKAGE.rglob("*") if p.suffix in (".py", ".js", ".html")]
     hits = sorted(str(p.relative_to(PACKAGE)) for p in files if listing.search(p.read_text(errors="replace")))
     assert hits == ["core/calibration/data.py"], hits
+
+
+#: string literals equal to a step's name that name something else: the geometry file's keys, the report's actuator
+#: model section
+_NOT_STEPS = {"core/model/geometry.py": {"base_joints", "platform_joints"}, "cli/calibration_report.py": {"actuators"}}
+
+
+def test_no_module_writes_a_step_name_as_a_literal() -> None:
+    """Issue 38 §4: every step's name is a constant of core.calibration.data; no other module writes one."""
+    from hexapod_ros.core.calibration.data import ALL_STEPS
+
+    hits = []
+    for path in PACKAGE.rglob("*.py"):
+        rel = str(path.relative_to(PACKAGE))
+        if rel == "core/calibration/data.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Constant) and node.value in ALL_STEPS and node.value not in _NOT_STEPS.get(rel, ()):
+                hits.append(f"{rel}:{node.lineno}: {node.value!r}")
+    assert not hits, hits
 
 
 #: a string that is a topic, service or action name of the cell, whole

@@ -23,7 +23,7 @@ from hexapod_ros import json_out, names
 from hexapod_ros.cli.cell import CELL_NODES, Cell, add_linuxcnc_wait, add_tracker_options
 from hexapod_ros.cli.common import CliError
 from hexapod_ros.cli.human import summary_line
-from hexapod_ros.core.calibration.data import CAMPAIGN_STEPS, DESIGNED_STEP, ISO_STEPS, STEPS
+from hexapod_ros.core.calibration.data import CAMPAIGN_STEPS, DESIGNED_STEP, ISO_STEPS, PATH_TEST, STEPS, TRACKING_STEPS
 from hexapod_ros.core.calibration.design import DESIGNS
 from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError, RequestError, ServiceUnanswered
 from hexapod_ros.nodes.common import call_service, service_qos
@@ -95,7 +95,7 @@ def _run_steps(call: Any, steps: tuple[str, ...], result: dict[str, Any], say: A
     for step in steps if ok else ():
         t = time.monotonic()
         # the full ISO path test (3 paths x 3 speeds x 10 cycles, down to 10 % speed) takes about half an hour
-        r = call(names.calibration_service(step), 7200.0 if step == "path_test" else 900.0)
+        r = call(names.calibration_service(step), 7200.0 if step == PATH_TEST else 900.0)
         try:
             summary = json.loads(r.message) if r.success else {"error": r.message}
         except json.JSONDecodeError:
@@ -166,7 +166,7 @@ def run_campaign(bag_dir: str = "bags", run_id: str = "", sweep_share: float = 1
     if (path_test or {}).get("six_dof"):  # the tracker follows a 6-DoF target: the three reflectors at once
         args.setdefault("tracker_ingester", []).extend(
             ["-p", "continuous_targets:=['platform_reflector_1', 'platform_reflector_2', 'platform_reflector_3']"])
-    if "path_test" in steps or "pose_test" in steps:
+    if any(s in TRACKING_STEPS for s in steps):
         # the tracker follows the platform on the move (paths, the pose test's approaches): the simulated
         # cell's truth at the rate of its servo batches (50 Hz; 20 Hz otherwise: at rest nothing needs more)
         args.setdefault("joint_driver_sim", []).extend(["-p", "ground_truth_rate:=50.0"])

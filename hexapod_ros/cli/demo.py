@@ -38,6 +38,7 @@ import numpy as np
 
 from hexapod_ros import json_out, names
 from hexapod_ros.cli.common import CliError, add_common
+from hexapod_ros.core.calibration.data import POSE_TEST, VERIFY_STEPS
 from hexapod_ros.core.errors import GeometryError, HexapodError
 from hexapod_ros.core.model.geometry import load_geometry
 from hexapod_ros.core.model.kinematics import Kinematics, pose_from_tt
@@ -194,7 +195,7 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
         cycles = int(campaign.get("pose_test_cycles", 0))
         ver = run_campaign(bag_dir=str(bag.parent), run_id=bag.name + "-verify", say=say,
                            validation_poses=int(campaign.get("validation_poses", 8)),
-                           steps=("register_station", "accuracy_check", *(("pose_test",) if cycles else ())),
+                           steps=(*VERIFY_STEPS, *((POSE_TEST,) if cycles else ())),
                            geometry=str(geometry_out), as_built=str(campaign.get("as_built") or ""),
                            pose_test_cycles=max(cycles, 1), vap_cycles=int(campaign.get("vap_cycles", -1)),
                            controller=str(campaign.get("controller", "sim")),
@@ -218,8 +219,8 @@ def _calibrate_and_verify(camp: dict[str, Any], campaign: dict[str, Any], say: A
             f"{s_['horizontal_rms_mm']:9.4f} {s_['orientation_rms_deg']:12.5f} deg")
     out.update(before=before, after=after, ok=True)
     if cycles:
-        out["pose_test"] = _pose_test_before_after(data, read_campaign(Path(ver["bag"])), model, cal.best, say)
-        out["ok"] = out["pose_test"] is not None
+        out[POSE_TEST] = _pose_test_before_after(data, read_campaign(Path(ver["bag"])), model, cal.best, say)
+        out["ok"] = out[POSE_TEST] is not None
     return out
 
 
@@ -270,7 +271,7 @@ def run_demo(geometry: str | None, as_json: bool, n_poses: int = 200, campaign: 
             cycles = int(campaign.get("pose_test_cycles", 0))
             kwargs = {k: v for k, v in campaign.items() if k != "pose_test_cycles"}
             if cycles:  # the pose test before calibration: the nominal model in the controller
-                kwargs.update(steps=(*STEPS, "pose_test"), pose_test_cycles=cycles)
+                kwargs.update(steps=(*STEPS, POSE_TEST), pose_test_cycles=cycles)
             res = run_campaign(say=say, **kwargs)
         except (FileExistsError, RuntimeError, HexapodError) as exc:
             res = {"ok": False, "error": str(exc)}

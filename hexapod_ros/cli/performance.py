@@ -17,6 +17,7 @@ import numpy as np
 
 from hexapod_ros import json_out
 from hexapod_ros.cli.common import add_common
+from hexapod_ros.core.calibration.data import PATH_TEST
 from hexapod_ros.core.errors import BagError, CalibrationError, GeometryError
 
 
@@ -40,12 +41,12 @@ def _analyse(bag: str, model: Any, band: float | None = None) -> dict[str, Any]:
                    stabilisation=None, distance=None)
     if has_path:
         res = path_test.path_test_characteristics(data, model)
-        out["path_test"] = {"step_completed": path_test.STEP in data.steps_completed,
+        out[PATH_TEST] = {"step_completed": path_test.STEP in data.steps_completed,
                             "step_failed": data.steps_failed.get(path_test.STEP), **res.summary()}
         out["warnings"] += res.warnings
         out["_path_result"] = res
     else:
-        out["path_test"] = None
+        out[PATH_TEST] = None
     return out
 
 
@@ -192,7 +193,7 @@ def _path_report(tests: list[dict[str, Any]], report_dir: Path) -> list[str]:
     """The path test's table (AT, RT, CR, CO, AV, RV, FV per path and speed) and deviation plots."""
     import matplotlib.pyplot as plt
 
-    done = [t for t in tests if t.get("path_test")]
+    done = [t for t in tests if t.get(PATH_TEST)]
     if not done:
         return []
 
@@ -206,7 +207,7 @@ def _path_report(tests: list[dict[str, Any]], report_dir: Path) -> list[str]:
              "| RV (%) | FV (mm/s) | AT a, b, c (deg) | RT a, b, c (deg) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in done:
-        pt = t["path_test"]
+        pt = t[PATH_TEST]
         for row in pt["paths"]:
             lines.append(f"| {Path(t['bag']).name} | {pt['measured_point']} | {row['path']} | "
                          f"{row['commanded_speed_mm_s']:.1f} | {row['cycles']} | "
@@ -281,9 +282,9 @@ def run(args: argparse.Namespace) -> int:
                           f"  max {_opt(row['stabilisation_s_max'], ' s')}"
                           f"  after the signal {_opt(row['after_signal_s_max'], ' s')}"
                           f"  overshoot {_opt(row['overshoot_mm_max'], ' mm')}  never settled {row['never_settled']}")
-            if t["path_test"]:
-                print(f"  path test, measured at the {t['path_test']['measured_point']}:")
-                for row in t["path_test"]["paths"]:
+            if t[PATH_TEST]:
+                print(f"  path test, measured at the {t[PATH_TEST]['measured_point']}:")
+                for row in t[PATH_TEST]["paths"]:
                     extra = "".join(f"  {lab} {row[k]:.4f}{unit}" for k, lab, unit in (
                         ("at_mm", "AT", " mm"), ("rt_mm", "RT", " mm"), ("cr_mm", "CR", " mm"), ("co_mm", "CO", " mm"),
                         ("av_percent", "AV", " %"), ("rv_percent", "RV", " %"), ("fv_mm_s", "FV", " mm/s"))

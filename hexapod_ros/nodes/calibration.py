@@ -52,7 +52,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from hexapod_ros import json_out, names
 from hexapod_ros.core.calibration import campaign, design
-from hexapod_ros.core.calibration.data import ALL_STEPS
+from hexapod_ros.core.calibration.data import ALL_STEPS, POSE_TEST, REGISTER_STATION
 from hexapod_ros.core.errors import HexapodError, StepFailed
 from hexapod_ros.core.metrology.targets import load_layout, target_positions
 from hexapod_ros.core.motion.guard import GUARD_LIMIT_PARAMETERS, Guard, guard_limits_from
@@ -91,7 +91,7 @@ class Calibration(Node):
             integer_range=[IntegerRange(from_value=-1, to_value=100, step=1)]))
         self.declare_parameter("pose_test_approach_distance", 0.02, desc(
             description="m before the pose each vAP approach starts (a straight move along the direction)"))
-        self.declare_parameter("pose_test_repeats", campaign.STEP_REPEATS["pose_test"], desc(
+        self.declare_parameter("pose_test_repeats", campaign.STEP_REPEATS[POSE_TEST], desc(
             description="tracker shots averaged per reflector at each pose-test pose: ISO 9283 wants the measurement's "
                         "uncertainty well below the repeatability it measures (50 shots: about 1.5 um at the TCP with "
                         "the simulated tracker, against RP targets of 10 um; a tracker at 1 kHz takes them in 50 ms)",
@@ -257,7 +257,7 @@ class Calibration(Node):
                 if self._measure_times:  # the time the measurements took (with an operator: the technician's)
                     summary["measure_time_s"] = round(sum(self._measure_times), 3)
                     summary["technician_time_model_s"] = self._time_model().technician_s_per_pose
-                if step != "register_station" and bool(self.get_parameter("drift_check").value):
+                if step != REGISTER_STATION and bool(self.get_parameter("drift_check").value):
                     summary["drift"] = self._drift_check(step)
                 self._event(step, "completed", message=json_out.dumps(summary))
                 resp.success, resp.message = True, json_out.dumps(summary)

@@ -49,7 +49,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from hexapod_ros import json_out, names
-from hexapod_ros.core.calibration.data import DESIGNED_STEP, STEPS
+from hexapod_ros.core.calibration.data import CONSOLE_STEPS
 from hexapod_ros.core.console.access import AccessPolicy, default_token_path, is_loopback, read_or_draw_token
 from hexapod_ros.core.console.jog import JogProfile, jog_poses, jog_samples, resolve_axis
 from hexapod_ros.core.console.settings import CONSOLE_PARAMETERS, console_settings
@@ -74,7 +74,7 @@ from hexapod_ros.nodes.trajectory_planner import frame_from_param
 
 #: the paper's campaign's steps and a designed campaign's identification (its budget: the calibration node's
 #: design_time_budget); the page gets them from the snapshot (calibration.steps)
-CALIBRATION_STEPS = (*STEPS, DESIGNED_STEP)
+CALIBRATION_STEPS = CONSOLE_STEPS
 #: s: the page gets a snapshot at least this often, driver states or not
 FLOOR_PERIOD = 0.25
 #: commands that start a motion: one at a time (the console's motion slot, HTTP 409 for the others)

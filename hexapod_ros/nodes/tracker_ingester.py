@@ -51,6 +51,7 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
 from hexapod_ros import json_out, names
+from hexapod_ros.core.calibration.data import REGISTER_STATION
 from hexapod_ros.core.config_file import read_bounded_text
 from hexapod_ros.core.errors import ConfigurationError, HexapodError, PointFileError, RegistrationError, RequestError
 from hexapod_ros.core.metrology import stream_protocol
@@ -719,7 +720,7 @@ class TrackerIngester(LifecycleNode):
                 return resp
             with self._lock:
                 self._nest_meas.clear()
-            info = {"step": "register_station", "index": 0, "total": 0, "label": "the base nests",
+            info = {"step": REGISTER_STATION, "index": 0, "total": 0, "label": "the base nests",
                     "expected_base": self._layout.nests.tolist()}
             todo = list(names)
             for attempt in range(1 + int(self.get_parameter("registration_retries").value)):

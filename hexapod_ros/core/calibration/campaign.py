@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hexapod_ros.core.calibration.data import DESIGNED_STEP
+from hexapod_ros.core.calibration.data import ACCURACY_CHECK, ACTUATORS, BASE_JOINTS, DESIGNED_STEP, PLATFORM_JOINTS, POSE_TEST
 from hexapod_ros.core.errors import CalibrationError, ConfigurationError
 from hexapod_ros.core.metrology.targets import LEG_BALLS, REFLECTORS, ROD_BALLS
 from hexapod_ros.core.model.orientation import matrix_to_rotation_vector, rotation_vector_to_matrix, tt_to_matrix
@@ -29,14 +29,14 @@ from hexapod_ros.core.types import FloatArray
 STROKE_LEVELS = (0.08, 0.50, 0.92)
 #: what each step measures at its poses (the calibration node and the campaign simulation); the
 #: reflectors everywhere give every pose its measured platform pose (the indirect method's data)
-STEP_TARGETS = {"base_joints": LEG_BALLS + REFLECTORS, "platform_joints": ROD_BALLS + REFLECTORS,
-                "actuators": LEG_BALLS + ROD_BALLS + REFLECTORS, "accuracy_check": REFLECTORS,
+STEP_TARGETS = {BASE_JOINTS: LEG_BALLS + REFLECTORS, PLATFORM_JOINTS: ROD_BALLS + REFLECTORS,
+                ACTUATORS: LEG_BALLS + ROD_BALLS + REFLECTORS, ACCURACY_CHECK: REFLECTORS,
                 DESIGNED_STEP: REFLECTORS,  # a designed campaign's (core.calibration.design): the closure's data
-                "pose_test": REFLECTORS}  # the ISO 9283 pose test (core.performance.pose_test)
+                POSE_TEST: REFLECTORS}  # the ISO 9283 pose test (core.performance.pose_test)
 #: tracker shots averaged per target where a step needs more than the calibration's 3: the pose test
 #: measures repeatability, and ISO 9283 wants the measurement's uncertainty well below it (50 shots of the
 #: simulated tracker: about 1.5 um at the TCP, against RP targets of 10 um)
-STEP_REPEATS = {"pose_test": 50}
+STEP_REPEATS = {POSE_TEST: 50}
 
 
 @dataclass(frozen=True)

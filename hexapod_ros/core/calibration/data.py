@@ -18,18 +18,35 @@ import numpy as np
 
 from hexapod_ros.core.types import FloatArray
 
-#: the calibration campaign's steps, in order: the one list of their names (the calibration node's services, the
-#: CLI's --steps, the operator console's buttons, its page through the server's snapshot, the bag analysis)
-STEPS = ("register_station", "base_joints", "platform_joints", "actuators", "accuracy_check")
+#: the steps' names: the one place they are written (the calibration node's services and events, the CLI's --steps,
+#: the operator console's buttons, the bag analysis all take them from here)
+REGISTER_STATION = "register_station"  # the tracker station from the base nests
+BASE_JOINTS = "base_joints"  # sweeps of every leg's lower body (paper §3.1)
+PLATFORM_JOINTS = "platform_joints"  # platform rotations sweeping the upper rods (paper §3.2)
+ACTUATORS = "actuators"  # all legs at 8, 50, 92 % of stroke
+ACCURACY_CHECK = "accuracy_check"  # the validation poses
 #: the identification step of a designed campaign (core.calibration.design): chosen poses, the reflectors measured
 DESIGNED_STEP = "designed_poses"
+POSE_TEST = "pose_test"  # ISO 9283 pose test (core.performance.pose_test)
+PATH_TEST = "path_test"  # ISO 9283 path test (core.performance.path_test)
+
+#: the calibration campaign's steps, in order
+STEPS = (REGISTER_STATION, BASE_JOINTS, PLATFORM_JOINTS, ACTUATORS, ACCURACY_CHECK)
+#: the paper's sweeps: the direct method's data
+SWEEP_STEPS = (BASE_JOINTS, PLATFORM_JOINTS, ACTUATORS)
 #: a designed campaign's steps, in order (`hexapod campaign --design optimal`)
-DESIGNED_STEPS = ("register_station", DESIGNED_STEP, "accuracy_check")
+DESIGNED_STEPS = (REGISTER_STATION, DESIGNED_STEP, ACCURACY_CHECK)
 #: the steps of each design of campaign
 CAMPAIGN_STEPS = {"paper": STEPS, "optimal": DESIGNED_STEPS}
 #: the ISO 9283 steps the calibration node offers after the campaign's (pose test, path test)
-ISO_STEPS = ("pose_test", "path_test")
+ISO_STEPS = (POSE_TEST, PATH_TEST)
+#: the steps the operator console offers as buttons: the paper's campaign's and a designed campaign's identification
+CONSOLE_STEPS = (*STEPS, DESIGNED_STEP)
+#: a calibrated model checked in the controller: registered, the validation poses measured again
+VERIFY_STEPS = (REGISTER_STATION, ACCURACY_CHECK)
 ALL_STEPS = (*STEPS, DESIGNED_STEP, *ISO_STEPS)
+#: steps that need the tracker to follow the platform on the move (continuous mode)
+TRACKING_STEPS = ISO_STEPS
 
 
 #: a pose of a campaign: (step, index)

@@ -49,7 +49,14 @@ from hexapod_ros.core.calibration.campaign import (
     validation_poses,
     workspace_poses,
 )
-from hexapod_ros.core.calibration.data import DESIGNED_STEP
+from hexapod_ros.core.calibration.data import (
+    ACCURACY_CHECK,
+    ACTUATORS,
+    BASE_JOINTS,
+    DESIGNED_STEP,
+    PLATFORM_JOINTS,
+    REGISTER_STATION,
+)
 from hexapod_ros.core.calibration.direct import IDENTIFICATION_STEPS
 from hexapod_ros.core.calibration.indirect import Observability, observability
 from hexapod_ros.core.errors import ConfigurationError
@@ -202,7 +209,7 @@ def plan_time(plan: list[PlannedStep], tm: TimeModel, kin: Kinematics) -> dict[s
     home = (kin.home_position, kin.home_rotation)
     at = home
     registration = tm.registration_targets * tm.repeats * tm.shot_s + tm.technician_s_per_pose
-    steps: dict[str, Any] = {"register_station": {"poses": 0, "tracker_time_s": registration}}
+    steps: dict[str, Any] = {REGISTER_STATION: {"poses": 0, "tracker_time_s": registration}}
     for step in plan:
         steps[step.name], at = step_time(step, tm, at, home)
     ident = sum(s["tracker_time_s"] for name, s in steps.items() if name in IDENTIFICATION)
@@ -575,11 +582,11 @@ def paper_design(guard: Guard, tm: TimeModel | None = None, mm: MeasurementModel
                  sweep_share: float = 1.0) -> CampaignDesign:
     """The paper's campaign (core.calibration.campaign), as the calibration node runs it, assessed."""
     tm, mm = tm or TimeModel(), mm or MeasurementModel()
-    plan = [PlannedStep("base_joints", scaled(base_joint_poses(guard), sweep_share), tuple(STEP_TARGETS["base_joints"])),
-            PlannedStep("platform_joints", scaled(platform_joint_poses(guard), sweep_share),
-                        tuple(STEP_TARGETS["platform_joints"])),
-            PlannedStep("actuators", actuator_poses(guard), tuple(STEP_TARGETS["actuators"])),
-            PlannedStep("accuracy_check", validation_poses(guard, validation), tuple(STEP_TARGETS["accuracy_check"]))]
+    plan = [PlannedStep(BASE_JOINTS, scaled(base_joint_poses(guard), sweep_share), tuple(STEP_TARGETS[BASE_JOINTS])),
+            PlannedStep(PLATFORM_JOINTS, scaled(platform_joint_poses(guard), sweep_share),
+                        tuple(STEP_TARGETS[PLATFORM_JOINTS])),
+            PlannedStep(ACTUATORS, actuator_poses(guard), tuple(STEP_TARGETS[ACTUATORS])),
+            PlannedStep(ACCURACY_CHECK, validation_poses(guard, validation), tuple(STEP_TARGETS[ACCURACY_CHECK]))]
     return _assess("paper", plan, guard.kin, tm, mm)
 
 
@@ -627,8 +634,8 @@ def optimal_design(guard: Guard, budget_s: float, tm: TimeModel | None = None, m
     if t["tracker_time_s"] > budget_s:
         raise ConfigurationError(f"time budget {budget_s / 60:.1f} min: {MIN_DESIGN_POSES} designed poses take "
                                  f"{t['tracker_time_s'] / 60:.1f} min")
-    plan = [step, PlannedStep("accuracy_check", validation_poses(guard, validation),
-                              tuple(STEP_TARGETS["accuracy_check"]))]
+    plan = [step, PlannedStep(ACCURACY_CHECK, validation_poses(guard, validation),
+                              tuple(STEP_TARGETS[ACCURACY_CHECK]))]
     return _assess("optimal", plan, kin, tm, mm, budget_s, len(cand.labels))
 
 

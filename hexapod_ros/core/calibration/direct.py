@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.calibration.data import DESIGNED_STEP, CampaignData, PoseData
+from hexapod_ros.core.calibration.data import ACTUATORS, DESIGNED_STEP, SWEEP_STEPS, CampaignData, PoseData
 from hexapod_ros.core.calibration.reflectors import ReflectorFrame, reflector_frame
 from hexapod_ros.core.calibration.result import joint_error_table, make_model, real_lengths
 from hexapod_ros.core.errors import CalibrationError, SphereFitError
@@ -30,7 +30,7 @@ from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
 from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.core.types import FloatArray
 
-IDENTIFICATION_STEPS = ("base_joints", "platform_joints", "actuators", DESIGNED_STEP)
+IDENTIFICATION_STEPS = (*SWEEP_STEPS, DESIGNED_STEP)
 #: a leg whose actuator residual RMS exceeds this (m) does not follow the length model: the fit stands
 #: (its validation RMS says what the misfit costs) and the calibration warns, naming the legs. 0.05 mm
 #: is 3.7 times the largest leg residual of the default simulated campaign on a machine the model
@@ -156,8 +156,8 @@ def direct_calibration(data: CampaignData, nominal: HexapodGeometry, info: dict[
     plat = fit_platform_joints(ident, frame)
     a = np.array([f.centre for f in base])
     b = np.array([f.centre for f in plat])
-    real, cmd, use = real_lengths(a, b, ident if actuator_fit == "all" else data.of_step("actuators"), frame)
-    act = fit_actuators(real, cmd, [p.label for p in use], [p.step == "actuators" for p in use])
+    real, cmd, use = real_lengths(a, b, ident if actuator_fit == "all" else data.of_step(ACTUATORS), frame)
+    act = fit_actuators(real, cmd, [p.label for p in use], [p.step == ACTUATORS for p in use])
     meta = {"method": "direct (paper §3.1-3.3: sphere fits, paper frames, actuator offset and gain)",
             "actuator_fit": actuator_fit, **(info or {})}
     model, t_b, t_p = make_model(f"{nominal.name} (calibrated, direct)", nominal, a, b, frame.reference,

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.calibration.data import CampaignData
+from hexapod_ros.core.calibration.data import ACCURACY_CHECK, SWEEP_STEPS, CampaignData
 from hexapod_ros.core.calibration.direct import IDENTIFICATION_STEPS, DirectResult, direct_calibration
 from hexapod_ros.core.calibration.indirect import indirect_calibration, nominal_in_reflector_frame
 from hexapod_ros.core.calibration.reflectors import ReflectorFrame, reflector_frame, validation_frame
@@ -84,7 +84,7 @@ def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nom
     refl_nom = reflectors_nominal
     direct: DirectResult | None = None
     notes: list[str] = []
-    if data.of_step("base_joints", "platform_joints", "actuators"):
+    if data.of_step(*SWEEP_STEPS):
         try:
             direct = direct_calibration(data, nominal, info, actuator_fit)
         except CalibrationError as exc:
@@ -96,7 +96,7 @@ def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nom
     # the reflector frame F: the direct method's, or (a designed campaign measures only the reflectors) its own
     frame = direct.frame if direct is not None else _frame_or_none(ident, errors)
     val_frame = validation_frame(data, frame.reference) if frame is not None else None
-    val = data.of_step("accuracy_check")
+    val = data.of_step(ACCURACY_CHECK)
     if direct is not None:
         acc = accuracy_check(val, val_frame, direct.t_b, direct.t_p, direct.model.geometry, direct.model.actuators,
                              direct.model.reflectors) if val_frame and val_frame.poses else None
@@ -131,7 +131,7 @@ def run_calibration(data: CampaignData, nominal: HexapodGeometry, reflectors_nom
     scored = {m: r.accuracy.position_rms for m, r in models.items() if r.accuracy is not None and r.accuracy.labels}
     best = min(scored, key=lambda m: scored[m]) if scored else ("direct" if "direct" in models else None)
     if not val:
-        errors["accuracy_check"] = "no validation pose measured (accuracy_check step missing): models are not validated"
+        errors[ACCURACY_CHECK] = "no validation pose measured (accuracy_check step missing): models are not validated"
     out = CalibrationOutcome(data, nominal, direct, models, before, errors, val_frame, best,
                              warnings=list(data.warnings) + (direct.warnings if direct else []) + notes)
     if truth is not None and frame is not None:

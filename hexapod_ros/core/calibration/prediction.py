@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros.core.calibration.campaign import CampaignPoses
-from hexapod_ros.core.calibration.data import DESIGNED_STEP, PoseData
+from hexapod_ros.core.calibration.data import ACCURACY_CHECK, DESIGNED_STEP, PoseData
 from hexapod_ros.core.calibration.design import (
     N_PARAMETERS,
     ClosureModel,
@@ -265,7 +265,7 @@ def predict_after(outcome: Any, at: CampaignPoses | None = None, method: str = "
     excess = max(0.0, float(np.sum(resid**2)) / dof - float(np.mean(var))) if dof > 0 else 0.0
     c_f = t_p.inverse().apply(np.zeros(3))  # the calibrated platform origin P in F
     # validation: the model's error at the commanded poses and the validation measurement's own
-    val = frame.measured(outcome.data.of_step("accuracy_check")) if frame is not None else []
+    val = frame.measured(outcome.data.of_step(ACCURACY_CHECK)) if frame is not None else []
     vb = np.zeros(0)
     ve = np.zeros(0)
     if val and res.accuracy is not None and res.accuracy.labels:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hexapod_ros.core.calibration.data import CampaignData, PoseData, PoseKey
+from hexapod_ros.core.calibration.data import ACCURACY_CHECK, CampaignData, PoseData, PoseKey
 from hexapod_ros.core.errors import CalibrationError
 from hexapod_ros.core.metrology.targets import REFLECTORS
 from hexapod_ros.core.model.rigid import Rigid, fit_rigid_batch
@@ -62,7 +62,7 @@ def reflector_frame(poses: list[PoseData], names: list[str] = REFLECTORS, iterat
 
 def validation_frame(data: CampaignData, reference: FloatArray) -> ReflectorFrame:
     """F -> base transforms of the validation poses, with the identification's reflector coordinates."""
-    val = [p for p in data.of_step("accuracy_check") if p.has(REFLECTORS)]
+    val = [p for p in data.of_step(ACCURACY_CHECK) if p.has(REFLECTORS)]
     if not val:
         return ReflectorFrame(reference, {}, float("nan"))
     meas = np.array([[p.points[n] for n in REFLECTORS] for p in val])

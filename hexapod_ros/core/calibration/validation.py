@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.calibration.data import CampaignData, PoseData
+from hexapod_ros.core.calibration.data import ACCURACY_CHECK, CampaignData, PoseData
 from hexapod_ros.core.calibration.reflectors import ReflectorFrame
 from hexapod_ros.core.errors import CalibrationError
 from hexapod_ros.core.metrology.targets import REFLECTORS
@@ -82,7 +82,7 @@ def accuracy_check(poses: list[PoseData], frame: ReflectorFrame, t_b: Rigid, t_p
     return AccuracyCheck([p.label for p in use], dp, ang, refl_meas - refl_pred)
 
 
-def commanded_vs_measured(data: CampaignData, model: CalibratedModel, step: str = "accuracy_check") -> AccuracyCheck:
+def commanded_vs_measured(data: CampaignData, model: CalibratedModel, step: str = ACCURACY_CHECK) -> AccuracyCheck:
     """At each pose of `step` with every reflector measured: the platform pose measured with the
     reflectors (nest frame -> the model's base frame, the model's reflector coordinates) minus the
     commanded pose, both in the model's frames. With the model loaded in the controller, this is

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_ros.core.calibration.data import CampaignData
+from hexapod_ros.core.calibration.data import PATH_TEST, CampaignData
 from hexapod_ros.core.errors import CalibrationError, RequestError
 from hexapod_ros.core.model.calibrated_model import CalibratedModel
 from hexapod_ros.core.motion.guard import Guard
@@ -48,7 +48,7 @@ from hexapod_ros.core.performance.iso9283 import (
 from hexapod_ros.core.performance.pose_test import ContinuousSamples, IsoTestCube, iso_test_cube
 from hexapod_ros.core.types import FloatArray
 
-STEP = "path_test"
+STEP = PATH_TEST
 PATHS = ("linear", "circle", "corner")
 #: the standard's speeds, fractions of the rated speed
 SPEEDS = (1.0, 0.5, 0.1)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from hexapod_ros.core.calibration.campaign import CampaignPoses
-from hexapod_ros.core.calibration.data import CampaignData, PointRecord
+from hexapod_ros.core.calibration.data import POSE_TEST, CampaignData, PointRecord
 from hexapod_ros.core.errors import CalibrationError, RequestError
 from hexapod_ros.core.metrology.targets import REFLECTORS
 from hexapod_ros.core.model.calibrated_model import CalibratedModel
@@ -53,7 +53,7 @@ from hexapod_ros.core.performance.iso9283 import (
 from hexapod_ros.core.types import FloatArray
 from hexapod_ros.core.workspace.cube import inscribed_cube
 
-STEP = "pose_test"
+STEP = POSE_TEST
 POSES = ("P1", "P2", "P3", "P4", "P5")
 #: §7.4: the distance characteristics between these two (the cube's diagonal through P1)
 DISTANCE_POSES = ("P2", "P4")

@@ -19,7 +19,15 @@ from hexapod_ros.core.calibration.campaign import (
     scaled,
     validation_poses,
 )
-from hexapod_ros.core.calibration.data import CampaignData, PoseData
+from hexapod_ros.core.calibration.data import (
+    ACCURACY_CHECK,
+    ACTUATORS,
+    BASE_JOINTS,
+    PLATFORM_JOINTS,
+    REGISTER_STATION,
+    CampaignData,
+    PoseData,
+)
 from hexapod_ros.core.metrology.targets import DEFAULT_LAYOUT, TargetLayout, target_positions
 from hexapod_ros.core.metrology.tracker import TrackerErrorModel, measure
 from hexapod_ros.core.model.as_built import AsBuiltCell
@@ -58,9 +66,9 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
     nominal = guard.kin
     true_kin = Kinematics(cell.true)
     if steps is None:
-        steps = {"base_joints": scaled(base_joint_poses(guard), sweep_share),
-                 "platform_joints": scaled(platform_joint_poses(guard), sweep_share),
-                 "actuators": actuator_poses(guard), "accuracy_check": validation_poses(guard, validation)}
+        steps = {BASE_JOINTS: scaled(base_joint_poses(guard), sweep_share),
+                 PLATFORM_JOINTS: scaled(platform_joint_poses(guard), sweep_share),
+                 ACTUATORS: actuator_poses(guard), ACCURACY_CHECK: validation_poses(guard, validation)}
     steps = {**steps, **(extra_steps or {})}
     poses: list[PoseData] = []
     k_all = 0
@@ -103,4 +111,4 @@ def simulate_campaign(cell: AsBuiltCell, rng: np.random.Generator, model: Tracke
                     pose.points[name] = station.apply(mean_t[j])
                     pose.covariances[name] = station.apply_covariance(cov_t[j])
             poses.append(pose)
-    return CampaignData(poses, ["register_station", *steps], {}, "simulated (core.sim.campaign)")
+    return CampaignData(poses, [REGISTER_STATION, *steps], {}, "simulated (core.sim.campaign)")
