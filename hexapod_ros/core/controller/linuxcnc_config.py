@@ -37,6 +37,10 @@ from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.types import FloatArray
 
+#: LinuxCNC's servo period, s: the INI's SERVO_PERIOD (ns) of both configurations written here and in
+#: linuxcnc_driver_config, and the period the LinuxCNC driver node's servo clock runs on
+SERVO_PERIOD = 1e-3
+
 #: LinuxCNC's limit of compensation triplets per joint (motion's table)
 MAX_COMP_ENTRIES = 256
 #: a compensation table's interpolation error bound, m (a tenth of the 1 um the controller is checked to)
@@ -222,7 +226,7 @@ def linuxcnc_config(model: ControllerModel, limits: MotionLimits, display: str =
         "[EMCMOT]",
         "EMCMOT = motmod",
         "COMM_TIMEOUT = 1.0",
-        "SERVO_PERIOD = 1000000",
+        f"SERVO_PERIOD = {round(SERVO_PERIOD * 1e9)}",
         "",
         "[TASK]",
         "TASK = milltask",

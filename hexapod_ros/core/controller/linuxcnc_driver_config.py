@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hexapod_ros.core.controller.linuxcnc_config import HEADLESS_DISPLAY, LinuxCncConfig
+from hexapod_ros.core.controller.linuxcnc_config import HEADLESS_DISPLAY, SERVO_PERIOD, LinuxCncConfig
 from hexapod_ros.core.errors import ConfigurationError
 from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
 
@@ -48,8 +48,6 @@ from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
 #: the streamer runs after motion in the thread, motion reads it the next period, and its external-offset
 #: planner and the joint command follow; test_node_driver... checks it. The driver writes this much early)
 STREAM_DELAY_PERIODS = 4
-#: LinuxCNC's servo period in the driver configuration, s (its INI's SERVO_PERIOD; the driver reads it from here)
-SERVO_PERIOD = 1e-3
 #: one count of axis.L.eoffset-counts, mm (1 nm; an s32 then reaches +-2.1 m)
 EOFFSET_SCALE_MM = 1e-6
 #: the axes' acceleration, mm/s^2, of which the external offsets get OFFSET_AV_RATIO: a follower, not a limit
