@@ -47,7 +47,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import Trigger
 
-from hexapod_ros.core.controller.linuxcnc_driver_config import SERVO_PERIOD, STREAM_DELAY_PERIODS, follower_lead
+from hexapod_ros.core.controller.linuxcnc_config import SERVO_PERIOD
+from hexapod_ros.core.controller.linuxcnc_driver_config import STREAM_DELAY_PERIODS, follower_lead
 from hexapod_ros.core.controller.linuxcnc_health import ServoProgress
 from hexapod_ros.core.controller.servo_clock import ServoClock
 from hexapod_ros.core.controller.stream_follower import CommandFollower
