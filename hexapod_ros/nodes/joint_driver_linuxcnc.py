@@ -63,6 +63,8 @@ from hexapod_ros.nodes.common import autostart, run_node
 from hexapod_ros.nodes.joint_driver_sim import JointDriverSim
 from hexapod_ros.resources import config_dir
 
+#: joint_driver_sim's parameters of its simulated drives (and every `actuator.*`): not this driver's
+SIMULATOR_ONLY_PARAMS = frozenset({"servo_rate", "initial_lengths", "batch_period", "idle_batch_period"})
 TRACKING_WARN = 10e-6  # m: a tracking error worth a line in the log (the contract's bound is 20 µm)
 LATE_PERSIST = 20  # readings (100 ms at the default bridge_period) an offset of LinuxCNC's clock must persist
 REARM_TIMEOUT = 0.5  # s an enable waits for LinuxCNC's stream guard to open again
@@ -80,6 +82,13 @@ class JointDriverLinuxCnc(JointDriverSim):
 
     def __init__(self) -> None:
         super().__init__("joint_driver_linuxcnc")
+        # the simulated drives' own parameters are not this driver's: LinuxCNC's drives are tuned in its HAL and INI,
+        # its servo runs at SERVO_PERIOD. Undeclared, so that neither `ros2 param` nor a parameters file can set them;
+        # one given at start-up is refused by name when the driver configures (issue 38 §1)
+        given = sorted(n for n in self._parameter_overrides if n in SIMULATOR_ONLY_PARAMS or n.startswith("actuator."))
+        for name in [n for n in list(self._parameters) if n in SIMULATOR_ONLY_PARAMS or n.startswith("actuator.")]:
+            self.undeclare_parameter(name)
+        self._refused_params = given
         desc = ParameterDescriptor
         self.declare_parameter("stream_lead", 0.1, desc(
             description="s of samples handed to LinuxCNC ahead of time (0.02..1): covers the bridge's stalls; a "
@@ -118,6 +127,10 @@ class JointDriverLinuxCnc(JointDriverSim):
 
         g = self.get_parameter
         try:
+            if self._refused_params:
+                raise ConfigurationError(f"{', '.join(self._refused_params)}: parameters of joint_driver_sim's simulated "
+                                         "drives, not of joint_driver_linuxcnc (LinuxCNC's drives are tuned in its "
+                                         "HAL and INI; its servo period is the driver configuration's)")
             lead = float(g("stream_lead").value)
             if not (np.isfinite(lead) and 0.02 <= lead <= 1.0):
                 raise ConfigurationError(f"stream_lead must be in [0.02, 1] s, got {lead}")

@@ -218,9 +218,9 @@ class JointDriverSim(LifecycleNode):
         self._diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, 10)
         self._temperature_pub = self.create_publisher(Temperature, names.CELL_TEMPERATURE, latched)
         self._entities = [self._state_pub, self._js_pub, self._truth_pub, self._diag_pub, self._temperature_pub]
-        # the command stream has a lane of its own (node joint_driver_sim_stream): lifecycle,
+        # the command stream has a lane of its own (node <driver>_stream): lifecycle,
         # parameter and drive services and the state timers never hold a setpoint back
-        self._lane = Lane("joint_driver_sim_stream")
+        self._lane = Lane(f"{self.get_name()}_stream")
         self._lane.node.create_subscription(LegSetpoint, str(self.get_parameter("command_topic").value),
                                             self._on_command, stream_reader_qos())
         # trajectory segments: few and precious, reliable with a deep history (a segment lost is a motion stopped)
