@@ -75,7 +75,9 @@
   ros__parameters:
     host: "127.0.0.1"                 # loopback: this machine only; another address needs the token (README)
     port: 8080                        # TCP
-    token: ""                         # off loopback: '' = drawn at start-up and logged
+    token_file: ""                    # off loopback every command needs the token: kept in this file (mode 0600), drawn
+                                      # into it when absent; "" = $ROS_HOME/hexapod_ros/operator_console.token (~/.ros/...)
+                                      # or HEXAPOD_CONSOLE_TOKEN. Never a parameter, never logged (docs/safety.md)
     read_only: false                  # true: monitoring only (STOP still works)
     update_rate: 20.0                 # Hz, the most snapshots a second the page gets (one per driver state; >= 4 Hz)
     work_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # as the planner's: x, y, z (m), phi, theta, sigma (rad)
