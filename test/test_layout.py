@@ -182,3 +182,13 @@ def test_the_seal_signs_the_channels_the_guard_publishes_on() -> None:
 
     assert seal.CHANNEL_SETPOINT.decode() == names.LEG_COMMAND
     assert seal.CHANNEL_SEGMENT.decode() == names.LEG_TRAJECTORY
+
+
+def test_the_readme_lists_every_subcommand() -> None:
+    """Issue 38 §5: the README's command-line section names every `hexapod` subcommand."""
+    from hexapod_ros.cli.app import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.__class__.__name__ == "_SubParsersAction")
+    readme = (PACKAGE.parent / "README.md").read_text()
+    missing = [name for name in sub.choices if f"`hexapod {name}" not in readme]
+    assert not missing, missing
