@@ -37,8 +37,8 @@ pytestmark = pytest.mark.node  # starts nodes as processes, talks DDS (conftest 
 
 # the README's screenshots: `HEXAPOD_SCREENSHOTS=docs pytest test/test_node_console.py` writes them into
 # docs/; otherwise into the session's temporary directory (a test run leaves the tree as it was)
-DOCS = ROOT / "docs" if os.environ.get("HEXAPOD_SCREENSHOTS") == "docs" else \
-    Path(tempfile.mkdtemp(prefix="hexapod_console_shots_"))
+SCREENSHOTS_FOR_DOCS = os.environ.get("HEXAPOD_SCREENSHOTS") == "docs"
+DOCS = ROOT / "docs" if SCREENSHOTS_FOR_DOCS else Path(tempfile.mkdtemp(prefix="hexapod_console_shots_"))
 
 
 # below the driver's 20 Hz state rate while moving, so that the page's rate cap binds; the driver says
@@ -66,7 +66,8 @@ def _chromium() -> str:
 @pytest.fixture(scope="module")
 def console_cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Cell, str, Path]]:
     port = _free_port()
-    bags = tmp_path_factory.mktemp("console_bags")
+    # for the docs' screenshots the page shows the project's bag directory, not a test's temporary one
+    bags = ROOT / "bags" if SCREENSHOTS_FOR_DOCS else tmp_path_factory.mktemp("console_bags")
     c = Cell(CONFIG / "cell.yaml", log_dir=tmp_path_factory.mktemp("console_cell"),
              nodes=(*CELL_NODES, "tracker_ingester", "calibration", "operator_console"),
              extra_args={"operator_console": ["-p", f"port:={port}", "-p", f"bag_dir:={bags}",
