@@ -39,19 +39,21 @@ def _label(node: Any, name: str) -> str:
     return str(r.current_state.label)
 
 
-#: the nodes of the two processes (a lane of each process is a node of its own)
-SERVERS = ("joint_driver_sim", "joint_driver_sim_stream", "tracker_ingester", "tracker_ingester_import")
+#: the two processes' nodes: each node and its lanes (a lane is a node of its own, named after its node:
+#: joint_driver_sim_stream, tracker_ingester_measure, tracker_ingester_import)
+PROCESSES = ("joint_driver_sim", "tracker_ingester")
 
 
 def _services(node: Any, prefix: str) -> set[str]:
-    """Services under `prefix` served by the two processes' nodes (a client of the same name, of this
-    session's other tests, is not a server)."""
+    """Services under `prefix` served by the two processes' nodes and lanes (a client of the same name, of
+    this session's other tests, is not a server)."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
     missing = _rclpy.NodeNameNonExistentError
 
     names: set[str] = set()
-    for server in SERVERS:
+    servers = {n for n, ns in node.get_node_names_and_namespaces() if ns == "/" and n.startswith(PROCESSES)}
+    for server in servers:
         try:
             names |= {n for n, _ in node.get_service_names_and_types_by_node(server, "/") if n.startswith(prefix)}
         except missing:  # not (yet, or no longer) in the graph
