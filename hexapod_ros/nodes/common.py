@@ -401,13 +401,37 @@ def make_action_client(node: Any, action_type: Any, name: str, **kwargs: Any) ->
     unexpected goal response") and the caller's future never completes: seen once as a calibration
     step's "planner goal: no answer within 10 s" with one core kept busy, while the planner had
     accepted and executed the goal (ros2/rclpy#1123). Here sending and registering happen under a lock
-    that handling an answer takes too."""
+    that handling an answer takes too.
+
+    Its `wait_for_server` waits, besides, until the server's reply writers of the goal and result
+    services are in this node's graph, then a short settle (once per client), as `wait_until_matched`
+    does for a service: a goal sent at once after discovery lost its answer while the planner accepted
+    and executed it (a suite run with three cells on two cores: "goal not accepted" after 20 s). A goal
+    is never sent twice: it may move the platform."""
     from rclpy.action.client import ActionClient
 
     class _LockedActionClient(ActionClient):
         def __init__(self, *a: Any, **kw: Any) -> None:
             self._send_lock = threading.RLock()
+            self._matched = False
             super().__init__(*a, **kw)
+
+        def wait_for_server(self, timeout_sec: float | None = None) -> bool:
+            end = None if timeout_sec is None else time.monotonic() + timeout_sec
+            if not super().wait_for_server(timeout_sec=timeout_sec):
+                return False
+            if self._matched:
+                return True
+            base = self._node.resolve_service_name(self._action_name)
+            for service in ("send_goal", "get_result"):
+                reply = f"rr{base}/_action/{service}Reply"
+                while not self._node.get_publishers_info_by_topic(reply, no_mangle=True):
+                    if end is not None and time.monotonic() > end:
+                        return False
+                    time.sleep(0.05)
+            time.sleep(DISCOVERY_SETTLE)
+            self._matched = True
+            return True
 
         async def execute(self, taken_data: Any) -> None:
             with self._send_lock:  # the request is registered by now

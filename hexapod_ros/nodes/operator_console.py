@@ -633,7 +633,6 @@ class OperatorConsole(Node):
         if not planner.wait_for_server(timeout_sec=5.0):
             planner.destroy()
             raise RequestError("the planner's execute_path action is not available")
-        time.sleep(0.5)  # a goal sent the instant the server is seen can lose its answer (discovery not done)
         self._planner = planner
         goal = ExecutePath.Goal()
         goal.path_type = ExecutePath.Goal.POINT_TO_POINT
