@@ -196,10 +196,16 @@ class ColconBuild:
             return  # test_colcon says what is missing
         ws = Path(tempfile.mkdtemp(prefix="hexapod_colcon_ws_"))
         venv = VENV_BIN.parent
+        # one core, one compiler job (colcon-cmake gives ninja -j and -l of the cores it may use), the lowest
+        # priority: the build runs on what the node tests leave idle. At normal priority with a job per core and
+        # two more, it held LinuxCNC's bridge off for 300 ms and more: its tests failed on stream underruns and
+        # a late FAULT while the build ran
         env = dict(os.environ, PATH=f"{VENV_BIN}:{os.environ.get('PATH', '')}", AMENT_PREFIX_PATH=str(venv),
                    CMAKE_PREFIX_PATH=str(venv))
-        cmd = [str(VENV_BIN / "colcon"), "--log-base", str(ws / "log"), "build",
-               "--paths", str(ROOT), str(ROOT / "msg_defs"),
+        env.pop("MAKEFLAGS", None)
+        one_core = ["taskset", "-c", str(max(os.sched_getaffinity(0)))] if shutil.which("taskset") else []
+        cmd = [*one_core, "nice", "-n", "19", str(VENV_BIN / "colcon"), "--log-base", str(ws / "log"), "build",
+               "--executor", "sequential", "--paths", str(ROOT), str(ROOT / "msg_defs"),
                "--build-base", str(ws / "build"), "--install-base", str(ws / "install"),
                "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF", "-G", "Ninja"]
         cls.workspace, cls.log = ws, ws / "colcon_build.log"
