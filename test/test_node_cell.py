@@ -866,6 +866,9 @@ def test_a_calibration_step_measures_through_t2sa_against_the_emulator(cell: Cel
     try:
         assert wait_for(lambda: re.search(r"T2SA on 127\.0\.0\.1:(\d+)", emu.log()) is not None, 20.0), emu.log()
         port = re.search(r"T2SA on 127\.0\.0\.1:(\d+)", emu.log()).group(1)  # type: ignore[union-attr]
+        # as a T2SA client would check ?STAT: the emulator measures once it has the cell's ground truth (before,
+        # ERR-338, which the registration reported as it should: a start-up race of this test on a slow machine)
+        assert wait_for(lambda: "the instrument is ready" in emu.log(), 20.0), emu.log()
         procs.append(NodeProcess([str(VENV_BIN / "tracker_ingester"), "--ros-args", "-p", "source:=t2sa",
                                   "-p", f"t2sa_address:=127.0.0.1:{port}"], tmp_path / "ingester.log"))
         procs.append(NodeProcess([str(VENV_BIN / "calibration"), "--ros-args", "-p", "validation_poses:=2",

@@ -238,3 +238,24 @@ def test_a_request_is_answered_target_by_target_from_other_threads() -> None:
     assert r3.abort("aborted by the operator") == ["b"] and r3.outcomes()[0].ok and not r3.offer("b", np.zeros(3))
     with pytest.raises(RequestError, match="named twice"):
         MeasurementRequest(4, ["a", "a"], 1, 1.0)
+
+
+def test_the_emulators_status_says_not_ready_until_it_can_measure() -> None:
+    """?STAT, as SA answers it: ERR-338 while the instrument cannot measure (the emulator before the cell's first
+    ground truth), ACK-300 once it can; the reply parses as the public client parses it."""
+    ready = [False]
+    srv = T2saServer(lambda name: np.zeros(3), FaultPlan(), 0, log=lambda s: None, ready=lambda: ready[0]).start()
+    try:
+        with socket.create_connection(("127.0.0.1", srv.port), timeout=5.0) as conn:
+            stream = conn.makefile("rwb")
+
+            def ask(cmd: str) -> str:
+                stream.write((cmd + "\r\n").encode())
+                stream.flush()
+                return stream.readline().decode().rstrip("\r\n")
+
+            assert ask("?STAT").startswith("ERR-338")
+            ready[0] = True
+            assert ask("?STAT") == "ACK-300 Instrument is connected"
+    finally:
+        srv.close()

@@ -119,7 +119,12 @@ def run_emulator(args: argparse.Namespace) -> int:
     if own:
         rclpy.init()
     node = rclpy.create_node(f"hexapod_tracker_emulator_{os.getpid()}", namespace=namespace)
-    node.create_subscription(GroundTruth, names.GROUND_TRUTH, lambda m: latest.__setitem__(0, m), 10)
+    def on_truth(msg: Any) -> None:
+        if latest[0] is None and msg.valid:  # said once: a client may measure from now on (?STAT says so too)
+            log("tracker-emulator: the instrument is ready (ground truth from the cell)")
+        latest[0] = msg
+
+    node.create_subscription(GroundTruth, names.GROUND_TRUTH, on_truth, 10)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     stop = threading.Event()
@@ -127,7 +132,8 @@ def run_emulator(args: argparse.Namespace) -> int:
     server: Any
     if args.protocol == "t2sa":
         try:
-            server = T2saServer(measure_target, faults, args.port, args.host, log=log).start()
+            server = T2saServer(measure_target, faults, args.port, args.host, log=log,
+                                ready=lambda: latest[0] is not None and bool(latest[0].valid)).start()
         except OSError as exc:
             raise CliError(f"cannot serve T2SA on {args.host}:{args.port}: {exc.strerror or exc}") from None
         print(f"tracker-emulator: T2SA on {args.host}:{server.port}", flush=True)

@@ -81,8 +81,9 @@ class T2saServer:
     """T2SA on 127.0.0.1:`port` (0: any free port; `.port` then says which)."""
 
     def __init__(self, measure: Measure, faults: FaultPlan, port: int = 0, host: str = "127.0.0.1",
-                 log: Callable[[str], None] = print) -> None:
-        self._measure, self._faults, self._log = measure, faults, log
+                 log: Callable[[str], None] = print, ready: Callable[[], bool] | None = None) -> None:
+        """`ready()`: the instrument can measure now (`?STAT` answers ERR-338 until it can); None: always."""
+        self._measure, self._faults, self._log, self._ready = measure, faults, log, ready
         self._srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self._srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._srv.bind((host, port))
@@ -140,6 +141,8 @@ class T2saServer:
     def answer(self, cmd: str) -> str | None:
         """The reply line to one command (None: no reply; '\\0drop': close the connection)."""
         if cmd == "?STAT":
+            if self._ready is not None and not self._ready():
+                return "ERR-338 Instrument not ready"
             return "ACK-300 Instrument is connected"
         if cmd == "!LST:1":
             self.laser_on = True
