@@ -70,6 +70,9 @@ from hexapod_ros.nodes.common import (
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose
 
+#: s a step's first move waits for the workspace guard's state when the step started before it came
+GUARD_STATE_WAIT = 5.0
+
 
 class Calibration(Node):
     def __init__(self) -> None:
@@ -175,7 +178,10 @@ class Calibration(Node):
         # the time model's record: where the platform was left, and the last step's seconds by kind
         self._at = (self._model.kin.home_position, self._model.kin.home_rotation)
         self._last_step_time: tuple[dict[str, Any], Any] | None = None
-        self._step_stops = 0
+        # the guard's STOP count when the step started; None: the guard's state had not come yet (a node just
+        # started: its latched state comes after discovery), taken at the step's first move instead
+        self._step_stops: int | None = 0
+        self._guard_seen = threading.Event()
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._monitor.node.create_subscription(SafetyState, names.SAFETY_STATE, self._on_guard_state, latched)
         self._monitor.start()
@@ -203,12 +209,21 @@ class Calibration(Node):
 
     def _on_guard_state(self, msg: SafetyState) -> None:
         self._guard_state = msg
+        self._guard_seen.set()
 
-    def _stops(self) -> int:
+    def _stops(self) -> int | None:
         gs = self._guard_state
-        return int(gs.stops) if gs is not None else 0
+        return int(gs.stops) if gs is not None else None
 
     def _check_not_stopped(self) -> None:
+        """Before each move: a STOP since the step started ends it. A step that started before the guard's state
+        came takes the count of the first state as its start (a count of STOPs before the step, read as one in
+        it, ended the first step of a calibration node just started: a false STOP)."""
+        if self._step_stops is None:
+            if not self._guard_seen.wait(GUARD_STATE_WAIT):
+                raise StepFailed(f"no state from the workspace guard (/{names.SAFETY_STATE}) within "
+                                 f"{GUARD_STATE_WAIT:g} s: a step moves only with the guard running")
+            self._step_stops = self._stops()
         if self._stops() != self._step_stops:
             gs = self._guard_state
             raise StepFailed(f"STOP ({gs.stop_reason if gs is not None else 'stopped'}): the step ends here; start it "
