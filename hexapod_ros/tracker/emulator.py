@@ -19,7 +19,7 @@ import datetime as dt
 import re
 import socket
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -77,6 +77,26 @@ def _stamp() -> tuple[str, str]:
     return now.strftime("%m/%d/%Y"), now.strftime("%H:%M:%S.%f")[:-3]
 
 
+def received_lines(conn: socket.socket, stop: threading.Event) -> Iterator[str]:
+    """The lines a peer sends (decoded, stripped) until it closes the connection, it fails, or `stop` is set
+    (looked at every 0.5 s)."""
+    conn.settimeout(0.5)
+    buf = b""
+    while not stop.is_set():
+        try:
+            data = conn.recv(65536)
+        except TimeoutError:
+            continue
+        except OSError:
+            return
+        if not data:
+            return
+        buf += data
+        while b"\n" in buf:
+            line, _, buf = buf.partition(b"\n")
+            yield line.decode("utf-8", "replace").strip()
+
+
 class T2saServer:
     """T2SA on 127.0.0.1:`port` (0: any free port; `.port` then says which)."""
 
@@ -112,31 +132,18 @@ class T2saServer:
             threading.Thread(target=self._client, args=(conn,), daemon=True).start()
 
     def _client(self, conn: socket.socket) -> None:
-        buf = b""
         with conn:
-            conn.settimeout(0.5)
-            while not self._stop.is_set():
-                try:
-                    data = conn.recv(4096)
-                except TimeoutError:
+            for line in received_lines(conn, self._stop):
+                reply = self.answer(line)
+                if reply is None:
                     continue
+                if reply == "\0drop":
+                    self._log("emulator: fault: connection dropped")
+                    return
+                try:
+                    conn.sendall((reply + t2sa.EOL).encode())
                 except OSError:
                     return
-                if not data:
-                    return
-                buf += data
-                while b"\n" in buf:
-                    line, _, buf = buf.partition(b"\n")
-                    reply = self.answer(line.decode("utf-8", "replace").strip())
-                    if reply is None:
-                        continue
-                    if reply == "\0drop":
-                        self._log("emulator: fault: connection dropped")
-                        return
-                    try:
-                        conn.sendall((reply + t2sa.EOL).encode())
-                    except OSError:
-                        return
 
     def answer(self, cmd: str) -> str | None:
         """The reply line to one command (None: no reply; '\\0drop': close the connection)."""
@@ -215,31 +222,18 @@ class StreamAdapter:
                 self.connected.clear()
 
     def _session(self, conn: socket.socket) -> None:
-        conn.settimeout(0.5)
-        buf = b""
-        while not self._stop.is_set():
-            try:
-                data = conn.recv(65536)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            if not data:
-                return
-            buf += data
-            while b"\n" in buf:
-                line, _, buf = buf.partition(b"\n")
-                req = stream_protocol.parse_request(line.decode("utf-8", "replace").strip())
-                if req is None:
-                    continue  # the ingester's OK / ERR replies
-                for out in self.answer(req):
-                    if out == "\0drop":
-                        self._log("emulator: fault: connection dropped")
-                        return
-                    try:
-                        conn.sendall((out + "\n").encode())
-                    except OSError:
-                        return
+        for line in received_lines(conn, self._stop):
+            req = stream_protocol.parse_request(line)
+            if req is None:
+                continue  # the ingester's OK / ERR replies
+            for out in self.answer(req):
+                if out == "\0drop":
+                    self._log("emulator: fault: connection dropped")
+                    return
+                try:
+                    conn.sendall((out + "\n").encode())
+                except OSError:
+                    return
 
     def answer(self, req: stream_protocol.Request) -> list[str]:
         out = []
