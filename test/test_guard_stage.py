@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hexapod_ros.core.kernels import VIOLATION_INVALID
+from hexapod_ros.core.violation_bits import VIOLATION_INVALID
 from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, CalibratedModel, save_calibrated
 from hexapod_ros.core.model.cell_model import CellModel, load_cell_model
 from hexapod_ros.core.model.geometry import load_geometry

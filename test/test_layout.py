@@ -9,7 +9,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parent.parent / "hexapod_ros"
 #: core's packages from the bottom up; a package may import itself, the shared modules and those below it
 LAYERS = ["model", "metrology", "workspace", "motion", "calibration", "sim", "console", "performance", "controller"]
-SHARED = {"errors", "types", "config_file", "kernels"}
+SHARED = {"errors", "types", "config_file", "kernels", "compiled", "violation_bits"}
 ALLOWED_BELOW = {"workspace": {"model", "metrology"}, "motion": {"model", "metrology"},
                  "console": {"model", "motion"},
                  # the pose test measures the cell with the calibration's metrology (its campaign data and

@@ -232,7 +232,9 @@ def test_a_step_jog_moves_the_platform_by_the_step(client: Client, page: Any, ki
 
 
 def test_go_to_a_pose_checks_it_with_the_guard_then_moves_there(client: Client, page: Any, kin: Kinematics) -> None:
+    _ready(client)  # enabled, whatever the tests before left (run alone, the driver starts disabled)
     p0, r0 = _at_rest(client, kin)
+    page.click("button[data-view=jog]")  # the go-to panel is on the jogging view (run alone, the page opens on monitoring)
     page.click("#goto-here")
     assert abs(float(page.input_value("#goto-x")) - p0[0] * 1e3) < 0.01
     page.fill("#goto-z", f"{(p0[2] + 0.40) * 1e3:.3f}")  # 400 mm up: beyond the stroke

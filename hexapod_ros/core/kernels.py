@@ -16,19 +16,19 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from hexapod_ros.core.errors import RequestError
 from hexapod_ros.core.types import FloatArray
 
-# The guard's violation bits, defined once here: core.motion.guard.Violation is built from them, and
-# test_guard checks them against the interface (CheckPose.srv's VIOLATION_* constants). numba reads them as
-# compile-time constants.
-VIOLATION_INVALID = 1
-VIOLATION_STROKE_MIN = 2
-VIOLATION_STROKE_MAX = 4
-VIOLATION_BASE_JOINT_ANGLE = 8
-VIOLATION_PLATFORM_JOINT_ANGLE = 16
-VIOLATION_LEG_INTERFERENCE = 32
-VIOLATION_SINGULARITY = 64
-VIOLATION_ENVELOPE = 128
+# the guard's violation bits (core.violation_bits) are module globals here: numba reads them as compile-time constants
+from hexapod_ros.core.violation_bits import (
+    VIOLATION_BASE_JOINT_ANGLE,
+    VIOLATION_ENVELOPE,
+    VIOLATION_LEG_INTERFERENCE,
+    VIOLATION_PLATFORM_JOINT_ANGLE,
+    VIOLATION_SINGULARITY,
+    VIOLATION_STROKE_MAX,
+    VIOLATION_STROKE_MIN,
+)
 
 # FKStatus values (kinematics.FKStatus), repeated here so the kernel has no Python enum
 _CONVERGED, _MAX_ITERATIONS, _DIVERGED, _SINGULAR, _WRONG_BRANCH = 0, 3, 4, 5, 6
@@ -482,25 +482,39 @@ def guard_check_one(p: FloatArray, r: FloatArray, a: FloatArray, b: FloatArray, 
     return viol
 
 
-def warm_up() -> None:
-    """Compile (or load from the cache) every kernel once, on a small regular hexapod: `make setup`
-    calls this."""
+#: every kernel a node may call in its servo or message path, by name (warm_up's argument)
+KERNELS = ("leg_lengths_tt", "actuator_step", "actuator_steps", "fk_newton_one", "guard_check_one")
+
+
+def warm_up(*names: str) -> None:
+    """Compile (or load from the cache) the named kernels (every one when none is named) once, on a small
+    regular hexapod: `make setup` calls this for all of them, a node at start-up for the ones it calls."""
+    unknown = set(names) - set(KERNELS)
+    if unknown:
+        raise RequestError(f"warm_up: no kernel named {sorted(unknown)} (the kernels: {', '.join(KERNELS)})")
+    want = set(names or KERNELS)
     z6 = np.zeros(6)
     eye = np.eye(3)
     ang = np.radians([0.0, 60.0, 120.0, 180.0, 240.0, 300.0]) + 0.2 * np.array([1, -1, 1, -1, 1, -1])
     a = np.ascontiguousarray(np.column_stack([np.cos(ang), np.sin(ang), z6]))
     b = np.ascontiguousarray(np.column_stack([0.8 * np.cos(ang + 0.5), 0.8 * np.sin(ang + 0.5), z6]))
     p = np.array([0.0, 0.0, 1.0])
-    rho = np.empty((1, 6))
+    rho = np.ones((1, 6))
     # offset, gain, periodic, period, phase, play, settling omega, zeta, friction
     lmap = np.vstack([z6, z6, z6 + 1e-6, z6 + 0.01, z6, z6 + 1e-6, z6 + 60.0, z6 + 0.02, z6 + 0.1])
-    leg_lengths_tt(p[None].copy(), np.zeros(1), np.zeros(1), np.zeros(1), a, b, rho)
-    actuator_step(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_), z6,
-                  z6, z6, z6, True, z6, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap, z6 - 1, z6 + 1,
-                  np.zeros((3, 6)))
-    fk_newton_one(rho[0] + 0.01, p, eye, a, b, np.ones(6), p, 10.0, 1e-12, 30, 0, True)
-    z16 = np.zeros((1, 6))
-    actuator_steps(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_), z16,
-                   z16, z16, z6, True, z16, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap, z6 - 1,
-                   z6 + 1, np.zeros((3, 6)), z16.copy(), z16.copy(), z16.copy(), np.zeros(1))
-    guard_check_one(p, eye, a, b, z6, z6 + 2, a, a, np.ones(4), 1.0, np.zeros(7), np.zeros((5, 6)), np.zeros(5))
+    if "leg_lengths_tt" in want:
+        leg_lengths_tt(p[None].copy(), np.zeros(1), np.zeros(1), np.zeros(1), a, b, rho)
+    if "actuator_step" in want:
+        actuator_step(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_),
+                      z6, z6, z6, z6, True, z6, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap, z6 - 1,
+                      z6 + 1, np.zeros((3, 6)))
+    if "fk_newton_one" in want:
+        fk_newton_one(rho[0] + 0.01, p, eye, a, b, np.ones(6), p, 10.0, 1e-12, 30, 0, True)
+    if "actuator_steps" in want:
+        z16 = np.zeros((1, 6))
+        actuator_steps(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_),
+                       z16, z16, z16, z6, True, z16, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap,
+                       z6 - 1, z6 + 1, np.zeros((3, 6)), z16.copy(), z16.copy(), z16.copy(), np.zeros(1))
+    if "guard_check_one" in want:
+        guard_check_one(p, eye, a, b, z6, z6 + 2, a, a, np.ones(4), 1.0, np.zeros(7), np.zeros((5, 6)),
+                        np.zeros(5))

@@ -25,13 +25,26 @@ def _interrupted_while_starting(signum: int, frame: Any) -> None:
     os._exit(0)
 
 
-if os.path.basename(sys.argv[0]) in NODE_EXECUTABLES and threading.current_thread() is threading.main_thread():
-    signal.signal(signal.SIGINT, _interrupted_while_starting)
-    # load the compiled kernels from numba's cache now, while Ctrl-C still means "leave quietly": an
-    # interrupt inside numba's loading (about a second) would otherwise end the node with a traceback
-    from hexapod_ros.core import kernels as _kernels
+#: the compiled kernels each node calls in its servo or message path, loaded at start-up (core.compiled): the
+#: first setpoint pays no loading, and a node that calls none (the recorder, the tracker ingester, the console)
+#: never imports numba (half a second of its start-up). A kernel not listed loads at its first call.
+NODE_KERNELS: dict[str, tuple[str, ...]] = {
+    "kinematics_server": ("fk_newton_one", "leg_lengths_tt"),
+    "workspace_guard": ("guard_check_one", "fk_newton_one"),
+    "joint_driver_sim": ("actuator_step", "actuator_steps", "fk_newton_one", "guard_check_one"),
+    "trajectory_planner": ("fk_newton_one", "guard_check_one"),
+    "calibration": ("guard_check_one", "fk_newton_one"),
+}
 
-    _kernels.warm_up()
+_executable = os.path.basename(sys.argv[0])
+if _executable in NODE_EXECUTABLES and threading.current_thread() is threading.main_thread():
+    signal.signal(signal.SIGINT, _interrupted_while_starting)
+    if NODE_KERNELS.get(_executable):
+        # load the node's kernels from numba's cache now, while Ctrl-C still means "leave quietly": an
+        # interrupt inside numba's loading (about a second) would otherwise end the node with a traceback
+        from hexapod_ros.core import compiled as _compiled
+
+        _compiled.warm_up(*NODE_KERNELS[_executable])
 
 
 def startup_done() -> None:

@@ -20,16 +20,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from hexapod_ros.core.errors import GeometryError, RequestError
-from hexapod_ros.core.kernels import fk_newton_one
-from hexapod_ros.core.kernels import leg_lengths_tt as _leg_lengths_tt_kernel
 from hexapod_ros.core.model.geometry import LEG_NAMES, HexapodGeometry
 from hexapod_ros.core.model.orientation import matrix_to_tt, rotation_vector_to_matrix, tt_to_matrix
 from hexapod_ros.core.types import BoolArray, FloatArray, IntArray
+
+if TYPE_CHECKING:
+    from hexapod_ros.core import kernels
+else:
+    from hexapod_ros.core.compiled import kernels  # numba loads at the first kernel call
 
 #: FK stop rule: largest leg-length residual, m (1e-9 mm).
 FK_TOLERANCE = 1e-12
@@ -207,7 +211,7 @@ class Kinematics:
         th = np.ascontiguousarray(np.broadcast_to(np.asarray(theta, dtype=np.float64), (n,)))
         sg = np.ascontiguousarray(np.broadcast_to(np.asarray(sigma, dtype=np.float64), (n,)))
         out = np.empty((n, 6))
-        _leg_lengths_tt_kernel(p, ph, th, sg, self._a_c, self._b_c, out)
+        kernels.leg_lengths_tt(p, ph, th, sg, self._a_c, self._b_c, out)
         return out
 
     def leg_lengths_tt_numpy(self, position: ArrayLike, phi: ArrayLike, theta: ArrayLike, sigma: ArrayLike
@@ -381,7 +385,7 @@ class Kinematics:
         residual = np.full(n, np.nan)
         todo = np.flatnonzero(status < 0)
         if n == 1 and todo.size == 1:  # one solve (a servo-rate stream): small-array path, same rules
-            st1, p1, r1, it1, res1 = fk_newton_one(
+            st1, p1, r1, it1, res1 = kernels.fk_newton_one(
                 np.ascontiguousarray(rho[0]), np.ascontiguousarray(p[0]), np.ascontiguousarray(r[0].reshape(3, 3)),
                 self._a_c, self._b_c, self._column_scale, self._ref_position,
                 10.0 * float(np.max(self.geometry.stroke_max)), float(tolerance), int(max_iterations),
@@ -425,7 +429,7 @@ class Kinematics:
         if status >= 0:
             return FKResult(nan3, nan33, np.array([False]), np.array([status], dtype=np.int64),
                             np.zeros(1, dtype=np.int64), np.full(1, np.nan))
-        st, p1, r1, it, res = fk_newton_one(
+        st, p1, r1, it, res = kernels.fk_newton_one(
             np.ascontiguousarray(rho), np.ascontiguousarray(p0.reshape(3)), np.ascontiguousarray(r0.reshape(3, 3)),
             self._a_c, self._b_c, self._column_scale, self._ref_position, self._run_away, float(tolerance),
             int(max_iterations), int(self.home_det_sign), bool(check_branch))
@@ -628,11 +632,19 @@ class Kinematics:
     def _find_home(self) -> tuple[FloatArray, FloatArray]:
         """Home: the pose with every leg at mid-stroke, found from the level assembly of the loader."""
         g = self.geometry
-        res = self.forward(g.stroke_mid, g.level_assembly, np.eye(3), check_branch=False, max_iterations=100)
-        if not res.success[0]:
+        # the numpy solve of the batch path (forward's rules, without the stroke and branch checks): building a
+        # Kinematics loads no compiler (`hexapod ik` needs none)
+        rho = np.asarray(g.stroke_mid, dtype=np.float64).reshape(6, 1)
+        if not np.all(np.isfinite(rho) & (rho > 0.0)):
+            raise GeometryError(f"geometry '{g.name}': mid-stroke leg lengths are not positive numbers: {rho.ravel()}")
+        st, ps, rs, it, res = self._newton_soa(np.ascontiguousarray(rho),
+                                               np.asarray(g.level_assembly, dtype=np.float64).reshape(3, 1),
+                                               np.eye(3).reshape(9, 1), FK_TOLERANCE, 100, False)
+        if st[0] != FKStatus.CONVERGED:
+            out = FKResult(np.full((1, 3), np.nan), np.full((1, 3, 3), np.nan), np.array([False]), st, it, res)
             raise GeometryError(f"geometry '{g.name}': no pose with all legs at mid-stroke near the level assembly "
-                             f"({res.message()})")
-        return res.position[0], res.rotation[0]
+                                f"({out.message()})")
+        return ps[:, 0].copy(), rs[:, 0].reshape(3, 3).copy()
 
     # ------------------------------------------------------------------ helpers
     def violations(self, ik: IKResult, k: int = 0) -> list[str]:

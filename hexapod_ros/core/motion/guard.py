@@ -17,31 +17,36 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from enum import IntFlag
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hexapod_ros.core import kernels
+from hexapod_ros.core import violation_bits
 from hexapod_ros.core.errors import ConfigurationError, GeometryError, RequestError
-from hexapod_ros.core.kernels import guard_check_one
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.model.kinematics import Kinematics
 from hexapod_ros.core.model.orientation import matrix_to_tt, rotation_vector_to_matrix
 from hexapod_ros.core.types import FloatArray
+
+if TYPE_CHECKING:
+    from hexapod_ros.core import kernels
+else:
+    from hexapod_ros.core.compiled import kernels  # numba loads at the first kernel call
 
 
 class Violation(IntFlag):
     """Bitfield of violated limit tiers (the bits of core.kernels, checked against CheckPose.srv by test_guard)."""
 
     NONE = 0
-    INVALID = kernels.VIOLATION_INVALID
-    STROKE_MIN = kernels.VIOLATION_STROKE_MIN
-    STROKE_MAX = kernels.VIOLATION_STROKE_MAX
-    BASE_JOINT_ANGLE = kernels.VIOLATION_BASE_JOINT_ANGLE
-    PLATFORM_JOINT_ANGLE = kernels.VIOLATION_PLATFORM_JOINT_ANGLE
-    LEG_INTERFERENCE = kernels.VIOLATION_LEG_INTERFERENCE
-    SINGULARITY = kernels.VIOLATION_SINGULARITY
-    ENVELOPE = kernels.VIOLATION_ENVELOPE
+    INVALID = violation_bits.VIOLATION_INVALID
+    STROKE_MIN = violation_bits.VIOLATION_STROKE_MIN
+    STROKE_MAX = violation_bits.VIOLATION_STROKE_MAX
+    BASE_JOINT_ANGLE = violation_bits.VIOLATION_BASE_JOINT_ANGLE
+    PLATFORM_JOINT_ANGLE = violation_bits.VIOLATION_PLATFORM_JOINT_ANGLE
+    LEG_INTERFERENCE = violation_bits.VIOLATION_LEG_INTERFERENCE
+    SINGULARITY = violation_bits.VIOLATION_SINGULARITY
+    ENVELOPE = violation_bits.VIOLATION_ENVELOPE
 
 
 @dataclass(frozen=True)
@@ -261,7 +266,7 @@ class Guard:
 
     def _check_one(self, p: FloatArray, r: FloatArray) -> GuardResult:
         out6, out = np.empty((5, 6)), np.empty(5)  # C-contiguous: the kernel's compiled (cached) signature
-        bits = guard_check_one(np.ascontiguousarray(p), np.ascontiguousarray(r), *self._one_args, out6, out)
+        bits = kernels.guard_check_one(np.ascontiguousarray(p), np.ascontiguousarray(r), *self._one_args, out6, out)
         k = int(out[1])
         return GuardResult(np.array([bits == 0]), np.array([bits], dtype=np.int64), out6[0:1], out6[1:2], out6[2:3],
                            out6[3:4], out6[4:5], out[0:1], PAIRS[k : k + 1], out[2:3], out[3:4], out[4:5])

@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from hexapod_ros.core.errors import RequestError
-from hexapod_ros.core.kernels import VIOLATION_INVALID
 from hexapod_ros.core.model.cell_model import CellModel
 from hexapod_ros.core.model.orientation import quaternion_to_matrix
 from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.core.types import FloatArray
+from hexapod_ros.core.violation_bits import VIOLATION_INVALID
 
 #: how far from 1 a segment's quaternion norm may be (float32 round trips, hand-written messages)
 SEGMENT_QUATERNION_TOLERANCE = 1e-3

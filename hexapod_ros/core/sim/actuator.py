@@ -28,13 +28,18 @@ is its numpy twin, which the tests hold it against.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from hexapod_ros.core.errors import ConfigurationError
-from hexapod_ros.core.kernels import actuator_step, actuator_steps
 from hexapod_ros.core.model.as_built import ActuatorErrors
 from hexapod_ros.core.types import FloatArray
+
+if TYPE_CHECKING:
+    from hexapod_ros.core import kernels
+else:
+    from hexapod_ros.core.compiled import kernels  # numba loads at the first kernel call
 
 
 @dataclass(frozen=True)
@@ -172,7 +177,7 @@ class ActuatorBank:
         if self._noise_k >= self._noise.shape[0]:
             self._draw_noise()
         self._prev_measured = self.measured.copy()
-        actuator_step(self.x, self.v, self.force, self.integral, self.measured, self.measured_velocity,
+        kernels.actuator_step(self.x, self.v, self.force, self.integral, self.measured, self.measured_velocity,
                       self.at_hard_stop, np.ascontiguousarray(x_d, dtype=np.float64),
                       np.ascontiguousarray(v_d, dtype=np.float64), np.ascontiguousarray(a_d, dtype=np.float64),
                       np.ascontiguousarray(load, dtype=np.float64), bool(servo_on), self._noise[self._noise_k],
@@ -196,7 +201,7 @@ class ActuatorBank:
             k += m
         meas, vel, frc, err = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6)), np.empty(n)
         self._prev_measured = self.measured.copy()
-        done = actuator_steps(self.x, self.v, self.force, self.integral, self.measured, self.measured_velocity,
+        done = kernels.actuator_steps(self.x, self.v, self.force, self.integral, self.measured, self.measured_velocity,
                               self.at_hard_stop, x_d, v_d, a_d, np.ascontiguousarray(load, dtype=np.float64),
                               bool(servo_on), noise, self._kernel_params, self._length_map, self.stop_min,
                               self.stop_max, self.rod_state, meas, vel, frc, err)
