@@ -63,6 +63,43 @@ def test_help_runs() -> None:
     assert Path(VENV_BIN / "kinematics_server").exists()
 
 
+def test_the_command_table_is_what_the_modules_register() -> None:
+    """Issue 39: app.COMMANDS (which module adds which subcommand, so that only that module is imported) against
+    the parsers the modules add: the same names, each added by the module the table names."""
+    import argparse
+    import importlib
+
+    from hexapod_ros.cli import app
+
+    for module in set(app.COMMANDS.values()):
+        sub = argparse.ArgumentParser().add_subparsers()
+        importlib.import_module(f"hexapod_ros.cli.{module}").register(sub)
+        assert set(sub.choices) == {n for n, m in app.COMMANDS.items() if m == module}, module
+    every = next(a for a in app.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert list(every.choices) == list(app.COMMANDS)
+
+
+@pytest.mark.parametrize("argv, absent", [
+    (["--help"], ("numpy", "yaml", "rclpy", "numba", "scipy", "matplotlib", "hexapod_ros.cli.kinematics")),
+    (["ik", "0", "0", "1176.9", "0", "10", "0"], ("rclpy", "numba", "scipy", "matplotlib", "hexapod_ros.cli.cell")),
+    (["fk", *["1397"] * 6], ("rclpy", "matplotlib")),  # numba imports the top of scipy itself
+    (["bogus"], ("numpy",)),
+])
+def test_a_subcommand_imports_only_what_it_needs(argv: list[str], absent: tuple[str, ...]) -> None:
+    """Issue 39: `hexapod --help` imports no subcommand; ik no compiler, no ROS, no plotting (their imports are
+    most of a slow start); the oracle is the interpreter's own list of imported modules after the command ran."""
+    code = ("import sys, contextlib, io\n"
+            "from hexapod_ros.cli.app import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):\n"
+            "    try:\n        rc = main(sys.argv[1:])\n    except SystemExit as e:\n        rc = e.code\n"
+            "print(rc, ' '.join(sorted(sys.modules)))\n")
+    res = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=60)
+    rc, loaded = res.stdout.split(" ", 1)
+    assert rc in ("0", "2"), res.stdout[-500:] + res.stderr[-2000:]
+    present = [m for m in absent if m in loaded.split()]
+    assert not present, f"hexapod {' '.join(argv)} imported {present}"
+
+
 def test_workspace_json_keys() -> None:
     res = run("workspace", "--tilt", "5", "--min-cell-mm", "25", "--json")
     assert res.returncode == 0, res.stderr

@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import inspect
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -80,7 +81,7 @@ def test_the_cells_failures_are_in_the_family_and_the_cli_exits_1_for_them(monke
     def failing(_args: argparse.Namespace) -> int:
         raise ServiceUnanswered("/hexapod/calibration/base_joints: no answer within 60 s")
 
-    def parser() -> argparse.ArgumentParser:
+    def parser(*_args: Any, **_kwargs: Any) -> argparse.ArgumentParser:
         p = argparse.ArgumentParser(prog="hexapod")
         sub = p.add_subparsers(dest="command", required=True)
         sub.add_parser("probe").set_defaults(run=failing)

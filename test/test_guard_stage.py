@@ -13,7 +13,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hexapod_ros.core.violation_bits import VIOLATION_INVALID
 from hexapod_ros.core.model.calibrated_model import ActuatorCorrection, CalibratedModel, save_calibrated
 from hexapod_ros.core.model.cell_model import CellModel, load_cell_model
 from hexapod_ros.core.model.geometry import load_geometry
@@ -21,6 +20,7 @@ from hexapod_ros.core.model.orientation import matrix_to_quaternion, rotation_ve
 from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.core.motion.guard import Guard
 from hexapod_ros.core.motion.guard_stage import GuardStage
+from hexapod_ros.core.violation_bits import VIOLATION_INVALID
 from hexapod_ros.resources import default_geometry_file
 
 OFFSET = np.array([1.0, -2.0, 0.5, 0.0, 3.0, -1.5]) * 1e-3

@@ -24,16 +24,27 @@ solution, a failed campaign step, nothing recovered), 2 bad input, 3 a partial r
 from __future__ import annotations
 
 import argparse
+import importlib
 import re
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 from hexapod_ros import json_out
-from hexapod_ros.cli import bag, calibrate, campaign, cell, controller, demo, kinematics, performance, tracker, workspace
 from hexapod_ros.core.errors import CellError, HexapodError
 
-#: each module adds its subcommands, every one with `run(args) -> exit status` as its default
-COMMAND_MODULES = (kinematics, workspace, cell, campaign, calibrate, performance, bag, controller, demo, tracker)
+#: every subcommand and the module of hexapod_ros.cli that adds its parser (`register(sub)`, each subcommand with
+#: `run(args) -> exit status` as its default). A module is imported only when one of its subcommands runs: `hexapod
+#: --help` imports none (numpy, rclpy and the rest are for the commands that use them); test_cli checks this table
+#: against what the modules register.
+COMMANDS: dict[str, str] = {
+    "ik": "kinematics", "fk": "kinematics",
+    "workspace": "workspace", "workspace-sweep": "workspace",
+    "cell": "cell", "campaign": "campaign",
+    "calibrate": "calibrate", "accuracy": "calibrate",
+    "performance": "performance", "bag-recover": "bag", "controller-config": "controller", "demo": "demo",
+    "tracker-emulator": "tracker", "tracker-import": "tracker",
+}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -45,17 +56,34 @@ class _Parser(argparse.ArgumentParser):
         self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_in(argv: Sequence[str]) -> str | None:
+    """The subcommand an argument list names: its first argument that is not an option (the command has no
+    options of its own before the subcommand but -h), or None."""
+    first = next((a for a in argv if not a.startswith("-")), None)
+    return first if first in COMMANDS else None
+
+
+def build_parser(command: str | None = None, *, every: bool = True) -> argparse.ArgumentParser:
+    """The parser with every subcommand's arguments (every=True), or with those of `command` only and the other
+    subcommands by name (every=False: the modules of the others stay unimported)."""
     parser = _Parser(prog="hexapod", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True)
-    for module in COMMAND_MODULES:
-        module.register(sub)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                help="one of: " + ", ".join(COMMANDS) + " (above; `hexapod COMMAND --help`)")
+    wanted = set(COMMANDS.values()) if every else {COMMANDS[command]} if command in COMMANDS else set()
+    for name, module in COMMANDS.items():
+        if name in sub.choices:
+            continue  # added by its module with an earlier name
+        if module in wanted:
+            importlib.import_module(f"hexapod_ros.cli.{module}").register(sub)
+        else:
+            sub.add_parser(name, add_help=False)  # by name only: this run does not parse its arguments
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser(command_in(argv), every=False).parse_args(argv)
     try:
         return int(args.run(args))
     except HexapodError as exc:  # CliError and every refusal of the core: bad input; the cell's failures: 1
