@@ -13,7 +13,7 @@ BENCHES = ["bench_kinematics.py", "bench_genhexkins.py",
            "bench_campaign_cpu.py",
            "bench_calibrate.py", "bench_reliability.py", "bench_console.py", "bench_performance.py",
            "bench_motion_safety.py", "bench_linuxcnc_driver.py", "bench_linuxcnc_stops.py", "bench_campaign_design.py",
-           "bench_tracker_sources.py"]
+           "bench_tracker_sources.py", "bench_startup.py"]
 
 
 def main() -> int:

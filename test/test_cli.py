@@ -82,7 +82,7 @@ def test_the_command_table_is_what_the_modules_register() -> None:
 @pytest.mark.parametrize("argv, absent", [
     (["--help"], ("numpy", "yaml", "rclpy", "numba", "scipy", "matplotlib", "hexapod_ros.cli.kinematics")),
     (["ik", "0", "0", "1176.9", "0", "10", "0"], ("rclpy", "numba", "scipy", "matplotlib", "hexapod_ros.cli.cell")),
-    (["fk", *["1397"] * 6], ("rclpy", "matplotlib")),  # numba imports the top of scipy itself
+    (["fk", *["1397"] * 6], ("rclpy", "numba", "scipy", "matplotlib")),
     (["bogus"], ("numpy",)),
 ])
 def test_a_subcommand_imports_only_what_it_needs(argv: list[str], absent: tuple[str, ...]) -> None:

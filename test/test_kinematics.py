@@ -218,6 +218,34 @@ def test_the_compiled_single_pose_fk_follows_the_numpy_rules(kin: Kinematics) ->
     assert out.status[0] == 2  # outside the stroke, before any iteration
 
 
+def test_a_single_solve_without_the_compiler_follows_the_same_rules(kin: Kinematics) -> None:
+    """forward(..., compiled=False) (what `hexapod fk` runs, loading no compiler) against the compiled single solve:
+    the same status on poses near, far, seeded, outside the stroke and of the other assembly mode; the same pose
+    to 1e-11 m and the same iteration count where they converge; the true pose (the oracle) to 1e-9 m."""
+    rng = np.random.default_rng(12)
+    n = 300
+    p = kin.home_position + rng.uniform(-0.25, 0.25, (n, 3))
+    r = tt_to_matrix(rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 0.5, n), rng.uniform(-0.5, 0.5, n))
+    legs = kin.leg_lengths(p, r)
+    converged = 0
+    for k in range(n):
+        for check_stroke in (True, False):
+            seed = (p[k] + 0.003, r[k]) if k % 3 == 0 else (None, None)
+            a = kin.forward(legs[k], *seed, check_stroke=check_stroke)
+            b = kin.forward(legs[k], *seed, check_stroke=check_stroke, compiled=False)
+            assert a.status[0] == b.status[0] and a.iterations[0] == b.iterations[0], (k, a.status, b.status)
+            if a.success[0]:
+                converged += 1
+                assert np.abs(a.position[0] - b.position[0]).max() < 1e-11
+                assert np.abs(b.position[0] - p[k]).max() < 1e-9
+    assert converged > n  # most poses converge, some are outside the stroke: both branches of the rules ran
+    mirror = np.diag([1.0, 1.0, -1.0])
+    p0, r0 = kin.home_position * np.array([1, 1, -1]), mirror @ kin.home_rotation @ mirror
+    g = kin.geometry
+    assert kin.forward(g.stroke_mid, p0 + 0.01, r0, compiled=False).status[0] == FKStatus.WRONG_BRANCH
+    assert kin.forward(np.full(6, 1.0), compiled=False).status[0] == FKStatus.OUTSIDE_STROKE
+
+
 def test_batch_ik_from_tt_angles_compiled_equals_numpy(kin: Kinematics) -> None:
     rng = np.random.default_rng(12)
     n = 5000

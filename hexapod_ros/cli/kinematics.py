@@ -88,7 +88,7 @@ def run_fk(args: argparse.Namespace) -> int:
         require_finite(args.seed, ["seed X", "seed Y", "seed Z", "seed PHI", "seed THETA", "seed SIGMA"])
         seed_p = np.array(args.seed[:3]) * 1e-3
         seed_r = tt_to_matrix(*np.radians(args.seed[3:]))
-    res = kin.forward(rho, seed_p, seed_r)
+    res = kin.forward(rho, seed_p, seed_r, compiled=False)  # one solve: numpy, no compiler to load
     ok = bool(res.success[0])
     out: dict[str, Any] = {
         "success": ok,

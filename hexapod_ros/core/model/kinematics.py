@@ -342,6 +342,7 @@ class Kinematics:
         max_iterations: int = FK_MAX_ITERATIONS,
         check_stroke: bool = True,
         check_branch: bool = True,
+        compiled: bool = True,
     ) -> FKResult:
         """Forward kinematics of leg lengths (N, 6) (or (6,)), m, by damped Newton-Raphson.
 
@@ -352,9 +353,12 @@ class Kinematics:
         divergence (the residual does not decrease even after 8 step halvings, or the pose runs
         away); a singular Jacobian; or a converged pose whose det J sign differs from home (another
         assembly mode; check_branch).
+
+        A single solve runs in the compiled kernel (core.kernels.fk_newton_one); compiled=False solves it in
+        numpy by the same rules, loading no compiler (a short-lived process answering once: `hexapod fk`).
         """
         rho = np.asarray(lengths, dtype=np.float64)
-        if rho.shape == (6,) or rho.shape == (1, 6):
+        if compiled and (rho.shape == (6,) or rho.shape == (1, 6)):
             one = self._forward_one(rho.reshape(6), seed_position, seed_rotation, tolerance, max_iterations,
                                     check_stroke, check_branch)
             if one is not None:
@@ -384,7 +388,7 @@ class Kinematics:
         iters = np.zeros(n, dtype=np.int64)
         residual = np.full(n, np.nan)
         todo = np.flatnonzero(status < 0)
-        if n == 1 and todo.size == 1:  # one solve (a servo-rate stream): small-array path, same rules
+        if compiled and n == 1 and todo.size == 1:  # one solve (a servo-rate stream): small-array path, same rules
             st1, p1, r1, it1, res1 = kernels.fk_newton_one(
                 np.ascontiguousarray(rho[0]), np.ascontiguousarray(p[0]), np.ascontiguousarray(r[0].reshape(3, 3)),
                 self._a_c, self._b_c, self._column_scale, self._ref_position,
