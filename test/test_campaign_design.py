@@ -185,6 +185,29 @@ def test_the_i_exchange_reaches_the_brute_force_i_optimum(guard: Guard, candidat
     assert values[d_set] > values[best] * 1.01 and d_set != i_set  # the I step did something
 
 
+def test_the_design_does_not_hang_on_round_off_in_the_home_pose() -> None:
+    """A symmetric machine offers mirror designs of equal worth: round-off in the home pose (1e-18 m, from the
+    solver that found it) picked one or the other, and at the suite's 9-minute budget one fitted and the other did
+    not ("9 designed poses take 9.0 min"). Oracle: the same poses (the visiting order by azimuth may differ for
+    poses on the home axis, whose azimuth is round-off) and the same time for the home pose moved by +-1e-15 m
+    and rotated by 1e-15 rad."""
+    kin0 = Kinematics(load_geometry(default_geometry_file()))
+
+    def design(kin: Kinematics) -> tuple[list[str], float]:
+        d = optimal_design(Guard(kin), 540.0, validation=3, seed=21, region="accuracy-check")
+        return sorted(label.split(" (", 1)[1] for label in d.identification_poses.labels), d.time["identification_time_s"]
+
+    ref, t_ref = design(kin0)
+    assert len(ref) == MIN_DESIGN_POSES and t_ref <= 540.0
+    for dp, dw in (((1e-15, 0, 0), 0.0), ((0, -1e-15, 0), 0.0), ((0, 1e-15, 0), 1e-15), ((0, 0, 0), -1e-15)):
+        kin = Kinematics(load_geometry(default_geometry_file()))
+        c, s_ = math.cos(dw), math.sin(dw)
+        kin.home_position = kin0.home_position + np.array(dp)
+        kin.home_rotation = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ kin0.home_rotation
+        got, t = design(kin)
+        assert got == ref and t == pytest.approx(t_ref, abs=1e-6), (dp, dw)
+
+
 def test_the_time_model_counts_the_technician_at_every_pose_and_at_the_registration(guard: Guard) -> None:
     """Issue 36 §3: the time model's figures by hand (a mutation leaving the technician's time out of pose_s and of the
     registration passed every test): a pose costs settle + targets x repeats x shot + technician; the registration

@@ -382,7 +382,9 @@ def exchange(rows: FloatArray, variances: FloatArray, n: int, seed: int = 0, pas
         chosen = _greedy(g, n, scale) if start == 0 else list(rng.choice(c, n, replace=False))
         chosen = _exchange_passes(g, chosen, passes, scale)
         value = _logdet(g[chosen], scale * 0.0)
-        if best is None or value > best[0] + 1e-12:
+        # a start better by more than round-off: a symmetric machine's mirror designs have equal determinants, and
+        # which of them wins must not hang on the last bits of the home pose's solve
+        if best is None or value > best[0] + 1e-9 * max(1.0, abs(best[0])):
             best = (value, chosen)
     assert best is not None
     chosen = best[1]
@@ -424,13 +426,23 @@ def _exchange_passes_i(g: FloatArray, chosen: list[int], passes: int, w: FloatAr
             if values is None:
                 continue
             now, after = values
-            k = int(np.argmin(after))
+            k = _first_best(-after)
             if after[k] < now * (1.0 - 1e-9):
                 chosen[pos] = k
                 improved = True
         if not improved:
             break
     return chosen
+
+
+def _first_best(values: FloatArray) -> int:
+    """The first index of the largest value, values within 1e-9 (relative) of it counting as equal: a symmetric
+    machine offers mirror candidates of equal worth, and round-off alone (1e-18 m in the home pose) must not
+    choose between them, or the design changes with the solver that found home."""
+    best = float(np.max(values))
+    if not math.isfinite(best):
+        return int(np.argmax(values))
+    return int(np.flatnonzero(values >= best - 1e-9 * max(abs(best), 1e-300))[0])
 
 
 def _logdet(g: FloatArray, ridge: FloatArray) -> float:
@@ -448,7 +460,7 @@ def _greedy(g: FloatArray, n: int, scale: FloatArray) -> list[int]:
         minv = np.linalg.inv(m)
         gain = np.sum(np.log1p(np.einsum("cka,kab,ckb->ck", g, minv, g)), axis=1)
         gain[~free] = -np.inf
-        k = int(np.argmax(gain))
+        k = _first_best(gain)
         chosen.append(k)
         free[k] = False
         m = m + np.einsum("ka,kb->kab", g[k], g[k])
@@ -471,7 +483,7 @@ def _exchange_passes(g: FloatArray, chosen: list[int], passes: int, scale: Float
             with np.errstate(divide="ignore", invalid="ignore"):
                 gain = np.sum(np.log(np.maximum(ratio, 1e-300)), axis=1)
             gain[chosen] = -np.inf
-            k = int(np.argmax(gain))
+            k = _first_best(gain)
             if gain[k] > 1e-9:
                 chosen[pos] = k
                 improved = True
@@ -642,6 +654,8 @@ def optimal_design(guard: Guard, budget_s: float, tm: TimeModel | None = None, m
 def _designed_step(cand: CampaignPoses, chosen: list[int]) -> PlannedStep:
     # visited in order of azimuth about home (the moves via home do not depend on it; the thermal drift's
     # effect spreads over the workspace instead of following the candidates' order)
+    # (the azimuth to 1e-9 rad, then the candidate's index: poses on the home axis, as a stroke level, have an
+    # azimuth of round-off alone)
     order = sorted(chosen, key=lambda k: math.atan2(cand.positions[k, 1], cand.positions[k, 0]))
     poses = CampaignPoses(cand.positions[order], cand.rotations[order],
                           [f"designed {j + 1} ({cand.labels[k]})" for j, k in enumerate(order)])
