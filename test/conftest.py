@@ -41,9 +41,17 @@ settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True
 settings.register_profile("thorough", max_examples=5000, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "default"))
 
-# One DDS domain per test session, traffic kept on this host (README "Tests").
+# One DDS domain per test session, traffic kept on this host (README "Tests"). Under pytest-xdist (`make test` runs
+# `pytest -n 2`) each worker inherits the controller's domain and moves 22 on: the two workers, the background
+# campaign (+45) and the cells test_node_cell starts on another domain (+50, mod 101) never share one.
 os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+#: this process's xdist worker ("gw0", "gw1"), or None when pytest runs in one process
+WORKER = os.environ.get("PYTEST_XDIST_WORKER")
+if WORKER is not None:
+    os.environ["ROS_DOMAIN_ID"] = str((int(os.environ["ROS_DOMAIN_ID"]) - 10 + 22 * int(WORKER[2:])) % 90 + 10)
+#: the process that runs the session's background jobs (the campaign, the colcon build): the only one, or gw0
+OWNER = WORKER in (None, "gw0")
 
 # A test that starts nodes as processes and talks DDS carries the marker `node` (its module's
 # `pytestmark = pytest.mark.node`, or its own decorator; `make test-fast` skips them); every other test is
@@ -51,6 +59,12 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    if "HEXAPOD_TEST_SESSION" not in os.environ:  # the controller (or the one process): the workers inherit it
+        import tempfile
+
+        os.environ["HEXAPOD_TEST_SESSION"] = tempfile.mkdtemp(prefix="hexapod_test_session_")
+        config.add_cleanup(lambda: __import__("shutil").rmtree(os.environ.pop("HEXAPOD_TEST_SESSION"),
+                                                                ignore_errors=True))
     config.pluginmanager.register(_CoreFirst(), "hexapod_core_first")
     config.addinivalue_line("markers", "node: starts the nodes as processes and talks to them over DDS (slow)")
     config.addinivalue_line("markers", "core: core mathematics, files and CLI without DDS (fast)")
@@ -70,20 +84,113 @@ class _CoreFirst:
 
     @pytest.hookimpl(trylast=True)
     def pytest_collection_modifyitems(self, config: pytest.Config, items: list[pytest.Item]) -> None:
-        items.sort(key=lambda it: (it.get_closest_marker("node") is not None,
+        items.sort(key=lambda it: (it.get_closest_marker("node") is not None, exclusive(it),
                                    "campaign" in getattr(it, "fixturenames", ()) or "test_colcon.py" in it.nodeid))
         campaign = any("test_campaign.py" in it.nodeid for it in items)
         colcon = any("test_colcon.py" in it.nodeid for it in items)
-        if campaign and sum(it.get_closest_marker("core") is not None for it in items) >= 50:
+        background = campaign and sum(it.get_closest_marker("core") is not None for it in items) >= 50
+        for it in items:  # under xdist (--dist loadgroup) each group runs on one worker, in this order
+            it.add_marker(pytest.mark.xdist_group(_group(it, core_together=background)))
+        if background:
             # the campaign first, during the core tests (it moves the cell: it must not wait behind the build),
             # the colcon build when it has ended (test_colcon runs last with the campaign's tests)
             BackgroundCampaign.start_after(None, then=ColconBuild.start if colcon else None)
         elif colcon:
             ColconBuild.start()
 
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(self, item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
+        """Under xdist, a node test runs while the other worker runs another (MachineShare.shared); an exclusive
+        one alone, from its first test to its module's cells stopped (MachineShare.exclusive)."""
+        if WORKER is None or item.get_closest_marker("node") is None:
+            yield
+            return
+        if exclusive(item):
+            MachineShare.exclusive(item.nodeid)
+            try:
+                yield
+            finally:
+                if nextitem is None or not exclusive(nextitem):
+                    MachineShare.release()
+        else:
+            MachineShare.shared(item.nodeid)
+            try:
+                yield
+            finally:
+                MachineShare.release()
+
     def pytest_sessionfinish(self, session: pytest.Session) -> None:
+        if WORKER is not None and OWNER:  # another worker may still wait for them: their results are the session's
+            BackgroundCampaign.result()
+            ColconBuild.wait(600.0)
         ColconBuild.clean()
         BackgroundCampaign.clean()
+
+
+def exclusive(item: pytest.Item) -> bool:
+    """A node test that must have the machine to itself (under xdist): LinuxCNC's (its bridge and its stream run on
+    this machine's clock: another cell starting on the other core held it off past its stream lead) and those that
+    put a designed load on it (busy_core, and the campaign fixture when it runs the campaign itself: one core busy,
+    and no more)."""
+    fixtures = getattr(item, "fixturenames", ())
+    return item.get_closest_marker("node") is not None and (
+        "linuxcnc" in item.nodeid.lower() or "busy_core" in fixtures or "campaign" in fixtures)
+
+
+def _group(item: pytest.Item, core_together: bool) -> str:
+    """The xdist group: with the background campaign, the core tests in one (one worker, one core: the campaign's
+    designed load); the LinuxCNC tests in one (LinuxCNC is one per machine; their cells are shared within each
+    module); every other test with its module (its module's fixtures)."""
+    if item.get_closest_marker("node") is None and core_together:
+        return "core"
+    if "linuxcnc" in item.nodeid.lower():
+        return "linuxcnc"
+    return item.nodeid.split("::")[0]
+
+
+def session_dir(name: str) -> Path:
+    """A directory of this test session shared by its xdist workers (HEXAPOD_TEST_SESSION, made by the controller)."""
+    d = Path(os.environ["HEXAPOD_TEST_SESSION"]) / name
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+class MachineShare:
+    """Who runs on the machine now, across xdist workers: an flock on the session's machine.lock, shared by every
+    node test, exclusive for `exclusive` tests and for the background campaign while it runs (it moves a cell under
+    the core tests' one busy core: nothing else). A retry-free wait: a test waits as long as the holder needs."""
+
+    fd: int | None = None
+    mode: str = ""
+
+    @classmethod
+    def _take(cls, mode: str, what: str) -> None:
+        import fcntl
+
+        if cls.mode == mode:
+            return
+        cls.release()
+        cls.fd = os.open(session_dir("locks") / "machine.lock", os.O_RDWR | os.O_CREAT, 0o600)
+        t0 = time.monotonic()
+        fcntl.flock(cls.fd, fcntl.LOCK_EX if mode == "exclusive" else fcntl.LOCK_SH)
+        cls.mode = mode
+        waited = time.monotonic() - t0
+        if waited > 1.0:
+            print(f"\n{what}: waited {waited:.1f} s for the machine ({mode})", file=sys.stderr)
+
+    @classmethod
+    def shared(cls, what: str) -> None:
+        cls._take("shared", what)
+
+    @classmethod
+    def exclusive(cls, what: str) -> None:
+        cls._take("exclusive", what)
+
+    @classmethod
+    def release(cls) -> None:
+        if cls.fd is not None:
+            os.close(cls.fd)  # closing the descriptor releases its lock
+        cls.fd, cls.mode = None, ""
 
 
 def _kill_and_remove(proc: subprocess.Popen[str] | None, directory: Path | None) -> None:
@@ -113,6 +220,21 @@ CAMPAIGN_ARGS = ("campaign", "--run-id", "sim-1", "--sweep-share", "0.3", "--val
                  "--path-test-cycles", "2", "--test-tilt", "5", "--test-azimuth", "45", "--json")
 
 
+def _write_rc(directory: Path, rc: int) -> None:
+    (directory / "rc.tmp").write_text(str(rc))
+    (directory / "rc.tmp").rename(directory / "rc")  # whole or absent: another worker polls for it
+
+
+def _read_rc(directory: Path, timeout: float) -> int | None:
+    """The exit status a background job of the session wrote (in another worker too), waited for up to timeout s."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if (directory / "rc").is_file():
+            return int((directory / "rc").read_text())
+        time.sleep(0.2)
+    return None
+
+
 class BackgroundCampaign:
     """test_campaign's recorded campaign, run during the core tests when the session has them.
 
@@ -120,12 +242,15 @@ class BackgroundCampaign:
     was the slowest tenth of the suite. Started after the colcon build (never three loads at once), it
     runs while pytest keeps one core 100 % busy with the core tests: the same load the busy_core fixture
     puts on a campaign run in the module itself. It has a DDS domain of its own, so nothing of it is
-    seen by a node test that starts before it ends (a slower machine)."""
+    seen by a node test that starts before it ends (a slower machine). Under xdist the owner worker (gw0) runs it,
+    holding the machine (MachineShare) so that only the core tests run beside it, and any worker reads its result
+    from the session directory."""
 
     thread: Any = None
     proc: subprocess.Popen[str] | None = None
     bag_dir: Path | None = None
     started: float = 0.0
+    expected: bool = False
 
     @staticmethod
     def domain() -> str:
@@ -133,12 +258,19 @@ class BackgroundCampaign:
 
     @classmethod
     def start_after(cls, first: subprocess.Popen[str] | None, then: Any = None) -> None:
-        import tempfile
         import threading
 
-        if cls.thread is not None:
+        if cls.expected:
             return
-        cls.bag_dir = Path(tempfile.mkdtemp(prefix="hexapod_campaign_"))
+        cls.expected, cls.bag_dir, cls.started = True, session_dir("campaign"), time.monotonic()
+        if not OWNER:
+            return
+        hold = None
+        if WORKER is not None:  # the machine to the campaign and the core tests until it ends
+            import fcntl
+
+            hold = os.open(session_dir("locks") / "machine.lock", os.O_RDWR | os.O_CREAT, 0o600)
+            fcntl.flock(hold, fcntl.LOCK_EX)
 
         def run() -> None:
             if first is not None:
@@ -150,8 +282,11 @@ class BackgroundCampaign:
                                         env=dict(os.environ, ROS_DOMAIN_ID=cls.domain()),
                                         stdout=open(cls.bag_dir / "campaign.stdout", "w"),
                                         stderr=open(cls.bag_dir / "campaign.stderr", "w"))
+            rc = cls.proc.wait()
+            _write_rc(cls.bag_dir, rc)
+            if hold is not None:
+                os.close(hold)
             if then is not None:
-                cls.proc.wait()
                 then()
 
         cls.thread = threading.Thread(target=run, name="background-campaign", daemon=True)
@@ -161,40 +296,44 @@ class BackgroundCampaign:
     def result(cls, timeout: float = 400.0) -> tuple[int, str, str, Path] | None:
         """(exit code, stdout, stderr, bag directory) of the background campaign, or None if the session
         did not start one."""
-        if cls.thread is None:
+        if not cls.expected:
             return None
-        while cls.proc is None and cls.thread.is_alive():  # the thread starts the campaign, then may wait for it
-            time.sleep(0.1)
-        assert cls.proc is not None and cls.bag_dir is not None
-        try:
-            rc = cls.proc.wait(max(timeout - (time.monotonic() - cls.started), 1.0))
-        except subprocess.TimeoutExpired:
-            cls.proc.kill()
-            rc = cls.proc.wait()
+        assert cls.bag_dir is not None
+        rc = _read_rc(cls.bag_dir, max(timeout - (time.monotonic() - cls.started), 1.0))
+        if rc is None:
+            if cls.proc is not None:
+                cls.proc.kill()
+            rc = -9
         return (rc, (cls.bag_dir / "campaign.stdout").read_text(), (cls.bag_dir / "campaign.stderr").read_text(),
                 cls.bag_dir)
 
     @classmethod
     def clean(cls) -> None:
-        _kill_and_remove(cls.proc, cls.bag_dir)
+        _kill_and_remove(cls.proc, None)  # the directory goes with the session's (another worker may read it)
 
 
 class ColconBuild:
-    """`colcon build` of both packages into a temporary workspace, started at collection (or when the background
-    campaign has ended) and awaited by test_colcon (it takes about a minute; other tests run meanwhile)."""
+    """`colcon build` of both packages into the session's workspace, started at collection (or when the background
+    campaign has ended) by the owner process and awaited by test_colcon in any worker (it takes about a minute;
+    other tests run meanwhile)."""
 
     proc: subprocess.Popen[str] | None = None
     workspace: Path | None = None
     log: Path | None = None
+    expected: bool = False
 
     @classmethod
     def start(cls) -> None:
         import shutil
-        import tempfile
+        import threading
 
-        if cls.proc is not None or shutil.which("colcon", path=str(VENV_BIN)) is None:
+        if cls.expected or shutil.which("colcon", path=str(VENV_BIN)) is None:
             return  # test_colcon says what is missing
-        ws = Path(tempfile.mkdtemp(prefix="hexapod_colcon_ws_"))
+        cls.expected = True
+        ws = session_dir("colcon")
+        cls.workspace, cls.log = ws, ws / "colcon_build.log"
+        if not OWNER:
+            return
         venv = VENV_BIN.parent
         # one core, one compiler job (colcon-cmake gives ninja -j and -l of the cores it may use), the lowest
         # priority: the build runs on what the node tests leave idle. At normal priority with a job per core and
@@ -208,22 +347,28 @@ class ColconBuild:
                "--executor", "sequential", "--paths", str(ROOT), str(ROOT / "msg_defs"),
                "--build-base", str(ws / "build"), "--install-base", str(ws / "install"),
                "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF", "-G", "Ninja"]
-        cls.workspace, cls.log = ws, ws / "colcon_build.log"
-        cls.proc = subprocess.Popen(cmd, cwd=ws, env=env, stdout=open(cls.log, "w"), stderr=subprocess.STDOUT,
-                                    text=True)
+        proc = cls.proc = subprocess.Popen(cmd, cwd=ws, env=env, stdout=open(cls.log, "w"), stderr=subprocess.STDOUT,
+                                           text=True)
+        threading.Thread(target=lambda: _write_rc(ws, proc.wait()), name="colcon-build", daemon=True).start()
+
+    @classmethod
+    def wait(cls, timeout: float) -> None:
+        if cls.proc is not None:
+            with __import__("contextlib").suppress(subprocess.TimeoutExpired):
+                cls.proc.wait(timeout)
 
     @classmethod
     def clean(cls) -> None:
-        _kill_and_remove(cls.proc, cls.workspace)
+        _kill_and_remove(cls.proc, None)
 
     @classmethod
     def install_space(cls, timeout: float = 300.0) -> Path:
-        if cls.proc is None:
+        if not cls.expected:
             cls.start()
-        if cls.proc is None or cls.workspace is None or cls.log is None:
+        if not cls.expected or cls.workspace is None or cls.log is None:
             pytest.fail("colcon is not in the venv: make setup installs it (requirements.txt)")
-        rc = cls.proc.wait(timeout)
-        assert rc == 0, cls.log.read_text()[-6000:]
+        rc = _read_rc(cls.workspace, timeout)
+        assert rc == 0, (cls.log.read_text()[-6000:] if cls.log.is_file() else f"colcon build: no result in {timeout} s")
         return cls.workspace / "install"
 
 
