@@ -134,7 +134,14 @@ def exclusive(item: pytest.Item) -> bool:
     and no more)."""
     fixtures = getattr(item, "fixturenames", ())
     return item.get_closest_marker("node") is not None and (
-        "linuxcnc" in item.nodeid.lower() or "busy_core" in fixtures or "campaign" in fixtures)
+        runs_linuxcnc(item) or "busy_core" in fixtures or "campaign" in fixtures)
+
+
+def runs_linuxcnc(item: pytest.Item) -> bool:
+    """A test that starts LinuxCNC: on the linuxcnc driver (its parameter), in test_linuxcnc_machine, or the
+    LinuxCNC driver's own (a test of LinuxCNC's faults on the simulated driver only skips)."""
+    nodeid = item.nodeid.lower()
+    return "[linuxcnc" in nodeid or "test_linuxcnc_machine.py" in nodeid or "linuxcnc_driver" in nodeid
 
 
 def _group(item: pytest.Item, core_together: bool) -> str:
@@ -143,7 +150,7 @@ def _group(item: pytest.Item, core_together: bool) -> str:
     module); every other test with its module (its module's fixtures)."""
     if item.get_closest_marker("node") is None and core_together:
         return "core"
-    if "linuxcnc" in item.nodeid.lower():
+    if runs_linuxcnc(item):
         return "linuxcnc"
     return item.nodeid.split("::")[0]
 
