@@ -1209,12 +1209,18 @@ def test_a_bridge_that_stalls_mid_motion_is_stopped_by_linuxcnc_within_the_leg_a
     obs.close()
     v = np.diff(rows, axis=0) / 1e-3
     a = np.diff(v, axis=0) / 1e-3
-    print(f"bridge stalled 300 ms: {fault}; largest drive acceleration {np.abs(a).max():.3f} m/s^2, speed "
-          f"{np.abs(v).max() * 1e3:.1f} mm/s")
+    # the cruise before the stall: until 5 periods before the stop's deceleration shows (0.3 m/s^2)
+    stop = int(np.flatnonzero(np.abs(a).max(axis=1) > 0.3)[0])
+    cruise = np.abs(a[: max(stop - 5, 0)])
+    print(f"bridge stalled 300 ms: {fault}; largest drive acceleration {np.abs(a).max():.3f} m/s^2, at cruise "
+          f"before it {cruise.max():.4f} m/s^2 over {cruise.shape[0]} periods, speed {np.abs(v).max() * 1e3:.1f} mm/s")
     assert "stream underrun" in fault, fault
     assert res.result.error_code == ExecutePath.Result.DRIVER_FAULT, res.result.error_string
     assert np.abs(v).max() > 0.02  # it moved at speed when the bridge stalled
     assert np.abs(a).max() <= LIMITS["leg_acceleration"], np.abs(a).max()
+    # at constant speed the stream's samples keep it (the nanometre counts: 0.007 m/s^2): a step of the samples'
+    # clock (0.15-0.18 m/s^2 every few wake-ups before it slewed) adds to whatever the legs do, a stop included
+    assert cruise.shape[0] >= 100 and cruise.max() < 0.03, (cruise.shape, cruise.max())
     assert np.abs(v[-200:]).max() < 1e-6
     _recovers(client, cell, nominal_kin, 0)
 

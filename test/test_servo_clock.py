@@ -95,3 +95,53 @@ def test_while_moving_no_reading_beyond_the_tolerance_moves_the_anchor(offsets: 
         s = 1.0 if signs[k % len(signs)] else -1.0
         assert clock.reading(s * off, True, at_rest=False) == 0.0
     assert clock.late_readings == len(offsets) and clock.reanchorings == 0
+
+
+def _slewed_by_a_plain_loop(clock: ServoClock, first: int, n: int, previous: float) -> np.ndarray:
+    """The oracle: each sample placed a period after the one before, plus the share slew_gain of its offset from
+    the anchor, at most max_slew."""
+    assert clock.anchor is not None
+    out, t = [], previous
+    for k in range(first, first + n):
+        off = clock.anchor + k * clock.period - (t + clock.period)
+        t = t + clock.period + max(-clock.max_slew, min(clock.max_slew, clock.slew_gain * off))
+        out.append(t)
+    return np.array(out)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.floats(min_value=-3e-3, max_value=3e-3), st.integers(min_value=1, max_value=400),
+       st.integers(min_value=0, max_value=10**6))
+def test_while_moving_the_samples_clock_slews_to_the_anchor_as_a_plain_loop_does(
+        offset: float, n: int, first: int) -> None:
+    clock = ServoClock(P)
+    clock.reading(0.0, True, at_rest=True)
+    previous = (first - 1) * P - offset  # the last sample placed `offset` s off the anchor's time for it
+    got = clock.sample_times(first, n, previous)
+    want = _slewed_by_a_plain_loop(clock, first, n, previous)
+    assert np.allclose(got, want, rtol=0.0, atol=1e-10), np.abs(got - want).max()  # times up to 1000 s: round-off
+    spacing = np.diff(np.concatenate([[previous], got]))
+    assert np.all(np.abs(spacing - P) <= clock.max_slew + 1e-10)  # never a step of the clock
+
+
+def test_a_step_of_the_anchor_while_moving_changes_the_speed_by_at_most_max_slew_and_is_taken_out() -> None:
+    """The legs at 50 mm/s on the samples' times: the anchor moved by a smoothed reading of 3 periods off (the
+    largest the tolerance lets through, gain x 3 ms = 60 us). Placed on the anchor at once, the samples stepped
+    the leg by 3 um (an acceleration of 3 m/s^2 for one period); slewed, the largest acceleration is
+    v x max_slew / T^2 and the offset is taken out."""
+    clock = ServoClock(P)
+    clock.reading(0.0, True, at_rest=True)
+    times = list(clock.sample_times(0, 100, None))
+    clock.reading(3e-3, True, at_rest=False)  # the anchor moves by gain x 3 ms
+    assert clock.anchor is not None and abs(clock.anchor - 6e-5) < 1e-12
+    k = 100
+    for _ in range(300):  # wake-ups of 5 samples
+        times += list(clock.sample_times(k, 5, times[-1]))
+        k += 5
+    t = np.array(times)
+    x = 0.05 * t  # a leg at 50 mm/s on the samples' clock
+    acc = np.abs(np.diff(x, 2)) / P**2
+    assert acc.max() <= 0.05 * clock.max_slew / P**2 * 1.000001, acc.max()
+    assert abs(t[-1] - (clock.anchor + (k - 1) * P)) < 1e-6  # converged to the anchor: 60 us taken out
+    stepped = np.concatenate([np.arange(100) * P, clock.anchor + np.arange(100, k) * P])
+    assert np.abs(np.diff(0.05 * stepped, 2)).max() / P**2 > 2.9  # what placing on the anchor did

@@ -430,13 +430,14 @@ class JointDriverLinuxCnc(JointDriverSim):
         # middle of it is taken); LinuxCNC commands it STREAM_DELAY_PERIODS later. A reading the bridge was
         # descheduled across (another thread had the GIL) says nothing about LinuxCNC's clock: skipped
         estimate = t + (STREAM_DELAY_PERIODS - 0.5) * SERVO_PERIOD - (consumed - 1) * SERVO_PERIOD
-        anchor = self._servo_clock.reading(estimate, t1 - t0 < 2e-4, self._at_rest(drv))
+        self._servo_clock.reading(estimate, t1 - t0 < 2e-4, self._at_rest(drv))
         under = self._guard_step(drv, link, lead_periods)
         n = consumed + lead_periods - link.written
         if n <= 0:
             return 0
         first = link.written
-        times = anchor + SERVO_PERIOD * np.arange(first, first + n, dtype=np.float64)
+        # while the legs move the samples' clock slews to the anchor, never steps (ServoClock.sample_times)
+        times = self._servo_clock.sample_times(first, n, None if self._at_rest(drv) else drv.time)
         if times[0] <= drv.time:  # the clock never runs back (a re-estimate within the smoothing)
             times = drv.time + SERVO_PERIOD * np.arange(1, n + 1, dtype=np.float64)
         drv.step_many(times)
