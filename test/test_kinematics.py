@@ -255,3 +255,50 @@ def test_batch_ik_from_tt_angles_compiled_equals_numpy(kin: Kinematics) -> None:
     b = kin.leg_lengths_tt_numpy(p, phi, theta, sigma)
     c = kin.leg_lengths(p, tt_to_matrix(phi, theta, sigma))
     assert np.abs(a - b).max() < 1e-13 and np.abs(a - c).max() < 1e-13
+
+
+_KIN: dict[str, Kinematics] = {}  # hypothesis runs a test many times: the kinematics built once
+
+
+@settings(max_examples=200, deadline=None)
+@given(pose_strategy)
+def test_one_pose_goes_the_compiled_single_pose_way_and_gives_the_definition(pose: tuple[float, ...]) -> None:
+    """leg_lengths(p (3,), R (3, 3)) and leg_lengths_tt(p (3,), floats): one pose straight into its compiled loop
+    (issue 39), against the definition leg by leg; the same pose given any other way (a batch of one, a
+    non-contiguous view, a list, numpy scalars) takes the batch path and gives the same lengths."""
+    from hexapod_ros.core.model.geometry import load_geometry
+    from hexapod_ros.resources import default_geometry_file
+
+    kin = _KIN.setdefault("k", Kinematics(load_geometry(default_geometry_file())))
+    x, y, z, phi, theta, sigma = pose
+    p = np.array([x, y, z])
+    r = np.ascontiguousarray(tt_to_matrix(phi, theta, sigma).reshape(3, 3))
+    want = reference_lengths(kin.geometry, p, r)
+    one_r, one_tt = kin.leg_lengths(p, r), kin.leg_lengths_tt(p, phi, theta, sigma)
+    assert one_r.shape == one_tt.shape == (1, 6)
+    assert np.abs(one_r[0] - want).max() < 1e-13 and np.abs(one_tt[0] - want).max() < 1e-13
+    wide = np.zeros((3, 2))
+    wide[:, 0] = p
+    for other in (kin.leg_lengths(p[None], r[None]), kin.leg_lengths(wide[:, 0], r.T.copy().T),
+                  kin.leg_lengths(list(p), r.tolist()), kin.leg_lengths_tt(p[None], [phi], [theta], [sigma]),
+                  kin.leg_lengths_tt(wide[:, 0], np.float64(phi), theta, np.array(sigma))):
+        assert other.shape == (1, 6) and np.abs(other[0] - want).max() < 1e-13
+
+
+
+def test_the_single_pose_paths_are_taken(kin: Kinematics, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The fast paths are really the compiled single-pose kernels (a path that silently took the batch route would
+    pass the test above)."""
+    from hexapod_ros.core.compiled import kernels
+
+    calls: list[str] = []
+    for name in ("leg_lengths_one", "leg_lengths_tt_one"):
+        real = getattr(kernels, name)
+        monkeypatch.setattr(kernels, name, lambda *a, _real=real, _name=name: (calls.append(_name), _real(*a))[1])
+    p = kin.home_position.copy()
+    kin.leg_lengths(p, np.eye(3))
+    kin.leg_lengths_tt(p, 0.1, 0.0, 0.2)
+    assert calls == ["leg_lengths_one", "leg_lengths_tt_one"]
+    kin.leg_lengths(p[None], np.eye(3)[None])
+    kin.leg_lengths_tt(p, 0.1, np.array([0.0]), 0.2)
+    assert calls == ["leg_lengths_one", "leg_lengths_tt_one"]

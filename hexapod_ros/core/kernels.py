@@ -31,7 +31,7 @@ from hexapod_ros.core.violation_bits import (
 )
 
 # FKStatus values (kinematics.FKStatus), repeated here so the kernel has no Python enum
-_CONVERGED, _MAX_ITERATIONS, _DIVERGED, _SINGULAR, _WRONG_BRANCH = 0, 3, 4, 5, 6
+_CONVERGED, _INVALID_INPUT, _OUTSIDE_STROKE, _MAX_ITERATIONS, _DIVERGED, _SINGULAR, _WRONG_BRANCH = 0, 1, 2, 3, 4, 5, 6
 
 
 @njit(cache=True, fastmath=False)
@@ -385,6 +385,68 @@ def leg_lengths_tt(p: FloatArray, phi: FloatArray, theta: FloatArray, sigma: Flo
 
 
 @njit(cache=True)
+def fk_solve_one(rho: FloatArray, p0: FloatArray, r0: FloatArray, a: FloatArray, b: FloatArray,
+                 column_scale: FloatArray, ref_position: FloatArray, run_away: float, tol: float, max_iter: int,
+                 home_det_sign: int, check_branch: bool, stroke_min: FloatArray, stroke_max: FloatArray,
+                 check_stroke: bool, p_out: FloatArray, r_out: FloatArray) -> tuple[int, int, float]:
+    """One forward solve with every rule of Kinematics.forward (the input checks included), for a single call's
+    speed: rho (6,) from the seed p0 (3,), R0 (3, 3); the pose into p_out (1, 3), r_out (1, 3, 3) (NaN unless
+    converged). Returns the status, the iterations and the residual (NaN when the input was refused)."""
+    refused = -1
+    for i in range(6):
+        if not (math.isfinite(rho[i]) and rho[i] > 0.0):
+            refused = _INVALID_INPUT
+    for j in range(3):
+        if not math.isfinite(p0[j]):
+            refused = _INVALID_INPUT
+        for k in range(3):
+            if not math.isfinite(r0[j, k]):
+                refused = _INVALID_INPUT
+    if refused < 0 and check_stroke:
+        for i in range(6):
+            if rho[i] < stroke_min[i] - tol or rho[i] > stroke_max[i] + tol:
+                refused = _OUTSIDE_STROKE
+    p_out[:] = np.nan
+    r_out[:] = np.nan
+    if refused >= 0:
+        return refused, 0, np.nan
+    st, p, r, it, res = fk_newton_one(rho, p0, r0, a, b, column_scale, ref_position, run_away, tol, max_iter,
+                                      home_det_sign, check_branch)
+    if st == _CONVERGED:
+        p_out[0, :] = p
+        r_out[0, :, :] = r
+    return st, it, res
+
+
+@njit(cache=True)
+def leg_lengths_tt_one(p: FloatArray, phi: float, theta: float, sigma: float, a: FloatArray, b: FloatArray,
+                       out: FloatArray) -> None:
+    """Leg lengths out (1, 6) of one position p (3,) and its T&T angles (rad): leg_lengths_tt without the
+    arrays around one pose (a scripted loop, one request), eq. (1) as there."""
+    cp, sp = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    psi = sigma - phi
+    cs, ss = math.cos(psi), math.sin(psi)
+    r = np.empty((3, 3))
+    r[0, 0], r[0, 1], r[0, 2] = cp * ct * cs - sp * ss, -cp * ct * ss - sp * cs, cp * st
+    r[1, 0], r[1, 1], r[1, 2] = sp * ct * cs + cp * ss, -sp * ct * ss + cp * cs, sp * st
+    r[2, 0], r[2, 1], r[2, 2] = -st * cs, st * ss, ct
+    leg_lengths_one(p, r, a, b, out)
+
+
+@njit(cache=True)
+def leg_lengths_one(p: FloatArray, r: FloatArray, a: FloatArray, b: FloatArray, out: FloatArray) -> None:
+    """Leg lengths out (1, 6) of one pose p (3,), R (3, 3): |p + R b_i - a_i|, one plain loop."""
+    px, py, pz = p[0], p[1], p[2]
+    for i in range(6):
+        bx, by, bz = b[i, 0], b[i, 1], b[i, 2]
+        lx = r[0, 0] * bx + r[0, 1] * by + r[0, 2] * bz + px - a[i, 0]
+        ly = r[1, 0] * bx + r[1, 1] * by + r[1, 2] * bz + py - a[i, 1]
+        lz = r[2, 0] * bx + r[2, 1] * by + r[2, 2] * bz + pz - a[i, 2]
+        out[0, i] = math.sqrt(lx * lx + ly * ly + lz * lz)
+
+
+@njit(cache=True)
 def _segment_distance(p0: FloatArray, p1: FloatArray, q0: FloatArray, q1: FloatArray) -> float:
     """Smallest distance between segments p0-p1 and q0-q1 (3,): guard.segment_distances for one pair."""
     d1 = p1 - p0
@@ -483,7 +545,8 @@ def guard_check_one(p: FloatArray, r: FloatArray, a: FloatArray, b: FloatArray, 
 
 
 #: every kernel a node may call in its servo or message path, by name (warm_up's argument)
-KERNELS = ("leg_lengths_tt", "actuator_step", "actuator_steps", "fk_newton_one", "guard_check_one")
+KERNELS = ("leg_lengths_tt", "leg_lengths_tt_one", "leg_lengths_one", "actuator_step", "actuator_steps",
+           "fk_newton_one", "fk_solve_one", "guard_check_one")
 
 
 def warm_up(*names: str) -> None:
@@ -504,12 +567,19 @@ def warm_up(*names: str) -> None:
     lmap = np.vstack([z6, z6, z6 + 1e-6, z6 + 0.01, z6, z6 + 1e-6, z6 + 60.0, z6 + 0.02, z6 + 0.1])
     if "leg_lengths_tt" in want:
         leg_lengths_tt(p[None].copy(), np.zeros(1), np.zeros(1), np.zeros(1), a, b, rho)
+    if "leg_lengths_tt_one" in want:
+        leg_lengths_tt_one(p, 0.0, 0.0, 0.0, a, b, rho)
+    if "leg_lengths_one" in want:
+        leg_lengths_one(p, eye, a, b, rho)
     if "actuator_step" in want:
         actuator_step(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_),
                       z6, z6, z6, z6, True, z6, np.array([1.0, 1, 1, 1, 1, 1, 1, 1, 1, 1e-3, 2, 1e-6]), lmap, z6 - 1,
                       z6 + 1, np.zeros((3, 6)))
     if "fk_newton_one" in want:
         fk_newton_one(rho[0] + 0.01, p, eye, a, b, np.ones(6), p, 10.0, 1e-12, 30, 0, True)
+    if "fk_solve_one" in want:
+        fk_solve_one(rho[0] + 0.01, p, eye, a, b, np.ones(6), p, 10.0, 1e-12, 30, 0, True, z6, z6 + 2.0, True,
+                     np.empty((1, 3)), np.empty((1, 3, 3)))
     if "actuator_steps" in want:
         z16 = np.zeros((1, 6))
         actuator_steps(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_),

@@ -43,6 +43,15 @@ FK_MAX_ITERATIONS = 30
 CHUNK = 4096
 #: Up to this many simultaneous solves FK uses LAPACK per matrix instead of column-wise elimination.
 SMALL_BATCH = 16
+#: the float64 dtype, compared by identity on the single-pose paths (a byte-swapped or other dtype takes the batch path)
+_FLOAT64 = np.dtype(np.float64)
+
+
+def _contiguous(x: ArrayLike) -> FloatArray:
+    """x as a C-contiguous float64 array, itself when it already is one (a single solve's arguments)."""
+    if type(x) is np.ndarray and x.dtype is _FLOAT64 and x.flags.c_contiguous:
+        return x
+    return np.ascontiguousarray(np.asarray(x, dtype=np.float64))
 
 
 class FKStatus(IntEnum):
@@ -156,7 +165,8 @@ class Kinematics:
         self._b = b
         self._a_c = np.ascontiguousarray(a, dtype=np.float64)
         self._b_c = np.ascontiguousarray(b, dtype=np.float64)
-        self._stroke_lists = (geometry.stroke_min.tolist(), geometry.stroke_max.tolist())
+        self._stroke_min = np.ascontiguousarray(geometry.stroke_min, dtype=np.float64)
+        self._stroke_max = np.ascontiguousarray(geometry.stroke_max, dtype=np.float64)
         self._run_away = 10.0 * float(np.max(geometry.stroke_max))
         # Batch kernel: leg components C (18, m), row 6k + i = component k of leg i, as one GEMM
         # C = W F with features F (13, m) = [R00 R01 R02 R10 ... R22, px, py, pz, 1] per pose:
@@ -184,7 +194,14 @@ class Kinematics:
 
     # ------------------------------------------------------------------ inverse kinematics
     def leg_lengths(self, position: ArrayLike, rotation: ArrayLike) -> FloatArray:
-        """Leg lengths (N, 6), m, of poses p (N, 3), R (N, 3, 3). The fast path (no unit vectors)."""
+        """Leg lengths (N, 6), m, of poses p (N, 3), R (N, 3, 3). The fast path (no unit vectors); one pose
+        given as float64 arrays p (3,), R (3, 3) goes straight into a compiled loop (about 1 us)."""
+        if (type(position) is np.ndarray and position.shape == (3,) and type(rotation) is np.ndarray
+                and rotation.shape == (3, 3) and position.dtype is _FLOAT64 and rotation.dtype is _FLOAT64
+                and position.flags.c_contiguous and rotation.flags.c_contiguous):
+            one = np.empty((1, 6))
+            kernels.leg_lengths_one(position, rotation, self._a_c, self._b_c, one)
+            return one
         p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
         r9 = np.asarray(rotation, dtype=np.float64).reshape(-1, 9)
         if r9.shape[0] != p.shape[0]:
@@ -203,8 +220,15 @@ class Kinematics:
         """Leg lengths (N, 6), m, of poses given as position (N, 3) and T&T angles (N,), rad.
 
         Eq. (1) and the leg lengths in one compiled loop per pose (core.kernels.leg_lengths_tt);
-        `leg_lengths_tt_numpy` is the vectorised numpy twin.
+        `leg_lengths_tt_numpy` is the vectorised numpy twin. One pose given as a float64 array (3,) and three
+        floats goes straight into a compiled loop (about 1 us: core.kernels.leg_lengths_tt_one).
         """
+        if (type(position) is np.ndarray and position.shape == (3,) and position.dtype is _FLOAT64
+                and position.flags.c_contiguous and isinstance(phi, float) and isinstance(theta, float)
+                and isinstance(sigma, float)):
+            one = np.empty((1, 6))
+            kernels.leg_lengths_tt_one(position, phi, theta, sigma, self._a_c, self._b_c, one)
+            return one
         p = np.ascontiguousarray(np.asarray(position, dtype=np.float64).reshape(-1, 3))
         n = p.shape[0]
         ph = np.ascontiguousarray(np.broadcast_to(np.asarray(phi, dtype=np.float64), (n,)))
@@ -416,30 +440,21 @@ class Kinematics:
         """One solve (a joint state, a service call) with the rules of `forward`, straight into the compiled
         kernel: the array bookkeeping of the batch path costs ten times the solve. None when the seed is
         not a single pose (the batch path then broadcasts it)."""
-        p0 = self.home_position if seed_position is None else np.asarray(seed_position, dtype=np.float64)
-        r0 = self.home_rotation if seed_rotation is None else np.asarray(seed_rotation, dtype=np.float64)
+        p0 = self.home_position if seed_position is None else _contiguous(seed_position)
+        r0 = self.home_rotation if seed_rotation is None else _contiguous(seed_rotation)
         if p0.size != 3 or r0.size != 9:
             return None
-        vals = rho.tolist()
-        seed_ok = all(math.isfinite(v) for v in p0.ravel().tolist()) and all(math.isfinite(v) for v in r0.ravel().tolist())
-        status = -1
-        if not (all(math.isfinite(v) and v > 0.0 for v in vals) and seed_ok):
-            status = int(FKStatus.INVALID_INPUT)
-        elif check_stroke:
-            lo, hi = self._stroke_lists
-            if any(v < a - tolerance or v > b + tolerance for v, a, b in zip(vals, lo, hi, strict=True)):
-                status = int(FKStatus.OUTSIDE_STROKE)
-        nan3, nan33 = np.full((1, 3), np.nan), np.full((1, 3, 3), np.nan)
-        if status >= 0:
-            return FKResult(nan3, nan33, np.array([False]), np.array([status], dtype=np.int64),
-                            np.zeros(1, dtype=np.int64), np.full(1, np.nan))
-        st, p1, r1, it, res = kernels.fk_newton_one(
-            np.ascontiguousarray(rho), np.ascontiguousarray(p0.reshape(3)), np.ascontiguousarray(r0.reshape(3, 3)),
-            self._a_c, self._b_c, self._column_scale, self._ref_position, self._run_away, float(tolerance),
-            int(max_iterations), int(self.home_det_sign), bool(check_branch))
-        ok = st == FKStatus.CONVERGED
-        return FKResult(p1[None] if ok else nan3, r1[None] if ok else nan33, np.array([ok]),
-                        np.array([st], dtype=np.int64), np.array([it], dtype=np.int64), np.array([res]))
+        if p0.shape != (3,):
+            p0 = p0.reshape(3)
+        if r0.shape != (3, 3):
+            r0 = r0.reshape(3, 3)
+        p1, r1 = np.empty((1, 3)), np.empty((1, 3, 3))
+        st, it, res = kernels.fk_solve_one(
+            _contiguous(rho), p0, r0, self._a_c, self._b_c, self._column_scale, self._ref_position, self._run_away,
+            float(tolerance), int(max_iterations), self.home_det_sign, bool(check_branch), self._stroke_min,
+            self._stroke_max, bool(check_stroke), p1, r1)
+        return FKResult(p1, r1, np.array([st == 0]), np.array([st], dtype=np.int64), np.array([it], dtype=np.int64),
+                        np.array([res]))
 
     # --- structure-of-arrays Newton kernel: every quantity is (rows, m), one column per solve ---
     def _eval_soa(self, p: FloatArray, r: FloatArray) -> tuple[FloatArray, FloatArray]:
