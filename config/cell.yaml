@@ -63,6 +63,7 @@
     enable_on_activate: false         # call /hexapod/driver/enable: LinuxCNC's machine on, homed
     stream_lead: 0.1                  # s of samples handed to LinuxCNC ahead (its servo runs at 1 kHz)
     bridge_period: 0.005              # s between the bridge's wake-ups
+    rest_bridge_period: 0.04          # s between them at rest (nothing moving, queued, jogged or stopping)
     realtime_priority: 0              # SCHED_FIFO priority of the bridge thread (0 = normal)
     joint_state_rate: 100.0           # Hz, LinuxCNC's joint feedback
     ground_truth_rate: 20.0           # Hz (simulated instruments)

@@ -145,3 +145,17 @@ def test_a_step_of_the_anchor_while_moving_changes_the_speed_by_at_most_max_slew
     assert abs(t[-1] - (clock.anchor + (k - 1) * P)) < 1e-6  # converged to the anchor: 60 us taken out
     stepped = np.concatenate([np.arange(100) * P, clock.anchor + np.arange(100, k) * P])
     assert np.abs(np.diff(0.05 * stepped, 2)).max() / P**2 > 2.9  # what placing on the anchor did
+
+
+def test_the_timing_statistics_are_the_readings_while_moving() -> None:
+    """At rest the samples' timing moves nothing (and the bridge reads the clock eight times less often): a hold-off
+    there must not fill the statistics the driver reports for the motions after it."""
+    clock = ServoClock(P)
+    clock.reading(0.0, True, at_rest=True)
+    for _ in range(50):
+        clock.reading(0.2e-3, True, at_rest=True)
+        clock.reading(0.06, True, at_rest=True)  # a stall at rest: 60 ms off
+    assert len(clock.timing) == 0
+    clock.reading(0.3e-3, True, at_rest=False)
+    clock.reading(0.05, True, at_rest=False)
+    assert len(clock.timing) == 2 and max(clock.timing) > 0.04

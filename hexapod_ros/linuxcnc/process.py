@@ -60,11 +60,24 @@ def available() -> str:
     return ""
 
 
+#: /proc/<pid>/stat kept open per pid (process_state reads it again in place: the driver asks every 20 ms)
+_STAT_FILES: dict[int, int] = {}
+
+
 def process_state(pid: int) -> str | None:
-    """The state letter of process `pid` (R, S, D, Z, T, ...: /proc/<pid>/stat), None when there is none."""
+    """The state letter of process `pid` (R, S, D, Z, T, ...: /proc/<pid>/stat), None when there is none.
+
+    The file stays open and is read again from its start: it belongs to the process it was opened for, so a
+    pid reused by a new process after the first one was reaped still reads as gone."""
+    fd = _STAT_FILES.get(pid)
     try:
-        text = Path(f"/proc/{pid}/stat").read_text()
+        if fd is None:
+            fd = _STAT_FILES[pid] = os.open(f"/proc/{pid}/stat", os.O_RDONLY | os.O_CLOEXEC)
+        text = os.pread(fd, 1024, 0).decode("ascii", "replace")
     except OSError:
+        if fd is not None:
+            _STAT_FILES.pop(pid, None)
+            os.close(fd)
         return None
     return text[text.rfind(")") + 2 :][:1] or None
 

@@ -33,12 +33,12 @@ servo period) gives the platform's true pose on /hexapod/sim/ground_truth, as jo
 
 from __future__ import annotations
 
-import faulthandler
 import os
 import re
 import sys
 import threading
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -60,6 +60,7 @@ from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDrive
 from hexapod_ros.core.stamps import split_seconds
 from hexapod_ros.linuxcnc.connection import counts_of
 from hexapod_ros.nodes.common import autostart, run_node
+from hexapod_ros.nodes.held_off import HeldOffWatch
 from hexapod_ros.nodes.joint_driver_sim import JointDriverSim
 from hexapod_ros.resources import config_dir
 
@@ -68,6 +69,7 @@ SIMULATOR_ONLY_PARAMS = frozenset({"servo_rate", "initial_lengths", "batch_perio
 TRACKING_WARN = 10e-6  # m: a tracking error worth a line in the log (the contract's bound is 20 µm)
 LATE_PERSIST = 20  # readings (100 ms at the default bridge_period) an offset of LinuxCNC's clock must persist
 REARM_TIMEOUT = 0.5  # s an enable waits for LinuxCNC's stream guard to open again
+WATCH_PERIOD, WATCH_PERIOD_AT_REST = 0.02, 0.04  # s between looks at LinuxCNC's health (processes, errors, state)
 REARM_HOLD = 0.004  # s the guard latch's reset is held, and then left before it is read (several servo periods)
 
 
@@ -95,6 +97,12 @@ class JointDriverLinuxCnc(JointDriverSim):
                         "stop of this driver takes effect after them", read_only=True))
         self.declare_parameter("bridge_period", 0.005, desc(
             description="s between the bridge's wake-ups (it refills the stream, reads the feedback)", read_only=True))
+        self.declare_parameter("rest_bridge_period", 0.04, desc(
+            description="s between the bridge's wake-ups while the legs are at rest, nothing is queued and no jog or "
+                        "stop runs (bridge_period..stream_lead / 2): a wake-up costs about 1 ms of CPU whatever its "
+                        "samples (the idle driver's largest cost); a command waits at most this for its first "
+                        "samples, which still go stream_lead ahead; a hold-off at rest longer than stream_lead minus "
+                        "this is an underrun at rest (nothing moves; a warning)", read_only=True))
         self.declare_parameter("linuxcnc_timeout", 10.0, desc(
             description="s LinuxCNC may take to switch on and home", read_only=True))
         self._link: Any = None
@@ -117,7 +125,12 @@ class JointDriverLinuxCnc(JointDriverSim):
         self._rearm_t = 0.0  # when its last step was taken (monotonic s)
         self._rest_underruns = 0  # underruns at rest (nothing moved; the guard re-armed at once), for diagnostics
         self._pub_thread: threading.Thread | None = None  # the topics' thread (_publish_loop)
-        self._fb_sample: tuple[float, np.ndarray] | None = None  # (time s, LinuxCNC's feedback (6,) m) last read
+        # the joint states due: every js_every-th servo period's encoders from the sampler's rows, (time s, (6,) m),
+        # published by the publisher thread in the bursts the bridge reads them in (one DDS wake-up per burst)
+        self._js_due: deque[tuple[float, np.ndarray]] = deque(maxlen=2000)
+        self._js_every = 10
+        self._rows_seen = 0
+        self._resting_now = False  # the bridge's wake-ups are rest_bridge_period apart
         self._held = False  # the stream guard holds the legs (it stopped them: the driver has declared the FAULT)
 
     # ---------------------------------------------------------------- lifecycle
@@ -137,6 +150,10 @@ class JointDriverLinuxCnc(JointDriverSim):
             period = float(g("bridge_period").value)
             if not (np.isfinite(period) and 0.001 <= period <= lead / 4):
                 raise ConfigurationError(f"bridge_period must be in [0.001, stream_lead / 4] s, got {period}")
+            rest = float(g("rest_bridge_period").value)
+            if not (np.isfinite(rest) and period <= rest <= lead / 2):
+                raise ConfigurationError(f"rest_bridge_period must be in [bridge_period, stream_lead / 2] = "
+                                         f"[{period:g}, {lead / 2:g}] s, got {rest}")
             path = str(g("as_built_file").value) or str(config_dir() / "as_built_sim.yaml")
             cell = load_as_built(path, geometry_dir=config_dir())
             dparams = DriverParams(servo_rate=1.0 / SERVO_PERIOD,
@@ -151,6 +168,7 @@ class JointDriverLinuxCnc(JointDriverSim):
                 v = float(g(name).value)
                 if not (np.isfinite(v) and 1.0 <= v <= 1.0 / period):
                     raise ConfigurationError(f"{name} must be in [1, 1 / bridge_period] Hz, got {v}")
+            self._js_every = max(1, round(1.0 / (SERVO_PERIOD * float(g("joint_state_rate").value))))
             link = DriverLink(timeout=float(g("linuxcnc_timeout").value))
             start = link.feedback()
             aparams = ActuatorParams()
@@ -331,55 +349,70 @@ class JointDriverLinuxCnc(JointDriverSim):
         assert self._driver is not None
         self._set_realtime_priority()
         g = self.get_parameter
-        period = float(g("bridge_period").value)
+        period = float(g("bridge_period").value), float(g("rest_bridge_period").value)
         lead_periods = round(float(g("stream_lead").value) / SERVO_PERIOD)
         now_s = self._wall_clock()
+        # streaming, a bridge held off for most of the stream lead: every thread's stack goes to the log (who
+        # held it). Not while LinuxCNC is off: enable's NML commands hold the GIL for 100s of ms, harmlessly
+        watch = HeldOffWatch(self.get_name() + " bridge", 0.8 * lead_periods * SERVO_PERIOD)
+        watch.start()
+        try:
+            self._bridge_loop(now_s, period, lead_periods, watch)
+        finally:
+            watch.close()
+
+    def _bridge_loop(self, now_s: Any, periods: tuple[float, float], lead_periods: int, watch: HeldOffWatch) -> None:
+        """The bridge's wake-ups (see _servo_loop) on absolute deadlines, `periods` (bridge_period,
+        rest_bridge_period) apart: the second while nothing moves or is about to (JointDriverSim._resting), each
+        ticking the held-off watch."""
         next_nml = now_s()
-        held_off = 0.8 * lead_periods * SERVO_PERIOD
-        k, start, last = 0, time.perf_counter(), time.perf_counter()
+        deadline = last = time.perf_counter()
+        resting = False
         while self._running.is_set():
-            k += 1
-            delay = start + k * period - time.perf_counter()
+            deadline += periods[1] if resting else periods[0]
+            delay = deadline - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
             elif delay < -0.5:
-                start, k = time.perf_counter(), 0
+                deadline = time.perf_counter()
             tick = time.perf_counter()
-            # streaming, a bridge held off for most of the stream lead: every thread's stack goes to the log (who
-            # held it). Not while LinuxCNC is off: enable's NML commands hold the GIL for 100s of ms, harmlessly
-            if self._machine_on:
-                faulthandler.dump_traceback_later(held_off, repeat=False, file=sys.stderr)
-            else:
-                faulthandler.cancel_dump_traceback_later()
+            watch.tick(self._machine_on)
             with self._lock:
-                if self._driver is None:
+                drv = self._driver
+                if drv is None:
                     break
                 n = self._bridge_step(now_s, lead_periods) if self._link is not None else 0
+                resting = self._resting(drv)
+            self._resting_now = resting
             self._periods.append((tick - last, n))
             last = tick
             t_now = now_s()
-            if t_now >= next_nml:
-                next_nml = t_now + 0.02
+            if t_now >= next_nml:  # LinuxCNC's health: every 20 ms, every 40 ms at rest (a FAULT within 0.2 s)
+                next_nml = t_now + (WATCH_PERIOD_AT_REST if resting else WATCH_PERIOD)
                 self._watch_linuxcnc()
-        faulthandler.cancel_dump_traceback_later()
 
     def _publish_loop(self) -> None:
-        """The topics, on a thread of their own: joint states (LinuxCNC's feedback as the bridge last read it),
-        the driver state and the ground truth, each at its rate."""
+        """The topics, on a thread of their own: joint states (the encoders of the periods the bridge read since,
+        every joint_state_period, or rest_bridge_period at rest: in bursts, as the bridge reads them), the driver
+        state and the ground truth, each at its rate."""
         g = self.get_parameter
         js_period = 1.0 / float(g("joint_state_rate").value)
+        rest_period = max(js_period, float(g("rest_bridge_period").value))
         state_period = 1.0 / max(float(g("state_rate").value), 1.0)
         now_s = self._wall_clock()
         next_js = next_state = next_truth = now_s()
         while self._running.is_set():
             t_now = now_s()
             due = min(next_js, next_state, next_truth)
+            if self._resting_now:  # at rest one wake-up per burst of joint states: the others go out with it
+                due = max(due, next_js)
             if due > t_now:
                 time.sleep(min(due - t_now, 0.05))
                 continue
             try:
                 if t_now >= next_js:
-                    next_js = max(next_js + js_period, t_now - js_period)
+                    every = rest_period if self._resting_now else js_period
+                    next_js = max(next_js + every, t_now - every)
                     self._publish_joint_state(t_now)
                 if t_now >= next_state:
                     next_state = max(next_state + state_period, t_now - state_period)
@@ -409,7 +442,16 @@ class JointDriverLinuxCnc(JointDriverSim):
         drv, link = self._driver, self._link
         assert drv is not None and link is not None
         rows = link.read_samples()
+        t_read = now_s()
         self._progress.rows(rows.shape[0], time.monotonic())
+        if rows.shape[0]:  # the joint states due: row k of n was recorded about (n - 1 - k) periods before the read
+            n_rows = rows.shape[0]
+            ks = np.arange(-self._rows_seen % self._js_every, n_rows, self._js_every)
+            self._rows_seen += n_rows
+            enc = rows[ks, 6:12] * 1e-3
+            stamps = (t_read - (n_rows - 1 - ks) * SERVO_PERIOD).tolist()
+            for j, t_k in enumerate(stamps):
+                self._js_due.append((t_k, enc[j]))
         cmd_err = self._command_error(rows)
         if rows.shape[0] and self._machine is not None:  # the machine behind the drives, every servo period
             x = np.ascontiguousarray(rows[:, :6] * 1e-3)
@@ -422,8 +464,10 @@ class JointDriverLinuxCnc(JointDriverSim):
         t1 = now_s()
         t = 0.5 * (t0 + t1)
         consumed = link.written - depth
-        fb = link.feedback()  # the drives' encoders now: the joint states, the tracking error
-        self._fb_sample = (t, fb)
+        # the drives' encoders now (the joint states, the tracking error): the sampler's newest row holds them
+        # (it runs last in the servo thread, after the pins were written); six HAL pin look-ups by name cost
+        # more than the rest of a wake-up at rest
+        fb = rows[-1, 6:12] * 1e-3 if rows.shape[0] else link.feedback()
         if not self._machine_on:
             return 0
         # the sample emitted in the current period is consumed - 1, some time in the last servo period (the
@@ -619,17 +663,17 @@ class JointDriverLinuxCnc(JointDriverSim):
             link.close()
 
     def _publish_joint_state(self, t: float) -> None:
-        """LinuxCNC's joint feedback (the drives' encoders, as the bridge last read it), m; velocity from the last
-        two readings; no effort. Nothing while LinuxCNC is not connected (no feedback to report)."""
+        """LinuxCNC's joint feedback: the drives' encoders of every js_every-th servo period, as the bridge read them
+        from the sampler since the last call (stamped with their periods' times), m; velocity from the sample
+        before; no effort. Nothing while LinuxCNC is not connected (no feedback to report)."""
         with self._lock:
-            sample = self._fb_sample if self._link is not None else None
-        if sample is None:
-            return
-        t_fb, fb = sample
-        prev, t_prev = getattr(self, "_js_prev", (fb, t_fb))
-        vel = (fb - prev) / (t_fb - t_prev) if t_fb > t_prev else np.zeros(6)
-        self._js_prev = (fb, t_fb)
-        self._js_pub.publish(self._js_message(*split_seconds(t_fb), fb, vel, np.zeros(6)))
+            due = list(self._js_due) if self._link is not None else []
+            self._js_due.clear()
+        for t_fb, fb in due:
+            prev, t_prev = getattr(self, "_js_prev", (fb, t_fb))
+            vel = (fb - prev) / (t_fb - t_prev) if t_fb > t_prev else np.zeros(6)
+            self._js_prev = (fb, t_fb)
+            self._js_pub.publish(self._js_message(*split_seconds(t_fb), fb, vel, np.zeros(6)))
 
     def servo_statistics(self) -> tuple[float, float, float]:
         """(LinuxCNC's servo rate Hz as the stream saw it, p99 |sample time - when commanded| s, max)."""

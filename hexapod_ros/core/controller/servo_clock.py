@@ -43,7 +43,9 @@ class ServoClock:
     anchor: float | None = None
     late_readings: int = 0  # readings more than the tolerance off (a late servo thread)
     reanchorings: int = 0  # anchor moves after a persistent offset, at rest
-    timing: deque[float] = field(default_factory=lambda: deque(maxlen=2000))  # s: reading minus anchor
+    #: s: reading minus anchor, of the readings while the legs move or are about to (the samples' timing matters
+    #: then; at rest the driver reads the clock less often, and a hold-off there would fill the statistics for long)
+    timing: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
     slew_gain: float = 0.01  # the share of the samples' clock offset taken out per period while moving
     max_slew: float = 1e-7  # s per period: the fastest the samples' clock slews (100 ppm of a 1 ms period)
     _late: deque[float] = field(default_factory=deque)
@@ -65,13 +67,14 @@ class ServoClock:
             self._late.clear()
             if clean:
                 self.anchor += self.gain * dev
-                self.timing.append(estimate - self.anchor)
+                if not at_rest:
+                    self.timing.append(estimate - self.anchor)
             return self.anchor
         self.late_readings += 1
         self._late.append(dev)
         while len(self._late) > self.persist:
             self._late.popleft()
-        if clean:
+        if clean and not at_rest:
             self.timing.append(dev)
         if at_rest and len(self._late) == self.persist and float(np.ptp(np.array(self._late))) < self.period:
             self.reanchorings += 1
