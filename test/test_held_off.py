@@ -8,6 +8,7 @@ import time
 
 import pytest
 
+from hexapod_ros.core.errors import ConfigurationError
 from hexapod_ros.nodes.held_off import HeldOffWatch
 
 
@@ -68,5 +69,5 @@ def test_reports_are_rate_limited() -> None:
 
 def test_a_limit_that_is_not_a_positive_time_is_refused() -> None:
     for bad in (0.0, -1.0, float("nan")):
-        with pytest.raises(ValueError, match="limit"):
+        with pytest.raises(ConfigurationError, match="limit"):
             HeldOffWatch("bridge", bad)

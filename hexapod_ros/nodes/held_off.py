@@ -20,6 +20,8 @@ import time
 import traceback
 from collections.abc import Callable
 
+from hexapod_ros.core.errors import ConfigurationError
+
 
 class HeldOffWatch:
     """Reports a loop that has not ticked within `limit` s while armed (see the module text)."""
@@ -27,7 +29,7 @@ class HeldOffWatch:
     def __init__(self, name: str, limit: float, write: Callable[[str], object] | None = None,
                  period: float | None = None, min_interval: float = 10.0) -> None:
         if not limit > 0:
-            raise ValueError(f"limit must be a positive number of seconds, got {limit!r}")
+            raise ConfigurationError(f"held-off watch {name}: limit must be a positive number of seconds, got {limit!r}")
         self.name, self.limit, self.min_interval = name, float(limit), float(min_interval)
         self.period = float(period) if period is not None else max(self.limit / 4.0, 0.005)
         self._write = write if write is not None else sys.stderr.write

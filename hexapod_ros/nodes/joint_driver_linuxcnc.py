@@ -20,7 +20,7 @@ following-error trip acts in the next servo period; an E-stop or machine-off sen
 LinuxCNC's task first (docs/linuxcnc.md, Stops: 25-33 ms measured by benchmarks/bench_linuxcnc_stops.py).
 
 Supervision of LinuxCNC itself (core.controller.linuxcnc_health): its processes (rtapi_app with the servo thread,
-the task controller, io, linuxcncsvr) and the servo thread's progress are watched every 20 ms. When one stops,
+the task controller, io, linuxcncsvr) and the servo thread's progress are watched every 20 ms (40 ms at rest). When one stops,
 the driver trips the stream guard (the legs stop in LinuxCNC's servo thread, if it still runs), declares a FAULT
 naming the part, and leaves LinuxCNC's HAL, so that LinuxCNC can be restarted; `enable` connects to the
 LinuxCNC running then, or says plainly that none runs. A stream that runs dry (the bridge stalled past
@@ -342,7 +342,7 @@ class JointDriverLinuxCnc(JointDriverSim):
     def _servo_loop(self) -> None:
         """The bridge, every `bridge_period`: read what LinuxCNC did (the sampler's drive commands, its feedback),
         estimate when the next samples will be commanded, run the drive state machine for the periods up to
-        `stream_lead` ahead and write their samples; every 20 ms, LinuxCNC's health and errors. Nothing here
+        `stream_lead` ahead and write their samples; every 20 ms (40 at rest), LinuxCNC's health and errors. Nothing here
         waits on DDS: a publish can block (a reliable writer's history full of samples a slow reader has not
         acknowledged: 200 ms and more seen), and a bridge held that long runs the stream dry. The topics go out
         from the publisher thread (_publish_loop)."""
@@ -592,7 +592,7 @@ class JointDriverLinuxCnc(JointDriverSim):
         return first if last is None else last
 
     def _watch_linuxcnc(self) -> None:
-        """LinuxCNC's errors and state (every 20 ms): a message, a machine that went off, an offset held at a
+        """LinuxCNC's errors and state (every 20 ms, 40 at rest): a message, a machine that went off, an offset held at a
         soft limit become a FAULT naming it."""
         link = self._link
         if link is None:
