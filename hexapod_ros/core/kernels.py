@@ -17,7 +17,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from hexapod_ros.core.errors import RequestError
-from hexapod_ros.core.types import FloatArray
+from hexapod_ros.core.types import BoolArray, FloatArray, IntArray
 
 # the guard's violation bits (core.violation_bits) are module globals here: numba reads them as compile-time constants
 from hexapod_ros.core.violation_bits import (
@@ -385,13 +385,16 @@ def leg_lengths_tt(p: FloatArray, phi: FloatArray, theta: FloatArray, sigma: Flo
 
 
 @njit(cache=True)
-def fk_solve_one(rho: FloatArray, p0: FloatArray, r0: FloatArray, a: FloatArray, b: FloatArray,
-                 column_scale: FloatArray, ref_position: FloatArray, run_away: float, tol: float, max_iter: int,
-                 home_det_sign: int, check_branch: bool, stroke_min: FloatArray, stroke_max: FloatArray,
-                 check_stroke: bool, p_out: FloatArray, r_out: FloatArray) -> tuple[int, int, float]:
+def fk_solve_one(rho: FloatArray, p0: FloatArray, r0: FloatArray, model: FloatArray, tol: float, max_iter: int,
+                 check_branch: bool, check_stroke: bool, p_out: FloatArray, r_out: FloatArray, ok_out: BoolArray,
+                 counts_out: IntArray, residual_out: FloatArray) -> None:
     """One forward solve with every rule of Kinematics.forward (the input checks included), for a single call's
     speed: rho (6,) from the seed p0 (3,), R0 (3, 3); the pose into p_out (1, 3), r_out (1, 3, 3) (NaN unless
-    converged). Returns the status, the iterations and the residual (NaN when the input was refused)."""
+    converged). `model` (6, 13): a_i, b_i, the Jacobian's column scale, stroke min and max per leg, the reference
+    position (row 0, columns 9-11), the run-away distance (row 0, column 12) and home's det J sign (row 1, column
+    12), packed by Kinematics (few arguments: numba checks each one at every call). Into ok_out (1,) whether it
+    converged, counts_out (2,) the status and the iterations, residual_out (1,) the residual (NaN when the input
+    was refused)."""
     refused = -1
     for i in range(6):
         if not (math.isfinite(rho[i]) and rho[i] > 0.0):
@@ -404,18 +407,23 @@ def fk_solve_one(rho: FloatArray, p0: FloatArray, r0: FloatArray, a: FloatArray,
                 refused = _INVALID_INPUT
     if refused < 0 and check_stroke:
         for i in range(6):
-            if rho[i] < stroke_min[i] - tol or rho[i] > stroke_max[i] + tol:
+            if rho[i] < model[i, 7] - tol or rho[i] > model[i, 8] + tol:
                 refused = _OUTSIDE_STROKE
     p_out[:] = np.nan
     r_out[:] = np.nan
     if refused >= 0:
-        return refused, 0, np.nan
-    st, p, r, it, res = fk_newton_one(rho, p0, r0, a, b, column_scale, ref_position, run_away, tol, max_iter,
-                                      home_det_sign, check_branch)
+        ok_out[0], counts_out[0], counts_out[1], residual_out[0] = False, refused, 0, np.nan
+        return
+    a = np.ascontiguousarray(model[:, 0:3])
+    b = np.ascontiguousarray(model[:, 3:6])
+    column_scale = np.ascontiguousarray(model[:, 6])
+    ref_position = np.ascontiguousarray(model[0, 9:12])
+    st, p, r, it, res = fk_newton_one(rho, p0, r0, a, b, column_scale, ref_position, model[0, 12], tol, max_iter,
+                                      int(model[1, 12]), check_branch)
     if st == _CONVERGED:
         p_out[0, :] = p
         r_out[0, :, :] = r
-    return st, it, res
+    ok_out[0], counts_out[0], counts_out[1], residual_out[0] = st == _CONVERGED, st, it, res
 
 
 @njit(cache=True)
@@ -578,8 +586,10 @@ def warm_up(*names: str) -> None:
     if "fk_newton_one" in want:
         fk_newton_one(rho[0] + 0.01, p, eye, a, b, np.ones(6), p, 10.0, 1e-12, 30, 0, True)
     if "fk_solve_one" in want:
-        fk_solve_one(rho[0] + 0.01, p, eye, a, b, np.ones(6), p, 10.0, 1e-12, 30, 0, True, z6, z6 + 2.0, True,
-                     np.empty((1, 3)), np.empty((1, 3, 3)))
+        model = np.zeros((6, 13))
+        model[:, 0:3], model[:, 3:6], model[:, 6], model[:, 8], model[0, 9:12], model[0, 12] = a, b, 1.0, 2.0, p, 10.0
+        fk_solve_one(rho[0] + 0.01, p, eye, model, 1e-12, 30, True, True, np.empty((1, 3)), np.empty((1, 3, 3)),
+                     np.empty(1, dtype=np.bool_), np.empty(2, dtype=np.int64), np.empty(1))
     if "actuator_steps" in want:
         z16 = np.zeros((1, 6))
         actuator_steps(z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), z6.copy(), np.zeros(6, dtype=np.bool_),

@@ -136,6 +136,16 @@ class FKResult:
     iterations: IntArray
     residual: FloatArray
 
+    @classmethod
+    def _of(cls, position: FloatArray, rotation: FloatArray, success: BoolArray, status: IntArray,
+            iterations: IntArray, residual: FloatArray) -> FKResult:
+        """The same result as the constructor, without its frozen-dataclass field-by-field set-up (1.2 us of a 7 us
+        single solve): the fields go into the instance's dict at once."""
+        out = object.__new__(cls)
+        out.__dict__.update(position=position, rotation=rotation, success=success, status=status,
+                            iterations=iterations, residual=residual)
+        return out
+
     def message(self, k: int = 0) -> str:
         """Human-readable outcome of solve k."""
         st = FKStatus(int(self.status[k]))
@@ -449,12 +459,23 @@ class Kinematics:
         if r0.shape != (3, 3):
             r0 = r0.reshape(3, 3)
         p1, r1 = np.empty((1, 3)), np.empty((1, 3, 3))
-        st, it, res = kernels.fk_solve_one(
-            _contiguous(rho), p0, r0, self._a_c, self._b_c, self._column_scale, self._ref_position, self._run_away,
-            float(tolerance), int(max_iterations), self.home_det_sign, bool(check_branch), self._stroke_min,
-            self._stroke_max, bool(check_stroke), p1, r1)
-        return FKResult(p1, r1, np.array([st == 0]), np.array([st], dtype=np.int64), np.array([it], dtype=np.int64),
-                        np.array([res]))
+        ok, counts, res = np.empty(1, dtype=np.bool_), np.empty(2, dtype=np.int64), np.empty(1)
+        kernels.fk_solve_one(_contiguous(rho), p0, r0, self._fk_model(), float(tolerance), int(max_iterations),
+                             bool(check_branch), bool(check_stroke), p1, r1, ok, counts, res)
+        return FKResult._of(p1, r1, ok, counts[0:1], counts[1:2], res)
+
+    def _fk_model(self) -> FloatArray:
+        """The geometry and the solve's constants packed for kernels.fk_solve_one (6, 13), built once per home
+        branch sign (the only one of them set after construction)."""
+        packed = self.__dict__.get("_fk_packed")
+        if packed is None or packed[1, 12] != self.home_det_sign:
+            packed = np.zeros((6, 13))
+            packed[:, 0:3], packed[:, 3:6], packed[:, 6] = self._a_c, self._b_c, self._column_scale
+            packed[:, 7], packed[:, 8] = self._stroke_min, self._stroke_max
+            packed[0, 9:12], packed[0, 12], packed[1, 12] = self._ref_position, self._run_away, self.home_det_sign
+            self.__dict__["_fk_packed"] = packed
+        out: FloatArray = packed
+        return out
 
     # --- structure-of-arrays Newton kernel: every quantity is (rows, m), one column per solve ---
     def _eval_soa(self, p: FloatArray, r: FloatArray) -> tuple[FloatArray, FloatArray]:
