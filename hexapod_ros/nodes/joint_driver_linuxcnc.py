@@ -67,7 +67,7 @@ from hexapod_ros.resources import config_dir
 #: joint_driver_sim's parameters of its simulated drives (and every `actuator.*`): not this driver's
 SIMULATOR_ONLY_PARAMS = frozenset({"servo_rate", "initial_lengths", "batch_period", "idle_batch_period"})
 TRACKING_WARN = 10e-6  # m: a tracking error worth a line in the log (the contract's bound is 20 µm)
-LATE_PERSIST = 20  # readings (100 ms at the default bridge_period) an offset of LinuxCNC's clock must persist
+LATE_PERSIST = 20  # readings an offset of LinuxCNC's clock must persist (re-anchored at rest only: 0.8 s at rest_bridge_period)
 REARM_TIMEOUT = 0.5  # s an enable waits for LinuxCNC's stream guard to open again
 WATCH_PERIOD, WATCH_PERIOD_AT_REST = 0.02, 0.04  # s between looks at LinuxCNC's health (processes, errors, state)
 REARM_HOLD = 0.004  # s the guard latch's reset is held, and then left before it is read (several servo periods)
@@ -349,7 +349,7 @@ class JointDriverLinuxCnc(JointDriverSim):
         assert self._driver is not None
         self._set_realtime_priority()
         g = self.get_parameter
-        period = float(g("bridge_period").value), float(g("rest_bridge_period").value)
+        periods = float(g("bridge_period").value), float(g("rest_bridge_period").value)
         lead_periods = round(float(g("stream_lead").value) / SERVO_PERIOD)
         now_s = self._wall_clock()
         # streaming, a bridge held off for most of the stream lead: every thread's stack goes to the log (who
@@ -357,7 +357,7 @@ class JointDriverLinuxCnc(JointDriverSim):
         watch = HeldOffWatch(self.get_name() + " bridge", 0.8 * lead_periods * SERVO_PERIOD)
         watch.start()
         try:
-            self._bridge_loop(now_s, period, lead_periods, watch)
+            self._bridge_loop(now_s, periods, lead_periods, watch)
         finally:
             watch.close()
 
