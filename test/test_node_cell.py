@@ -14,6 +14,7 @@ import math
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -99,8 +100,27 @@ class Client:
         self._action_settled = False
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.spin_recoveries = 0
+        self._closing = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
+
+    def _spin(self) -> None:
+        """The executor's loop (rclpy's Executor.spin), until close. A test that destroys one of this node's
+        publishers from its own thread can catch the executor building its wait set with it: rclpy raises
+        InvalidHandle ("destruction was requested") in this thread. rclpy's own spin then dies, and every answer
+        after it is lost (seen once: six tests of a module failed on "no answer" after the guard-latch test
+        destroyed its publisher). Here the executor goes on with the next wait set; each time is counted and
+        printed, never silent."""
+        from rclpy._rclpy_pybind11 import InvalidHandle
+
+        while self.executor.context.ok() and not self._closing.is_set():
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except InvalidHandle as exc:
+                self.spin_recoveries += 1
+                print(f"test client: the executor met an entity being destroyed ({exc}); it goes on (time "
+                      f"{self.spin_recoveries})", file=sys.stderr)
 
     def _keeper(self, name: str) -> Any:
         def cb(msg: Any) -> None:
@@ -168,6 +188,7 @@ class Client:
         return self.wait(self.action.send_goal_async(goal, feedback_callback=cb), 10.0)
 
     def close(self) -> None:
+        self._closing.set()
         self.executor.shutdown(timeout_sec=2.0)
         self.thread.join(timeout=2.0)
         self.node.destroy_node()
