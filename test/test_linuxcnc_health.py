@@ -17,7 +17,7 @@ def test_a_process_reads_running_then_exited_then_gone() -> None:
     child = subprocess.Popen(["sleep", "30"])
     try:
         for _ in range(3):  # read again and again from the same open file: the state of now, each time
-            assert process_state(child.pid) in ("S", "R")
+            assert process_state(child.pid) in ("S", "R", "D")  # D: paging its program in, on a loaded machine
         os.kill(child.pid, signal.SIGSTOP)
         end = time.monotonic() + 5.0
         while process_state(child.pid) != "T" and time.monotonic() < end:
