@@ -456,7 +456,9 @@ def test_cancel_decelerates_one_goal_at_a_time_frames_locked(client: Client, nom
         t_rep = client.replace_times[0]
         stream = [x for x in client.setpoints]
     k_rep = next(k for k, x in enumerate(stream) if x[1] >= t_rep - 1e-9)
-    assert 0.2 < t_rep - stream[0][1] < 1.5  # the stop started well before the path's end (2.4 s)
+    # the stop started well before the path's end (2.4 s): the cancel follows the test's own second goal and
+    # set_frames call, 0.7 s under a loaded suite (1.51 s seen once), so 2.0 s leaves the end 0.4 s away
+    assert 0.2 < t_rep - stream[0][1] < 2.0
     after = np.array([x[2] for x in stream[k_rep - 5:]])
     stamps = np.array([x[1] for x in stream[k_rep - 5:]])
     assert np.all(np.abs(np.diff(stamps) - DT) < 1e-6)  # one continuous stream through the replace point
