@@ -336,14 +336,14 @@ def test_the_drive_state_machine_over_a_controller_streams_its_desired_positions
     """The simulated driver's state machine with the controller's follower in place of its actuators: a homing
     move's samples, one per period, end at mid-stroke; a controller fault holds where the controller stopped
     the legs and names it; enable clears it."""
+    from hexapod_ros.core.controller.drive import DriverParams, DriveState, DriveStateMachine
     from hexapod_ros.core.controller.stream_follower import CommandFollower
     from hexapod_ros.core.errors import RequestError
-    from hexapod_ros.core.sim.driver import DriveState, SimulatedDriver
 
     cell = load_as_built(CONFIG / "as_built_sim.yaml")
     start = cell.nominal.stroke_mid + 0.01
     follower = CommandFollower(start)
-    drv = SimulatedDriver(cell, None, None, start, bank=follower)
+    drv = DriveStateMachine(cell, DriverParams(), follower)
     assert drv.enable()[0] and drv.home()[0]
     drv.step_many(1000.0 + 1e-3 * np.arange(1, 3001))
     x, v = follower.take()
@@ -358,4 +358,4 @@ def test_the_drive_state_machine_over_a_controller_streams_its_desired_positions
     assert np.abs(follower.take()[0] - where).max() == 0.0  # holding where the controller stopped
     assert drv.enable()[0] and drv.state == DriveState.ENABLED and drv.fault == ""
     with pytest.raises(RequestError, match="the controller's"):
-        follower.set_params(object())
+        follower.set_gains(object())

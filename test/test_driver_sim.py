@@ -258,3 +258,25 @@ def test_gains_retuned_at_rest_are_bumpless_and_refused_while_moving(cell: AsBui
     assert "servo_rate" in SimulatedDriver(cell).retune(params=replace(DriverParams(), servo_rate=2000.0))
     with pytest.raises(ConfigurationError, match="moving_mass"):
         SimulatedDriver(cell).bank.set_params(replace(ActuatorParams(), moving_mass=100.0))
+
+
+def test_enable_without_an_integral_term_holds_the_platform_with_a_finite_static_error(cell: AsBuiltCell) -> None:
+    """integral_corner 0 ('none') is a valid drive: enable presets no holding force (there is no integrator to
+    preset; it was load / 0 = inf), the position loop takes the 2.5 t platform's load with a static error of
+    load / (Kp Kv), and the legs stay put. With the integrator, the preset holds the load with no error."""
+    from dataclasses import replace
+
+    for corner in (0.0, 8.0):
+        drv = SimulatedDriver(cell, actuator=replace(ActuatorParams(), integral_corner=corner), seed=9)
+        assert drv.enable()[0]
+        assert np.all(np.isfinite(drv.bank.integral))
+        x0 = drv.measured.copy()
+        drv.step_many(1e-3 * np.arange(1, 2001))
+        sag = np.abs(drv.measured - x0).max()
+        p = drv.bank.p
+        static = float(np.max(np.abs(drv.load))) / (p.position_gain * p.velocity_gain)  # P over the velocity loop
+        assert np.all(np.isfinite(drv.measured)) and drv.state == DriveState.ENABLED
+        if corner == 0.0:
+            assert 0.3 * static < sag < 3.0 * static, (sag, static)
+        else:
+            assert sag < 5e-6, sag  # encoder quantisation and noise only

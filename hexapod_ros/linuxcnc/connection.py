@@ -25,6 +25,7 @@ from hexapod_ros.core.controller.linuxcnc_driver_config import (
     STREAM_CFG,
 )
 from hexapod_ros.core.controller.linuxcnc_health import LinuxCncParts
+from hexapod_ros.core.controller.linuxcnc_stream import counts_of  # noqa: F401  (its home is core; imported here by callers)
 from hexapod_ros.core.types import FloatArray
 from hexapod_ros.linuxcnc.process import LinuxCncError, find_parts, modules, process_state, running_linuxcnc_ini
 
@@ -291,9 +292,3 @@ class DriverLink:
 
     def eoffset_limited(self) -> bool:
         return bool(self.hal.get_value("motion.eoffset-limited"))
-
-
-def counts_of(x: FloatArray, base: FloatArray, count_base: np.ndarray) -> np.ndarray:
-    """The external-offset counts (n, 6) that put the legs at x (n, 6) m, from LinuxCNC's planned position
-    `base` (6,) m with the streamer at `count_base` (6,) when the offsets were zero."""
-    return count_base[None, :] + np.round((np.asarray(x) - base[None, :]) * 1e3 / EOFFSET_SCALE_MM).astype(np.int64)

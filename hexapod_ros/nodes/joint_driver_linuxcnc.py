@@ -1,12 +1,14 @@
 """joint_driver_linuxcnc: the cell's six actuators driven by a running LinuxCNC (a lifecycle node).
 
-The same contract as joint_driver_sim (topics, services, parameters, DriverState, the guard's seal): the
-same drive state machine (core.sim.driver: trajectory queue and its checks, REPLACE stops along the path,
-homing, jog stream, watchdog) runs `stream_lead` ahead of LinuxCNC and streams one sample of the six drive
-lengths per LinuxCNC servo period into LinuxCNC (core.controller.linuxcnc_driver_config says how and why:
-streamer -> external offsets, identity kinematics). LinuxCNC commands each sample at its own time, and keeps
-what a controller keeps: machine on / E-stop, soft limits, following errors, limit switches, amplifier
-faults. Each of those becomes a FAULT naming LinuxCNC's message.
+The drivers' contract (nodes.joint_driver_node: topics, services, DriverState, the guard's seal) over the LinuxCNC
+backend: the drive state machine (core.controller.drive: trajectory queue and its checks, REPLACE stops along the
+path, homing, jog stream, watchdog) runs `stream_lead` ahead of LinuxCNC and streams one sample of the six drive
+lengths per LinuxCNC servo period into LinuxCNC (core.controller.linuxcnc_stream, each wake-up of the bridge;
+core.controller.linuxcnc_driver_config says how and why: streamer -> external offsets, identity kinematics).
+Parameters: nodes.driver_tables.LINUXCNC_TABLE (`joint_driver_linuxcnc --help`); joint_driver_sim's own (its
+simulated drives': `actuator.*`, servo_rate, batch periods, initial_lengths) are refused by name.
+LinuxCNC commands each sample at its own time, and keeps what a controller keeps: machine on / E-stop, soft
+limits, following errors, limit switches, amplifier faults. Each of those becomes a FAULT naming LinuxCNC's message.
 
 LinuxCNC must be running with the driver configuration before this node is configured (`hexapod cell
 --controller linuxcnc` starts it; by hand: docs/linuxcnc.md). `enable` switches LinuxCNC's machine on (E-stop reset,
@@ -38,39 +40,31 @@ import re
 import sys
 import threading
 import time
-from collections import deque
 from typing import Any
 
 import numpy as np
 import rclpy.utilities
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import Trigger
 
+from hexapod_ros.core.controller.drive import DriverParams, DriveState, DriveStateMachine
 from hexapod_ros.core.controller.linuxcnc_config import SERVO_PERIOD
-from hexapod_ros.core.controller.linuxcnc_driver_config import STREAM_DELAY_PERIODS, follower_lead
-from hexapod_ros.core.controller.linuxcnc_health import ServoProgress
-from hexapod_ros.core.controller.servo_clock import ServoClock
+from hexapod_ros.core.controller.linuxcnc_stream import LinuxCncStream
 from hexapod_ros.core.controller.stream_follower import CommandFollower
 from hexapod_ros.core.errors import ConfigurationError, HexapodError
-from hexapod_ros.core.model.as_built import load_as_built
+from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.model.geometry import LEG_NAMES
-from hexapod_ros.core.sim.actuator import ActuatorBank, ActuatorParams
-from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
+from hexapod_ros.core.sim.actuator import ActuatorParams
+from hexapod_ros.core.sim.driver import simulated_bank
 from hexapod_ros.core.stamps import split_seconds
-from hexapod_ros.linuxcnc.connection import counts_of
 from hexapod_ros.nodes.common import autostart, run_node
+from hexapod_ros.nodes.driver_tables import LINUXCNC_TABLE, LIVE_DRIVER_PARAMS, SIMULATOR_ONLY_PARAMS
 from hexapod_ros.nodes.held_off import HeldOffWatch
-from hexapod_ros.nodes.joint_driver_sim import JointDriverSim
-from hexapod_ros.resources import config_dir
+from hexapod_ros.nodes.joint_driver_node import JointDriverNode
+from hexapod_ros.nodes.parameters import print_help_and_exit
 
-#: joint_driver_sim's parameters of its simulated drives (and every `actuator.*`): not this driver's
-SIMULATOR_ONLY_PARAMS = frozenset({"servo_rate", "initial_lengths", "batch_period", "idle_batch_period"})
-TRACKING_WARN = 10e-6  # m: a tracking error worth a line in the log (the contract's bound is 20 µm)
-LATE_PERSIST = 20  # readings an offset of LinuxCNC's clock must persist (re-anchored at rest only: 0.8 s at rest_bridge_period)
 REARM_TIMEOUT = 0.5  # s an enable waits for LinuxCNC's stream guard to open again
 WATCH_PERIOD, WATCH_PERIOD_AT_REST = 0.02, 0.04  # s between looks at LinuxCNC's health (processes, errors, state)
-REARM_HOLD = 0.004  # s the guard latch's reset is held, and then left before it is read (several servo periods)
 
 
 def leg_names_in(message: str) -> str:
@@ -79,121 +73,75 @@ def leg_names_in(message: str) -> str:
                   if int(m.group(1)) < 6 else m.group(0), message)
 
 
-class JointDriverLinuxCnc(JointDriverSim):
-    """Thin ROS shell: the drive state machine of joint_driver_sim over LinuxCNC's sample stream."""
+class JointDriverLinuxCnc(JointDriverNode):
+    """The drivers' shell over the drive state machine streaming to LinuxCNC."""
+
+    HARDWARE_ID = "LinuxCNC (driver configuration)"
+    _max_rate_text = "1 / bridge_period"
 
     def __init__(self) -> None:
-        super().__init__("joint_driver_linuxcnc")
+        super().__init__("joint_driver_linuxcnc", LINUXCNC_TABLE)
         # the simulated drives' own parameters are not this driver's: LinuxCNC's drives are tuned in its HAL and INI,
-        # its servo runs at SERVO_PERIOD. Undeclared, so that neither `ros2 param` nor a parameters file can set them;
-        # one given at start-up is refused by name when the driver configures (issue 38 §1)
-        given = sorted(n for n in self._parameter_overrides if n in SIMULATOR_ONLY_PARAMS or n.startswith("actuator."))
-        for name in [n for n in list(self._parameters) if n in SIMULATOR_ONLY_PARAMS or n.startswith("actuator.")]:
-            self.undeclare_parameter(name)
-        self._refused_params = given
-        desc = ParameterDescriptor
-        self.declare_parameter("stream_lead", 0.1, desc(
-            description="s of samples handed to LinuxCNC ahead of time (0.02..1): covers the bridge's stalls; a "
-                        "stop of this driver takes effect after them", read_only=True))
-        self.declare_parameter("bridge_period", 0.005, desc(
-            description="s between the bridge's wake-ups (it refills the stream, reads the feedback)", read_only=True))
-        self.declare_parameter("rest_bridge_period", 0.04, desc(
-            description="s between the bridge's wake-ups while the legs are at rest, nothing is queued and no jog or "
-                        "stop runs (bridge_period..stream_lead / 2): a wake-up costs about 1 ms of CPU whatever its "
-                        "samples (the idle driver's largest cost); a command waits at most this for its first "
-                        "samples, which still go stream_lead ahead; a hold-off at rest longer than stream_lead minus "
-                        "this is an underrun at rest (nothing moves; a warning)", read_only=True))
-        self.declare_parameter("linuxcnc_timeout", 10.0, desc(
-            description="s LinuxCNC may take to switch on and home", read_only=True))
+        # its servo runs at SERVO_PERIOD. Not declared, so that neither `ros2 param` nor a parameters file can set
+        # them; one given at start-up is refused by name when the driver configures
+        self._refused_params = [n for n in self._unknown_params
+                                if n in SIMULATOR_ONLY_PARAMS or n.startswith("actuator.")]
+        other = [n for n in self._unknown_params if n not in self._refused_params]
+        if other:
+            self.get_logger().warn(f"not parameters of joint_driver_linuxcnc (ignored): {', '.join(other)}")
         self._link: Any = None
-        self._machine: ActuatorBank | None = None
         self._nml_lock = threading.Lock()  # LinuxCNC's command and status channels (services vs. the bridge)
-        self._base = np.zeros(6)
-        self._count_base = np.zeros(6, dtype=np.int64)
-        self._machine_on = False
-        self._servo_clock = ServoClock(SERVO_PERIOD, persist=LATE_PERSIST)  # LinuxCNC's servo clock, as the stream shows it
-        self._ring = np.zeros((1, 6))
-        self._underruns_seen = 0
-        self._last_fb = np.zeros(6)
-        self._last_fb_t = 0.0
-        self._periods_commanded = 0
-        self._idx_hist = np.zeros(0, dtype=np.int64)  # the sample indices of the last periods (the delay line)
-        self._first_index = 1 << 62  # the first sample streamed since the last enable
+        self._stream: LinuxCncStream | None = None
         self._lost = ""  # why the LinuxCNC under this driver was lost ('' while connected and whole)
-        self._progress = ServoProgress()
-        self._rearm = 0  # the stream guard's re-arming after an enable: 0 done, 1 to begin, 2 to end, 3 to check
-        self._rearm_t = 0.0  # when its last step was taken (monotonic s)
-        self._rest_underruns = 0  # underruns at rest (nothing moved; the guard re-armed at once), for diagnostics
         self._pub_thread: threading.Thread | None = None  # the topics' thread (_publish_loop)
-        # the joint states due: every js_every-th servo period's encoders from the sampler's rows, (time s, (6,) m),
-        # published by the publisher thread in the bursts the bridge reads them in (one DDS wake-up per burst)
-        self._js_due: deque[tuple[float, np.ndarray]] = deque(maxlen=2000)
-        self._js_every = 10
-        self._rows_seen = 0
         self._resting_now = False  # the bridge's wake-ups are rest_bridge_period apart
-        self._held = False  # the stream guard holds the legs (it stopped them: the driver has declared the FAULT)
+        self._warned: dict[str, float] = {}  # the stream's warnings, by kind: when each was last logged
+        self._js_prev: tuple[np.ndarray, float] | None = None
+
+    def _max_rate(self, values: dict[str, Any]) -> float:
+        return 1.0 / float(values["bridge_period"])
+
+    def _warn(self, kind: str, text: str) -> None:
+        """The stream's warnings in the log, at most one a second of each kind."""
+        now = time.monotonic()
+        if now - self._warned.get(kind, -1e9) >= 1.0:
+            self._warned[kind] = now
+            self.get_logger().warn(text)
 
     # ---------------------------------------------------------------- lifecycle
-    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        from hexapod_ros.core.motion.seal import Verifier, load_key
+    def _configure(self, values: dict[str, Any], cell: AsBuiltCell, path: str) -> tuple[DriveStateMachine, str]:
         from hexapod_ros.linuxcnc.connection import DriverLink
 
-        g = self.get_parameter
-        try:
-            if self._refused_params:
-                raise ConfigurationError(f"{', '.join(self._refused_params)}: parameters of joint_driver_sim's simulated "
-                                         "drives, not of joint_driver_linuxcnc (LinuxCNC's drives are tuned in its "
-                                         "HAL and INI; its servo period is the driver configuration's)")
-            lead = float(g("stream_lead").value)
-            if not (np.isfinite(lead) and 0.02 <= lead <= 1.0):
-                raise ConfigurationError(f"stream_lead must be in [0.02, 1] s, got {lead}")
-            period = float(g("bridge_period").value)
-            if not (np.isfinite(period) and 0.001 <= period <= lead / 4):
-                raise ConfigurationError(f"bridge_period must be in [0.001, stream_lead / 4] s, got {period}")
-            rest = float(g("rest_bridge_period").value)
-            if not (np.isfinite(rest) and period <= rest <= lead / 2):
-                raise ConfigurationError(f"rest_bridge_period must be in [bridge_period, stream_lead / 2] = "
-                                         f"[{period:g}, {lead / 2:g}] s, got {rest}")
-            path = str(g("as_built_file").value) or str(config_dir() / "as_built_sim.yaml")
-            cell = load_as_built(path, geometry_dir=config_dir())
-            dparams = DriverParams(servo_rate=1.0 / SERVO_PERIOD,
-                                   watchdog_timeout=float(g("watchdog_timeout").value),
-                                   extrapolation_limit=float(g("extrapolation_limit").value),
-                                   max_setpoint_jump=float(g("max_setpoint_jump").value),
-                                   stop_deceleration=float(g("stop_deceleration").value),
-                                   stop_jerk=float(g("stop_jerk").value), home_velocity=float(g("home_velocity").value),
-                                   home_acceleration=float(g("home_acceleration").value),
-                                   home_jerk=float(g("home_jerk").value))
-            for name in ("joint_state_rate", "ground_truth_rate"):
-                v = float(g(name).value)
-                if not (np.isfinite(v) and 1.0 <= v <= 1.0 / period):
-                    raise ConfigurationError(f"{name} must be in [1, 1 / bridge_period] Hz, got {v}")
-            self._js_every = max(1, round(1.0 / (SERVO_PERIOD * float(g("joint_state_rate").value))))
-            link = DriverLink(timeout=float(g("linuxcnc_timeout").value))
-            start = link.feedback()
-            aparams = ActuatorParams()
-            machine = ActuatorBank(aparams, cell.actuator_errors, cell.hard_stop_min, cell.hard_stop_max,
-                                   cell.actuator_errors.real_from_commanded(start), SERVO_PERIOD,
-                                   np.random.default_rng(int(g("seed").value)), cell.lost_motion,
-                                   None if cell.settling is None else cell.settling.kernel_rows)
-            follower = CommandFollower(start, machine)
-            driver = SimulatedDriver(cell, dparams, None, start, bank=follower)
-            verifier = Verifier(load_key(str(g("seal_key_file").value), self.get_namespace()))
-        except HexapodError as exc:
-            self.get_logger().error(f"configure refused: {exc}")
-            return TransitionCallbackReturn.FAILURE
+        lead, period, rest = values["stream_lead"], values["bridge_period"], values["rest_bridge_period"]
+        if period > lead / 4:
+            raise ConfigurationError(f"bridge_period must be in [0.001, stream_lead / 4] s, got {period}")
+        if not period <= rest <= lead / 2:
+            raise ConfigurationError(f"rest_bridge_period must be in [bridge_period, stream_lead / 2] = "
+                                     f"[{period:g}, {lead / 2:g}] s, got {rest}")
+        dparams = DriverParams(servo_rate=1.0 / SERVO_PERIOD, **{n: values[n] for n in LIVE_DRIVER_PARAMS})
+        js_every = max(1, round(1.0 / (SERVO_PERIOD * float(values["joint_state_rate"]))))
+        link = DriverLink(timeout=float(values["linuxcnc_timeout"]))
+        start = link.feedback()
+        # the machine behind LinuxCNC's simulated drives: the as-built cell's actuators, stepped on its drive commands
+        machine = simulated_bank(cell, ActuatorParams(), start, SERVO_PERIOD, int(values["seed"]))
+        driver = DriveStateMachine(cell, dparams, CommandFollower(start, machine))
         with self._lock:
-            self._driver = driver
-            self._verifier = verifier
             self._link = link
-            self._machine = machine
-            self._ring = np.broadcast_to(start, (8192, 6)).copy()
-        self._truth_period = 1.0 / float(g("ground_truth_rate").value)
-        self._create_entities()
-        self._publish_state("inactive")
-        self.get_logger().info(f"configured: LinuxCNC driver stream (lead {lead * 1e3:.0f} ms), machine behind the "
-                               f"drives '{cell.true.name}' ({path})")
-        return TransitionCallbackReturn.SUCCESS
+            self._stream = LinuxCncStream(start, machine, js_every, self._warn)
+        return driver, (f"LinuxCNC driver stream (lead {lead * 1e3:.0f} ms), machine behind the drives "
+                        f"'{cell.true.name}' ({path})")
+
+    def _refuse_given(self) -> None:
+        if self._refused_params:
+            raise ConfigurationError(f"{', '.join(self._refused_params)}: parameters of joint_driver_sim's simulated "
+                                     "drives, not of joint_driver_linuxcnc (LinuxCNC's drives are tuned in its "
+                                     "HAL and INI; its servo period is the driver configuration's)")
+
+    def _enable_on_activate(self) -> None:
+        """enable_on_activate: LinuxCNC's machine on too (the enable service's work), not the state machine alone."""
+        resp = self._enable(Trigger.Request(), Trigger.Response())
+        if not resp.success:
+            self.get_logger().error(f"enable_on_activate: {resp.message}")
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         out = super().on_cleanup(state)
@@ -211,6 +159,12 @@ class JointDriverLinuxCnc(JointDriverSim):
         if link is not None:
             link.close()
 
+    @property
+    def _s(self) -> LinuxCncStream:
+        """The stream (built at configure)."""
+        assert self._stream is not None
+        return self._stream
+
     # ---------------------------------------------------------------- services
     def _enable(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         """LinuxCNC's machine on (after the samples still queued have run out), then the drive state machine's
@@ -222,19 +176,19 @@ class JointDriverLinuxCnc(JointDriverSim):
             if drv is None or label != "active":
                 resp.success, resp.message = False, f"enable: driver is {label}, not active (lifecycle)"
                 return resp
-            if link is not None and drv.state in (DriveState.ENABLED, DriveState.HOMING) and self._machine_on:
+            if link is not None and drv.state in (DriveState.ENABLED, DriveState.HOMING) and self._s.machine_on:
                 resp.success, resp.message = True, f"already {drv.state.name}"
                 return resp
             if drv.state == DriveState.STOPPING:
                 resp.success, resp.message = False, "stopping: wait until the stop completes, then enable"
                 return resp
-            self._machine_on = False  # the bridge writes nothing until LinuxCNC is on and re-anchored
+            self._s.machine_on = False  # the bridge writes nothing until LinuxCNC is on and re-anchored
         if link is None:
             link = self._reconnect(resp)
             if link is None:
                 return resp
         try:
-            end = time.monotonic() + float(self.get_parameter("stream_lead").value) + 1.0
+            end = time.monotonic() + float(self._param("stream_lead")) + 1.0
             while link.fifo_depth() > 0 and time.monotonic() < end:  # samples from before: let them run out
                 time.sleep(0.002)
             self._wait_guard_at_rest(link)
@@ -249,21 +203,13 @@ class JointDriverLinuxCnc(JointDriverSim):
             self._publish_state()
             return resp
         with self._lock:
-            self._base, self._count_base = base, counts
-            self._follower(drv).place(base)
-            self._ring[:] = base
-            self._servo_clock.reset()
-            self._underruns_seen = link.underruns()
-            self._first_index = link.written
+            self._s.begin(drv, link, base, counts)
             resp.success, resp.message = drv.enable()
-            self._held = False
-            self._rearm = 1
-            self._machine_on = True
         end = time.monotonic() + REARM_TIMEOUT
-        while self._rearm and time.monotonic() < end:
+        while self._s.rearm and time.monotonic() < end:
             time.sleep(0.002)
         with self._lock:
-            rearmed = self._rearm == 0 and self._link is link and not self._held
+            rearmed = self._s.rearm == 0 and self._link is link and not self._s.held
         if not rearmed:
             why = "LinuxCNC's stream guard did not open again (hxs-stall stays set): the legs stay held"
             with self._lock:
@@ -283,7 +229,7 @@ class JointDriverLinuxCnc(JointDriverSim):
         from hexapod_ros.linuxcnc.connection import DriverLink
 
         try:
-            link = DriverLink(timeout=float(self.get_parameter("linuxcnc_timeout").value))
+            link = DriverLink(timeout=float(self._param("linuxcnc_timeout")))
         except HexapodError as exc:
             resp.success = False
             resp.message = (f"enable: LinuxCNC is not running here ({exc}); it was lost: {self._lost or 'not connected'}. "
@@ -294,8 +240,7 @@ class JointDriverLinuxCnc(JointDriverSim):
         with self._lock:
             self._link = link
             self._lost = ""
-            self._progress.reset(time.monotonic())
-            self._idx_hist = np.zeros(0, dtype=np.int64)
+            self._s.reconnected()
         self.get_logger().info(f"connected to LinuxCNC again ({link.parts.describe()})")
         return link
 
@@ -323,7 +268,7 @@ class JointDriverLinuxCnc(JointDriverSim):
             resp.success, resp.message = drv.disable()
             if not resp.success:
                 return resp
-            self._machine_on = False
+            self._s.machine_on = False
         if link is None:
             resp.message += f" (LinuxCNC not connected: {self._lost})"
             self._publish_state()
@@ -348,9 +293,9 @@ class JointDriverLinuxCnc(JointDriverSim):
         from the publisher thread (_publish_loop)."""
         assert self._driver is not None
         self._set_realtime_priority()
-        g = self.get_parameter
-        periods = float(g("bridge_period").value), float(g("rest_bridge_period").value)
-        lead_periods = round(float(g("stream_lead").value) / SERVO_PERIOD)
+        g = self._param
+        periods = float(g("bridge_period")), float(g("rest_bridge_period"))
+        lead_periods = round(float(g("stream_lead")) / SERVO_PERIOD)
         now_s = self._wall_clock()
         # streaming, a bridge held off for most of the stream lead: every thread's stack goes to the log (who
         # held it). Not while LinuxCNC is off: enable's NML commands hold the GIL for 100s of ms, harmlessly
@@ -376,12 +321,12 @@ class JointDriverLinuxCnc(JointDriverSim):
             elif delay < -0.5:
                 deadline = time.perf_counter()
             tick = time.perf_counter()
-            watch.tick(self._machine_on)
+            watch.tick(self._s.machine_on)
             with self._lock:
                 drv = self._driver
                 if drv is None:
                     break
-                n = self._bridge_step(now_s, lead_periods) if self._link is not None else 0
+                n = self._s.step(drv, self._link, now_s, lead_periods) if self._link is not None else 0
                 resting = self._resting(drv)
             self._resting_now = resting
             self._periods.append((tick - last, n))
@@ -395,10 +340,10 @@ class JointDriverLinuxCnc(JointDriverSim):
         """The topics, on a thread of their own: joint states (the encoders of the periods the bridge read since,
         every joint_state_period, or rest_bridge_period at rest: in bursts, as the bridge reads them), the driver
         state and the ground truth, each at its rate."""
-        g = self.get_parameter
-        js_period = 1.0 / float(g("joint_state_rate").value)
-        rest_period = max(js_period, float(g("rest_bridge_period").value))
-        state_period = 1.0 / max(float(g("state_rate").value), 1.0)
+        g = self._param
+        js_period = 1.0 / float(g("joint_state_rate"))
+        rest_period = max(js_period, float(g("rest_bridge_period")))
+        state_period = 1.0 / float(g("state_rate"))
         now_s = self._wall_clock()
         next_js = next_state = next_truth = now_s()
         while self._running.is_set():
@@ -437,160 +382,6 @@ class JointDriverLinuxCnc(JointDriverSim):
         if thread is not None:
             thread.join(timeout=2.0)
 
-    def _bridge_step(self, now_s: Any, lead_periods: int) -> int:
-        """One wake-up's stream work (under the node lock); returns the samples written."""
-        drv, link = self._driver, self._link
-        assert drv is not None and link is not None
-        rows = link.read_samples()
-        t_read = now_s()
-        self._progress.rows(rows.shape[0], time.monotonic())
-        if rows.shape[0]:  # the joint states due: row k of n was recorded about (n - 1 - k) periods before the read
-            n_rows = rows.shape[0]
-            ks = np.arange(-self._rows_seen % self._js_every, n_rows, self._js_every)
-            self._rows_seen += n_rows
-            enc = rows[ks, 6:12] * 1e-3
-            stamps = (t_read - (n_rows - 1 - ks) * SERVO_PERIOD).tolist()
-            for j, t_k in enumerate(stamps):
-                self._js_due.append((t_k, enc[j]))
-        cmd_err = self._command_error(rows)
-        if rows.shape[0] and self._machine is not None:  # the machine behind the drives, every servo period
-            x = np.ascontiguousarray(rows[:, :6] * 1e-3)
-            v = np.diff(np.vstack([self._machine_cmd_last(x[0]), x]), axis=0) / SERVO_PERIOD
-            self._machine.steps(x, np.ascontiguousarray(v), np.zeros_like(x), drv.load, self._machine_on)
-            self._last_cmd = x[-1].copy()
-            self._periods_commanded += rows.shape[0]
-        t0 = now_s()
-        depth = link.fifo_depth()
-        t1 = now_s()
-        t = 0.5 * (t0 + t1)
-        consumed = link.written - depth
-        # the drives' encoders now (the joint states, the tracking error): the sampler's newest row holds them
-        # (it runs last in the servo thread, after the pins were written); six HAL pin look-ups by name cost
-        # more than the rest of a wake-up at rest
-        fb = rows[-1, 6:12] * 1e-3 if rows.shape[0] else link.feedback()
-        if not self._machine_on:
-            return 0
-        # the sample emitted in the current period is consumed - 1, some time in the last servo period (the
-        # middle of it is taken); LinuxCNC commands it STREAM_DELAY_PERIODS later. A reading the bridge was
-        # descheduled across (another thread had the GIL) says nothing about LinuxCNC's clock: skipped
-        estimate = t + (STREAM_DELAY_PERIODS - 0.5) * SERVO_PERIOD - (consumed - 1) * SERVO_PERIOD
-        self._servo_clock.reading(estimate, t1 - t0 < 2e-4, self._at_rest(drv))
-        under = self._guard_step(drv, link, lead_periods)
-        n = consumed + lead_periods - link.written
-        if n <= 0:
-            return 0
-        first = link.written
-        # while the legs move the samples' clock slews to the anchor, never steps (ServoClock.sample_times)
-        times = self._servo_clock.sample_times(first, n, None if self._at_rest(drv) else drv.time)
-        if times[0] <= drv.time:  # the clock never runs back (a re-estimate within the smoothing)
-            times = drv.time + SERVO_PERIOD * np.arange(1, n + 1, dtype=np.float64)
-        drv.step_many(times)
-        x, v = self._follower(drv).take()
-        wrote: int = link.write(counts_of(x + follower_lead(v), self._base, self._count_base), first)
-        if wrote and self._rearm == 1:  # samples at the legs' position in the FIFO: the guard may follow them
-            link.rearm_begin()
-            self._rearm, self._rearm_t = 2, time.monotonic()
-        ring = self._ring
-        idx = (first + np.arange(wrote)) % ring.shape[0]
-        ring[idx] = x[:wrote]
-        # the tracking error: each period's sample against the encoders after LinuxCNC commanded it (sampler)
-        if cmd_err is None or self._held:  # a stop the stream guard made is not a tracking error of the stream
-            return wrote
-        err = cmd_err[1]
-        drv._tracking_error = err
-        e = max(float(np.max(np.abs(err))), cmd_err[0])
-        if e > drv.max_tracking_error:
-            drv.max_tracking_error, drv.max_tracking_error_time = e, t
-        if e > TRACKING_WARN:  # what the stream and the clock did when it happened, for the cell's log
-            clock = self._servo_clock
-            self.get_logger().warn(
-                f"tracking error {e * 1e6:.1f} µm (sample {first - 1}, stream depth {depth}, late clock readings "
-                f"{clock.late_readings}, re-anchorings {clock.reanchorings}, underruns {under})",
-                throttle_duration_sec=1.0)
-        if drv.queue.active:
-            drv.queue.track(e)
-        self._last_fb, self._last_fb_t = fb, t
-        return wrote
-
-    def _guard_step(self, drv: SimulatedDriver, link: Any, lead_periods: int) -> int:
-        """LinuxCNC's stream guard, each wake-up: the re-arming after an enable, and a latch found set (the FIFO
-        ran dry: the bridge was later than stream_lead; or the driver tripped it) while the machine is on: a
-        FAULT, the legs stopped and held in LinuxCNC's servo thread. Returns the underrun count."""
-        under: int = link.underruns()
-        now = time.monotonic()
-        if self._rearm and not self._at_rest(drv):  # a motion began before the guard followed again
-            self._rearm, self._held = 0, True
-            drv.controller_fault("LinuxCNC's stream guard was re-arming when a motion began: the legs stay held",
-                                 link.feedback())
-            self._ring[:] = drv.bank.measured
-            return under
-        if self._rearm == 2:  # the latch's reset held over a few servo periods (wake-ups can come back to back)
-            if now - self._rearm_t >= REARM_HOLD:
-                link.rearm_end()
-                self._rearm, self._rearm_t = 3, now
-            return under
-        latched = link.stall_latched()
-        if self._rearm == 3:
-            if now - self._rearm_t < REARM_HOLD:
-                return under
-            self._rearm = 0
-            self._underruns_seen = under
-            if latched:
-                self._held = True
-            return under
-        if latched and not self._held and self._rearm == 0:
-            missed = under - self._underruns_seen
-            if self._at_rest(drv):
-                # nothing moved: the guard latched its own position (a bridge held off at rest); it follows the
-                # hold samples again at once, a warning and a count, no FAULT
-                self._rest_underruns += 1
-                self.get_logger().warn(f"stream underrun at rest: the FIFO ran dry for {missed} servo period(s) (the "
-                                       f"bridge was held off more than stream_lead = {lead_periods} ms); nothing moved, "
-                                       "LinuxCNC's stream guard re-armed", throttle_duration_sec=1.0)
-                self._rearm = 1
-            else:
-                if missed > 0:
-                    why = (f"stream underrun: the FIFO ran dry for {missed} servo period(s) (the bridge was more than "
-                           f"stream_lead = {lead_periods} ms late); LinuxCNC's stream guard stopped the legs at the "
-                           "cell's leg acceleration and holds them")
-                else:
-                    why = "LinuxCNC's stream guard stopped the legs (tripped) and holds them"
-                self._held = True
-                drv.controller_fault(why, link.feedback())
-                self._ring[:] = drv.bank.measured
-        self._underruns_seen = under
-        return under
-
-    @staticmethod
-    def _at_rest(drv: SimulatedDriver) -> bool:
-        """No leg moves and none is about to: no trajectory queued or running, no homing or stop under way."""
-        return not (drv.moving or drv.queue.active or drv.state in (DriveState.HOMING, DriveState.STOPPING))
-
-    @staticmethod
-    def _follower(drv: SimulatedDriver) -> CommandFollower:
-        bank = drv.bank
-        assert isinstance(bank, CommandFollower)
-        return bank
-
-    def _command_error(self, rows: np.ndarray) -> tuple[float, np.ndarray] | None:
-        """The tracking error: (max over the rows' periods of |sample - the encoders after LinuxCNC commanded it|
-        m, the last period's (6,) m) for the sampler's rows (n, 13); the command of period k is the sample
-        emitted STREAM_DELAY_PERIODS before. None when no row has a sample streamed since the enable."""
-        idx_all = np.concatenate([self._idx_hist, rows[:, 12].astype(np.int64)])
-        self._idx_hist = idx_all[-STREAM_DELAY_PERIODS:]
-        if rows.shape[0] == 0 or idx_all.size < STREAM_DELAY_PERIODS + rows.shape[0]:
-            return None
-        src = idx_all[: rows.shape[0]]
-        ok = src >= self._first_index
-        if not self._machine_on or not np.any(ok):
-            return None
-        err = self._ring[src[ok] % self._ring.shape[0]] - rows[ok, 6:12] * 1e-3
-        return float(np.max(np.abs(err))), err[-1]
-
-    def _machine_cmd_last(self, first: np.ndarray) -> np.ndarray:
-        last = getattr(self, "_last_cmd", None)
-        return first if last is None else last
-
     def _watch_linuxcnc(self) -> None:
         """LinuxCNC's errors and state (every 20 ms, 40 at rest): a message, a machine that went off, an offset held at a
         soft limit become a FAULT naming it."""
@@ -598,7 +389,7 @@ class JointDriverLinuxCnc(JointDriverSim):
         if link is None:
             return
         try:
-            lost = link.lost() or self._progress.stalled(time.monotonic(), link.rows_waiting())
+            lost = link.lost() or self._s.progress.stalled(time.monotonic(), link.rows_waiting())
         except Exception as exc:  # its HAL is not there any more
             lost = f"LinuxCNC's HAL does not answer ({exc})"
         if lost:
@@ -612,7 +403,7 @@ class JointDriverLinuxCnc(JointDriverSim):
             limited = link.eoffset_limited()
             fb = link.feedback()
         except HexapodError as exc:
-            msg, on, limited, fb = str(exc), False, False, self._last_fb
+            msg, on, limited, fb = str(exc), False, False, self._s.last_fb
         finally:
             self._nml_lock.release()
         with self._lock:
@@ -623,15 +414,15 @@ class JointDriverLinuxCnc(JointDriverSim):
             if msg:
                 why = f"LinuxCNC: {leg_names_in(msg)}"
                 self.get_logger().error(why)
-            if self._machine_on and not on:
+            if self._s.machine_on and not on:
                 why = why or "LinuxCNC: the machine was switched off (E-stop or machine off outside the driver)"
-                self._machine_on = False
-            elif limited and self._machine_on:
+                self._s.machine_on = False
+            elif limited and self._s.machine_on:
                 why = why or "LinuxCNC: a leg's stream was held at its soft limit (motion.eoffset-limited)"
             if why and drv.state != DriveState.DISABLED:
                 if not on:
                     drv.controller_fault(why, fb)
-                    self._ring[:] = fb
+                    self._s.hold_at(fb)
                 else:
                     drv.stop(why)
 
@@ -643,20 +434,17 @@ class JointDriverLinuxCnc(JointDriverSim):
             link.trip()
             fb = link.feedback()
         except Exception:  # HAL's memory went with it: the last feedback read
-            fb = self._last_fb
+            fb = self._s.last_fb
         with self._lock:
             if self._link is not link:
                 return
             self._link = None
             self._lost = why
-            self._machine_on = False
-            self._rearm = 0
-            self._held = False
-            self._servo_clock.timing.clear()  # LinuxCNC's servo statistics end with it
+            self._s.lost()  # nothing streamed; LinuxCNC's servo statistics end with it
             drv = self._driver
             if drv is not None:
                 drv.controller_fault(why, fb)
-                self._ring[:] = fb
+                self._s.hold_at(fb)
         self.get_logger().error(f"FAULT: {why}; the driver left LinuxCNC's HAL (enable connects to a LinuxCNC "
                                 "started again)")
         with self._nml_lock:
@@ -667,24 +455,22 @@ class JointDriverLinuxCnc(JointDriverSim):
         from the sampler since the last call (stamped with their periods' times), m; velocity from the sample
         before; no effort. Nothing while LinuxCNC is not connected (no feedback to report)."""
         with self._lock:
-            due = list(self._js_due) if self._link is not None else []
-            self._js_due.clear()
+            due = self._s.take_joint_states() if self._link is not None else []
         for t_fb, fb in due:
-            prev, t_prev = getattr(self, "_js_prev", (fb, t_fb))
+            prev, t_prev = self._js_prev or (fb, t_fb)
             vel = (fb - prev) / (t_fb - t_prev) if t_fb > t_prev else np.zeros(6)
             self._js_prev = (fb, t_fb)
             self._js_pub.publish(self._js_message(*split_seconds(t_fb), fb, vel, np.zeros(6)))
 
     def servo_statistics(self) -> tuple[float, float, float]:
         """(LinuxCNC's servo rate Hz as the stream saw it, p99 |sample time - when commanded| s, max)."""
-        tim = np.abs(np.array(self._servo_clock.timing))
+        if self._stream is None:
+            return 0.0, 0.0, 0.0
+        tim = np.abs(np.array(self._stream.servo_clock.timing))
         per = np.array(self._periods)
         if tim.size < 10 or per.shape[0] < 10:
             return 0.0, 0.0, 0.0
         return float(per[:, 1].sum() / per[:, 0].sum()), float(np.percentile(tim, 99)), float(tim.max())
-
-
-    HARDWARE_ID = "LinuxCNC (driver configuration)"
 
     def _extra_diagnostics(self) -> list[tuple[str, str]]:
         """LinuxCNC's own measure of its servo thread (timedelta): the shortest and longest period, the jitter."""
@@ -698,9 +484,9 @@ class JointDriverLinuxCnc(JointDriverSim):
                 return []
         return [("linuxcnc_servo_period_min_ms", f"{lo * 1e3:.3f}"), ("linuxcnc_servo_period_max_ms", f"{hi * 1e3:.3f}"),
                 ("linuxcnc_servo_jitter_ms", f"{jitter * 1e3:.3f}"),
-                ("linuxcnc_late_clock_readings", str(self._servo_clock.late_readings)),
-                ("linuxcnc_clock_reanchorings", str(self._servo_clock.reanchorings)),
-                ("linuxcnc_underruns_at_rest", str(self._rest_underruns))]
+                ("linuxcnc_late_clock_readings", str(self._s.servo_clock.late_readings)),
+                ("linuxcnc_clock_reanchorings", str(self._s.servo_clock.reanchorings)),
+                ("linuxcnc_underruns_at_rest", str(self._s.rest_underruns))]
 
 
 def main(args: list[str] | None = None) -> int:
@@ -708,6 +494,7 @@ def main(args: list[str] | None = None) -> int:
     # Fast DDS's synchronous publication sends in the caller's thread and can block there (a slow reliable
     # reader); rclpy holds the GIL meanwhile, so it would hold the bridge too: this node publishes asynchronously
     os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")
+    print_help_and_exit(LINUXCNC_TABLE, args)
     return run_node(lambda: autostart(JointDriverLinuxCnc()), "joint_driver_linuxcnc", args)
 
 

@@ -10,18 +10,12 @@ where the controller will have the legs once it has executed the stream.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from hexapod_ros.core.errors import RequestError
 from hexapod_ros.core.types import FloatArray
-
-
-@dataclass(frozen=True)
-class _FollowerGains:
-    integral_gain: float = 1.0  # the state machine presets a holding force as load / gain: none here
 
 
 class CommandFollower:
@@ -35,9 +29,7 @@ class CommandFollower:
         self.measured_velocity = np.zeros(6)
         self.v = np.zeros(6)
         self.force = np.zeros(6)  # the controller reports no force
-        self.integral = np.zeros(6)
         self.at_hard_stop = np.zeros(6, dtype=bool)  # the controller's limit switches report these
-        self.p = _FollowerGains()
         self._out: list[FloatArray] = []
         self._out_v: list[FloatArray] = []
 
@@ -46,10 +38,10 @@ class CommandFollower:
         """The rods' real lengths (6,) m: the simulated machine's, else the position streamed."""
         return self.machine.rod if self.machine is not None else self.measured
 
-    def reset_servo(self) -> None:
-        """The controller's servo is its own."""
+    def release_brakes(self, load: FloatArray) -> None:
+        """The controller's servo and brakes are its own (the node switches its machine on)."""
 
-    def set_params(self, params: object) -> None:
+    def set_gains(self, params: object) -> None:
         raise RequestError("the drive gains are the controller's (LinuxCNC's INI and HAL), not the driver's")
 
     def place(self, position: FloatArray) -> None:

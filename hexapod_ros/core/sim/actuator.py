@@ -283,3 +283,17 @@ class ActuatorBank:
         self.integral = np.zeros(6)
         self.measured_velocity = np.zeros(6)
         self._prev_measured = self.measured.copy()
+
+    def release_brakes(self, load: FloatArray) -> None:
+        """Enable (the DriveBackend's): the servo from rest, its integrator preset to hold `load` (6,) N, as drives
+        preset the holding force on brake release (the legs do not sag). Without an integral term (integral_corner
+        0) there is nothing to preset: the position loop takes the load with a static error."""
+        self.reset_servo()
+        ki = self.p.integral_gain
+        self.integral = np.asarray(load, dtype=np.float64) / ki if ki > 0 else np.zeros(6)
+
+    def set_gains(self, params: object) -> None:
+        """New drive gains at run time (the DriveBackend's): set_params."""
+        if not isinstance(params, ActuatorParams):
+            raise TypeError(f"ActuatorParams expected, got {type(params).__name__}")
+        self.set_params(params)
