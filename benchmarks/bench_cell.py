@@ -30,10 +30,10 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from hexapod_ros.cli.cell import Cell  # noqa: E402
+from hexapod_ros.core.controller.simulated import SimulatedDriver  # noqa: E402
 from hexapod_ros.core.model.as_built import load_as_built  # noqa: E402
 from hexapod_ros.core.model.orientation import tt_to_matrix  # noqa: E402
 from hexapod_ros.core.motion.trajectory import MotionLimits, PathPlanner, PathType  # noqa: E402
-from hexapod_ros.core.sim.driver import SimulatedDriver  # noqa: E402
 
 CONFIG = ROOT / "config"
 

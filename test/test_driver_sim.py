@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
+from hexapod_ros.core.controller.simulated import DriverParams, DriveState, SimulatedDriver
 from hexapod_ros.core.errors import ConfigurationError, GeometryError
 from hexapod_ros.core.model.as_built import ActuatorErrors, AsBuiltCell, load_as_built
 from hexapod_ros.core.sim.actuator import ActuatorBank, ActuatorParams
-from hexapod_ros.core.sim.driver import DriverParams, DriveState, SimulatedDriver
 
 
 @pytest.fixture(scope="module")

@@ -156,7 +156,7 @@ def test_a_temperature_drift_during_the_campaign_degrades_the_validation_and_the
 
 
 def test_the_simulated_driver_grows_its_legs_with_the_profile(cell: AsBuiltCell) -> None:
-    from hexapod_ros.core.sim.driver import SimulatedDriver
+    from hexapod_ros.core.controller.simulated import SimulatedDriver
 
     drv = SimulatedDriver(_with_thermal(cell, [[0.0, 20.0], [0.5, 30.0]]), seed=3)  # 10 K in 0.5 s
     cold = drv.bank.x.copy()

@@ -9,14 +9,15 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parent.parent / "hexapod_ros"
 #: core's packages from the bottom up; a package may import itself, the shared modules and those below it
 LAYERS = ["model", "metrology", "workspace", "motion", "calibration", "sim", "console", "performance", "controller"]
-SHARED = {"errors", "types", "config_file", "kernels", "compiled", "violation_bits"}
+SHARED = {"errors", "types", "config_file", "kernels", "compiled", "violation_bits", "parameters", "stamps"}
 ALLOWED_BELOW = {"workspace": {"model", "metrology"}, "motion": {"model", "metrology"},
                  "console": {"model", "motion"},
                  # the pose test measures the cell with the calibration's metrology (its campaign data and
                  # frames), in the workspace's test cube, through the guard: never the simulator or the console
                  "performance": {"model", "metrology", "workspace", "motion", "calibration"},
-                 # a controller's configuration is written from the model alone
-                 "controller": {"model"}}
+                 # a controller's configuration is written from the model alone; the drive state machine runs the
+                 # motion's trajectory queue over a backend: the simulated actuators (sim) or a controller's stream
+                 "controller": {"model", "motion", "sim"}}
 
 
 def _imports(path: Path) -> set[str]:

@@ -9,10 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import CONFIG
+from hexapod_ros.core.controller.simulated import DriveState, SimulatedDriver
 from hexapod_ros.core.model.as_built import AsBuiltCell, load_as_built
 from hexapod_ros.core.motion.leg_trajectory import LegSegment, QueueLimits, TrajectoryQueue, TrajectoryState
 from hexapod_ros.core.sim.actuator import ActuatorBank, ActuatorParams
-from hexapod_ros.core.sim.driver import DriveState, SimulatedDriver
 
 DIRECTION = np.array([1.0, -0.5, 0.3, 0.8, -1.0, 0.2])
 

@@ -16,6 +16,7 @@ from hexapod_ros.core.controller.drive import DriveStateMachine
 from hexapod_ros.core.errors import ConfigurationError
 from hexapod_ros.core.parameters import ParamSpec, ParamTable
 from hexapod_ros.nodes.driver_tables import LINUXCNC_TABLE, LIVE_ACTUATOR_PARAMS, SIM_TABLE, SIMULATOR_ONLY_PARAMS
+from hexapod_ros.nodes.tables import GUARD_TABLE, KINEMATICS_TABLE, PLANNER_TABLE, RECORDER_TABLE
 
 REPO = CONFIG.parent
 
@@ -52,9 +53,9 @@ def test_each_driver_has_its_own_parameters_and_the_live_ones_are_the_state_mach
 
 
 def test_a_table_refuses_a_default_outside_its_own_bounds_and_a_name_twice() -> None:
-    with pytest.raises(ValueError, match="its own default"):
+    with pytest.raises(ConfigurationError, match="its own default"):
         ParamSpec("rate", 5.0, "a rate", "Hz", 10.0, 20.0)
-    with pytest.raises(ValueError, match="declared twice: rate"):
+    with pytest.raises(ConfigurationError, match="declared twice: rate"):
         ParamTable("n", [ParamSpec("rate", 5.0, "a"), ParamSpec("rate", 6.0, "b")])
 
 
@@ -63,11 +64,22 @@ def test_docs_nodes_md_shows_the_tables_the_nodes_declare() -> None:
                          text=True)
     assert res.returncode == 0, res.stdout + res.stderr
     text = (REPO / "docs" / "nodes.md").read_text()
-    for table in (SIM_TABLE, LINUXCNC_TABLE):
+    for table in ALL:
         assert table.markdown() in text
 
 
-@pytest.mark.parametrize("table", [SIM_TABLE, LINUXCNC_TABLE], ids=lambda t: t.node)
+ALL = [SIM_TABLE, LINUXCNC_TABLE, KINEMATICS_TABLE, GUARD_TABLE, PLANNER_TABLE, RECORDER_TABLE]
+
+
+def test_choices_and_string_lists_are_checked() -> None:
+    assert KINEMATICS_TABLE["joint_state_reliability"].check("sometimes") == (
+        "joint_state_reliability must be one of 'reliable', 'best_effort', got 'sometimes'")
+    assert RECORDER_TABLE["topics"].check(["a", "b"]) == ""
+    assert RECORDER_TABLE["topics"].check([1.0]) == "topics must be of type string[], got [1.0]"
+    assert PLANNER_TABLE["work_frame"].check([0.0] * 6) == "" and PLANNER_TABLE["work_frame"].check([0.0] * 3)
+
+
+@pytest.mark.parametrize("table", ALL, ids=lambda t: t.node)
 def test_help_lists_every_parameter_and_starts_nothing(table: ParamTable) -> None:
     res = subprocess.run([str(VENV_BIN / table.node), "--help"], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr

@@ -10,9 +10,11 @@ from pathlib import Path
 
 from hexapod_ros.core.parameters import ParamTable
 from hexapod_ros.nodes.driver_tables import LINUXCNC_TABLE, SIM_TABLE
+from hexapod_ros.nodes.tables import GUARD_TABLE, KINEMATICS_TABLE, PLANNER_TABLE, RECORDER_TABLE
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "nodes.md"
-TABLES: dict[str, ParamTable] = {t.node: t for t in (SIM_TABLE, LINUXCNC_TABLE)}
+TABLES: dict[str, ParamTable] = {t.node: t for t in (SIM_TABLE, LINUXCNC_TABLE, KINEMATICS_TABLE, GUARD_TABLE,
+                                                     PLANNER_TABLE, RECORDER_TABLE)}
 BLOCK = re.compile(r"(<!-- parameters: (\S+) -->\n)(.*?)(<!-- /parameters -->)", re.S)
 
 

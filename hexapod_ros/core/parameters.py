@@ -18,7 +18,7 @@ from typing import Any, Literal
 from hexapod_ros.core.errors import ConfigurationError
 
 When = Literal["live", "configure", "start"]
-Value = bool | int | float | str | tuple[float, ...]
+Value = bool | int | float | str | tuple[float, ...] | tuple[str, ...]
 
 
 def _kind(value: Value) -> str:
@@ -30,6 +30,8 @@ def _kind(value: Value) -> str:
         return "float"
     if isinstance(value, str):
         return "string"
+    if value and all(isinstance(v, str) for v in value):
+        return "string[]"
     return "float[]"
 
 
@@ -46,21 +48,26 @@ class ParamSpec:
     high: float | None = None
     when: When = "configure"
     length: int | None = None
+    choices: tuple[str, ...] = ()  # a string's allowed values (none: any)
 
     def __post_init__(self) -> None:
+        if isinstance(self.default, tuple) and not self.default:
+            raise ConfigurationError(f"{self.name}: a list parameter needs a non-empty default (its element type)")
         if self.when not in ("live", "configure", "start"):
-            raise ValueError(f"{self.name}: when must be live, configure or start, got {self.when!r}")
+            raise ConfigurationError(f"{self.name}: when must be live, configure or start, got {self.when!r}")
         if self.default is not None and self.check(self.default):
-            raise ValueError(f"{self.name}: its own default is refused: {self.check(self.default)}")
+            raise ConfigurationError(f"{self.name}: its own default is refused: {self.check(self.default)}")
 
     @property
     def kind(self) -> str:
-        """'bool', 'int', 'float', 'string' or 'float[]' (the default's type)."""
+        """'bool', 'int', 'float', 'string', 'float[]' or 'string[]' (the default's type)."""
         return _kind(self.default)
 
     def bounds_text(self) -> str:
         """'[lo, hi]', '>= lo', '<= hi' or '' (with the unit)."""
         unit = f" {self.unit}" if self.unit else ""
+        if self.choices:
+            return " | ".join(self.choices)
         if self.low is not None and self.high is not None:
             return f"[{self.low:g}, {self.high:g}]{unit}"
         if self.low is not None:
@@ -81,11 +88,15 @@ class ParamSpec:
             ok = isinstance(value, (int, float)) and not isinstance(value, bool)
         elif kind == "string":
             ok = isinstance(value, str)
+        elif kind == "string[]":
+            ok = isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)
         else:
             ok = isinstance(value, (list, tuple)) and all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
         if not ok:
             return f"{self.name} must be of type {kind}, got {shown}"
+        if self.choices and value not in self.choices:
+            return f"{self.name} must be one of {', '.join(repr(c) for c in self.choices)}, got {shown}"
         numbers: list[float] = []
         if kind in ("int", "float"):
             numbers = [float(value)]
@@ -110,7 +121,7 @@ class ParamTable:
         self._by_name = {s.name: s for s in self.specs}
         if len(self._by_name) != len(self.specs):
             dup = sorted({s.name for s in self.specs if sum(t.name == s.name for t in self.specs) > 1})
-            raise ValueError(f"{node}: parameters declared twice: {', '.join(dup)}")
+            raise ConfigurationError(f"{node}: parameters declared twice: {', '.join(dup)}")
 
     def __iter__(self) -> Iterator[ParamSpec]:
         return iter(self.specs)
@@ -151,6 +162,8 @@ class ParamTable:
                 v = float(v)
             elif spec.kind == "float[]":
                 v = tuple(float(x) for x in v)
+            elif spec.kind == "string[]":
+                v = tuple(str(x) for x in v)
             out[spec.name] = v
         return out
 

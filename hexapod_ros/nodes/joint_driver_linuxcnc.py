@@ -50,12 +50,12 @@ from std_srvs.srv import Trigger
 from hexapod_ros.core.controller.drive import DriverParams, DriveState, DriveStateMachine
 from hexapod_ros.core.controller.linuxcnc_config import SERVO_PERIOD
 from hexapod_ros.core.controller.linuxcnc_stream import LinuxCncStream
+from hexapod_ros.core.controller.simulated import simulated_bank
 from hexapod_ros.core.controller.stream_follower import CommandFollower
 from hexapod_ros.core.errors import ConfigurationError, HexapodError
 from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.model.geometry import LEG_NAMES
 from hexapod_ros.core.sim.actuator import ActuatorParams
-from hexapod_ros.core.sim.driver import simulated_bank
 from hexapod_ros.core.stamps import split_seconds
 from hexapod_ros.nodes.common import autostart, run_node
 from hexapod_ros.nodes.driver_tables import LINUXCNC_TABLE, LIVE_DRIVER_PARAMS, SIMULATOR_ONLY_PARAMS

@@ -47,7 +47,7 @@ from hexapod_ros.core.parameters import ParamTable
 from hexapod_ros.nodes.common import Lane, destroy_entities, lifecycle_label, service_qos
 from hexapod_ros.nodes.conversions import arrays_to_pose, set_stamp, stamp_s, stream_reader_qos
 from hexapod_ros.nodes.driver_tables import LIVE_DRIVER_PARAMS
-from hexapod_ros.nodes.parameters import declare_table, on_set_parameters, table_values
+from hexapod_ros.nodes.parameters import declare_table, on_set_parameters, read_base_frame_id, table_values
 from hexapod_ros.nodes.wire import JointStateWire
 from hexapod_ros.resources import config_dir
 
@@ -68,9 +68,7 @@ class JointDriverNode(LifecycleNode):
         super().__init__(node_name)
         self._table = table
         self._unknown_params = declare_table(self, table)  # given at start-up, not this driver's
-        self._base_frame = str(self.get_parameter("base_frame_id").value).strip()
-        if not self._base_frame:
-            raise ConfigurationError("base_frame_id must not be empty")
+        self._base_frame = read_base_frame_id(self)
         self._values: dict[str, Any] = {}  # the table's values read at the last configure
         self._lock = threading.Lock()
         self._driver: DriveStateMachine | None = None

@@ -23,10 +23,10 @@ import numpy as np
 import rclpy.utilities
 
 from hexapod_ros.core.controller.drive import DriverParams, DriveStateMachine
+from hexapod_ros.core.controller.simulated import SimulatedDriver
 from hexapod_ros.core.errors import ConfigurationError
 from hexapod_ros.core.model.as_built import AsBuiltCell
 from hexapod_ros.core.sim.actuator import ActuatorParams
-from hexapod_ros.core.sim.driver import SimulatedDriver
 from hexapod_ros.core.stamps import split_seconds
 from hexapod_ros.nodes.common import autostart, run_node
 from hexapod_ros.nodes.driver_tables import LIVE_ACTUATOR_PARAMS, LIVE_DRIVER_PARAMS, SIM_TABLE

@@ -21,7 +21,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from hexapod_interfaces.srv import LoadGeometry, SolveFK, SolveIK
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -29,12 +29,11 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from hexapod_ros import names
-from hexapod_ros.core.errors import ConfigurationError, GeometryError, HexapodError, RequestError
+from hexapod_ros.core.errors import GeometryError, HexapodError, RequestError
 from hexapod_ros.core.model.geometry import LEG_NAMES
-from hexapod_ros.core.model.kinematics import FK_MAX_ITERATIONS, FK_TOLERANCE, FKResult, FKStatus
+from hexapod_ros.core.model.kinematics import FKResult, FKStatus
 from hexapod_ros.core.model.orientation import matrix_to_tt
 from hexapod_ros.nodes.common import (
-    declare_base_frame_id,
     follow_cell_temperature,
     load_model,
     run_node,
@@ -49,6 +48,8 @@ from hexapod_ros.nodes.conversions import (
     quaternion_of,
 )
 from hexapod_ros.nodes.markers import hexapod_markers
+from hexapod_ros.nodes.parameters import check_changes, declare_table, print_help_and_exit, read_base_frame_id
+from hexapod_ros.nodes.tables import KINEMATICS_TABLE
 from hexapod_ros.nodes.wire import JointStateReader, PoseStampedWire
 
 
@@ -57,23 +58,10 @@ class KinematicsServer(Node):
 
     def __init__(self) -> None:
         super().__init__("kinematics_server")
-        self.declare_parameter("geometry_file", "", ParameterDescriptor(
-            description="Geometry YAML (units stated in the file); empty = nominal MOOG FCS 5000E"))
-        self._base_frame = declare_base_frame_id(self)
-        self.declare_parameter("joint_state_topic", names.JOINT_STATES, ParameterDescriptor(
-            description="sensor_msgs/JointState input, leg lengths in m", read_only=True))
-        self.declare_parameter("pose_topic", names.PLATFORM_POSE, ParameterDescriptor(
-            description="geometry_msgs/PoseStamped output (FK of the joint states)", read_only=True))
-        self.declare_parameter("joint_state_reliability", "reliable", ParameterDescriptor(
-            description="QoS reliability of the joint state subscription: reliable (ros2_control's "
-                        "joint_state_broadcaster default) or best_effort (accepts best-effort drivers, may drop)",
-            read_only=True))
-        self.declare_parameter("fk_tolerance", FK_TOLERANCE, ParameterDescriptor(
-            description="FK stop rule: largest leg-length residual, m",
-            floating_point_range=[FloatingPointRange(from_value=1e-15, to_value=1e-3)]))
-        self.declare_parameter("fk_max_iterations", FK_MAX_ITERATIONS, ParameterDescriptor(
-            description="FK Newton iteration limit",
-            integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
+        unknown = declare_table(self, KINEMATICS_TABLE)
+        if unknown:
+            self.get_logger().warn(f"not parameters of kinematics_server (ignored): {', '.join(unknown)}")
+        self._base_frame = read_base_frame_id(self)
 
         self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
         self._model = load_model(self.get_parameter("geometry_file").value, self._cell_temperature)
@@ -87,22 +75,14 @@ class KinematicsServer(Node):
         self.create_service(SolveFK, names.SOLVE_FK, self._solve_fk, qos_profile=service_qos())
         self.create_service(LoadGeometry, names.KINEMATICS_LOAD_GEOMETRY, self._load_geometry, qos_profile=service_qos())
         self._pose_pub = self.create_publisher(PoseStamped, self.get_parameter("pose_topic").value, 10)
-        self.declare_parameter("marker_rate", 10.0, ParameterDescriptor(
-            description="Hz of /hexapod/markers (MarkerArray of the hexapod at the measured pose); 0 = off",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=100.0)], read_only=True))
         rate = float(self.get_parameter("marker_rate").value)
         self._marker_period = 1.0 / rate if rate > 0 else float("inf")
         self._last_marker = -float("inf")
         self._marker_pub = self.create_publisher(MarkerArray, names.MARKERS, 1)
-        self.declare_parameter("max_pose_rate", 0.0, ParameterDescriptor(
-            description="Hz: solve FK for at most this many joint states per second (0 = every one)",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10000.0)], read_only=True))
         rate_p = float(self.get_parameter("max_pose_rate").value)
         self._pose_period = 1.0 / rate_p if rate_p > 0 else 0.0
         self._last_pose = -float("inf")
-        rel = str(self.get_parameter("joint_state_reliability").value)
-        if rel not in ("reliable", "best_effort"):
-            raise ConfigurationError(f"parameter joint_state_reliability must be 'reliable' or 'best_effort', got '{rel}'")
+        rel = str(self.get_parameter("joint_state_reliability").value)  # one of the two (the table checked it)
         qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE if rel == "reliable"
                          else ReliabilityPolicy.BEST_EFFORT)
         # raw: the joint states arrive as bytes, read by nodes.wire (rclpy's message conversion is most
@@ -137,6 +117,9 @@ class KinematicsServer(Node):
         return True, f"loaded geometry '{model.kin.geometry.name}' from {model.path}"
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        why = check_changes(KINEMATICS_TABLE, {prm.name: prm.value for prm in params})
+        if why:
+            return SetParametersResult(successful=False, reason=why)
         for prm in params:
             if prm.name == "geometry_file":
                 ok, msg = self._swap_model(str(prm.value))
@@ -276,6 +259,7 @@ class KinematicsServer(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    print_help_and_exit(KINEMATICS_TABLE, args)
     return run_node(KinematicsServer, "kinematics_server", args)
 
 

@@ -63,6 +63,28 @@ def table_values(node: Any, table: ParamTable) -> dict[str, Any]:
     return table.validated({s.name: node.get_parameter(s.name).value for s in table})
 
 
+def check_changes(table: ParamTable, changes: dict[str, Any]) -> str:
+    """'' when every change of a parameter of `table` is a valid value of it, else why the first is not (naming it and
+    the value); names not in the table are not judged here."""
+    for name, value in changes.items():
+        if name in table:
+            spec = table[name]
+            if spec.kind == "float" and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            why = spec.check(value)
+            if why:
+                return why
+    return ""
+
+
+def read_base_frame_id(node: Any) -> str:
+    """The `base_frame_id` a table declared: the frame id of everything the node stamps in the base frame."""
+    value = str(node.get_parameter("base_frame_id").value).strip()
+    if not value:
+        raise ConfigurationError("base_frame_id must not be empty")
+    return value
+
+
 def on_set_parameters(table: ParamTable, configured: Callable[[], bool],
                       apply_live: Callable[[dict[str, Any]], str]) -> Callable[[list[Any]], Any]:
     """The set-parameters callback of a node with `table`: each value checked against its spec (refused naming it);
@@ -73,12 +95,9 @@ def on_set_parameters(table: ParamTable, configured: Callable[[], bool],
         from rcl_interfaces.msg import SetParametersResult
 
         changes = {p.name: p.value for p in params}
-        for name, value in changes.items():
-            if name in table:
-                why = table.check(name, float(value) if table[name].kind == "float" and isinstance(value, int)
-                                  and not isinstance(value, bool) else value)
-                if why:
-                    return SetParametersResult(successful=False, reason=why)
+        why = check_changes(table, changes)
+        if why:
+            return SetParametersResult(successful=False, reason=why)
         if not configured():
             return SetParametersResult(successful=True)
         fixed = sorted(n for n in changes if n in table and table[n].when != "live")

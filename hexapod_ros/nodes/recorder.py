@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -24,12 +23,8 @@ from hexapod_ros import names
 from hexapod_ros.bag.store import BagWriter
 from hexapod_ros.core.errors import BagError, ConfigurationError, HexapodError
 from hexapod_ros.nodes.common import run_node
-
-DEFAULT_TOPICS = [  # the campaign's record (relative: in the recorder's namespace); add hexapod/platform_pose, ...
-    names.JOINT_STATES, names.POSE_TRAJECTORY, names.SETPOINT, names.DRIVER_STATE,
-    names.SAFETY_STATE,
-    names.TRACKER_MEASUREMENTS, names.CALIBRATION_EVENTS, names.CELL_TEMPERATURE, names.DIAGNOSTICS,
-]
+from hexapod_ros.nodes.parameters import declare_table, print_help_and_exit
+from hexapod_ros.nodes.tables import RECORDER_TABLE
 
 
 def get_message(type_name: str) -> Any:
@@ -47,12 +42,9 @@ class Recorder(Node):
 
     def __init__(self) -> None:
         super().__init__("recorder")
-        desc = ParameterDescriptor
-        self.declare_parameter("topics", DEFAULT_TOPICS, desc(description="topics to record"))
-        self.declare_parameter("bag_dir", "bags", desc(description="directory of the run bags"))
-        self.declare_parameter("run_id", "", desc(description="bag name; '' = run-<UTC date-time>"))
-        self.declare_parameter("compression", "zstd", desc(description="MCAP chunk compression: zstd or none",
-                                                             read_only=True))
+        unknown = declare_table(self, RECORDER_TABLE)
+        if unknown:
+            self.get_logger().warn(f"not parameters of the recorder (ignored): {', '.join(unknown)}")
         run_id = str(self.get_parameter("run_id").value) or time.strftime("run-%Y%m%d-%H%M%S", time.gmtime())
         if "/" in run_id or run_id in (".", ".."):
             raise ConfigurationError(f"run_id '{run_id}' must be a plain directory name")
@@ -130,6 +122,7 @@ class Recorder(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    print_help_and_exit(RECORDER_TABLE, args)
     return run_node(Recorder, "recorder", args, grace=120.0)  # closing a long bag takes its time
 
 

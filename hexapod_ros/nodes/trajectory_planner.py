@@ -32,7 +32,7 @@ from geometry_msgs.msg import Pose, Twist
 from hexapod_interfaces.action import ExecutePath
 from hexapod_interfaces.msg import DriverState, PoseTrajectorySegment, SafetyState
 from hexapod_interfaces.srv import CheckTrajectory, LoadGeometry, SetFrames
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action.server import ActionServer, CancelResponse, GoalResponse, ServerGoalHandle
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
@@ -58,7 +58,6 @@ from hexapod_ros.core.motion.trajectory import (
 from hexapod_ros.nodes.common import (
     Lane,
     await_future,
-    declare_base_frame_id,
     follow_cell_temperature,
     load_model,
     run_node,
@@ -68,10 +67,10 @@ from hexapod_ros.nodes.common import (
     wait_until_matched,
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose, driver_report, guard_report, pose_to_arrays, set_stamp
+from hexapod_ros.nodes.parameters import check_changes, declare_table, print_help_and_exit, read_base_frame_id
+from hexapod_ros.nodes.tables import LIMIT_FIELDS, PLANNER_TABLE
 
 R = ExecutePath.Result
-LIMIT_FIELDS = ("linear_velocity", "linear_acceleration", "linear_jerk", "angular_velocity", "angular_acceleration",
-                "angular_jerk", "leg_velocity", "leg_acceleration")
 GUARD_SAMPLES_MAX = 5000
 
 
@@ -101,37 +100,10 @@ class TrajectoryPlanner(Node):
 
     def __init__(self) -> None:
         super().__init__("trajectory_planner")
-        self._base_frame = declare_base_frame_id(self)
-        d = MotionLimits()
-        desc = ParameterDescriptor
-        self.declare_parameter("geometry_file", "", desc(description="geometry YAML; '' = nominal MOOG FCS 5000E"))
-        self.declare_parameter("sample_rate", 100.0, desc(
-            description="Hz: samples per second of the handed-over trajectory (the driver interpolates them, "
-                        "cubic Hermite, at its servo rate)"))
-        for name in LIMIT_FIELDS:
-            self.declare_parameter(name, float(getattr(d, name)), desc(description="default limit, SI"))
-        self.declare_parameter("leg_jerk", d.leg_jerk, desc(description="m/s^3, point-to-point moves"))
-        self.declare_parameter("blend_radius", 0.0, desc(description="m, default LINEAR corner blend"))
-        self.declare_parameter("path_tolerance", 0.5e-3, desc(description="m, largest leg tracking error while moving"))
-        self.declare_parameter("goal_tolerance", 0.1e-3, desc(description="m, largest leg error at the end"))
-        self.declare_parameter("goal_time_tolerance", 0.5, desc(description="s after the planned end"))
-        self.declare_parameter("work_frame", [0.0] * 6, desc(
-            description="work frame in base: x, y, z (m), phi, theta, sigma (rad)"))
-        self.declare_parameter("tool_frame", [0.0] * 6, desc(
-            description="TCP / pivot in platform: x, y, z (m), phi, theta, sigma (rad)"))
-        self.declare_parameter("require_guard", True, desc(description="refuse goals when the guard cannot check them"))
-        self.declare_parameter("guard_timeout", 3.0, desc(description="s to wait for the guard's check"))
-        self.declare_parameter("feedback_rate", 20.0, desc(description="Hz"))
-        self.declare_parameter("segment_duration", 0.5, desc(description="s of trajectory per segment"))
-        self.declare_parameter("queue_ahead", 1.5, desc(
-            description="s: a segment is sent when its first sample is this far ahead of the clock (the stall "
-                        "the cell rides through; also how far a motion goes on after the planner dies)"))
-        self.declare_parameter("start_delay", 0.3, desc(description="s from sending the first segment to its first sample"))
-        self.declare_parameter("stop_lead", 0.25, desc(
-            description="s ahead of the clock at which a stop segment replaces the queue (cancel, path tolerance)"))
-        self.declare_parameter("guard_connect_timeout", 5.0, desc(
-            description="s a goal waits for the workspace_guard to subscribe to hexapod/planner/trajectory"))
-        self.declare_parameter("driver_state_timeout", 1.0, desc(description="s: an older /hexapod/driver/state = no driver"))
+        unknown = declare_table(self, PLANNER_TABLE)
+        if unknown:
+            self.get_logger().warn(f"not parameters of trajectory_planner (ignored): {', '.join(unknown)}")
+        self._base_frame = read_base_frame_id(self)
 
         g = self.get_parameter
         # The inputs go to a second node on an events executor of its own: rclpy's multi-threaded executor (which
@@ -142,14 +114,7 @@ class TrajectoryPlanner(Node):
         self._model: CellModel = load_model(str(g("geometry_file").value), self._cell_temperature)
         self._work = frame_from_param(list(g("work_frame").value), "work_frame")
         self._tool = frame_from_param(list(g("tool_frame").value), "tool_frame")
-        rate = float(g("sample_rate").value)
-        if not (math.isfinite(rate) and 100.0 <= rate <= 2000.0):
-            raise ConfigurationError(f"sample_rate must be in [100, 2000] Hz, got {rate}")
-        for name, lo, hi in (("segment_duration", 0.05, 10.0), ("queue_ahead", 0.2, 30.0), ("start_delay", 0.02, 5.0),
-                             ("stop_lead", 0.02, 5.0)):
-            v = float(g(name).value)
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise ConfigurationError(f"{name} must be in [{lo}, {hi}] s, got {v}")
+        rate = float(g("sample_rate").value)  # the table bounds it, and the timings, at start-up
         self._dt = 1.0 / rate
         self._planner = PathPlanner(self._model.kin, self._dt, self._tool)
         self._lock = threading.Lock()
@@ -200,6 +165,9 @@ class TrajectoryPlanner(Node):
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changes = {p.name: p.value for p in params}
+        why = check_changes(PLANNER_TABLE, changes)
+        if why:
+            return SetParametersResult(successful=False, reason=why)
         if self._busy and any(k in changes for k in ("work_frame", "tool_frame", "geometry_file", "sample_rate")):
             return SetParametersResult(successful=False, reason="a goal is executing: frames and geometry cannot change "
                                                                  "while moving")
@@ -587,6 +555,7 @@ class TrajectoryPlanner(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    print_help_and_exit(PLANNER_TABLE, args)
     # goals block their callback for a whole motion: a multi-threaded executor, and the monitor (joint
     # states, driver state) on its own so that it never waits behind them
     return run_node(TrajectoryPlanner, "trajectory_planner", args,

@@ -42,7 +42,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseStamped
 from hexapod_interfaces.msg import DriverState, LegSetpoint, LegTrajectorySegment, PoseTrajectorySegment, SafetyState
 from hexapod_interfaces.srv import CheckPose, CheckTrajectory, FurthestReachable, LoadGeometry
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -60,14 +60,12 @@ from hexapod_ros.core.motion.guard import (
     Guard,
     GuardLimits,
     Violation,
-    guard_limit_defaults,
     guard_limits_from,
 )
 from hexapod_ros.core.motion.guard_stage import CheckedSetpoint, GuardStage
 from hexapod_ros.core.motion.seal import CHANNEL_SEGMENT, CHANNEL_SETPOINT, Sealer, load_key, segment_content, setpoint_content
 from hexapod_ros.nodes.common import (
     Lane,
-    declare_base_frame_id,
     follow_cell_temperature,
     load_model,
     run_node,
@@ -76,10 +74,8 @@ from hexapod_ros.nodes.common import (
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, set_stamp, stamp_s, stream_reader_qos
 from hexapod_ros.nodes.markers import envelope_markers
-
-
-def _rng(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=lo, to_value=hi)]
+from hexapod_ros.nodes.parameters import check_changes, declare_table, print_help_and_exit, read_base_frame_id
+from hexapod_ros.nodes.tables import GUARD_TABLE
 
 
 class WorkspaceGuard(Node):
@@ -87,41 +83,10 @@ class WorkspaceGuard(Node):
 
     def __init__(self) -> None:
         super().__init__("workspace_guard")
-        self._base_frame = declare_base_frame_id(self)
-        d = guard_limit_defaults()
-        self.declare_parameter("geometry_file", "", ParameterDescriptor(
-            description="Geometry YAML; empty = nominal MOOG FCS 5000E"))
-        self.declare_parameter("base_joint_half_angle", d["base_joint_half_angle"], ParameterDescriptor(
-            description="base Cardan joint cone half-angle, rad", floating_point_range=_rng(0.01, np.pi)))
-        self.declare_parameter("platform_joint_half_angle", d["platform_joint_half_angle"], ParameterDescriptor(
-            description="platform Cardan joint cone half-angle, rad", floating_point_range=_rng(0.01, np.pi)))
-        self.declare_parameter("leg_diameter", d["leg_diameter"], ParameterDescriptor(
-            description="legs as cylinders of this diameter: least axis distance, m", floating_point_range=_rng(0.0, 1.0)))
-        self.declare_parameter("min_singular_value", d["min_singular_value"], ParameterDescriptor(
-            description="singularity margin: least sigma_min of the normalised Jacobian", floating_point_range=_rng(0.0, 10.0)))
-        self.declare_parameter("envelope_enabled", d["envelope_enabled"], ParameterDescriptor(
-            description="enforce the user envelope"))
-        self.declare_parameter("envelope_centre_xy", d["envelope_centre_xy"], ParameterDescriptor(
-            description="cylinder axis x, y, m"))
-        self.declare_parameter("envelope_radius", d["envelope_radius"], ParameterDescriptor(description="cylinder radius, m"))
-        self.declare_parameter("envelope_z_min", d["envelope_z_min"], ParameterDescriptor(description="cylinder bottom, m"))
-        self.declare_parameter("envelope_z_max", d["envelope_z_max"], ParameterDescriptor(description="cylinder top, m"))
-        self.declare_parameter("envelope_max_tilt", d["envelope_max_tilt"], ParameterDescriptor(description="largest tilt, rad"))
-        self.declare_parameter("setpoint_topic", names.SETPOINT, ParameterDescriptor(read_only=True))
-        self.declare_parameter("command_topic", names.LEG_COMMAND, ParameterDescriptor(read_only=True))
-        self.declare_parameter("seal_key_file", "", ParameterDescriptor(
-            description="the cell's secret (mode 0600) the guard seals forwarded commands with, the driver's too; "
-                        "'' = $ROS_HOME/hexapod_ros/cell_seal[_<namespace>].key, drawn when absent", read_only=True))
-        a = ArbiterLimits()
-        self.declare_parameter("stream_gap", a.stream_gap, ParameterDescriptor(
-            description="s without setpoints that ends a setpoint stream (a new motion after STOP starts after it)",
-            read_only=True, floating_point_range=_rng(0.05, 10.0)))
-        self.declare_parameter("stream_max_jump", a.max_jump, ParameterDescriptor(
-            description="m per leg a setpoint may be off the stream in force (carried on to its stamp): more is a "
-                        "second stream, refused", read_only=True, floating_point_range=_rng(1e-5, 0.05)))
-        self.declare_parameter("driver_connect_timeout", 5.0, ParameterDescriptor(
-            description="s a checked trajectory segment waits for a joint driver to subscribe to "
-                        f"{names.LEG_TRAJECTORY} (discovery across hosts takes seconds), then is dropped"))
+        unknown = declare_table(self, GUARD_TABLE)
+        if unknown:
+            self.get_logger().warn(f"not parameters of workspace_guard (ignored): {', '.join(unknown)}")
+        self._base_frame = read_base_frame_id(self)
 
         self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
         model = load_model(str(self.get_parameter("geometry_file").value), self._cell_temperature)
@@ -203,11 +168,11 @@ class WorkspaceGuard(Node):
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changes = {p.name: p.value for p in params}
+        why = check_changes(GUARD_TABLE, changes)
+        if why:
+            self.get_logger().error(f"parameter change refused: {why}")
+            return SetParametersResult(successful=False, reason=why)
         try:
-            if "driver_connect_timeout" in changes:
-                v = changes["driver_connect_timeout"]
-                if not isinstance(v, float) or not 0.0 <= v < 3600.0:
-                    raise RequestError(f"driver_connect_timeout must be a number of seconds in [0, 3600), got {v!r}")
             model = load_model(str(changes["geometry_file"]), self._cell_temperature) if "geometry_file" in changes \
                 else self._model
             if "geometry_file" in changes or any(k in GUARD_LIMIT_PARAMETERS for k in changes):
@@ -528,6 +493,7 @@ class WorkspaceGuard(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    print_help_and_exit(GUARD_TABLE, args)
     return run_node(WorkspaceGuard, "workspace_guard", args)
 
 

@@ -1,6 +1,6 @@
 """The driver's state machine over a real controller: the stand-in for the simulated actuator bank.
 
-joint_driver_linuxcnc runs the same drive state machine as the simulated driver (core.sim.driver: the
+joint_driver_linuxcnc runs the same drive state machine as the simulated driver (core.controller.drive: the
 trajectory queue and its checks, stops along the path, homing, the jog stream, the watchdog), a stream lead
 ahead of the controller. Where the simulated driver steps its actuators, this follower records each servo
 period's desired leg state, which the node streams to the controller, one sample per period; the legs'

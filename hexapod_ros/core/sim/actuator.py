@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hexapod_ros.core.errors import ConfigurationError
+from hexapod_ros.core.errors import ConfigurationError, RequestError
 from hexapod_ros.core.model.as_built import ActuatorErrors
 from hexapod_ros.core.types import FloatArray
 
@@ -295,5 +295,5 @@ class ActuatorBank:
     def set_gains(self, params: object) -> None:
         """New drive gains at run time (the DriveBackend's): set_params."""
         if not isinstance(params, ActuatorParams):
-            raise TypeError(f"ActuatorParams expected, got {type(params).__name__}")
+            raise RequestError(f"the simulated drives' gains are ActuatorParams, got {type(params).__name__}")
         self.set_params(params)
