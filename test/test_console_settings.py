@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hexapod_ros.core.console.settings import CONSOLE_PARAMETERS, SIGNAL_SAMPLES_PER_SECOND, console_settings
+from hexapod_ros.core.console.settings import CONSOLE_TABLE, SIGNAL_SAMPLES_PER_SECOND, console_settings
 from hexapod_ros.core.errors import ConfigurationError
 
 
@@ -12,7 +12,7 @@ def test_the_defaults_are_accepted_as_documented() -> None:
     cfg = console_settings({})
     assert (cfg.host, cfg.port, cfg.update_rate, cfg.stream_rate, cfg.lead) == ("127.0.0.1", 8080, 20.0, 50.0, 0.1)
     assert cfg.signal_samples == int(600.0 * SIGNAL_SAMPLES_PER_SECOND)
-    assert all(text for _default, text, _ro, _rng in CONSOLE_PARAMETERS.values())
+    assert all(spec.description for spec in CONSOLE_TABLE)
 
 
 @pytest.mark.parametrize(("name", "value"), [

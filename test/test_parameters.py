@@ -12,11 +12,19 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from conftest import CONFIG, VENV_BIN
+from hexapod_ros.core.console.settings import CONSOLE_TABLE
 from hexapod_ros.core.controller.drive import DriveStateMachine
 from hexapod_ros.core.errors import ConfigurationError
 from hexapod_ros.core.parameters import ParamSpec, ParamTable
 from hexapod_ros.nodes.driver_tables import LINUXCNC_TABLE, LIVE_ACTUATOR_PARAMS, SIM_TABLE, SIMULATOR_ONLY_PARAMS
-from hexapod_ros.nodes.tables import GUARD_TABLE, KINEMATICS_TABLE, PLANNER_TABLE, RECORDER_TABLE
+from hexapod_ros.nodes.tables import (
+    CALIBRATION_TABLE,
+    GUARD_TABLE,
+    KINEMATICS_TABLE,
+    PLANNER_TABLE,
+    RECORDER_TABLE,
+    TRACKER_TABLE,
+)
 
 REPO = CONFIG.parent
 
@@ -25,7 +33,8 @@ def test_a_value_out_of_bounds_or_of_the_wrong_type_is_refused_naming_parameter_
     spec = SIM_TABLE["batch_period"]
     assert spec.check(0.02) == "" and spec.check(0.05) == "" and spec.check(0.001) == ""  # bounds are inclusive
     assert spec.check(0.5) == "batch_period must be in [0.001, 0.05] s, got 0.5"
-    assert spec.check(math.nan) == "batch_period must be finite, got nan"
+    assert spec.check(math.nan) == "batch_period must be in [0.001, 0.05] s, got nan"
+    assert SIM_TABLE["seed"].check(-1) == "seed must be >= 0, got -1"
     assert spec.check("fast") == "batch_period must be of type float, got 'fast'"
     assert spec.check(True) == "batch_period must be of type float, got True"  # a bool is no number here
     assert SIM_TABLE["seed"].check(1.5) == "seed must be of type int, got 1.5"
@@ -68,7 +77,8 @@ def test_docs_nodes_md_shows_the_tables_the_nodes_declare() -> None:
         assert table.markdown() in text
 
 
-ALL = [SIM_TABLE, LINUXCNC_TABLE, KINEMATICS_TABLE, GUARD_TABLE, PLANNER_TABLE, RECORDER_TABLE]
+ALL = [SIM_TABLE, LINUXCNC_TABLE, KINEMATICS_TABLE, GUARD_TABLE, PLANNER_TABLE, RECORDER_TABLE, CONSOLE_TABLE,
+       TRACKER_TABLE, CALIBRATION_TABLE]
 
 
 def test_choices_and_string_lists_are_checked() -> None:

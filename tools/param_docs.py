@@ -8,13 +8,22 @@ import re
 import sys
 from pathlib import Path
 
+from hexapod_ros.core.console.settings import CONSOLE_TABLE
 from hexapod_ros.core.parameters import ParamTable
 from hexapod_ros.nodes.driver_tables import LINUXCNC_TABLE, SIM_TABLE
-from hexapod_ros.nodes.tables import GUARD_TABLE, KINEMATICS_TABLE, PLANNER_TABLE, RECORDER_TABLE
+from hexapod_ros.nodes.tables import (
+    CALIBRATION_TABLE,
+    GUARD_TABLE,
+    KINEMATICS_TABLE,
+    PLANNER_TABLE,
+    RECORDER_TABLE,
+    TRACKER_TABLE,
+)
 
 DOC = Path(__file__).resolve().parent.parent / "docs" / "nodes.md"
 TABLES: dict[str, ParamTable] = {t.node: t for t in (SIM_TABLE, LINUXCNC_TABLE, KINEMATICS_TABLE, GUARD_TABLE,
-                                                     PLANNER_TABLE, RECORDER_TABLE)}
+                                                     PLANNER_TABLE, RECORDER_TABLE, CONSOLE_TABLE, TRACKER_TABLE,
+                                                     CALIBRATION_TABLE)}
 BLOCK = re.compile(r"(<!-- parameters: (\S+) -->\n)(.*?)(<!-- /parameters -->)", re.S)
 
 

@@ -106,9 +106,11 @@ class ParamSpec:
                 return f"{self.name} must have {self.length} values{f' ({self.unit})' if self.unit else ''}, got {shown}"
         for v in numbers:
             if kind != "int" and not math.isfinite(v):
-                return f"{self.name} must be finite, got {shown}"
+                bounds = self.bounds_text()
+                return f"{self.name} must be {('in ' if bounds.startswith('[') else '') + bounds or 'finite'}, got {shown}"
             if (self.low is not None and v < self.low) or (self.high is not None and v > self.high):
-                return f"{self.name} must be in {self.bounds_text()}, got {shown}"
+                bounds = self.bounds_text()
+                return f"{self.name} must be {'in ' if bounds.startswith('[') else ''}{bounds}, got {shown}"
         return ""
 
 

@@ -41,7 +41,6 @@ from geometry_msgs.msg import Point, Pose
 from hexapod_interfaces.action import ExecutePath
 from hexapod_interfaces.msg import CalibrationEvent, SafetyState
 from hexapod_interfaces.srv import Measure, RegisterStation
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.srv import GetParameters
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
@@ -52,13 +51,12 @@ from std_srvs.srv import SetBool, Trigger
 
 from hexapod_ros import json_out, names
 from hexapod_ros.core.calibration import campaign, design
-from hexapod_ros.core.calibration.data import ALL_STEPS, POSE_TEST, REGISTER_STATION
+from hexapod_ros.core.calibration.data import ALL_STEPS, REGISTER_STATION
 from hexapod_ros.core.errors import HexapodError, StepFailed
 from hexapod_ros.core.metrology.targets import load_layout, target_positions
 from hexapod_ros.core.motion.guard import GUARD_LIMIT_PARAMETERS, Guard, guard_limits_from
 from hexapod_ros.nodes.common import (
     Lane,
-    declare_base_frame_id,
     follow_cell_temperature,
     load_model,
     make_action_client,
@@ -69,86 +67,30 @@ from hexapod_ros.nodes.common import (
     wait_until_matched,
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose
+from hexapod_ros.nodes.parameters import check_changes, declare_table, print_help_and_exit, read_base_frame_id
+from hexapod_ros.nodes.tables import CALIBRATION_TABLE
 
 #: s a step's first move waits for the workspace guard's state when the step started before it came
 GUARD_STATE_WAIT = 5.0
 
 
+def _checked(table: Any, changes: dict[str, Any]) -> Any:
+    """A set-parameters result: each change checked against the table (the steps read them when they run)."""
+    from rcl_interfaces.msg import SetParametersResult
+
+    why = check_changes(table, changes)
+    return SetParametersResult(successful=not why, reason=why)
+
+
 class Calibration(Node):
     def __init__(self) -> None:
         super().__init__("calibration")
-        self._base_frame = declare_base_frame_id(self)
-        desc = ParameterDescriptor
-        self.declare_parameter("geometry_file", "", desc(description="the controller's model; '' = nominal"))
-        self.declare_parameter("run_id", "", desc(description="campaign id in the events ('' = time)"))
-        self.declare_parameter("sweep_share", 1.0, desc(description="share of the furthest reachable sweep used (0, 1]"))
-        self.declare_parameter("validation_poses", 8, desc(description="poses of the accuracy check"))
-        self.declare_parameter("pose_test_cycles", 30, desc(description="cycles of the ISO 9283 pose test (30 in the "
-                                                                        "standard)"))
-        self.declare_parameter("pose_test_alternate", False, desc(
-            description="every second pose-test cycle the other way round (each pose approached from both sides: "
-                        "not the standard's cycle, RP then includes the lost motion; default off)"))
-        self.declare_parameter("pose_test_direction_cycles", -1, desc(
-            description="approaches of P1, P2, P4 from each of +x, +y, +z for vAP (ISO 9283 §7.3) after the cycles; "
-                        "-1: as many as pose_test_cycles, 0: no vAP",
-            integer_range=[IntegerRange(from_value=-1, to_value=100, step=1)]))
-        self.declare_parameter("pose_test_approach_distance", 0.02, desc(
-            description="m before the pose each vAP approach starts (a straight move along the direction)"))
-        self.declare_parameter("pose_test_repeats", campaign.STEP_REPEATS[POSE_TEST], desc(
-            description="tracker shots averaged per reflector at each pose-test pose: ISO 9283 wants the measurement's "
-                        "uncertainty well below the repeatability it measures (50 shots: about 1.5 um at the TCP with "
-                        "the simulated tracker, against RP targets of 10 um; a tracker at 1 kHz takes them in 50 ms)",
-            integer_range=[IntegerRange(from_value=1, to_value=10000, step=1)]))
-        self.declare_parameter("pose_test_stabilisation_window", 1.0, desc(
-            description="s the tracker keeps following each pose-test approach after the pose is reached, in "
-                        "continuous mode, for the stabilisation time and overshoot (0: off)"))
-        self.declare_parameter("test_cube_tilt", 0.0, desc(
-            description="rad: the ISO 9283 pose and path tests' orientation tilted by this from the work orientation "
-                        "(0: the paper's level work orientation; the cube is then the largest the guard passes there)"))
-        self.declare_parameter("test_cube_azimuth", 0.0, desc(description="rad: the azimuth of test_cube_tilt's axis"))
-        self.declare_parameter("path_test_paths", ["linear", "circle", "corner"], desc(
-            description="paths of the ISO 9283 path test: linear, circle, corner"))
-        self.declare_parameter("path_test_speeds", [1.0, 0.5, 0.1], desc(
-            description="path test speeds, fractions of path_test_rated_speed (the standard's 100, 50, 10 %)"))
-        self.declare_parameter("path_test_rated_speed", 0.15, desc(description="m/s, the rated TCP speed of the path test"))
-        self.declare_parameter("path_test_cycles", 10, desc(description="cycles of each path and speed (10 in the standard)"))
-        self.declare_parameter("path_test_preroll", 0.3, desc(
-            description="s of continuous tracking at rest before and after each traversal"))
-        self.declare_parameter("tracker_wait", 5.0, desc(
-            description="s a step waits for the tracker's services to appear before it fails, saying the tracker is "
-                        "offline"))
-        self.declare_parameter("repeats", 3, desc(description="tracker measurements averaged per target"))
-        self.declare_parameter("design_time_budget", 900.0, desc(
-            description="s of tracker time (the time model) the designed_poses step's identification may take: as many "
-                        "poses as fit, chosen for the predicted position error (core.calibration.design)",
-            floating_point_range=[FloatingPointRange(from_value=60.0, to_value=36000.0)]))
-        self.declare_parameter("design_seed", 30, desc(description="seed of the designed campaign's candidate rays"))
-        self.declare_parameter("design_region", design.DEFAULT_REGION, desc(
-            description="where the designed campaign's criterion averages the predicted error: workspace (the whole "
-                        "workspace the guard passes), accuracy-check (the validation poses' region) or a CSV file of "
-                        "poses (x_mm,y_mm,z_mm,phi_deg,theta_deg,sigma_deg)"))
-        self.declare_parameter("technician_time_per_pose", 45.0, desc(
-            description="s of the technician's work at a pose on a real cell (the time model of every design)"))
-        self.declare_parameter("tracker_shot_time", 1.0, desc(description="s per tracker shot of one target (time model)"))
-        self.declare_parameter("retries", 2, desc(description="re-measurements after a lost beam"))
-        self.declare_parameter("measure_timeout", 60.0, desc(
-            description="s one measurement request may take (the tracker's answer for every target of a pose; with an "
-                        "operator measuring by hand, minutes: the step fails after it, what was measured kept)",
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=86400.0)]))
-        self.declare_parameter("target_layout_file", "", desc(
-            description="the cell's targets (config/targets.yaml's format); '' = the built-in layout. Recorded in the "
-                        "bag (register_station's summary)", read_only=True))
-        self.declare_parameter("drift_check", True, desc(
-            description="measure the base nests again at the end of each step that moves: a step whose nests moved more "
-                        "than registration_tolerance since the registration is flagged (its data kept and marked)"))
-        self.declare_parameter("registration_tolerance", 0.1e-3, desc(
-            description="m: the largest nest drift a step's drift check accepts (as the ingester's registration)"))
-        self.declare_parameter("settle_time", 0.3, desc(description="s after a move before measuring"))
-        self.declare_parameter("move_timeout", 120.0, desc(description="s per move"))
-        self.declare_parameter("max_linear_velocity", 0.15, desc(description="m/s of the campaign moves"))
-        self.declare_parameter("max_angular_velocity", 0.3, desc(description="rad/s of the campaign moves"))
-        self.declare_parameter("move_path_tolerance", 0.002, desc(
-            description="m, leg tracking error that aborts a campaign move (measurements are taken at rest)"))
+        unknown = declare_table(self, CALIBRATION_TABLE)
+        if unknown:
+            self.get_logger().warn(f"not parameters of calibration (ignored): {', '.join(unknown)}")
+        self._base_frame = read_base_frame_id(self)
+        self.add_on_set_parameters_callback(
+            lambda params: _checked(CALIBRATION_TABLE, {p.name: p.value for p in params}))
         # the latched inputs on a lane of their own (an events executor): on the multi-threaded executor the step
         # services need, a latched 1 Hz topic alone cost 5 % of a core at rest (issue 36 §4)
         self._monitor = Lane("calibration_monitor")
@@ -157,9 +99,6 @@ class Calibration(Node):
         self._layout = load_layout(str(self.get_parameter("target_layout_file").value))
         self._measure_times: list[float] = []  # s per measurement request of the running step (technician's time)
         self._no_continuous = ""  # why the running step measured no stabilisation ('' = it did, or had none)
-        self.declare_parameter("guard_node", "workspace_guard", desc(
-            description="the workspace_guard whose limits the steps plan their poses with (its parameters are read at "
-                        "the start of every step that moves: the guard owns the limits)", read_only=True))
         self._run_id = str(self.get_parameter("run_id").value) or time.strftime("campaign-%Y%m%d-%H%M%S", time.gmtime())
         self._busy = threading.Lock()
         cb = ReentrantCallbackGroup()
@@ -596,6 +535,7 @@ class Calibration(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    print_help_and_exit(CALIBRATION_TABLE, args)
     # a step's service callback blocks for the whole step: a multi-threaded executor, so that a second
     # request is answered (refused) meanwhile
     return run_node(Calibration, "calibration", args, executor=lambda: MultiThreadedExecutor(num_threads=3))

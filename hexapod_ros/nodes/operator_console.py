@@ -41,7 +41,6 @@ from geometry_msgs.msg import Pose, PoseStamped
 from hexapod_interfaces.action import ExecutePath
 from hexapod_interfaces.msg import CalibrationEvent, DriverState, SafetyState, TrackerMeasurement
 from hexapod_interfaces.srv import CheckPose, CheckTrajectory, OperatorAction
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -52,14 +51,13 @@ from hexapod_ros import json_out, names
 from hexapod_ros.core.calibration.data import CONSOLE_STEPS
 from hexapod_ros.core.console.access import AccessPolicy, default_token_path, is_loopback, read_or_draw_token
 from hexapod_ros.core.console.jog import JogProfile, jog_poses, jog_samples, resolve_axis
-from hexapod_ros.core.console.settings import CONSOLE_PARAMETERS, console_settings
+from hexapod_ros.core.console.settings import CONSOLE_TABLE, console_settings
 from hexapod_ros.core.console.signals import SIGNALS, SignalStore, check_signals
 from hexapod_ros.core.console.view import PlatformView
 from hexapod_ros.core.errors import BusyError, HexapodError, RequestError
 from hexapod_ros.core.model.orientation import matrix_to_tt, tt_to_matrix
 from hexapod_ros.nodes.common import (
     Lane,
-    declare_base_frame_id,
     follow_cell_temperature,
     load_model,
     make_action_client,
@@ -70,6 +68,7 @@ from hexapod_ros.nodes.common import (
 from hexapod_ros.nodes.common import wait_future as common_wait
 from hexapod_ros.nodes.console_web import ConsoleServer
 from hexapod_ros.nodes.conversions import arrays_to_pose, joint_state_lengths, set_stamp, stamp_s, stream_reader_qos
+from hexapod_ros.nodes.parameters import check_changes, declare_table, print_help_and_exit, read_base_frame_id
 from hexapod_ros.nodes.trajectory_planner import frame_from_param
 
 #: the paper's campaign's steps and a designed campaign's identification (its budget: the calibration node's
@@ -103,9 +102,12 @@ class OperatorConsole(Node):
 
     def __init__(self) -> None:
         super().__init__("operator_console")
-        self._declare_parameters()
-        cfg = console_settings({name: self.get_parameter(name).value for name in CONSOLE_PARAMETERS})
-        self.base_frame = declare_base_frame_id(self)
+        unknown = declare_table(self, CONSOLE_TABLE)
+        if unknown:
+            self.get_logger().warn(f"not parameters of operator_console (ignored): {', '.join(unknown)}")
+        cfg = console_settings({s.name: self.get_parameter(s.name).value for s in CONSOLE_TABLE})
+        self.base_frame = read_base_frame_id(self)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._cell_temperature = follow_cell_temperature(self)  # a compensated model scales by it
         self.model = load_model(cfg.geometry_file, self._cell_temperature)
         self.work = frame_from_param(cfg.work_frame, "work_frame")
@@ -131,15 +133,12 @@ class OperatorConsole(Node):
         self.get_logger().info(f"operator console on {url}{where}")
         print(f"operator_console: serving on {url}", flush=True)
 
-    def _declare_parameters(self) -> None:
-        """The parameters of core.console.settings.CONSOLE_PARAMETERS, with their descriptions and ranges."""
-        for name, (default, text, read_only, rng) in CONSOLE_PARAMETERS.items():
-            desc = ParameterDescriptor(description=text, read_only=read_only)
-            if rng is not None and isinstance(default, int):
-                desc.integer_range = [IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)]
-            elif rng is not None:
-                desc.floating_point_range = [FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]))]
-            self.declare_parameter(name, default, desc)
+    def _on_set_parameters(self, params: list[Any]) -> Any:
+        """The jog's parameters at run time, each checked against the table (the rest are read-only)."""
+        from rcl_interfaces.msg import SetParametersResult
+
+        why = check_changes(CONSOLE_TABLE, {p.name: p.value for p in params})
+        return SetParametersResult(successful=not why, reason=why)
 
     def _init_state(self) -> None:
         """What the console keeps of the cell and of the operator's work."""
@@ -903,6 +902,7 @@ def _finite(value: Any, field: str) -> float:
 
 
 def main(args: list[str] | None = None) -> int:
+    print_help_and_exit(CONSOLE_TABLE, args)
     return run_node(OperatorConsole, "operator_console", args)
 
 

@@ -44,7 +44,6 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 from hexapod_interfaces.msg import GroundTruth, TrackerMeasurement
 from hexapod_interfaces.srv import ImportPoints, Measure, OperatorAction, RegisterStation, SetStation
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
@@ -53,7 +52,7 @@ from std_srvs.srv import SetBool
 from hexapod_ros import json_out, names
 from hexapod_ros.core.calibration.data import REGISTER_STATION
 from hexapod_ros.core.config_file import read_bounded_text
-from hexapod_ros.core.errors import ConfigurationError, HexapodError, PointFileError, RegistrationError, RequestError
+from hexapod_ros.core.errors import HexapodError, PointFileError, RegistrationError, RequestError
 from hexapod_ros.core.metrology import stream_protocol
 from hexapod_ros.core.metrology.pointfile import PointFileRow, PointStream, parse_points
 from hexapod_ros.core.metrology.request import MeasurementRequest, TargetOutcome
@@ -65,21 +64,22 @@ from hexapod_ros.core.model.rigid import Rigid
 from hexapod_ros.nodes.common import (
     Lane,
     autostart,
-    declare_base_frame_id,
     destroy_entities,
     lifecycle_label,
     run_node,
     service_qos,
 )
 from hexapod_ros.nodes.conversions import arrays_to_pose, pose_to_arrays, set_stamp, stamp_s, truth_arrays
+from hexapod_ros.nodes.parameters import check_changes, declare_table, print_help_and_exit, read_base_frame_id, table_values
+from hexapod_ros.nodes.tables import TRACKER_HISTORY_DEPTH, TRACKER_SOURCES, TRACKER_TABLE
 from hexapod_ros.tracker.t2sa_client import LinkLost, T2saClient, parse_address
 
-SOURCES = ("simulated", "file", "stream", "t2sa", "operator")
+SOURCES = TRACKER_SOURCES
 #: the sources that measure on request through a MeasurementRequest (the simulated one answers at once)
 REQUEST_SOURCES = ("t2sa", "stream", "operator")
 MAX_TARGETS = 1000  # targets one request may name
 MAX_REPEATS = 10_000  # shots per target one request may ask (the pose test takes 50)
-HISTORY_DEPTH = 100_000  # points kept by the measurement publisher until acknowledged
+HISTORY_DEPTH = TRACKER_HISTORY_DEPTH  # points kept by the measurement publisher until acknowledged
 #: bytes a point file may have: 500 000 rows of a tracker export (about 100 bytes each) fit with room to spare
 IMPORT_MAX_BYTES = 64 * 2**20
 NAN3 = [math.nan] * 3
@@ -88,63 +88,12 @@ NAN3 = [math.nan] * 3
 class TrackerIngester(LifecycleNode):
     def __init__(self) -> None:
         super().__init__("tracker_ingester")
-        self._base_frame = declare_base_frame_id(self)
+        unknown = declare_table(self, TRACKER_TABLE)
+        if unknown:
+            self.get_logger().warn(f"not parameters of tracker_ingester (ignored): {', '.join(unknown)}")
+        self._base_frame = read_base_frame_id(self)
         d = TrackerErrorModel()
-        desc = ParameterDescriptor
-        self.declare_parameter("source", "simulated", desc(description="simulated | t2sa | stream | operator | file"))
-        self.declare_parameter("target_layout_file", "", desc(
-            description="the cell's targets (config/targets.yaml's format, m); '' = the built-in layout"))
-        self.declare_parameter("t2sa_address", "", desc(description="HOST:PORT of SpatialAnalyzer's T2SA interface"))
-        self.declare_parameter("t2sa_collection", "A", desc(description="SA collection of the cell's points"))
-        self.declare_parameter("t2sa_group", "HEXAPOD", desc(description="SA point group of the cell's points"))
-        self.declare_parameter("target_map", "", desc(
-            description="file naming other SA points for some targets ('<cell target> <SA point>' lines); '' = none"))
-        self.declare_parameter("t2sa_read_timeout", 10.0, desc(description="s a T2SA command waits for its reply"))
-        self.declare_parameter("t2sa_retries", 2, desc(description="re-measurements after ERR-305 (beam lost)"))
-        self.declare_parameter("t2sa_busy_timeout", 30.0, desc(description="s a T2SA ERR-201 (busy) is waited out"))
-        self.declare_parameter("measure_timeout", 60.0, desc(
-            description="s a measurement request may take when the request gives none (t2sa, stream)"))
-        self.declare_parameter("operator_timeout", 1800.0, desc(
-            description="s the operator source waits for a request's targets when the request gives no timeout"))
-        self.declare_parameter("adapter_reconnect_timeout", 10.0, desc(
-            description="s the stream source waits for its adapter to reconnect after its connection dropped mid-step"))
-        self.declare_parameter("registration_repeats", 5, desc(description="shots per nest of a registration"))
-        self.declare_parameter("registration_retries", 2, desc(
-            description="re-measurements of a nest that failed (a lost beam) during a registration by request"))
-        self.declare_parameter("autostart", True, desc(description="configure and activate at start-up"))
-        self.declare_parameter("station_id", "S1", desc(description="station name"))
-        self.declare_parameter("station_pose", [3.2, -1.6, 1.3, 2.7, 0.05, 0.4],
-                               desc(description="simulated tracker in the base frame: x, y, z (m), phi, theta, sigma (rad)"))
-        self.declare_parameter("range_mpe_a", d.range_mpe_a, desc(description="m"))
-        self.declare_parameter("range_mpe_b", d.range_mpe_b, desc(description="m/m"))
-        self.declare_parameter("transverse_mpe_a", d.transverse_mpe_a, desc(description="m"))
-        self.declare_parameter("transverse_mpe_b", d.transverse_mpe_b, desc(description="m/m"))
-        self.declare_parameter("lost_beam_probability", 0.0, desc(description="per measurement"))
-        self.declare_parameter("registration_tolerance", 0.1e-3, desc(description="m, largest nest residual"))
-        self.declare_parameter("stream_port", 0, desc(description="TCP port of the stream source (0 = any free port)"))
-        self.declare_parameter("stream_max_line", 65536, desc(
-            description="bytes: a stream line longer than this is refused (ERR) and discarded"))
-        self.declare_parameter("seed", 1, desc(description="noise seed"))
-        self.declare_parameter("import_max_points", 500_000, desc(
-            description="points: a file with more is refused whole (split it)"))
-        self.declare_parameter("import_block", HISTORY_DEPTH // 2, desc(
-            description="points published between waits for every reliable subscriber's acknowledgement (at most "
-                        f"the publisher's history, {HISTORY_DEPTH}; a wait takes from 10 ms to a few s: Fast DDS's "
-                        "heartbeat)",
-            integer_range=[IntegerRange(from_value=1, to_value=HISTORY_DEPTH, step=1)]))
-        self.declare_parameter("import_ack_timeout", 20.0, desc(
-            description="s the acknowledgements may come later than import_min_rate allows"))
-        self.declare_parameter("import_min_rate", 100.0, desc(
-            description="points/s: a subscriber slower than this since the import started counts as stalled: the "
-                        "first N points sent must be acknowledged import_ack_timeout + N / import_min_rate s after "
-                        "the start, else the import stops, saying what was sent and what was acknowledged",
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1e7)]))
-        self.declare_parameter("continuous_targets", ["platform_reflector_1"], desc(
-            description="targets measured in continuous mode (the three platform reflectors: a 6-DoF target)"))
-        self.declare_parameter("continuous_rate", 100.0, desc(
-            description="Hz, continuous-mode sample rate (at most the ground truth's rate)"))
-        self.declare_parameter("clock_offset", 0.0, desc(
-            description="s, the tracker's clock minus the cell's: added to the stamps of continuous samples"))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._continuous = False
         self._continuous_names: list[str] = []
         self._sample_period = 0.01
@@ -175,6 +124,20 @@ class TrackerIngester(LifecycleNode):
         self._adapter_name = ""
         self._adapter_lost = threading.Event()  # the adapter's connection closed (set by its reader)
         self._stream_step, self._stream_drops = "", 0  # drops of the adapter's connection in the current step
+
+    def _on_set_parameters(self, params: list[Any]) -> Any:
+        """Each change checked against the table; what is read at configure is refused while configured (the live
+        ones, read when used, are taken at once)."""
+        from rcl_interfaces.msg import SetParametersResult
+
+        changes = {p.name: p.value for p in params}
+        why = check_changes(TRACKER_TABLE, changes)
+        if not why and self._entities:
+            fixed = sorted(n for n in changes if n in TRACKER_TABLE and TRACKER_TABLE[n].when == "configure")
+            if fixed:
+                why = (f"{', '.join(fixed)}: read when tracker_ingester is configured; deactivate and clean up, then "
+                       "configure again")
+        return SetParametersResult(successful=not why, reason=why)
 
     def _create_entities(self) -> None:
         """The measurement publisher (a lifecycle publisher: it publishes only while active), the ground
@@ -227,25 +190,18 @@ class TrackerIngester(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         g = self.get_parameter
         try:
+            table_values(self, TRACKER_TABLE)  # each value within its bounds (the table's message names it)
             src = str(g("source").value)
-            if src not in SOURCES:
-                raise ConfigurationError(f"source '{src}' unknown: use {', '.join(SOURCES)}")
             self._model = TrackerErrorModel(float(g("range_mpe_a").value), float(g("range_mpe_b").value),
                                             float(g("transverse_mpe_a").value), float(g("transverse_mpe_b").value),
                                             lost_beam_probability=float(g("lost_beam_probability").value))
-            v = [float(x) for x in g("station_pose").value]
-            if len(v) != 6 or not all(math.isfinite(x) for x in v):
-                raise ConfigurationError(f"station_pose must be 6 finite values [x, y, z (m), phi, theta, sigma (rad)], got {v}")
+            v = [float(x) for x in g("station_pose").value]  # 6 finite values (the table checked them)
             self._true_station = Rigid(tt_to_matrix(v[3], v[4], v[5]).reshape(3, 3), np.array(v[:3]))
             self._station_id = str(g("station_id").value)
             self._rng = np.random.default_rng(int(g("seed").value))
             self._layout = load_layout(str(g("target_layout_file").value))
             self._target_map = load_target_map(str(g("target_map").value), str(g("t2sa_collection").value),
                                                str(g("t2sa_group").value))
-            for name in ("measure_timeout", "operator_timeout", "t2sa_read_timeout", "t2sa_busy_timeout"):
-                limit = float(g(name).value)
-                if not (math.isfinite(limit) and limit > 0):
-                    raise ConfigurationError(f"{name} must be > 0 s, got {limit}")
             self._t2sa = None
             if src == "t2sa":
                 address = str(g("t2sa_address").value)
@@ -946,6 +902,7 @@ class TrackerIngester(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> int:
+    print_help_and_exit(TRACKER_TABLE, args)
     return run_node(lambda: autostart(TrackerIngester()), "tracker_ingester", args)
 
 
