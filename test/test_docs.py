@@ -49,3 +49,13 @@ def test_the_readme_is_the_front_door_and_links_every_page() -> None:
     assert not missing, missing
     assert len(readme.splitlines()) < 200  # the reference is in docs/
     assert "## The two commands" in readme and "## A 10-minute tour" in readme
+
+
+def test_the_readme_lists_every_subcommand_and_every_node_lists_its_parameters() -> None:
+    """Issue 38 §5: the README's command-line table names each `hexapod` subcommand; each node executable's
+    --help is its parameter table (test_parameters.py checks the listing)."""
+    from hexapod_ros.cli import app
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    missing = [name for name in app.COMMANDS if f"| `hexapod {name}" not in readme]
+    assert not missing, f"README.md's command-line table lacks: {', '.join(missing)}"

@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
-import signal
 import subprocess
 import sys
 import threading
@@ -49,13 +47,30 @@ from std_srvs.srv import Trigger
 
 from hexapod_ros import json_out, names
 from hexapod_ros.core.calibration.data import CONSOLE_STEPS
+from hexapod_ros.core.console import commands
 from hexapod_ros.core.console.access import AccessPolicy, default_token_path, is_loopback, read_or_draw_token
+from hexapod_ros.core.console.gate import CellActivity, MotionSlot, motion_running, ready_to_move, refuse_if_busy
 from hexapod_ros.core.console.jog import JogProfile, jog_poses, jog_samples, resolve_axis
+from hexapod_ros.core.console.jog_run import JogClock, JogRun
+from hexapod_ros.core.console.recording import (
+    Recording,
+    check_record_request,
+    recorder_argv,
+    recording_topics,
+    start_recording,
+)
 from hexapod_ros.core.console.settings import CONSOLE_TABLE, console_settings
-from hexapod_ros.core.console.signals import SIGNALS, SignalStore, check_signals
+from hexapod_ros.core.console.signals import SIGNALS, SignalStore
+from hexapod_ros.core.console.snapshot import (
+    RateCap,
+    calibration_event,
+    driver_summary,
+    guard_summary,
+    tracker_update,
+)
 from hexapod_ros.core.console.view import PlatformView
-from hexapod_ros.core.errors import BusyError, HexapodError, RequestError
-from hexapod_ros.core.model.orientation import matrix_to_tt, tt_to_matrix
+from hexapod_ros.core.errors import HexapodError, RequestError
+from hexapod_ros.core.model.orientation import matrix_to_tt
 from hexapod_ros.nodes.common import (
     Lane,
     follow_cell_temperature,
@@ -78,7 +93,6 @@ CALIBRATION_STEPS = CONSOLE_STEPS
 FLOOR_PERIOD = 0.25
 #: commands that start a motion: one at a time (the console's motion slot, HTTP 409 for the others)
 MOTION_COMMANDS = ("jog_step", "jog_start", "goto", "calibrate")
-PASTE_MAX_CHARS = 4 * 2**20  # an export pasted or dropped on the page: 40 000 points of about 100 characters
 #: which topics a recording of each signal needs (the campaign's record keeps the state topics too)
 SIGNAL_TOPICS = {
     "leg_lengths": [names.JOINT_STATES],
@@ -89,7 +103,6 @@ SIGNAL_TOPICS = {
 }
 ALWAYS_RECORDED = [names.SAFETY_STATE, names.CALIBRATION_EVENTS, names.TRACKER_MEASUREMENTS,
                    names.SETPOINT, names.POSE_TRAJECTORY]
-BAG_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
 
 
 def wait_future(future: Any, timeout: float, what: str) -> Any:
@@ -154,14 +167,15 @@ class OperatorConsole(Node):
         self._snapshot: dict[str, Any] = {}
         self._seq = 0
         self._jog: JogRun | None = None
+        self._jog_clock = JogClock(lambda: float(self.get_clock().now().nanoseconds * 1e-9))
         self._goal: Any = None
         self._goal_state = ""
         self._calibration_running = ""
         self._cal_results: dict[str, dict[str, Any]] = {}  # the last answer of each step
-        self._recording: dict[str, Any] | None = None
+        self._recording: Recording | None = None
         # one motion at a time, whatever the number of pages and requests: a motion command holds this
         # from its "nothing moves?" to the motion's start; a second one finds it held and is refused (409)
-        self._motion_lock = threading.Lock()
+        self._motion_slot = MotionSlot()
         self._planner_busy = False  # any goal of the planner (this console's or another client's) running
         # the planner's action client exists only while a go-to runs: an action client receives the
         # feedback and status of every goal of the planner (another client's too), 20 Hz while anything moves
@@ -173,8 +187,7 @@ class OperatorConsole(Node):
         # is older than a period. No ROS timer, no snapshot for a page nobody watches, and no held-back
         # state to deliver later: on this machine each thread wake-up costs about 0.25 ms of CPU.
         self._last_tick = 0.0
-        self._tokens = 2.0  # snapshots the rate cap allows now (capacity 2)
-        self._token_time = time.monotonic()
+        self._rate_cap = RateCap(self.update_rate, time.monotonic())
         self._tick_lock = threading.Lock()  # snapshots come from the executor and from the web thread
         self._view_lock = threading.Lock()  # the forward kinematics' seed: the executor and the web thread
         self._pose_stamp = -1.0  # stamp of the legs whose pose is the last platform_pose sample
@@ -259,13 +272,7 @@ class OperatorConsole(Node):
             self.server.publish(json_out.dumps(self._tick()))
 
     def _take_token(self) -> bool:
-        now = time.monotonic()
-        self._tokens = min(2.0, self._tokens + (now - self._token_time) * self.update_rate)
-        self._token_time = now
-        if self._tokens < 1.0:
-            return False
-        self._tokens -= 1.0
-        return True
+        return self._rate_cap.take(time.monotonic())
 
     def refresh(self) -> float:
         """The web server's floor while a page is open: a snapshot if none was made for FLOOR_PERIOD s
@@ -286,18 +293,11 @@ class OperatorConsole(Node):
 
     def _on_event(self, msg: CalibrationEvent) -> None:
         with self._lock:
-            self._events.append({"t": stamp_s(msg.header.stamp), "step": msg.step, "event": msg.event,
-                                 "index": int(msg.index), "total": int(msg.total), "message": msg.message})
+            self._events.append(calibration_event(msg))
 
     def _on_tracker(self, msg: TrackerMeasurement) -> None:
         with self._lock:
-            tr = self._tracker
-            tr["measurements"] = int(tr.get("measurements", 0)) + 1
-            tr["station"], tr["source"], tr["registered"] = msg.station, msg.source, bool(msg.registered)
-            tr["last"] = {"name": msg.name, "t": stamp_s(msg.header.stamp), "valid": bool(msg.valid),
-                          "message": msg.message,
-                          "point_base_m": [msg.point_base.x, msg.point_base.y, msg.point_base.z]
-                          if msg.registered else None}
+            tracker_update(self._tracker, msg)
 
     def _on_prompt(self, msg: String) -> None:
         import json
@@ -332,18 +332,9 @@ class OperatorConsole(Node):
                 view = self.view.snapshot(lengths)
             snap.update(view, stamp=t)
         if drv is not None:
-            snap["driver"] = {
-                "state": drv.state_name, "fault": drv.fault, "lifecycle": drv.lifecycle_state, "moving": bool(drv.moving),
-                "tracking_error_m": [float(x) for x in drv.tracking_error],
-                "max_tracking_error_m": float(drv.max_tracking_error),
-                "motor_force_n": [float(x) for x in drv.motor_force], "at_hard_stop": [bool(x) for x in drv.at_hard_stop],
-                "servo_rate_hz": drv.servo_rate, "jitter_p99_s": drv.servo_period_jitter_p99,
-                "jitter_max_s": drv.servo_period_jitter_max, "trajectory_state": int(drv.trajectory_state),
-                "trajectory_message": drv.trajectory_message, "setpoints_accepted": int(drv.setpoints_accepted),
-                "age_s": time.time() - stamp_s(drv.header.stamp)}
+            snap["driver"] = driver_summary(drv, time.time())
         if grd is not None:
-            snap["guard"] = {"forwarding": bool(grd.forwarding), "reason": grd.reason, "violations": int(grd.violations),
-                             "forwarded": int(grd.forwarded_count), "refused": int(grd.refused_count)}
+            snap["guard"] = guard_summary(grd)
         jog = self._jog
         snap["jog"] = jog.status() if jog is not None else None
         snap["goal"] = self._goal_state
@@ -407,15 +398,7 @@ class OperatorConsole(Node):
         """The operator source's actions (tracker_ingester /tracker/operator_action): skip or measure again a target,
         abort the request, paste (or drop, or pick) an export's text."""
         action = name.removeprefix("tracker_")
-        target, text, unit = body.get("target", ""), body.get("text", ""), body.get("unit", "")
-        for field, v in (("target", target), ("text", text), ("unit", unit)):
-            if not isinstance(v, str):
-                raise RequestError(f"{field} must be a string, got {type(v).__name__}")
-        if len(text) > PASTE_MAX_CHARS:
-            raise RequestError(f"text: {len(text)} characters, at most {PASTE_MAX_CHARS} (import a larger export with "
-                               "`hexapod tracker-import FILE`)")
-        if action == "paste" and not text.strip():
-            raise RequestError("text: empty (paste the export's points, or drop its file)")
+        target, text, unit = commands.tracker_action_fields(body, action)
         if not self._matched(self._operator_cli):
             raise RequestError(f"{name}: the tracker ingester's {names.TRACKER_OPERATOR_ACTION} is not available")
         req = OperatorAction.Request(action=action, target=target, text=text, default_unit=unit)
@@ -481,59 +464,33 @@ class OperatorConsole(Node):
             raise RequestError("the measured legs have no forward kinematics solution")
         return pose
 
-    def _motion_running(self) -> str:
-        """What is moving the cell ('' when nothing): this console's jog or go-to, a calibration step,
-        any goal of the planner, a setpoint stream or trajectory the guard forwards, moving legs."""
+    def _activity(self) -> CellActivity:
+        """What moves or may move the cell, for the motion gate (core.console.gate)."""
         with self._lock:
             drv, grd = self._driver, self._guard
-        if self._jog is not None and self._jog.active:
-            return "a jog is running"
-        if self._goal is not None:
-            return "a go-to is running"
-        if self._calibration_running:
-            return f"the calibration step '{self._calibration_running}' is running"
-        if self._planner_busy:
-            return "the planner is executing a goal"
-        own_stream_just_ended = self._jog is not None and time.monotonic() < self._jog.ended_at + 1.0
-        if grd is not None and grd.motion and not (grd.motion == "stream" and own_stream_just_ended):
-            return f"the guard is forwarding a motion ({grd.motion})"
-        if drv is not None and drv.trajectory_state in (DriverState.TRAJECTORY_QUEUED, DriverState.TRAJECTORY_RUNNING):
-            return "a trajectory is executing"
-        if drv is not None and (drv.moving or drv.state_name in ("HOMING", "STOPPING")):
-            return f"the legs are moving (driver {drv.state_name})"
-        return ""
+        jog = self._jog
+        return CellActivity(
+            jog_active=jog is not None and jog.active, jog_ended_at=jog.ended_at if jog is not None else float("inf"),
+            goal_running=self._goal is not None, calibration_step=self._calibration_running,
+            planner_busy=self._planner_busy, guard_motion=grd.motion if grd is not None else "",
+            guard_known=grd is not None, guard_forwarding=bool(grd.forwarding) if grd is not None else True,
+            guard_reason=grd.reason if grd is not None else "",
+            driver_state=drv.state_name if drv is not None else None,
+            driver_moving=bool(drv.moving) if drv is not None else False,
+            trajectory_active=drv is not None and drv.trajectory_state in (DriverState.TRAJECTORY_QUEUED,
+                                                                           DriverState.TRAJECTORY_RUNNING))
 
-    def _refuse_if_busy(self) -> None:
-        busy = self._motion_running()
-        if busy:
-            raise BusyError(f"{busy}: one motion at a time (wait for it or STOP it)")
+    def _motion_running(self) -> str:
+        return motion_running(self._activity(), time.monotonic())
 
     def _ready_to_move(self) -> None:
-        """BusyError (409) when a motion runs; RequestError when the cell cannot move now."""
-        self._refuse_if_busy()
-        with self._lock:
-            drv, grd = self._driver, self._guard
-        if drv is None or drv.state_name != "ENABLED":
-            raise RequestError(f"the driver must be ENABLED to move (it is {drv.state_name if drv else 'unknown'})")
-        if grd is not None and not grd.forwarding:
-            raise RequestError(f"the guard is stopped ({grd.reason}): reset it first")
+        ready_to_move(self._activity(), time.monotonic())
 
     def _motion_command(self, start: Any) -> dict[str, Any]:
         """Run `start` (it checks, plans and starts one motion) holding the motion slot: a second motion
         command meanwhile, from any page or request, is refused with BusyError (409)."""
-        if not self._motion_lock.acquire(blocking=False):
-            raise BusyError("another motion command is being started: one motion at a time")
-        try:
-            result: dict[str, Any] = start()
-            return result
-        finally:
-            self._motion_lock.release()
-
-    def _jog_args(self, body: dict[str, Any]) -> tuple[str, str]:
-        frame, axis = body.get("frame", "base"), body.get("axis")
-        if not isinstance(frame, str) or not isinstance(axis, str):
-            raise RequestError(f"frame and axis must be strings, got {frame!r}, {axis!r}")
-        return frame, axis
+        result: dict[str, Any] = self._motion_slot.run(start)
+        return result
 
     def _plan_jog(self, frame: str, axis: str, distance: float) -> JogRun:
         p0, r0 = self.current_pose()
@@ -555,27 +512,29 @@ class OperatorConsole(Node):
             k = int(res.first_violation_index)
             limit = float(abs(s[k - 1])) if k > 0 else 0.0
             reason = "; ".join(res.reasons) or res.message
-        unit = 1.0 if ax.angular else 1e3
-        label = f"{frame} {axis}"
-        return JogRun(self, ax, p0, r0, prof, math.copysign(1.0, distance), limit, abs(distance), reason, label,
-                      "deg" if ax.angular else "mm", 180.0 / math.pi if ax.angular else unit)
+        return JogRun(ax, p0, r0, prof, math.copysign(1.0, distance), limit, abs(distance), reason, f"{frame} {axis}",
+                      "deg" if ax.angular else "mm", 180.0 / math.pi if ax.angular else 1e3, self._publish_setpoint,
+                      self.say, self._jog_clock, self.stream_rate, self.lead)
+
+    def _publish_setpoint(self, position: np.ndarray, rotation: np.ndarray, stamp: float) -> None:
+        """One jog setpoint (the platform pose in the base frame), stamped `stamp` s on the node's clock."""
+        msg = PoseStamped()
+        set_stamp(msg.header.stamp, stamp)
+        msg.header.frame_id = self.base_frame
+        arrays_to_pose(position, rotation, msg.pose)
+        self.setpoints.publish(msg)
 
     def _jog_step(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
-        frame, axis = self._jog_args(body)
-        distance = _finite(body.get("distance"), "distance")
-        lim = 0.05 if not axis.startswith("r") else math.radians(10.0)
-        if not 0 < abs(distance) <= lim:
-            raise RequestError(f"distance must be non-zero and at most {lim:g} (m or rad) per step, got {distance}")
+        frame, axis = commands.jog_frame_axis(body)
+        distance = commands.jog_step_distance(body, axis)
         self._ready_to_move()
         run = self._plan_jog(frame, axis, distance)
         self._start_run(run, held=None)
         return {"ok": True, "message": run.describe_plan()}
 
     def _jog_start(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
-        frame, axis = self._jog_args(body)
-        direction = body.get("direction")
-        if direction not in (1, -1):
-            raise RequestError(f"direction must be 1 or -1, got {direction!r}")
+        frame, axis = commands.jog_frame_axis(body)
+        direction = commands.jog_direction(body)
         self._ready_to_move()
         travel = float(self.get_parameter("jog_max_travel").value)
         run = self._plan_jog(frame, axis, direction * travel)
@@ -602,17 +561,8 @@ class OperatorConsole(Node):
             jog.release()
         return {"ok": True, "message": "released"}
 
-    def _goto_request(self, body: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-        p = body.get("position_m")
-        tt = body.get("tt_rad", [0.0, 0.0, 0.0])
-        if not isinstance(p, list) or len(p) != 3 or not isinstance(tt, list) or len(tt) != 3:
-            raise RequestError(f"position_m and tt_rad must be 3 numbers each, got {p!r}, {tt!r}")
-        pos = np.array([_finite(v, "position_m") for v in p])
-        ang = [_finite(v, "tt_rad") for v in tt]
-        return pos, tt_to_matrix(*ang).reshape(3, 3)
-
     def _goto_check(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
-        pos, rot = self._goto_request(body)
+        pos, rot = commands.goto_pose(body)
         if not self._matched(self._check_pose):
             raise RequestError("the guard's check_pose service is not available")
         req = CheckPose.Request()
@@ -622,7 +572,7 @@ class OperatorConsole(Node):
         return {"ok": bool(r.ok), "message": msg, "margin_m": float(r.margin), "reasons": list(r.reasons)}
 
     def _goto(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
-        pos, rot = self._goto_request(body)
+        pos, rot = commands.goto_pose(body)
         self._ready_to_move()
         check = self._goto_check(name, body)
         if not check["ok"]:
@@ -668,10 +618,8 @@ class OperatorConsole(Node):
             self.cmd.executor.create_task(planner.destroy)
 
     def _calibrate(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
-        step = body.get("step")
-        if step not in CALIBRATION_STEPS:
-            raise RequestError(f"step must be one of {', '.join(CALIBRATION_STEPS)}, got {step!r}")
-        self._refuse_if_busy()
+        step = commands.calibration_step(body, CALIBRATION_STEPS)
+        refuse_if_busy(self._activity(), time.monotonic())
         cli = self._cal_cli[str(step)]
         if not self._matched(cli):
             raise RequestError("the calibration node is not running (start it with the tracker: hexapod cell "
@@ -697,81 +645,33 @@ class OperatorConsole(Node):
         rec = self._recording
         if rec is None:
             return None
-        proc = rec["proc"]
-        running = proc.poll() is None
-        if running and len(rec["recording"]) < len(rec["topics"]):
-            # the recorder says in its log which topics it has subscribed ("recording /x [type]")
-            try:
-                text = Path(rec["log"].name).read_text(errors="replace")
-            except OSError:
-                text = ""
-            rec["recording"] = sorted(set(re.findall(r"recording (/\S+) \[", text)))
-        state = ("recording" if rec["recording"] else "starting") if running else "stopped"
-        # a topic without a publisher in this cell (the tracker's, the calibration's events when those
-        # nodes do not run) is never subscribed: count and wait for the ones that have one, name the rest
-        names = {t: self.resolve_topic_name(t) for t in rec["topics"]}
-        present = [n for n in names.values() if self.count_publishers(n) > 0] if running else list(names.values())
-        absent = [n for n in names.values() if n not in present]
-        recorded = [n for n in present if n in rec["recording"]]
-        return {"name": rec["name"], "path": rec["path"], "topics": rec["topics"], "state": state,
-                "recording_topics": rec["recording"], "published_topics": present, "absent_topics": absent,
-                "complete": bool(present) and len(recorded) == len(present), "running": running,
-                "exit_code": proc.poll(), "since": rec["since"]}
+        return rec.status(self.resolve_topic_name, self.count_publishers)
 
     def _record_start(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
-        bag = body.get("name")
-        sigs = body.get("signals", list(SIGNALS))
-        if not isinstance(bag, str) or not BAG_NAME.fullmatch(bag):
-            raise RequestError(f"name must be a plain bag name (letters, digits, _ . -), got {bag!r}")
-        if not isinstance(sigs, list) or not all(isinstance(s, str) for s in sigs):
-            raise RequestError(f"signals must be a list of names, got {sigs!r}")
-        check_signals(sigs)
-        rec = self._recording
-        if rec is not None and rec["proc"].poll() is None:
-            raise RequestError(f"already recording into {rec['path']}")
-        path = self.bag_dir / bag
-        if path.exists():
-            raise RequestError(f"a bag named '{bag}' exists in {self.bag_dir}: choose another name")
-        topics: list[str] = []
-        for s in sigs:
-            topics += [t for t in SIGNAL_TOPICS[s] if t not in topics]
-        topics += [t for t in ALWAYS_RECORDED if t not in topics]
+        bag, sigs = check_record_request(body, list(SIGNALS))
+        topics = recording_topics(sigs, SIGNAL_TOPICS, ALWAYS_RECORDED)
         exe = Path(sys.executable).parent / "recorder"
-        argv = [str(exe)] if exe.exists() else [sys.executable, "-m", "hexapod_ros.nodes.recorder"]
-        argv += ["--ros-args", "-p", f"run_id:={bag}", "-p", f"bag_dir:={self.bag_dir}",
-                 "-p", "topics:=[" + ", ".join(topics) + "]"]
-        if self.get_namespace() != "/":
-            argv += ["-r", f"__ns:={self.get_namespace()}"]
-        self.bag_dir.mkdir(parents=True, exist_ok=True)
-        log = open(self.bag_dir / f"{bag}.recorder.log", "wb")
-        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ))
-        self._recording = {"name": bag, "path": str(path), "topics": topics, "proc": proc, "log": log,
-                           "since": time.time(), "recording": []}
+        argv = recorder_argv([str(exe)] if exe.exists() else [sys.executable, "-m", "hexapod_ros.nodes.recorder"],
+                             bag, self.bag_dir, topics, self.get_namespace())
+        self._recording = start_recording(bag, self.bag_dir, topics, argv, lambda a, log: subprocess.Popen(
+            a, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ)), self._recording)
+        path = self._recording.path
         self.say(f"recording {len(topics)} topics into {path}")
         return {"ok": True, "message": f"recording into {path}", "path": str(path)}
 
     def _record_stop(self, name: str, body: dict[str, Any]) -> dict[str, Any]:
         rec = self._recording
-        if rec is None or rec["proc"].poll() is not None:
+        if rec is None or not rec.running:
             return {"ok": False, "message": "not recording"}
-        proc = rec["proc"]
-        proc.send_signal(signal.SIGINT)  # the recorder closes the bag cleanly on SIGINT
-        try:
-            proc.wait(30.0)
-        except subprocess.TimeoutExpired:
-            proc.terminate()
-            proc.wait(5.0)
-        rec["log"].close()
-        ok = proc.returncode == 0
-        self.say(f"recording stopped: {rec['path']} (recorder exit {proc.returncode})", "info" if ok else "warn")
-        return {"ok": ok, "message": f"bag closed: {rec['path']}", "path": rec["path"]}
+        ok = rec.stop()
+        self.say(f"recording stopped: {rec.path} (recorder exit {rec.proc.returncode})", "info" if ok else "warn")
+        return {"ok": ok, "message": f"bag closed: {rec.path}", "path": str(rec.path)}
 
     # ------------------------------------------------------------------ CSV
     def csv(self, names: list[str], seconds: float) -> str:
         from hexapod_ros.core.console.signals import to_csv
 
-        if not (math.isfinite(seconds) and 0 < seconds <= 7200):
-            raise RequestError(f"seconds must be in (0, 7200], got {seconds}")
+        commands.csv_seconds(seconds)
         with self._lock:
             newest = self._legs[0] if self._legs is not None else time.time()
         t1 = max(newest, time.time())
@@ -782,123 +682,13 @@ class OperatorConsole(Node):
         if jog is not None:
             jog.abort("console shutting down")
         rec = self._recording
-        if rec is not None and rec["proc"].poll() is None:
+        if rec is not None and rec.running:
             self._record_stop("record_stop", {})
         self.server.stop()
         if self._lane is not None:
             self._lane.close()
         self.cmd.close()
         super().destroy_node()
-
-
-class JogRun:
-    """One jog on its own thread: the profile along the checked path, streamed as setpoints."""
-
-    def __init__(self, console: OperatorConsole, axis: Any, p0: np.ndarray, r0: np.ndarray, profile: JogProfile,
-                 sign: float, limit: float, asked: float, reason: str, label: str, unit: str, scale: float) -> None:
-        self.console, self.axis, self.p0, self.r0, self.profile = console, axis, p0, r0, profile
-        self.sign, self.limit, self.asked, self.reason, self.label = sign, limit, asked, reason, label
-        self.unit, self.scale = unit, scale
-        self.s = 0.0
-        self.v = 0.0
-        self._held_until: float | None = None
-        self._continuous = False
-        self._timeout = 0.4
-        self._abort = ""
-        self.active = False
-        self.outcome = ""
-        self.ended_at = float("inf")
-        self.released_s: float | None = None  # travel when a held jog's hold ended (release or dead man)
-        self._thread = threading.Thread(target=self._run, name="jog", daemon=True)
-
-    def describe_plan(self) -> str:
-        d = f"{self.asked * self.scale:.2f} {self.unit}"
-        if self.limit < self.asked:
-            return (f"jog {self.label}: the guard allows {self.limit * self.scale:.2f} {self.unit} of {d}; "
-                    f"it will stop at the boundary ({self.reason})")
-        return f"jog {self.label}: {d} checked by the guard"
-
-    def start(self, held: float | None, timeout: float) -> None:
-        self._continuous = held is not None
-        self._timeout = timeout
-        if held is not None:
-            self._held_until = held + timeout
-        self.active = True
-        self._thread.start()
-
-    def hold(self) -> None:
-        self._held_until = time.monotonic() + self._timeout
-
-    def release(self) -> None:
-        self._held_until = 0.0
-
-    def abort(self, why: str) -> None:
-        self._abort = why
-
-    def status(self) -> dict[str, Any]:
-        return {"label": self.label, "active": self.active, "travelled": self.s * self.scale, "unit": self.unit,
-                "limit": self.limit * self.scale, "boundary_reason": self.reason if self.limit < self.asked else "",
-                "outcome": self.outcome,
-                "released_at": None if self.released_s is None else self.released_s * self.scale}
-
-    def _publish(self, s: float, t: float) -> None:
-        """The setpoint at jog travel s, stamped t (node clock, s)."""
-        pos, rot = jog_poses(self.axis, self.p0, self.r0, np.array([self.sign * s]))
-        c = self.console
-        msg = PoseStamped()
-        set_stamp(msg.header.stamp, t)
-        msg.header.frame_id = c.base_frame
-        arrays_to_pose(pos[0], rot[0], msg.pose)
-        c.setpoints.publish(msg)
-
-    def _run(self) -> None:
-        """Stream the jog profile on a fixed time grid t_j = t_0 + j dt: the setpoint of sample j is the
-        profile at t_j, stamped t_j + jog_lead. A wake-up that comes late (a busy machine) advances the
-        profile through the samples it missed and publishes the newest one: positions and stamps stay
-        one motion, whatever the delays. (Stamping "now" on a profile advanced one dt per wake-up made
-        a late wake-up look like a stop and the catch-up burst like a leap: the driver refused a 2.7 mm
-        jump from its extrapolated stream and faulted, with one core busy.)"""
-        c = self.console
-        dt = 1.0 / c.stream_rate
-        t0_mono = time.monotonic()
-        t0_stamp = c.get_clock().now().nanoseconds * 1e-9 + c.lead
-        j = 0
-        settle = 0
-        try:
-            while True:
-                now = time.monotonic()
-                if self._abort:
-                    self.outcome = f"aborted: {self._abort}"
-                    return  # stop: the driver's own controlled stop takes over
-                held = (now <= self._held_until) if self._continuous and self._held_until is not None else True
-                if not held and self.released_s is None:
-                    self.released_s = self.s
-                due = max(j + 1, int((now - t0_mono) / dt) + 1)  # the next grid sample not yet in the past
-                while j < due:
-                    self.s, self.v = self.profile.advance(self.s, self.v, dt, self.limit, held)
-                    j += 1
-                self._publish(self.s, t0_stamp + j * dt)
-                if self.v == 0.0 and (self.s >= self.limit or not held):
-                    settle += 1
-                    if settle > int(0.3 * c.stream_rate):  # the last setpoint a few more times, then done
-                        break
-                time.sleep(max(0.0, t0_mono + j * dt - time.monotonic()))
-            travelled = f"{self.s * self.scale:.2f} {self.unit}"
-            if self.s >= self.limit and self.limit < self.asked:
-                self.outcome = f"stopped at the workspace boundary after {travelled}: {self.reason}"
-                c.say(f"jog {self.label}: {self.outcome}", "warn")
-            else:
-                self.outcome = f"done: {travelled}"
-                c.say(f"jog {self.label}: {self.outcome}")
-        finally:
-            self.ended_at = time.monotonic()  # the guard may report this stream for a moment after (its lead)
-            self.active = False
-
-
-def _finite(value: Any, field: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
-        raise RequestError(f"{field} must be a finite number, got {value!r}")
-    return float(value)
 
 
 def main(args: list[str] | None = None) -> int:
