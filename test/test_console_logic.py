@@ -146,7 +146,8 @@ def test_a_late_wake_up_advances_through_the_samples_it_missed_and_the_stream_st
     ref_sent: list[tuple[np.ndarray, float]] = []
     _jog(0.005, 0.005, FakeTime(), ref_sent, []).start(None, 0.4, thread=False)
     ref = {round(tt, 6): p[0] for p, tt in ref_sent}
-    assert all(abs(ref[round(tt, 6)] - xx) < 1e-12 for tt, xx in zip(t, x) if round(tt, 6) in ref)
+    common = [(ref[round(tt, 6)], xx) for tt, xx in zip(t, x, strict=True) if round(tt, 6) in ref]
+    assert len(common) >= len(t) - 1 and max(abs(a - b) for a, b in common) < 1e-12
 
 
 def test_a_held_jog_stops_on_release_or_when_the_holds_stop_coming_and_a_boundary_is_said() -> None:
