@@ -97,6 +97,24 @@ def test_the_reader_gives_what_rclpy_gives_on_both_paths(frame, stamp, p) -> Non
     assert (reader.slow, reader.fast) == (1, 1)
 
 
+@given(frames, stamps, six, st.binary(min_size=64, max_size=64))
+def test_the_fast_path_takes_a_message_whatever_its_padding_bytes_hold(frame, stamp, p, noise) -> None:  # type: ignore[no-untyped-def]
+    """rclpy's serialiser does not always zero CDR's alignment padding (after frame_id: seen to differ between two
+    serialisations of one message, which sent this reader down the slow path now and then): the fast path compares
+    every other byte."""
+    reader = JointStateReader(LEG_NAMES)
+    data = bytearray(serialize_message(_js(frame, list(LEG_NAMES), *stamp, p, [0.0] * 6, [0.0] * 6)))
+    reader.read(bytes(data))  # learnt
+    for k, at in enumerate(sorted(_padding(bytes(data)))):
+        data[at] = noise[k % len(noise)]
+    sec, nsec, names, pos = reader.read(bytes(data))
+    assert (reader.slow, reader.fast) == (1, 1)
+    assert (sec, nsec, names) == (stamp[0], stamp[1], list(LEG_NAMES)) and _same(pos.tolist(), p)
+    at = bytes(data).index(b"leg_1")  # a byte that is not padding: a joint's name
+    data[at + 4] = ord("9")
+    assert reader.read(bytes(data))[2][0] == "leg_9" and reader.slow == 2  # not this layout: read by rclpy
+
+
 @given(st.permutations(list(LEG_NAMES)), st.integers(0, 6), six)
 def test_other_layouts_take_rclpys_path_and_keep_their_order(names, n_vel, p) -> None:  # type: ignore[no-untyped-def]
     reader = JointStateReader(LEG_NAMES)

@@ -51,6 +51,59 @@ def _stamp_offset(buf: bytes) -> int:
     return at
 
 
+def _joint_state_padding(buf: bytes) -> set[int]:
+    """Offsets of the alignment padding in a serialised JointState (little-endian CDR: alignment relative to the
+    payload after the 4-byte encapsulation header): bytes the serialiser does not always zero (the ones after
+    frame_id were seen to differ between two serialisations of one message)."""
+    pad: set[int] = set()
+    pos = 4
+
+    def align(n: int) -> None:
+        nonlocal pos
+        while (pos - 4) % n:
+            pad.add(pos)
+            pos += 1
+
+    def u32() -> int:
+        nonlocal pos
+        align(4)
+        (v,) = struct.unpack_from("<I", buf, pos)
+        pos += 4
+        return int(v)
+
+    u32()
+    u32()  # stamp
+    n = u32()  # (read before `pos +=`: u32 moves pos)
+    pos += n  # frame_id (with its NUL)
+    for _ in range(u32()):  # names
+        n = u32()
+        pos += n
+    for _ in range(3):  # position, velocity, effort
+        n = u32()
+        if n:
+            align(8)
+        pos += 8 * n
+    if pos != len(buf):
+        raise WireLayoutError(f"JointState's layout: {len(buf)} bytes, the walk ends at {pos}")
+    return pad
+
+
+def _compared_ranges(size: int, skip: set[int]) -> list[tuple[int, int]]:
+    """[start, end) ranges covering [0, size) except the offsets in `skip`."""
+    out: list[tuple[int, int]] = []
+    start = None
+    for k in range(size):
+        if k in skip:
+            if start is not None:
+                out.append((start, k))
+                start = None
+        elif start is None:
+            start = k
+    if start is not None:
+        out.append((start, size))
+    return out
+
+
 class JointStateWire:
     """sensor_msgs/JointState with fixed `names` and `frame_id` and n positions, velocities and efforts."""
 
@@ -72,6 +125,9 @@ class JointStateWire:
             raise WireLayoutError("position, velocity and effort are not three consecutive arrays at the end")
         self._template = bytearray(tmpl)
         self.size = len(tmpl)
+        # what read() compares: everything before the positions but the stamp and CDR's padding
+        skip = _joint_state_padding(tmpl) | set(range(self._stamp, self._stamp + 8))
+        self._header = [(a, b, bytes(tmpl[a:b])) for a, b in _compared_ranges(self._pos, skip)]
         self._self_check()
 
     def _self_check(self) -> None:
@@ -101,12 +157,13 @@ class JointStateWire:
 
     def read(self, data: bytes) -> tuple[int, int, FloatArray] | None:
         """(sec, nanosec, positions (n,)) of serialised `data` if it has this layout, else None."""
-        t = self._template
-        s, p = self._stamp, self._pos
-        if len(data) != self.size or data[:s] != t[:s] or data[s + 8:p] != t[s + 8:p]:
+        if len(data) != self.size:
             return None
-        sec, nsec = _STAMP.unpack_from(data, s)
-        return sec, nsec, np.frombuffer(data, dtype="<f8", count=self.n, offset=p).copy()
+        for a, b, expected in self._header:  # every byte but the stamp and the padding (its contents vary)
+            if data[a:b] != expected:
+                return None
+        sec, nsec = _STAMP.unpack_from(data, self._stamp)
+        return sec, nsec, np.frombuffer(data, dtype="<f8", count=self.n, offset=self._pos).copy()
 
 
 class JointStateReader:
