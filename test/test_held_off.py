@@ -52,7 +52,9 @@ def test_a_loop_held_off_is_reported_once_per_hold_with_where_it_is() -> None:
     assert report.startswith("bridge: held off ") and "more than 50 ms" in report
     assert "Thread servo (the loop):" in report and "_held_here" in report
     held_ms = float(report.split("held off ")[1].split(" ms")[0])
-    assert 50 < held_ms < 150, held_ms  # reported at the first check past the limit, not at the end of the hold
+    # reported at the first check past the limit (late > 50 ms, printed to the whole ms: "50" for 50.3 ms), not at the
+    # end of the 300 ms hold
+    assert 50 <= held_ms < 150, held_ms
 
 
 def test_a_short_hold_or_a_loop_not_armed_is_never_reported() -> None:
