@@ -38,7 +38,8 @@ class Rigid:
         t = np.asarray(self.translation, dtype=np.float64)
         if t.shape != (3,) or not np.all(np.isfinite(t)):
             raise GeometryError(f"a rigid transform's translation must be 3 finite numbers (m), got {t.tolist()}")
-        if r.shape != (3, 3) or not np.all(np.isfinite(r)) \
+        # a rotation's elements are within [-1, 1]: looked at before r.T @ r, which overflows on a junk file's 1e300
+        if r.shape != (3, 3) or not np.all(np.isfinite(r)) or np.abs(r).max() > 1.0 + ROTATION_TOLERANCE \
                 or not np.allclose(r.T @ r, np.eye(3), atol=ROTATION_TOLERANCE) or np.linalg.det(r) < 0:
             raise GeometryError(f"a rigid transform's rotation must be a proper rotation matrix, got {r.tolist()}")
         object.__setattr__(self, "rotation", r)
