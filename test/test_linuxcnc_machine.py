@@ -85,6 +85,19 @@ def _random_poses(m: dict[str, Any], home: np.ndarray, n: int, seed: int) -> np.
     return np.array(out)
 
 
+def _feedback_settled(lc: LinuxCnc, timeout: float = 5.0) -> None:
+    """Until the joints' feedback has reached their commands (the simulated drives follow a servo period or more
+    behind; 'in position' allows LinuxCNC's in-position band, and a loaded machine once read 16 um of it: suite run
+    I), then one status poll: what the test compares is where the machine came to rest."""
+    end = time.monotonic() + timeout
+    while True:
+        lc.stat.poll()
+        gap = max(abs(j["input"] - j["output"]) for j in lc.stat.joint[:6])
+        if gap < 1e-7 or time.monotonic() > end:
+            return
+        time.sleep(0.005)
+
+
 @pytest.mark.parametrize("case", ["nominal", "calibrated", "calibrated_at_27.5C"])
 def test_linuxcnc_reaches_the_models_joint_lengths_drive_commands_and_poses(tmp_path: Path, case: str) -> None:
     model = {"nominal": CONFIG / "moog_5000e.yaml", "calibrated": _calibrated_file(tmp_path, False),
@@ -115,7 +128,7 @@ def test_linuxcnc_reaches_the_models_joint_lengths_drive_commands_and_poses(tmp_
         for pose in poses:
             x, y, z, a, b, c = pose
             lc.mdi(f"G21 G90 G1 X{x:.6f} Y{y:.6f} Z{z:.6f} A{a:.9f} B{b:.9f} C{c:.9f} F100000", target=pose)
-            lc.stat.poll()
+            _feedback_settled(lc)
             lengths = _legs(m["base"], m["platform"], pose)
             joints_fb = np.array([j["input"] for j in lc.stat.joint[:6]])
             joints_cmd = np.array([j["output"] for j in lc.stat.joint[:6]])
